@@ -1,0 +1,78 @@
+"""Key expressions of the rig. Nothing else in the code spells a key by hand.
+
+Every key lives under ``sc/<rig>/`` so that several rigs can share one router; each topic
+has exactly one message type (``TOPIC_TYPES``), which is how typed decoders are chosen.
+"""
+
+from __future__ import annotations
+
+import re
+from enum import Enum
+
+from common import messages as m
+
+__all__ = ["Topic", "TOPIC_TYPES", "key", "alive_key", "alive_prefix", "service_of", "check_rig"]
+
+ROOT = "sc"
+_RIG_RE = re.compile(r"^[A-Za-z0-9_\-]+$")
+
+
+class Topic(str, Enum):
+    """The rig's topics (pub/sub) and queryables, as paths below ``sc/<rig>/``."""
+
+    USER_COMMAND = "input/user_command"
+    ROBOT_STATE = "robot/state"
+    ROBOT_COMMAND = "robot/command"
+    GRASP_EVENT = "robot/grasp_event"
+    BELIEF = "inference/belief"
+    ASSIST_PLAN = "arbiter/assist_plan"
+    HOLOGRAMS = "viz/holograms"
+    ANCHOR = "viz/anchor"
+    TRIAL_EVENT = "study/trial_event"
+    # Queryables: a late joiner fetches the scene; control requests go to one service each.
+    SCENE = "scene"
+    SIM_CONTROL = "robot/control"
+    ARBITER_CONTROL = "arbiter/control"
+
+
+TOPIC_TYPES: dict[Topic, type[m.Message]] = {
+    Topic.USER_COMMAND: m.UserCommand,
+    Topic.ROBOT_STATE: m.RobotState,
+    Topic.ROBOT_COMMAND: m.RobotCommand,
+    Topic.GRASP_EVENT: m.GraspEvent,
+    Topic.BELIEF: m.Belief,
+    Topic.ASSIST_PLAN: m.AssistPlan,
+    Topic.HOLOGRAMS: m.HologramScene,
+    Topic.ANCHOR: m.AnchorTransform,
+    Topic.TRIAL_EVENT: m.TrialEvent,
+    Topic.SCENE: m.Scene,
+    Topic.SIM_CONTROL: m.ControlRequest,
+    Topic.ARBITER_CONTROL: m.ControlRequest,
+}
+
+
+def check_rig(rig: str) -> str:
+    """Return ``rig`` if it is a valid single key chunk, else raise ValueError naming it."""
+    if not _RIG_RE.match(rig):
+        raise ValueError(f"rig: {rig!r} must be letters, digits, '_' or '-' (one key chunk)")
+    return rig
+
+
+def key(rig: str, topic: Topic) -> str:
+    """The key expression of ``topic`` on ``rig``: ``sc/<rig>/<topic>``."""
+    return f"{ROOT}/{check_rig(rig)}/{topic.value}"
+
+
+def alive_key(rig: str, service: str) -> str:
+    """The liveliness token of ``service`` on ``rig``: ``sc/<rig>/alive/<service>``."""
+    return f"{ROOT}/{check_rig(rig)}/alive/{check_rig(service)}"
+
+
+def alive_prefix(rig: str) -> str:
+    """Key expression matching every liveliness token of ``rig``."""
+    return f"{ROOT}/{check_rig(rig)}/alive/*"
+
+
+def service_of(alive: str) -> str:
+    """The service name of a liveliness key (its last chunk)."""
+    return alive.rsplit("/", 1)[-1]

@@ -1,0 +1,375 @@
+"""The rig's wire protocol: every message that crosses zenoh, as msgspec Structs.
+
+Conventions (see README "Topics and messages"):
+
+- Frames: everything is in the robot's ``base_link`` (x forward, y left, z up), metres,
+  radians; quaternions are (x, y, z, w). The tool frame is ``gripper_link``.
+- Twists are (vx, vy, vz, wx, wy, wz): the velocity of ``gripper_link``'s origin and the
+  angular velocity of the gripper, both expressed in ``base_link`` (m/s, rad/s).
+- Every message carries ``schema`` (this module's ``SCHEMA_VERSION``), ``seq`` (per
+  publisher, starting at 1) and ``stamp_ns`` (message time in nanoseconds: robot_sim is the
+  rig's clock, so nodes copy the stamp of the state they answer).
+- Structs are frozen and tagged: the MessagePack payload names its type, so a payload sent
+  to the wrong key fails to decode instead of being misread.
+- Every float that must be finite is a ``Finite`` (a bounded float), so NaN and +/-inf are
+  rejected by the decoder with an error naming the field; nothing past the decoder ever
+  sees a non-finite number.
+"""
+
+from __future__ import annotations
+
+from typing import Annotated, Literal
+
+import msgspec
+
+__all__ = [
+    "SCHEMA_VERSION",
+    "Finite",
+    "Vec3",
+    "Quat",
+    "Twist",
+    "RGBA",
+    "Pose",
+    "Message",
+    "UserCommand",
+    "RobotState",
+    "LinkPose",
+    "RobotCommand",
+    "GraspEvent",
+    "Belief",
+    "AssistPlan",
+    "Hologram",
+    "HologramScene",
+    "AnchorTransform",
+    "TrialEvent",
+    "Keypoint",
+    "Grasp",
+    "SceneObject",
+    "Table",
+    "Scene",
+    "ControlRequest",
+    "ControlReply",
+    "MESSAGE_TYPES",
+]
+
+SCHEMA_VERSION = 1
+
+#: A finite float. NaN fails both bounds, so it is rejected like +/-inf. 1e12 is far beyond any
+#: physical quantity of the rig, and leaves room for nanosecond-scale values.
+Finite = Annotated[float, msgspec.Meta(ge=-1e12, le=1e12)]
+#: A probability in [0, 1].
+Probability = Annotated[float, msgspec.Meta(ge=0.0, le=1.0)]
+NonNegative = Annotated[float, msgspec.Meta(ge=0.0, le=1e12)]
+
+Vec3 = tuple[Finite, Finite, Finite]
+Quat = tuple[Finite, Finite, Finite, Finite]
+Twist = tuple[Finite, Finite, Finite, Finite, Finite, Finite]
+RGBA = tuple[Probability, Probability, Probability, Probability]
+
+Mode = Literal["position", "angular"]
+GripperRequest = Literal["open", "close", "none"]
+Condition = Literal["none", "goal", "goal+trajectory"]
+
+ZERO_TWIST: Twist = (0.0, 0.0, 0.0, 0.0, 0.0, 0.0)
+
+
+class Pose(msgspec.Struct, frozen=True, array_like=True):
+    """A pose in ``base_link``: ``position`` in metres, ``orientation`` a unit quaternion
+    (x, y, z, w). Encoded as a two-element array to keep states small."""
+
+    position: Vec3
+    orientation: Quat = (0.0, 0.0, 0.0, 1.0)
+
+
+class Message(msgspec.Struct, frozen=True, tag=True, kw_only=True):
+    """Header common to every message: schema version, per-publisher sequence number and
+    message time. ``seq`` and ``stamp_ns`` are filled by the publisher when left at 0."""
+
+    schema: int = SCHEMA_VERSION
+    seq: int = 0
+    stamp_ns: int = 0
+
+
+# --- operator -------------------------------------------------------------------------------
+
+
+class UserCommand(Message):
+    """What the operator asks for this input tick (published by ``input`` at a fixed rate).
+
+    ``twist``: requested gripper twist in ``base_link`` (m/s, rad/s), already scaled to the
+    configured speed limits. ``mode``: the modal controller's current mode. ``gripper``: an
+    edge-triggered request (``none`` on ticks without a press). ``active``: the operator is
+    giving input this tick (any stick/button away from rest); inactive ticks carry a zero twist.
+    ``source``: which backend produced it (gamepad, keyboard, simulated, replay).
+    ``mode_switches``: running count of mode toggles since the source started.
+    """
+
+    twist: Twist = ZERO_TWIST
+    mode: Mode = "position"
+    gripper: GripperRequest = "none"
+    active: bool = False
+    source: str = ""
+    mode_switches: int = 0
+
+
+# --- robot ----------------------------------------------------------------------------------
+
+
+class LinkPose(msgspec.Struct, frozen=True, array_like=True):
+    """World (``base_link``) pose of one named link of the arm, for drawing it."""
+
+    name: str
+    pose: Pose
+
+
+class RobotState(Message):
+    """The arm after one simulator tick (published by ``robot_sim`` every tick).
+
+    ``tick``: simulator tick count since start (message time is ``stamp_ns``).
+    ``q``: the 7 arm joint angles, shoulder_pan ... wrist_roll (rad). ``dq``: their
+    velocities (rad/s). ``gripper_pose``: ``gripper_link`` in ``base_link``.
+    ``gripper_aperture``: distance between the fingers (m). ``held_object``: id of the
+    attached object, if any. ``object_poses``: current pose of every scene object by id.
+    ``link_poses``: world poses of the arm's links. ``applied_twist``: the gripper twist the
+    simulator actually produced after limits (m/s, rad/s). ``command_seq``: seq of the
+    RobotCommand applied this tick (0 when none or stale). ``trial_id``: the trial the
+    simulator was last reset into.
+    """
+
+    tick: int = 0
+    q: list[Finite] = []
+    dq: list[Finite] = []
+    gripper_pose: Pose = Pose((0.0, 0.0, 0.0))
+    gripper_aperture: NonNegative = 0.0
+    held_object: str | None = None
+    object_poses: dict[str, Pose] = {}
+    link_poses: list[LinkPose] = []
+    applied_twist: Twist = ZERO_TWIST
+    command_seq: int = 0
+    trial_id: int = 0
+
+
+class RobotCommand(Message):
+    """The blended command u* the arbiter sends to the robot.
+
+    ``twist``: gripper twist in ``base_link`` (m/s, rad/s). ``gripper``: passed through from
+    the user. ``state_seq``: seq of the RobotState this command answers (lockstep uses it).
+    ``user_seq``: seq of the UserCommand it was computed from (latency tracing). ``alpha``:
+    the arbitration factor used.
+    """
+
+    twist: Twist = ZERO_TWIST
+    gripper: GripperRequest = "none"
+    state_seq: int = 0
+    user_seq: int = 0
+    alpha: Probability = 0.0
+
+
+class GraspEvent(Message, kw_only=True):
+    """A gripper close or open and its outcome (published by ``robot_sim``).
+
+    ``outcome``: ``success`` (the object is now attached), ``failure`` (closed away from every
+    grasp), ``release`` (opened while holding). ``object``: the object grasped, or the nearest
+    one on failure. ``grasp``: the grasp id that matched, if any. ``position_error`` (m) and
+    ``angle_error`` (rad): distance from ``gripper_link`` to the nearest grasp keypoint.
+    """
+
+    outcome: Literal["success", "failure", "release"]
+    object: str
+    grasp: str | None = None
+    position_error: NonNegative = 0.0
+    angle_error: NonNegative = 0.0
+    trial_id: int = 0
+
+
+# --- assistance -----------------------------------------------------------------------------
+
+
+class Belief(Message, kw_only=True):
+    """The HMM's belief after one update (published by ``inference``).
+
+    ``grasp_ids``/``grasp_probabilities``: one entry per hidden state (goal, grasp), ids as
+    ``"<object>/<grasp>"``, ordered goal by goal. ``goal_ids``/``goal_probabilities``: Eq. 1.
+    ``most_likely_goal``: argmax goal. ``inferred_goal``: the goal above 0.5, if any.
+    ``entropy``: of the grasp distribution (nats). ``observed_action``: index into the action
+    set U of the matched user action, or None for a transition-only step. ``latency_us``: cost
+    of this update. ``user_seq``: the UserCommand it observed.
+    """
+
+    grasp_ids: list[str]
+    grasp_probabilities: list[Probability]
+    goal_ids: list[str]
+    goal_probabilities: list[Probability]
+    most_likely_goal: str
+    inferred_goal: str | None = None
+    entropy: NonNegative = 0.0
+    observed_action: int | None = None
+    latency_us: NonNegative = 0.0
+    user_seq: int = 0
+    trial_id: int = 0
+
+
+class AssistPlan(Message):
+    """What the assistant intends (published by ``arbiter`` each tick, for the viz bridge).
+
+    ``target_goal``: the goal being assisted toward, or None. ``grasp_ids`` and
+    ``grasp_distribution``: p(grasp | target goal). ``remaining_keypoints``: the unreached
+    keypoints of the most likely grasp, in order. ``u_r``: the assistive command (None when
+    there is no target). ``u_h``: the user's command. ``u_star``: the blended command.
+    ``fallback``: assistance disabled (pure teleoperation) because of ``fallback_reason``.
+    """
+
+    target_goal: str | None = None
+    grasp_ids: list[str] = []
+    grasp_distribution: list[Probability] = []
+    most_likely_grasp: str | None = None
+    remaining_keypoints: list[Pose] = []
+    u_r: Twist | None = None
+    u_h: Twist = ZERO_TWIST
+    u_star: Twist = ZERO_TWIST
+    alpha: Probability = 0.0
+    fallback: bool = False
+    fallback_reason: str | None = None
+    trial_id: int = 0
+
+
+# --- visualization --------------------------------------------------------------------------
+
+
+class Hologram(msgspec.Struct, frozen=True, kw_only=True):
+    """One drawable item for the headset, after visualization_msgs/Marker.
+
+    ``ns``+``id`` identify it; ``action`` add (create or replace), delete, or deleteall (every
+    item of ``ns``). ``kind``: sphere (goal), gripper (a ghost end effector at a keypoint),
+    text (the instruction letter). ``frame``: the frame of ``pose``. ``scale``: extent (m)
+    along the item's axes. ``rgba``: colour in [0, 1]; avoid dark colours (an optical
+    see-through display shows black as transparent). ``lifetime_s``: 0 means until replaced.
+    """
+
+    ns: str
+    id: int
+    action: Literal["add", "delete", "deleteall"] = "add"
+    kind: Literal["sphere", "gripper", "text"] = "sphere"
+    frame: str = "base_link"
+    pose: Pose = Pose((0.0, 0.0, 0.0))
+    scale: Vec3 = (0.1, 0.1, 0.1)
+    rgba: RGBA = (1.0, 1.0, 1.0, 0.6)
+    lifetime_s: NonNegative = 0.0
+    text: str = ""
+
+
+class HologramScene(Message):
+    """The full set of holograms for the current visualization ``condition``."""
+
+    condition: Condition = "none"
+    items: list[Hologram] = []
+    trial_id: int = 0
+
+
+class AnchorTransform(Message):
+    """``base_link`` expressed in the headset's anchor frame (calibration), its own stream."""
+
+    parent: str = "headset_anchor"
+    child: str = "base_link"
+    pose: Pose = Pose((0.0, 0.0, 0.0))
+
+
+# --- study ----------------------------------------------------------------------------------
+
+
+class TrialEvent(Message, kw_only=True):
+    """Study orchestration: a round or trial starts or ends.
+
+    ``kind``: round_start, trial_start, trial_end, round_end, skip. ``trial_id``: increases
+    per trial. ``object``: the instructed object letter. ``alpha``: the round's arbitration
+    factor. ``condition``: the participant's visualization condition. ``attempt``: failed
+    grasps so far on this object. ``success``: for trial_end.
+    """
+
+    kind: Literal["round_start", "trial_start", "trial_end", "round_end", "skip"]
+    trial_id: int = 0
+    round: int = 0
+    object: str | None = None
+    alpha: Probability = 0.0
+    condition: Condition = "none"
+    attempt: int = 0
+    success: bool | None = None
+
+
+class ControlRequest(Message, kw_only=True):
+    """A request to a node's control queryable (e.g. set alpha, reset the simulator).
+
+    ``command``: what to do (``set_alpha``, ``reset``, ``get``). ``alpha``: for set_alpha.
+    ``trial_id``: for reset.
+    """
+
+    command: str
+    alpha: Probability | None = None
+    trial_id: int = 0
+
+
+class ControlReply(Message, kw_only=True):
+    """The answer to a ControlRequest: ``ok`` and a human-readable ``detail``."""
+
+    ok: bool
+    detail: str = ""
+
+
+# --- scene ----------------------------------------------------------------------------------
+
+
+class Keypoint(msgspec.Struct, frozen=True, kw_only=True):
+    """One point of an expert-demonstrated grasp trajectory: a ``gripper_link`` pose in
+    ``base_link`` and its role (approach, pre-grasp, grasp). The last keypoint is the grasp."""
+
+    label: Literal["approach", "pre-grasp", "grasp"]
+    pose: Pose
+
+
+class Grasp(msgspec.Struct, frozen=True, kw_only=True):
+    """One way of grasping an object: 2-3 keypoints ending at the grasp pose."""
+
+    id: str
+    keypoints: list[Keypoint]
+
+
+class SceneObject(msgspec.Struct, frozen=True, kw_only=True):
+    """An object on the table, named by a letter. ``size``: bounding box (m) about ``pose``."""
+
+    id: str
+    name: str
+    pose: Pose
+    size: Vec3
+    grasps: list[Grasp]
+
+
+class Table(msgspec.Struct, frozen=True, kw_only=True):
+    """The table: ``pose`` is the centre of its top surface, ``size`` its extent (m)."""
+
+    pose: Pose
+    size: Vec3
+
+
+class Scene(Message, kw_only=True):
+    """The task scene: the table, the objects with their grasps, the arm's start pose."""
+
+    name: str = "default"
+    table: Table
+    objects: list[SceneObject]
+    start_pose: Pose
+
+
+MESSAGE_TYPES: tuple[type[Message], ...] = (
+    UserCommand,
+    RobotState,
+    RobotCommand,
+    GraspEvent,
+    Belief,
+    AssistPlan,
+    HologramScene,
+    AnchorTransform,
+    TrialEvent,
+    ControlRequest,
+    ControlReply,
+    Scene,
+)

@@ -1,0 +1,118 @@
+"""How a service process runs: flags, logging, a fixed-rate loop, clean shutdown.
+
+``service_main`` parses the shared session flags plus the service's own, installs SIGINT and
+SIGTERM handlers that set a stop event, calls the service's ``run(args, opts, stop)`` and
+returns 0 once it has returned (the service closes its node in a ``with`` block). A service
+that needs a periodic step uses ``RateLoop``, which sleeps to absolute deadlines and reports
+overruns instead of silently drifting.
+"""
+
+from __future__ import annotations
+
+import argparse
+import logging
+import signal
+import sys
+import threading
+import time
+from dataclasses import dataclass
+from typing import Callable, Sequence
+
+from common.session import SessionOptions, add_session_args, options_from_args
+
+__all__ = ["RateLoop", "service_main", "setup_logging"]
+
+Run = Callable[[argparse.Namespace, SessionOptions, threading.Event], None]
+
+
+def setup_logging(name: str, level: str = "INFO") -> None:
+    logging.basicConfig(
+        level=getattr(logging, level.upper(), logging.INFO),
+        format=f"%(asctime)s {name} %(levelname)s %(message)s",
+        stream=sys.stderr,
+    )
+
+
+@dataclass
+class RateLoop:
+    """Call ``step()`` at ``rate_hz`` until ``stop`` is set.
+
+    Deadlines are absolute (t0 + k/rate), so jitter does not accumulate. A step that ends
+    past its deadline is an overrun: counted in ``overruns``, logged at most every 5 s, and
+    the schedule restarts from now rather than bursting to catch up.
+    """
+
+    rate_hz: float
+    stop: threading.Event
+    log: logging.Logger = logging.getLogger("sc.rate")
+    overruns: int = 0
+    ticks: int = 0
+
+    def __post_init__(self) -> None:
+        if not (0.0 < self.rate_hz <= 10_000.0):
+            raise ValueError(f"rate_hz: {self.rate_hz} is outside (0, 10000]")
+
+    def run(self, step: Callable[[], None]) -> None:
+        period = 1.0 / self.rate_hz
+        deadline = time.monotonic() + period
+        last_log = -5.0
+        while not self.stop.is_set():
+            step()
+            self.ticks += 1
+            now = time.monotonic()
+            if now > deadline:
+                self.overruns += 1
+                if now - last_log >= 5.0:
+                    last_log = now
+                    self.log.warning("loop overrun by %.1f ms (%d overruns in %d ticks)",
+                                     (now - deadline) * 1e3, self.overruns, self.ticks)
+                deadline = now + period
+                continue
+            self.stop.wait(deadline - now)
+            deadline += period
+
+
+def service_main(name: str, description: str, add_args: Callable[[argparse.ArgumentParser], None] | None,
+                 run: Run, argv: Sequence[str] | None = None) -> int:
+    """Entry point shared by every ``python -m services.<name>``."""
+    parser = argparse.ArgumentParser(prog=f"python -m services.{name}", description=description,
+                                     formatter_class=argparse.RawDescriptionHelpFormatter)
+    if add_args:
+        add_args(parser)
+    parser.add_argument("--log-level", default="INFO", help="logging level (default INFO)")
+    add_session_args(parser)
+    args = parser.parse_args(argv)
+    setup_logging(name, args.log_level)
+    try:
+        opts = options_from_args(args)
+    except ValueError as exc:
+        parser.error(str(exc))
+    stop = threading.Event()
+
+    def on_signal(signum: int, _frame: object) -> None:
+        logging.getLogger(f"sc.{name}").info("signal %d: stopping", signum)
+        stop.set()
+
+    signal.signal(signal.SIGINT, on_signal)
+    signal.signal(signal.SIGTERM, on_signal)
+    try:
+        run(args, opts, stop)
+    except ValueError as exc:  # bad configuration: name the field, exit 2 like argparse
+        logging.getLogger(f"sc.{name}").error("%s", exc)
+        return 2
+    return 0
+
+
+def placeholder(name: str, what: str) -> Run:
+    """The run function of a service whose body is not built yet: it joins the rig and holds
+    its liveliness token, and says plainly (at start and in --help) that it does nothing else."""
+
+    def run(_args: argparse.Namespace, opts: SessionOptions, stop: threading.Event) -> None:
+        from common.service import Node  # late import: runtime must not need zenoh for --help
+
+        log = logging.getLogger(f"sc.{name}")
+        log.warning("%s: body not implemented yet (%s); this process only holds its liveliness token", name, what)
+        with Node(name, opts):
+            stop.wait()
+
+    return run

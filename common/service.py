@@ -1,0 +1,244 @@
+"""The small runtime every node uses: typed publishers and subscriptions, a latest-only
+channel, queryables, a liveliness token, and peer liveliness tracking.
+
+Subscriptions decode with the topic's typed decoder; an undecodable payload is counted
+(``Node.drops``) and logged at most once per ``LOG_EVERY_S`` per topic, never raised and never
+handed to the callback. Callbacks run on zenoh's threads: keep them short, or hand work to a
+``Latest`` channel and process it on your own thread.
+"""
+
+from __future__ import annotations
+
+import logging
+import threading
+import time
+from collections import Counter
+from typing import Callable, Generic, TypeVar
+
+import msgspec
+import zenoh
+
+from common import codec, keys
+from common.keys import Topic
+from common.messages import Message
+from common.session import SessionOptions, open_session
+
+__all__ = ["Node", "Publisher", "Latest", "AliveSet"]
+
+T = TypeVar("T", bound=Message)
+LOG_EVERY_S = 5.0
+
+
+class Publisher:
+    """Publishes messages of one topic, filling ``seq`` (1, 2, ...) and, when 0, ``stamp_ns``
+    (wall clock) so callers only set what they mean."""
+
+    def __init__(self, session: zenoh.Session, key: str, express: bool = True) -> None:
+        # express: send at once instead of batching; control traffic is small and latency-bound.
+        self._pub = session.declare_publisher(key, express=express)
+        self._seq = 0
+        self._lock = threading.Lock()
+        self.key = key
+
+    def put(self, msg: Message) -> Message:
+        """Publish ``msg`` and return it as sent (with its seq and stamp)."""
+        with self._lock:
+            self._seq += 1
+            stamp = msg.stamp_ns or time.time_ns()
+            sent = msgspec.structs.replace(msg, seq=self._seq, stamp_ns=stamp)
+            self._pub.put(codec.encode(sent))
+        return sent
+
+    def undeclare(self) -> None:
+        self._pub.undeclare()
+
+
+class Latest(Generic[T]):
+    """A ring of one: keeps only the newest message, so a slow consumer sees the latest
+    command rather than a backlog. ``wait`` blocks until a message newer than the last
+    ``take`` arrives."""
+
+    def __init__(self) -> None:
+        self._cond = threading.Condition()
+        self._msg: T | None = None
+        self._fresh = False
+        self.received_at = 0.0  # time.monotonic() of the newest message
+
+    def offer(self, msg: T) -> None:
+        with self._cond:
+            self._msg, self._fresh, self.received_at = msg, True, time.monotonic()
+            self._cond.notify_all()
+
+    def peek(self) -> T | None:
+        """The newest message (fresh or not), without consuming it."""
+        with self._cond:
+            return self._msg
+
+    def take(self) -> T | None:
+        """The newest message if one arrived since the last take, else None."""
+        with self._cond:
+            if not self._fresh:
+                return None
+            self._fresh = False
+            return self._msg
+
+    def wait(self, timeout: float | None = None) -> T | None:
+        """Block until a fresh message arrives (or ``timeout`` s) and take it."""
+        with self._cond:
+            if not self._fresh:
+                self._cond.wait(timeout)
+            if not self._fresh:
+                return None
+            self._fresh = False
+            return self._msg
+
+
+class AliveSet:
+    """The services of a rig whose liveliness tokens are present, updated by zenoh."""
+
+    def __init__(self, on_change: Callable[[str, bool], None] | None = None) -> None:
+        self._alive: set[str] = set()
+        self._lock = threading.Lock()
+        self._on_change = on_change
+
+    def _sample(self, sample: zenoh.Sample) -> None:
+        service = keys.service_of(str(sample.key_expr))
+        alive = sample.kind == zenoh.SampleKind.PUT
+        with self._lock:
+            (self._alive.add if alive else self._alive.discard)(service)
+        if self._on_change:
+            self._on_change(service, alive)
+
+    def __contains__(self, service: str) -> bool:
+        with self._lock:
+            return service in self._alive
+
+    def snapshot(self) -> frozenset[str]:
+        with self._lock:
+            return frozenset(self._alive)
+
+
+class Node:
+    """A service's presence on the rig: one zenoh session, one liveliness token.
+
+    Use as a context manager; ``close`` undeclares everything and closes the session (a
+    session left open can keep a process from exiting). Pass ``session`` to share a session
+    opened elsewhere; the node then leaves closing it to the caller.
+    """
+
+    def __init__(self, name: str, opts: SessionOptions, session: zenoh.Session | None = None) -> None:
+        self.name = name
+        self.rig = opts.rig
+        self.log = logging.getLogger(f"sc.{name}")
+        self._own_session = session is None
+        self.session = open_session(opts) if session is None else session
+        self.drops: Counter[str] = Counter()  # undecodable payloads per key
+        self._last_log: dict[str, float] = {}
+        self._entities: list = []
+        self._token = self.session.liveliness().declare_token(keys.alive_key(self.rig, name))
+
+    # --- naming ---
+    def key(self, topic: Topic) -> str:
+        return keys.key(self.rig, topic)
+
+    # --- pub/sub ---
+    def publisher(self, topic: Topic) -> Publisher:
+        pub = Publisher(self.session, self.key(topic))
+        self._entities.append(pub)
+        return pub
+
+    def subscribe(self, topic: Topic, callback: Callable[[Message], None]) -> None:
+        """Call ``callback`` with each valid message of ``topic``; count and drop the rest."""
+        cls = keys.TOPIC_TYPES[topic]
+        key = self.key(topic)
+
+        def on_sample(sample: zenoh.Sample) -> None:
+            msg = self._decode(key, sample.payload.to_bytes(), cls)
+            if msg is not None:
+                try:
+                    callback(msg)
+                except Exception:  # a bug in one handler must not kill zenoh's delivery thread
+                    self.log.exception("handler for %s failed", key)
+
+        self._entities.append(self.session.declare_subscriber(key, on_sample))
+
+    def latest(self, topic: Topic) -> Latest:
+        """A latest-only channel fed by a subscription to ``topic``."""
+        chan: Latest = Latest()
+        self.subscribe(topic, chan.offer)
+        return chan
+
+    def _decode(self, key: str, payload: bytes, cls: type[T]) -> T | None:
+        try:
+            return codec.decode(payload, cls)
+        except codec.DecodeFailure as exc:
+            self.drops[key] += 1
+            now = time.monotonic()
+            if now - self._last_log.get(key, -LOG_EVERY_S) >= LOG_EVERY_S:
+                self._last_log[key] = now
+                self.log.warning("dropped undecodable payload on %s (%d so far): %s", key, self.drops[key], exc)
+            return None
+
+    # --- queries ---
+    def queryable(self, topic: Topic, handler: Callable[[Message | None], msgspec.Struct]) -> None:
+        """Answer queries on ``topic``: ``handler`` gets the decoded request (None when the query
+        has no payload) and returns the reply message. Undecodable requests are counted and get
+        no reply."""
+        cls = keys.TOPIC_TYPES[topic]
+        key = self.key(topic)
+
+        def on_query(query: zenoh.Query) -> None:
+            request = None
+            if query.payload is not None:
+                request = self._decode(key, query.payload.to_bytes(), cls)
+                if request is None:
+                    return
+            try:
+                reply = handler(request)
+            except Exception:
+                self.log.exception("queryable %s failed", key)
+                return
+            query.reply(key, codec.encode(reply))
+
+        self._entities.append(self.session.declare_queryable(key, on_query))
+
+    def get(self, topic: Topic, reply_type: type[T], request: Message | None = None, timeout: float = 2.0) -> list[T]:
+        """Query ``topic`` and return the valid replies (decoded as ``reply_type``)."""
+        key = self.key(topic)
+        payload = codec.encode(request) if request is not None else None
+        out: list[T] = []
+        for reply in self.session.get(key, payload=payload, timeout=timeout):
+            if reply.ok is not None:
+                msg = self._decode(key, reply.ok.payload.to_bytes(), reply_type)
+                if msg is not None:
+                    out.append(msg)
+        return out
+
+    # --- liveliness ---
+    def watch_alive(self, on_change: Callable[[str, bool], None] | None = None) -> AliveSet:
+        """Track which services of the rig are alive (history included)."""
+        alive = AliveSet(on_change)
+        sub = self.session.liveliness().declare_subscriber(keys.alive_prefix(self.rig), alive._sample, history=True)
+        self._entities.append(sub)
+        return alive
+
+    # --- lifecycle ---
+    def close(self) -> None:
+        for entity in reversed(self._entities):
+            try:
+                entity.undeclare()
+            except Exception:  # already gone with the session
+                pass
+        self._entities.clear()
+        try:
+            self._token.undeclare()
+        except Exception:
+            pass
+        if self._own_session and not self.session.is_closed():
+            self.session.close()
+
+    def __enter__(self) -> "Node":
+        return self
+
+    def __exit__(self, *exc: object) -> None:
+        self.close()

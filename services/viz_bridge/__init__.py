@@ -1,0 +1,1 @@
+"""The viz_bridge service."""
