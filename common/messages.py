@@ -102,6 +102,8 @@ class UserCommand(Message):
     giving input this tick (any stick/button away from rest); inactive ticks carry a zero twist.
     ``source``: which backend produced it (gamepad, keyboard, simulated, replay).
     ``mode_switches``: running count of mode toggles since the source started.
+    ``state_seq``: seq of the RobotState this command answers (the simulated operator sets
+    it, which is what lockstep runs wait on; 0 for live sources).
     """
 
     twist: Twist = ZERO_TWIST
@@ -110,6 +112,7 @@ class UserCommand(Message):
     active: bool = False
     source: str = ""
     mode_switches: int = 0
+    state_seq: int = 0
 
 
 # --- robot ----------------------------------------------------------------------------------
@@ -193,7 +196,8 @@ class Belief(Message, kw_only=True):
     ``most_likely_goal``: argmax goal. ``inferred_goal``: the goal above 0.5, if any.
     ``entropy``: of the grasp distribution (nats). ``observed_action``: index into the action
     set U of the matched user action, or None for a transition-only step. ``latency_us``: cost
-    of this update. ``user_seq``: the UserCommand it observed.
+    of this update. ``user_seq``: the UserCommand it observed; ``state_seq``: that command's
+    ``state_seq`` (lockstep runs wait on it).
     """
 
     grasp_ids: list[str]
@@ -206,6 +210,7 @@ class Belief(Message, kw_only=True):
     observed_action: int | None = None
     latency_us: NonNegative = 0.0
     user_seq: int = 0
+    state_seq: int = 0
     trial_id: int = 0
 
 

@@ -1,0 +1,70 @@
+"""Shared fixtures: free loopback ports and in-process zenoh nodes that are always closed.
+
+Every test gets its own rig name and its own port, explicit endpoints on 127.0.0.1 and
+multicast scouting off, so tests never see each other or the network.
+"""
+
+from __future__ import annotations
+
+import itertools
+import os
+import socket
+import time
+import uuid
+from typing import Callable, Iterator
+
+import pytest
+
+from common.service import Node
+from common.session import SessionOptions
+
+_rigs = itertools.count()
+
+
+def free_port() -> int:
+    """A TCP port on 127.0.0.1 that is free right now."""
+    with socket.socket(socket.AF_INET, socket.SOCK_STREAM) as s:
+        s.bind(("127.0.0.1", 0))
+        return s.getsockname()[1]
+
+
+def wait_for(predicate: Callable[[], object], timeout: float = 5.0, every: float = 0.01) -> bool:
+    """Poll ``predicate`` until it is truthy or ``timeout`` s pass; return whether it held."""
+    end = time.monotonic() + timeout
+    while time.monotonic() < end:
+        if predicate():
+            return True
+        time.sleep(every)
+    return bool(predicate())
+
+
+@pytest.fixture
+def rig() -> str:
+    """A rig name unique to this test (key namespace sc/<rig>/...)."""
+    return f"t{os.getpid()}x{next(_rigs)}x{uuid.uuid4().hex[:6]}"
+
+
+@pytest.fixture
+def endpoint() -> str:
+    """A fresh loopback endpoint for this test's listening session."""
+    return f"tcp/127.0.0.1:{free_port()}"
+
+
+@pytest.fixture
+def make_node(rig: str, endpoint: str) -> Iterator[Callable[[str], Node]]:
+    """``make_node(name)`` opens an in-process Node on the test's rig. The first one listens on
+    the test's endpoint, the others connect to it. All are closed after the test."""
+    nodes: list[Node] = []
+
+    def make(name: str) -> Node:
+        if not nodes:
+            opts = SessionOptions(rig=rig, listen=(endpoint,))
+        else:
+            opts = SessionOptions(rig=rig, connect=(endpoint,), listen=("tcp/127.0.0.1:0",))
+        node = Node(name, opts)
+        nodes.append(node)
+        return node
+
+    yield make
+    for node in reversed(nodes):
+        node.close()
