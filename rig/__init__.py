@@ -1,0 +1,2 @@
+"""Running the whole rig: the main job (all services as processes), single headless trials,
+and in-process batch simulation of the same cores for fast pilot studies."""

@@ -1,0 +1,151 @@
+"""python -m rig: run the whole rig.
+
+  demo    the main job: every service as its own process over zenoh on loopback, the simulated
+          operator grasping each object once per round (alpha 0 first, then the other levels in
+          a seeded random order, as in the paper), live progress, a per-grasp summary.
+  trial   one grasp, headless; prints its measures (JSON with --json).
+  check   the paper's manipulation check in simulation: many seeded trials per alpha with the
+          cores wired in-process (deterministic, faster than real time); prints a table.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import signal
+import sys
+import threading
+
+from common.scene import DEFAULT_SCENE, load_scene
+from common.service import Node
+from common.session import SessionOptions
+from rig.display import LiveDisplay, format_table
+from rig.launcher import RigProcesses
+from rig.orchestrator import Orchestrator, RigNotReady
+
+STUDY_ALPHAS = (0.0, 0.25, 0.5, 0.99)
+CONDITIONS = ("none", "goal", "goal+trajectory")
+
+
+def _floats(text: str) -> list[float]:
+    try:
+        values = [float(v) for v in text.split(",") if v.strip()]
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"{text!r} is not a comma-separated list of numbers")
+    if not values or any(not 0.0 <= v <= 1.0 for v in values):
+        raise argparse.ArgumentTypeError(f"alphas: {text!r} must be numbers in [0, 1]")
+    return values
+
+
+def _letters(text: str) -> list[str]:
+    return [v.strip() for v in text.split(",") if v.strip()]
+
+
+def round_order(alphas: list[float], seed: int) -> list[float]:
+    """alpha 0 first (the baseline), the other levels in a seeded random order (paper)."""
+    import random
+
+    rest = [a for a in alphas if a != 0.0]
+    random.Random(seed).shuffle(rest)
+    return ([0.0] if 0.0 in alphas else []) + rest
+
+
+def run_on_rig(args: argparse.Namespace, plan: list[tuple[int, float, str]], live: bool) -> list[dict]:
+    """Start the rig's processes, run ``plan`` (round, alpha, object) on it, stop everything."""
+    scene = load_scene(args.scene)
+    stop = threading.Event()
+    signal.signal(signal.SIGINT, lambda *_: stop.set())
+    signal.signal(signal.SIGTERM, lambda *_: stop.set())
+    extra = {"input": ["--seed", str(args.seed)]}
+    if args.scene != DEFAULT_SCENE:
+        extra.update({s: ["--scene", str(args.scene)] for s in ("robot_sim", "inference", "arbiter")})
+    display = LiveDisplay(enabled=live)
+    results: list[dict] = []
+    with RigProcesses(rig=args.rig, lockstep=args.lockstep, extra=extra) as procs:
+        opts = SessionOptions(rig=args.rig, connect=(procs.endpoint,), listen=("tcp/127.0.0.1:0",))
+        with Node("study", opts) as node:
+            orch = Orchestrator(node, scene, args.condition, args.max_attempt, on_progress=display.update)
+            try:
+                orch.wait_ready()
+                for round_, alpha, obj in plan:
+                    if stop.is_set():
+                        break
+                    measures = orch.run_trial(obj, alpha, args.seed, round_, stop)
+                    display.done(measures)
+                    results.append(measures.as_dict())
+            except RigNotReady as exc:
+                display.clear()
+                print(f"rig failed: {exc}; service logs in {procs.log_dir}", file=sys.stderr)
+                for name in procs.dead():
+                    print(f"--- {name} exited:\n{procs.tail(name)}", file=sys.stderr)
+                raise SystemExit(1)
+        display.clear()
+    return results
+
+
+def cmd_demo(args: argparse.Namespace) -> int:
+    plan = [(r, a, obj) for r, a in enumerate(round_order(args.alphas, args.seed)) for obj in args.objects]
+    mode = "lockstep" if args.lockstep else "real time"
+    print(f"rig {args.rig}: {len(plan)} grasps, condition {args.condition}, {mode}; Ctrl-C stops", flush=True)
+    results = run_on_rig(args, plan, live=True)
+    print(format_table(results))
+    return 0
+
+
+def cmd_trial(args: argparse.Namespace) -> int:
+    if args.inprocess:
+        from rig.inprocess import TrialSettings, run_trial
+
+        measures = run_trial(load_scene(args.scene), TrialSettings(args.object, args.alpha, args.seed,
+                                                                   args.condition, args.max_attempt)).as_dict()
+    else:
+        measures = run_on_rig(args, [(0, args.alpha, args.object)], live=not args.json)[0]
+    print(json.dumps(measures) if args.json else format_table([measures]))
+    return 0
+
+
+def cmd_check(args: argparse.Namespace) -> int:
+    from rig.check import manipulation_check
+
+    table = manipulation_check(load_scene(args.scene), args.alphas, args.trials, args.condition, args.seed)
+    print(json.dumps(table, indent=2) if args.json else table["text"])
+    return 0
+
+
+def main(argv: list[str] | None = None) -> int:
+    parser = argparse.ArgumentParser(prog="python -m rig", description=__doc__,
+                                     formatter_class=argparse.RawDescriptionHelpFormatter)
+    sub = parser.add_subparsers(dest="command", required=True)
+    helps = {"demo": "the main job: the full rig as processes, live progress, per-grasp summary",
+             "trial": "one grasp, headless; prints its measures",
+             "check": "the manipulation check: seeded in-process trials per alpha"}
+    for name, fn in (("demo", cmd_demo), ("trial", cmd_trial), ("check", cmd_check)):
+        p = sub.add_parser(name, help=helps[name], description=helps[name])
+        p.set_defaults(fn=fn)
+        p.add_argument("--scene", default=DEFAULT_SCENE, help="scene file (default: the project's default scene)")
+        p.add_argument("--seed", type=int, default=0, help="seed of the simulated operator (default 0)")
+        p.add_argument("--condition", choices=CONDITIONS, default="goal+trajectory",
+                       help="visualization condition the simulated operator sees (default goal+trajectory)")
+        p.add_argument("--max-attempt", type=float, default=60.0,
+                       help="sim seconds one grasp attempt may take before it counts as failed (default 60)")
+        if name in ("demo", "trial"):
+            p.add_argument("--rig", default="demo", help="rig namespace (default demo)")
+            p.add_argument("--lockstep", action="store_true", default=name == "trial",
+                           help="lockstep time: deterministic, as fast as the pipeline allows"
+                                + (" (default for trial)" if name == "trial" else " (default: real time)"))
+    demo, trial, check = (sub.choices[n] for n in ("demo", "trial", "check"))
+    demo.add_argument("--alphas", type=_floats, default=list(STUDY_ALPHAS), help="rounds' alphas (default 0,0.25,0.5,0.99)")
+    demo.add_argument("--objects", type=_letters, default=["A", "B", "C", "D"], help="objects per round (default A,B,C,D)")
+    trial.add_argument("--alpha", type=lambda t: _floats(t)[0], default=0.5, help="arbitration factor in [0, 1] (default 0.5)")
+    trial.add_argument("--object", default="A", help="object to grasp (default A)")
+    trial.add_argument("--json", action="store_true", help="print the measures as JSON")
+    trial.add_argument("--inprocess", action="store_true", help="wire the cores in this process instead of services")
+    check.add_argument("--alphas", type=_floats, default=list(STUDY_ALPHAS), help="alphas (default 0,0.25,0.5,0.99)")
+    check.add_argument("--trials", type=int, default=20, help="seeded trials per alpha (default 20)")
+    check.add_argument("--json", action="store_true", help="print the table as JSON")
+    args = parser.parse_args(argv)
+    return args.fn(args)
+
+
+if __name__ == "__main__":
+    sys.exit(main())

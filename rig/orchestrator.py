@@ -1,0 +1,163 @@
+"""Runs grasp trials on a live rig over zenoh, as the study's experimenter would.
+
+For each trial it sets the round's alpha on the arbiter (control queryable), announces the
+trial (TrialEvent trial_start: the instructed object, alpha, condition), resets the simulator
+into it (control queryable), then watches the rig's messages until the instructed object is
+grasped. A failed grasp, or an attempt that runs past ``max_attempt_s`` of message time, counts
+as a failure and restarts the attempt; four failures skip the object (the paper's protocol).
+The measures are computed by the same ``TrialLog`` as the in-process simulation.
+"""
+
+from __future__ import annotations
+
+import threading
+import time
+from dataclasses import dataclass
+from typing import Callable
+
+from common.keys import Topic
+from common.messages import Belief, ControlReply, ControlRequest, GraspEvent, RobotState, Scene, TrialEvent, UserCommand
+from common.service import Node
+from rig.inprocess import MAX_FAILURES
+from rig.measures import TrialLog, TrialMeasures, distance_to_object
+
+__all__ = ["Progress", "Orchestrator", "RigNotReady"]
+
+REQUIRED = ("robot_sim", "inference", "arbiter", "input")
+
+
+class RigNotReady(RuntimeError):
+    """A service of the rig did not come up (or went away) in time."""
+
+
+@dataclass(frozen=True)
+class Progress:
+    """What the live display shows about the running trial."""
+
+    object: str
+    alpha: float
+    attempt: int
+    sim_time_s: float
+    inferred_goal: str | None
+    goal_probability: float
+    distance_m: float
+    fallback: bool = False
+
+
+class Orchestrator:
+    """Drives trials on the rig that ``node`` belongs to."""
+
+    def __init__(self, node: Node, scene: Scene, condition: str = "none", max_attempt_s: float = 60.0,
+                 on_progress: Callable[[Progress], None] | None = None) -> None:
+        self.node, self.scene, self.condition = node, scene, condition
+        self.max_attempt_s = max_attempt_s
+        self.on_progress = on_progress
+        self._lock = threading.Lock()
+        self._changed = threading.Condition(self._lock)
+        self._log: TrialLog | None = None
+        self._trial_id = 0
+        self._attempt_start_ns: int | None = None
+        self._belief: Belief | None = None
+        self._state: RobotState | None = None
+        self._events = node.publisher(Topic.TRIAL_EVENT)
+        self.alive = node.watch_alive()
+        node.subscribe(Topic.ROBOT_STATE, self._on_state)
+        node.subscribe(Topic.USER_COMMAND, self._on_user)
+        node.subscribe(Topic.BELIEF, self._on_belief)
+        node.subscribe(Topic.GRASP_EVENT, self._on_grasp)
+
+    # --- message handlers (zenoh threads) ---
+    def _on_state(self, state: RobotState) -> None:
+        with self._lock:
+            self._state = state
+            log = self._log
+            if log is None or state.trial_id != self._trial_id:
+                return
+            log.on_state(state)
+            if self._attempt_start_ns is None:
+                self._attempt_start_ns = state.stamp_ns
+            self._changed.notify_all()
+        if self.on_progress:
+            self.on_progress(self._progress(state, log))
+
+    def _on_user(self, cmd: UserCommand) -> None:
+        with self._lock:
+            if self._log is not None and self._attempt_start_ns is not None:
+                self._log.on_user(cmd)
+
+    def _on_belief(self, belief: Belief) -> None:
+        with self._lock:
+            if belief.trial_id == self._trial_id:
+                self._belief = belief
+                if self._log is not None:
+                    self._log.on_belief(belief)
+
+    def _on_grasp(self, event: GraspEvent) -> None:
+        with self._lock:
+            if self._log is not None and event.trial_id == self._trial_id:
+                self._log.on_grasp(event)
+                self._changed.notify_all()
+
+    def _progress(self, state: RobotState, log: TrialLog) -> Progress:
+        belief = self._belief
+        p = 0.0
+        if belief is not None:
+            goal = belief.inferred_goal or belief.most_likely_goal
+            p = belief.goal_probabilities[belief.goal_ids.index(goal)]
+        start = self._attempt_start_ns or state.stamp_ns
+        return Progress(log.object, log.alpha, log.failures + 1, (state.stamp_ns - start) * 1e-9,
+                        belief.inferred_goal if belief else None, p, distance_to_object(self.scene, state, log.object))
+
+    # --- control ---
+    def wait_ready(self, timeout: float = 30.0) -> None:
+        """Wait until every required service is alive and the simulator publishes states."""
+        end = time.monotonic() + timeout
+        while time.monotonic() < end:
+            if all(s in self.alive for s in REQUIRED) and self._state is not None:
+                return
+            time.sleep(0.05)
+        missing = [s for s in REQUIRED if s not in self.alive]
+        raise RigNotReady(f"not ready after {timeout:.0f} s: missing {missing or 'robot states'}")
+
+    def _control(self, topic: Topic, request: ControlRequest) -> None:
+        replies = self.node.get(topic, ControlReply, request, timeout=5.0)
+        if not replies or not replies[0].ok:
+            detail = replies[0].detail if replies else "no reply"
+            raise RigNotReady(f"{topic.value} refused {request.command}: {detail}")
+
+    def run_trial(self, object_id: str, alpha: float, seed: int = 0, round_: int = 0,
+                  stop: threading.Event | None = None) -> TrialMeasures:
+        """Run one grasp of ``object_id`` at ``alpha`` to success or to the failure limit."""
+        stop = stop or threading.Event()
+        log = TrialLog(object_id, alpha, seed)
+        self._control(Topic.ARBITER_CONTROL, ControlRequest(command="set_alpha", alpha=alpha))
+        while log.failures < MAX_FAILURES and not log.done and not stop.is_set():
+            self._start_attempt(log, object_id, alpha, round_)
+            failures = log.failures
+            with self._lock:
+                while not (log.done or log.failures > failures or stop.is_set() or self._attempt_overdue()):
+                    self._changed.wait(0.2)
+                    for service in REQUIRED:
+                        if service not in self.alive:
+                            raise RigNotReady(f"{service} went away during the trial")
+                if self._attempt_overdue() and not log.done and log.failures == failures:
+                    log.failures += 1  # ran out of time: a failed grasp
+        self._events.put(TrialEvent(kind="trial_end" if log.done else "skip", trial_id=self._trial_id,
+                                    round=round_, object=object_id, alpha=alpha, condition=self.condition,  # type: ignore[arg-type]
+                                    attempt=log.failures, success=log.done))
+        with self._lock:
+            self._log = None
+        return log.measures()
+
+    def _attempt_overdue(self) -> bool:
+        if self._state is None or self._attempt_start_ns is None:
+            return False
+        return (self._state.stamp_ns - self._attempt_start_ns) * 1e-9 > self.max_attempt_s
+
+    def _start_attempt(self, log: TrialLog, object_id: str, alpha: float, round_: int) -> None:
+        with self._lock:
+            self._trial_id += 1
+            self._log, self._attempt_start_ns, self._belief = log, None, None
+        self._events.put(TrialEvent(kind="trial_start", trial_id=self._trial_id, round=round_, object=object_id,
+                                    alpha=alpha, condition=self.condition, attempt=log.failures))  # type: ignore[arg-type]
+        self._control(Topic.SIM_CONTROL, ControlRequest(command="reset", trial_id=self._trial_id))
