@@ -15,7 +15,7 @@ from dataclasses import dataclass, field
 import msgspec
 
 from common.messages import AssistPlan, Scene
-from rig.measures import TrialLog, TrialMeasures
+from rig.measures import MAX_FAILURES, TrialLog, TrialMeasures
 from services.arbiter.arbiter import Arbiter
 from services.arbiter.config import ArbiterConfig
 from services.inference.config import InferenceConfig
@@ -25,9 +25,6 @@ from services.robot_sim.config import SimConfig
 from services.robot_sim.sim import ArmSim
 
 __all__ = ["TrialSettings", "run_trial"]
-
-#: The protocol's limit: four failed grasps on an object and it is skipped.
-MAX_FAILURES = 4
 
 
 @dataclass(frozen=True)

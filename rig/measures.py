@@ -22,7 +22,10 @@ import numpy as np
 from common.geometry import ActionSet, pose_arrays, pose_distance
 from common.messages import Belief, GraspEvent, RobotState, Scene, UserCommand
 
-__all__ = ["TrialMeasures", "TrialLog"]
+__all__ = ["MAX_FAILURES", "TrialMeasures", "TrialLog", "distance_to_object"]
+
+#: The protocol's limit: four failed grasps on an object and it is skipped.
+MAX_FAILURES = 4
 
 
 @dataclass(frozen=True)

@@ -18,8 +18,7 @@ from typing import Callable
 from common.keys import Topic
 from common.messages import Belief, ControlReply, ControlRequest, GraspEvent, RobotState, Scene, TrialEvent, UserCommand
 from common.service import Node
-from rig.inprocess import MAX_FAILURES
-from rig.measures import TrialLog, TrialMeasures, distance_to_object
+from rig.measures import MAX_FAILURES, TrialLog, TrialMeasures, distance_to_object
 
 __all__ = ["Progress", "Orchestrator", "RigNotReady"]
 
