@@ -3,6 +3,7 @@
   demo    the main job: every service as its own process over zenoh on loopback, the simulated
           operator grasping each object once per round (alpha 0 first, then the other levels in
           a seeded random order, as in the paper), live progress, a per-grasp summary.
+  attach  the same trials on a rig that is already running (docker compose, several machines).
   trial   one grasp, headless; prints its measures (JSON with --json).
   check   the paper's manipulation check in simulation: many seeded trials per alpha with the
           cores wired in-process (deterministic, faster than real time); prints a table.
@@ -15,10 +16,11 @@ import json
 import signal
 import sys
 import threading
+from pathlib import Path
 
 from common.scene import DEFAULT_SCENE, load_scene
 from common.service import Node
-from common.session import SessionOptions
+from common.session import SessionOptions, add_session_args, options_from_args
 from rig.display import LiveDisplay, format_table
 from rig.launcher import RigProcesses
 from rig.orchestrator import Orchestrator, RigNotReady
@@ -50,41 +52,64 @@ def round_order(alphas: list[float], seed: int) -> list[float]:
     return ([0.0] if 0.0 in alphas else []) + rest
 
 
-def run_on_rig(args: argparse.Namespace, plan: list[tuple[int, float, str]], live: bool) -> list[dict]:
-    """Start the rig's processes, run ``plan`` (round, alpha, object) on it, stop everything."""
+def run_plan(opts: SessionOptions, args: argparse.Namespace, plan: list[tuple[int, float, str]], live: bool,
+             procs: RigProcesses | None = None) -> list[dict]:
+    """Run ``plan`` (round, alpha, object) on the rig reachable with ``opts``."""
     scene = load_scene(args.scene)
     stop = threading.Event()
     signal.signal(signal.SIGINT, lambda *_: stop.set())
     signal.signal(signal.SIGTERM, lambda *_: stop.set())
-    extra = {"input": ["--seed", str(args.seed)]}
-    if args.scene != DEFAULT_SCENE:
-        extra.update({s: ["--scene", str(args.scene)] for s in ("robot_sim", "inference", "arbiter")})
     display = LiveDisplay(enabled=live)
     results: list[dict] = []
-    with RigProcesses(rig=args.rig, lockstep=args.lockstep, extra=extra) as procs:
-        opts = SessionOptions(rig=args.rig, connect=(procs.endpoint,), listen=("tcp/127.0.0.1:0",))
-        with Node("study", opts) as node:
-            orch = Orchestrator(node, scene, args.condition, args.max_attempt, on_progress=display.update)
-            try:
-                orch.wait_ready()
-                for round_, alpha, obj in plan:
-                    if stop.is_set():
-                        break
-                    measures = orch.run_trial(obj, alpha, args.seed, round_, stop)
-                    display.done(measures)
-                    results.append(measures.as_dict())
-            except RigNotReady as exc:
-                display.clear()
-                print(f"rig failed: {exc}; service logs in {procs.log_dir}", file=sys.stderr)
+    with Node("study", opts) as node:
+        orch = Orchestrator(node, scene, args.condition, args.max_attempt, on_progress=display.update)
+        try:
+            orch.wait_ready(args.ready_timeout)
+            for round_, alpha, obj in plan:
+                if stop.is_set():
+                    break
+                measures = orch.run_trial(obj, alpha, args.seed, round_, stop)
+                display.done(measures)
+                results.append(measures.as_dict())
+        except RigNotReady as exc:
+            display.clear()
+            print(f"rig failed: {exc}", file=sys.stderr)
+            if procs is not None:
+                print(f"service logs in {procs.log_dir}", file=sys.stderr)
                 for name in procs.dead():
                     print(f"--- {name} exited:\n{procs.tail(name)}", file=sys.stderr)
-                raise SystemExit(1)
-        display.clear()
+            raise SystemExit(1)
+    display.clear()
     return results
 
 
+def run_on_rig(args: argparse.Namespace, plan: list[tuple[int, float, str]], live: bool) -> list[dict]:
+    """Start the rig's processes, run ``plan`` on it, stop everything."""
+    extra = {"input": ["--seed", str(args.seed)]}
+    if Path(args.scene) != DEFAULT_SCENE:
+        extra.update({s: ["--scene", str(args.scene)] for s in ("robot_sim", "inference", "arbiter", "input")})
+    with RigProcesses(rig=args.rig, lockstep=args.lockstep, extra=extra) as procs:
+        opts = SessionOptions(rig=args.rig, connect=(procs.endpoint,), listen=("tcp/127.0.0.1:0",))
+        return run_plan(opts, args, plan, live, procs)
+
+
+def study_plan(args: argparse.Namespace) -> list[tuple[int, float, str]]:
+    return [(r, a, obj) for r, a in enumerate(round_order(args.alphas, args.seed)) for obj in args.objects]
+
+
+def cmd_attach(args: argparse.Namespace) -> int:
+    """Run the demo's trials on a rig that is already running (compose, other machines)."""
+    try:
+        opts = options_from_args(args)
+    except ValueError as exc:
+        raise SystemExit(f"error: {exc}")
+    results = run_plan(opts, args, study_plan(args), live=sys.stdout.isatty())
+    print(format_table(results))
+    return 0
+
+
 def cmd_demo(args: argparse.Namespace) -> int:
-    plan = [(r, a, obj) for r, a in enumerate(round_order(args.alphas, args.seed)) for obj in args.objects]
+    plan = study_plan(args)
     mode = "lockstep" if args.lockstep else "real time"
     print(f"rig {args.rig}: {len(plan)} grasps, condition {args.condition}, {mode}; Ctrl-C stops", flush=True)
     results = run_on_rig(args, plan, live=True)
@@ -117,9 +142,10 @@ def main(argv: list[str] | None = None) -> int:
                                      formatter_class=argparse.RawDescriptionHelpFormatter)
     sub = parser.add_subparsers(dest="command", required=True)
     helps = {"demo": "the main job: the full rig as processes, live progress, per-grasp summary",
+             "attach": "run the demo's trials on a rig that is already running (session flags say where)",
              "trial": "one grasp, headless; prints its measures",
              "check": "the manipulation check: seeded in-process trials per alpha"}
-    for name, fn in (("demo", cmd_demo), ("trial", cmd_trial), ("check", cmd_check)):
+    for name, fn in (("demo", cmd_demo), ("attach", cmd_attach), ("trial", cmd_trial), ("check", cmd_check)):
         p = sub.add_parser(name, help=helps[name], description=helps[name])
         p.set_defaults(fn=fn)
         p.add_argument("--scene", default=DEFAULT_SCENE, help="scene file (default: the project's default scene)")
@@ -128,14 +154,19 @@ def main(argv: list[str] | None = None) -> int:
                        help="visualization condition the simulated operator sees (default goal+trajectory)")
         p.add_argument("--max-attempt", type=float, default=60.0,
                        help="sim seconds one grasp attempt may take before it counts as failed (default 60)")
+        if name in ("demo", "trial", "attach"):
+            p.add_argument("--ready-timeout", type=float, default=60.0,
+                           help="seconds to wait for every service to come up (default 60)")
         if name in ("demo", "trial"):
             p.add_argument("--rig", default="demo", help="rig namespace (default demo)")
             p.add_argument("--lockstep", action="store_true", default=name == "trial",
                            help="lockstep time: deterministic, as fast as the pipeline allows"
                                 + (" (default for trial)" if name == "trial" else " (default: real time)"))
-    demo, trial, check = (sub.choices[n] for n in ("demo", "trial", "check"))
-    demo.add_argument("--alphas", type=_floats, default=list(STUDY_ALPHAS), help="rounds' alphas (default 0,0.25,0.5,0.99)")
-    demo.add_argument("--objects", type=_letters, default=["A", "B", "C", "D"], help="objects per round (default A,B,C,D)")
+    demo, attach, trial, check = (sub.choices[n] for n in ("demo", "attach", "trial", "check"))
+    for p in (demo, attach):
+        p.add_argument("--alphas", type=_floats, default=list(STUDY_ALPHAS), help="rounds' alphas (default 0,0.25,0.5,0.99)")
+        p.add_argument("--objects", type=_letters, default=["A", "B", "C", "D"], help="objects per round (default A,B,C,D)")
+    add_session_args(attach)
     trial.add_argument("--alpha", type=lambda t: _floats(t)[0], default=0.5, help="arbitration factor in [0, 1] (default 0.5)")
     trial.add_argument("--object", default="A", help="object to grasp (default A)")
     trial.add_argument("--json", action="store_true", help="print the measures as JSON")
