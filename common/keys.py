@@ -33,6 +33,9 @@ class Topic(str, Enum):
     SCENE = "scene"
     SIM_CONTROL = "robot/control"
     ARBITER_CONTROL = "arbiter/control"
+    # The raw zenoh ping-pong that bench/latency.py measures beside the rig's own latency.
+    BENCH_PING = "bench/ping"
+    BENCH_PONG = "bench/pong"
 
 
 TOPIC_TYPES: dict[Topic, type[m.Message]] = {
@@ -48,6 +51,8 @@ TOPIC_TYPES: dict[Topic, type[m.Message]] = {
     Topic.SCENE: m.Scene,
     Topic.SIM_CONTROL: m.ControlRequest,
     Topic.ARBITER_CONTROL: m.ControlRequest,
+    Topic.BENCH_PING: m.UserCommand,
+    Topic.BENCH_PONG: m.UserCommand,
 }
 
 

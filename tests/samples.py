@@ -39,4 +39,6 @@ def samples() -> dict[Topic, m.Message]:
         Topic.SCENE: load_scene(),
         Topic.SIM_CONTROL: m.ControlRequest(command="reset", trial_id=3),
         Topic.ARBITER_CONTROL: m.ControlRequest(command="set_alpha", alpha=0.25),
+        Topic.BENCH_PING: m.UserCommand(source="bench"),
+        Topic.BENCH_PONG: m.UserCommand(source="bench", active=True),
     }
