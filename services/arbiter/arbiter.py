@@ -1,0 +1,178 @@
+"""The arbiter core: one RobotState, the latest UserCommand and Belief in; the blended
+RobotCommand and the AssistPlan out. No I/O, so the node, the batch simulation and the tests
+step the same object.
+
+Per step:
+- u_h is the user's twist, or zero when the user command is missing or older than
+  ``user_timeout_s`` (message time, against the state's stamp). Gripper requests come from the
+  user alone and each UserCommand's request is forwarded once: a tick that reuses the same
+  command (no newer input yet) sends ``none``, so a single press never closes twice.
+- Fallback to pure teleoperation (u* = u_h, no u_r) when inference's liveliness token is gone,
+  no belief has arrived, or the belief is older than ``belief_timeout_s``; the plan says why.
+- Otherwise the assistive controller plans. With a target, u* = alpha u_r + (1 - alpha) u_h.
+  Without one (no goal above the threshold, or an object already held) u_h passes through, or
+  is scaled by (1 - alpha) with ``literal_blend`` (the paper's formula with u_r = 0).
+- Every twist that leaves is finite and within the speed limits, whatever arrived: a
+  non-finite twist becomes zero, and the linear and angular parts are clipped to their limits.
+"""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+
+from common.messages import AssistPlan, Belief, Message, RobotCommand, RobotState, Scene, UserCommand
+from services.arbiter.assist import AssistDecision, AssistiveController
+from services.arbiter.blend import blend
+from services.arbiter.config import ArbiterConfig
+
+__all__ = ["Arbiter", "FALLBACK_REASONS"]
+
+#: Why assistance can be off, as written in AssistPlan.fallback_reason.
+FALLBACK_REASONS = ("inference_gone", "no_belief", "belief_stale")
+
+
+class _MessageAge:
+    """Age, in message time, of the latest message of one stream.
+
+    Normally now - stamp. A stamp ahead of the state being answered comes from another clock
+    (a live source stamping wall time, or a message from before a simulator reset); such a
+    message is aged from the state stamp at which it was first seen, so a source that goes
+    quiet still turns stale instead of looking fresh forever."""
+
+    def __init__(self) -> None:
+        self._key: tuple[int, int] | None = None
+        self._first_seen_ns = 0
+
+    def age_ns(self, msg: Message, now_ns: int) -> int:
+        key = (msg.seq, msg.stamp_ns)
+        if key != self._key or now_ns < self._first_seen_ns:
+            self._key, self._first_seen_ns = key, now_ns
+        if msg.stamp_ns <= now_ns:
+            return now_ns - msg.stamp_ns
+        return now_ns - self._first_seen_ns
+
+
+class Arbiter:
+    """Blends the assistive controller's u_r with the user's u_h (paper, "Blending")."""
+
+    def __init__(self, scene: Scene, config: ArbiterConfig | None = None) -> None:
+        self._config = config or ArbiterConfig()
+        self._alpha = self._config.alpha
+        self.controller = AssistiveController(scene, self._config)
+        self.trial_id = 0
+        self.last_decision: AssistDecision | None = None
+        self._last_user: UserCommand | None = None  # whose gripper request was already forwarded
+        self._user_age = _MessageAge()
+        self._belief_age = _MessageAge()
+        self._limits = (self._config.linear_speed, self._config.angular_speed)
+
+    @property
+    def config(self) -> ArbiterConfig:
+        return self._config
+
+    @property
+    def alpha(self) -> float:
+        """The arbitration factor in use (the config's until ``set_alpha``)."""
+        return self._alpha
+
+    def set_alpha(self, alpha: float) -> None:
+        """Set the arbitration factor for the coming steps (per round of the study)."""
+        if not (isinstance(alpha, (int, float)) and not isinstance(alpha, bool)
+                and math.isfinite(alpha) and 0.0 <= alpha <= 1.0):
+            raise ValueError(f"alpha: {alpha!r} is outside [0, 1]")
+        self._alpha = float(alpha)
+
+    def reset(self, trial_id: int = 0) -> None:
+        """Start trial ``trial_id``: the assistant forgets its target and keypoint progress."""
+        self.trial_id = int(trial_id)
+        self.reset_plan()
+        self._user_age = _MessageAge()
+        self._belief_age = _MessageAge()
+
+    def reset_plan(self) -> None:
+        """Forget the target and keypoint progress (a successful grasp ends the plan)."""
+        self.controller.reset()
+        self.last_decision = None
+
+    # --- one step ---
+    def step(self, state: RobotState, user: UserCommand | None, belief: Belief | None,
+             inference_alive: bool = True) -> tuple[RobotCommand, AssistPlan]:
+        """The command answering ``state`` and the plan behind it."""
+        c = self._config
+        now = state.stamp_ns
+        u_h, gripper = self._user_input(user, now)
+        reason = self._fallback_reason(belief, now, inference_alive)
+        decision = None
+        if reason is None and state.held_object is None:
+            decision = self.controller.plan(belief, state.gripper_pose)  # type: ignore[arg-type]
+        self.last_decision = decision
+
+        u_r = None
+        if decision is not None:
+            u_r = self._safe(decision.u_r)
+            u_star = blend(u_r, u_h, self._alpha)
+        elif reason is None and c.literal_blend:
+            u_star = (1.0 - self._alpha) * u_h
+        else:
+            u_star = u_h
+        u_star = self._safe(u_star)
+
+        command = RobotCommand(twist=_tuple(u_star), gripper=gripper, state_seq=state.seq,
+                               user_seq=user.seq if user is not None else 0, alpha=self._alpha,
+                               stamp_ns=now)
+        plan = AssistPlan(
+            target_goal=decision.target_goal if decision else None,
+            grasp_ids=list(decision.grasp_ids) if decision else [],
+            grasp_distribution=[min(1.0, max(0.0, w)) for w in decision.grasp_distribution] if decision else [],
+            most_likely_grasp=decision.most_likely_grasp if decision else None,
+            remaining_keypoints=list(decision.remaining_keypoints) if decision else [],
+            u_r=_tuple(u_r) if u_r is not None else None,
+            u_h=_tuple(u_h), u_star=_tuple(u_star), alpha=self._alpha,
+            fallback=reason is not None, fallback_reason=reason,
+            trial_id=self.trial_id, stamp_ns=now,
+        )
+        return command, plan
+
+    def _user_input(self, user: UserCommand | None, now: int) -> tuple[np.ndarray, str]:
+        """u_h (sanitized) and the gripper request to forward."""
+        if user is None:
+            return np.zeros(6), "none"
+        first_time = user is not self._last_user and user != self._last_user
+        self._last_user = user
+        if self._user_age.age_ns(user, now) > self._config.user_timeout_s * 1e9:
+            return np.zeros(6), "none"
+        return self._safe(user.twist), (user.gripper if first_time else "none")
+
+    def _fallback_reason(self, belief: Belief | None, now: int, inference_alive: bool) -> str | None:
+        if not inference_alive:
+            return "inference_gone"
+        if belief is None:
+            return "no_belief"
+        if self._belief_age.age_ns(belief, now) > self._config.belief_timeout_s * 1e9:
+            return "belief_stale"
+        return None
+
+    def _safe(self, u: object) -> np.ndarray:
+        """A twist that is finite and within the speed limits: non-finite or malformed input
+        becomes zero (it carries no usable direction); each part is clipped to its limit."""
+        try:
+            u = np.asarray(u, dtype=float).reshape(6)
+        except (TypeError, ValueError):
+            return np.zeros(6)
+        if not np.all(np.isfinite(u)):
+            return np.zeros(6)
+        out = u.copy()
+        for part, limit in ((slice(0, 3), self._limits[0]), (slice(3, 6), self._limits[1])):
+            # Scale by the largest component first so the norm cannot overflow for huge inputs.
+            m = float(np.max(np.abs(out[part])))
+            if m > 0.0:
+                n = m * float(np.linalg.norm(out[part] / m))
+                if n > limit:
+                    out[part] = out[part] / m * (limit / (n / m))
+        return out
+
+
+def _tuple(u: np.ndarray) -> tuple[float, float, float, float, float, float]:
+    return tuple(float(x) for x in u)  # type: ignore[return-value]
