@@ -1,0 +1,96 @@
+"""The arbiter node's inbox: the latest RobotState, UserCommand and Belief, and one condition
+that wakes the worker when a message it answers to arrives.
+
+``common.service.Latest`` is a ring of one per topic, but the arbiter must wake on *either* a
+state or a user command (the brief: answer as soon as one arrives, no timer tick), and in
+lockstep also on a belief; so the three rings share one condition here. Offers run on zenoh's
+threads and only store and notify.
+"""
+
+from __future__ import annotations
+
+import threading
+import time
+from typing import Callable
+
+from common.messages import Belief, RobotState, UserCommand
+
+__all__ = ["Inbox", "Snapshot"]
+
+Snapshot = tuple[RobotState, "UserCommand | None", "Belief | None"]
+
+
+class Inbox:
+    """Latest-only holder of the three inputs of the arbiter."""
+
+    def __init__(self) -> None:
+        self._cond = threading.Condition()
+        self._state: RobotState | None = None
+        self._user: UserCommand | None = None
+        self._belief: Belief | None = None
+        self._fresh = False  # a state or user command arrived since the last take
+
+    # --- zenoh side ---
+    def offer_state(self, msg: RobotState) -> None:
+        with self._cond:
+            if self._state is not None and msg.seq < self._state.seq:
+                # The simulator restarted (its seq starts over): answers held for the old run
+                # would satisfy the lockstep wait for states they never saw.
+                self._user = self._belief = None
+            self._state, self._fresh = msg, True
+            self._cond.notify_all()
+
+    def offer_user(self, msg: UserCommand) -> None:
+        with self._cond:
+            self._user, self._fresh = msg, True
+            self._cond.notify_all()
+
+    def offer_belief(self, msg: Belief) -> None:
+        with self._cond:
+            self._belief = msg
+            self._cond.notify_all()  # only a lockstep wait cares; real time answers on state/user
+
+    def wake(self) -> None:
+        with self._cond:
+            self._cond.notify_all()
+
+    # --- worker side ---
+    def take_fresh(self, timeout: float) -> Snapshot | None:
+        """Real time: wait up to ``timeout`` s for a new state or user command; return the
+        latest inputs (None when nothing new arrived or no state is held yet)."""
+        with self._cond:
+            if not self._fresh:
+                self._cond.wait(timeout)
+            if not self._fresh or self._state is None:
+                return None
+            self._fresh = False
+            return self._state, self._user, self._belief
+
+    def take_state(self, timeout: float, after_seq: int) -> RobotState | None:
+        """Lockstep: wait up to ``timeout`` s for a state other than ``after_seq``."""
+        with self._cond:
+            if self._state is None or self._state.seq == after_seq:
+                self._cond.wait(timeout)
+            if self._state is None or self._state.seq == after_seq:
+                return None
+            return self._state
+
+    def wait_answers(self, state: RobotState, need_belief: Callable[[], bool], deadline: float,
+                     stop: threading.Event, poll_s: float = 0.05) -> tuple[Snapshot, bool]:
+        """Lockstep: wait until a UserCommand and (when ``need_belief()``) a Belief answering
+        ``state`` are held, a newer state arrives, ``deadline`` (time.monotonic) passes or
+        ``stop`` is set. Returns the inputs to answer with (the newest state) and whether the
+        answers were complete."""
+        k = state.seq
+        with self._cond:
+            while True:
+                current = self._state if self._state is not None else state
+                if current.seq != k:  # the simulator moved on (it timed out): answer the newest
+                    k = current.seq
+                complete = (self._user is not None and self._user.state_seq >= k
+                            and (not need_belief() or (self._belief is not None and self._belief.state_seq >= k)))
+                now = time.monotonic()
+                if complete or now >= deadline or stop.is_set():
+                    self._fresh = False
+                    return (current, self._user, self._belief), complete
+                self._cond.wait(min(poll_s, deadline - now))

@@ -1,0 +1,207 @@
+"""The arbiter's zenoh node: the Arbiter core wired to the rig.
+
+Subscribes RobotState, UserCommand and Belief (latest only), TrialEvent (trial_start resets
+the plan for the new trial and sets the round's alpha) and GraspEvent (a success ends the
+plan); watches inference's liveliness token; answers ControlRequests on
+``Topic.ARBITER_CONTROL`` (set_alpha, get, reset); publishes RobotCommand and AssistPlan.
+
+Real time: a worker thread answers as soon as a new RobotState or UserCommand arrives, with
+the latest of each (no timer tick). Lockstep: on state k it waits until it holds a
+UserCommand and a Belief with state_seq >= k (the belief only while inference is alive), or
+``lockstep_timeout_s`` of wall time, then answers state k once.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import logging
+import threading
+import time
+from pathlib import Path
+
+from common.keys import Topic
+from common.messages import ControlReply, ControlRequest, GraspEvent, Message, TrialEvent
+from common.scene import DEFAULT_SCENE, load_scene
+from common.service import Node
+from common.session import SessionOptions
+from services.arbiter.arbiter import Arbiter
+from services.arbiter.config import ArbiterConfig
+from services.arbiter.inbox import Inbox, Snapshot
+
+__all__ = ["INFERENCE_SERVICE", "ArbiterNode", "serve", "add_args", "config_from_args", "run"]
+
+#: The liveliness token (sc/<rig>/alive/<name>) whose absence means fallback to teleoperation.
+INFERENCE_SERVICE = "inference"
+#: How often (s) a waiting worker checks the stop event.
+POLL_S = 0.05
+LOG_EVERY_S = 5.0
+
+
+class ArbiterNode:
+    """An Arbiter on a Node. ``serve(stop)`` runs the worker in the calling thread."""
+
+    def __init__(self, node: Node, arbiter: Arbiter) -> None:
+        self.node = node
+        self.arbiter = arbiter
+        self.log = logging.getLogger("sc.arbiter")
+        self.inbox = Inbox()
+        self._lock = threading.Lock()  # the core is stepped by the worker, reset by callbacks
+        self.answered = 0
+        self.lockstep_timeouts = 0
+        self._last_log = -LOG_EVERY_S
+        self._cmd_pub = node.publisher(Topic.ROBOT_COMMAND)
+        self._plan_pub = node.publisher(Topic.ASSIST_PLAN)
+        self.alive = node.watch_alive(self._on_alive)
+        node.subscribe(Topic.ROBOT_STATE, self.inbox.offer_state)
+        node.subscribe(Topic.USER_COMMAND, self.inbox.offer_user)
+        node.subscribe(Topic.BELIEF, self.inbox.offer_belief)
+        node.subscribe(Topic.TRIAL_EVENT, self._on_trial)
+        node.subscribe(Topic.GRASP_EVENT, self._on_grasp)
+        node.queryable(Topic.ARBITER_CONTROL, self._on_control)
+
+    def inference_alive(self) -> bool:
+        return INFERENCE_SERVICE in self.alive
+
+    # --- callbacks (zenoh threads: short) ---
+    def _on_alive(self, service: str, alive: bool) -> None:
+        if service == INFERENCE_SERVICE:
+            self.log.info("inference %s", "joined" if alive else "left: falling back to teleoperation")
+            self.inbox.wake()
+
+    def _on_trial(self, event: Message) -> None:
+        assert isinstance(event, TrialEvent)
+        if event.kind not in ("trial_start", "round_start"):
+            return
+        with self._lock:
+            # TrialEvent.alpha always holds a value (default 0.0): the study orchestrator sends
+            # the round's alpha with every round_start and trial_start, and it wins over --alpha.
+            if event.alpha != self.arbiter.alpha:
+                self.log.info("%s: alpha %.2f -> %.2f", event.kind, self.arbiter.alpha, event.alpha)
+            self.arbiter.set_alpha(event.alpha)
+            if event.kind == "trial_start":
+                self.arbiter.reset(event.trial_id)
+
+    def _on_grasp(self, event: Message) -> None:
+        assert isinstance(event, GraspEvent)
+        if event.outcome == "success":
+            with self._lock:
+                self.arbiter.reset_plan()
+
+    def _on_control(self, request: Message | None) -> ControlReply:
+        if not isinstance(request, ControlRequest):
+            return ControlReply(ok=False, detail="empty request; commands: set_alpha, get, reset")
+        if request.command == "set_alpha":
+            if request.alpha is None:
+                return ControlReply(ok=False, detail="set_alpha: alpha is missing, allowed [0, 1]")
+            with self._lock:
+                self.arbiter.set_alpha(request.alpha)
+            self.log.info("control: alpha = %.2f", request.alpha)
+            return ControlReply(ok=True, detail=f"alpha={self.arbiter.alpha}")
+        if request.command == "get":
+            return ControlReply(ok=True, detail=json.dumps(self.status()))
+        if request.command == "reset":
+            with self._lock:
+                self.arbiter.reset(request.trial_id)
+            return ControlReply(ok=True, detail=f"trial_id={request.trial_id}")
+        return ControlReply(ok=False, detail=f"command: {request.command!r} is not one of set_alpha, get, reset")
+
+    def status(self) -> dict:
+        """What ``get`` reports: the settings in force and the node's counters."""
+        with self._lock:
+            c = self.arbiter.config
+            return {"alpha": self.arbiter.alpha, "threshold": c.threshold, "literal_blend": c.literal_blend,
+                    "lockstep": c.lockstep, "trial_id": self.arbiter.trial_id,
+                    "target_goal": self.arbiter.controller.target_goal,
+                    "inference_alive": self.inference_alive(), "answered": self.answered,
+                    "lockstep_timeouts": self.lockstep_timeouts}
+
+    # --- worker ---
+    def serve(self, stop: threading.Event) -> None:
+        """Answer states and user commands until ``stop`` is set."""
+        if self.arbiter.config.lockstep:
+            self._serve_lockstep(stop)
+        else:
+            while not stop.is_set():
+                snapshot = self.inbox.take_fresh(POLL_S)
+                if snapshot is not None:
+                    self._answer(snapshot)
+
+    def _serve_lockstep(self, stop: threading.Event) -> None:
+        answered_seq = -1
+        while not stop.is_set():
+            state = self.inbox.take_state(POLL_S, answered_seq)
+            if state is None:
+                continue
+            deadline = time.monotonic() + self.arbiter.config.lockstep_timeout_s
+            snapshot, complete = self.inbox.wait_answers(state, self.inference_alive, deadline, stop)
+            if stop.is_set():
+                return
+            if not complete:
+                self.lockstep_timeouts += 1
+                self._log_timeout(snapshot)
+            self._answer(snapshot)
+            answered_seq = snapshot[0].seq
+
+    def _answer(self, snapshot: Snapshot) -> None:
+        state, user, belief = snapshot
+        alive = self.inference_alive()
+        with self._lock:
+            command, plan = self.arbiter.step(state, user, belief, alive)
+            self.answered += 1
+        self._cmd_pub.put(command)  # the command first: it is on the latency path
+        self._plan_pub.put(plan)
+
+    def _log_timeout(self, snapshot: Snapshot) -> None:
+        now = time.monotonic()
+        if now - self._last_log >= LOG_EVERY_S:
+            self._last_log = now
+            state, user, belief = snapshot
+            self.log.warning("lockstep: state %d answered without %s after %.2f s (%d timeouts so far)",
+                             state.seq, "a user command" if user is None or user.state_seq < state.seq else "a belief",
+                             self.arbiter.config.lockstep_timeout_s, self.lockstep_timeouts)
+
+
+def serve(node: Node, arbiter: Arbiter, stop: threading.Event) -> ArbiterNode:
+    """Wire ``arbiter`` to ``node`` and answer until ``stop`` is set (blocks)."""
+    wired = ArbiterNode(node, arbiter)
+    wired.serve(stop)
+    return wired
+
+
+# --- process entry ---
+def add_args(parser: argparse.ArgumentParser) -> None:
+    d = ArbiterConfig()
+    g = parser.add_argument_group("arbiter")
+    g.add_argument("--alpha", type=float, default=d.alpha,
+                   help=f"arbitration factor in [0, 1] until a trial event or set_alpha changes it (default {d.alpha})")
+    g.add_argument("--threshold", type=float, default=d.threshold,
+                   help=f"goal probability above which assistance engages (default {d.threshold})")
+    g.add_argument("--literal-blend", action="store_true",
+                   help="with no inferred goal send (1 - alpha) u_h (the paper's literal blend) "
+                        "instead of passing u_h through")
+    g.add_argument("--lockstep", action="store_true",
+                   help="answer state k only once a user command and a belief for k arrived")
+    g.add_argument("--belief-timeout", type=float, default=d.belief_timeout_s, metavar="S",
+                   help=f"beliefs older than this (message time) fall back to teleoperation (default {d.belief_timeout_s})")
+    g.add_argument("--user-timeout", type=float, default=d.user_timeout_s, metavar="S",
+                   help=f"user commands older than this (message time) count as no input (default {d.user_timeout_s})")
+    g.add_argument("--lockstep-timeout", type=float, default=d.lockstep_timeout_s, metavar="S",
+                   help=f"wall-clock wait for a state's answers in lockstep (default {d.lockstep_timeout_s})")
+    g.add_argument("--scene", type=Path, default=DEFAULT_SCENE, metavar="FILE",
+                   help="scene TOML with the grasps' keypoints (default: the project's default scene)")
+
+
+def config_from_args(args: argparse.Namespace) -> ArbiterConfig:
+    """The ArbiterConfig of the parsed flags (ValueError naming the field if one is bad)."""
+    return ArbiterConfig(alpha=args.alpha, threshold=args.threshold, literal_blend=args.literal_blend,
+                         lockstep=args.lockstep, belief_timeout_s=args.belief_timeout,
+                         user_timeout_s=args.user_timeout, lockstep_timeout_s=args.lockstep_timeout)
+
+
+def run(args: argparse.Namespace, opts: SessionOptions, stop: threading.Event) -> None:
+    config = config_from_args(args)
+    scene = load_scene(args.scene)
+    with Node("arbiter", opts) as node:
+        wired = serve(node, Arbiter(scene, config), stop)
+        wired.log.info("stopped after %d commands (%d lockstep timeouts)", wired.answered, wired.lockstep_timeouts)
