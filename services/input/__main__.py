@@ -1,12 +1,10 @@
-"""python -m services.input: NOT IMPLEMENTED YET beyond joining the rig (see README)."""
+"""python -m services.input: the operator's input on the rig (gamepad, keyboard, simulated
+operator or replay of a recording), publishing UserCommand. See services/input/node.py."""
 
 import sys
 
-from common.runtime import placeholder, service_main
-
-WHAT = "the input body comes in its own issue"
+from common.runtime import service_main
+from services.input.node import add_args, run
 
 if __name__ == "__main__":
-    sys.exit(service_main("input", "The input service. NOT IMPLEMENTED YET: " + WHAT
-                          + "; for now it only joins the rig and holds its liveliness token.",
-                          None, placeholder("input", WHAT)))
+    sys.exit(service_main("input", __doc__, add_args, run))

@@ -1,0 +1,210 @@
+"""The input node: one source on the rig, publishing UserCommand on ``Topic.USER_COMMAND``.
+
+- gamepad / keyboard: a fixed-rate loop (``--rate``, default 50 Hz) polls the source and
+  publishes every tick, active or not, so a silent operator is visible as inactive commands.
+- replay: each recorded command is published once, at its recorded time offset; the node
+  exits when the recording ends.
+- simulated: the operator answers every RobotState with a UserCommand carrying that state's
+  seq and stamp (the lockstep protocol); ``trial_start`` TrialEvents instruct it, and the
+  newest AssistPlan is what it "sees" of the assistant. It publishes inactive commands while
+  it has no instruction.
+
+``--record FILE`` writes every published command to a recording (see ``replay.py``).
+"""
+
+from __future__ import annotations
+
+import argparse
+import logging
+import threading
+import time
+from typing import Callable
+
+from common.keys import Topic
+from common.messages import AssistPlan, RobotState, TrialEvent, UserCommand
+from common.runtime import RateLoop
+from common.scene import DEFAULT_SCENE, fetch_scene, load_scene
+from common.service import Node
+from common.session import SessionOptions
+from services.input.gamepad import GamepadSource, open_gamepad
+from services.input.keyboard import KeyboardSource
+from services.input.mapping import BUILTIN, load_mapping
+from services.input.operator_config import DEFAULT_HANDOVER, OperatorConfig
+from services.input.replay import RecordWriter, ReplaySource, read_recording
+from services.input.simulated import SimulatedOperator
+from services.input.source import CommandSource
+
+__all__ = ["add_args", "run", "publish_live", "publish_replay", "OperatorNode", "parse_handover"]
+
+log = logging.getLogger("sc.input")
+Sink = Callable[[UserCommand], None]
+
+
+def parse_handover(text: str) -> dict[str, float]:
+    """``none=0.3,goal=0.35,goal+trajectory=0.6`` -> dict (validated by OperatorConfig)."""
+    out: dict[str, float] = {}
+    for item in filter(None, (s.strip() for s in text.split(","))):
+        cond, sep, value = item.partition("=")
+        try:
+            out[cond.strip()] = float(value)
+        except ValueError:
+            sep = ""
+        if not sep:
+            raise ValueError(f"handover: {item!r} is not CONDITION=PROBABILITY")
+    return out
+
+
+def add_args(p: argparse.ArgumentParser) -> None:
+    p.add_argument("--source", choices=("gamepad", "keyboard", "simulated", "replay"), default="gamepad",
+                   help="input backend (default gamepad)")
+    p.add_argument("--rate", type=float, default=50.0, help="publish rate of live sources, Hz (default 50)")
+    p.add_argument("--record", metavar="FILE", help="write every published UserCommand to FILE")
+    g = p.add_argument_group("gamepad and keyboard")
+    g.add_argument("--device", metavar="NAME_OR_PATH",
+                   help="evdev device path (/dev/input/eventN) or exact name (default: any known PlayStation pad)")
+    g.add_argument("--mapping", metavar="FILE",
+                   help=f"gamepad mapping TOML or built-in name ({', '.join(BUILTIN)}; default: by device name)")
+    g.add_argument("--deadzone", type=float, help="stick deadzone, fraction of full deflection (default: mapping's)")
+    g.add_argument("--linear-speed", type=float, help="m/s at full deflection (default 0.10)")
+    g.add_argument("--angular-speed", type=float, help="rad/s at full deflection (default 0.5)")
+    g = p.add_argument_group("replay")
+    g.add_argument("--replay", metavar="FILE", help="recording to replay (with --source replay)")
+    g = p.add_argument_group("simulated operator (defaults: services/input/operator_config.py)")
+    g.add_argument("--seed", type=int, default=0, help="random seed (default 0)")
+    g.add_argument("--scene", default=str(DEFAULT_SCENE),
+                   help="scene TOML, or 'rig' to fetch it from the rig's scene queryable (default: shipped scene)")
+    g.add_argument("--beta", type=float, help="Boltzmann rationality (default 8)")
+    g.add_argument("--decision-period", type=float, help="seconds between decisions (default 0.15)")
+    g.add_argument("--reaction-delay", type=float, help="seconds of reaction delay (default 0.2)")
+    g.add_argument("--handover", metavar="COND=P,...",
+                   help="hand-over probability per condition (default "
+                        + ",".join(f"{k}={v}" for k, v in DEFAULT_HANDOVER.items()) + ")")
+
+
+# --- live sources ---------------------------------------------------------------------------
+
+
+def publish_live(node: Node, source: CommandSource, rate_hz: float, stop: threading.Event,
+                 sink: Sink | None = None, clock: Callable[[], int] = time.monotonic_ns) -> RateLoop:
+    """Poll ``source`` at ``rate_hz`` and publish each command until ``stop`` is set."""
+    pub = node.publisher(Topic.USER_COMMAND)
+    loop = RateLoop(rate_hz, stop, log)
+
+    def step() -> None:
+        sent = pub.put(source.poll(clock()))
+        if sink:
+            sink(sent)
+
+    loop.run(step)
+    return loop
+
+
+def publish_replay(node: Node, source: ReplaySource, stop: threading.Event, sink: Sink | None = None,
+                   clock: Callable[[], int] = time.monotonic_ns) -> int:
+    """Publish each recorded command once at its recorded offset; return how many."""
+    pub = node.publisher(Topic.USER_COMMAND)
+    count = 0
+    while not stop.is_set():
+        due = source.next_due_ns(clock())
+        if due is None:
+            break
+        wait = (due - clock()) / 1e9
+        if wait > 0 and stop.wait(wait):
+            break
+        sent = pub.put(source.poll(clock()))
+        count += 1
+        if sink:
+            sink(sent)
+    if source.finished:  # the operator lets go at the end of the recording
+        pub.put(source.poll(clock()))
+    return count
+
+
+# --- simulated operator ---------------------------------------------------------------------
+
+
+class OperatorNode:
+    """Wires a SimulatedOperator to the rig: answers RobotStates, follows TrialEvents."""
+
+    def __init__(self, node: Node, operator: SimulatedOperator, sink: Sink | None = None) -> None:
+        self.operator = operator
+        self._lock = threading.Lock()  # states and trial events arrive on different zenoh threads
+        self._sink = sink
+        self._pub = node.publisher(Topic.USER_COMMAND)
+        self._plan = node.latest(Topic.ASSIST_PLAN)
+        self.answered = 0
+        node.subscribe(Topic.TRIAL_EVENT, self.on_trial_event)
+        node.subscribe(Topic.ROBOT_STATE, self.on_state)
+
+    def on_trial_event(self, event: TrialEvent) -> None:
+        with self._lock:
+            if event.kind == "trial_start" and event.object:
+                self.operator.instruct(event.object, event.condition)
+                log.info("trial %d: grasp %s (%s), condition %s", event.trial_id, event.object,
+                         self.operator.grasp, event.condition)
+            elif event.kind in ("trial_end", "skip", "round_end"):
+                self.operator.stop()
+
+    def on_state(self, state: RobotState) -> None:
+        plan: AssistPlan | None = self._plan.peek()
+        with self._lock:
+            sent = self._pub.put(self.operator.command(state, plan))
+            self.answered += 1
+            if self._sink:
+                self._sink(sent)
+
+
+# --- assembly -------------------------------------------------------------------------------
+
+
+def _operator_config(args: argparse.Namespace) -> OperatorConfig:
+    kw: dict = {}
+    for flag, field in (("beta", "beta"), ("decision_period", "decision_period_s"),
+                        ("reaction_delay", "reaction_delay_s"), ("linear_speed", "linear_speed"),
+                        ("angular_speed", "angular_speed")):
+        if getattr(args, flag) is not None:
+            kw[field] = getattr(args, flag)
+    if args.handover:
+        kw["handover_probability"] = parse_handover(args.handover)
+    return OperatorConfig(**kw)
+
+
+def _live_source(args: argparse.Namespace) -> CommandSource:
+    if args.source == "keyboard":
+        return KeyboardSource(linear_speed=args.linear_speed or 0.10, angular_speed=args.angular_speed or 0.5)
+    auto = args.mapping is None
+    if auto:
+        mapping = load_mapping("dualsense" if args.device and "dualsense" in args.device.lower() else "dualshock4")
+    else:
+        mapping = load_mapping(args.mapping)
+    names = [n for name in BUILTIN for n in load_mapping(name).device_names] if auto else None
+    return GamepadSource(mapping, lambda: open_gamepad(args.device, mapping, names), deadzone=args.deadzone,
+                         linear_speed=args.linear_speed, angular_speed=args.angular_speed, auto_mapping=auto)
+
+
+def run(args: argparse.Namespace, opts: SessionOptions, stop: threading.Event) -> None:
+    if args.source == "replay" and not args.replay:
+        raise ValueError("replay: --source replay needs --replay FILE")
+    recorder = RecordWriter(args.record) if args.record else None
+    sink = recorder.write if recorder else None
+    try:
+        with Node("input", opts) as node:
+            if args.source == "simulated":
+                scene = fetch_scene(node) if args.scene == "rig" else load_scene(args.scene)
+                if scene is None:
+                    raise ValueError("scene: no scene queryable answered on the rig (use --scene FILE)")
+                OperatorNode(node, SimulatedOperator(scene, _operator_config(args), seed=args.seed), sink)
+                log.info("simulated operator (seed %d) answering robot states", args.seed)
+                stop.wait()
+            elif args.source == "replay":
+                source = ReplaySource(read_recording(args.replay))
+                n = publish_replay(node, source, stop, sink)
+                log.info("replayed %d of %d commands from %s", n, len(source.commands), args.replay)
+            else:
+                with _live_source(args) as source:
+                    log.info("%s source publishing at %.0f Hz", source.name, args.rate)
+                    publish_live(node, source, args.rate, stop, sink)
+    finally:
+        if recorder:
+            recorder.close()
+            log.info("recorded %d commands to %s", recorder.count, recorder.path)

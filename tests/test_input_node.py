@@ -1,0 +1,209 @@
+"""The input node over in-process zenoh: live sources at their rate, the simulated operator's
+lockstep answers, replay timing, and the process exiting cleanly on SIGTERM."""
+
+from __future__ import annotations
+
+import os
+import signal
+import statistics
+import subprocess
+import sys
+import threading
+import time
+from pathlib import Path
+
+import pytest
+from evdev import ecodes
+
+from common.keys import Topic
+from common.messages import Pose, RobotState, TrialEvent, UserCommand
+from common.scene import load_scene
+from services.input.gamepad import GamepadSource
+from services.input.mapping import load_mapping
+from services.input.node import OperatorNode, parse_handover, publish_live, publish_replay
+from services.input.replay import ReplaySource, read_recording
+from services.input.simulated import SimulatedOperator
+from tests.conftest import free_port, wait_for
+from tests.test_input_gamepad import FakeBus, axis
+
+ROOT = Path(__file__).resolve().parents[1]
+
+
+class Inbox:
+    """UserCommands received by a probe node, with their arrival times."""
+
+    def __init__(self, node) -> None:
+        self.items: list[tuple[float, UserCommand]] = []
+        self._lock = threading.Lock()
+        node.subscribe(Topic.USER_COMMAND, self._on)
+
+    def _on(self, cmd: UserCommand) -> None:
+        with self._lock:
+            self.items.append((time.monotonic(), cmd))
+
+    def since(self, t: float) -> list[tuple[float, UserCommand]]:
+        with self._lock:
+            return [item for item in self.items if item[0] >= t]
+
+
+def rate_of(items: list[tuple[float, UserCommand]]) -> float:
+    return (len(items) - 1) / (items[-1][0] - items[0][0])
+
+
+def test_gamepad_commands_arrive_at_the_configured_rate_with_active_for_idle_and_moving_input(make_node):
+    input_node, probe = make_node("input"), make_node("probe")
+    inbox = Inbox(probe)
+    bus = FakeBus()
+    source = GamepadSource(load_mapping("dualshock4"), bus.opener)
+    stop = threading.Event()
+    thread = threading.Thread(target=publish_live, args=(input_node, source, 50.0, stop), daemon=True)
+    thread.start()
+    try:
+        assert wait_for(lambda: inbox.items, 5.0)
+        t_idle = time.monotonic()
+        time.sleep(1.0)
+        idle = inbox.since(t_idle)
+        bus.pending = axis(ecodes.ABS_Y, 0)  # left stick full forward
+        t_move = time.monotonic() + 0.1  # skip the tick that may straddle the change
+        time.sleep(1.1)
+        moving = inbox.since(t_move)
+        bus.pending = axis(ecodes.ABS_Y, 128)
+        t_rest = time.monotonic() + 0.1
+        time.sleep(0.6)
+        rest = inbox.since(t_rest)
+    finally:
+        stop.set()
+        thread.join(2.0)
+        source.close()
+    assert not thread.is_alive()
+    assert 45.0 <= rate_of(idle) <= 55.0 and 45.0 <= rate_of(moving) <= 55.0
+    assert all(not c.active and c.twist == (0.0,) * 6 for _, c in idle)
+    assert all(c.active and c.twist[0] == pytest.approx(0.10) for _, c in moving)
+    assert all(not c.active for _, c in rest)
+    assert all(c.source == "gamepad" and c.state_seq == 0 for _, c in idle + moving)
+    seqs = [c.seq for _, c in inbox.since(0.0)]
+    assert seqs == sorted(seqs) and len(set(seqs)) == len(seqs)
+
+
+def test_simulated_operator_answers_every_state_and_follows_trial_events(make_node):
+    scene = load_scene()
+    input_node, rig = make_node("input"), make_node("rig")
+    operator = SimulatedOperator(scene, seed=3)
+    OperatorNode(input_node, operator)
+    inbox = Inbox(rig)
+    states, trials = rig.publisher(Topic.ROBOT_STATE), rig.publisher(Topic.TRIAL_EVENT)
+    answers: dict[int, UserCommand] = {}
+
+    def lockstep(ticks: int, start: int) -> None:
+        for k in range(start, start + ticks):
+            sent = states.put(RobotState(stamp_ns=k * 10_000_000, tick=k, gripper_pose=scene.start_pose))
+            assert wait_for(lambda: any(c.state_seq == sent.seq for _, c in inbox.since(0.0)), 2.0), k
+            answers[sent.seq] = next(c for _, c in inbox.since(0.0) if c.state_seq == sent.seq)
+
+    # The first states may race the subscription: retry until one is answered.
+    assert wait_for(lambda: (states.put(RobotState(stamp_ns=10_000_000, tick=1)) and inbox.items), 5.0, 0.05)
+    lockstep(20, 2)
+    assert not any(c.active for c in answers.values())  # no instruction yet
+    trials.put(TrialEvent(kind="trial_start", object="C", condition="goal", trial_id=1))
+    assert wait_for(lambda: operator.object == "C", 2.0)
+    lockstep(60, 22)
+    ordered = [answers[s] for s in sorted(answers)]
+    assert all(c.stamp_ns == (i + 2) * 10_000_000 for i, c in enumerate(ordered))
+    assert any(c.active for c in ordered[20:]) and ordered[-1].source == "simulated"
+    first_active = next(i for i, c in enumerate(ordered) if c.active)
+    assert first_active >= 20 + 20  # 0.2 s reaction delay at 10 ms per state
+    trials.put(TrialEvent(kind="trial_end", object="C", trial_id=1, success=False))
+    assert wait_for(lambda: operator.object is None, 2.0)
+    answers.clear()
+    lockstep(10, 82)
+    assert not any(c.active for c in answers.values())
+
+
+def test_replay_publishes_each_record_once_at_its_recorded_spacing(make_node):
+    input_node, probe = make_node("input"), make_node("probe")
+    inbox = Inbox(probe)
+    warm = input_node.publisher(Topic.USER_COMMAND)
+    assert wait_for(lambda: warm.put(UserCommand(source="warmup")) and inbox.items, 5.0, 0.05)
+    records = [UserCommand(stamp_ns=10**12 + i * 30_000_000, twist=(0.0, 0.001 * i, 0, 0, 0, 0), active=True,
+                           gripper="close" if i == 5 else "none") for i in range(20)]
+    stop = threading.Event()
+    t0 = time.monotonic()
+    n = publish_replay(input_node, ReplaySource(records), stop)
+    assert n == 20
+    assert wait_for(lambda: len([c for _, c in inbox.since(t0) if c.source == "replay"]) == 21, 2.0)
+    got = [(t, c) for t, c in inbox.since(t0) if c.source == "replay"]
+    assert [c.twist[1] for _, c in got[:20]] == pytest.approx([0.001 * i for i in range(20)])
+    assert [c.gripper for _, c in got].count("close") == 1
+    gaps = [b[0] - a[0] for a, b in zip(got[:19], got[1:20])]
+    assert statistics.median(gaps) == pytest.approx(0.030, abs=0.004)
+    assert not got[-1][1].active  # the operator lets go at the end
+
+
+def test_parse_handover_flag():
+    assert parse_handover("none=0.1, goal+trajectory=0.7") == {"none": 0.1, "goal+trajectory": 0.7}
+    with pytest.raises(ValueError, match="handover"):
+        parse_handover("goal:0.3")
+
+
+def _spawn(args: list[str]) -> subprocess.Popen:
+    env = dict(os.environ, PYTHONPATH=str(ROOT))
+    return subprocess.Popen([sys.executable, "-m", "services.input", *args], cwd=ROOT, env=env,
+                            stdout=subprocess.PIPE, stderr=subprocess.PIPE)
+
+
+def test_simulated_node_process_records_its_answers_and_exits_0_on_sigterm(rig, make_node, tmp_path):
+    port = free_port()
+    record = tmp_path / "operator.ucmd"
+    proc = _spawn(["--source", "simulated", "--seed", "1", "--rig", rig, "--listen", f"tcp/127.0.0.1:{port}",
+                   "--record", str(record)])
+    try:
+        from common.service import Node
+        from common.session import SessionOptions
+        with Node("probe", SessionOptions(rig=rig, connect=(f"tcp/127.0.0.1:{port}",))) as probe:
+            alive = probe.watch_alive()
+            assert wait_for(lambda: "input" in alive, 10.0), proc.stderr.read1().decode() if proc.poll() else ""
+            inbox = Inbox(probe)
+            states = probe.publisher(Topic.ROBOT_STATE)
+            assert wait_for(lambda: states.put(RobotState(stamp_ns=10_000_000)) and inbox.items, 5.0, 0.05)
+            for k in range(2, 12):
+                sent = states.put(RobotState(stamp_ns=k * 10_000_000, gripper_pose=Pose((0.55, 0.0, 1.0))))
+                assert wait_for(lambda: any(c.state_seq == sent.seq for _, c in inbox.since(0.0)), 2.0)
+        t = time.monotonic()
+        proc.send_signal(signal.SIGTERM)
+        assert proc.wait(2.0) == 0
+        assert time.monotonic() - t < 2.0
+        recorded = list(read_recording(record))
+        assert len(recorded) >= 10 and all(c.source == "simulated" for c in recorded)
+        assert [c.stamp_ns for c in recorded[-10:]] == [k * 10_000_000 for k in range(2, 12)]
+    finally:
+        if proc.poll() is None:
+            proc.kill()
+            proc.wait()
+        proc.stdout.close()
+        proc.stderr.close()
+
+
+def test_gamepad_node_process_without_a_device_stays_up_inactive_and_exits_0_on_sigterm(rig):
+    proc = _spawn(["--source", "gamepad", "--rig", rig, "--listen", f"tcp/127.0.0.1:{free_port()}"])
+    try:
+        time.sleep(1.5)
+        assert proc.poll() is None
+        proc.send_signal(signal.SIGTERM)
+        assert proc.wait(2.0) == 0
+        assert b"no gamepad found" in proc.stderr.read()
+    finally:
+        if proc.poll() is None:
+            proc.kill()
+            proc.wait()
+        proc.stdout.close()
+        proc.stderr.close()
+
+
+def test_bad_configuration_exits_2_naming_the_field(rig):
+    proc = _spawn(["--source", "simulated", "--beta", "-1", "--rig", rig])
+    try:
+        assert proc.wait(10.0) == 2
+        assert b"beta" in proc.stderr.read()
+    finally:
+        proc.stdout.close()
+        proc.stderr.close()
