@@ -156,22 +156,23 @@ class Arbiter:
 
     def _safe(self, u: object) -> np.ndarray:
         """A twist that is finite and within the speed limits: non-finite or malformed input
-        becomes zero (it carries no usable direction); each part is clipped to its limit."""
+        becomes zero (it carries no usable direction); each part is clipped to its limit,
+        keeping its direction. Plain floats: six numbers are cheaper without numpy."""
         try:
-            u = np.asarray(u, dtype=float).reshape(6)
+            vals = [float(x) for x in u]  # type: ignore[union-attr]
         except (TypeError, ValueError):
             return np.zeros(6)
-        if not np.all(np.isfinite(u)):
+        if len(vals) != 6 or not all(math.isfinite(x) for x in vals):
             return np.zeros(6)
-        out = u.copy()
-        for part, limit in ((slice(0, 3), self._limits[0]), (slice(3, 6), self._limits[1])):
-            # Scale by the largest component first so the norm cannot overflow for huge inputs.
-            m = float(np.max(np.abs(out[part])))
+        for lo, limit in ((0, self._limits[0]), (3, self._limits[1])):
+            part = vals[lo:lo + 3]
+            m = max(abs(x) for x in part)
             if m > 0.0:
-                n = m * float(np.linalg.norm(out[part] / m))
-                if n > limit:
-                    out[part] = out[part] / m * (limit / (n / m))
-        return out
+                unit = [x / m for x in part]  # scaled first so the norm cannot overflow
+                n = math.sqrt(sum(x * x for x in unit))
+                if m * n > limit:
+                    vals[lo:lo + 3] = [x * (limit / n) for x in unit]
+        return np.array(vals)
 
 
 def _tuple(u: np.ndarray) -> tuple[float, float, float, float, float, float]:

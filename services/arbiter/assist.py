@@ -19,15 +19,16 @@ gripper back to the approach keypoint.
 
 from __future__ import annotations
 
+import math
 from dataclasses import dataclass
 
 import numpy as np
 
-from common.geometry import ActionSet, pose_arrays, pose_distance, quat_angle, quat_conj, quat_mul, tau
+from common.geometry import ActionSet, pose_arrays, quat_conj, quat_exp, quat_mul
 from common.messages import Belief, Pose, Scene
 from services.arbiter.config import ArbiterConfig
 
-__all__ = ["AssistDecision", "AssistiveController", "rotation_vector", "straight_line_twist"]
+__all__ = ["AssistDecision", "AssistiveController", "rotation_vector", "straight_line_twist", "right_product_matrix"]
 
 
 @dataclass(frozen=True, eq=False)
@@ -59,17 +60,20 @@ class _Trajectory:
     p: np.ndarray  # (n, 3)
     q: np.ndarray  # (n, 4)
     poses: tuple[Pose, ...]
+    conj_right: np.ndarray  # (n, 4, 4): x -> x * conj(q_k) as a matrix, for the look-ahead
 
 
 def rotation_vector(r: np.ndarray) -> np.ndarray:
     """Rotation vector (axis * angle, |angle| <= pi) of the unit quaternion ``r`` (x, y, z, w),
-    taking the shorter way round (q and -q are the same rotation)."""
+    taking the shorter way round (q and -q are the same rotation). Broadcasts over leading axes."""
     r = np.asarray(r, float)
-    r = r if r[3] >= 0.0 else -r
-    s = float(np.linalg.norm(r[:3]))
-    if s < 1e-12:
-        return 2.0 * r[:3] / max(r[3], 1e-12)  # small-angle limit of angle / sin(angle / 2)
-    return r[:3] * (2.0 * np.arctan2(s, r[3]) / s)
+    r = np.where(r[..., 3:] < 0.0, -r, r)
+    s = np.sqrt(np.sum(r[..., :3] ** 2, axis=-1, keepdims=True))
+    w = r[..., 3:]
+    big = s > 1e-12
+    # angle / sin(angle / 2), with its small-angle limit 2 / w so tiny rotations stay exact.
+    k = np.where(big, 2.0 * np.arctan2(s, w) / np.where(big, s, 1.0), 2.0 / np.maximum(w, 1e-12))
+    return r[..., :3] * k
 
 
 def straight_line_twist(p: np.ndarray, q: np.ndarray, pk: np.ndarray, qk: np.ndarray, dt: float,
@@ -77,15 +81,21 @@ def straight_line_twist(p: np.ndarray, q: np.ndarray, pk: np.ndarray, qk: np.nda
     """The twist that moves pose (p, q) straight toward keypoint (pk, qk): the linear part
     along pk - p, the angular part about the axis of qk * q^-1. Each part reaches the keypoint
     in exactly one ``dt`` when it is closer than one step at full speed (no overshoot), and is
-    otherwise saturated at its speed limit."""
-    v = (np.asarray(pk, float) - p) / dt
-    w = rotation_vector(quat_mul(qk, quat_conj(q))) / dt
-    return np.concatenate([_saturate(v, linear_speed), _saturate(w, angular_speed)])
+    otherwise saturated at its speed limit. Broadcasts over keypoints (pk (m, 3), qk (m, 4))."""
+    return _straight_lines(p, np.asarray(pk, float), quat_mul(qk, quat_conj(q)), dt, linear_speed, angular_speed)
+
+
+def _straight_lines(p: np.ndarray, pk: np.ndarray, r: np.ndarray, dt: float,
+                    linear_speed: float, angular_speed: float) -> np.ndarray:
+    """straight_line_twist given r = qk * q^-1, the rotation still to go."""
+    v = (pk - p) / dt
+    w = rotation_vector(r) / dt
+    return np.concatenate([_saturate(v, linear_speed), _saturate(w, angular_speed)], axis=-1)
 
 
 def _saturate(x: np.ndarray, limit: float) -> np.ndarray:
-    n = float(np.linalg.norm(x))
-    return x * (limit / n) if n > limit else x
+    n = np.sqrt(np.sum(x * x, axis=-1, keepdims=True))
+    return x * np.where(n > limit, limit / np.where(n > limit, n, 1.0), 1.0)
 
 
 class AssistiveController:
@@ -99,6 +109,7 @@ class AssistiveController:
             self._goals[obj.id] = [_trajectory(f"{obj.id}/{g.id}", g.keypoints) for g in obj.grasps]
         # Standing still comes last: on a tie the moving candidates win (argmin takes the first).
         self._fixed = np.vstack([ActionSet(c.linear_speed, c.angular_speed).twists, np.zeros((1, 6))])
+        self._fixed_turn = quat_exp(self._fixed[:, 3:] * c.dt)  # their rotation over one dt, fixed
         self._goal: str | None = None
         self._index: dict[str, int] = {}
 
@@ -134,17 +145,19 @@ class AssistiveController:
         weights = self._grasp_distribution(belief, trajectories)
         self._advance(p, q, trajectories)
 
-        idx = [self._index[t.grasp_id] for t in trajectories]
-        kp = np.array([t.p[i] for t, i in zip(trajectories, idx)])
-        kq = np.array([t.q[i] for t, i in zip(trajectories, idx)])
         c = self.config
-        order = np.argsort(-weights, kind="stable")
-        lines = [straight_line_twist(p, q, kp[j], kq[j], c.dt, c.linear_speed, c.angular_speed) for j in order]
-        candidates = np.vstack([np.array(lines), self._fixed])
-        pn, qn = tau(p, q, candidates, c.dt)
-        d = pose_distance(pn[:, None, :], qn[:, None, :], kp[None], kq[None], c.w_rot)  # (candidates, grasps)
-        expected = d @ weights
+        idx = [self._index[t.grasp_id] for t in trajectories]
+        kp = np.array([t.p[i] for t, i in zip(trajectories, idx)])  # next keypoint of each grasp
+        kq = np.array([t.q[i] for t, i in zip(trajectories, idx)])
+        r = kq @ right_product_matrix(quat_conj(q)).T  # kq * q^-1: the rotation still to go, per grasp
+        order = np.argsort(-weights, kind="stable")  # the likeliest grasp's line first on ties
+        lines = _straight_lines(p, kp, r, c.dt, c.linear_speed, c.angular_speed)[order]
+        candidates = np.vstack([lines, self._fixed])
+        turns = np.vstack([quat_exp(lines[:, 3:] * c.dt), self._fixed_turn])
+        conj_right = np.array([t.conj_right[i] for t, i in zip(trajectories, idx)])
+        expected = _expected_distances(p, q, candidates, turns, kp, conj_right, weights, c)
         best = int(np.argmin(expected))
+        before = (_norm(kp - p) + c.w_rot * _angle(r)) @ weights
 
         ml = int(np.argmax(weights))
         best_traj = trajectories[ml]
@@ -155,7 +168,7 @@ class AssistiveController:
             most_likely_grasp=best_traj.grasp_id,
             remaining_keypoints=list(best_traj.poses[idx[ml]:]),
             u_r=candidates[best].copy(),
-            expected_distance=float(pose_distance(p, q, kp, kq, c.w_rot) @ weights),
+            expected_distance=float(before),
             expected_distance_after=float(expected[best]),
         )
 
@@ -190,14 +203,49 @@ class AssistiveController:
             self._index[t.grasp_id] = i
 
 
+def right_product_matrix(b: np.ndarray) -> np.ndarray:
+    """The 4x4 matrix M(b) with a * b == M(b) @ a for (x, y, z, w) quaternions, so one matrix
+    product applies a fixed right factor b to many a (rows: a @ M(b).T)."""
+    bx, by, bz, bw = (float(v) for v in b)
+    return np.array([[bw, bz, -by, bx], [-bz, bw, bx, by], [by, -bx, bw, bz], [-bx, -by, -bz, bw]])
+
+
+def _expected_distances(p: np.ndarray, q: np.ndarray, candidates: np.ndarray, turns: np.ndarray, kp: np.ndarray,
+                        conj_right: np.ndarray, weights: np.ndarray, c: ArbiterConfig) -> np.ndarray:
+    """E(u) = sum_x p(x | goal) dist(tau(s, u), k_x) for every candidate u, as matrix products.
+
+    Same numbers as common.geometry's tau and pose_distance (tests hold them together):
+    tau moves p by v dt and turns q by turns = exp(w dt); the angle to keypoint k is that of
+    tau(q) * conj(q_k), whose matrix ``conj_right`` is fixed per keypoint."""
+    pn = p + candidates[:, :3] * c.dt  # (C, 3)
+    qn = turns @ right_product_matrix(q).T  # exp(w dt) * q, (C, 4)
+    rel = np.einsum("mki,ci->cmk", conj_right, qn)  # (C, grasps, 4)
+    dist = _norm(pn[:, None, :] - kp[None]) + c.w_rot * _angle(rel)
+    return dist @ weights
+
+
+def _norm(x: np.ndarray) -> np.ndarray:
+    return np.sqrt(np.sum(x * x, axis=-1))
+
+
+def _angle(r: np.ndarray) -> np.ndarray:
+    """Rotation angle (rad, [0, pi]) of unit quaternions r; atan2 stays accurate near 0."""
+    return 2.0 * np.arctan2(_norm(r[..., :3]), np.abs(r[..., 3]))
+
+
 def _reached(p: np.ndarray, q: np.ndarray, pk: np.ndarray, qk: np.ndarray, c: ArbiterConfig) -> bool:
-    return bool(np.linalg.norm(pk - p) <= c.keypoint_position_tol and quat_angle(q, qk) <= c.keypoint_angle_tol)
+    dp = pk - p
+    if math.sqrt(float(dp @ dp)) > c.keypoint_position_tol:
+        return False
+    # Angle between unit quaternions: 2 acos |q . qk| (accurate enough for a 10 degree test).
+    return 2.0 * math.acos(min(1.0, abs(float(q @ qk)))) <= c.keypoint_angle_tol
 
 
 def _trajectory(grasp_id: str, keypoints: list) -> _Trajectory:
     arrays = [pose_arrays(k.pose) for k in keypoints]
     q = np.array([a[1] / np.linalg.norm(a[1]) for a in arrays])
-    return _Trajectory(grasp_id, np.array([a[0] for a in arrays]), q, tuple(k.pose for k in keypoints))
+    return _Trajectory(grasp_id, np.array([a[0] for a in arrays]), q, tuple(k.pose for k in keypoints),
+                       np.array([right_product_matrix(quat_conj(k)) for k in q]))
 
 
 def _pose(pose: Pose) -> tuple[np.ndarray, np.ndarray] | None:
