@@ -179,3 +179,14 @@ def test_the_output_is_finite_and_within_the_limits_whatever_arrives(twist, pose
 def test_an_oversized_user_twist_keeps_its_direction():
     cmd, _ = Arbiter(SCENE).step(state(1000), user(995, twist=(0.3, 0.4, 0.0, 0.0, 0.0, -2.0)), stamped(NO_GOAL, 995))
     assert cmd.twist == pytest.approx((0.06, 0.08, 0.0, 0.0, 0.0, -0.5))
+
+
+def test_a_simulator_reset_into_another_trial_restarts_the_plan():
+    arb = Arbiter(SCENE)
+    approach = SCENE.objects[0].grasps[0].keypoints[0].pose
+    _, plan = arb.step(state(1000, pose=approach, trial_id=3), user(995), stamped(TARGET_A, 995))
+    assert len(plan.remaining_keypoints) == 2
+    _, plan = arb.step(state(1010, trial_id=3), user(1005), stamped(TARGET_A, 1005))
+    assert len(plan.remaining_keypoints) == 2  # same trial: progress kept
+    _, plan = arb.step(state(10, trial_id=4), user(5), stamped(TARGET_A, 5))
+    assert len(plan.remaining_keypoints) == 3 and plan.trial_id == 4

@@ -12,6 +12,9 @@ Per step:
 - Otherwise the assistive controller plans. With a target, u* = alpha u_r + (1 - alpha) u_h.
   Without one (no goal above the threshold, or an object already held) u_h passes through, or
   is scaled by (1 - alpha) with ``literal_blend`` (the paper's formula with u_r = 0).
+- A RobotState whose trial_id differs from the previous state's (the simulator was reset into
+  another trial) restarts the plan, like ``reset``: a missed or late TrialEvent cannot carry
+  keypoint progress from one trial into the next.
 - Every twist that leaves is finite and within the speed limits, whatever arrived: a
   non-finite twist becomes zero, and the linear and angular parts are clipped to their limits.
 """
@@ -64,6 +67,7 @@ class Arbiter:
         self.trial_id = 0
         self.last_decision: AssistDecision | None = None
         self._last_user: UserCommand | None = None  # whose gripper request was already forwarded
+        self._state_trial: int | None = None  # trial_id of the last state seen
         self._user_age = _MessageAge()
         self._belief_age = _MessageAge()
         self._limits = (self._config.linear_speed, self._config.angular_speed)
@@ -102,6 +106,13 @@ class Arbiter:
         """The command answering ``state`` and the plan behind it."""
         c = self._config
         now = state.stamp_ns
+        if state.trial_id != self._state_trial:
+            # The simulator was reset into another trial: whatever the trial events said (or
+            # if one was missed), the plan starts over with the simulator's trial.
+            if self._state_trial is not None:
+                self.trial_id = state.trial_id
+                self.reset_plan()
+            self._state_trial = state.trial_id
         u_h, gripper = self._user_input(user, now)
         reason = self._fallback_reason(belief, now, inference_alive)
         decision = None
