@@ -1,0 +1,126 @@
+"""The gripper: open/close requests, grasp detection against the scene's grasp keypoints, and
+the held object riding along with the gripper.
+
+A close request is a grasp attempt: if ``gripper_link`` is within the position and angle
+tolerances of the final keypoint of some grasp, that grasp's object is attached (it then keeps
+its pose relative to the gripper) and the outcome is ``success``; otherwise the fingers close
+on nothing and the outcome is ``failure``, reported against the object whose grasp keypoint is
+nearest (by the rig's pose distance, so the errors reported are that keypoint's). Every close
+request while not holding is an attempt, even if the fingers are already closed: the study
+counts attempts, and an operator pressing "close" again is trying again. Closing while holding
+does nothing. An open request while holding releases the object where it is (``release``);
+opening an empty gripper reports nothing.
+
+The aperture jumps (no finger animation): 0.10 m open, 0 closed on nothing, and the object's
+width across the fingers (capped at 0.10 m) while holding.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+import pinocchio as pin
+
+from common.geometry import DEFAULT_W_ROT
+from common.messages import GraspEvent, Pose, Scene
+from services.robot_sim.model import GRIPPER_OPEN_APERTURE
+
+__all__ = ["GraspTarget", "Gripper", "se3_of", "pose_of"]
+
+
+def se3_of(pose: Pose) -> pin.SE3:
+    """A message Pose as a pinocchio SE3."""
+    return pin.XYZQUATToSE3(np.array([*pose.position, *pose.orientation], dtype=float))
+
+
+def pose_of(placement: pin.SE3) -> Pose:
+    """A pinocchio SE3 as a message Pose (unit quaternion, w >= 0 for a canonical sign).
+    Plain floats, no numpy per pose: the state carries a dozen poses every tick."""
+    x, y, z, qx, qy, qz, qw = pin.SE3ToXYZQUAT(placement).tolist()
+    if qw < 0.0:
+        qx, qy, qz, qw = -qx, -qy, -qz, -qw
+    return Pose((x, y, z), (qx, qy, qz, qw))
+
+
+@dataclass(frozen=True)
+class GraspTarget:
+    """The final (grasp) keypoint of one grasp of one object."""
+
+    object_id: str
+    grasp_id: str
+    pose: pin.SE3
+
+    def errors(self, gripper: pin.SE3) -> tuple[float, float]:
+        """Position (m) and angle (rad) from ``gripper`` to this keypoint."""
+        position = float(np.linalg.norm(gripper.translation - self.pose.translation))
+        angle = float(np.linalg.norm(pin.log3(self.pose.rotation.T @ gripper.rotation)))
+        return position, angle
+
+
+class Gripper:
+    """Fingers, held object and object poses of one scene."""
+
+    def __init__(self, scene: Scene, position_tol: float, angle_tol: float) -> None:
+        self.position_tol, self.angle_tol = position_tol, angle_tol
+        self._home = {obj.id: se3_of(obj.pose) for obj in scene.objects}
+        self._sizes = {obj.id: np.array(obj.size, dtype=float) for obj in scene.objects}
+        self.targets = [GraspTarget(obj.id, g.id, se3_of(g.keypoints[-1].pose))
+                        for obj in scene.objects for g in obj.grasps]
+        self.reset()
+
+    def reset(self) -> None:
+        """Objects back at their scene poses, gripper open and empty."""
+        self.objects: dict[str, pin.SE3] = {k: pin.SE3(v) for k, v in self._home.items()}
+        self.closed = False
+        self.held: str | None = None
+        self._in_gripper = pin.SE3.Identity()  # held object's pose in gripper_link
+
+    @property
+    def aperture(self) -> float:
+        if not self.closed:
+            return GRIPPER_OPEN_APERTURE
+        if self.held is None:
+            return 0.0
+        # Extent of the object's box along the gripper's y axis (the fingers' travel).
+        across = np.abs(self._in_gripper.rotation[1, :]) @ self._sizes[self.held]
+        return float(min(across, GRIPPER_OPEN_APERTURE))
+
+    def nearest(self, gripper: pin.SE3) -> tuple[GraspTarget, float, float]:
+        """The grasp keypoint nearest ``gripper`` by the rig's pose distance, with its errors."""
+        scored = [(t, *t.errors(gripper)) for t in self.targets]
+        return min(scored, key=lambda s: s[1] + DEFAULT_W_ROT * s[2])
+
+    def request(self, kind: str, gripper: pin.SE3, stamp_ns: int, trial_id: int) -> list[GraspEvent]:
+        """Apply an ``open``/``close`` request at gripper pose ``gripper``; return the events."""
+        if kind == "close" and self.held is None:
+            return [self._attempt(gripper, stamp_ns, trial_id)]
+        if kind == "open":
+            self.closed = False
+            if self.held is not None:
+                held, self.held = self.held, None
+                return [GraspEvent(outcome="release", object=held, stamp_ns=stamp_ns, trial_id=trial_id)]
+        return []
+
+    def _attempt(self, gripper: pin.SE3, stamp_ns: int, trial_id: int) -> GraspEvent:
+        self.closed = True
+        within = [(t, p, a) for t in self.targets for p, a in [t.errors(gripper)]
+                  if p <= self.position_tol and a <= self.angle_tol]
+        if within:
+            target, p, a = min(within, key=lambda s: s[1] + DEFAULT_W_ROT * s[2])
+            self.held = target.object_id
+            self._in_gripper = gripper.actInv(self.objects[target.object_id])
+            return GraspEvent(outcome="success", object=target.object_id, grasp=target.grasp_id,
+                              position_error=p, angle_error=a, stamp_ns=stamp_ns, trial_id=trial_id)
+        target, p, a = self.nearest(gripper)
+        return GraspEvent(outcome="failure", object=target.object_id, grasp=None,
+                          position_error=p, angle_error=a, stamp_ns=stamp_ns, trial_id=trial_id)
+
+    def follow(self, gripper: pin.SE3) -> None:
+        """Move the held object rigidly with the gripper."""
+        if self.held is not None:
+            self.objects[self.held] = gripper.act(self._in_gripper)
+
+    def object_poses(self) -> dict[str, Pose]:
+        return {k: pose_of(v) for k, v in self.objects.items()}
+
