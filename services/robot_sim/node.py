@@ -1,0 +1,126 @@
+"""robot_sim on the rig: the ArmSim core behind a zenoh Node, and the rig's clock.
+
+Publishes RobotState every tick and GraspEvents when they happen, serves the scene, answers
+``reset`` on the control queryable, and reads RobotCommands through a latest-only channel.
+
+- Real time: a RateLoop at ``rate_hz`` steps the core with the newest command (the core
+  stops the arm when that command grows stale in message time).
+- Lockstep: after publishing state k the node waits for a RobotCommand with
+  ``state_seq == k`` (the seq the publisher gave state k), ignoring older ones, for at most
+  ``lockstep_timeout_s`` of wall time; on a timeout it steps without a command (the arm holds)
+  and counts it in ``lockstep_timeouts``.
+
+A reset (from zenoh's query thread) and a tick (from the loop thread) are serialized by one
+lock, so every published state is one the core really had, in order.
+"""
+
+from __future__ import annotations
+
+import threading
+import time
+
+from common.keys import Topic
+from common.messages import ControlReply, ControlRequest, GraspEvent, RobotCommand, RobotState
+from common.runtime import RateLoop
+from common.scene import serve_scene
+from common.service import Latest, Node
+from services.robot_sim.sim import ArmSim
+
+__all__ = ["SimNode"]
+
+#: Longest single wait (s) in lockstep, so a stop request is noticed promptly.
+_POLL_S = 0.05
+
+
+class SimNode:
+    """Wires an ArmSim to a Node. ``run(stop)`` blocks until ``stop`` is set."""
+
+    def __init__(self, node: Node, sim: ArmSim) -> None:
+        self.node, self.sim = node, sim
+        self.config = sim.config
+        self._lock = threading.Lock()
+        self._states = node.publisher(Topic.ROBOT_STATE)
+        self._events = node.publisher(Topic.GRASP_EVENT)
+        self.commands: Latest = node.latest(Topic.ROBOT_COMMAND)
+        serve_scene(node, sim.scene)
+        node.queryable(Topic.SIM_CONTROL, self._on_control)
+        self.published_seq = 0  # seq the publisher gave the newest state: lockstep waits on it
+        self.lockstep_timeouts = 0
+        self.ignored_commands = 0  # lockstep: commands that answered some other state
+
+    # --- publishing ---
+    def _publish(self, state: RobotState, events: list[GraspEvent]) -> None:
+        self.published_seq = self._states.put(state).seq
+        for event in events:
+            self._events.put(event)
+
+    def publish_current(self) -> None:
+        """Publish the core's current state (the first state, before any tick)."""
+        with self._lock:
+            self._publish(self.sim.state, [])
+
+    # --- ticks ---
+    def step(self, command: RobotCommand | None) -> RobotState:
+        """One tick with ``command``, published."""
+        with self._lock:
+            result = self.sim.step(command)
+            self._publish(result.state, result.events)
+            return result.state
+
+    def _step_realtime(self) -> None:
+        self.step(self.commands.peek())
+
+    def _step_lockstep(self, stop: threading.Event) -> None:
+        awaited = self.published_seq
+        deadline = time.monotonic() + self.config.lockstep_timeout_s
+        while not stop.is_set():
+            if self.published_seq != awaited:  # a reset published a new state: wait for its answer
+                awaited = self.published_seq
+                deadline = time.monotonic() + self.config.lockstep_timeout_s
+            remaining = deadline - time.monotonic()
+            if remaining <= 0.0:
+                self.lockstep_timeouts += 1
+                self.node.log.debug("lockstep: no command for state %d within %.3f s", awaited,
+                                    self.config.lockstep_timeout_s)
+                with self._lock:
+                    if self.published_seq == awaited:
+                        result = self.sim.step(None)
+                        self._publish(result.state, result.events)
+                return
+            command = self.commands.wait(min(remaining, _POLL_S))
+            if command is None:
+                continue
+            with self._lock:
+                if command.state_seq == self.published_seq:
+                    result = self.sim.step(command)
+                    self._publish(result.state, result.events)
+                    return
+            self.ignored_commands += 1
+
+    def run(self, stop: threading.Event) -> None:
+        """Publish the first state, then tick until ``stop`` is set."""
+        self.publish_current()
+        if self.config.lockstep:
+            while not stop.is_set():
+                self._step_lockstep(stop)
+        else:
+            RateLoop(self.config.rate_hz, stop, log=self.node.log).run(self._step_realtime)
+
+    # --- control ---
+    def _on_control(self, request: ControlRequest | None) -> ControlReply:
+        if request is None:
+            return ControlReply(ok=False, detail="send a ControlRequest (command: reset | get)")
+        if request.command == "reset":
+            with self._lock:
+                state = self.sim.reset(request.trial_id)
+                self._publish(state, [])
+            return ControlReply(ok=True, stamp_ns=state.stamp_ns,
+                                detail=f"reset into trial {request.trial_id} at tick {state.tick}")
+        if request.command == "get":
+            with self._lock:
+                sim = self.sim
+                detail = (f"tick {sim.tick} trial {sim.trial_id} lockstep {self.config.lockstep} "
+                          f"rejected {sim.rejected_commands} stale_ticks {sim.stale_ticks} "
+                          f"lockstep_timeouts {self.lockstep_timeouts}")
+                return ControlReply(ok=True, stamp_ns=sim.time_ns, detail=detail)
+        return ControlReply(ok=False, detail=f"command {request.command!r} unknown (allowed: reset, get)")
