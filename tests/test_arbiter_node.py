@@ -20,6 +20,7 @@ from common.scene import load_scene
 from common.service import Node
 from services.arbiter.arbiter import Arbiter
 from services.arbiter.config import ArbiterConfig
+from services.arbiter.inbox import Inbox
 from services.arbiter.node import ArbiterNode
 from tests.conftest import wait_for
 from tests.test_arbiter_assist import belief_for
@@ -216,3 +217,21 @@ def test_lockstep_answers_state_k_once_its_user_command_and_belief_are_in(start_
     cmd = rig.out.command(lambda c: c.state_seq == s.seq, timeout=0.8)
     assert cmd is not None and time.monotonic() - t0 < 0.5 and cmd.twist == U_H
     assert rig.out.plan_for(s.stamp_ns).fallback_reason == "inference_gone"
+
+
+def test_inbox_answers_the_latest_inputs_and_idles_before_the_first_state():
+    inbox = Inbox()
+    inbox.offer_user(UserCommand(seq=1))
+    t0 = time.monotonic()
+    assert inbox.take_fresh(0.05) is None  # a user command but no state: nothing to answer
+    assert inbox.take_fresh(0.05) is None and time.monotonic() - t0 >= 0.05  # and it waited, not spun
+    inbox.offer_state(RobotState(seq=5))
+    inbox.offer_user(UserCommand(seq=2))
+    state, user, belief = inbox.take_fresh(0.05)
+    assert (state.seq, user.seq, belief) == (5, 2, None)
+    assert inbox.take_fresh(0.01) is None  # consumed
+    # A simulator restart (seq going back) drops answers held for the old run.
+    inbox.offer_belief(Belief(grasp_ids=[], grasp_probabilities=[], goal_ids=[], goal_probabilities=[],
+                              most_likely_goal="", state_seq=5))
+    inbox.offer_state(RobotState(seq=1))
+    assert inbox.take_fresh(0.01) == (RobotState(seq=1), None, None)

@@ -61,9 +61,9 @@ class Inbox:
         with self._cond:
             if not self._fresh:
                 self._cond.wait(timeout)
-            if not self._fresh or self._state is None:
+            fresh, self._fresh = self._fresh, False
+            if not fresh or self._state is None:  # nothing to answer before the first state
                 return None
-            self._fresh = False
             return self._state, self._user, self._belief
 
     def take_state(self, timeout: float, after_seq: int) -> RobotState | None:
