@@ -19,6 +19,7 @@ __all__ = [
     "quat_mul",
     "quat_conj",
     "quat_exp",
+    "quat_log",
     "quat_angle",
     "pose_distance",
     "tau",
@@ -35,14 +36,13 @@ DEFAULT_W_ROT = 0.1
 
 def quat_mul(a: np.ndarray, b: np.ndarray) -> np.ndarray:
     """Hamilton product a * b of (x, y, z, w) quaternions."""
-    ax, ay, az, aw = np.moveaxis(np.asarray(a, float), -1, 0)
-    bx, by, bz, bw = np.moveaxis(np.asarray(b, float), -1, 0)
-    return np.stack([
-        aw * bx + ax * bw + ay * bz - az * by,
-        aw * by - ax * bz + ay * bw + az * bx,
-        aw * bz + ax * by - ay * bx + az * bw,
-        aw * bw - ax * bx - ay * by - az * bz,
-    ], axis=-1)
+    a, b = np.asarray(a, float), np.asarray(b, float)
+    av, aw = a[..., :3], a[..., 3:]
+    bv, bw = b[..., :3], b[..., 3:]
+    # (aw bv + bw av + av x bv, aw bw - av . bv): the vector form keeps this to a few calls.
+    vec = aw * bv + bw * av + np.cross(av, bv)
+    w = aw * bw - np.sum(av * bv, axis=-1, keepdims=True)
+    return np.concatenate([vec, w], axis=-1)
 
 
 def quat_conj(q: np.ndarray) -> np.ndarray:
@@ -58,6 +58,17 @@ def quat_exp(rotvec: np.ndarray) -> np.ndarray:
     # sin(half)/angle, with its limit 1/2 at zero so tiny rotations stay exact.
     k = np.where(angle > 1e-12, np.sin(half) / np.where(angle > 1e-12, angle, 1.0), 0.5)
     return np.concatenate([rotvec * k, np.cos(half)], axis=-1)
+
+
+def quat_log(q: np.ndarray) -> np.ndarray:
+    """Rotation vector (axis * angle, angle in [0, pi]) of a unit quaternion; inverse of quat_exp."""
+    q = np.asarray(q, float)
+    q = np.where(q[..., 3:] < 0, -q, q)  # the short way round
+    s = np.linalg.norm(q[..., :3], axis=-1, keepdims=True)
+    angle = 2.0 * np.arctan2(s, q[..., 3:])
+    # angle/s -> 2 as s -> 0, so tiny rotations stay exact.
+    k = np.where(s > 1e-12, angle / np.where(s > 1e-12, s, 1.0), 2.0)
+    return q[..., :3] * k
 
 
 def quat_angle(qa: np.ndarray, qb: np.ndarray) -> np.ndarray:

@@ -287,7 +287,7 @@ class TrialEvent(Message, kw_only=True):
 
     ``kind``: round_start, trial_start, trial_end, round_end, skip. ``trial_id``: increases
     per trial. ``object``: the instructed object letter. ``alpha``: the round's arbitration
-    factor. ``condition``: the participant's visualization condition. ``attempt``: failed
+    factor (None: leave the arbiter's alpha as it is). ``condition``: the participant's visualization condition. ``attempt``: failed
     grasps so far on this object. ``success``: for trial_end.
     """
 
@@ -295,7 +295,7 @@ class TrialEvent(Message, kw_only=True):
     trial_id: int = 0
     round: int = 0
     object: str | None = None
-    alpha: Probability = 0.0
+    alpha: Probability | None = None
     condition: Condition = "none"
     attempt: int = 0
     success: bool | None = None

@@ -6,7 +6,7 @@ import numpy as np
 import pytest
 from hypothesis import given, settings, strategies as st
 
-from common.geometry import ActionSet, pose_distance, quat_angle, quat_exp, tau
+from common.geometry import ActionSet, pose_distance, quat_angle, quat_exp, quat_log, quat_mul, tau
 
 finite = st.floats(-2.0, 2.0, allow_nan=False)
 vec3 = st.tuples(finite, finite, finite).map(np.array)
@@ -98,3 +98,16 @@ def test_nearest_action_is_none_for_rest_and_nonfinite():
 def test_action_set_rejects_bad_speeds_naming_the_field(field, value):
     with pytest.raises(ValueError, match=field):
         ActionSet(**{field: value})
+
+
+@given(st.tuples(*[st.floats(-3.0, 3.0, allow_nan=False)] * 3).map(np.array).filter(lambda v: np.linalg.norm(v) < 3.1))
+def test_quat_log_inverts_quat_exp(v):
+    np.testing.assert_allclose(quat_log(quat_exp(v)), v, atol=1e-9)
+
+
+def test_quat_mul_composes_rotations_about_one_axis():
+    a, b = quat_exp(np.array([0, 0, 0.3])), quat_exp(np.array([0, 0, 0.5]))
+    np.testing.assert_allclose(quat_mul(a, b), quat_exp(np.array([0, 0, 0.8])), atol=1e-15)
+    x90, y90 = quat_exp(np.array([np.pi / 2, 0, 0])), quat_exp(np.array([0, np.pi / 2, 0]))
+    # Rotating about x then about (the new) y differs from the other order: not commutative.
+    assert quat_angle(quat_mul(x90, y90), quat_mul(y90, x90)) > 1.0

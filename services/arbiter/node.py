@@ -74,11 +74,12 @@ class ArbiterNode:
         if event.kind not in ("trial_start", "round_start"):
             return
         with self._lock:
-            # TrialEvent.alpha always holds a value (default 0.0): the study orchestrator sends
-            # the round's alpha with every round_start and trial_start, and it wins over --alpha.
-            if event.alpha != self.arbiter.alpha:
-                self.log.info("%s: alpha %.2f -> %.2f", event.kind, self.arbiter.alpha, event.alpha)
-            self.arbiter.set_alpha(event.alpha)
+            # The study orchestrator sends the round's alpha with every round_start and
+            # trial_start, and it wins over --alpha; an event without alpha leaves it alone.
+            if event.alpha is not None:
+                if event.alpha != self.arbiter.alpha:
+                    self.log.info("%s: alpha %.2f -> %.2f", event.kind, self.arbiter.alpha, event.alpha)
+                self.arbiter.set_alpha(event.alpha)
             if event.kind == "trial_start":
                 self.arbiter.reset(event.trial_id)
 
