@@ -177,6 +177,8 @@ class ArmSim:
             return None
         if not np.all(np.isfinite(twist)):
             return None
+        if np.max(np.abs(twist)) > max(self.config.max_linear_speed, self.config.max_angular_speed):
+            return None  # settled before the norms, which would overflow on values like 1e300
         if np.linalg.norm(twist[:3]) > self.config.max_linear_speed:
             return None
         if np.linalg.norm(twist[3:]) > self.config.max_angular_speed:
