@@ -50,13 +50,14 @@ def rate_of(items: list[tuple[float, UserCommand]]) -> float:
     return (len(items) - 1) / (items[-1][0] - items[0][0])
 
 
-def test_gamepad_commands_arrive_at_the_configured_rate_with_active_for_idle_and_moving_input(make_node):
+@pytest.mark.parametrize("rate", [50.0, 20.0])
+def test_gamepad_commands_arrive_at_the_configured_rate_with_active_for_idle_and_moving_input(make_node, rate):
     input_node, probe = make_node("input"), make_node("probe")
     inbox = Inbox(probe)
     bus = FakeBus()
     source = GamepadSource(load_mapping("dualshock4"), bus.opener)
     stop = threading.Event()
-    thread = threading.Thread(target=publish_live, args=(input_node, source, 50.0, stop), daemon=True)
+    thread = threading.Thread(target=publish_live, args=(input_node, source, rate, stop), daemon=True)
     thread.start()
     try:
         assert wait_for(lambda: inbox.items, 5.0)
@@ -76,7 +77,7 @@ def test_gamepad_commands_arrive_at_the_configured_rate_with_active_for_idle_and
         thread.join(2.0)
         source.close()
     assert not thread.is_alive()
-    assert 45.0 <= rate_of(idle) <= 55.0 and 45.0 <= rate_of(moving) <= 55.0
+    assert rate_of(idle) == pytest.approx(rate, rel=0.1) and rate_of(moving) == pytest.approx(rate, rel=0.1)
     assert all(not c.active and c.twist == (0.0,) * 6 for _, c in idle)
     assert all(c.active and c.twist[0] == pytest.approx(0.10) for _, c in moving)
     assert all(not c.active for _, c in rest)

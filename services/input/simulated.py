@@ -126,8 +126,8 @@ class SimulatedOperator:
             self._next_decision, self._action = None, None
         self._last_stamp, self._last_trial = t, state.trial_id
         self._remember(state)
-        twist_fraction = self._tick(state, plan, t)
-        cmd = self.modal.command(twist_fraction, self.name, state_seq=state.seq, stamp_ns=t)
+        deflection = self._tick(state, plan, t)
+        cmd = self.modal.command(deflection, self.name, state_seq=state.seq, stamp_ns=t)
         self._own = cmd.twist
         return cmd
 
