@@ -66,6 +66,7 @@ def test_a_command_left_unrefreshed_stops_the_arm_after_the_timeout(sim):
 def test_a_command_stamped_ahead_of_sim_time_is_not_followed(sim):
     wall = RobotCommand(twist=X, stamp_ns=1_700_000_000_000_000_000, seq=1)  # a wall-clock stamp
     assert sim.step(wall).state.dq == [0.0] * 7
+    assert (sim.clock_mismatch_ticks, sim.stale_ticks) == (1, 0)
 
 
 @pytest.mark.parametrize("twist", [

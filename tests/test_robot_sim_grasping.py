@@ -131,3 +131,25 @@ def test_reset_puts_a_moved_object_back(driver):
     state = driver.sim.reset(3)
     assert state.object_poses["B"] == OBJECTS["B"].pose and state.held_object is None
     assert state.gripper_aperture == pytest.approx(0.10)
+
+
+def test_a_released_object_is_grasped_where_it_now_is(driver):
+    driver.place(grasp_pose("A", "front"))
+    driver.send(gripper="close")
+    for _ in range(40):  # carry the mug 4 cm left
+        driver.send(twist=(0.0, 0.1, 0.0, 0, 0, 0))
+    driver.send(gripper="open")
+    carried = driver.sim.gripper_placement()
+    for _ in range(20):  # back off 2 cm
+        driver.send(twist=(-0.1, 0.0, 0.0, 0, 0, 0))
+    [event] = driver.send(gripper="close").events  # not at the mug any more: 2 cm behind it
+    assert event.outcome == "failure" and event.position_error == pytest.approx(0.02, abs=2e-3)
+    driver.send(gripper="open")
+    driver.place(carried)
+    [event] = driver.send(gripper="close").events
+    assert (event.outcome, event.object, event.grasp) == ("success", "A", "front")
+    driver.send(gripper="open")
+    driver.place(grasp_pose("A", "front"))  # the mug's old place is empty now
+    [event] = driver.send(gripper="close").events
+    assert (event.outcome, event.object) == ("failure", "A")
+    assert event.position_error == pytest.approx(0.04, abs=2e-3)

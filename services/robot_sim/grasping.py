@@ -2,7 +2,8 @@
 the held object riding along with the gripper.
 
 A close request is a grasp attempt: if ``gripper_link`` is within the position and angle
-tolerances of the final keypoint of some grasp, that grasp's object is attached (it then keeps
+tolerances of the final keypoint of some grasp (keypoints move with their object, so an object
+released elsewhere is grasped where it now is), that grasp's object is attached (it then keeps
 its pose relative to the gripper) and the outcome is ``success``; otherwise the fingers close
 on nothing and the outcome is ``failure``, reported against the object whose grasp keypoint is
 nearest (by the rig's pose distance, so the errors reported are that keypoint's). Every close
@@ -45,16 +46,18 @@ def pose_of(placement: pin.SE3) -> Pose:
 
 @dataclass(frozen=True)
 class GraspTarget:
-    """The final (grasp) keypoint of one grasp of one object."""
+    """The final (grasp) keypoint of one grasp of one object, held in the object's frame so
+    that it moves with the object (a released object is grasped where it now stands)."""
 
     object_id: str
     grasp_id: str
-    pose: pin.SE3
+    in_object: pin.SE3
 
-    def errors(self, gripper: pin.SE3) -> tuple[float, float]:
-        """Position (m) and angle (rad) from ``gripper`` to this keypoint."""
-        position = float(np.linalg.norm(gripper.translation - self.pose.translation))
-        angle = float(np.linalg.norm(pin.log3(self.pose.rotation.T @ gripper.rotation)))
+    def errors(self, gripper: pin.SE3, obj: pin.SE3) -> tuple[float, float]:
+        """Position (m) and angle (rad) from ``gripper`` to this keypoint, the object at ``obj``."""
+        keypoint = obj.act(self.in_object)
+        position = float(np.linalg.norm(gripper.translation - keypoint.translation))
+        angle = float(np.linalg.norm(pin.log3(keypoint.rotation.T @ gripper.rotation)))
         return position, angle
 
 
@@ -65,7 +68,7 @@ class Gripper:
         self.position_tol, self.angle_tol = position_tol, angle_tol
         self._home = {obj.id: se3_of(obj.pose) for obj in scene.objects}
         self._sizes = {obj.id: np.array(obj.size, dtype=float) for obj in scene.objects}
-        self.targets = [GraspTarget(obj.id, g.id, se3_of(g.keypoints[-1].pose))
+        self.targets = [GraspTarget(obj.id, g.id, self._home[obj.id].actInv(se3_of(g.keypoints[-1].pose)))
                         for obj in scene.objects for g in obj.grasps]
         self.reset()
 
@@ -86,10 +89,16 @@ class Gripper:
         across = np.abs(self._in_gripper.rotation[1, :]) @ self._sizes[self.held]
         return float(min(across, GRIPPER_OPEN_APERTURE))
 
+    def _scored(self, gripper: pin.SE3) -> list[tuple[GraspTarget, float, float]]:
+        return [(t, *t.errors(gripper, self.objects[t.object_id])) for t in self.targets]
+
+    @staticmethod
+    def _closest(scored: list[tuple[GraspTarget, float, float]]) -> tuple[GraspTarget, float, float]:
+        return min(scored, key=lambda s: s[1] + DEFAULT_W_ROT * s[2])  # the rig's pose distance
+
     def nearest(self, gripper: pin.SE3) -> tuple[GraspTarget, float, float]:
         """The grasp keypoint nearest ``gripper`` by the rig's pose distance, with its errors."""
-        scored = [(t, *t.errors(gripper)) for t in self.targets]
-        return min(scored, key=lambda s: s[1] + DEFAULT_W_ROT * s[2])
+        return self._closest(self._scored(gripper))
 
     def request(self, kind: str, gripper: pin.SE3, stamp_ns: int, trial_id: int) -> list[GraspEvent]:
         """Apply an ``open``/``close`` request at gripper pose ``gripper``; return the events."""
@@ -104,15 +113,14 @@ class Gripper:
 
     def _attempt(self, gripper: pin.SE3, stamp_ns: int, trial_id: int) -> GraspEvent:
         self.closed = True
-        within = [(t, p, a) for t in self.targets for p, a in [t.errors(gripper)]
-                  if p <= self.position_tol and a <= self.angle_tol]
+        scored = self._scored(gripper)
+        within = [s for s in scored if s[1] <= self.position_tol and s[2] <= self.angle_tol]
+        target, p, a = self._closest(within or scored)
         if within:
-            target, p, a = min(within, key=lambda s: s[1] + DEFAULT_W_ROT * s[2])
             self.held = target.object_id
             self._in_gripper = gripper.actInv(self.objects[target.object_id])
             return GraspEvent(outcome="success", object=target.object_id, grasp=target.grasp_id,
                               position_error=p, angle_error=a, stamp_ns=stamp_ns, trial_id=trial_id)
-        target, p, a = self.nearest(gripper)
         return GraspEvent(outcome="failure", object=target.object_id, grasp=None,
                           position_error=p, angle_error=a, stamp_ns=stamp_ns, trial_id=trial_id)
 

@@ -29,7 +29,8 @@ _BOUNDED = bounded_mask()
 _LOWER = lower_limits()
 _UPPER = upper_limits()
 _VMAX = velocity_limits()
-_MID = np.where(_BOUNDED, 0.5 * (np.where(_BOUNDED, _LOWER, 0.0) + np.where(_BOUNDED, _UPPER, 0.0)), 0.0)
+# Mid-range and half-range of the bounded joints (placeholders 0 and 1 for the continuous ones).
+_MID = np.where(_BOUNDED, 0.5 * (np.where(_BOUNDED, _LOWER, -1.0) + np.where(_BOUNDED, _UPPER, 1.0)), 0.0)
 _HALF_RANGE = np.where(_BOUNDED, 0.5 * (np.where(_BOUNDED, _UPPER, 1.0) - np.where(_BOUNDED, _LOWER, -1.0)), 1.0)
 
 

@@ -30,6 +30,8 @@ __all__ = ["SimNode"]
 
 #: Longest single wait (s) in lockstep, so a stop request is noticed promptly.
 _POLL_S = 0.05
+#: At most one warning per this many seconds about commands with a foreign clock.
+WARN_EVERY_S = 5.0
 
 
 class SimNode:
@@ -47,6 +49,7 @@ class SimNode:
         self.published_seq = 0  # seq the publisher gave the newest state: lockstep waits on it
         self.lockstep_timeouts = 0
         self.ignored_commands = 0  # lockstep: commands that answered some other state
+        self._mismatch_logged, self._mismatch_at = 0, -WARN_EVERY_S
 
     # --- publishing ---
     def _publish(self, state: RobotState, events: list[GraspEvent]) -> None:
@@ -69,6 +72,17 @@ class SimNode:
 
     def _step_realtime(self) -> None:
         self.step(self.commands.peek())
+        self._warn_clock_mismatch()
+
+    def _warn_clock_mismatch(self) -> None:
+        """A sender stamping with wall time instead of the state's stamp never moves the arm;
+        say so (every ``WARN_EVERY_S``) rather than leave the operator puzzled."""
+        count = self.sim.clock_mismatch_ticks
+        now = time.monotonic()
+        if count > self._mismatch_logged and now - self._mismatch_at >= WARN_EVERY_S:
+            self.node.log.warning("%d ticks had a RobotCommand stamped ahead of sim time (not a state's stamp?); "
+                                  "those commands are ignored", count)
+            self._mismatch_logged, self._mismatch_at = count, now
 
     def _step_lockstep(self, stop: threading.Event) -> None:
         awaited = self.published_seq
@@ -94,6 +108,7 @@ class SimNode:
                 if command.state_seq == self.published_seq:
                     result = self.sim.step(command)
                     self._publish(result.state, result.events)
+                    self._warn_clock_mismatch()
                     return
             self.ignored_commands += 1
 
@@ -121,6 +136,7 @@ class SimNode:
                 sim = self.sim
                 detail = (f"tick {sim.tick} trial {sim.trial_id} lockstep {self.config.lockstep} "
                           f"rejected {sim.rejected_commands} stale_ticks {sim.stale_ticks} "
+                          f"clock_mismatch_ticks {sim.clock_mismatch_ticks} "
                           f"lockstep_timeouts {self.lockstep_timeouts}")
                 return ControlReply(ok=True, stamp_ns=sim.time_ns, detail=detail)
         return ControlReply(ok=False, detail=f"command {request.command!r} unknown (allowed: reset, get)")

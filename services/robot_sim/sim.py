@@ -15,8 +15,9 @@ first reset, so the first state is tick 1.
 Which commands move the arm (checked in this order):
 - None, or a command stamped before the last reset: no command, the arm holds still.
 - stale: stamped earlier than ``command_timeout_s`` of message time before the current state
-  (a command stamped with the state it answers is fresh), or stamped after the current state
-  (not a sim time at all, e.g. a wall-clock stamp a Publisher filled in): the arm holds still.
+  (a command stamped with the state it answers is fresh; counted in ``stale_ticks``), or
+  stamped after the current state (not a sim time at all, e.g. a wall-clock stamp a Publisher
+  filled in; counted in ``clock_mismatch_ticks``): the arm holds still.
 - rejected: any non-finite component, a linear speed above ``max_linear_speed`` or an angular
   speed above ``max_angular_speed``, or an unknown gripper request: counted once per command
   object in ``rejected_commands``, the arm holds still.
@@ -70,6 +71,7 @@ class ArmSim:
         self.trial_id = 0
         self.rejected_commands = 0  # distinct commands refused (non-finite or out of range)
         self.stale_ticks = 0  # ticks that had a command but it was stale
+        self.clock_mismatch_ticks = 0  # ticks whose command was stamped ahead of sim time
         self._last_rejected: object | None = None
         self._last_gripper_key: tuple[int, int, str] | None = None
         self._reset_ns = 0
@@ -108,6 +110,7 @@ class ArmSim:
         self._applied = np.zeros(6)
         self._command_seq = 0
         self.gripper.reset()
+        self._forward()
         self._state = self._make_state()
         return self._state
 
@@ -117,6 +120,7 @@ class ArmSim:
         self._q = clamp_configuration(self.model, from_angles(self.model, np.asarray(angles, float)))
         self._dq = np.zeros(self.model.nv)
         self._applied = np.zeros(6)
+        self.gripper.follow(self._forward())  # a held object comes along
         self._state = self._make_state()
         return self._state
 
@@ -143,7 +147,7 @@ class ArmSim:
         if request in ("open", "close"):
             events = self.gripper.request(request, gripper_pose, self.time_ns, self.trial_id)
         self.gripper.follow(gripper_pose)
-        self._state = self._make_state(forwarded=True)
+        self._state = self._make_state()
         return StepResult(self._state, events)
 
     def _accept(self, command: RobotCommand | None) -> tuple[np.ndarray, str, int]:
@@ -152,7 +156,10 @@ class ArmSim:
         if command is None or command.stamp_ns < self._reset_ns:
             return hold
         now = self.time_ns
-        if command.stamp_ns < now - self.config.command_timeout_ns or command.stamp_ns > now:
+        if command.stamp_ns > now:
+            self.clock_mismatch_ticks += 1
+            return hold
+        if command.stamp_ns < now - self.config.command_timeout_ns:
             self.stale_ticks += 1
             return hold
         twist = self._valid_twist(command)
@@ -190,10 +197,9 @@ class ArmSim:
         pin.framesForwardKinematics(self.model, self.data, self._q)
         return self.data.oMf[self.gripper_frame]
 
-    def _make_state(self, forwarded: bool = False) -> RobotState:
-        gripper_pose = self.data.oMf[self.gripper_frame] if forwarded else self._forward()
-        if not forwarded:
-            self.gripper.follow(gripper_pose)
+    def _make_state(self) -> RobotState:
+        """The state message of the current configuration (forward kinematics already done)."""
+        gripper_pose = self.data.oMf[self.gripper_frame]
         links = [LinkPose(name, pose_of(self.data.oMf[fid])) for name, fid in self._link_frames]
         return RobotState(
             stamp_ns=self.time_ns,
