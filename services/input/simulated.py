@@ -27,7 +27,7 @@ from typing import NamedTuple
 
 import numpy as np
 
-from common.geometry import ActionSet, pose_arrays, pose_distance, quat_angle, quat_conj, quat_mul, tau
+from common.geometry import ActionSet, pose_arrays, pose_distance, quat_angle, quat_conj, quat_log, quat_mul, tau
 from common.messages import ZERO_TWIST, AssistPlan, RobotState, Scene, UserCommand
 from services.input.operator_config import OperatorConfig
 from services.input.source import Modal
@@ -47,11 +47,7 @@ class _Seen(NamedTuple):
 
 def _rotation_error(q: np.ndarray, q_target: np.ndarray) -> np.ndarray:
     """Rotation vector (base_link) taking q to q_target: tau turns by exp(w dt) * q."""
-    r = quat_mul(q_target, quat_conj(q))
-    if r[3] < 0:
-        r = -r
-    s = np.linalg.norm(r[:3])
-    return np.zeros(3) if s < 1e-12 else r[:3] / s * 2.0 * np.arctan2(s, r[3])
+    return quat_log(quat_mul(q_target, quat_conj(q)))
 
 
 class SimulatedOperator:
