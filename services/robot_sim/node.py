@@ -30,7 +30,7 @@ __all__ = ["SimNode"]
 
 #: Longest single wait (s) in lockstep, so a stop request is noticed promptly.
 _POLL_S = 0.05
-#: At most one warning per this many seconds about commands with a foreign clock.
+#: At most one warning per this many seconds about commands with a foreign clock or missing.
 WARN_EVERY_S = 5.0
 
 
@@ -50,6 +50,7 @@ class SimNode:
         self.lockstep_timeouts = 0
         self.ignored_commands = 0  # lockstep: commands that answered some other state
         self._mismatch_logged, self._mismatch_at = 0, -WARN_EVERY_S
+        self._timeout_logged_at = -WARN_EVERY_S
 
     # --- publishing ---
     def _publish(self, state: RobotState, events: list[GraspEvent]) -> None:
@@ -94,8 +95,12 @@ class SimNode:
             remaining = deadline - time.monotonic()
             if remaining <= 0.0:
                 self.lockstep_timeouts += 1
-                self.node.log.debug("lockstep: no command for state %d within %.3f s", awaited,
-                                    self.config.lockstep_timeout_s)
+                now = time.monotonic()
+                if now - self._timeout_logged_at >= WARN_EVERY_S:
+                    self._timeout_logged_at = now
+                    self.node.log.warning("lockstep: no command for state %d within %.3f s, stepping without one "
+                                          "(%d timeouts so far)", awaited, self.config.lockstep_timeout_s,
+                                          self.lockstep_timeouts)
                 with self._lock:
                     if self.published_seq == awaited:
                         result = self.sim.step(None)
