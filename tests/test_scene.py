@@ -41,9 +41,9 @@ def _mutate(pattern: str, repl: str, count: int = 1) -> str:
     (_mutate(r'size = \[0\.6, 1\.2, 0\.04\]', 'size = [0.6, "wide", 0.04]'), r"\$\.table\.size\[1\]"),
     (_mutate(r'label = "approach"', 'label = "wave"'), r"\$\.objects\[0\]\.grasps\[0\]\.keypoints\[0\]\.label"),
     (_mutate(r'id = "B"', 'id = "A"'), r"\$\.objects\[1\]\.id"),
-    (_mutate(r'start_pose = \[\[0\.55, 0\.0, 1\.0\], \[0\.0, 0\.0, 0\.0, 1\.0\]\]',
-             'start_pose = [[0.55, 0.0, 1.0], [0.0, 0.0, 0.0, 2.0]]'), r"\$\.start_pose: orientation has norm"),
-    (_mutate(r'start_pose = \[\[0\.55', 'start_pose = [[55.0'), r"\$\.start_pose: position"),
+    (_mutate(r'start_pose = \[\[[^]]*\], \[[^]]*\]\]', 'start_pose = [[0.55, 0.0, 1.0], [0.0, 0.0, 0.0, 2.0]]'),
+     r"\$\.start_pose: orientation has norm"),
+    (_mutate(r'start_pose = \[\[[^]]*\]', 'start_pose = [[55.0, 0.0, 1.0]'), r"\$\.start_pose: position"),
     (TEXT.replace('label = "grasp"', 'label = "pre-grasp"', 1), r"\$\.objects\[0\]\.grasps\[0\]\.keypoints\[2\]\.label"),
     ("name = 'x'\n", r"missing required field `table`"),
 ])
