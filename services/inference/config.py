@@ -1,0 +1,88 @@
+"""Settings of the goal inference, with the study defaults of the brief."""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+
+from common.geometry import DEFAULT_W_ROT, ActionSet
+
+__all__ = ["DEFAULT_BETA", "InferenceConfig"]
+
+#: Rationality of the Boltzmann user model, 1/m (beta multiplies rewards in metres).
+#:
+#: The paper's literal formula is beta = 1. With rewards in metres, one 0.02 s control
+#: period moves the gripper 2 mm, so exp(R) differs between the best and the worst action by
+#: 0.4 % and the belief barely moves (the goal is never inferred; table below).
+#:
+#: 500 was calibrated on the default scene with ``bench/calibrate_beta.py``: simulated modal
+#: operators approach every grasp from the start pose (rotating first or last; careful,
+#: typical and sloppy ones, with a noisy stick direction and 2-10 % wrong presses), and for
+#: each beta the HMM (study T_grasp, T_goal) runs over the same 288 approaches (67,000
+#: observations). 500 maximizes the mean log-probability of the true goal over all steps, a
+#: proper scoring rule that punishes slow inference and confident wrong inference alike; it
+#: is also the best for careful and for sloppy operators alone (typical: 600).
+#:
+#:     beta   log score   goal > 0.5 by halfway   wrong goal > 0.5 (share of steps)
+#:        1      -1.231                    0.00                               0.000
+#:      100      -0.262                    0.96                               0.014
+#:      300      -0.196                    0.97                               0.026
+#:      500      -0.186                    0.98                               0.030
+#:      700      -0.192                    0.98                               0.035
+#:     2000      -1.240                    1.00                               0.103
+#:
+#: The evidence per observation scales with dt: keep dt equal to the period between the
+#: commands inference observes and this beta holds (with dt = 0.01 s and 100 Hz commands
+#: the same calibration puts the best at 500-700 with the same rates).
+DEFAULT_BETA = 500.0
+
+
+@dataclass(frozen=True)
+class InferenceConfig:
+    """How the HMM goal inference runs. Every default is the study's or calibrated."""
+
+    #: P(switch to another grasp of the same goal) per step (brief: study default 0.01).
+    t_grasp: float = 0.01
+    #: P(switch to another goal) per step (brief: study default 0; users rarely change goal).
+    t_goal: float = 0.0
+    #: Boltzmann rationality (1/m), see DEFAULT_BETA for how it was chosen.
+    beta: float = DEFAULT_BETA
+    #: Metres one radian of orientation error counts in dist (shared with the arbiter).
+    w_rot: float = DEFAULT_W_ROT
+    #: Speeds of the unit actions of U (m/s, rad/s): the modal controller's (common.geometry).
+    linear_speed: float = ActionSet.linear_speed
+    angular_speed: float = ActionSet.angular_speed
+    #: The control period tau(s, u) integrates over for the rewards (s): 0.02 s, one tick of
+    #: the 50 Hz live input. Rewards, and so the evidence per observation, scale with it, so
+    #: it should be the period between the user commands inference observes (0.01 s when a
+    #: simulated operator answers every state of a 100 Hz lockstep simulator).
+    dt: float = 0.02
+    #: Smallest probability a state keeps after an observation (hmm.DEFAULT_FLOOR): a
+    #: numerical guard that lets a goal ruled out by a long run of evidence come back.
+    belief_floor: float = 1e-9
+    #: A command below this fraction of the speed limits on every axis is no input
+    #: (ActionSet.nearest); such a tick applies the transition only.
+    min_fraction: float = 0.05
+
+    def __post_init__(self) -> None:
+        def check(name: str, low: float, high: float, low_open: bool = False) -> None:
+            v = getattr(self, name)
+            ok = isinstance(v, (int, float)) and math.isfinite(v) and (low < v if low_open else low <= v) and v <= high
+            if not ok:
+                raise ValueError(f"{name}: {v!r} is outside {'(' if low_open else '['}{low}, {high}]")
+
+        check("t_grasp", 0.0, 1.0)
+        check("t_goal", 0.0, 1.0)
+        if self.t_grasp + self.t_goal > 1.0:
+            raise ValueError(f"t_grasp + t_goal: {self.t_grasp} + {self.t_goal} exceeds 1")
+        check("beta", 0.0, 1e6)
+        check("w_rot", 0.0, 10.0)
+        check("linear_speed", 0.0, 10.0, low_open=True)
+        check("angular_speed", 0.0, 10.0, low_open=True)
+        check("dt", 0.0, 1.0, low_open=True)
+        check("belief_floor", 0.0, 1e-3)
+        check("min_fraction", 0.0, 1.0)
+
+    @property
+    def actions(self) -> ActionSet:
+        return ActionSet(self.linear_speed, self.angular_speed)

@@ -1,0 +1,219 @@
+"""Fast rewards and likelihoods for one scene: what runs on every user command.
+
+``RewardModel`` computes R_x(s, u) = dist(s, x) - dist(tau(s, u), x) (Eq. 3) for every grasp
+x and action u, the same numbers as ``observation.rewards`` to rounding (the tests compare
+them), and the Boltzmann likelihood of Eq. 4. What does not depend on the gripper pose is
+precomputed; arrays are laid out action by action, (U, N), so every numpy loop runs over the
+N states; scratch arrays are reused (fresh ones of this size cost page faults). Per call:
+
+- Position: with d = p - p_x, |d + v dt|^2 = |d|^2 + 2 dt v.d + dt^2 |v|^2 for every linear
+  action and the current pose (v = 0) from one (L + 1, 6) x (6, N) product over [d, d * d].
+- Orientation: angle() is twice the half-angle atan2(|v|, |w|) of the relative rotation
+  r = q' * conj(q_x), as in the reference, for q' = q and for q' = exp(w dt) q per angular
+  action. With few states, r for all of them is one (4(A+1), 4) x (4, N) product and the
+  half-angles come from np.arctan2: the fewest numpy calls, which is what costs at small N.
+  With many states, where one transcendental per element is what costs, the rotated r are
+  derived from r = q * conj(q_x) = (v, w0): exp(w dt) = (s n, c) gives
+  w' = c w0 - s n.v and |v'|^2 = |v|^2 + s^2 w0^2 - (s n.v)^2 + 2 c w0 (s n.v); and the
+  difference of two half-angles, at most |w dt| / 2 by the triangle inequality, is the asin
+  of their cross product (all four are unit quaternions), a short series exact to ~1e-14.
+
+Actions without a linear (angular) part get exactly zero position (orientation) reward, as in
+the reference.
+"""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+
+from common.geometry import DEFAULT_W_ROT, quat_conj, quat_exp
+
+__all__ = ["RewardModel", "SERIES_ABOVE_STATES"]
+
+#: Above this many states the orientation rewards take the series path (see the docstring).
+SERIES_ABOVE_STATES = 256
+
+#: L(a) @ b = a * b for (x, y, z, w) quaternions: L(a) = a[_L_INDEX] * _L_SIGN.
+_L_INDEX = np.array([[3, 2, 1, 0], [2, 3, 0, 1], [1, 0, 3, 2], [0, 1, 2, 3]])
+_L_SIGN = np.array([[1.0, -1.0, 1.0, 1.0], [1.0, 1.0, -1.0, 1.0], [-1.0, 1.0, 1.0, 1.0], [-1.0, -1.0, -1.0, 1.0]])
+
+
+def _left_matrix(quats: np.ndarray) -> np.ndarray:
+    """L(a) (..., 4, 4) with L(a) @ b = a * b, for (..., 4) quaternions a."""
+    return np.asarray(quats, dtype=float)[..., _L_INDEX] * _L_SIGN
+
+
+def _asin_coefficients(x_max: float) -> tuple[float, ...] | None:
+    """c_j of asin(x) = x (c_0 + c_1 x^2 + c_2 x^4 + ...), as many as keep the relative error
+    below 1e-14 (1e-17 m on a reward of a millimetre) for |x| <= x_max; None past 8 terms."""
+    coef = [math.comb(2 * j, j) / 4 ** j / (2 * j + 1) for j in range(9)]
+    for k in range(1, 9):  # the terms shrink geometrically (ratio < x^2): bound the tail
+        if coef[k] * x_max ** (2 * k) / (1.0 - x_max ** 2) < 1e-14:
+            return tuple(coef[:k])
+    return None
+
+
+def _index(indices: np.ndarray) -> slice | np.ndarray:
+    """A slice when ``indices`` are consecutive (a view, cheaper than fancy indexing)."""
+    if len(indices) and np.all(np.diff(indices) == 1):
+        return slice(int(indices[0]), int(indices[-1]) + 1)
+    return indices
+
+
+class RewardModel:
+    """R_x(s, u) and p(u | x) for fixed grasps (``grasp_p`` (N, 3), ``grasp_q`` (N, 4)) and
+    actions (``twists`` (U, 6)), with tau over ``dt`` and dist weighing rotation by ``w_rot``."""
+
+    def __init__(self, grasp_p: np.ndarray, grasp_q: np.ndarray, twists: np.ndarray, dt: float,
+                 w_rot: float = DEFAULT_W_ROT) -> None:
+        gp, gq, u = (np.asarray(a, dtype=float) for a in (grasp_p, grasp_q, twists))
+        if gp.ndim != 2 or gp.shape[1] != 3 or gq.shape != (len(gp), 4) or len(gp) == 0:
+            raise ValueError(f"grasp_p, grasp_q: shapes {gp.shape}, {gq.shape}, expected (N, 3), (N, 4)")
+        if u.ndim != 2 or u.shape[1] != 6 or len(u) == 0 or not np.all(np.isfinite(u)):
+            raise ValueError(f"twists: shape {u.shape}, expected (U, 6), finite")
+        self.n_states, self.n_actions = n, _ = len(gp), len(u)
+        self.w_rot, self.dt = float(w_rot), float(dt)
+        v, w = u[:, :3] * dt, u[:, 3:] * dt
+        lin, ang = np.flatnonzero(np.any(v != 0.0, axis=1)), np.flatnonzero(np.any(w != 0.0, axis=1))
+        nl, na = len(lin), len(ang)
+        self._lin, self._ang = _index(lin), _index(ang)
+        # Every action of U either moves or turns; other action sets take a general assembly.
+        self._simple = isinstance(self._lin, slice) and isinstance(self._ang, slice) and \
+            nl + na == self.n_actions and not len(np.intersect1d(lin, ang))
+        # position: |d + v dt|^2 = [2 v dt, 1, 1, 1] . [d, d * d] + |v dt|^2, row 0 the current pose
+        self._gp = np.ascontiguousarray(gp.T)                                # (3, N)
+        self._v2 = np.hstack([np.vstack([np.zeros((1, 3)), 2.0 * v[lin]]), np.ones((nl + 1, 3))])
+        self._vsq = np.concatenate([[0.0], (v[lin] ** 2).sum(axis=1)])[:, None]
+        # orientation, unit grasp quaternions (angle() is scale-free, so nothing changes)
+        gq = gq / np.linalg.norm(gq, axis=1, keepdims=True)
+        self._gq_conj = np.ascontiguousarray(quat_conj(gq).T)                # (4, N)
+        turns = np.concatenate([[[0.0, 0.0, 0.0, 1.0]], quat_exp(w[ang])])   # identity first
+        # L(turn) L(q) is linear in q: a (4(A+1), 4, 4) tensor times q gives the product matrix.
+        self._turns = np.einsum("aij,jkl->aikl", _left_matrix(turns), _left_matrix(np.eye(4))).reshape(-1, 4, 4)
+        # ... and times conj(q_x) as well: r for every turn and grasp is one product with q.
+        if n <= SERIES_ABOVE_STATES:
+            self._turned_grasps = np.ascontiguousarray(
+                np.einsum("rk,km->rm", self._turns.transpose(2, 0, 1).reshape(-1, 4), self._gq_conj)
+                .reshape(4, -1))                                             # (4, 4(A+1) N)
+        self._pick_vec = np.kron(np.eye(na + 1), [1.0, 1.0, 1.0, 0.0])       # sums x^2 + y^2 + z^2
+        angle = np.linalg.norm(w[ang], axis=1)
+        half_sin = np.sin(0.5 * angle)[:, None]
+        self._sn = w[ang] / np.where(angle > 0.0, angle, 1.0)[:, None] * half_sin   # s n, (A, 3)
+        self._c = np.cos(0.5 * angle)[:, None]
+        self._c2, self._s2 = 2.0 * self._c, half_sin ** 2
+        half_step = 0.5 * float(np.max(angle, initial=0.0))
+        self._asin = _asin_coefficients(math.sin(half_step)) if half_step < 0.5 else None
+        self._series = self._asin is not None and n > SERIES_ABOVE_STATES
+        self._buf = np.zeros((self.n_actions, n))
+        self._work = {name: np.empty(shape) for name, shape in {
+            "d": (6, n), "dist": (nl + 1, n), "r": (4 * (na + 1) * n,), "sq": (4 * (na + 1), n),
+            "cos": (na + 1, n), "sin": (na + 1, n), "r0": (4, n), "vsq": (n,), "sp": (na, n),
+            "cos1": (na, n), "sin1": (na, n), "tmp": (na, n)}.items()}
+        #: max |R| over every pose and action: dist is a metric, so |R| <= dist(s, tau(s, u)).
+        self.reward_bound = float(np.max(np.linalg.norm(v, axis=1) + self.w_rot * np.linalg.norm(w, axis=1)))
+
+    # --- rewards ---
+    def rewards(self, p: np.ndarray, q: np.ndarray) -> np.ndarray:
+        """R_x(s, u) at the gripper pose (p, q): shape (N, U), metres (a new array)."""
+        return self._fill(p, q, 1.0).T.copy()
+
+    def _fill(self, p: np.ndarray, q: np.ndarray, scale: float) -> np.ndarray:
+        """``scale`` * the rewards, written into the (U, N) buffer."""
+        p = np.asarray(p, dtype=float)
+        q = np.asarray(q, dtype=float)
+        out = self._buf
+        if self._simple:
+            self._position_gain(p, out[self._lin], scale)
+            self._angle_gain(q, out[self._ang], scale)
+            return out
+        out.fill(0.0)
+        if len(self._v2) > 1:
+            out[self._lin] += self._position_gain(p, np.empty((len(self._v2) - 1, self.n_states)), scale)
+        if len(self._turns) > 4:
+            out[self._ang] += self._angle_gain(q, np.empty((len(self._turns) // 4 - 1, self.n_states)), scale)
+        return out
+
+    def _position_gain(self, p: np.ndarray, rows: np.ndarray, scale: float) -> np.ndarray:
+        """|p - p_x| - |p + v dt - p_x| for every linear action (rows) and grasp (columns)."""
+        w = self._work
+        d = w["d"]                                                           # [d, d * d], (6, N)
+        np.subtract(p[:, None], self._gp, out=d[:3])
+        np.multiply(d[:3], d[:3], out=d[3:])
+        dist = np.matmul(self._v2, d, out=w["dist"])
+        dist += self._vsq
+        np.sqrt(dist, out=dist)                                              # |d + v dt|, row 0: |d|
+        np.subtract(dist[0], dist[1:], out=rows)
+        if scale != 1.0:
+            rows *= scale
+        return rows
+
+    def _angle_gain(self, q: np.ndarray, rows: np.ndarray, scale: float) -> np.ndarray:
+        """w_rot (angle(q, q_x) - angle(exp(w dt) q, q_x)) for every angular action (rows) and
+        grasp (columns), written into ``rows``."""
+        if self._series:
+            return self._angle_gain_series(q, rows, scale)
+        w = self._work
+        r = np.matmul(q, self._turned_grasps, out=w["r"])                    # (4(A+1) N,)
+        r = r.reshape(-1, self.n_states)                                     # (4(A+1), N)
+        cos = np.abs(r[3::4], out=w["cos"])                                  # (A + 1, N)
+        sin = np.matmul(self._pick_vec, np.multiply(r, r, out=w["sq"]), out=w["sin"])
+        half = np.arctan2(np.sqrt(sin, out=sin), cos, out=sin)
+        np.subtract(half[0], half[1:], out=rows)
+        rows *= 2.0 * self.w_rot * scale
+        return rows
+
+    def _angle_gain_series(self, q: np.ndarray, rows: np.ndarray, scale: float) -> np.ndarray:
+        """``_angle_gain`` for many states: fewer passes over them and no transcendental."""
+        w = self._work
+        q = q / math.sqrt(q @ q)                                             # x below needs unit r
+        r = np.matmul(_left_matrix(q), self._gq_conj, out=w["r0"])          # q * conj(q_x)
+        vec, w0 = r[:3], r[3]
+        vsq = np.einsum("ij,ij->j", vec, vec, out=w["vsq"])
+        sp = np.matmul(self._sn, vec, out=w["sp"])                           # s n.v, (A, N)
+        cos1 = np.multiply(w0, self._c, out=w["cos1"])                       # |c w0 - s n.v|
+        cos1 -= sp
+        np.abs(cos1, out=cos1)
+        sin1 = np.multiply(w0, self._c2, out=w["sin1"])                      # |v'|^2, then |v'|
+        sin1 -= sp
+        sin1 *= sp
+        sin1 += np.multiply(w0 * w0, self._s2, out=w["tmp"])
+        sin1 += vsq
+        np.maximum(sin1, 0.0, out=sin1)                                      # rounding near 0
+        np.sqrt(sin1, out=sin1)
+        # x = sin(half0 - half1) = sin0 cos1 - cos0 sin1 and the reward is k asin(x) with
+        # k = 2 w_rot scale; with X = k x it is X (1 + c_1 X^2 / k^2 + c_2 X^4 / k^4 + ...).
+        k = 2.0 * self.w_rot * scale
+        big_x = np.multiply(cos1, k * np.sqrt(vsq), out=cos1)
+        big_x -= np.multiply(sin1, k * np.abs(w0), out=sin1)
+        x2 = np.multiply(big_x, big_x, out=w["tmp"])
+        coef = [c / k ** (2 * j) for j, c in enumerate(self._asin)]
+        np.multiply(x2, coef[-1], out=rows)
+        for c in coef[-2:0:-1]:                                              # Horner in X^2
+            rows += c
+            rows *= x2
+        rows += 1.0
+        rows *= big_x
+        return rows
+
+    # --- observation probabilities ---
+    def likelihood(self, p: np.ndarray, q: np.ndarray, chosen: int, beta: float) -> np.ndarray:
+        """p(u = chosen | x) at the gripper pose (p, q) for every grasp: shape (N,).
+
+        |beta R| <= beta * reward_bound, so while that is below 300 every exp(beta R) lies in
+        [1e-130, 1e130] and the ratio is taken directly; above, the log-space path is used."""
+        if beta * self.reward_bound >= 300.0:
+            return np.exp(self.log_likelihood(p, q, chosen, beta))
+        z = self._fill(p, q, beta)
+        np.exp(z, out=z)
+        return z[chosen] / z.sum(axis=0)
+
+    def log_likelihood(self, p: np.ndarray, q: np.ndarray, chosen: int, beta: float) -> np.ndarray:
+        """log p(u = chosen | x) at the gripper pose (p, q) for every grasp: shape (N,), with
+        the row maximum taken out so no beta overflows."""
+        z = self._fill(p, q, beta)
+        chosen_z = z[chosen].copy()
+        top = z.max(axis=0)
+        z -= top
+        return chosen_z - top - np.log(np.exp(z, out=z).sum(axis=0))
