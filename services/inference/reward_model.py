@@ -91,7 +91,7 @@ class RewardModel:
         self._gq_conj = np.ascontiguousarray(quat_conj(gq).T)                # (4, N)
         turns = np.concatenate([[[0.0, 0.0, 0.0, 1.0]], quat_exp(w[ang])])   # identity first
         # L(turn) L(q) is linear in q: a (4(A+1), 4, 4) tensor times q gives the product matrix.
-        self._turns = np.einsum("aij,jkl->aikl", _left_matrix(turns), _left_matrix(np.eye(4))).reshape(-1, 4, 4)
+        self._turns = np.einsum("aij,kjl->ailk", _left_matrix(turns), _left_matrix(np.eye(4))).reshape(-1, 4, 4)
         # ... and times conj(q_x) as well: r for every turn and grasp is one product with q.
         if n <= SERIES_ABOVE_STATES:
             self._turned_grasps = np.ascontiguousarray(
