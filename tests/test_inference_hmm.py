@@ -185,7 +185,7 @@ def test_the_floor_lets_a_ruled_out_goal_come_back():
     evidence = np.exp([2.0, 0.0, 0.0, 0.0])               # state 0 (goal 0) over the others
     for floor, comes_back in [(DEFAULT_FLOOR, True), (0.0, False)]:
         hmm = GraspHMM([1, 1, 1, 1], 0.0, 0.0, floor=floor)
-        for _ in range(100_000):
+        for _ in range(20_000):                             # 40,000 nats against goal 3
             hmm.update(evidence)
         if floor == 0.0:
             assert hmm.belief[3] == 0.0                     # underflowed: no evidence can revive it

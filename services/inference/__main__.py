@@ -1,12 +1,18 @@
-"""python -m services.inference: NOT IMPLEMENTED YET beyond joining the rig (see README)."""
+"""python -m services.inference: HMM goal inference over grasps (paper Eqs. 1-5).
 
+Answers every UserCommand with a Belief on sc/<rig>/inference/belief; see
+services/inference/node.py for the wiring and services/inference/config.py for the defaults.
+"""
+
+import os
 import sys
 
-from common.runtime import placeholder, service_main
+# One update is a few small numpy products; BLAS threads only add jitter (and, on a busy
+# machine, milliseconds). Set before numpy is imported.
+os.environ.setdefault("OPENBLAS_NUM_THREADS", "1")
 
-WHAT = "the inference body comes in its own issue"
+from common.runtime import service_main  # noqa: E402
+from services.inference.node import NAME, add_args, run  # noqa: E402
 
 if __name__ == "__main__":
-    sys.exit(service_main("inference", "The inference service. NOT IMPLEMENTED YET: " + WHAT
-                          + "; for now it only joins the rig and holds its liveliness token.",
-                          None, placeholder("inference", WHAT)))
+    sys.exit(service_main(NAME, __doc__.split("\n\n")[0], add_args, run))

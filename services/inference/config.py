@@ -15,26 +15,32 @@ __all__ = ["DEFAULT_BETA", "InferenceConfig"]
 #: period moves the gripper 2 mm, so exp(R) differs between the best and the worst action by
 #: 0.4 % and the belief barely moves (the goal is never inferred; table below).
 #:
-#: 500 was calibrated on the default scene with ``bench/calibrate_beta.py``: simulated modal
+#: 400 was calibrated on the default scene with ``bench/calibrate_beta.py``: simulated modal
 #: operators approach every grasp from the start pose (rotating first or last; careful,
 #: typical and sloppy ones, with a noisy stick direction and 2-10 % wrong presses), and for
 #: each beta the HMM (study T_grasp, T_goal) runs over the same 288 approaches (67,000
-#: observations). 500 maximizes the mean log-probability of the true goal over all steps, a
+#: observations). 400 maximizes the mean log-probability of the true goal over all steps, a
 #: proper scoring rule that punishes slow inference and confident wrong inference alike; it
-#: is also the best for careful and for sloppy operators alone (typical: 600).
+#: is also the best for careful and for sloppy operators alone (typical: 500). The optimum
+#: is flat from 300 to 600:
 #:
-#:     beta   log score   goal > 0.5 by halfway   wrong goal > 0.5 (share of steps)
-#:        1      -1.231                    0.00                               0.000
-#:      100      -0.262                    0.96                               0.014
-#:      300      -0.196                    0.97                               0.026
-#:      500      -0.186                    0.98                               0.030
-#:      700      -0.192                    0.98                               0.035
-#:     2000      -1.240                    1.00                               0.103
+#:     beta   log score   goal > 0.5 by halfway   a wrong goal > 0.5 (share of steps)
+#:        1      -1.221                    0.00                                 0.000
+#:      100      -0.165                    0.96                                 0.036
+#:      300      -0.115                    0.97                                 0.042
+#:      400      -0.112                    0.97                                 0.043
+#:      700      -0.119                    0.98                                 0.043
+#:     2000      -0.402                    1.00                                 0.042
+#:
+#: The wrong-goal share hardly depends on beta: at 400 it is 18 % of the steps in the first
+#: fifth of the way and under 2.5 % after, mostly while an operator turns the wrist before
+#: moving (A/top and D/top have the same orientation: turning toward one is turning toward
+#: both, and the prior favours A's two grasps over D's three).
 #:
 #: The evidence per observation scales with dt: keep dt equal to the period between the
-#: commands inference observes and this beta holds (with dt = 0.01 s and 100 Hz commands
-#: the same calibration puts the best at 500-700 with the same rates).
-DEFAULT_BETA = 500.0
+#: commands inference observes (see ``dt``). With dt = 0.01 s and one observation per
+#: 0.01 s the same calibration puts the optimum at 500-700, with 400 within 0.003 of it.
+DEFAULT_BETA = 400.0
 
 
 @dataclass(frozen=True)

@@ -1,0 +1,116 @@
+"""Cost of one full inference update (rewards + likelihood + forward step) at the paper's
+scale and far beyond, beside a dense-matrix forward step measured in the same run.
+
+    .venv/bin/python bench/inference.py [--repeats 300]
+
+Scenes are synthetic: goals of 1-3 grasps (like real ones) with random grasp poses in the
+arm's workspace, up to the state count N. Each update starts from a random gripper pose and
+observed action. Printed (median over the repeats, microseconds):
+
+- update: RewardModel.likelihood + GraspHMM.update, what GoalEstimator.observe runs per
+  active command (observe adds the action matching and the Belief message on top, also shown
+  for the default scene);
+- forward: the O(N) forward step alone (GraspHMM.update with a given likelihood);
+- dense: the same step through the dense N x N matrix (likelihood * (b @ T), normalized);
+- dense / forward and dense / update.
+
+BLAS runs single-threaded, as in the service (its __main__ sets the same): threads only add
+jitter to these thin products. The cost of a no-op numpy call is printed to place the
+machine (on a quiet desktop it is ~0.3 us).
+"""
+
+from __future__ import annotations
+
+import argparse
+import os
+import sys
+import time
+
+os.environ.setdefault("OPENBLAS_NUM_THREADS", "1")
+sys.path.insert(0, os.path.join(os.path.dirname(__file__), ".."))
+
+import numpy as np  # noqa: E402
+
+from common.geometry import ActionSet, to_pose  # noqa: E402
+from common.messages import RobotState, UserCommand  # noqa: E402
+from common.scene import load_scene  # noqa: E402
+from services.inference.config import InferenceConfig  # noqa: E402
+from services.inference.estimator import GoalEstimator  # noqa: E402
+from services.inference.hmm import GraspHMM  # noqa: E402
+from services.inference.reward_model import RewardModel  # noqa: E402
+
+SIZES = (12, 1_000, 10_000)
+
+
+def median_us(fn, repeats: int) -> float:
+    times = []
+    for _ in range(repeats):
+        t0 = time.perf_counter_ns()
+        fn()
+        times.append(time.perf_counter_ns() - t0)
+    return float(np.median(times)) / 1e3
+
+
+def synthetic(n: int, rng: np.random.Generator) -> tuple[list[int], np.ndarray, np.ndarray]:
+    counts: list[int] = []
+    while sum(counts) < n:
+        counts.append(int(min(rng.integers(1, 4), n - sum(counts))))
+    p = rng.uniform([0.4, -0.5, 0.7], [1.0, 0.5, 1.1], (n, 3))
+    q = rng.normal(size=(n, 4))
+    return counts, p, q / np.linalg.norm(q, axis=1, keepdims=True)
+
+
+def bench_size(n: int, repeats: int, cfg: InferenceConfig, rng: np.random.Generator) -> dict[str, float]:
+    counts, grasp_p, grasp_q = synthetic(n, rng)
+    model = RewardModel(grasp_p, grasp_q, cfg.actions.twists, cfg.dt, cfg.w_rot)
+    hmm = GraspHMM(counts, cfg.t_grasp, cfg.t_goal, floor=cfg.belief_floor)
+    poses = [(rng.uniform([0.4, -0.5, 0.7], [1.0, 0.5, 1.1]), q / np.linalg.norm(q))
+             for q in rng.normal(size=(64, 4))]
+    actions = rng.integers(0, len(ActionSet()), 64)
+    k = iter(range(10**9))
+
+    def update() -> None:
+        i = next(k) % 64
+        hmm.update(model.likelihood(poses[i][0], poses[i][1], int(actions[i]), cfg.beta), validate=False)
+
+    lik = model.likelihood(poses[0][0], poses[0][1], 0, cfg.beta)
+    dense_t = hmm.transition_matrix()
+
+    def dense() -> None:
+        b = lik * (hmm.belief @ dense_t)
+        hmm._belief = b / b.sum()
+
+    for fn in (update, dense):  # warm caches and the allocator
+        for _ in range(5):
+            fn()
+    out = {"update": median_us(update, repeats),
+           "forward": median_us(lambda: hmm.update(lik, validate=False), repeats),
+           "dense": median_us(dense, max(10, repeats // 10) if n > 2000 else repeats)}
+    hmm.reset()
+    return out
+
+
+def main() -> None:
+    parser = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
+    parser.add_argument("--repeats", type=int, default=300, help="timed calls per figure (default 300)")
+    args = parser.parse_args()
+    cfg = InferenceConfig()
+    rng = np.random.default_rng(0)
+    a = np.ones(8)
+    print(f"no-op numpy call (np.add of 8 floats): {median_us(lambda: np.add(a, a), 2000):.2f} us")
+    scene = load_scene()
+    est = GoalEstimator(scene, cfg)
+    state = RobotState(gripper_pose=to_pose(np.array([0.7, 0.05, 0.85]), np.array([0.0, 0.1, 0.0, 1.0])))
+    user = UserCommand(twist=(0.1, 0.0, 0.0, 0.0, 0.0, 0.0), active=True)
+    print(f"GoalEstimator.observe on the default scene (N = {len(est.grasp_ids)}, Belief included): "
+          f"{median_us(lambda: est.observe(user, state), args.repeats * 3):.1f} us")
+    print(f"{'N':>7} {'update us':>10} {'forward us':>11} {'dense us':>10} {'dense/forward':>14} {'dense/update':>13}")
+    for n in SIZES:
+        r = bench_size(n, args.repeats, cfg, rng)
+        print(f"{n:7d} {r['update']:10.1f} {r['forward']:11.1f} {r['dense']:10.1f} "
+              f"{r['dense'] / r['forward']:14.1f} {r['dense'] / r['update']:13.1f}")
+    print("targets: update <= 50 us at N = 12, <= 2000 us at N = 10000; >= 50x faster than dense at N = 10000")
+
+
+if __name__ == "__main__":
+    main()

@@ -1,0 +1,175 @@
+"""The inference node: GoalEstimator on the rig.
+
+Subscribes to UserCommand, RobotState, TrialEvent and GraspEvent; publishes one Belief on
+``inference/belief`` for EVERY UserCommand, answered in the subscription callback itself, so a
+command is answered as soon as it arrives (no timer, no queue; one update costs ~0.1-0.2 ms
+at the scene's size, well within what a zenoh callback may take).
+
+A command is answered at the gripper pose of the RobotState it names (``state_seq``, set by
+the simulated operator in lockstep runs), so lockstep runs are deterministic: the last few
+states are kept by seq, and when the named state has not arrived yet (it comes straight from
+robot_sim while the command took a detour through input, so this is rare) the callback waits
+for it up to ``STATE_WAIT_S`` before using the newest. Live sources (state_seq 0) are
+answered at the newest state. An active command before any RobotState has no pose to score
+against and applies the transition only (logged).
+
+Resets: TrialEvent(kind="trial_start") starts the trial it names; GraspEvent(outcome="success")
+returns to the prior (the grasp is done; the next goal is a new question). The scene is the
+``--scene`` file, or else the rig's (``common.scene.fetch_scene``, asked until
+``--scene-timeout``), or else the project's default scene, with a warning.
+"""
+
+from __future__ import annotations
+
+import argparse
+import logging
+import threading
+import time
+from collections import OrderedDict
+
+import msgspec
+
+from common.keys import Topic
+from common.messages import GraspEvent, RobotState, Scene, TrialEvent, UserCommand
+from common.scene import DEFAULT_SCENE, fetch_scene, load_scene
+from common.service import Node
+from common.session import SessionOptions
+from services.inference.config import InferenceConfig
+from services.inference.estimator import GoalEstimator
+
+__all__ = ["NAME", "STATE_WAIT_S", "InferenceNode", "add_args", "config_from_args", "resolve_scene", "serve", "run"]
+
+NAME = "inference"
+#: How long a command waits for the RobotState it answers (s of wall time).
+STATE_WAIT_S = 0.005
+#: States kept by seq for commands that answer an older one (0.16 s at 100 Hz).
+KEEP_STATES = 16
+LOG_EVERY_S = 5.0
+
+
+class InferenceNode:
+    """The estimator wired to ``node``'s subscriptions; every answer goes out on BELIEF."""
+
+    def __init__(self, node: Node, estimator: GoalEstimator) -> None:
+        self.node, self.estimator, self.log = node, estimator, node.log
+        self._lock = threading.Lock()                 # the estimator: commands vs resets
+        self._states_changed = threading.Condition()
+        self._states: OrderedDict[int, RobotState] = OrderedDict()
+        self.latest: RobotState | None = None         # the newest RobotState
+        self.answered = 0                              # Beliefs published
+        self.without_state = 0                         # active commands before any state
+        self._last_log = -LOG_EVERY_S
+        self._pub = node.publisher(Topic.BELIEF)
+        node.subscribe(Topic.ROBOT_STATE, self._on_state)
+        node.subscribe(Topic.TRIAL_EVENT, self._on_trial)
+        node.subscribe(Topic.GRASP_EVENT, self._on_grasp)
+        node.subscribe(Topic.USER_COMMAND, self._on_user)
+
+    # --- inputs ---
+    def _on_state(self, state: RobotState) -> None:
+        with self._states_changed:
+            if self.latest is not None and state.seq < self.latest.seq:
+                self._states.clear()                   # robot_sim restarted: seq begins again
+            self._states[state.seq] = state
+            while len(self._states) > KEEP_STATES:
+                self._states.popitem(last=False)
+            self.latest = state
+            self._states_changed.notify_all()
+
+    def _on_trial(self, event: TrialEvent) -> None:
+        if event.kind == "trial_start":
+            with self._lock:
+                self.estimator.reset(event.trial_id)
+            self.log.info("trial %d: belief reset to the prior", event.trial_id)
+
+    def _on_grasp(self, event: GraspEvent) -> None:
+        if event.outcome == "success":
+            with self._lock:
+                self.estimator.reset(self.estimator.trial_id)
+
+    def _on_user(self, user: UserCommand) -> None:
+        state = self._state_for(user)
+        if state is None:
+            if user.active:
+                self._warn_without_state()
+            user, state = msgspec.structs.replace(user, active=False), RobotState()
+        with self._lock:
+            belief = self.estimator.observe(user, state)
+        self._pub.put(belief)
+        self.answered += 1
+
+    # --- helpers ---
+    def _state_for(self, user: UserCommand) -> RobotState | None:
+        """The state ``user`` answers, else the newest (waiting briefly for a late one)."""
+        with self._states_changed:
+            if user.state_seq:
+                deadline = time.monotonic() + STATE_WAIT_S
+                while user.state_seq not in self._states and \
+                        (self.latest is None or self.latest.seq < user.state_seq):
+                    left = deadline - time.monotonic()
+                    if left <= 0.0 or not self._states_changed.wait(left):
+                        break
+                if user.state_seq in self._states:
+                    return self._states[user.state_seq]
+            return self.latest
+
+    def _warn_without_state(self) -> None:
+        self.without_state += 1
+        now = time.monotonic()
+        if now - self._last_log >= LOG_EVERY_S:
+            self._last_log = now
+            self.log.warning("active user command before any RobotState: transition only (%d so far)",
+                             self.without_state)
+
+
+# --- process ---
+def add_args(parser: argparse.ArgumentParser) -> None:
+    """The inference flags (defaults: InferenceConfig's, i.e. the study's and calibrated)."""
+    d = InferenceConfig()
+    g = parser.add_argument_group("inference")
+    g.add_argument("--t-grasp", type=float, default=d.t_grasp, help=f"P(switch grasp on the same goal) per step (default {d.t_grasp})")
+    g.add_argument("--t-goal", type=float, default=d.t_goal, help=f"P(switch goal) per step (default {d.t_goal})")
+    g.add_argument("--beta", type=float, default=d.beta, help=f"Boltzmann rationality, 1/m (default {d.beta:g}, calibrated)")
+    g.add_argument("--w-rot", type=float, default=d.w_rot, help=f"metres per radian in dist (default {d.w_rot})")
+    g.add_argument("--dt", type=float, default=d.dt,
+                   help=f"period between observed user commands, s, tau's step for rewards (default {d.dt}: 50 Hz input)")
+    g.add_argument("--scene", metavar="FILE", help="scene TOML (default: ask the rig, else the project's default scene)")
+    g.add_argument("--scene-timeout", type=float, default=1.0, help="how long to ask the rig for its scene, s (default 1)")
+
+
+def config_from_args(args: argparse.Namespace) -> InferenceConfig:
+    return InferenceConfig(t_grasp=args.t_grasp, t_goal=args.t_goal, beta=args.beta, w_rot=args.w_rot, dt=args.dt)
+
+
+def resolve_scene(node: Node, path: str | None, timeout: float, stop: threading.Event) -> Scene:
+    """The ``--scene`` file; else the rig's scene; else the default scene (see the docstring)."""
+    if path:
+        return load_scene(path)
+    deadline = time.monotonic() + timeout
+    while not stop.is_set() and time.monotonic() < deadline:
+        scene = fetch_scene(node, timeout=min(0.25, max(deadline - time.monotonic(), 0.01)))
+        if scene is not None:
+            node.log.info("scene %r from the rig", scene.name)
+            return scene
+    node.log.warning("no scene from the rig within %.1f s: using %s", timeout, DEFAULT_SCENE)
+    return load_scene(DEFAULT_SCENE)
+
+
+def serve(node: Node, scene: Scene, config: InferenceConfig, stop: threading.Event) -> InferenceNode:
+    """Run inference on ``node`` until ``stop`` is set; returns the node's state (for tests)."""
+    inference = InferenceNode(node, GoalEstimator(scene, config))
+    node.log.info("inference on %d grasps of %d goals, beta %g, T_grasp %g, T_goal %g",
+                  len(inference.estimator.grasp_ids), len(inference.estimator.goal_ids),
+                  config.beta, config.t_grasp, config.t_goal)
+    stop.wait()
+    node.log.info("answered %d user commands", inference.answered)
+    return inference
+
+
+def run(args: argparse.Namespace, opts: SessionOptions, stop: threading.Event) -> None:
+    """The service body for ``service_main``: join the rig, serve until ``stop``."""
+    config = config_from_args(args)  # bad flags raise ValueError before the session opens
+    with Node(NAME, opts) as node:
+        scene = resolve_scene(node, args.scene, args.scene_timeout, stop)
+        serve(node, scene, config, stop)
+    logging.getLogger(f"sc.{NAME}").info("closed")

@@ -1,0 +1,139 @@
+"""The inference node over in-process zenoh: states and user commands in, one Belief per
+command out; resets on trial start and after a successful grasp; flags; SIGTERM exit."""
+
+from __future__ import annotations
+
+import os
+import signal
+import subprocess
+import sys
+import threading
+import time
+from pathlib import Path
+
+import pytest
+
+from common.keys import Topic
+from common.messages import Belief, GraspEvent, RobotState, TrialEvent, UserCommand
+from common.scene import load_scene
+from services.inference.config import InferenceConfig
+from services.inference.node import InferenceNode, serve
+from tests.conftest import free_port, wait_for
+
+ROOT = Path(__file__).resolve().parents[1]
+SCENE = load_scene()
+TOWARD_A = (0.0, 0.1, 0.0, 0.0, 0.0, 0.0)                    # +y: the mug is to the left
+
+
+@pytest.fixture
+def rig_nodes(make_node):
+    """(driver node, the InferenceNode), the inference body running in a thread until stop."""
+    inference_node = make_node("inference")
+    driver = make_node("driver")
+    stop = threading.Event()
+    result: list[InferenceNode] = []
+    thread = threading.Thread(target=lambda: result.append(serve(inference_node, SCENE, InferenceConfig(), stop)))
+    thread.start()
+    try:
+        beliefs: list[Belief] = []
+        driver.subscribe(Topic.BELIEF, beliefs.append)
+        alive = driver.watch_alive()
+        assert wait_for(lambda: "inference" in alive, 5.0)
+        yield driver, beliefs
+    finally:
+        stop.set()
+        thread.join(5.0)
+    assert not thread.is_alive() and result[0].answered >= 0
+
+
+def settle(driver, beliefs, n: int) -> None:
+    assert wait_for(lambda: len(beliefs) >= n, 5.0), f"{len(beliefs)} of {n} beliefs"
+
+
+def test_every_user_command_gets_a_belief_at_the_state_it_answers(rig_nodes):
+    driver, beliefs = rig_nodes
+    states, users = driver.publisher(Topic.ROBOT_STATE), driver.publisher(Topic.USER_COMMAND)
+    time.sleep(0.3)                                            # let the subscriptions meet
+    for k in range(1, 41):
+        states.put(RobotState(tick=k, gripper_pose=SCENE.start_pose, stamp_ns=k * 10_000_000))
+        users.put(UserCommand(twist=TOWARD_A, active=True, state_seq=k, stamp_ns=k * 10_000_000))
+    settle(driver, beliefs, 40)
+    time.sleep(0.1)
+    assert len(beliefs) == 40                                  # one each, no more
+    assert [b.user_seq for b in beliefs] == list(range(1, 41))
+    assert [b.state_seq for b in beliefs] == list(range(1, 41))
+    assert all(b.observed_action == 2 for b in beliefs)
+    assert beliefs[-1].inferred_goal == "A" and beliefs[-1].stamp_ns == 400_000_000
+    assert beliefs[-1].goal_probabilities[0] > beliefs[0].goal_probabilities[0] > 0.25
+
+
+def test_inactive_commands_and_commands_before_any_state_apply_the_transition_only(rig_nodes):
+    driver, beliefs = rig_nodes
+    users = driver.publisher(Topic.USER_COMMAND)
+    time.sleep(0.3)
+    users.put(UserCommand(twist=TOWARD_A, active=True))        # no RobotState yet
+    users.put(UserCommand(active=False))
+    settle(driver, beliefs, 2)
+    assert [b.observed_action for b in beliefs] == [None, None]
+    assert all(b.inferred_goal is None for b in beliefs)
+
+
+def test_trial_start_and_a_successful_grasp_reset_the_belief(rig_nodes):
+    driver, beliefs = rig_nodes
+    states, users = driver.publisher(Topic.ROBOT_STATE), driver.publisher(Topic.USER_COMMAND)
+    trials, grasps = driver.publisher(Topic.TRIAL_EVENT), driver.publisher(Topic.GRASP_EVENT)
+    time.sleep(0.3)
+    states.put(RobotState(gripper_pose=SCENE.start_pose))
+
+    def push(n: int, total: int) -> None:
+        for _ in range(n):
+            users.put(UserCommand(twist=TOWARD_A, active=True))
+        settle(driver, beliefs, total)
+
+    push(30, 30)
+    assert beliefs[-1].inferred_goal == "A"
+    trials.put(TrialEvent(kind="trial_start", trial_id=5, object="B"))
+    time.sleep(0.2)
+    users.put(UserCommand(active=False))
+    settle(driver, beliefs, 31)
+    assert beliefs[-1].trial_id == 5 and beliefs[-1].inferred_goal is None
+    assert beliefs[-1].goal_probabilities == pytest.approx([0.25] * 4)
+    push(30, 61)
+    grasps.put(GraspEvent(outcome="failure", object="A"))      # a failed grasp changes nothing
+    time.sleep(0.2)
+    push(1, 62)
+    assert beliefs[-1].inferred_goal == "A"
+    grasps.put(GraspEvent(outcome="success", object="A", grasp="front", trial_id=5))
+    time.sleep(0.2)
+    users.put(UserCommand(active=False))
+    settle(driver, beliefs, 63)
+    assert beliefs[-1].inferred_goal is None and beliefs[-1].trial_id == 5
+
+
+def test_the_service_process_exits_0_within_2_s_of_sigterm(rig):
+    port = free_port()
+    proc = subprocess.Popen(
+        [sys.executable, "-m", "services.inference", "--rig", rig, "--listen", f"tcp/127.0.0.1:{port}",
+         "--scene", str(ROOT / "common" / "scenes" / "default.toml"), "--beta", "400"],
+        cwd=ROOT, stdout=subprocess.PIPE, stderr=subprocess.STDOUT, env={**os.environ, "PYTHONUNBUFFERED": "1"})
+    try:
+        deadline = time.monotonic() + 15.0
+        output = b""
+        while b"inference on 8 grasps" not in output and time.monotonic() < deadline:
+            output += proc.stdout.readline()
+        assert b"beta 400" in output, output.decode()
+        proc.send_signal(signal.SIGTERM)
+        t0 = time.monotonic()
+        assert proc.wait(timeout=5.0) == 0
+        assert time.monotonic() - t0 < 2.0
+    finally:
+        if proc.poll() is None:
+            proc.kill()
+            proc.wait()
+        proc.stdout.close()
+
+
+def test_bad_flags_exit_2_naming_the_field(rig):
+    out = subprocess.run([sys.executable, "-m", "services.inference", "--rig", rig, "--t-grasp", "0.8",
+                          "--t-goal", "0.5"], cwd=ROOT, capture_output=True, text=True, timeout=30)
+    assert out.returncode == 2 and "t_grasp + t_goal" in out.stderr
