@@ -11,13 +11,14 @@ import threading
 import time
 from pathlib import Path
 
+import msgspec
 import pytest
 
 from common.keys import Topic
 from common.messages import Belief, GraspEvent, RobotState, TrialEvent, UserCommand
-from common.scene import load_scene
+from common.scene import load_scene, serve_scene
 from services.inference.config import InferenceConfig
-from services.inference.node import InferenceNode, serve
+from services.inference.node import InferenceNode, resolve_scene, serve
 from tests.conftest import free_port, wait_for
 
 ROOT = Path(__file__).resolve().parents[1]
@@ -137,3 +138,12 @@ def test_bad_flags_exit_2_naming_the_field(rig):
     out = subprocess.run([sys.executable, "-m", "services.inference", "--rig", rig, "--t-grasp", "0.8",
                           "--t-goal", "0.5"], cwd=ROOT, capture_output=True, text=True, timeout=30)
     assert out.returncode == 2 and "t_grasp + t_goal" in out.stderr
+
+
+def test_without_a_scene_file_the_rigs_scene_is_used_else_the_default(make_node):
+    inference_node, robot = make_node("inference"), make_node("robot_sim")
+    stop = threading.Event()
+    assert resolve_scene(inference_node, None, 0.3, stop).name == "default"      # nobody answers
+    serve_scene(robot, msgspec.structs.replace(SCENE, name="rig-scene"))
+    assert resolve_scene(inference_node, None, 3.0, stop).name == "rig-scene"
+    assert resolve_scene(inference_node, str(ROOT / "common" / "scenes" / "default.toml"), 3.0, stop).name == "default"

@@ -15,15 +15,16 @@ goal g, |C_g| its grasp count and S = sum(b) = 1, the predicted mass of state x'
 only for inspection and tests.
 
 Numerical safety: the belief is renormalized every step; a likelihood vector whose maximum is
-tiny is rescaled by it first (normalization cancels any common scale, so tiny likelihoods
-cannot underflow the product; ``update_log`` takes log-likelihoods for the same reason); and
-after each observation every state keeps at least ``floor``.
-Without the floor a goal ruled out by a long run of evidence underflows to exactly 0 and,
-with the study's T_goal = 0, the forward algorithm could never bring it back; with it, a
-state is never below 1e-9 and recovers after about 21 nats of evidence (ln 1e9). An
-observation that every state finds impossible (all likelihoods 0) carries no information
-about which grasp is meant: that step keeps the predicted (transition-only) belief and is
-counted in ``rejected``.
+tiny (or huge) is rescaled by it first (normalization cancels any common scale, so the
+product cannot underflow or overflow; ``update_log`` takes log-likelihoods for the same
+reason); and after each observation every state keeps at least ``floor`` (floor / (1 + N
+floor), to be exact). Without the floor a goal ruled out by a long run of evidence
+underflows to exactly 0 and, with the study's T_goal = 0, the forward algorithm could never
+bring it back; with the default 1e-9 it recovers after about 21 nats of evidence (ln 1e9).
+
+An observation that every state finds impossible (all likelihoods 0, or 0 wherever the
+belief has mass) carries no information about which grasp is meant: that step keeps the
+predicted (transition-only) belief and is counted in ``rejected``.
 """
 
 from __future__ import annotations
@@ -142,8 +143,9 @@ class GraspHMM:
             raise ValueError("likelihood: must be finite and >= 0 (got NaN, inf or a negative value)")
         if top <= 0.0:
             return self._reject()
-        # Normalization cancels any common scale; rescale only when the product could underflow.
-        return self._observe(lik if top > 1e-150 else lik / top)
+        # Normalization cancels any common scale; rescale only when the product could underflow
+        # (or overflow).
+        return self._observe(lik if 1e-150 < top < 1e150 else lik / top)
 
     def update_log(self, log_likelihood: np.ndarray) -> np.ndarray:
         """``update`` with log p(u_t | x) (any common offset; -inf means impossible). Rescaling

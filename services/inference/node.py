@@ -15,8 +15,8 @@ against and applies the transition only (logged).
 
 Resets: TrialEvent(kind="trial_start") starts the trial it names; GraspEvent(outcome="success")
 returns to the prior (the grasp is done; the next goal is a new question). The scene is the
-``--scene`` file, or else the rig's (``common.scene.fetch_scene``, asked until
-``--scene-timeout``), or else the project's default scene, with a warning.
+``--scene`` file, or else the rig's (``common.scene.fetch_scene``, asked for up to
+``SCENE_TIMEOUT_S``), or else the project's default scene, with a warning.
 """
 
 from __future__ import annotations
@@ -37,7 +37,7 @@ from common.session import SessionOptions
 from services.inference.config import InferenceConfig
 from services.inference.estimator import GoalEstimator
 
-__all__ = ["NAME", "STATE_WAIT_S", "InferenceNode", "add_args", "config_from_args", "resolve_scene", "serve", "run"]
+__all__ = ["NAME", "STATE_WAIT_S", "SCENE_TIMEOUT_S", "InferenceNode", "add_args", "config_from_args", "resolve_scene", "serve", "run"]
 
 NAME = "inference"
 #: How long a command waits for the RobotState it answers (s of wall time).
@@ -45,6 +45,8 @@ STATE_WAIT_S = 0.005
 #: States kept by seq for commands that answer an older one (0.16 s at 100 Hz).
 KEEP_STATES = 16
 LOG_EVERY_S = 5.0
+#: Without --scene, how long to ask the rig for its scene before taking the default (s).
+SCENE_TIMEOUT_S = 1.0
 
 
 class InferenceNode:
@@ -131,14 +133,11 @@ def add_args(parser: argparse.ArgumentParser) -> None:
     g.add_argument("--t-goal", type=float, default=d.t_goal, help=f"P(switch goal) per step (default {d.t_goal})")
     g.add_argument("--beta", type=float, default=d.beta, help=f"Boltzmann rationality, 1/m (default {d.beta:g}, calibrated)")
     g.add_argument("--w-rot", type=float, default=d.w_rot, help=f"metres per radian in dist (default {d.w_rot})")
-    g.add_argument("--dt", type=float, default=d.dt,
-                   help=f"period between observed user commands, s, tau's step for rewards (default {d.dt}: 50 Hz input)")
     g.add_argument("--scene", metavar="FILE", help="scene TOML (default: ask the rig, else the project's default scene)")
-    g.add_argument("--scene-timeout", type=float, default=1.0, help="how long to ask the rig for its scene, s (default 1)")
 
 
 def config_from_args(args: argparse.Namespace) -> InferenceConfig:
-    return InferenceConfig(t_grasp=args.t_grasp, t_goal=args.t_goal, beta=args.beta, w_rot=args.w_rot, dt=args.dt)
+    return InferenceConfig(t_grasp=args.t_grasp, t_goal=args.t_goal, beta=args.beta, w_rot=args.w_rot)
 
 
 def resolve_scene(node: Node, path: str | None, timeout: float, stop: threading.Event) -> Scene:
@@ -170,6 +169,6 @@ def run(args: argparse.Namespace, opts: SessionOptions, stop: threading.Event) -
     """The service body for ``service_main``: join the rig, serve until ``stop``."""
     config = config_from_args(args)  # bad flags raise ValueError before the session opens
     with Node(NAME, opts) as node:
-        scene = resolve_scene(node, args.scene, args.scene_timeout, stop)
+        scene = resolve_scene(node, args.scene, SCENE_TIMEOUT_S, stop)
         serve(node, scene, config, stop)
     logging.getLogger(f"sc.{NAME}").info("closed")
