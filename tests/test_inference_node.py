@@ -15,9 +15,10 @@ import msgspec
 import pytest
 
 from common.keys import Topic
-from common.messages import Belief, GraspEvent, RobotState, TrialEvent, UserCommand
+from common.messages import Belief, GraspEvent, Pose, RobotState, TrialEvent, UserCommand
 from common.scene import load_scene, serve_scene
 from services.inference.config import InferenceConfig
+from services.inference.estimator import GoalEstimator
 from services.inference.node import InferenceNode, resolve_scene, serve
 from tests.conftest import free_port, wait_for
 
@@ -147,3 +148,23 @@ def test_without_a_scene_file_the_rigs_scene_is_used_else_the_default(make_node)
     serve_scene(robot, msgspec.structs.replace(SCENE, name="rig-scene"))
     assert resolve_scene(inference_node, None, 3.0, stop).name == "rig-scene"
     assert resolve_scene(inference_node, str(ROOT / "common" / "scenes" / "default.toml"), 3.0, stop).name == "default"
+
+
+def test_a_command_that_arrives_before_its_state_waits_for_it(rig_nodes, make_node):
+    """Lockstep: the command for state k is answered at state k's pose even when it overtakes
+    the state (published here from another session, as robot_sim would)."""
+    driver, beliefs = rig_nodes
+    robot = make_node("robot_sim")
+    states, users = robot.publisher(Topic.ROBOT_STATE), driver.publisher(Topic.USER_COMMAND)
+    time.sleep(0.3)
+    states.put(RobotState(gripper_pose=SCENE.start_pose))                     # seq 1
+    time.sleep(0.1)
+    there = RobotState(gripper_pose=Pose((0.78, 0.25, 0.77)))                 # just short of A/front
+    users.put(UserCommand(twist=(0.0, 0.0, -0.1, 0.0, 0.0, 0.0), active=True, state_seq=2))
+    time.sleep(0.002)
+    states.put(there)                                                         # seq 2, late
+    settle(driver, beliefs, 1)
+    expected = GoalEstimator(SCENE).observe(UserCommand(twist=(0.0, 0.0, -0.1, 0.0, 0.0, 0.0), active=True),
+                                            msgspec.structs.replace(there, seq=2))
+    assert beliefs[0].state_seq == 2
+    assert beliefs[0].grasp_probabilities == pytest.approx(expected.grasp_probabilities, abs=1e-15)
