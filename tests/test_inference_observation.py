@@ -146,3 +146,13 @@ def test_reward_model_rejects_bad_shapes():
         RewardModel(np.zeros((3, 2)), np.zeros((3, 4)), U.twists, DT)
     with pytest.raises(ValueError, match="twists"):
         RewardModel(np.zeros((3, 3)), np.tile(IDENTITY, (3, 1)), np.zeros((12, 5)), DT)
+
+
+def test_reward_model_with_large_rotation_steps_and_many_states_uses_arctan2():
+    rng = np.random.default_rng(9)
+    grasp_p, grasp_q = random_grasps(rng, SERIES_ABOVE_STATES + 5)
+    twists = ActionSet(angular_speed=8.0).twists                # 0.8 rad per 0.1 s step
+    model = RewardModel(grasp_p, grasp_q, twists, 0.1)
+    p, q = np.array([0.6, 0.1, 0.9]), random_grasps(rng, 1)[1][0]
+    np.testing.assert_allclose(model.rewards(p, q), rewards(p, q, grasp_p, grasp_q, twists, 0.1),
+                               rtol=0, atol=1e-15)

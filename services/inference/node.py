@@ -37,7 +37,8 @@ from common.session import SessionOptions
 from services.inference.config import InferenceConfig
 from services.inference.estimator import GoalEstimator
 
-__all__ = ["NAME", "STATE_WAIT_S", "SCENE_TIMEOUT_S", "InferenceNode", "add_args", "config_from_args", "resolve_scene", "serve", "run"]
+__all__ = ["NAME", "STATE_WAIT_S", "SCENE_TIMEOUT_S", "InferenceNode", "add_args", "config_from_args",
+           "resolve_scene", "serve", "run"]
 
 NAME = "inference"
 #: How long a command waits for the RobotState it answers (s of wall time).
@@ -129,11 +130,14 @@ def add_args(parser: argparse.ArgumentParser) -> None:
     """The inference flags (defaults: InferenceConfig's, i.e. the study's and calibrated)."""
     d = InferenceConfig()
     g = parser.add_argument_group("inference")
-    g.add_argument("--t-grasp", type=float, default=d.t_grasp, help=f"P(switch grasp on the same goal) per step (default {d.t_grasp})")
+    g.add_argument("--t-grasp", type=float, default=d.t_grasp,
+                   help=f"P(switch grasp on the same goal) per step (default {d.t_grasp})")
     g.add_argument("--t-goal", type=float, default=d.t_goal, help=f"P(switch goal) per step (default {d.t_goal})")
-    g.add_argument("--beta", type=float, default=d.beta, help=f"Boltzmann rationality, 1/m (default {d.beta:g}, calibrated)")
+    g.add_argument("--beta", type=float, default=d.beta,
+                   help=f"Boltzmann rationality, 1/m (default {d.beta:g}, calibrated on the default scene)")
     g.add_argument("--w-rot", type=float, default=d.w_rot, help=f"metres per radian in dist (default {d.w_rot})")
-    g.add_argument("--scene", metavar="FILE", help="scene TOML (default: ask the rig, else the project's default scene)")
+    g.add_argument("--scene", metavar="FILE",
+                   help="scene TOML (default: ask the rig, else the project's default scene)")
 
 
 def config_from_args(args: argparse.Namespace) -> InferenceConfig:

@@ -77,7 +77,7 @@ class RewardModel:
         self.w_rot, self.dt = float(w_rot), float(dt)
         v, w = u[:, :3] * dt, u[:, 3:] * dt
         lin, ang = np.flatnonzero(np.any(v != 0.0, axis=1)), np.flatnonzero(np.any(w != 0.0, axis=1))
-        nl, na = len(lin), len(ang)
+        self._n_lin, self._n_ang = nl, na = len(lin), len(ang)
         self._lin, self._ang = _index(lin), _index(ang)
         # Every action of U either moves or turns; other action sets take a general assembly.
         self._simple = isinstance(self._lin, slice) and isinstance(self._ang, slice) and \
@@ -92,11 +92,6 @@ class RewardModel:
         turns = np.concatenate([[[0.0, 0.0, 0.0, 1.0]], quat_exp(w[ang])])   # identity first
         # L(turn) L(q) is linear in q: a (4(A+1), 4, 4) tensor times q gives the product matrix.
         self._turns = np.einsum("aij,kjl->ailk", _left_matrix(turns), _left_matrix(np.eye(4))).reshape(-1, 4, 4)
-        # ... and times conj(q_x) as well: r for every turn and grasp is one product with q.
-        if n <= SERIES_ABOVE_STATES:
-            self._turned_grasps = np.ascontiguousarray(
-                np.einsum("rk,km->rm", self._turns.transpose(2, 0, 1).reshape(-1, 4), self._gq_conj)
-                .reshape(4, -1))                                             # (4, 4(A+1) N)
         self._pick_vec = np.kron(np.eye(na + 1), [1.0, 1.0, 1.0, 0.0])       # sums x^2 + y^2 + z^2
         angle = np.linalg.norm(w[ang], axis=1)
         half_sin = np.sin(0.5 * angle)[:, None]
@@ -106,6 +101,11 @@ class RewardModel:
         half_step = 0.5 * float(np.max(angle, initial=0.0))
         self._asin = _asin_coefficients(math.sin(half_step)) if half_step < 0.5 else None
         self._series = self._asin is not None and n > SERIES_ABOVE_STATES
+        if not self._series:
+            # ... and times conj(q_x) as well: r for every turn and grasp is one product with q.
+            self._turned_grasps = np.ascontiguousarray(
+                np.einsum("rk,km->rm", self._turns.transpose(2, 0, 1).reshape(-1, 4), self._gq_conj)
+                .reshape(4, -1))                                             # (4, 4(A+1) N)
         self._buf = np.zeros((self.n_actions, n))
         self._work = {name: np.empty(shape) for name, shape in {
             "d": (6, n), "dist": (nl + 1, n), "r": (4 * (na + 1) * n,), "sq": (4 * (na + 1), n),
@@ -129,10 +129,10 @@ class RewardModel:
             self._angle_gain(q, out[self._ang], scale)
             return out
         out.fill(0.0)
-        if len(self._v2) > 1:
-            out[self._lin] += self._position_gain(p, np.empty((len(self._v2) - 1, self.n_states)), scale)
-        if len(self._turns) > 4:
-            out[self._ang] += self._angle_gain(q, np.empty((len(self._turns) // 4 - 1, self.n_states)), scale)
+        if self._n_lin:
+            out[self._lin] += self._position_gain(p, np.empty((self._n_lin, self.n_states)), scale)
+        if self._n_ang:
+            out[self._ang] += self._angle_gain(q, np.empty((self._n_ang, self.n_states)), scale)
         return out
 
     def _position_gain(self, p: np.ndarray, rows: np.ndarray, scale: float) -> np.ndarray:
