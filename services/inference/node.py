@@ -96,10 +96,9 @@ class InferenceNode:
             if user.active:
                 self._warn_without_state()
             user, state = msgspec.structs.replace(user, active=False), RobotState()
-        with self._lock:
-            belief = self.estimator.observe(user, state)
-        self._pub.put(belief)
-        self.answered += 1
+        with self._lock:  # publishing inside keeps beliefs in the order of the updates
+            self._pub.put(self.estimator.observe(user, state))
+            self.answered += 1
 
     # --- helpers ---
     def _state_for(self, user: UserCommand) -> RobotState | None:

@@ -86,6 +86,7 @@ class RewardModel:
         self._gp = np.ascontiguousarray(gp.T)                                # (3, N)
         self._v2 = np.hstack([np.vstack([np.zeros((1, 3)), 2.0 * v[lin]]), np.ones((nl + 1, 3))])
         self._vsq = np.concatenate([[0.0], (v[lin] ** 2).sum(axis=1)])[:, None]
+        self._scale, self._v2s, self._vsqs = 1.0, self._v2, self._vsq       # for the last scale used
         # orientation, unit grasp quaternions (angle() is scale-free, so nothing changes)
         gq = gq / np.linalg.norm(gq, axis=1, keepdims=True)
         self._gq_conj = np.ascontiguousarray(quat_conj(gq).T)                # (4, N)
@@ -141,13 +142,12 @@ class RewardModel:
         d = w["d"]                                                           # [d, d * d], (6, N)
         np.subtract(p[:, None], self._gp, out=d[:3])
         np.multiply(d[:3], d[:3], out=d[3:])
-        dist = np.matmul(self._v2, d, out=w["dist"])
-        dist += self._vsq
+        if scale != self._scale:  # scale^2 into the products: sqrt then gives scale |d + v dt|
+            self._scale, self._v2s, self._vsqs = scale, self._v2 * scale ** 2, self._vsq * scale ** 2
+        dist = np.matmul(self._v2s, d, out=w["dist"])
+        dist += self._vsqs
         np.sqrt(dist, out=dist)                                              # |d + v dt|, row 0: |d|
-        np.subtract(dist[0], dist[1:], out=rows)
-        if scale != 1.0:
-            rows *= scale
-        return rows
+        return np.subtract(dist[0], dist[1:], out=rows)
 
     def _angle_gain(self, q: np.ndarray, rows: np.ndarray, scale: float) -> np.ndarray:
         """w_rot (angle(q, q_x) - angle(exp(w dt) q, q_x)) for every angular action (rows) and
@@ -203,6 +203,8 @@ class RewardModel:
 
         |beta R| <= beta * reward_bound, so while that is below 300 every exp(beta R) lies in
         [1e-130, 1e130] and the ratio is taken directly; above, the log-space path is used."""
+        if not beta >= 0.0:
+            raise ValueError(f"beta: {beta} must be >= 0")
         if beta * self.reward_bound >= 300.0:
             return np.exp(self.log_likelihood(p, q, chosen, beta))
         z = self._fill(p, q, beta)
@@ -212,6 +214,8 @@ class RewardModel:
     def log_likelihood(self, p: np.ndarray, q: np.ndarray, chosen: int, beta: float) -> np.ndarray:
         """log p(u = chosen | x) at the gripper pose (p, q) for every grasp: shape (N,), with
         the row maximum taken out so no beta overflows."""
+        if not beta >= 0.0:
+            raise ValueError(f"beta: {beta} must be >= 0")
         z = self._fill(p, q, beta)
         chosen_z = z[chosen].copy()
         top = z.max(axis=0)
