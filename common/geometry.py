@@ -9,6 +9,7 @@ so the inference can score all grasps against all actions in one call.
 from __future__ import annotations
 
 from dataclasses import dataclass
+from functools import cached_property
 
 import numpy as np
 
@@ -116,6 +117,10 @@ class ActionSet:
 
     NAMES = ("+x", "-x", "+y", "-y", "+z", "-z", "+roll", "-roll", "+pitch", "-pitch", "+yaw", "-yaw")
 
+    @cached_property
+    def _scale(self) -> np.ndarray:
+        return np.array([self.linear_speed] * 3 + [self.angular_speed] * 3)
+
     @property
     def twists(self) -> np.ndarray:
         """(12, 6) array of the unit actions' twists."""
@@ -133,7 +138,7 @@ class ActionSet:
         """Index of the action in U nearest to an observed ``twist``, or None when the twist is
         below ``min_fraction`` of the speed limits on every axis (no input). Axes are compared
         in units of their speed limit, so linear and angular commands weigh alike."""
-        scaled = np.asarray(twist, float) / np.array([self.linear_speed] * 3 + [self.angular_speed] * 3)
+        scaled = np.asarray(twist, float) / self._scale
         if not np.all(np.isfinite(scaled)) or np.max(np.abs(scaled)) < min_fraction:
             return None
         axis = int(np.argmax(np.abs(scaled)))
