@@ -6,6 +6,8 @@ from __future__ import annotations
 
 import numpy as np
 import pytest
+
+from common.keypoints import bypassed
 from hypothesis import given, settings
 from hypothesis import strategies as st
 
@@ -130,11 +132,14 @@ def test_u_r_alone_passes_every_keypoint_in_order_and_reaches_the_grasp(grasp):
         decision = ctrl.plan(belief, to_pose(p, q))
         i = ctrl.keypoint_index(grasp)
         if i != seen[-1]:
-            # It advanced one keypoint, and only once that keypoint was within tolerance.
+            # It advanced one keypoint, and only once that keypoint was within tolerance or
+            # behind the gripper on the demonstrated line (common.keypoints).
             assert i == seen[-1] + 1
             kp, kq = pose_arrays(keypoints[seen[-1]].pose)
-            assert np.linalg.norm(p - kp) <= cfg.keypoint_position_tol
-            assert float(quat_angle(q, kq)) <= cfg.keypoint_angle_tol
+            within = np.linalg.norm(p - kp) <= cfg.keypoint_position_tol and \
+                float(quat_angle(q, kq)) <= cfg.keypoint_angle_tol
+            line = np.array([pose_arrays(k.pose)[0] for k in keypoints])
+            assert within or bypassed(p, line, seen[-1], cfg.keypoint_bypass_radius)
             seen.append(i)
         assert decision.remaining_keypoints == list(k.pose for k in keypoints[i:])
         gp, gq = pose_arrays(keypoints[-1].pose)

@@ -58,7 +58,7 @@ def teleoperate(sim: ArmSim, operator: SimulatedOperator, object_id: str, trial_
     state = sim.reset(trial_id)
     operator.instruct(object_id, condition)
     t0, tick, trial = state.stamp_ns, 0, Trial(None)
-    plan = AssistPlan(target_goal=object_id) if alpha > 0 else None
+    plan = None
     while state.stamp_ns - t0 <= limit_s * 1e9:
         tick += 1  # robot_sim's states carry seq 0 in process (the Publisher fills it): count ticks
         cmd = operator.command(state, plan)
@@ -66,7 +66,9 @@ def teleoperate(sim: ArmSim, operator: SimulatedOperator, object_id: str, trial_
         trial.commands.append(cmd)
         twist = np.array(cmd.twist)
         if alpha > 0 and operator.target is not None:
-            twist = alpha * straight_line(state, operator.target) + (1 - alpha) * twist
+            u_r = straight_line(state, operator.target)
+            twist = alpha * u_r + (1 - alpha) * twist
+            plan = AssistPlan(target_goal=object_id, u_r=tuple(u_r), alpha=alpha)  # seen next tick
         step = sim.step(RobotCommand(twist=tuple(twist), gripper=cmd.gripper, seq=tick, state_seq=tick,
                                      stamp_ns=state.stamp_ns))
         state = step.state
@@ -191,10 +193,13 @@ def test_hands_over_only_to_assistance_it_may_trust():
                 own = np.array(op.command(s, plan).twist)
             total += op.handovers
         return total
-    assert handovers("none", AssistPlan(target_goal="A")) > 0  # it cannot see the goal: motion is all it has
-    assert handovers("goal", AssistPlan(target_goal="A")) == 0  # it sees the assistant going elsewhere
-    n_goal = handovers("goal", AssistPlan(target_goal="C"))
-    n_traj = handovers("goal+trajectory", AssistPlan(target_goal="C"))
+    def assisting(goal: str) -> AssistPlan:
+        return AssistPlan(target_goal=goal, u_r=(0.05, 0.0, 0.0, 0.0, 0.0, 0.0), alpha=0.5)
+    assert handovers("none", assisting("A")) > 0  # it cannot see the goal: motion is all it has
+    assert handovers("goal", assisting("A")) == 0  # it sees the assistant going elsewhere
+    assert handovers("goal", AssistPlan(target_goal="C")) == 0  # no u_r: nothing is assisting
+    n_goal = handovers("goal", assisting("C"))
+    n_traj = handovers("goal+trajectory", assisting("C"))
     print(f"\nhand-overs in 3 x 10 s: goal {n_goal}, goal+trajectory {n_traj}")
     assert n_traj > 1.3 * n_goal > 0
 

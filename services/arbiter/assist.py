@@ -10,7 +10,10 @@ over the goal's grasps x, where k_x is the next unreached keypoint of grasp x's
 expert-demonstrated trajectory (approach, pre-grasp, grasp). The candidates are the 12 unit
 actions of U, for each grasp the straight-line twist to its next keypoint (saturated at the
 speed limits, and never past the keypoint), and standing still. Each grasp's keypoint index
-advances when the gripper is within tolerance of its current keypoint; the final keypoint
+advances when the gripper is within tolerance of its current keypoint, or has bypassed it: it
+lies past the keypoint along the demonstrated segment to the next one, within
+``keypoint_bypass_radius`` of that segment's line (common.keypoints, the rule the simulated
+operator follows too). The final keypoint
 (the grasp) stays the target once reached. The progress resets on ``reset`` (a new trial, a
 successful grasp) and when the target goal changes to another goal; a goal that drops below
 the threshold and comes back keeps its progress, so a flickering belief does not drag the
@@ -25,6 +28,7 @@ from dataclasses import dataclass
 import numpy as np
 
 from common.geometry import ActionSet, pose_arrays, quat_conj, quat_exp, quat_mul
+from common.keypoints import advance
 from common.messages import Belief, Pose, Scene
 from services.arbiter.config import ArbiterConfig
 
@@ -197,10 +201,8 @@ class AssistiveController:
     def _advance(self, p: np.ndarray, q: np.ndarray, trajectories: list[_Trajectory]) -> None:
         c = self.config
         for t in trajectories:
-            i = self._index[t.grasp_id]
-            while i < len(t.poses) - 1 and _reached(p, q, t.p[i], t.q[i], c):
-                i += 1
-            self._index[t.grasp_id] = i
+            self._index[t.grasp_id] = advance(p, q, t.p, t.q, self._index[t.grasp_id], c.keypoint_position_tol,
+                                              c.keypoint_angle_tol, c.keypoint_bypass_radius)
 
 
 def right_product_matrix(b: np.ndarray) -> np.ndarray:
@@ -231,14 +233,6 @@ def _norm(x: np.ndarray) -> np.ndarray:
 def _angle(r: np.ndarray) -> np.ndarray:
     """Rotation angle (rad, [0, pi]) of unit quaternions r; atan2 stays accurate near 0."""
     return 2.0 * np.arctan2(_norm(r[..., :3]), np.abs(r[..., 3]))
-
-
-def _reached(p: np.ndarray, q: np.ndarray, pk: np.ndarray, qk: np.ndarray, c: ArbiterConfig) -> bool:
-    dp = pk - p
-    if math.sqrt(float(dp @ dp)) > c.keypoint_position_tol:
-        return False
-    # Angle between unit quaternions: 2 acos |q . qk| (accurate enough for a 10 degree test).
-    return 2.0 * math.acos(min(1.0, abs(float(q @ qk)))) <= c.keypoint_angle_tol
 
 
 def _trajectory(grasp_id: str, keypoints: list) -> _Trajectory:

@@ -11,6 +11,7 @@ import math
 from dataclasses import dataclass
 
 from common.geometry import DEFAULT_W_ROT
+from common.keypoints import DEFAULT_BYPASS_RADIUS
 
 __all__ = ["ArbiterConfig"]
 
@@ -41,6 +42,10 @@ class ArbiterConfig:
     #: and many control steps (1 mm, 0.3 deg at full speed) wide so a keypoint is never skipped.
     keypoint_position_tol: float = 0.02
     keypoint_angle_tol: float = math.radians(10.0)
+    #: A keypoint the operator led the gripper past counts as passed: the gripper lies beyond it
+    #: along the segment to the next keypoint and within this distance (m) of that segment's
+    #: line. 3 cm: on the demonstrated approach line, not merely somewhere near the object.
+    keypoint_bypass_radius: float = DEFAULT_BYPASS_RADIUS
     #: Metres per radian in dist(a, b) (common.geometry.DEFAULT_W_ROT, shared with inference).
     w_rot: float = DEFAULT_W_ROT
     #: A belief older than this (message time, s, against the RobotState being answered) is
@@ -63,6 +68,7 @@ class ArbiterConfig:
         _check("dt", self.dt, 1e-6, 1.0, "[1e-6, 1] s")
         _check("keypoint_position_tol", self.keypoint_position_tol, 1e-6, 1.0, "[1e-6, 1] m")
         _check("keypoint_angle_tol", self.keypoint_angle_tol, 1e-6, math.pi, "[1e-6, pi] rad")
+        _check("keypoint_bypass_radius", self.keypoint_bypass_radius, 0.0, 1.0, "[0, 1] m")
         _check("w_rot", self.w_rot, 0.0, 10.0, "[0, 10] m/rad")
         _check("belief_timeout_s", self.belief_timeout_s, 1e-6, 60.0, "[1e-6, 60] s")
         _check("user_timeout_s", self.user_timeout_s, 1e-6, 60.0, "[1e-6, 60] s")

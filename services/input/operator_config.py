@@ -11,6 +11,7 @@ import math
 from dataclasses import dataclass, field
 
 from common.geometry import DEFAULT_W_ROT
+from common.keypoints import DEFAULT_BYPASS_RADIUS
 
 __all__ = ["OperatorConfig", "DEFAULT_HANDOVER"]
 
@@ -50,7 +51,9 @@ class OperatorConfig:
       the person starts slowing, ``fine_min_fraction`` (0.15) the gentlest stick deflection
       (above the 5 % inference threshold, so it still counts as an action).
     Keypoints: an intermediate keypoint counts as reached within ``waypoint_tolerance_m``
-      (0.025 m) and ``waypoint_tolerance_rad`` (0.2 rad, 11.5 deg); the operator closes the
+      (0.025 m) and ``waypoint_tolerance_rad`` (0.2 rad, 11.5 deg), or as passed once the arm
+      lies beyond it on the demonstrated line to the next keypoint, within ``bypass_radius_m``
+      (common.keypoints, 0.03 m: the assistant's rule too); the operator closes the
       gripper within ``grasp_tolerance_m`` (0.01 m) and ``grasp_tolerance_rad`` (8 deg) of
       the grasp pose, tighter than robot_sim's success check (2 cm, 15 deg) as a careful
       person would aim. ``confirm_s`` (0.5 s): after closing, how long it waits to see the
@@ -74,6 +77,7 @@ class OperatorConfig:
     fine_min_fraction: float = 0.15
     waypoint_tolerance_m: float = 0.025
     waypoint_tolerance_rad: float = 0.2
+    bypass_radius_m: float = DEFAULT_BYPASS_RADIUS
     grasp_tolerance_m: float = 0.01
     grasp_tolerance_rad: float = math.radians(8.0)
     confirm_s: float = 0.5
@@ -87,7 +91,7 @@ class OperatorConfig:
             "switch_cost": (0.0, 10.0), "mode_switch_s": (0.0, 5.0), "linear_speed": (1e-4, 10.0),
             "angular_speed": (1e-4, 10.0), "w_rot": (0.0, 10.0), "fine_horizon_s": (0.01, 10.0),
             "fine_min_fraction": (0.05, 1.0), "waypoint_tolerance_m": (1e-4, 1.0),
-            "waypoint_tolerance_rad": (1e-4, math.pi), "grasp_tolerance_m": (1e-4, 1.0),
+            "waypoint_tolerance_rad": (1e-4, math.pi), "bypass_radius_m": (0.0, 1.0), "grasp_tolerance_m": (1e-4, 1.0),
             "grasp_tolerance_rad": (1e-4, math.pi), "confirm_s": (0.0, 10.0),
             "handover_min_progress": (0.0, 1.0), "assist_threshold": (0.0, 2.0),
         }

@@ -28,6 +28,7 @@ from typing import NamedTuple
 import numpy as np
 
 from common.geometry import ActionSet, pose_arrays, pose_distance, quat_angle, quat_conj, quat_log, quat_mul, tau
+from common.keypoints import advance
 from common.messages import ZERO_TWIST, AssistPlan, RobotState, Scene, UserCommand
 from services.input.operator_config import OperatorConfig
 from services.input.source import Modal
@@ -92,6 +93,8 @@ class SimulatedOperator:
         grasp = grasps[int(self.rng.integers(len(grasps)))]
         self.object, self.condition, self.grasp = object_id, condition, f"{object_id}/{grasp.id}"
         self._keypoints = [pose_arrays(kp.pose) for kp in grasp.keypoints]
+        self._kp = np.array([k[0] for k in self._keypoints])
+        self._kq = np.array([k[1] for k in self._keypoints])
         self.keypoint_index, self.attempts, self.handovers = 0, 0, 0
         self.phase, self._action, self._next_decision = "reaching", None, None
 
@@ -170,6 +173,8 @@ class SimulatedOperator:
             if self._within(p, q, self._keypoints[j], c.waypoint_tolerance_m, c.waypoint_tolerance_rad):
                 self.keypoint_index = min(j + 1, last)
                 break
+        self.keypoint_index = advance(p, q, self._kp, self._kq, self.keypoint_index, c.waypoint_tolerance_m,
+                                      c.waypoint_tolerance_rad, c.bypass_radius_m)
         target = self._keypoints[self.keypoint_index]
         if self.keypoint_index == last and self._within(p, q, target, c.grasp_tolerance_m, c.grasp_tolerance_rad):
             self.modal.request_gripper("close")
@@ -224,7 +229,12 @@ class SimulatedOperator:
         prob = c.handover(self.condition)
         if prob <= 0.0:
             return False
-        if self.condition != "none" and plan is not None and plan.target_goal not in (None, self.object):
+        if plan is None or plan.u_r is None or plan.alpha <= 0.0:
+            # Nothing assists: the arm cannot be moving by itself, whatever IK near a joint
+            # limit makes of the operator's own command. (The plan stands in for what a person
+            # feels through the stick: whether something else is steering.)
+            return False
+        if self.condition != "none" and plan.target_goal not in (None, self.object):
             return False  # the display shows the assistant going for another object
         applied = np.asarray(seen.applied, float)
         if np.max(np.abs(applied - np.asarray(seen.own, float)) / self._speed) <= c.assist_threshold:
