@@ -41,7 +41,7 @@ Sink = Callable[[UserCommand], None]
 
 
 def parse_handover(text: str) -> dict[str, float]:
-    """``none=0.3,goal=0.35,goal+trajectory=0.6`` -> dict (validated by OperatorConfig)."""
+    """``none=0.05,goal=0.07,goal+trajectory=0.2`` -> dict (validated by OperatorConfig)."""
     out: dict[str, float] = {}
     for item in filter(None, (s.strip() for s in text.split(","))):
         cond, sep, value = item.partition("=")

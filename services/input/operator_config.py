@@ -15,13 +15,16 @@ from common.keypoints import DEFAULT_BYPASS_RADIUS
 
 __all__ = ["OperatorConfig", "DEFAULT_HANDOVER"]
 
-#: Probability, per decision, of withholding input while the arm's own motion heads toward
-#: the operator's target, by visualization condition. Ordered like the paper's acceptance of
-#: assistance (No Visualization 32.7 %, Goal 38.8 %, Goal+Trajectory 58.2 % of a successful
-#: grasp's trajectory without user input): a per-decision probability p gives hand-over runs
-#: of mean length 1/(1-p) decisions, so the resulting acceptance grows with p but is not p
-#: itself. Calibrate against the study measures before reading numbers off a simulation.
-DEFAULT_HANDOVER: dict[str, float] = {"none": 0.3, "goal": 0.35, "goal+trajectory": 0.6}
+#: Probability, per decision, of letting go of the stick while the arm's own motion heads
+#: toward the operator's target, by visualization condition. Once let go, the operator keeps
+#: its hands off with probability ``handover_persistence`` (0.9) per decision while the
+#: assistance keeps working, so while it works the share of decisions without input settles
+#: at p / (p + 1 - persistence): 0.33, 0.41 and 0.67 for these defaults, ordered and scaled
+#: like the paper's acceptance of assistance (No Visualization 32.7 %, Goal 38.8 %,
+#: Goal+Trajectory 58.2 % of a successful grasp's trajectory without user input). The measured
+#: acceptance is lower, since there is no assistance to accept before a goal is inferred.
+#: Calibrate against the study's measures before reading numbers off a simulation.
+DEFAULT_HANDOVER: dict[str, float] = {"none": 0.05, "goal": 0.07, "goal+trajectory": 0.2}
 CONDITIONS = ("none", "goal", "goal+trajectory")
 
 
@@ -58,7 +61,8 @@ class OperatorConfig:
       the grasp pose, tighter than robot_sim's success check (2 cm, 15 deg) as a careful
       person would aim. ``confirm_s`` (0.5 s): after closing, how long it waits to see the
       object held before reopening and trying again.
-    Hand-over: ``handover_probability`` (DEFAULT_HANDOVER) per condition; the arm counts as
+    Hand-over: ``handover_probability`` (DEFAULT_HANDOVER) per condition of letting go, and
+      ``handover_persistence`` (0.9) of staying hands-off, per decision; the arm counts as
       heading to the target when its applied twist would cover at least
       ``handover_min_progress`` (0.3) of a full-speed action's progress toward it, and is
       moving on its own when the applied twist differs from the operator's own command by
@@ -82,6 +86,7 @@ class OperatorConfig:
     grasp_tolerance_rad: float = math.radians(8.0)
     confirm_s: float = 0.5
     handover_probability: dict[str, float] = field(default_factory=lambda: dict(DEFAULT_HANDOVER))
+    handover_persistence: float = 0.9
     handover_min_progress: float = 0.3
     assist_threshold: float = 0.25
 
@@ -93,7 +98,7 @@ class OperatorConfig:
             "fine_min_fraction": (0.05, 1.0), "waypoint_tolerance_m": (1e-4, 1.0),
             "waypoint_tolerance_rad": (1e-4, math.pi), "bypass_radius_m": (0.0, 1.0), "grasp_tolerance_m": (1e-4, 1.0),
             "grasp_tolerance_rad": (1e-4, math.pi), "confirm_s": (0.0, 10.0),
-            "handover_min_progress": (0.0, 1.0), "assist_threshold": (0.0, 2.0),
+            "handover_persistence": (0.0, 1.0), "handover_min_progress": (0.0, 1.0), "assist_threshold": (0.0, 2.0),
         }
         for name, (lo, hi) in ranges.items():
             v = getattr(self, name)

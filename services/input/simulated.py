@@ -77,6 +77,7 @@ class SimulatedOperator:
         self.phase = "idle"  # idle | reaching | closing | done
         self.attempts = 0
         self.handovers = 0
+        self._handing_over = False  # hand-over is sustained while the assistance keeps working
         self._next_decision: int | None = None
         self._action: int | None = None
         self._deflection: list[float] = [0.0] * 6
@@ -96,6 +97,7 @@ class SimulatedOperator:
         self._kp = np.array([k[0] for k in self._keypoints])
         self._kq = np.array([k[1] for k in self._keypoints])
         self.keypoint_index, self.attempts, self.handovers = 0, 0, 0
+        self._handing_over = False
         self.phase, self._action, self._next_decision = "reaching", None, None
 
     def stop(self) -> None:
@@ -224,10 +226,25 @@ class SimulatedOperator:
 
     def _hands_over(self, seen: _Seen, p: np.ndarray, q: np.ndarray, target: tuple[np.ndarray, np.ndarray],
                     plan: AssistPlan | None) -> bool:
-        """Withhold input this decision? Only while the arm moves toward the target by itself."""
+        """Withhold input this decision? Only while the arm moves toward the target by itself.
+
+        Letting go happens with the condition's probability; once let go, the operator stays
+        hands-off with ``handover_persistence`` per decision while the arm keeps making progress
+        on its own: a person who relinquishes control leaves the stick alone for a while rather
+        than flicking it every decision (which would also count as many new user actions)."""
         c = self.config
-        prob = c.handover(self.condition)
-        if prob <= 0.0:
+        if not self._assistance_works(seen, p, q, target, plan):
+            self._handing_over = False
+        else:
+            keep = c.handover_persistence if self._handing_over else c.handover(self.condition)
+            self._handing_over = bool(self.rng.random() < keep)
+        return self._handing_over
+
+    def _assistance_works(self, seen: _Seen, p: np.ndarray, q: np.ndarray, target: tuple[np.ndarray, np.ndarray],
+                          plan: AssistPlan | None) -> bool:
+        """Is the arm moving toward the target by itself, under assistance the operator may trust?"""
+        c = self.config
+        if c.handover(self.condition) <= 0.0:
             return False
         if plan is None or plan.u_r is None or plan.alpha <= 0.0:
             # Nothing assists: the arm cannot be moving by itself, whatever IK near a joint
@@ -242,6 +259,4 @@ class SimulatedOperator:
         d0 = pose_distance(p, q, target[0], target[1], c.w_rot)
         p1, q1 = tau(p, q, applied, c.decision_period_s)
         progress = (d0 - pose_distance(p1, q1, target[0], target[1], c.w_rot)) / (c.linear_speed * c.decision_period_s)
-        if progress < c.handover_min_progress:
-            return False
-        return bool(self.rng.random() < prob)
+        return bool(progress >= c.handover_min_progress)
