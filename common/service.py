@@ -49,6 +49,16 @@ class Publisher:
             self._pub.put(codec.encode(sent))
         return sent
 
+    def wait_matched(self, timeout: float = 5.0) -> bool:
+        """Block until some subscriber matches this key (declarations propagate asynchronously),
+        or ``timeout`` s pass; return whether one does. For tests and start-up, not hot paths."""
+        end = time.monotonic() + timeout
+        while not self._pub.matching_status.matching:
+            if time.monotonic() >= end:
+                return False
+            time.sleep(0.005)
+        return True
+
     def undeclare(self) -> None:
         self._pub.undeclare()
 

@@ -55,7 +55,7 @@ def settle(driver, beliefs, n: int) -> None:
 def test_every_user_command_gets_a_belief_at_the_state_it_answers(rig_nodes):
     driver, beliefs = rig_nodes
     states, users = driver.publisher(Topic.ROBOT_STATE), driver.publisher(Topic.USER_COMMAND)
-    time.sleep(0.3)                                            # let the subscriptions meet
+    assert states.wait_matched() and users.wait_matched()      # let the subscriptions meet
     for k in range(1, 41):
         states.put(RobotState(tick=k, gripper_pose=SCENE.start_pose, stamp_ns=k * 10_000_000))
         users.put(UserCommand(twist=TOWARD_A, active=True, state_seq=k, stamp_ns=k * 10_000_000))
@@ -72,7 +72,7 @@ def test_every_user_command_gets_a_belief_at_the_state_it_answers(rig_nodes):
 def test_inactive_commands_and_commands_before_any_state_apply_the_transition_only(rig_nodes):
     driver, beliefs = rig_nodes
     users = driver.publisher(Topic.USER_COMMAND)
-    time.sleep(0.3)
+    assert users.wait_matched()
     users.put(UserCommand(twist=TOWARD_A, active=True))        # no RobotState yet
     users.put(UserCommand(active=False))
     settle(driver, beliefs, 2)
@@ -84,7 +84,7 @@ def test_trial_start_and_a_successful_grasp_reset_the_belief(rig_nodes):
     driver, beliefs = rig_nodes
     states, users = driver.publisher(Topic.ROBOT_STATE), driver.publisher(Topic.USER_COMMAND)
     trials, grasps = driver.publisher(Topic.TRIAL_EVENT), driver.publisher(Topic.GRASP_EVENT)
-    time.sleep(0.3)
+    assert all(p.wait_matched() for p in (states, users, trials, grasps))
     states.put(RobotState(gripper_pose=SCENE.start_pose))
 
     def push(n: int, total: int) -> None:
@@ -156,7 +156,7 @@ def test_a_command_that_arrives_before_its_state_waits_for_it(rig_nodes, make_no
     driver, beliefs = rig_nodes
     robot = make_node("robot_sim")
     states, users = robot.publisher(Topic.ROBOT_STATE), driver.publisher(Topic.USER_COMMAND)
-    time.sleep(0.3)
+    assert states.wait_matched() and users.wait_matched()
     states.put(RobotState(gripper_pose=SCENE.start_pose))                     # seq 1
     time.sleep(0.1)
     there = RobotState(gripper_pose=Pose((0.78, 0.25, 0.77)))                 # just short of A/front

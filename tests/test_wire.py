@@ -126,3 +126,14 @@ def test_latest_channel_keeps_only_the_newest():
     t.start()
     assert chan.wait(2.0).seq == 6
     t.join()
+
+
+def test_publisher_waits_until_a_subscriber_matches(make_node):
+    sender, receiver = make_node("sender"), make_node("receiver")
+    pub = sender.publisher(Topic.GRASP_EVENT)
+    assert not pub.wait_matched(timeout=0.2)  # nobody subscribes yet
+    got = []
+    receiver.subscribe(Topic.GRASP_EVENT, got.append)
+    assert pub.wait_matched(timeout=5.0)
+    pub.put(m.GraspEvent(outcome="release", object="A"))
+    assert wait_for(lambda: got)

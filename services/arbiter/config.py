@@ -10,6 +10,7 @@ from __future__ import annotations
 import math
 from dataclasses import dataclass
 
+from common.config import check_bool, check_range
 from common.geometry import DEFAULT_W_ROT
 from common.keypoints import DEFAULT_BYPASS_RADIUS
 
@@ -61,24 +62,18 @@ class ArbiterConfig:
     lockstep_timeout_s: float = 0.2
 
     def __post_init__(self) -> None:
-        _check("alpha", self.alpha, 0.0, 1.0, "[0, 1]")
-        _check("threshold", self.threshold, 0.0, math.nextafter(1.0, 0.0), "[0, 1)")
-        _check("linear_speed", self.linear_speed, 1e-9, 10.0, "(0, 10] m/s")
-        _check("angular_speed", self.angular_speed, 1e-9, 10.0, "(0, 10] rad/s")
-        _check("dt", self.dt, 1e-6, 1.0, "[1e-6, 1] s")
-        _check("keypoint_position_tol", self.keypoint_position_tol, 1e-6, 1.0, "[1e-6, 1] m")
-        _check("keypoint_angle_tol", self.keypoint_angle_tol, 1e-6, math.pi, "[1e-6, pi] rad")
-        _check("keypoint_bypass_radius", self.keypoint_bypass_radius, 0.0, 1.0, "[0, 1] m")
-        _check("w_rot", self.w_rot, 0.0, 10.0, "[0, 10] m/rad")
-        _check("belief_timeout_s", self.belief_timeout_s, 1e-6, 60.0, "[1e-6, 60] s")
-        _check("user_timeout_s", self.user_timeout_s, 1e-6, 60.0, "[1e-6, 60] s")
-        _check("lockstep_timeout_s", self.lockstep_timeout_s, 1e-6, 60.0, "[1e-6, 60] s")
+        check_range("alpha", self.alpha, 0.0, 1.0, allowed="[0, 1]")
+        check_range("threshold", self.threshold, 0.0, math.nextafter(1.0, 0.0), allowed="[0, 1)")
+        check_range("linear_speed", self.linear_speed, 1e-9, 10.0, allowed="(0, 10] m/s")
+        check_range("angular_speed", self.angular_speed, 1e-9, 10.0, allowed="(0, 10] rad/s")
+        check_range("dt", self.dt, 1e-6, 1.0, allowed="[1e-6, 1] s")
+        check_range("keypoint_position_tol", self.keypoint_position_tol, 1e-6, 1.0, allowed="[1e-6, 1] m")
+        check_range("keypoint_angle_tol", self.keypoint_angle_tol, 1e-6, math.pi, allowed="[1e-6, pi] rad")
+        check_range("keypoint_bypass_radius", self.keypoint_bypass_radius, 0.0, 1.0, allowed="[0, 1] m")
+        check_range("w_rot", self.w_rot, 0.0, 10.0, allowed="[0, 10] m/rad")
+        check_range("belief_timeout_s", self.belief_timeout_s, 1e-6, 60.0, allowed="[1e-6, 60] s")
+        check_range("user_timeout_s", self.user_timeout_s, 1e-6, 60.0, allowed="[1e-6, 60] s")
+        check_range("lockstep_timeout_s", self.lockstep_timeout_s, 1e-6, 60.0, allowed="[1e-6, 60] s")
         for name in ("literal_blend", "lockstep"):
-            if not isinstance(getattr(self, name), bool):
-                raise ValueError(f"{name}: {getattr(self, name)!r} must be true or false")
+            check_bool(name, getattr(self, name))
 
-
-def _check(name: str, value: object, lo: float, hi: float, allowed: str) -> None:
-    ok = isinstance(value, (int, float)) and not isinstance(value, bool) and math.isfinite(value) and lo <= value <= hi
-    if not ok:
-        raise ValueError(f"{name}: {value!r} is outside {allowed}")

@@ -5,6 +5,7 @@ from __future__ import annotations
 import math
 from dataclasses import dataclass
 
+from common.config import check_range
 from common.geometry import DEFAULT_W_ROT, ActionSet
 
 __all__ = ["DEFAULT_BETA", "InferenceConfig"]
@@ -72,10 +73,7 @@ class InferenceConfig:
 
     def __post_init__(self) -> None:
         def check(name: str, low: float, high: float, low_open: bool = False) -> None:
-            v = getattr(self, name)
-            ok = isinstance(v, (int, float)) and math.isfinite(v) and (low < v if low_open else low <= v) and v <= high
-            if not ok:
-                raise ValueError(f"{name}: {v!r} is outside {'(' if low_open else '['}{low}, {high}]")
+            check_range(name, getattr(self, name), low, high, low_open=low_open)
 
         check("t_grasp", 0.0, 1.0)
         check("t_goal", 0.0, 1.0)

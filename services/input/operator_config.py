@@ -10,6 +10,7 @@ from __future__ import annotations
 import math
 from dataclasses import dataclass, field
 
+from common.config import check_ranges
 from common.geometry import DEFAULT_W_ROT
 from common.keypoints import DEFAULT_BYPASS_RADIUS
 
@@ -100,10 +101,7 @@ class OperatorConfig:
             "grasp_tolerance_rad": (1e-4, math.pi), "confirm_s": (0.0, 10.0),
             "handover_persistence": (0.0, 1.0), "handover_min_progress": (0.0, 1.0), "assist_threshold": (0.0, 2.0),
         }
-        for name, (lo, hi) in ranges.items():
-            v = getattr(self, name)
-            if not (isinstance(v, (int, float)) and math.isfinite(v) and lo <= v <= hi):
-                raise ValueError(f"{name}: {v} is outside [{lo}, {hi}]")
+        check_ranges(self, ranges)
         for cond, p in self.handover_probability.items():
             if cond not in CONDITIONS:
                 raise ValueError(f"handover_probability: condition {cond!r} is not one of {', '.join(CONDITIONS)}")

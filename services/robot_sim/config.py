@@ -12,6 +12,7 @@ from typing import Any
 
 import msgspec
 
+from common.config import check_bool, check_ranges
 from services.robot_sim.model import DEFAULT_TORSO_HEIGHT, TORSO_RANGE
 
 __all__ = ["SimConfig"]
@@ -76,15 +77,8 @@ class SimConfig:
 
     def validate(self) -> "SimConfig":
         """Raise ValueError naming the first field outside its allowed range."""
-        for f in fields(self):
-            value = getattr(self, f.name)
-            if f.name == "lockstep":
-                if not isinstance(value, bool):
-                    raise ValueError(f"lockstep: {value!r} must be true or false")
-                continue
-            lo, hi = self._RANGES[f.name]
-            if isinstance(value, bool) or not isinstance(value, (int, float)) or not (lo <= value <= hi):
-                raise ValueError(f"{f.name}: {value!r} is outside the allowed range [{lo}, {hi}]")
+        check_bool("lockstep", self.lockstep)
+        check_ranges(self, self._RANGES)
         return self
 
     @classmethod
