@@ -190,3 +190,16 @@ def test_a_simulator_reset_into_another_trial_restarts_the_plan():
     assert len(plan.remaining_keypoints) == 2  # same trial: progress kept
     _, plan = arb.step(state(10, trial_id=4), user(5), stamped(TARGET_A, 5))
     assert len(plan.remaining_keypoints) == 3 and plan.trial_id == 4
+
+
+def test_prepare_computes_u_r_once_so_the_next_user_command_only_blends():
+    arb = Arbiter(SCENE, ArbiterConfig(alpha=0.5))
+    s, b = state(1000), stamped(TARGET_A, 995)
+    arb.prepare(s, b)
+    calls = []
+    original = arb.controller.plan
+    arb.controller.plan = lambda *a: calls.append(a) or original(*a)  # count, do not change
+    cmd, plan = arb.step(s, user(1000), b)
+    assert calls == [] and plan.u_r is not None  # answered with the prepared u_r
+    arb.step(state(1010, seq=2), user(1010), b)  # a new state: plan again
+    assert len(calls) == 1

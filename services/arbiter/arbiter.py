@@ -64,6 +64,10 @@ class Arbiter:
         self._config = config or ArbiterConfig()
         self._alpha = self._config.alpha
         self.controller = AssistiveController(scene, self._config)
+        # The decision for the last (state, belief) pair; the epoch bumps on every plan reset.
+        self._plan_for: tuple[RobotState, Belief, int] | None = None
+        self._plan: AssistDecision | None = None
+        self._plan_epoch = 0
         self.trial_id = 0
         self.last_decision: AssistDecision | None = None
         self._last_user: UserCommand | None = None  # whose gripper request was already forwarded
@@ -99,8 +103,28 @@ class Arbiter:
         """Forget the target and keypoint progress (a successful grasp ends the plan)."""
         self.controller.reset()
         self.last_decision = None
+        self._plan_epoch += 1
 
     # --- one step ---
+    def prepare(self, state: RobotState, belief: Belief | None, inference_alive: bool = True) -> None:
+        """Compute (and keep) the assistant's decision for ``state`` and ``belief`` ahead of
+        the next ``step``: the node calls it when a belief arrives, so that a user command
+        arriving next is answered with a blend alone (the latency path)."""
+        if self._fallback_reason(belief, state.stamp_ns, inference_alive) is None:
+            self._decide(state, belief)
+
+    def _decide(self, state: RobotState, belief: Belief | None) -> AssistDecision | None:
+        """controller.plan for (state, belief), computed once per pair of message objects: u_r
+        depends on the gripper pose and the belief only, not on the user's command. Identity,
+        not seq, is the key: messages built in process all carry seq 0."""
+        if state.held_object is not None or belief is None:
+            return None
+        held = self._plan_for
+        if held is None or held[0] is not state or held[1] is not belief or held[2] != self._plan_epoch:
+            self._plan_for = (state, belief, self._plan_epoch)
+            self._plan = self.controller.plan(belief, state.gripper_pose)
+        return self._plan
+
     def step(self, state: RobotState, user: UserCommand | None, belief: Belief | None,
              inference_alive: bool = True) -> tuple[RobotCommand, AssistPlan]:
         """The command answering ``state`` and the plan behind it."""
@@ -115,9 +139,7 @@ class Arbiter:
             self._state_trial = state.trial_id
         u_h, gripper = self._user_input(user, now)
         reason = self._fallback_reason(belief, now, inference_alive)
-        decision = None
-        if reason is None and state.held_object is None:
-            decision = self.controller.plan(belief, state.gripper_pose)  # type: ignore[arg-type]
+        decision = self._decide(state, belief) if reason is None else None
         self.last_decision = decision
 
         u_r = None

@@ -29,6 +29,7 @@ class Inbox:
         self._user: UserCommand | None = None
         self._belief: Belief | None = None
         self._fresh = False  # a state or user command arrived since the last take
+        self._belief_fresh = False  # a belief arrived since the last take (real time: prepare u_r)
 
     # --- zenoh side ---
     def offer_state(self, msg: RobotState) -> None:
@@ -47,8 +48,8 @@ class Inbox:
 
     def offer_belief(self, msg: Belief) -> None:
         with self._cond:
-            self._belief = msg
-            self._cond.notify_all()  # only a lockstep wait cares; real time answers on state/user
+            self._belief, self._belief_fresh = msg, True
+            self._cond.notify_all()  # lockstep waits on it; real time prepares u_r off the input path
 
     def wake(self) -> None:
         with self._cond:
@@ -65,6 +66,20 @@ class Inbox:
             if not fresh or self._state is None:  # nothing to answer before the first state
                 return None
             return self._state, self._user, self._belief
+
+    def take_work(self, timeout: float) -> tuple[bool, Snapshot] | None:
+        """Real time: wait up to ``timeout`` s for a new state, user command or belief. Returns
+        (answer, inputs): answer is True when a state or user command arrived (publish a
+        command), False when only a belief did (compute u_r now, so that the next user command
+        is answered with a blend alone). None when nothing new arrived or no state is held."""
+        with self._cond:
+            if not (self._fresh or self._belief_fresh):
+                self._cond.wait(timeout)
+            fresh, belief_fresh = self._fresh, self._belief_fresh
+            self._fresh = self._belief_fresh = False
+            if not (fresh or belief_fresh) or self._state is None:
+                return None
+            return fresh, (self._state, self._user, self._belief)
 
     def take_state(self, timeout: float, after_seq: int) -> RobotState | None:
         """Lockstep: wait up to ``timeout`` s for a state other than ``after_seq``."""

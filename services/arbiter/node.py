@@ -124,9 +124,14 @@ class ArbiterNode:
             self._serve_lockstep(stop)
         else:
             while not stop.is_set():
-                snapshot = self.inbox.take_fresh(POLL_S)
-                if snapshot is not None:
+                work = self.inbox.take_work(POLL_S)
+                if work is None:
+                    continue
+                answer, snapshot = work
+                if answer:
                     self._answer(snapshot)
+                else:
+                    self._prepare(snapshot)
 
     def _serve_lockstep(self, stop: threading.Event) -> None:
         answered_seq = -1
@@ -152,6 +157,13 @@ class ArbiterNode:
             self.answered += 1
         self._cmd_pub.put(command)  # the command first: it is on the latency path
         self._plan_pub.put(plan)
+
+    def _prepare(self, snapshot: Snapshot) -> None:
+        """A new belief: compute u_r for it now, off the user command's latency path."""
+        state, _user, belief = snapshot
+        alive = self.inference_alive()
+        with self._lock:
+            self.arbiter.prepare(state, belief, alive)
 
     def _log_timeout(self, snapshot: Snapshot) -> None:
         now = time.monotonic()
