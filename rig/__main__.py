@@ -69,6 +69,8 @@ def run_plan(opts: SessionOptions, args: argparse.Namespace, plan: list[tuple[in
                 if stop.is_set():
                     break
                 measures = orch.run_trial(obj, alpha, args.seed, round_, stop)
+                if stop.is_set():
+                    break  # interrupted mid-grasp: not a trial to report
                 display.done(measures)
                 results.append(measures.as_dict())
         except RigNotReady as exc:
