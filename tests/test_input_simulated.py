@@ -87,25 +87,25 @@ def sim() -> ArmSim:
 
 @pytest.fixture(scope="module")
 def teleop_runs(sim) -> list[tuple[str, SimulatedOperator, Trial]]:
-    """40 seeded runs of pure teleoperation, objects A-D in turn (10 runs each)."""
+    """40 seeded runs of pure teleoperation, each grasping every object of the scene once."""
     runs = []
     for seed in range(RUNS):
-        obj = SCENE.objects[seed % len(SCENE.objects)].id
-        op = SimulatedOperator(SCENE, seed=seed)
-        runs.append((obj, op, teleoperate(sim, op, obj, trial_id=seed)))
+        for k, obj in enumerate(o.id for o in SCENE.objects):
+            op = SimulatedOperator(SCENE, seed=seed)
+            runs.append((obj, op, teleoperate(sim, op, obj, trial_id=seed * 10 + k)))
     return runs
 
 
 def test_pure_teleoperation_grasps_every_object_in_95_percent_of_40_seeded_runs(teleop_runs):
     ok = [t for _, _, t in teleop_runs if t.success_s is not None]
     times = [t.success_s for t in ok]
-    print(f"\nteleop: {len(ok)}/{RUNS} grasped within {TIME_BOUND_S:.0f} s; time mean {np.mean(times):.2f} s "
+    print(f"\nteleop: {len(ok)}/{len(teleop_runs)} grasped within {TIME_BOUND_S:.0f} s; time mean {np.mean(times):.2f} s "
           f"max {max(times):.2f} s; user actions mean {np.mean([t.user_actions for t in ok]):.1f}; "
           f"mode switches mean {np.mean([op.modal.mode_switches for _, op, _ in teleop_runs]):.1f}")
-    assert len(ok) >= 0.95 * RUNS
-    for obj in SCENE.objects:  # every object, not just the easy ones
+    for obj in SCENE.objects:  # every object, in at least 95 % of the 40 runs
         mine = [t for o, _, t in teleop_runs if o == obj.id]
-        assert sum(t.success_s is not None for t in mine) >= 0.9 * len(mine), obj.id
+        assert len(mine) == RUNS
+        assert sum(t.success_s is not None for t in mine) >= 0.95 * RUNS, obj.id
     assert all(op.done for _, op, t in teleop_runs if t.success_s is not None)
 
 
