@@ -90,7 +90,8 @@ def run_on_rig(args: argparse.Namespace, plan: list[tuple[int, float, str]], liv
     extra = {"input": ["--seed", str(args.seed)]}
     if Path(args.scene) != DEFAULT_SCENE:
         extra.update({s: ["--scene", str(args.scene)] for s in ("robot_sim", "inference", "arbiter", "input")})
-    with RigProcesses(rig=args.rig, lockstep=args.lockstep, extra=extra) as procs:
+    ports = {"port": args.port} if args.port else {}
+    with RigProcesses(rig=args.rig, lockstep=args.lockstep, extra=extra, **ports) as procs:
         opts = SessionOptions(rig=args.rig, connect=(procs.endpoint,), listen=("tcp/127.0.0.1:0",))
         return run_plan(opts, args, plan, live, procs)
 
@@ -161,6 +162,8 @@ def main(argv: list[str] | None = None) -> int:
                            help="seconds to wait for every service to come up (default 60)")
         if name in ("demo", "trial"):
             p.add_argument("--rig", default="demo", help="rig namespace (default demo)")
+            p.add_argument("--port", type=int, default=0,
+                           help="loopback port robot_sim listens on, for peers to join (default: a free one)")
             p.add_argument("--lockstep", action="store_true", default=name == "trial",
                            help="lockstep time: deterministic, as fast as the pipeline allows"
                                 + (" (default for trial)" if name == "trial" else " (default: real time)"))

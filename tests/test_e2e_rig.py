@@ -5,16 +5,19 @@ from __future__ import annotations
 
 import json
 import os
+import signal
 import subprocess
 import sys
+import time
 
 import pytest
 
 from common.scene import load_scene
 from common.service import Node
 from common.session import SessionOptions
-from rig.launcher import ROOT, RigProcesses
+from rig.launcher import ROOT, RigProcesses, free_port
 from rig.orchestrator import Orchestrator
+from tests.conftest import wait_for
 
 
 @pytest.fixture(scope="module")
@@ -54,3 +57,34 @@ def test_trial_command_prints_measures_as_json():
     assert m["object"] == "B" and m["alpha"] == 0.5 and m["success"] is True
     for k in ("completion_effort", "acceptance_pct", "time_to_grasp_s", "failures", "time_to_correct_goal_s"):
         assert k in m
+
+
+@pytest.mark.timeout(120)
+def test_demo_stops_every_process_cleanly_on_ctrl_c(rig):
+    port = free_port()
+    env = dict(os.environ, PYTHONPATH=str(ROOT))
+    demo = subprocess.Popen([sys.executable, "-m", "rig", "demo", "--rig", rig, "--port", str(port), "--lockstep"],
+                            cwd=ROOT, env=env, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
+    try:
+        watcher = None
+        for _ in range(50):  # robot_sim must be listening before the watcher can connect
+            try:
+                watcher = Node("watcher", SessionOptions(rig=rig, connect=(f"tcp/127.0.0.1:{port}",)))
+                break
+            except Exception:
+                time.sleep(0.2)
+        assert watcher is not None
+        try:
+            alive = watcher.watch_alive()
+            services = {"robot_sim", "inference", "arbiter", "input", "study"}
+            assert wait_for(lambda: services <= alive.snapshot(), timeout=60.0), alive.snapshot()
+            time.sleep(1.0)  # mid-grasp
+            demo.send_signal(signal.SIGINT)
+            assert demo.wait(timeout=15.0) == 0, demo.stderr.read()
+            assert wait_for(lambda: not (services & alive.snapshot()), timeout=5.0), alive.snapshot()
+        finally:
+            watcher.close()
+    finally:
+        if demo.poll() is None:
+            demo.kill()
+            demo.wait()
