@@ -8,7 +8,7 @@ import pytest
 from hypothesis import given, settings
 from hypothesis import strategies as st
 
-from services.inference.hmm import DEFAULT_FLOOR, GraspHMM
+from services.inference.hmm import DEFAULT_FLOOR, FEW_STATES, GraspHMM
 
 STRUCTURES = [[1], [3], [1, 1], [2, 3], [1, 2, 3], [3, 3, 3, 3], [2, 2, 1, 3], [1, 1, 1, 1, 1]]
 
@@ -179,6 +179,18 @@ def test_100000_steps_stay_normalized_finite_and_above_the_floor():
     assert b.sum() == pytest.approx(1.0, abs=1e-12)
     assert b.min() >= DEFAULT_FLOOR * 0.99
     assert hmm.rejected == 0
+
+
+def test_the_few_states_path_in_python_floats_equals_the_numpy_path():
+    counts = [2, 1, 3, 2, 4]
+    assert sum(counts) <= FEW_STATES
+    rng = np.random.default_rng(4)
+    few, many = GraspHMM(counts, 0.05, 0.01), GraspHMM(counts, 0.05, 0.01)
+    liks = np.exp(-rng.uniform(0.0, 60.0, size=(2_000, few.n_states)))   # the floor engages
+    liks[:1_000, :3] *= 1e-20
+    for lik in liks:
+        np.testing.assert_allclose(few._observe_few(lik), many._observe_many(lik), rtol=1e-12, atol=0)
+    assert few.belief.min() >= DEFAULT_FLOOR * 0.99
 
 
 def test_the_floor_lets_a_ruled_out_goal_come_back():

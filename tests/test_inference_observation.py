@@ -71,10 +71,12 @@ def test_reward_model_is_exact_at_and_near_a_grasp(n):
                                    rtol=0, atol=1e-15)
 
 
-def test_reward_model_takes_any_action_set():
-    """Actions that move and turn at once, or do nothing, take the general assembly."""
+@pytest.mark.parametrize("n", [6, SERIES_ABOVE_STATES + 3])
+def test_reward_model_takes_any_action_set(n):
+    """Actions that move and turn at once, or do nothing: one linear map of the values on the
+    direct path, the general assembly on the series path."""
     rng = np.random.default_rng(5)
-    grasp_p, grasp_q = random_grasps(rng, 6)
+    grasp_p, grasp_q = random_grasps(rng, n)
     twists = np.vstack([rng.normal(size=(4, 6)) * 0.2, np.zeros((1, 6)), U.twists[[3, 8]]])
     model = RewardModel(grasp_p, grasp_q, twists, 0.05, w_rot=0.3)
     p, q = np.array([0.6, 0.1, 0.9]), random_grasps(rng, 1)[1][0]

@@ -12,7 +12,8 @@ goal g, |C_g| its grasp count and S = sum(b) = 1, the predicted mass of state x'
     b[x'] * stay_g  +  (B_g - b[x']) * T_grasp / (|C_g| - 1)  +  (S - B_g) * T_goal / (|G| - 1) / |C_g|
 
 (self, same goal, other goals), which is O(N). ``transition_matrix()`` builds the dense matrix
-only for inspection and tests.
+only for inspection and tests. With at most ``FEW_STATES`` states an observation runs the same
+formula in plain Python floats: a dozen numpy calls of ~1 us each cost more than the loop.
 
 Numerical safety: the belief is renormalized every step; a likelihood vector whose maximum is
 tiny (or huge) is rescaled by it first (normalization cancels any common scale, so the
@@ -31,12 +32,16 @@ from __future__ import annotations
 
 import numpy as np
 
-__all__ = ["DEFAULT_FLOOR", "GraspHMM"]
+__all__ = ["DEFAULT_FLOOR", "FEW_STATES", "GraspHMM"]
 
 #: Smallest probability a state keeps after an observation (see the module docstring). It
 #: changes any probability by at most N * 1e-9, far below what a display or the 0.5 threshold
 #: can notice, and bounds how long a ruled-out goal takes to come back.
 DEFAULT_FLOOR = 1e-9
+
+#: Up to this many states an observation is applied in plain Python floats (``_observe_few``):
+#: each numpy call costs about a microsecond whatever its size, more than a short loop.
+FEW_STATES = 16
 
 
 def _check_probability(name: str, value: float) -> float:
@@ -83,6 +88,10 @@ class GraspHMM:
         self._grasp_rate = grasp_rate[self.goal_of]
         self._into_goal = into_goal[self.goal_of]
         self._grasp_minus_into = self._grasp_rate - self._into_goal
+        # For _observe_few: goal index, then (goal, stay - rate, rate - into, into), per state.
+        self._few_goals = self.goal_of.tolist()
+        self._few_rates = list(zip(self._few_goals, self._stay_minus_grasp.tolist(),
+                                   self._grasp_minus_into.tolist(), self._into_goal.tolist()))
         self._prior = (1.0 / self.n_goals / size)[self.goal_of]
         self._belief = self._prior.copy()
         self.rejected = 0  # observations that would have zeroed the belief (kept as predict)
@@ -161,6 +170,11 @@ class GraspHMM:
         return self._observe(np.exp(ll - top))
 
     def _observe(self, scaled: np.ndarray) -> np.ndarray:
+        """Predict, weigh by ``scaled`` (the likelihood), floor and normalize (module docstring)."""
+        return self._observe_few(scaled) if self.n_states <= FEW_STATES else self._observe_many(scaled)
+
+    def _observe_many(self, scaled: np.ndarray) -> np.ndarray:
+        """``_observe`` with numpy, O(N) through ``_forward``."""
         posterior = self._forward(self._belief, 1.0)
         posterior *= scaled
         mass = posterior.sum()
@@ -173,6 +187,25 @@ class GraspHMM:
         posterior /= mass
         self._belief = posterior
         return posterior
+
+    def _observe_few(self, scaled: np.ndarray) -> np.ndarray:
+        """``_observe_many`` in Python floats, the same operations state by state."""
+        belief = self._belief.tolist()
+        goal_mass = [0.0] * self.n_goals
+        for goal, b in zip(self._few_goals, belief):
+            goal_mass[goal] += b
+        # b*(stay - rate) + B*(rate - into) + S*into with S = 1, as in _forward
+        posterior = [(b * stay + goal_mass[goal] * rate + into) * lik
+                     for (goal, stay, rate, into), b, lik in zip(self._few_rates, belief, scaled.tolist())]
+        mass = sum(posterior)
+        if not mass > 0.0:
+            return self._reject()
+        if self.floor > 0.0:
+            least = self.floor * mass
+            posterior = [x if x > least else least for x in posterior]
+            mass = sum(posterior)
+        self._belief = np.array([x / mass for x in posterior])
+        return self._belief
 
     def _reject(self) -> np.ndarray:
         self.rejected += 1

@@ -7,16 +7,20 @@ precomputed; arrays are laid out action by action, (U, N), so every numpy loop r
 N states; scratch arrays are reused (fresh ones of this size cost page faults). Per call:
 
 - Position: with d = p - p_x, |d + v dt|^2 = |d|^2 + 2 dt v.d + dt^2 |v|^2 for every linear
-  action and the current pose (v = 0) from one (L + 1, 6) x (6, N) product over [d, d * d].
+  action and the current pose (v = 0), a product over [d, d * d].
 - Orientation: angle() is twice the half-angle atan2(|v|, |w|) of the relative rotation
   r = q' * conj(q_x), as in the reference, for q' = q and for q' = exp(w dt) q per angular
-  action. With few states, r for all of them is one (4(A+1), 4) x (4, N) product and the
-  half-angles come from np.arctan2: the fewest numpy calls, which is what costs at small N.
-  With many states, where one transcendental per element is what costs, the rotated r are
-  derived from r = q * conj(q_x) = (v, w0): exp(w dt) = (s n, c) gives
-  w' = c w0 - s n.v and |v'|^2 = |v|^2 + s^2 w0^2 - (s n.v)^2 + 2 c w0 (s n.v); and the
-  difference of two half-angles, at most |w dt| / 2 by the triangle inequality, is the asin
-  of their cross product (all four are unit quaternions), a short series exact to ~1e-14.
+  action. Two paths:
+  - direct (at most ``FEW_STATES`` states, or turns too large for the series): r for every
+    turn is a product with q and the half-angles come from np.arctan2. Everything is fused
+    into a handful of numpy calls (``_Direct``), because at small N each call costs about a
+    microsecond whatever its size, more than its arithmetic.
+  - series (many states), where one transcendental per element is what costs: the rotated r
+    are derived from r = q * conj(q_x) = (v, w0): exp(w dt) = (s n, c) gives
+    w' = c w0 - s n.v and |v'|^2 = |v|^2 + s^2 w0^2 - (s n.v)^2 + 2 c w0 (s n.v); and the
+    difference of two half-angles, at most |w dt| / 2 by the triangle inequality, is the
+    asin of their cross product (all four are unit quaternions), a short series exact to
+    ~1e-14.
 
 Actions without a linear (angular) part get exactly zero position (orientation) reward, as in
 the reference.
@@ -30,10 +34,16 @@ import numpy as np
 
 from common.geometry import DEFAULT_W_ROT, quat_conj, quat_exp
 
-__all__ = ["RewardModel", "SERIES_ABOVE_STATES"]
+__all__ = ["FEW_STATES", "RewardModel", "SERIES_ABOVE_STATES"]
 
-#: Above this many states the orientation rewards take the series path (see the docstring).
-SERIES_ABOVE_STATES = 256
+#: At or below this many states the direct path runs (see the docstring); above, the series
+#: path, when the turns are small enough for it. Measured (bench machine, 1.2 us per numpy
+#: call): the direct path takes 22 us at N = 12 where the former elementwise arctan2 path took
+#: 44, and both take ~140 us at 256; above that the series path is the faster.
+FEW_STATES = 256
+
+#: Kept for the tests' sake: the series path runs above this many states.
+SERIES_ABOVE_STATES = FEW_STATES
 
 #: L(a) @ b = a * b for (x, y, z, w) quaternions: L(a) = a[_L_INDEX] * _L_SIGN.
 _L_INDEX = np.array([[3, 2, 1, 0], [2, 3, 0, 1], [1, 0, 3, 2], [0, 1, 2, 3]])
@@ -62,6 +72,97 @@ def _index(indices: np.ndarray) -> slice | np.ndarray:
     return indices
 
 
+class _Direct:
+    """All rewards in six numpy calls, and the likelihood in four more, by fused products.
+
+    1. y = [p, q, 1] times one matrix gives every turned relative rotation r = exp(w dt) q
+       conj(q_x) (the identity turn first) and d = p - p_x, for every grasp;
+    2. squaring them and one more product gives |d + v dt|^2 for the current pose and every
+       linear action, and |r_xyz|^2, r_w^2 for the current pose and every turn;
+    3. one sqrt and one arctan2 turn those into distances and half-angles, the "values";
+    4. the rewards are one linear map of the values: R_u = dist_0 - dist_u (a linear action),
+       2 w_rot (half_0 - half_u) (a turn), the sum of both for an action doing both.
+    The likelihood needs only beta (R_u - R_chosen) per action, one more linear map, so no
+    maximum is taken: 1 / p(chosen | x) = sum_u exp(beta (R_u - R_chosen)). The arithmetic is
+    that of the reference (d subtracted first, no expanded squares): as exact near a grasp."""
+
+    def __init__(self, gp: np.ndarray, gq_conj: np.ndarray, v: np.ndarray, w: np.ndarray,
+                 lin: np.ndarray, ang: np.ndarray, w_rot: float) -> None:
+        n, n_actions = gp.shape[1], len(v)
+        n_lin, n_ang = len(lin), len(ang)
+        n_t = 4 * (n_ang + 1)                            # rows of every r, turn by turn
+        turns = np.concatenate([[[0.0, 0.0, 0.0, 1.0]], quat_exp(w[ang])])   # identity first
+        # L(turn) L(q) conj(q_x) is linear in q: first[k] is its coefficient of q_k.
+        left = np.einsum("aij,kjl->kail", _left_matrix(turns), _left_matrix(np.eye(4)))
+        # 1: y @ first = [r, d] row by row (flattened, as matmul writes a vector)
+        first = np.zeros((8, n_t + 3, n))
+        first[3:7, :n_t] = np.einsum("kail,lm->kaim", left, gq_conj).reshape(4, n_t, n)
+        first[[0, 1, 2], [n_t, n_t + 1, n_t + 2]] = 1.0
+        first[7, n_t:] = -gp
+        self._first = first.reshape(8, -1)
+        self._y = np.zeros(8)
+        self._y[7] = 1.0
+        # 2: x = [r, d, r^2, d^2, 1]; second @ x[n_t:] (r itself is not needed: fewer columns)
+        self._x = np.zeros((2 * n_t + 7, n))
+        self._x[-1] = 1.0
+        self._rd, self._rd_flat = self._x[:n_t + 3], self._x[:n_t + 3].reshape(-1)
+        self._squares, self._used = self._x[n_t + 3:-1], self._x[n_t:]
+        moves = np.vstack([np.zeros((1, 3)), v[lin]])    # the current pose first
+        second = np.zeros((n_lin + 1 + 2 * (n_ang + 1), n_t + 7))   # columns: d, r^2, d^2, 1
+        second[:n_lin + 1, :3] = 2.0 * moves             # |d + v|^2 = 2 v.d + |d|^2 + |v|^2
+        second[:n_lin + 1, n_t + 3:n_t + 6] = 1.0
+        second[:n_lin + 1, -1] = (moves ** 2).sum(axis=1)
+        for t in range(n_ang + 1):
+            second[n_lin + 1 + t, 3 + 4 * t:6 + 4 * t] = 1.0               # |r_xyz|^2
+            second[n_lin + n_ang + 2 + t, 6 + 4 * t] = 1.0                  # r_w^2
+        self._second = second
+        # 3: values = [dist_0, dist per linear action, half_0, half per turn]
+        self._products = np.empty((len(second), n))
+        self._values = self._products[:n_lin + n_ang + 2]
+        self._sin, self._cos = self._products[n_lin + 1:n_lin + n_ang + 2], self._products[n_lin + n_ang + 2:]
+        # 4: R = combine @ values
+        combine = np.zeros((n_actions, n_lin + n_ang + 2))
+        combine[lin, 0], combine[lin, 1 + np.arange(n_lin)] = 1.0, -1.0
+        combine[ang, n_lin + 1], combine[ang, n_lin + 2 + np.arange(n_ang)] = 2.0 * w_rot, -2.0 * w_rot
+        self._combine = combine
+        self._beta: float | None = None                  # the scale of _scaled and _gaps
+        self._scaled: np.ndarray = combine
+        self._gaps: list[np.ndarray] = []
+        self._z = np.empty((n_actions, n))
+        self._ones = np.ones(n_actions)
+
+    def values(self, p: np.ndarray, q: np.ndarray) -> np.ndarray:
+        """Distances and half-angles for the gripper pose (p, q), see the class docstring.
+        q need not be unit: r scales with |q|, which atan2 does not see."""
+        self._y[:3], self._y[3:7] = p, q
+        np.matmul(self._y, self._first, out=self._rd_flat)
+        np.multiply(self._rd, self._rd, out=self._squares)
+        products = np.matmul(self._second, self._used, out=self._products)
+        np.sqrt(products, out=products)
+        np.arctan2(self._sin, self._cos, out=self._sin)  # atan2(|r_xyz|, |r_w|): the half-angle
+        return self._values
+
+    def _use_beta(self, beta: float) -> None:
+        """The linear maps for ``beta``: beta R, and beta (R - R_chosen) for every chosen."""
+        if beta != self._beta:
+            self._beta, self._scaled = beta, beta * self._combine
+            self._gaps = list(self._scaled[None, :, :] - self._scaled[:, None, :])
+
+    def rewards(self, p: np.ndarray, q: np.ndarray, scale: float, out: np.ndarray) -> np.ndarray:
+        """``scale`` * R at (p, q), (U, N), into ``out``."""
+        self._use_beta(scale)
+        return np.matmul(self._scaled, self.values(p, q), out=out)
+
+    def likelihood(self, p: np.ndarray, q: np.ndarray, chosen: int, beta: float) -> np.ndarray:
+        """p(chosen | x) for every grasp, a new array. |beta (R_u - R_chosen)| <= 2 beta
+        max |R|, so while beta max |R| < 300 no exp overflows."""
+        self._use_beta(beta)
+        z = np.matmul(self._gaps[chosen], self.values(p, q), out=self._z)
+        np.exp(z, out=z)
+        total = self._ones @ z                           # 1 / p(chosen | x)
+        return np.reciprocal(total, out=total)
+
+
 class RewardModel:
     """R_x(s, u) and p(u | x) for fixed grasps (``grasp_p`` (N, 3), ``grasp_q`` (N, 4)) and
     actions (``twists`` (U, 6)), with tau over ``dt`` and dist weighing rotation by ``w_rot``."""
@@ -77,43 +178,42 @@ class RewardModel:
         self.w_rot, self.dt = float(w_rot), float(dt)
         v, w = u[:, :3] * dt, u[:, 3:] * dt
         lin, ang = np.flatnonzero(np.any(v != 0.0, axis=1)), np.flatnonzero(np.any(w != 0.0, axis=1))
+        self._gp = np.ascontiguousarray(gp.T)                                # (3, N)
+        # orientation, unit grasp quaternions (angle() is scale-free, so nothing changes)
+        gq = gq / np.linalg.norm(gq, axis=1, keepdims=True)
+        self._gq_conj = np.ascontiguousarray(quat_conj(gq).T)                # (4, N)
+        angle = np.linalg.norm(w[ang], axis=1)
+        half_step = 0.5 * float(np.max(angle, initial=0.0))
+        self._asin = _asin_coefficients(math.sin(half_step)) if half_step < 0.5 else None
+        self._direct: _Direct | None = None
+        if n <= FEW_STATES or self._asin is None:
+            self._direct = _Direct(self._gp, self._gq_conj, v, w, lin, ang, self.w_rot)
+        else:
+            self._init_series(v, w, lin, ang, angle)
+        self._buf = np.zeros((self.n_actions, n))
+        #: max |R| over every pose and action: dist is a metric, so |R| <= dist(s, tau(s, u)).
+        self.reward_bound = float(np.max(np.linalg.norm(v, axis=1) + self.w_rot * np.linalg.norm(w, axis=1)))
+
+    def _init_series(self, v: np.ndarray, w: np.ndarray, lin: np.ndarray, ang: np.ndarray,
+                     angle: np.ndarray) -> None:
+        """What the series path precomputes (see the module docstring)."""
+        n = self.n_states
         self._n_lin, self._n_ang = nl, na = len(lin), len(ang)
         self._lin, self._ang = _index(lin), _index(ang)
         # Every action of U either moves or turns; other action sets take a general assembly.
         self._simple = isinstance(self._lin, slice) and isinstance(self._ang, slice) and \
             nl + na == self.n_actions and not len(np.intersect1d(lin, ang))
         # position: |d + v dt|^2 = [2 v dt, 1, 1, 1] . [d, d * d] + |v dt|^2, row 0 the current pose
-        self._gp = np.ascontiguousarray(gp.T)                                # (3, N)
         self._v2 = np.hstack([np.vstack([np.zeros((1, 3)), 2.0 * v[lin]]), np.ones((nl + 1, 3))])
         self._vsq = np.concatenate([[0.0], (v[lin] ** 2).sum(axis=1)])[:, None]
         self._scale, self._v2s, self._vsqs = 1.0, self._v2, self._vsq       # for the last scale used
-        # orientation, unit grasp quaternions (angle() is scale-free, so nothing changes)
-        gq = gq / np.linalg.norm(gq, axis=1, keepdims=True)
-        self._gq_conj = np.ascontiguousarray(quat_conj(gq).T)                # (4, N)
-        turns = np.concatenate([[[0.0, 0.0, 0.0, 1.0]], quat_exp(w[ang])])   # identity first
-        # L(turn) L(q) is linear in q: a (4(A+1), 4, 4) tensor times q gives the product matrix.
-        self._turns = np.einsum("aij,kjl->ailk", _left_matrix(turns), _left_matrix(np.eye(4))).reshape(-1, 4, 4)
-        self._pick_vec = np.kron(np.eye(na + 1), [1.0, 1.0, 1.0, 0.0])       # sums x^2 + y^2 + z^2
-        angle = np.linalg.norm(w[ang], axis=1)
         half_sin = np.sin(0.5 * angle)[:, None]
         self._sn = w[ang] / np.where(angle > 0.0, angle, 1.0)[:, None] * half_sin   # s n, (A, 3)
         self._c = np.cos(0.5 * angle)[:, None]
         self._c2, self._s2 = 2.0 * self._c, half_sin ** 2
-        half_step = 0.5 * float(np.max(angle, initial=0.0))
-        self._asin = _asin_coefficients(math.sin(half_step)) if half_step < 0.5 else None
-        self._series = self._asin is not None and n > SERIES_ABOVE_STATES
-        if not self._series:
-            # ... and times conj(q_x) as well: r for every turn and grasp is one product with q.
-            self._turned_grasps = np.ascontiguousarray(
-                np.einsum("rk,km->rm", self._turns.transpose(2, 0, 1).reshape(-1, 4), self._gq_conj)
-                .reshape(4, -1))                                             # (4, 4(A+1) N)
-        self._buf = np.zeros((self.n_actions, n))
         self._work = {name: np.empty(shape) for name, shape in {
-            "d": (6, n), "dist": (nl + 1, n), "r": (4 * (na + 1) * n,), "sq": (4 * (na + 1), n),
-            "cos": (na + 1, n), "sin": (na + 1, n), "r0": (4, n), "vsq": (n,), "sp": (na, n),
+            "d": (6, n), "dist": (nl + 1, n), "r0": (4, n), "vsq": (n,), "sp": (na, n),
             "cos1": (na, n), "sin1": (na, n), "tmp": (na, n)}.items()}
-        #: max |R| over every pose and action: dist is a metric, so |R| <= dist(s, tau(s, u)).
-        self.reward_bound = float(np.max(np.linalg.norm(v, axis=1) + self.w_rot * np.linalg.norm(w, axis=1)))
 
     # --- rewards ---
     def rewards(self, p: np.ndarray, q: np.ndarray) -> np.ndarray:
@@ -122,18 +222,20 @@ class RewardModel:
 
     def _fill(self, p: np.ndarray, q: np.ndarray, scale: float) -> np.ndarray:
         """``scale`` * the rewards, written into the (U, N) buffer."""
+        out = self._buf
+        if self._direct is not None:
+            return self._direct.rewards(p, q, scale, out)
         p = np.asarray(p, dtype=float)
         q = np.asarray(q, dtype=float)
-        out = self._buf
         if self._simple:
             self._position_gain(p, out[self._lin], scale)
-            self._angle_gain(q, out[self._ang], scale)
+            self._angle_gain_series(q, out[self._ang], scale)
             return out
         out.fill(0.0)
         if self._n_lin:
             out[self._lin] += self._position_gain(p, np.empty((self._n_lin, self.n_states)), scale)
         if self._n_ang:
-            out[self._ang] += self._angle_gain(q, np.empty((self._n_ang, self.n_states)), scale)
+            out[self._ang] += self._angle_gain_series(q, np.empty((self._n_ang, self.n_states)), scale)
         return out
 
     def _position_gain(self, p: np.ndarray, rows: np.ndarray, scale: float) -> np.ndarray:
@@ -149,23 +251,9 @@ class RewardModel:
         np.sqrt(dist, out=dist)                                              # |d + v dt|, row 0: |d|
         return np.subtract(dist[0], dist[1:], out=rows)
 
-    def _angle_gain(self, q: np.ndarray, rows: np.ndarray, scale: float) -> np.ndarray:
-        """w_rot (angle(q, q_x) - angle(exp(w dt) q, q_x)) for every angular action (rows) and
-        grasp (columns), written into ``rows``."""
-        if self._series:
-            return self._angle_gain_series(q, rows, scale)
-        w = self._work
-        r = np.matmul(q, self._turned_grasps, out=w["r"])                    # (4(A+1) N,)
-        r = r.reshape(-1, self.n_states)                                     # (4(A+1), N)
-        cos = np.abs(r[3::4], out=w["cos"])                                  # (A + 1, N)
-        sin = np.matmul(self._pick_vec, np.multiply(r, r, out=w["sq"]), out=w["sin"])
-        half = np.arctan2(np.sqrt(sin, out=sin), cos, out=sin)
-        np.subtract(half[0], half[1:], out=rows)
-        rows *= 2.0 * self.w_rot * scale
-        return rows
-
     def _angle_gain_series(self, q: np.ndarray, rows: np.ndarray, scale: float) -> np.ndarray:
-        """``_angle_gain`` for many states: fewer passes over them and no transcendental."""
+        """w_rot (angle(q, q_x) - angle(exp(w dt) q, q_x)) for every angular action (rows) and
+        grasp (columns), into ``rows``: few passes over the states and no transcendental."""
         w = self._work
         q = q / math.sqrt(q @ q)                                             # x below needs unit r
         r = np.matmul(_left_matrix(q), self._gq_conj, out=w["r0"])          # q * conj(q_x)
@@ -207,6 +295,8 @@ class RewardModel:
             raise ValueError(f"beta: {beta} must be >= 0")
         if beta * self.reward_bound >= 300.0:
             return np.exp(self.log_likelihood(p, q, chosen, beta))
+        if self._direct is not None:
+            return self._direct.likelihood(p, q, chosen, beta)
         z = self._fill(p, q, beta)
         np.exp(z, out=z)
         return z[chosen] / z.sum(axis=0)
