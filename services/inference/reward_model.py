@@ -37,12 +37,12 @@ from common.geometry import DEFAULT_W_ROT, quat_conj, quat_exp
 __all__ = ["FEW_STATES", "RewardModel", "SERIES_ABOVE_STATES"]
 
 #: At or below this many states the direct path runs (see the docstring); above, the series
-#: path, when the turns are small enough for it. Measured (bench machine, 1.2 us per numpy
-#: call): the direct path takes 22 us at N = 12 where the former elementwise arctan2 path took
-#: 44, and both take ~140 us at 256; above that the series path is the faster.
+#: path, when the turns are small enough for it. Measured on the bench machine (1.2 us per
+#: numpy call), ``likelihood`` on the direct path takes 22 us at N = 12 where the former
+#: elementwise arctan2 path took 44, and both ~140 us at N = 256; above, the series is faster.
 FEW_STATES = 256
 
-#: Kept for the tests' sake: the series path runs above this many states.
+#: The series path runs above this many states (when the turns allow it): FEW_STATES.
 SERIES_ABOVE_STATES = FEW_STATES
 
 #: L(a) @ b = a * b for (x, y, z, w) quaternions: L(a) = a[_L_INDEX] * _L_SIGN.
@@ -211,6 +211,7 @@ class RewardModel:
         self._sn = w[ang] / np.where(angle > 0.0, angle, 1.0)[:, None] * half_sin   # s n, (A, 3)
         self._c = np.cos(0.5 * angle)[:, None]
         self._c2, self._s2 = 2.0 * self._c, half_sin ** 2
+        self._ones = np.ones(self.n_actions)
         self._work = {name: np.empty(shape) for name, shape in {
             "d": (6, n), "dist": (nl + 1, n), "r0": (4, n), "vsq": (n,), "sp": (na, n),
             "cos1": (na, n), "sin1": (na, n), "tmp": (na, n)}.items()}
@@ -290,7 +291,8 @@ class RewardModel:
         """p(u = chosen | x) at the gripper pose (p, q) for every grasp: shape (N,).
 
         |beta R| <= beta * reward_bound, so while that is below 300 every exp(beta R) lies in
-        [1e-130, 1e130] and the ratio is taken directly; above, the log-space path is used."""
+        [1e-130, 1e130] (every exp(beta (R_u - R_chosen)) of the direct path in [1e-261,
+        1e261]) and the ratio is taken directly; above, the log-space path is used."""
         if not beta >= 0.0:
             raise ValueError(f"beta: {beta} must be >= 0")
         if beta * self.reward_bound >= 300.0:
@@ -299,7 +301,7 @@ class RewardModel:
             return self._direct.likelihood(p, q, chosen, beta)
         z = self._fill(p, q, beta)
         np.exp(z, out=z)
-        return z[chosen] / z.sum(axis=0)
+        return z[chosen] / (self._ones @ z)               # a product sums faster than .sum(axis=0)
 
     def log_likelihood(self, p: np.ndarray, q: np.ndarray, chosen: int, beta: float) -> np.ndarray:
         """log p(u = chosen | x) at the gripper pose (p, q) for every grasp: shape (N,), with
