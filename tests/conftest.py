@@ -9,8 +9,12 @@ from __future__ import annotations
 import itertools
 import os
 import socket
+import subprocess
+import sys
 import time
 import uuid
+from contextlib import contextmanager
+from pathlib import Path
 from typing import Callable, Iterator
 
 import pytest
@@ -19,6 +23,23 @@ from common.service import Node
 from common.session import SessionOptions
 
 _rigs = itertools.count()
+ROOT = Path(__file__).resolve().parents[1]
+
+
+@contextmanager
+def spawned(module: str, *args: str) -> Iterator[subprocess.Popen]:
+    """``python -m module args`` from the repository root with piped output; on exit it is
+    killed if still running and its pipes are closed, whatever the test did."""
+    proc = subprocess.Popen([sys.executable, "-m", module, *args], cwd=ROOT, env=dict(os.environ, PYTHONPATH=str(ROOT)),
+                            stdout=subprocess.PIPE, stderr=subprocess.PIPE, stdin=subprocess.DEVNULL)
+    try:
+        yield proc
+    finally:
+        if proc.poll() is None:
+            proc.kill()
+            proc.wait()
+        proc.stdout.close()
+        proc.stderr.close()
 
 
 def free_port() -> int:

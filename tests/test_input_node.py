@@ -3,14 +3,10 @@ lockstep answers, replay timing, and the process exiting cleanly on SIGTERM."""
 
 from __future__ import annotations
 
-import os
 import signal
 import statistics
-import subprocess
-import sys
 import threading
 import time
-from pathlib import Path
 
 import pytest
 from evdev import ecodes
@@ -23,10 +19,11 @@ from services.input.mapping import load_mapping
 from services.input.node import OperatorNode, parse_handover, publish_live, publish_replay
 from services.input.replay import ReplaySource, read_recording
 from services.input.simulated import SimulatedOperator
-from tests.conftest import free_port, wait_for
+from common.service import Node
+from common.session import SessionOptions
+from tests.conftest import free_port, spawned, wait_for
 from tests.test_input_gamepad import FakeBus, axis
 
-ROOT = Path(__file__).resolve().parents[1]
 
 
 class Inbox:
@@ -146,20 +143,11 @@ def test_parse_handover_flag():
         parse_handover("goal:0.3")
 
 
-def _spawn(args: list[str]) -> subprocess.Popen:
-    env = dict(os.environ, PYTHONPATH=str(ROOT))
-    return subprocess.Popen([sys.executable, "-m", "services.input", *args], cwd=ROOT, env=env,
-                            stdout=subprocess.PIPE, stderr=subprocess.PIPE)
-
-
 def test_simulated_node_process_records_its_answers_and_exits_0_on_sigterm(rig, make_node, tmp_path):
     port = free_port()
     record = tmp_path / "operator.ucmd"
-    proc = _spawn(["--source", "simulated", "--seed", "1", "--rig", rig, "--listen", f"tcp/127.0.0.1:{port}",
-                   "--record", str(record)])
-    try:
-        from common.service import Node
-        from common.session import SessionOptions
+    with spawned("services.input", "--source", "simulated", "--seed", "1", "--rig", rig,
+                 "--listen", f"tcp/127.0.0.1:{port}", "--record", str(record)) as proc:
         with Node("probe", SessionOptions(rig=rig, connect=(f"tcp/127.0.0.1:{port}",))) as probe:
             alive = probe.watch_alive()
             assert wait_for(lambda: "input" in alive, 10.0), proc.stderr.read1().decode() if proc.poll() else ""
@@ -173,38 +161,21 @@ def test_simulated_node_process_records_its_answers_and_exits_0_on_sigterm(rig, 
         proc.send_signal(signal.SIGTERM)
         assert proc.wait(2.0) == 0
         assert time.monotonic() - t < 2.0
-        recorded = list(read_recording(record))
-        assert len(recorded) >= 10 and all(c.source == "simulated" for c in recorded)
-        assert [c.stamp_ns for c in recorded[-10:]] == [k * 10_000_000 for k in range(2, 12)]
-    finally:
-        if proc.poll() is None:
-            proc.kill()
-            proc.wait()
-        proc.stdout.close()
-        proc.stderr.close()
+    recorded = list(read_recording(record))
+    assert len(recorded) >= 10 and all(c.source == "simulated" for c in recorded)
+    assert [c.stamp_ns for c in recorded[-10:]] == [k * 10_000_000 for k in range(2, 12)]
 
 
 def test_gamepad_node_process_without_a_device_stays_up_inactive_and_exits_0_on_sigterm(rig):
-    proc = _spawn(["--source", "gamepad", "--rig", rig, "--listen", f"tcp/127.0.0.1:{free_port()}"])
-    try:
+    with spawned("services.input", "--source", "gamepad", "--rig", rig, "--listen", f"tcp/127.0.0.1:{free_port()}") as proc:
         time.sleep(1.5)
         assert proc.poll() is None
         proc.send_signal(signal.SIGTERM)
         assert proc.wait(2.0) == 0
         assert b"no gamepad found" in proc.stderr.read()
-    finally:
-        if proc.poll() is None:
-            proc.kill()
-            proc.wait()
-        proc.stdout.close()
-        proc.stderr.close()
 
 
 def test_bad_configuration_exits_2_naming_the_field(rig):
-    proc = _spawn(["--source", "simulated", "--beta", "-1", "--rig", rig])
-    try:
+    with spawned("services.input", "--source", "simulated", "--beta", "-1", "--rig", rig) as proc:
         assert proc.wait(10.0) == 2
         assert b"beta" in proc.stderr.read()
-    finally:
-        proc.stdout.close()
-        proc.stderr.close()
