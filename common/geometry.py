@@ -8,6 +8,7 @@ so the inference can score all grasps against all actions in one call.
 
 from __future__ import annotations
 
+import math
 from dataclasses import dataclass
 from functools import cached_property
 
@@ -155,9 +156,11 @@ def pose_arrays(pose: Pose) -> tuple[np.ndarray, np.ndarray]:
 
 
 def to_pose(p: np.ndarray, q: np.ndarray) -> Pose:
-    """A message Pose from arrays, with q normalized and w >= 0 for a canonical sign."""
-    q = np.asarray(q, float)
-    q = q / np.linalg.norm(q)
-    if q[3] < 0:
-        q = -q
-    return Pose(tuple(float(x) for x in p), tuple(float(x) for x in q))  # type: ignore[arg-type]
+    """A message Pose from arrays, with q normalized and w >= 0 for a canonical sign.
+    Plain floats rather than numpy per element: this runs for every pose of every message."""
+    x, y, z = (float(v) for v in np.asarray(p, float).tolist())
+    qx, qy, qz, qw = np.asarray(q, float).tolist()
+    n = math.sqrt(qx * qx + qy * qy + qz * qz + qw * qw)
+    if qw < 0.0:
+        n = -n
+    return Pose((x, y, z), (qx / n, qy / n, qz / n, qw / n))

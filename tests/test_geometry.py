@@ -111,3 +111,13 @@ def test_quat_mul_composes_rotations_about_one_axis():
     x90, y90 = quat_exp(np.array([np.pi / 2, 0, 0])), quat_exp(np.array([0, np.pi / 2, 0]))
     # Rotating about x then about (the new) y differs from the other order: not commutative.
     assert quat_angle(quat_mul(x90, y90), quat_mul(y90, x90)) > 1.0
+
+
+def test_to_pose_normalizes_and_picks_w_nonnegative():
+    from common.geometry import pose_arrays, to_pose
+
+    pose = to_pose(np.array([0.1, 0.2, 0.3]), np.array([0.0, 0.0, 2.0, -2.0]))
+    assert pose.position == (0.1, 0.2, 0.3)
+    np.testing.assert_allclose(pose.orientation, [0.0, 0.0, -np.sqrt(0.5), np.sqrt(0.5)])
+    p, q = pose_arrays(pose)
+    assert np.linalg.norm(q) == pytest.approx(1.0) and q[3] >= 0.0
