@@ -14,7 +14,7 @@ from hypothesis import strategies as st
 from common.geometry import ActionSet, pose_arrays, pose_distance, quat_angle, quat_exp, tau, to_pose
 from common.messages import Belief, Pose
 from common.scene import grasp_ids, load_scene
-from services.arbiter.assist import AssistiveController, rotation_vector, straight_line_twist
+from services.arbiter.assist import AssistiveController, straight_line_twist
 from services.arbiter.config import ArbiterConfig
 
 SCENE = load_scene()
@@ -102,17 +102,6 @@ def test_straight_line_twist_saturates_far_away_and_lands_exactly_when_close():
     p1, q1 = tau(p, q, u, 0.01)
     assert p1 == pytest.approx(near_p, abs=1e-12)
     assert float(quat_angle(q1, near_q)) < 1e-9
-
-
-def test_rotation_vector_inverts_the_exponential_the_short_way():
-    rng = np.random.default_rng(1)
-    for _ in range(200):
-        q = rng.normal(size=4)
-        q /= np.linalg.norm(q)
-        r = rotation_vector(q)
-        assert np.linalg.norm(r) <= np.pi + 1e-12
-        assert float(quat_angle(quat_exp(r), q)) < 1e-9
-    assert rotation_vector(np.array([0.0, 0.0, 0.0, 1.0])) == pytest.approx([0.0, 0.0, 0.0])
 
 
 @pytest.mark.parametrize("grasp", IDS)

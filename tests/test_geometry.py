@@ -121,3 +121,14 @@ def test_to_pose_normalizes_and_picks_w_nonnegative():
     np.testing.assert_allclose(pose.orientation, [0.0, 0.0, -np.sqrt(0.5), np.sqrt(0.5)])
     p, q = pose_arrays(pose)
     assert np.linalg.norm(q) == pytest.approx(1.0) and q[3] >= 0.0
+
+
+def test_quat_log_inverts_the_exponential_the_short_way():
+    rng = np.random.default_rng(1)
+    for _ in range(200):
+        q = rng.normal(size=4)
+        q /= np.linalg.norm(q)
+        r = quat_log(q)
+        assert np.linalg.norm(r) <= np.pi + 1e-12
+        assert float(quat_angle(quat_exp(r), q)) < 1e-9
+    assert quat_log(np.array([0.0, 0.0, 0.0, 1.0])) == pytest.approx([0.0, 0.0, 0.0])

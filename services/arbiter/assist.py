@@ -27,12 +27,12 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from common.geometry import ActionSet, pose_arrays, quat_conj, quat_exp, quat_mul
+from common.geometry import ActionSet, pose_arrays, quat_conj, quat_exp, quat_log, quat_mul
 from common.keypoints import advance
 from common.messages import Belief, Pose, Scene
 from services.arbiter.config import ArbiterConfig
 
-__all__ = ["AssistDecision", "AssistiveController", "rotation_vector", "straight_line_twist", "right_product_matrix"]
+__all__ = ["AssistDecision", "AssistiveController", "straight_line_twist", "right_product_matrix"]
 
 
 @dataclass(frozen=True, eq=False)
@@ -67,19 +67,6 @@ class _Trajectory:
     conj_right: np.ndarray  # (n, 4, 4): x -> x * conj(q_k) as a matrix, for the look-ahead
 
 
-def rotation_vector(r: np.ndarray) -> np.ndarray:
-    """Rotation vector (axis * angle, |angle| <= pi) of the unit quaternion ``r`` (x, y, z, w),
-    taking the shorter way round (q and -q are the same rotation). Broadcasts over leading axes."""
-    r = np.asarray(r, float)
-    r = np.where(r[..., 3:] < 0.0, -r, r)
-    s = np.sqrt(np.sum(r[..., :3] ** 2, axis=-1, keepdims=True))
-    w = r[..., 3:]
-    big = s > 1e-12
-    # angle / sin(angle / 2), with its small-angle limit 2 / w so tiny rotations stay exact.
-    k = np.where(big, 2.0 * np.arctan2(s, w) / np.where(big, s, 1.0), 2.0 / np.maximum(w, 1e-12))
-    return r[..., :3] * k
-
-
 def straight_line_twist(p: np.ndarray, q: np.ndarray, pk: np.ndarray, qk: np.ndarray, dt: float,
                         linear_speed: float, angular_speed: float) -> np.ndarray:
     """The twist that moves pose (p, q) straight toward keypoint (pk, qk): the linear part
@@ -93,7 +80,7 @@ def _straight_lines(p: np.ndarray, pk: np.ndarray, r: np.ndarray, dt: float,
                     linear_speed: float, angular_speed: float) -> np.ndarray:
     """straight_line_twist given r = qk * q^-1, the rotation still to go."""
     v = (pk - p) / dt
-    w = rotation_vector(r) / dt
+    w = quat_log(r) / dt
     return np.concatenate([_saturate(v, linear_speed), _saturate(w, angular_speed)], axis=-1)
 
 
