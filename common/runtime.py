@@ -19,6 +19,7 @@ from dataclasses import dataclass
 from typing import Callable, Sequence
 
 from common.session import SessionOptions, add_session_args, options_from_args
+from common.throttle import Throttle
 
 __all__ = ["RateLoop", "service_main", "setup_logging"]
 
@@ -55,15 +56,14 @@ class RateLoop:
     def run(self, step: Callable[[], None]) -> None:
         period = 1.0 / self.rate_hz
         deadline = time.monotonic() + period
-        last_log = -5.0
+        warn = Throttle()
         while not self.stop.is_set():
             step()
             self.ticks += 1
             now = time.monotonic()
             if now > deadline:
                 self.overruns += 1
-                if now - last_log >= 5.0:
-                    last_log = now
+                if warn.ready():
                     self.log.warning("loop overrun by %.1f ms (%d overruns in %d ticks)",
                                      (now - deadline) * 1e3, self.overruns, self.ticks)
                 deadline = now + period

@@ -22,11 +22,11 @@ from common import codec, keys
 from common.keys import Topic
 from common.messages import Message
 from common.session import SessionOptions, open_session
+from common.throttle import Throttle
 
 __all__ = ["Node", "Publisher", "Latest", "AliveSet"]
 
 T = TypeVar("T", bound=Message)
-LOG_EVERY_S = 5.0
 
 
 class Publisher:
@@ -143,7 +143,7 @@ class Node:
         self._own_session = session is None
         self.session = open_session(opts) if session is None else session
         self.drops: Counter[str] = Counter()  # undecodable payloads per key
-        self._last_log: dict[str, float] = {}
+        self._drop_logs: dict[str, Throttle] = {}
         self._entities: list = []
         self._token = self.session.liveliness().declare_token(keys.alive_key(self.rig, name))
 
@@ -183,9 +183,7 @@ class Node:
             return codec.decode(payload, cls)
         except codec.DecodeFailure as exc:
             self.drops[key] += 1
-            now = time.monotonic()
-            if now - self._last_log.get(key, -LOG_EVERY_S) >= LOG_EVERY_S:
-                self._last_log[key] = now
+            if self._drop_logs.setdefault(key, Throttle()).ready():
                 self.log.warning("dropped undecodable payload on %s (%d so far): %s", key, self.drops[key], exc)
             return None
 

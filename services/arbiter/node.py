@@ -25,6 +25,7 @@ from common.messages import ControlReply, ControlRequest, GraspEvent, Message, T
 from common.scene import DEFAULT_SCENE, load_scene
 from common.service import Node
 from common.session import SessionOptions
+from common.throttle import Throttle
 from services.arbiter.arbiter import Arbiter
 from services.arbiter.config import ArbiterConfig
 from services.arbiter.inbox import Inbox, Snapshot
@@ -35,8 +36,6 @@ __all__ = ["INFERENCE_SERVICE", "ArbiterNode", "serve", "add_args", "config_from
 INFERENCE_SERVICE = "inference"
 #: How often (s) a waiting worker checks the stop event.
 POLL_S = 0.05
-LOG_EVERY_S = 5.0
-
 
 class ArbiterNode:
     """An Arbiter on a Node. ``serve(stop)`` runs the worker in the calling thread."""
@@ -49,7 +48,7 @@ class ArbiterNode:
         self._lock = threading.Lock()  # the core is stepped by the worker, reset by callbacks
         self.answered = 0
         self.lockstep_timeouts = 0
-        self._last_log = -LOG_EVERY_S
+        self._warn = Throttle()
         self._cmd_pub = node.publisher(Topic.ROBOT_COMMAND)
         self._plan_pub = node.publisher(Topic.ASSIST_PLAN)
         self.alive = node.watch_alive(self._on_alive)
@@ -166,9 +165,7 @@ class ArbiterNode:
             self.arbiter.prepare(state, belief, alive)
 
     def _log_timeout(self, snapshot: Snapshot) -> None:
-        now = time.monotonic()
-        if now - self._last_log >= LOG_EVERY_S:
-            self._last_log = now
+        if self._warn.ready():
             state, user, belief = snapshot
             self.log.warning("lockstep: state %d answered without %s after %.2f s (%d timeouts so far)",
                              state.seq, "a user command" if user is None or user.state_seq < state.seq else "a belief",

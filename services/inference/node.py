@@ -34,6 +34,7 @@ from common.messages import GraspEvent, RobotState, Scene, TrialEvent, UserComma
 from common.scene import DEFAULT_SCENE, fetch_scene, load_scene
 from common.service import Node
 from common.session import SessionOptions
+from common.throttle import Throttle
 from services.inference.config import InferenceConfig
 from services.inference.estimator import GoalEstimator
 
@@ -45,7 +46,6 @@ NAME = "inference"
 STATE_WAIT_S = 0.005
 #: States kept by seq for commands that answer an older one (0.16 s at 100 Hz).
 KEEP_STATES = 16
-LOG_EVERY_S = 5.0
 #: Without --scene, how long to ask the rig for its scene before taking the default (s).
 SCENE_TIMEOUT_S = 1.0
 
@@ -61,7 +61,7 @@ class InferenceNode:
         self.latest: RobotState | None = None         # the newest RobotState
         self.answered = 0                              # Beliefs published
         self.without_state = 0                         # active commands before any state
-        self._last_log = -LOG_EVERY_S
+        self._warn = Throttle()
         self._pub = node.publisher(Topic.BELIEF)
         node.subscribe(Topic.ROBOT_STATE, self._on_state)
         node.subscribe(Topic.TRIAL_EVENT, self._on_trial)
@@ -117,9 +117,7 @@ class InferenceNode:
 
     def _warn_without_state(self) -> None:
         self.without_state += 1
-        now = time.monotonic()
-        if now - self._last_log >= LOG_EVERY_S:
-            self._last_log = now
+        if self._warn.ready():
             self.log.warning("active user command before any RobotState: transition only (%d so far)",
                              self.without_state)
 

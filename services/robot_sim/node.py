@@ -24,14 +24,13 @@ from common.messages import ControlReply, ControlRequest, GraspEvent, RobotComma
 from common.runtime import RateLoop
 from common.scene import serve_scene
 from common.service import Latest, Node
+from common.throttle import Throttle
 from services.robot_sim.sim import ArmSim
 
 __all__ = ["SimNode"]
 
 #: Longest single wait (s) in lockstep, so a stop request is noticed promptly.
 _POLL_S = 0.05
-#: At most one warning per this many seconds about commands with a foreign clock or missing.
-WARN_EVERY_S = 5.0
 
 
 class SimNode:
@@ -49,8 +48,8 @@ class SimNode:
         self.published_seq = 0  # seq the publisher gave the newest state: lockstep waits on it
         self.lockstep_timeouts = 0
         self.ignored_commands = 0  # lockstep: commands that answered some other state
-        self._mismatch_logged, self._mismatch_at = 0, -WARN_EVERY_S
-        self._timeout_logged_at = -WARN_EVERY_S
+        self._mismatch_logged = 0
+        self._mismatch_warn, self._timeout_warn = Throttle(), Throttle()
 
     # --- publishing ---
     def _publish(self, state: RobotState, events: list[GraspEvent]) -> None:
@@ -77,13 +76,12 @@ class SimNode:
 
     def _warn_clock_mismatch(self) -> None:
         """A sender stamping with wall time instead of the state's stamp never moves the arm;
-        say so (every ``WARN_EVERY_S``) rather than leave the operator puzzled."""
+        say so (at most every 5 s) rather than leave the operator puzzled."""
         count = self.sim.clock_mismatch_ticks
-        now = time.monotonic()
-        if count > self._mismatch_logged and now - self._mismatch_at >= WARN_EVERY_S:
+        if count > self._mismatch_logged and self._mismatch_warn.ready():
             self.node.log.warning("%d ticks had a RobotCommand stamped ahead of sim time (not a state's stamp?); "
                                   "those commands are ignored", count)
-            self._mismatch_logged, self._mismatch_at = count, now
+            self._mismatch_logged = count
 
     def _step_lockstep(self, stop: threading.Event) -> None:
         awaited = self.published_seq
@@ -95,9 +93,7 @@ class SimNode:
             remaining = deadline - time.monotonic()
             if remaining <= 0.0:
                 self.lockstep_timeouts += 1
-                now = time.monotonic()
-                if now - self._timeout_logged_at >= WARN_EVERY_S:
-                    self._timeout_logged_at = now
+                if self._timeout_warn.ready():
                     self.node.log.warning("lockstep: no command for state %d within %.3f s, stepping without one "
                                           "(%d timeouts so far)", awaited, self.config.lockstep_timeout_s,
                                           self.lockstep_timeouts)
