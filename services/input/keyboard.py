@@ -29,6 +29,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from common.config import check_ranges
 from common.messages import UserCommand
 from services.input.source import CommandSource, Modal
 
@@ -54,10 +55,7 @@ class KeyboardConfig:
     slow_fraction: float = 0.3
 
     def __post_init__(self) -> None:
-        for name, lo, hi in (("first_hold_s", 0.01, 5.0), ("repeat_hold_s", 0.01, 5.0), ("slow_fraction", 0.01, 1.0)):
-            v = getattr(self, name)
-            if not lo <= v <= hi:
-                raise ValueError(f"{name}: {v} is outside [{lo}, {hi}]")
+        check_ranges(self, {"first_hold_s": (0.01, 5.0), "repeat_hold_s": (0.01, 5.0), "slow_fraction": (0.01, 1.0)})
 
 
 class KeyboardLogic:
