@@ -40,7 +40,6 @@ class Progress:
     inferred_goal: str | None
     goal_probability: float
     distance_m: float
-    fallback: bool = False
 
 
 class Orchestrator:
