@@ -9,7 +9,10 @@ observed action. Printed (median over the repeats, microseconds):
 
 - update: RewardModel.likelihood + GraspHMM.update, what GoalEstimator.observe runs per
   active command (observe adds the action matching and the Belief message on top, also shown
-  for the default scene);
+  for the default scene, unstamped and with stamped commands whose covered time weighs the
+  likelihood and sets the transition's length);
+- update k=0.5: the same for a command covering half a nominal period (a 100 Hz source):
+  the likelihood to the power 0.5 and the transition over half a step;
 - forward: the O(N) forward step alone (GraspHMM.update with a given likelihood);
 - dense: the same step through the dense N x N matrix (likelihood * (b @ T), normalized);
 - dense / forward and dense / update.
@@ -29,6 +32,7 @@ import time
 os.environ.setdefault("OPENBLAS_NUM_THREADS", "1")
 sys.path.insert(0, os.path.join(os.path.dirname(__file__), ".."))
 
+import msgspec  # noqa: E402
 import numpy as np  # noqa: E402
 
 from common.geometry import ActionSet, to_pose  # noqa: E402
@@ -73,6 +77,11 @@ def bench_size(n: int, repeats: int, cfg: InferenceConfig, rng: np.random.Genera
         i = next(k) % 64
         hmm.update(model.likelihood(poses[i][0], poses[i][1], int(actions[i]), cfg.beta), validate=False)
 
+    def update_half() -> None:
+        i = next(k) % 64
+        hmm.update(model.likelihood(poses[i][0], poses[i][1], int(actions[i]), cfg.beta, 0.5),
+                   validate=False, steps=0.5)
+
     lik = model.likelihood(poses[0][0], poses[0][1], 0, cfg.beta)
     dense_t = hmm.transition_matrix()
 
@@ -80,10 +89,11 @@ def bench_size(n: int, repeats: int, cfg: InferenceConfig, rng: np.random.Genera
         b = lik * (hmm.belief @ dense_t)
         hmm._belief = b / b.sum()
 
-    for fn in (update, dense):  # warm caches and the allocator
+    for fn in (update, update_half, dense):  # warm caches and the allocator
         for _ in range(5):
             fn()
     out = {"update": median_us(update, repeats),
+           "update k=0.5": median_us(update_half, repeats),
            "forward": median_us(lambda: hmm.update(lik, validate=False), repeats),
            "dense": median_us(dense, max(10, repeats // 10) if n > 2000 else repeats)}
     hmm.reset()
@@ -104,10 +114,18 @@ def main() -> None:
     user = UserCommand(twist=(0.1, 0.0, 0.0, 0.0, 0.0, 0.0), active=True)
     print(f"GoalEstimator.observe on the default scene (N = {len(est.grasp_ids)}, Belief included): "
           f"{median_us(lambda: est.observe(user, state), args.repeats * 3):.1f} us")
-    print(f"{'N':>7} {'update us':>10} {'forward us':>11} {'dense us':>10} {'dense/forward':>14} {'dense/update':>13}")
+    # Stamped commands: 10 ms apart (a simulated operator at 100 Hz: k = 0.5 every time, the
+    # transition rates cached) and 20 ms +- 1 ms apart (wall-clock jitter: rebuilt every time).
+    for label, periods in (("stamped 100 Hz", np.full(4096, 10_000_000)),
+                           ("stamped 50 Hz, jittered", rng.integers(19_000_000, 21_000_001, 4096))):
+        stamps = iter(np.cumsum(periods).tolist() * 1000)
+        print(f"  {label}: {median_us(lambda: est.observe(msgspec.structs.replace(user, stamp_ns=next(stamps)), state), args.repeats * 3):.1f} us"
+              f" (msgspec.structs.replace included)")
+    print(f"{'N':>7} {'update us':>10} {'k=0.5 us':>9} {'forward us':>11} {'dense us':>10} {'dense/forward':>14} "
+          f"{'dense/update':>13}")
     for n in SIZES:
         r = bench_size(n, args.repeats, cfg, rng)
-        print(f"{n:7d} {r['update']:10.1f} {r['forward']:11.1f} {r['dense']:10.1f} "
+        print(f"{n:7d} {r['update']:10.1f} {r['update k=0.5']:9.1f} {r['forward']:11.1f} {r['dense']:10.1f} "
               f"{r['dense'] / r['forward']:14.1f} {r['dense'] / r['update']:13.1f}")
     print("targets: update <= 50 us at N = 12, <= 2000 us at N = 10000; >= 50x faster than dense at N = 10000")
 

@@ -3,6 +3,7 @@ command out; resets on trial start and after a successful grasp; flags; SIGTERM 
 
 from __future__ import annotations
 
+import itertools
 import os
 import signal
 import subprocess
@@ -86,17 +87,20 @@ def test_trial_start_and_a_successful_grasp_reset_the_belief(rig_nodes):
     trials, grasps = driver.publisher(Topic.TRIAL_EVENT), driver.publisher(Topic.GRASP_EVENT)
     assert all(p.wait_matched() for p in (states, users, trials, grasps))
     states.put(RobotState(gripper_pose=SCENE.start_pose))
+    # Stamped 20 ms apart, as a 50 Hz source would be: evidence counts per second of message
+    # time, and a burst stamped by the publisher (microseconds apart) would carry almost none.
+    stamps = itertools.count(20_000_000, 20_000_000)
 
     def push(n: int, total: int) -> None:
         for _ in range(n):
-            users.put(UserCommand(twist=TOWARD_A, active=True))
+            users.put(UserCommand(twist=TOWARD_A, active=True, stamp_ns=next(stamps)))
         settle(driver, beliefs, total)
 
     push(30, 30)
     assert beliefs[-1].inferred_goal == "A"
     trials.put(TrialEvent(kind="trial_start", trial_id=5, object="B"))
     time.sleep(0.2)
-    users.put(UserCommand(active=False))
+    users.put(UserCommand(active=False, stamp_ns=next(stamps)))
     settle(driver, beliefs, 31)
     assert beliefs[-1].trial_id == 5 and beliefs[-1].inferred_goal is None
     assert beliefs[-1].goal_probabilities == pytest.approx([0.25] * 4)
@@ -107,7 +111,7 @@ def test_trial_start_and_a_successful_grasp_reset_the_belief(rig_nodes):
     assert beliefs[-1].inferred_goal == "A"
     grasps.put(GraspEvent(outcome="success", object="A", grasp="front", trial_id=5))
     time.sleep(0.2)
-    users.put(UserCommand(active=False))
+    users.put(UserCommand(active=False, stamp_ns=next(stamps)))
     settle(driver, beliefs, 63)
     assert beliefs[-1].inferred_goal is None and beliefs[-1].trial_id == 5
 

@@ -48,9 +48,11 @@ DEFAULT_BETA = 400.0
 class InferenceConfig:
     """How the HMM goal inference runs. Every default is the study's or calibrated."""
 
-    #: P(switch to another grasp of the same goal) per step (brief: study default 0.01).
+    #: P(switch to another grasp of the same goal) per nominal step dt (brief: study default
+    #: 0.01 per step). A step of another length gets the same per-second hazard (hmm.py).
     t_grasp: float = 0.01
-    #: P(switch to another goal) per step (brief: study default 0; users rarely change goal).
+    #: P(switch to another goal) per nominal step dt (brief: study default 0; users rarely
+    #: change goal), converted for other step lengths like t_grasp.
     t_goal: float = 0.0
     #: Boltzmann rationality (1/m), see DEFAULT_BETA for how it was chosen.
     beta: float = DEFAULT_BETA
@@ -59,11 +61,18 @@ class InferenceConfig:
     #: Speeds of the unit actions of U (m/s, rad/s): the modal controller's (common.geometry).
     linear_speed: float = ActionSet.linear_speed
     angular_speed: float = ActionSet.angular_speed
-    #: The control period tau(s, u) integrates over for the rewards (s): 0.02 s, one tick of
-    #: the 50 Hz live input. Rewards, and so the evidence per observation, scale with it, so
-    #: it should be the period between the user commands inference observes (0.01 s when a
-    #: simulated operator answers every state of a 100 Hz lockstep simulator).
+    #: The nominal control period (s): tau(s, u) integrates over it for the rewards, the
+    #: Boltzmann model is the operator's choice for one such period, and t_grasp, t_goal are
+    #: per such step. 0.02 s, one tick of the 50 Hz live input, the calibration's reference.
+    #: It is NOT the rate commands arrive at: each observation counts for the time it
+    #: covers, from the UserCommand stamps (GoalEstimator: its likelihood is raised to
+    #: covered / dt and the transition runs over covered / dt steps), so the evidence per
+    #: second of the same motion is the same at 25, 50 or 100 Hz.
     dt: float = 0.02
+    #: The most time one observation covers (s): a longer gap between two command stamps
+    #: counts as this. 0.1 s is robot_sim's command timeout: the arm stops moving 0.1 s after
+    #: the last command, so no command drove it for longer. At least dt.
+    max_gap: float = 0.1
     #: Smallest probability a state keeps after an observation (hmm.DEFAULT_FLOOR): a
     #: numerical guard that lets a goal ruled out by a long run of evidence come back.
     belief_floor: float = 1e-9
@@ -84,6 +93,7 @@ class InferenceConfig:
         check("linear_speed", 0.0, 10.0, low_open=True)
         check("angular_speed", 0.0, 10.0, low_open=True)
         check("dt", 0.0, 1.0, low_open=True)
+        check("max_gap", self.dt, 1.0)
         check("belief_floor", 0.0, 1e-3)
         check("min_fraction", 0.0, 1.0)
 

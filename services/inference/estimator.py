@@ -8,6 +8,29 @@ gripper pose of its final keypoint (the grasp itself), in the scene's order, goa
   state's gripper pose, the Boltzmann likelihood of that action, and the forward step (Eq. 5);
 - inactive, or no matching action (a gripper press alone, a stick inside the dead band): the
   transition only. Gripper presses are not observations.
+
+Time, not messages: each command counts for the time it covers, so the evidence per second of
+the same motion does not depend on the rate commands arrive at (a simulated operator answers
+every 10 ms state, a gamepad publishes every 20 ms). The Boltzmann model and T_grasp, T_goal
+are defined for one nominal control period ``dt`` (InferenceConfig); a command covering
+``covered`` seconds counts as k = covered / dt such periods of the same action: its likelihood
+is raised to k (log-likelihood times k) and the transition before it runs over k nominal steps
+(GraspHMM, a per-second hazard). ``covered`` comes from ``UserCommand.stamp_ns`` (message
+time: the simulated operator copies the state's sim-time stamp, the publisher stamps live and
+replayed commands with wall time), by these rules (``covered_s``):
+
+- the first command after construction or ``reset`` (no previous stamp): the nominal dt;
+- an unstamped command (stamp 0, a core stepped by hand): dt, and the clock is not moved;
+- otherwise the time since the previous stamp, at most ``max_gap`` (0.1 s): a longer gap
+  counts as max_gap (robot_sim stops the arm 0.1 s after the last command, so no command
+  drove it for longer; the time in between was not seen);
+- the same stamp again (a re-delivered or repeated command): 0 s, the belief is unchanged;
+- an earlier stamp (the clock restarted: robot_sim restarted, a wall clock stepped back): dt,
+  and timing restarts from it.
+
+Commands without an observation (inactive, no matching action) advance the clock too: their
+transition covers their time. With stamps exactly dt apart (a 50 Hz source) every k is 1 and
+the estimator is the per-step HMM of the paper.
 """
 
 from __future__ import annotations
@@ -45,13 +68,31 @@ class GoalEstimator:
                             floor=config.belief_floor)
         self.rewards = RewardModel(grasp_p, grasp_q, self.actions.twists, config.dt, config.w_rot)
         self.trial_id = 0
+        self._max_gap_ns = round(config.max_gap * 1e9)
+        self._last_stamp_ns = 0                    # stamp of the previous command, 0: none
+        #: seconds the last observed command covered (see the module docstring)
+        self.covered = 0.0
         self._last: Belief = self._belief(None, None, None)
 
     def reset(self, trial_id: int = 0) -> None:
-        """Back to the prior for a new trial (or after a grasp, keeping ``trial_id``)."""
+        """Back to the prior for a new trial (or after a grasp, keeping ``trial_id``); the
+        next command covers the nominal dt."""
         self.trial_id = trial_id
         self.hmm.reset()
+        self._last_stamp_ns = 0
         self._last = self._belief(None, None, None)
+
+    def covered_s(self, stamp_ns: int) -> float:
+        """The time (s) a command stamped ``stamp_ns`` covers, by the module docstring's rules;
+        remembers the stamp for the next one."""
+        last, dt = self._last_stamp_ns, self.config.dt
+        if stamp_ns <= 0:
+            return dt
+        self._last_stamp_ns = stamp_ns
+        if last == 0 or stamp_ns < last:
+            return dt
+        gap = stamp_ns - last
+        return gap / 1e9 if gap < self._max_gap_ns else self.config.max_gap
 
     def belief(self) -> Belief:
         """The current belief, without updating (the last one ``observe`` returned)."""
@@ -60,12 +101,17 @@ class GoalEstimator:
     def observe(self, user: UserCommand, state: RobotState) -> Belief:
         """One HMM step for ``user``, answering it at ``state``'s gripper pose."""
         start = time.perf_counter_ns()
-        action = self.actions.nearest(user.twist, self.config.min_fraction) if user.active else None
-        if action is None:
-            self.hmm.predict()
+        cfg = self.config
+        self.covered = covered = self.covered_s(user.stamp_ns)
+        steps = 1.0 if covered == cfg.dt else covered / cfg.dt
+        action = self.actions.nearest(user.twist, cfg.min_fraction) if user.active else None
+        if covered == 0.0:
+            pass                                   # no time: nothing to weigh, nothing moves
+        elif action is None:
+            self.hmm.predict(steps)
         else:
             p, q = pose_arrays(state.gripper_pose)
-            self.hmm.update(self.rewards.likelihood(p, q, action, self.config.beta), validate=False)
+            self.hmm.update(self.rewards.likelihood(p, q, action, cfg.beta, steps), validate=False, steps=steps)
         self._last = self._belief(user, action, start)
         return self._last
 

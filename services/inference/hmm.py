@@ -26,13 +26,26 @@ bring it back; with the default 1e-9 it recovers after about 21 nats of evidence
 An observation that every state finds impossible (all likelihoods 0, or 0 wherever the
 belief has mass) carries no information about which grasp is meant: that step keeps the
 predicted (transition-only) belief and is counted in ``rejected``.
+
+Steps of any length: T_grasp and T_goal are the study's probabilities per *nominal* step
+(one control period, ``InferenceConfig.dt``). ``predict``, ``update`` and ``update_log`` take
+``steps``, the length of this step in nominal steps (covered time / dt, any value >= 0), and
+apply the transition over that time: leaving the current grasp is a Poisson process of rate
+-ln(1 - T_grasp - T_goal) / dt, a departure going to another grasp of the same goal or to
+another goal in the proportion T_grasp : T_goal, so over ``steps`` the chance of leaving is
+1 - (1 - T_grasp - T_goal) ** steps, split in that proportion (``switch_probabilities``).
+steps = 1 is exactly the study's T_grasp, T_goal; steps = 0 is the identity; two half steps
+equal one whole step to O(T^2) (a switch and a switch back within one step count as no switch:
+2.5e-5 at the study's T_grasp = 0.01). The per-state rates are cached by step length (rounded to
+1 / STEP_QUANTUM of a nominal step), so neither a constant step length (a simulator's) nor
+a jittering one (wall-clock stamps) rebuilds them for every command.
 """
 
 from __future__ import annotations
 
 import numpy as np
 
-__all__ = ["DEFAULT_FLOOR", "FEW_STATES", "GraspHMM"]
+__all__ = ["DEFAULT_FLOOR", "FEW_STATES", "STEP_QUANTUM", "GraspHMM"]
 
 #: Smallest probability a state keeps after an observation (see the module docstring). It
 #: changes any probability by at most N * 1e-9, far below what a display or the 0.5 threshold
@@ -42,6 +55,21 @@ DEFAULT_FLOOR = 1e-9
 #: Up to this many states an observation is applied in plain Python floats (``_observe_few``):
 #: each numpy call costs about a microsecond whatever its size, more than a short loop.
 FEW_STATES = 16
+
+
+#: A step's transition uses its length rounded to 1 / STEP_QUANTUM of a nominal step (20 us
+#: at dt = 0.02 s), so wall-clock stamps, never exactly dt apart, find their rates in a small
+#: cache instead of rebuilding them for every command. A switch probability moves by at most
+#: 0.05 % of itself for a step of about one nominal step. The likelihood's weight is exact.
+STEP_QUANTUM = 1024
+
+#: Rate sets the cache keeps before it starts over (jitter of +-5 % around one step: ~100).
+STEP_CACHE = 256
+
+
+def _check_steps(steps: float) -> None:
+    if not (steps >= 0.0 and steps < np.inf):
+        raise ValueError(f"steps: {steps} must be finite and >= 0")
 
 
 def _check_probability(name: str, value: float) -> float:
@@ -77,21 +105,11 @@ class GraspHMM:
         size = np.array(counts, dtype=float)
         #: goal index of each state (goal sums are np.bincount over it: the fastest here).
         self.goal_of = np.repeat(np.arange(self.n_goals), counts)
-        # Per-goal rates of the three cases; a case that cannot apply gets rate 0 and its
-        # mass stays on the self-transition.
-        grasp_rate = np.where(size > 1, self.t_grasp / np.maximum(size - 1, 1), 0.0)
-        t_goal_eff = self.t_goal if self.n_goals > 1 else 0.0
-        into_goal = t_goal_eff / max(self.n_goals - 1, 1) / size
-        stay = 1.0 - np.where(size > 1, self.t_grasp, 0.0) - t_goal_eff
-        # Expanded per state, once, so the forward step is a few vector operations.
-        self._stay_minus_grasp = (stay - grasp_rate)[self.goal_of]
-        self._grasp_rate = grasp_rate[self.goal_of]
-        self._into_goal = into_goal[self.goal_of]
-        self._grasp_minus_into = self._grasp_rate - self._into_goal
-        # For _observe_few: goal index, then (goal, stay - rate, rate - into, into), per state.
         self._few_goals = self.goal_of.tolist()
-        self._few_rates = list(zip(self._few_goals, self._stay_minus_grasp.tolist(),
-                                   self._grasp_minus_into.tolist(), self._into_goal.tolist()))
+        self._leave = self.t_grasp + self.t_goal            # P(leave the grasp) per nominal step
+        self._steps: float | None = None                    # the step length the rates are for
+        self._rate_cache: dict[float, list] = {}
+        self._use_steps(1.0)
         self._prior = (1.0 / self.n_goals / size)[self.goal_of]
         self._belief = self._prior.copy()
         self.rejected = 0  # observations that would have zeroed the belief (kept as predict)
@@ -108,11 +126,65 @@ class GraspHMM:
         (and must not write to it)."""
         return self._belief
 
-    def transition_matrix(self) -> np.ndarray:
-        """Dense p(x' | x): row = from-state x, column = to-state x'. For inspection only."""
+    def switch_probabilities(self, steps: float = 1.0) -> tuple[float, float]:
+        """(T_grasp, T_goal) over ``steps`` nominal steps (module docstring): exactly the
+        study's at steps = 1, both 0 at steps = 0."""
+        if steps == 1.0:
+            return self.t_grasp, self.t_goal
+        _check_steps(steps)
+        if self._leave == 0.0:
+            return 0.0, 0.0
+        leave = 1.0 - (1.0 - self._leave) ** steps if self._leave < 1.0 else float(steps > 0.0)
+        return self.t_grasp * (leave / self._leave), self.t_goal * (leave / self._leave)
+
+    def _use_steps(self, steps: float) -> None:
+        """Make the rates those of the transition over ``steps`` nominal steps (rounded to
+        1 / STEP_QUANTUM), from the cache when it has them."""
+        if steps == self._steps:
+            return
+        if steps != 1.0:
+            _check_steps(steps)
+        key = steps if steps == 1.0 else round(steps * STEP_QUANTUM) / STEP_QUANTUM
+        entry = self._rate_cache.get(key)
+        if entry is None:
+            if len(self._rate_cache) >= STEP_CACHE:
+                self._rate_cache.clear()
+            entry = self._rate_cache[key] = self._rates(key)
+        self._rates_now, self._few_rates, self._steps = entry, entry[1], steps
+
+    def _rates(self, steps: float) -> list:
+        """[per-goal rates, per-state tuples for _observe_few, numpy arrays (None until
+        _arrays needs them)] of the transition over ``steps`` nominal steps."""
+        t_grasp, t_goal = self.switch_probabilities(steps)
+        # Per-goal rates of the three cases; a case that cannot apply gets rate 0 and its
+        # mass stays on the self-transition. Python floats: G is small, numpy calls are not free.
+        t_goal_eff = t_goal if self.n_goals > 1 else 0.0
+        others = max(self.n_goals - 1, 1)
+        per_goal = []
+        for c in self.grasps_per_goal:
+            rate = t_grasp / (c - 1) if c > 1 else 0.0
+            into = t_goal_eff / others / c
+            stay = 1.0 - (t_grasp if c > 1 else 0.0) - t_goal_eff
+            per_goal.append((stay - rate, rate - into, into, rate))
+        # For _observe_few: (goal, stay - rate, rate - into, into) per state.
+        few = [(g, *per_goal[g][:3]) for g in self._few_goals] if self.n_states <= FEW_STATES else None
+        return [per_goal, few, None]
+
+    def _arrays(self) -> np.ndarray:
+        """(stay - rate, rate - into, into, rate) per state, (4, N), for the numpy forward step."""
+        entry = self._rates_now
+        if entry[2] is None:
+            entry[2] = np.array(entry[0]).T[:, self.goal_of]                # rows contiguous
+        return entry[2]
+
+    def transition_matrix(self, steps: float = 1.0) -> np.ndarray:
+        """Dense p(x' | x) over ``steps`` nominal steps: row = from-state x, column = to-state
+        x'. For inspection only."""
+        self._use_steps(steps)
+        stay_minus_grasp, _, into_goal, grasp_rate = self._arrays()
         same = self.goal_of[:, None] == self.goal_of[None, :]
-        t = np.where(same, self._grasp_rate[:, None], self._into_goal[None, :])
-        np.fill_diagonal(t, self._stay_minus_grasp + self._grasp_rate)
+        t = np.where(same, grasp_rate[:, None], into_goal[None, :])
+        np.fill_diagonal(t, stay_minus_grasp + grasp_rate)
         return t
 
     # --- filtering ---
@@ -121,27 +193,32 @@ class GraspHMM:
         ``belief`` when known (1 for the stored belief, which is kept normalized)."""
         goal_mass = np.bincount(self.goal_of, weights=belief, minlength=self.n_goals)[self.goal_of]
         total = belief.sum() if total is None else total
+        stay_minus_grasp, grasp_minus_into, into_goal, _ = self._arrays()
         # b*stay + (B - b)*rate + (S - B)*into = b*(stay - rate) + B*(rate - into) + S*into
-        out = belief * self._stay_minus_grasp
-        goal_mass *= self._grasp_minus_into
+        out = belief * stay_minus_grasp
+        goal_mass *= grasp_minus_into
         out += goal_mass
-        out += self._into_goal if total == 1.0 else total * self._into_goal
+        out += into_goal if total == 1.0 else total * into_goal
         return out
 
-    def predict(self) -> np.ndarray:
-        """A step without observation: the transition only. Returns the new belief."""
+    def predict(self, steps: float = 1.0) -> np.ndarray:
+        """A step without observation: the transition (over ``steps`` nominal steps) only.
+        Returns the new belief."""
+        self._use_steps(steps)
         predicted = self._forward(self._belief, 1.0)
         predicted /= predicted.sum()
         self._belief = predicted
         return predicted
 
-    def update(self, likelihood: np.ndarray, *, validate: bool = True) -> np.ndarray:
+    def update(self, likelihood: np.ndarray, *, validate: bool = True, steps: float = 1.0) -> np.ndarray:
         """The forward algorithm (Eq. 5), normalized: belief ~ p(u | x) * predicted belief.
 
         ``likelihood``: p(u_t | x) for every state, shape (N,), finite and >= 0 (any common
-        scale). Returns the new belief. ``validate=False`` skips the checks, for a caller whose
-        likelihoods are valid by construction (the estimator's come from RewardModel, in
-        (1e-262, 1]) and which counts microseconds."""
+        scale). ``steps``: the transition before it covers that many nominal steps (module
+        docstring). Returns the new belief. ``validate=False`` skips the checks, for a caller
+        whose likelihoods are valid by construction (the estimator's come from RewardModel, in
+        (1e-300, 1]) and which counts microseconds."""
+        self._use_steps(steps)
         if not validate:
             return self._observe(likelihood)
         lik = np.asarray(likelihood, dtype=float)
@@ -156,9 +233,10 @@ class GraspHMM:
         # (or overflow).
         return self._observe(lik if 1e-150 < top < 1e150 else lik / top)
 
-    def update_log(self, log_likelihood: np.ndarray) -> np.ndarray:
+    def update_log(self, log_likelihood: np.ndarray, *, steps: float = 1.0) -> np.ndarray:
         """``update`` with log p(u_t | x) (any common offset; -inf means impossible). Rescaling
         by the maximum in log space keeps likelihoods far below 1e-308 usable."""
+        self._use_steps(steps)
         ll = np.asarray(log_likelihood, dtype=float)
         if ll.shape != (self.n_states,):
             raise ValueError(f"log_likelihood: shape {ll.shape}, expected ({self.n_states},)")
@@ -209,7 +287,7 @@ class GraspHMM:
 
     def _reject(self) -> np.ndarray:
         self.rejected += 1
-        return self.predict()
+        return self.predict(self._steps)
 
     # --- summaries ---
     def goal_probabilities(self) -> np.ndarray:

@@ -153,14 +153,17 @@ class _Direct:
         self._use_beta(scale)
         return np.matmul(self._scaled, self.values(p, q), out=out)
 
-    def likelihood(self, p: np.ndarray, q: np.ndarray, chosen: int, beta: float) -> np.ndarray:
-        """p(chosen | x) for every grasp, a new array. |beta (R_u - R_chosen)| <= 2 beta
-        max |R|, so while beta max |R| < 300 no exp overflows."""
+    def likelihood(self, p: np.ndarray, q: np.ndarray, chosen: int, beta: float,
+                   weight: float = 1.0) -> np.ndarray:
+        """p(chosen | x) ** weight for every grasp, a new array. |beta (R_u - R_chosen)| <= 2
+        beta max |R|, so while beta max |R| < 300 no exp overflows."""
         self._use_beta(beta)
         z = np.matmul(self._gaps[chosen], self.values(p, q), out=self._z)
         np.exp(z, out=z)
         total = self._ones @ z                           # 1 / p(chosen | x)
-        return np.reciprocal(total, out=total)
+        if weight == 1.0:
+            return np.reciprocal(total, out=total)
+        return np.power(total, -weight, out=total)      # the same one call
 
 
 class RewardModel:
@@ -193,6 +196,7 @@ class RewardModel:
         self._buf = np.zeros((self.n_actions, n))
         #: max |R| over every pose and action: dist is a metric, so |R| <= dist(s, tau(s, u)).
         self.reward_bound = float(np.max(np.linalg.norm(v, axis=1) + self.w_rot * np.linalg.norm(w, axis=1)))
+        self._half_log_actions = 0.5 * math.log(self.n_actions)
 
     def _init_series(self, v: np.ndarray, w: np.ndarray, lin: np.ndarray, ang: np.ndarray,
                      angle: np.ndarray) -> None:
@@ -287,29 +291,39 @@ class RewardModel:
         return rows
 
     # --- observation probabilities ---
-    def likelihood(self, p: np.ndarray, q: np.ndarray, chosen: int, beta: float) -> np.ndarray:
-        """p(u = chosen | x) at the gripper pose (p, q) for every grasp: shape (N,).
+    def likelihood(self, p: np.ndarray, q: np.ndarray, chosen: int, beta: float,
+                   weight: float = 1.0) -> np.ndarray:
+        """p(u = chosen | x) ** weight at the gripper pose (p, q) for every grasp: shape (N,).
 
-        |beta R| <= beta * reward_bound, so while that is below 300 every exp(beta R) lies in
-        [1e-130, 1e130] (every exp(beta (R_u - R_chosen)) of the direct path in [1e-261,
-        1e261]) and the ratio is taken directly; above, the log-space path is used."""
+        ``weight`` tempers the likelihood: an observation that covers ``weight`` control
+        periods counts as that many observations of the same action (the estimator's rule,
+        see GoalEstimator). |beta R| <= beta * reward_bound, so p(chosen | x) >= exp(-2 beta
+        reward_bound) / U; while max(weight, 1) * (beta * reward_bound + ln(U) / 2) is below
+        300, every exp(beta R) lies in [1e-130, 1e130], every exp(beta (R_u - R_chosen)) of
+        the direct path in [1e-261, 1e261], the tempered likelihood above 1e-261, and the
+        ratio is taken directly; above, the log-space path is used."""
         if not beta >= 0.0:
             raise ValueError(f"beta: {beta} must be >= 0")
-        if beta * self.reward_bound >= 300.0:
-            return np.exp(self.log_likelihood(p, q, chosen, beta))
+        if not (weight >= 0.0 and weight < math.inf):
+            raise ValueError(f"weight: {weight} must be finite and >= 0")
+        if max(weight, 1.0) * (beta * self.reward_bound + self._half_log_actions) >= 300.0:
+            return np.exp(self.log_likelihood(p, q, chosen, beta, weight))
         if self._direct is not None:
-            return self._direct.likelihood(p, q, chosen, beta)
+            return self._direct.likelihood(p, q, chosen, beta, weight)
         z = self._fill(p, q, beta)
         np.exp(z, out=z)
-        return z[chosen] / (self._ones @ z)               # a product sums faster than .sum(axis=0)
+        lik = z[chosen] / (self._ones @ z)                # a product sums faster than .sum(axis=0)
+        return lik if weight == 1.0 else np.power(lik, weight, out=lik)
 
-    def log_likelihood(self, p: np.ndarray, q: np.ndarray, chosen: int, beta: float) -> np.ndarray:
-        """log p(u = chosen | x) at the gripper pose (p, q) for every grasp: shape (N,), with
-        the row maximum taken out so no beta overflows."""
+    def log_likelihood(self, p: np.ndarray, q: np.ndarray, chosen: int, beta: float,
+                       weight: float = 1.0) -> np.ndarray:
+        """weight * log p(u = chosen | x) at the gripper pose (p, q) for every grasp: shape
+        (N,), with the row maximum taken out so no beta overflows."""
         if not beta >= 0.0:
             raise ValueError(f"beta: {beta} must be >= 0")
         z = self._fill(p, q, beta)
         chosen_z = z[chosen].copy()
         top = z.max(axis=0)
         z -= top
-        return chosen_z - top - np.log(np.exp(z, out=z).sum(axis=0))
+        ll = chosen_z - top - np.log(np.exp(z, out=z).sum(axis=0))
+        return ll if weight == 1.0 else ll * weight
