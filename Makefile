@@ -1,5 +1,7 @@
 # The two commands of the README: `make demo` (the main job) and `make test`.
-# Both create ./.venv with everything the rig needs on first use.
+# Both create ./.venv with everything the rig needs on first use. The rig always runs from this
+# checkout (python -m from the repository root; services get PYTHONPATH), so the install is
+# there for the dependencies: a plain one, because setuptools' editable mode warns on every build.
 PYTHON ?= python3
 VENV   := .venv
 PY     := $(VENV)/bin/python
@@ -10,7 +12,7 @@ STAMP  := $(VENV)/.installed
 $(STAMP): pyproject.toml
 	$(PYTHON) -m venv $(VENV)
 	$(PY) -m pip install --quiet --upgrade pip
-	$(PY) -m pip install --quiet -e '.[test]'
+	$(PY) -m pip install --quiet '.[test]'
 	touch $(STAMP)
 
 venv: $(STAMP)

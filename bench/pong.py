@@ -15,6 +15,7 @@ def run(_args, opts, stop) -> None:
         # Raw: forward the payload untouched, without decoding, like zenoh's own z_pong.
         pong = node.session.declare_publisher(node.key(Topic.BENCH_PONG), express=True)
         sub = node.session.declare_subscriber(node.key(Topic.BENCH_PING), lambda s: pong.put(s.payload))
+        node.announce()
         stop.wait()
         sub.undeclare()
         pong.undeclare()

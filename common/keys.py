@@ -29,6 +29,7 @@ class Topic(str, Enum):
     HOLOGRAMS = "viz/holograms"
     ANCHOR = "viz/anchor"
     TRIAL_EVENT = "study/trial_event"
+    TRIAL_ACK = "study/trial_ack"
     # Queryables: a late joiner fetches the scene; control requests go to one service each.
     SCENE = "scene"
     SIM_CONTROL = "robot/control"
@@ -48,6 +49,7 @@ TOPIC_TYPES: dict[Topic, type[m.Message]] = {
     Topic.HOLOGRAMS: m.HologramScene,
     Topic.ANCHOR: m.AnchorTransform,
     Topic.TRIAL_EVENT: m.TrialEvent,
+    Topic.TRIAL_ACK: m.TrialAck,
     Topic.SCENE: m.Scene,
     Topic.SIM_CONTROL: m.ControlRequest,
     Topic.ARBITER_CONTROL: m.ControlRequest,

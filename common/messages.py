@@ -42,6 +42,7 @@ __all__ = [
     "HologramScene",
     "AnchorTransform",
     "TrialEvent",
+    "TrialAck",
     "Keypoint",
     "Grasp",
     "SceneObject",
@@ -301,6 +302,21 @@ class TrialEvent(Message, kw_only=True):
     success: bool | None = None
 
 
+class TrialAck(Message, kw_only=True):
+    """A service confirms that it received the trial_start of ``trial_id`` (and was
+    instructed by it). The orchestrator starts an attempt only once every service it needs
+    has acknowledged; until then it re-announces the trial, so a trial_start lost to a
+    subscriber that was not yet matched can never become a failed grasp. ``service``: the
+    acknowledging service's name (its liveliness name). ``trial_stamp_ns``: the stamp of the
+    announcement acknowledged (an orchestrator stamps each announcement once and repeats it
+    unchanged, so an acknowledgement names exactly one announcement).
+    """
+
+    service: str
+    trial_id: int
+    trial_stamp_ns: int = 0
+
+
 class ControlRequest(Message, kw_only=True):
     """A request to a node's control queryable (e.g. set alpha, reset the simulator).
 
@@ -374,6 +390,7 @@ MESSAGE_TYPES: tuple[type[Message], ...] = (
     HologramScene,
     AnchorTransform,
     TrialEvent,
+    TrialAck,
     ControlRequest,
     ControlReply,
     Scene,

@@ -112,7 +112,8 @@ def placeholder(name: str, what: str) -> Run:
 
         log = logging.getLogger(f"sc.{name}")
         log.warning("%s: body not implemented yet (%s); this process only holds its liveliness token", name, what)
-        with Node(name, opts):
+        with Node(name, opts) as node:
+            node.announce()
             stop.wait()
 
     return run

@@ -129,7 +129,8 @@ class AliveSet:
 
 
 class Node:
-    """A service's presence on the rig: one zenoh session, one liveliness token.
+    """A service's presence on the rig: one zenoh session, one liveliness token (declared by
+    ``announce`` once the service is wired, never before its subscribers).
 
     Use as a context manager; ``close`` undeclares everything and closes the session (a
     session left open can keep a process from exiting). Pass ``session`` to share a session
@@ -145,7 +146,7 @@ class Node:
         self.drops: Counter[str] = Counter()  # undecodable payloads per key
         self._drop_logs: dict[str, Throttle] = {}
         self._entities: list = []
-        self._token = self.session.liveliness().declare_token(keys.alive_key(self.rig, name))
+        self._token: zenoh.LivelinessToken | None = None
 
     # --- naming ---
     def key(self, topic: Topic) -> str:
@@ -223,6 +224,14 @@ class Node:
         return out
 
     # --- liveliness ---
+    def announce(self) -> None:
+        """Declare this node's liveliness token: the rig may now count on it. Call it once the
+        node's subscribers and queryables are declared (every service does, last thing in its
+        wiring): a peer that sees the token then finds them matched, instead of publishing a
+        trial event into the 10-30 ms before they are. Idempotent."""
+        if self._token is None:
+            self._token = self.session.liveliness().declare_token(keys.alive_key(self.rig, self.name))
+
     def watch_alive(self, on_change: Callable[[str, bool], None] | None = None) -> AliveSet:
         """Track which services of the rig are alive (history included)."""
         alive = AliveSet(on_change)
@@ -238,10 +247,12 @@ class Node:
             except Exception:  # already gone with the session
                 pass
         self._entities.clear()
-        try:
-            self._token.undeclare()
-        except Exception:
-            pass
+        if self._token is not None:
+            try:
+                self._token.undeclare()
+            except Exception:
+                pass
+            self._token = None
         if self._own_session and not self.session.is_closed():
             self.session.close()
 

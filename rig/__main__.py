@@ -76,8 +76,7 @@ def run_plan(opts: SessionOptions, args: argparse.Namespace, plan: list[tuple[in
         except RigNotReady as exc:
             display.clear()
             print(f"rig failed: {exc}", file=sys.stderr)
-            if procs is not None:
-                print(f"service logs in {procs.log_dir}", file=sys.stderr)
+            if procs is not None:  # the launcher keeps the logs of a failed run and names the folder
                 for name in procs.dead():
                     print(f"--- {name} exited:\n{procs.tail(name)}", file=sys.stderr)
             raise SystemExit(1)
@@ -91,7 +90,7 @@ def run_on_rig(args: argparse.Namespace, plan: list[tuple[int, float, str]], liv
     if Path(args.scene) != DEFAULT_SCENE:
         extra.update({s: ["--scene", str(args.scene)] for s in ("robot_sim", "inference", "arbiter", "input")})
     ports = {"port": args.port} if args.port else {}
-    with RigProcesses(rig=args.rig, lockstep=args.lockstep, extra=extra, **ports) as procs:
+    with RigProcesses(rig=args.rig, lockstep=args.lockstep, extra=extra, keep_logs=args.keep_logs, **ports) as procs:
         opts = SessionOptions(rig=args.rig, connect=(procs.endpoint,), listen=("tcp/127.0.0.1:0",))
         return run_plan(opts, args, plan, live, procs)
 
@@ -106,7 +105,7 @@ def cmd_attach(args: argparse.Namespace) -> int:
         opts = options_from_args(args)
     except ValueError as exc:
         raise SystemExit(f"error: {exc}")
-    results = run_plan(opts, args, study_plan(args), live=sys.stdout.isatty())
+    results = run_plan(opts, args, study_plan(args), live=True)
     print(format_table(results))
     return 0
 
@@ -114,7 +113,9 @@ def cmd_attach(args: argparse.Namespace) -> int:
 def cmd_demo(args: argparse.Namespace) -> int:
     plan = study_plan(args)
     mode = "lockstep" if args.lockstep else "real time"
-    print(f"rig {args.rig}: {len(plan)} grasps, condition {args.condition}, {mode}; Ctrl-C stops", flush=True)
+    # On stderr: standard output is the per-grasp lines and the table, for a file or a pipe.
+    print(f"rig {args.rig}: {len(plan)} grasps, condition {args.condition}, {mode}; Ctrl-C stops",
+          file=sys.stderr, flush=True)
     results = run_on_rig(args, plan, live=True)
     print(format_table(results))
     return 0
@@ -164,6 +165,8 @@ def main(argv: list[str] | None = None) -> int:
             p.add_argument("--rig", default="demo", help="rig namespace (default demo)")
             p.add_argument("--port", type=int, default=0,
                            help="loopback port robot_sim listens on, for peers to join (default: a free one)")
+            p.add_argument("--keep-logs", action="store_true",
+                           help="keep the services' log folder after a run that succeeded (a failed run always keeps it)")
             p.add_argument("--lockstep", action="store_true", default=name == "trial",
                            help="lockstep time: deterministic, as fast as the pipeline allows"
                                 + (" (default for trial)" if name == "trial" else " (default: real time)"))

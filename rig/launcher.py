@@ -4,11 +4,16 @@ robot_sim listens on ``tcp/127.0.0.1:<port>``; every other service connects to i
 peers then find each other through it), so no router and no multicast are needed. Each
 child's log goes to a file in ``log_dir``; ``stop`` sends SIGTERM to all (the services exit 0
 within 2 s) and kills any that do not.
+
+The log folder is temporary: leaving the ``with`` block of a run that succeeded (no exception,
+every service exited 0) removes it, unless ``keep_logs``; a run that failed keeps it and
+names it on standard error, so there is something to read and nothing piles up in /tmp.
 """
 
 from __future__ import annotations
 
 import os
+import shutil
 import signal
 import socket
 import subprocess
@@ -34,7 +39,10 @@ class RigProcesses:
     """The services of one local rig. Use as a context manager.
 
     ``extra``: per-service extra flags, e.g. {"input": ["--seed", "3"]}. ``lockstep``: run the
-    lockstep protocol (deterministic, as fast as the pipeline allows).
+    lockstep protocol (deterministic, as fast as the pipeline allows). ``services`` is also the
+    start order, and ``delays`` (s) holds a service back before it starts; every service
+    tolerates any order (zenoh retries the connection to robot_sim's listener), which is
+    what the start-order tests exercise. ``keep_logs``: keep the log folder after success.
     """
 
     rig: str
@@ -42,8 +50,11 @@ class RigProcesses:
     lockstep: bool = False
     services: tuple[str, ...] = ("robot_sim", "inference", "arbiter", "input")
     extra: dict[str, list[str]] = field(default_factory=dict)
+    delays: dict[str, float] = field(default_factory=dict)
+    keep_logs: bool = False
     log_dir: Path = field(default_factory=lambda: Path(tempfile.mkdtemp(prefix="sc-rig-")))
     procs: dict[str, subprocess.Popen] = field(default_factory=dict)
+    exit_codes: dict[str, int] = field(default_factory=dict)
 
     @property
     def endpoint(self) -> str:
@@ -64,12 +75,14 @@ class RigProcesses:
     def start(self) -> "RigProcesses":
         env = dict(os.environ, PYTHONPATH=str(ROOT), PYTHONUNBUFFERED="1")
         for service in self.services:
+            if self.delays.get(service, 0.0) > 0.0:
+                time.sleep(self.delays[service])
             log = open(self.log_dir / f"{service}.log", "w")
             self.procs[service] = subprocess.Popen(self.command(service), cwd=ROOT, env=env, stdout=log,
                                                    stderr=subprocess.STDOUT, stdin=subprocess.DEVNULL)
             log.close()  # the child holds its own descriptor
-            if service == "robot_sim":
-                time.sleep(0.3)  # let the listener bind before the others connect
+            if service == "robot_sim" and not self.delays:
+                time.sleep(0.3)  # let the listener bind before the others connect (saves zenoh's retry)
         return self
 
     def dead(self) -> list[str]:
@@ -93,10 +106,21 @@ class RigProcesses:
             except subprocess.TimeoutExpired:
                 p.kill()
                 codes[name] = p.wait()
+        self.exit_codes.update(codes)
         return codes
+
+    def finish(self, failed: bool) -> None:
+        """Remove the log folder after a clean run; after a failed one keep it and say where."""
+        failed = failed or any(code != 0 for code in self.exit_codes.values())
+        if failed or self.keep_logs:
+            print(f"service logs kept in {self.log_dir}", file=sys.stderr)
+        else:
+            shutil.rmtree(self.log_dir, ignore_errors=True)
 
     def __enter__(self) -> "RigProcesses":
         return self.start()
 
-    def __exit__(self, *exc: object) -> None:
+    def __exit__(self, exc_type: type | None, *exc: object) -> None:
         self.stop()
+        # Ctrl-C ends a demo on purpose (the processes stop cleanly): not a failure.
+        self.finish(failed=exc_type is not None and exc_type is not KeyboardInterrupt)

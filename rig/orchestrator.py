@@ -1,9 +1,12 @@
 """Runs grasp trials on a live rig over zenoh, as the study's experimenter would.
 
 For each trial it sets the round's alpha on the arbiter (control queryable), announces the
-trial (TrialEvent trial_start: the instructed object, alpha, condition), resets the simulator
-into it (control queryable), then watches the rig's messages until the instructed object is
-grasped. A failed grasp, or an attempt that runs past ``max_attempt_s`` of message time, counts
+trial (TrialEvent trial_start: the instructed object, alpha, condition) until every service
+it instructs has acknowledged it (TrialAck, see common.trials), resets the simulator into it
+(control queryable), then watches the rig's messages until the instructed object is
+grasped. A trial no service could be told of is a fault of the rig (RigNotReady), never a
+failed grasp: announcements are repeated every ``REANNOUNCE_S`` and control requests retried
+until ``ack_timeout_s``, so services may start, in any order, right before the trial. A failed grasp, or an attempt that runs past ``max_attempt_s`` of message time, counts
 as a failure and restarts the attempt; four failures skip the object (the paper's protocol).
 The measures are computed by the same ``TrialLog`` as the in-process simulation.
 """
@@ -15,14 +18,21 @@ import time
 from dataclasses import dataclass
 from typing import Callable
 
+import msgspec
+
 from common.keys import Topic
-from common.messages import Belief, ControlReply, ControlRequest, GraspEvent, RobotState, Scene, TrialEvent, UserCommand
+from common.messages import (Belief, ControlReply, ControlRequest, GraspEvent, RobotState, Scene, TrialAck,
+                             TrialEvent, UserCommand)
 from common.service import Node
 from rig.measures import MAX_FAILURES, TrialLog, TrialMeasures, distance_to_object
 
 __all__ = ["Progress", "Orchestrator", "RigNotReady"]
 
 REQUIRED = ("robot_sim", "inference", "arbiter", "input")
+#: The services a trial_start instructs; each must acknowledge it before the attempt starts.
+INSTRUCTED = ("input", "inference", "arbiter")
+#: Wall-clock period (s) of repeating an announcement that is not yet acknowledged by all.
+REANNOUNCE_S = 0.1
 
 
 class RigNotReady(RuntimeError):
@@ -46,9 +56,13 @@ class Orchestrator:
     """Drives trials on the rig that ``node`` belongs to."""
 
     def __init__(self, node: Node, scene: Scene, condition: str = "none", max_attempt_s: float = 60.0,
-                 on_progress: Callable[[Progress], None] | None = None) -> None:
+                 on_progress: Callable[[Progress], None] | None = None, ack_timeout_s: float = 10.0) -> None:
         self.node, self.scene, self.condition = node, scene, condition
         self.max_attempt_s = max_attempt_s
+        self.ack_timeout_s = ack_timeout_s
+        self.reannounced = 0  # announcements repeated because some service had not acknowledged
+        self._awaiting: tuple[int, int] | None = None  # (trial_id, stamp_ns) being announced
+        self._acked: set[str] = set()
         self.on_progress = on_progress
         self._lock = threading.Lock()
         self._changed = threading.Condition(self._lock)
@@ -63,6 +77,8 @@ class Orchestrator:
         node.subscribe(Topic.USER_COMMAND, self._on_user)
         node.subscribe(Topic.BELIEF, self._on_belief)
         node.subscribe(Topic.GRASP_EVENT, self._on_grasp)
+        node.subscribe(Topic.TRIAL_ACK, self._on_ack)
+        node.announce()
 
     # --- message handlers (zenoh threads) ---
     def _on_state(self, state: RobotState) -> None:
@@ -96,6 +112,12 @@ class Orchestrator:
                 self._log.on_grasp(event)
                 self._changed.notify_all()
 
+    def _on_ack(self, ack: TrialAck) -> None:
+        with self._lock:
+            if (ack.trial_id, ack.trial_stamp_ns) == self._awaiting:
+                self._acked.add(ack.service)
+                self._changed.notify_all()
+
     def _progress(self, state: RobotState, log: TrialLog) -> Progress:
         belief = self._belief
         p = 0.0
@@ -112,16 +134,48 @@ class Orchestrator:
         end = time.monotonic() + timeout
         while time.monotonic() < end:
             if all(s in self.alive for s in REQUIRED) and self._state is not None:
+                with self._lock:  # continue the simulator's numbering: trial ids never repeat on it
+                    self._trial_id = max(self._trial_id, self._state.trial_id)
                 return
             time.sleep(0.05)
         missing = [s for s in REQUIRED if s not in self.alive]
         raise RigNotReady(f"not ready after {timeout:.0f} s: missing {missing or 'robot states'}")
 
     def _control(self, topic: Topic, request: ControlRequest) -> None:
-        replies = self.node.get(topic, ControlReply, request, timeout=5.0)
-        if not replies or not replies[0].ok:
-            detail = replies[0].detail if replies else "no reply"
-            raise RigNotReady(f"{topic.value} refused {request.command}: {detail}")
+        """Send a control request; no reply (a queryable not yet reachable) is retried until
+        ``ack_timeout_s``, a refusal is not."""
+        end = time.monotonic() + self.ack_timeout_s
+        while True:
+            replies = self.node.get(topic, ControlReply, request, timeout=min(2.0, self.ack_timeout_s))
+            if replies and replies[0].ok:
+                return
+            if replies or time.monotonic() >= end:
+                detail = replies[0].detail if replies else f"no reply within {self.ack_timeout_s:g} s"
+                raise RigNotReady(f"{topic.value} refused {request.command}: {detail}")
+            time.sleep(REANNOUNCE_S)
+
+    def announce(self, event: TrialEvent) -> None:
+        """Publish ``event`` (a trial_start) until every INSTRUCTED service acknowledged it.
+        The message is stamped once and repeated unchanged, which is how services tell a
+        repeat from a new trial. Raises RigNotReady naming the silent services."""
+        event = msgspec.structs.replace(event, stamp_ns=event.stamp_ns or time.time_ns())
+        end = time.monotonic() + self.ack_timeout_s
+        with self._lock:
+            self._awaiting, self._acked = (event.trial_id, event.stamp_ns), set()
+        first = True
+        while True:
+            if not first:
+                self.reannounced += 1
+            self._events.put(event)
+            first = False
+            with self._lock:
+                self._changed.wait_for(lambda: set(INSTRUCTED) <= self._acked, timeout=REANNOUNCE_S)
+                missing = [s for s in INSTRUCTED if s not in self._acked]
+            if not missing:
+                return
+            if time.monotonic() >= end:
+                raise RigNotReady(f"trial {event.trial_id}: {', '.join(missing)} never acknowledged its trial_start "
+                                  f"within {self.ack_timeout_s:g} s (a fault of the rig, not a failed grasp)")
 
     def run_trial(self, object_id: str, alpha: float, seed: int = 0, round_: int = 0,
                   stop: threading.Event | None = None) -> TrialMeasures:
@@ -130,7 +184,7 @@ class Orchestrator:
         log = TrialLog(object_id, alpha, seed)
         self._control(Topic.ARBITER_CONTROL, ControlRequest(command="set_alpha", alpha=alpha))
         while log.failures < MAX_FAILURES and not log.done and not stop.is_set():
-            self._start_attempt(log, object_id, alpha, round_)
+            self.start_attempt(log, object_id, alpha, round_)
             failures = log.failures
             with self._lock:
                 while not (log.done or log.failures > failures or stop.is_set() or self._attempt_overdue()):
@@ -152,10 +206,13 @@ class Orchestrator:
             return False
         return (self._state.stamp_ns - self._attempt_start_ns) * 1e-9 > self.max_attempt_s
 
-    def _start_attempt(self, log: TrialLog, object_id: str, alpha: float, round_: int) -> None:
+    def start_attempt(self, log: TrialLog, object_id: str, alpha: float, round_: int) -> int:
+        """Open a new trial for ``log``'s attempt: announce it until every INSTRUCTED service
+        acknowledged, then reset the simulator into it. Returns the trial id."""
         with self._lock:
             self._trial_id += 1
             self._log, self._attempt_start_ns, self._belief = log, None, None
-        self._events.put(TrialEvent(kind="trial_start", trial_id=self._trial_id, round=round_, object=object_id,
-                                    alpha=alpha, condition=self.condition, attempt=log.failures))  # type: ignore[arg-type]
+        self.announce(TrialEvent(kind="trial_start", trial_id=self._trial_id, round=round_, object=object_id,
+                                 alpha=alpha, condition=self.condition, attempt=log.failures))  # type: ignore[arg-type]
         self._control(Topic.SIM_CONTROL, ControlRequest(command="reset", trial_id=self._trial_id))
+        return self._trial_id

@@ -74,16 +74,20 @@ def endpoint() -> str:
 @pytest.fixture
 def make_node(rig: str, endpoint: str) -> Iterator[Callable[[str], Node]]:
     """``make_node(name)`` opens an in-process Node on the test's rig. The first one listens on
-    the test's endpoint, the others connect to it. All are closed after the test."""
+    the test's endpoint, the others connect to it. All are closed after the test. A node made
+    here announces itself at once (a test's stand-in for a service); pass ``announce=False``
+    to leave that to the service class wired onto it."""
     nodes: list[Node] = []
 
-    def make(name: str) -> Node:
+    def make(name: str, announce: bool = True) -> Node:
         if not nodes:
             opts = SessionOptions(rig=rig, listen=(endpoint,))
         else:
             opts = SessionOptions(rig=rig, connect=(endpoint,), listen=("tcp/127.0.0.1:0",))
         node = Node(name, opts)
         nodes.append(node)
+        if announce:
+            node.announce()
         return node
 
     yield make

@@ -36,6 +36,7 @@ def samples() -> dict[Topic, m.Message]:
         Topic.ANCHOR: m.AnchorTransform(pose=POSE),
         Topic.TRIAL_EVENT: m.TrialEvent(kind="trial_start", trial_id=5, round=2, object="C", alpha=0.99,
                                         condition="goal"),
+        Topic.TRIAL_ACK: m.TrialAck(service="input", trial_id=5),
         Topic.SCENE: load_scene(),
         Topic.SIM_CONTROL: m.ControlRequest(command="reset", trial_id=3),
         Topic.ARBITER_CONTROL: m.ControlRequest(command="set_alpha", alpha=0.25),

@@ -2,6 +2,8 @@
 
 from __future__ import annotations
 
+import time
+
 import math
 import threading
 
@@ -96,6 +98,10 @@ def test_liveliness_appears_and_disappears(make_node, rig, endpoint):
     alive = watcher.watch_alive(lambda s, up: changes.append((s, up)))
     node = Node("inference", SessionOptions(rig=rig, connect=(endpoint,)))
     try:
+        time.sleep(0.3)
+        assert "inference" not in alive  # a node is not alive before it announces (its wiring is done)
+        node.announce()
+        node.announce()  # idempotent
         assert wait_for(lambda: "inference" in alive)
     finally:
         node.close()

@@ -1,7 +1,7 @@
 """The arbiter's zenoh node: the Arbiter core wired to the rig.
 
 Subscribes RobotState, UserCommand and Belief (latest only), TrialEvent (trial_start resets
-the plan for the new trial and sets the round's alpha) and GraspEvent (a success ends the
+the plan for the new trial and sets the round's alpha; acknowledged, see common.trials) and GraspEvent (a success ends the
 plan); watches inference's liveliness token; answers ControlRequests on
 ``Topic.ARBITER_CONTROL`` (set_alpha, get, reset); publishes RobotCommand and AssistPlan.
 
@@ -26,6 +26,7 @@ from common.scene import DEFAULT_SCENE, load_scene
 from common.service import Node
 from common.session import SessionOptions
 from common.throttle import Throttle
+from common.trials import TrialFollower
 from services.arbiter.arbiter import Arbiter
 from services.arbiter.config import ArbiterConfig
 from services.arbiter.inbox import Inbox, Snapshot
@@ -55,9 +56,10 @@ class ArbiterNode:
         node.subscribe(Topic.ROBOT_STATE, self.inbox.offer_state)
         node.subscribe(Topic.USER_COMMAND, self.inbox.offer_user)
         node.subscribe(Topic.BELIEF, self.inbox.offer_belief)
-        node.subscribe(Topic.TRIAL_EVENT, self._on_trial)
         node.subscribe(Topic.GRASP_EVENT, self._on_grasp)
         node.queryable(Topic.ARBITER_CONTROL, self._on_control)
+        self.trials = TrialFollower(node, self._on_trial, self._on_trial)
+        node.announce()  # last: the rig sees the arbiter only once it is wired
 
     def inference_alive(self) -> bool:
         return INFERENCE_SERVICE in self.alive

@@ -13,7 +13,8 @@ for it up to ``STATE_WAIT_S`` before using the newest. Live sources (state_seq 0
 answered at the newest state. An active command before any RobotState has no pose to score
 against and applies the transition only (logged).
 
-Resets: TrialEvent(kind="trial_start") starts the trial it names; GraspEvent(outcome="success")
+Resets: TrialEvent(kind="trial_start") starts the trial it names (acknowledged with a TrialAck,
+a repeated announcement is not a second reset: common.trials); GraspEvent(outcome="success")
 returns to the prior (the grasp is done; the next goal is a new question). The scene is the
 ``--scene`` file, or else the rig's (``common.scene.fetch_scene``, asked for up to
 ``SCENE_TIMEOUT_S``), or else the project's default scene, with a warning.
@@ -35,6 +36,7 @@ from common.scene import DEFAULT_SCENE, fetch_scene, load_scene
 from common.service import Node
 from common.session import SessionOptions
 from common.throttle import Throttle
+from common.trials import TrialFollower
 from services.inference.config import InferenceConfig
 from services.inference.estimator import GoalEstimator
 
@@ -64,9 +66,10 @@ class InferenceNode:
         self._warn = Throttle()
         self._pub = node.publisher(Topic.BELIEF)
         node.subscribe(Topic.ROBOT_STATE, self._on_state)
-        node.subscribe(Topic.TRIAL_EVENT, self._on_trial)
         node.subscribe(Topic.GRASP_EVENT, self._on_grasp)
         node.subscribe(Topic.USER_COMMAND, self._on_user)
+        self.trials = TrialFollower(node, self._on_trial)
+        node.announce()  # last: the rig sees inference only once it is wired
 
     # --- inputs ---
     def _on_state(self, state: RobotState) -> None:
@@ -80,10 +83,10 @@ class InferenceNode:
             self._states_changed.notify_all()
 
     def _on_trial(self, event: TrialEvent) -> None:
-        if event.kind == "trial_start":
-            with self._lock:
-                self.estimator.reset(event.trial_id)
-            self.log.info("trial %d: belief reset to the prior", event.trial_id)
+        """A trial_start (once per announcement, see common.trials): back to the prior."""
+        with self._lock:
+            self.estimator.reset(event.trial_id)
+        self.log.info("trial %d: belief reset to the prior", event.trial_id)
 
     def _on_grasp(self, event: GraspEvent) -> None:
         if event.outcome == "success":

@@ -5,7 +5,8 @@
 - replay: each recorded command is published once, at its recorded time offset; the node
   exits when the recording ends.
 - simulated: the operator answers every RobotState with a UserCommand carrying that state's
-  seq and stamp (the lockstep protocol); ``trial_start`` TrialEvents instruct it, and the
+  seq and stamp (the lockstep protocol); ``trial_start`` TrialEvents instruct it (each
+  acknowledged, whatever the source: common.trials), and the
   newest AssistPlan is what it "sees" of the assistant. It publishes inactive commands while
   it has no instruction.
 
@@ -26,6 +27,7 @@ from common.runtime import RateLoop
 from common.scene import DEFAULT_SCENE, fetch_scene, load_scene
 from common.service import Node
 from common.session import SessionOptions
+from common.trials import TrialFollower
 from services.input.gamepad import GamepadSource, open_gamepad
 from services.input.keyboard import KeyboardSource
 from services.input.mapping import BUILTIN, load_mapping
@@ -34,7 +36,7 @@ from services.input.replay import RecordWriter, ReplaySource, read_recording
 from services.input.simulated import SimulatedOperator
 from services.input.source import CommandSource
 
-__all__ = ["add_args", "run", "publish_live", "publish_replay", "OperatorNode", "parse_handover"]
+__all__ = ["add_args", "run", "publish_live", "publish_replay", "OperatorNode", "follow_trials_live", "parse_handover"]
 
 log = logging.getLogger("sc.input")
 Sink = Callable[[UserCommand], None]
@@ -120,6 +122,18 @@ def publish_replay(node: Node, source: ReplaySource, stop: threading.Event, sink
     return count
 
 
+def follow_trials_live(node: Node) -> TrialFollower:
+    """Acknowledge the trials for a person (or a recording) at the controls, and announce the
+    node. The experimenter tells a person what to grasp; the log says it too."""
+
+    def on_start(event: TrialEvent) -> None:
+        log.info("trial %d: the operator is to grasp %s", event.trial_id, event.object)
+
+    follower = TrialFollower(node, on_start)
+    node.announce()
+    return follower
+
+
 # --- simulated operator ---------------------------------------------------------------------
 
 
@@ -133,16 +147,22 @@ class OperatorNode:
         self._pub = node.publisher(Topic.USER_COMMAND)
         self._plan = node.latest(Topic.ASSIST_PLAN)
         self.answered = 0
-        node.subscribe(Topic.TRIAL_EVENT, self.on_trial_event)
         node.subscribe(Topic.ROBOT_STATE, self.on_state)
+        self.trials = TrialFollower(node, self.on_trial_start, self.on_trial_event)
+        node.announce()  # last: the rig sees input only once it is wired
 
-    def on_trial_event(self, event: TrialEvent) -> None:
+    def on_trial_start(self, event: TrialEvent) -> None:
+        """Instruct the operator (once per announcement; acknowledged by the follower)."""
         with self._lock:
-            if event.kind == "trial_start" and event.object:
+            if event.object:
                 self.operator.instruct(event.object, event.condition)
                 log.info("trial %d: grasp %s (%s), condition %s", event.trial_id, event.object,
                          self.operator.grasp, event.condition)
-            elif event.kind in ("trial_end", "skip", "round_end"):
+
+    def on_trial_event(self, event: TrialEvent) -> None:
+        """Every other trial event: the end of a trial or round lets the operator stop."""
+        with self._lock:
+            if event.kind in ("trial_end", "skip", "round_end"):
                 self.operator.stop()
 
     def on_state(self, state: RobotState) -> None:
@@ -198,10 +218,12 @@ def run(args: argparse.Namespace, opts: SessionOptions, stop: threading.Event) -
                 stop.wait()
             elif args.source == "replay":
                 source = ReplaySource(read_recording(args.replay))
+                follow_trials_live(node)
                 n = publish_replay(node, source, stop, sink)
                 log.info("replayed %d of %d commands from %s", n, len(source.commands), args.replay)
             else:
                 with _live_source(args) as source:
+                    follow_trials_live(node)
                     log.info("%s source publishing at %.0f Hz", source.name, args.rate)
                     publish_live(node, source, args.rate, stop, sink)
     finally:

@@ -50,6 +50,7 @@ class SimNode:
         self.ignored_commands = 0  # lockstep: commands that answered some other state
         self._mismatch_logged = 0
         self._mismatch_warn, self._timeout_warn = Throttle(), Throttle()
+        node.announce()  # last: the rig sees robot_sim only once its scene and control answer
 
     # --- publishing ---
     def _publish(self, state: RobotState, events: list[GraspEvent]) -> None:
