@@ -70,9 +70,8 @@ def test_a_command_stamped_ahead_of_sim_time_is_not_followed(sim):
 
 
 @pytest.mark.parametrize("twist", [
-    (math.nan, 0, 0, 0, 0, 0), (0, 0, 0, 0, math.inf, 0), (0, -math.inf, 0, 0, 0, 0),
-    (1e300, 0, 0, 0, 0, 0), (0.8, 0.8, 0, 0, 0, 0), (0, 0, 0, 2.0, 2.0, 2.0)])
-def test_non_finite_or_out_of_range_commands_are_rejected_and_counted(sim, twist):
+    (math.nan, 0, 0, 0, 0, 0), (0, 0, 0, 0, math.inf, 0), (0, -math.inf, 0, 0, 0, 0)])
+def test_non_finite_commands_are_rejected_and_counted(sim, twist):
     before = sim.state.gripper_pose
     cmd = RobotCommand(twist=twist, gripper="close", stamp_ns=sim.time_ns, seq=1)
     result = sim.step(cmd)
@@ -82,6 +81,24 @@ def test_non_finite_or_out_of_range_commands_are_rejected_and_counted(sim, twist
     assert sim.rejected_commands == 1
     sim.step(RobotCommand(twist=twist, stamp_ns=sim.time_ns, seq=2))
     assert sim.rejected_commands == 2
+
+
+@pytest.mark.parametrize("twist", [
+    (1e300, 0, 0, 0, 0, 0), (0.8, 0.8, 0, 0, 0, 0), (0, 0, 0, 2.0, 2.0, 2.0), (-1.7e308, 1e-300, 0, 0, 0, 1e308)])
+def test_too_fast_commands_are_scaled_into_the_speed_limits_and_counted(sim, twist):
+    cmd = RobotCommand(twist=twist, stamp_ns=sim.time_ns, seq=1)
+    applied = np.array(sim.step(cmd).state.applied_twist)
+    c = sim.config
+    assert np.linalg.norm(applied[:3]) <= c.max_linear_speed * (1 + 1e-9)
+    assert np.linalg.norm(applied[3:]) <= c.max_angular_speed * (1 + 1e-9)
+    big = np.array(twist) / np.max(np.abs(twist))
+    assert applied @ big / (np.linalg.norm(applied) * np.linalg.norm(big)) == pytest.approx(1.0, abs=1e-6)  # direction
+    # at a limit (a hair below it: the real motion over the tick is held to the limit too)
+    assert max(np.linalg.norm(applied[:3]) / c.max_linear_speed,
+               np.linalg.norm(applied[3:]) / c.max_angular_speed) == pytest.approx(1.0, abs=1e-2)
+    assert (sim.speed_clipped_commands, sim.rejected_commands) == (1, 0)
+    sim.step(cmd)  # the same command again counts once
+    assert sim.speed_clipped_commands == 1
 
 
 def test_an_unknown_gripper_request_is_rejected(sim):
@@ -94,8 +111,12 @@ def test_a_gripper_request_applies_once_per_command(sim):
     first = sim.step(cmd)
     assert [e.outcome for e in first.events] == ["failure"]
     assert [sim.step(cmd).events for _ in range(3)] == [[], [], []]  # same seq stepped again
+    assert sim.refused_closes == 0  # ...is not even a request
     again = sim.step(RobotCommand(gripper="close", stamp_ns=sim.time_ns, seq=4))
-    assert [e.outcome for e in again.events] == ["failure"]  # a new press is a new attempt
+    assert again.events == [] and sim.refused_closes == 1  # closed already: not a new attempt
+    sim.step(RobotCommand(gripper="open", stamp_ns=sim.time_ns, seq=5))
+    retry = sim.step(RobotCommand(gripper="close", stamp_ns=sim.time_ns, seq=6))
+    assert [e.outcome for e in retry.events] == ["failure"]  # reopened: a new press is a new attempt
 
 
 def test_reset_restores_arm_objects_gripper_and_takes_one_tick(sim):

@@ -81,6 +81,7 @@ def test_closing_elsewhere_fails_against_the_nearest_object(driver):
     assert event.position_error > 0.05
     state = driver.sim.state
     assert state.held_object is None and state.gripper_aperture == 0.0
+    driver.send(gripper="open")  # closed on nothing: open before trying again
     driver.place(grasp_pose("A", "front") * pin.SE3(np.eye(3), np.array([-0.06, 0.0, 0.0])))  # A's pre-grasp
     [event] = driver.send(gripper="close").events
     assert (event.outcome, event.object) == ("failure", "A")

@@ -13,6 +13,7 @@ from hypothesis import strategies as st
 
 from common.messages import RobotCommand
 from common.scene import load_scene
+from services.robot_sim.config import SimConfig
 from services.robot_sim.ik import damped_solve, limited_joint_velocity
 from services.robot_sim.model import bounded_mask, lower_limits, upper_limits, velocity_limits
 from services.robot_sim.sim import ArmSim
@@ -20,10 +21,15 @@ from services.robot_sim.sim import ArmSim
 LOWER, UPPER, VMAX, BOUNDED = lower_limits(), upper_limits(), velocity_limits(), bounded_mask()
 
 
+#: Speed limits well above the rig's (0.18 m/s, 0.9 rad/s), so that commands run the joints
+#: into their velocity limits.
+FAST = SimConfig(max_linear_speed=1.0, max_angular_speed=3.0)
+
+
 @lru_cache(maxsize=1)
 def shared_sim() -> ArmSim:
     """One simulator for the property tests (placed anew in every example)."""
-    return ArmSim(load_scene())
+    return ArmSim(load_scene(), FAST)
 
 
 def command(sim: ArmSim, twist, seq: int = 1, gripper: str = "none") -> RobotCommand:
@@ -113,12 +119,12 @@ def test_no_command_ever_takes_a_joint_past_its_position_or_velocity_limit(start
             actual = pin.difference(sim.model, q_before, sim.q) / sim.dt
             assert np.all(np.abs(actual) <= VMAX * (1 + 1e-9))
             assert np.all(np.isfinite(state.applied_twist))
-            if not np.all(np.isfinite(twist)) or max(abs(c) for c in twist) > 3.0:
-                assert state.dq == [0.0] * 7  # rejected (or over 3 rad/s / 1 m/s): holds still
+            if not np.all(np.isfinite(twist)):
+                assert state.dq == [0.0] * 7  # rejected: holds still (finite but too fast is scaled)
 
 
 def test_huge_but_allowed_twists_are_scaled_into_the_velocity_limits():
-    sim = ArmSim(load_scene())
+    sim = ArmSim(load_scene(), FAST)
     state = sim.step(command(sim, (0.5, 0.5, 0.5, 1.5, 1.5, 1.5))).state  # |v| 0.87 m/s, |w| 2.6 rad/s
     assert np.max(np.abs(state.dq) / VMAX) == pytest.approx(1.0)
     assert sim.rejected_commands == 0

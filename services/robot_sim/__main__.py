@@ -62,8 +62,9 @@ def run(args: argparse.Namespace, opts: SessionOptions, stop: threading.Event) -
         node.log.info("robot_sim up: %s, %.0f Hz, torso %.3f m, scene %s",
                       "lockstep" if config.lockstep else "real time", config.rate_hz, config.torso_height, args.scene)
         sim_node.run(stop)
-        node.log.info("robot_sim stopping after %d ticks (%d rejected commands, %d lockstep timeouts)",
-                      sim.tick, sim.rejected_commands, sim_node.lockstep_timeouts)
+        counts = ", ".join(f"{name} {count}" for name, count in sim.counters().items())
+        node.log.info("robot_sim stopping after %d ticks (%s, lockstep_timeouts %d)", sim.tick, counts,
+                      sim_node.lockstep_timeouts)
 
 
 if __name__ == "__main__":

@@ -15,7 +15,21 @@ import msgspec
 from common.config import check_bool, check_ranges
 from services.robot_sim.model import DEFAULT_TORSO_HEIGHT, TORSO_RANGE
 
-__all__ = ["SimConfig"]
+__all__ = ["SimConfig", "WORKSPACE_MIN", "WORKSPACE_MAX", "WORKSPACE_RANGE"]
+
+#: Default workspace box (m, base_link): every point of the arm and gripper stays inside it.
+#: Measured with ``bench/robot_sim.py --extents`` over 480 in-process trials (objects A-D x
+#: alphas 0, 0.25, 0.5, 0.99 x operator seeds 0-9 x the three conditions, ~305,000 ticks),
+#: the body points spanned x 0.045 .. 0.851, y -0.615 .. 0.445, z 0.740 .. 1.367. The box
+#: leaves 14-25 cm around that: x from -0.10 (behind the shoulder, which itself never comes
+#: behind x = 0.03) to 1.10 (over the table, whose far edge is 1.15); y +-0.80 (the table is
+#: +-0.60 wide; the elbow swings out to -0.615 for the bottle D); z 0.40 .. 1.60, so nothing
+#: goes below 0.40 m even beside the table (the attack of issue 9 reached z = 0.24).
+WORKSPACE_MIN: tuple[float, float, float] = (-0.10, -0.80, 0.40)
+WORKSPACE_MAX: tuple[float, float, float] = (1.10, 0.80, 1.60)
+#: Each coordinate of the workspace box must lie in this range (m): the Fetch arm reaches
+#: about 1.1 m from its shoulder, so a box beyond +-2.5 m is a typo.
+WORKSPACE_RANGE = (-2.5, 2.5)
 
 
 @dataclass(frozen=True)
@@ -43,11 +57,25 @@ class SimConfig:
     #: 0.5 s is far above a healthy pipeline's few milliseconds, so it only fires when a node
     #: is missing, and the run still creeps forward instead of hanging.
     lockstep_timeout_s: float = 0.5
-    #: Commands faster than this (m/s, norm of the linear part) are rejected, not scaled: no
-    #: operator or assistant of this rig asks for more than ~0.1 m/s, so 1 m/s means a bug.
-    max_linear_speed: float = 1.0
-    #: Likewise for the angular part (rad/s); the rig's modal controller uses 0.5 rad/s.
-    max_angular_speed: float = 3.0
+    #: The fastest gripper motion (m/s, norm of the linear part) robot_sim ever produces. A
+    #: faster command is scaled down as a whole (direction kept) and counted, not refused, and
+    #: the arm's real motion is held to it too (after IK and between ticks). 0.18 m/s is just
+    #: above the fastest the rig asks for: the modal gamepad gives 0.10 m/s per axis (0.173 m/s
+    #: with three axes at once) and the arbiter's assistance 0.10 m/s, and a blend of the two
+    #: is never faster than the faster of them.
+    max_linear_speed: float = 0.18
+    #: Likewise for the angular part (rad/s): 0.5 rad/s per axis on the gamepad (0.866 rad/s
+    #: with three), 0.5 rad/s from the assistance.
+    max_angular_speed: float = 0.9
+    #: No point of the arm or gripper (services/robot_sim/body.py) may come closer than this
+    #: (m) to the table: the table's solid, grown by the margin on every side and on top, is
+    #: forbidden. 1 cm keeps the default scene's lowest grasp (A's front grasp, palm 2 cm above
+    #: the top) free, and stands in for the links' thickness, which the points do not model.
+    table_margin: float = 0.01
+    #: The workspace box (m, base_link) every point of the arm and gripper must stay inside;
+    #: motion is cut at its faces. See WORKSPACE_MIN/WORKSPACE_MAX for how it was chosen.
+    workspace_min: tuple[float, float, float] = WORKSPACE_MIN
+    workspace_max: tuple[float, float, float] = WORKSPACE_MAX
     #: Damped least squares: the damping lambda (m or rad) reached at a singularity.
     ik_damping: float = 0.05
     #: Damping starts when the Jacobian's smallest singular value drops below this. In the
@@ -67,6 +95,7 @@ class SimConfig:
         "lockstep_timeout_s": (0.001, 60.0),
         "max_linear_speed": (0.001, 10.0),
         "max_angular_speed": (0.001, 30.0),
+        "table_margin": (0.0, 0.2),
         "ik_damping": (1e-6, 1.0),
         "ik_singular_threshold": (1e-6, 1.0),
         "ik_posture_gain": (0.0, 10.0),
@@ -79,7 +108,23 @@ class SimConfig:
         """Raise ValueError naming the first field outside its allowed range."""
         check_bool("lockstep", self.lockstep)
         check_ranges(self, self._RANGES)
+        self._check_workspace()
         return self
+
+    def _check_workspace(self) -> None:
+        lo, hi = WORKSPACE_RANGE
+        boxes = {}
+        for name in ("workspace_min", "workspace_max"):
+            value = getattr(self, name)
+            vec = tuple(value) if isinstance(value, (tuple, list)) else ()
+            if len(vec) != 3 or not all(isinstance(v, (int, float)) and not isinstance(v, bool)
+                                        and math.isfinite(v) and lo <= v <= hi for v in vec):
+                raise ValueError(f"{name}: {value!r} is not 3 numbers (x, y, z) each in [{lo}, {hi}] m")
+            boxes[name] = tuple(float(v) for v in vec)
+            object.__setattr__(self, name, boxes[name])  # a TOML list becomes a tuple of floats
+        if not all(a < b for a, b in zip(boxes["workspace_min"], boxes["workspace_max"])):
+            raise ValueError(f"workspace_max: {boxes['workspace_max']} must exceed workspace_min "
+                             f"{boxes['workspace_min']} in every coordinate")
 
     @classmethod
     def from_toml(cls, path: str | Path) -> "SimConfig":

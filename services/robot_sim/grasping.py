@@ -1,16 +1,19 @@
 """The gripper: open/close requests, grasp detection against the scene's grasp keypoints, and
 the held object riding along with the gripper.
 
-A close request is a grasp attempt: if ``gripper_link`` is within the position and angle
-tolerances of the final keypoint of some grasp (keypoints move with their object, so an object
-released elsewhere is grasped where it now is), that grasp's object is attached (it then keeps
-its pose relative to the gripper) and the outcome is ``success``; otherwise the fingers close
-on nothing and the outcome is ``failure``, reported against the object whose grasp keypoint is
-nearest (by the rig's pose distance, so the errors reported are that keypoint's). Every close
-request while not holding is an attempt, even if the fingers are already closed: the study
-counts attempts, and an operator pressing "close" again is trying again. Closing while holding
-does nothing. An open request while holding releases the object where it is (``release``);
-opening an empty gripper reports nothing.
+A close request while the gripper is open is a grasp attempt: if ``gripper_link`` is within
+the position and angle tolerances of the final keypoint of some grasp (keypoints move with
+their object, so an object released elsewhere is grasped where it now is), that grasp's object
+is attached (it then keeps its pose relative to the gripper) and the outcome is ``success``;
+otherwise the fingers close on nothing and the outcome is ``failure``, reported against the
+object whose grasp keypoint is nearest (by the rig's pose distance, so the errors reported are
+that keypoint's). A close request while the gripper is closed (holding, or closed on nothing;
+closing is instantaneous, so there is no "closing" in between) is not an attempt: it reports
+nothing and is counted in ``refused_closes``. The study counts attempts, and fingers that are
+already shut cannot try again; a sender repeating "close" with a new seq every tick would
+otherwise rack up failed grasps and skip every object. To try again, open first. An open
+request while holding releases the object where it is (``release``); opening an empty gripper
+reports nothing.
 
 The aperture jumps (no finger animation): 0.10 m open, 0 closed on nothing, and the object's
 width across the fingers (capped at 0.10 m) while holding.
@@ -70,6 +73,7 @@ class Gripper:
         self._sizes = {obj.id: np.array(obj.size, dtype=float) for obj in scene.objects}
         self.targets = [GraspTarget(obj.id, g.id, self._home[obj.id].actInv(se3_of(g.keypoints[-1].pose)))
                         for obj in scene.objects for g in obj.grasps]
+        self.refused_closes = 0  # close requests while already closed (kept across resets)
         self.reset()
 
     def reset(self) -> None:
@@ -102,7 +106,10 @@ class Gripper:
 
     def request(self, kind: str, gripper: pin.SE3, stamp_ns: int, trial_id: int) -> list[GraspEvent]:
         """Apply an ``open``/``close`` request at gripper pose ``gripper``; return the events."""
-        if kind == "close" and self.held is None:
+        if kind == "close":
+            if self.closed:
+                self.refused_closes += 1
+                return []
             return [self._attempt(gripper, stamp_ns, trial_id)]
         if kind == "open":
             self.closed = False

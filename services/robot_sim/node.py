@@ -32,6 +32,21 @@ __all__ = ["SimNode"]
 #: Longest single wait (s) in lockstep, so a stop request is noticed promptly.
 _POLL_S = 0.05
 
+#: The core's counters of refused or cut input, each logged (at most every 5 s, with the running
+#: count) when it grows: ArmSim attribute -> what it means (%d is the count).
+_COUNTER_WARNINGS = {
+    "clock_mismatch_ticks": "%d ticks had a RobotCommand stamped ahead of sim time (not a state's stamp?); "
+                            "those commands are ignored",
+    "rejected_commands": "%d RobotCommands rejected (a non-finite twist or an unknown gripper request); "
+                         "the arm held still",
+    "speed_clipped_commands": "%d RobotCommands asked for more than max_linear_speed {v} m/s or "
+                              "max_angular_speed {w} rad/s; scaled down into the limits",
+    "speed_scaled_ticks": "%d ticks had the arm's motion scaled down after IK to stay within {v} m/s and {w} rad/s",
+    "motion_clipped_ticks": "%d ticks had the motion cut or slid at the table (margin {m} m) or the workspace "
+                            "box {lo} .. {hi}",
+    "refused_closes": "%d close requests refused: the gripper was already closed (open it to try again)",
+}
+
 
 class SimNode:
     """Wires an ArmSim to a Node. ``run(stop)`` blocks until ``stop`` is set."""
@@ -48,8 +63,16 @@ class SimNode:
         self.published_seq = 0  # seq the publisher gave the newest state: lockstep waits on it
         self.lockstep_timeouts = 0
         self.ignored_commands = 0  # lockstep: commands that answered some other state
-        self._mismatch_logged = 0
-        self._mismatch_warn, self._timeout_warn = Throttle(), Throttle()
+        self._timeout_warn = Throttle()
+        c = self.config
+        values = dict(v=c.max_linear_speed, w=c.max_angular_speed, m=c.table_margin,
+                      lo=list(c.workspace_min), hi=list(c.workspace_max))
+        self._counter_messages = {name: text.format(**values) for name, text in _COUNTER_WARNINGS.items()}
+        self._counter_logged = {name: 0 for name in _COUNTER_WARNINGS}
+        self._counter_warn = {name: Throttle() for name in _COUNTER_WARNINGS}
+        if sim.start_depth > 0.0:
+            node.log.warning("the scene's start pose puts the arm %.3f m into the table or outside the workspace "
+                             "box; it may only move out", sim.start_depth)
         node.announce()  # last: the rig sees robot_sim only once its scene and control answer
 
     # --- publishing ---
@@ -73,16 +96,18 @@ class SimNode:
 
     def _step_realtime(self) -> None:
         self.step(self.commands.peek())
-        self._warn_clock_mismatch()
+        self._warn_counters()
 
-    def _warn_clock_mismatch(self) -> None:
-        """A sender stamping with wall time instead of the state's stamp never moves the arm;
-        say so (at most every 5 s) rather than leave the operator puzzled."""
-        count = self.sim.clock_mismatch_ticks
-        if count > self._mismatch_logged and self._mismatch_warn.ready():
-            self.node.log.warning("%d ticks had a RobotCommand stamped ahead of sim time (not a state's stamp?); "
-                                  "those commands are ignored", count)
-            self._mismatch_logged = count
+    def _warn_counters(self) -> None:
+        """Say when the core refused, scaled or cut input (each counter at most every 5 s):
+        e.g. a sender stamping with wall time never moves the arm, a sender asking for 1 m/s
+        gets 0.18, and the operator should know why rather than be left puzzled."""
+        sim = self.sim
+        for name, logged in self._counter_logged.items():
+            count = getattr(sim, name)
+            if count > logged and self._counter_warn[name].ready():
+                self.node.log.warning(self._counter_messages[name], count)
+                self._counter_logged[name] = count
 
     def _step_lockstep(self, stop: threading.Event) -> None:
         awaited = self.published_seq
@@ -110,7 +135,7 @@ class SimNode:
                 if command.state_seq == self.published_seq:
                     result = self.sim.step(command)
                     self._publish(result.state, result.events)
-                    self._warn_clock_mismatch()
+                    self._warn_counters()
                     return
             self.ignored_commands += 1
 
@@ -136,9 +161,9 @@ class SimNode:
         if request.command == "get":
             with self._lock:
                 sim = self.sim
+                counters = " ".join(f"{name} {count}" for name, count in sim.counters().items())
                 detail = (f"tick {sim.tick} trial {sim.trial_id} lockstep {self.config.lockstep} "
-                          f"rejected {sim.rejected_commands} stale_ticks {sim.stale_ticks} "
-                          f"clock_mismatch_ticks {sim.clock_mismatch_ticks} "
+                          f"{counters} "
                           f"lockstep_timeouts {self.lockstep_timeouts}")
                 return ControlReply(ok=True, stamp_ns=sim.time_ns, detail=detail)
         return ControlReply(ok=False, detail=f"command {request.command!r} unknown (allowed: reset, get)")

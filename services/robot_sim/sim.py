@@ -12,30 +12,55 @@ before the reset is recognisably older than it and is ignored. Tick 0 (stamp 0) 
 published, because a Publisher fills a zero stamp with wall time: construction performs the
 first reset, so the first state is tick 1.
 
-Which commands move the arm (checked in this order):
+Which commands move the arm (checked in this order). robot_sim is the rig's last line of
+defence, so these hold whatever the sender:
+
 - None, or a command stamped before the last reset: no command, the arm holds still.
 - stale: stamped earlier than ``command_timeout_s`` of message time before the current state
   (a command stamped with the state it answers is fresh; counted in ``stale_ticks``), or
   stamped after the current state (not a sim time at all, e.g. a wall-clock stamp a Publisher
   filled in; counted in ``clock_mismatch_ticks``): the arm holds still.
-- rejected: any non-finite component, a linear speed above ``max_linear_speed`` or an angular
-  speed above ``max_angular_speed``, or an unknown gripper request: counted once per command
-  object in ``rejected_commands``, the arm holds still.
+- rejected: any non-finite twist component or an unknown gripper request: counted once per
+  command object in ``rejected_commands``, the arm holds still.
+- too fast: a twist whose linear part is faster than ``max_linear_speed`` or whose angular part
+  is faster than ``max_angular_speed`` is scaled down as a whole (direction kept) until both
+  fit, counted once per command object in ``speed_clipped_commands``, and followed.
 - otherwise the twist is followed as far as the limits allow, and the gripper request (an
   edge) is applied once per command (seq, stamp, request), however often it is stepped.
+
+The limits of the motion actually made (each tick, after IK):
+
+- speed: the applied twist ``J @ dq`` is within both speed limits, and so is the real motion of
+  gripper_link between two ticks (distance and rotation angle over ``dt``, which second-order
+  effects of a turning arm could push past ``J @ dq``); ``dq`` is scaled down if not (counted
+  in ``speed_scaled_ticks``).
+- table and workspace: no point of the arm or gripper (body.py) enters the table's solid
+  grown by ``table_margin`` or leaves the box ``workspace_min .. workspace_max`` (limits.py).
+  A step that would is first slid along the boundary (the twist's component into it removed,
+  IK solved again), else cut to the largest fraction of it that stays out (bisection; every
+  candidate is checked, so the guarantee needs no monotonicity); counted in
+  ``motion_clipped_ticks``. If the arm is already in violation (after ``set_joint_positions``,
+  or a scene whose start pose is), a step is allowed only if no point goes deeper.
+- joint limits: positions and velocities (ik.py).
+
+Grasping (grasping.py): a ``close`` while the gripper is already closed is not a new attempt
+(counted in ``refused_closes``); ``open`` reopens it.
 """
 
 from __future__ import annotations
 
+import math
 from dataclasses import dataclass
 
 import numpy as np
 import pinocchio as pin
 
 from common.messages import GraspEvent, LinkPose, RobotCommand, RobotState, Scene
+from services.robot_sim.body import ARM_POINT_COUNT, CHAIN_LINKS, body_points
 from services.robot_sim.config import SimConfig
 from services.robot_sim.grasping import Gripper, pose_of
 from services.robot_sim.ik import clamp_configuration, limited_joint_velocity
+from services.robot_sim.limits import BodyLimits
 from services.robot_sim.model import ARM_LINKS, fetch_model, from_angles, to_angles
 from services.robot_sim.start import start_configuration
 
@@ -43,6 +68,16 @@ __all__ = ["ArmSim", "StepResult"]
 
 _LWA = pin.ReferenceFrame.LOCAL_WORLD_ALIGNED
 _GRIPPER_REQUESTS = ("open", "close", "none")
+#: Bisection steps when a step must be cut at a boundary: the step is kept to 1/1024 of itself
+#: (under 2 um at the default speed limit).
+_BISECTIONS = 10
+#: Sliding: the speed (m/s) at which the points that hit a boundary are asked to move away
+#: from it, so that the slid step clears it despite the second-order motion of a turning arm.
+_SLIDE_CLEARANCE = 0.002
+#: Sliding: at most this many constraint rows (the deepest points of each escape direction).
+_SLIDE_ROWS_PER_DIRECTION = 3
+#: Speed checks on the integrated motion scale a step below the limit by this factor.
+_SPEED_BACKOFF = 1.0 - 1e-6
 
 
 @dataclass(frozen=True)
@@ -51,6 +86,20 @@ class StepResult:
 
     state: RobotState
     events: list[GraspEvent]
+
+
+class _Candidate:
+    """A configuration one step could reach, with what the limits need to judge it: gripper_link's
+    position and rotation, the body points (body.py) and their depths into the forbidden regions
+    (limits.py), and gripper_link's travel (m) and rotation (rad) from the current configuration.
+    (A plain class with slots: one is made per candidate, several a tick.)"""
+
+    __slots__ = ("dq", "q", "position", "rotation", "points", "depths", "distance", "angle")
+
+    def __init__(self, dq: np.ndarray, q: np.ndarray, position: np.ndarray, rotation: np.ndarray,
+                 points: np.ndarray, depths: np.ndarray, distance: float, angle: float) -> None:
+        self.dq, self.q, self.position, self.rotation = dq, q, position, rotation
+        self.points, self.depths, self.distance, self.angle = points, depths, distance, angle
 
 
 class ArmSim:
@@ -63,16 +112,25 @@ class ArmSim:
         self.data = self.model.createData()
         self.gripper_frame = self.model.getFrameId("gripper_link")
         self._link_frames = [(name, self.model.getFrameId(name)) for name in ARM_LINKS]
+        self._chain_frames = [self.model.getFrameId(name) for name in CHAIN_LINKS]
+        self.limits = BodyLimits(scene.table, self.config.table_margin, self.config.workspace_min,
+                                 self.config.workspace_max)
         self.dt_ns = self.config.dt_ns
         self.dt = self.dt_ns / 1e9
+        self._max_v, self._max_w = self.config.max_linear_speed, self.config.max_angular_speed
+        self._max_step, self._max_turn = self._max_v * self.dt, self._max_w * self.dt
         self.q_start = start_configuration(self.config.torso_height, scene.start_pose)
         self.gripper = Gripper(scene, self.config.grasp_position_tol, self.config.grasp_angle_tol)
         self.tick = 0
         self.trial_id = 0
-        self.rejected_commands = 0  # distinct commands refused (non-finite or out of range)
+        self.rejected_commands = 0  # distinct commands refused (non-finite or unknown gripper request)
+        self.speed_clipped_commands = 0  # distinct commands whose twist was scaled into the speed limits
+        self.speed_scaled_ticks = 0  # ticks whose motion was scaled down after IK to the speed limits
+        self.motion_clipped_ticks = 0  # ticks whose motion was slid or cut at the table or workspace
         self.stale_ticks = 0  # ticks that had a command but it was stale
         self.clock_mismatch_ticks = 0  # ticks whose command was stamped ahead of sim time
         self._last_rejected: object | None = None
+        self._last_clipped: object | None = None
         self._last_gripper_key: tuple[int, int, str] | None = None
         self._reset_ns = 0
         self._q = np.array(self.q_start)
@@ -80,7 +138,17 @@ class ArmSim:
         self._applied = np.zeros(6)
         self._command_seq = 0
         self._state: RobotState | None = None
+        self._position = np.zeros(3)  # gripper_link now (copies, for the motion checks)
+        self._rotation = np.eye(3)
+        self._zero_depths = np.zeros(len(body_points(np.zeros((len(CHAIN_LINKS), 3)), np.eye(3))))
+        self._zero_depths.setflags(write=False)
+        self._depths = self._zero_depths  # body points' depths now: no step may increase any of them
+        self._points = np.zeros((len(self._zero_depths), 3))
+        self._evaluated: _Candidate | None = None  # the candidate self.data holds
         self.reset(0)
+        #: How deep the start configuration is in the table or outside the workspace (m; 0 for
+        #: a scene whose start pose respects the limits, as the default scene's does).
+        self.start_depth = float(self._depths.max(initial=0.0))
 
     # --- clock ---
     @property
@@ -99,6 +167,22 @@ class ArmSim:
         """The current pinocchio configuration (nq = 10), a copy."""
         return self._q.copy()
 
+    @property
+    def refused_closes(self) -> int:
+        """Close requests refused because the gripper was already closed (see grasping.py)."""
+        return self.gripper.refused_closes
+
+    @property
+    def body_points(self) -> np.ndarray:
+        """The arm's and gripper's points (body.py) at the current configuration, a copy."""
+        return self._points.copy()
+
+    def counters(self) -> dict[str, int]:
+        """Every count of stale, rejected, clipped or refused input, by name."""
+        return {name: int(getattr(self, name)) for name in (
+            "rejected_commands", "speed_clipped_commands", "speed_scaled_ticks", "motion_clipped_ticks",
+            "refused_closes", "stale_ticks", "clock_mismatch_ticks")}
+
     # --- lifecycle ---
     def reset(self, trial_id: int = 0) -> RobotState:
         """Arm at its start pose, objects back, gripper open; takes one tick of message time."""
@@ -110,17 +194,19 @@ class ArmSim:
         self._applied = np.zeros(6)
         self._command_seq = 0
         self.gripper.reset()
-        self._forward()
+        self._place()
         self._state = self._make_state()
         return self._state
 
     def set_joint_positions(self, angles: np.ndarray) -> RobotState:
         """Place the arm at 7 joint angles (clipped into the position limits), without a tick.
-        For tests and tools that need the arm somewhere other than the start pose."""
+        For tests and tools that need the arm somewhere other than the start pose. The table
+        and workspace are not checked here; from a configuration that violates them, the arm
+        may only make steps that take no point deeper."""
         self._q = clamp_configuration(self.model, from_angles(self.model, np.asarray(angles, float)))
         self._dq = np.zeros(self.model.nv)
         self._applied = np.zeros(6)
-        self.gripper.follow(self._forward())  # a held object comes along
+        self.gripper.follow(self._place())  # a held object comes along
         self._state = self._make_state()
         return self._state
 
@@ -129,20 +215,13 @@ class ArmSim:
         """Advance one tick with ``command`` (see the module docstring for which commands move
         the arm) and return the new state and the grasp events of this tick."""
         twist, request, seq = self._accept(command)
-        if np.any(twist):
-            J = pin.computeFrameJacobian(self.model, self.data, self._q, self.gripper_frame, _LWA)
-            dq = limited_joint_velocity(J, twist, to_angles(self.model, self._q), self.dt,
-                                        self.config.ik_damping, self.config.ik_singular_threshold,
-                                        self.config.ik_posture_gain)
-            self._applied = J @ dq
-            self._q = clamp_configuration(self.model, pin.integrate(self.model, self._q, dq * self.dt))
-            self._dq = dq
-        else:
+        if not (np.any(twist) and self._move(twist)):
             self._dq = np.zeros(self.model.nv)
             self._applied = np.zeros(6)
+            pin.framesForwardKinematics(self.model, self.data, self._q)
         self._command_seq = seq
         self.tick += 1
-        gripper_pose = self._forward()
+        gripper_pose = self.data.oMf[self.gripper_frame]
         events: list[GraspEvent] = []
         if request in ("open", "close"):
             events = self.gripper.request(request, gripper_pose, self.time_ns, self.trial_id)
@@ -176,6 +255,7 @@ class ArmSim:
         return twist, request, command.seq
 
     def _valid_twist(self, command: RobotCommand) -> np.ndarray | None:
+        """The twist to follow (scaled into the speed limits), or None to reject the command."""
         if command.gripper not in _GRIPPER_REQUESTS:
             return None
         try:
@@ -184,17 +264,178 @@ class ArmSim:
             return None
         if not np.all(np.isfinite(twist)):
             return None
-        if np.max(np.abs(twist)) > max(self.config.max_linear_speed, self.config.max_angular_speed):
-            return None  # settled before the norms, which would overflow on values like 1e300
-        if np.linalg.norm(twist[:3]) > self.config.max_linear_speed:
-            return None
-        if np.linalg.norm(twist[3:]) > self.config.max_angular_speed:
-            return None
-        return twist
+        scaled = self._within_speed_limits(twist)
+        if scaled is not twist and command is not self._last_clipped:
+            self._last_clipped = command
+            self.speed_clipped_commands += 1
+        return scaled
+
+    def _within_speed_limits(self, twist: np.ndarray) -> np.ndarray:
+        """``twist`` itself if within both speed limits, else a copy scaled down to fit.
+        Works on ``twist / max|twist|`` (components in [-1, 1]), so finite values as large as
+        1e308 neither overflow nor lose their direction."""
+        big = float(np.max(np.abs(twist)))
+        if big == 0.0:
+            return twist
+        unit = twist / big
+        lin, ang = float(np.linalg.norm(unit[:3])), float(np.linalg.norm(unit[3:]))
+        scale = big
+        if lin > 0.0:
+            scale = min(scale, self._max_v / lin)
+        if ang > 0.0:
+            scale = min(scale, self._max_w / ang)
+        return twist if scale >= big else unit * scale
+
+    # --- motion within the limits ---
+    def _move(self, twist: np.ndarray) -> bool:
+        """Step the arm toward ``twist`` as far as every limit allows; False if it holds.
+        On return ``self.data`` holds the forward kinematics of the (new) current configuration."""
+        J = pin.computeFrameJacobian(self.model, self.data, self._q, self.gripper_frame, _LWA)
+        angles = to_angles(self.model, self._q)
+        scaled = [False]
+        dq = self._solve(J, twist, angles, scaled)
+        candidate = self._speed_checked(dq, scaled)
+        if candidate is not None and not self._body_ok(candidate):
+            self.motion_clipped_ticks += 1
+            candidate = self._clipped(J, twist, angles, candidate, scaled)
+        if scaled[0]:
+            self.speed_scaled_ticks += 1
+        if candidate is None:
+            return False
+        if candidate is not self._evaluated:
+            self._evaluate(candidate.dq)  # self.data back at the chosen configuration
+        self._q, self._dq = candidate.q, candidate.dq
+        self._applied = J @ candidate.dq
+        self._position, self._rotation = candidate.position, candidate.rotation
+        self._points, self._depths = candidate.points, candidate.depths
+        return True
+
+    def _solve(self, J: np.ndarray, twist: np.ndarray, angles: np.ndarray, scaled: list[bool]) -> np.ndarray:
+        """IK for ``twist``, then ``dq`` scaled down if ``J @ dq`` is faster than a speed limit
+        (the joint-limit re-solve can ask more of the free joints than the twist did)."""
+        dq = limited_joint_velocity(J, twist, angles, self.dt, self.config.ik_damping,
+                                    self.config.ik_singular_threshold, self.config.ik_posture_gain)
+        applied = J @ dq
+        lin, ang = float(np.linalg.norm(applied[:3])), float(np.linalg.norm(applied[3:]))
+        k = 1.0
+        if lin > self._max_v:
+            k = self._max_v / lin
+        if ang > self._max_w:
+            k = min(k, self._max_w / ang)
+        if k < 1.0:
+            scaled[0] = True
+            dq = dq * (k * _SPEED_BACKOFF)
+        return dq
+
+    def _evaluate(self, dq: np.ndarray) -> _Candidate:
+        """Integrate ``dq`` over one tick from the current configuration and judge the result.
+        Leaves its forward kinematics in ``self.data``."""
+        q = clamp_configuration(self.model, pin.integrate(self.model, self._q, dq * self.dt))
+        pin.framesForwardKinematics(self.model, self.data, q)
+        oMf = self.data.oMf
+        origins = np.array([oMf[f].translation for f in self._chain_frames])
+        rotation = np.array(oMf[self.gripper_frame].rotation)
+        position = origins[-1]
+        points = body_points(origins, rotation)
+        depths = self._zero_depths if self.limits.allowed(points) else self.limits.depths(points)
+        d = position - self._position
+        w = pin.log3(self._rotation.T @ rotation)
+        candidate = _Candidate(dq, q, position, rotation, points, depths, math.sqrt(float(d @ d)),
+                               math.sqrt(float(w @ w)))
+        self._evaluated = candidate
+        return candidate
+
+    def _speed_ok(self, c: _Candidate) -> bool:
+        return c.distance <= self._max_step and c.angle <= self._max_turn
+
+    def _body_ok(self, c: _Candidate) -> bool:
+        """No point deeper than it is now (so: none at all from an allowed configuration)."""
+        return c.depths is self._zero_depths or bool(np.all(c.depths <= self._depths))
+
+    def _speed_checked(self, dq: np.ndarray, scaled: list[bool]) -> _Candidate | None:
+        """The candidate of ``dq``, scaled down until gripper_link's real motion over the tick
+        is within the speed limits (None if that fails: the arm holds)."""
+        candidate = self._evaluate(dq)
+        for _ in range(4):
+            if self._speed_ok(candidate):
+                return candidate
+            scaled[0] = True
+            k = 1.0
+            if candidate.distance > self._max_step:
+                k = self._max_step / candidate.distance
+            if candidate.angle > self._max_turn:
+                k = min(k, self._max_turn / candidate.angle)
+            candidate = self._evaluate(candidate.dq * (k * _SPEED_BACKOFF))
+        return candidate if self._speed_ok(candidate) else None
+
+    def _ok(self, c: _Candidate) -> bool:
+        return self._speed_ok(c) and self._body_ok(c)
+
+    def _clipped(self, J: np.ndarray, twist: np.ndarray, angles: np.ndarray, first: _Candidate,
+                 scaled: list[bool]) -> _Candidate | None:
+        """The step to take when ``first`` (the full step) crosses the table or workspace: slid
+        along the boundary if that clears it, else the largest feasible fraction of the step
+        (of the full step, or else of the slid one), else None (hold)."""
+        rows: list[np.ndarray] = []
+        bad = first
+        slid_dq: np.ndarray | None = None
+        size = float(np.linalg.norm(twist))
+        for _ in range(2):  # a second round adds the points the first slide brought in
+            rows.append(self._slide_rows(bad))
+            slid = _project(twist, np.concatenate(rows), _SLIDE_CLEARANCE)
+            if float(np.linalg.norm(slid)) <= 1e-6 * size:
+                break
+            slid_dq = self._solve(J, slid, angles, scaled)
+            bad = self._evaluate(slid_dq)
+            if self._ok(bad):
+                return bad
+        best = self._largest_fraction(first.dq)
+        if best is None and slid_dq is not None:
+            best = self._largest_fraction(slid_dq)
+        return best
+
+    def _slide_rows(self, c: _Candidate) -> np.ndarray:
+        """Constraint rows a (6,) on the twist, one per violating point (the deepest few of each
+        escape direction): a . twist is that point's speed out of the forbidden region (exact
+        for a gripper point, which moves with v + w x r; the gripper's linear motion stands in
+        for an arm point's)."""
+        violating = np.flatnonzero(c.depths > self._depths)
+        escapes = self.limits.escapes(c.points[violating])
+        order = np.argsort(-c.depths[violating])
+        chosen: dict[tuple[float, ...], int] = {}
+        rows = []
+        for i in order:
+            key = tuple(np.round(escapes[i], 3))
+            if chosen.get(key, 0) >= _SLIDE_ROWS_PER_DIRECTION:
+                continue
+            chosen[key] = chosen.get(key, 0) + 1
+            e = escapes[i]
+            if violating[i] >= ARM_POINT_COUNT:
+                rows.append(np.concatenate([e, np.cross(c.points[violating[i]] - c.position, e)]))
+            else:
+                rows.append(np.concatenate([e, np.zeros(3)]))
+        return np.array(rows).reshape(-1, 6)
+
+    def _largest_fraction(self, dq: np.ndarray) -> _Candidate | None:
+        """Bisection for the largest fraction of ``dq`` whose candidate passes every check;
+        only checked candidates are returned (None if no tried fraction passes)."""
+        lo, hi, best = 0.0, 1.0, None
+        for _ in range(_BISECTIONS):
+            mid = 0.5 * (lo + hi)
+            candidate = self._evaluate(dq * mid)
+            if self._ok(candidate):
+                lo, best = mid, candidate
+            else:
+                hi = mid
+        return best
 
     # --- state ---
-    def _forward(self) -> pin.SE3:
-        pin.framesForwardKinematics(self.model, self.data, self._q)
+    def _place(self) -> pin.SE3:
+        """Forward kinematics of the current configuration, taken as the reference for the next
+        step's checks (after a reset or a placement); returns gripper_link's placement."""
+        c = self._evaluate(np.zeros(self.model.nv))
+        self._position, self._rotation = c.position, c.rotation
+        self._points, self._depths = c.points, c.depths
         return self.data.oMf[self.gripper_frame]
 
     def _make_state(self) -> RobotState:
@@ -218,4 +459,28 @@ class ArmSim:
 
     def gripper_placement(self) -> pin.SE3:
         """gripper_link in base_link at the current configuration (a copy)."""
-        return pin.SE3(self._forward())
+        pin.framesForwardKinematics(self.model, self.data, self._q)
+        return pin.SE3(self.data.oMf[self.gripper_frame])
+
+
+def _project(twist: np.ndarray, rows: np.ndarray, clearance: float) -> np.ndarray:
+    """The twist nearest ``twist`` with ``rows @ t >= clearance`` for every row (Hildreth's
+    dual coordinate ascent on the small QP; a few sweeps are plenty for a handful of rows)."""
+    if rows.size == 0:
+        return twist
+    norms = np.einsum("ij,ij->i", rows, rows)
+    keep = norms > 1e-18
+    rows, norms = rows[keep], norms[keep]
+    t = twist.copy()
+    lam = np.zeros(len(rows))
+    for _ in range(30):
+        change = 0.0
+        for i in range(len(rows)):
+            step = max(-lam[i], (clearance - float(rows[i] @ t)) / norms[i])
+            if step != 0.0:
+                lam[i] += step
+                t += step * rows[i]
+                change = max(change, abs(step))
+        if change < 1e-12:
+            break
+    return t
