@@ -8,7 +8,10 @@ express are checked here and name the field the same way.
 
 from __future__ import annotations
 
+import logging
 import math
+import threading
+import time
 from pathlib import Path
 
 import msgspec
@@ -18,7 +21,7 @@ from common.messages import Pose, Scene
 from common.service import Node
 
 __all__ = ["DEFAULT_SCENE", "SceneError", "load_scene", "parse_scene", "validate_scene", "serve_scene",
-           "fetch_scene", "grasp_ids"]
+           "fetch_scene", "resolve_scene", "grasp_ids"]
 
 #: The default scene shipped with the project: a table in front of the Fetch with four
 #: objects A-D (B is the houseplant), 1-3 grasps each.
@@ -109,3 +112,20 @@ def fetch_scene(node: Node, timeout: float = 2.0) -> Scene | None:
     """Ask the rig for its scene; None when nobody answers within ``timeout`` s."""
     replies = node.get(Topic.SCENE, Scene, timeout=timeout)
     return replies[0] if replies else None
+
+
+def resolve_scene(node: Node, path: str | None, timeout: float, stop: threading.Event | None = None) -> Scene:
+    """The scene a service works on: the ``path`` file if given; else the rig's (asked for up
+    to ``timeout`` s, so a service started beside robot_sim gets the scene it serves); else the
+    project's default scene, with a warning."""
+    if path:
+        return load_scene(path)
+    log = logging.getLogger(f"sc.{node.name}")
+    deadline = time.monotonic() + timeout
+    while not (stop and stop.is_set()) and time.monotonic() < deadline:
+        scene = fetch_scene(node, timeout=min(0.25, max(deadline - time.monotonic(), 0.01)))
+        if scene is not None:
+            log.info("scene %r from the rig", scene.name)
+            return scene
+    log.warning("no scene from the rig within %.1f s: using %s", timeout, DEFAULT_SCENE)
+    return load_scene(DEFAULT_SCENE)

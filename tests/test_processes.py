@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import signal
 import time
+from pathlib import Path
 
 import pytest
 
@@ -21,11 +22,19 @@ def test_help_lists_the_shared_session_flags(service):
         assert flag in out
 
 
+def own_ports(service: str, tmp: Path) -> list[str]:
+    """Flags that keep a service off fixed ports and out of the user's home (viz_bridge's
+    viewers listen on 8765 and 8443 by default and keep their certificates in ~/.local)."""
+    if service == "viz_bridge":
+        return ["--foxglove-port", "0", "--https-port", "0", "--state-dir", str(tmp)]
+    return []
+
+
 @pytest.mark.parametrize("service", SERVICES)
-def test_service_exits_zero_within_two_seconds_of_sigterm(service, make_node, rig, endpoint):
+def test_service_exits_zero_within_two_seconds_of_sigterm(service, make_node, rig, endpoint, tmp_path):
     watcher = make_node("watcher")
     alive = watcher.watch_alive()
-    with spawned(f"services.{service}", "--rig", rig, "--connect", endpoint) as proc:
+    with spawned(f"services.{service}", "--rig", rig, "--connect", endpoint, *own_ports(service, tmp_path)) as proc:
         assert wait_for(lambda: service in alive or proc.poll() is not None, timeout=20.0)
         assert proc.poll() is None, proc.stderr.read()
         t0 = time.monotonic()

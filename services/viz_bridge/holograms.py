@@ -70,7 +70,7 @@ class IntentHolograms:
 
     def on_trial(self, event: TrialEvent) -> list[Hologram]:
         if event.kind == "trial_start":
-            if event.trial_id != self.trial_id:
+            if self.plan is not None and self.plan.trial_id != event.trial_id:
                 self.plan = None  # the new trial's plan comes with the new trial's id
             self.trial_id, self.instructed = event.trial_id, event.object
             self.in_trial, self._between_trials = True, False
