@@ -31,6 +31,9 @@ __all__ = ["Progress", "Orchestrator", "RigNotReady"]
 REQUIRED = ("robot_sim", "inference", "arbiter", "input")
 #: The services a trial_start instructs; each must acknowledge it before the attempt starts.
 INSTRUCTED = ("input", "inference", "arbiter")
+#: Services that follow trials when they are on the rig (the headset's letter comes from the
+#: viz bridge): while alive at the announcement, their acknowledgement is awaited too.
+FOLLOWING_IF_ALIVE = ("viz_bridge",)
 #: Wall-clock period (s) of repeating an announcement that is not yet acknowledged by all.
 REANNOUNCE_S = 0.1
 
@@ -155,11 +158,13 @@ class Orchestrator:
             time.sleep(REANNOUNCE_S)
 
     def announce(self, event: TrialEvent) -> None:
-        """Publish ``event`` (a trial_start) until every INSTRUCTED service acknowledged it.
+        """Publish ``event`` (a trial_start) until every INSTRUCTED service (and every one of
+        FOLLOWING_IF_ALIVE that is on the rig) acknowledged it.
         The message is stamped once and repeated unchanged, which is how services tell a
         repeat from a new trial. Raises RigNotReady naming the silent services."""
         event = msgspec.structs.replace(event, stamp_ns=event.stamp_ns or time.time_ns())
         end = time.monotonic() + self.ack_timeout_s
+        needed = set(INSTRUCTED) | {s for s in FOLLOWING_IF_ALIVE if s in self.alive}
         with self._lock:
             self._awaiting, self._acked = (event.trial_id, event.stamp_ns), set()
         first = True
@@ -169,8 +174,8 @@ class Orchestrator:
             self._events.put(event)
             first = False
             with self._lock:
-                self._changed.wait_for(lambda: set(INSTRUCTED) <= self._acked, timeout=REANNOUNCE_S)
-                missing = [s for s in INSTRUCTED if s not in self._acked]
+                self._changed.wait_for(lambda: needed <= self._acked, timeout=REANNOUNCE_S)
+                missing = sorted(needed - self._acked)
             if not missing:
                 return
             if time.monotonic() >= end:
