@@ -243,3 +243,19 @@ def test_a_weighted_likelihood_is_the_likelihood_to_that_power(n, beta):
                                        rtol=1e-9, atol=1e-300)
     with pytest.raises(ValueError, match="weight"):
         model.likelihood(p, q, 0, beta, -1.0)
+
+
+def test_a_noisy_operator_with_an_aim_period_holds_the_stick_between_aims():
+    """What calibrate_beta.py uses to sample one operator at several rates."""
+    from services.inference.approach import ModalOperator, noisy_approach
+
+    op = ModalOperator(direction_noise=0.3, lapse=0.05)
+    actions = InferenceConfig().actions
+    every = noisy_approach(SCENE, 2, op, actions, 0.02, np.random.default_rng(1))
+    same = noisy_approach(SCENE, 2, op, actions, 0.02, np.random.default_rng(1), aim_period=0.02)
+    assert all(np.array_equal(a.twist, b.twist) for a, b in zip(every, same)) and len(every) == len(same)
+    held = noisy_approach(SCENE, 2, op, actions, 0.01, np.random.default_rng(1), aim_period=0.02)
+    twists = [s.twist for s in held]
+    changes = sum(not np.array_equal(a, b) for a, b in zip(twists, twists[1:]))
+    assert changes <= len(twists) // 2 + 2                  # re-aimed every other command at most
+    assert 1.6 < len(held) / len(every) < 2.4               # the same approach, sampled twice as often

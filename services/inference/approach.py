@@ -106,8 +106,14 @@ def straight_line(scene: Scene, grasp: int, operator: ModalOperator, actions: Ac
 
 
 def noisy_approach(scene: Scene, grasp: int, operator: ModalOperator, actions: ActionSet, dt: float,
-                   rng: np.random.Generator, max_steps: int = 2000) -> list[ApproachStep]:
-    """A closed-loop approach with a noisy stick (see the module docstring)."""
+                   rng: np.random.Generator, max_steps: int = 2000,
+                   aim_period: float | None = None) -> list[ApproachStep]:
+    """A closed-loop approach with a noisy stick (see the module docstring), one command per
+    ``dt``. The operator re-aims (and may slip) every ``aim_period`` seconds (every
+    round(aim_period / dt) commands), holding the stick in between; None (the default) or
+    anything up to dt: every command. A fixed
+    aim_period makes the same operator at every command rate: a faster source samples the
+    same stick more often, it does not make the hand re-aim more often."""
     gp, gq = grasp_poses(scene)
     p = np.array(scene.start_pose.position, float)
     q = np.array(scene.start_pose.orientation, float)
@@ -115,7 +121,9 @@ def noisy_approach(scene: Scene, grasp: int, operator: ModalOperator, actions: A
     units = actions.twists
     phases = ["rotate", "translate"] if operator.orient_first else ["translate", "rotate"]
     steps: list[ApproachStep] = []
+    hold = 0 if aim_period is None else max(int(round(aim_period / dt)), 1) - 1
     for phase in phases:
+        held = hold                                    # a new phase: aim at once
         while len(steps) < max_steps:
             if phase == "translate":
                 error = gp[grasp] - p
@@ -127,11 +135,15 @@ def noisy_approach(scene: Scene, grasp: int, operator: ModalOperator, actions: A
                 if np.linalg.norm(error) < max(operator.aligned_below, actions.angular_speed * dt):
                     break
                 speed, offset = actions.angular_speed, 3
-            aim = error / np.linalg.norm(error) + operator.direction_noise * rng.standard_normal(3)
-            twist = np.zeros(6)
-            twist[offset:offset + 3] = aim / np.linalg.norm(aim) * speed
-            if rng.random() < operator.lapse:
-                twist = units[rng.integers(len(units))]
+            if held < hold:                            # still holding the last aim
+                held += 1
+            else:
+                held = 0
+                aim = error / np.linalg.norm(error) + operator.direction_noise * rng.standard_normal(3)
+                twist = np.zeros(6)
+                twist[offset:offset + 3] = aim / np.linalg.norm(aim) * speed
+                if rng.random() < operator.lapse:
+                    twist = units[rng.integers(len(units))]
             progress = 1.0 - float(np.linalg.norm(gp[grasp] - p)) / start
             steps.append(ApproachStep(p, q, twist, progress))
             p, q = tau(p, q, twist, dt)

@@ -18,29 +18,34 @@ __all__ = ["DEFAULT_BETA", "InferenceConfig"]
 #:
 #: 400 was calibrated on the default scene with ``bench/calibrate_beta.py``: simulated modal
 #: operators approach every grasp from the start pose (rotating first or last; careful,
-#: typical and sloppy ones, with a noisy stick direction and 2-10 % wrong presses), and for
-#: each beta the HMM (study T_grasp, T_goal) runs over the same 288 approaches (67,000
-#: observations). 400 maximizes the mean log-probability of the true goal over all steps, a
-#: proper scoring rule that punishes slow inference and confident wrong inference alike; it
-#: is also the best for careful and for sloppy operators alone (typical: 500). The optimum
-#: is flat from 300 to 600:
+#: typical and sloppy ones, with a noisy stick direction re-aimed every 0.02 s and 2-10 %
+#: wrong presses), sampled at the rig's two command rates, 50 Hz (gamepad, keyboard) and
+#: 100 Hz (the simulated operator), each command weighed by the time it covers as the
+#: estimator does; for each beta the HMM (study T_grasp, T_goal) runs over the same 576
+#: approaches (201,000 observations). 400 maximizes the mean log-probability of the true
+#: goal over all steps (the mean of the two rates), a proper scoring rule that punishes
+#: slow inference and confident wrong inference alike; it is also the best at each rate
+#: alone and for careful and for sloppy operators alone (typical: 500). The two rates agree
+#: to 0.001 at every beta, and the optimum is flat from 300 to 600:
 #:
-#:     beta   log score   goal > 0.5 by halfway   a wrong goal > 0.5 (share of steps)
-#:        1      -1.221                    0.00                                 0.000
-#:      100      -0.165                    0.96                                 0.036
-#:      300      -0.115                    0.97                                 0.042
-#:      400      -0.112                    0.97                                 0.043
-#:      700      -0.119                    0.98                                 0.043
-#:     2000      -0.402                    1.00                                 0.042
+#:     beta   log score   50 Hz    100 Hz   goal > 0.5 by halfway   a wrong goal > 0.5 (steps)
+#:        1      -1.221  -1.221    -1.220                    0.00                        0.000
+#:      100      -0.165  -0.165    -0.164                    0.96                        0.036
+#:      300      -0.114  -0.115    -0.114                    0.97                        0.042
+#:      400      -0.112  -0.112    -0.111                    0.97                        0.043
+#:      700      -0.119  -0.119    -0.119                    0.98                        0.043
+#:     2000      -0.402  -0.402    -0.403                    1.00                        0.042
 #:
 #: The wrong-goal share hardly depends on beta: at 400 it is 18 % of the steps in the first
 #: fifth of the way and under 2.5 % after, mostly while an operator turns the wrist before
 #: moving (A/top and D/top have the same orientation: turning toward one is turning toward
 #: both, and the prior favours A's two grasps over D's three).
 #:
-#: The evidence per observation scales with dt: keep dt equal to the period between the
-#: commands inference observes (see ``dt``). With dt = 0.01 s and one observation per
-#: 0.01 s the same calibration puts the optimum at 500-700, with 400 within 0.003 of it.
+#: beta is per nominal period dt (rewards over dt); the evidence per second does not depend
+#: on the command rate (see ``dt``). An operator who re-aims every command
+#: (``--aim-period 0``) is a different operator at each rate: there the optimum is 300 at
+#: 25 Hz, 400 at 50 Hz and 700 at 100 Hz (independent errors twice as often average out
+#: faster), 300-400 over all three (tied to 0.001).
 DEFAULT_BETA = 400.0
 
 
