@@ -154,3 +154,29 @@ def test_a_released_object_is_grasped_where_it_now_is(driver):
     [event] = driver.send(gripper="close").events
     assert (event.outcome, event.object) == ("failure", "A")
     assert event.position_error == pytest.approx(0.04, abs=2e-3)
+
+
+def test_a_close_while_closed_is_not_a_new_attempt_and_open_reopens(driver):
+    driver.place(grasp_pose("C", "front") * pin.SE3(np.eye(3), np.array([-0.05, 0.0, 0.0])))  # 5 cm short
+    [first] = driver.send(gripper="close").events
+    assert first.outcome == "failure" and driver.sim.state.gripper_aperture == 0.0
+    assert driver.send(gripper="close").events == []  # closed on nothing: not a second attempt
+    assert driver.sim.refused_closes == 1
+    assert driver.send(gripper="open").events == [] and driver.sim.state.gripper_aperture == pytest.approx(0.10)
+    [second] = driver.send(gripper="close").events  # reopened: a new attempt
+    assert second.outcome == "failure"
+    driver.send(gripper="open")
+    driver.place(grasp_pose("C", "front"))
+    assert [e.outcome for e in driver.send(gripper="close").events] == ["success"]
+    assert driver.send(gripper="close").events == [] and driver.sim.refused_closes == 2  # holding: refused too
+    assert driver.sim.state.held_object == "C"
+
+
+def test_close_spam_with_a_new_seq_every_tick_is_one_attempt(driver):
+    # issue 9: zero-twist closes with a new seq every tick made 21 failed grasps in 0.5 s
+    events = [e for _ in range(50) for e in driver.send(gripper="close").events]
+    assert [e.outcome for e in events] == ["failure"]
+    assert driver.sim.refused_closes == 49 and driver.sim.state.gripper_aperture == 0.0
+    driver.sim.reset(1)  # a reset opens the gripper: the next close is an attempt again
+    assert [e.outcome for e in driver.send(gripper="close").events] == ["failure"]
+    assert driver.sim.refused_closes == 49  # counted over the simulator's life, not per trial

@@ -193,3 +193,24 @@ def test_lockstep_waits_for_the_answer_to_each_state_and_is_deterministic(make_n
     expected = [replay.state] + [replay.step(c).state for c in sent[:ticks]]
     assert [msgspec.structs.replace(s, seq=0) for s in states] == expected
     assert [e.outcome for e in rec.events] == ["failure"]
+
+
+def test_clipped_and_refused_input_is_logged_rate_limited_and_reported_by_get(make_node, caplog):
+    sim_side = make_node("robot_sim")
+    peer = make_node("study")
+    sim = ArmSim(SCENE)
+    sim_node = SimNode(sim_side, sim)
+    caplog.set_level("WARNING", logger="sc.robot_sim")
+    for k in range(30):  # too fast and down into the table, closing every tick
+        sim_node.step(RobotCommand(twist=(0.0, 0.0, -5.0, 0.0, 0.0, 0.0), gripper="close", stamp_ns=sim.time_ns,
+                                   seq=k + 1))
+        sim_node._warn_counters()
+    sim.motion_clipped_ticks += 1  # and whatever else grows: within 5 s, not logged again
+    sim_node._warn_counters()
+    messages = [r.getMessage() for r in caplog.records]
+    assert sum("scaled down into the limits" in m for m in messages) == 1
+    assert sum("close requests refused" in m for m in messages) == 1
+    assert sum("cut or slid at the table" in m for m in messages) <= 1
+    [reply] = peer.get(Topic.SIM_CONTROL, ControlReply, ControlRequest(command="get"))
+    assert reply.ok and "speed_clipped_commands 30" in reply.detail and "refused_closes 29" in reply.detail
+    assert "motion_clipped_ticks" in reply.detail and "speed_scaled_ticks" in reply.detail

@@ -11,7 +11,8 @@ The forbidden regions, in ``base_link``:
 0 for an allowed point (a point on a boundary is allowed), else the distance it must travel to
 get out (the table solid's penetration depth, plus the distance to the workspace box).
 ``escapes(points)`` gives the unit direction of that shortest way out, for sliding along a
-boundary instead of stopping at it.
+boundary instead of stopping at it; out of the table it is up whenever up is at most
+``RIDE_UP`` longer than sideways, so a point grazing the table's (grown) edge rides up over it.
 """
 
 from __future__ import annotations
@@ -23,7 +24,12 @@ import numpy as np
 from common.messages import Table
 from services.robot_sim.body import quat_to_matrix
 
-__all__ = ["BodyLimits"]
+__all__ = ["BodyLimits", "RIDE_UP"]
+
+#: Out of the table's solid, up is preferred over sideways when it is at most this much (m)
+#: longer: a gripper slid along the top whose palm dips a few micrometres below the margin (a
+#: slight tilt) rides over the table's front edge instead of being held back at it.
+RIDE_UP = 0.002
 
 
 class BodyLimits:
@@ -70,7 +76,8 @@ class BodyLimits:
 
     def escapes(self, points: np.ndarray) -> np.ndarray:
         """(P, 3) unit direction out of the forbidden region for each violating point (the
-        workspace's first, else the table's nearest face), zero for allowed points."""
+        workspace's first, else the table's nearest face, up if within RIDE_UP of it), zero
+        for allowed points."""
         out = np.zeros_like(points)
         toward_box = np.clip(points, self.lo, self.hi) - points
         norm = np.linalg.norm(toward_box, axis=1)
@@ -82,8 +89,8 @@ class BodyLimits:
         if table.any():
             loc = local[table]
             side = self.table_half - np.abs(loc[:, :2])
-            faces = np.column_stack([side, self.margin - loc[:, 2]])
-            face = np.argmin(faces, axis=1)
+            up = self.margin - loc[:, 2]
+            face = np.where(up <= side.min(axis=1) + RIDE_UP, 2, np.argmin(side, axis=1))
             direction = np.zeros_like(loc)
             rows = np.arange(len(loc))
             direction[rows, face] = np.where(face < 2, np.sign(loc[rows, np.minimum(face, 1)]), 1.0)

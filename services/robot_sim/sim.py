@@ -71,11 +71,12 @@ _GRIPPER_REQUESTS = ("open", "close", "none")
 #: Bisection steps when a step must be cut at a boundary: the step is kept to 1/1024 of itself
 #: (under 2 um at the default speed limit).
 _BISECTIONS = 10
-#: Sliding: the speed (m/s) at which the points that hit a boundary are asked to move away
-#: from it, so that the slid step clears it despite the second-order motion of a turning arm.
-_SLIDE_CLEARANCE = 0.002
-#: Sliding: at most this many constraint rows (the deepest points of each escape direction).
-_SLIDE_ROWS_PER_DIRECTION = 3
+#: Sliding: a point may close this fraction of its gap to a boundary in one step, first order;
+#: the rest is room for the second-order motion of a turning arm.
+_SLIDE_APPROACH = 0.9
+#: Sliding: and a point on the boundary moves off it at this speed (m/s): 1 um a tick, so a
+#: gripper pressed onto the table hovers about 1 um above its margin instead of grazing it.
+_SLIDE_CLEARANCE = 1e-4
 #: Speed checks on the integrated motion scale a step below the limit by this factor.
 _SPEED_BACKOFF = 1.0 - 1e-6
 
@@ -374,47 +375,43 @@ class ArmSim:
     def _clipped(self, J: np.ndarray, twist: np.ndarray, angles: np.ndarray, first: _Candidate,
                  scaled: list[bool]) -> _Candidate | None:
         """The step to take when ``first`` (the full step) crosses the table or workspace: slid
-        along the boundary if that clears it, else the largest feasible fraction of the step
-        (of the full step, or else of the slid one), else None (hold)."""
-        rows: list[np.ndarray] = []
-        bad = first
-        slid_dq: np.ndarray | None = None
-        size = float(np.linalg.norm(twist))
+        along the boundary if that passes every check, else the largest feasible fraction of
+        the slid step, else of the full step, else None (hold)."""
+        rows: dict[tuple[float, ...], tuple[np.ndarray, float]] = {}
+        bad, slid_dq = first, None
         for _ in range(2):  # a second round adds the points the first slide brought in
-            rows.append(self._slide_rows(bad))
-            slid = _project(twist, np.concatenate(rows), _SLIDE_CLEARANCE)
-            if float(np.linalg.norm(slid)) <= 1e-6 * size:
-                break
-            slid_dq = self._solve(J, slid, angles, scaled)
+            self._slide_rows(bad, twist, rows)
+            slid_dq = self._solve(J, _slide(twist, list(rows.values())), angles, scaled)
             bad = self._evaluate(slid_dq)
             if self._ok(bad):
                 return bad
-        best = self._largest_fraction(first.dq)
-        if best is None and slid_dq is not None:
-            best = self._largest_fraction(slid_dq)
-        return best
+        best = self._largest_fraction(slid_dq) if slid_dq is not None else None
+        return best if best is not None else self._largest_fraction(first.dq)
 
-    def _slide_rows(self, c: _Candidate) -> np.ndarray:
-        """Constraint rows a (6,) on the twist, one per violating point (the deepest few of each
-        escape direction): a . twist is that point's speed out of the forbidden region (exact
-        for a gripper point, which moves with v + w x r; the gripper's linear motion stands in
-        for an arm point's)."""
-        violating = np.flatnonzero(c.depths > self._depths)
-        escapes = self.limits.escapes(c.points[violating])
-        order = np.argsort(-c.depths[violating])
-        chosen: dict[tuple[float, ...], int] = {}
-        rows = []
-        for i in order:
-            key = tuple(np.round(escapes[i], 3))
-            if chosen.get(key, 0) >= _SLIDE_ROWS_PER_DIRECTION:
-                continue
-            chosen[key] = chosen.get(key, 0) + 1
-            e = escapes[i]
-            if violating[i] >= ARM_POINT_COUNT:
-                rows.append(np.concatenate([e, np.cross(c.points[violating[i]] - c.position, e)]))
-            else:
-                rows.append(np.concatenate([e, np.zeros(3)]))
-        return np.array(rows).reshape(-1, 6)
+    def _slide_rows(self, c: _Candidate, twist: np.ndarray,
+                    rows: dict[tuple[float, ...], tuple[np.ndarray, float]]) -> None:
+        """Add to ``rows`` a constraint ``a . twist >= b`` per point that ``c`` takes too deep:
+        ``a . twist`` is the point's speed out of the forbidden region (v + w x r for a gripper
+        point; the gripper's linear velocity stands in for an arm point's), and ``b`` lets it
+        close most of its gap to the boundary. Sliding changes only the linear velocity, and
+        only along each escape direction, so per direction the most demanding point is kept."""
+        bad = np.flatnonzero(c.depths > self._depths)
+        if bad.size == 0:
+            return
+        escapes = self.limits.escapes(c.points[bad])
+        now = self._points[bad]
+        gaps = np.einsum("ij,ij->i", escapes, now - c.points[bad]) - (c.depths[bad] - self._depths[bad])
+        # a point short of the boundary may close most of its gap; one past it (a point that
+        # rides up over the table's edge, see limits.RIDE_UP) must get back by a bit more
+        bounds = -np.where(gaps > 0.0, _SLIDE_APPROACH, 2.0 - _SLIDE_APPROACH) * gaps / self.dt + _SLIDE_CLEARANCE
+        turning = np.where((bad >= ARM_POINT_COUNT)[:, None], np.cross(now - self._position, escapes), 0.0)
+        a_all = np.concatenate([escapes, turning], axis=1)
+        demands = bounds - a_all @ twist
+        for a, b, demand in zip(a_all, bounds.tolist(), demands.tolist()):
+            key = tuple(np.round(a[:3], 3).tolist())
+            old = rows.get(key)
+            if old is None or demand > old[1] - float(old[0] @ twist):
+                rows[key] = (a, b)
 
     def _largest_fraction(self, dq: np.ndarray) -> _Candidate | None:
         """Bisection for the largest fraction of ``dq`` whose candidate passes every check;
@@ -463,23 +460,20 @@ class ArmSim:
         return pin.SE3(self.data.oMf[self.gripper_frame])
 
 
-def _project(twist: np.ndarray, rows: np.ndarray, clearance: float) -> np.ndarray:
-    """The twist nearest ``twist`` with ``rows @ t >= clearance`` for every row (Hildreth's
-    dual coordinate ascent on the small QP; a few sweeps are plenty for a handful of rows)."""
-    if rows.size == 0:
-        return twist
-    norms = np.einsum("ij,ij->i", rows, rows)
-    keep = norms > 1e-18
-    rows, norms = rows[keep], norms[keep]
+def _slide(twist: np.ndarray, rows: list[tuple[np.ndarray, float]]) -> np.ndarray:
+    """The twist nearest ``twist`` whose linear velocity alone is changed so that
+    ``a . t >= b`` for every row (Hildreth's dual coordinate ascent: the rows' linear parts
+    are unit escape directions, and a handful of sweeps settle a handful of rows)."""
     t = twist.copy()
-    lam = np.zeros(len(rows))
+    lam = [0.0] * len(rows)
     for _ in range(30):
         change = 0.0
-        for i in range(len(rows)):
-            step = max(-lam[i], (clearance - float(rows[i] @ t)) / norms[i])
+        for i, (a, b) in enumerate(rows):
+            e = a[:3]
+            step = max(-lam[i], (b - float(a @ t)) / float(e @ e))
             if step != 0.0:
                 lam[i] += step
-                t += step * rows[i]
+                t[:3] += step * e
                 change = max(change, abs(step))
         if change < 1e-12:
             break
