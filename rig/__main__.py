@@ -65,6 +65,9 @@ def run_plan(opts: SessionOptions, args: argparse.Namespace, plan: list[tuple[in
         orch = Orchestrator(node, scene, args.condition, args.max_attempt, on_progress=display.update)
         try:
             orch.wait_ready(args.ready_timeout)
+            if procs is not None:
+                for url in procs.viz_urls():  # each on a line of its own: what to open
+                    print(f"open {url}", file=sys.stderr, flush=True)
             for round_, alpha, obj in plan:
                 if stop.is_set():
                     break
@@ -84,13 +87,19 @@ def run_plan(opts: SessionOptions, args: argparse.Namespace, plan: list[tuple[in
     return results
 
 
-def run_on_rig(args: argparse.Namespace, plan: list[tuple[int, float, str]], live: bool) -> list[dict]:
-    """Start the rig's processes, run ``plan`` on it, stop everything."""
+def run_on_rig(args: argparse.Namespace, plan: list[tuple[int, float, str]], live: bool, viz: bool = False) -> list[dict]:
+    """Start the rig's processes (with the viz bridge when ``viz``), run ``plan`` on it, stop everything."""
+    services = ("robot_sim", "inference", "arbiter", "input") + (("viz_bridge",) if viz else ())
     extra = {"input": ["--seed", str(args.seed)]}
     if Path(args.scene) != DEFAULT_SCENE:
-        extra.update({s: ["--scene", str(args.scene)] for s in ("robot_sim", "inference", "arbiter", "input")})
+        extra.update({s: ["--scene", str(args.scene)] for s in services})
+    if viz:
+        extra.setdefault("viz_bridge", []).extend(
+            ["--condition", args.condition, "--host", args.viz_host, "--foxglove-port", str(args.foxglove_port),
+             "--https-port", str(args.https_port)] + (["--state-dir", args.viz_state_dir] if args.viz_state_dir else []))
     ports = {"port": args.port} if args.port else {}
-    with RigProcesses(rig=args.rig, lockstep=args.lockstep, extra=extra, keep_logs=args.keep_logs, **ports) as procs:
+    with RigProcesses(rig=args.rig, lockstep=args.lockstep, services=services, extra=extra, keep_logs=args.keep_logs,
+                      **ports) as procs:
         opts = SessionOptions(rig=args.rig, connect=(procs.endpoint,), listen=("tcp/127.0.0.1:0",))
         return run_plan(opts, args, plan, live, procs)
 
@@ -116,7 +125,7 @@ def cmd_demo(args: argparse.Namespace) -> int:
     # On stderr: standard output is the per-grasp lines and the table, for a file or a pipe.
     print(f"rig {args.rig}: {len(plan)} grasps, condition {args.condition}, {mode}; Ctrl-C stops",
           file=sys.stderr, flush=True)
-    results = run_on_rig(args, plan, live=True)
+    results = run_on_rig(args, plan, live=True, viz=not args.no_viz)
     print(format_table(results))
     return 0
 
@@ -171,6 +180,14 @@ def main(argv: list[str] | None = None) -> int:
                            help="lockstep time: deterministic, as fast as the pipeline allows"
                                 + (" (default for trial)" if name == "trial" else " (default: real time)"))
     demo, attach, trial, check = (sub.choices[n] for n in ("demo", "attach", "trial", "check"))
+    g = demo.add_argument_group("viz bridge (the demo starts it; see python -m services.viz_bridge --help)")
+    g.add_argument("--no-viz", action="store_true", help="do not start the viz bridge")
+    g.add_argument("--viz-host", default="127.0.0.1",
+                   help="address its viewers listen on; 0.0.0.0 for a headset on the network (default 127.0.0.1)")
+    g.add_argument("--foxglove-port", type=int, default=8765, help="Foxglove WebSocket port, 0 = a free one (default 8765)")
+    g.add_argument("--https-port", type=int, default=8443, help="headset/browser client port, 0 = a free one (default 8443)")
+    g.add_argument("--viz-state-dir", metavar="DIR",
+                   help="its CA, certificate and registration (default: the bridge's, ~/.local/state/sc-rig/viz_bridge)")
     for p in (demo, attach):
         p.add_argument("--alphas", type=_floats, default=list(STUDY_ALPHAS), help="rounds' alphas (default 0,0.25,0.5,0.99)")
         p.add_argument("--objects", type=_letters, default=["A", "B", "C", "D"], help="objects per round (default A,B,C,D)")

@@ -85,6 +85,20 @@ class RigProcesses:
                 time.sleep(0.3)  # let the listener bind before the others connect (saves zenoh's retry)
         return self
 
+    def viz_urls(self, timeout: float = 5.0) -> list[str]:
+        """The URLs the viz bridge says to open (its "viz_bridge: open URL" lines), once it has
+        printed them; [] when it is not part of this rig or stays silent for ``timeout`` s."""
+        if "viz_bridge" not in self.procs:
+            return []
+        path = self.log_dir / "viz_bridge.log"
+        end = time.monotonic() + timeout
+        while True:
+            text = path.read_text() if path.exists() else ""
+            urls = [line.split("open ", 1)[1].strip() for line in text.splitlines() if line.startswith("viz_bridge: open ")]
+            if len(urls) >= 2 or time.monotonic() >= end or self.procs["viz_bridge"].poll() is not None:
+                return urls
+            time.sleep(0.05)
+
     def dead(self) -> list[str]:
         """Services whose process has exited."""
         return [name for name, p in self.procs.items() if p.poll() is not None]

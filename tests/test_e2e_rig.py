@@ -60,10 +60,11 @@ def test_trial_command_prints_measures_as_json():
 
 
 @pytest.mark.timeout(120)
-def test_demo_stops_every_process_cleanly_on_ctrl_c(rig):
+def test_demo_stops_every_process_cleanly_on_ctrl_c(rig, tmp_path):
     port = free_port()
     env = dict(os.environ, PYTHONPATH=str(ROOT))
-    demo = subprocess.Popen([sys.executable, "-m", "rig", "demo", "--rig", rig, "--port", str(port), "--lockstep"],
+    demo = subprocess.Popen([sys.executable, "-m", "rig", "demo", "--rig", rig, "--port", str(port), "--lockstep",
+                             "--foxglove-port", "0", "--https-port", "0", "--viz-state-dir", str(tmp_path)],
                             cwd=ROOT, env=env, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
     try:
         watcher = None
@@ -76,7 +77,7 @@ def test_demo_stops_every_process_cleanly_on_ctrl_c(rig):
         assert watcher is not None
         try:
             alive = watcher.watch_alive()
-            services = {"robot_sim", "inference", "arbiter", "input", "study"}
+            services = {"robot_sim", "inference", "arbiter", "input", "viz_bridge", "study"}
             assert wait_for(lambda: services <= alive.snapshot(), timeout=60.0), alive.snapshot()
             time.sleep(1.0)  # mid-grasp
             demo.send_signal(signal.SIGINT)

@@ -24,8 +24,8 @@ def _rig(args: list[str], tmp: Path, timeout: float) -> subprocess.CompletedProc
 
 @pytest.mark.timeout(300)
 def test_demo_into_a_pipe_prints_a_line_per_grasp_and_the_table_and_leaves_no_folder(tmp_path, rig):
-    out = _rig(["demo", "--lockstep", "--alphas", "0", "--objects", "A,D", "--seed", "2", "--rig", rig],
-               tmp_path, 240)
+    out = _rig(["demo", "--lockstep", "--alphas", "0", "--objects", "A,D", "--seed", "2", "--rig", rig,
+                "--foxglove-port", "0", "--https-port", "0", "--viz-state-dir", str(tmp_path / "viz")], tmp_path, 240)
     assert out.returncode == 0, out.stderr
     lines = out.stdout.splitlines()
     assert "\r" not in out.stdout  # no status line rewritten into a file
@@ -33,7 +33,10 @@ def test_demo_into_a_pipe_prints_a_line_per_grasp_and_the_table_and_leaves_no_fo
     assert re.match(r"A at alpha 0\.00: grasped in [\d.]+ s", lines[0]) and lines[1].startswith("D at alpha 0.00")
     assert lines[2].split()[:3] == ["obj", "alpha", "ok"] and set(lines[3]) == {"-"}
     assert not list(tmp_path.glob("sc-rig-*"))  # the run succeeded: its log folder is gone
-    assert "grasps" in out.stderr  # the header went to stderr
+    assert "grasps" in out.stderr  # the header went to stderr...
+    urls = re.findall(r"^open (\S+)$", out.stderr, re.M)  # ...and so did the viz bridge's URLs, a line each
+    assert [u.split(":")[0] for u in urls] == ["ws", "https"], out.stderr
+    assert not list(tmp_path.glob("sc-rig-*"))
 
 
 @pytest.mark.timeout(120)

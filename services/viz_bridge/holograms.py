@@ -13,7 +13,7 @@ Namespaces (one per visualization):
   fallback to teleoperation, on a successful grasp and at the end of the trial. Conditions
   goal and goal+trajectory.
 - ``ghosts`` (id = the keypoint's index in its grasp): a ghost gripper (the Fetch gripper shape
-  of ``common.gripper_shape`` at scale 1) at each remaining keypoint the assistant will follow,
+  of ``services.robot_sim.body.GRIPPER_SHAPE`` at scale 1) at each remaining keypoint the assistant will follow,
   deleted one by one as they are passed. Condition goal+trajectory.
 - ``instruction`` (id 0): the letter of the object to grasp, during each trial, in every
   condition (the paper's reason for wearing the headset in the no-visualization condition).
