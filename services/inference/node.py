@@ -131,8 +131,8 @@ def add_args(parser: argparse.ArgumentParser) -> None:
     d = InferenceConfig()
     g = parser.add_argument_group("inference")
     g.add_argument("--t-grasp", type=float, default=d.t_grasp,
-                   help=f"P(switch grasp on the same goal) per step (default {d.t_grasp})")
-    g.add_argument("--t-goal", type=float, default=d.t_goal, help=f"P(switch goal) per step (default {d.t_goal})")
+                   help=f"P(switch grasp on the same goal) per {d.dt:g} s step (default {d.t_grasp})")
+    g.add_argument("--t-goal", type=float, default=d.t_goal, help=f"P(switch goal) per {d.dt:g} s step (default {d.t_goal})")
     g.add_argument("--beta", type=float, default=d.beta,
                    help=f"Boltzmann rationality, 1/m (default {d.beta:g}, calibrated on the default scene)")
     g.add_argument("--w-rot", type=float, default=d.w_rot, help=f"metres per radian in dist (default {d.w_rot})")
