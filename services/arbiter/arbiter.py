@@ -106,12 +106,15 @@ class Arbiter:
         self._plan_epoch += 1
 
     # --- one step ---
-    def prepare(self, state: RobotState, belief: Belief | None, inference_alive: bool = True) -> None:
+    def prepare(self, state: RobotState, belief: Belief | None, inference_alive: bool = True) -> str | None:
         """Compute (and keep) the assistant's decision for ``state`` and ``belief`` ahead of
         the next ``step``: the node calls it when a belief arrives, so that a user command
-        arriving next is answered with a blend alone (the latency path)."""
+        arriving next is answered with a blend alone (the latency path). Returns the target
+        goal that decision assists toward (None: no assistance)."""
         if self._fallback_reason(belief, state.stamp_ns, inference_alive) is None:
-            self._decide(state, belief)
+            decision = self._decide(state, belief)
+            return decision.target_goal if decision else None
+        return None
 
     def _decide(self, state: RobotState, belief: Belief | None) -> AssistDecision | None:
         """controller.plan for (state, belief), computed once per pair of message objects: u_r

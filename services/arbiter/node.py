@@ -49,6 +49,7 @@ class ArbiterNode:
         self._lock = threading.Lock()  # the core is stepped by the worker, reset by callbacks
         self.answered = 0
         self.lockstep_timeouts = 0
+        self._published_target: str | None = None  # target_goal of the last AssistPlan sent
         self._warn = Throttle()
         self._cmd_pub = node.publisher(Topic.ROBOT_COMMAND)
         self._plan_pub = node.publisher(Topic.ASSIST_PLAN)
@@ -158,13 +159,18 @@ class ArbiterNode:
             self.answered += 1
         self._cmd_pub.put(command)  # the command first: it is on the latency path
         self._plan_pub.put(plan)
+        self._published_target = plan.target_goal
 
     def _prepare(self, snapshot: Snapshot) -> None:
         """A new belief: compute u_r for it now, off the user command's latency path."""
         state, _user, belief = snapshot
         alive = self.inference_alive()
         with self._lock:
-            self.arbiter.prepare(state, belief, alive)
+            target = self.arbiter.prepare(state, belief, alive)
+        if target != self._published_target:
+            # A new target (a goal crossed the threshold, or none is left): say so now rather than
+            # at the next state, so the headset's sphere moves within a frame of the belief.
+            self._answer(snapshot)
 
     def _log_timeout(self, snapshot: Snapshot) -> None:
         if self._warn.ready():
