@@ -235,3 +235,22 @@ def test_inbox_answers_the_latest_inputs_and_idles_before_the_first_state():
                               most_likely_goal="", state_seq=5))
     inbox.offer_state(RobotState(seq=1))
     assert inbox.take_fresh(0.01) == (RobotState(seq=1), None, None)
+
+
+def test_a_belief_that_changes_the_target_is_answered_without_waiting_for_a_state(start_rig):
+    """The headset's sphere follows the belief within a frame: a new target is published at
+    once, not at the next RobotState; a belief that keeps the target publishes nothing new."""
+    rig = start_rig(ArbiterConfig(alpha=0.5))
+    warm_up(rig)  # target A
+    s = rig.state()
+    assert rig.out.plan_for(s.stamp_ns) is not None
+    n = len(rig.out.plans)
+    rig.belief(TARGET_A)  # same target: prepared, not published
+    time.sleep(0.2)
+    assert len(rig.out.plans) == n
+    rig.belief(belief_for({"B/front": 0.9, "A/front": 0.1}))  # B crosses 0.5; no state follows
+    assert wait_for(lambda: any(p.target_goal == "B" for p in rig.out.plans[n:]), timeout=2.0)
+    plan = next(p for p in rig.out.plans[n:] if p.target_goal == "B")
+    assert plan.stamp_ns == s.stamp_ns  # answered at the state it had
+    rig.belief(belief_for({"B/front": 0.3, "A/front": 0.3, "C/front": 0.4}))  # no goal above 0.5
+    assert wait_for(lambda: rig.out.plans[-1].target_goal is None, timeout=2.0)
