@@ -36,11 +36,13 @@ The limits of the motion actually made (each tick, after IK):
   in ``speed_scaled_ticks``).
 - table and workspace: no point of the arm or gripper (body.py) enters the table's solid
   grown by ``table_margin`` or leaves the box ``workspace_min .. workspace_max`` (limits.py).
-  A step that would is first slid along the boundary (the twist's component into it removed,
-  IK solved again), else cut to the largest fraction of it that stays out (bisection; every
-  candidate is checked, so the guarantee needs no monotonicity); counted in
-  ``motion_clipped_ticks``. If the arm is already in violation (after ``set_joint_positions``,
-  or a scene whose start pose is), a step is allowed only if no point goes deeper.
+  A step that would is first slid along the boundary (the linear velocity loses its
+  component into it at each point that would cross, allowing half the gap a tick, so the
+  gripper settles ~20 um above the margin; IK solved again), else cut to the largest fraction
+  of it that stays out (bisection; every candidate is checked, so the guarantee needs no
+  monotonicity), else the arm holds; counted in ``motion_clipped_ticks``. If the arm is
+  already in violation (after ``set_joint_positions``, or a scene whose start pose is), a step
+  is allowed only if no point goes deeper.
 - joint limits: positions and velocities (ik.py).
 
 Grasping (grasping.py): a ``close`` while the gripper is already closed is not a new attempt
@@ -71,12 +73,13 @@ _GRIPPER_REQUESTS = ("open", "close", "none")
 #: Bisection steps when a step must be cut at a boundary: the step is kept to 1/1024 of itself
 #: (under 2 um at the default speed limit).
 _BISECTIONS = 10
-#: Sliding: a point may close this fraction of its gap to a boundary in one step, first order;
-#: the rest is room for the second-order motion of a turning arm.
-_SLIDE_APPROACH = 0.9
-#: Sliding: and a point on the boundary moves off it at this speed (m/s): 1 um a tick, so a
-#: gripper pressed onto the table hovers about 1 um above its margin instead of grazing it.
-_SLIDE_CLEARANCE = 1e-4
+#: Sliding: a point may close this fraction of its gap to a boundary in one step (first
+#: order), so the gripper comes down onto the table ever slower instead of stopping short...
+_SLIDE_APPROACH = 0.5
+#: ...and a point at the boundary moves off it at this speed (m/s): together, a gripper pressed
+#: onto the table hovers 2 * 1e-3 * dt = 20 um above the margin, room enough for the
+#: second-order motion and IK tracking error (~1e-7 m a tick) of an arm turning as it slides.
+_SLIDE_CLEARANCE = 1e-3
 #: Speed checks on the integrated motion scale a step below the limit by this factor.
 _SPEED_BACKOFF = 1.0 - 1e-6
 
@@ -260,32 +263,35 @@ class ArmSim:
         if command.gripper not in _GRIPPER_REQUESTS:
             return None
         try:
-            twist = np.asarray(command.twist, dtype=float).reshape(6)
+            values = [float(v) for v in command.twist]
         except (TypeError, ValueError):
             return None
-        if not np.all(np.isfinite(twist)):
+        if len(values) != 6 or not all(map(math.isfinite, values)):
             return None
-        scaled = self._within_speed_limits(twist)
-        if scaled is not twist and command is not self._last_clipped:
+        scaled = self._within_speed_limits(values)
+        if scaled is None:
+            return np.array(values)
+        if command is not self._last_clipped:
             self._last_clipped = command
             self.speed_clipped_commands += 1
         return scaled
 
-    def _within_speed_limits(self, twist: np.ndarray) -> np.ndarray:
-        """``twist`` itself if within both speed limits, else a copy scaled down to fit.
-        Works on ``twist / max|twist|`` (components in [-1, 1]), so finite values as large as
-        1e308 neither overflow nor lose their direction."""
-        big = float(np.max(np.abs(twist)))
+    def _within_speed_limits(self, values: list[float]) -> np.ndarray | None:
+        """None if the twist ``values`` (six finite floats) is within both speed limits, else
+        the twist scaled down to fit. Works on ``twist / max|twist|`` (components in [-1, 1]),
+        so finite values as large as 1e308 neither overflow nor lose their direction."""
+        big = max(map(abs, values))
         if big == 0.0:
-            return twist
-        unit = twist / big
-        lin, ang = float(np.linalg.norm(unit[:3])), float(np.linalg.norm(unit[3:]))
+            return None
+        unit = [v / big for v in values]
+        lin = math.sqrt(unit[0] * unit[0] + unit[1] * unit[1] + unit[2] * unit[2])
+        ang = math.sqrt(unit[3] * unit[3] + unit[4] * unit[4] + unit[5] * unit[5])
         scale = big
         if lin > 0.0:
             scale = min(scale, self._max_v / lin)
         if ang > 0.0:
             scale = min(scale, self._max_w / ang)
-        return twist if scale >= big else unit * scale
+        return None if scale >= big else np.array(unit) * scale
 
     # --- motion within the limits ---
     def _move(self, twist: np.ndarray) -> bool:
@@ -317,7 +323,7 @@ class ArmSim:
         dq = limited_joint_velocity(J, twist, angles, self.dt, self.config.ik_damping,
                                     self.config.ik_singular_threshold, self.config.ik_posture_gain)
         applied = J @ dq
-        lin, ang = float(np.linalg.norm(applied[:3])), float(np.linalg.norm(applied[3:]))
+        lin, ang = math.sqrt(float(applied[:3] @ applied[:3])), math.sqrt(float(applied[3:] @ applied[3:]))
         k = 1.0
         if lin > self._max_v:
             k = self._max_v / lin
