@@ -52,3 +52,18 @@ def test_bad_flag_value_exits_2_naming_it():
         _, err = proc.communicate(timeout=30)
     assert proc.returncode == 2
     assert b"rig" in err
+
+
+def test_viz_bridge_on_a_busy_port_exits_2_naming_the_flag(tmp_path):
+    import socket
+
+    with socket.socket() as busy:
+        busy.bind(("127.0.0.1", 0))
+        busy.listen()
+        port = busy.getsockname()[1]
+        with spawned("services.viz_bridge", "--rig", "busy", "--listen", "tcp/127.0.0.1:0", "--foxglove-port", "0",
+                     "--https-port", str(port), "--state-dir", str(tmp_path)) as proc:
+            _, err = proc.communicate(timeout=60)
+    assert proc.returncode == 2
+    assert f"https-port: cannot listen on 127.0.0.1:{port}".encode() in err
+    assert b"Traceback" not in err

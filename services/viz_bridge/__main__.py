@@ -12,7 +12,9 @@ import argparse
 import logging
 import sys
 import threading
+from contextlib import contextmanager
 from pathlib import Path
+from typing import Iterator
 
 from common.runtime import service_main
 from common.scene import resolve_scene
@@ -52,6 +54,16 @@ def add_args(p: argparse.ArgumentParser) -> None:
                         "(default ~/.local/state/sc-rig/viz_bridge)")
 
 
+@contextmanager
+def _listening(flag: str, host: str, port: int) -> Iterator[None]:
+    """A viewer that cannot listen is a bad setting: name the flag (exit 2), no traceback."""
+    try:
+        yield
+    except OSError as exc:
+        raise ValueError(f"{flag}: cannot listen on {host}:{port} ({exc.strerror or exc}); "
+                         "allowed: a free port, 0 for any free one, -1 to turn this viewer off") from exc
+
+
 def run(args: argparse.Namespace, opts: SessionOptions, stop: threading.Event) -> None:
     from services.viz_bridge.config import VizConfig
     from services.viz_bridge.holograms import IntentHolograms
@@ -68,18 +80,26 @@ def run(args: argparse.Namespace, opts: SessionOptions, stop: threading.Event) -
         scene = resolve_scene(node, args.scene, SCENE_TIMEOUT_S, stop)
         viewers: list = []
         holder: dict = {}
-        if args.foxglove_port >= 0:
-            from services.viz_bridge.foxglove_view import FoxgloveView
+        try:
+            if args.foxglove_port >= 0:
+                from services.viz_bridge.foxglove_view import FoxgloveView
 
-            viewers.append(FoxgloveView(args.host, args.foxglove_port))
-        if args.https_port >= 0:
-            from services.viz_bridge.web_view import WebView
+                with _listening("foxglove-port", args.host, args.foxglove_port):
+                    viewers.append(FoxgloveView(args.host, args.foxglove_port))
+            if args.https_port >= 0:
+                from services.viz_bridge.web_view import WebView
 
-            viewers.append(WebView(args.host, args.https_port, state_dir, lambda pose: holder["viz"].set_anchor(pose),
-                                   cert=Path(args.cert) if args.cert else None,
-                                   key=Path(args.key) if args.key else None))
-        viz = holder["viz"] = VizNode(node, IntentHolograms(scene, config), viewers,
-                                      anchor_file=state_dir / "anchor.json")
+                with _listening("https-port", args.host, args.https_port):
+                    viewers.append(WebView(args.host, args.https_port, state_dir,
+                                           lambda pose: holder["viz"].set_anchor(pose),
+                                           cert=Path(args.cert) if args.cert else None,
+                                           key=Path(args.key) if args.key else None))
+            viz = holder["viz"] = VizNode(node, IntentHolograms(scene, config), viewers,
+                                          anchor_file=state_dir / "anchor.json")
+        except BaseException:  # e.g. a port in use: release whatever viewer did start
+            for viewer in viewers:
+                viewer.close()
+            raise
         for viewer in viewers:
             # One line each, on its own: what to open (rig demo relays these lines).
             print(f"viz_bridge: open {viewer.url}", flush=True)
