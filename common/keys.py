@@ -30,6 +30,8 @@ class Topic(str, Enum):
     ANCHOR = "viz/anchor"
     TRIAL_EVENT = "study/trial_event"
     TRIAL_ACK = "study/trial_ack"
+    PARTICIPANT = "study/participant"
+    SURVEY = "study/survey"
     # Queryables: a late joiner fetches the scene; control requests go to one service each.
     SCENE = "scene"
     SIM_CONTROL = "robot/control"
@@ -50,6 +52,8 @@ TOPIC_TYPES: dict[Topic, type[m.Message]] = {
     Topic.ANCHOR: m.AnchorTransform,
     Topic.TRIAL_EVENT: m.TrialEvent,
     Topic.TRIAL_ACK: m.TrialAck,
+    Topic.PARTICIPANT: m.ParticipantInfo,
+    Topic.SURVEY: m.SurveyResponse,
     Topic.SCENE: m.Scene,
     Topic.SIM_CONTROL: m.ControlRequest,
     Topic.ARBITER_CONTROL: m.ControlRequest,

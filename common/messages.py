@@ -43,6 +43,8 @@ __all__ = [
     "AnchorTransform",
     "TrialEvent",
     "TrialAck",
+    "ParticipantInfo",
+    "SurveyResponse",
     "Keypoint",
     "Grasp",
     "SceneObject",
@@ -317,6 +319,34 @@ class TrialAck(Message, kw_only=True):
     trial_stamp_ns: int = 0
 
 
+class ParticipantInfo(Message, kw_only=True):
+    """The study's assignment of one participant (published by the study runner when a session
+    starts or resumes, so a recording names who it holds). ``alphas``: the round order (alpha 0
+    first, the rest counterbalanced); ``seed``: the participant's seed (object orders, the
+    simulated operator); ``study_seed``: the study's, from which all assignments follow."""
+
+    participant: str
+    condition: Condition
+    alphas: list[Probability]
+    seed: int
+    study_seed: int = 0
+    simulated: bool = False
+
+
+class SurveyResponse(Message, kw_only=True):
+    """One answer of a post-round survey: ``item`` ``sus1``..``sus10`` (1-5) or ``pred1``,
+    ``pred2`` (the paper's two predictability items, 1-5, rounds with alpha > 0 only).
+    ``simulated``: given by the simulated participant's survey model, not by a person."""
+
+    participant: str
+    condition: Condition
+    alpha: Probability
+    round: int
+    item: str
+    response: Annotated[int, msgspec.Meta(ge=1, le=5)]
+    simulated: bool = False
+
+
 class ControlRequest(Message, kw_only=True):
     """A request to a node's control queryable (e.g. set alpha, reset the simulator).
 
@@ -391,6 +421,8 @@ MESSAGE_TYPES: tuple[type[Message], ...] = (
     AnchorTransform,
     TrialEvent,
     TrialAck,
+    ParticipantInfo,
+    SurveyResponse,
     ControlRequest,
     ControlReply,
     Scene,

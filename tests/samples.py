@@ -37,6 +37,8 @@ def samples() -> dict[Topic, m.Message]:
         Topic.TRIAL_EVENT: m.TrialEvent(kind="trial_start", trial_id=5, round=2, object="C", alpha=0.99,
                                         condition="goal"),
         Topic.TRIAL_ACK: m.TrialAck(service="input", trial_id=5),
+        Topic.PARTICIPANT: m.ParticipantInfo(participant="P07", condition="goal", alphas=[0.0, 0.5, 0.99, 0.25], seed=7),
+        Topic.SURVEY: m.SurveyResponse(participant="P07", condition="goal", alpha=0.5, round=2, item="sus3", response=4),
         Topic.SCENE: load_scene(),
         Topic.SIM_CONTROL: m.ControlRequest(command="reset", trial_id=3),
         Topic.ARBITER_CONTROL: m.ControlRequest(command="set_alpha", alpha=0.25),

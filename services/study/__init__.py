@@ -1,0 +1,1 @@
+"""The study runner: the paper's protocol for a participant over zenoh."""

@@ -1,0 +1,67 @@
+"""python -m services.study: one participant of the study on a live rig, resumable.
+
+Runs the paper's protocol for participant N of the study with --study-seed S (condition and
+round order from the balanced assignment, alpha 0 first), with the surveys answered at this
+terminal (a real participant) or by the simulated participant's stated model. Progress goes to
+--out DIR/PNN.progress.jsonl; run the same command again after a crash to continue from the
+first trial not completed. See services/study/protocol.py and session.py.
+"""
+
+from __future__ import annotations
+
+import argparse
+import logging
+import sys
+import threading
+from pathlib import Path
+
+from common.runtime import service_main
+from common.scene import load_scene, DEFAULT_SCENE
+from common.service import Node
+from common.session import SessionOptions
+
+NAME = "study"
+log = logging.getLogger(f"sc.{NAME}")
+
+
+def add_args(p: argparse.ArgumentParser) -> None:
+    g = p.add_argument_group("study")
+    g.add_argument("--participant", type=int, required=True, help="participant number, from 1")
+    g.add_argument("--study-seed", type=int, default=0, help="the study's seed: assignment, orders, seeds (default 0)")
+    g.add_argument("--out", default="study", help="folder of the progress files (default ./study)")
+    g.add_argument("--survey", choices=("terminal", "model"), default="terminal",
+                   help="who answers the surveys: the participant at this terminal, or the simulated "
+                        "participant's model (default terminal)")
+    g.add_argument("--objects", default="A,B,C,D", help="objects of each round (default A,B,C,D)")
+    g.add_argument("--scene", default=str(DEFAULT_SCENE), help="scene file (default: the project's)")
+    g.add_argument("--max-attempt", type=float, default=60.0,
+                   help="seconds of message time one grasp attempt may take before it counts as failed (default 60)")
+    g.add_argument("--ready-timeout", type=float, default=60.0, help="seconds to wait for the rig (default 60)")
+
+
+def run(args: argparse.Namespace, opts: SessionOptions, stop: threading.Event) -> None:
+    from rig.orchestrator import Orchestrator, RigNotReady
+    from services.study.protocol import plan_participant
+    from services.study.session import StudySession
+    from services.study.surveys import ask_terminal
+
+    if args.participant < 1:
+        raise ValueError(f"participant: {args.participant} is outside 1..")
+    objects = tuple(o.strip() for o in args.objects.split(",") if o.strip())
+    plan = plan_participant(args.study_seed, args.participant - 1, objects)
+    answer = None if args.survey == "model" else (lambda alpha, _trials: ask_terminal(alpha))
+    with Node(NAME, opts) as node:
+        orch = Orchestrator(node, load_scene(args.scene), plan.condition, args.max_attempt)
+        session = StudySession(node, orch, plan, Path(args.out), answer)
+        log.info("%s: condition %s, rounds %s, seed %d", plan.participant, plan.condition, plan.alphas, plan.seed)
+        try:
+            orch.wait_ready(args.ready_timeout)
+            complete = session.run(stop)
+        except RigNotReady as exc:
+            log.error("rig failed: %s (progress kept in %s; run again to resume)", exc, session.progress.path)
+            raise SystemExit(1)
+        log.info("%s: %s", plan.participant, "complete" if complete else "stopped; run again to resume")
+
+
+if __name__ == "__main__":
+    sys.exit(service_main(NAME, __doc__.split("\n\n")[0], add_args, run))

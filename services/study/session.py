@@ -1,0 +1,93 @@
+"""One participant's session on a live rig: the protocol's rounds, trials and surveys, resumable.
+
+The session announces the participant (``ParticipantInfo`` on ``study/participant``, so the
+recorder knows whom it records), then for each round: ``round_start`` (with the round's alpha),
+each object of the round in its order through the Orchestrator (the trial's letter, the
+four-failure skip, the reset after a success), ``round_end``, and the surveys, each answer a
+``SurveyResponse`` on ``study/survey``. Each completed trial and survey goes to the progress file
+before the next begins, so a session killed at any point resumes at the first trial it had not
+completed, and no trial is recorded twice or lost in its tables.
+"""
+
+from __future__ import annotations
+
+import logging
+import random
+import threading
+from pathlib import Path
+from typing import Callable
+
+from common.keys import Topic
+from common.messages import ParticipantInfo, SurveyResponse, TrialEvent
+from common.service import Node
+from rig.orchestrator import Orchestrator
+from services.study.progress import Progress
+from services.study.protocol import ParticipantPlan
+from services.study.survey_model import simulated_answers
+
+__all__ = ["StudySession", "Answerer"]
+
+log = logging.getLogger("sc.study")
+
+#: Asks the surveys of one round: (alpha, the round's trial measures) -> item -> response 1..5.
+Answerer = Callable[[float, list[dict]], dict[str, int]]
+
+
+class StudySession:
+    """Runs ``plan`` on the rig of ``orchestrator``; progress kept in ``out_dir``."""
+
+    def __init__(self, node: Node, orchestrator: Orchestrator, plan: ParticipantPlan, out_dir: Path,
+                 answer: Answerer | None = None, on_trial: Callable[[dict], None] | None = None) -> None:
+        self.node, self.orch, self.plan = node, orchestrator, plan
+        self.simulated = answer is None
+        rng = random.Random(f"survey/{plan.seed}")
+        self.answer: Answerer = answer or (lambda alpha, trials: simulated_answers(alpha, trials, rng))
+        self.on_trial = on_trial
+        self.progress = Progress.open(out_dir / f"{plan.participant}.progress.jsonl", plan)
+        self._info = node.publisher(Topic.PARTICIPANT)
+        self._surveys = node.publisher(Topic.SURVEY)
+        self._events = node.publisher(Topic.TRIAL_EVENT)
+        orchestrator.condition = plan.condition
+
+    def info(self) -> ParticipantInfo:
+        p = self.plan
+        return ParticipantInfo(participant=p.participant, condition=p.condition, alphas=p.alphas,  # type: ignore[arg-type]
+                               seed=p.seed, study_seed=p.study_seed, simulated=self.simulated)
+
+    def run(self, stop: threading.Event | None = None) -> bool:
+        """Run what is left of the plan; True when the participant is complete (False: stopped)."""
+        stop = stop or threading.Event()
+        p = self.plan
+        self._info.put(self.info())
+        done = len(self.progress.trials)
+        if done:
+            log.info("%s: resuming after %d completed trials", p.participant, done)
+        for rnd in p.rounds:
+            if stop.is_set():
+                return False
+            if all(self.progress.done_trial(rnd.index, o) for o in rnd.objects) and rnd.index in self.progress.surveys:
+                continue
+            self._round_event("round_start", rnd.index, rnd.alpha)
+            for obj in rnd.objects:
+                if self.progress.done_trial(rnd.index, obj):
+                    continue
+                measures = self.orch.run_trial(obj, rnd.alpha, p.seed, rnd.index, stop)
+                if stop.is_set():
+                    return False  # interrupted mid-grasp: not a completed trial; it runs again
+                row = dict(measures.as_dict(), participant=p.participant, condition=p.condition, round=rnd.index)
+                self.progress.add_trial(rnd.index, obj, row)
+                if self.on_trial:
+                    self.on_trial(row)
+            self._round_event("round_end", rnd.index, rnd.alpha)
+            if rnd.index not in self.progress.surveys:
+                trials = [self.progress.trials[(rnd.index, o)] for o in rnd.objects]
+                answers = self.answer(rnd.alpha, trials)
+                for item, response in answers.items():
+                    self._surveys.put(SurveyResponse(participant=p.participant, condition=p.condition,  # type: ignore[arg-type]
+                                                     alpha=rnd.alpha, round=rnd.index, item=item,
+                                                     response=response, simulated=self.simulated))
+                self.progress.add_survey(rnd.index, answers)
+        return True
+
+    def _round_event(self, kind: str, round_: int, alpha: float) -> None:
+        self._events.put(TrialEvent(kind=kind, round=round_, alpha=alpha, condition=self.plan.condition))  # type: ignore[arg-type]
