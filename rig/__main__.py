@@ -7,6 +7,8 @@
   trial   one grasp, headless; prints its measures (JSON with --json).
   check   the paper's manipulation check in simulation: many seeded trials per alpha with the
           cores wired in-process (deterministic, faster than real time); prints a table.
+  study   the simulated study: participants through the whole protocol on the multi-process
+          rig, each recorded to MCAP; then the tables, the statistics and the figure.
 """
 
 from __future__ import annotations
@@ -150,6 +152,37 @@ def cmd_check(args: argparse.Namespace) -> int:
     return 0
 
 
+def cmd_study(args: argparse.Namespace) -> int:
+    """The simulated study: participants through the whole protocol, recorded, analysed."""
+    from tqdm import tqdm
+
+    from rig.study import StudySettings, run_study
+
+    settings = StudySettings(participants=args.participants, study_seed=args.study_seed, rigs=args.rigs,
+                             objects=tuple(args.objects), max_attempt_s=args.max_attempt,
+                             scene=None if Path(args.scene) == DEFAULT_SCENE else str(args.scene))
+    total = args.participants * 4 * len(args.objects)
+    stop = threading.Event()
+    signal.signal(signal.SIGINT, lambda *_: stop.set())
+    signal.signal(signal.SIGTERM, lambda *_: stop.set())
+    out = Path(args.out)
+    with tqdm(total=total, unit="trial", desc=f"{args.participants} participants", file=sys.stderr,
+              disable=None) as bar:  # disable=None: no bar when stderr is not a terminal
+        run = run_study(settings, out, progress=lambda row: bar.update(1), stop=stop)
+    if stop.is_set():
+        print(f"stopped after {run.trials} trials; run the same command again to resume", file=sys.stderr)
+        return 1
+    print(f"{len(run.participants_done)} participants, {run.trials} trials in {run.wall_s:.0f} s "
+          f"({run.trials_per_minute:.1f} trials/min, {run.sim_per_wall:.2f} simulated s per wall s, "
+          f"{settings.rigs} rigs)")
+    for name, path in run.files.items():
+        print(f"  {name}: {path}")
+    results = out / "results.md"
+    if results.exists():
+        print(results.read_text())
+    return 0
+
+
 def main(argv: list[str] | None = None) -> int:
     parser = argparse.ArgumentParser(prog="python -m rig", description=__doc__,
                                      formatter_class=argparse.RawDescriptionHelpFormatter)
@@ -199,6 +232,18 @@ def main(argv: list[str] | None = None) -> int:
     check.add_argument("--alphas", type=_floats, default=list(STUDY_ALPHAS), help="alphas (default 0,0.25,0.5,0.99)")
     check.add_argument("--trials", type=int, default=20, help="seeded trials per alpha (default 20)")
     check.add_argument("--json", action="store_true", help="print the table as JSON")
+    study = sub.add_parser("study", help="the simulated study: participants through the whole protocol on the "
+                                         "multi-process rig, recorded, then tables, statistics and figure",
+                           description="The simulated study (rig/study.py). A rerun with the same --out resumes.")
+    study.set_defaults(fn=cmd_study)
+    study.add_argument("--participants", type=int, default=27, help="simulated participants (default 27: 9 per condition)")
+    study.add_argument("--study-seed", type=int, default=0, help="seed of the assignment, orders and operators (default 0)")
+    study.add_argument("--rigs", type=int, default=2, help="rigs side by side, each its own processes (default 2)")
+    study.add_argument("--out", default="study-results", help="output folder (default ./study-results)")
+    study.add_argument("--objects", type=_letters, default=["A", "B", "C", "D"], help="objects per round (default A,B,C,D)")
+    study.add_argument("--max-attempt", type=float, default=60.0,
+                       help="sim seconds one grasp attempt may take before it counts as failed (default 60)")
+    study.add_argument("--scene", default=DEFAULT_SCENE, help="scene file (default: the project's default scene)")
     args = parser.parse_args(argv)
     return args.fn(args)
 

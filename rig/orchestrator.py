@@ -206,6 +206,11 @@ class Orchestrator:
             self._log = None
         return log.measures()
 
+    def state_stamp_ns(self) -> int:
+        """The message time of the newest RobotState (0 before any): the rig's clock."""
+        with self._lock:
+            return self._state.stamp_ns if self._state is not None else 0
+
     def _attempt_overdue(self) -> bool:
         if self._state is None or self._attempt_start_ns is None:
             return False
