@@ -5,6 +5,7 @@ COPY pyproject.toml README.md ./
 COPY common ./common
 COPY services ./services
 COPY rig ./rig
+COPY analysis ./analysis
 RUN pip install --no-cache-dir .
 # Connection settings come from SC_* environment variables (see common/session.py).
 ENV PYTHONUNBUFFERED=1
