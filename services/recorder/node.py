@@ -1,0 +1,137 @@
+"""The recorder on the rig: every sample under ``sc/<rig>/**`` and every liveliness change into
+one MCAP segment of the participant (``recording.Recorder``), beside the rig, in its own process
+(so a crash of the study orchestrator loses nothing).
+
+zenoh's threads only stamp each sample with the wall clock and queue it (under one lock, so
+the file's order is the order of the stamps); the writer thread decodes, writes and flushes:
+after each TrialEvent, ParticipantInfo or SurveyResponse and at least every ``flush_s``
+(closing the chunk and fsyncing). Nothing is dropped (the queue is unbounded; its depth is
+logged when it grows past ``BACKLOG_WARN``). robot_sim's scene (served, never published) is
+asked for until it answers and recorded on ``/scene``. On stop the subscription is undeclared,
+the queue drained and the segment finished (summary and footer). If writing fails (a full disk)
+the recorder logs it and stops with an error, rather than run on recording nothing.
+"""
+
+from __future__ import annotations
+
+import logging
+import queue
+import threading
+import time
+
+from common import keys
+from common.scene import fetch_scene
+from common.service import Node
+from common.throttle import Throttle
+from services.recorder.recording import Recorder
+
+__all__ = ["RecorderNode", "BACKLOG_WARN"]
+
+log = logging.getLogger("sc.recorder")
+#: Samples waiting for the writer above which the recorder says it is falling behind.
+BACKLOG_WARN = 10_000
+_STOP = object()
+
+
+class RecorderNode:
+    """Wires a Recorder to ``node``. ``run(stop)`` blocks until ``stop`` is set, then finishes."""
+
+    def __init__(self, node: Node, recorder: Recorder, flush_s: float = 1.0, scene_retry_s: float = 1.0) -> None:
+        if not 0.0 < flush_s <= 3600.0:
+            raise ValueError(f"flush-s: {flush_s} is outside (0, 3600]")
+        self.node, self.recorder, self.flush_s, self.scene_retry_s = node, recorder, flush_s, scene_retry_s
+        self._queue: queue.SimpleQueue = queue.SimpleQueue()
+        self._lock = threading.Lock()
+        self._closed = False
+        self._backlog_warn = Throttle()
+        self.error: BaseException | None = None
+        # Every key of the rig (the prefix is common.keys's; Topic has no wildcard of its own).
+        self.key_expr = f"{keys.ROOT}/{keys.check_rig(node.rig)}/**"
+        self._sub = node.session.declare_subscriber(self.key_expr, self._on_sample)
+        node.watch_alive(self._on_alive)  # with history: the services already there come first
+        node.announce()
+
+    # --- zenoh threads: stamp and queue, nothing more ---
+    def _put(self, item: tuple) -> None:
+        with self._lock:
+            if not self._closed:
+                self._queue.put((time.time_ns(),) + item)
+
+    def _on_sample(self, sample) -> None:
+        self._put(("sample", str(sample.key_expr), sample.payload.to_bytes()))
+
+    def _on_alive(self, service: str, alive: bool) -> None:
+        self._put(("alive", service, alive))
+
+    # --- the writer thread ---
+    def _handle(self, item: tuple) -> bool:
+        t, kind = item[0], item[1]
+        if kind == "sample":
+            return self.recorder.on_sample(item[2], item[3], t)
+        if kind == "alive":
+            self.recorder.on_liveliness(item[2], item[3], t)
+        elif kind == "scene":
+            self.recorder.on_scene(item[2], t)
+        return False
+
+    def _write_loop(self, stop: threading.Event) -> None:
+        try:
+            self._write()
+        except BaseException as exc:  # noqa: BLE001 - a recorder that cannot write must stop, visibly
+            log.exception("recording failed; stopping")
+            self.error = exc
+            stop.set()
+
+    def _write(self) -> None:
+        next_flush = time.monotonic() + self.flush_s
+        while True:
+            try:
+                item = self._queue.get(timeout=max(0.0, min(0.2, next_flush - time.monotonic())))
+            except queue.Empty:
+                item = None
+            if item is _STOP:
+                return
+            if item is not None:
+                if self._handle(item):
+                    self.recorder.flush()
+                depth = self._queue.qsize()
+                if depth > BACKLOG_WARN and self._backlog_warn.ready():
+                    log.warning("the writer is %d samples behind", depth)
+            if time.monotonic() >= next_flush:
+                if self.recorder.unflushed:
+                    self.recorder.flush()
+                next_flush = time.monotonic() + self.flush_s
+
+    def _fetch_scene(self, stop: threading.Event) -> None:
+        while not stop.is_set():
+            try:
+                scene = fetch_scene(self.node, timeout=self.scene_retry_s)
+            except Exception:  # noqa: BLE001 - the session is closing
+                return
+            if scene is not None:
+                self._put(("scene", scene))
+                return
+            stop.wait(self.scene_retry_s)
+
+    def run(self, stop: threading.Event) -> None:
+        writer = threading.Thread(target=self._write_loop, args=(stop,), name="recorder-writer", daemon=True)
+        writer.start()
+        scene_stop = threading.Event()
+        scene = threading.Thread(target=self._fetch_scene, args=(scene_stop,), name="recorder-scene", daemon=True)
+        scene.start()
+        try:
+            stop.wait()
+        finally:
+            scene_stop.set()
+            self._sub.undeclare()
+            with self._lock:
+                self._closed = True
+                self._queue.put(_STOP)
+            writer.join()
+            scene.join(timeout=self.scene_retry_s + 1.0)
+        if self.error is not None:
+            raise RuntimeError(f"recording failed: {self.error}") from self.error
+        self.recorder.finish()
+        r = self.recorder
+        log.info("recorded %d messages (%d undecodable) in %d flushes: %s", sum(r.counts.values()),
+                 r.undecodable, r.flushes, dict(sorted(r.counts.items())))

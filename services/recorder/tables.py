@@ -1,0 +1,143 @@
+"""Tidy tables from recordings alone: one row per trial, one row per survey answer.
+
+``python -m services.recorder.tables RECORDING... [--trials trials.csv] [--surveys surveys.csv]``:
+RECORDING is a segment file or a directory of them (a segment stands for every segment of its
+participant, read in order; see ``segments``). Without ``--trials`` nor ``--surveys`` the trials
+table goes to standard output; ``-`` names standard output too. A summary per participant
+(trials, unfinished trials, segments and whether each was finished or cut) goes to standard error.
+
+Trials table (``TRIAL_COLUMNS``), one row per finished trial (trial_end or skip) in the order
+run: participant, condition, round, alpha, object, success, failures, completion_effort,
+acceptance_pct, time_to_grasp_s, mode_switches, time_to_correct_goal_s (the live orchestrator's
+``TrialMeasures``, see ``services.recorder.measures``), then grasp, input_ticks, active_ticks,
+seed, trial_ids (the attempts' trial ids, ``;``-separated) and complete (false when a recorder
+restart or a cut fell inside the trial, so some of its messages are missing). Empty cells are
+None (e.g. no grasp); booleans are ``true``/``false``.
+
+Survey table (``SURVEY_COLUMNS``): participant, condition, alpha, item, response. From the
+recordings, one row per SurveyResponse message (``study/survey``); ``write_surveys(path, rows)``
+writes rows given directly, each a mapping (or an object with those attributes, such as a
+SurveyResponse) with the keys participant (str), condition (none|goal|goal+trajectory),
+alpha (float), item (e.g. ``sus3``, ``pred1``) and response (int 1-5); other keys are ignored.
+"""
+
+from __future__ import annotations
+
+import argparse
+import csv
+import io
+import sys
+from contextlib import contextmanager
+from pathlib import Path
+from typing import Any, Iterable, Iterator, Mapping, TextIO
+
+from common.keys import Topic
+from services.recorder.measures import RecordedTrial, recorded_trials
+from services.recorder.read import SegmentInfo, messages
+from services.recorder.recording import channel_of
+from services.recorder.segments import expand_recordings
+
+__all__ = ["TRIAL_COLUMNS", "SURVEY_COLUMNS", "trial_row", "write_trials", "write_surveys", "survey_rows", "main"]
+
+TRIAL_COLUMNS = ("participant", "condition", "round", "alpha", "object", "success", "failures", "completion_effort",
+                 "acceptance_pct", "time_to_grasp_s", "mode_switches", "time_to_correct_goal_s", "grasp",
+                 "input_ticks", "active_ticks", "seed", "trial_ids", "complete")
+SURVEY_COLUMNS = ("participant", "condition", "alpha", "item", "response")
+_SURVEY_TOPICS = tuple(channel_of(t) for t in Topic if t.name == "SURVEY")
+
+
+def _cell(value: Any) -> str:
+    if value is None:
+        return ""
+    if isinstance(value, bool):
+        return "true" if value else "false"
+    return str(value)
+
+
+def trial_row(trial: RecordedTrial) -> dict[str, str]:
+    """The trials-table row of one recorded trial."""
+    mm = trial.measures
+    values = dict(mm.as_dict(), participant=trial.participant, condition=trial.condition, round=trial.round,
+                  trial_ids=";".join(map(str, trial.trial_ids)), complete=trial.complete)
+    return {c: _cell(values[c]) for c in TRIAL_COLUMNS}
+
+
+@contextmanager
+def _opened(path: Path | str | TextIO) -> Iterator[TextIO]:
+    if isinstance(path, io.TextIOBase) or hasattr(path, "write"):
+        yield path  # type: ignore[misc]
+    elif str(path) == "-":
+        yield sys.stdout
+    else:
+        with open(path, "w", newline="") as f:
+            yield f
+
+
+def write_trials(path: Path | str | TextIO, trials: Iterable[RecordedTrial]) -> int:
+    """Write the trials table; return the number of rows."""
+    with _opened(path) as f:
+        w = csv.DictWriter(f, TRIAL_COLUMNS, lineterminator="\n")
+        w.writeheader()
+        n = 0
+        for trial in trials:
+            w.writerow(trial_row(trial))
+            n += 1
+    return n
+
+
+def _get(row: Any, key: str) -> Any:
+    return row[key] if isinstance(row, Mapping) else getattr(row, key)
+
+
+def write_surveys(path: Path | str | TextIO, rows: Iterable[Mapping[str, Any] | Any]) -> int:
+    """Write the survey table from ``rows`` (see the module docstring); return the number of rows."""
+    with _opened(path) as f:
+        w = csv.DictWriter(f, SURVEY_COLUMNS, lineterminator="\n")
+        w.writeheader()
+        n = 0
+        for row in rows:
+            w.writerow({c: _cell(_get(row, c)) for c in SURVEY_COLUMNS})
+            n += 1
+    return n
+
+
+def survey_rows(paths: Iterable[Path | str]) -> list[Any]:
+    """The SurveyResponse messages of the segments ``paths``, in recorded order (none while the
+    rig has no survey topic)."""
+    if not _SURVEY_TOPICS:
+        return []
+    return [msg for _, msg in messages(paths, _SURVEY_TOPICS)]
+
+
+def main(argv: list[str] | None = None) -> int:
+    p = argparse.ArgumentParser(prog="python -m services.recorder.tables",
+                                description="Per-trial and survey tables (CSV) from recordings alone.")
+    p.add_argument("recordings", nargs="+", metavar="RECORDING",
+                   help="segment files or directories (a segment stands for every segment of its participant)")
+    p.add_argument("--trials", metavar="CSV", help="write the per-trial table here ('-': standard output)")
+    p.add_argument("--surveys", metavar="CSV", help="write the survey table here ('-': standard output)")
+    args = p.parse_args(argv)
+    try:
+        groups = expand_recordings(args.recordings)
+    except (FileNotFoundError, ValueError) as exc:
+        p.error(str(exc))
+    trials: list[RecordedTrial] = []
+    surveys: list[Any] = []
+    for participant, paths in groups.items():
+        infos: list[SegmentInfo] = []
+        found = recorded_trials(paths, infos=infos)
+        trials += found
+        segs = ", ".join(f"{i.path.name} {'finished' if i.complete else 'cut: ' + str(i.error)}" for i in infos)
+        print(f"{participant}: {len(found)} trials ({sum(not t.complete for t in found)} incomplete); {segs}",
+              file=sys.stderr)
+        if args.surveys:
+            surveys += survey_rows(paths)
+    if args.trials or not args.surveys:
+        write_trials(args.trials or "-", trials)
+    if args.surveys:
+        write_surveys(args.surveys, surveys)
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())
