@@ -2,13 +2,18 @@
 one MCAP segment of the participant (``recording.Recorder``), beside the rig, in its own process
 (so a crash of the study orchestrator loses nothing).
 
-zenoh's threads only stamp each sample with the wall clock and queue it (under one lock, so
-the file's order is the order of the stamps); the writer thread decodes, writes and flushes:
+Samples are received into a zenoh FIFO channel (``RX_CAPACITY``), filled by zenoh's own threads
+without Python: a recorder busy writing (or starved of CPU) never stalls zenoh's delivery, which
+would make the publishers drop samples for it (the rig's publishers drop rather than block for
+a slow subscriber). A receiver thread takes them in arrival order, stamps each with the wall
+clock and queues it, with the liveliness changes, under one lock (so the file's order is the
+order of the stamps); the writer thread decodes, writes and flushes:
 after each TrialEvent, ParticipantInfo or SurveyResponse and at least every ``flush_s``
 (closing the chunk and fsyncing). Nothing is dropped (the queue is unbounded; its depth is
 logged when it grows past ``BACKLOG_WARN``). robot_sim's scene (served, never published) is
-asked for until it answers and recorded on ``/scene``. On stop the subscription is undeclared,
-the queue drained and the segment finished (summary and footer). If writing fails (a full disk)
+asked for until it answers and recorded on ``/scene``. On stop it records for ``STOP_LINGER_S``
+more (what was sent just before the stop is still on its way), then the subscription is
+undeclared, the queue drained and the segment finished (summary and footer). If writing fails (a full disk)
 the recorder logs it and stops with an error, rather than run on recording nothing.
 """
 
@@ -19,27 +24,36 @@ import queue
 import threading
 import time
 
+import zenoh
+
 from common import keys
 from common.scene import fetch_scene
 from common.service import Node
 from common.throttle import Throttle
 from services.recorder.recording import Recorder
 
-__all__ = ["RecorderNode", "BACKLOG_WARN"]
+__all__ = ["RecorderNode", "RX_CAPACITY", "BACKLOG_WARN", "STOP_LINGER_S"]
 
 log = logging.getLogger("sc.recorder")
+#: Samples zenoh holds for the receiver thread (beyond that zenoh's delivery to the recorder waits).
+RX_CAPACITY = 1 << 16
 #: Samples waiting for the writer above which the recorder says it is falling behind.
 BACKLOG_WARN = 10_000
+#: Told to stop, the recorder keeps recording this long (s) first: what was sent just before
+#: (the last trial_end, the surveys of a runner that stops it right after them) is on its way.
+STOP_LINGER_S = 0.3
 _STOP = object()
 
 
 class RecorderNode:
     """Wires a Recorder to ``node``. ``run(stop)`` blocks until ``stop`` is set, then finishes."""
 
-    def __init__(self, node: Node, recorder: Recorder, flush_s: float = 1.0, scene_retry_s: float = 1.0) -> None:
+    def __init__(self, node: Node, recorder: Recorder, flush_s: float = 1.0, scene_retry_s: float = 1.0,
+                 linger_s: float = STOP_LINGER_S) -> None:
         if not 0.0 < flush_s <= 3600.0:
             raise ValueError(f"flush-s: {flush_s} is outside (0, 3600]")
         self.node, self.recorder, self.flush_s, self.scene_retry_s = node, recorder, flush_s, scene_retry_s
+        self.linger_s = linger_s
         self._queue: queue.SimpleQueue = queue.SimpleQueue()
         self._lock = threading.Lock()
         self._closed = False
@@ -47,18 +61,24 @@ class RecorderNode:
         self.error: BaseException | None = None
         # Every key of the rig (the prefix is common.keys's; Topic has no wildcard of its own).
         self.key_expr = f"{keys.ROOT}/{keys.check_rig(node.rig)}/**"
-        self._sub = node.session.declare_subscriber(self.key_expr, self._on_sample)
+        self._sub = node.session.declare_subscriber(self.key_expr, zenoh.handlers.FifoChannel(RX_CAPACITY))
+        self._samples = self._sub.handler
         node.watch_alive(self._on_alive)  # with history: the services already there come first
         node.announce()
 
-    # --- zenoh threads: stamp and queue, nothing more ---
+    # --- the receiver thread and zenoh's (liveliness): stamp and queue, nothing more ---
     def _put(self, item: tuple) -> None:
         with self._lock:
             if not self._closed:
                 self._queue.put((time.time_ns(),) + item)
 
-    def _on_sample(self, sample) -> None:
-        self._put(("sample", str(sample.key_expr), sample.payload.to_bytes()))
+    def _receive(self) -> None:
+        while True:
+            try:
+                sample = self._samples.recv()
+            except zenoh.ZError:  # undeclared, and everything received taken
+                return
+            self._put(("sample", str(sample.key_expr), sample.payload.to_bytes()))
 
     def _on_alive(self, service: str, alive: bool) -> None:
         self._put(("alive", service, alive))
@@ -114,6 +134,8 @@ class RecorderNode:
             stop.wait(self.scene_retry_s)
 
     def run(self, stop: threading.Event) -> None:
+        receiver = threading.Thread(target=self._receive, name="recorder-receiver", daemon=True)
+        receiver.start()
         writer = threading.Thread(target=self._write_loop, args=(stop,), name="recorder-writer", daemon=True)
         writer.start()
         scene_stop = threading.Event()
@@ -121,9 +143,12 @@ class RecorderNode:
         scene.start()
         try:
             stop.wait()
+            if self.error is None:
+                time.sleep(self.linger_s)
         finally:
             scene_stop.set()
             self._sub.undeclare()
+            receiver.join(timeout=5.0)
             with self._lock:
                 self._closed = True
                 self._queue.put(_STOP)

@@ -6,7 +6,7 @@ Channels (every one ``json``-encoded, each with a ``jsonschema`` schema):
   ``/study/trial_event``, ...): the payload decoded with the topic's type (``TOPIC_TYPES``) and
   re-encoded with ``msgspec.json``; schema ``sc.<Type>`` = ``msgspec.json.schema(Type)``; so
   ``msgspec.json.decode(data, type=Type)`` gives back the message exactly (floats included).
-  ``log_time`` is the wall time (ns) the recorder received it, strictly increasing in file
+  ``log_time`` is the wall time (ns) the recorder took it from zenoh, strictly increasing in file
   order (the order the recorder received the samples in; a 3-D message shares the log time of
   the sample it is drawn from); ``publish_time`` is the message's
   ``stamp_ns`` (the rig's clock); ``sequence`` its ``seq``. ``/scene`` holds the Scene as

@@ -37,7 +37,8 @@ from services.recorder.read import SegmentInfo, messages
 from services.recorder.recording import channel_of
 from services.recorder.segments import expand_recordings
 
-__all__ = ["TRIAL_COLUMNS", "SURVEY_COLUMNS", "trial_row", "write_trials", "write_surveys", "survey_rows", "main"]
+__all__ = ["TRIAL_COLUMNS", "SURVEY_COLUMNS", "trial_row", "write_trials", "write_surveys", "survey_rows",
+           "tables_from_recordings", "main"]
 
 TRIAL_COLUMNS = ("participant", "condition", "round", "alpha", "object", "success", "failures", "completion_effort",
                  "acceptance_pct", "time_to_grasp_s", "mode_switches", "time_to_correct_goal_s", "grasp",
@@ -109,6 +110,30 @@ def survey_rows(paths: Iterable[Path | str]) -> list[Any]:
     return [msg for _, msg in messages(paths, _SURVEY_TOPICS)]
 
 
+def tables_from_recordings(recordings: Iterable[Path | str], trials: Path | str | TextIO | None = None,
+                           surveys: Path | str | TextIO | None = None, report: TextIO | None = None) -> tuple[int, int]:
+    """Write the trials table to ``trials`` and the survey table to ``surveys`` (either may be
+    None: not written) from ``recordings`` (files or directories, grouped by participant, each
+    participant's segments in order); ``report`` gets a line per participant. Returns the rows
+    written (trials, surveys)."""
+    groups = expand_recordings(recordings)
+    found: list[RecordedTrial] = []
+    answers: list[Any] = []
+    for participant, paths in groups.items():
+        infos: list[SegmentInfo] = []
+        mine = recorded_trials(paths, infos=infos)
+        found += mine
+        if report is not None:
+            segs = ", ".join(f"{i.path.name} {'finished' if i.complete else 'cut: ' + str(i.error)}" for i in infos)
+            print(f"{participant}: {len(mine)} trials ({sum(not t.complete for t in mine)} incomplete); {segs}",
+                  file=report)
+        if surveys is not None:
+            answers += survey_rows(paths)
+    n_trials = write_trials(trials, found) if trials is not None else 0
+    n_surveys = write_surveys(surveys, answers) if surveys is not None else 0
+    return n_trials, n_surveys
+
+
 def main(argv: list[str] | None = None) -> int:
     p = argparse.ArgumentParser(prog="python -m services.recorder.tables",
                                 description="Per-trial and survey tables (CSV) from recordings alone.")
@@ -117,25 +142,11 @@ def main(argv: list[str] | None = None) -> int:
     p.add_argument("--trials", metavar="CSV", help="write the per-trial table here ('-': standard output)")
     p.add_argument("--surveys", metavar="CSV", help="write the survey table here ('-': standard output)")
     args = p.parse_args(argv)
+    trials = args.trials or ("-" if not args.surveys else None)
     try:
-        groups = expand_recordings(args.recordings)
+        tables_from_recordings(args.recordings, trials, args.surveys, report=sys.stderr)
     except (FileNotFoundError, ValueError) as exc:
         p.error(str(exc))
-    trials: list[RecordedTrial] = []
-    surveys: list[Any] = []
-    for participant, paths in groups.items():
-        infos: list[SegmentInfo] = []
-        found = recorded_trials(paths, infos=infos)
-        trials += found
-        segs = ", ".join(f"{i.path.name} {'finished' if i.complete else 'cut: ' + str(i.error)}" for i in infos)
-        print(f"{participant}: {len(found)} trials ({sum(not t.complete for t in found)} incomplete); {segs}",
-              file=sys.stderr)
-        if args.surveys:
-            surveys += survey_rows(paths)
-    if args.trials or not args.surveys:
-        write_trials(args.trials or "-", trials)
-    if args.surveys:
-        write_surveys(args.surveys, surveys)
     return 0
 
 
