@@ -6,7 +6,7 @@ order, extra columns ignored:
 ==========================  =================================================================
 participant                 participant id (any non-empty text)
 condition                   none | goal | goal+trajectory (the same on all of a participant's rows)
-round                       1, 2, ... (one round per alpha; alpha 0 is the paper's first round)
+round                       0, 1, ... as the rig numbers them (one round per alpha; alpha 0 is the first)
 alpha                       0 | 0.25 | 0.5 | 0.99 (the same on all rows of a round)
 object                      object id (unique within a round)
 success                     1/0 or true/false: the object was grasped
@@ -193,7 +193,7 @@ def _parse_trials(path, rows, lines) -> pd.DataFrame:
             "line": line,
             "participant": cells.text(row, line, "participant"),
             "condition": cells.condition(row, line),
-            "round": cells.integer(row, line, "round", lo=1),
+            "round": cells.integer(row, line, "round", lo=0),
             "alpha": cells.alpha(row, line),
             "object": cells.text(row, line, "object"),
             "success": success,

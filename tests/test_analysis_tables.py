@@ -49,7 +49,7 @@ def test_unknown_condition_is_named_with_its_line(tmp_path, tables):
     ("failures", "-1", "column 'failures': '-1' is not an integer >= 0"),
     ("acceptance_pct", "120", "column 'acceptance_pct': '120' is not a number between 0 and 100"),
     ("completion_effort", "", "column 'completion_effort': empty, but a successful grasp's row needs a value"),
-    ("round", "first", "column 'round': 'first' is not an integer >= 1"),
+    ("round", "first", "column 'round': 'first' is not an integer >= 0"),
 ])
 def test_bad_trial_values(tmp_path, tables, column, value, expected):
     trials, surveys = tables
