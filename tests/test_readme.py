@@ -28,13 +28,13 @@ def _flags(module: str) -> set[str]:
     return set(re.findall(r"(?<![\w-])(--[a-z][a-z0-9-]+)", out.stdout)) - {"--help"}
 
 
-@pytest.mark.parametrize("service", ["input", "inference", "arbiter", "viz_bridge", "robot_sim", "study"])
+@pytest.mark.parametrize("service", ["input", "inference", "arbiter", "viz_bridge", "robot_sim", "study", "recorder"])
 def test_every_flag_of_every_service_is_in_the_readme(service):
     missing = sorted(f for f in _flags(f"services.{service}") if f"`{f}" not in README)
     assert missing == [], f"README does not document {service}'s {missing}"
 
 
-@pytest.mark.parametrize("command", ["demo", "trial", "check", "attach"])
+@pytest.mark.parametrize("command", ["demo", "trial", "check", "attach", "study"])
 def test_every_flag_of_the_rig_commands_is_in_the_readme(command):
     missing = sorted(f for f in _flags_of_rig(command) if f not in README)
     assert missing == [], f"README does not document rig {command}'s {missing}"
