@@ -147,7 +147,8 @@ def cmd_trial(args: argparse.Namespace) -> int:
 def cmd_check(args: argparse.Namespace) -> int:
     from rig.check import manipulation_check
 
-    table = manipulation_check(load_scene(args.scene), args.alphas, args.trials, args.condition, args.seed)
+    table = manipulation_check(load_scene(args.scene), args.alphas, args.trials, args.condition, args.seed,
+                               population=args.population)
     print(json.dumps(table, indent=2) if args.json else table["text"])
     return 0
 
@@ -177,9 +178,6 @@ def cmd_study(args: argparse.Namespace) -> int:
           f"{settings.rigs} rigs)")
     for name, path in run.files.items():
         print(f"  {name}: {path}")
-    results = out / "results.md"
-    if results.exists():
-        print(results.read_text())
     return 0
 
 
@@ -232,6 +230,9 @@ def main(argv: list[str] | None = None) -> int:
     check.add_argument("--alphas", type=_floats, default=list(STUDY_ALPHAS), help="alphas (default 0,0.25,0.5,0.99)")
     check.add_argument("--trials", type=int, default=20, help="seeded trials per alpha (default 20)")
     check.add_argument("--json", action="store_true", help="print the table as JSON")
+    check.add_argument("--population", action="store_true",
+                       help="trial i's operator is participant seed+i of the fitted population "
+                            "(services/input/population.py) instead of the default operator")
     study = sub.add_parser("study", help="the simulated study: participants through the whole protocol on the "
                                          "multi-process rig, recorded, then tables, statistics and figure",
                            description="The simulated study (rig/study.py). A rerun with the same --out resumes.")
