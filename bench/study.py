@@ -1,0 +1,47 @@
+"""Throughput of the simulated study on the multi-process rig: simulated seconds per wall second
+and trials per minute, with one rig and with several side by side (the ratio is what the extra
+rigs buy on this machine), and the projected time of the full 27-participant study.
+
+    .venv/bin/python bench/study.py [--participants 6] [--rigs 1,2] [--objects A,B,C,D]
+    .venv/bin/python bench/study.py --participants 27 --rigs 2      # the full study, timed
+"""
+
+from __future__ import annotations
+
+import argparse
+import sys
+import tempfile
+from pathlib import Path
+
+ROOT = Path(__file__).resolve().parents[1]
+sys.path.insert(0, str(ROOT))
+
+from rig.study import StudySettings, run_study  # noqa: E402
+
+FULL_STUDY_TRIALS = 27 * 4 * 4  # participants x rounds x objects
+
+
+def main() -> int:
+    ap = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
+    ap.add_argument("--participants", type=int, default=6, help="participants per run (default 6)")
+    ap.add_argument("--rigs", default="1,2", help="rig counts to compare (default 1,2)")
+    ap.add_argument("--objects", default="A,B,C,D", help="objects per round (default A,B,C,D)")
+    ap.add_argument("--study-seed", type=int, default=0)
+    args = ap.parse_args()
+    objects = tuple(o for o in args.objects.split(",") if o)
+    base = None
+    print(f"simulated study, {args.participants} participants x 4 rounds x {len(objects)} objects, lockstep")
+    for rigs in [int(r) for r in args.rigs.split(",")]:
+        with tempfile.TemporaryDirectory() as tmp:
+            run = run_study(StudySettings(participants=args.participants, study_seed=args.study_seed, rigs=rigs,
+                                          objects=objects), Path(tmp))
+        base = base or run.trials_per_minute
+        full_min = FULL_STUDY_TRIALS / run.trials_per_minute if run.trials_per_minute else float("inf")
+        print(f"  {rigs} rig(s): {run.trials} trials in {run.wall_s:6.1f} s wall, {run.sim_s:7.1f} s simulated: "
+              f"{run.sim_per_wall:5.2f} sim s / wall s, {run.trials_per_minute:5.1f} trials/min "
+              f"({run.trials_per_minute / base:4.2f}x one rig); 27 participants would take {full_min:5.1f} min")
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())
