@@ -2,6 +2,13 @@
 
 Every key lives under ``sc/<rig>/`` so that several rigs can share one router; each topic
 has exactly one message type (``TOPIC_TYPES``), which is how typed decoders are chosen.
+
+``BLOCKING``: the topics published with zenoh's ``CongestionControl.BLOCK`` (``Node.publisher``'s
+default for them): low-rate control and event messages where one lost sample corrupts a study
+(a trial that never starts or ends, a grasp that never happened, a survey answer missing). On a
+congested link their publisher waits instead of dropping the sample. Every other topic (states,
+commands, beliefs, plans, holograms: streams where the next sample supersedes this one) drops on
+congestion, because a stale sample delivered late is worse than a lost one.
 """
 
 from __future__ import annotations
@@ -11,7 +18,8 @@ from enum import Enum
 
 from common import messages as m
 
-__all__ = ["Topic", "TOPIC_TYPES", "key", "alive_key", "alive_prefix", "service_of", "check_rig"]
+__all__ = ["Topic", "TOPIC_TYPES", "BLOCKING", "key", "rig_wildcard", "alive_key", "alive_prefix", "service_of",
+           "check_rig"]
 
 ROOT = "sc"
 _RIG_RE = re.compile(r"^[A-Za-z0-9_\-]+$")
@@ -62,6 +70,11 @@ TOPIC_TYPES: dict[Topic, type[m.Message]] = {
 }
 
 
+#: Topics whose publishers block rather than drop on congestion (see the module docstring).
+BLOCKING: frozenset[Topic] = frozenset({Topic.TRIAL_EVENT, Topic.TRIAL_ACK, Topic.GRASP_EVENT, Topic.PARTICIPANT,
+                                        Topic.SURVEY})
+
+
 def check_rig(rig: str) -> str:
     """Return ``rig`` if it is a valid single key chunk, else raise ValueError naming it."""
     if not _RIG_RE.match(rig):
@@ -72,6 +85,11 @@ def check_rig(rig: str) -> str:
 def key(rig: str, topic: Topic) -> str:
     """The key expression of ``topic`` on ``rig``: ``sc/<rig>/<topic>``."""
     return f"{ROOT}/{check_rig(rig)}/{topic.value}"
+
+
+def rig_wildcard(rig: str) -> str:
+    """Key expression matching every key of ``rig`` (topics, queryables, liveliness): ``sc/<rig>/**``."""
+    return f"{ROOT}/{check_rig(rig)}/**"
 
 
 def alive_key(rig: str, service: str) -> str:

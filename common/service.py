@@ -5,6 +5,17 @@ Subscriptions decode with the topic's typed decoder; an undecodable payload is c
 (``Node.drops``) and logged at most once per ``LOG_EVERY_S`` per topic, never raised and never
 handed to the callback. Callbacks run on zenoh's threads: keep them short, or hand work to a
 ``Latest`` channel and process it on your own thread.
+
+Publishers of the topics in ``keys.BLOCKING`` (trial events and acknowledgements, grasp events,
+participant info, survey answers) use zenoh's ``CongestionControl.BLOCK``: a put waits for room
+on a congested link rather than dropping the sample for every subscriber. All others use
+``CongestionControl.DROP`` (zenoh's default): a late state or command is worse than a lost one.
+Both are reliable (zenoh's default reliability) and at the same priority, so they share one
+transmission queue per link: a session's samples keep their order across topics (robot_sim's
+grasp events stay before its next state, which ``rig.measures.CommandGate`` relies on), and a
+blocked put holds the dropping samples queued behind it too (zenoh closes a link that stays full
+past its ``wait_before_close``). Blocking topics are rare enough that this costs nothing while
+the link keeps up.
 """
 
 from __future__ import annotations
@@ -31,11 +42,14 @@ T = TypeVar("T", bound=Message)
 
 class Publisher:
     """Publishes messages of one topic, filling ``seq`` (1, 2, ...) and, when 0, ``stamp_ns``
-    (wall clock) so callers only set what they mean."""
+    (wall clock) so callers only set what they mean. ``block``: wait on congestion instead of
+    dropping the sample (``zenoh.CongestionControl.BLOCK``)."""
 
-    def __init__(self, session: zenoh.Session, key: str, express: bool = True) -> None:
+    def __init__(self, session: zenoh.Session, key: str, express: bool = True, block: bool = False) -> None:
         # express: send at once instead of batching; control traffic is small and latency-bound.
-        self._pub = session.declare_publisher(key, express=express)
+        congestion = zenoh.CongestionControl.BLOCK if block else zenoh.CongestionControl.DROP
+        self._pub = session.declare_publisher(key, express=express, congestion_control=congestion)
+        self.blocking = block
         self._seq = 0
         self._lock = threading.Lock()
         self.key = key
@@ -153,8 +167,10 @@ class Node:
         return keys.key(self.rig, topic)
 
     # --- pub/sub ---
-    def publisher(self, topic: Topic) -> Publisher:
-        pub = Publisher(self.session, self.key(topic))
+    def publisher(self, topic: Topic, block: bool | None = None) -> Publisher:
+        """A publisher of ``topic``; ``block`` (default: whether ``topic`` is in
+        ``keys.BLOCKING``) makes it wait on congestion instead of dropping samples."""
+        pub = Publisher(self.session, self.key(topic), block=topic in keys.BLOCKING if block is None else block)
         self._entities.append(pub)
         return pub
 

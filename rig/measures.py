@@ -10,11 +10,16 @@
   named the instructed object as the goal (None if it never did).
 
 The log is fed in message order by either the in-process batch simulation or the zenoh
-orchestrator, so both report identical numbers for identical streams.
+orchestrator, so both report identical numbers for identical streams. Over zenoh, where the
+operator's commands and the robot's states come from two publishers and may arrive in either
+order, a ``CommandGate`` decides which UserCommands are the trial's by what they answer, not by
+when they arrive; the orchestrator (live) and the recorder's replay (from a recording) share it,
+which is what makes their measures equal.
 """
 
 from __future__ import annotations
 
+from collections import OrderedDict, deque
 from dataclasses import asdict, dataclass, field
 
 import numpy as np
@@ -22,7 +27,7 @@ import numpy as np
 from common.geometry import ActionSet, pose_arrays, pose_distance
 from common.messages import Belief, GraspEvent, RobotState, Scene, UserCommand
 
-__all__ = ["MAX_FAILURES", "TrialMeasures", "TrialLog", "distance_to_object"]
+__all__ = ["MAX_FAILURES", "TrialMeasures", "TrialLog", "CommandGate", "distance_to_object"]
 
 #: The protocol's limit: four failed grasps on an object and it is skipped.
 MAX_FAILURES = 4
@@ -74,8 +79,14 @@ class TrialLog:
             self.start_ns = state.stamp_ns
 
     def on_user(self, cmd: UserCommand) -> None:
+        """Count ``cmd`` if it arrives after the trial's first state and before its success."""
         if self.start_ns is None or self.success_ns is not None:
             return
+        self.on_counted_user(cmd)
+
+    def on_counted_user(self, cmd: UserCommand) -> None:
+        """Count ``cmd``, which a ``CommandGate`` found to be the trial's (it answers a state
+        before the success, even when it arrived after the success's grasp event)."""
         self.input_ticks += 1
         if self._first_switches is None:
             self._first_switches = cmd.mode_switches
@@ -117,6 +128,110 @@ class TrialLog:
             acceptance_pct=round(acceptance, 2), time_to_correct_goal_s=secs(self.correct_goal_ns),
             input_ticks=self.input_ticks, active_ticks=self.active_ticks,
             mode_switches=self._last_switches - (self._first_switches or 0), grasp=self.grasp)
+
+
+@dataclass
+class _Attempt:
+    first_ns: int | None = None  # stamp of the attempt's first state
+    end_ns: int | None = None  # stamp of its first success or failure (the state it happened in)
+    last_ns: int | None = None  # stamp of its newest state
+
+
+class CommandGate:
+    """Which UserCommands belong to one trial (one ``TrialLog``), decided by content.
+
+    A trial is one or more attempts, each with its own trial_id (``start`` opens each, the
+    first one included). A command that answers a state (``state_seq > 0``: the simulated
+    operator) counts iff that state, by seq, is one of an attempt's (its trial_id) and lies
+    inside the attempt: before the state of the attempt's first success or failure
+    (GraspEvent stamp = the stamp of the state it happened in) and, with ``max_attempt_s``, no
+    more than that after the attempt's first state (the orchestrator's timeout). It is
+    released only once a later state has been seen, because robot_sim publishes a state's
+    grasp events before its next state, so by then the event that may end the attempt is
+    known; a command answering a state already followed by a later one is decided at once.
+    So it does not matter whether a command reaches the listener before or after the state it
+    answers, the grasp event, or the next attempt's first state. A command with no
+    ``state_seq`` (a person's gamepad or keyboard) has nothing to go by: it counts by arrival,
+    after the current attempt's first state and before its end.
+
+    Each method returns the commands it releases that count, in arrival order, for
+    ``TrialLog.on_counted_user``. Memory is bounded: the last ``memory`` states' seqs and at
+    most ``memory`` held commands (a command whose state has fallen out of it does not count).
+    Not thread-safe: the orchestrator calls it under its lock.
+    """
+
+    def __init__(self, max_attempt_s: float | None = None, memory: int = 4096) -> None:
+        self.max_attempt_s = max_attempt_s
+        self._memory = memory
+        self._attempts: dict[int, _Attempt] = {}
+        self._current: _Attempt | None = None
+        self._states: OrderedDict[int, tuple[int, int]] = OrderedDict()  # seq -> (trial_id, stamp_ns)
+        self._newest_seq = 0
+        self._held: deque[UserCommand] = deque(maxlen=memory)
+
+    def start(self, trial_id: int) -> None:
+        """Open the attempt ``trial_id`` (before the simulator is reset into it)."""
+        self._current = self._attempts.setdefault(trial_id, _Attempt())
+
+    @property
+    def started(self) -> bool:
+        """The current attempt's first state has been seen."""
+        return self._current is not None and self._current.first_ns is not None
+
+    def on_state(self, state: RobotState) -> list[UserCommand]:
+        self._states[state.seq] = (state.trial_id, state.stamp_ns)
+        while len(self._states) > self._memory:
+            self._states.popitem(last=False)
+        self._newest_seq = max(self._newest_seq, state.seq)
+        attempt = self._attempts.get(state.trial_id)
+        if attempt is not None:
+            if attempt.first_ns is None:
+                attempt.first_ns = state.stamp_ns
+            attempt.last_ns = state.stamp_ns
+        out, keep = [], deque(maxlen=self._memory)
+        for cmd in self._held:
+            if cmd.state_seq < state.seq:
+                if self._counts(cmd):
+                    out.append(cmd)
+            else:
+                keep.append(cmd)
+        self._held = keep
+        return out
+
+    def on_grasp(self, event: GraspEvent) -> None:
+        attempt = self._attempts.get(event.trial_id)
+        if attempt is not None and attempt.end_ns is None and event.outcome in ("success", "failure"):
+            attempt.end_ns = event.stamp_ns
+
+    def on_user(self, cmd: UserCommand) -> list[UserCommand]:
+        if cmd.state_seq <= 0:
+            a = self._current
+            live = (a is not None and a.first_ns is not None and a.end_ns is None
+                    and self._inside(a, a.last_ns))  # type: ignore[arg-type]
+            return [cmd] if live else []
+        if cmd.state_seq < self._newest_seq:
+            return [cmd] if self._counts(cmd) else []
+        self._held.append(cmd)
+        return []
+
+    def release_all(self) -> list[UserCommand]:
+        """At the trial's end: decide every held command by what is known now."""
+        out = [cmd for cmd in self._held if self._counts(cmd)]
+        self._held.clear()
+        return out
+
+    def _counts(self, cmd: UserCommand) -> bool:
+        known = self._states.get(cmd.state_seq)
+        if known is None:
+            return False
+        attempt = self._attempts.get(known[0])
+        return attempt is not None and self._inside(attempt, known[1])
+
+    def _inside(self, attempt: _Attempt, stamp_ns: int) -> bool:
+        if attempt.first_ns is None or (attempt.end_ns is not None and stamp_ns >= attempt.end_ns):
+            return False
+        # The orchestrator's timeout, in the same arithmetic: overdue once more than max_attempt_s.
+        return self.max_attempt_s is None or not (stamp_ns - attempt.first_ns) * 1e-9 > self.max_attempt_s
 
 
 def distance_to_object(scene: Scene, state: RobotState, object_id: str) -> float:

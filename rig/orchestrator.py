@@ -8,7 +8,9 @@ grasped. A trial no service could be told of is a fault of the rig (RigNotReady)
 failed grasp: announcements are repeated every ``REANNOUNCE_S`` and control requests retried
 until ``ack_timeout_s``, so services may start, in any order, right before the trial. A failed grasp, or an attempt that runs past ``max_attempt_s`` of message time, counts
 as a failure and restarts the attempt; four failures skip the object (the paper's protocol).
-The measures are computed by the same ``TrialLog`` as the in-process simulation.
+The measures are computed by the same ``TrialLog`` as the in-process simulation, and which
+UserCommands are a trial's is decided by content, by the same ``CommandGate`` as the recorder's
+replay (services/recorder/measures.py), so measures recomputed from a recording equal these.
 """
 
 from __future__ import annotations
@@ -24,7 +26,7 @@ from common.keys import Topic
 from common.messages import (Belief, ControlReply, ControlRequest, GraspEvent, RobotState, Scene, TrialAck,
                              TrialEvent, UserCommand)
 from common.service import Node
-from rig.measures import MAX_FAILURES, TrialLog, TrialMeasures, distance_to_object
+from rig.measures import MAX_FAILURES, CommandGate, TrialLog, TrialMeasures, distance_to_object
 
 __all__ = ["Progress", "Orchestrator", "RigNotReady"]
 
@@ -70,6 +72,7 @@ class Orchestrator:
         self._lock = threading.Lock()
         self._changed = threading.Condition(self._lock)
         self._log: TrialLog | None = None
+        self._gate: CommandGate | None = None  # which UserCommands are the running trial's
         self._trial_id = 0
         self._attempt_start_ns: int | None = None
         self._belief: Belief | None = None
@@ -87,20 +90,28 @@ class Orchestrator:
     def _on_state(self, state: RobotState) -> None:
         with self._lock:
             self._state = state
-            log = self._log
-            if log is None or state.trial_id != self._trial_id:
+            log, gate = self._log, self._gate
+            if log is None or gate is None:
                 return
-            log.on_state(state)
-            if self._attempt_start_ns is None:
-                self._attempt_start_ns = state.stamp_ns
+            released = gate.on_state(state)  # every state: the answers to older ones are now decided
+            current = state.trial_id == self._trial_id
+            if current:
+                log.on_state(state)
+                if self._attempt_start_ns is None:
+                    self._attempt_start_ns = state.stamp_ns
+            for cmd in released:
+                log.on_counted_user(cmd)
+            if not current:
+                return
             self._changed.notify_all()
         if self.on_progress:
             self.on_progress(self._progress(state, log))
 
     def _on_user(self, cmd: UserCommand) -> None:
         with self._lock:
-            if self._log is not None and self._attempt_start_ns is not None:
-                self._log.on_user(cmd)
+            if self._log is not None and self._gate is not None:
+                for counted in self._gate.on_user(cmd):
+                    self._log.on_counted_user(counted)
 
     def _on_belief(self, belief: Belief) -> None:
         with self._lock:
@@ -111,6 +122,8 @@ class Orchestrator:
 
     def _on_grasp(self, event: GraspEvent) -> None:
         with self._lock:
+            if self._gate is not None:
+                self._gate.on_grasp(event)  # an attempt's end, for the commands (of any of its attempts)
             if self._log is not None and event.trial_id == self._trial_id:
                 self._log.on_grasp(event)
                 self._changed.notify_all()
@@ -199,11 +212,14 @@ class Orchestrator:
                             raise RigNotReady(f"{service} went away during the trial")
                 if self._attempt_overdue() and not log.done and log.failures == failures:
                     log.failures += 1  # ran out of time: a failed grasp
+        with self._lock:  # the trial is over: decide the commands still held by what is known now
+            if self._gate is not None and self._log is log:
+                for cmd in self._gate.release_all():
+                    log.on_counted_user(cmd)
+            self._log, self._gate = None, None
         self._events.put(TrialEvent(kind="trial_end" if log.done else "skip", trial_id=self._trial_id,
                                     round=round_, object=object_id, alpha=alpha, condition=self.condition,  # type: ignore[arg-type]
                                     attempt=log.failures, success=log.done))
-        with self._lock:
-            self._log = None
         return log.measures()
 
     def state_stamp_ns(self) -> int:
@@ -221,6 +237,9 @@ class Orchestrator:
         acknowledged, then reset the simulator into it. Returns the trial id."""
         with self._lock:
             self._trial_id += 1
+            if self._gate is None or self._log is not log:  # the trial's first attempt
+                self._gate = CommandGate(self.max_attempt_s)
+            self._gate.start(self._trial_id)
             self._log, self._attempt_start_ns, self._belief = log, None, None
         self.announce(TrialEvent(kind="trial_start", trial_id=self._trial_id, round=round_, object=object_id,
                                  alpha=alpha, condition=self.condition, attempt=log.failures))  # type: ignore[arg-type]

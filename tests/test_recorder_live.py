@@ -1,19 +1,17 @@
 """The recorder beside a real rig (issue 11, recording): the measures computed from the MCAP
 alone equal the live orchestrator's, field by field, and the tables CLI lists the trials.
 
-A real lockstep rig (separate processes over zenoh), the recorder as its own process, two
-trials run by the rig's Orchestrator. The orchestrator counts a UserCommand by when it arrives;
-the replay by what it answers (services/recorder/measures.py). Where the orchestrator's arrival
-order was not the causal one, at an attempt's first state or at the success, the live count
-includes or misses that one boundary command: the test sees which commands the live TrialLog
-counted (a TrialLog subclass that notes them, the orchestrator otherwise untouched) and requires
-every difference to be exactly such a boundary command, accounted tick for tick.
+A real lockstep rig (separate processes over zenoh), the recorder as its own process, four
+trials run by the rig's Orchestrator. Both count UserCommands through the same
+``rig.measures.CommandGate`` (by what a command answers, not by when it arrives), so the measures
+must be equal, every field, and so must the very commands counted: the test sees which ones the
+live TrialLog counted (a TrialLog subclass that notes them, the orchestrator otherwise untouched)
+and compares them with the replay's.
 """
 
 from __future__ import annotations
 
 import csv
-import dataclasses
 import os
 import signal
 import subprocess
@@ -29,14 +27,14 @@ from common.scene import load_scene
 from common.service import Node
 from common.session import SessionOptions
 from rig.launcher import ROOT, RigProcesses
-from rig.measures import TrialLog, TrialMeasures
+from rig.measures import TrialLog
 from rig.orchestrator import Orchestrator
 from services.recorder.measures import MEASURE_TOPICS, TrialReplay
 from services.recorder.read import SegmentInfo, messages
 from services.recorder.segments import segments_of
 from tests.conftest import spawned, wait_for
 
-TICK_FIELDS = {"input_ticks", "active_ticks", "acceptance_pct"}
+TRIALS = [("A", 0.0), ("B", 0.5), ("C", 0.25), ("D", 0.99)]
 
 
 LOGS: list["CountingTrialLog"] = []
@@ -51,42 +49,13 @@ class CountingTrialLog(TrialLog):
     def __post_init__(self) -> None:
         LOGS.append(self)
 
-    def on_user(self, cmd: m.UserCommand) -> None:
-        if self.start_ns is not None and self.success_ns is None:
-            self.counted.append(cmd.seq)
-        super().on_user(cmd)
+    def on_counted_user(self, cmd: m.UserCommand) -> None:
+        self.counted.append(cmd.seq)
+        super().on_counted_user(cmd)
 
 
 def _trial_ends(path: Path) -> int:
     return sum(1 for _, e in messages([path], ["/study/trial_event"]) if e.kind in ("trial_end", "skip"))
-
-
-def _boundaries(paths: list[Path], trial_ids: tuple[int, ...]) -> tuple[dict[int, m.UserCommand], set[int], int | None]:
-    """The recording's UserCommands by seq; the seqs of each attempt's first state and of the
-    state before it; the stamp of the success grasp (that of the state it happened in)."""
-    cmds: dict[int, m.UserCommand] = {}
-    started: set[int] = set()
-    at_start: set[int] = set()
-    success: int | None = None
-    for _, msg in messages(paths, ["/robot/state", "/input/user_command", "/robot/grasp_event"]):
-        if isinstance(msg, m.UserCommand):
-            cmds[msg.seq] = msg
-        elif isinstance(msg, m.RobotState) and msg.trial_id in trial_ids and msg.trial_id not in started:
-            started.add(msg.trial_id)
-            at_start |= {msg.seq, msg.seq - 1}
-        elif isinstance(msg, m.GraspEvent) and msg.trial_id in trial_ids and msg.outcome == "success":
-            success = msg.stamp_ns
-    return cmds, at_start, success
-
-
-def _expected_from_recording(rec: TrialMeasures, extra: list[m.UserCommand], missing: list[m.UserCommand]) -> TrialMeasures:
-    """The recorded measures with the boundary commands the live orchestrator counted (``extra``)
-    or did not (``missing``) accounted for: one input tick each (each must be inactive, no press)."""
-    for cmd in extra + missing:
-        assert not cmd.active and cmd.gripper == "none", f"boundary command {cmd} is an action, not just a tick"
-    ticks = rec.input_ticks + len(extra) - len(missing)
-    acceptance = round(100.0 * (1.0 - rec.active_ticks / ticks), 2) if ticks else 0.0
-    return dataclasses.replace(rec, input_ticks=ticks, acceptance_pct=acceptance)
 
 
 @pytest.mark.timeout(300)
@@ -109,9 +78,9 @@ def test_measures_from_the_recording_equal_the_live_ones(tmp_path, monkeypatch):
             assert wait_for(lambda: "recorder" in orch.alive, 20.0)
             # The recorder hears the rig once robot states reach its file (flushed every second).
             assert wait_for(lambda: any(True for _ in messages([path], ["/robot/state"])), 20.0, every=0.2)
-            live = [orch.run_trial("A", 0.0), orch.run_trial("B", 0.5)]
+            live = [orch.run_trial(obj, alpha) for obj, alpha in TRIALS]
             # Flushed at each trial boundary: the last trial_end is on disk as soon as it is received.
-            assert wait_for(lambda: _trial_ends(path) == 2, 10.0, every=0.1)
+            assert wait_for(lambda: _trial_ends(path) == len(TRIALS), 10.0, every=0.1)
             recorder.send_signal(signal.SIGTERM)
             assert recorder.wait(timeout=15.0) == 0, recorder.stderr.read().decode()
     assert procs.exit_codes and all(code == 0 for code in procs.exit_codes.values())
@@ -125,27 +94,17 @@ def test_measures_from_the_recording_equal_the_live_ones(tmp_path, monkeypatch):
         replay.feed(msg)
     recorded = replay.finish()
     assert infos[0].complete and infos[0].error is None
-    assert [t.measures.object for t in recorded] == ["A", "B"] and all(t.complete for t in recorded)
-    assert [(t.participant, t.condition, t.round) for t in recorded] == [("P01", "goal+trajectory", 0)] * 2
-    assert len(LOGS) == 2
-    notes = []
+    assert [t.measures.object for t in recorded] == [obj for obj, _ in TRIALS] and all(t.complete for t in recorded)
+    assert [(t.participant, t.condition, t.round) for t in recorded] == [("P01", "goal+trajectory", 0)] * len(TRIALS)
+    assert len(LOGS) == len(TRIALS)
     for live_m, rec, log in zip(live, recorded, LOGS):
-        replay_counted = {seq for tid, seq in replay.fed if tid in rec.trial_ids}
-        live_counted = set(log.counted)
-        if replay_counted == live_counted:
-            assert rec.measures == live_m  # every field
-            continue
-        cmds, first_states, success_stamp = _boundaries(paths, rec.trial_ids)
-        extra = [cmds[s] for s in sorted(live_counted - replay_counted)]
-        missing = [cmds[s] for s in sorted(replay_counted - live_counted)]
-        for cmd in extra + missing:
-            at_start = cmd.state_seq in first_states
-            at_success = success_stamp is not None and cmd.stamp_ns == success_stamp
-            assert at_start or at_success, f"{cmd} differs between live and recorded, and is no boundary command"
-        assert _expected_from_recording(rec.measures, extra, missing) == live_m
-        notes.append(f"{live_m.object}: live counted {[c.state_seq for c in extra]} / not {[c.state_seq for c in missing]}")
-    if notes:
-        print("orchestrator arrival-order boundary ticks:", "; ".join(notes))
+        replay_counted = [seq for tid, seq in replay.fed if tid in rec.trial_ids]
+        assert replay_counted == log.counted, (
+            f"{live_m.object}: live counted {sorted(set(log.counted) - set(replay_counted))} more, "
+            f"{sorted(set(replay_counted) - set(log.counted))} fewer than the replay")
+        assert rec.measures == live_m  # every field
+        print(f"{live_m.object}: attempts {len(rec.trial_ids)}, ticks {live_m.input_ticks}, "
+              f"effort {live_m.completion_effort}, equal")
 
     # The tables from the recording alone.
     trials_csv = tmp_path / "trials.csv"
@@ -154,8 +113,9 @@ def test_measures_from_the_recording_equal_the_live_ones(tmp_path, monkeypatch):
                              timeout=60)
     assert out_cli.returncode == 0, out_cli.stderr
     rows = list(csv.DictReader(trials_csv.open()))
-    assert [(r["participant"], r["condition"], r["round"], r["alpha"], r["object"], r["success"]) for r in rows] == [
-        ("P01", "goal+trajectory", "0", "0.0", "A", "true"), ("P01", "goal+trajectory", "0", "0.5", "B", "true")]
+    assert [(r["participant"], r["condition"], r["round"], r["alpha"], r["object"]) for r in rows] == [
+        ("P01", "goal+trajectory", "0", str(alpha), obj) for obj, alpha in TRIALS]
+    assert [r["success"] for r in rows] == ["true" if t.measures.success else "false" for t in recorded]
     for row, rec in zip(rows, recorded):
         assert row["input_ticks"] == str(rec.measures.input_ticks)
         assert row["completion_effort"] == str(rec.measures.completion_effort)

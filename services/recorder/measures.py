@@ -12,23 +12,24 @@
 - RobotStates of the attempt's trial_id go to ``on_state``; Beliefs and GraspEvents of the
   attempt's trial_id go to ``on_belief`` / ``on_grasp``, in recorded order; after the trial's end
   nothing does, except the success grasp the end reports if it is recorded after the end;
-- a UserCommand that answers a state (``state_seq``: the simulated operator, lockstep) goes to
-  ``on_user`` iff that state is one of the attempt's (its trial_id), and only once a later state
-  has been recorded: robot_sim publishes a state's grasp events before its next state, so by
-  then the success it may follow is known (``TrialLog`` counts nothing after the success). A
-  command with no ``state_seq`` (a person's gamepad or keyboard) goes to ``on_user`` once a
-  state of the attempt has been recorded, as the orchestrator does.
+- UserCommands go through the orchestrator's own ``rig.measures.CommandGate``, fed every state,
+  command and grasp event of the trial: a command that answers a state (``state_seq``: the
+  simulated operator) counts iff that state is one of an attempt's and before the attempt's end
+  (its success or failure, or its timeout, ``max_attempt_s`` after its first state: give the
+  study's ``--max-attempt`` when it was not the default 60 s), decided once a later state has
+  been recorded; one with no ``state_seq`` (a person's gamepad or keyboard) counts by arrival,
+  after the attempt's first state and before its end, as the orchestrator counts it.
 
-So the replay decides by what the messages say, not by which of two publishers' messages reached
-the recorder first. The live orchestrator decides by arrival: it counts a UserCommand iff it
-arrives after the attempt's first state and before the success grasp event. Where those agree
-(almost every tick), live and recorded measures are equal field by field; where they do not, the
-live count is off by the boundary command: the answer to the attempt's first state arriving
-before that state (not counted live), or the answer to the success state arriving before the
-grasp event (counted live), one input tick each, both seen on the 2-core development machine in
-about one trial in three (tests/test_recorder_live.py checks that every difference is exactly
-one of those). Between attempts of one trial (after a failed grasp) the orchestrator likewise
-counts by arrival the few commands sent while it announces the next attempt.
+So the replay, like the orchestrator, decides by what the messages say, not by which of two
+publishers' messages reached it first: the answer to an attempt's first state recorded before
+that state (counted), the answer to the last state before a reset recorded after the first state
+of the new attempt (not counted), the answer to the success state recorded before the grasp
+event (not counted) are decided exactly as live, and so are the ticks between a failed attempt
+and the next (an attempt's ticks end at its failed grasp or timeout, not when the orchestrator
+gets round to announcing the next one). Live and recorded measures are equal field by field
+(tests/test_recorder_live.py).
+What the two can still disagree on is a command that reaches the orchestrator only after it
+ended the trial (it is not counted live) yet reaches the recorder before the trial_end.
 
 ``TrialMeasures.seed`` is not in any trial message: the replay takes ParticipantInfo's ``seed``
 when the recording holds one, else ``seed`` (0, what ``run_trial`` defaults to).
@@ -45,7 +46,7 @@ from typing import Iterable
 
 from common import messages as m
 from common.keys import Topic
-from rig.measures import TrialLog, TrialMeasures
+from rig.measures import CommandGate, TrialLog, TrialMeasures
 from services.recorder.read import SegmentInfo, messages
 from services.recorder.recording import channel_of
 
@@ -73,10 +74,12 @@ class RecordedTrial:
 
 class TrialReplay:
     """Feeds recorded messages to TrialLogs as the orchestrator does (see the module docstring).
-    ``trace``: keep (trial_id, seq) of every UserCommand handed to a TrialLog in ``fed``."""
+    ``trace``: keep (trial_id, seq) of every UserCommand handed to a TrialLog in ``fed``
+    (trial_id: the attempt running when it was counted). ``max_attempt_s``: the orchestrator's."""
 
-    def __init__(self, participant: str = "", seed: int = 0, trace: bool = False) -> None:
-        self.participant, self.seed = participant, seed
+    def __init__(self, participant: str = "", seed: int = 0, trace: bool = False,
+                 max_attempt_s: float | None = 60.0) -> None:
+        self.participant, self.seed, self.max_attempt_s = participant, seed, max_attempt_s
         self.trials: list[RecordedTrial] = []
         self.unfinished = 0  # trials opened and never ended (abandoned, or cut off)
         self.fed: list[tuple[int, int]] | None = [] if trace else None
@@ -85,9 +88,7 @@ class TrialReplay:
         self._end: m.TrialEvent | None = None  # the trial ended, waiting for its grasp event
         self._trial_id = 0
         self._ids: list[int] = []
-        self._started = False  # a state of the attempt's trial_id has been seen
-        self._state_trial: dict[int, int] = {}  # seq -> trial_id of the states seen during this trial
-        self._held: list[m.UserCommand] = []  # commands answering a state, until their fate is known
+        self._gate = CommandGate(max_attempt_s)
         self._complete = True
         self._announcement: tuple[int, int] | None = None
 
@@ -105,45 +106,30 @@ class TrialReplay:
             return
         elif self._end is not None:  # ended: only the grasp the end reports may still be on its way
             if isinstance(msg, m.GraspEvent) and msg.trial_id == self._trial_id:
+                self._gate.on_grasp(msg)
                 self._log.on_grasp(msg)
                 if self._log.done:
                     self._close()
         elif isinstance(msg, m.RobotState):
-            self._state_trial[msg.seq] = msg.trial_id
-            self._release(msg.seq)
+            released = self._gate.on_state(msg)
             if msg.trial_id == self._trial_id:
                 self._log.on_state(msg)
-                self._started = True
+            self._count(released)
         elif isinstance(msg, m.UserCommand):
-            if msg.state_seq > 0:
-                self._held.append(msg)
-            elif self._started:
-                self._user(msg)
+            self._count(self._gate.on_user(msg))
         elif isinstance(msg, m.Belief):
             if msg.trial_id == self._trial_id:
                 self._log.on_belief(msg)
         elif isinstance(msg, m.GraspEvent):
+            self._gate.on_grasp(msg)
             if msg.trial_id == self._trial_id:
                 self._log.on_grasp(msg)
 
-    def _user(self, cmd: m.UserCommand) -> None:
-        self._log.on_user(cmd)  # type: ignore[union-attr]
-        if self.fed is not None and self._log.success_ns is None:  # type: ignore[union-attr]
-            self.fed.append((self._trial_id, cmd.seq))
-
-    def _release(self, before_seq: int | None = None) -> None:
-        """Hand over the held commands answering states older than ``before_seq`` (all if None).
-        A command that answers a state counts iff that state is of the attempt (its trial_id);
-        it is handed over once a later state has been
-        seen, because robot_sim publishes a state's grasp events before the next state, so by
-        then the success it may come after is known (TrialLog ignores commands after it)."""
-        keep = []
-        for cmd in self._held:
-            if before_seq is not None and cmd.state_seq >= before_seq:
-                keep.append(cmd)
-            elif self._state_trial.get(cmd.state_seq) == self._trial_id:
-                self._user(cmd)
-        self._held = keep
+    def _count(self, cmds: list[m.UserCommand]) -> None:
+        for cmd in cmds:
+            self._log.on_counted_user(cmd)  # type: ignore[union-attr]
+            if self.fed is not None:
+                self.fed.append((self._trial_id, cmd.seq))
 
     def _on_event(self, event: m.TrialEvent) -> None:
         if event.kind == "trial_start":
@@ -161,14 +147,12 @@ class TrialReplay:
                     self.unfinished += 1
                 self._log = TrialLog(event.object or "", event.alpha, self.seed)  # type: ignore[arg-type]
                 self._start, self._ids, self._complete = event, [], True
-                self._state_trial, self._held = {}, []
-            else:
-                self._release()  # what arrived before the next attempt was announced is the last one's
+                self._gate = CommandGate(self.max_attempt_s)
             self._log.failures = event.attempt  # type: ignore[union-attr]
-            self._trial_id, self._started = event.trial_id, False
+            self._trial_id = event.trial_id
+            self._gate.start(event.trial_id)
             self._ids.append(event.trial_id)
         elif event.kind in ("trial_end", "skip") and self._log is not None and self._end is None:
-            self._release()
             self._end = event
             if not event.success or self._log.done:
                 self._close()
@@ -179,12 +163,13 @@ class TrialReplay:
         """Finish the ended trial: its measures with the failures the end event reports."""
         log, end, start = self._log, self._end, self._start
         assert log is not None and end is not None and start is not None
+        self._count(self._gate.release_all())  # as the orchestrator does once it ends the trial
         log.failures = end.attempt
         if end.success is not None and end.success != log.done:
             self._complete = False  # the recording lacks the grasp the orchestrator saw
         self.trials.append(RecordedTrial(self.participant, start.condition, start.round, tuple(self._ids),
                                          log.measures(), self._complete))
-        self._log, self._start, self._end, self._held, self._state_trial = None, None, None, [], {}
+        self._log, self._start, self._end = None, None, None
 
     def finish(self) -> list[RecordedTrial]:
         if self._end is not None:
@@ -196,11 +181,12 @@ class TrialReplay:
 
 
 def recorded_trials(paths: Iterable[Path | str], participant: str = "", seed: int = 0,
-                    infos: list[SegmentInfo] | None = None) -> list[RecordedTrial]:
+                    infos: list[SegmentInfo] | None = None, max_attempt_s: float | None = 60.0) -> list[RecordedTrial]:
     """The finished trials of one participant's segments ``paths`` (in order), by replay.
-    ``participant`` defaults to the one the first segment was recorded for."""
+    ``participant`` defaults to the one the first segment was recorded for; ``max_attempt_s``
+    is the orchestrator's (the study's ``--max-attempt``)."""
     infos = infos if infos is not None else []
-    replay = TrialReplay(participant, seed)
+    replay = TrialReplay(participant, seed, max_attempt_s=max_attempt_s)
     segment = -1
     for rec, msg in messages(paths, MEASURE_TOPICS, infos):
         if rec.segment != segment:

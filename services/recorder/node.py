@@ -62,8 +62,7 @@ class RecorderNode:
         self._closed = False
         self._backlog_warn = Throttle()
         self.error: BaseException | None = None
-        # Every key of the rig (the prefix is common.keys's; Topic has no wildcard of its own).
-        self.key_expr = f"{keys.ROOT}/{keys.check_rig(node.rig)}/**"
+        self.key_expr = keys.rig_wildcard(node.rig)  # every key of the rig
         self._sub = node.session.declare_subscriber(self.key_expr, zenoh.handlers.FifoChannel(RX_CAPACITY))
         self._samples = self._sub.handler
         node.watch_alive(self._on_alive)  # with history: the services already there come first
