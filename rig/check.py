@@ -4,6 +4,12 @@ Runs ``trials`` seeded in-process trials per alpha (trial i grasps object i mod 
 seed ``seed + i``; the same seeds at every alpha, so levels are compared on the same operators,
 as the paper's within-subjects design does), then reports mean and SD of each measure and a
 Dunnett test of completion effort against the alpha = 0 baseline (scipy.stats.dunnett).
+
+The operator sees the condition's holograms (rig/inprocess.py runs the viz bridge's core) and
+hands over from what they show (services/input/simulated.py). By default every trial's operator
+has the default OperatorConfig (one skilled, decisive user); with ``population`` trial i's
+operator is participant ``seed + i`` of the fitted population (services/input/population.py),
+whose alpha = 0 effort is fitted to the paper's.
 """
 
 from __future__ import annotations
@@ -16,6 +22,8 @@ from scipy import stats
 
 from common.messages import Scene
 from rig.inprocess import TrialSettings, run_trial
+from services.input.operator_config import OperatorConfig
+from services.input.population import draw
 
 __all__ = ["manipulation_check", "PAPER_EFFORT"]
 
@@ -29,9 +37,10 @@ def _one(job: tuple[Scene, TrialSettings]) -> dict:
 
 
 def manipulation_check(scene: Scene, alphas: list[float], trials: int, condition: str, seed: int = 0,
-                       workers: int | None = None) -> dict:
+                       workers: int | None = None, population: bool = False) -> dict:
     objects = [o.id for o in scene.objects]
-    jobs = [(scene, TrialSettings(objects[i % len(objects)], a, seed + i, condition))
+    operator = (lambda i: draw(seed + i)) if population else (lambda i: OperatorConfig())  # noqa: E731
+    jobs = [(scene, TrialSettings(objects[i % len(objects)], a, seed + i, condition, operator=operator(i)))
             for a in alphas for i in range(trials)]
     workers = workers or min(2, os.cpu_count() or 1)
     with ProcessPoolExecutor(workers) as pool:
@@ -58,12 +67,14 @@ def manipulation_check(scene: Scene, alphas: list[float], trials: int, condition
             "dunnett_p_vs_alpha0": pvalues.get(a),
             "paper_effort": PAPER_EFFORT.get(a),
         })
-    return {"condition": condition, "rows": rows, "trials": results, "text": _text(rows, condition, trials)}
+    return {"condition": condition, "population": population, "rows": rows, "trials": results,
+            "text": _text(rows, condition, trials, population)}
 
 
-def _text(rows: list[dict], condition: str, trials: int) -> str:
+def _text(rows: list[dict], condition: str, trials: int, population: bool = False) -> str:
     f = lambda v, fmt: "-" if v is None else fmt.format(v)  # noqa: E731
-    out = [f"manipulation check: {trials} seeded trials per alpha, condition {condition}",
+    who = "fitted population's participants" if population else "default operators"
+    out = [f"manipulation check: {trials} seeded trials per alpha ({who}), condition {condition}",
            "alpha  success %  effort (M ± SD)   paper  accept %  time s  failures  Dunnett p vs 0"]
     for r in rows:
         out.append(f"{r['alpha']:5.2f}  {r['success_pct']:9.0f}  {f(r['effort_mean'], '{:6.1f}')} ± "

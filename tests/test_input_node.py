@@ -1,5 +1,5 @@
 """The input node over in-process zenoh: live sources at their rate, the simulated operator's
-lockstep answers, replay timing, and the process exiting cleanly on SIGTERM."""
+lockstep answers and headset view, replay timing, and the process exiting cleanly on SIGTERM."""
 
 from __future__ import annotations
 
@@ -12,11 +12,11 @@ import pytest
 from evdev import ecodes
 
 from common.keys import Topic
-from common.messages import Pose, RobotState, TrialEvent, UserCommand
+from common.messages import Hologram, HologramScene, Pose, RobotState, TrialEvent, UserCommand
 from common.scene import load_scene
 from services.input.gamepad import GamepadSource
 from services.input.mapping import load_mapping
-from services.input.node import OperatorNode, parse_handover, publish_live, publish_replay
+from services.input.node import OperatorNode, publish_live, publish_replay
 from services.input.replay import ReplaySource, read_recording
 from services.input.simulated import SimulatedOperator
 from common.service import Node
@@ -137,10 +137,23 @@ def test_replay_publishes_each_record_once_at_its_recorded_spacing(make_node):
     assert not got[-1][1].active  # the operator lets go at the end
 
 
-def test_parse_handover_flag():
-    assert parse_handover("none=0.1, goal+trajectory=0.7") == {"none": 0.1, "goal+trajectory": 0.7}
-    with pytest.raises(ValueError, match="handover"):
-        parse_handover("goal:0.3")
+def test_simulated_operator_node_applies_every_hologram_scene_to_its_headset_view(make_node):
+    scene = load_scene()
+    operator = SimulatedOperator(scene, seed=1)
+    input_node, viz = make_node("input"), make_node("viz")
+    wired = OperatorNode(input_node, operator)
+    pub = viz.publisher(Topic.HOLOGRAMS)
+    b = next(o for o in scene.objects if o.id == "B")
+    sphere = Hologram(ns="goal", id=0, kind="sphere", pose=b.pose, scale=(0.2, 0.2, 0.2), text="B")
+    ghosts = [Hologram(ns="ghosts", id=i, kind="gripper", pose=k.pose) for i, k in enumerate(b.grasps[0].keypoints)]
+    assert wait_for(lambda: pub.put(HologramScene(items=[sphere])) and wired.holograms, 5.0, 0.05)
+    pub.put(HologramScene(items=ghosts))
+    pub.put(HologramScene(items=[Hologram(ns="ghosts", id=0, action="delete")]))  # changes apply in order
+    expect = [k.pose for k in b.grasps[0].keypoints][1:]
+    assert wait_for(lambda: operator.view.ghosts() == expect, 2.0)
+    assert operator.view.sphere_object({o.id: o.pose for o in scene.objects}) == "B"
+    pub.put(HologramScene(items=[Hologram(ns=ns, id=0, action="deleteall") for ns in ("goal", "ghosts")]))  # a keyframe
+    assert wait_for(lambda: operator.view.empty, 2.0)
 
 
 def test_simulated_node_process_records_its_answers_and_exits_0_on_sigterm(rig, make_node, tmp_path):

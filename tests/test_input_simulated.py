@@ -1,5 +1,6 @@
 """The simulated operator on the real robot_sim core (ArmSim): pure teleoperation success,
-reproducibility, the modal constraint, reaction delay, gripper behaviour and hand-over."""
+reproducibility, the modal constraint, reaction delay, gripper behaviour, and hand-over from
+what the headset shows (the viz bridge's own IntentHolograms core makes the display)."""
 
 from __future__ import annotations
 
@@ -11,12 +12,17 @@ import numpy as np
 import pytest
 
 from common.geometry import ActionSet, pose_arrays, quat_conj, quat_mul
-from common.messages import AssistPlan, RobotCommand, RobotState, UserCommand
+from scipy import stats
+
+from common.messages import AssistPlan, Hologram, RobotCommand, RobotState, TrialEvent, UserCommand
 from common.scene import load_scene
 from services.input.simulated import OperatorConfig, SimulatedOperator
 from services.robot_sim.sim import ArmSim
+from services.viz_bridge.config import VizConfig
+from services.viz_bridge.holograms import IntentHolograms
 
 SCENE = load_scene()
+GRASPS = {f"{o.id}/{g.id}": g for o in SCENE.objects for g in o.grasps}
 #: Documented bound: a simulated operator grasps the instructed object within 40 s of sim time.
 TIME_BOUND_S = 40.0
 RUNS = 40
@@ -51,24 +57,38 @@ def straight_line(state: RobotState, target) -> np.ndarray:
     return np.concatenate([v, w])
 
 
+def plan_along(operator: SimulatedOperator, goal: str, u_r=None, alpha: float = 0.5, trial_id: int = 1) -> AssistPlan:
+    """An AssistPlan heading for ``goal`` along the operator's own grasp from its current keypoint
+    (or ``goal``'s first grasp when the operator is after another object)."""
+    grasp = operator.grasp if operator.grasp and operator.grasp.startswith(f"{goal}/") else next(
+        g for g in GRASPS if g.startswith(f"{goal}/"))
+    index = operator.keypoint_index if grasp == operator.grasp else 0
+    return AssistPlan(target_goal=goal, most_likely_grasp=grasp, alpha=alpha, trial_id=trial_id,
+                      remaining_keypoints=[k.pose for k in GRASPS[grasp].keypoints][index:],
+                      u_r=None if u_r is None else tuple(u_r))
+
+
 def teleoperate(sim: ArmSim, operator: SimulatedOperator, object_id: str, trial_id: int,
                 condition: str = "none", alpha: float = 0.0, limit_s: float = TIME_BOUND_S) -> Trial:
     """One trial in lockstep, in process: every state answered by the operator, its command
-    (blended with a straight-line assistant when alpha > 0) applied by the simulator."""
+    (blended with a straight-line assistant when alpha > 0) applied by the simulator. The
+    headset shows ``condition``'s holograms of that assistant (the viz bridge's core), a tick late."""
     state = sim.reset(trial_id)
     operator.instruct(object_id, condition)
+    viz = IntentHolograms(SCENE, VizConfig(condition=condition))
+    operator.see(viz.changes(viz.on_trial(TrialEvent(kind="trial_start", trial_id=trial_id, object=object_id,
+                                                     condition=condition))))  # type: ignore[arg-type]
     t0, tick, trial = state.stamp_ns, 0, Trial(None)
-    plan = None
     while state.stamp_ns - t0 <= limit_s * 1e9:
         tick += 1  # robot_sim's states carry seq 0 in process (the Publisher fills it): count ticks
-        cmd = operator.command(state, plan)
+        cmd = operator.command(state)
         assert cmd.stamp_ns == state.stamp_ns and cmd.state_seq == state.seq
         trial.commands.append(cmd)
         twist = np.array(cmd.twist)
         if alpha > 0 and operator.target is not None:
             u_r = straight_line(state, operator.target)
             twist = alpha * u_r + (1 - alpha) * twist
-            plan = AssistPlan(target_goal=object_id, u_r=tuple(u_r), alpha=alpha)  # seen next tick
+            operator.see(viz.changes(viz.on_plan(plan_along(operator, object_id, u_r, alpha, trial_id))))  # seen next tick
         step = sim.step(RobotCommand(twist=tuple(twist), gripper=cmd.gripper, seq=tick, state_seq=tick,
                                      stamp_ns=state.stamp_ns))
         state = step.state
@@ -177,47 +197,120 @@ def test_closes_at_the_grasp_pose_and_reopens_to_retry_after_a_miss():
     assert op2.done and not op2.command(_still_states(1, t0_ms=3000)[0]).active
 
 
-def test_hands_over_only_to_assistance_it_may_trust():
-    def handovers(condition: str, plan: AssistPlan | None) -> int:
-        total = 0
-        for seed in range(3):
-            op = SimulatedOperator(SCENE, seed=seed)
-            op.instruct("C", condition)
-            start = np.array(SCENE.start_pose.position)
-            heading = (op.target[0] - start) / np.linalg.norm(op.target[0] - start)
-            assist = np.concatenate([0.05 * heading, np.zeros(3)])  # a push toward the first keypoint
-            own = np.zeros(6)
-            for s in _still_states(1000):
-                # The arm does what the operator asked plus the assistant's push, as under blending.
-                s = msgspec.structs.replace(s, applied_twist=tuple(own + assist))
-                own = np.array(op.command(s, plan).twist)
-            total += op.handovers
-        return total
-    def assisting(goal: str) -> AssistPlan:
-        return AssistPlan(target_goal=goal, u_r=(0.05, 0.0, 0.0, 0.0, 0.0, 0.0), alpha=0.5)
-    assert handovers("none", assisting("A")) > 0  # it cannot see the goal: motion is all it has
-    assert handovers("goal", assisting("A")) == 0  # it sees the assistant going elsewhere
-    assert handovers("goal", AssistPlan(target_goal="C")) == 0  # no u_r: nothing is assisting
-    n_goal = handovers("goal", assisting("C"))
-    n_traj = handovers("goal+trajectory", assisting("C"))
-    print(f"\nhand-overs in 3 x 10 s: goal {n_goal}, goal+trajectory {n_traj}")
-    assert n_traj > 1.3 * n_goal > 0
+def pushed(op: SimulatedOperator, display: AssistPlan | None, condition: str, n: int = 600,
+           away: bool = False, extra: list[Hologram] = ()) -> tuple[float | None, int]:
+    """The same trajectory for every display: the arm stands at the start pose and is pushed at
+    0.05 m/s toward the operator's first keypoint (``away``: the opposite way) on top of what the
+    operator asks, as under blending. ``display``: the plan the headset shows (through the viz
+    bridge's core, ``condition``'s holograms; ``extra``: items added to it). Returns (s until it first let go, decisions
+    hands-off)."""
+    op.instruct("C", condition)
+    viz = IntentHolograms(SCENE, VizConfig(condition=condition))
+    op.see(viz.changes(viz.on_trial(TrialEvent(kind="trial_start", trial_id=1, object="C", condition=condition))))  # type: ignore[arg-type]
+    if display is not None:
+        op.see(viz.changes(viz.on_plan(display)))
+    if extra:
+        op.see(viz.changes(list(extra)))
+    start = np.array(SCENE.start_pose.position)
+    heading = (op.target[0] - start) / np.linalg.norm(op.target[0] - start) * (-1.0 if away else 1.0)
+    assist = np.concatenate([0.05 * heading, np.zeros(3)])
+    own, first = np.zeros(6), None
+    for s in _still_states(n):
+        s = msgspec.structs.replace(s, applied_twist=tuple(own + assist))
+        own = np.array(op.command(s).twist)
+        if first is None and op.releases:
+            first = (s.stamp_ns - 1_000_000_000) / 1e9
+    return first, op.handovers
 
 
-def test_acceptance_of_assistance_grows_with_the_condition_hand_over_probability(sim):
-    def idle_fraction(probability: float) -> float:
-        cfg = OperatorConfig(handover_probability={"goal+trajectory": probability})
+SEEDS = 40
+
+
+@pytest.fixture(scope="module")
+def displays() -> dict[str, list[tuple[float | None, int]]]:
+    """40 seeded operators under each display, on the same pushed trajectory."""
+    out: dict[str, list] = {}
+    # Ghosts ending at A's grasp beside a sphere on C: the display contradicts itself.
+    to_a = [Hologram(ns="ghosts", id=i, kind="gripper", pose=k.pose) for i, k in enumerate(GRASPS["A/front"].keypoints)]
+    for name, condition, goal, extra in [("nothing", "none", "C", []), ("sphere", "goal", "C", []),
+                                         ("sphere+ghosts", "goal+trajectory", "C", []), ("wrong sphere", "goal", "A", []),
+                                         ("wrong ghosts", "goal", "C", to_a)]:
+        runs = []
+        for seed in range(SEEDS):
+            probe = SimulatedOperator(SCENE, seed=seed)
+            probe.instruct("C")  # to know its grasp: the ghosts show the grasp it will pick again
+            runs.append(pushed(SimulatedOperator(SCENE, seed=seed), plan_along(probe, goal), condition, extra=extra))
+        out[name] = runs
+    return out
+
+
+def test_hand_over_comes_sooner_and_lasts_longer_the_more_the_display_shows(displays):
+    window = 6.0
+    first = {k: np.array([f if f is not None else window for f, _ in v]) for k, v in displays.items()}
+    off = {k: np.array([h for _, h in v]) for k, v in displays.items()}
+    print("\n" + "\n".join(f"{k:14s}: first let go {first[k].mean():.2f} s (median {np.median(first[k]):.2f}), "
+                            f"hands-off decisions {off[k].mean():.1f}" for k in displays))
+    assert all(f is not None for f, _ in displays["nothing"])  # motion alone suffices, eventually
+    for more, less in [("sphere+ghosts", "sphere"), ("sphere", "nothing")]:
+        assert first[more].mean() < first[less].mean() and off[more].mean() > off[less].mean()
+        # Paired over the 40 seeds (same operator, same trajectory): a sign test, not one lucky seed.
+        earlier = int(np.sum(first[more] < first[less]))
+        later = int(np.sum(first[more] > first[less]))
+        assert stats.binomtest(earlier, earlier + later, alternative="greater").pvalue < 0.01, (more, less)
+
+
+def test_a_display_pointing_elsewhere_suppresses_hand_over(displays):
+    assert sum(h for _, h in displays["wrong sphere"]) == 0
+    assert sum(h for _, h in displays["wrong ghosts"]) == 0
+
+
+def test_no_hand_over_when_the_arm_moves_away_from_the_ghosts_or_nothing_assists():
+    for seed in range(5):
+        probe = SimulatedOperator(SCENE, seed=seed)
+        probe.instruct("C")
+        assert pushed(SimulatedOperator(SCENE, seed=seed), plan_along(probe, "C"), "goal+trajectory", away=True)[1] == 0
+    op = SimulatedOperator(SCENE, seed=1)
+    op.instruct("C", "goal+trajectory")
+    viz = IntentHolograms(SCENE)
+    op.see(viz.changes(viz.on_plan(plan_along(op, "C"))))  # the display says all is well, but nothing moves
+    for s in _still_states(600):
+        op.command(s)
+    assert op.handovers == 0 and op.evidence == 0.0
+
+
+def test_accepting_the_ghosts_grasp_means_following_it():
+    """Let go along ghosts of another grasp of its object: the operator carries on along that grasp."""
+    op = SimulatedOperator(SCENE, seed=2)
+    op.instruct("D")
+    other = next(g for g in GRASPS if g.startswith("D/") and g != op.grasp)
+    shown = AssistPlan(target_goal="D", most_likely_grasp=other, alpha=0.5, trial_id=1,
+                       remaining_keypoints=[k.pose for k in GRASPS[other].keypoints])
+    viz = IntentHolograms(SCENE)
+    viz.on_trial(TrialEvent(kind="trial_start", trial_id=1, object="D", condition="goal+trajectory"))
+    op.see(viz.keyframe())
+    op.see(viz.changes(viz.on_plan(shown)))
+    first = np.array(GRASPS[other].keypoints[0].pose.position)
+    heading = (first - np.array(SCENE.start_pose.position)) / np.linalg.norm(first - np.array(SCENE.start_pose.position))
+    own = np.zeros(6)
+    for s in _still_states(300):
+        s = msgspec.structs.replace(s, applied_twist=tuple(own + np.concatenate([0.05 * heading, np.zeros(3)])))
+        own = np.array(op.command(s).twist)
+    assert op.releases > 0 and op.grasp == other and op.keypoint_index == 0
+
+
+def test_acceptance_of_assistance_grows_with_what_the_display_shows(sim):
+    def idle_fraction(condition: str) -> float:
         fractions = []
-        for seed in range(2):
-            trial = teleoperate(sim, SimulatedOperator(SCENE, cfg, seed=seed), "B", seed, "goal+trajectory", alpha=0.5)
+        for seed in range(6):
+            trial = teleoperate(sim, SimulatedOperator(SCENE, seed=seed), "B", seed, condition, alpha=0.5)
             assert trial.success_s is not None
             # The paper's acceptance: share of the trajectory up to the grasp without user input.
             until_close = next(i for i, c in enumerate(trial.commands) if c.gripper == "close")
             fractions.append(np.mean([not c.active for c in trial.commands[:until_close]]))
         return float(np.mean(fractions))
-    f0, f3, f6 = idle_fraction(0.0), idle_fraction(0.3), idle_fraction(0.6)
-    print(f"\nno-input fraction at alpha 0.5: p=0 {f0:.2f}, p=0.3 {f3:.2f}, p=0.6 {f6:.2f}")
-    assert f0 < 0.1 and f3 > f0 + 0.05 and f6 > f3 + 0.05
+    f0, f1, f2 = idle_fraction("none"), idle_fraction("goal"), idle_fraction("goal+trajectory")
+    print(f"\nno-input fraction at alpha 0.5: none {f0:.2f}, goal {f1:.2f}, goal+trajectory {f2:.2f}")
+    assert f0 < f1 < f2
 
 
 @pytest.mark.parametrize("field,value", [
@@ -229,10 +322,12 @@ def test_bad_operator_config_names_the_field(field, value):
         OperatorConfig(**{field: value})
 
 
-@pytest.mark.parametrize("table,match", [({"sometimes": 0.5}, "sometimes"), ({"goal": 1.0}, "goal")])
-def test_bad_handover_table_names_the_condition(table, match):
+@pytest.mark.parametrize("kw,match", [({"handover_threshold": 0.2}, "handover_threshold"),
+                                      ({"handover_threshold": 3.0}, "handover_threshold"),
+                                      ({"evidence_leak_s": 0.0}, "evidence_leak_s"), ({"goal_gain": -1.0}, "goal_gain")])
+def test_bad_hand_over_parameters_name_the_field(kw, match):
     with pytest.raises(ValueError, match=match):
-        OperatorConfig(handover_probability=table)
+        OperatorConfig(**kw)
 
 
 def test_unknown_object_is_refused():

@@ -6,9 +6,12 @@
   exits when the recording ends.
 - simulated: the operator answers every RobotState with a UserCommand carrying that state's
   seq and stamp (the lockstep protocol); ``trial_start`` TrialEvents instruct it (each
-  acknowledged, whatever the source: common.trials), and the
-  newest AssistPlan is what it "sees" of the assistant. It publishes inactive commands while
-  it has no instruction.
+  acknowledged, whatever the source: common.trials). It wears the headset: every
+  HologramScene on ``viz/holograms`` (changes and keyframes, in arrival order) is applied to
+  its view, and that view and the arm's motion are all it knows of the assistant (never the
+  AssistPlan). With no viz bridge on the rig (``rig trial``, the tests' RigProcesses; ``rig
+  demo`` starts one) nothing is shown: the operator has the "none" experience whatever the
+  trial's condition says. It publishes inactive commands while it has no instruction.
 
 ``--record FILE`` writes every published command to a recording (see ``replay.py``).
 """
@@ -22,7 +25,7 @@ import time
 from typing import Callable
 
 from common.keys import Topic
-from common.messages import AssistPlan, RobotState, TrialEvent, UserCommand
+from common.messages import HologramScene, RobotState, TrialEvent, UserCommand
 from common.runtime import RateLoop
 from common.scene import DEFAULT_SCENE, fetch_scene, load_scene
 from common.service import Node
@@ -31,29 +34,15 @@ from common.trials import TrialFollower
 from services.input.gamepad import GamepadSource, open_gamepad
 from services.input.keyboard import KeyboardSource
 from services.input.mapping import BUILTIN, load_mapping
-from services.input.operator_config import DEFAULT_HANDOVER, OperatorConfig
+from services.input.operator_config import OperatorConfig
 from services.input.replay import RecordWriter, ReplaySource, read_recording
 from services.input.simulated import SimulatedOperator
 from services.input.source import CommandSource
 
-__all__ = ["add_args", "run", "publish_live", "publish_replay", "OperatorNode", "follow_trials_live", "parse_handover"]
+__all__ = ["add_args", "run", "publish_live", "publish_replay", "OperatorNode", "follow_trials_live"]
 
 log = logging.getLogger("sc.input")
 Sink = Callable[[UserCommand], None]
-
-
-def parse_handover(text: str) -> dict[str, float]:
-    """``none=0.05,goal=0.07,goal+trajectory=0.2`` -> dict (validated by OperatorConfig)."""
-    out: dict[str, float] = {}
-    for item in filter(None, (s.strip() for s in text.split(","))):
-        cond, sep, value = item.partition("=")
-        try:
-            out[cond.strip()] = float(value)
-        except ValueError:
-            sep = ""
-        if not sep:
-            raise ValueError(f"handover: {item!r} is not CONDITION=PROBABILITY")
-    return out
 
 
 def add_args(p: argparse.ArgumentParser) -> None:
@@ -78,9 +67,6 @@ def add_args(p: argparse.ArgumentParser) -> None:
     g.add_argument("--beta", type=float, help="Boltzmann rationality (default 8)")
     g.add_argument("--decision-period", type=float, help="seconds between decisions (default 0.15)")
     g.add_argument("--reaction-delay", type=float, help="seconds of reaction delay (default 0.2)")
-    g.add_argument("--handover", metavar="COND=P,...",
-                   help="hand-over probability per condition (default "
-                        + ",".join(f"{k}={v}" for k, v in DEFAULT_HANDOVER.items()) + ")")
 
 
 # --- live sources ---------------------------------------------------------------------------
@@ -138,15 +124,18 @@ def follow_trials_live(node: Node) -> TrialFollower:
 
 
 class OperatorNode:
-    """Wires a SimulatedOperator to the rig: answers RobotStates, follows TrialEvents."""
+    """Wires a SimulatedOperator to the rig: answers RobotStates, follows TrialEvents, and
+    applies every HologramScene to the operator's headset view (the latest-applied view is what
+    its next decision sees; with no viz bridge on the rig it sees nothing: the "none" experience)."""
 
     def __init__(self, node: Node, operator: SimulatedOperator, sink: Sink | None = None) -> None:
         self.operator = operator
-        self._lock = threading.Lock()  # states and trial events arrive on different zenoh threads
+        self._lock = threading.Lock()  # states, holograms and trial events arrive on different zenoh threads
         self._sink = sink
         self._pub = node.publisher(Topic.USER_COMMAND)
-        self._plan = node.latest(Topic.ASSIST_PLAN)
         self.answered = 0
+        self.holograms = 0
+        node.subscribe(Topic.HOLOGRAMS, self.on_holograms)
         node.subscribe(Topic.ROBOT_STATE, self.on_state)
         self.trials = TrialFollower(node, self.on_trial_start, self.on_trial_event)
         node.announce()  # last: the rig sees input only once it is wired
@@ -165,10 +154,15 @@ class OperatorNode:
             if event.kind in ("trial_end", "skip", "round_end"):
                 self.operator.stop()
 
-    def on_state(self, state: RobotState) -> None:
-        plan: AssistPlan | None = self._plan.peek()
+    def on_holograms(self, scene: HologramScene) -> None:
+        """Changes and keyframes alike, in arrival order (Marker semantics: services/input/display.py)."""
         with self._lock:
-            sent = self._pub.put(self.operator.command(state, plan))
+            self.operator.see(scene)
+            self.holograms += 1
+
+    def on_state(self, state: RobotState) -> None:
+        with self._lock:
+            sent = self._pub.put(self.operator.command(state))
             self.answered += 1
             if self._sink:
                 self._sink(sent)
@@ -184,8 +178,6 @@ def _operator_config(args: argparse.Namespace) -> OperatorConfig:
                         ("angular_speed", "angular_speed")):
         if getattr(args, flag) is not None:
             kw[field] = getattr(args, flag)
-    if args.handover:
-        kw["handover_probability"] = parse_handover(args.handover)
     return OperatorConfig(**kw)
 
 

@@ -3,30 +3,22 @@
 Times are message time (the RobotState stamps), so a lockstep run behaves the same however
 fast it goes. Rewards are normalized by the best action's reward at each decision (see
 ``beta``), which keeps the operator equally decisive at 30 cm and at 1 cm from its target.
+
+The defaults are one decisive operator (a skilled user); ``services/input/population.py``
+draws a participant's skill parameters (decision period, reaction delay, beta) from a
+population fitted to the paper's alpha = 0 completion effort.
 """
 
 from __future__ import annotations
 
 import math
-from dataclasses import dataclass, field
+from dataclasses import dataclass
 
 from common.config import check_ranges
 from common.geometry import DEFAULT_W_ROT
 from common.keypoints import DEFAULT_BYPASS_RADIUS
 
-__all__ = ["OperatorConfig", "DEFAULT_HANDOVER"]
-
-#: Probability, per decision, of letting go of the stick while the arm's own motion heads
-#: toward the operator's target, by visualization condition. Once let go, the operator keeps
-#: its hands off with probability ``handover_persistence`` (0.9) per decision while the
-#: assistance keeps working, so while it works the share of decisions without input settles
-#: at p / (p + 1 - persistence): 0.33, 0.41 and 0.67 for these defaults, ordered and scaled
-#: like the paper's acceptance of assistance (No Visualization 32.7 %, Goal 38.8 %,
-#: Goal+Trajectory 58.2 % of a successful grasp's trajectory without user input). The measured
-#: acceptance is lower, since there is no assistance to accept before a goal is inferred.
-#: Calibrate against the study's measures before reading numbers off a simulation.
-DEFAULT_HANDOVER: dict[str, float] = {"none": 0.05, "goal": 0.07, "goal+trajectory": 0.2}
-CONDITIONS = ("none", "goal", "goal+trajectory")
+__all__ = ["OperatorConfig"]
 
 
 @dataclass(frozen=True)
@@ -41,7 +33,8 @@ class OperatorConfig:
       ``beta`` (8.0): Boltzmann rationality, p(u) ~ exp(beta * R(u) / R_best). R(u) is the
         decrease of pose_distance to the next keypoint after holding u for a decision period;
         dividing by the best action's R makes beta scale-free: an action half as good as the
-        best is exp(-4) = 1/55 times as likely as the best.
+        best is exp(-4) = 1/55 times as likely as the best. This is the operator's noise: a
+        lower beta presses more wrong or roundabout directions (there is no separate lapse rate).
       ``switch_cost`` (0.3): penalty, in the same normalized units, on actions of the other
         mode, so the operator does not dither between modes.
       ``mode_switch_s`` (0.1 s): time a mode switch takes (pressing the button); the press
@@ -62,12 +55,45 @@ class OperatorConfig:
       the grasp pose, tighter than robot_sim's success check (2 cm, 15 deg) as a careful
       person would aim. ``confirm_s`` (0.5 s): after closing, how long it waits to see the
       object held before reopening and trying again.
-    Hand-over: ``handover_probability`` (DEFAULT_HANDOVER) per condition of letting go, and
-      ``handover_persistence`` (0.9) of staying hands-off, per decision; the arm counts as
-      heading to the target when its applied twist would cover at least
-      ``handover_min_progress`` (0.3) of a full-speed action's progress toward it, and is
-      moving on its own when the applied twist differs from the operator's own command by
-      more than ``assist_threshold`` (0.25) of the speed limits on some axis.
+
+    Hand-over (``SimulatedOperator`` docstring has the rule): a leaky evidence accumulator,
+    L, in units of "seconds of plain evidence", updated at each decision (dt =
+    ``decision_period_s``) from what the operator perceives: the arm's own motion and the
+    headset display, never the assistant's internal plan.
+      Self-motion: the arm moves by itself when its applied twist differs from the operator's
+        own command by more than ``assist_threshold`` (0.25) of the speed limits on some axis;
+        that difference heads toward the reference (the next ghost gripper when ghosts lead
+        to a grasp the operator accepts, else its own next keypoint) when it covers at least
+        ``handover_min_progress`` (0.2) of a full-speed action's progress toward it (a fifth:
+        at alpha = 0.25 a released stick leaves the arm at a quarter speed, still visibly
+        going there).
+      ``evidence_rate`` (1.0 per s): evidence per second of self-motion toward the reference
+        with nothing displayed: a person with no visualization lets go after about
+        1.2 s of consistent motion (threshold 1, leak 3 s: -3 ln(1 - 1/3)).
+      ``goal_gain`` (1.0): the goal sphere around the operator's own object multiplies the
+        rate by 1 + goal_gain (twice as fast: about 0.55 s).
+      ``trajectory_gain`` (2.0): ghost grippers ending at a grasp of the operator's object
+        (within ``ghost_tolerance_m`` 0.02 m and ``ghost_tolerance_rad`` 0.26 rad, robot_sim's
+        own success tolerance) with the arm heading to the next ghost add trajectory_gain to
+        the multiplier (1 + 1 + 2 = 4 times: about 0.25 s). The trajectory both shows the
+        goal and lets the person check the motion against a visible path, hence the larger
+        gain. The same multiplier sharpens contrary evidence: the display makes a deviation
+        as legible as conformity.
+      ``evidence_against`` (2.0 per s): rate of loss, times the multiplier, while the arm
+        moves by itself but not toward the reference: trust is lost faster than it is gained.
+      ``evidence_leak_s`` (3.0 s): time constant of forgetting; with no self-motion L only
+        decays.
+      ``evidence_noise`` (0.5 per sqrt s): diffusion noise of the accumulator (sigma sqrt(dt)
+        N(0, 1) per decision while the arm moves by itself), so hand-over times vary.
+      ``handover_threshold`` (1.0): let go when L reaches it while the arm heads to the
+        reference; ``resume_threshold`` (0.5): take control back when L falls below it or
+        the arm stops moving by itself (hysteresis: no flicking the stick every decision,
+        which would also count as new user actions). ``evidence_max`` (2.0): L is capped
+        there, so a long good stretch does not blind the person to a later bad one (from the
+        cap, contrary evidence brings it to the resume threshold in 0.6 s with no display, 0.2 s
+        with the trajectory shown).
+      A sphere around another object, or ghosts ending at no grasp of the operator's
+        object, vetoes: L drops to 0 and the operator keeps (or takes) control.
     """
 
     decision_period_s: float = 0.15
@@ -86,10 +112,19 @@ class OperatorConfig:
     grasp_tolerance_m: float = 0.01
     grasp_tolerance_rad: float = math.radians(8.0)
     confirm_s: float = 0.5
-    handover_probability: dict[str, float] = field(default_factory=lambda: dict(DEFAULT_HANDOVER))
-    handover_persistence: float = 0.9
-    handover_min_progress: float = 0.3
     assist_threshold: float = 0.25
+    handover_min_progress: float = 0.2
+    evidence_rate: float = 1.0
+    goal_gain: float = 1.0
+    trajectory_gain: float = 2.0
+    evidence_against: float = 2.0
+    evidence_leak_s: float = 3.0
+    evidence_noise: float = 0.5
+    handover_threshold: float = 1.0
+    resume_threshold: float = 0.5
+    evidence_max: float = 2.0
+    ghost_tolerance_m: float = 0.02
+    ghost_tolerance_rad: float = math.radians(15.0)
 
     def __post_init__(self) -> None:
         ranges = {
@@ -99,15 +134,18 @@ class OperatorConfig:
             "fine_min_fraction": (0.05, 1.0), "waypoint_tolerance_m": (1e-4, 1.0),
             "waypoint_tolerance_rad": (1e-4, math.pi), "bypass_radius_m": (0.0, 1.0), "grasp_tolerance_m": (1e-4, 1.0),
             "grasp_tolerance_rad": (1e-4, math.pi), "confirm_s": (0.0, 10.0),
-            "handover_persistence": (0.0, 1.0), "handover_min_progress": (0.0, 1.0), "assist_threshold": (0.0, 2.0),
+            "assist_threshold": (0.0, 2.0), "handover_min_progress": (0.0, 1.0), "evidence_rate": (0.0, 100.0),
+            "goal_gain": (0.0, 100.0), "trajectory_gain": (0.0, 100.0), "evidence_against": (0.0, 100.0),
+            "evidence_leak_s": (0.01, 1000.0), "evidence_noise": (0.0, 100.0), "handover_threshold": (1e-6, 1000.0),
+            "resume_threshold": (0.0, 1000.0), "evidence_max": (1e-6, 1000.0), "ghost_tolerance_m": (1e-4, 1.0),
+            "ghost_tolerance_rad": (1e-4, math.pi),
         }
         check_ranges(self, ranges)
-        for cond, p in self.handover_probability.items():
-            if cond not in CONDITIONS:
-                raise ValueError(f"handover_probability: condition {cond!r} is not one of {', '.join(CONDITIONS)}")
-            if not (isinstance(p, (int, float)) and 0.0 <= p < 1.0):
-                raise ValueError(f"handover_probability[{cond!r}]: {p} is outside [0, 1)")
+        if not self.resume_threshold <= self.handover_threshold <= self.evidence_max:
+            raise ValueError(f"handover_threshold: {self.handover_threshold} must lie between resume_threshold "
+                             f"({self.resume_threshold}) and evidence_max ({self.evidence_max})")
 
-    def handover(self, condition: str) -> float:
-        """Hand-over probability for ``condition`` (0 for a condition not listed)."""
-        return self.handover_probability.get(condition, 0.0)
+    def multiplier(self, sphere_on_mine: bool, ghosts_lead_to_mine: bool) -> float:
+        """How much the display sharpens the motion evidence: 1 + goal_gain [sphere on my object]
+        + trajectory_gain [ghosts to my grasp, the arm heading to the next ghost]."""
+        return 1.0 + self.goal_gain * sphere_on_mine + self.trajectory_gain * ghosts_lead_to_mine

@@ -2,26 +2,53 @@
 
 It answers every RobotState with a UserCommand (the lockstep protocol), but like a person it
 changes its mind only every ``decision_period_s`` of message time, and each decision sees
-the arm as it was ``reaction_delay_s`` earlier. A decision:
+the arm as it was ``reaction_delay_s`` earlier. It wears the headset: ``see`` applies the viz
+bridge's HologramScene messages to a ``HeadsetView`` (services/input/display.py), and that
+view, with the arm's motion, is all it knows of the assistant. A decision:
 
-1. advances along the chosen grasp's keypoints (approach, pre-grasp, grasp) when the arm is
+1. reads the display: which object the goal sphere is around, and whether the ghost grippers
+   end at a grasp of its own object (any of its grasps is one it accepts);
+2. advances along the chosen grasp's keypoints (approach, pre-grasp, grasp) when the arm is
    within tolerance of the current one or a later one;
-2. at the grasp pose, closes the gripper (and, if the object is not held ``confirm_s``
+3. at the grasp pose, closes the gripper (and, if the object is not held ``confirm_s``
    later, reopens and tries again);
-3. may hand over control: if the arm's own motion (``applied_twist``, not explained by the
-   operator's own command) heads toward the target, it withholds input with the
-   probability of the visualization condition it sees; when the display shows the goal, it
-   only trusts assistance aimed at its own object;
-4. otherwise picks an action of the modal action set U by a noisy Boltzmann-rational rule
+4. may hand over control (withhold input) by a leaky evidence accumulator, below;
+5. otherwise picks an action of the modal action set U by a noisy Boltzmann-rational rule
    toward the keypoint (``OperatorConfig`` documents the rule), switching modes first when
    the action belongs to the other mode (one active tick, counted in ``mode_switches``).
 
-All randomness comes from one seeded numpy Generator, so the same seed and the same states
-give the same command stream.
+Hand-over. At each decision (dt = decision_period_s) the operator looks at the arm's motion
+m = applied_twist - own command (what the arm did that the operator did not ask for, as of
+reaction_delay_s ago) and at the display, and updates its evidence L that the assistant is
+doing what it wants:
+
+    moving by itself:  max_i |m_i| / speed_i > assist_threshold
+    toward:            progress(m) = [d(x, ref) - d(x + m dt, ref)] / (linear_speed dt) >= handover_min_progress
+    k = 1 + goal_gain [sphere around my object] + trajectory_gain [ghosts end at a grasp of my object]
+    r = +evidence_rate k (toward)   or   -evidence_against k (moving by itself, not toward)   or 0
+    L <- clip(L exp(-dt / evidence_leak_s) + r dt + evidence_noise sqrt(dt) N(0, 1) [moving], 0, evidence_max)
+
+where ref is the next ghost when the ghosts are accepted, else the operator's own next
+keypoint, and d is pose_distance. A sphere around another object, or ghosts that end at no
+grasp of its object, vetoes: L = 0. The operator lets go when L >= handover_threshold while the
+arm moves by itself toward ref, and takes control back when L < resume_threshold or the arm
+stops moving by itself. Letting the arm go along ghosts of another grasp of its object is
+accepting that grasp: the operator carries on along it (from the next ghost) when it takes
+control back. With nothing displayed (condition none, or no goal yet) k = 1, so it
+needs the longest stretch of motion before letting go; at alpha = 0 nothing moves the arm by
+itself and it never lets go. The assistant's AssistPlan is not an input: it is the
+assistant's internal state, not something a participant perceives. (The plan used to gate
+"something is assisting"; now the self-motion must itself make progress toward the
+reference, which is what rules out the arm's own clipping at a joint limit or the table,
+whose difference to the command opposes the command.)
+
+All randomness comes from one seeded numpy Generator, so the same seed, the same states and
+the same display give the same command stream.
 """
 
 from __future__ import annotations
 
+import math
 from collections import deque
 from typing import NamedTuple
 
@@ -29,11 +56,12 @@ import numpy as np
 
 from common.geometry import ActionSet, pose_arrays, pose_distance, quat_angle, quat_conj, quat_log, quat_mul, tau
 from common.keypoints import advance
-from common.messages import ZERO_TWIST, AssistPlan, RobotState, Scene, UserCommand
+from common.messages import ZERO_TWIST, HologramScene, RobotState, Scene, UserCommand
+from services.input.display import HeadsetView
 from services.input.operator_config import OperatorConfig
 from services.input.source import Modal
 
-__all__ = ["SimulatedOperator", "OperatorConfig"]
+__all__ = ["SimulatedOperator", "OperatorConfig", "Cues"]
 
 
 class _Seen(NamedTuple):
@@ -44,6 +72,23 @@ class _Seen(NamedTuple):
     pose: object  # common.messages.Pose, converted to arrays only when a decision needs it
     applied: tuple
     own: tuple
+
+
+class Cues(NamedTuple):
+    """What one decision read off the display."""
+
+    sphere_on_mine: bool = False
+    sphere_elsewhere: bool = False
+    ghosts_to_mine: bool = False   # the last ghost is at a grasp pose of my object
+    ghosts_elsewhere: bool = False
+    next_ghost: tuple[np.ndarray, np.ndarray] | None = None
+    ghost_grasp: str | None = None  # the grasp of my object the ghosts lead to ("B/top")
+    next_index: int = 0             # the next ghost's keypoint index in that grasp
+
+    @property
+    def veto(self) -> bool:
+        """The display shows the assistant going for something I do not want."""
+        return self.sphere_elsewhere or self.ghosts_elsewhere
 
 
 def _rotation_error(q: np.ndarray, q_target: np.ndarray) -> np.ndarray:
@@ -65,6 +110,8 @@ class SimulatedOperator:
         self._unit = self.actions.twists
         self._speed = np.array([c.linear_speed] * 3 + [c.angular_speed] * 3)
         self._objects = {obj.id: obj for obj in scene.objects}
+        self._object_poses = {obj.id: obj.pose for obj in scene.objects}
+        self.view = HeadsetView()
         self._seen: deque[_Seen] = deque()
         self._last_stamp = -1
         self._last_trial = 0
@@ -76,8 +123,11 @@ class SimulatedOperator:
         self.keypoint_index = 0
         self.phase = "idle"  # idle | reaching | closing | done
         self.attempts = 0
-        self.handovers = 0
-        self._handing_over = False  # hand-over is sustained while the assistance keeps working
+        self.handovers = 0  # decisions spent hands-off
+        self.releases = 0   # times it let go
+        self.evidence = 0.0  # L, the hand-over evidence (module docstring)
+        self._handing_over = False
+        self.cues = Cues()
         self._next_decision: int | None = None
         self._action: int | None = None
         self._deflection: list[float] = [0.0] * 6
@@ -86,19 +136,30 @@ class SimulatedOperator:
 
     # --- trials ---
     def instruct(self, object_id: str, condition: str = "none") -> None:
-        """Start a trial: grasp ``object_id`` under visualization ``condition``. Picks one of
-        the object's grasps at random and starts from its first keypoint."""
+        """Start a trial: grasp ``object_id``. Picks one of the object's grasps at random and
+        starts from its first keypoint. ``condition`` is only recorded (for logs): what the
+        operator knows of the assistant comes from the display (``see``) and the arm."""
         if object_id not in self._objects:
             raise ValueError(f"object_id: {object_id!r} is not in the scene (objects: {', '.join(self._objects)})")
         grasps = self._objects[object_id].grasps
         grasp = grasps[int(self.rng.integers(len(grasps)))]
-        self.object, self.condition, self.grasp = object_id, condition, f"{object_id}/{grasp.id}"
+        self.object, self.condition = object_id, condition
+        self._use_grasp(grasp, 0)
+        self.attempts, self.handovers, self.releases = 0, 0, 0
+        self.evidence, self._handing_over, self.cues = 0.0, False, Cues()
+        self.phase, self._action, self._next_decision = "reaching", None, None
+
+    def _use_grasp(self, grasp, index: int) -> None:
+        self.grasp = f"{self.object}/{grasp.id}"
         self._keypoints = [pose_arrays(kp.pose) for kp in grasp.keypoints]
         self._kp = np.array([k[0] for k in self._keypoints])
         self._kq = np.array([k[1] for k in self._keypoints])
-        self.keypoint_index, self.attempts, self.handovers = 0, 0, 0
-        self._handing_over = False
-        self.phase, self._action, self._next_decision = "reaching", None, None
+        self.keypoint_index = min(max(index, 0), len(self._keypoints) - 1)
+
+    def see(self, scene: HologramScene) -> None:
+        """Apply one HologramScene from the viz bridge to the headset view (changes or a
+        keyframe, in the order sent). Lifetimes count in message time (the newest state)."""
+        self.view.apply(scene, max(self._last_stamp, 0))
 
     def stop(self) -> None:
         """End the trial: no more input until the next ``instruct``."""
@@ -117,7 +178,7 @@ class SimulatedOperator:
         return self.phase == "done"
 
     # --- the per-state answer ---
-    def command(self, state: RobotState, plan: AssistPlan | None = None) -> UserCommand:
+    def command(self, state: RobotState) -> UserCommand:
         """The command answering ``state`` (state_seq and stamp_ns copied from it)."""
         t = state.stamp_ns
         if t < self._last_stamp or state.trial_id != self._last_trial:
@@ -127,7 +188,10 @@ class SimulatedOperator:
             self._next_decision, self._action = None, None
         self._last_stamp, self._last_trial = t, state.trial_id
         self._remember(state)
-        deflection = self._tick(state, plan, t)
+        if state.object_poses:
+            self._object_poses.update(state.object_poses)
+        self.view.expire(t)
+        deflection = self._tick(state, t)
         cmd = self.modal.command(deflection, self.name, state_seq=state.seq, stamp_ns=t)
         self._own = cmd.twist
         return cmd
@@ -138,7 +202,7 @@ class SimulatedOperator:
         while len(self._seen) >= 2 and self._seen[1].stamp_ns <= horizon:
             self._seen.popleft()
 
-    def _tick(self, state: RobotState, plan: AssistPlan | None, t: int) -> list[float] | None:
+    def _tick(self, state: RobotState, t: int) -> list[float] | None:
         """Deflection for this tick (None: no motion)."""
         c = self.config
         if self.phase in ("idle", "done"):
@@ -156,7 +220,7 @@ class SimulatedOperator:
         if t >= self._next_decision:
             self._next_decision += int(c.decision_period_s * 1e9)
             self._next_decision = max(self._next_decision, t + 1)
-            self._decide(plan, t)
+            self._decide(t)
             if self.phase != "reaching":
                 return None
         if t < self._quiet_until or self._action is None:
@@ -164,10 +228,11 @@ class SimulatedOperator:
         return self._deflection
 
     # --- decisions ---
-    def _decide(self, plan: AssistPlan | None, t: int) -> None:
+    def _decide(self, t: int) -> None:
         c = self.config
         seen = self._seen[0]
         p, q = pose_arrays(seen.pose)
+        self.cues = self._read_display()
         last = len(self._keypoints) - 1
         # Past every keypoint the arm is at (the assistant may have carried it past several,
         # or it started there): a person heads for what comes next, never back.
@@ -183,7 +248,7 @@ class SimulatedOperator:
             self.phase, self._closed_at, self._action = "closing", t, None
             self.attempts += 1
             return
-        if self._hands_over(seen, p, q, target, plan):
+        if self._hands_over(seen, p, q, target):
             self.handovers += 1
             self._action = None
             return
@@ -224,39 +289,54 @@ class SimulatedOperator:
         self._deflection = [0.0] * 6
         self._deflection[action // 2] = (1.0 if action % 2 == 0 else -1.0) * float(fractions[action])
 
-    def _hands_over(self, seen: _Seen, p: np.ndarray, q: np.ndarray, target: tuple[np.ndarray, np.ndarray],
-                    plan: AssistPlan | None) -> bool:
-        """Withhold input this decision? Only while the arm moves toward the target by itself.
-
-        Letting go happens with the condition's probability; once let go, the operator stays
-        hands-off with ``handover_persistence`` per decision while the arm keeps making progress
-        on its own: a person who relinquishes control leaves the stick alone for a while rather
-        than flicking it every decision (which would also count as many new user actions)."""
+    def _read_display(self) -> Cues:
+        """What the headset shows about the assistant, judged against the operator's object:
+        ghosts whose last one (the grasp pose) lies within the ghost tolerance of a grasp pose
+        of its object lead to a grasp it accepts; ghosts ending anywhere else contradict it."""
         c = self.config
-        if not self._assistance_works(seen, p, q, target, plan):
-            self._handing_over = False
+        view, mine = self.view, self.object
+        on = view.sphere_object(self._object_poses)
+        sphere_on_mine, sphere_elsewhere = on is not None and on == mine, on is not None and on != mine
+        ghosts = view.ghosts()
+        if not ghosts or mine is None:
+            return Cues(sphere_on_mine, sphere_elsewhere)
+        gp, gq = pose_arrays(ghosts[-1])
+        for grasp in self._objects[mine].grasps:
+            if self._within(gp, gq, pose_arrays(grasp.keypoints[-1].pose), c.ghost_tolerance_m, c.ghost_tolerance_rad):
+                break
         else:
-            keep = c.handover_persistence if self._handing_over else c.handover(self.condition)
-            self._handing_over = bool(self.rng.random() < keep)
-        return self._handing_over
+            return Cues(sphere_on_mine, sphere_elsewhere, ghosts_elsewhere=True)
+        return Cues(sphere_on_mine, sphere_elsewhere, True, False, pose_arrays(ghosts[0]), f"{mine}/{grasp.id}",
+                    view.ghost_ids()[0])
 
-    def _assistance_works(self, seen: _Seen, p: np.ndarray, q: np.ndarray, target: tuple[np.ndarray, np.ndarray],
-                          plan: AssistPlan | None) -> bool:
-        """Is the arm moving toward the target by itself, under assistance the operator may trust?"""
+    def _hands_over(self, seen: _Seen, p: np.ndarray, q: np.ndarray, target: tuple[np.ndarray, np.ndarray]) -> bool:
+        """Withhold input this decision? The evidence accumulator of the module docstring."""
         c = self.config
-        if c.handover(self.condition) <= 0.0:
+        cues, dt = self.cues, c.decision_period_s
+        if cues.veto:
+            self.evidence, self._handing_over = 0.0, False
             return False
-        if plan is None or plan.u_r is None or plan.alpha <= 0.0:
-            # Nothing assists: the arm cannot be moving by itself, whatever IK near a joint
-            # limit makes of the operator's own command. (The plan stands in for what a person
-            # feels through the stick: whether something else is steering.)
-            return False
-        if self.condition != "none" and plan.target_goal not in (None, self.object):
-            return False  # the display shows the assistant going for another object
-        applied = np.asarray(seen.applied, float)
-        if np.max(np.abs(applied - np.asarray(seen.own, float)) / self._speed) <= c.assist_threshold:
-            return False  # the arm only does what the operator itself asked for
-        d0 = pose_distance(p, q, target[0], target[1], c.w_rot)
-        p1, q1 = tau(p, q, applied, c.decision_period_s)
-        progress = (d0 - pose_distance(p1, q1, target[0], target[1], c.w_rot)) / (c.linear_speed * c.decision_period_s)
-        return bool(progress >= c.handover_min_progress)
+        ref = cues.next_ghost if cues.next_ghost is not None else target
+        applied, own = np.asarray(seen.applied, float), np.asarray(seen.own, float)
+        moving = bool(np.max(np.abs(applied - own) / self._speed) > c.assist_threshold)
+        level = self.evidence * math.exp(-dt / c.evidence_leak_s)
+        toward = False
+        if moving:
+            d0 = pose_distance(p, q, ref[0], ref[1], c.w_rot)
+            p1, q1 = tau(p, q, np.stack([applied, own]), dt)
+            progress = (d0 - pose_distance(p1, q1, ref[0], ref[1], c.w_rot)) / (c.linear_speed * dt)
+            toward = bool(progress[0] >= c.handover_min_progress and progress[0] > progress[1])
+            k = c.multiplier(cues.sphere_on_mine, cues.ghosts_to_mine and cues.next_ghost is not None)
+            rate = c.evidence_rate * k if toward else -c.evidence_against * k
+            level += rate * dt + c.evidence_noise * math.sqrt(dt) * float(self.rng.standard_normal())
+        self.evidence = min(max(level, 0.0), c.evidence_max)
+        if self._handing_over:
+            self._handing_over = moving and self.evidence >= c.resume_threshold
+        elif moving and toward and self.evidence >= c.handover_threshold:
+            self._handing_over = True
+            self.releases += 1
+        if self._handing_over and cues.ghost_grasp not in (None, self.grasp):
+            # Letting the arm follow the ghosts is accepting their grasp: carry on along it.
+            grasp = next(g for g in self._objects[self.object].grasps if f"{self.object}/{g.id}" == cues.ghost_grasp)
+            self._use_grasp(grasp, cues.next_index)
+        return self._handing_over
