@@ -111,7 +111,7 @@ def _rig_worker(index: int, settings: StudySettings, todo: "queue.Queue[Particip
     scene_args = ["--scene", settings.scene] if settings.scene else []
     services = ("robot_sim", "inference", "arbiter", "input", "viz_bridge")
     extra = {s: list(scene_args) for s in services}
-    extra["input"] += ["--seed", "0"]
+    extra["input"] += ["--seed", "0", "--population"]  # each participant its own operator, from the fitted population
     extra["viz_bridge"] += ["--foxglove-port", "-1", "--https-port", "-1", "--state-dir", str(out / "viz")]
     try:
         with RigProcesses(rig=f"{settings.rig_prefix}{index}x{int(time.time()) % 100000}", lockstep=True,

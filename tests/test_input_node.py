@@ -192,3 +192,24 @@ def test_bad_configuration_exits_2_naming_the_field(rig):
     with spawned("services.input", "--source", "simulated", "--beta", "-1", "--rig", rig) as proc:
         assert proc.wait(10.0) == 2
         assert b"beta" in proc.stderr.read()
+
+
+def test_with_population_an_announced_simulated_participant_becomes_the_operator(make_node):
+    from common.messages import ParticipantInfo
+    from services.input import population
+
+    study = make_node("study")
+    node = make_node("input", announce=False)
+    op = OperatorNode(node, SimulatedOperator(load_scene(), seed=0), population=True)
+    pub = study.publisher(Topic.PARTICIPANT)
+    assert pub.wait_matched()
+    pub.put(ParticipantInfo(participant="P07", condition="goal", alphas=[0.0, 0.5, 0.25, 0.99], seed=1234,
+                            simulated=True))
+    assert wait_for(lambda: op.participant == "P07")
+    assert op.operator.config == population.draw(1234)
+    first = op.operator
+    pub.put(ParticipantInfo(participant="P07", condition="goal", alphas=[0.0, 0.5, 0.25, 0.99], seed=1234,
+                            simulated=True))  # the same participant again (a resumed session): kept
+    pub.put(ParticipantInfo(participant="P08", condition="goal", alphas=[0.0, 0.5, 0.25, 0.99], seed=99))
+    time.sleep(0.3)  # P08 is a real participant (simulated False): the operator is not replaced
+    assert op.operator is first and op.participant == "P07"

@@ -25,7 +25,7 @@ import time
 from typing import Callable
 
 from common.keys import Topic
-from common.messages import HologramScene, RobotState, TrialEvent, UserCommand
+from common.messages import HologramScene, ParticipantInfo, RobotState, TrialEvent, UserCommand
 from common.runtime import RateLoop
 from common.scene import DEFAULT_SCENE, fetch_scene, load_scene
 from common.service import Node
@@ -34,6 +34,7 @@ from common.trials import TrialFollower
 from services.input.gamepad import GamepadSource, open_gamepad
 from services.input.keyboard import KeyboardSource
 from services.input.mapping import BUILTIN, load_mapping
+from services.input import population
 from services.input.operator_config import OperatorConfig
 from services.input.replay import RecordWriter, ReplaySource, read_recording
 from services.input.simulated import SimulatedOperator
@@ -62,6 +63,9 @@ def add_args(p: argparse.ArgumentParser) -> None:
     g.add_argument("--replay", metavar="FILE", help="recording to replay (with --source replay)")
     g = p.add_argument_group("simulated operator (defaults: services/input/operator_config.py)")
     g.add_argument("--seed", type=int, default=0, help="random seed (default 0)")
+    g.add_argument("--population", action="store_true",
+                   help="a simulated participant announced on study/participant becomes the operator, drawn from "
+                        "the fitted population with its seed (services/input/population.py)")
     g.add_argument("--scene", default=str(DEFAULT_SCENE),
                    help="scene TOML, or 'rig' to fetch it from the rig's scene queryable (default: shipped scene)")
     g.add_argument("--beta", type=float, help="Boltzmann rationality (default 8)")
@@ -128,8 +132,10 @@ class OperatorNode:
     applies every HologramScene to the operator's headset view (the latest-applied view is what
     its next decision sees; with no viz bridge on the rig it sees nothing: the "none" experience)."""
 
-    def __init__(self, node: Node, operator: SimulatedOperator, sink: Sink | None = None) -> None:
+    def __init__(self, node: Node, operator: SimulatedOperator, sink: Sink | None = None,
+                 population: bool = False) -> None:
         self.operator = operator
+        self.participant: str | None = None
         self._lock = threading.Lock()  # states, holograms and trial events arrive on different zenoh threads
         self._sink = sink
         self._pub = node.publisher(Topic.USER_COMMAND)
@@ -137,8 +143,21 @@ class OperatorNode:
         self.holograms = 0
         node.subscribe(Topic.HOLOGRAMS, self.on_holograms)
         node.subscribe(Topic.ROBOT_STATE, self.on_state)
+        if population:
+            node.subscribe(Topic.PARTICIPANT, self.on_participant)
         self.trials = TrialFollower(node, self.on_trial_start, self.on_trial_event)
         node.announce()  # last: the rig sees input only once it is wired
+
+    def on_participant(self, info: ParticipantInfo) -> None:
+        """A simulated participant starts (``--population``): from now on the operator is that
+        participant, drawn from the fitted population with the participant's seed, so each
+        simulated participant has its own skill, the same at every alpha (within subjects)."""
+        if not info.simulated or info.participant == self.participant:
+            return
+        with self._lock:
+            self.participant = info.participant
+            self.operator = SimulatedOperator(self.operator.scene, population.draw(info.seed), seed=info.seed)
+            log.info("participant %s: operator drawn from the fitted population (seed %d)", info.participant, info.seed)
 
     def on_trial_start(self, event: TrialEvent) -> None:
         """Instruct the operator (once per announcement; acknowledged by the follower)."""
@@ -205,7 +224,8 @@ def run(args: argparse.Namespace, opts: SessionOptions, stop: threading.Event) -
                 scene = fetch_scene(node) if args.scene == "rig" else load_scene(args.scene)
                 if scene is None:
                     raise ValueError("scene: no scene queryable answered on the rig (use --scene FILE)")
-                OperatorNode(node, SimulatedOperator(scene, _operator_config(args), seed=args.seed), sink)
+                OperatorNode(node, SimulatedOperator(scene, _operator_config(args), seed=args.seed), sink,
+                             population=args.population)
                 log.info("simulated operator (seed %d) answering robot states", args.seed)
                 stop.wait()
             elif args.source == "replay":
