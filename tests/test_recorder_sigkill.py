@@ -4,10 +4,10 @@ lists exactly those trials.
 
 The test drives the rig's messages itself (trial events, states, commands, beliefs, grasp
 events from one session, so they reach the recorder in the order sent) and gives the recorder
-a 60 s --flush-s, so only the trial boundaries flush during the test. Its publishers block
-rather than drop when the link is busy (the rig's drop: zenoh's CongestionControl.DROP, which
-on a loaded 2-core machine loses a sample now and then at 1 kHz): this test is about what the
-recorder keeps of what it received, not about zenoh's delivery.
+a 60 s --flush-s, so only the trial boundaries flush during the test. All its publishers block
+rather than drop when the link is busy (``Node.publisher(block=True)``; the rig's streams drop,
+which on a loaded 2-core machine loses a sample now and then at 1 kHz): this test is about what
+the recorder keeps of what it received, not about zenoh's delivery.
 """
 
 from __future__ import annotations
@@ -20,11 +20,8 @@ import sys
 import time
 from pathlib import Path
 
-import msgspec
 import pytest
-import zenoh
 
-from common import codec
 from common import messages as m
 from common.keys import Topic
 from rig.launcher import ROOT
@@ -36,35 +33,12 @@ from tests.conftest import spawned, wait_for
 GOALS = ["A", "B", "C", "D"]
 
 
-class BlockingPublisher:
-    """common.service.Publisher's numbering and stamping, with CongestionControl.BLOCK."""
-
-    def __init__(self, node, topic: Topic) -> None:
-        self._pub = node.session.declare_publisher(node.key(topic), express=True,
-                                                   congestion_control=zenoh.CongestionControl.BLOCK)
-        self._seq = 0
-
-    def put(self, msg: m.Message) -> m.Message:
-        self._seq += 1
-        sent = msgspec.structs.replace(msg, seq=self._seq, stamp_ns=msg.stamp_ns or time.time_ns())
-        self._pub.put(codec.encode(sent))
-        return sent
-
-    def wait_matched(self, timeout: float = 5.0) -> bool:
-        end = time.monotonic() + timeout
-        while not self._pub.matching_status.matching:
-            if time.monotonic() >= end:
-                return False
-            time.sleep(0.005)
-        return True
-
-
 class Driver:
     """Publishes a lockstep-like stream of one trial after another, and what the orchestrator
     would have measured from it (TrialLog fed in the order sent)."""
 
     def __init__(self, node) -> None:
-        self.pubs = {t: BlockingPublisher(node, t) for t in (Topic.TRIAL_EVENT, Topic.ROBOT_STATE,
+        self.pubs = {t: node.publisher(t, block=True) for t in (Topic.TRIAL_EVENT, Topic.ROBOT_STATE,
                                                              Topic.USER_COMMAND, Topic.BELIEF, Topic.GRASP_EVENT)}
         self.sent: dict[Topic, list[m.Message]] = {t: [] for t in self.pubs}
         self.trial_id = 0
