@@ -11,7 +11,9 @@ order of the stamps); the writer thread decodes, writes and flushes:
 after each TrialEvent, ParticipantInfo or SurveyResponse and at least every ``flush_s``
 (closing the chunk and fsyncing). The recorder drops nothing it received (the queue is
 unbounded; its depth is logged when it grows past ``BACKLOG_WARN``); a publisher starved of CPU
-can still drop a sample before it leaves (zenoh's CongestionControl.DROP, the rig's setting).
+can still drop a stream sample (state, command, belief, plan, hologram) before it leaves: those
+topics drop on congestion, while trial events, acknowledgements, grasp events, participant info
+and survey answers block instead (``common.keys.BLOCKING``).
 robot_sim's scene (served, never published) is asked for until it answers and recorded on
 ``/scene``. On stop it records for ``STOP_LINGER_S``
 more (what was sent just before the stop is still on its way), then the
