@@ -17,7 +17,6 @@ from services.recorder.read import SegmentInfo, messages, read_recording
 from services.recorder.segments import (check_participant, create_segment, expand_recordings, parse_segment,
                                         segment_path, segments_of)
 from tests.conftest import spawned, wait_for
-from tests.test_recorder_sigkill import BlockingPublisher
 
 
 def test_segment_names_and_order(tmp_path):
@@ -68,7 +67,7 @@ def _ends(path: Path) -> list[int]:
 def test_a_restart_writes_a_new_segment_and_the_reader_takes_both_in_order(rig, endpoint, make_node, tmp_path):
     study = make_node("study")
     alive = study.watch_alive()
-    pubs = {t: BlockingPublisher(study, t) for t in (Topic.TRIAL_EVENT, Topic.ROBOT_STATE, Topic.USER_COMMAND,
+    pubs = {t: study.publisher(t, block=True) for t in (Topic.TRIAL_EVENT, Topic.ROBOT_STATE, Topic.USER_COMMAND,
                                                       Topic.GRASP_EVENT)}
     out = tmp_path / "rec"
     args = ("--rig", rig, "--connect", endpoint, "--listen", "tcp/127.0.0.1:0", "--out", str(out),
