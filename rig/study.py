@@ -95,14 +95,15 @@ class _Recorder:
             return self.proc.wait()
 
 
-def _wait_alive(node: Node, service: str, timeout: float) -> bool:
-    alive = node.watch_alive()
+def _recorder_alive(orch: Orchestrator, timeout: float) -> bool:
+    """Wait for the recorder's liveliness token, on the orchestrator's own watch of the rig
+    (one liveliness subscriber per rig, not one more per participant)."""
     end = time.monotonic() + timeout
-    while time.monotonic() < end:
-        if service in alive:
-            return True
+    while "recorder" not in orch.alive:
+        if time.monotonic() >= end:
+            return False
         time.sleep(0.05)
-    return False
+    return True
 
 
 def _rig_worker(index: int, settings: StudySettings, todo: "queue.Queue[ParticipantPlan]", out: Path,
@@ -143,7 +144,7 @@ def _serve_participants(node: Node, orch: Orchestrator, procs: RigProcesses, tod
             return
         recorder = _Recorder(procs, out / "recordings", plan.participant)
         try:
-            if not _wait_alive(node, "recorder", 30.0):
+            if not _recorder_alive(orch, 30.0):
                 raise RuntimeError(f"the recorder of {plan.participant} did not come up "
                                    f"(log in {procs.log_dir})")
             session = StudySession(node, orch, plan, out / "progress", on_trial=on_trial)

@@ -32,7 +32,7 @@ import msgspec
 
 from common.keys import Topic
 from common.messages import GraspEvent, RobotState, Scene, TrialEvent, UserCommand
-from common.scene import DEFAULT_SCENE, fetch_scene, load_scene
+from common.scene import resolve_scene
 from common.service import Node
 from common.session import SessionOptions
 from common.throttle import Throttle
@@ -142,20 +142,6 @@ def add_args(parser: argparse.ArgumentParser) -> None:
 
 def config_from_args(args: argparse.Namespace) -> InferenceConfig:
     return InferenceConfig(t_grasp=args.t_grasp, t_goal=args.t_goal, beta=args.beta, w_rot=args.w_rot)
-
-
-def resolve_scene(node: Node, path: str | None, timeout: float, stop: threading.Event) -> Scene:
-    """The ``--scene`` file; else the rig's scene; else the default scene (see the docstring)."""
-    if path:
-        return load_scene(path)
-    deadline = time.monotonic() + timeout
-    while not stop.is_set() and time.monotonic() < deadline:
-        scene = fetch_scene(node, timeout=min(0.25, max(deadline - time.monotonic(), 0.01)))
-        if scene is not None:
-            node.log.info("scene %r from the rig", scene.name)
-            return scene
-    node.log.warning("no scene from the rig within %.1f s: using %s", timeout, DEFAULT_SCENE)
-    return load_scene(DEFAULT_SCENE)
 
 
 def serve(node: Node, scene: Scene, config: InferenceConfig, stop: threading.Event) -> InferenceNode:
