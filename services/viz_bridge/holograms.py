@@ -97,7 +97,10 @@ class IntentHolograms:
         return []
 
     def on_state(self, state: RobotState) -> list[Hologram]:
-        """Objects move (a held one rides with the gripper): the sphere follows its object."""
+        """Objects move (a held one rides with the gripper): the sphere follows its object. A state
+        whose object poses are unchanged (most of them, at 100 Hz) changes nothing shown."""
+        if all(self._object_poses.get(k) == v for k, v in state.object_poses.items()):
+            return []
         self._object_poses.update(state.object_poses)
         return self._update()
 
