@@ -16,6 +16,7 @@ from pathlib import Path
 ROOT = Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(ROOT))
 
+from common.runtime import one_zenoh_thread  # noqa: E402
 from rig.study import StudySettings, run_study  # noqa: E402
 
 FULL_STUDY_TRIALS = 27 * 4 * 4  # participants x rounds x objects
@@ -28,6 +29,7 @@ def main() -> int:
     ap.add_argument("--objects", default="A,B,C,D", help="objects per round (default A,B,C,D)")
     ap.add_argument("--study-seed", type=int, default=0)
     args = ap.parse_args()
+    one_zenoh_thread()  # as `python -m rig study` does
     objects = tuple(o for o in args.objects.split(",") if o)
     base = None
     print(f"simulated study, {args.participants} participants x 4 rounds x {len(objects)} objects, lockstep")

@@ -11,6 +11,7 @@ from __future__ import annotations
 
 import argparse
 import logging
+import os
 import signal
 import sys
 import threading
@@ -21,7 +22,20 @@ from typing import Callable, Sequence
 from common.session import SessionOptions, add_session_args, options_from_args
 from common.throttle import Throttle
 
-__all__ = ["RateLoop", "service_main", "setup_logging"]
+__all__ = ["RateLoop", "service_main", "setup_logging", "one_zenoh_thread", "ZENOH_RUNTIME"]
+
+#: zenoh's own runtimes (receive, transmit, accept, network) handed over to its application
+#: runtime: one zenoh worker thread per process instead of five. On two cores shared by a rig's
+#: seven processes the fewer thread switches save ~22 % of the rig's CPU per simulated second
+#: (lockstep demo, per-thread CPU from /proc) and cut a loopback round trip from ~450 to ~300 us.
+#: RON syntax of zenoh-runtime; a ZENOH_RUNTIME already in the environment is left alone.
+ZENOH_RUNTIME = "(rx: (handover: app), acc: (handover: app), tx: (handover: app), net: (handover: app))"
+
+
+def one_zenoh_thread() -> None:
+    """Set ``ZENOH_RUNTIME`` (unless the user set it) before this process opens its first zenoh
+    session: zenoh reads it once, when its runtimes start."""
+    os.environ.setdefault("ZENOH_RUNTIME", ZENOH_RUNTIME)
 
 Run = Callable[[argparse.Namespace, SessionOptions, threading.Event], None]
 
@@ -83,6 +97,7 @@ def service_main(name: str, description: str, add_args: Callable[[argparse.Argum
     add_session_args(parser)
     args = parser.parse_args(argv)
     setup_logging(name, args.log_level)
+    one_zenoh_thread()
     try:
         opts = options_from_args(args)
     except ValueError as exc:

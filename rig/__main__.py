@@ -21,6 +21,7 @@ import threading
 from pathlib import Path
 
 from common.scene import DEFAULT_SCENE, load_scene
+from common.runtime import one_zenoh_thread
 from common.service import Node
 from common.session import SessionOptions, add_session_args, options_from_args
 from rig.display import LiveDisplay, format_table
@@ -246,6 +247,7 @@ def main(argv: list[str] | None = None) -> int:
                        help="sim seconds one grasp attempt may take before it counts as failed (default 60)")
     study.add_argument("--scene", default=DEFAULT_SCENE, help="scene file (default: the project's default scene)")
     args = parser.parse_args(argv)
+    one_zenoh_thread()  # before the orchestrator's session, as every service process does
     return args.fn(args)
 
 
