@@ -1,9 +1,11 @@
 """Starts the rig's services as separate processes over zenoh on loopback, and stops them.
 
 robot_sim listens on ``tcp/127.0.0.1:<port>``; every other service connects to it (zenoh
-peers then find each other through it), so no router and no multicast are needed. Each
-child's log goes to a file in ``log_dir``; ``stop`` sends SIGTERM to all (the services exit 0
-within 2 s) and kills any that do not.
+peers then find each other through it), so no router and no multicast are needed. With
+``router=True`` the embedded router (``python -m services.router``) listens there instead and
+every service, robot_sim included, connects to it: the rig's hub then outlives any one
+service. Each child's log goes to a file in ``log_dir``; ``stop`` sends SIGTERM to all (the
+services exit 0 within 2 s) and kills any that do not.
 
 The log folder is temporary: leaving the ``with`` block of a run that succeeded (no exception,
 every service exited 0) removes it, unless ``keep_logs``; a run that failed keeps it and
@@ -43,6 +45,8 @@ class RigProcesses:
     start order, and ``delays`` (s) holds a service back before it starts; every service
     tolerates any order (zenoh retries the connection to robot_sim's listener), which is
     what the start-order tests exercise. ``keep_logs``: keep the log folder after success.
+    ``router``: start the embedded router first as the hub on ``port`` (off by default: one
+    process more, and robot_sim as the hub is enough while it runs).
     """
 
     rig: str
@@ -52,6 +56,7 @@ class RigProcesses:
     extra: dict[str, list[str]] = field(default_factory=dict)
     delays: dict[str, float] = field(default_factory=dict)
     keep_logs: bool = False
+    router: bool = False
     log_dir: Path = field(default_factory=lambda: Path(tempfile.mkdtemp(prefix="sc-rig-")))
     procs: dict[str, subprocess.Popen] = field(default_factory=dict)
     exit_codes: dict[str, int] = field(default_factory=dict)
@@ -62,7 +67,7 @@ class RigProcesses:
 
     def command(self, service: str) -> list[str]:
         cmd = [sys.executable, "-m", f"services.{service}", "--rig", self.rig]
-        if service == "robot_sim":
+        if service == "router" or (service == "robot_sim" and not self.router):
             cmd += ["--listen", self.endpoint]
         else:
             cmd += ["--connect", self.endpoint, "--listen", "tcp/127.0.0.1:0"]
@@ -74,14 +79,14 @@ class RigProcesses:
 
     def start(self) -> "RigProcesses":
         env = dict(os.environ, PYTHONPATH=str(ROOT), PYTHONUNBUFFERED="1")
-        for service in self.services:
+        for service in (("router",) if self.router else ()) + tuple(self.services):
             if self.delays.get(service, 0.0) > 0.0:
                 time.sleep(self.delays[service])
             log = open(self.log_dir / f"{service}.log", "w")
             self.procs[service] = subprocess.Popen(self.command(service), cwd=ROOT, env=env, stdout=log,
                                                    stderr=subprocess.STDOUT, stdin=subprocess.DEVNULL)
             log.close()  # the child holds its own descriptor
-            if service == "robot_sim" and not self.delays:
+            if service == ("router" if self.router else "robot_sim") and not self.delays:
                 time.sleep(0.3)  # let the listener bind before the others connect (saves zenoh's retry)
         return self
 
