@@ -6,7 +6,10 @@ from __future__ import annotations
 import json
 import signal
 import socket
+import subprocess
 import time
+from contextlib import contextmanager
+from typing import Iterator
 
 import pytest
 
@@ -15,6 +18,18 @@ from common.session import SessionOptions
 from rig.launcher import RigProcesses
 from services.router.router import RouterError, RouterOptions, open_router, router_config
 from tests.conftest import free_port, spawned, wait_for
+
+
+@contextmanager
+def router_process(*argv: str) -> Iterator[subprocess.Popen]:
+    """``python -m services.router ARGV``, once it said it is ready; SIGTERMed (and checked to
+    exit 0) when the block ends, killed if it does not."""
+    with spawned("services.router", *argv) as proc:
+        _wait_ready(proc)
+        yield proc
+        if proc.poll() is None:
+            proc.send_signal(signal.SIGTERM)
+            assert proc.wait(timeout=5.0) == 0
 
 
 def _wait_ready(proc, timeout: float = 20.0) -> str:
