@@ -14,20 +14,77 @@ names it on standard error, so there is something to read and nothing piles up i
 
 from __future__ import annotations
 
+import ctypes
 import os
+import queue
 import shutil
 import signal
 import socket
 import subprocess
 import sys
 import tempfile
+import threading
 import time
+from concurrent.futures import Future
 from dataclasses import dataclass, field
 from pathlib import Path
 
-__all__ = ["RigProcesses", "free_port"]
+__all__ = ["RigProcesses", "free_port", "spawn"]
 
 ROOT = Path(__file__).resolve().parents[1]
+_PR_SET_PDEATHSIG = 1
+_libc = ctypes.CDLL(None, use_errno=True) if sys.platform.startswith("linux") else None
+
+
+def _dies_with(parent: int):
+    """preexec_fn of a child of ``parent``: SIGTERM when the parent dies. It makes two system
+    calls and takes no lock that another thread of the parent could hold at the fork (the
+    function and its arguments are made before it), the reason the subprocess docs give for
+    preexec_fn being unsafe in a threaded parent."""
+    prctl, option, sig = _libc.prctl, _PR_SET_PDEATHSIG, int(signal.SIGTERM)
+
+    def preexec() -> None:
+        prctl(option, sig, 0, 0, 0)
+        if os.getppid() != parent:  # the parent died before the prctl: no signal will come
+            os._exit(1)
+
+    return preexec
+
+
+class _Spawner:
+    """Forks children from one daemon thread that lives as long as the process."""
+
+    def __init__(self) -> None:
+        self._lock = threading.Lock()
+        self._jobs: queue.SimpleQueue = queue.SimpleQueue()
+        self._thread: threading.Thread | None = None
+
+    def popen(self, cmd: list[str], **kwargs) -> subprocess.Popen:
+        if _libc is None:  # no PR_SET_PDEATHSIG off Linux
+            return subprocess.Popen(cmd, **kwargs)
+        with self._lock:
+            if self._thread is None or not self._thread.is_alive():  # (not alive: in a forked child)
+                self._thread = threading.Thread(target=self._run, name="rig-spawn", daemon=True)
+                self._thread.start()
+        done: Future = Future()
+        self._jobs.put((cmd, kwargs, done))
+        return done.result()
+
+    def _run(self) -> None:
+        while True:
+            cmd, kwargs, done = self._jobs.get()
+            try:
+                done.set_result(subprocess.Popen(cmd, preexec_fn=_dies_with(os.getpid()), **kwargs))
+            except BaseException as exc:  # noqa: BLE001 - raised in the caller's thread
+                done.set_exception(exc)
+
+
+_spawner = _Spawner()
+
+
+def spawn(cmd: list[str], **kwargs) -> subprocess.Popen:
+    """``subprocess.Popen(cmd, **kwargs)`` whose child gets SIGTERM when this process dies."""
+    return _spawner.popen(cmd, **kwargs)
 
 
 def free_port() -> int:
@@ -83,8 +140,8 @@ class RigProcesses:
             if self.delays.get(service, 0.0) > 0.0:
                 time.sleep(self.delays[service])
             log = open(self.log_dir / f"{service}.log", "w")
-            self.procs[service] = subprocess.Popen(self.command(service), cwd=ROOT, env=env, stdout=log,
-                                                   stderr=subprocess.STDOUT, stdin=subprocess.DEVNULL)
+            self.procs[service] = spawn(self.command(service), cwd=ROOT, env=env, stdout=log,
+                                        stderr=subprocess.STDOUT, stdin=subprocess.DEVNULL)
             log.close()  # the child holds its own descriptor
             if service == ("router" if self.router else "robot_sim") and not self.delays:
                 time.sleep(0.3)  # let the listener bind before the others connect (saves zenoh's retry)
