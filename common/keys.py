@@ -5,10 +5,11 @@ has exactly one message type (``TOPIC_TYPES``), which is how typed decoders are 
 
 ``BLOCKING``: the topics published with zenoh's ``CongestionControl.BLOCK`` (``Node.publisher``'s
 default for them): low-rate control and event messages where one lost sample corrupts a study
-(a trial that never starts or ends, a grasp that never happened, a survey answer missing). On a
-congested link their publisher waits instead of dropping the sample. Every other topic (states,
-commands, beliefs, plans, holograms: streams where the next sample supersedes this one) drops on
-congestion, because a stale sample delivered late is worse than a lost one.
+(a trial that never starts or ends, a grasp that never happened, a survey answer missing, a web
+survey's request or answers lost). On a congested link their publisher waits instead of
+dropping the sample. Every other topic (states, commands, beliefs, plans, holograms: streams
+where the next sample supersedes this one) drops on congestion, because a stale sample
+delivered late is worse than a lost one.
 """
 
 from __future__ import annotations
@@ -40,6 +41,8 @@ class Topic(str, Enum):
     TRIAL_ACK = "study/trial_ack"
     PARTICIPANT = "study/participant"
     SURVEY = "study/survey"
+    SURVEY_REQUEST = "study/survey_request"
+    SURVEY_ANSWER = "study/survey_answer"
     # Queryables: a late joiner fetches the scene; control requests go to one service each.
     SCENE = "scene"
     SIM_CONTROL = "robot/control"
@@ -62,6 +65,8 @@ TOPIC_TYPES: dict[Topic, type[m.Message]] = {
     Topic.TRIAL_ACK: m.TrialAck,
     Topic.PARTICIPANT: m.ParticipantInfo,
     Topic.SURVEY: m.SurveyResponse,
+    Topic.SURVEY_REQUEST: m.SurveyRequest,
+    Topic.SURVEY_ANSWER: m.SurveyAnswers,
     Topic.SCENE: m.Scene,
     Topic.SIM_CONTROL: m.ControlRequest,
     Topic.ARBITER_CONTROL: m.ControlRequest,
@@ -72,7 +77,7 @@ TOPIC_TYPES: dict[Topic, type[m.Message]] = {
 
 #: Topics whose publishers block rather than drop on congestion (see the module docstring).
 BLOCKING: frozenset[Topic] = frozenset({Topic.TRIAL_EVENT, Topic.TRIAL_ACK, Topic.GRASP_EVENT, Topic.PARTICIPANT,
-                                        Topic.SURVEY})
+                                        Topic.SURVEY, Topic.SURVEY_REQUEST, Topic.SURVEY_ANSWER})
 
 
 def check_rig(rig: str) -> str:

@@ -45,6 +45,9 @@ __all__ = [
     "TrialAck",
     "ParticipantInfo",
     "SurveyResponse",
+    "SurveyItem",
+    "SurveyRequest",
+    "SurveyAnswers",
     "Keypoint",
     "Grasp",
     "SceneObject",
@@ -347,6 +350,53 @@ class SurveyResponse(Message, kw_only=True):
     simulated: bool = False
 
 
+#: A survey item's id (``sus1``, ``pred2``, ...): one key chunk of letters, digits and ``_``.
+SurveyItemId = Annotated[str, msgspec.Meta(min_length=1, max_length=32, pattern=r"^[A-Za-z0-9_]+$")]
+#: A survey request's id: unique per request (a re-asked survey gets a new one).
+RequestId = Annotated[str, msgspec.Meta(min_length=1, max_length=64)]
+#: A 5-point Likert answer: 1 (strongly disagree) .. 5 (strongly agree).
+Likert = Annotated[int, msgspec.Meta(ge=1, le=5)]
+ScaleLabel = Annotated[str, msgspec.Meta(min_length=1, max_length=100)]
+
+
+class SurveyItem(msgspec.Struct, frozen=True, kw_only=True):
+    """One statement of a survey: its ``id`` (the ``SurveyResponse.item`` it is recorded as) and
+    the ``text`` the participant reads."""
+
+    id: SurveyItemId
+    text: Annotated[str, msgspec.Meta(min_length=1, max_length=1000)]
+
+
+class SurveyRequest(Message, kw_only=True):
+    """The study runner asks a round's surveys on a screen (``--survey web``; the viz bridge's
+    ``/survey`` page shows it). Published with one stamp and repeated unchanged about every
+    second until a ``SurveyAnswers`` with the same ``request_id`` arrives, so a bridge that
+    starts late still gets it. ``items``: the statements, in the order asked (SUS ``sus1`` ..
+    ``sus10``, then ``pred1``, ``pred2`` after an assisted round). ``scale``: the labels of
+    answers 1..5. ``request_id``: new for every request, a resumed session's re-asked survey
+    included."""
+
+    request_id: RequestId
+    participant: str
+    condition: Condition
+    alpha: Probability
+    round: Annotated[int, msgspec.Meta(ge=0)]
+    items: Annotated[list[SurveyItem], msgspec.Meta(min_length=1, max_length=64)]
+    scale: tuple[ScaleLabel, ScaleLabel, ScaleLabel, ScaleLabel, ScaleLabel]
+
+
+class SurveyAnswers(Message, kw_only=True):
+    """The answers to the ``SurveyRequest`` named by ``request_id`` (published by the viz bridge
+    once its page's submission passed validation: every item answered once, 1..5), item id ->
+    answer. The bridge publishes them again when the request is repeated, so a runner that missed
+    them still gets them; the runner takes the first and ignores repeats."""
+
+    request_id: RequestId
+    participant: str
+    round: Annotated[int, msgspec.Meta(ge=0)]
+    answers: Annotated[dict[SurveyItemId, Likert], msgspec.Meta(min_length=1, max_length=64)]
+
+
 class ControlRequest(Message, kw_only=True):
     """A request to a node's control queryable (e.g. set alpha, reset the simulator).
 
@@ -423,6 +473,8 @@ MESSAGE_TYPES: tuple[type[Message], ...] = (
     TrialAck,
     ParticipantInfo,
     SurveyResponse,
+    SurveyRequest,
+    SurveyAnswers,
     ControlRequest,
     ControlReply,
     Scene,

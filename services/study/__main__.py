@@ -2,7 +2,9 @@
 
 Runs the paper's protocol for participant N of the study with --study-seed S (condition and
 round order from the balanced assignment, alpha 0 first), with the surveys answered at this
-terminal (a real participant) or by the simulated participant's stated model. Progress goes to
+terminal (a real participant), on the viz bridge's /survey page (a real participant at the
+experimenter's screen: services/study/web_survey.py) or by the simulated participant's stated
+model. Progress goes to
 --out DIR/PNN.progress.jsonl; run the same command again after a crash to continue from the
 first trial not completed. See services/study/protocol.py and session.py.
 """
@@ -29,9 +31,10 @@ def add_args(p: argparse.ArgumentParser) -> None:
     g.add_argument("--participant", type=int, required=True, help="participant number, from 1")
     g.add_argument("--study-seed", type=int, default=0, help="the study's seed: assignment, orders, seeds (default 0)")
     g.add_argument("--out", default="study", help="folder of the progress files (default ./study)")
-    g.add_argument("--survey", choices=("terminal", "model"), default="terminal",
-                   help="who answers the surveys: the participant at this terminal, or the simulated "
-                        "participant's model (default terminal)")
+    g.add_argument("--survey", choices=("terminal", "web", "model"), default="terminal",
+                   help="who answers the surveys: the participant at this terminal, the participant on the "
+                        "viz bridge's https://HOST:8443/survey page (waits, with no timeout, for the answers), "
+                        "or the simulated participant's model (default terminal)")
     g.add_argument("--objects", default="A,B,C,D", help="objects of each round (default A,B,C,D)")
     g.add_argument("--scene", default=str(DEFAULT_SCENE), help="scene file (default: the project's)")
     g.add_argument("--max-attempt", type=float, default=60.0,
@@ -44,15 +47,17 @@ def run(args: argparse.Namespace, opts: SessionOptions, stop: threading.Event) -
     from services.study.protocol import plan_participant
     from services.study.session import StudySession
     from services.study.surveys import ask_terminal
+    from services.study.web_survey import WebSurvey
 
     if args.participant < 1:
         raise ValueError(f"participant: {args.participant} is outside 1..")
     objects = tuple(o.strip() for o in args.objects.split(",") if o.strip())
     plan = plan_participant(args.study_seed, args.participant - 1, objects)
-    answer = None if args.survey == "model" else (lambda alpha, _trials: ask_terminal(alpha))
+    answer = (lambda alpha, _trials: ask_terminal(alpha)) if args.survey == "terminal" else None
     with Node(NAME, opts) as node:
         orch = Orchestrator(node, load_scene(args.scene), plan.condition, args.max_attempt)
-        session = StudySession(node, orch, plan, Path(args.out), answer)
+        survey = WebSurvey(node, plan) if args.survey == "web" else None
+        session = StudySession(node, orch, plan, Path(args.out), answer, survey=survey)
         log.info("%s: condition %s, rounds %s, seed %d", plan.participant, plan.condition, plan.alphas, plan.seed)
         try:
             orch.wait_ready(args.ready_timeout)

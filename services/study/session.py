@@ -4,9 +4,12 @@ The session announces the participant (``ParticipantInfo`` on ``study/participan
 recorder knows whom it records), then for each round: ``round_start`` (with the round's alpha),
 each object of the round in its order through the Orchestrator (the trial's letter, the
 four-failure skip, the reset after a success), ``round_end``, and the surveys, each answer a
-``SurveyResponse`` on ``study/survey``. Each completed trial and survey goes to the progress file
-before the next begins, so a session killed at any point resumes at the first trial it had not
-completed, and no trial is recorded twice or lost in its tables.
+``SurveyResponse`` on ``study/survey``. Who answers: the simulated participant's model (no
+``answer`` and no ``survey``), an ``Answerer`` (the terminal prompt), or a ``RoundSurvey`` that
+may wait and be stopped (the web page: services/study/web_survey.py); a survey stopped before it
+was answered records nothing, and the resumed session asks it again. Each completed trial and
+survey goes to the progress file before the next begins, so a session killed at any point resumes
+at the first trial it had not completed, and no trial is recorded twice or lost in its tables.
 """
 
 from __future__ import annotations
@@ -15,17 +18,17 @@ import logging
 import random
 import threading
 from pathlib import Path
-from typing import Callable
+from typing import Callable, Protocol
 
 from common.keys import Topic
 from common.messages import ParticipantInfo, SurveyResponse, TrialEvent
 from common.service import Node
 from rig.orchestrator import Orchestrator
 from services.study.progress import Progress
-from services.study.protocol import ParticipantPlan
+from services.study.protocol import ParticipantPlan, Round
 from services.study.survey_model import simulated_answers
 
-__all__ = ["StudySession", "Answerer"]
+__all__ = ["StudySession", "Answerer", "RoundSurvey"]
 
 log = logging.getLogger("sc.study")
 
@@ -33,15 +36,26 @@ log = logging.getLogger("sc.study")
 Answerer = Callable[[float, list[dict]], dict[str, int]]
 
 
+class RoundSurvey(Protocol):
+    """Asks the surveys of one round, waiting as long as it takes: (the round, its trial
+    measures, the session's stop event) -> item -> response 1..5, or None when stopped first."""
+
+    def __call__(self, rnd: Round, trials: list[dict], stop: threading.Event) -> dict[str, int] | None: ...
+
+
 class StudySession:
     """Runs ``plan`` on the rig of ``orchestrator``; progress kept in ``out_dir``."""
 
     def __init__(self, node: Node, orchestrator: Orchestrator, plan: ParticipantPlan, out_dir: Path,
-                 answer: Answerer | None = None, on_trial: Callable[[dict], None] | None = None) -> None:
+                 answer: Answerer | None = None, on_trial: Callable[[dict], None] | None = None,
+                 survey: RoundSurvey | None = None) -> None:
+        if answer is not None and survey is not None:
+            raise ValueError("survey: give either answer or survey, not both")
         self.node, self.orch, self.plan = node, orchestrator, plan
-        self.simulated = answer is None
+        self.simulated = answer is None and survey is None
         rng = random.Random(f"survey/{plan.seed}")
         self.answer: Answerer = answer or (lambda alpha, trials: simulated_answers(alpha, trials, rng))
+        self.survey: RoundSurvey = survey or (lambda rnd, trials, _stop: self.answer(rnd.alpha, trials))
         self.on_trial = on_trial
         self.progress = Progress.open(out_dir / f"{plan.participant}.progress.jsonl", plan)
         self._info = node.publisher(Topic.PARTICIPANT)
@@ -81,7 +95,9 @@ class StudySession:
             self._round_event("round_end", rnd.index, rnd.alpha)
             if rnd.index not in self.progress.surveys:
                 trials = [self.progress.trials[(rnd.index, o)] for o in rnd.objects]
-                answers = self.answer(rnd.alpha, trials)
+                answers = self.survey(rnd, trials, stop)
+                if answers is None:
+                    return False  # stopped before the survey was answered: it is asked again on resume
                 for item, response in answers.items():
                     self._surveys.put(SurveyResponse(participant=p.participant, condition=p.condition,  # type: ignore[arg-type]
                                                      alpha=rnd.alpha, round=rnd.index, item=item,

@@ -1,5 +1,6 @@
 """The post-round surveys: the System Usability Scale after every round, and the paper's two
-predictability items after every round with alpha > 0. Items, scoring and a terminal prompt.
+predictability items after every round with alpha > 0. Items, scoring and a terminal prompt (the
+web page of ``--survey web`` asks the same items: services/study/web_survey.py).
 
 SUS (Brooke, 1996): ten statements answered on 1 (strongly disagree) .. 5 (strongly agree);
 odd items count (response - 1), even items (5 - response); the sum times 2.5 is 0-100. The
@@ -15,7 +16,8 @@ from __future__ import annotations
 
 from typing import Callable, Mapping, TextIO
 
-__all__ = ["SUS_ITEMS", "PREDICTABILITY_ITEMS", "items_for", "sus_score", "predictability", "ask_terminal"]
+__all__ = ["SUS_ITEMS", "PREDICTABILITY_ITEMS", "SCALE_LABELS", "items_for", "sus_score", "predictability",
+           "ask_terminal"]
 
 SUS_ITEMS: tuple[tuple[str, str], ...] = (
     ("sus1", "I think that I would like to use this system frequently."),
@@ -33,7 +35,9 @@ PREDICTABILITY_ITEMS: tuple[tuple[str, str], ...] = (
     ("pred1", "I understood why the robot moved the way it did."),
     ("pred2", "I found the robot's movement predictable."),
 )
-SCALE = "1 = strongly disagree, 2 = disagree, 3 = neutral, 4 = agree, 5 = strongly agree"
+#: The labels of answers 1..5 (the terminal prompt and the web page show them).
+SCALE_LABELS: tuple[str, str, str, str, str] = ("strongly disagree", "disagree", "neutral", "agree", "strongly agree")
+SCALE = ", ".join(f"{i} = {label}" for i, label in enumerate(SCALE_LABELS, start=1))
 
 
 def items_for(alpha: float) -> tuple[tuple[str, str], ...]:

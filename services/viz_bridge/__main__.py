@@ -3,7 +3,8 @@
 Publishes the goal sphere, ghost grippers and instruction letter of the participant's condition
 on sc/<rig>/viz/holograms (changes, plus a keyframe every second) and the headset registration
 on sc/<rig>/viz/anchor; serves the rig in 3-D to the Foxglove app (WebSocket) and to a browser or
-a HoloLens 2 (HTTPS + WebXR reference client). See services/viz_bridge/node.py.
+a HoloLens 2 (HTTPS + WebXR reference client); shows the study's post-round surveys on its
+/survey page (python -m services.study --survey web). See services/viz_bridge/node.py.
 """
 
 from __future__ import annotations
@@ -80,6 +81,7 @@ def run(args: argparse.Namespace, opts: SessionOptions, stop: threading.Event) -
         scene = resolve_scene(node, args.scene, SCENE_TIMEOUT_S, stop)
         viewers: list = []
         holder: dict = {}
+        web = None
         try:
             if args.foxglove_port >= 0:
                 from services.viz_bridge.foxglove_view import FoxgloveView
@@ -90,12 +92,13 @@ def run(args: argparse.Namespace, opts: SessionOptions, stop: threading.Event) -
                 from services.viz_bridge.web_view import WebView
 
                 with _listening("https-port", args.host, args.https_port):
-                    viewers.append(WebView(args.host, args.https_port, state_dir,
-                                           lambda pose: holder["viz"].set_anchor(pose),
-                                           cert=Path(args.cert) if args.cert else None,
-                                           key=Path(args.key) if args.key else None))
+                    web = WebView(args.host, args.https_port, state_dir, lambda pose: holder["viz"].set_anchor(pose),
+                                  cert=Path(args.cert) if args.cert else None,
+                                  key=Path(args.key) if args.key else None)
+                    viewers.append(web)
             viz = holder["viz"] = VizNode(node, IntentHolograms(scene, config), viewers,
-                                          anchor_file=state_dir / "anchor.json")
+                                          anchor_file=state_dir / "anchor.json",
+                                          survey=web.survey if web is not None else None)
         except BaseException:  # e.g. a port in use: release whatever viewer did start
             for viewer in viewers:
                 viewer.close()
@@ -103,6 +106,8 @@ def run(args: argparse.Namespace, opts: SessionOptions, stop: threading.Event) -
         for viewer in viewers:
             # One line each, on its own: what to open (rig demo relays these lines).
             print(f"viz_bridge: open {viewer.url}", flush=True)
+        if web is not None:
+            log.info("study surveys (python -m services.study --survey web) at %ssurvey", web.url)
         log.info("holograms for condition %s on scene %r", config.condition, scene.name)
         viz.run(stop)
 

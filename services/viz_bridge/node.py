@@ -11,7 +11,8 @@ robot state at most ``viewer_state_hz`` times a second.
 
 An AssistPlan silent for ``plan_timeout_s`` (the arbiter died or stopped) clears the sphere
 and ghosts; the registration (``AnchorTransform.pose``) is kept in ``anchor_file`` across
-restarts and reloads.
+restarts and reloads. With a ``survey`` desk (the web viewer's), the study's survey requests
+are shown on the web page and its answers published (services/viz_bridge/survey_page.py).
 """
 
 from __future__ import annotations
@@ -27,6 +28,7 @@ from common.messages import AnchorTransform, AssistPlan, Belief, GraspEvent, Hol
 from common.service import Node
 from common.trials import TrialFollower
 from services.viz_bridge.holograms import IntentHolograms
+from services.viz_bridge.survey_page import SurveyDesk, wire as wire_survey
 from services.viz_bridge.viewer import Viewer
 
 __all__ = ["VizNode", "load_anchor", "save_anchor"]
@@ -62,7 +64,8 @@ class VizNode:
     keyframes and watches the plan's age until ``stop`` is set."""
 
     def __init__(self, node: Node, core: IntentHolograms, viewers: list[Viewer] | None = None,
-                 anchor_file: Path | None = None, viewer_state_hz: float = 30.0) -> None:
+                 anchor_file: Path | None = None, viewer_state_hz: float = 30.0,
+                 survey: SurveyDesk | None = None) -> None:
         self.node, self.core = node, core
         self.viewers: list[Viewer] = list(viewers or [])
         self.anchor_file = anchor_file
@@ -81,6 +84,9 @@ class VizNode:
         node.subscribe(Topic.ROBOT_STATE, self._on_state)
         node.subscribe(Topic.GRASP_EVENT, self._on_grasp)
         self.trials = TrialFollower(node, self._on_trial, self._on_trial)
+        self.survey = survey
+        if survey is not None:
+            wire_survey(node, survey)
         for viewer in self.viewers:
             viewer.on_scene(core.scene)
             if self.anchor is not None:

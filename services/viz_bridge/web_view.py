@@ -9,7 +9,10 @@ thread with its own asyncio event loop, and serves:
   ``node_modules`` (``npm ci`` of the set-up installs them; a 503 page says so when missing);
 - ``/ca.crt``: the local certificate authority to install on the headset (when the bridge
   made its own certificates);
-- ``/ws``: a WebSocket sending JSON (msgspec.json) and receiving the registration.
+- ``/ws``: a WebSocket sending JSON (msgspec.json) and receiving the registration;
+- ``/survey`` (``web/survey.html``, ``/survey.js``, ``/survey.css``), ``/survey/current`` and
+  ``/survey/answer``: the study's post-round surveys for the experimenter's screen
+  (``survey_page``; its ``SurveyDesk`` is ``WebView.survey``, wired to the rig by the node).
 
 Sent to each client, in this order on connect: ``scene`` (the Scene, the gripper's boxes, the
 base's outline), ``anchor`` (the bridge's registration, if any), ``holograms`` (the current full
@@ -45,6 +48,7 @@ from services.robot_sim.body import FINGER_THICKNESS, GRIPPER_SHAPE
 from services.robot_sim.model import GRIPPER_OPEN_APERTURE
 from services.viz_bridge.certs import Credentials, credentials, local_addresses, ssl_server_context
 from services.viz_bridge.holograms import NAMESPACES
+from services.viz_bridge.survey_page import SurveyDesk, add_routes as add_survey_routes
 
 __all__ = ["WebView", "WEB_DIR", "NODE_MODULES", "MAX_PENDING", "MAX_CLIENTS", "BASE_OUTLINE"]
 
@@ -118,11 +122,14 @@ class WebView:
 
     ``state_dir``: where the local certificate authority and server certificate live (see
     ``certs``), unless ``cert``/``key`` are given. ``on_anchor(pose)`` is called (from a worker
-    thread, never the event loop) with each registration a client confirms."""
+    thread, never the event loop) with each registration a client confirms. ``survey``: the
+    survey page's desk (default a new one; ``survey_page.wire`` connects it to the rig)."""
 
     def __init__(self, host: str, port: int, state_dir: Path, on_anchor: Callable[[Pose], None],
-                 cert: Path | None = None, key: Path | None = None, node_modules: Path = NODE_MODULES) -> None:
+                 cert: Path | None = None, key: Path | None = None, node_modules: Path = NODE_MODULES,
+                 survey: SurveyDesk | None = None) -> None:
         self.host = host
+        self.survey = survey if survey is not None else SurveyDesk()
         self.on_anchor_from_client = on_anchor
         self.node_modules = Path(node_modules)
         self.creds: Credentials = credentials(Path(state_dir), host, cert, key)
@@ -290,6 +297,7 @@ class WebView:
         app.router.add_get("/ws", self._ws)
         app.router.add_get("/ca.crt", self._ca)
         app.router.add_get(r"/vendor/{package}/{path:.+}", self._vendor)
+        add_survey_routes(app, self.survey)  # before the catch-all: /survey is a page, not a file
         app.router.add_get(r"/{name:[A-Za-z0-9_.-]+}", self._static)
         return app
 
