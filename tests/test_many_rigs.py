@@ -20,7 +20,7 @@ import pytest
 
 from common import keys
 from common.keys import Topic
-from common.messages import GraspEvent, RobotState, TrialEvent
+from common.messages import GraspEvent, TrialEvent
 from common.scene import load_scene
 from common.service import Node
 from common.session import SessionOptions

@@ -18,8 +18,8 @@ from __future__ import annotations
 
 import json
 import os
+import signal
 import stat
-import subprocess
 import threading
 import time
 from contextlib import ExitStack
@@ -33,7 +33,7 @@ from cryptography import x509
 from common import keys
 from common.codec import decode, encode
 from common.keys import Topic
-from common.messages import ControlReply, ControlRequest, HologramScene, RobotCommand, RobotState, UserCommand
+from common.messages import ControlReply, ControlRequest, HologramScene, RobotCommand, RobotState
 from common.scene import load_scene
 from common.service import Node
 from common.session import SessionOptions, zenoh_config
@@ -181,7 +181,7 @@ def test_a_wrong_password_unknown_user_no_credentials_or_plain_tcp_cannot_connec
         assert not _opens(secured, _variant(secured, tmp_path, VIEWER, change)), change.__name__
 
 
-def test_a_service_started_with_a_wrong_password_does_not_join(secured, tmp_path):
+def test_a_service_with_a_wrong_password_exits_2_and_with_its_own_file_joins(secured, tmp_path):
     bad = _variant(secured, tmp_path, "inference", lambda c: c["transport"]["auth"]["usrpwd"].update(password="no"))
     with ExitStack() as stack:
         study = secured.node(stack, "study")
@@ -191,6 +191,12 @@ def test_a_service_started_with_a_wrong_password_does_not_join(secured, tmp_path
         assert proc.returncode == 2, err
         assert b"connect: no zenoh session with ['tls/127.0.0.1:" in err and b"Traceback" not in err, err
         assert "inference" not in alive
+        # The generated file as it is: the service joins (client mode from the file, no other flag).
+        with spawned("services.inference", "--rig", secured.rig, "--config", str(secured.layout.clients["inference"])) as proc:
+            assert wait_for(lambda: "inference" in alive or proc.poll() is not None, timeout=30.0)
+            assert proc.poll() is None, proc.stderr.read().decode()
+            proc.send_signal(signal.SIGTERM)
+            assert proc.wait(timeout=5.0) == 0
 
 
 # --- the access-control list -------------------------------------------------------------------
@@ -359,8 +365,6 @@ def test_a_secured_rig_runs_a_trial_and_the_viewer_gets_the_holograms_and_nothin
         assert measures.success, measures
         assert "viz_bridge" in orch.alive
         # The viewer may not publish, query or announce: nothing of it reaches the rig.
-        got_user: list[UserCommand] = []
-        study.subscribe(Topic.USER_COMMAND, got_user.append)
         viewer.put(keys.key(rig, Topic.HOLOGRAMS), encode(HologramScene(condition="none", trial_id=4242)))
         assert list(viewer.get(keys.key(rig, Topic.SCENE), timeout=1.0)) == []
         viewer_token = viewer.liveliness().declare_token(keys.alive_key(rig, "viewer"))
