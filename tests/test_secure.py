@@ -378,3 +378,12 @@ def test_a_secured_rig_runs_a_trial_and_the_viewer_gets_the_holograms_and_nothin
         for topic in (Topic.ROBOT_STATE, Topic.USER_COMMAND, Topic.ROBOT_COMMAND, Topic.HOLOGRAMS, Topic.TRIAL_EVENT):
             assert keys.key(rig, topic) in recorder_keys, (topic, recorder_keys)
         assert recorded and all(h.trial_id != 4242 for h in recorded), "the viewer's put reached the rig"
+
+
+def test_every_topic_of_the_rig_has_an_account_that_may_publish_or_answer_it():
+    """A topic added to common.keys without a line in the ACL would be refused on a secured rig."""
+    from services.router.secure import PUTS, QUERYABLES
+
+    allowed = {t for topics in PUTS.values() for t in topics} | {t for topics in QUERYABLES.values() for t in topics}
+    missing = [t for t in Topic if t not in allowed and not t.value.startswith("bench/")]
+    assert missing == [], f"services/router/secure.py gives no account {missing}"

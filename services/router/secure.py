@@ -59,11 +59,6 @@ VIEWER = "viewer"
 DEFAULT_PORT = 7447
 
 
-def _if_defined(*names: str) -> tuple[Topic, ...]:
-    """The topics of ``names`` that common.keys defines (the web survey's are recent)."""
-    return tuple(getattr(Topic, n) for n in names if hasattr(Topic, n))
-
-
 #: What each account may put (publish).
 PUTS: dict[str, tuple[Topic, ...]] = {
     "input": (Topic.USER_COMMAND, Topic.TRIAL_ACK),
@@ -71,8 +66,8 @@ PUTS: dict[str, tuple[Topic, ...]] = {
     "arbiter": (Topic.ROBOT_COMMAND, Topic.ASSIST_PLAN, Topic.TRIAL_ACK),
     "robot_sim": (Topic.ROBOT_STATE, Topic.GRASP_EVENT),
     # The bridge's web page answers the study's survey requests (study/survey_answer).
-    "viz_bridge": (Topic.HOLOGRAMS, Topic.ANCHOR, Topic.TRIAL_ACK) + _if_defined("SURVEY_ANSWER"),
-    "study": (Topic.TRIAL_EVENT, Topic.PARTICIPANT, Topic.SURVEY) + _if_defined("SURVEY_REQUEST"),
+    "viz_bridge": (Topic.HOLOGRAMS, Topic.ANCHOR, Topic.TRIAL_ACK, Topic.SURVEY_ANSWER),
+    "study": (Topic.TRIAL_EVENT, Topic.PARTICIPANT, Topic.SURVEY, Topic.SURVEY_REQUEST),
     "recorder": (),
 }
 #: The queryables each account may declare and answer.
