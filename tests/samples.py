@@ -39,6 +39,13 @@ def samples() -> dict[Topic, m.Message]:
         Topic.TRIAL_ACK: m.TrialAck(service="input", trial_id=5),
         Topic.PARTICIPANT: m.ParticipantInfo(participant="P07", condition="goal", alphas=[0.0, 0.5, 0.99, 0.25], seed=7),
         Topic.SURVEY: m.SurveyResponse(participant="P07", condition="goal", alpha=0.5, round=2, item="sus3", response=4),
+        Topic.SURVEY_REQUEST: m.SurveyRequest(request_id="P07-r2-0a1b2c3d", participant="P07", condition="goal",
+                                              alpha=0.5, round=2, items=[
+            m.SurveyItem(id="sus1", text="I think that I would like to use this system frequently."),
+            m.SurveyItem(id="pred1", text="I understood why the robot moved the way it did."),
+        ], scale=("strongly disagree", "disagree", "neutral", "agree", "strongly agree")),
+        Topic.SURVEY_ANSWER: m.SurveyAnswers(request_id="P07-r2-0a1b2c3d", participant="P07", round=2,
+                                             answers={"sus1": 4, "pred1": 5}),
         Topic.SCENE: load_scene(),
         Topic.SIM_CONTROL: m.ControlRequest(command="reset", trial_id=3),
         Topic.ARBITER_CONTROL: m.ControlRequest(command="set_alpha", alpha=0.25),
