@@ -8,7 +8,7 @@ Writes into ``--out DIR``:
   bridge's own certificate code (``services.viz_bridge.certs``), RSA 2048;
 - ``router.json5``: router mode, TLS only (``transport/link/protocols: ["tls"]``), listening on
   ``--listen`` (``tls/0.0.0.0:PORT``), user/password authentication with ``passwords.txt`` as the
-  dictionary, and the access-control list below;
+  dictionary, multicast and gossip scouting off, and the access-control list below;
 - ``passwords.txt`` (mode 0600): ``user:password`` per line, one user per service and a viewer;
 - ``<service>.json5`` for input, inference, arbiter, robot_sim, viz_bridge, study (the study
   runner and ``python -m rig attach``) and recorder, and ``viewer.json5`` (a headset): client mode,
@@ -198,7 +198,8 @@ def generate(rig: str, out: Path, hosts: Sequence[str] = (), port: int = DEFAULT
     router = {
         "mode": "router",
         "listen": {"endpoints": list(listen) or [f"tls/0.0.0.0:{port}"]},
-        "scouting": {"multicast": {"enabled": False}},
+        # No gossip: clients never learn each other's addresses, so every message crosses the ACL.
+        "scouting": {"multicast": {"enabled": False}, "gossip": {"enabled": False}},
         "transport": {
             "link": {"protocols": ["tls"],
                      "tls": {"listen_certificate": str(tls / creds.cert.name),
