@@ -103,7 +103,8 @@ class Orchestrator:
                 log.on_counted_user(cmd)
             if not current:
                 return
-            self._changed.notify_all()
+            if self._attempt_overdue():  # the only news a state can bring the trial's loop (not 100 wake-ups a second)
+                self._changed.notify_all()
         if self.on_progress:
             self.on_progress(self._progress(state, log))
 
