@@ -13,6 +13,7 @@ from __future__ import annotations
 
 import argparse
 import logging
+import signal
 import sys
 import threading
 from pathlib import Path
@@ -53,7 +54,22 @@ def run(args: argparse.Namespace, opts: SessionOptions, stop: threading.Event) -
         raise ValueError(f"participant: {args.participant} is outside 1..")
     objects = tuple(o.strip() for o in args.objects.split(",") if o.strip())
     plan = plan_participant(args.study_seed, args.participant - 1, objects)
-    answer = (lambda alpha, _trials: ask_terminal(alpha)) if args.survey == "terminal" else None
+
+    def ask_here(alpha: float, _trials: list[dict]) -> dict[str, int] | None:
+        """The terminal prompt; Ctrl-C (or end of input) there stops the session with nothing
+        recorded for the round, which is asked again on resume. (The service's SIGINT handler only
+        sets ``stop``, and ``input()`` would carry on waiting after it.)"""
+        previous = signal.signal(signal.SIGINT, signal.default_int_handler)
+        try:
+            return ask_terminal(alpha)
+        except (KeyboardInterrupt, EOFError):
+            log.info("survey interrupted: nothing recorded for this round; run again to resume")
+            stop.set()
+            return None
+        finally:
+            signal.signal(signal.SIGINT, previous)
+
+    answer = ask_here if args.survey == "terminal" else None
     with Node(NAME, opts) as node:
         orch = Orchestrator(node, load_scene(args.scene), plan.condition, args.max_attempt)
         survey = WebSurvey(node, plan) if args.survey == "web" else None
