@@ -46,11 +46,25 @@ def test_ctrl_c_at_the_terminal_prompt_stops_and_the_round_is_asked_again(make_n
         make_node(name)
     states = sim.publisher(Topic.ROBOT_STATE)
     ticking = threading.Event()
-    ticker = threading.Thread(target=lambda: [states.put(RobotState(tick=n)) for n in range(1, 10_000)
-                                              if not ticking.wait(0.1)], daemon=True)
+
+    def tick() -> None:
+        n = 0
+        while not ticking.wait(0.1):
+            n += 1
+            states.put(RobotState(tick=n))
+
+    ticker = threading.Thread(target=tick, daemon=True)
     ticker.start()
     args = ["--rig", rig, "--connect", endpoint, "--listen", "tcp/127.0.0.1:0", "--participant", "1",
             "--study-seed", "5", "--objects", "A", "--survey", "terminal", "--out", str(tmp_path)]
+    try:
+        _run_both(args, plan, progress_path)
+    finally:
+        ticking.set()
+        ticker.join(2.0)
+
+
+def _run_both(args: list[str], plan, progress_path: Path) -> None:
     n_sus = len(items_for(0.0))
     first = _runner(args)
     try:
@@ -82,8 +96,6 @@ def test_ctrl_c_at_the_terminal_prompt_stops_and_the_round_is_asked_again(make_n
             second.kill()
             second.wait()
         second.stderr.close()
-        ticking.set()
-        ticker.join(2.0)
     assert f"{plan.participant}: complete" in log, log[-2000:]
     surveys = _surveys(progress_path)
     assert [r["round"] for r in surveys] == [0, 1, 2, 3]
