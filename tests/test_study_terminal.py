@@ -28,9 +28,9 @@ def _surveys(path: Path) -> list[dict]:
     return [r for r in (json.loads(line) for line in lines if line.endswith("}")) if r["kind"] == "survey"]
 
 
-def _runner(args: list[str]) -> subprocess.Popen:
+def _runner(args: list[str], stdout: int = subprocess.DEVNULL) -> subprocess.Popen:
     return subprocess.Popen([sys.executable, "-m", "services.study", *args], cwd=ROOT, stdin=subprocess.PIPE,
-                            stdout=subprocess.DEVNULL, stderr=subprocess.PIPE,
+                            stdout=stdout, stderr=subprocess.PIPE,
                             env=dict(os.environ, PYTHONPATH=str(ROOT)))
 
 
@@ -66,11 +66,16 @@ def test_ctrl_c_at_the_terminal_prompt_stops_and_the_round_is_asked_again(make_n
 
 def _run_both(args: list[str], plan, progress_path: Path) -> None:
     n_sus = len(items_for(0.0))
-    first = _runner(args)
+    first = _runner(args, stdout=subprocess.PIPE)
     try:
         first.stdin.write(b"4\n" * n_sus)  # round 0 (alpha 0: SUS only), then nothing: round 1's prompt waits
         first.stdin.flush()
-        assert wait_for(lambda: [r["round"] for r in _surveys(progress_path)] == [0], timeout=60.0)
+        headers: list[bytes] = []  # "About the robot control ...": printed once the prompt's handler is in place
+        reader = threading.Thread(target=lambda: headers.extend(line for line in first.stdout if b"About" in line),
+                                  daemon=True)
+        reader.start()
+        assert wait_for(lambda: len(headers) >= 2, timeout=60.0)  # round 1's survey is being asked
+        assert [r["round"] for r in _surveys(progress_path)] == [0]
         assert first.poll() is None  # waiting at round 1's prompt
         first.send_signal(signal.SIGINT)
         assert first.wait(10) == 0  # before the fix it kept waiting for a line
