@@ -22,7 +22,7 @@ from typing import Callable, Sequence
 from common.session import SessionOptions, add_session_args, options_from_args
 from common.throttle import Throttle
 
-__all__ = ["RateLoop", "service_main", "setup_logging", "one_zenoh_thread", "ZENOH_RUNTIME"]
+__all__ = ["RateLoop", "service_main", "setup_logging", "BoundedFormatter", "MAX_LOG_LINE", "one_zenoh_thread", "ZENOH_RUNTIME"]
 
 #: zenoh's own runtimes (receive, transmit, accept, network) handed over to its application
 #: runtime: one zenoh worker thread per process instead of five. On two cores shared by a rig's
@@ -40,12 +40,29 @@ def one_zenoh_thread() -> None:
 Run = Callable[[argparse.Namespace, SessionOptions, threading.Event], None]
 
 
+#: Longest log line a service writes (bytes of UTF-8, before the newline): a hostile or broken
+#: payload quoted in a warning must not turn one line into a megabyte.
+MAX_LOG_LINE = 500
+
+
+class BoundedFormatter(logging.Formatter):
+    """Formats as usual, then cuts the line (traceback included) to ``MAX_LOG_LINE`` bytes and
+    says how much it cut, so a reader knows the line was longer."""
+
+    def format(self, record: logging.LogRecord) -> str:
+        line = super().format(record)
+        raw = line.encode("utf-8", "replace")
+        if len(raw) <= MAX_LOG_LINE:
+            return line
+        note = f" ... [{len(raw) - MAX_LOG_LINE + 40} more bytes cut]"
+        head = raw[:MAX_LOG_LINE - 40].decode("utf-8", "ignore")
+        return (head + note)[:MAX_LOG_LINE]
+
+
 def setup_logging(name: str, level: str = "INFO") -> None:
-    logging.basicConfig(
-        level=getattr(logging, level.upper(), logging.INFO),
-        format=f"%(asctime)s {name} %(levelname)s %(message)s",
-        stream=sys.stderr,
-    )
+    handler = logging.StreamHandler(sys.stderr)
+    handler.setFormatter(BoundedFormatter(f"%(asctime)s {name} %(levelname)s %(message)s"))
+    logging.basicConfig(level=getattr(logging, level.upper(), logging.INFO), handlers=[handler])
 
 
 @dataclass

@@ -48,3 +48,33 @@ def test_rate_loop_counts_overruns_and_does_not_burst():
 def test_rate_loop_rejects_bad_rate_naming_it(rate):
     with pytest.raises(ValueError, match="rate_hz"):
         RateLoop(rate, threading.Event())
+
+
+def test_a_log_line_is_cut_to_its_bound_and_says_so():
+    import io
+    import logging
+
+    from common.runtime import MAX_LOG_LINE, BoundedFormatter
+
+    out = io.StringIO()
+    handler = logging.StreamHandler(out)
+    handler.setFormatter(BoundedFormatter("%(levelname)s %(message)s"))
+    log = logging.getLogger("test.bounded")
+    log.addHandler(handler)
+    log.propagate = False
+    try:
+        log.warning("bad payload: %s", "é" * 600_000)  # 1.2 MB of UTF-8
+        try:
+            raise ValueError("x" * 10_000)
+        except ValueError:
+            log.exception("handler failed")
+        log.warning("short and whole")
+    finally:
+        log.removeHandler(handler)
+    text = out.getvalue()
+    lines = text.splitlines()
+    assert all(len(line.encode()) <= MAX_LOG_LINE for line in lines)
+    assert lines[0].startswith("WARNING bad payload: éé") and "more bytes cut]" in lines[0]
+    record = text[text.index("ERROR handler failed"):text.index("WARNING short")]
+    assert "Traceback" in record and "more bytes cut]" in record and len(record.encode()) <= MAX_LOG_LINE + 1
+    assert lines[-1] == "WARNING short and whole"
