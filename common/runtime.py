@@ -46,17 +46,19 @@ MAX_LOG_LINE = 500
 
 
 class BoundedFormatter(logging.Formatter):
-    """Formats as usual, then cuts the line (traceback included) to ``MAX_LOG_LINE`` bytes and
-    says how much it cut, so a reader knows the line was longer."""
+    """Formats as usual, then cuts the record (traceback included) to ``MAX_LOG_LINE`` bytes,
+    saying how much it cut. It keeps the start (time, level, message) and the end (a traceback's
+    last frame and the exception, the part that tells what went wrong)."""
 
     def format(self, record: logging.LogRecord) -> str:
         line = super().format(record)
         raw = line.encode("utf-8", "replace")
         if len(raw) <= MAX_LOG_LINE:
             return line
-        note = f" ... [{len(raw) - MAX_LOG_LINE + 40} more bytes cut]"
-        head = raw[:MAX_LOG_LINE - 40].decode("utf-8", "ignore")
-        return (head + note)[:MAX_LOG_LINE]
+        keep = MAX_LOG_LINE - 40
+        head, tail = (keep * 2) // 5, keep - (keep * 2) // 5
+        note = f" ... [{len(raw) - keep} bytes cut] ... "
+        return (raw[:head].decode("utf-8", "ignore") + note + raw[len(raw) - tail:].decode("utf-8", "ignore"))
 
 
 def setup_logging(name: str, level: str = "INFO") -> None:

@@ -65,16 +65,17 @@ def test_a_log_line_is_cut_to_its_bound_and_says_so():
     try:
         log.warning("bad payload: %s", "é" * 600_000)  # 1.2 MB of UTF-8
         try:
-            raise ValueError("x" * 10_000)
+            raise ValueError("end of story")
         except ValueError:
-            log.exception("handler failed")
+            log.exception("handler failed on %s", "y" * 10_000)
         log.warning("short and whole")
     finally:
         log.removeHandler(handler)
     text = out.getvalue()
     lines = text.splitlines()
     assert all(len(line.encode()) <= MAX_LOG_LINE for line in lines)
-    assert lines[0].startswith("WARNING bad payload: éé") and "more bytes cut]" in lines[0]
+    assert lines[0].startswith("WARNING bad payload: éé") and "bytes cut]" in lines[0]
     record = text[text.index("ERROR handler failed"):text.index("WARNING short")]
-    assert "Traceback" in record and "more bytes cut]" in record and len(record.encode()) <= MAX_LOG_LINE + 1
+    assert "Traceback" in record and "bytes cut]" in record and len(record.encode()) <= MAX_LOG_LINE + 1
+    assert record.rstrip().endswith("ValueError: end of story")  # the exception itself is kept
     assert lines[-1] == "WARNING short and whole"
