@@ -103,7 +103,11 @@ class TrialLog:
         self._last_action, self._last_mode = action, cmd.mode
 
     def on_belief(self, belief: Belief) -> None:
-        if self.correct_goal_ns is None and self.start_ns is not None and belief.inferred_goal == self.object:
+        """The first belief on the instructed object, from the trial's first state on: a belief
+        of the new trial answering a state from before its reset (inference was instructed a
+        tick before the simulator reset) is stamped earlier and does not count."""
+        if (self.correct_goal_ns is None and self.start_ns is not None and belief.inferred_goal == self.object
+                and belief.stamp_ns >= self.start_ns):
             self.correct_goal_ns = belief.stamp_ns
 
     def on_grasp(self, event: GraspEvent) -> None:

@@ -216,3 +216,19 @@ def _causal(run: Run) -> Run:
             if s.seq in answers:
                 robot.append(answers[s.seq])
     return Run(robot, [])
+
+
+def test_time_to_correct_goal_never_counts_a_belief_from_before_the_trials_first_state():
+    """Inference is instructed a tick before the simulator resets, so its first belief of the
+    new trial can answer (and be stamped as) the last state of the old one."""
+    from common.messages import Belief, RobotState
+    from rig.measures import TrialLog
+
+    log = TrialLog("B", 0.5)
+    early = Belief(grasp_ids=[], grasp_probabilities=[], goal_ids=["A", "B"], goal_probabilities=[0.1, 0.9], most_likely_goal="B", inferred_goal="B", stamp_ns=990_000_000)
+    log.on_belief(early)  # before any state of the trial: nothing to measure from
+    log.on_state(RobotState(stamp_ns=1_000_000_000))
+    log.on_belief(early)  # stamped before the trial's first state
+    assert log.measures().time_to_correct_goal_s is None
+    log.on_belief(Belief(grasp_ids=[], grasp_probabilities=[], goal_ids=["A", "B"], goal_probabilities=[0.1, 0.9], most_likely_goal="B", inferred_goal="B", stamp_ns=1_250_000_000))
+    assert log.measures().time_to_correct_goal_s == 0.25
