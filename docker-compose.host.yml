@@ -14,7 +14,7 @@ x-host: &host
   build:
     context: .
     network: host
-  environment: &env
+  environment:
     SC_CONNECT: tcp/127.0.0.1:${SC_ROUTER_PORT:-7447}
     SC_LISTEN: tcp/127.0.0.1:0
 

@@ -134,8 +134,6 @@ services:
     # Exits 0 when the participant is done; a crash or a rig fault exits non-zero, and the
     # restart resumes at the first trial not completed (the progress file is in rig-data).
     restart: on-failure:3
-    stdin_open: true
-    tty: false
     depends_on:
       router: {condition: service_started}
       robot_sim: {condition: service_healthy}

@@ -134,18 +134,21 @@ build_project() {
         || { log "node_modules/three and node_modules/iwer are missing: run npm ci (make venv) first"; exit 1; }
     log "docker build $IMAGE from $BASE_IMAGE"
     mkdir -p "$CACHE"
-    # Two tags: the dependency stage too (IMAGE-deps), so that the images a rebuild replaces
-    # can be removed instead of piling up untagged; docker's layer cache is kept either way.
-    local tag old new target
-    for tag in "$IMAGE-deps" "$IMAGE"; do
-        old=$(docker image inspect --format '{{.Id}}' "$tag" 2>/dev/null || true)
-        target=()
-        [[ $tag == "$IMAGE-deps" ]] && target=(--target deps)
-        DOCKER_BUILDKIT=0 docker build --network host --build-arg BASE_IMAGE="$BASE_IMAGE" "${target[@]}" \
-            -t "$tag" . >"$CACHE/build.log" 2>&1 \
-            || { tail -30 "$CACHE/build.log" >&2; log "docker build failed (log: $CACHE/build.log)"; exit 1; }
-        new=$(docker image inspect --format '{{.Id}}' "$tag")
-        if [[ -n $old && $old != "$new" ]]; then docker image rm "$old" >/dev/null 2>&1 || true; fi
+    # The dependency stage is tagged too (IMAGE-deps, its id read from the build's log), so that
+    # the images a rebuild replaces can be removed instead of piling up untagged; docker's
+    # layer cache (the intermediate images of the tagged ones) is kept.
+    local old_image old_deps deps
+    old_image=$(docker image inspect --format '{{.Id}}' "$IMAGE" 2>/dev/null || true)
+    old_deps=$(docker image inspect --format '{{.Id}}' "$IMAGE-deps" 2>/dev/null || true)
+    DOCKER_BUILDKIT=0 docker build --network host --build-arg BASE_IMAGE="$BASE_IMAGE" -t "$IMAGE" . \
+        >"$CACHE/build.log" 2>&1 || { tail -30 "$CACHE/build.log" >&2; log "docker build failed (log: $CACHE/build.log)"; exit 1; }
+    # The last " ---> ID" before the second FROM is the dependency stage's image.
+    deps=$(awk '/^Step [0-9]+\/[0-9]+ : FROM /{ if (++n == 2) { print id; exit } } /^ ---> [0-9a-f]+$/{ id = $2 }' "$CACHE/build.log")
+    if [[ -n $deps ]]; then docker tag "$deps" "$IMAGE-deps"; fi
+    for old in "$old_image" "$old_deps"; do
+        if [[ -n $old ]] && [[ -z $(docker image inspect --format '{{.RepoTags}}' "$old" 2>/dev/null | tr -d '[]') ]]; then
+            docker image rm "$old" >/dev/null 2>&1 || true
+        fi
     done
     echo "time project_image_s=$(took "$t0")"
 }
