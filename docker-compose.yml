@@ -10,22 +10,26 @@
 #               surveys answered by the simulated participant's model; it exits when done
 #               (run it again, or restart it, to resume after a crash).
 #
-# Overrides (docker compose -f docker-compose.yml -f OVERRIDE ...):
-#   docker-compose.host.yml             host networking, everything on 127.0.0.1 (machines
-#                                       whose engine has no bridge network: dockerd --bridge=none)
+# Overrides: docker-compose.override.yml is read with this file when no -f is given; it
+# publishes the router's port and the viewers' on SC_PUBLISH_HOST [127.0.0.1; 0.0.0.0 for
+# other machines and a headset]. With -f, name every file (or set COMPOSE_FILE):
+#   docker-compose.override.yml         the published ports (bridge network: the default)
+#   docker-compose.host.yml             host networking, everything on 127.0.0.1, instead of
+#                                       the override (engines with no bridge network:
+#                                       dockerd --bridge=none)
 #   docker-compose.embedded-router.yml  the project's router instead of the eclipse/zenoh image
 #   docker-compose.gamepad.yml          input from a real PlayStation pad (/dev/input passed through)
 #
 # Settings (environment or .env; defaults in brackets): SC_RIG [demo], SC_ROUTER_PORT [7447],
-# SC_PUBLISH_HOST [127.0.0.1: host address the router and viewer ports are published on; 0.0.0.0
-# for other machines and headsets], SC_FOXGLOVE_PORT [8765], SC_HTTPS_PORT [8443],
-# SC_LOCKSTEP [0; 1 = deterministic, as fast as the pipeline allows, simulated operator only],
-# SC_SEED [0: the simulated operator's], SC_PARTICIPANT [1], SC_STUDY_SEED [0], SC_OBJECTS
-# [A,B,C,D], SC_SURVEY [model; terminal = a person answers: docker compose run study],
-# SC_MODE [peer], SC_IMAGE [shared-control-rig:latest], SC_BASE_IMAGE [python:3.11-slim], and
-# extra flags per service: SC_ROBOT_SIM_ARGS, SC_INFERENCE_ARGS, SC_ARBITER_ARGS, SC_INPUT_ARGS,
-# SC_VIZ_ARGS, SC_RECORDER_ARGS, SC_STUDY_ARGS (e.g. SC_INFERENCE_ARGS="--beta 600").
-# Data (recordings, study progress, the viz bridge's CA and registration) is in the volume rig-data.
+# SC_FOXGLOVE_PORT [8765], SC_HTTPS_PORT [8443], SC_LOCKSTEP [0; 1 = deterministic, as fast as
+# the pipeline allows, simulated operator only], SC_SEED [0: the simulated operator's],
+# SC_PARTICIPANT [1: the study runner's participant and the recorder's PNN], SC_STUDY_SEED [0],
+# SC_OBJECTS [A,B,C,D], SC_SURVEY [model; terminal = a person answers: docker compose run --rm
+# study], SC_MODE [peer], SC_IMAGE [shared-control-rig:latest], SC_BASE_IMAGE
+# [python:3.11-slim], and extra flags per service: SC_ROBOT_SIM_ARGS, SC_INFERENCE_ARGS,
+# SC_ARBITER_ARGS, SC_INPUT_ARGS, SC_VIZ_ARGS, SC_RECORDER_ARGS, SC_STUDY_ARGS (e.g.
+# SC_INFERENCE_ARGS="--beta 600"). Data (recordings, study progress, the viz bridge's CA and
+# registration) is in the volume rig-data.
 
 x-project: &project
   image: ${SC_IMAGE:-shared-control-rig:latest}
@@ -43,8 +47,6 @@ x-env: &env
   SC_RIG: ${SC_RIG:-demo}
   SC_MODE: ${SC_MODE:-peer}
   SC_CONNECT: tcp/router:${SC_ROUTER_PORT:-7447}
-  SC_LOCKSTEP: ${SC_LOCKSTEP:-0}
-  SC_PARTICIPANT: ${SC_PARTICIPANT:-1}
 
 x-health: &health
   interval: 10s
@@ -65,6 +67,7 @@ services:
     command: ["sc-service", "robot_sim"]
     environment:
       <<: *env
+      SC_LOCKSTEP: ${SC_LOCKSTEP:-0}
       SC_ARGS: ${SC_ROBOT_SIM_ARGS:-}
     healthcheck:
       <<: *health
@@ -85,6 +88,7 @@ services:
     command: ["sc-service", "arbiter"]
     environment:
       <<: *env
+      SC_LOCKSTEP: ${SC_LOCKSTEP:-0}
       SC_ARGS: ${SC_ARBITER_ARGS:-}
     healthcheck:
       <<: *health
@@ -117,6 +121,7 @@ services:
     command: ["sc-service", "recorder", "--out", "/data/recordings"]
     environment:
       <<: *env
+      SC_PARTICIPANT: ${SC_PARTICIPANT:-1}  # records participant PNN
       SC_ARGS: ${SC_RECORDER_ARGS:-}
     volumes: ["rig-data:/data"]
     healthcheck:
