@@ -158,27 +158,44 @@ def cmd_study(args: argparse.Namespace) -> int:
     """The simulated study: participants through the whole protocol, recorded, analysed."""
     from tqdm import tqdm
 
-    from rig.study import StudySettings, run_study
+    from rig.study import StudyError, StudySettings, completed, run_study
+    from services.study.protocol import plan_study
 
-    settings = StudySettings(participants=args.participants, study_seed=args.study_seed, rigs=args.rigs,
-                             objects=tuple(args.objects), max_attempt_s=args.max_attempt,
-                             scene=None if Path(args.scene) == DEFAULT_SCENE else str(args.scene))
+    try:
+        settings = StudySettings(participants=args.participants, study_seed=args.study_seed, rigs=args.rigs,
+                                 objects=tuple(args.objects), max_attempt_s=args.max_attempt,
+                                 scene=None if Path(args.scene) == DEFAULT_SCENE else str(args.scene))
+    except ValueError as exc:
+        print(f"python -m rig study: error: {exc}", file=sys.stderr)
+        return 2
+    out = Path(args.out)
     total = args.participants * 4 * len(args.objects)
     stop = threading.Event()
     signal.signal(signal.SIGINT, lambda *_: stop.set())
     signal.signal(signal.SIGTERM, lambda *_: stop.set())
-    out = Path(args.out)
-    with tqdm(total=total, unit="trial", desc=f"{args.participants} participants", file=sys.stderr,
-              disable=None) as bar:  # disable=None: no bar when stderr is not a terminal
-        run = run_study(settings, out, progress=lambda row: bar.update(1), stop=stop)
+    try:
+        done = completed(plan_study(settings.study_seed, settings.participants, settings.objects), out / "progress")
+        with tqdm(total=total, initial=sum(n for n, _ in done.values()), unit="trial",
+                  desc=f"{args.participants} participants", file=sys.stderr,
+                  disable=None) as bar:  # disable=None: no bar when stderr is not a terminal
+            run = run_study(settings, out, progress=lambda row: bar.update(1), stop=stop, on_trials_done=bar.close)
+    except StudyError as exc:
+        print(f"rig study failed: {exc}", file=sys.stderr)
+        return 1
     if stop.is_set():
         print(f"stopped after {run.trials} trials; run the same command again to resume", file=sys.stderr)
         return 1
-    print(f"{len(run.participants_done)} participants, {run.trials} trials in {run.wall_s:.0f} s "
-          f"({run.trials_per_minute:.1f} trials/min, {run.sim_per_wall:.2f} simulated s per wall s, "
-          f"{settings.rigs} rigs)")
+    if run.trials:
+        resumed = f"; {run.earlier_trials} more were done before" if run.earlier_trials else ""
+        print(f"{len(run.participants_done)} participants, {run.trials} trials in {run.wall_s:.0f} s "
+              f"({run.trials_per_minute:.1f} trials/min, {run.sim_per_wall:.2f} simulated s per wall s, "
+              f"{settings.rigs} rigs{resumed})")
+    else:
+        print(f"{len(run.participants_done)} participants, all {run.earlier_trials} trials done before")
     for name, path in run.files.items():
         print(f"  {name}: {path}")
+    if run.note:
+        print(f"rig study: {run.note}", file=sys.stderr)
     return 0
 
 

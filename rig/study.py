@@ -6,7 +6,17 @@ Participants are dealt to ``rigs`` rigs that run side by side (each its own proc
 ``--rig`` namespace), a participant at a time per rig; every rig has robot_sim, inference,
 arbiter, the simulated operator, the viz bridge (no viewers: the operator sees its holograms) and
 a recorder started for each participant. Progress files make a rerun with the same ``--out``
-resume every participant where it stopped.
+resume every participant where it stopped: a participant already complete is not run again (no
+rig is started for nobody, and no empty recording segment is added), one stopped or killed part
+way resumes at the first trial it had not completed, in a new segment of its recording.
+
+The tables come from the recordings alone, one row per (participant, round, object) and per
+(participant, round, item): a kill that falls after a trial's end reached the recorder but
+before the progress file had it runs that trial again on resume, so the recording holds it
+twice; the tables keep the later one, which is the one the progress file (and the round's
+survey) has. The analysis needs every condition: with fewer participants than that (fewer than
+three), the tables are written, the analysis' own message is printed with a note, and the run
+still succeeds. Every process it starts dies with it (``rig.launcher.spawn``).
 
 Layout of ``out``: ``recordings/participant-PNN.mcap``, ``progress/PNN.progress.jsonl``,
 ``trials.csv``, ``surveys.csv``, and the analysis' ``results.md``, ``results.json``,
@@ -26,15 +36,22 @@ from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Callable
 
+from common.keys import Topic
 from common.scene import load_scene
 from common.service import Node
 from common.session import SessionOptions
-from rig.launcher import ROOT, RigProcesses
-from rig.orchestrator import Orchestrator
-from services.study.protocol import ParticipantPlan, plan_study
+from rig.launcher import ROOT, RigProcesses, spawn
+from rig.orchestrator import Orchestrator, RigNotReady
+from services.study.progress import Progress
+from services.study.protocol import CONDITIONS, ParticipantPlan, plan_study
 from services.study.session import StudySession
 
-__all__ = ["StudySettings", "StudyRun", "run_study"]
+__all__ = ["StudySettings", "StudyRun", "StudyError", "run_study", "completed", "write_tables", "run_analysis"]
+
+
+class StudyError(RuntimeError):
+    """The study cannot go on (a rig that does not come up, a progress file of another study, an
+    analysis that fails): its message is for the person running it; progress is kept."""
 
 
 @dataclass(frozen=True)
@@ -53,17 +70,23 @@ class StudySettings:
             raise ValueError(f"participants: {self.participants} is outside 1..999")
         if not 1 <= self.rigs <= 8:
             raise ValueError(f"rigs: {self.rigs} is outside 1..8")
+        if not self.objects or len(set(self.objects)) != len(self.objects):
+            raise ValueError(f"objects: {','.join(self.objects)!r} must name at least one object, each once")
 
 
 @dataclass
 class StudyRun:
-    """What a run did: wall time, simulated time, trials, and the files it wrote."""
+    """What a run did: wall time, simulated time, trials run (``earlier_trials``: completed by
+    an earlier run of the same ``out``), the participants complete, the files it wrote, and
+    ``note``: why the analysis did not run (None when it did)."""
 
     wall_s: float = 0.0
     sim_s: float = 0.0
     trials: int = 0
+    earlier_trials: int = 0
     participants_done: list[str] = field(default_factory=list)
     files: dict[str, Path] = field(default_factory=dict)
+    note: str | None = None
 
     @property
     def sim_per_wall(self) -> float:
@@ -78,11 +101,13 @@ class _Recorder:
     """``python -m services.recorder`` for one participant on one rig (a separate process)."""
 
     def __init__(self, procs: RigProcesses, out: Path, participant: str) -> None:
+        self.out, self.participant = out, participant
+        self.log = procs.log_dir / f"recorder-{participant}.log"
         cmd = [sys.executable, "-m", "services.recorder", "--rig", procs.rig, "--connect", procs.endpoint,
                "--listen", "tcp/127.0.0.1:0", "--out", str(out), "--participant", participant]
-        log = open(procs.log_dir / f"recorder-{participant}.log", "w")
-        self.proc = subprocess.Popen(cmd, cwd=ROOT, stdout=log, stderr=subprocess.STDOUT, stdin=subprocess.DEVNULL,
-                                     env=dict(os.environ, PYTHONPATH=str(ROOT), PYTHONUNBUFFERED="1"))
+        log = open(self.log, "w")
+        self.proc = spawn(cmd, cwd=ROOT, stdout=log, stderr=subprocess.STDOUT, stdin=subprocess.DEVNULL,
+                          env=dict(os.environ, PYTHONPATH=str(ROOT), PYTHONUNBUFFERED="1"))
         log.close()
 
     def stop(self) -> int:
@@ -95,15 +120,58 @@ class _Recorder:
             return self.proc.wait()
 
 
-def _recorder_alive(orch: Orchestrator, timeout: float) -> bool:
-    """Wait for the recorder's liveliness token, on the orchestrator's own watch of the rig
-    (one liveliness subscriber per rig, not one more per participant)."""
+#: What a recorder must have recorded before a participant starts: a sample from each of the
+#: rig's peers that publish all the time (robot_sim, input, inference, arbiter), so that it is
+#: linked to each of them. Its liveliness token, seen here, says nothing of its links to the
+#: others: the peers find each other through robot_sim (gossip), and on a loaded machine the
+#: streams reached it only 0.02-0.16 s before the participant started (one of them 0.00 s).
+_RECORDER_HEARS = (Topic.ROBOT_STATE, Topic.USER_COMMAND, Topic.BELIEF, Topic.ROBOT_COMMAND)
+
+
+def _wait(condition: Callable[[], bool], timeout: float, every: float = 0.05) -> bool:
     end = time.monotonic() + timeout
-    while "recorder" not in orch.alive:
+    while not condition():
         if time.monotonic() >= end:
             return False
-        time.sleep(0.05)
+        time.sleep(every)
     return True
+
+
+def _recorder_ready(orch: Orchestrator, recorder: "_Recorder", earlier: set[Path], timeout: float,
+                    stop: threading.Event) -> None:
+    """Wait until the recorder is up and recording every peer of the rig (see ``_RECORDER_HEARS``):
+    its liveliness token, on the orchestrator's own watch of the rig (one liveliness subscriber
+    per rig, not one more per participant), then its new segment holding a sample of each (it
+    flushes at least once a second). StudyError if that does not happen within ``timeout`` s;
+    returns at once when ``stop`` is set."""
+    from services.recorder.read import read_segment
+    from services.recorder.recording import channel_of
+    from services.recorder.segments import segments_of
+
+    wanted = {channel_of(t) for t in _RECORDER_HEARS}
+    seen: set[str] = set()
+    end = time.monotonic() + timeout
+
+    def running() -> bool:
+        if recorder.proc.poll() is not None:
+            raise StudyError(f"the recorder of {recorder.participant} exited with {recorder.proc.returncode} "
+                             f"(log in {recorder.log})")
+        return not stop.is_set()
+
+    def heard() -> bool:
+        if not running():
+            return True
+        new = [p for p in segments_of(recorder.out, recorder.participant) if p not in earlier]
+        if new:
+            seen.update(rec.topic for rec in read_segment(new[-1], wanted - seen))
+        return seen >= wanted
+
+    if not _wait(lambda: not running() or "recorder" in orch.alive, timeout) \
+            or not _wait(heard, end - time.monotonic(), 0.2):
+        missing = ", ".join(sorted(wanted - seen))
+        raise StudyError(f"the recorder of {recorder.participant} did not come up"
+                         + (f" (nothing recorded on {missing})" if "recorder" in orch.alive else "")
+                         + f" (log in {recorder.log})")
 
 
 def _rig_worker(index: int, settings: StudySettings, todo: "queue.Queue[ParticipantPlan]", out: Path,
@@ -142,11 +210,14 @@ def _serve_participants(node: Node, orch: Orchestrator, procs: RigProcesses, tod
             plan = todo.get_nowait()
         except queue.Empty:
             return
+        from services.recorder.segments import segments_of
+
+        # The last participant's recorder gone from the watch first, or its token would pass for this one's.
+        _wait(lambda: "recorder" not in orch.alive, 10.0)
+        earlier = set(segments_of(out / "recordings", plan.participant))
         recorder = _Recorder(procs, out / "recordings", plan.participant)
         try:
-            if not _recorder_alive(orch, 30.0):
-                raise RuntimeError(f"the recorder of {plan.participant} did not come up "
-                                   f"(log in {procs.log_dir})")
+            _recorder_ready(orch, recorder, earlier, 60.0, stop)
             session = StudySession(node, orch, plan, out / "progress", on_trial=on_trial)
             complete = session.run(stop)
         finally:
@@ -156,17 +227,41 @@ def _serve_participants(node: Node, orch: Orchestrator, procs: RigProcesses, tod
                 run.participants_done.append(plan.participant)
 
 
+def completed(plans: list[ParticipantPlan], progress_dir: Path) -> dict[str, tuple[int, bool]]:
+    """Participant -> (trials completed, whether the participant is complete), from the progress
+    files an earlier run left in ``progress_dir``; StudyError if one holds another plan."""
+    done: dict[str, tuple[int, bool]] = {}
+    for plan in plans:
+        path = progress_dir / f"{plan.participant}.progress.jsonl"
+        if not path.exists():
+            done[plan.participant] = (0, False)
+            continue
+        try:
+            progress = Progress.open(path, plan)
+        except ValueError as exc:
+            raise StudyError(str(exc)) from None
+        complete = (all(progress.done_trial(r.index, o) for r in plan.rounds for o in r.objects)
+                    and all(r.index in progress.surveys for r in plan.rounds))
+        done[plan.participant] = (len(progress.trials), complete)
+    return done
+
+
 def run_study(settings: StudySettings, out: Path, progress: Callable[[dict], None] | None = None,
-              stop: threading.Event | None = None) -> StudyRun:
+              stop: threading.Event | None = None, on_trials_done: Callable[[], None] | None = None) -> StudyRun:
     """Run the simulated study into ``out``; then tables and analysis. ``progress`` is called
-    with each completed trial's row."""
+    with each completed trial's row, ``on_trials_done`` once the trials are over (before the
+    tables and the analysis, which print)."""
     stop = stop or threading.Event()
     out.mkdir(parents=True, exist_ok=True)
     plans = plan_study(settings.study_seed, settings.participants, settings.objects)
+    before = completed(plans, out / "progress")
     todo: "queue.Queue[ParticipantPlan]" = queue.Queue()
     for plan in plans:
-        todo.put(plan)
+        if not before[plan.participant][1]:
+            todo.put(plan)
     run, lock, errors = StudyRun(), threading.Lock(), []
+    run.earlier_trials = sum(n for n, _ in before.values())
+    run.participants_done = [p for p, (_, complete) in before.items() if complete]
 
     def on_trial(row: dict) -> None:
         with lock:
@@ -176,28 +271,91 @@ def run_study(settings: StudySettings, out: Path, progress: Callable[[dict], Non
 
     t0 = time.monotonic()
     workers = [threading.Thread(target=_rig_worker, args=(i, settings, todo, out, run, lock, on_trial, stop, errors))
-               for i in range(min(settings.rigs, len(plans)))]
+               for i in range(min(settings.rigs, todo.qsize()))]
     for w in workers:
         w.start()
     for w in workers:
         w.join()
     run.wall_s = time.monotonic() - t0
+    if on_trials_done:
+        on_trials_done()
     if errors:
+        if isinstance(errors[0], (StudyError, RigNotReady)):
+            raise StudyError(f"{errors[0]} (progress kept in {out / 'progress'}; run the same command again "
+                             "to resume)") from errors[0]
         raise errors[0]
     if stop.is_set():
         return run
-    run.files = _tables_and_analysis(out)
+    run.participants_done.sort(key=[p.participant for p in plans].index)
+    trials, surveys = out / "trials.csv", out / "surveys.csv"
+    write_tables(out / "recordings", trials, surveys, settings.max_attempt_s)
+    run.files = {"trials.csv": trials, "surveys.csv": surveys}
+    missing = [c for c in CONDITIONS if c not in {p.condition for p in plans}]
+    code, message = run_analysis(trials, surveys, out)
+    if code == 0:
+        run.files.update({name: out / name for name in ("results.md", "results.json", "figure.png", "figure.pdf")})
+    elif code == 2 and missing:  # too few participants: not a failure of the study
+        n = len(plans)
+        run.note = (f"not analysed: the analysis needs at least one participant in every condition, and "
+                    f"{n} participant{'s' if n > 1 else ''} leave{'' if n > 1 else 's'} "
+                    f"{' and '.join(repr(c) for c in missing)} without one. The analysis says:\n"
+                    f"  {message}\n"
+                    "Blocks of three participants hold each condition once: the same command with --participants 3 "
+                    "or more adds the participants to this --out and analyses them all.")
+    else:
+        raise StudyError(f"the analysis failed (exit {code}): {message}")
     return run
 
 
-def _tables_and_analysis(out: Path) -> dict[str, Path]:
-    """trials.csv and surveys.csv from the recordings alone, then ``python -m analysis``."""
-    from services.recorder.tables import tables_from_recordings
+def write_tables(recordings: Path, trials: Path, surveys: Path, max_attempt_s: float = 60.0) -> list[str]:
+    """trials.csv and surveys.csv from the recordings in ``recordings`` alone (the replay of
+    ``services.recorder.tables``), one row per (participant, round, object) and per
+    (participant, round, item): of a trial or an answer recorded twice (run again after a kill
+    that fell between its end and the progress file) the later is kept, in its place. Returns
+    a line for each one dropped."""
+    from services.recorder.measures import recorded_trials
+    from services.recorder.segments import expand_recordings
+    from services.recorder.tables import survey_rows, write_surveys, write_trials
 
-    recordings = sorted((out / "recordings").glob("participant-*.mcap"))
-    trials, surveys = out / "trials.csv", out / "surveys.csv"
-    tables_from_recordings(recordings, trials, surveys)
-    subprocess.run([sys.executable, "-m", "analysis", str(trials), str(surveys), "--out", str(out)], cwd=ROOT,
-                   check=True, env=dict(os.environ, PYTHONPATH=str(ROOT)))
-    return {name: out / name for name in ("trials.csv", "surveys.csv", "results.md", "results.json",
-                                          "figure.png", "figure.pdf")}
+    kept_trials: dict[tuple, object] = {}
+    kept_answers: dict[tuple, object] = {}
+    dropped: list[str] = []
+    groups = expand_recordings([recordings]) if recordings.is_dir() else {}
+    for participant, paths in groups.items():
+        for trial in recorded_trials(paths, max_attempt_s=max_attempt_s):
+            key = (trial.participant, trial.round, trial.measures.object)
+            if kept_trials.pop(key, None) is not None:
+                dropped.append(f"{key[0]} round {key[1]} object {key[2]}: recorded twice, the later kept")
+            kept_trials[key] = trial
+        for answer in survey_rows(paths):
+            key = (answer.participant, answer.round, answer.item)
+            if kept_answers.pop(key, None) is not None:
+                dropped.append(f"{key[0]} round {key[1]} survey item {key[2]}: recorded twice, the later kept")
+            kept_answers[key] = answer
+    write_trials(trials, kept_trials.values())
+    write_surveys(surveys, kept_answers.values())
+    for line in dropped:
+        print(f"rig study: {line}", file=sys.stderr)
+    return dropped
+
+
+def run_analysis(trials: Path, surveys: Path, out: Path) -> tuple[int, str]:
+    """``python -m analysis TRIALS SURVEYS --out OUT``: its results table goes to standard output,
+    its notes (and a traceback, if it crashed) to standard error. Returns (its exit status, its
+    error message: the analysis' own line when it exited 2 on its input, e.g. a condition with
+    nobody in it; "" when it succeeded)."""
+    sys.stdout.flush()  # what this process printed comes before the analysis' table
+    proc = spawn([sys.executable, "-m", "analysis", str(trials), str(surveys), "--out", str(out)], cwd=ROOT,
+                 env=dict(os.environ, PYTHONPATH=str(ROOT)), stdin=subprocess.DEVNULL, stderr=subprocess.PIPE, text=True)
+    _, err = proc.communicate()
+    prefix = "analysis: error: "
+    lines = err.splitlines()
+    errors = [line.removeprefix(prefix) for line in lines if line.startswith(prefix)]
+    for line in lines:  # the error line is the caller's to show, in its own words around it
+        if proc.returncode != 2 or not line.startswith(prefix):
+            print(line, file=sys.stderr)
+    sys.stderr.flush()
+    if proc.returncode == 0:
+        return 0, ""
+    last = next((line for line in reversed(lines) if line.strip()), "")
+    return proc.returncode, (errors[-1] if errors else last) or f"python -m analysis exited {proc.returncode}"
