@@ -176,6 +176,7 @@ def engine():
         yield e
     finally:
         e.stop()
+    assert e.proc is None or e.proc.poll() is not None, "the dockerd this test started is still running"
 
 
 def _state(container: str) -> dict:
