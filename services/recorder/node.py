@@ -94,8 +94,12 @@ class RecorderNode:
             except zenoh.ZError:  # undeclared, and everything received taken
                 return
             batch = [("sample", str(sample.key_expr), sample.payload.to_bytes())]
-            while (sample := self._samples.try_recv()) is not None:
-                batch.append(("sample", str(sample.key_expr), sample.payload.to_bytes()))
+            try:
+                while (sample := self._samples.try_recv()) is not None:
+                    batch.append(("sample", str(sample.key_expr), sample.payload.to_bytes()))
+            except zenoh.ZError:  # undeclared while draining: keep what was taken, then stop
+                self._put_all(batch)
+                return
             self._put_all(batch)
             time.sleep(self.batch_s)  # let the next samples gather: one wake-up per batch, not per sample
 

@@ -53,15 +53,22 @@ class StudySession:
             raise ValueError("survey: give either answer or survey, not both")
         self.node, self.orch, self.plan = node, orchestrator, plan
         self.simulated = answer is None and survey is None
-        rng = random.Random(f"survey/{plan.seed}")
-        self.answer: Answerer = answer or (lambda alpha, trials: simulated_answers(alpha, trials, rng))
-        self.survey: RoundSurvey = survey or (lambda rnd, trials, _stop: self.answer(rnd.alpha, trials))
+        self.answer: Answerer | None = answer
+        self.survey: RoundSurvey = survey or self._answer_round
+
         self.on_trial = on_trial
         self.progress = Progress.open(out_dir / f"{plan.participant}.progress.jsonl", plan)
         self._info = node.publisher(Topic.PARTICIPANT)
         self._surveys = node.publisher(Topic.SURVEY)
         self._events = node.publisher(Topic.TRIAL_EVENT)
         orchestrator.condition = plan.condition
+
+    def _answer_round(self, rnd, trials: list[dict], _stop: threading.Event) -> dict[str, int] | None:
+        if self.answer is not None:
+            return self.answer(rnd.alpha, trials)
+        # The simulated participant: seeded per round, so a resumed session answers exactly as
+        # an uninterrupted one would.
+        return simulated_answers(rnd.alpha, trials, random.Random(f"survey/{self.plan.seed}/{rnd.index}"))
 
     def info(self) -> ParticipantInfo:
         p = self.plan
