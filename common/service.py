@@ -189,6 +189,38 @@ class Node:
 
         self._entities.append(self.session.declare_subscriber(key, on_sample))
 
+    def subscribe_ordered(self, handlers: dict[Topic, Callable[[Message], None]]) -> None:
+        """Call each topic's handler with its valid messages in the order they arrived, across
+        topics: one subscription to the rig's whole key space, taken by one thread. A publisher's
+        samples keep their order on the wire (one transmission queue per link), and so they do
+        here: robot_sim's grasp event is handled before its next state, which separate
+        subscriptions (each with its own delivery thread) do not promise under load. Keys of
+        other topics are skipped undecoded."""
+        by_key = {self.key(topic): (keys.TOPIC_TYPES[topic], handler) for topic, handler in handlers.items()}
+        sub = self.session.declare_subscriber(keys.rig_wildcard(self.rig), zenoh.handlers.FifoChannel(1 << 16))
+        self._entities.append(sub)
+
+        channel = sub.handler  # taken once: a recv on the subscriber itself would hold it borrowed against undeclare
+
+        def pump() -> None:
+            while True:
+                try:
+                    sample = channel.recv()
+                except zenoh.ZError:  # undeclared: the node is closing
+                    return
+                key = str(sample.key_expr)
+                entry = by_key.get(key)
+                if entry is None:
+                    continue
+                msg = self._decode(key, sample.payload.to_bytes(), entry[0])
+                if msg is not None:
+                    try:
+                        entry[1](msg)
+                    except Exception:  # a bug in one handler must not stop the others' delivery
+                        self.log.exception("handler for %s failed", key)
+
+        threading.Thread(target=pump, name=f"{self.name}-ordered", daemon=True).start()
+
     def latest(self, topic: Topic) -> Latest:
         """A latest-only channel fed by a subscription to ``topic``."""
         chan: Latest = Latest()

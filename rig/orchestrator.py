@@ -79,11 +79,11 @@ class Orchestrator:
         self._state: RobotState | None = None
         self._events = node.publisher(Topic.TRIAL_EVENT)
         self.alive = node.watch_alive()
-        node.subscribe(Topic.ROBOT_STATE, self._on_state)
-        node.subscribe(Topic.USER_COMMAND, self._on_user)
-        node.subscribe(Topic.BELIEF, self._on_belief)
-        node.subscribe(Topic.GRASP_EVENT, self._on_grasp)
-        node.subscribe(Topic.TRIAL_ACK, self._on_ack)
+        # In arrival order across topics, as the recorder takes them: the measures live and from
+        # a recording see the same sequence (a grasp event before robot_sim's next state).
+        node.subscribe_ordered({Topic.ROBOT_STATE: self._on_state, Topic.USER_COMMAND: self._on_user,
+                                Topic.BELIEF: self._on_belief, Topic.GRASP_EVENT: self._on_grasp,
+                                Topic.TRIAL_ACK: self._on_ack})
         node.announce()
 
     # --- message handlers (zenoh threads) ---
