@@ -3,14 +3,13 @@
 # checkout (python -m from the repository root; services get PYTHONPATH), so the install is
 # there for the dependencies: a plain one, because setuptools' editable mode warns on every build.
 # npm brings the web client's three.js and iwer (served from node_modules, no bundler) and the
-# test client of the Foxglove view. The browser tests need Debian's chromium: installed here when
-# the machine lets us (root with apt-get); elsewhere those tests skip and say why.
+# test client of the Foxglove view.
 PYTHON ?= python3
 VENV   := .venv
 PY     := $(VENV)/bin/python
 STAMP  := $(VENV)/.installed
 
-.PHONY: demo test venv browser clean
+.PHONY: demo test venv system browser clean
 
 $(STAMP): pyproject.toml package-lock.json
 	$(PYTHON) -m venv $(VENV)
@@ -21,16 +20,28 @@ $(STAMP): pyproject.toml package-lock.json
 
 venv: $(STAMP)
 
-# Never `playwright install`: it downloads a browser build; the tests drive Debian's chromium.
-browser:
-	@if [ ! -x /usr/bin/chromium ] && [ "$$(id -u)" = 0 ] && command -v apt-get >/dev/null; then \
-		(apt-get update -qq && apt-get install -y -qq chromium) >/dev/null; fi
+# System packages some tests need, installed when the machine lets us (root with apt-get):
+# Debian's chromium for the browser tests (never `playwright install`: it downloads a browser
+# build), docker.io, docker-compose and debootstrap for the compose rig (tests/test_docker_rig.py
+# builds its base image with debootstrap and caches it in ~/.cache/sc-rig-docker), iproute2 for
+# the network-namespace test. Elsewhere those tests skip and say why.
+system:
+	@missing=""; \
+	[ -x /usr/bin/chromium ] || missing="$$missing chromium"; \
+	command -v dockerd >/dev/null || missing="$$missing docker.io"; \
+	command -v docker-compose >/dev/null || missing="$$missing docker-compose"; \
+	command -v debootstrap >/dev/null || missing="$$missing debootstrap"; \
+	command -v ss >/dev/null && command -v ip >/dev/null || missing="$$missing iproute2"; \
+	if [ -n "$$missing" ] && [ "$$(id -u)" = 0 ] && command -v apt-get >/dev/null; then \
+		(apt-get update -qq && apt-get install -y -qq $$missing) >/dev/null; fi
+
+browser: system
 
 demo: $(STAMP)
 	$(PY) -m rig demo
 
-test: $(STAMP) browser
+test: $(STAMP) system
 	$(PY) -m pytest -q
 
 clean:
-	rm -rf $(VENV) node_modules .pytest_cache .hypothesis build
+	rm -rf $(VENV) node_modules .pytest_cache .hypothesis build deploy/wheels/*.whl deploy/wheels/.key
