@@ -102,7 +102,7 @@ def run_on_rig(args: argparse.Namespace, plan: list[tuple[int, float, str]], liv
              "--https-port", str(args.https_port)] + (["--state-dir", args.viz_state_dir] if args.viz_state_dir else []))
     ports = {"port": args.port} if args.port else {}
     with RigProcesses(rig=args.rig, lockstep=args.lockstep, services=services, extra=extra, keep_logs=args.keep_logs,
-                      **ports) as procs:
+                      router=args.router, **ports) as procs:
         opts = SessionOptions(rig=args.rig, connect=(procs.endpoint,), listen=("tcp/127.0.0.1:0",))
         return run_plan(opts, args, plan, live, procs)
 
@@ -225,6 +225,9 @@ def main(argv: list[str] | None = None) -> int:
                            help="loopback port robot_sim listens on, for peers to join (default: a free one)")
             p.add_argument("--keep-logs", action="store_true",
                            help="keep the services' log folder after a run that succeeded (a failed run always keeps it)")
+            p.add_argument("--router", action="store_true",
+                           help="the embedded router (python -m services.router) is the rig's hub on --port, "
+                                "so any service, robot_sim included, can be replaced (default: robot_sim is the hub)")
             p.add_argument("--lockstep", action="store_true", default=name == "trial",
                            help="lockstep time: deterministic, as fast as the pipeline allows"
                                 + (" (default for trial)" if name == "trial" else " (default: real time)"))

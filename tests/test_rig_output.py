@@ -3,6 +3,7 @@ kept folder named after a failure, and a build of the project without deprecatio
 
 from __future__ import annotations
 
+import json
 import os
 import re
 import shutil
@@ -50,6 +51,19 @@ def test_a_failing_run_keeps_its_log_folder_and_names_it(tmp_path, rig):
     folder = Path(kept.group(1))
     assert folder.parent == tmp_path and folder.name.startswith("sc-rig-")
     assert {p.name for p in folder.iterdir()} == {"robot_sim.log", "inference.log", "arbiter.log", "input.log"}
+
+
+@pytest.mark.timeout(180)
+def test_trial_with_router_runs_its_services_through_the_embedded_router(tmp_path, rig):
+    out = _rig(["trial", "--router", "--alpha", "0.99", "--object", "A", "--seed", "1", "--json", "--keep-logs",
+                "--rig", rig], tmp_path, 150)
+    assert out.returncode == 0, out.stderr
+    assert json.loads(out.stdout)["success"] is True
+    kept = re.search(r"service logs kept in (\S+)", out.stderr)
+    assert kept, out.stderr
+    logs = {p.name: p.read_text() for p in Path(kept.group(1)).iterdir()}
+    assert "router ready: listening on" in logs["router.log"]
+    assert {"router.log", "robot_sim.log", "inference.log", "arbiter.log", "input.log"} <= set(logs)
 
 
 @pytest.mark.timeout(180)
