@@ -93,3 +93,34 @@ def make_node(rig: str, endpoint: str) -> Iterator[Callable[[str], Node]]:
     yield make
     for node in reversed(nodes):
         node.close()
+
+
+@pytest.fixture
+def stand_in_rig(make_node) -> Iterator[None]:
+    """What a study runner waits for before it resumes, and no more: liveliness tokens of
+    robot_sim, inference, arbiter and input, and a robot state every 0.1 s (for tests whose
+    trials are already completed in the progress file)."""
+    import threading
+
+    from common.keys import Topic
+    from common.messages import RobotState
+
+    sim = make_node("robot_sim")
+    for name in ("inference", "arbiter", "input"):
+        make_node(name)
+    states = sim.publisher(Topic.ROBOT_STATE)
+    stop = threading.Event()
+
+    def tick() -> None:
+        n = 0
+        while not stop.wait(0.1):
+            n += 1
+            states.put(RobotState(tick=n))
+
+    ticker = threading.Thread(target=tick, daemon=True)
+    ticker.start()
+    try:
+        yield
+    finally:
+        stop.set()
+        ticker.join(2.0)

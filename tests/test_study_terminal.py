@@ -13,8 +13,6 @@ from pathlib import Path
 
 import pytest
 
-from common.keys import Topic
-from common.messages import RobotState
 from services.study.progress import Progress
 from services.study.protocol import plan_participant
 from services.study.surveys import items_for
@@ -35,33 +33,15 @@ def _runner(args: list[str], stdout: int = subprocess.DEVNULL) -> subprocess.Pop
 
 
 @pytest.mark.timeout(120)
-def test_ctrl_c_at_the_terminal_prompt_stops_and_the_round_is_asked_again(make_node, rig, endpoint, tmp_path):
+def test_ctrl_c_at_the_terminal_prompt_stops_and_the_round_is_asked_again(stand_in_rig, rig, endpoint, tmp_path):
     plan = plan_participant(5, 0, objects=("A",))
     progress_path = tmp_path / f"{plan.participant}.progress.jsonl"
     progress = Progress.open(progress_path, plan)
     for rnd in plan.rounds:  # every trial done: the runner goes straight to the surveys
         progress.add_trial(rnd.index, "A", {"success": True, "failures": 0, "acceptance_pct": 40.0, "alpha": rnd.alpha})
-    sim = make_node("robot_sim")
-    for name in ("inference", "arbiter", "input"):  # stand-ins: all the runner waits for before it resumes
-        make_node(name)
-    states = sim.publisher(Topic.ROBOT_STATE)
-    ticking = threading.Event()
-
-    def tick() -> None:
-        n = 0
-        while not ticking.wait(0.1):
-            n += 1
-            states.put(RobotState(tick=n))
-
-    ticker = threading.Thread(target=tick, daemon=True)
-    ticker.start()
     args = ["--rig", rig, "--connect", endpoint, "--listen", "tcp/127.0.0.1:0", "--participant", "1",
             "--study-seed", "5", "--objects", "A", "--survey", "terminal", "--out", str(tmp_path)]
-    try:
-        _run_both(args, plan, progress_path)
-    finally:
-        ticking.set()
-        ticker.join(2.0)
+    _run_both(args, plan, progress_path)
 
 
 def _run_both(args: list[str], plan, progress_path: Path) -> None:

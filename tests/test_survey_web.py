@@ -33,7 +33,7 @@ import pytest
 
 from common import codec, keys
 from common.keys import Topic
-from common.messages import RobotState, SurveyAnswers, SurveyItem, SurveyRequest, SurveyResponse
+from common.messages import SurveyAnswers, SurveyItem, SurveyRequest, SurveyResponse
 from common.scene import load_scene
 from services.study.progress import Progress
 from services.study.protocol import plan_participant
@@ -458,7 +458,7 @@ def _lines(path: Path) -> list[dict]:
 
 
 @pytest.mark.timeout(180)
-def test_the_runner_with_survey_web_records_each_survey_once_across_a_ctrl_c_and_a_crash(make_node, bridge, rig,
+def test_the_runner_with_survey_web_records_each_survey_once_across_a_ctrl_c_and_a_crash(make_node, stand_in_rig, bridge, rig,
                                                                                           endpoint, tmp_path):
     """Every trial is already completed in the progress file, so the runner goes straight to the
     surveys; the rig's four services are stand-ins here (liveliness and a robot state, which is
@@ -469,23 +469,9 @@ def test_the_runner_with_survey_web_records_each_survey_once_across_a_ctrl_c_and
     for rnd in plan.rounds:
         progress.add_trial(rnd.index, "A", {"success": True, "failures": 0, "acceptance_pct": 40.0,
                                             "alpha": rnd.alpha})
-    sim = make_node("robot_sim")
-    for name in ("inference", "arbiter", "input"):
-        make_node(name)
-    states = sim.publisher(Topic.ROBOT_STATE)
     observer = make_node("observer")
     responses: list[SurveyResponse] = []
     observer.subscribe(Topic.SURVEY, responses.append)
-    ticking = threading.Event()
-
-    def tick() -> None:
-        n = 0
-        while not ticking.wait(0.1):
-            n += 1
-            states.put(RobotState(tick=n))
-
-    ticker = threading.Thread(target=tick, daemon=True)
-    ticker.start()
     args = ["--rig", rig, "--connect", endpoint, "--listen", "tcp/127.0.0.1:0", "--participant", "2",
             "--study-seed", "3", "--objects", "A", "--survey", "web", "--out", str(tmp_path), "--ready-timeout", "30"]
     asked: list[str] = []  # request ids, in the order answered or abandoned
@@ -504,41 +490,37 @@ def test_the_runner_with_survey_web_records_each_survey_once_across_a_ctrl_c_and
         return answers
 
     given: dict[int, dict[str, int]] = {}
-    try:
-        with spawned("services.study", *args) as first:
-            req = pending_round()
-            assert req["round"] == 0 and len(req["items"]) == 10  # alpha 0: SUS only
-            given[0] = answer(req)
-            req = pending_round()
-            assert req["round"] == 1
-            assert wait_for(lambda: any(r["kind"] == "survey" for r in _lines(progress_path)), timeout=5.0)
-            first.send_signal(signal.SIGINT)  # Ctrl-C while round 1's survey waits
-            assert first.wait(10) == 0
-            log = first.stderr.read().decode()
-        assert "stopped; run again to resume" in log, log[-2000:]
-        assert [r["round"] for r in _lines(progress_path) if r["kind"] == "survey"] == [0]
+    with spawned("services.study", *args) as first:
+        req = pending_round()
+        assert req["round"] == 0 and len(req["items"]) == 10  # alpha 0: SUS only
+        given[0] = answer(req)
+        req = pending_round()
+        assert req["round"] == 1
+        assert wait_for(lambda: any(r["kind"] == "survey" for r in _lines(progress_path)), timeout=5.0)
+        first.send_signal(signal.SIGINT)  # Ctrl-C while round 1's survey waits
+        assert first.wait(10) == 0
+        log = first.stderr.read().decode()
+    assert "stopped; run again to resume" in log, log[-2000:]
+    assert [r["round"] for r in _lines(progress_path) if r["kind"] == "survey"] == [0]
 
-        with spawned("services.study", *args) as second:
-            req = pending_round()
-            assert req["round"] == 1 and req["request_id"] != asked[-2]  # re-asked, a new request id
-            given[1] = answer(req)
-            req = pending_round()
-            assert req["round"] == 2
-            second.send_signal(signal.SIGKILL)  # a crash while round 2's survey waits
-            second.wait(10)
-        assert [r["round"] for r in _lines(progress_path) if r["kind"] == "survey"] == [0, 1]
+    with spawned("services.study", *args) as second:
+        req = pending_round()
+        assert req["round"] == 1 and req["request_id"] != asked[-2]  # re-asked, a new request id
+        given[1] = answer(req)
+        req = pending_round()
+        assert req["round"] == 2
+        second.send_signal(signal.SIGKILL)  # a crash while round 2's survey waits
+        second.wait(10)
+    assert [r["round"] for r in _lines(progress_path) if r["kind"] == "survey"] == [0, 1]
 
-        with spawned("services.study", *args) as third:
-            for expected_round in (2, 3):
-                req = pending_round()
-                assert req["round"] == expected_round and len(req["items"]) == 12
-                given[expected_round] = answer(req)
-            assert third.wait(30) == 0, third.stderr.read().decode()[-2000:]
-            log = third.stderr.read().decode()
-        assert f"{plan.participant}: complete" in log, log[-2000:]
-    finally:
-        ticking.set()
-        ticker.join(2.0)
+    with spawned("services.study", *args) as third:
+        for expected_round in (2, 3):
+            req = pending_round()
+            assert req["round"] == expected_round and len(req["items"]) == 12
+            given[expected_round] = answer(req)
+        assert third.wait(30) == 0, third.stderr.read().decode()[-2000:]
+        log = third.stderr.read().decode()
+    assert f"{plan.participant}: complete" in log, log[-2000:]
 
     surveys = [r for r in _lines(progress_path) if r["kind"] == "survey"]
     assert [r["round"] for r in surveys] == [0, 1, 2, 3]  # each once, in order
