@@ -338,18 +338,10 @@ def test_a_bridge_on_no_rig_refuses_answers(tmp_path):
 @pytest.fixture
 def browser(bridge):
     """Chromium trusting the bridge's server key only."""
-    from playwright.sync_api import sync_playwright
+    from tests.test_viz_web import chromium_trusting
 
-    from services.viz_bridge.certs import spki_sha256
-    from tests.test_viz_web import CHROMIUM_ARGS
-
-    args = CHROMIUM_ARGS + [f"--ignore-certificate-errors-spki-list={spki_sha256(bridge.web.creds.cert)}"]
-    with sync_playwright() as pw:
-        b = pw.chromium.launch(executable_path=CHROMIUM, args=args, headless=True)
-        try:
-            yield b
-        finally:
-            b.close()
+    with chromium_trusting(bridge.web.creds.cert) as b:
+        yield b
 
 
 @needs_chromium

@@ -21,6 +21,7 @@ import threading
 import time
 import urllib.error
 import urllib.request
+from contextlib import contextmanager
 from pathlib import Path
 from types import SimpleNamespace
 
@@ -142,16 +143,23 @@ def episode(make_node, bridge):
     ep.stop()
 
 
-@pytest.fixture
-def browser(bridge):
-    """Chromium trusting the bridge's server key only."""
-    args = CHROMIUM_ARGS + [f"--ignore-certificate-errors-spki-list={spki_sha256(bridge.web.creds.cert)}"]
+@contextmanager
+def chromium_trusting(cert: Path):
+    """Debian's chromium, headless, trusting the server key of ``cert`` only."""
+    args = CHROMIUM_ARGS + [f"--ignore-certificate-errors-spki-list={spki_sha256(cert)}"]
     with sync_playwright() as pw:
         b = pw.chromium.launch(executable_path=CHROMIUM, args=args, headless=True)
         try:
             yield b
         finally:
             b.close()
+
+
+@pytest.fixture
+def browser(bridge):
+    """Chromium trusting the bridge's server key only."""
+    with chromium_trusting(bridge.web.creds.cert) as b:
+        yield b
 
 
 def open_page(browser, url: str):
