@@ -180,12 +180,7 @@ class Node:
         key = self.key(topic)
 
         def on_sample(sample: zenoh.Sample) -> None:
-            msg = self._decode(key, sample.payload.to_bytes(), cls)
-            if msg is not None:
-                try:
-                    callback(msg)
-                except Exception:  # a bug in one handler must not kill zenoh's delivery thread
-                    self.log.exception("handler for %s failed", key)
+            self._deliver(key, sample.payload.to_bytes(), cls, callback)
 
         self._entities.append(self.session.declare_subscriber(key, on_sample))
 
@@ -210,14 +205,8 @@ class Node:
                     return
                 key = str(sample.key_expr)
                 entry = by_key.get(key)
-                if entry is None:
-                    continue
-                msg = self._decode(key, sample.payload.to_bytes(), entry[0])
-                if msg is not None:
-                    try:
-                        entry[1](msg)
-                    except Exception:  # a bug in one handler must not stop the others' delivery
-                        self.log.exception("handler for %s failed", key)
+                if entry is not None:
+                    self._deliver(key, sample.payload.to_bytes(), *entry)
 
         threading.Thread(target=pump, name=f"{self.name}-ordered", daemon=True).start()
 
@@ -226,6 +215,16 @@ class Node:
         chan: Latest = Latest()
         self.subscribe(topic, chan.offer)
         return chan
+
+    def _deliver(self, key: str, payload: bytes, cls: type[T], handler: Callable[[T], None]) -> None:
+        """Decode ``payload`` (counted and dropped if it does not) and hand it to ``handler``;
+        a bug in one handler must not kill the thread that delivers everyone's messages."""
+        msg = self._decode(key, payload, cls)
+        if msg is not None:
+            try:
+                handler(msg)
+            except Exception:
+                self.log.exception("handler for %s failed", key)
 
     def _decode(self, key: str, payload: bytes, cls: type[T]) -> T | None:
         try:
