@@ -158,6 +158,9 @@ class Node:
         self._own_session = session is None
         self.session = open_session(opts) if session is None else session
         self.drops: Counter[str] = Counter()  # undecodable payloads per key
+        #: The service's own counters (coalesced commands, rejected trial events, loop overruns...),
+        #: by name; published with ``drops`` on the rig's stats key (issue 13).
+        self.counters: Counter[str] = Counter()
         self._drop_logs: dict[str, Throttle] = {}
         self._entities: list = []
         self._token: zenoh.LivelinessToken | None = None
