@@ -191,11 +191,3 @@ def test_unplannable_inputs_give_no_decision():
     flat = Belief(grasp_ids=IDS, grasp_probabilities=[0.0] * 8, goal_ids=GOALS,
                   goal_probabilities=[0.0, 0.9, 0.0, 0.0], most_likely_goal="B")
     assert ctrl.plan(flat, SCENE.start_pose).grasp_distribution == [0.5, 0.5]
-
-
-def test_right_product_matrix_is_the_hamilton_product():
-    from common.geometry import quat_mul
-    from services.arbiter.assist import right_product_matrix
-    rng = np.random.default_rng(2)
-    a, b = rng.normal(size=(20, 4)), rng.normal(size=4)
-    assert a @ right_product_matrix(b).T == pytest.approx(quat_mul(a, b), abs=1e-12)

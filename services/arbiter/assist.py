@@ -28,11 +28,12 @@ from dataclasses import dataclass
 import numpy as np
 
 from common.geometry import ActionSet, pose_arrays, quat_conj, quat_exp, quat_log, quat_mul
+from common import quat_math as qm
 from common.keypoints import advance
 from common.messages import Belief, Pose, Scene
 from services.arbiter.config import ArbiterConfig
 
-__all__ = ["AssistDecision", "AssistiveController", "straight_line_twist", "right_product_matrix"]
+__all__ = ["AssistDecision", "AssistiveController", "straight_line_twist"]
 
 
 @dataclass(frozen=True, eq=False)
@@ -64,7 +65,8 @@ class _Trajectory:
     p: np.ndarray  # (n, 3)
     q: np.ndarray  # (n, 4)
     poses: tuple[Pose, ...]
-    conj_right: np.ndarray  # (n, 4, 4): x -> x * conj(q_k) as a matrix, for the look-ahead
+    p_list: tuple[tuple[float, float, float], ...]  # p and q as float tuples, for the scalar path
+    q_list: tuple[tuple[float, float, float, float], ...]
 
 
 def straight_line_twist(p: np.ndarray, q: np.ndarray, pk: np.ndarray, qk: np.ndarray, dt: float,
@@ -101,6 +103,8 @@ class AssistiveController:
         # Standing still comes last: on a tie the moving candidates win (argmin takes the first).
         self._fixed = np.vstack([ActionSet(c.linear_speed, c.angular_speed).twists, np.zeros((1, 6))])
         self._fixed_turn = quat_exp(self._fixed[:, 3:] * c.dt)  # their rotation over one dt, fixed
+        self._fixed_list = [tuple(u) for u in self._fixed.tolist()]
+        self._fixed_turn_list = [tuple(r) for r in self._fixed_turn.tolist()]
         self._goal: str | None = None
         self._index: dict[str, int] = {}
 
@@ -138,17 +142,23 @@ class AssistiveController:
 
         c = self.config
         idx = [self._index[t.grasp_id] for t in trajectories]
-        kp = np.array([t.p[i] for t, i in zip(trajectories, idx)])  # next keypoint of each grasp
-        kq = np.array([t.q[i] for t, i in zip(trajectories, idx)])
-        r = kq @ right_product_matrix(quat_conj(q)).T  # kq * q^-1: the rotation still to go, per grasp
-        order = np.argsort(-weights, kind="stable")  # the likeliest grasp's line first on ties
-        lines = _straight_lines(p, kp, r, c.dt, c.linear_speed, c.angular_speed)[order]
-        candidates = np.vstack([lines, self._fixed])
-        turns = np.vstack([quat_exp(lines[:, 3:] * c.dt), self._fixed_turn])
-        conj_right = np.array([t.conj_right[i] for t, i in zip(trajectories, idx)])
-        expected = _expected_distances(p, q, candidates, turns, kp, conj_right, weights, c)
-        best = int(np.argmin(expected))
-        before = (_norm(kp - p) + c.w_rot * _angle(r)) @ weights
+        # Scalar arithmetic (common.quat_math): with ~16 candidates and 2-3 grasps, numpy's
+        # per-call overhead cost more than the numbers (this runs on every state).
+        pt, qt = tuple(p.tolist()), tuple(q.tolist())
+        kps = [t.p_list[i] for t, i in zip(trajectories, idx)]
+        kqs = [t.q_list[i] for t, i in zip(trajectories, idx)]
+        w = weights.tolist()
+        q_inv = qm.conj(qt)
+        rs = [qm.mul(kq, q_inv) for kq in kqs]  # the rotation still to go, per grasp
+        order = sorted(range(len(w)), key=lambda k: -w[k])  # stable: the likeliest grasp's line first on ties
+        lines = [qm.straight_line(pt, kps[k], rs[k], c.dt, c.linear_speed, c.angular_speed) for k in order]
+        candidates = lines + self._fixed_list
+        turns = [qm.exp_rotvec(u[3:], c.dt) for u in lines] + self._fixed_turn_list
+        kq_conjs = [qm.conj(kq) for kq in kqs]
+        expected = [qm.expected_distance(pt, qt, u, turn, kps, kq_conjs, w, c.dt, c.w_rot)
+                    for u, turn in zip(candidates, turns)]
+        best = min(range(len(expected)), key=expected.__getitem__)  # the first of equal minima
+        before = sum(wk * (qm.dist3(kp, pt) + c.w_rot * qm.angle(r)) for wk, kp, r in zip(w, kps, rs))
 
         ml = int(np.argmax(weights))
         best_traj = trajectories[ml]
@@ -158,7 +168,7 @@ class AssistiveController:
             grasp_distribution=[float(w) for w in weights],
             most_likely_grasp=best_traj.grasp_id,
             remaining_keypoints=list(best_traj.poses[idx[ml]:]),
-            u_r=candidates[best].copy(),
+            u_r=np.array(candidates[best]),
             expected_distance=float(before),
             expected_distance_after=float(expected[best]),
         )
@@ -192,41 +202,11 @@ class AssistiveController:
                                               c.keypoint_angle_tol, c.keypoint_bypass_radius)
 
 
-def right_product_matrix(b: np.ndarray) -> np.ndarray:
-    """The 4x4 matrix M(b) with a * b == M(b) @ a for (x, y, z, w) quaternions, so one matrix
-    product applies a fixed right factor b to many a (rows: a @ M(b).T)."""
-    bx, by, bz, bw = (float(v) for v in b)
-    return np.array([[bw, bz, -by, bx], [-bz, bw, bx, by], [by, -bx, bw, bz], [-bx, -by, -bz, bw]])
-
-
-def _expected_distances(p: np.ndarray, q: np.ndarray, candidates: np.ndarray, turns: np.ndarray, kp: np.ndarray,
-                        conj_right: np.ndarray, weights: np.ndarray, c: ArbiterConfig) -> np.ndarray:
-    """E(u) = sum_x p(x | goal) dist(tau(s, u), k_x) for every candidate u, as matrix products.
-
-    Same numbers as common.geometry's tau and pose_distance (tests hold them together):
-    tau moves p by v dt and turns q by turns = exp(w dt); the angle to keypoint k is that of
-    tau(q) * conj(q_k), whose matrix ``conj_right`` is fixed per keypoint."""
-    pn = p + candidates[:, :3] * c.dt  # (C, 3)
-    qn = turns @ right_product_matrix(q).T  # exp(w dt) * q, (C, 4)
-    rel = np.einsum("mki,ci->cmk", conj_right, qn)  # (C, grasps, 4)
-    dist = _norm(pn[:, None, :] - kp[None]) + c.w_rot * _angle(rel)
-    return dist @ weights
-
-
-def _norm(x: np.ndarray) -> np.ndarray:
-    return np.sqrt(np.sum(x * x, axis=-1))
-
-
-def _angle(r: np.ndarray) -> np.ndarray:
-    """Rotation angle (rad, [0, pi]) of unit quaternions r; atan2 stays accurate near 0."""
-    return 2.0 * np.arctan2(_norm(r[..., :3]), np.abs(r[..., 3]))
-
-
 def _trajectory(grasp_id: str, keypoints: list) -> _Trajectory:
     arrays = [pose_arrays(k.pose) for k in keypoints]
     q = np.array([a[1] / np.linalg.norm(a[1]) for a in arrays])
-    return _Trajectory(grasp_id, np.array([a[0] for a in arrays]), q, tuple(k.pose for k in keypoints),
-                       np.array([right_product_matrix(quat_conj(k)) for k in q]))
+    p = np.array([a[0] for a in arrays])
+    return _Trajectory(grasp_id, p, q, tuple(k.pose for k in keypoints), tuple(tuple(v) for v in p.tolist()), tuple(tuple(v) for v in q.tolist()))
 
 
 def _pose(pose: Pose) -> tuple[np.ndarray, np.ndarray] | None:
