@@ -28,6 +28,7 @@ import argparse
 import os
 import sys
 import time
+from dataclasses import dataclass
 
 os.environ.setdefault("OPENBLAS_NUM_THREADS", "1")
 sys.path.insert(0, os.path.join(os.path.dirname(__file__), ".."))
@@ -35,6 +36,7 @@ sys.path.insert(0, os.path.join(os.path.dirname(__file__), ".."))
 import msgspec  # noqa: E402
 import numpy as np  # noqa: E402
 
+from bench.table import Row, number  # noqa: E402
 from common.geometry import ActionSet, to_pose  # noqa: E402
 from common.messages import RobotState, UserCommand  # noqa: E402
 from common.scene import load_scene  # noqa: E402
@@ -100,31 +102,71 @@ def bench_size(n: int, repeats: int, cfg: InferenceConfig, rng: np.random.Genera
     return out
 
 
-def main() -> None:
-    parser = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
-    parser.add_argument("--repeats", type=int, default=300, help="timed calls per figure (default 300)")
-    args = parser.parse_args()
+@dataclass
+class Figures:
+    """What one run measured (microseconds, medians): a no-op numpy call, GoalEstimator.observe
+    on the default scene (plain and with stamped commands), and bench_size's figures by N."""
+
+    noop_us: float
+    scene_n: int
+    observe_us: float
+    stamped_us: dict[str, float]
+    sizes: dict[int, dict[str, float]]
+
+
+def measure(repeats: int = 300, sizes: tuple[int, ...] = SIZES) -> Figures:
     cfg = InferenceConfig()
     rng = np.random.default_rng(0)
     a = np.ones(8)
-    print(f"no-op numpy call (np.add of 8 floats): {median_us(lambda: np.add(a, a), 2000):.2f} us")
+    noop = median_us(lambda: np.add(a, a), 2000)
     scene = load_scene()
     est = GoalEstimator(scene, cfg)
     state = RobotState(gripper_pose=to_pose(np.array([0.7, 0.05, 0.85]), np.array([0.0, 0.1, 0.0, 1.0])))
     user = UserCommand(twist=(0.1, 0.0, 0.0, 0.0, 0.0, 0.0), active=True)
-    print(f"GoalEstimator.observe on the default scene (N = {len(est.grasp_ids)}, Belief included): "
-          f"{median_us(lambda: est.observe(user, state), args.repeats * 3):.1f} us")
+    observe = median_us(lambda: est.observe(user, state), repeats * 3)
     # Stamped commands: 10 ms apart (a simulated operator at 100 Hz: k = 0.5 every time, the
     # transition rates cached) and 20 ms +- 1 ms apart (wall-clock jitter: rebuilt every time).
+    stamped = {}
     for label, periods in (("stamped 100 Hz", np.full(4096, 10_000_000)),
                            ("stamped 50 Hz, jittered", rng.integers(19_000_000, 21_000_001, 4096))):
         stamps = iter(np.cumsum(periods).tolist() * 1000)
-        print(f"  {label}: {median_us(lambda: est.observe(msgspec.structs.replace(user, stamp_ns=next(stamps)), state), args.repeats * 3):.1f} us"
-              f" (msgspec.structs.replace included)")
+        stamped[label] = median_us(lambda: est.observe(msgspec.structs.replace(user, stamp_ns=next(stamps)), state),
+                                   repeats * 3)
+    return Figures(noop, len(est.grasp_ids), observe, stamped, {n: bench_size(n, repeats, cfg, rng) for n in sizes})
+
+
+#: Targets (us): one update at the paper's scale and at N = 10,000; the O(N) step's least speed-up.
+TARGET_US = {12: 50.0, 10_000: 2000.0}
+TARGET_SPEEDUP = 50.0
+
+
+def run(quick: bool) -> list[Row]:
+    """The suite's rows: observe on the default scene, and one update by N beside the dense step."""
+    f = measure(repeats=40 if quick else 300)
+    rows = [Row(f"inference: GoalEstimator.observe, default scene (N = {f.scene_n})", f.observe_us, "us",
+                note=f"Belief message included; median; a no-op numpy call takes {number(f.noop_us)} us")]
+    for n, r in f.sizes.items():
+        speedup = r["dense"] / r["forward"]
+        wanted = f"; target x{TARGET_SPEEDUP:.0f} ({'met' if speedup >= TARGET_SPEEDUP else 'NOT met'})" \
+            if n == max(f.sizes) else ""
+        rows.append(Row(f"inference: one update, N = {n}", r["update"], "us", target=TARGET_US.get(n),
+                        baseline=f"dense N x N step {number(r['dense'])} us; dense / O(N) forward step x{number(speedup)}{wanted}",
+                        note="rewards + likelihood + forward step; median"))
+    return rows
+
+
+def main() -> None:
+    parser = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
+    parser.add_argument("--repeats", type=int, default=300, help="timed calls per figure (default 300)")
+    args = parser.parse_args()
+    f = measure(args.repeats)
+    print(f"no-op numpy call (np.add of 8 floats): {f.noop_us:.2f} us")
+    print(f"GoalEstimator.observe on the default scene (N = {f.scene_n}, Belief included): {f.observe_us:.1f} us")
+    for label, us in f.stamped_us.items():
+        print(f"  {label}: {us:.1f} us (msgspec.structs.replace included)")
     print(f"{'N':>7} {'update us':>10} {'k=0.5 us':>9} {'forward us':>11} {'dense us':>10} {'dense/forward':>14} "
           f"{'dense/update':>13}")
-    for n in SIZES:
-        r = bench_size(n, args.repeats, cfg, rng)
+    for n, r in f.sizes.items():
         print(f"{n:7d} {r['update']:10.1f} {r['update k=0.5']:9.1f} {r['forward']:11.1f} {r['dense']:10.1f} "
               f"{r['dense'] / r['forward']:14.1f} {r['dense'] / r['update']:13.1f}")
     print("targets: update <= 50 us at N = 12, <= 2000 us at N = 10000; >= 50x faster than dense at N = 10000")

@@ -22,16 +22,22 @@ from __future__ import annotations
 import argparse
 import math
 import os
+import sys
 import time
 from concurrent.futures import ProcessPoolExecutor
+from dataclasses import dataclass
+from pathlib import Path
 
 import numpy as np
 
-from common.codec import encode
-from common.messages import RobotCommand, Scene
-from common.scene import load_scene
-from services.robot_sim.config import WORKSPACE_RANGE, SimConfig
-from services.robot_sim.sim import ArmSim
+sys.path.insert(0, str(Path(__file__).resolve().parents[1]))  # run as a script: this checkout first
+
+from bench.table import Row  # noqa: E402
+from common.codec import encode  # noqa: E402
+from common.messages import RobotCommand, Scene  # noqa: E402
+from common.scene import load_scene  # noqa: E402
+from services.robot_sim.config import WORKSPACE_RANGE, SimConfig  # noqa: E402
+from services.robot_sim.sim import ArmSim  # noqa: E402
 
 
 def twist_at(k: int) -> tuple[float, ...]:
@@ -39,9 +45,25 @@ def twist_at(k: int) -> tuple[float, ...]:
     return (0.05 * math.cos(a), 0.05 * math.sin(a), 0.02 * math.sin(2 * a), 0.1 * math.sin(a), 0.1 * math.cos(a), 0.0)
 
 
-def tick_cost(ticks: int) -> None:
+@dataclass
+class TickFigures:
+    """Per-tick times (us) of one run, the budget (us) of a tick at the sim's rate, and the
+    RobotState payload's size."""
+
+    budget_us: float
+    rate_hz: float
+    times_us: dict[str, list[float]]
+    payload_bytes: int
+    rejected: int
+    final_position: list[float]
+
+    def percentiles(self, name: str) -> tuple[float, float]:
+        med, p99 = np.percentile(self.times_us[name], [50, 99])
+        return float(med), float(p99)
+
+
+def measure_ticks(ticks: int) -> TickFigures:
     sim = ArmSim(load_scene())
-    budget_us = sim.dt * 1e6
     for k in range(200):  # warm up caches and allocators
         sim.step(RobotCommand(twist=twist_at(k), stamp_ns=sim.time_ns, seq=k + 1))
     step_us, encode_us, total_us = [], [], []
@@ -57,15 +79,36 @@ def tick_cost(ticks: int) -> None:
         step_us.append((t1 - t0) * 1e6)
         encode_us.append((t2 - t1) * 1e6)
         total_us.append((t2 - t0) * 1e6)
-    clipped_us = boundary_cost(max(100, ticks // 10))
-    print(f"robot_sim tick cost over {ticks} ticks (budget {budget_us:.0f} us at {sim.config.rate_hz:.0f} Hz)")
-    for name, values in (("step (IK + integrate + state)", step_us), ("encode RobotState", encode_us),
-                         ("tick total", total_us), ("step against the table", clipped_us)):
-        med, p99 = np.percentile(values, [50, 99])
+    times = {"step (IK + integrate + state)": step_us, "encode RobotState": encode_us, "tick total": total_us,
+             "step against the table": boundary_cost(max(100, ticks // 10))}
+    return TickFigures(sim.dt * 1e6, sim.config.rate_hz, times, size, sim.rejected_commands,
+                       np.round(result.state.gripper_pose.position, 3).tolist())
+
+
+def tick_cost(ticks: int) -> None:
+    f = measure_ticks(ticks)
+    print(f"robot_sim tick cost over {ticks} ticks (budget {f.budget_us:.0f} us at {f.rate_hz:.0f} Hz)")
+    for name in f.times_us:
+        med, p99 = f.percentiles(name)
         print(f"  {name:30s} median {med:7.1f} us  p99 {p99:7.1f} us  "
-              f"({100 * med / budget_us:.1f} % / {100 * p99 / budget_us:.1f} % of budget)")
-    print(f"  RobotState payload {size} bytes; rejected {sim.rejected_commands}; "
-          f"gripper moved to {np.round(result.state.gripper_pose.position, 3).tolist()}")
+              f"({100 * med / f.budget_us:.1f} % / {100 * p99 / f.budget_us:.1f} % of budget)")
+    print(f"  RobotState payload {f.payload_bytes} bytes; rejected {f.rejected}; gripper moved to {f.final_position}")
+
+
+def run(quick: bool) -> list[Row]:
+    """The suite's rows: a tick's median and p99 (free motion) and a tick cut at the table,
+    against the tick's budget."""
+    f = measure_ticks(300 if quick else 3000)
+    rows = []
+    for name, label in (("tick total", "robot_sim: one tick"), ("step against the table", "robot_sim: a tick cut at the table")):
+        med, p99 = f.percentiles(name)
+        for stat, value in (("median", med), ("p99", p99)):
+            rows.append(Row(f"{label}, {stat}", value, "us", target=f.budget_us,
+                            baseline=f"{100 * value / f.budget_us:.1f} % of the {f.budget_us:.0f} us tick at "
+                                     f"{f.rate_hz:.0f} Hz",
+                            note=f"IK + limits + integration{' + encode' if name == 'tick total' else ''}, "
+                                 f"{len(f.times_us[name])} ticks"))
+    return rows
 
 
 def boundary_cost(ticks: int) -> list[float]:

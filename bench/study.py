@@ -16,10 +16,38 @@ from pathlib import Path
 ROOT = Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(ROOT))
 
+from bench.table import Row  # noqa: E402
 from common.runtime import one_zenoh_thread  # noqa: E402
-from rig.study import StudySettings, run_study  # noqa: E402
+from rig.study import StudyRun, StudySettings, run_study  # noqa: E402
 
 FULL_STUDY_TRIALS = 27 * 4 * 4  # participants x rounds x objects
+#: The full study's simulated time (s) on the default scene, as measured (README, Measured), and
+#: the wall time it should take (s): 27 participants in 15 minutes on this machine.
+FULL_STUDY_SIM_S, FULL_STUDY_WALL_S = 4644.0, 900.0
+
+
+def measure(participants: int, rigs: int, objects: tuple[str, ...], study_seed: int = 0) -> StudyRun:
+    """One simulated study, lockstep, into a temporary folder (the recordings are not kept)."""
+    one_zenoh_thread()  # as `python -m rig study` does (before this process's first zenoh session)
+    with tempfile.TemporaryDirectory() as tmp:
+        return run_study(StudySettings(participants=participants, study_seed=study_seed, rigs=rigs, objects=objects),
+                         Path(tmp))
+
+
+def run(quick: bool) -> list[Row]:
+    """The suite's row: simulated seconds per wall second of a short study on the study's own
+    settings (two rigs, each participant a recorder of its own), start-up included."""
+    participants, rigs, objects = (1, 1, ("A",)) if quick else (2, 2, ("A", "B"))
+    run = measure(participants, rigs, objects)
+    if run.trials == 0 or run.sim_s <= 0.0:
+        raise RuntimeError(f"the study ran no trial ({run.note or 'no note'})")
+    full_min = FULL_STUDY_TRIALS / run.trials_per_minute
+    return [Row("lockstep study throughput", run.sim_per_wall, "sim s / wall s",
+                target=round(FULL_STUDY_SIM_S / FULL_STUDY_WALL_S, 2), at_least=True,
+                baseline=f"{run.trials_per_minute:.1f} trials/min: the full study (432 trials) in ~{full_min:.0f} min "
+                         f"(aim 15 min)",
+                note=f"{rigs} rig(s), {participants} participant(s) x 4 rounds x {len(objects)} object(s): "
+                     f"{run.trials} trials, {run.sim_s:.0f} sim s in {run.wall_s:.0f} s, start-up included")]
 
 
 def main() -> int:
@@ -29,14 +57,11 @@ def main() -> int:
     ap.add_argument("--objects", default="A,B,C,D", help="objects per round (default A,B,C,D)")
     ap.add_argument("--study-seed", type=int, default=0)
     args = ap.parse_args()
-    one_zenoh_thread()  # as `python -m rig study` does
     objects = tuple(o for o in args.objects.split(",") if o)
     base = None
     print(f"simulated study, {args.participants} participants x 4 rounds x {len(objects)} objects, lockstep")
     for rigs in [int(r) for r in args.rigs.split(",")]:
-        with tempfile.TemporaryDirectory() as tmp:
-            run = run_study(StudySettings(participants=args.participants, study_seed=args.study_seed, rigs=rigs,
-                                          objects=objects), Path(tmp))
+        run = measure(args.participants, rigs, objects, args.study_seed)
         base = base or run.trials_per_minute
         full_min = FULL_STUDY_TRIALS / run.trials_per_minute if run.trials_per_minute else float("inf")
         print(f"  {rigs} rig(s): {run.trials} trials in {run.wall_s:6.1f} s wall, {run.sim_s:7.1f} s simulated: "

@@ -29,6 +29,7 @@ import numpy as np
 ROOT = Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(ROOT))
 
+from bench.table import Row, number  # noqa: E402
 from common.keys import Topic  # noqa: E402
 from common.messages import Belief, HologramScene, Pose, RobotState, UserCommand  # noqa: E402
 from common.scene import grasp_ids, load_scene  # noqa: E402
@@ -101,10 +102,9 @@ class WssClient:
         self._thread.join(5.0)
 
 
-def main() -> int:
-    ap = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
-    ap.add_argument("--samples", type=int, default=300, help="crossings to time (default 300)")
-    args = ap.parse_args()
+def measure(samples: int) -> dict[str, list[float]]:
+    """Seconds from each Belief crossing to the sphere on zenoh ("zenoh") and on the headset's
+    wss frame ("wss"), and the raw zenoh one-way latency of the same run ("raw")."""
     rig = f"vizbench{free_port()}"
     hub = f"tcp/127.0.0.1:{free_port()}"
     stop = threading.Event()
@@ -150,7 +150,7 @@ def main() -> int:
         assert beliefs.wait_matched()
         time.sleep(0.5)
         to_zenoh, to_wss = [], []
-        for i in range(args.samples + 10):
+        for i in range(samples + 10):
             beliefs.put(belief(0.3))  # below 0.5: no target, the sphere goes
             time.sleep(0.05)
             nz, nw = len(zenoh_at), len(wss.sphere_at)
@@ -171,7 +171,7 @@ def main() -> int:
         pub = ping.publisher(Topic.BENCH_PING)
         assert pub.wait_matched()
         raw = []
-        for i in range(args.samples + 10):
+        for i in range(samples + 10):
             n = len(got)
             t0 = time.perf_counter()
             pub.put(UserCommand(source="bench"))
@@ -188,6 +188,36 @@ def main() -> int:
         for n in reversed(nodes):
             n.close()
 
+    if not to_zenoh or not to_wss or not raw:
+        raise RuntimeError(f"too few samples: {len(to_zenoh)} on zenoh, {len(to_wss)} on wss, {len(raw)} raw")
+    return {"zenoh": to_zenoh, "wss": to_wss, "raw": raw}
+
+
+#: One headset frame at 60 Hz (ms): the sphere should show in the frame after the belief crossed.
+TARGET_MS = 16.7
+
+
+def run(quick: bool) -> list[Row]:
+    """The suite's rows: belief -> sphere on zenoh and on the headset's wss frame, p50 and p99,
+    beside the raw zenoh one-way latency of the same run."""
+    m = {k: np.array(v) * 1e3 for k, v in measure(60 if quick else 300).items()}
+    rows = []
+    for key, where in (("zenoh", "HologramScene on zenoh"), ("wss", "the headset's wss frame")):
+        for q in (50, 99):
+            v, z = float(np.percentile(m[key], q)), float(np.percentile(m["raw"], q))
+            rows.append(Row(f"Belief crossing 0.5 -> goal sphere, {where}, p{q}", v, "ms",
+                            target=TARGET_MS if key == "wss" else None,
+                            baseline=f"raw zenoh one-way p{q} {number(z)} ms; x{number(v / z)}",
+                            note=f"real arbiter + viz bridge, 100 Hz states, one process; n = {len(m[key])}"))
+    return rows
+
+
+def main() -> int:
+    ap = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
+    ap.add_argument("--samples", type=int, default=300, help="crossings to time (default 300)")
+    args = ap.parse_args()
+    m = measure(args.samples)
+    to_zenoh, to_wss, raw = m["zenoh"], m["wss"], m["raw"]
     print(f"Belief crossing 0.5 -> goal sphere, {args.samples} crossings, 100 Hz states, loopback")
     print(f"  on zenoh (viz/holograms):   {pct(to_zenoh)}")
     print(f"  on the headset's wss frame: {pct(to_wss)}")

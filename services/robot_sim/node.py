@@ -4,7 +4,8 @@ Publishes RobotState every tick and GraspEvents when they happen, serves the sce
 ``reset`` on the control queryable, and reads RobotCommands through a latest-only channel.
 
 - Real time: a RateLoop at ``rate_hz`` steps the core with the newest command (the core
-  stops the arm when that command grows stale in message time).
+  stops the arm when that command grows stale in message time). ``node.counters["missed_ticks"]``
+  counts the clock's slots that got no tick (``missed_ticks``), also given by ``get``.
 - Lockstep: after publishing state k the node waits for a RobotCommand with
   ``state_seq == k`` (the seq the publisher gave state k), ignoring older ones, for at most
   ``lockstep_timeout_s`` of wall time; on a timeout it steps without a command (the arm holds)
@@ -48,6 +49,15 @@ _COUNTER_WARNINGS = {
 }
 
 
+def missed_ticks(elapsed_s: float, ticks: int, rate_hz: float) -> int:
+    """Slots of a ``rate_hz`` clock that got no tick: those begun in the ``elapsed_s`` since its
+    first tick, less the ``ticks`` made. RateLoop keeps absolute deadlines and restarts its
+    schedule after an overrun instead of catching up, so every period lost to a late tick is lost
+    for good: the count only grows, and stays 0 on a loop that keeps time, however it jitters
+    within its deadlines."""
+    return max(0, int(elapsed_s * rate_hz + 1e-6) + 1 - ticks)
+
+
 class SimNode:
     """Wires an ArmSim to a Node. ``run(stop)`` blocks until ``stop`` is set."""
 
@@ -63,6 +73,8 @@ class SimNode:
         self.published_seq = 0  # seq the publisher gave the newest state: lockstep waits on it
         self.lockstep_timeouts = 0
         self.ignored_commands = 0  # lockstep: commands that answered some other state
+        self._clock_start: float | None = None  # real time: time.monotonic() of the first tick
+        self._clock_ticks = 0
         self._timeout_warn = Throttle()
         c = self.config
         values = dict(v=c.max_linear_speed, w=c.max_angular_speed, m=c.table_margin,
@@ -95,6 +107,12 @@ class SimNode:
             return result.state
 
     def _step_realtime(self) -> None:
+        now = time.monotonic()
+        if self._clock_start is None:
+            self._clock_start = now
+        self._clock_ticks += 1
+        self.node.counters["missed_ticks"] = missed_ticks(now - self._clock_start, self._clock_ticks,
+                                                          self.config.rate_hz)
         self.step(self.commands.peek())
         self._warn_counters()
 
@@ -164,6 +182,7 @@ class SimNode:
                 counters = " ".join(f"{name} {count}" for name, count in sim.counters().items())
                 detail = (f"tick {sim.tick} trial {sim.trial_id} lockstep {self.config.lockstep} "
                           f"{counters} "
-                          f"lockstep_timeouts {self.lockstep_timeouts}")
+                          f"lockstep_timeouts {self.lockstep_timeouts} "
+                          f"missed_ticks {self.node.counters['missed_ticks']}")
                 return ControlReply(ok=True, stamp_ns=sim.time_ns, detail=detail)
         return ControlReply(ok=False, detail=f"command {request.command!r} unknown (allowed: reset, get)")
