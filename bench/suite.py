@@ -84,9 +84,9 @@ def run_part(name: str, quick: bool, limit_s: float, budget_s: float) -> tuple[l
     if recv.poll(limit_s):
         try:
             result = recv.recv()
-        except EOFError:
+        except EOFError:  # it died without a word
             result = None
-    proc.join(10.0)
+    proc.join(10.0 if result is not None else 0.0)  # after its rows, a moment to close its sessions
     if proc.is_alive():
         proc.terminate()  # its rig processes get SIGTERM as it dies (rig.launcher.spawn)
         proc.join(5.0)
