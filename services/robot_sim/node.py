@@ -52,9 +52,10 @@ _COUNTER_WARNINGS = {
 def missed_ticks(elapsed_s: float, ticks: int, rate_hz: float) -> int:
     """Slots of a ``rate_hz`` clock that got no tick: those begun in the ``elapsed_s`` since its
     first tick, less the ``ticks`` made. RateLoop keeps absolute deadlines and restarts its
-    schedule after an overrun instead of catching up, so every period lost to a late tick is lost
-    for good: the count only grows, and stays 0 on a loop that keeps time, however it jitters
-    within its deadlines."""
+    schedule after an overrun instead of catching up, so time lost to a late tick is lost for
+    good; a loop that keeps time, however it jitters within its deadlines, misses none. (After a
+    restart the ticks sit late in their slots, and the current tick's wake-up latency can add one
+    slot for a moment: the node keeps the largest count, which is then at most one too high.)"""
     return max(0, int(elapsed_s * rate_hz + 1e-6) + 1 - ticks)
 
 
@@ -111,8 +112,8 @@ class SimNode:
         if self._clock_start is None:
             self._clock_start = now
         self._clock_ticks += 1
-        self.node.counters["missed_ticks"] = missed_ticks(now - self._clock_start, self._clock_ticks,
-                                                          self.config.rate_hz)
+        missed = missed_ticks(now - self._clock_start, self._clock_ticks, self.config.rate_hz)
+        self.node.counters["missed_ticks"] = max(self.node.counters["missed_ticks"], missed)
         self.step(self.commands.peek())
         self._warn_counters()
 
