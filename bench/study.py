@@ -11,7 +11,9 @@ from __future__ import annotations
 import argparse
 import sys
 import tempfile
+import time
 from pathlib import Path
+from typing import Callable
 
 ROOT = Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(ROOT))
@@ -26,26 +28,29 @@ FULL_STUDY_TRIALS = 27 * 4 * 4  # participants x rounds x objects
 FULL_STUDY_SIM_S, FULL_STUDY_WALL_S = 4644.0, 900.0
 
 
-def measure(participants: int, rigs: int, objects: tuple[str, ...], study_seed: int = 0) -> StudyRun:
-    """One simulated study, lockstep, into a temporary folder (the recordings are not kept)."""
+def measure(participants: int, rigs: int, objects: tuple[str, ...], study_seed: int = 0,
+            progress: Callable[[dict], None] | None = None) -> StudyRun:
+    """One simulated study, lockstep, into a temporary folder (the recordings are not kept);
+    ``progress`` is called with each completed trial's row."""
     one_zenoh_thread()  # as `python -m rig study` does (before this process's first zenoh session)
     with tempfile.TemporaryDirectory() as tmp:
         return run_study(StudySettings(participants=participants, study_seed=study_seed, rigs=rigs, objects=objects),
-                         Path(tmp))
+                         Path(tmp), progress=progress)
 
 
 def run(quick: bool) -> list[Row]:
     """The suite's row: simulated seconds per wall second of a short study on the study's own
     settings (two rigs, each participant a recorder of its own), start-up included."""
     participants, rigs, objects = (1, 1, ("A",)) if quick else (2, 2, ("A", "B"))
-    run = measure(participants, rigs, objects)
+    done_at: list[float] = []  # when each trial completed: the rate once the rigs are up
+    run = measure(participants, rigs, objects, progress=lambda _row: done_at.append(time.monotonic()))
     if run.trials == 0 or run.sim_s <= 0.0:
         raise RuntimeError(f"the study ran no trial ({run.note or 'no note'})")
-    full_min = FULL_STUDY_TRIALS / run.trials_per_minute
+    steady = 60.0 * (len(done_at) - 1) / (done_at[-1] - done_at[0]) if len(done_at) > 1 else run.trials_per_minute
     return [Row("lockstep study throughput", run.sim_per_wall, "sim s / wall s",
                 target=round(FULL_STUDY_SIM_S / FULL_STUDY_WALL_S, 2), at_least=True,
-                baseline=f"{run.trials_per_minute:.1f} trials/min: the full study (432 trials) in ~{full_min:.0f} min "
-                         f"(aim 15 min)",
+                baseline=f"{run.trials_per_minute:.1f} trials/min, {steady:.1f} after the first trial: the full "
+                         f"study (432 trials) in ~{FULL_STUDY_TRIALS / steady:.0f} min (aim 15 min)",
                 note=f"{rigs} rig(s), {participants} participant(s) x 4 rounds x {len(objects)} object(s): "
                      f"{run.trials} trials, {run.sim_s:.0f} sim s in {run.wall_s:.0f} s, start-up included")]
 
