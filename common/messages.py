@@ -14,6 +14,35 @@ Conventions (see README "Topics and messages"):
 - Every float that must be finite is a ``Finite`` (a bounded float), so NaN and +/-inf are
   rejected by the decoder with an error naming the field; nothing past the decoder ever
   sees a non-finite number.
+- On the wire every field is required, the tag too, and ``schema`` must equal
+  ``SCHEMA_VERSION`` (``common.codec`` decodes with strict mirrors of these Structs); the
+  defaults below are for Python constructors only.
+- Every list, dict and string is bounded (``msgspec.Meta(max_length=...)``), so a hostile
+  payload cannot make a consumer allocate or loop without bound. The bounds are generous
+  multiples of what the rig needs (the default scene: 4 objects, 2-3 grasps of 2-3 keypoints
+  each, 7 joints, about 12 drawn links):
+
+  ======================  =====  ==========================================================
+  bound                   value  what it bounds
+  ======================  =====  ==========================================================
+  ``MAX_ID``                 64  ids and names: objects, grasps (``A/front``), links, services,
+                                 sources, participants, frames, commands, counters
+  ``MAX_NAME``              128  human-readable names (scene, objects)
+  ``MAX_TEXT``             1000  free text (survey statements, hologram text, fallback reasons;
+                                 a control reply's detail: 16 times that)
+  ``MAX_JOINTS``             32  ``q``, ``dq`` (Fetch's arm: 7)
+  ``MAX_LINKS``              64  ``link_poses``
+  ``MAX_OBJECTS``            64  scene objects, ``object_poses``, goal lists
+  ``MAX_GRASPS``             16  grasps per object (a plan's grasp distribution)
+  ``MAX_GRASP_STATES``     1024  the HMM's states (``MAX_OBJECTS * MAX_GRASPS``)
+  ``MAX_KEYPOINTS``           8  keypoints per grasp (the paper's: 2-3)
+  ``MAX_HOLOGRAMS``         256  items of one HologramScene
+  ``MAX_ROUNDS``             16  a participant's rounds (the paper's: 4)
+  ``MAX_ENTRIES``           256  topics, counters and reasons of a ServiceStats
+  ======================  =====  ==========================================================
+
+  ``common.codec.MAX_PAYLOAD`` (1 MiB) bounds the whole payload before it is decoded; the
+  largest message the bounds allow, a full Scene, is about 0.7 MB.
 """
 
 from __future__ import annotations
@@ -55,10 +84,25 @@ __all__ = [
     "Scene",
     "ControlRequest",
     "ControlReply",
+    "TopicStats",
+    "ServiceStats",
     "MESSAGE_TYPES",
 ]
 
 SCHEMA_VERSION = 1
+
+MAX_ID = 64
+MAX_NAME = 128
+MAX_TEXT = 1000
+MAX_JOINTS = 32
+MAX_LINKS = 64
+MAX_OBJECTS = 64
+MAX_GRASPS = 16
+MAX_GRASP_STATES = MAX_OBJECTS * MAX_GRASPS
+MAX_KEYPOINTS = 8
+MAX_HOLOGRAMS = 256
+MAX_ROUNDS = 16
+MAX_ENTRIES = 256
 
 #: A finite float. NaN fails both bounds, so it is rejected like +/-inf. 1e12 is far beyond any
 #: physical quantity of the rig, and leaves room for nanosecond-scale values.
@@ -66,6 +110,13 @@ Finite = Annotated[float, msgspec.Meta(ge=-1e12, le=1e12)]
 #: A probability in [0, 1].
 Probability = Annotated[float, msgspec.Meta(ge=0.0, le=1.0)]
 NonNegative = Annotated[float, msgspec.Meta(ge=0.0, le=1e12)]
+#: A count, sequence number, tick, id or nanosecond stamp: never negative, and within int64 so
+#: numpy and zenoh's own integers hold it.
+Count = Annotated[int, msgspec.Meta(ge=0, le=2**63 - 1)]
+#: An id or a short name, a human-readable name, free text (see the bounds above).
+Id = Annotated[str, msgspec.Meta(max_length=MAX_ID)]
+Name = Annotated[str, msgspec.Meta(max_length=MAX_NAME)]
+Text = Annotated[str, msgspec.Meta(max_length=MAX_TEXT)]
 
 Vec3 = tuple[Finite, Finite, Finite]
 Quat = tuple[Finite, Finite, Finite, Finite]
@@ -92,8 +143,8 @@ class Message(msgspec.Struct, frozen=True, tag=True, kw_only=True):
     message time. ``seq`` and ``stamp_ns`` are filled by the publisher when left at 0."""
 
     schema: int = SCHEMA_VERSION
-    seq: int = 0
-    stamp_ns: int = 0
+    seq: Count = 0
+    stamp_ns: Count = 0
 
 
 # --- operator -------------------------------------------------------------------------------
@@ -116,9 +167,9 @@ class UserCommand(Message):
     mode: Mode = "position"
     gripper: GripperRequest = "none"
     active: bool = False
-    source: str = ""
-    mode_switches: int = 0
-    state_seq: int = 0
+    source: Id = ""
+    mode_switches: Count = 0
+    state_seq: Count = 0
 
 
 # --- robot ----------------------------------------------------------------------------------
@@ -127,7 +178,7 @@ class UserCommand(Message):
 class LinkPose(msgspec.Struct, frozen=True, array_like=True):
     """World (``base_link``) pose of one named link of the arm, for drawing it."""
 
-    name: str
+    name: Id
     pose: Pose
 
 
@@ -145,17 +196,17 @@ class RobotState(Message):
     simulator was last reset into.
     """
 
-    tick: int = 0
-    q: list[Finite] = []
-    dq: list[Finite] = []
+    tick: Count = 0
+    q: Annotated[list[Finite], msgspec.Meta(max_length=MAX_JOINTS)] = []
+    dq: Annotated[list[Finite], msgspec.Meta(max_length=MAX_JOINTS)] = []
     gripper_pose: Pose = Pose((0.0, 0.0, 0.0))
     gripper_aperture: NonNegative = 0.0
-    held_object: str | None = None
-    object_poses: dict[str, Pose] = {}
-    link_poses: list[LinkPose] = []
+    held_object: Id | None = None
+    object_poses: Annotated[dict[Id, Pose], msgspec.Meta(max_length=MAX_OBJECTS)] = {}
+    link_poses: Annotated[list[LinkPose], msgspec.Meta(max_length=MAX_LINKS)] = []
     applied_twist: Twist = ZERO_TWIST
-    command_seq: int = 0
-    trial_id: int = 0
+    command_seq: Count = 0
+    trial_id: Count = 0
 
 
 class RobotCommand(Message):
@@ -169,8 +220,8 @@ class RobotCommand(Message):
 
     twist: Twist = ZERO_TWIST
     gripper: GripperRequest = "none"
-    state_seq: int = 0
-    user_seq: int = 0
+    state_seq: Count = 0
+    user_seq: Count = 0
     alpha: Probability = 0.0
 
 
@@ -184,11 +235,11 @@ class GraspEvent(Message, kw_only=True):
     """
 
     outcome: Literal["success", "failure", "release"]
-    object: str
-    grasp: str | None = None
+    object: Id
+    grasp: Id | None = None
     position_error: NonNegative = 0.0
     angle_error: NonNegative = 0.0
-    trial_id: int = 0
+    trial_id: Count = 0
 
 
 # --- assistance -----------------------------------------------------------------------------
@@ -206,18 +257,18 @@ class Belief(Message, kw_only=True):
     ``state_seq`` (lockstep runs wait on it).
     """
 
-    grasp_ids: list[str]
-    grasp_probabilities: list[Probability]
-    goal_ids: list[str]
-    goal_probabilities: list[Probability]
-    most_likely_goal: str
-    inferred_goal: str | None = None
+    grasp_ids: Annotated[list[Id], msgspec.Meta(max_length=MAX_GRASP_STATES)]
+    grasp_probabilities: Annotated[list[Probability], msgspec.Meta(max_length=MAX_GRASP_STATES)]
+    goal_ids: Annotated[list[Id], msgspec.Meta(max_length=MAX_OBJECTS)]
+    goal_probabilities: Annotated[list[Probability], msgspec.Meta(max_length=MAX_OBJECTS)]
+    most_likely_goal: Id
+    inferred_goal: Id | None = None
     entropy: NonNegative = 0.0
-    observed_action: int | None = None
+    observed_action: Count | None = None
     latency_us: NonNegative = 0.0
-    user_seq: int = 0
-    state_seq: int = 0
-    trial_id: int = 0
+    user_seq: Count = 0
+    state_seq: Count = 0
+    trial_id: Count = 0
 
 
 class AssistPlan(Message):
@@ -230,18 +281,18 @@ class AssistPlan(Message):
     ``fallback``: assistance disabled (pure teleoperation) because of ``fallback_reason``.
     """
 
-    target_goal: str | None = None
-    grasp_ids: list[str] = []
-    grasp_distribution: list[Probability] = []
-    most_likely_grasp: str | None = None
-    remaining_keypoints: list[Pose] = []
+    target_goal: Id | None = None
+    grasp_ids: Annotated[list[Id], msgspec.Meta(max_length=MAX_GRASPS)] = []
+    grasp_distribution: Annotated[list[Probability], msgspec.Meta(max_length=MAX_GRASPS)] = []
+    most_likely_grasp: Id | None = None
+    remaining_keypoints: Annotated[list[Pose], msgspec.Meta(max_length=MAX_KEYPOINTS)] = []
     u_r: Twist | None = None
     u_h: Twist = ZERO_TWIST
     u_star: Twist = ZERO_TWIST
     alpha: Probability = 0.0
     fallback: bool = False
-    fallback_reason: str | None = None
-    trial_id: int = 0
+    fallback_reason: Text | None = None
+    trial_id: Count = 0
 
 
 # --- visualization --------------------------------------------------------------------------
@@ -257,31 +308,31 @@ class Hologram(msgspec.Struct, frozen=True, kw_only=True):
     see-through display shows black as transparent). ``lifetime_s``: 0 means until replaced.
     """
 
-    ns: str
-    id: int
+    ns: Id
+    id: Count
     action: Literal["add", "delete", "deleteall"] = "add"
     kind: Literal["sphere", "gripper", "text"] = "sphere"
-    frame: str = "base_link"
+    frame: Id = "base_link"
     pose: Pose = Pose((0.0, 0.0, 0.0))
     scale: Vec3 = (0.1, 0.1, 0.1)
     rgba: RGBA = (1.0, 1.0, 1.0, 0.6)
     lifetime_s: NonNegative = 0.0
-    text: str = ""
+    text: Text = ""
 
 
 class HologramScene(Message):
     """The full set of holograms for the current visualization ``condition``."""
 
     condition: Condition = "none"
-    items: list[Hologram] = []
-    trial_id: int = 0
+    items: Annotated[list[Hologram], msgspec.Meta(max_length=MAX_HOLOGRAMS)] = []
+    trial_id: Count = 0
 
 
 class AnchorTransform(Message):
     """``base_link`` expressed in the headset's anchor frame (calibration), its own stream."""
 
-    parent: str = "headset_anchor"
-    child: str = "base_link"
+    parent: Id = "headset_anchor"
+    child: Id = "base_link"
     pose: Pose = Pose((0.0, 0.0, 0.0))
 
 
@@ -298,12 +349,12 @@ class TrialEvent(Message, kw_only=True):
     """
 
     kind: Literal["round_start", "trial_start", "trial_end", "round_end", "skip"]
-    trial_id: int = 0
-    round: int = 0
-    object: str | None = None
+    trial_id: Count = 0
+    round: Count = 0
+    object: Id | None = None
     alpha: Probability | None = None
     condition: Condition = "none"
-    attempt: int = 0
+    attempt: Count = 0
     success: bool | None = None
 
 
@@ -317,9 +368,9 @@ class TrialAck(Message, kw_only=True):
     unchanged, so an acknowledgement names exactly one announcement).
     """
 
-    service: str
-    trial_id: int
-    trial_stamp_ns: int = 0
+    service: Id
+    trial_id: Count
+    trial_stamp_ns: Count = 0
 
 
 class ParticipantInfo(Message, kw_only=True):
@@ -328,9 +379,9 @@ class ParticipantInfo(Message, kw_only=True):
     first, the rest counterbalanced); ``seed``: the participant's seed (object orders, the
     simulated operator); ``study_seed``: the study's, from which all assignments follow."""
 
-    participant: str
+    participant: Id
     condition: Condition
-    alphas: list[Probability]
+    alphas: Annotated[list[Probability], msgspec.Meta(max_length=MAX_ROUNDS)]
     seed: int
     study_seed: int = 0
     simulated: bool = False
@@ -341,11 +392,11 @@ class SurveyResponse(Message, kw_only=True):
     ``pred2`` (the paper's two predictability items, 1-5, rounds with alpha > 0 only).
     ``simulated``: given by the simulated participant's survey model, not by a person."""
 
-    participant: str
+    participant: Id
     condition: Condition
     alpha: Probability
-    round: int
-    item: str
+    round: Count
+    item: Id
     response: Annotated[int, msgspec.Meta(ge=1, le=5)]
     simulated: bool = False
 
@@ -377,7 +428,7 @@ class SurveyRequest(Message, kw_only=True):
     included."""
 
     request_id: RequestId
-    participant: str
+    participant: Id
     condition: Condition
     alpha: Probability
     round: Annotated[int, msgspec.Meta(ge=0)]
@@ -392,7 +443,7 @@ class SurveyAnswers(Message, kw_only=True):
     them still gets them; the runner takes the first and ignores repeats."""
 
     request_id: RequestId
-    participant: str
+    participant: Id
     round: Annotated[int, msgspec.Meta(ge=0)]
     answers: Annotated[dict[SurveyItemId, Likert], msgspec.Meta(min_length=1, max_length=64)]
 
@@ -404,16 +455,16 @@ class ControlRequest(Message, kw_only=True):
     ``trial_id``: for reset.
     """
 
-    command: str
+    command: Id
     alpha: Probability | None = None
-    trial_id: int = 0
+    trial_id: Count = 0
 
 
 class ControlReply(Message, kw_only=True):
     """The answer to a ControlRequest: ``ok`` and a human-readable ``detail``."""
 
     ok: bool
-    detail: str = ""
+    detail: Annotated[str, msgspec.Meta(max_length=16 * MAX_TEXT)] = ""
 
 
 # --- scene ----------------------------------------------------------------------------------
@@ -430,18 +481,18 @@ class Keypoint(msgspec.Struct, frozen=True, kw_only=True):
 class Grasp(msgspec.Struct, frozen=True, kw_only=True):
     """One way of grasping an object: 2-3 keypoints ending at the grasp pose."""
 
-    id: str
-    keypoints: list[Keypoint]
+    id: Id
+    keypoints: Annotated[list[Keypoint], msgspec.Meta(max_length=MAX_KEYPOINTS)]
 
 
 class SceneObject(msgspec.Struct, frozen=True, kw_only=True):
     """An object on the table, named by a letter. ``size``: bounding box (m) about ``pose``."""
 
-    id: str
-    name: str
+    id: Id
+    name: Name
     pose: Pose
     size: Vec3
-    grasps: list[Grasp]
+    grasps: Annotated[list[Grasp], msgspec.Meta(max_length=MAX_GRASPS)]
 
 
 class Table(msgspec.Struct, frozen=True, kw_only=True):
@@ -454,10 +505,46 @@ class Table(msgspec.Struct, frozen=True, kw_only=True):
 class Scene(Message, kw_only=True):
     """The task scene: the table, the objects with their grasps, the arm's start pose."""
 
-    name: str = "default"
+    name: Name = "default"
     table: Table
-    objects: list[SceneObject]
+    objects: Annotated[list[SceneObject], msgspec.Meta(max_length=MAX_OBJECTS)]
     start_pose: Pose
+
+
+# --- operations -----------------------------------------------------------------------------
+
+
+class TopicStats(msgspec.Struct, frozen=True, kw_only=True):
+    """One key's traffic at one service since it started. ``key``: the key below ``sc/<rig>/``
+    (``robot/state``). ``received``: samples that arrived (valid or not); ``sent``: samples
+    published; ``rejected``: payloads dropped undecoded, by reason (``common.codec.REASONS``).
+    ``received_hz``/``sent_hz``: rates over the last stats interval. ``latency_*_us``: how
+    long this service's handler of the key took over the last interval (0 when none ran)."""
+
+    key: Id
+    received: Count = 0
+    sent: Count = 0
+    rejected: Annotated[dict[Id, Count], msgspec.Meta(max_length=MAX_ENTRIES)] = {}
+    received_hz: NonNegative = 0.0
+    sent_hz: NonNegative = 0.0
+    latency_p50_us: NonNegative = 0.0
+    latency_p99_us: NonNegative = 0.0
+    latency_max_us: NonNegative = 0.0
+
+
+class ServiceStats(Message, kw_only=True):
+    """A service's counters, published about once a second on ``sc/<rig>/stats/<service>``
+    (``common.stats``). ``topics``: per key, see TopicStats. ``counters``: the service's own
+    (``Node.counters``: coalesced commands, rejected trial events, lockstep timeouts...).
+    ``overruns``: fixed-rate loop steps that ended past their deadline. ``interval_s``: the time
+    the rates and latencies cover; ``uptime_s``: since the node started."""
+
+    service: Id
+    uptime_s: NonNegative = 0.0
+    interval_s: NonNegative = 0.0
+    topics: Annotated[list[TopicStats], msgspec.Meta(max_length=MAX_ENTRIES)] = []
+    counters: Annotated[dict[Id, Count], msgspec.Meta(max_length=MAX_ENTRIES)] = {}
+    overruns: Count = 0
 
 
 MESSAGE_TYPES: tuple[type[Message], ...] = (
@@ -478,4 +565,5 @@ MESSAGE_TYPES: tuple[type[Message], ...] = (
     ControlRequest,
     ControlReply,
     Scene,
+    ServiceStats,
 )
