@@ -20,7 +20,7 @@ from enum import Enum
 from common import messages as m
 
 __all__ = ["Topic", "TOPIC_TYPES", "BLOCKING", "key", "rig_wildcard", "alive_key", "alive_prefix", "service_of",
-           "check_rig"]
+           "check_rig", "stats_key", "stats_prefix", "stats_service", "STATS_TYPE"]
 
 ROOT = "sc"
 _RIG_RE = re.compile(r"^[A-Za-z0-9_\-]+$")
@@ -105,6 +105,30 @@ def alive_key(rig: str, service: str) -> str:
 def alive_prefix(rig: str) -> str:
     """Key expression matching every liveliness token of ``rig``."""
     return f"{ROOT}/{check_rig(rig)}/alive/*"
+
+
+#: The message on every stats key (one key per service, so not a ``Topic``).
+STATS_TYPE: type[m.Message] = m.ServiceStats
+
+
+def stats_key(rig: str, service: str) -> str:
+    """Where ``service`` publishes its counters, about once a second: ``sc/<rig>/stats/<service>``."""
+    return f"{ROOT}/{check_rig(rig)}/stats/{check_rig(service)}"
+
+
+def stats_prefix(rig: str) -> str:
+    """Key expression matching every service's stats key on ``rig``."""
+    return f"{ROOT}/{check_rig(rig)}/stats/*"
+
+
+def stats_service(rig: str, key_expr: str) -> str | None:
+    """The service whose stats key ``key_expr`` is, or None when it is not a stats key of ``rig``."""
+    prefix = f"{ROOT}/{rig}/stats/"
+    if key_expr.startswith(prefix):
+        service = key_expr[len(prefix):]
+        if _RIG_RE.match(service):
+            return service
+    return None
 
 
 def service_of(alive: str) -> str:

@@ -22,7 +22,8 @@ from typing import Callable, Sequence
 from common.session import SessionOptions, add_session_args, options_from_args
 from common.throttle import Throttle
 
-__all__ = ["RateLoop", "service_main", "setup_logging", "BoundedFormatter", "MAX_LOG_LINE", "one_zenoh_thread", "ZENOH_RUNTIME"]
+__all__ = ["RateLoop", "service_main", "setup_logging", "BoundedFormatter", "MAX_LOG_LINE", "one_zenoh_thread",
+           "ZENOH_RUNTIME", "loop_overruns"]
 
 #: zenoh's own runtimes (receive, transmit, accept, network) handed over to its application
 #: runtime: one zenoh worker thread per process instead of five. On two cores shared by a rig's
@@ -67,6 +68,14 @@ def setup_logging(name: str, level: str = "INFO") -> None:
     logging.basicConfig(level=getattr(logging, level.upper(), logging.INFO), handlers=[handler])
 
 
+_loops: list["RateLoop"] = []  # every RateLoop made in this process (a service makes one or two)
+
+
+def loop_overruns() -> int:
+    """Overruns of every RateLoop this process has made (what a service's stats report)."""
+    return sum(loop.overruns for loop in list(_loops))
+
+
 @dataclass
 class RateLoop:
     """Call ``step()`` at ``rate_hz`` until ``stop`` is set.
@@ -85,6 +94,7 @@ class RateLoop:
     def __post_init__(self) -> None:
         if not (0.0 < self.rate_hz <= 10_000.0):
             raise ValueError(f"rate_hz: {self.rate_hz} is outside (0, 10000]")
+        _loops.append(self)
 
     def run(self, step: Callable[[], None]) -> None:
         period = 1.0 / self.rate_hz

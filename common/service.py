@@ -1,9 +1,11 @@
 """The small runtime every node uses: typed publishers and subscriptions, a latest-only
 channel, queryables, a liveliness token, and peer liveliness tracking.
 
-Subscriptions decode with the topic's typed decoder; an undecodable payload is counted
-(``Node.drops``) and logged at most once per ``LOG_EVERY_S`` per topic, never raised and never
-handed to the callback. Callbacks run on zenoh's threads: keep them short, or hand work to a
+Subscriptions decode with the topic's strict typed decoder (``common.codec``); an undecodable
+payload is counted (``Node.drops`` per key, ``Node.stats`` per key and reason) and logged at most
+once per ``LOG_EVERY_S`` per topic, never raised and never handed to the callback. Once announced,
+a node publishes its counters about once a second on ``sc/<rig>/stats/<service>``
+(``common.stats``). Callbacks run on zenoh's threads: keep them short, or hand work to a
 ``Latest`` channel and process it on your own thread.
 
 Publishers of the topics in ``keys.BLOCKING`` (trial events and acknowledgements, grasp events,
@@ -32,7 +34,9 @@ import zenoh
 from common import codec, keys
 from common.keys import Topic
 from common.messages import Message
+from common.runtime import loop_overruns
 from common.session import SessionOptions, open_session
+from common.stats import STATS_PERIOD_S, KeyStats, StatsReporter
 from common.throttle import Throttle
 
 __all__ = ["Node", "Publisher", "Latest", "AliveSet"]
@@ -53,6 +57,11 @@ class Publisher:
         self._seq = 0
         self._lock = threading.Lock()
         self.key = key
+
+    @property
+    def sent(self) -> int:
+        """Messages published so far."""
+        return self._seq
 
     def put(self, msg: Message) -> Message:
         """Publish ``msg`` and return it as sent (with its seq and stamp)."""
@@ -151,7 +160,8 @@ class Node:
     opened elsewhere; the node then leaves closing it to the caller.
     """
 
-    def __init__(self, name: str, opts: SessionOptions, session: zenoh.Session | None = None) -> None:
+    def __init__(self, name: str, opts: SessionOptions, session: zenoh.Session | None = None,
+                 stats_period_s: float | None = STATS_PERIOD_S) -> None:
         self.name = name
         self.rig = opts.rig
         self.log = logging.getLogger(f"sc.{name}")
@@ -161,6 +171,10 @@ class Node:
         #: The service's own counters (coalesced commands, rejected trial events, loop overruns...),
         #: by name; published with ``drops`` on the rig's stats key (issue 13).
         self.counters: Counter[str] = Counter()
+        #: Traffic per key: received, sent, rejected by reason, handler latency (``common.stats``).
+        self.stats: dict[str, KeyStats] = {}
+        self._stats_period_s = stats_period_s  # None: publish no stats (a probe, not a service)
+        self._reporter: StatsReporter | None = None
         self._drop_logs: dict[str, Throttle] = {}
         self._entities: list = []
         self._token: zenoh.LivelinessToken | None = None
@@ -169,18 +183,27 @@ class Node:
     def key(self, topic: Topic) -> str:
         return keys.key(self.rig, topic)
 
+    def key_stats(self, key: str) -> KeyStats:
+        """The traffic counters of ``key`` (made on first use)."""
+        stats = self.stats.get(key)
+        if stats is None:
+            stats = self.stats.setdefault(key, KeyStats(key))
+        return stats
+
     # --- pub/sub ---
     def publisher(self, topic: Topic, block: bool | None = None) -> Publisher:
         """A publisher of ``topic``; ``block`` (default: whether ``topic`` is in
         ``keys.BLOCKING``) makes it wait on congestion instead of dropping samples."""
         pub = Publisher(self.session, self.key(topic), block=topic in keys.BLOCKING if block is None else block)
         self._entities.append(pub)
+        self.key_stats(pub.key).count_sent(lambda: pub.sent)
         return pub
 
     def subscribe(self, topic: Topic, callback: Callable[[Message], None]) -> None:
         """Call ``callback`` with each valid message of ``topic``; count and drop the rest."""
         cls = keys.TOPIC_TYPES[topic]
         key = self.key(topic)
+        self.key_stats(key)
 
         def on_sample(sample: zenoh.Sample) -> None:
             self._deliver(key, sample.payload.to_bytes(), cls, callback)
@@ -195,6 +218,8 @@ class Node:
         subscriptions (each with its own delivery thread) do not promise under load. Keys of
         other topics are skipped undecoded."""
         by_key = {self.key(topic): (keys.TOPIC_TYPES[topic], handler) for topic, handler in handlers.items()}
+        for key in by_key:
+            self.key_stats(key)
         sub = self.session.declare_subscriber(keys.rig_wildcard(self.rig), zenoh.handlers.FifoChannel(1 << 16))
         self._entities.append(sub)
 
@@ -221,21 +246,28 @@ class Node:
 
     def _deliver(self, key: str, payload: bytes, cls: type[T], handler: Callable[[T], None]) -> None:
         """Decode ``payload`` (counted and dropped if it does not) and hand it to ``handler``;
-        a bug in one handler must not kill the thread that delivers everyone's messages."""
+        a bug in one handler must not kill the thread that delivers everyone's messages. Counts
+        the sample, its rejection or its handler's duration (``Node.stats``)."""
+        stats = self.stats[key]
+        stats.received += 1
         msg = self._decode(key, payload, cls)
         if msg is not None:
+            t0 = time.perf_counter_ns()
             try:
                 handler(msg)
             except Exception:
                 self.log.exception("handler for %s failed", key)
+            stats.handled(time.perf_counter_ns() - t0)
 
     def _decode(self, key: str, payload: bytes, cls: type[T]) -> T | None:
         try:
             return codec.decode(payload, cls)
         except codec.DecodeFailure as exc:
             self.drops[key] += 1
+            self.key_stats(key).reject(exc.reason)
             if self._drop_logs.setdefault(key, Throttle()).ready():
-                self.log.warning("dropped undecodable payload on %s (%d so far): %s", key, self.drops[key], exc)
+                self.log.warning("dropped undecodable payload on %s (%d so far; %s): %.300s", key, self.drops[key],
+                                 exc.reason, exc)
             return None
 
     # --- queries ---
@@ -245,8 +277,12 @@ class Node:
         no reply."""
         cls = keys.TOPIC_TYPES[topic]
         key = self.key(topic)
+        stats = self.key_stats(key)
+        replies = [0]
+        stats.count_sent(lambda: replies[0])
 
         def on_query(query: zenoh.Query) -> None:
+            stats.received += 1
             request = None
             if query.payload is not None:
                 request = self._decode(key, query.payload.to_bytes(), cls)
@@ -258,16 +294,19 @@ class Node:
                 self.log.exception("queryable %s failed", key)
                 return
             query.reply(key, codec.encode(reply))
+            replies[0] += 1
 
         self._entities.append(self.session.declare_queryable(key, on_query))
 
     def get(self, topic: Topic, reply_type: type[T], request: Message | None = None, timeout: float = 2.0) -> list[T]:
         """Query ``topic`` and return the valid replies (decoded as ``reply_type``)."""
         key = self.key(topic)
+        stats = self.key_stats(key)
         payload = codec.encode(request) if request is not None else None
         out: list[T] = []
         for reply in self.session.get(key, payload=payload, timeout=timeout):
             if reply.ok is not None:
+                stats.received += 1
                 msg = self._decode(key, reply.ok.payload.to_bytes(), reply_type)
                 if msg is not None:
                     out.append(msg)
@@ -281,6 +320,9 @@ class Node:
         trial event into the 10-30 ms before they are. Idempotent."""
         if self._token is None:
             self._token = self.session.liveliness().declare_token(keys.alive_key(self.rig, self.name))
+            if self._stats_period_s is not None and self._reporter is None:
+                self._reporter = StatsReporter(self.session, self.rig, self.name, self.stats, self.counters,
+                                               loop_overruns, self._stats_period_s)
 
     def watch_alive(self, on_change: Callable[[str, bool], None] | None = None) -> AliveSet:
         """Track which services of the rig are alive (history included)."""
@@ -291,6 +333,9 @@ class Node:
 
     # --- lifecycle ---
     def close(self) -> None:
+        if self._reporter is not None:  # first: its thread must not put on a closing session
+            self._reporter.close()
+            self._reporter = None
         for entity in reversed(self._entities):
             try:
                 entity.undeclare()

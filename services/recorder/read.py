@@ -46,7 +46,7 @@ from mcap.records import Channel, Chunk, DataEnd, Footer, Message, Metadata, Sch
 from mcap.stream_reader import StreamReader, breakup_chunk
 from mcap.writer import Writer
 
-from common.keys import TOPIC_TYPES, Topic
+from common.keys import STATS_TYPE, TOPIC_TYPES, Topic
 from services.recorder.recording import TOPIC_ALIVE, TOPIC_UNDECODABLE, Liveliness, Undecodable
 from services.recorder.segments import expand_recordings
 
@@ -148,6 +148,8 @@ def message_type(topic: str) -> type | None:
     3-D channels (plain JSON) and unknown ones."""
     if topic in _RECORDER_TYPES:
         return _RECORDER_TYPES[topic]
+    if topic.startswith("/stats/"):  # a service's counters (common/stats.py)
+        return STATS_TYPE
     try:
         return TOPIC_TYPES[Topic(topic.lstrip("/"))]
     except ValueError:

@@ -141,6 +141,15 @@ class Recorder:
         t = self._stamp(recv_ns)
         topic = self._by_key.get(key)
         if topic is None:
+            service = keys.stats_service(self.rig, key)
+            if service is not None:  # a service's counters (common/stats.py): on /stats/<service>
+                try:
+                    stats = codec.decode(payload, keys.STATS_TYPE)
+                except codec.DecodeFailure as exc:
+                    self._undecodable(key, str(exc), payload, t)
+                    return False
+                self._write_struct(f"/stats/{service}", stats, t, stats.stamp_ns, stats.seq)
+                return False
             self._undecodable(key, "no message type for this key", payload, t)
             return False
         try:
