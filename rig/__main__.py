@@ -9,6 +9,8 @@
           cores wired in-process (deterministic, faster than real time); prints a table.
   study   the simulated study: participants through the whole protocol on the multi-process
           rig, each recorded to MCAP; then the tables, the statistics and the figure.
+  health  listen to a running rig's stats keys for a few seconds and print one table per service
+          (alive, in/out rates, rejections, coalesced, overruns, latency); exit 1 if one is missing.
 """
 
 from __future__ import annotations
@@ -21,7 +23,7 @@ import threading
 from pathlib import Path
 
 from common.scene import DEFAULT_SCENE, load_scene
-from common.runtime import one_zenoh_thread
+from common.runtime import one_zenoh_thread, setup_logging
 from common.service import Node
 from common.session import SessionOptions, add_session_args, options_from_args
 from rig.display import LiveDisplay, format_table
@@ -199,6 +201,16 @@ def cmd_study(args: argparse.Namespace) -> int:
     return 0
 
 
+def cmd_health(args: argparse.Namespace) -> int:
+    from rig.health import main as health
+
+    try:
+        opts = options_from_args(args)
+    except ValueError as exc:
+        raise SystemExit(f"error: {exc}")
+    return health(args, opts)
+
+
 def main(argv: list[str] | None = None) -> int:
     parser = argparse.ArgumentParser(prog="python -m rig", description=__doc__,
                                      formatter_class=argparse.RawDescriptionHelpFormatter)
@@ -266,7 +278,15 @@ def main(argv: list[str] | None = None) -> int:
     study.add_argument("--max-attempt", type=float, default=60.0,
                        help="sim seconds one grasp attempt may take before it counts as failed (default 60)")
     study.add_argument("--scene", default=DEFAULT_SCENE, help="scene file (default: the project's default scene)")
+    from rig.health import add_args as health_args
+
+    health = sub.add_parser("health", help="a running rig's stats table (exit 1 when a service is missing)",
+                            description="Listen to the rig's stats keys and print one table (rig/health.py).")
+    health.set_defaults(fn=cmd_health)
+    health_args(health)
+    add_session_args(health)
     args = parser.parse_args(argv)
+    setup_logging("rig", "WARNING")  # bounded lines (runtime.BoundedFormatter), warnings and errors only
     one_zenoh_thread()  # before the orchestrator's session, as every service process does
     return args.fn(args)
 
