@@ -178,6 +178,7 @@ class Node:
         self._drop_logs: dict[str, Throttle] = {}
         self._entities: list = []
         self._token: zenoh.LivelinessToken | None = None
+        self._closing = False  # set by close: messages still arriving are dropped, not handled
 
     # --- naming ---
     def key(self, topic: Topic) -> str:
@@ -248,6 +249,8 @@ class Node:
         """Decode ``payload`` (counted and dropped if it does not) and hand it to ``handler``;
         a bug in one handler must not kill the thread that delivers everyone's messages. Counts
         the sample, its rejection or its handler's duration (``Node.stats``)."""
+        if self._closing:  # a backlog still being delivered: its handler's publishers are going away
+            return
         stats = self.stats[key]
         stats.received += 1
         msg = self._decode(key, payload, cls)
@@ -255,6 +258,9 @@ class Node:
             t0 = time.perf_counter_ns()
             try:
                 handler(msg)
+            except zenoh.ZError:
+                if not self._closing:
+                    self.log.exception("handler for %s failed", key)
             except Exception:
                 self.log.exception("handler for %s failed", key)
             stats.handled(time.perf_counter_ns() - t0)
@@ -333,10 +339,15 @@ class Node:
 
     # --- lifecycle ---
     def close(self) -> None:
+        """Stop handling, undeclare subscribers and queryables, then publishers (a handler still
+        running must not publish on an undeclared publisher: the shutdown tracebacks of issue
+        13), then the token; close the session if this node opened it."""
+        self._closing = True
         if self._reporter is not None:  # first: its thread must not put on a closing session
             self._reporter.close()
             self._reporter = None
-        for entity in reversed(self._entities):
+        publishers = [e for e in self._entities if isinstance(e, (Publisher, zenoh.Publisher))]
+        for entity in [e for e in reversed(self._entities) if not isinstance(e, (Publisher, zenoh.Publisher))] + publishers:
             try:
                 entity.undeclare()
             except Exception:  # already gone with the session

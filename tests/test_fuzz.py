@@ -234,10 +234,8 @@ def test_invalid_payloads_on_every_key_are_counted_and_dropped(rig, tmp_path):
 
 FLOOD = "needs the flood branch: "
 HOSTILE_CASES = [
-    pytest.param("unknown_objects", marks=pytest.mark.xfail(strict=True, reason=FLOOD + "beliefs and plans naming "
-                                                                               "objects not in the scene")),
-    pytest.param("mismatched_ids", marks=pytest.mark.xfail(strict=True, reason=FLOOD + "belief lists checked "
-                                                                              "against the scene")),
+    "unknown_objects",
+    "mismatched_ids",
     "odd_stamps",
     pytest.param("stray_trial_events", marks=pytest.mark.xfail(strict=True, reason=FLOOD + "trial events checked "
                                                                                   "against the running study")),

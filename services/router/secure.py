@@ -104,6 +104,9 @@ def access_control(rig: str) -> dict:
     for service in SERVICES:
         own = [f"{service}-token"]
         rules.append(_rule(f"{service}-token", ["ingress"], ["liveliness_token"], [keys.alive_key(rig, service)]))
+        # its counters (common/stats.py), for python -m rig health
+        rules.append(_rule(f"{service}-stats", ["ingress"], ["put"], [keys.stats_key(rig, service)]))
+        own.append(f"{service}-stats")
         if PUTS[service]:
             rules.append(_rule(f"{service}-put", ["ingress"], ["put"], map(k, PUTS[service])))
             own.append(f"{service}-put")
