@@ -4,7 +4,8 @@ Strict on the wire, lenient in Python: a message's Python constructor keeps its 
 payload must carry every field, its tag (``type``) and ``schema == SCHEMA_VERSION``, and every
 list, dict and string within its bound (``common.messages``). Each message type gets a strict
 mirror (``strict_mirror``): the same fields, types, bounds and tag, generated with
-``msgspec.defstruct`` without defaults, nested Structs mirrored too. A payload is decoded by the
+``msgspec.defstruct`` without defaults, nested Structs mirrored too, plus the wire's own check
+that parallel lists (``PARALLEL_LISTS``: a Belief's ids and probabilities) have one entry each. A payload is decoded by the
 mirror first (that validates everything and names what is wrong), then by the real type (what
 consumers get). Why two passes rather than one: msgspec fills a missing field's default and
 cannot say it did, and the mirror's instances are not the real type (equality, ``isinstance``,
@@ -40,7 +41,24 @@ MAX_PAYLOAD = 1 << 20
 
 #: Why a payload was rejected (the keys of ``TopicStats.rejected``).
 REASONS = ("not_msgpack", "wrong_tag", "wrong_schema", "missing_field", "wrong_type", "out_of_range",
-           "too_large", "invalid_value")
+           "too_large", "invalid_value", "mismatched_lengths")
+
+#: Lists that go together on the wire (one entry per id): checked by the strict mirror only, so
+#: a Python constructor may still build a broken message (to test a consumer's own checks).
+PARALLEL_LISTS: dict[str, tuple[tuple[str, str], ...]] = {
+    "Belief": (("grasp_ids", "grasp_probabilities"), ("goal_ids", "goal_probabilities")),
+    "AssistPlan": (("grasp_ids", "grasp_distribution"),),
+    "RobotState": (("q", "dq"),),
+}
+_MISMATCH = "mismatched lengths"
+
+
+def _parallel_check(pairs: tuple[tuple[str, str], ...]):
+    def __post_init__(self) -> None:
+        for a, b in pairs:
+            if len(getattr(self, a)) != len(getattr(self, b)):
+                raise ValueError(f"{_MISMATCH}: {a} has {len(getattr(self, a))}, {b} {len(getattr(self, b))}")
+    return __post_init__
 
 _encoder = msgspec.msgpack.Encoder()
 
@@ -95,9 +113,11 @@ def strict_mirror(cls: type[msgspec.Struct]) -> type[msgspec.Struct]:
     for name in cls.__struct_fields__:
         tp = Literal[SCHEMA_VERSION] if name == "schema" and issubclass(cls, Message) else _mirror_type(hints[name])
         fields.append((name, tp))
+    pairs = PARALLEL_LISTS.get(cls.__name__)
+    namespace = {"__post_init__": _parallel_check(pairs)} if pairs else None
     return msgspec.defstruct(f"Strict{cls.__name__}", fields, frozen=True, kw_only=not config.array_like,
                              array_like=config.array_like, tag=config.tag, tag_field=config.tag_field,
-                             module=__name__)
+                             module=__name__, namespace=namespace)
 
 
 class _Decoders(typing.NamedTuple):
@@ -123,6 +143,8 @@ def decoder(topic: Topic) -> msgspec.msgpack.Decoder:
 
 def classify(error: str) -> str:
     """The ``REASONS`` entry for one of msgspec's error messages."""
+    if _MISMATCH in error:
+        return "mismatched_lengths"
     if error.startswith("MessagePack data is malformed") or error.startswith("Input data was truncated"):
         return "not_msgpack"
     if "`$.type`" in error or "required field `type`" in error:

@@ -17,6 +17,7 @@ from __future__ import annotations
 import random
 import threading
 import time
+import zlib
 from collections import Counter
 from contextlib import contextmanager
 from typing import Iterator
@@ -164,14 +165,16 @@ def check_limits(states: list[m.RobotState]) -> None:
             assert moved <= CONFIG.max_linear_speed * 0.01 * (1 + 1e-6)
 
 
-def check_logs(procs: RigProcesses) -> dict[str, int]:
-    """No log line over the bound; returns the tracebacks per service."""
+def check_logs(procs: RigProcesses) -> dict[str, str]:
+    """No log line over the bound; returns each service's first traceback (from the line before)."""
     tracebacks = {}
     for service in SERVICES:
         raw = (procs.log_dir / f"{service}.log").read_bytes()
         long = [line[:120] for line in raw.split(b"\n") if len(line) > MAX_LOG_LINE]
         assert not long, (service, len(long), long[:3])
-        tracebacks[service] = raw.count(b"Traceback")
+        at = raw.find(b"Traceback")
+        if at >= 0:
+            tracebacks[service] = raw[raw.rfind(b"\n", 0, max(0, at - 1)) + 1:at + 1500].decode("utf-8", "replace")
     return tracebacks
 
 
@@ -228,7 +231,7 @@ def test_invalid_payloads_on_every_key_are_counted_and_dropped(rig, tmp_path):
     print(f"\n{len(puts)} puts and {len(queries)} queries sent in {sent_s:.1f} s, all counted after "
           f"{counted_s:.1f} s")
     check_limits(states)
-    assert not any(tracebacks.values()), tracebacks
+    assert not tracebacks, tracebacks
     assert all(code == 0 for code in codes.values()), codes
 
 
@@ -246,7 +249,7 @@ HOSTILE_CASES = [
 @pytest.mark.timeout(180)
 @pytest.mark.parametrize("case", HOSTILE_CASES)
 def test_valid_messages_with_hostile_content(rig, tmp_path, case):
-    rng = random.Random(hash(case) & 0xFFFF)
+    rng = random.Random(zlib.crc32(case.encode()))
     make = fz.HOSTILE_VALID[case]
     topics = (Topic.TRIAL_EVENT,) if case == "stray_trial_events" else KEYS
     per_key = PER_KEY if case == "stray_trial_events" else HOSTILE_PER_KEY
@@ -269,7 +272,9 @@ def test_valid_messages_with_hostile_content(rig, tmp_path, case):
         tracebacks = check_logs(procs)
     assert all(code == 0 for code in codes.values()), codes
     check_limits(states)
-    assert not any(tracebacks.values()), tracebacks  # bad content is warned about, never a traceback
+    for service, text in tracebacks.items():
+        print(f"--- {service}'s first traceback:\n{text}")
+    assert not tracebacks, sorted(tracebacks)  # bad content is warned about, never a traceback
     if case == "stray_trial_events":  # each one counted and ignored by every service that follows trials
         for service in ("inference", "arbiter", "input", "viz_bridge"):
             assert stats[service].counters.get("rejected_trial_event", 0) == strays, (service, stats[service].counters)

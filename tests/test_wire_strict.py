@@ -157,3 +157,18 @@ def test_strict_decoding_costs_about_one_more_decode(capsys):
         assert after < 3.0 * before + 1.0, lines[-1]  # two decodes and a length check, nothing more
     with capsys.disabled():
         print("\n" + "\n".join(lines))
+
+
+def test_parallel_lists_must_have_one_entry_each_on_the_wire():
+    belief = msgspec.to_builtins(SAMPLES[Topic.BELIEF])
+    short = dict(belief, goal_probabilities=belief["goal_probabilities"][:-1])
+    with pytest.raises(codec.DecodeFailure, match="goal_ids has 2, goal_probabilities 1") as info:
+        codec.decode(msgspec.msgpack.encode(short), m.Belief)
+    assert info.value.reason == "mismatched_lengths"
+    plan = msgspec.to_builtins(SAMPLES[Topic.ASSIST_PLAN])
+    assert _reason(msgspec.msgpack.encode(dict(plan, grasp_distribution=[1.0])), m.AssistPlan) == "mismatched_lengths"
+    state = msgspec.to_builtins(SAMPLES[Topic.ROBOT_STATE])
+    assert _reason(msgspec.msgpack.encode(dict(state, dq=[0.0] * 6)), m.RobotState) == "mismatched_lengths"
+    # a Python constructor may still build one (a consumer's own checks are tested with them)
+    assert len(m.Belief(grasp_ids=["A/x"], grasp_probabilities=[], goal_ids=[], goal_probabilities=[],
+                        most_likely_goal="A").grasp_ids) == 1
