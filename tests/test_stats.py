@@ -120,3 +120,33 @@ def test_counting_costs_little(make_node, capsys):
         print(f"\ndecode+handler {bare:.2f} us, with counting {counted:.2f} us (+{counted - bare:.2f} us)")
     assert counted - bare < 2.0
     assert node.stats[key].received == 25000
+
+
+def test_the_recorder_records_each_services_stats_on_its_own_channel(tmp_path):
+    from services.recorder.read import messages
+    from services.recorder.recording import Recorder
+    from services.recorder.segments import create_segment
+
+    stats = m.ServiceStats(seq=3, stamp_ns=5_000, service="arbiter", uptime_s=2.0, interval_s=1.0, overruns=1,
+                           counters={"coalesced": 4},
+                           topics=[m.TopicStats(key="robot/state", received=9, rejected={"wrong_tag": 2})])
+    path, n, f = create_segment(tmp_path, "S1")
+    rec = Recorder(f, "rec", "S1", n)
+    rec.on_sample(keys.stats_key("rec", "arbiter"), codec.encode(stats), time.time_ns())
+    rec.on_sample(keys.stats_key("rec", "arbiter"), b"\xc1", time.time_ns())  # a broken one: kept as undecodable
+    rec.finish()
+    got = [(r.topic, msg) for r, msg in messages([path]) if not r.topic.endswith("_3d")]
+    assert ("/stats/arbiter", stats) in got
+    assert rec.undecodable == 1
+
+
+def test_the_secured_router_lets_each_service_put_its_stats_and_no_other():
+    from services.router.secure import SERVICES, access_control
+
+    acl = access_control("lab")
+    rules = {r["id"]: r for r in acl["rules"]}
+    for service in SERVICES:
+        rule = rules[f"{service}-stats"]
+        assert rule["messages"] == ["put"] and rule["key_exprs"] == [keys.stats_key("lab", service)]
+        policy = next(p for p in acl["policies"] if p["id"] == service)
+        assert f"{service}-stats" in policy["rules"]
