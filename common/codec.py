@@ -5,13 +5,13 @@ payload must carry every field, its tag (``type``) and ``schema == SCHEMA_VERSIO
 list, dict and string within its bound (``common.messages``). Each message type gets a strict
 mirror (``strict_mirror``): the same fields, types, bounds and tag, generated with
 ``msgspec.defstruct`` without defaults, nested Structs mirrored too, plus the wire's own check
-that parallel lists (``PARALLEL_LISTS``: a Belief's ids and probabilities) have one entry each. A payload is decoded by the
-mirror first (that validates everything and names what is wrong), then by the real type (what
-consumers get). Why two passes rather than one: msgspec fills a missing field's default and
-cannot say it did, and the mirror's instances are not the real type (equality, ``isinstance``,
-recorded schema names); the second pass is what keeps both honest. Its cost is measured in
-``tests/test_wire_strict.py`` (about one more decode; a RobotState of the default scene
-~6 us, a UserCommand ~0.4 us).
+that parallel lists (``PARALLEL_LISTS``: a Belief's ids and probabilities) have one entry each.
+A payload is decoded by the mirror first (that validates everything and names what is wrong),
+then by the real type (what consumers get). Why two passes rather than one: msgspec fills a
+missing field's default and cannot say it did, and the mirror's instances are not the real type
+(equality, ``isinstance``, recorded schema names); the second pass keeps both honest. It costs
+about one more decode (``tests/test_wire_strict.py`` prints it: a RobotState of the default
+scene +5 us, a UserCommand +0.6 us, a Belief +1.1 us, CPU time on this 2-core machine).
 
 A payload that fails raises ``DecodeFailure`` with msgspec's reason (it names the field, e.g.
 ``Object missing required field `twist```) and a short ``reason`` from ``REASONS``, by which

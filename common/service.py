@@ -169,7 +169,7 @@ class Node:
         self.session = open_session(opts) if session is None else session
         self.drops: Counter[str] = Counter()  # undecodable payloads per key
         #: The service's own counters (coalesced commands, rejected trial events, loop overruns...),
-        #: by name; published with ``drops`` on the rig's stats key (issue 13).
+        #: by name; published on the node's stats key with the traffic counters (``common.stats``).
         self.counters: Counter[str] = Counter()
         #: Traffic per key: received, sent, rejected by reason, handler latency (``common.stats``).
         self.stats: dict[str, KeyStats] = {}
@@ -346,8 +346,8 @@ class Node:
         if self._reporter is not None:  # first: its thread must not put on a closing session
             self._reporter.close()
             self._reporter = None
-        publishers = [e for e in self._entities if isinstance(e, (Publisher, zenoh.Publisher))]
-        for entity in [e for e in reversed(self._entities) if not isinstance(e, (Publisher, zenoh.Publisher))] + publishers:
+        is_pub = lambda e: isinstance(e, (Publisher, zenoh.Publisher))  # noqa: E731
+        for entity in [e for e in reversed(self._entities) if not is_pub(e)] + [e for e in self._entities if is_pub(e)]:
             try:
                 entity.undeclare()
             except Exception:  # already gone with the session

@@ -105,7 +105,8 @@ class StatsReporter:
                  counters: Counter[str], overruns: Callable[[], int], period_s: float = STATS_PERIOD_S) -> None:
         if not 0.0 < period_s <= 3600.0:
             raise ValueError(f"stats period: {period_s} is outside (0, 3600]")
-        self.service, self.book, self.counters, self.overruns, self.period_s = service, book, counters, overruns, period_s
+        self.service, self.book, self.counters, self.overruns = service, book, counters, overruns
+        self.period_s = period_s
         self.key = keys.stats_key(rig, service)
         self._prefix = keys.rig_wildcard(rig)[:-2]  # "sc/<rig>/": keys are reported below it
         self._pub = session.declare_publisher(self.key, express=True)
