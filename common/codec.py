@@ -48,7 +48,6 @@ REASONS = ("not_msgpack", "wrong_tag", "wrong_schema", "missing_field", "wrong_t
 PARALLEL_LISTS: dict[str, tuple[tuple[str, str], ...]] = {
     "Belief": (("grasp_ids", "grasp_probabilities"), ("goal_ids", "goal_probabilities")),
     "AssistPlan": (("grasp_ids", "grasp_distribution"),),
-    "RobotState": (("q", "dq"),),
 }
 _MISMATCH = "mismatched lengths"
 

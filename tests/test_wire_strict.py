@@ -167,8 +167,6 @@ def test_parallel_lists_must_have_one_entry_each_on_the_wire():
     assert info.value.reason == "mismatched_lengths"
     plan = msgspec.to_builtins(SAMPLES[Topic.ASSIST_PLAN])
     assert _reason(msgspec.msgpack.encode(dict(plan, grasp_distribution=[1.0])), m.AssistPlan) == "mismatched_lengths"
-    state = msgspec.to_builtins(SAMPLES[Topic.ROBOT_STATE])
-    assert _reason(msgspec.msgpack.encode(dict(state, dq=[0.0] * 6)), m.RobotState) == "mismatched_lengths"
     # a Python constructor may still build one (a consumer's own checks are tested with them)
     assert len(m.Belief(grasp_ids=["A/x"], grasp_probabilities=[], goal_ids=[], goal_probabilities=[],
                         most_likely_goal="A").grasp_ids) == 1
