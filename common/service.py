@@ -49,8 +49,11 @@ class Publisher:
     (wall clock) so callers only set what they mean. ``block``: wait on congestion instead of
     dropping the sample (``zenoh.CongestionControl.BLOCK``)."""
 
-    def __init__(self, session: zenoh.Session, key: str, express: bool = True, block: bool = False) -> None:
-        # express: send at once instead of batching; control traffic is small and latency-bound.
+    def __init__(self, session: zenoh.Session, key: str, express: bool = False, block: bool = False) -> None:
+        # Not express: zenoh's batching does not hold a lone sample back (an idle link sends at once),
+        # and samples put together (the arbiter's command and plan) share one frame and one wake-up
+        # of each receiver. Measured on the lockstep study: -5 % CPU per simulated second, and no
+        # slower UserCommand -> RobotCommand (bench/latency.py p50 0.66-0.98 ms vs 0.88-1.08 ms).
         congestion = zenoh.CongestionControl.BLOCK if block else zenoh.CongestionControl.DROP
         self._pub = session.declare_publisher(key, express=express, congestion_control=congestion)
         self.blocking = block
