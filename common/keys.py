@@ -20,7 +20,7 @@ from enum import Enum
 from common import messages as m
 
 __all__ = ["Topic", "TOPIC_TYPES", "BLOCKING", "key", "rig_wildcard", "alive_key", "alive_prefix", "service_of",
-           "check_rig"]
+           "check_rig", "sender_key", "sender_prefix", "sender_of"]
 
 ROOT = "sc"
 _RIG_RE = re.compile(r"^[A-Za-z0-9_\-]+$")
@@ -110,3 +110,20 @@ def alive_prefix(rig: str) -> str:
 def service_of(alive: str) -> str:
     """The service name of a liveliness key (its last chunk)."""
     return alive.rsplit("/", 1)[-1]
+
+
+def sender_key(rig: str, service: str, zid: str) -> str:
+    """The registration token of ``service``'s zenoh session ``zid`` on ``rig``:
+    ``sc/<rig>/alive/<service>/<zid>`` (beside its alive token; ``alive_prefix`` does not match it)."""
+    return f"{alive_key(rig, service)}/{check_rig(zid)}"
+
+
+def sender_prefix(rig: str) -> str:
+    """Key expression matching every registration token of ``rig``."""
+    return f"{ROOT}/{check_rig(rig)}/alive/*/*"
+
+
+def sender_of(key: str) -> tuple[str, str]:
+    """(service, zid) of a registration token's key."""
+    service, zid = key.rsplit("/", 2)[-2:]
+    return service, zid

@@ -32,6 +32,7 @@ import zenoh
 from common import codec, keys
 from common.keys import Topic
 from common.messages import Message
+from common.senders import Senders
 from common.session import SessionOptions, open_session
 from common.throttle import Throttle
 
@@ -49,6 +50,9 @@ class Publisher:
         # express: send at once instead of batching; control traffic is small and latency-bound.
         congestion = zenoh.CongestionControl.BLOCK if block else zenoh.CongestionControl.DROP
         self._pub = session.declare_publisher(key, express=express, congestion_control=congestion)
+        # Every sample names its sender (session zid + entity), so consumers can tell the rig's
+        # own services from a stranger on the same keys (common.senders). One object, reused.
+        self._source = zenoh.SourceInfo(self._pub.id, 0)
         self.blocking = block
         self._seq = 0
         self._lock = threading.Lock()
@@ -60,7 +64,7 @@ class Publisher:
             self._seq += 1
             stamp = msg.stamp_ns or time.time_ns()
             sent = msgspec.structs.replace(msg, seq=self._seq, stamp_ns=stamp)
-            self._pub.put(codec.encode(sent))
+            self._pub.put(codec.encode(sent), source_info=self._source)
         return sent
 
     def wait_matched(self, timeout: float = 5.0) -> bool:
@@ -164,6 +168,10 @@ class Node:
         self._drop_logs: dict[str, Throttle] = {}
         self._entities: list = []
         self._token: zenoh.LivelinessToken | None = None
+        self._sender_token: zenoh.LivelinessToken | None = None
+        self._senders: Senders | None = None
+        self._foreign_logs: dict[str, Throttle] = {}
+        self.closing = False  # set by close(): what a handler raises from then on is not a bug
 
     # --- naming ---
     def key(self, topic: Topic) -> str:
@@ -177,24 +185,38 @@ class Node:
         self._entities.append(pub)
         return pub
 
-    def subscribe(self, topic: Topic, callback: Callable[[Message], None]) -> None:
-        """Call ``callback`` with each valid message of ``topic``; count and drop the rest."""
+    def subscribe(self, topic: Topic, callback: Callable[[Message], None], only_from: str | None = None) -> None:
+        """Call ``callback`` with each valid message of ``topic``; count and drop the rest.
+        ``only_from``: take only samples of that service's registered sessions (common.senders);
+        others are counted in ``counters["foreign_<topic>"]`` and dropped undecoded."""
         cls = keys.TOPIC_TYPES[topic]
         key = self.key(topic)
+        if only_from is None:
+            def on_sample(sample: zenoh.Sample) -> None:
+                self._deliver(key, sample.payload.to_bytes(), cls, callback)
+        else:
+            senders = self.senders
 
-        def on_sample(sample: zenoh.Sample) -> None:
-            self._deliver(key, sample.payload.to_bytes(), cls, callback)
+            def on_sample(sample: zenoh.Sample) -> None:
+                if senders.admits(only_from, sample):
+                    self._deliver(key, sample.payload.to_bytes(), cls, callback)
+                else:
+                    self._foreign(topic, only_from)
 
         self._entities.append(self.session.declare_subscriber(key, on_sample))
 
-    def subscribe_ordered(self, handlers: dict[Topic, Callable[[Message], None]]) -> None:
+    def subscribe_ordered(self, handlers: dict[Topic, Callable[[Message], None]],
+                          only_from: dict[Topic, str] | None = None) -> None:
         """Call each topic's handler with its valid messages in the order they arrived, across
         topics: one subscription to the rig's whole key space, taken by one thread. A publisher's
         samples keep their order on the wire (one transmission queue per link), and so they do
         here: robot_sim's grasp event is handled before its next state, which separate
         subscriptions (each with its own delivery thread) do not promise under load. Keys of
-        other topics are skipped undecoded."""
+        other topics are skipped undecoded. ``only_from``: per topic, as in ``subscribe``."""
+        only_from = only_from or {}
+        senders = self.senders if only_from else None
         by_key = {self.key(topic): (keys.TOPIC_TYPES[topic], handler) for topic, handler in handlers.items()}
+        owners = {self.key(topic): (topic, service) for topic, service in only_from.items()}
         sub = self.session.declare_subscriber(keys.rig_wildcard(self.rig), zenoh.handlers.FifoChannel(1 << 16))
         self._entities.append(sub)
 
@@ -209,6 +231,10 @@ class Node:
                 key = str(sample.key_expr)
                 entry = by_key.get(key)
                 if entry is not None:
+                    owner = owners.get(key)
+                    if owner is not None and not senders.admits(owner[1], sample):  # type: ignore[union-attr]
+                        self._foreign(*owner)
+                        continue
                     self._deliver(key, sample.payload.to_bytes(), *entry)
 
         threading.Thread(target=pump, name=f"{self.name}-ordered", daemon=True).start()
@@ -227,7 +253,23 @@ class Node:
             try:
                 handler(msg)
             except Exception:
-                self.log.exception("handler for %s failed", key)
+                if not self.closing:  # closing: a put on an undeclared publisher, not a bug
+                    self.log.exception("handler for %s failed", key)
+
+    @property
+    def senders(self) -> Senders:
+        """The rig's registered sessions per service (one liveliness subscriber, made on first use)."""
+        if self._senders is None:
+            self._senders = Senders(self.session, self.rig)
+            self._entities.append(self._senders)
+        return self._senders
+
+    def _foreign(self, topic: Topic, service: str) -> None:
+        name = f"foreign_{topic.name.lower()}"
+        self.counters[name] += 1
+        if self._foreign_logs.setdefault(name, Throttle()).ready():
+            self.log.warning("ignored %s from a session that is not the rig's %s (%d so far)",
+                             topic.value, service, self.counters[name])
 
     def _decode(self, key: str, payload: bytes, cls: type[T]) -> T | None:
         try:
@@ -281,6 +323,8 @@ class Node:
         trial event into the 10-30 ms before they are. Idempotent."""
         if self._token is None:
             self._token = self.session.liveliness().declare_token(keys.alive_key(self.rig, self.name))
+            self._sender_token = self.session.liveliness().declare_token(
+                keys.sender_key(self.rig, self.name, str(self.session.zid())))
 
     def watch_alive(self, on_change: Callable[[str, bool], None] | None = None) -> AliveSet:
         """Track which services of the rig are alive (history included)."""
@@ -291,18 +335,20 @@ class Node:
 
     # --- lifecycle ---
     def close(self) -> None:
+        self.closing = True
         for entity in reversed(self._entities):
             try:
                 entity.undeclare()
             except Exception:  # already gone with the session
                 pass
         self._entities.clear()
-        if self._token is not None:
-            try:
-                self._token.undeclare()
-            except Exception:
-                pass
-            self._token = None
+        for token in (self._token, self._sender_token):
+            if token is not None:
+                try:
+                    token.undeclare()
+                except Exception:
+                    pass
+        self._token = self._sender_token = None
         if self._own_session and not self.session.is_closed():
             self.session.close()
 

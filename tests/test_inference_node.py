@@ -54,13 +54,15 @@ def settle(driver, beliefs, n: int) -> None:
 
 
 def test_every_user_command_gets_a_belief_at_the_state_it_answers(rig_nodes):
+    """The lockstep rule: a command answered before the next one arrives is never coalesced, and
+    each is answered at the state it names."""
     driver, beliefs = rig_nodes
     states, users = driver.publisher(Topic.ROBOT_STATE), driver.publisher(Topic.USER_COMMAND)
     assert states.wait_matched() and users.wait_matched()      # let the subscriptions meet
     for k in range(1, 41):
         states.put(RobotState(tick=k, gripper_pose=SCENE.start_pose, stamp_ns=k * 10_000_000))
         users.put(UserCommand(twist=TOWARD_A, active=True, state_seq=k, stamp_ns=k * 10_000_000))
-    settle(driver, beliefs, 40)
+        settle(driver, beliefs, k)                             # as lockstep does: the next state waits for it
     time.sleep(0.1)
     assert len(beliefs) == 40                                  # one each, no more
     assert [b.user_seq for b in beliefs] == list(range(1, 41))
@@ -70,11 +72,38 @@ def test_every_user_command_gets_a_belief_at_the_state_it_answers(rig_nodes):
     assert beliefs[-1].goal_probabilities[0] > beliefs[0].goal_probabilities[0] > 0.25
 
 
+def test_a_burst_is_coalesced_to_the_latest_and_every_command_is_accounted_for(make_node):
+    """Commands faster than the worker: the newest is always answered, the ones it replaced are
+    counted, none is silently lost (received = answered + coalesced)."""
+    inference_node, driver = make_node("inference", announce=False), make_node("driver")
+    wired = InferenceNode(inference_node, GoalEstimator(SCENE))
+    try:
+        beliefs: list[Belief] = []
+        driver.subscribe(Topic.BELIEF, beliefs.append)
+        states, users = driver.publisher(Topic.ROBOT_STATE), driver.publisher(Topic.USER_COMMAND)
+        assert states.wait_matched() and users.wait_matched()
+        states.put(RobotState(gripper_pose=SCENE.start_pose, stamp_ns=10_000_000))
+        n = 2000
+        for k in range(1, n + 1):
+            users.put(UserCommand(twist=TOWARD_A, active=True, stamp_ns=10_000_000 + k * 1_000_000))
+        assert wait_for(lambda: wired.received and wired.answered + wired.coalesced == wired.received
+                        and beliefs and beliefs[-1].user_seq == wired.received, 10.0)
+        time.sleep(0.2)
+        # zenoh may drop a burst sample before it arrives (DROP congestion); what arrived is accounted for.
+        assert wired.answered + wired.coalesced == wired.received <= n
+        assert len(beliefs) == wired.answered and wired.coalesced > 0
+        assert [b.user_seq for b in beliefs] == sorted(b.user_seq for b in beliefs)  # in order, each once
+        assert beliefs[-1].user_seq == wired.received and inference_node.counters["coalesced"] == wired.coalesced
+    finally:
+        wired.close()
+
+
 def test_inactive_commands_and_commands_before_any_state_apply_the_transition_only(rig_nodes):
     driver, beliefs = rig_nodes
     users = driver.publisher(Topic.USER_COMMAND)
     assert users.wait_matched()
     users.put(UserCommand(twist=TOWARD_A, active=True))        # no RobotState yet
+    settle(driver, beliefs, 1)
     users.put(UserCommand(active=False))
     settle(driver, beliefs, 2)
     assert [b.observed_action for b in beliefs] == [None, None]
@@ -92,9 +121,9 @@ def test_trial_start_and_a_successful_grasp_reset_the_belief(rig_nodes):
     stamps = itertools.count(20_000_000, 20_000_000)
 
     def push(n: int, total: int) -> None:
-        for _ in range(n):
+        for i in range(n):  # one at a time, as a 50 Hz source sends them (a burst would be coalesced)
             users.put(UserCommand(twist=TOWARD_A, active=True, stamp_ns=next(stamps)))
-        settle(driver, beliefs, total)
+            settle(driver, beliefs, total - n + i + 1)
 
     push(30, 30)
     assert beliefs[-1].inferred_goal == "A"

@@ -5,12 +5,16 @@ that wakes the worker when a message it answers to arrives.
 state or a user command (the brief: answer as soon as one arrives, no timer tick), and in
 lockstep also on a belief; so the three rings share one condition here. Offers run on zenoh's
 threads and only store and notify.
+
+A UserCommand replaced by a newer one before any answer used it was coalesced: counted in
+``counters["coalesced"]`` (the node's), so a flood shows as a number, not as silence.
 """
 
 from __future__ import annotations
 
 import threading
 import time
+from collections import Counter
 from typing import Callable
 
 from common.messages import Belief, RobotState, UserCommand
@@ -23,12 +27,14 @@ Snapshot = tuple[RobotState, "UserCommand | None", "Belief | None"]
 class Inbox:
     """Latest-only holder of the three inputs of the arbiter."""
 
-    def __init__(self) -> None:
+    def __init__(self, counters: Counter[str] | None = None) -> None:
+        self.counters: Counter[str] = counters if counters is not None else Counter()
         self._cond = threading.Condition()
         self._state: RobotState | None = None
         self._user: UserCommand | None = None
         self._belief: Belief | None = None
         self._fresh = False  # a state or user command arrived since the last take
+        self._user_used = True  # the held user command went into an answer (or there is none)
         self._belief_fresh = False  # a belief arrived since the last take (real time: prepare u_r)
 
     # --- zenoh side ---
@@ -43,7 +49,9 @@ class Inbox:
 
     def offer_user(self, msg: UserCommand) -> None:
         with self._cond:
-            self._user, self._fresh = msg, True
+            if not self._user_used:
+                self.counters["coalesced"] += 1
+            self._user, self._fresh, self._user_used = msg, True, False
             self._cond.notify_all()
 
     def offer_belief(self, msg: Belief) -> None:
@@ -65,6 +73,7 @@ class Inbox:
             fresh, self._fresh = self._fresh, False
             if not fresh or self._state is None:  # nothing to answer before the first state
                 return None
+            self._user_used = True
             return self._state, self._user, self._belief
 
     def take_work(self, timeout: float) -> tuple[bool, Snapshot] | None:
@@ -79,6 +88,8 @@ class Inbox:
             self._fresh = self._belief_fresh = False
             if not (fresh or belief_fresh) or self._state is None:
                 return None
+            if fresh:
+                self._user_used = True
             return fresh, (self._state, self._user, self._belief)
 
     def take_state(self, timeout: float, after_seq: int) -> RobotState | None:
@@ -106,6 +117,6 @@ class Inbox:
                             and (not need_belief() or (self._belief is not None and self._belief.state_seq >= k)))
                 now = time.monotonic()
                 if complete or now >= deadline or stop.is_set():
-                    self._fresh = False
+                    self._fresh, self._user_used = False, True
                     return (current, self._user, self._belief), complete
                 self._cond.wait(min(poll_s, deadline - now))

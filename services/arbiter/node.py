@@ -5,6 +5,11 @@ the plan for the new trial and sets the round's alpha; acknowledged, see common.
 plan); watches inference's liveliness token; answers ControlRequests on
 ``Topic.ARBITER_CONTROL`` (set_alpha, get, reset); publishes RobotCommand and AssistPlan.
 
+UserCommands are taken only from the rig's input service (common.senders; a stranger's are
+counted in ``node.counters["foreign_user_command"]``), Beliefs only when they fit the scene
+(common.validate; else counted in ``rejected_belief``), and the inbox keeps the latest of
+each, counting a UserCommand replaced before it was answered in ``coalesced``.
+
 Real time: a worker thread answers as soon as a new RobotState or UserCommand arrives, with
 the latest of each (no timer tick). Lockstep: on state k it waits until it holds a
 UserCommand and a Belief with state_seq >= k (the belief only while inference is alive), or
@@ -21,12 +26,13 @@ import time
 from pathlib import Path
 
 from common.keys import Topic
-from common.messages import ControlReply, ControlRequest, GraspEvent, Message, TrialEvent
+from common.messages import Belief, ControlReply, ControlRequest, GraspEvent, Message, Scene, TrialEvent
 from common.scene import DEFAULT_SCENE, load_scene
 from common.service import Node
 from common.session import SessionOptions
 from common.throttle import Throttle
 from common.trials import TrialFollower
+from common.validate import SceneCheck
 from services.arbiter.arbiter import Arbiter
 from services.arbiter.config import ArbiterConfig
 from services.arbiter.inbox import Inbox, Snapshot
@@ -35,17 +41,21 @@ __all__ = ["INFERENCE_SERVICE", "ArbiterNode", "serve", "add_args", "config_from
 
 #: The liveliness token (sc/<rig>/alive/<name>) whose absence means fallback to teleoperation.
 INFERENCE_SERVICE = "inference"
+#: The service whose UserCommands are the rig's own.
+INPUT_SERVICE = "input"
 #: How often (s) a waiting worker checks the stop event.
 POLL_S = 0.05
 
 class ArbiterNode:
     """An Arbiter on a Node. ``serve(stop)`` runs the worker in the calling thread."""
 
-    def __init__(self, node: Node, arbiter: Arbiter) -> None:
+    def __init__(self, node: Node, arbiter: Arbiter, scene: Scene | None = None) -> None:
         self.node = node
         self.arbiter = arbiter
         self.log = logging.getLogger("sc.arbiter")
-        self.inbox = Inbox()
+        self.inbox = Inbox(node.counters)
+        self.check = SceneCheck(scene)  # without a scene: the lists against each other only
+        self._belief_warn = Throttle()
         self._lock = threading.Lock()  # the core is stepped by the worker, reset by callbacks
         self.answered = 0
         self.lockstep_timeouts = 0
@@ -55,11 +65,11 @@ class ArbiterNode:
         self._plan_pub = node.publisher(Topic.ASSIST_PLAN)
         self.alive = node.watch_alive(self._on_alive)
         node.subscribe(Topic.ROBOT_STATE, self.inbox.offer_state)
-        node.subscribe(Topic.USER_COMMAND, self.inbox.offer_user)
-        node.subscribe(Topic.BELIEF, self.inbox.offer_belief)
+        node.subscribe(Topic.USER_COMMAND, self.inbox.offer_user, only_from=INPUT_SERVICE)
+        node.subscribe(Topic.BELIEF, self._on_belief)
         node.subscribe(Topic.GRASP_EVENT, self._on_grasp)
         node.queryable(Topic.ARBITER_CONTROL, self._on_control)
-        self.trials = TrialFollower(node, self._on_trial, self._on_trial)
+        self.trials = TrialFollower(node, self._on_trial, self._on_trial, objects=self.check.goal_ids)
         node.announce()  # last: the rig sees the arbiter only once it is wired
 
     def inference_alive(self) -> bool:
@@ -70,6 +80,18 @@ class ArbiterNode:
         if service == INFERENCE_SERVICE:
             self.log.info("inference %s", "joined" if alive else "left: falling back to teleoperation")
             self.inbox.wake()
+
+    def _on_belief(self, belief: Belief) -> None:
+        reason = self.check.belief(belief)
+        if reason is None:
+            self.inbox.offer_belief(belief)
+            return
+        counters = self.node.counters
+        counters["rejected_belief"] += 1
+        counters[f"rejected_belief_{reason}"] += 1
+        if self._belief_warn.ready():
+            self.log.warning("ignored a belief that does not fit the scene: %s (%d so far)", reason.replace("_", " "),
+                             counters["rejected_belief"])
 
     def _on_trial(self, event: Message) -> None:
         assert isinstance(event, TrialEvent)
@@ -117,7 +139,7 @@ class ArbiterNode:
                     "lockstep": c.lockstep, "trial_id": self.arbiter.trial_id,
                     "target_goal": self.arbiter.controller.target_goal,
                     "inference_alive": self.inference_alive(), "answered": self.answered,
-                    "lockstep_timeouts": self.lockstep_timeouts}
+                    "lockstep_timeouts": self.lockstep_timeouts, "counters": dict(self.node.counters)}
 
     # --- worker ---
     def serve(self, stop: threading.Event) -> None:
@@ -180,9 +202,9 @@ class ArbiterNode:
                              self.arbiter.config.lockstep_timeout_s, self.lockstep_timeouts)
 
 
-def serve(node: Node, arbiter: Arbiter, stop: threading.Event) -> ArbiterNode:
+def serve(node: Node, arbiter: Arbiter, stop: threading.Event, scene: Scene | None = None) -> ArbiterNode:
     """Wire ``arbiter`` to ``node`` and answer until ``stop`` is set (blocks)."""
-    wired = ArbiterNode(node, arbiter)
+    wired = ArbiterNode(node, arbiter, scene)
     wired.serve(stop)
     return wired
 
@@ -221,5 +243,7 @@ def run(args: argparse.Namespace, opts: SessionOptions, stop: threading.Event) -
     config = config_from_args(args)
     scene = load_scene(args.scene)
     with Node("arbiter", opts) as node:
-        wired = serve(node, Arbiter(scene, config), stop)
-        wired.log.info("stopped after %d commands (%d lockstep timeouts)", wired.answered, wired.lockstep_timeouts)
+        wired = serve(node, Arbiter(scene, config), stop, scene)
+        wired.log.info("stopped after %d commands (%d lockstep timeouts, %d user commands coalesced, %d foreign "
+                       "ignored)", wired.answered, wired.lockstep_timeouts, node.counters["coalesced"],
+                       node.counters["foreign_user_command"])

@@ -1,14 +1,25 @@
 """The inference node: GoalEstimator on the rig.
 
 Subscribes to UserCommand, RobotState, TrialEvent and GraspEvent; publishes one Belief on
-``inference/belief`` for EVERY UserCommand, answered in the subscription callback itself, so a
-command is answered as soon as it arrives (no timer, no queue; one update costs ~0.1-0.2 ms
-at the scene's size, well within what a zenoh callback may take).
+``inference/belief`` for every UserCommand it processes. The zenoh callback only puts the
+command in a ring of one (``common.service.Latest``'s rule, the BRIEF's: work on the latest
+input); a worker thread takes it, updates the estimator and publishes. While the worker keeps up
+(~0.1-0.2 ms an update at the scene's size, against one command per 10-20 ms) every command is
+answered, in order; commands that arrive faster than it updates are coalesced: a newer command
+replaces one not yet taken, which is counted in ``node.counters["coalesced"]``. Nothing is lost
+from the evidence by that: each update weighs its command by the message time since the
+previous update's (the estimator's rule), so the newest command covers the time of those it
+replaced. A lockstep rig never coalesces its own stream (the operator's next command answers
+the next state, which waits for this belief), so lockstep runs stay deterministic.
+
+Only the rig's own input is taken: UserCommands from a session that is not the input service's
+(common.senders) are counted in ``node.counters["foreign_user_command"]`` and dropped before
+they are decoded, so a flood from a stranger costs a check per sample and nothing else.
 
 A command is answered at the gripper pose of the RobotState it names (``state_seq``, set by
 the simulated operator in lockstep runs), so lockstep runs are deterministic: the last few
 states are kept by seq, and when the named state has not arrived yet (it comes straight from
-robot_sim while the command took a detour through input, so this is rare) the callback waits
+robot_sim while the command took a detour through input, so this is rare) the worker waits
 for it up to ``STATE_WAIT_S`` before using the newest. Live sources (state_seq 0) are
 answered at the newest state. An active command before any RobotState has no pose to score
 against and applies the transition only (logged).
@@ -29,6 +40,7 @@ import time
 from collections import OrderedDict
 
 import msgspec
+import zenoh
 
 from common.keys import Topic
 from common.messages import GraspEvent, RobotState, Scene, TrialEvent, UserCommand
@@ -44,16 +56,21 @@ __all__ = ["NAME", "STATE_WAIT_S", "SCENE_TIMEOUT_S", "InferenceNode", "add_args
            "resolve_scene", "serve", "run"]
 
 NAME = "inference"
+#: The service whose UserCommands are the rig's own (common.senders).
+INPUT_SERVICE = "input"
 #: How long a command waits for the RobotState it answers (s of wall time).
 STATE_WAIT_S = 0.005
 #: States kept by seq for commands that answer an older one (0.16 s at 100 Hz).
 KEEP_STATES = 16
 #: Without --scene, how long to ask the rig for its scene before taking the default (s).
 SCENE_TIMEOUT_S = 1.0
+#: How often (s) an idle worker checks whether it is to stop.
+POLL_S = 0.1
 
 
 class InferenceNode:
-    """The estimator wired to ``node``'s subscriptions; every answer goes out on BELIEF."""
+    """The estimator wired to ``node``'s subscriptions; every answer goes out on BELIEF from a
+    worker thread (started here; ``close`` stops it)."""
 
     def __init__(self, node: Node, estimator: GoalEstimator) -> None:
         self.node, self.estimator, self.log = node, estimator, node.log
@@ -62,16 +79,26 @@ class InferenceNode:
         self._states: OrderedDict[int, RobotState] = OrderedDict()
         self.latest: RobotState | None = None         # the newest RobotState
         self.answered = 0                              # Beliefs published
+        self.received = 0                              # the rig's own UserCommands taken in
         self.without_state = 0                         # active commands before any state
+        self._ring = threading.Condition()             # the ring of one and its wake-up
+        self._pending: UserCommand | None = None
+        self._stop = threading.Event()
         self._warn = Throttle()
         self._pub = node.publisher(Topic.BELIEF)
         node.subscribe(Topic.ROBOT_STATE, self._on_state)
         node.subscribe(Topic.GRASP_EVENT, self._on_grasp)
-        node.subscribe(Topic.USER_COMMAND, self._on_user)
-        self.trials = TrialFollower(node, self._on_trial)
+        node.subscribe(Topic.USER_COMMAND, self._on_user, only_from=INPUT_SERVICE)
+        self.trials = TrialFollower(node, self._on_trial, objects=estimator.goal_ids)
+        self._worker = threading.Thread(target=self._work, name="inference-worker", daemon=True)
+        self._worker.start()
         node.announce()  # last: the rig sees inference only once it is wired
 
-    # --- inputs ---
+    @property
+    def coalesced(self) -> int:
+        return self.node.counters["coalesced"]
+
+    # --- inputs (zenoh threads: store and notify) ---
     def _on_state(self, state: RobotState) -> None:
         with self._states_changed:
             if self.latest is not None and state.seq < self.latest.seq:
@@ -94,6 +121,30 @@ class InferenceNode:
                 self.estimator.reset(self.estimator.trial_id)
 
     def _on_user(self, user: UserCommand) -> None:
+        with self._ring:
+            self.received += 1
+            if self._pending is not None:
+                self.node.counters["coalesced"] += 1   # replaced before the worker took it
+            self._pending = user
+            self._ring.notify()
+
+    # --- the worker ---
+    def _work(self) -> None:
+        while not self._stop.is_set():
+            with self._ring:
+                if self._pending is None:
+                    self._ring.wait(POLL_S)
+                user, self._pending = self._pending, None
+            if user is None:
+                continue
+            try:
+                self._answer(user)
+            except zenoh.ZError:
+                if self.node.closing:
+                    return                             # the node closed under us: stopping
+                raise
+
+    def _answer(self, user: UserCommand) -> None:
         state = self._state_for(user)
         if state is None:
             if user.active:
@@ -102,6 +153,14 @@ class InferenceNode:
         with self._lock:  # publishing inside keeps beliefs in the order of the updates
             self._pub.put(self.estimator.observe(user, state))
             self.answered += 1
+
+    def close(self, timeout: float = 2.0) -> None:
+        """Stop the worker (before the node closes, so no put meets an undeclared publisher)."""
+        self._stop.set()
+        with self._ring:
+            self._ring.notify()
+        if self._worker is not threading.current_thread():
+            self._worker.join(timeout)
 
     # --- helpers ---
     def _state_for(self, user: UserCommand) -> RobotState | None:
@@ -151,7 +210,9 @@ def serve(node: Node, scene: Scene, config: InferenceConfig, stop: threading.Eve
                   len(inference.estimator.grasp_ids), len(inference.estimator.goal_ids),
                   config.beta, config.t_grasp, config.t_goal)
     stop.wait()
-    node.log.info("answered %d user commands", inference.answered)
+    inference.close()
+    node.log.info("answered %d user commands (%d coalesced, %d foreign ignored)", inference.answered,
+                  inference.coalesced, node.counters["foreign_user_command"])
     return inference
 
 

@@ -145,7 +145,10 @@ class OperatorNode:
         node.subscribe(Topic.ROBOT_STATE, self.on_state)
         if population:
             node.subscribe(Topic.PARTICIPANT, self.on_participant)
-        self.trials = TrialFollower(node, self.on_trial_start, self.on_trial_event)
+        # Trial events are checked by the follower (sender, trial in force, object of the scene:
+        # common.trials), so a stray round_end or an unknown object never reaches the operator.
+        self.trials = TrialFollower(node, self.on_trial_start, self.on_trial_event,
+                                    objects=[obj.id for obj in operator.scene.objects])
         node.announce()  # last: the rig sees input only once it is wired
 
     def on_participant(self, info: ParticipantInfo) -> None:

@@ -125,7 +125,8 @@ class IntentHolograms:
         goal, p = None, 0.0
         if self.belief is not None:
             goal = self.belief.inferred_goal or self.belief.most_likely_goal
-            p = self.belief.goal_probabilities[self.belief.goal_ids.index(goal)] if goal in self.belief.goal_ids else 0.0
+            i = self.belief.goal_ids.index(goal) if goal in self.belief.goal_ids else -1
+            p = self.belief.goal_probabilities[i] if 0 <= i < len(self.belief.goal_probabilities) else 0.0
         plan = self.plan
         return {"trial_id": self.trial_id, "instructed": self.instructed, "condition": self.condition,
                 "inferred_goal": self.belief.inferred_goal if self.belief else None, "most_likely_goal": goal,

@@ -9,6 +9,10 @@ keyframe. Nothing queues: each input is applied on arrival (the core's work is a
 operations), zenoh drops rather than blocks for a slow subscriber, and viewers get the latest
 robot state at most ``viewer_state_hz`` times a second.
 
+Beliefs and plans that do not fit the scene (lists of different lengths, unknown goals or
+grasps: common.validate) are counted in ``node.counters`` (``rejected_belief``,
+``rejected_plan``, by reason) and dropped with a warning at most every 5 s.
+
 An AssistPlan silent for ``plan_timeout_s`` (the arbiter died or stopped) clears the sphere
 and ghosts; the registration (``AnchorTransform.pose``) is kept in ``anchor_file`` across
 restarts and reloads. With a ``survey`` desk (the web viewer's), the study's survey requests
@@ -26,7 +30,9 @@ from pathlib import Path
 from common.keys import Topic
 from common.messages import AnchorTransform, AssistPlan, Belief, GraspEvent, Hologram, Pose, RobotState, TrialEvent
 from common.service import Node
+from common.throttle import Throttle
 from common.trials import TrialFollower
+from common.validate import SceneCheck
 from services.viz_bridge.holograms import IntentHolograms
 from services.viz_bridge.survey_page import SurveyDesk, wire as wire_survey
 from services.viz_bridge.viewer import Viewer
@@ -77,13 +83,15 @@ class VizNode:
         self._last_status_out = 0.0
         self.published = 0     # HologramScenes of changes published
         self.keyframes = 0
+        self.check = SceneCheck(core.scene)
+        self._reject_warn = Throttle()
         self._holograms = node.publisher(Topic.HOLOGRAMS)
         self._anchor_pub = node.publisher(Topic.ANCHOR)
         node.subscribe(Topic.ASSIST_PLAN, self._on_plan)
         node.subscribe(Topic.BELIEF, self._on_belief)
         node.subscribe(Topic.ROBOT_STATE, self._on_state)
         node.subscribe(Topic.GRASP_EVENT, self._on_grasp)
-        self.trials = TrialFollower(node, self._on_trial, self._on_trial)
+        self.trials = TrialFollower(node, self._on_trial, self._on_trial, objects=self.check.goal_ids)
         self.survey = survey
         if survey is not None:
             wire_survey(node, survey)
@@ -94,12 +102,28 @@ class VizNode:
         node.announce()
 
     # --- inputs (zenoh threads) ---
+    def _rejected(self, what: str, reason: str | None) -> bool:
+        """Count and (rate-limited) report a message that does not fit the scene."""
+        if reason is None:
+            return False
+        counters = self.node.counters
+        counters[f"rejected_{what}"] += 1
+        counters[f"rejected_{what}_{reason}"] += 1
+        if self._reject_warn.ready():
+            log.warning("ignored a %s that does not fit the scene: %s (%d so far)", what, reason.replace("_", " "),
+                        counters[f"rejected_{what}"])
+        return True
+
     def _on_plan(self, plan: AssistPlan) -> None:
+        if self._rejected("plan", self.check.plan(plan)):
+            return
         with self._lock:
             self._last_plan = time.monotonic()
             self._emit(self.core.on_plan(plan), status=True)
 
     def _on_belief(self, belief: Belief) -> None:
+        if self._rejected("belief", self.check.belief(belief)):
+            return
         with self._lock:
             self._emit(self.core.on_belief(belief), status=True)
 
