@@ -15,6 +15,14 @@ operator's commands and the robot's states come from two publishers and may arri
 order, a ``CommandGate`` decides which UserCommands are the trial's by what they answer, not by
 when they arrive; the orchestrator (live) and the recorder's replay (from a recording) share it,
 which is what makes their measures equal.
+
+Only the rig's own input counts. Live, the orchestrator takes UserCommands from the input
+service's session alone (``common.senders``: a stranger's flood is dropped before the gate).
+From content alone, which is all a recording has, the gate adds two rules that the rig's own
+operator never trips: a state is answered once (the first command answering it counts, a
+second answer to the same state is another source's), and once a trial's commands answer
+states (the simulated operator), a command that answers none (``state_seq`` 0, a script's or a
+pad's) is not the trial's. Both are counted in ``CommandGate.foreign``.
 """
 
 from __future__ import annotations
@@ -158,6 +166,10 @@ class CommandGate:
     ``state_seq`` (a person's gamepad or keyboard) has nothing to go by: it counts by arrival,
     after the current attempt's first state and before its end.
 
+    A second command answering the same state, and a command with no ``state_seq`` in a trial
+    whose commands answer states, are another source's: not counted, counted in ``foreign``
+    (module docstring).
+
     Each method returns the commands it releases that count, in arrival order, for
     ``TrialLog.on_counted_user``. Memory is bounded: the last ``memory`` states' seqs and at
     most ``memory`` held commands (a command whose state has fallen out of it does not count).
@@ -172,6 +184,9 @@ class CommandGate:
         self._states: OrderedDict[int, tuple[int, int]] = OrderedDict()  # seq -> (trial_id, stamp_ns)
         self._newest_seq = 0
         self._held: deque[UserCommand] = deque(maxlen=memory)
+        self._answered: OrderedDict[int, None] = OrderedDict()  # seqs of states whose answer counted
+        self._answering = False  # the trial's commands answer states (a simulated operator)
+        self.foreign = 0  # commands that are not the rig's own operator's (see above)
 
     def start(self, trial_id: int) -> None:
         """Open the attempt ``trial_id`` (before the simulator is reset into it)."""
@@ -184,6 +199,7 @@ class CommandGate:
 
     def on_state(self, state: RobotState) -> list[UserCommand]:
         self._states[state.seq] = (state.trial_id, state.stamp_ns)
+        self._answered.pop(state.seq, None)  # a seq seen again: robot_sim restarted, a new state
         while len(self._states) > self._memory:
             self._states.popitem(last=False)
         self._newest_seq = max(self._newest_seq, state.seq)
@@ -209,10 +225,14 @@ class CommandGate:
 
     def on_user(self, cmd: UserCommand) -> list[UserCommand]:
         if cmd.state_seq <= 0:
+            if self._answering:
+                self.foreign += 1  # the trial's operator answers states; this one answers none
+                return []
             a = self._current
             live = (a is not None and a.first_ns is not None and a.end_ns is None
                     and self._inside(a, a.last_ns))  # type: ignore[arg-type]
             return [cmd] if live else []
+        self._answering = True
         if cmd.state_seq < self._newest_seq:
             return [cmd] if self._counts(cmd) else []
         self._held.append(cmd)
@@ -229,7 +249,15 @@ class CommandGate:
         if known is None:
             return False
         attempt = self._attempts.get(known[0])
-        return attempt is not None and self._inside(attempt, known[1])
+        if attempt is None or not self._inside(attempt, known[1]):
+            return False
+        if cmd.state_seq in self._answered:
+            self.foreign += 1  # the state's answer already counted: a second source answers it too
+            return False
+        self._answered[cmd.state_seq] = None
+        while len(self._answered) > self._memory:
+            self._answered.popitem(last=False)
+        return True
 
     def _inside(self, attempt: _Attempt, stamp_ns: int) -> bool:
         if attempt.first_ns is None or (attempt.end_ns is not None and stamp_ns >= attempt.end_ns):

@@ -83,7 +83,8 @@ class Orchestrator:
         # a recording see the same sequence (a grasp event before robot_sim's next state).
         node.subscribe_ordered({Topic.ROBOT_STATE: self._on_state, Topic.USER_COMMAND: self._on_user,
                                 Topic.BELIEF: self._on_belief, Topic.GRASP_EVENT: self._on_grasp,
-                                Topic.TRIAL_ACK: self._on_ack})
+                                Topic.TRIAL_ACK: self._on_ack},
+                                only_from={Topic.USER_COMMAND: "input"})  # the rig's own input only (common.senders)
         node.announce()
 
     # --- message handlers (zenoh threads) ---
