@@ -1,0 +1,142 @@
+"""Belief latency while a stranger floods ``input/user_command`` (issue 13: 10,000 UserCommands/s
+for 5 s), beside the 20 ms target.
+
+A real-time rig (robot_sim, inference, arbiter as processes); this process stands in for the
+rig's input (its node is "input", so its session is the registered one) and sends a
+UserCommand every 20 ms, timing each to the Belief that answers it (``user_seq``). First idle,
+then while a second process (another zenoh session, like a probing user's) publishes
+``--rate`` UserCommands a second for ``--seconds``. Prints p50 / p99 of each phase beside the
+target, how many flood commands inference and the arbiter ignored (foreign) or coalesced, and
+what the flooder sent.
+
+    .venv/bin/python bench/flood.py [--rate 10000] [--seconds 5]
+    .venv/bin/python bench/flood.py --flood-only --rig R --connect tcp/127.0.0.1:PORT   # just the flooder
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import os
+import re
+import subprocess
+import sys
+import threading
+import time
+from pathlib import Path
+
+import numpy as np
+
+ROOT = Path(__file__).resolve().parents[1]
+sys.path.insert(0, str(ROOT))
+
+from common.keys import Topic  # noqa: E402
+from common.messages import Belief, ControlReply, ControlRequest, UserCommand  # noqa: E402
+from common.runtime import one_zenoh_thread  # noqa: E402
+from common.service import Node  # noqa: E402
+from common.session import SessionOptions  # noqa: E402
+
+__all__ = ["flood", "TARGET_P99_MS"]
+
+#: The issue's requirement: belief p99 under 20 ms during the flood.
+TARGET_P99_MS = 20.0
+#: The own input's period (s): a 50 Hz gamepad.
+OWN_PERIOD_S = 0.02
+
+
+def flood(rig: str, connect: str, rate: float, seconds: float, name: str = "stranger") -> int:
+    """Publish ``rate`` UserCommands a second for ``seconds`` from a session of our own (not the
+    rig's input); return how many were put. Paced in 1 ms slices, so it stays near ``rate``."""
+    opts = SessionOptions(rig=rig, connect=(connect,), listen=("tcp/127.0.0.1:0",))
+    with Node(name, opts) as node:
+        pub = node.publisher(Topic.USER_COMMAND)
+        pub.wait_matched(5.0)
+        cmd = UserCommand(twist=(0.0, 0.1, 0.0, 0.0, 0.0, 0.0), active=True, source="flood", stamp_ns=1)
+        sent, t0 = 0, time.monotonic()
+        while (now := time.monotonic()) - t0 < seconds:
+            due = int((now - t0) * rate)
+            while sent < due:
+                pub.put(cmd)
+                sent += 1
+            time.sleep(0.001)
+    return sent
+
+
+def _flooder(rig: str, connect: str, rate: float, seconds: float) -> subprocess.Popen:
+    return subprocess.Popen([sys.executable, str(Path(__file__).resolve()), "--flood-only", "--rig", rig, "--connect",
+                             connect, "--rate", str(rate), "--seconds", str(seconds)], cwd=ROOT,
+                            stdout=subprocess.PIPE, text=True, env=dict(os.environ, PYTHONPATH=str(ROOT)))
+
+
+def _phase(node: Node, pub, beliefs: dict, seconds: float) -> np.ndarray:
+    """Send own commands every OWN_PERIOD_S for ``seconds``; latencies (ms) of those answered."""
+    sent: dict[int, float] = {}
+    end = time.monotonic() + seconds
+    stamp = time.time_ns()
+    while time.monotonic() < end:
+        stamp += int(OWN_PERIOD_S * 1e9)
+        t0 = time.perf_counter()
+        msg = pub.put(UserCommand(twist=(0.05, 0.0, 0.0, 0.0, 0.0, 0.0), active=True, source="bench", stamp_ns=stamp))
+        sent[msg.seq] = t0
+        time.sleep(OWN_PERIOD_S)
+    time.sleep(0.3)
+    return np.array([(beliefs[s] - t0) * 1e3 for s, t0 in sent.items() if s in beliefs]), len(sent)
+
+
+def _counters(log: str) -> dict[str, int]:
+    m = re.search(r"answered (\d+) user commands \((\d+) coalesced, (\d+) foreign ignored\)", log)
+    return dict(zip(("answered", "coalesced", "foreign"), map(int, m.groups()))) if m else {}
+
+
+def main() -> int:
+    ap = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
+    ap.add_argument("--rate", type=float, default=10_000.0, help="flood UserCommands per second (default 10000)")
+    ap.add_argument("--seconds", type=float, default=5.0, help="flood length, s (default 5)")
+    ap.add_argument("--flood-only", action="store_true", help="only flood --rig at --connect, print the count")
+    ap.add_argument("--rig", default=f"flood{os.getpid()}")
+    ap.add_argument("--connect", help="with --flood-only: an endpoint of the rig")
+    args = ap.parse_args()
+    one_zenoh_thread()
+    if args.flood_only:
+        print(json.dumps({"sent": flood(args.rig, args.connect, args.rate, args.seconds)}), flush=True)
+        return 0
+
+    from rig.launcher import RigProcesses
+
+    with RigProcesses(rig=args.rig, services=("robot_sim", "inference", "arbiter")) as procs:
+        opts = SessionOptions(rig=args.rig, connect=(procs.endpoint,), listen=("tcp/127.0.0.1:0",))
+        with Node("input", opts) as node:
+            beliefs: dict[int, float] = {}
+            node.subscribe(Topic.BELIEF, lambda b: beliefs.setdefault(b.user_seq, time.perf_counter()))
+            alive = node.watch_alive()
+            node.announce()
+            pub = node.publisher(Topic.USER_COMMAND)
+            end = time.monotonic() + 30.0
+            while not {"robot_sim", "inference", "arbiter"} <= alive.snapshot() and time.monotonic() < end:
+                time.sleep(0.05)
+            pub.wait_matched(5.0)
+            _phase(node, pub, beliefs, 1.0)  # warm up routes and caches
+            idle, idle_sent = _phase(node, pub, beliefs, args.seconds)
+            flooder = _flooder(args.rig, procs.endpoint, args.rate, args.seconds + 1.0)
+            time.sleep(1.0)  # its session joins and starts
+            flooded, flood_sent = _phase(node, pub, beliefs, args.seconds)
+            out, _ = flooder.communicate(timeout=60)
+            sent = json.loads(out.strip().splitlines()[-1])["sent"] if out.strip() else 0
+            replies = node.get(Topic.ARBITER_CONTROL, ControlReply, ControlRequest(command="get"))
+            arbiter = json.loads(replies[0].detail).get("counters", {}) if replies else {}
+        procs.stop()
+        inference = _counters(procs.tail("inference", 50))
+    print(f"flood: {sent} foreign UserCommands in {args.seconds + 1:g} s ({sent / (args.seconds + 1):.0f}/s); "
+          f"own input every {OWN_PERIOD_S * 1e3:.0f} ms")
+    print(f"{'phase':<8} {'answered':>10} {'p50 ms':>8} {'p99 ms':>8} {'target p99 ms':>14}")
+    for name, lat, n in (("idle", idle, idle_sent), ("flood", flooded, flood_sent)):
+        p50, p99 = (np.percentile(lat, 50), np.percentile(lat, 99)) if len(lat) else (float("nan"),) * 2
+        print(f"{name:<8} {len(lat):>5}/{n:<4} {p50:>8.2f} {p99:>8.2f} {TARGET_P99_MS:>14.0f}"
+              f"{'' if p99 < TARGET_P99_MS else '  MISSED'}")
+    print(f"inference: {inference.get('foreign', '?')} foreign ignored, {inference.get('coalesced', '?')} coalesced; "
+          f"arbiter: {arbiter.get('foreign_user_command', 0)} foreign ignored, {arbiter.get('coalesced', 0)} coalesced")
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())
