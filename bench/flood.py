@@ -68,7 +68,7 @@ def _flooder(rig: str, connect: str, rate: float, seconds: float) -> subprocess.
                             stdout=subprocess.PIPE, text=True, env=dict(os.environ, PYTHONPATH=str(ROOT)))
 
 
-def _phase(node: Node, pub, beliefs: dict, seconds: float) -> np.ndarray:
+def _phase(node: Node, pub, beliefs: dict, seconds: float) -> tuple[np.ndarray, int]:
     """Send own commands every OWN_PERIOD_S for ``seconds``; latencies (ms) of those answered."""
     sent: dict[int, float] = {}
     end = time.monotonic() + seconds
@@ -81,6 +81,12 @@ def _phase(node: Node, pub, beliefs: dict, seconds: float) -> np.ndarray:
         time.sleep(OWN_PERIOD_S)
     time.sleep(0.3)
     return np.array([(beliefs[s] - t0) * 1e3 for s, t0 in sent.items() if s in beliefs]), len(sent)
+
+
+def _cpu_s(pid: int) -> float:
+    """User + system CPU seconds of process ``pid`` so far."""
+    fields = open(f"/proc/{pid}/stat").read().rsplit(")", 1)[1].split()
+    return (int(fields[11]) + int(fields[12])) / os.sysconf("SC_CLK_TCK")
 
 
 def _counters(log: str) -> dict[str, int]:
@@ -116,10 +122,15 @@ def main() -> int:
                 time.sleep(0.05)
             pub.wait_matched(5.0)
             _phase(node, pub, beliefs, 1.0)  # warm up routes and caches
+            pids = {s: procs.procs[s].pid for s in ("inference", "arbiter")}
+            cpu0 = {s: _cpu_s(pid) for s, pid in pids.items()}
             idle, idle_sent = _phase(node, pub, beliefs, args.seconds)
+            cpu1 = {s: _cpu_s(pid) for s, pid in pids.items()}
             flooder = _flooder(args.rig, procs.endpoint, args.rate, args.seconds + 1.0)
             time.sleep(1.0)  # its session joins and starts
+            cpu2 = {s: _cpu_s(pid) for s, pid in pids.items()}
             flooded, flood_sent = _phase(node, pub, beliefs, args.seconds)
+            cpu3 = {s: _cpu_s(pid) for s, pid in pids.items()}
             out, _ = flooder.communicate(timeout=60)
             sent = json.loads(out.strip().splitlines()[-1])["sent"] if out.strip() else 0
             replies = node.get(Topic.ARBITER_CONTROL, ControlReply, ControlRequest(command="get"))
@@ -135,6 +146,13 @@ def main() -> int:
               f"{'' if p99 < TARGET_P99_MS else '  MISSED'}")
     print(f"inference: {inference.get('foreign', '?')} foreign ignored, {inference.get('coalesced', '?')} coalesced; "
           f"arbiter: {arbiter.get('foreign_user_command', 0)} foreign ignored, {arbiter.get('coalesced', 0)} coalesced")
+    per_s = sent / (args.seconds + 1.0)
+    for s in pids:
+        idle_load = (cpu1[s] - cpu0[s]) / args.seconds
+        flood_load = (cpu3[s] - cpu2[s]) / args.seconds
+        extra_us = (flood_load - idle_load) / per_s * 1e6 if per_s else float("nan")
+        print(f"{s}: CPU {idle_load * 100:.0f} % of a core idle, {flood_load * 100:.0f} % flooded: "
+              f"{extra_us:.1f} us per foreign command")
     return 0
 
 

@@ -84,16 +84,21 @@ def test_a_burst_is_coalesced_to_the_latest_and_every_command_is_accounted_for(m
         assert states.wait_matched() and users.wait_matched()
         states.put(RobotState(gripper_pose=SCENE.start_pose, stamp_ns=10_000_000))
         n = 2000
-        for k in range(1, n + 1):
+        users.put(UserCommand(twist=TOWARD_A, active=True, stamp_ns=11_000_000))   # seq 1, answered first
+        assert wait_for(lambda: len(beliefs) == 1)
+        for k in range(2, n + 1):
             users.put(UserCommand(twist=TOWARD_A, active=True, stamp_ns=10_000_000 + k * 1_000_000))
-        assert wait_for(lambda: wired.received and wired.answered + wired.coalesced == wired.received
-                        and beliefs and beliefs[-1].user_seq == wired.received, 10.0)
-        time.sleep(0.2)
-        # zenoh may drop a burst sample before it arrives (DROP congestion); what arrived is accounted for.
-        assert wired.answered + wired.coalesced == wired.received <= n
+        time.sleep(0.3)
+        n += 1
+        users.put(UserCommand(twist=TOWARD_A, active=True, stamp_ns=10_000_000 + n * 1_000_000))  # after the burst
+        missed = lambda: inference_node.counters["missed_user_command"]  # noqa: E731
+        assert wait_for(lambda: beliefs and beliefs[-1].user_seq == n and len(beliefs) == wired.answered, 10.0)
+        # Every command is accounted for: answered, coalesced (superseded before the worker took
+        # it), or missed (zenoh dropped it on the way: a gap in the publisher's seq).
+        assert wired.answered + wired.coalesced == wired.received and wired.received + missed() == n
         assert len(beliefs) == wired.answered and wired.coalesced > 0
-        assert [b.user_seq for b in beliefs] == sorted(b.user_seq for b in beliefs)  # in order, each once
-        assert beliefs[-1].user_seq == wired.received and inference_node.counters["coalesced"] == wired.coalesced
+        assert [b.user_seq for b in beliefs] == sorted(set(b.user_seq for b in beliefs))  # in order, each once
+        assert inference_node.counters["coalesced"] == wired.coalesced
     finally:
         wired.close()
 

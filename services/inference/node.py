@@ -1,12 +1,15 @@
 """The inference node: GoalEstimator on the rig.
 
 Subscribes to UserCommand, RobotState, TrialEvent and GraspEvent; publishes one Belief on
-``inference/belief`` for every UserCommand it processes. The zenoh callback only puts the
-command in a ring of one (``common.service.Latest``'s rule, the BRIEF's: work on the latest
-input); a worker thread takes it, updates the estimator and publishes. While the worker keeps up
-(~0.1-0.2 ms an update at the scene's size, against one command per 10-20 ms) every command is
-answered, in order; commands that arrive faster than it updates are coalesced: a newer command
-replaces one not yet taken, which is counted in ``node.counters["coalesced"]``. Nothing is lost
+``inference/belief`` for every UserCommand it processes. UserCommands arrive in a zenoh ring
+channel (``Node.ring``: zenoh's threads keep the newest ``RING_CAPACITY`` without running
+Python); a worker thread drains it, takes the newest (the BRIEF's rule: work on the latest
+input), updates the estimator and publishes. While the worker keeps up (~0.1-0.2 ms an update
+at the scene's size, against one command per 10-20 ms) every command is answered, in order;
+commands that arrive faster than it updates are coalesced: the ones a newer command superseded
+before the worker got to them are counted in ``node.counters["coalesced"]``, and the rig's own
+commands it never saw at all (a gap in the input publisher's consecutive ``seq``: dropped on
+the way, or pushed out of a full ring) in ``node.counters["missed_user_command"]``. Nothing is lost
 from the evidence by that: each update weighs its command by the message time since the
 previous update's (the estimator's rule), so the newest command covers the time of those it
 replaced. A lockstep rig never coalesces its own stream (the operator's next command answers
@@ -14,7 +17,8 @@ the next state, which waits for this belief), so lockstep runs stay deterministi
 
 Only the rig's own input is taken: UserCommands from a session that is not the input service's
 (common.senders) are counted in ``node.counters["foreign_user_command"]`` and dropped before
-they are decoded, so a flood from a stranger costs a check per sample and nothing else.
+they are decoded, so a flood from a stranger costs a check per sample on the worker's thread
+and no Python at all on zenoh's.
 
 A command is answered at the gripper pose of the RobotState it names (``state_seq``, set by
 the simulated operator in lockstep runs), so lockstep runs are deterministic: the last few
@@ -64,8 +68,8 @@ STATE_WAIT_S = 0.005
 KEEP_STATES = 16
 #: Without --scene, how long to ask the rig for its scene before taking the default (s).
 SCENE_TIMEOUT_S = 1.0
-#: How often (s) an idle worker checks whether it is to stop.
-POLL_S = 0.1
+#: UserCommands the ring holds for the worker (1.6 s of a 10,000/s flood; bounded memory).
+RING_CAPACITY = 1 << 14
 
 
 class InferenceNode:
@@ -81,14 +85,13 @@ class InferenceNode:
         self.answered = 0                              # Beliefs published
         self.received = 0                              # the rig's own UserCommands taken in
         self.without_state = 0                         # active commands before any state
-        self._ring = threading.Condition()             # the ring of one and its wake-up
-        self._pending: UserCommand | None = None
+        self._last_seq = 0                             # the newest own command's seq (gap counting)
         self._stop = threading.Event()
         self._warn = Throttle()
         self._pub = node.publisher(Topic.BELIEF)
         node.subscribe(Topic.ROBOT_STATE, self._on_state)
         node.subscribe(Topic.GRASP_EVENT, self._on_grasp)
-        node.subscribe(Topic.USER_COMMAND, self._on_user, only_from=INPUT_SERVICE)
+        self._ring = node.ring(Topic.USER_COMMAND, RING_CAPACITY, only_from=INPUT_SERVICE)
         self.trials = TrialFollower(node, self._on_trial, objects=estimator.goal_ids)
         self._worker = threading.Thread(target=self._work, name="inference-worker", daemon=True)
         self._worker.start()
@@ -120,27 +123,26 @@ class InferenceNode:
             with self._lock:
                 self.estimator.reset(self.estimator.trial_id)
 
-    def _on_user(self, user: UserCommand) -> None:
-        with self._ring:
-            self.received += 1
-            if self._pending is not None:
-                self.node.counters["coalesced"] += 1   # replaced before the worker took it
-            self._pending = user
-            self._ring.notify()
-
     # --- the worker ---
     def _work(self) -> None:
+        counters = self.node.counters
         while not self._stop.is_set():
-            with self._ring:
-                if self._pending is None:
-                    self._ring.wait(POLL_S)
-                user, self._pending = self._pending, None
+            got = self._ring.take()
+            if got is None:
+                return                                 # the ring was undeclared: stopping
+            user, superseded = got
             if user is None:
                 continue
+            self.received += 1 + superseded
+            if superseded:
+                counters["coalesced"] += superseded
+            if user.seq > self._last_seq + 1 + superseded and self._last_seq:
+                counters["missed_user_command"] += user.seq - self._last_seq - 1 - superseded
+            self._last_seq = user.seq                  # (lower: the input restarted, seq begins again)
             try:
                 self._answer(user)
             except zenoh.ZError:
-                if self.node.closing:
+                if self.node.closing or self._stop.is_set():
                     return                             # the node closed under us: stopping
                 raise
 
@@ -157,8 +159,10 @@ class InferenceNode:
     def close(self, timeout: float = 2.0) -> None:
         """Stop the worker (before the node closes, so no put meets an undeclared publisher)."""
         self._stop.set()
-        with self._ring:
-            self._ring.notify()
+        try:
+            self._ring.undeclare()                     # wakes the worker's take
+        except zenoh.ZError:
+            pass
         if self._worker is not threading.current_thread():
             self._worker.join(timeout)
 
