@@ -21,8 +21,10 @@ Trial events are checked against the running study before anything acts on them 
 - a ``trial_start`` must name an object of the scene (when the follower knows the scene); one
   that does not is not acknowledged, so the orchestrator reports the rig fault by name;
 - ``trial_end`` and ``skip`` must name the trial in force;
-- between a trial_start and its end only that end is valid: a ``round_start`` or ``round_end``
-  then is out of protocol (the study sends them between trials).
+- a ``round_end`` between a trial_start and its end is out of protocol (the study sends it
+  after the round's last trial ended) and is refused; a ``round_start`` then is taken: only a
+  study that restarted mid-trial sends one (``services.study`` resuming), and the trial it
+  interrupted is over.
 
 A rejected event is counted in ``node.counters`` (``rejected_trial_event`` and
 ``rejected_trial_event_<reason>``) and logged at most every 5 s; it never raises. So is an
@@ -76,7 +78,7 @@ class TrialFollower:
         if event.kind != "trial_start":
             with self._lock:
                 reason = self._check_other(event)
-                if reason is None and event.kind in ("trial_end", "skip"):
+                if reason is None and event.kind in ("trial_end", "skip", "round_start"):
                     self.running = False
             if reason is not None:
                 self._reject(event, reason)
@@ -105,8 +107,8 @@ class TrialFollower:
             if self.current is None or event.trial_id != self.current[0]:
                 return "not_the_trial_in_force"
             return None
-        if self.running:  # round_start / round_end while a trial runs: the study never sends that
-            return "round_event_during_trial"
+        if self.running and event.kind == "round_end":  # the study sends it only after the round's trials
+            return "round_end_during_trial"
         return None
 
     def _reject(self, event: TrialEvent, reason: str, detail: str = "") -> None:

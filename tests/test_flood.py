@@ -94,3 +94,34 @@ def test_a_flood_of_foreign_user_commands_leaves_the_trial_and_its_measures_unaf
             assert "Traceback" not in log, (service, log[-3000:])
     for service, growth in flooded["rss_growth"].items():
         assert growth < MAX_RSS_GROWTH_MB, (service, growth)
+
+
+def test_closing_a_node_while_its_handlers_publish_logs_no_traceback(make_node, caplog):
+    """A handler that publishes, caught by close() mid-flood (its publisher undeclared, then the
+    session closed), is the normal end of a service, not a failure to report."""
+    import threading
+
+    from common.keys import Topic
+    from common.messages import RobotState, UserCommand
+
+    service, driver = make_node("viz_bridge", announce=False), make_node("robot_sim")
+    out = service.publisher(Topic.USER_COMMAND)
+    service.subscribe(Topic.ROBOT_STATE, lambda s: out.put(UserCommand(state_seq=s.seq)))
+    states = driver.publisher(Topic.ROBOT_STATE)
+    assert states.wait_matched()
+    stop = threading.Event()
+
+    def pump() -> None:
+        while not stop.is_set():
+            states.put(RobotState())
+
+    thread = threading.Thread(target=pump)
+    thread.start()
+    try:
+        time.sleep(0.3)
+        service.close()
+        time.sleep(0.2)
+    finally:
+        stop.set()
+        thread.join(5.0)
+    assert not [r for r in caplog.records if r.exc_info or "failed" in r.getMessage()]

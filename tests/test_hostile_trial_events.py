@@ -47,7 +47,7 @@ def test_a_stray_round_end_does_not_stop_the_operator_mid_trial(make_node, caplo
     events.put(TrialEvent(kind="trial_end", trial_id=3))                                       # another trial
     events.put(TrialEvent(kind="skip", trial_id=0))
     assert wait_for(lambda: node.counters["rejected_trial_event"] == 3)
-    assert node.counters["rejected_trial_event_round_event_during_trial"] == 1
+    assert node.counters["rejected_trial_event_round_end_during_trial"] == 1
     assert node.counters["rejected_trial_event_not_the_trial_in_force"] == 2
     assert operator.phase == "reaching" and operator.object == "B"                            # the attempt goes on
     operator_states = make_node("robot_sim").publisher(Topic.ROBOT_STATE)
@@ -106,3 +106,19 @@ def test_without_a_study_on_the_rig_any_sender_is_followed(make_node):
     assert events.wait_matched()
     events.put(TrialEvent(kind="trial_start", trial_id=2, object="A"))
     assert wait_for(lambda: started == [2]) and service.counters["foreign_trial_event"] == 0
+
+
+def test_a_round_start_mid_trial_is_a_restarted_study_and_is_taken(make_node):
+    """services.study resuming after a crash mid-trial starts with the round's round_start: the
+    interrupted trial is over, its alpha is the round's."""
+    service, study = make_node("arbiter"), make_node("study")
+    others: list[str] = []
+    follower = TrialFollower(service, lambda e: None, lambda e: others.append(e.kind), objects=["A"])
+    events = study.publisher(Topic.TRIAL_EVENT)
+    assert events.wait_matched()
+    events.put(TrialEvent(kind="trial_start", trial_id=1, object="A", stamp_ns=5))
+    assert wait_for(lambda: follower.running)
+    events.put(TrialEvent(kind="round_start", round=2, alpha=0.25))
+    assert wait_for(lambda: others == ["round_start"]) and not follower.running
+    events.put(TrialEvent(kind="round_end", round=2))  # no trial runs now: taken
+    assert wait_for(lambda: others == ["round_start", "round_end"]) and service.counters["rejected_trial_event"] == 0
