@@ -6,6 +6,14 @@ Subscriptions decode with the topic's typed decoder; an undecodable payload is c
 handed to the callback. Callbacks run on zenoh's threads: keep them short, or hand work to a
 ``Latest`` channel and process it on your own thread.
 
+Every put names its sender (``zenoh.SourceInfo``) and every ``announce`` registers the node's
+session under its service name (common.senders), so a subscription can take a topic ``only_from``
+the service that owns it: a stranger's samples are counted (``counters["foreign_<topic>"]``) and
+dropped before they are decoded. ``Node.ring`` keeps a topic's newest samples in a zenoh ring
+channel for a consumer that works on the latest input on its own thread. Once ``close`` has
+begun, an exception in a handler (a put on a publisher just undeclared) is the normal end of the
+service and is not logged.
+
 Publishers of the topics in ``keys.BLOCKING`` (trial events and acknowledgements, grasp events,
 participant info, survey answers) use zenoh's ``CongestionControl.BLOCK``: a put waits for room
 on a congested link rather than dropping the sample for every subscriber. All others use
