@@ -9,8 +9,7 @@ handed to the callback. Callbacks run on zenoh's threads: keep them short, or ha
 Every put names its sender (``zenoh.SourceInfo``) and every ``announce`` registers the node's
 session under its service name (common.senders), so a subscription can take a topic ``only_from``
 the service that owns it: a stranger's samples are counted (``counters["foreign_<topic>"]``) and
-dropped before they are decoded. ``Node.ring`` keeps a topic's newest samples in a zenoh ring
-channel for a consumer that works on the latest input on its own thread. Once ``close`` has
+dropped before they are decoded. Once ``close`` has
 begun, an exception in a handler (a put on a publisher just undeclared) is the normal end of the
 service and is not logged.
 
@@ -44,7 +43,7 @@ from common.senders import Senders
 from common.session import SessionOptions, open_session
 from common.throttle import Throttle
 
-__all__ = ["Node", "Publisher", "Latest", "AliveSet", "Ring"]
+__all__ = ["Node", "Publisher", "Latest", "AliveSet"]
 
 T = TypeVar("T", bound=Message)
 
@@ -127,45 +126,6 @@ class Latest(Generic[T]):
                 return None
             self._fresh = False
             return self._msg
-
-
-class Ring(Generic[T]):
-    """A topic's newest samples in a zenoh ``RingChannel`` (``Node.ring``): zenoh's own threads
-    keep the last ``capacity`` samples without running any Python, so a flood costs the consumer
-    nothing until it looks. ``take`` blocks until samples are there, drains them all, drops the
-    ones not from ``only_from``'s sessions (counted as foreign, undecoded) and returns the newest
-    valid message with how many valid ones it superseded (the consumer counts those as
-    coalesced). Older samples pushed out of a full ring are not seen at all: a consumer that
-    must count them tracks the publisher's ``seq`` (consecutive per publisher)."""
-
-    def __init__(self, node: "Node", topic: Topic, capacity: int, only_from: str | None) -> None:
-        self._node, self._topic, self._only_from = node, topic, only_from
-        self._cls, self._key = keys.TOPIC_TYPES[topic], node.key(topic)
-        self._sub = node.session.declare_subscriber(self._key, zenoh.handlers.RingChannel(capacity))
-        self._channel = self._sub.handler  # taken once (see subscribe_ordered)
-
-    def take(self) -> tuple[T | None, int] | None:
-        """(newest valid message or None, valid messages superseded); None once undeclared."""
-        try:
-            batch = [self._channel.recv()]
-            while (sample := self._channel.try_recv()) is not None:
-                batch.append(sample)
-        except zenoh.ZError:  # undeclared: the consumer is stopping
-            return None
-        node, owner = self._node, self._only_from
-        if owner is not None:
-            senders = node.senders
-            own = [smp for smp in batch if senders.admits(owner, smp)]
-            if len(own) < len(batch):
-                node._foreign(self._topic, owner, len(batch) - len(own))
-            batch = own
-        # Every admitted one is decoded (a bad one is counted as usual); the newest valid one wins.
-        valid = [m for m in (node._decode(self._key, smp.payload.to_bytes(), self._cls) for smp in batch)
-                 if m is not None]
-        return (valid[-1], len(valid) - 1) if valid else (None, 0)
-
-    def undeclare(self) -> None:
-        self._sub.undeclare()
 
 
 class AliveSet:
@@ -286,13 +246,6 @@ class Node:
 
         threading.Thread(target=pump, name=f"{self.name}-ordered", daemon=True).start()
 
-    def ring(self, topic: Topic, capacity: int = 1 << 14, only_from: str | None = None) -> Ring:
-        """The newest samples of ``topic`` in a zenoh ring channel, for a consumer that works on
-        the latest input on its own thread (see ``Ring``). Undeclared by ``close``."""
-        ring: Ring = Ring(self, topic, capacity, only_from)
-        self._entities.append(ring)
-        return ring
-
     def latest(self, topic: Topic) -> Latest:
         """A latest-only channel fed by a subscription to ``topic``."""
         chan: Latest = Latest()
@@ -318,9 +271,9 @@ class Node:
             self._entities.append(self._senders)
         return self._senders
 
-    def _foreign(self, topic: Topic, service: str, n: int = 1) -> None:
+    def _foreign(self, topic: Topic, service: str) -> None:
         name = f"foreign_{topic.name.lower()}"
-        self.counters[name] += n
+        self.counters[name] += 1
         if self._foreign_logs.setdefault(name, Throttle()).ready():
             self.log.warning("ignored %s from a session that is not the rig's %s (%d so far)",
                              topic.value, service, self.counters[name])

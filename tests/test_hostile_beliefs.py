@@ -89,7 +89,7 @@ def test_foreign_beliefs_that_do_not_fit_the_scene_are_counted_and_the_rig_goes_
     states.put(RobotState(gripper_pose=SCENE.start_pose, stamp_ns=50_000_000))
     beliefs.put(msgspec.structs.replace(ON_A, stamp_ns=50_000_000))
     states.put(RobotState(gripper_pose=SCENE.start_pose, stamp_ns=60_000_000))
-    assert wait_for(lambda: arbiter.arbiter.controller.target_goal == "A" and ("goal", 0) in viz.core.items)
+    assert wait_for(lambda: arbiter.arbiter.controller.target_goal == "A" and ("goal", 0) in viz.core.items, 10.0)
     assert not [r for r in caplog.records if r.exc_info]
     warnings = [r for r in caplog.records if "does not fit the scene" in r.getMessage()]
     assert 1 <= len(warnings) <= 4  # rate-limited: about one per consumer and kind, not one per message

@@ -1,32 +1,33 @@
 """The inference node: GoalEstimator on the rig.
 
 Subscribes to UserCommand, RobotState, TrialEvent and GraspEvent; publishes one Belief on
-``inference/belief`` for every UserCommand it processes. UserCommands arrive in a zenoh ring
-channel (``Node.ring``: zenoh's threads keep the newest ``RING_CAPACITY`` without running
-Python); a worker thread drains it, takes the newest (the BRIEF's rule: work on the latest
-input), updates the estimator and publishes. While the worker keeps up (~0.1-0.2 ms an update
-at the scene's size, against one command per 10-20 ms) every command is answered, in order;
-commands that arrive faster than it updates are coalesced: the ones a newer command superseded
-before the worker got to them are counted in ``node.counters["coalesced"]``, and the rig's own
-commands it never saw at all (a gap in the input publisher's consecutive ``seq``: dropped on
-the way, or pushed out of a full ring) in ``node.counters["missed_user_command"]``. Nothing is lost
-from the evidence by that: each update weighs its command by the message time since the
-previous update's (the estimator's rule), so the newest command covers the time of those it
-replaced. A lockstep rig never coalesces its own stream (the operator's next command answers
-the next state, which waits for this belief), so lockstep runs stay deterministic.
+``inference/belief`` for every UserCommand it processes, working on the latest input (the
+BRIEF's rule) without ever blocking zenoh's thread on a backlog:
+
+- a command that answers a state already here (the lockstep stream: the operator's command for
+  state k comes after state k, which reached inference straight from robot_sim) while nothing
+  else is waiting is answered at once in the zenoh callback (~0.1-0.2 ms at the scene's size;
+  no thread hop on the lockstep path);
+- any other command (a live source's, one whose state is late, one that comes while another is
+  being answered) goes to a ring of one that a worker thread answers. A command that replaces
+  one still in the ring was coalesced: counted in ``node.counters["coalesced"]``. Nothing is
+  lost from the evidence by that: each update weighs its command by the message time since the
+  previous update's (the estimator's rule), so the newest command covers the time of those it
+  replaced. The rig's own commands never seen at all (a gap in the input publisher's
+  consecutive ``seq``: dropped on the way) are counted in ``missed_user_command``.
+
+A lockstep rig never coalesces its own stream (the operator's next command answers the next
+state, which waits for this belief), so lockstep runs stay deterministic.
 
 Only the rig's own input is taken: UserCommands from a session that is not the input service's
 (common.senders) are counted in ``node.counters["foreign_user_command"]`` and dropped before
-they are decoded, so a flood from a stranger costs a check per sample on the worker's thread
-and no Python at all on zenoh's.
+they are decoded, so a flood from a stranger costs a check per sample and nothing else.
 
-A command is answered at the gripper pose of the RobotState it names (``state_seq``, set by
-the simulated operator in lockstep runs), so lockstep runs are deterministic: the last few
-states are kept by seq, and when the named state has not arrived yet (it comes straight from
-robot_sim while the command took a detour through input, so this is rare) the worker waits
-for it up to ``STATE_WAIT_S`` before using the newest. Live sources (state_seq 0) are
-answered at the newest state. An active command before any RobotState has no pose to score
-against and applies the transition only (logged).
+A command is answered at the gripper pose of the RobotState it names (``state_seq``), so
+lockstep runs are deterministic: the last few states are kept by seq, and when the named state
+has not arrived yet the worker waits for it up to ``STATE_WAIT_S`` before using the newest. Live
+sources (state_seq 0) are answered at the newest state. An active command before any RobotState
+has no pose to score against and applies the transition only (logged).
 
 Resets: TrialEvent(kind="trial_start") starts the trial it names (acknowledged with a TrialAck,
 a repeated announcement is not a second reset: common.trials); GraspEvent(outcome="success")
@@ -68,13 +69,13 @@ STATE_WAIT_S = 0.005
 KEEP_STATES = 16
 #: Without --scene, how long to ask the rig for its scene before taking the default (s).
 SCENE_TIMEOUT_S = 1.0
-#: UserCommands the ring holds for the worker (1.6 s of a 10,000/s flood; bounded memory).
-RING_CAPACITY = 1 << 14
+#: How often (s) an idle worker checks whether it is to stop.
+POLL_S = 0.1
 
 
 class InferenceNode:
-    """The estimator wired to ``node``'s subscriptions; every answer goes out on BELIEF from a
-    worker thread (started here; ``close`` stops it)."""
+    """The estimator wired to ``node``'s subscriptions; every answer goes out on BELIEF (from
+    the zenoh callback or the worker thread started here; ``close`` stops it)."""
 
     def __init__(self, node: Node, estimator: GoalEstimator) -> None:
         self.node, self.estimator, self.log = node, estimator, node.log
@@ -85,13 +86,16 @@ class InferenceNode:
         self.answered = 0                              # Beliefs published
         self.received = 0                              # the rig's own UserCommands taken in
         self.without_state = 0                         # active commands before any state
+        self._ring = threading.Condition()             # guards the ring of one, _busy, the counts
+        self._pending: UserCommand | None = None       # the ring of one
+        self._busy = False                             # a command is being answered
         self._last_seq = 0                             # the newest own command's seq (gap counting)
         self._stop = threading.Event()
         self._warn = Throttle()
         self._pub = node.publisher(Topic.BELIEF)
         node.subscribe(Topic.ROBOT_STATE, self._on_state)
         node.subscribe(Topic.GRASP_EVENT, self._on_grasp)
-        self._ring = node.ring(Topic.USER_COMMAND, RING_CAPACITY, only_from=INPUT_SERVICE)
+        node.subscribe(Topic.USER_COMMAND, self._on_user, only_from=INPUT_SERVICE)
         self.trials = TrialFollower(node, self._on_trial, objects=estimator.goal_ids)
         self._worker = threading.Thread(target=self._work, name="inference-worker", daemon=True)
         self._worker.start()
@@ -101,7 +105,7 @@ class InferenceNode:
     def coalesced(self) -> int:
         return self.node.counters["coalesced"]
 
-    # --- inputs (zenoh threads: store and notify) ---
+    # --- inputs (zenoh threads) ---
     def _on_state(self, state: RobotState) -> None:
         with self._states_changed:
             if self.latest is not None and state.seq < self.latest.seq:
@@ -123,28 +127,46 @@ class InferenceNode:
             with self._lock:
                 self.estimator.reset(self.estimator.trial_id)
 
+    def _on_user(self, user: UserCommand) -> None:
+        counters = self.node.counters
+        with self._ring:
+            self.received += 1
+            if self._last_seq and user.seq > self._last_seq + 1:
+                counters["missed_user_command"] += user.seq - self._last_seq - 1
+            self._last_seq = user.seq                  # (lower: the input restarted, seq begins again)
+            if self._busy or self._pending is not None or not self._state_here(user):
+                if self._pending is not None:
+                    counters["coalesced"] += 1         # replaced before it was answered
+                self._pending = user
+                self._ring.notify()
+                return
+            self._busy = True
+        self._answer_then_free(user)                   # the lockstep path: no thread hop
+
     # --- the worker ---
     def _work(self) -> None:
-        counters = self.node.counters
         while not self._stop.is_set():
-            got = self._ring.take()
-            if got is None:
-                return                                 # the ring was undeclared: stopping
-            user, superseded = got
-            if user is None:
-                continue
-            self.received += 1 + superseded
-            if superseded:
-                counters["coalesced"] += superseded
-            if user.seq > self._last_seq + 1 + superseded and self._last_seq:
-                counters["missed_user_command"] += user.seq - self._last_seq - 1 - superseded
-            self._last_seq = user.seq                  # (lower: the input restarted, seq begins again)
+            with self._ring:
+                if self._pending is None or self._busy:
+                    self._ring.wait(POLL_S)
+                if self._pending is None or self._busy:
+                    continue
+                user, self._pending, self._busy = self._pending, None, True
             try:
-                self._answer(user)
+                self._answer_then_free(user)
             except zenoh.ZError:
                 if self.node.closing or self._stop.is_set():
                     return                             # the node closed under us: stopping
                 raise
+
+    def _answer_then_free(self, user: UserCommand) -> None:
+        try:
+            self._answer(user)
+        finally:
+            with self._ring:
+                self._busy = False
+                if self._pending is not None:
+                    self._ring.notify()                # one came meanwhile: the worker takes it
 
     def _answer(self, user: UserCommand) -> None:
         state = self._state_for(user)
@@ -159,14 +181,18 @@ class InferenceNode:
     def close(self, timeout: float = 2.0) -> None:
         """Stop the worker (before the node closes, so no put meets an undeclared publisher)."""
         self._stop.set()
-        try:
-            self._ring.undeclare()                     # wakes the worker's take
-        except zenoh.ZError:
-            pass
+        with self._ring:
+            self._ring.notify()
         if self._worker is not threading.current_thread():
             self._worker.join(timeout)
 
     # --- helpers ---
+    def _state_here(self, user: UserCommand) -> bool:
+        """Whether ``user`` can be answered now without waiting: it names a state that is here
+        (a live command, naming none, goes to the worker: that is where live floods coalesce)."""
+        with self._states_changed:
+            return bool(user.state_seq) and user.state_seq in self._states
+
     def _state_for(self, user: UserCommand) -> RobotState | None:
         """The state ``user`` answers, else the newest (waiting briefly for a late one)."""
         with self._states_changed:
