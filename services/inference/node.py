@@ -4,12 +4,15 @@ Subscribes to UserCommand, RobotState, TrialEvent and GraspEvent; publishes one 
 ``inference/belief`` for every UserCommand it processes, working on the latest input (the
 BRIEF's rule) without ever blocking zenoh's thread on a backlog:
 
-- a command that answers a state already here (the lockstep stream: the operator's command for
-  state k comes after state k, which reached inference straight from robot_sim) while nothing
-  else is waiting is answered at once in the zenoh callback (~0.1-0.2 ms at the scene's size;
-  no thread hop on the lockstep path);
-- any other command (a live source's, one whose state is late, one that comes while another is
-  being answered) goes to a ring of one that a worker thread answers. A command that replaces
+- a command that arrives while nothing else is waiting, and no sooner than ``BACKLOG_GAP_S``
+  after the previous answer went out (sooner means zenoh holds a backlog for us: commands
+  come faster than they are answered), and that answers a state already here (the lockstep
+  stream: the operator's command for state k comes after state k, which reached inference
+  straight from robot_sim) or no state at all (a live source: the newest state), is answered at
+  once in the zenoh callback (~0.1-0.2 ms at the scene's size; no thread hop, and no Python
+  thread to wake while a flood keeps zenoh's thread holding the GIL);
+- any other command (one whose state is late, a backlog) goes to a ring of one that a worker
+  thread answers. A command that replaces
   one still in the ring was coalesced: counted in ``node.counters["coalesced"]``. Nothing is
   lost from the evidence by that: each update weighs its command by the message time since the
   previous update's (the estimator's rule), so the newest command covers the time of those it
@@ -69,6 +72,10 @@ STATE_WAIT_S = 0.005
 KEEP_STATES = 16
 #: Without --scene, how long to ask the rig for its scene before taking the default (s).
 SCENE_TIMEOUT_S = 1.0
+#: A command that arrives sooner than this after the previous answer went out was queued behind
+#: it (s): it goes through the ring, so a backlog coalesces to the latest instead of being
+#: answered one by one. The lockstep cycle (four zenoh hops) and any live source are far slower.
+BACKLOG_GAP_S = 0.0003
 #: How often (s) an idle worker checks whether it is to stop.
 POLL_S = 0.1
 
@@ -89,6 +96,7 @@ class InferenceNode:
         self._ring = threading.Condition()             # guards the ring of one, _busy, the counts
         self._pending: UserCommand | None = None       # the ring of one
         self._busy = False                             # a command is being answered
+        self._free_at = 0.0                            # time.monotonic() the last answer went out
         self._last_seq = 0                             # the newest own command's seq (gap counting)
         self._stop = threading.Event()
         self._warn = Throttle()
@@ -134,7 +142,8 @@ class InferenceNode:
             if self._last_seq and user.seq > self._last_seq + 1:
                 counters["missed_user_command"] += user.seq - self._last_seq - 1
             self._last_seq = user.seq                  # (lower: the input restarted, seq begins again)
-            if self._busy or self._pending is not None or not self._state_here(user):
+            if (self._busy or self._pending is not None or time.monotonic() - self._free_at < BACKLOG_GAP_S
+                    or not self._state_here(user)):
                 if self._pending is not None:
                     counters["coalesced"] += 1         # replaced before it was answered
                 self._pending = user
@@ -164,7 +173,7 @@ class InferenceNode:
             self._answer(user)
         finally:
             with self._ring:
-                self._busy = False
+                self._busy, self._free_at = False, time.monotonic()
                 if self._pending is not None:
                     self._ring.notify()                # one came meanwhile: the worker takes it
 
@@ -188,10 +197,12 @@ class InferenceNode:
 
     # --- helpers ---
     def _state_here(self, user: UserCommand) -> bool:
-        """Whether ``user`` can be answered now without waiting: it names a state that is here
-        (a live command, naming none, goes to the worker: that is where live floods coalesce)."""
+        """Whether ``user`` can be answered now without waiting: it names no state (a live
+        source: the newest) or one that is here."""
+        if not user.state_seq:
+            return True
         with self._states_changed:
-            return bool(user.state_seq) and user.state_seq in self._states
+            return user.state_seq in self._states
 
     def _state_for(self, user: UserCommand) -> RobotState | None:
         """The state ``user`` answers, else the newest (waiting briefly for a late one)."""
@@ -241,8 +252,8 @@ def serve(node: Node, scene: Scene, config: InferenceConfig, stop: threading.Eve
                   config.beta, config.t_grasp, config.t_goal)
     stop.wait()
     inference.close()
-    node.log.info("answered %d user commands (%d coalesced, %d foreign ignored)", inference.answered,
-                  inference.coalesced, node.counters["foreign_user_command"])
+    node.log.info("answered %d user commands (%d coalesced, %d foreign ignored) of %d received", inference.answered,
+                  inference.coalesced, node.counters["foreign_user_command"], inference.received)
     return inference
 
 
