@@ -139,7 +139,7 @@ class ArbiterNode:
                     "lockstep": c.lockstep, "trial_id": self.arbiter.trial_id,
                     "target_goal": self.arbiter.controller.target_goal,
                     "inference_alive": self.inference_alive(), "answered": self.answered,
-                    "lockstep_timeouts": self.lockstep_timeouts, "counters": dict(self.node.counters)}
+                    "lockstep_timeouts": self.lockstep_timeouts, "counters": _snapshot(self.node.counters)}
 
     # --- worker ---
     def serve(self, stop: threading.Event) -> None:
@@ -200,6 +200,16 @@ class ArbiterNode:
             self.log.warning("lockstep: state %d answered without %s after %.2f s (%d timeouts so far)",
                              state.seq, "a user command" if user is None or user.state_seq < state.seq else "a belief",
                              self.arbiter.config.lockstep_timeout_s, self.lockstep_timeouts)
+
+
+def _snapshot(counters: dict[str, int]) -> dict[str, int]:
+    """A copy of counters that zenoh threads may be adding keys to (a copy can meet one; retry)."""
+    for _ in range(5):
+        try:
+            return dict(counters)
+        except RuntimeError:
+            continue
+    return {}
 
 
 def serve(node: Node, arbiter: Arbiter, stop: threading.Event, scene: Scene | None = None) -> ArbiterNode:
