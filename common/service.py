@@ -8,6 +8,13 @@ a node publishes its counters about once a second on ``sc/<rig>/stats/<service>`
 (``common.stats``). Callbacks run on zenoh's threads: keep them short, or hand work to a
 ``Latest`` channel and process it on your own thread.
 
+Every put names its sender (``zenoh.SourceInfo``) and every ``announce`` registers the node's
+session under its service name (common.senders), so a subscription can take a topic ``only_from``
+the service that owns it: a stranger's samples are counted (``counters["foreign_<topic>"]``) and
+dropped before they are decoded. Once ``close`` has
+begun, an exception in a handler (a put on a publisher just undeclared) is the normal end of the
+service and is not logged.
+
 Publishers of the topics in ``keys.BLOCKING`` (trial events and acknowledgements, grasp events,
 participant info, survey answers) use zenoh's ``CongestionControl.BLOCK``: a put waits for room
 on a congested link rather than dropping the sample for every subscriber. All others use
@@ -35,6 +42,7 @@ from common import codec, keys
 from common.keys import Topic
 from common.messages import Message
 from common.runtime import loop_overruns
+from common.senders import Senders
 from common.session import SessionOptions, open_session
 from common.stats import STATS_PERIOD_S, KeyStats, StatsReporter
 from common.throttle import Throttle
@@ -56,6 +64,9 @@ class Publisher:
         # slower UserCommand -> RobotCommand (bench/latency.py p50 0.66-0.98 ms vs 0.88-1.08 ms).
         congestion = zenoh.CongestionControl.BLOCK if block else zenoh.CongestionControl.DROP
         self._pub = session.declare_publisher(key, express=express, congestion_control=congestion)
+        # Every sample names its sender (session zid + entity), so consumers can tell the rig's
+        # own services from a stranger on the same keys (common.senders). One object, reused.
+        self._source = zenoh.SourceInfo(self._pub.id, 0)
         self.blocking = block
         self._seq = 0
         self._lock = threading.Lock()
@@ -72,7 +83,7 @@ class Publisher:
             self._seq += 1
             stamp = msg.stamp_ns or time.time_ns()
             sent = msgspec.structs.replace(msg, seq=self._seq, stamp_ns=stamp)
-            self._pub.put(codec.encode(sent))
+            self._pub.put(codec.encode(sent), source_info=self._source)
         return sent
 
     def wait_matched(self, timeout: float = 5.0) -> bool:
@@ -181,7 +192,10 @@ class Node:
         self._drop_logs: dict[str, Throttle] = {}
         self._entities: list = []
         self._token: zenoh.LivelinessToken | None = None
-        self._closing = False  # set by close: messages still arriving are dropped, not handled
+        self._sender_token: zenoh.LivelinessToken | None = None
+        self._senders: Senders | None = None
+        self._foreign_logs: dict[str, Throttle] = {}
+        self.closing = False  # set by close(): messages still arriving are dropped, and what a handler raises is not a bug
 
     # --- naming ---
     def key(self, topic: Topic) -> str:
@@ -203,27 +217,41 @@ class Node:
         self.key_stats(pub.key).count_sent(lambda: pub.sent)
         return pub
 
-    def subscribe(self, topic: Topic, callback: Callable[[Message], None]) -> None:
-        """Call ``callback`` with each valid message of ``topic``; count and drop the rest."""
+    def subscribe(self, topic: Topic, callback: Callable[[Message], None], only_from: str | None = None) -> None:
+        """Call ``callback`` with each valid message of ``topic``; count and drop the rest.
+        ``only_from``: take only samples of that service's registered sessions (common.senders);
+        others are counted in ``counters["foreign_<topic>"]`` and dropped undecoded."""
         cls = keys.TOPIC_TYPES[topic]
         key = self.key(topic)
         self.key_stats(key)
+        if only_from is None:
+            def on_sample(sample: zenoh.Sample) -> None:
+                self._deliver(key, sample.payload.to_bytes(), cls, callback)
+        else:
+            senders = self.senders
 
-        def on_sample(sample: zenoh.Sample) -> None:
-            self._deliver(key, sample.payload.to_bytes(), cls, callback)
+            def on_sample(sample: zenoh.Sample) -> None:
+                if senders.admits(only_from, sample):
+                    self._deliver(key, sample.payload.to_bytes(), cls, callback)
+                else:
+                    self._foreign(topic, only_from)
 
         self._entities.append(self.session.declare_subscriber(key, on_sample))
 
-    def subscribe_ordered(self, handlers: dict[Topic, Callable[[Message], None]]) -> None:
+    def subscribe_ordered(self, handlers: dict[Topic, Callable[[Message], None]],
+                          only_from: dict[Topic, str] | None = None) -> None:
         """Call each topic's handler with its valid messages in the order they arrived, across
         topics: one subscription to the rig's whole key space, taken by one thread. A publisher's
         samples keep their order on the wire (one transmission queue per link), and so they do
         here: robot_sim's grasp event is handled before its next state, which separate
         subscriptions (each with its own delivery thread) do not promise under load. Keys of
-        other topics are skipped undecoded."""
+        other topics are skipped undecoded. ``only_from``: per topic, as in ``subscribe``."""
+        only_from = only_from or {}
+        senders = self.senders if only_from else None
         by_key = {self.key(topic): (keys.TOPIC_TYPES[topic], handler) for topic, handler in handlers.items()}
         for key in by_key:
             self.key_stats(key)
+        owners = {self.key(topic): (topic, service) for topic, service in only_from.items()}
         sub = self.session.declare_subscriber(keys.rig_wildcard(self.rig), zenoh.handlers.FifoChannel(1 << 16))
         self._entities.append(sub)
 
@@ -238,6 +266,10 @@ class Node:
                 key = str(sample.key_expr)
                 entry = by_key.get(key)
                 if entry is not None:
+                    owner = owners.get(key)
+                    if owner is not None and not senders.admits(owner[1], sample):  # type: ignore[union-attr]
+                        self._foreign(*owner)
+                        continue
                     self._deliver(key, sample.payload.to_bytes(), *entry)
 
         threading.Thread(target=pump, name=f"{self.name}-ordered", daemon=True).start()
@@ -252,7 +284,7 @@ class Node:
         """Decode ``payload`` (counted and dropped if it does not) and hand it to ``handler``;
         a bug in one handler must not kill the thread that delivers everyone's messages. Counts
         the sample, its rejection or its handler's duration (``Node.stats``)."""
-        if self._closing:  # a backlog still being delivered: its handler's publishers are going away
+        if self.closing:  # a backlog still being delivered: its handler's publishers are going away
             return
         stats = self.stats[key]
         stats.received += 1
@@ -262,11 +294,27 @@ class Node:
             try:
                 handler(msg)
             except zenoh.ZError:
-                if not self._closing:
+                if not self.closing:
                     self.log.exception("handler for %s failed", key)
             except Exception:
-                self.log.exception("handler for %s failed", key)
+                if not self.closing:  # closing: a put on an undeclared publisher, not a bug
+                    self.log.exception("handler for %s failed", key)
             stats.handled(time.perf_counter_ns() - t0)
+
+    @property
+    def senders(self) -> Senders:
+        """The rig's registered sessions per service (one liveliness subscriber, made on first use)."""
+        if self._senders is None:
+            self._senders = Senders(self.session, self.rig)
+            self._entities.append(self._senders)
+        return self._senders
+
+    def _foreign(self, topic: Topic, service: str) -> None:
+        name = f"foreign_{topic.name.lower()}"
+        self.counters[name] += 1
+        if self._foreign_logs.setdefault(name, Throttle()).ready():
+            self.log.warning("ignored %s from a session that is not the rig's %s (%d so far)",
+                             topic.value, service, self.counters[name])
 
     def _decode(self, key: str, payload: bytes, cls: type[T]) -> T | None:
         try:
@@ -328,6 +376,9 @@ class Node:
         wiring): a peer that sees the token then finds them matched, instead of publishing a
         trial event into the 10-30 ms before they are. Idempotent."""
         if self._token is None:
+            # The sender registration first: a peer that sees this node alive already knows its session.
+            self._sender_token = self.session.liveliness().declare_token(
+                keys.sender_key(self.rig, self.name, str(self.session.zid())))
             self._token = self.session.liveliness().declare_token(keys.alive_key(self.rig, self.name))
             if self._stats_period_s is not None and self._reporter is None:
                 self._reporter = StatsReporter(self.session, self.rig, self.name, self.stats, self.counters,
@@ -345,7 +396,7 @@ class Node:
         """Stop handling, undeclare subscribers and queryables, then publishers (a handler still
         running must not publish on an undeclared publisher: the shutdown tracebacks of issue
         13), then the token; close the session if this node opened it."""
-        self._closing = True
+        self.closing = True
         if self._reporter is not None:  # first: its thread must not put on a closing session
             self._reporter.close()
             self._reporter = None
@@ -356,12 +407,13 @@ class Node:
             except Exception:  # already gone with the session
                 pass
         self._entities.clear()
-        if self._token is not None:
-            try:
-                self._token.undeclare()
-            except Exception:
-                pass
-            self._token = None
+        for token in (self._token, self._sender_token):
+            if token is not None:
+                try:
+                    token.undeclare()
+                except Exception:
+                    pass
+        self._token = self._sender_token = None
         if self._own_session and not self.session.is_closed():
             self.session.close()
 

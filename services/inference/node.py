@@ -1,17 +1,36 @@
 """The inference node: GoalEstimator on the rig.
 
 Subscribes to UserCommand, RobotState, TrialEvent and GraspEvent; publishes one Belief on
-``inference/belief`` for EVERY UserCommand, answered in the subscription callback itself, so a
-command is answered as soon as it arrives (no timer, no queue; one update costs ~0.1-0.2 ms
-at the scene's size, well within what a zenoh callback may take).
+``inference/belief`` for every UserCommand it processes, working on the latest input (the
+BRIEF's rule) without ever blocking zenoh's thread on a backlog:
 
-A command is answered at the gripper pose of the RobotState it names (``state_seq``, set by
-the simulated operator in lockstep runs), so lockstep runs are deterministic: the last few
-states are kept by seq, and when the named state has not arrived yet (it comes straight from
-robot_sim while the command took a detour through input, so this is rare) the callback waits
-for it up to ``STATE_WAIT_S`` before using the newest. Live sources (state_seq 0) are
-answered at the newest state. An active command before any RobotState has no pose to score
-against and applies the transition only (logged).
+- a command that arrives while nothing else is waiting, and no sooner than ``BACKLOG_GAP_S``
+  after the previous answer went out (sooner means zenoh holds a backlog for us: commands
+  come faster than they are answered), and that answers a state already here (the lockstep
+  stream: the operator's command for state k comes after state k, which reached inference
+  straight from robot_sim) or no state at all (a live source: the newest state), is answered at
+  once in the zenoh callback (~0.1-0.2 ms at the scene's size; no thread hop, and no Python
+  thread to wake while a flood keeps zenoh's thread holding the GIL);
+- any other command (one whose state is late, a backlog) goes to a ring of one that a worker
+  thread answers. A command that replaces
+  one still in the ring was coalesced: counted in ``node.counters["coalesced"]``. Nothing is
+  lost from the evidence by that: each update weighs its command by the message time since the
+  previous update's (the estimator's rule), so the newest command covers the time of those it
+  replaced. The rig's own commands never seen at all (a gap in the input publisher's
+  consecutive ``seq``: dropped on the way) are counted in ``missed_user_command``.
+
+A lockstep rig never coalesces its own stream (the operator's next command answers the next
+state, which waits for this belief), so lockstep runs stay deterministic.
+
+Only the rig's own input is taken: UserCommands from a session that is not the input service's
+(common.senders) are counted in ``node.counters["foreign_user_command"]`` and dropped before
+they are decoded, so a flood from a stranger costs a check per sample and nothing else.
+
+A command is answered at the gripper pose of the RobotState it names (``state_seq``), so
+lockstep runs are deterministic: the last few states are kept by seq, and when the named state
+has not arrived yet the worker waits for it up to ``STATE_WAIT_S`` before using the newest. Live
+sources (state_seq 0) are answered at the newest state. An active command before any RobotState
+has no pose to score against and applies the transition only (logged).
 
 Resets: TrialEvent(kind="trial_start") starts the trial it names (acknowledged with a TrialAck,
 a repeated announcement is not a second reset: common.trials); GraspEvent(outcome="success")
@@ -29,6 +48,7 @@ import time
 from collections import OrderedDict
 
 import msgspec
+import zenoh
 
 from common.keys import Topic
 from common.messages import GraspEvent, RobotState, Scene, TrialEvent, UserCommand
@@ -44,16 +64,25 @@ __all__ = ["NAME", "STATE_WAIT_S", "SCENE_TIMEOUT_S", "InferenceNode", "add_args
            "resolve_scene", "serve", "run"]
 
 NAME = "inference"
+#: The service whose UserCommands are the rig's own (common.senders).
+INPUT_SERVICE = "input"
 #: How long a command waits for the RobotState it answers (s of wall time).
 STATE_WAIT_S = 0.005
 #: States kept by seq for commands that answer an older one (0.16 s at 100 Hz).
 KEEP_STATES = 16
 #: Without --scene, how long to ask the rig for its scene before taking the default (s).
 SCENE_TIMEOUT_S = 1.0
+#: A command that arrives sooner than this after the previous answer went out was queued behind
+#: it (s): it goes through the ring, so a backlog coalesces to the latest instead of being
+#: answered one by one. The lockstep cycle (four zenoh hops) and any live source are far slower.
+BACKLOG_GAP_S = 0.0003
+#: How often (s) an idle worker checks whether it is to stop.
+POLL_S = 0.1
 
 
 class InferenceNode:
-    """The estimator wired to ``node``'s subscriptions; every answer goes out on BELIEF."""
+    """The estimator wired to ``node``'s subscriptions; every answer goes out on BELIEF (from
+    the zenoh callback or the worker thread started here; ``close`` stops it)."""
 
     def __init__(self, node: Node, estimator: GoalEstimator) -> None:
         self.node, self.estimator, self.log = node, estimator, node.log
@@ -62,16 +91,29 @@ class InferenceNode:
         self._states: OrderedDict[int, RobotState] = OrderedDict()
         self.latest: RobotState | None = None         # the newest RobotState
         self.answered = 0                              # Beliefs published
+        self.received = 0                              # the rig's own UserCommands taken in
         self.without_state = 0                         # active commands before any state
+        self._ring = threading.Condition()             # guards the ring of one, _busy, the counts
+        self._pending: UserCommand | None = None       # the ring of one
+        self._busy = False                             # a command is being answered
+        self._free_at = 0.0                            # time.monotonic() the last answer went out
+        self._last_seq = 0                             # the newest own command's seq (gap counting)
+        self._stop = threading.Event()
         self._warn = Throttle()
         self._pub = node.publisher(Topic.BELIEF)
         node.subscribe(Topic.ROBOT_STATE, self._on_state)
         node.subscribe(Topic.GRASP_EVENT, self._on_grasp)
-        node.subscribe(Topic.USER_COMMAND, self._on_user)
-        self.trials = TrialFollower(node, self._on_trial)
+        node.subscribe(Topic.USER_COMMAND, self._on_user, only_from=INPUT_SERVICE)
+        self.trials = TrialFollower(node, self._on_trial, objects=estimator.goal_ids)
+        self._worker = threading.Thread(target=self._work, name="inference-worker", daemon=True)
+        self._worker.start()
         node.announce()  # last: the rig sees inference only once it is wired
 
-    # --- inputs ---
+    @property
+    def coalesced(self) -> int:
+        return self.node.counters["coalesced"]
+
+    # --- inputs (zenoh threads) ---
     def _on_state(self, state: RobotState) -> None:
         with self._states_changed:
             if self.latest is not None and state.seq < self.latest.seq:
@@ -94,6 +136,48 @@ class InferenceNode:
                 self.estimator.reset(self.estimator.trial_id)
 
     def _on_user(self, user: UserCommand) -> None:
+        counters = self.node.counters
+        with self._ring:
+            self.received += 1
+            if self._last_seq and user.seq > self._last_seq + 1:
+                counters["missed_user_command"] += user.seq - self._last_seq - 1
+            self._last_seq = user.seq                  # (lower: the input restarted, seq begins again)
+            if (self._busy or self._pending is not None or time.monotonic() - self._free_at < BACKLOG_GAP_S
+                    or not self._state_here(user)):
+                if self._pending is not None:
+                    counters["coalesced"] += 1         # replaced before it was answered
+                self._pending = user
+                self._ring.notify()
+                return
+            self._busy = True
+        self._answer_then_free(user)                   # the lockstep path: no thread hop
+
+    # --- the worker ---
+    def _work(self) -> None:
+        while not self._stop.is_set():
+            with self._ring:
+                if self._pending is None or self._busy:
+                    self._ring.wait(POLL_S)
+                if self._pending is None or self._busy:
+                    continue
+                user, self._pending, self._busy = self._pending, None, True
+            try:
+                self._answer_then_free(user)
+            except zenoh.ZError:
+                if self.node.closing or self._stop.is_set():
+                    return                             # the node closed under us: stopping
+                raise
+
+    def _answer_then_free(self, user: UserCommand) -> None:
+        try:
+            self._answer(user)
+        finally:
+            with self._ring:
+                self._busy, self._free_at = False, time.monotonic()
+                if self._pending is not None:
+                    self._ring.notify()                # one came meanwhile: the worker takes it
+
+    def _answer(self, user: UserCommand) -> None:
         state = self._state_for(user)
         if state is None:
             if user.active:
@@ -103,7 +187,23 @@ class InferenceNode:
             self._pub.put(self.estimator.observe(user, state))
             self.answered += 1
 
+    def close(self, timeout: float = 2.0) -> None:
+        """Stop the worker (before the node closes, so no put meets an undeclared publisher)."""
+        self._stop.set()
+        with self._ring:
+            self._ring.notify()
+        if self._worker is not threading.current_thread():
+            self._worker.join(timeout)
+
     # --- helpers ---
+    def _state_here(self, user: UserCommand) -> bool:
+        """Whether ``user`` can be answered now without waiting: it names no state (a live
+        source: the newest) or one that is here."""
+        if not user.state_seq:
+            return True
+        with self._states_changed:
+            return user.state_seq in self._states
+
     def _state_for(self, user: UserCommand) -> RobotState | None:
         """The state ``user`` answers, else the newest (waiting briefly for a late one)."""
         with self._states_changed:
@@ -151,7 +251,9 @@ def serve(node: Node, scene: Scene, config: InferenceConfig, stop: threading.Eve
                   len(inference.estimator.grasp_ids), len(inference.estimator.goal_ids),
                   config.beta, config.t_grasp, config.t_goal)
     stop.wait()
-    node.log.info("answered %d user commands", inference.answered)
+    inference.close()
+    node.log.info("answered %d user commands (%d coalesced, %d foreign ignored) of %d received", inference.answered,
+                  inference.coalesced, node.counters["foreign_user_command"], inference.received)
     return inference
 
 
