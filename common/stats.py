@@ -31,6 +31,8 @@ __all__ = ["KeyStats", "StatsReporter", "STATS_PERIOD_S", "LATENCY_RING"]
 
 #: How often a service publishes its stats (s).
 STATS_PERIOD_S = 1.0
+#: A counter shown past this (the wire's Count bound, int64) is shown at it: a count is never worth a crash.
+COUNT_MAX = 2**63 - 1
 #: Handler durations kept per key and interval for the percentiles (the newest ones).
 LATENCY_RING = 2048
 
@@ -126,7 +128,7 @@ class StatsReporter:
         self._seq += 1
         return ServiceStats(seq=self._seq, stamp_ns=time.time_ns(), service=self.service,
                             uptime_s=now - self._started, interval_s=interval, topics=topics,
-                            counters={k[:64]: max(0, int(v)) for k, v in counters.items()},
+                            counters={k[:64]: min(max(0, int(v)), COUNT_MAX) for k, v in counters.items()},
                             overruns=self.overruns())
 
     def publish(self) -> ServiceStats:

@@ -14,6 +14,7 @@ future stamps, stray trial events, extreme finite numbers): the same, less the d
 
 from __future__ import annotations
 
+import contextlib
 import random
 import threading
 import time
@@ -62,7 +63,7 @@ CONFIG = SimConfig()
 class Observer:
     """The fuzzer's session: robot_sim's states (for the limits) and every service's stats."""
 
-    def __init__(self, rig: str, endpoint: str) -> None:
+    def __init__(self, rig: str, endpoint: str, owners: tuple[str, ...] = ("input", "study")) -> None:
         self.node = Node("fuzzer", SessionOptions(rig=rig, connect=(endpoint,), listen=("tcp/127.0.0.1:0",)),
                          stats_period_s=None)
         self.rig = rig
@@ -71,6 +72,12 @@ class Observer:
         self._lock = threading.Lock()
         self.node.subscribe(Topic.ROBOT_STATE, self._on_state)
         self.node._entities.append(self.node.session.declare_subscriber(keys.stats_prefix(rig), self._on_stats))
+        # Registered as the rig's input and study (common.senders): the services take user commands and
+        # trial events only from those, and this test is about what their decoders and checks make of
+        # what gets in (a stranger's samples are dropped undecoded: tests/test_flood.py).
+        zid = str(self.node.session.zid())
+        for owner in owners:
+            self.node._entities.append(self.node.session.liveliness().declare_token(keys.sender_key(rig, owner, zid)))
         self._pubs: dict[str, zenoh.Publisher] = {}
         self._pending: list = []
 
@@ -98,7 +105,7 @@ class Observer:
             pub = self._pubs[key] = self.node.session.declare_publisher(
                 key, congestion_control=zenoh.CongestionControl.BLOCK)
             self.node._entities.append(pub)
-        pub.put(payload)
+        pub.put(payload, source_info=zenoh.SourceInfo(pub.id, 0))  # its sender: this (registered) session
 
     def query(self, topic: Topic, payload: bytes) -> None:
         """Query ``topic`` with ``payload``; the replies are kept unread (a reply handler dropped at
@@ -111,10 +118,10 @@ class Observer:
 
 
 @contextmanager
-def fuzz_rig(rig: str, tmp_path) -> Iterator[tuple[RigProcesses, Observer]]:
+def fuzz_rig(rig: str, tmp_path, owners: tuple[str, ...] = ("input", "study")) -> Iterator[tuple[RigProcesses, Observer]]:
     extra = {"viz_bridge": ["--foxglove-port", "0", "--https-port", "0", "--state-dir", str(tmp_path / "viz")]}
     with RigProcesses(rig=rig, services=SERVICES, extra=extra) as procs:
-        observer = Observer(rig, procs.endpoint)
+        observer = Observer(rig, procs.endpoint, owners)
         try:
             # every service wired and reporting, and robot_sim ticking, before the first payload
             assert wait_for(lambda: set(observer.stats) >= set(SERVICES) and len(observer.states) > 10, timeout=30), \
@@ -235,16 +242,12 @@ def test_invalid_payloads_on_every_key_are_counted_and_dropped(rig, tmp_path):
     assert all(code == 0 for code in codes.values()), codes
 
 
-FLOOD = "needs the flood branch: "
 HOSTILE_CASES = [
-    # input's simulated operator raises (a traceback per event) on a trial_start naming an object not in the scene
-    pytest.param("unknown_objects", marks=pytest.mark.xfail(strict=True, reason=FLOOD + "trial events naming objects "
-                                                                               "not in the scene")),
+    # a trial_start naming an object not in the scene: refused and counted (common.trials), no traceback
+    "unknown_objects",
     "mismatched_ids",  # (lists of different lengths are rejected on the wire: reason mismatched_lengths)
     "odd_stamps",
-    pytest.param("stray_trial_events", marks=pytest.mark.xfail(strict=True, reason=FLOOD + "trial events checked "
-                                                                                  "against the running study, "
-                                                                                  "counted as rejected_trial_event")),
+    "stray_trial_events",
     "extreme_values",
 ]
 
@@ -259,7 +262,15 @@ def test_valid_messages_with_hostile_content(rig, tmp_path, case):
     plan = [(t, fz._encode(make(rng, t))) for t in topics for i in range(per_key)]
     rng.shuffle(plan)
     strays = sum(1 for t, p in plan if t == Topic.TRIAL_EVENT and fz.expected_reason(p, t) is None)
-    with fuzz_rig(rig, tmp_path) as (procs, observer):
+    # Stray trial events come from a session that is not the rig's study, while one is registered
+    # (what the study's own events may do is tests/test_hostile_trial_events.py's).
+    owners = ("input",) if case == "stray_trial_events" else ("input", "study")
+    with fuzz_rig(rig, tmp_path, owners) as (procs, observer), contextlib.ExitStack() as extra:
+        if case == "stray_trial_events":
+            study = extra.enter_context(Node("study", SessionOptions(rig=rig, connect=(procs.endpoint,)),
+                                             stats_period_s=None))
+            study.announce()
+            time.sleep(0.5)  # its registration reaches the services
         before = _baseline(observer)
         for topic, payload in plan:
             observer.put(topic, payload)
@@ -267,6 +278,14 @@ def test_valid_messages_with_hostile_content(rig, tmp_path, case):
         shown = _wait_counted(observer, procs, expected, timeout=60)
         assert not procs.dead(), {s: procs.tail(s) for s in procs.dead()}
         assert shown == expected
+        if case == "stray_trial_events":  # each one counted and ignored by every service that follows trials
+            followers = ("inference", "arbiter", "input", "viz_bridge")
+
+            def foreign(service: str) -> int:
+                with observer._lock:
+                    return observer.stats[service].counters.get("foreign_trial_event", 0)
+            assert wait_for(lambda: all(foreign(s) == strays for s in followers), timeout=60), \
+                {s: foreign(s) for s in followers}
         time.sleep(0.5)
         with observer._lock:
             states = list(observer.states)
@@ -278,6 +297,4 @@ def test_valid_messages_with_hostile_content(rig, tmp_path, case):
     for service, text in tracebacks.items():
         print(f"--- {service}'s first traceback:\n{text}")
     assert not tracebacks, sorted(tracebacks)  # bad content is warned about, never a traceback
-    if case == "stray_trial_events":  # each one counted and ignored by every service that follows trials
-        for service in ("inference", "arbiter", "input", "viz_bridge"):
-            assert stats[service].counters.get("rejected_trial_event", 0) == strays, (service, stats[service].counters)
+    assert stats  # (every service reported)

@@ -82,9 +82,17 @@ def test_foreign_beliefs_that_do_not_fit_the_scene_are_counted_and_the_rig_goes_
             beliefs.put(msgspec.structs.replace(belief, stamp_ns=0))
             n += 1
     plans.put(AssistPlan(grasp_ids=["A/front"], grasp_distribution=[0.5, 0.5]))
-    assert wait_for(lambda: arbiter.node.counters["rejected_belief"] == n and viz.node.counters["rejected_belief"] == n
-                    and viz.node.counters["rejected_plan"] == 1, 10.0), (arbiter.node.counters, viz.node.counters)
-    assert arbiter.node.counters["rejected_belief_goal_lists_differ"] == 25
+    # Lists of unequal length do not even decode (the wire's check, counted as dropped); the rest
+    # decode and are refused by the consumer's scene check. Every one is counted once.
+    belief_key, plan_key = arbiter.node.key(Topic.BELIEF), viz.node.key(Topic.ASSIST_PLAN)
+    unequal = 25 * sum(1 for reason in HOSTILE if reason.endswith("_lists_differ"))
+
+    def counted(node) -> bool:
+        return node.counters["rejected_belief"] + node.drops[belief_key] == n and node.drops[belief_key] == unequal
+
+    assert wait_for(lambda: counted(arbiter.node) and counted(viz.node) and viz.node.drops[plan_key] == 1, 10.0), \
+        (arbiter.node.counters, arbiter.node.drops, viz.node.counters, viz.node.drops)
+    assert arbiter.node.counters["rejected_belief_unknown_goal"] == 25
     # The rig's own belief and state still make an assisted command and a sphere on A.
     states.put(RobotState(gripper_pose=SCENE.start_pose, stamp_ns=50_000_000))
     beliefs.put(msgspec.structs.replace(ON_A, stamp_ns=50_000_000))

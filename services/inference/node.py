@@ -68,6 +68,8 @@ NAME = "inference"
 INPUT_SERVICE = "input"
 #: How long a command waits for the RobotState it answers (s of wall time).
 STATE_WAIT_S = 0.005
+#: A larger gap in the input's seq is a jump of its numbering, not that many commands lost (10 s at 100 Hz).
+MAX_SEQ_GAP = 1000
 #: States kept by seq for commands that answer an older one (0.16 s at 100 Hz).
 KEEP_STATES = 16
 #: Without --scene, how long to ask the rig for its scene before taking the default (s).
@@ -140,7 +142,11 @@ class InferenceNode:
         with self._ring:
             self.received += 1
             if self._last_seq and user.seq > self._last_seq + 1:
-                counters["missed_user_command"] += user.seq - self._last_seq - 1
+                gap = user.seq - self._last_seq - 1
+                if gap <= MAX_SEQ_GAP:
+                    counters["missed_user_command"] += gap
+                else:  # not commands lost on the way: a jump (a foreign or broken numbering)
+                    counters["user_command_seq_jump"] += 1
             self._last_seq = user.seq                  # (lower: the input restarted, seq begins again)
             if (self._busy or self._pending is not None or time.monotonic() - self._free_at < BACKLOG_GAP_S
                     or not self._state_here(user)):
