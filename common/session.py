@@ -15,6 +15,13 @@ flag's (or SC_MODE's) when given, else the file's, else peer: a file written for
 secured router (``python -m services.router.secure``) keeps its client mode. Multicast
 scouting is off unless asked for: on shared lab networks it makes unrelated rigs find each
 other, and tests must not depend on it.
+
+Reconnection: a session with ``--connect`` endpoints retries a lost (or not yet reachable)
+endpoint every ``RECONNECT`` (first after 0.1 s, then at most every 0.5 s) instead of zenoh's
+default 1 s doubling to 4 s: a service the launcher restarts (robot_sim, the rig's hub) is
+reached again within about half a second of listening, not up to 4 s later. A failed TCP
+connect on a local network costs next to nothing. A config file that sets ``connect/retry``
+keeps its own.
 """
 
 from __future__ import annotations
@@ -33,6 +40,8 @@ __all__ = ["SessionOptions", "add_session_args", "options_from_args", "zenoh_con
 
 Mode = Literal["peer", "client", "router"]
 MODES: tuple[str, ...] = ("peer", "client", "router")
+#: zenoh's ``connect/retry`` for the ``--connect`` endpoints (see the module docstring).
+RECONNECT = {"period_init_ms": 100, "period_max_ms": 500, "period_increase_factor": 1.5}
 
 
 @dataclass(frozen=True)
@@ -108,6 +117,9 @@ def zenoh_config(opts: SessionOptions) -> zenoh.Config:
     conf.insert_json5("scouting/multicast/enabled", json.dumps(opts.multicast))
     if opts.connect:
         conf.insert_json5("connect/endpoints", json.dumps(list(opts.connect)))
+    retry = json.loads(conf.get_json("connect/retry")) or {}
+    if all(v is None for v in retry.values()):  # the file sets none of it
+        conf.insert_json5("connect/retry", json.dumps(RECONNECT))
     if opts.listen:
         conf.insert_json5("listen/endpoints", json.dumps(list(opts.listen)))
     return conf

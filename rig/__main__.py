@@ -79,6 +79,10 @@ def run_plan(opts: SessionOptions, args: argparse.Namespace, plan: list[tuple[in
                     break  # interrupted mid-grasp: not a trial to report
                 display.done(measures)
                 results.append(measures.as_dict())
+            if orch.faults:
+                display.clear()
+                print(f"rig faults: {len(orch.faults)} trials interrupted by a service that went away and run "
+                      f"again: {'; '.join(f.reason for f in orch.faults)}", file=sys.stderr)
         except RigNotReady as exc:
             display.clear()
             print(f"rig failed: {exc}", file=sys.stderr)
@@ -192,6 +196,9 @@ def cmd_study(args: argparse.Namespace) -> int:
               f"{settings.rigs} rigs{resumed})")
     else:
         print(f"{len(run.participants_done)} participants, all {run.earlier_trials} trials done before")
+    if run.faults or run.restarts:
+        print(f"rig faults: {run.faults} trials interrupted and run again, {run.restarts} service processes "
+              "restarted (see faults.csv)")
     for name, path in run.files.items():
         print(f"  {name}: {path}")
     if run.note:

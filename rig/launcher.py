@@ -7,14 +7,25 @@ every service, robot_sim included, connects to it: the rig's hub then outlives a
 service. Each child's log goes to a file in ``log_dir``; ``stop`` sends SIGTERM to all (the
 services exit 0 within 2 s) and kills any that do not.
 
+Supervision (``supervise``, on by default): a service that fails while the rig runs (a crash,
+a SIGKILL, the OOM killer: any exit but 0 and 2, see ``NOT_RESTARTED``) is started again with the same command, after ``RestartPolicy``'s
+backoff (0 s for the first restart, then doubling from 0.5 s to at most 4 s), at most
+``max_restarts`` times per service; each restart is logged (and noted in the service's log,
+which the new process appends to) and kept in ``restarts``. A restarted service gets
+``SC_RECOVER_S`` in its environment: it asks the study orchestrator for the running trial
+before it acts (common/context.py). Past the limit the service stays down and whoever needs
+it sees it gone (the orchestrator's RigNotReady).
+
 The log folder is temporary: leaving the ``with`` block of a run that succeeded (no exception,
-every service exited 0) removes it, unless ``keep_logs``; a run that failed keeps it and
-names it on standard error, so there is something to read and nothing piles up in /tmp.
+every service exited 0, nothing restarted) removes it, unless ``keep_logs``; a run that failed
+keeps it and names it on standard error, so there is something to read and nothing piles up in
+/tmp.
 """
 
 from __future__ import annotations
 
 import ctypes
+import logging
 import os
 import queue
 import shutil
@@ -29,9 +40,16 @@ from concurrent.futures import Future
 from dataclasses import dataclass, field
 from pathlib import Path
 
-__all__ = ["RigProcesses", "free_port", "spawn"]
+from common.context import RECOVER_ENV, RESTART_RECOVER_S
+
+__all__ = ["RigProcesses", "RestartPolicy", "Restart", "free_port", "spawn"]
 
 ROOT = Path(__file__).resolve().parents[1]
+log = logging.getLogger("sc.rig")
+#: Exit codes the supervisor leaves alone: 0, a service that stopped because it was asked to
+#: (SIGINT/SIGTERM: a Ctrl-C reaches the whole process group before ``stop``), and 2, a
+#: configuration the service refused (a restart would refuse it again).
+NOT_RESTARTED = (0, 2)
 _PR_SET_PDEATHSIG = 1
 _libc = ctypes.CDLL(None, use_errno=True) if sys.platform.startswith("linux") else None
 
@@ -93,6 +111,40 @@ def free_port() -> int:
         return s.getsockname()[1]
 
 
+@dataclass(frozen=True)
+class RestartPolicy:
+    """How the launcher restarts a service that died. ``max_restarts`` per service and run;
+    the n-th restart waits ``min(max_backoff_s, first_backoff_s * 2 ** (n - 2))`` (the first
+    none: a study waits on it); ``poll_s``: how often the children are checked."""
+
+    max_restarts: int = 5
+    first_backoff_s: float = 0.5
+    max_backoff_s: float = 4.0
+    poll_s: float = 0.05
+
+    def __post_init__(self) -> None:
+        if not 0 <= self.max_restarts <= 100:
+            raise ValueError(f"max_restarts: {self.max_restarts} is outside 0..100")
+        if not (0.0 <= self.first_backoff_s <= self.max_backoff_s <= 60.0 and 0.0 < self.poll_s <= 1.0):
+            raise ValueError("backoff: need 0 <= first_backoff_s <= max_backoff_s <= 60 and 0 < poll_s <= 1")
+
+    def backoff_s(self, n: int) -> float:
+        """The wait before the ``n``-th restart (1, 2, ...) of a service."""
+        return 0.0 if n <= 1 else min(self.max_backoff_s, self.first_backoff_s * 2 ** (n - 2))
+
+
+@dataclass(frozen=True)
+class Restart:
+    """One restart: which service, how its process ended (``exit_code``; -9 is SIGKILL), when
+    (``time.monotonic()`` it was seen gone), after what wait, and the new process' pid."""
+
+    service: str
+    exit_code: int
+    seen_at: float
+    backoff_s: float
+    pid: int
+
+
 @dataclass
 class RigProcesses:
     """The services of one local rig. Use as a context manager.
@@ -103,7 +155,8 @@ class RigProcesses:
     tolerates any order (zenoh retries the connection to robot_sim's listener), which is
     what the start-order tests exercise. ``keep_logs``: keep the log folder after success.
     ``router``: start the embedded router first as the hub on ``port`` (off by default: one
-    process more, and robot_sim as the hub is enough while it runs).
+    process more, and robot_sim as the hub is enough while it runs). ``supervise``: restart a
+    service that dies (see the module docstring), by ``restart``.
     """
 
     rig: str
@@ -115,8 +168,17 @@ class RigProcesses:
     keep_logs: bool = False
     router: bool = False
     log_dir: Path = field(default_factory=lambda: Path(tempfile.mkdtemp(prefix="sc-rig-")))
+    supervise: bool = True
+    restart: RestartPolicy = field(default_factory=RestartPolicy)
     procs: dict[str, subprocess.Popen] = field(default_factory=dict)
     exit_codes: dict[str, int] = field(default_factory=dict)
+    restarts: list[Restart] = field(default_factory=list)
+    given_up: list[str] = field(default_factory=list)  # services past max_restarts, left down
+
+    def __post_init__(self) -> None:
+        self._lock = threading.Lock()
+        self._stopping = threading.Event()
+        self._supervisor: threading.Thread | None = None
 
     @property
     def endpoint(self) -> str:
@@ -134,18 +196,58 @@ class RigProcesses:
             cmd += ["--source", "simulated"]
         return cmd + self.extra.get(service, [])
 
-    def start(self) -> "RigProcesses":
+    def _spawn(self, service: str, restarted: bool = False) -> subprocess.Popen:
         env = dict(os.environ, PYTHONPATH=str(ROOT), PYTHONUNBUFFERED="1")
+        if restarted:
+            env[RECOVER_ENV] = str(RESTART_RECOVER_S)
+        out = open(self.log_dir / f"{service}.log", "a" if restarted else "w")
+        try:
+            return spawn(self.command(service), cwd=ROOT, env=env, stdout=out, stderr=subprocess.STDOUT,
+                         stdin=subprocess.DEVNULL)
+        finally:
+            out.close()  # the child holds its own descriptor
+
+    def start(self) -> "RigProcesses":
         for service in (("router",) if self.router else ()) + tuple(self.services):
             if self.delays.get(service, 0.0) > 0.0:
                 time.sleep(self.delays[service])
-            log = open(self.log_dir / f"{service}.log", "w")
-            self.procs[service] = spawn(self.command(service), cwd=ROOT, env=env, stdout=log,
-                                        stderr=subprocess.STDOUT, stdin=subprocess.DEVNULL)
-            log.close()  # the child holds its own descriptor
+            with self._lock:
+                self.procs[service] = self._spawn(service)
             if service == ("router" if self.router else "robot_sim") and not self.delays:
                 time.sleep(0.3)  # let the listener bind before the others connect (saves zenoh's retry)
+        if self.supervise and self._supervisor is None:
+            self._supervisor = threading.Thread(target=self._supervise, name="rig-supervisor", daemon=True)
+            self._supervisor.start()
         return self
+
+    def _supervise(self) -> None:
+        """Restart each service that exits before ``stop`` (see the module docstring)."""
+        pending: dict[str, tuple[float, int, float]] = {}  # service -> (restart at, exit code, seen at)
+        while not self._stopping.wait(self.restart.poll_s):
+            now = time.monotonic()
+            with self._lock:
+                for service, proc in self.procs.items():
+                    code = proc.poll()
+                    if code in (None,) + NOT_RESTARTED or service in pending or service in self.given_up:
+                        continue
+                    n = sum(r.service == service for r in self.restarts) + 1
+                    if n > self.restart.max_restarts:
+                        self.given_up.append(service)
+                        log.error("rig %s: %s exited with %s; not restarted again (%d restarts already; "
+                                  "log %s)", self.rig, service, code, n - 1, self.log_dir / f"{service}.log")
+                        continue
+                    wait = self.restart.backoff_s(n)
+                    pending[service] = (now + wait, code, now)
+                    log.warning("rig %s: %s exited with %s; restarting it (%d of at most %d) in %.1f s",
+                                self.rig, service, code, n, self.restart.max_restarts, wait)
+                for service, (at, code, seen) in list(pending.items()):
+                    if now < at or self._stopping.is_set():
+                        continue
+                    del pending[service]
+                    with open(self.log_dir / f"{service}.log", "a") as f:
+                        f.write(f"--- rig: exited with {code}; restarted by the launcher ---\n")
+                    proc = self.procs[service] = self._spawn(service, restarted=True)
+                    self.restarts.append(Restart(service, code, seen, round(at - seen, 3), proc.pid))
 
     def viz_urls(self, timeout: float = 5.0) -> list[str]:
         """The URLs the viz bridge says to open (its "viz_bridge: open URL" lines), once it has
@@ -162,8 +264,14 @@ class RigProcesses:
             time.sleep(0.05)
 
     def dead(self) -> list[str]:
-        """Services whose process has exited."""
-        return [name for name, p in self.procs.items() if p.poll() is not None]
+        """Services whose process has exited (and is not restarted yet)."""
+        with self._lock:
+            return [name for name, p in self.procs.items() if p.poll() is not None]
+
+    def pid(self, service: str) -> int:
+        """The pid of ``service``'s current process."""
+        with self._lock:
+            return self.procs[service].pid
 
     def tail(self, service: str, lines: int = 20) -> str:
         path = self.log_dir / f"{service}.log"
@@ -171,6 +279,10 @@ class RigProcesses:
 
     def stop(self, timeout: float = 3.0) -> dict[str, int]:
         """SIGTERM every service, wait, kill stragglers; return the exit codes."""
+        self._stopping.set()  # no restarts from here on
+        if self._supervisor is not None:
+            self._supervisor.join()
+            self._supervisor = None
         for p in self.procs.values():
             if p.poll() is None:
                 p.send_signal(signal.SIGTERM)
@@ -186,8 +298,9 @@ class RigProcesses:
         return codes
 
     def finish(self, failed: bool) -> None:
-        """Remove the log folder after a clean run; after a failed one keep it and say where."""
-        failed = failed or any(code != 0 for code in self.exit_codes.values())
+        """Remove the log folder after a clean run; after a failed one (or one with restarts: what
+        made a service die is in its log) keep it and say where."""
+        failed = failed or bool(self.restarts or self.given_up) or any(code != 0 for code in self.exit_codes.values())
         if failed or self.keep_logs:
             print(f"service logs kept in {self.log_dir}", file=sys.stderr)
         else:

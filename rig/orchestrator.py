@@ -11,6 +11,23 @@ as a failure and restarts the attempt; four failures skip the object (the paper'
 The measures are computed by the same ``TrialLog`` as the in-process simulation, and which
 UserCommands are a trial's is decided by content, by the same ``CommandGate`` as the recorder's
 replay (services/recorder/measures.py), so measures recomputed from a recording equal these.
+
+Rig faults: a service the trial needs (``needed``: robot_sim, inference, arbiter, input, the
+viz bridge when it is on the rig, and whatever the caller adds, e.g. the study's recorder) that
+goes away during a trial (its liveliness token gone: a crash, a SIGKILL), or a control request
+or announcement nobody answers, interrupts the trial: the orchestrator stops counting it, waits
+up to ``recover_timeout_s`` for every needed service to be back (the launcher restarts them;
+``repair``, called first, restarts what the caller runs itself: the study's recorder) and the
+simulator to tick, publishes a ``common.context.RigFault`` naming the interrupted trial (recorded; ``faults``,
+``on_fault``) and runs the trial again from its start, with new trial ids. So a fault is never
+a participant's failed grasp, and the trial's measures are those of one uninterrupted run. At
+most ``max_faults`` per trial; past that, or when the rig does not come back, RigNotReady.
+While it runs, the orchestrator answers ``study/context`` (common/context.py), from which a
+restarted service recovers the running trial before it acts.
+
+Beliefs are checked before the progress display (or the measures) use them: list lengths that
+match and goal ids of the scene, else counted in ``node.counters["rejected_belief"]`` and
+ignored (a rate-limited warning says so).
 """
 
 from __future__ import annotations
@@ -22,13 +39,15 @@ from typing import Callable
 
 import msgspec
 
+from common.context import RigFault, StudyContext, fault_key, serve_context
 from common.keys import Topic
-from common.messages import (Belief, ControlReply, ControlRequest, GraspEvent, RobotState, Scene, TrialAck,
-                             TrialEvent, UserCommand)
-from common.service import Node
+from common.messages import (Belief, ControlReply, ControlRequest, GraspEvent, ParticipantInfo, RobotState, Scene,
+                             TrialAck, TrialEvent, UserCommand)
+from common.service import Node, Publisher
+from common.throttle import Throttle
 from rig.measures import MAX_FAILURES, CommandGate, TrialLog, TrialMeasures, distance_to_object
 
-__all__ = ["Progress", "Orchestrator", "RigNotReady"]
+__all__ = ["Progress", "Orchestrator", "RigNotReady", "ServiceLost", "belief_problem"]
 
 REQUIRED = ("robot_sim", "inference", "arbiter", "input")
 #: The services a trial_start instructs; each must acknowledge it before the attempt starts.
@@ -42,6 +61,30 @@ REANNOUNCE_S = 0.1
 
 class RigNotReady(RuntimeError):
     """A service of the rig did not come up (or went away) in time."""
+
+
+class ServiceLost(RigNotReady):
+    """A service the running trial needs went away (its liveliness token is gone)."""
+
+    def __init__(self, service: str, doing: str) -> None:
+        super().__init__(f"{service} went away during {doing}")
+        self.service = service
+
+
+def belief_problem(belief: Belief, goals: frozenset[str]) -> str | None:
+    """Why ``belief`` cannot be used against a scene with ``goals`` (None: it can)."""
+    if len(belief.grasp_ids) != len(belief.grasp_probabilities):
+        return f"{len(belief.grasp_ids)} grasp ids but {len(belief.grasp_probabilities)} probabilities"
+    if len(belief.goal_ids) != len(belief.goal_probabilities):
+        return f"{len(belief.goal_ids)} goal ids but {len(belief.goal_probabilities)} probabilities"
+    unknown = [g for g in belief.goal_ids if g not in goals]
+    if unknown:
+        return f"goal ids not in the scene: {', '.join(map(repr, unknown[:3]))}"[:200]
+    for name in ("most_likely_goal", "inferred_goal"):
+        goal = getattr(belief, name)
+        if goal is not None and goal not in belief.goal_ids:
+            return f"{name} {goal!r} is not one of its goal ids"[:200]
+    return None
 
 
 @dataclass(frozen=True)
@@ -61,10 +104,27 @@ class Orchestrator:
     """Drives trials on the rig that ``node`` belongs to."""
 
     def __init__(self, node: Node, scene: Scene, condition: str = "none", max_attempt_s: float = 60.0,
-                 on_progress: Callable[[Progress], None] | None = None, ack_timeout_s: float = 10.0) -> None:
+                 on_progress: Callable[[Progress], None] | None = None, ack_timeout_s: float = 10.0,
+                 recover_timeout_s: float = 60.0, max_faults: int = 5) -> None:
         self.node, self.scene, self.condition = node, scene, condition
         self.max_attempt_s = max_attempt_s
         self.ack_timeout_s = ack_timeout_s
+        self.recover_timeout_s, self.max_faults = recover_timeout_s, max_faults
+        #: The services a trial cannot go on without (the viz bridge is added while it is on the rig).
+        self.needed: set[str] = set(REQUIRED)
+        self.faults: list[RigFault] = []  # every rig fault of this orchestrator, in order
+        self.on_fault: Callable[[RigFault], None] | None = None
+        #: Called first when the rig is to recover from a fault: the caller restarts what it runs
+        #: itself (the study: its recorder, and waits until it records again).
+        self.repair: Callable[[], None] | None = None
+        #: The participant of the running session (the study's ParticipantInfo), for the context.
+        self.participant: ParticipantInfo | None = None
+        self._goals = frozenset(o.id for o in scene.objects)
+        self._belief_warn = Throttle()
+        self._announced: TrialEvent | None = None  # the trial_start in force (the context's trial)
+        self._alpha: float | None = None  # the running trial's alpha (the context's)
+        self._states_seen = 0
+        self._ids: list[int] = []  # the running trial's attempts' trial ids
         self.reannounced = 0  # announcements repeated because some service had not acknowledged
         self._awaiting: tuple[int, int] | None = None  # (trial_id, stamp_ns) being announced
         self._acked: set[str] = set()
@@ -78,6 +138,8 @@ class Orchestrator:
         self._belief: Belief | None = None
         self._state: RobotState | None = None
         self._events = node.publisher(Topic.TRIAL_EVENT)
+        self._faults_pub = Publisher(node.session, fault_key(node.rig), block=True)
+        self._context = serve_context(node.session, node.rig, self.context)
         self.alive = node.watch_alive()
         # In arrival order across topics, as the recorder takes them: the measures live and from
         # a recording see the same sequence (a grasp event before robot_sim's next state).
@@ -90,6 +152,7 @@ class Orchestrator:
     def _on_state(self, state: RobotState) -> None:
         with self._lock:
             self._state = state
+            self._states_seen += 1
             log, gate = self._log, self._gate
             if log is None or gate is None:
                 return
@@ -115,6 +178,12 @@ class Orchestrator:
                     self._log.on_counted_user(counted)
 
     def _on_belief(self, belief: Belief) -> None:
+        problem = belief_problem(belief, self._goals)
+        if problem is not None:  # a foreign or broken Belief: counted, never used
+            self.node.counters["rejected_belief"] += 1
+            if self._belief_warn.ready():
+                self.node.log.warning("belief ignored: %s (%d so far)", problem, self.node.counters["rejected_belief"])
+            return
         with self._lock:
             if belief.trial_id == self._trial_id:
                 self._belief = belief
@@ -144,6 +213,15 @@ class Orchestrator:
         start = self._attempt_start_ns or state.stamp_ns
         return Progress(log.object, log.alpha, log.failures + 1, (state.stamp_ns - start) * 1e-9,
                         belief.inferred_goal if belief else None, p, distance_to_object(self.scene, state, log.object))
+
+    def context(self) -> StudyContext:
+        """What ``study/context`` answers: the trial in force, the round's alpha, the rig's clock."""
+        with self._lock:
+            state = self._state
+            return StudyContext(trial=self._announced, alpha=self._alpha, condition=self.condition,  # type: ignore[arg-type]
+                                participant=self.participant,
+                                state_seq=state.seq if state else 0, tick=state.tick if state else 0,
+                                state_stamp_ns=state.stamp_ns if state else 0)
 
     # --- control ---
     def wait_ready(self, timeout: float = 30.0) -> None:
@@ -181,6 +259,8 @@ class Orchestrator:
         needed = set(INSTRUCTED) | {s for s in FOLLOWING_IF_ALIVE if s in self.alive}
         with self._lock:
             self._awaiting, self._acked = (event.trial_id, event.stamp_ns), set()
+            if event.kind == "trial_start":
+                self._announced = event
         first = True
         while True:
             if not first:
@@ -196,11 +276,40 @@ class Orchestrator:
                 raise RigNotReady(f"trial {event.trial_id}: {', '.join(missing)} never acknowledged its trial_start "
                                   f"within {self.ack_timeout_s:g} s (a fault of the rig, not a failed grasp)")
 
+    def _check_alive(self, doing: str, needed: set[str] | None = None) -> None:
+        for service in sorted(self.needed if needed is None else needed):
+            if service not in self.alive:
+                raise ServiceLost(service, doing)
+
     def run_trial(self, object_id: str, alpha: float, seed: int = 0, round_: int = 0,
                   stop: threading.Event | None = None) -> TrialMeasures:
-        """Run one grasp of ``object_id`` at ``alpha`` to success or to the failure limit."""
+        """Run one grasp of ``object_id`` at ``alpha`` to success or to the failure limit; a rig
+        fault runs it again from its start (see the module docstring)."""
         stop = stop or threading.Event()
-        log = TrialLog(object_id, alpha, seed)
+        faults = 0
+        while True:
+            log = TrialLog(object_id, alpha, seed)
+            try:
+                return self._run_once(log, object_id, alpha, round_, stop)
+            except RigNotReady as exc:
+                fault = self._interrupted(log, object_id, alpha, round_, exc)
+                faults += 1
+                if faults > self.max_faults:
+                    raise RigNotReady(f"{exc}; {self.max_faults} rig faults in this trial already, giving up") from exc
+                if not self._recover(fault, stop):
+                    return log.measures()  # stopped while waiting: the caller drops it
+                self._faults_pub.put(fault)
+                self.faults.append(fault)
+                if self.on_fault:
+                    self.on_fault(fault)
+
+    def _run_once(self, log: TrialLog, object_id: str, alpha: float, round_: int,
+                  stop: threading.Event) -> TrialMeasures:
+        self._ids = []
+        with self._lock:
+            self._alpha = alpha
+        needed = self.needed | {s for s in FOLLOWING_IF_ALIVE if s in self.alive}
+        self._check_alive("the start of the trial", needed)  # gone between trials: recover first
         self._control(Topic.ARBITER_CONTROL, ControlRequest(command="set_alpha", alpha=alpha))
         while log.failures < MAX_FAILURES and not log.done and not stop.is_set():
             self.start_attempt(log, object_id, alpha, round_)
@@ -208,20 +317,71 @@ class Orchestrator:
             with self._lock:
                 while not (log.done or log.failures > failures or stop.is_set() or self._attempt_overdue()):
                     self._changed.wait(0.2)
-                    for service in REQUIRED:
-                        if service not in self.alive:
-                            raise RigNotReady(f"{service} went away during the trial")
+                    self._check_alive(f"trial {self._trial_id}", needed)
                 if self._attempt_overdue() and not log.done and log.failures == failures:
                     log.failures += 1  # ran out of time: a failed grasp
         with self._lock:  # the trial is over: decide the commands still held by what is known now
             if self._gate is not None and self._log is log:
                 for cmd in self._gate.release_all():
                     log.on_counted_user(cmd)
-            self._log, self._gate = None, None
+            self._log, self._gate, self._announced = None, None, None
         self._events.put(TrialEvent(kind="trial_end" if log.done else "skip", trial_id=self._trial_id,
                                     round=round_, object=object_id, alpha=alpha, condition=self.condition,  # type: ignore[arg-type]
                                     attempt=log.failures, success=log.done))
         return log.measures()
+
+    def ensure_whole(self, stop: threading.Event, doing: str = "between trials") -> bool:
+        """Between trials (before a survey is published, say): if a needed service is gone,
+        recover as from a fault in a trial (a RigFault with no trial ids is recorded). False
+        when ``stop`` came first."""
+        try:
+            self._check_alive(doing)
+        except ServiceLost as exc:
+            self.node.log.warning("rig fault %s: %s; waiting for the rig to be back", doing, exc)
+            fault = RigFault(trial_ids=[], alpha=self._alpha, condition=self.condition, service=exc.service,  # type: ignore[arg-type]
+                             reason=str(exc)[:500], fault_ns=time.time_ns())
+            if not self._recover(fault, stop):
+                return False
+            self._faults_pub.put(fault)
+            self.faults.append(fault)
+            if self.on_fault:
+                self.on_fault(fault)
+        return True
+
+    def _interrupted(self, log: TrialLog, object_id: str, alpha: float, round_: int, exc: RigNotReady) -> RigFault:
+        """Stop counting the trial ``exc`` interrupted; the RigFault that says so."""
+        with self._lock:
+            self._log, self._gate, self._announced, self._awaiting = None, None, None, None
+        service = getattr(exc, "service", "")
+        self.node.log.warning("rig fault in trial %d (%s, round %d): %s; the trial runs again once the rig is back",
+                              self._trial_id, object_id, round_, exc)
+        return RigFault(trial_ids=list(self._ids), round=round_, object=object_id, alpha=alpha,
+                        condition=self.condition, attempt=log.failures, service=service,  # type: ignore[arg-type]
+                        reason=str(exc)[:500], fault_ns=time.time_ns())
+
+    def _recover(self, fault: RigFault, stop: threading.Event) -> bool:
+        """Wait for every needed service and a new robot state; False when ``stop`` came first."""
+        end = time.monotonic() + self.recover_timeout_s
+        seen = self._states_seen
+        if self.repair is not None:
+            self.repair()
+        while not stop.is_set():
+            back = all(s in self.alive for s in self.needed) and (
+                not fault.service or fault.service in self.alive)
+            if back and self._states_seen > seen + 1:
+                break
+            if time.monotonic() >= end:
+                missing = sorted(s for s in self.needed | {fault.service} - {""} if s not in self.alive)
+                raise RigNotReady(f"the rig did not come back within {self.recover_timeout_s:g} s after "
+                                  f"{fault.reason} (missing: {', '.join(missing) or 'robot states'})")
+            time.sleep(0.05)
+        else:
+            return False
+        with self._lock:  # the simulator may have restarted: continue its numbering of trials
+            if self._state is not None:
+                self._trial_id = max(self._trial_id, self._state.trial_id)
+        self.node.log.info("rig back after the fault in trial %s: running it again", fault.trial_ids[-1:] or "?")
+        return True
 
     def state_stamp_ns(self) -> int:
         """The message time of the newest RobotState (0 before any): the rig's clock."""
@@ -242,6 +402,7 @@ class Orchestrator:
                 self._gate = CommandGate(self.max_attempt_s)
             self._gate.start(self._trial_id)
             self._log, self._attempt_start_ns, self._belief = log, None, None
+            self._ids.append(self._trial_id)
         self.announce(TrialEvent(kind="trial_start", trial_id=self._trial_id, round=round_, object=object_id,
                                  alpha=alpha, condition=self.condition, attempt=log.failures))  # type: ignore[arg-type]
         self._control(Topic.SIM_CONTROL, ControlRequest(command="reset", trial_id=self._trial_id))

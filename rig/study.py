@@ -18,9 +18,16 @@ survey) has. The analysis needs every condition: with fewer participants than th
 three), the tables are written, the analysis' own message is printed with a note, and the run
 still succeeds. Every process it starts dies with it (``rig.launcher.spawn``).
 
+Faults: the launcher restarts a rig service that dies (rig/launcher.py) and the study restarts
+a participant's recorder that dies (a new segment); the orchestrator pauses the trial such a
+death interrupts, waits for the rig to be whole (the recorder recording every peer again) and
+runs the trial again from its start (rig/orchestrator.py). The interrupted run is a rig fault:
+a ``RigFault`` in the recording, a ``fault`` line in the progress file and a row of
+``faults.csv``, never a failed grasp; ``trials.csv`` still has every trial once.
+
 Layout of ``out``: ``recordings/participant-PNN.mcap``, ``progress/PNN.progress.jsonl``,
-``trials.csv``, ``surveys.csv``, and the analysis' ``results.md``, ``results.json``,
-``figure.png``, ``figure.pdf``.
+``trials.csv``, ``surveys.csv``, ``faults.csv``, and the analysis' ``results.md``,
+``results.json``, ``figure.png``, ``figure.pdf``.
 """
 
 from __future__ import annotations
@@ -77,8 +84,9 @@ class StudySettings:
 @dataclass
 class StudyRun:
     """What a run did: wall time, simulated time, trials run (``earlier_trials``: completed by
-    an earlier run of the same ``out``), the participants complete, the files it wrote, and
-    ``note``: why the analysis did not run (None when it did)."""
+    an earlier run of the same ``out``), the participants complete, the files it wrote,
+    ``note``: why the analysis did not run (None when it did), and the rig faults and service
+    restarts it recovered from."""
 
     wall_s: float = 0.0
     sim_s: float = 0.0
@@ -87,6 +95,8 @@ class StudyRun:
     participants_done: list[str] = field(default_factory=list)
     files: dict[str, Path] = field(default_factory=dict)
     note: str | None = None
+    faults: int = 0  # rig faults (trials run again) in this run
+    restarts: int = 0  # service processes the launcher restarted in this run
 
     @property
     def sim_per_wall(self) -> float:
@@ -103,12 +113,25 @@ class _Recorder:
     def __init__(self, procs: RigProcesses, out: Path, participant: str) -> None:
         self.out, self.participant = out, participant
         self.log = procs.log_dir / f"recorder-{participant}.log"
-        cmd = [sys.executable, "-m", "services.recorder", "--rig", procs.rig, "--connect", procs.endpoint,
-               "--listen", "tcp/127.0.0.1:0", "--out", str(out), "--participant", participant]
-        log = open(self.log, "w")
-        self.proc = spawn(cmd, cwd=ROOT, stdout=log, stderr=subprocess.STDOUT, stdin=subprocess.DEVNULL,
-                          env=dict(os.environ, PYTHONPATH=str(ROOT), PYTHONUNBUFFERED="1"))
-        log.close()
+        self._cmd = [sys.executable, "-m", "services.recorder", "--rig", procs.rig, "--connect", procs.endpoint,
+                     "--listen", "tcp/127.0.0.1:0", "--out", str(out), "--participant", participant]
+        self.restarts = 0
+        self.proc = self._spawn("w")
+
+    def _spawn(self, mode: str) -> subprocess.Popen:
+        log = open(self.log, mode)
+        try:
+            return spawn(self._cmd, cwd=ROOT, stdout=log, stderr=subprocess.STDOUT, stdin=subprocess.DEVNULL,
+                         env=dict(os.environ, PYTHONPATH=str(ROOT), PYTHONUNBUFFERED="1"))
+        finally:
+            log.close()
+
+    def restart(self) -> None:
+        """A new recorder process after this one died: it writes the participant's next segment."""
+        with open(self.log, "a") as f:
+            f.write(f"--- rig study: the recorder exited with {self.proc.returncode}; restarted ---\n")
+        self.restarts += 1
+        self.proc = self._spawn("a")
 
     def stop(self) -> int:
         if self.proc.poll() is None:
@@ -196,6 +219,7 @@ def _rig_worker(index: int, settings: StudySettings, todo: "queue.Queue[Particip
                 finally:
                     with lock:  # the rig's clock: simulated seconds this rig ran
                         run.sim_s += (orch.state_stamp_ns() - first_ns) * 1e-9
+                        run.restarts += len(procs.restarts)
     except BaseException as exc:  # reported by run_study
         errors.append(exc)
         stop.set()
@@ -216,12 +240,32 @@ def _serve_participants(node: Node, orch: Orchestrator, procs: RigProcesses, tod
         _wait(lambda: "recorder" not in orch.alive, 10.0)
         earlier = set(segments_of(out / "recordings", plan.participant))
         recorder = _Recorder(procs, out / "recordings", plan.participant)
+
+        def repair(recorder: _Recorder = recorder) -> None:
+            """A recorder that died is restarted (its next segment) and recording before the trial runs again."""
+            if recorder.proc.poll() is None:
+                return
+            if recorder.restarts >= procs.restart.max_restarts:
+                raise StudyError(f"the recorder of {recorder.participant} died {recorder.restarts + 1} times "
+                                 f"(log in {recorder.log})")
+            _wait(lambda: "recorder" not in orch.alive, 10.0)
+            before = set(segments_of(out / "recordings", recorder.participant))
+            recorder.restart()
+            _recorder_ready(orch, recorder, before, 60.0, stop)
+
+        faults = len(orch.faults)
         try:
             _recorder_ready(orch, recorder, earlier, 60.0, stop)
+            orch.needed.add("recorder")  # from now on the trials cannot go on without it
+            orch.repair = repair
             session = StudySession(node, orch, plan, out / "progress", on_trial=on_trial)
             complete = session.run(stop)
         finally:
+            orch.needed.discard("recorder")
+            orch.repair = None
             recorder.stop()
+            with lock:
+                run.faults += len(orch.faults) - faults
         if complete:
             with lock:
                 run.participants_done.append(plan.participant)
@@ -287,9 +331,9 @@ def run_study(settings: StudySettings, out: Path, progress: Callable[[dict], Non
     if stop.is_set():
         return run
     run.participants_done.sort(key=[p.participant for p in plans].index)
-    trials, surveys = out / "trials.csv", out / "surveys.csv"
-    write_tables(out / "recordings", trials, surveys, settings.max_attempt_s)
-    run.files = {"trials.csv": trials, "surveys.csv": surveys}
+    trials, surveys, faults = out / "trials.csv", out / "surveys.csv", out / "faults.csv"
+    write_tables(out / "recordings", trials, surveys, settings.max_attempt_s, faults)
+    run.files = {"trials.csv": trials, "surveys.csv": surveys, "faults.csv": faults}
     missing = [c for c in CONDITIONS if c not in {p.condition for p in plans}]
     code, message = run_analysis(trials, surveys, out)
     if code == 0:
@@ -307,22 +351,25 @@ def run_study(settings: StudySettings, out: Path, progress: Callable[[dict], Non
     return run
 
 
-def write_tables(recordings: Path, trials: Path, surveys: Path, max_attempt_s: float = 60.0) -> list[str]:
-    """trials.csv and surveys.csv from the recordings in ``recordings`` alone (the replay of
+def write_tables(recordings: Path, trials: Path, surveys: Path, max_attempt_s: float = 60.0,
+                 faults: Path | None = None) -> list[str]:
+    """trials.csv and surveys.csv (and, given ``faults``, faults.csv: the trials the rig
+    interrupted) from the recordings in ``recordings`` alone (the replay of
     ``services.recorder.tables``), one row per (participant, round, object) and per
     (participant, round, item): of a trial or an answer recorded twice (run again after a kill
     that fell between its end and the progress file) the later is kept, in its place. Returns
     a line for each one dropped."""
-    from services.recorder.measures import recorded_trials
+    from services.recorder.measures import RecordedFault, recorded_trials
     from services.recorder.segments import expand_recordings
-    from services.recorder.tables import survey_rows, write_surveys, write_trials
+    from services.recorder.tables import survey_rows, write_faults, write_surveys, write_trials
 
     kept_trials: dict[tuple, object] = {}
     kept_answers: dict[tuple, object] = {}
     dropped: list[str] = []
     groups = expand_recordings([recordings]) if recordings.is_dir() else {}
+    interrupted: list[RecordedFault] = []
     for participant, paths in groups.items():
-        for trial in recorded_trials(paths, max_attempt_s=max_attempt_s):
+        for trial in recorded_trials(paths, max_attempt_s=max_attempt_s, faults=interrupted):
             key = (trial.participant, trial.round, trial.measures.object)
             if kept_trials.pop(key, None) is not None:
                 dropped.append(f"{key[0]} round {key[1]} object {key[2]}: recorded twice, the later kept")
@@ -334,6 +381,8 @@ def write_tables(recordings: Path, trials: Path, surveys: Path, max_attempt_s: f
             kept_answers[key] = answer
     write_trials(trials, kept_trials.values())
     write_surveys(surveys, kept_answers.values())
+    if faults is not None:
+        write_faults(faults, interrupted)
     for line in dropped:
         print(f"rig study: {line}", file=sys.stderr)
     return dropped

@@ -20,6 +20,7 @@ import threading
 import time
 from pathlib import Path
 
+from common.context import recover
 from common.keys import Topic
 from common.messages import ControlReply, ControlRequest, GraspEvent, Message, TrialEvent
 from common.scene import DEFAULT_SCENE, load_scene
@@ -60,6 +61,9 @@ class ArbiterNode:
         node.subscribe(Topic.GRASP_EVENT, self._on_grasp)
         node.queryable(Topic.ARBITER_CONTROL, self._on_control)
         self.trials = TrialFollower(node, self._on_trial, self._on_trial)
+        ctx = recover(node)  # restarted mid-study: the round's alpha and the trial first (common/context.py)
+        if ctx is not None:
+            self._on_trial(ctx.trial or TrialEvent(kind="round_start", alpha=ctx.alpha))
         node.announce()  # last: the rig sees the arbiter only once it is wired
 
     def inference_alive(self) -> bool:

@@ -30,6 +30,7 @@ from collections import OrderedDict
 
 import msgspec
 
+from common.context import recover
 from common.keys import Topic
 from common.messages import GraspEvent, RobotState, Scene, TrialEvent, UserCommand
 from common.scene import resolve_scene
@@ -65,6 +66,9 @@ class InferenceNode:
         self.without_state = 0                         # active commands before any state
         self._warn = Throttle()
         self._pub = node.publisher(Topic.BELIEF)
+        ctx = recover(node)  # restarted mid-study: the running trial before the first belief (common/context.py)
+        if ctx is not None and ctx.trial is not None:
+            self.estimator.reset(ctx.trial.trial_id)
         node.subscribe(Topic.ROBOT_STATE, self._on_state)
         node.subscribe(Topic.GRASP_EVENT, self._on_grasp)
         node.subscribe(Topic.USER_COMMAND, self._on_user)

@@ -25,6 +25,7 @@ import time
 from typing import Callable
 
 from common.keys import Topic
+from common.context import recover
 from common.messages import HologramScene, ParticipantInfo, RobotState, TrialEvent, UserCommand
 from common.runtime import RateLoop
 from common.scene import DEFAULT_SCENE, fetch_scene, load_scene
@@ -141,6 +142,12 @@ class OperatorNode:
         self._pub = node.publisher(Topic.USER_COMMAND)
         self.answered = 0
         self.holograms = 0
+        ctx = recover(node)  # restarted mid-study: the participant and the trial first (common/context.py)
+        if ctx is not None:
+            if population and ctx.participant is not None:
+                self.on_participant(ctx.participant)
+            if ctx.trial is not None:
+                self.on_trial_start(ctx.trial)
         node.subscribe(Topic.HOLOGRAMS, self.on_holograms)
         node.subscribe(Topic.ROBOT_STATE, self.on_state)
         if population:

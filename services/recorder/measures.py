@@ -36,6 +36,12 @@ when the recording holds one, else ``seed`` (0, what ``run_trial`` defaults to).
 A trial is ``complete`` when every message from its first trial_start to its end is in the
 recording: False when a segment boundary (a recorder restart) or a cut falls inside it.
 A trial without an end (the recording or the orchestrator stopped first) is not reported.
+
+A ``RigFault`` (common/context.py: the rig failed during a trial, which the orchestrator then
+runs again from its start) ends the open trial without a row: it is kept in ``faults`` as a
+``RecordedFault``, and the trial's row is the one of its run again. The fault is published once
+the rig is whole again, so a recorder that was itself the service lost records it in its new
+segment, after the cut.
 """
 
 from __future__ import annotations
@@ -45,18 +51,20 @@ from pathlib import Path
 from typing import Iterable
 
 from common import messages as m
+from common.context import RigFault
 from common.keys import Topic
 from rig.measures import CommandGate, TrialLog, TrialMeasures
 from services.recorder.read import SegmentInfo, messages
-from services.recorder.recording import channel_of
+from services.recorder.recording import EXTRA_CHANNELS, channel_of
 
-__all__ = ["RecordedTrial", "TrialReplay", "recorded_trials", "MEASURE_TOPICS"]
+__all__ = ["RecordedTrial", "RecordedFault", "TrialReplay", "recorded_trials", "MEASURE_TOPICS"]
 
 _ParticipantInfo = getattr(m, "ParticipantInfo", None)
 #: The channels the replay reads.
 MEASURE_TOPICS = tuple(channel_of(t) for t in (Topic.TRIAL_EVENT, Topic.ROBOT_STATE, Topic.USER_COMMAND,
                                                 Topic.BELIEF, Topic.GRASP_EVENT)) + tuple(
-    channel_of(t) for t in Topic if t.name == "PARTICIPANT")
+    channel_of(t) for t in Topic if t.name == "PARTICIPANT") + tuple(
+    c for c, cls in EXTRA_CHANNELS.items() if cls is RigFault)
 
 
 @dataclass(frozen=True)
@@ -72,6 +80,14 @@ class RecordedTrial:
     complete: bool = True
 
 
+@dataclass(frozen=True)
+class RecordedFault:
+    """A trial the rig interrupted (a ``RigFault``): who, and the fault as recorded."""
+
+    participant: str
+    fault: RigFault
+
+
 class TrialReplay:
     """Feeds recorded messages to TrialLogs as the orchestrator does (see the module docstring).
     ``trace``: keep (trial_id, seq) of every UserCommand handed to a TrialLog in ``fed``
@@ -81,6 +97,7 @@ class TrialReplay:
                  max_attempt_s: float | None = 60.0) -> None:
         self.participant, self.seed, self.max_attempt_s = participant, seed, max_attempt_s
         self.trials: list[RecordedTrial] = []
+        self.faults: list[RecordedFault] = []  # trials the rig interrupted (each run again)
         self.unfinished = 0  # trials opened and never ended (abandoned, or cut off)
         self.fed: list[tuple[int, int]] | None = [] if trace else None
         self._log: TrialLog | None = None
@@ -100,6 +117,8 @@ class TrialReplay:
     def feed(self, msg: object) -> None:
         if isinstance(msg, m.TrialEvent):
             self._on_event(msg)
+        elif isinstance(msg, RigFault):
+            self._on_fault(msg)
         elif _ParticipantInfo is not None and isinstance(msg, _ParticipantInfo):
             self.participant, self.seed = msg.participant, msg.seed
         elif self._log is None:
@@ -159,6 +178,13 @@ class TrialReplay:
         elif self._end is not None:
             self._close()
 
+    def _on_fault(self, fault: RigFault) -> None:
+        """The open trial was interrupted by the rig: no row for it (its run again has one)."""
+        if self._end is not None:  # it ended before the fault: a trial of its own
+            self._close()
+        self.faults.append(RecordedFault(self.participant, fault))
+        self._log, self._start, self._end, self._announcement = None, None, None, None
+
     def _close(self) -> None:
         """Finish the ended trial: its measures with the failures the end event reports."""
         log, end, start = self._log, self._end, self._start
@@ -181,10 +207,11 @@ class TrialReplay:
 
 
 def recorded_trials(paths: Iterable[Path | str], participant: str = "", seed: int = 0,
-                    infos: list[SegmentInfo] | None = None, max_attempt_s: float | None = 60.0) -> list[RecordedTrial]:
+                    infos: list[SegmentInfo] | None = None, max_attempt_s: float | None = 60.0,
+                    faults: list[RecordedFault] | None = None) -> list[RecordedTrial]:
     """The finished trials of one participant's segments ``paths`` (in order), by replay.
     ``participant`` defaults to the one the first segment was recorded for; ``max_attempt_s``
-    is the orchestrator's (the study's ``--max-attempt``)."""
+    is the orchestrator's (the study's ``--max-attempt``); ``faults`` gets the rig faults."""
     infos = infos if infos is not None else []
     replay = TrialReplay(participant, seed, max_attempt_s=max_attempt_s)
     segment = -1
@@ -197,4 +224,6 @@ def recorded_trials(paths: Iterable[Path | str], participant: str = "", seed: in
                 replay.participant = infos[-1].metadata.get("sc.recording", {}).get("participant", "")
         replay.feed(msg)
     replay.finish()
+    if faults is not None:
+        faults.extend(replay.faults)
     return replay.trials

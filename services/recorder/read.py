@@ -47,7 +47,7 @@ from mcap.stream_reader import StreamReader, breakup_chunk
 from mcap.writer import Writer
 
 from common.keys import TOPIC_TYPES, Topic
-from services.recorder.recording import TOPIC_ALIVE, TOPIC_UNDECODABLE, Liveliness, Undecodable
+from services.recorder.recording import EXTRA_CHANNELS, TOPIC_ALIVE, TOPIC_UNDECODABLE, Liveliness, Undecodable
 from services.recorder.segments import expand_recordings
 
 __all__ = ["RecordedMessage", "SegmentInfo", "read_segment", "read_recording", "message_type", "decode",
@@ -140,7 +140,7 @@ def read_recording(paths: Iterable[Path | str], topics: Iterable[str] | None = N
         yield from read_segment(path, topics, info, segment=n)
 
 
-_RECORDER_TYPES: dict[str, type] = {TOPIC_ALIVE: Liveliness, TOPIC_UNDECODABLE: Undecodable}
+_RECORDER_TYPES: dict[str, type] = {TOPIC_ALIVE: Liveliness, TOPIC_UNDECODABLE: Undecodable, **EXTRA_CHANNELS}
 
 
 def message_type(topic: str) -> type | None:

@@ -11,6 +11,8 @@ Channels (every one ``json``-encoded, each with a ``jsonschema`` schema):
   the sample it is drawn from); ``publish_time`` is the message's
   ``stamp_ns`` (the rig's clock); ``sequence`` its ``seq``. ``/scene`` holds the Scene as
   robot_sim answered the recorder's query (the scene is served, never published).
+- ``/study/rig_fault`` (``sc.RigFault``, common/context.py): the orchestrator interrupted a
+  trial because the rig failed (a service went away); flushed at once like a TrialEvent.
 - ``/alive`` (``sc.recorder.Liveliness``): each change of a liveliness token
   ``sc/<rig>/alive/<service>`` (the services present when recording starts come first).
 - ``/_undecodable`` (``sc.recorder.Undecodable``): a sample that is not a valid message of its
@@ -40,19 +42,22 @@ import msgspec
 from mcap.writer import CompressionType, Writer
 
 from common import codec, keys
+from common import context
 from common import messages as m
 from common.keys import TOPIC_TYPES, Topic
 from services.recorder.foxglove3d import SCENE_UPDATE_SCHEMA, Scene3D
 
-__all__ = ["Liveliness", "Undecodable", "Recorder", "channel_of", "json_schema", "schema_name", "FLUSH_TYPES", "COMPRESSIONS",
+__all__ = ["Liveliness", "Undecodable", "Recorder", "EXTRA_CHANNELS", "channel_of", "json_schema", "schema_name", "FLUSH_TYPES", "COMPRESSIONS",
            "TOPIC_ALIVE", "TOPIC_UNDECODABLE", "RECORDING_METADATA", "STATS_METADATA"]
 
 TOPIC_ALIVE, TOPIC_UNDECODABLE = "/alive", "/_undecodable"
+#: Channels of messages that are not a ``Topic``'s (common/context.py): channel -> type.
+EXTRA_CHANNELS: dict[str, type] = {"/" + context.FAULT: context.RigFault}
 RECORDING_METADATA, STATS_METADATA = "sc.recording", "sc.recorder_stats"
 COMPRESSIONS = {"zstd": CompressionType.ZSTD, "lz4": CompressionType.LZ4, "none": CompressionType.NONE}
 #: Message types written and then flushed at once: the trial boundaries and the study's records.
 FLUSH_TYPES: tuple[type, ...] = tuple(t for t in (m.TrialEvent, getattr(m, "ParticipantInfo", None),
-                                                  getattr(m, "SurveyResponse", None)) if t is not None)
+                                                  getattr(m, "SurveyResponse", None), context.RigFault) if t is not None)
 
 
 _json = msgspec.json.Encoder()
@@ -94,6 +99,7 @@ class Recorder:
             "rig": rig, "participant": participant, "segment": str(segment), "started_ns": str(time.time_ns()),
             "schema_version": str(m.SCHEMA_VERSION)})
         self._by_key = {keys.key(rig, t): t for t in Topic}
+        self._extra = {f"{keys.ROOT}/{rig}{channel}": (channel, cls) for channel, cls in EXTRA_CHANNELS.items()}
         self._schemas: dict[str, int] = {}
         self._channels: dict[str, int] = {}
         self._last_ns = 0
@@ -140,15 +146,19 @@ class Recorder:
         """Record one sample received at ``recv_ns`` (wall ns); True when it must be flushed now."""
         t = self._stamp(recv_ns)
         topic = self._by_key.get(key)
-        if topic is None:
+        if topic is not None:
+            channel, cls = channel_of(topic), TOPIC_TYPES[topic]
+        elif key in self._extra:
+            channel, cls = self._extra[key]
+        else:
             self._undecodable(key, "no message type for this key", payload, t)
             return False
         try:
-            msg = codec.decode(payload, TOPIC_TYPES[topic])
+            msg = codec.decode(payload, cls)
         except codec.DecodeFailure as exc:
             self._undecodable(key, str(exc), payload, t)
             return False
-        self._write_struct(channel_of(topic), msg, t, msg.stamp_ns, msg.seq)
+        self._write_struct(channel, msg, t, msg.stamp_ns, msg.seq)
         if isinstance(msg, m.HologramScene):
             self._write_3d(self._3d.on_holograms(msg, t), t)
         elif isinstance(msg, m.RobotState):

@@ -14,6 +14,11 @@ seed, trial_ids (the attempts' trial ids, ``;``-separated) and complete (false w
 restart or a cut fell inside the trial, so some of its messages are missing). Empty cells are
 None (e.g. no grasp); booleans are ``true``/``false``.
 
+Faults table (``FAULT_COLUMNS``), one row per trial the rig interrupted (a ``RigFault``: a
+service went away; the trial was run again from its start, and its row in the trials table is
+that run's): participant, condition, round, alpha, object, trial_ids (the interrupted run's
+attempts), attempt (its failed grasps, discarded with it), service, reason.
+
 Survey table (``SURVEY_COLUMNS``): participant, condition, alpha, item, response. From the
 recordings, one row per SurveyResponse message (``study/survey``); ``write_surveys(path, rows)``
 writes rows given directly, each a mapping (or an object with those attributes, such as a
@@ -32,18 +37,20 @@ from pathlib import Path
 from typing import Any, Iterable, Iterator, Mapping, TextIO
 
 from common.keys import Topic
-from services.recorder.measures import RecordedTrial, recorded_trials
+from services.recorder.measures import RecordedFault, RecordedTrial, recorded_trials
 from services.recorder.read import SegmentInfo, messages
 from services.recorder.recording import channel_of
 from services.recorder.segments import expand_recordings
 
-__all__ = ["TRIAL_COLUMNS", "SURVEY_COLUMNS", "trial_row", "write_trials", "write_surveys", "survey_rows",
+__all__ = ["TRIAL_COLUMNS", "SURVEY_COLUMNS", "FAULT_COLUMNS", "trial_row", "fault_row", "write_trials", "write_faults",
+           "write_surveys", "survey_rows",
            "tables_from_recordings", "main"]
 
 TRIAL_COLUMNS = ("participant", "condition", "round", "alpha", "object", "success", "failures", "completion_effort",
                  "acceptance_pct", "time_to_grasp_s", "mode_switches", "time_to_correct_goal_s", "grasp",
                  "input_ticks", "active_ticks", "seed", "trial_ids", "complete")
 SURVEY_COLUMNS = ("participant", "condition", "alpha", "item", "response")
+FAULT_COLUMNS = ("participant", "condition", "round", "alpha", "object", "trial_ids", "attempt", "service", "reason")
 _SURVEY_TOPICS = tuple(channel_of(t) for t in Topic if t.name == "SURVEY")
 
 
@@ -61,6 +68,14 @@ def trial_row(trial: RecordedTrial) -> dict[str, str]:
     values = dict(mm.as_dict(), participant=trial.participant, condition=trial.condition, round=trial.round,
                   trial_ids=";".join(map(str, trial.trial_ids)), complete=trial.complete)
     return {c: _cell(values[c]) for c in TRIAL_COLUMNS}
+
+
+def fault_row(fault: RecordedFault) -> dict[str, str]:
+    """The faults-table row of one recorded rig fault."""
+    f = fault.fault
+    values = dict(participant=fault.participant, condition=f.condition, round=f.round, alpha=f.alpha, object=f.object,
+                  trial_ids=";".join(map(str, f.trial_ids)), attempt=f.attempt, service=f.service, reason=f.reason)
+    return {c: _cell(values[c]) for c in FAULT_COLUMNS}
 
 
 @contextmanager
@@ -82,6 +97,18 @@ def write_trials(path: Path | str | TextIO, trials: Iterable[RecordedTrial]) -> 
         n = 0
         for trial in trials:
             w.writerow(trial_row(trial))
+            n += 1
+    return n
+
+
+def write_faults(path: Path | str | TextIO, faults: Iterable[RecordedFault]) -> int:
+    """Write the faults table; return the number of rows."""
+    with _opened(path) as f:
+        w = csv.DictWriter(f, FAULT_COLUMNS, lineterminator="\n")
+        w.writeheader()
+        n = 0
+        for fault in faults:
+            w.writerow(fault_row(fault))
             n += 1
     return n
 

@@ -19,6 +19,7 @@ from __future__ import annotations
 import threading
 import time
 
+from common.context import RESTART_GAP, continue_numbering, recover
 from common.keys import Topic
 from common.messages import ControlReply, ControlRequest, GraspEvent, RobotCommand, RobotState
 from common.runtime import RateLoop
@@ -70,6 +71,10 @@ class SimNode:
         self._counter_messages = {name: text.format(**values) for name, text in _COUNTER_WARNINGS.items()}
         self._counter_logged = {name: 0 for name in _COUNTER_WARNINGS}
         self._counter_warn = {name: Throttle() for name in _COUNTER_WARNINGS}
+        ctx = recover(node)  # restarted mid-study: the rig's clock, numbering and trial go on (common/context.py)
+        if ctx is not None and ctx.state_seq:
+            sim.tick, sim.trial_id = ctx.tick + RESTART_GAP, ctx.trial.trial_id if ctx.trial else 0
+            continue_numbering(self._states, ctx.state_seq + RESTART_GAP)
         if sim.start_depth > 0.0:
             node.log.warning("the scene's start pose puts the arm %.3f m into the table or outside the workspace "
                              "box; it may only move out", sim.start_depth)

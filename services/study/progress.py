@@ -1,6 +1,7 @@
 """A participant's progress on disk, so a session resumes after a crash from the last completed
 trial: an append-only JSON-lines file, one line per completed trial or survey, each line
-flushed and fsynced before the session moves on.
+flushed and fsynced before the session moves on; a rig fault (a trial the rig interrupted and
+ran again) is a line too, for the record.
 
 The first line is the plan (participant, condition, seeds, round order); a resumed session
 checks that it is running the same plan. A line cut short by a crash (the last one) is ignored:
@@ -35,6 +36,7 @@ class Progress:
     path: Path
     trials: dict[tuple[int, str], dict] = field(default_factory=dict)  # (round, object) -> measures
     surveys: dict[int, dict[str, int]] = field(default_factory=dict)  # round -> item -> response
+    faults: list[dict] = field(default_factory=list)  # rig faults (the trials were run again)
 
     @classmethod
     def open(cls, path: Path, plan: ParticipantPlan) -> "Progress":
@@ -64,6 +66,8 @@ class Progress:
                 progress.trials[(record["round"], record["object"])] = record["measures"]
             elif kind == "survey":
                 progress.surveys[record["round"]] = record["answers"]
+            elif kind == "fault":
+                progress.faults.append({k: v for k, v in record.items() if k != "kind"})
         if lines and not lines[-1].endswith("}"):
             progress._rewrite()  # drop the cut line so appends start on a clean line
         return progress
@@ -74,6 +78,11 @@ class Progress:
     def add_trial(self, round_: int, obj: str, measures: dict) -> None:
         self.trials[(round_, obj)] = measures
         self._append({"kind": "trial", "round": round_, "object": obj, "measures": measures})
+
+    def add_fault(self, fault: dict) -> None:
+        """A rig fault (a trial run again): kept in the file for the record, never resumed from."""
+        self.faults.append(fault)
+        self._append({"kind": "fault", **fault})
 
     def add_survey(self, round_: int, answers: dict[str, int]) -> None:
         self.surveys[round_] = answers

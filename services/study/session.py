@@ -10,6 +10,9 @@ may wait and be stopped (the web page: services/study/web_survey.py); a survey s
 was answered records nothing, and the resumed session asks it again. Each completed trial and
 survey goes to the progress file before the next begins, so a session killed at any point resumes
 at the first trial it had not completed, and no trial is recorded twice or lost in its tables.
+A rig fault (a service went away: rig/orchestrator.py runs the trial again once the rig is back)
+is a ``fault`` line of the progress file; the survey's answers are published only once every
+service the study needs (its recorder included) is there.
 """
 
 from __future__ import annotations
@@ -20,6 +23,7 @@ import threading
 from pathlib import Path
 from typing import Callable, Protocol
 
+from common.context import RigFault
 from common.keys import Topic
 from common.messages import ParticipantInfo, SurveyResponse, TrialEvent
 from common.service import Node
@@ -62,7 +66,15 @@ class StudySession:
         self._surveys = node.publisher(Topic.SURVEY)
         self._events = node.publisher(Topic.TRIAL_EVENT)
         orchestrator.condition = plan.condition
+        orchestrator.participant = self.info()
+        orchestrator.on_fault = self._on_fault
 
+    def _on_fault(self, fault: RigFault) -> None:
+        """A trial (or the time between two) the rig interrupted: in the progress file too."""
+        log.warning("%s: rig fault (%s); %s", self.plan.participant, fault.reason,
+                    "the trial runs again from its start" if fault.trial_ids else "the session goes on")
+        self.progress.add_fault({"round": fault.round, "object": fault.object, "trial_ids": fault.trial_ids,
+                                 "attempt": fault.attempt, "service": fault.service, "reason": fault.reason})
     def _answer_round(self, rnd, trials: list[dict], _stop: threading.Event) -> dict[str, int] | None:
         if self.answer is not None:
             return self.answer(rnd.alpha, trials)
@@ -103,7 +115,7 @@ class StudySession:
             if rnd.index not in self.progress.surveys:
                 trials = [self.progress.trials[(rnd.index, o)] for o in rnd.objects]
                 answers = self.survey(rnd, trials, stop)
-                if answers is None:
+                if answers is None or not self.orch.ensure_whole(stop, "before the survey's answers"):
                     return False  # stopped before the survey was answered: it is asked again on resume
                 for item, response in answers.items():
                     self._surveys.put(SurveyResponse(participant=p.participant, condition=p.condition,  # type: ignore[arg-type]

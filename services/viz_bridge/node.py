@@ -24,6 +24,7 @@ import time
 from pathlib import Path
 
 from common.keys import Topic
+from common.context import recover
 from common.messages import AnchorTransform, AssistPlan, Belief, GraspEvent, Hologram, Pose, RobotState, TrialEvent
 from common.service import Node
 from common.trials import TrialFollower
@@ -91,6 +92,9 @@ class VizNode:
             viewer.on_scene(core.scene)
             if self.anchor is not None:
                 viewer.on_anchor(self.anchor)
+        ctx = recover(node)  # restarted mid-study: the running trial's holograms at once (common/context.py)
+        if ctx is not None and ctx.trial is not None:
+            self._on_trial(ctx.trial)
         node.announce()
 
     # --- inputs (zenoh threads) ---
