@@ -114,7 +114,8 @@ def recover(node, wait_s: float | None = None) -> StudyContext | None:
             wait_s = float(os.environ.get(RECOVER_ENV, FIRST_START_S))
         except ValueError:
             wait_s = FIRST_START_S
-    end = time.monotonic() + max(0.0, wait_s)
+    start = time.monotonic()
+    end = start + max(0.0, wait_s)
     key = context_key(node.rig)
     while True:
         left = end - time.monotonic()
@@ -127,7 +128,8 @@ def recover(node, wait_s: float | None = None) -> StudyContext | None:
                     node.log.warning("study context undecodable: %s", str(exc)[:200])
                     continue
                 trial = ctx.trial
-                node.log.info("study context: %s, alpha %s, condition %s, clock at tick %d",
+                node.log.info("study context after %.2f s: %s, alpha %s, condition %s, clock at tick %d",
+                              time.monotonic() - start,
                               f"trial {trial.trial_id} ({trial.object})" if trial else "no trial running",
                               ctx.alpha, ctx.condition, ctx.tick)
                 return ctx

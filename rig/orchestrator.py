@@ -350,8 +350,8 @@ class Orchestrator:
 
     def _interrupted(self, log: TrialLog, object_id: str, alpha: float, round_: int, exc: RigNotReady) -> RigFault:
         """Stop counting the trial ``exc`` interrupted; the RigFault that says so."""
-        with self._lock:
-            self._log, self._gate, self._announced, self._awaiting = None, None, None, None
+        with self._lock:  # the interrupted trial stays the one in force (the context's) until the next
+            self._log, self._gate, self._awaiting = None, None, None
         service = getattr(exc, "service", "")
         self.node.log.warning("rig fault in trial %d (%s, round %d): %s; the trial runs again once the rig is back",
                               self._trial_id, object_id, round_, exc)
