@@ -3,8 +3,8 @@ SIGKILLed in turn; the launcher restarts it and it recovers the running trial fr
 ``study/context`` (served here by a stand-in for the orchestrator, which would otherwise restart
 the trial and hide what the service recovered by itself) before it acts:
 
-- arbiter: the arm stops within robot_sim's command timeout of the last command (message time),
-  and the restarted arbiter is at alpha 0.99 in trial 7, not at its --alpha 0 in trial 0;
+- arbiter: the arm stops within robot_sim's command timeout of the last command (message time;
+  plus the two ticks in which robot_sim finds it stale and shows it), and the restarted arbiter is at alpha 0.99 in trial 7, not at its --alpha 0 in trial 0;
 - inference: every belief of the restarted process carries trial_id 7;
 - robot_sim (the rig's hub): its peers reconnect within 1 s of it listening (its context query
   answered), and its states go on in trial 7 with seq and tick past the old ones;
@@ -71,8 +71,8 @@ def _kill(procs: RigProcesses, service: str) -> float:
 
 
 @pytest.mark.timeout(240)
-def test_each_restarted_service_recovers_the_running_trial_before_it_acts(rig):
-    with RigProcesses(rig=rig, services=("robot_sim", "inference", "arbiter", "input")) as procs:
+def test_each_restarted_service_recovers_the_running_trial_before_it_acts(rig, tmp_path):
+    with RigProcesses(rig=rig, services=("robot_sim", "inference", "arbiter", "input"), log_dir=tmp_path) as procs:
         opts = SessionOptions(rig=rig, connect=(procs.endpoint,), listen=("tcp/127.0.0.1:0",))
         with Node("study", opts) as node:
             watch = _Watch(node)
@@ -109,11 +109,16 @@ def test_each_restarted_service_recovers_the_running_trial_before_it_acts(rig):
 
             assert wait_for(lambda: first_new() is not None, 30), procs.tail("arbiter")
             gap = [s for at, s in watch.states if killed <= at < first_new()]
-            stale = [s for s in gap if s.stamp_ns > last_cmd + COMMAND_TIMEOUT_NS + DT_NS]
+            # robot_sim finds a command stale when it is older than the timeout at the tick it steps
+            # from, and the state after that step is the first to show the arm held: two ticks.
+            stale = [s for s in gap if s.stamp_ns >= last_cmd + COMMAND_TIMEOUT_NS + 2 * DT_NS]
             assert stale, "robot_sim published no state between the kill and the new arbiter's first command"
             assert all(not any(s.applied_twist) for s in stale), "the arm moved on a command older than the timeout"
-            print(f"arbiter killed: the arm held from {(stale[0].stamp_ns - last_cmd) / 1e6:.0f} ms of message time "
-                  f"after its last command (command timeout {COMMAND_TIMEOUT_NS / 1e6:.0f} ms)")
+            held = next(i for i in range(len(gap)) if not any(any(s.applied_twist) for s in gap[i:]))
+            stopped_ms = (gap[held].stamp_ns - last_cmd) / 1e6
+            assert stopped_ms <= (COMMAND_TIMEOUT_NS + 2 * DT_NS) / 1e6
+            print(f"arbiter killed: the arm held still {stopped_ms:.0f} ms of message time after its last command "
+                  f"(command timeout {COMMAND_TIMEOUT_NS / 1e6:.0f} ms)")
             assert wait_for(lambda: "arbiter" in alive, 30), procs.tail("arbiter")
             status = json.loads(node.get(Topic.ARBITER_CONTROL, ControlReply, ControlRequest(command="get"))[0].detail)
             assert (status["alpha"], status["trial_id"]) == (0.99, 7), status

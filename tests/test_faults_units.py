@@ -123,9 +123,9 @@ def test_the_progress_display_counts_and_ignores_foreign_beliefs(make_node, capl
     assert 1 <= len(warnings) <= 2  # rate-limited
 
 
-def test_the_launcher_restarts_a_killed_service_bounded_and_leaves_a_clean_exit_alone(rig):
+def test_the_launcher_restarts_a_killed_service_bounded_and_leaves_a_clean_exit_alone(rig, tmp_path):
     policy = RestartPolicy(max_restarts=2, first_backoff_s=0.2, max_backoff_s=0.2)
-    with RigProcesses(rig=rig, router=True, services=("arbiter",), restart=policy) as procs:
+    with RigProcesses(rig=rig, router=True, services=("arbiter",), restart=policy, log_dir=tmp_path) as procs:
         for n in (1, 2):
             pid = procs.pid("arbiter")
             procs.procs["arbiter"].send_signal(signal.SIGKILL)

@@ -73,7 +73,8 @@ class SimNode:
         self._counter_warn = {name: Throttle() for name in _COUNTER_WARNINGS}
         ctx = recover(node)  # restarted mid-study: the rig's clock, numbering and trial go on (common/context.py)
         if ctx is not None and ctx.state_seq:
-            sim.tick, sim.trial_id = ctx.tick + RESTART_GAP, ctx.trial.trial_id if ctx.trial else 0
+            sim.tick = ctx.tick + RESTART_GAP - 1  # the reset takes the one tick left
+            sim.reset(ctx.trial.trial_id if ctx.trial else 0)
             continue_numbering(self._states, ctx.state_seq + RESTART_GAP)
         if sim.start_depth > 0.0:
             node.log.warning("the scene's start pose puts the arm %.3f m into the table or outside the workspace "
