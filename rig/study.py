@@ -96,7 +96,7 @@ class StudyRun:
     files: dict[str, Path] = field(default_factory=dict)
     note: str | None = None
     faults: int = 0  # rig faults (trials run again) in this run
-    restarts: int = 0  # service processes the launcher restarted in this run
+    restarts: int = 0  # service processes restarted in this run (by the launcher, and recorders)
 
     @property
     def sim_per_wall(self) -> float:
@@ -266,6 +266,7 @@ def _serve_participants(node: Node, orch: Orchestrator, procs: RigProcesses, tod
             recorder.stop()
             with lock:
                 run.faults += len(orch.faults) - faults
+                run.restarts += recorder.restarts
         if complete:
             with lock:
                 run.participants_done.append(plan.participant)

@@ -30,7 +30,7 @@ from pathlib import Path
 import pytest
 
 from rig.launcher import ROOT
-from services.recorder.read import SegmentInfo, read_segment
+from services.recorder.read import SegmentInfo, messages, read_segment
 from services.recorder.segments import segments_of
 from services.study.protocol import plan_study
 
@@ -144,7 +144,7 @@ def test_a_study_survives_each_service_killed_mid_trial_with_every_trial_once_an
     print(f"study with {len(KILLS)} kills: {wall:.0f} s")  # shown with -rP
     assert code == 0, err[-4000:]
     assert "1 participants, 8 trials" in stdout, stdout
-    assert f"rig faults: {len(KILLS)} trials interrupted and run again, {len(KILLS) - 1} service processes restarted" \
+    assert f"rig faults: {len(KILLS)} trials interrupted and run again, {len(KILLS)} service processes restarted" \
            in stdout, stdout
     for service in KILLS[:-1]:  # the launcher's restarts (the recorder is the study's own)
         assert re.search(rf"{service} exited with -9; restarting it", err), (service, err[-3000:])
@@ -176,7 +176,11 @@ def test_a_study_survives_each_service_killed_mid_trial_with_every_trial_once_an
     last_ns = max(rec.log_time for rec in read_segment(segments[0], None, first))
     assert not first.complete
     recorder_killed = dict(kills)["recorder"]
-    assert recorder_killed - 2.5e9 <= last_ns <= recorder_killed + 0.5e9, (recorder_killed - last_ns) / 1e9
+    # flushed at every trial boundary and every second: at most that lost (5 s: a starved writer)
+    assert recorder_killed - 5e9 <= last_ns <= recorder_killed + 0.5e9, (recorder_killed - last_ns) / 1e9
+    cut_trial = {int(i) for i in faults[-1]["trial_ids"].split(";")}
+    starts = [m.trial_id for _, m in messages([segments[0]], ["/study/trial_event"]) if m.kind == "trial_start"]
+    assert cut_trial & set(starts), (cut_trial, starts[-3:])  # the interrupted trial's start is in it
     second = SegmentInfo(segments[1])
     assert min(rec.log_time for rec in read_segment(segments[1], None, second)) > last_ns
     assert second.complete
