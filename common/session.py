@@ -17,10 +17,12 @@ scouting is off unless asked for: on shared lab networks it makes unrelated rigs
 other, and tests must not depend on it.
 
 Reconnection: a session with ``--connect`` endpoints retries a lost (or not yet reachable)
-endpoint every ``RECONNECT`` (first after 0.1 s, then at most every 0.5 s) instead of zenoh's
+endpoint every ``RECONNECT`` (first after 0.1 s, then at most every 0.25 s) instead of zenoh's
 default 1 s doubling to 4 s: a service the launcher restarts (robot_sim, the rig's hub) is
-reached again within about half a second of listening, not up to 4 s later. A failed TCP
-connect on a local network costs next to nothing. A config file that sets ``connect/retry``
+reached again within about a quarter of a second of listening, not up to 4 s later (a restarted
+robot_sim's first query answered 0.15-0.25 s after it listened, tests/test_faults_recovery.py;
+0.56-0.76 s with zenoh's default after 0.5 s down, and up to 4 s once the hub was down for over
+3 s). A failed TCP connect costs next to nothing. A config file that sets ``connect/retry``
 keeps its own.
 """
 
@@ -41,7 +43,7 @@ __all__ = ["SessionOptions", "add_session_args", "options_from_args", "zenoh_con
 Mode = Literal["peer", "client", "router"]
 MODES: tuple[str, ...] = ("peer", "client", "router")
 #: zenoh's ``connect/retry`` for the ``--connect`` endpoints (see the module docstring).
-RECONNECT = {"period_init_ms": 100, "period_max_ms": 500, "period_increase_factor": 1.5}
+RECONNECT = {"period_init_ms": 100, "period_max_ms": 250, "period_increase_factor": 1.5}
 
 
 @dataclass(frozen=True)
