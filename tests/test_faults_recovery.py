@@ -152,3 +152,40 @@ def test_each_restarted_service_recovers_the_running_trial_before_it_acts(rig, t
                             and "trial 7: grasp B" in procs.tail("input", 50).split("--- rig: exited with -9")[-1], 30), \
                 procs.tail("input")
             assert [r.service for r in procs.restarts] == ["arbiter", "inference", "robot_sim", "input"]
+
+
+@pytest.mark.timeout(240)
+def test_rig_trial_survives_inference_killed_mid_trial_and_reports_the_rig_fault(tmp_path, rig):
+    """``rig trial`` (the demo's runner): inference SIGKILLed mid-grasp no longer aborts the run;
+    the launcher restarts it, the grasp runs again as trial 2 and its measures are printed."""
+    import os
+    import subprocess
+    import sys
+
+    from rig.launcher import ROOT
+    from tests.test_faults_study import _pid_of
+
+    env = dict(os.environ, PYTHONPATH=str(ROOT), TMPDIR=str(tmp_path))
+    with open(tmp_path / "out", "w") as out, open(tmp_path / "err", "w") as err:
+        proc = subprocess.Popen([sys.executable, "-m", "rig", "trial", "--alpha", "0.99", "--object", "B", "--json",
+                                 "--rig", rig], cwd=ROOT, env=env, stdout=out, stderr=err, stdin=subprocess.DEVNULL)
+    try:
+        def announced() -> str:
+            return "".join(p.read_text() for p in tmp_path.glob("sc-rig-*/input.log"))
+
+        assert wait_for(lambda: "trial 1: grasp B" in announced() or proc.poll() is not None, 120)
+        time.sleep(0.3)
+        pid = _pid_of(proc.pid, "inference")
+        assert pid is not None and proc.poll() is None
+        os.kill(pid, signal.SIGKILL)
+        assert proc.wait(180) == 0, (tmp_path / "err").read_text()[-3000:]
+    finally:
+        if proc.poll() is None:
+            proc.kill()
+            proc.wait()
+    measures = json.loads((tmp_path / "out").read_text())
+    assert measures["object"] == "B" and measures["success"] is True and measures["failures"] == 0
+    stderr = (tmp_path / "err").read_text()
+    assert "inference exited with -9; restarting it" in stderr
+    assert "rig faults: 1 trials interrupted by a service that went away and run again" in stderr
+    assert "trial 2: grasp B" in announced()  # run again from its start, under a new trial id
