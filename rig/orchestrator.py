@@ -140,7 +140,8 @@ class Orchestrator:
         self._events = node.publisher(Topic.TRIAL_EVENT)
         self._faults_pub = Publisher(node.session, fault_key(node.rig), block=True)
         self._context = serve_context(node.session, node.rig, self.context)
-        self.alive = node.watch_alive()
+        self._lost: set[str] = set()  # services whose token went away since the trial started
+        self.alive = node.watch_alive(self._on_alive)
         # In arrival order across topics, as the recorder takes them: the measures live and from
         # a recording see the same sequence (a grasp event before robot_sim's next state).
         node.subscribe_ordered({Topic.ROBOT_STATE: self._on_state, Topic.USER_COMMAND: self._on_user,
@@ -196,6 +197,12 @@ class Orchestrator:
                 self._gate.on_grasp(event)  # an attempt's end, for the commands (of any of its attempts)
             if self._log is not None and event.trial_id == self._trial_id:
                 self._log.on_grasp(event)
+                self._changed.notify_all()
+
+    def _on_alive(self, service: str, alive: bool) -> None:
+        if not alive:  # kept until the trial looks: a restart quicker than its next look is still a fault
+            with self._lock:
+                self._lost.add(service)
                 self._changed.notify_all()
 
     def _on_ack(self, ack: TrialAck) -> None:
@@ -277,8 +284,9 @@ class Orchestrator:
                                   f"within {self.ack_timeout_s:g} s (a fault of the rig, not a failed grasp)")
 
     def _check_alive(self, doing: str, needed: set[str] | None = None) -> None:
+        """ServiceLost if a needed service is gone, or went away since the trial started."""
         for service in sorted(self.needed if needed is None else needed):
-            if service not in self.alive:
+            if service not in self.alive or service in self._lost:
                 raise ServiceLost(service, doing)
 
     def run_trial(self, object_id: str, alpha: float, seed: int = 0, round_: int = 0,
@@ -307,7 +315,7 @@ class Orchestrator:
                   stop: threading.Event) -> TrialMeasures:
         self._ids = []
         with self._lock:
-            self._alpha = alpha
+            self._alpha, self._lost = alpha, set()
         needed = self.needed | {s for s in FOLLOWING_IF_ALIVE if s in self.alive}
         self._check_alive("the start of the trial", needed)  # gone between trials: recover first
         self._control(Topic.ARBITER_CONTROL, ControlRequest(command="set_alpha", alpha=alpha))

@@ -24,8 +24,8 @@ import threading
 import time
 from typing import Callable
 
-from common.keys import Topic
 from common.context import recover
+from common.keys import Topic
 from common.messages import HologramScene, ParticipantInfo, RobotState, TrialEvent, UserCommand
 from common.runtime import RateLoop
 from common.scene import DEFAULT_SCENE, fetch_scene, load_scene

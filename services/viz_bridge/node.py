@@ -23,8 +23,8 @@ import threading
 import time
 from pathlib import Path
 
-from common.keys import Topic
 from common.context import recover
+from common.keys import Topic
 from common.messages import AnchorTransform, AssistPlan, Belief, GraspEvent, Hologram, Pose, RobotState, TrialEvent
 from common.service import Node
 from common.trials import TrialFollower
