@@ -159,3 +159,44 @@ def test_policy_backoff_and_reconnect_settings():
     import json
     assert json.loads(conf.get_json("connect/retry")) == RECONNECT
     assert RECONNECT["period_max_ms"] <= 500  # reconnection within 1 s of the peer listening again
+
+
+def test_a_service_gone_between_trials_is_waited_for_and_recorded_as_a_rig_fault(make_node):
+    """Before a survey's answers go out (StudySession): the arbiter went away between trials; the
+    orchestrator waits until it is back and the simulator ticks, and records a RigFault with no
+    trial ids (nothing was interrupted)."""
+    import threading
+
+    study = make_node("study")
+    sim = make_node("robot_sim")
+    for name in ("inference", "input"):
+        make_node(name)
+    arbiter = make_node("arbiter")
+    states = sim.publisher(Topic.ROBOT_STATE)
+    stop = threading.Event()
+
+    def tick() -> None:
+        n = 0
+        while not stop.wait(0.05):
+            n += 1
+            states.put(RobotState(seq=n, tick=n, stamp_ns=n * 10_000_000))
+
+    ticker = threading.Thread(target=tick, daemon=True)
+    ticker.start()
+    try:
+        orch = Orchestrator(study, SCENE)
+        heard: list[RigFault] = []
+        study.session.declare_subscriber(fault_key(study.rig), lambda s: heard.append(codec.decode(s.payload.to_bytes(), RigFault)))
+        orch.wait_ready(20)
+        assert orch.ensure_whole(threading.Event()) and orch.faults == []
+        arbiter.close()
+        assert wait_for(lambda: "arbiter" not in orch.alive, 10)
+        threading.Timer(0.5, lambda: make_node("arbiter")).start()
+        t0 = time.monotonic()
+        assert orch.ensure_whole(threading.Event(), "before the survey's answers")
+        assert time.monotonic() - t0 >= 0.4 and "arbiter" in orch.alive
+        assert [(f.service, f.trial_ids) for f in orch.faults] == [("arbiter", [])]
+        assert wait_for(lambda: [f.service for f in heard] == ["arbiter"], 10)
+    finally:
+        stop.set()
+        ticker.join(2)
