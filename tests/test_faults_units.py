@@ -109,7 +109,7 @@ def test_the_progress_display_counts_and_ignores_foreign_beliefs(make_node, capl
     study, foreign = make_node("study"), make_node("intruder")
     progress: list = []
     orch = Orchestrator(study, SCENE, on_progress=progress.append)
-    pub = foreign.publisher(Topic.BELIEF)
+    pub = foreign.publisher(Topic.BELIEF, block=True)  # none dropped on the way: each must be counted
     assert pub.wait_matched()
     with caplog.at_level(logging.WARNING):
         for _ in range(75):  # the probe of issue 13: 75 mismatched Beliefs
