@@ -139,6 +139,7 @@ class Orchestrator:
         self._state: RobotState | None = None
         self._events = node.publisher(Topic.TRIAL_EVENT)
         self._faults_pub = Publisher(node.session, fault_key(node.rig), block=True)
+        self._participant_pub = node.publisher(Topic.PARTICIPANT)
         self._context = serve_context(node.session, node.rig, self.context)
         self._lost: set[str] = set()  # services whose token went away since the trial started
         self.alive = node.watch_alive(self._on_alive)
@@ -388,6 +389,8 @@ class Orchestrator:
         with self._lock:  # the simulator may have restarted: continue its numbering of trials
             if self._state is not None:
                 self._trial_id = max(self._trial_id, self._state.trial_id)
+        if self.participant is not None:  # a new recording segment (a restarted recorder) names its participant too
+            self._participant_pub.put(self.participant)
         self.node.log.info("rig back after the fault in trial %s: running it again", fault.trial_ids[-1:] or "?")
         return True
 

@@ -184,3 +184,5 @@ def test_a_study_survives_each_service_killed_mid_trial_with_every_trial_once_an
     second = SegmentInfo(segments[1])
     assert min(rec.log_time for rec in read_segment(segments[1], None, second)) > last_ns
     assert second.complete
+    infos = [m for _, m in messages([segments[1]], ["/study/participant"])]
+    assert infos and {(i.participant, i.seed) for i in infos} == {(PLAN.participant, PLAN.seed)}  # names whom it holds
