@@ -18,12 +18,13 @@ goes away during a trial (its liveliness token gone: a crash, a SIGKILL), or a c
 or announcement nobody answers, interrupts the trial: the orchestrator stops counting it, waits
 up to ``recover_timeout_s`` for every needed service to be back (the launcher restarts them;
 ``repair``, called first, restarts what the caller runs itself: the study's recorder) and the
-simulator to tick, publishes a ``common.context.RigFault`` naming the interrupted trial (recorded; ``faults``,
-``on_fault``) and runs the trial again from its start, with new trial ids. So a fault is never
-a participant's failed grasp, and the trial's measures are those of one uninterrupted run. At
-most ``max_faults`` per trial; past that, or when the rig does not come back, RigNotReady.
-While it runs, the orchestrator answers ``study/context`` (common/context.py), from which a
-restarted service recovers the running trial before it acts.
+simulator to tick, publishes a ``common.context.RigFault`` naming the interrupted trial
+(recorded; ``faults``, ``on_fault``) and the participant's ParticipantInfo again (a restarted
+recorder's segment names whom it holds), and runs the trial again from its start, with new
+trial ids. So a fault is never a participant's failed grasp, and the trial's measures are those
+of one uninterrupted run. At most ``max_faults`` per trial; past that, or when the rig does not
+come back, RigNotReady. While it runs, the orchestrator answers ``study/context``
+(common/context.py), from which a restarted service recovers the running trial before it acts.
 
 Beliefs are checked before the progress display (or the measures) use them: list lengths that
 match and goal ids of the scene, else counted in ``node.counters["rejected_belief"]`` and
