@@ -75,6 +75,7 @@ class StudySession:
                     "the trial runs again from its start" if fault.trial_ids else "the session goes on")
         self.progress.add_fault({"round": fault.round, "object": fault.object, "trial_ids": fault.trial_ids,
                                  "attempt": fault.attempt, "service": fault.service, "reason": fault.reason})
+
     def _answer_round(self, rnd, trials: list[dict], _stop: threading.Event) -> dict[str, int] | None:
         if self.answer is not None:
             return self.answer(rnd.alpha, trials)
