@@ -50,6 +50,7 @@ from collections import OrderedDict
 import msgspec
 import zenoh
 
+from common.context import recover
 from common.keys import Topic
 from common.messages import GraspEvent, RobotState, Scene, TrialEvent, UserCommand
 from common.scene import resolve_scene
@@ -103,6 +104,9 @@ class InferenceNode:
         self._stop = threading.Event()
         self._warn = Throttle()
         self._pub = node.publisher(Topic.BELIEF)
+        ctx = recover(node)  # restarted mid-study: the running trial before the first belief (common/context.py)
+        if ctx is not None and ctx.trial is not None:
+            self.estimator.reset(ctx.trial.trial_id)
         node.subscribe(Topic.ROBOT_STATE, self._on_state)
         node.subscribe(Topic.GRASP_EVENT, self._on_grasp)
         node.subscribe(Topic.USER_COMMAND, self._on_user, only_from=INPUT_SERVICE)
