@@ -115,7 +115,10 @@ def test_the_progress_display_counts_and_ignores_foreign_beliefs(make_node, capl
         for _ in range(75):  # the probe of issue 13: 75 mismatched Beliefs
             pub.put(_belief(goal_ids=["A", "B"], goal_probabilities=[1.0]))
         pub.put(_belief(goal_ids=["Z"], goal_probabilities=[1.0], most_likely_goal="Z"))
-        assert wait_for(lambda: study.counters["rejected_belief"] == 76, 10)
+        # Unequal lists do not decode (the wire's rejection, counted as dropped); the unknown goal
+        # decodes and is the display's to refuse. Every one is counted once.
+        key = study.key(Topic.BELIEF)
+        assert wait_for(lambda: study.drops[key] == 75 and study.counters["rejected_belief"] == 1, 10)
         pub.put(_belief(trial_id=0))  # a valid one is taken
         assert wait_for(lambda: orch._belief is not None, 10)
     assert not [r for r in caplog.records if r.exc_info]  # no traceback
