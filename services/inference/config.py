@@ -2,13 +2,24 @@
 
 from __future__ import annotations
 
+import dataclasses
 import math
 from dataclasses import dataclass
 
 from common.config import check_range
 from common.geometry import DEFAULT_W_ROT, ActionSet
+from common.keypoints import DEFAULT_BYPASS_RADIUS
 
-__all__ = ["DEFAULT_BETA", "InferenceConfig"]
+__all__ = ["DEFAULT_BETA", "OBSERVATIONS", "PRESETS", "InferenceConfig", "preset"]
+
+#: The observation models (``InferenceConfig.observation``):
+#:   "grasp": the paper's reward, progress toward each grasp's pose (its final keypoint);
+#:   "keypoint": progress toward each grasp's next unreached keypoint (approach, pre-grasp,
+#:     grasp), the expert trajectory the assistant follows (services/inference/progress.py);
+#:   "mixture": p(u | x) = w p_keypoint(u | x) + (1 - w) p_grasp(u | x), w = keypoint_weight:
+#:     an operator who follows the demonstrated path and one who heads straight for the grasp
+#:     are both explained.
+OBSERVATIONS = ("grasp", "keypoint", "mixture")
 
 #: Rationality of the Boltzmann user model, 1/m (beta multiplies rewards in metres).
 #:
@@ -84,6 +95,17 @@ class InferenceConfig:
     #: A command below this fraction of the speed limits on every axis is no input
     #: (ActionSet.nearest); such a tick applies the transition only.
     min_fraction: float = 0.05
+    #: The observation model, one of OBSERVATIONS (above). "grasp" is the paper's.
+    observation: str = "mixture"
+    #: Weight w of the keypoint model in the "mixture" (ignored by the other two), in [0, 1].
+    keypoint_weight: float = 0.8
+    #: A keypoint counts as reached within this position (m) and angle (rad) of gripper_link,
+    #: or as passed once the gripper lies beyond it on the segment to the next keypoint within
+    #: ``keypoint_bypass_radius`` (m) of its line: the arbiter's defaults (ArbiterConfig), so
+    #: the model expects the keypoint the assistant would head for.
+    keypoint_position_tol: float = 0.02
+    keypoint_angle_tol: float = math.radians(10.0)
+    keypoint_bypass_radius: float = DEFAULT_BYPASS_RADIUS
 
     def __post_init__(self) -> None:
         def check(name: str, low: float, high: float, low_open: bool = False) -> None:
@@ -101,7 +123,33 @@ class InferenceConfig:
         check("max_gap", self.dt, 1.0)
         check("belief_floor", 0.0, 1e-3)
         check("min_fraction", 0.0, 1.0)
+        if self.observation not in OBSERVATIONS:
+            raise ValueError(f"observation: {self.observation!r} is not one of {', '.join(OBSERVATIONS)}")
+        check("keypoint_weight", 0.0, 1.0)
+        check("keypoint_position_tol", 0.0, 1.0)
+        check("keypoint_angle_tol", 0.0, math.pi)
+        check("keypoint_bypass_radius", 0.0, 1.0)
 
     @property
     def actions(self) -> ActionSet:
         return ActionSet(self.linear_speed, self.angular_speed)
+
+
+#: Named settings (``--preset`` of the service; individual flags override them):
+#:   "default": InferenceConfig() (calibrated, see DEFAULT_BETA);
+#:   "paper": the paper's literal model: beta = 1, the grasp-pose reward, the study's
+#:     T_grasp 0.01 and T_goal 0 (the belief barely moves: DEFAULT_BETA's table);
+#:   "v1": the project's defaults before issue 14 (beta 400, grasp-pose reward, T_goal 0,
+#:     floor 1e-9), calibrated on straight-line approaches to the grasp pose.
+PRESETS: dict[str, dict[str, object]] = {
+    "default": {},
+    "paper": {"beta": 1.0, "observation": "grasp", "t_grasp": 0.01, "t_goal": 0.0, "belief_floor": 1e-9},
+    "v1": {"beta": 400.0, "observation": "grasp", "t_grasp": 0.01, "t_goal": 0.0, "belief_floor": 1e-9},
+}
+
+
+def preset(name: str, **overrides: object) -> InferenceConfig:
+    """The InferenceConfig of preset ``name`` (PRESETS), with ``overrides`` on top."""
+    if name not in PRESETS:
+        raise ValueError(f"preset: {name!r} is not one of {', '.join(PRESETS)}")
+    return dataclasses.replace(InferenceConfig(), **{**PRESETS[name], **overrides})

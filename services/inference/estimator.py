@@ -31,6 +31,13 @@ replayed commands with wall time), by these rules (``covered_s``):
 Commands without an observation (inactive, no matching action) advance the clock too: their
 transition covers their time. With stamps exactly dt apart (a 50 Hz source) every k is 1 and
 the estimator is the per-step HMM of the paper.
+
+Observation models (``InferenceConfig.observation``): "grasp" scores the action by the paper's
+reward toward each grasp's pose; "keypoint" toward each grasp's next unreached keypoint
+(services/inference/progress.py, advanced at the pose of every observed command, back to the
+first on ``reset``); "mixture" mixes the two likelihoods (before raising to k). The keypoint
+models run one RewardModel over every keypoint of the scene (M states) and pick each grasp's
+columns, so they cost little more than the grasp model.
 """
 
 from __future__ import annotations
@@ -44,6 +51,7 @@ from common.messages import Belief, RobotState, Scene, UserCommand
 from common.scene import grasp_ids
 from services.inference.config import InferenceConfig
 from services.inference.hmm import GraspHMM
+from services.inference.progress import KeypointProgress, keypoint_poses
 from services.inference.reward_model import RewardModel
 
 __all__ = ["GoalEstimator", "INFERRED_ABOVE"]
@@ -67,6 +75,15 @@ class GoalEstimator:
         self.hmm = GraspHMM([len(obj.grasps) for obj in scene.objects], config.t_grasp, config.t_goal,
                             floor=config.belief_floor)
         self.rewards = RewardModel(grasp_p, grasp_q, self.actions.twists, config.dt, config.w_rot)
+        #: The keypoint models' rewards over every keypoint and each grasp's progress (else None).
+        self.keypoint_rewards: RewardModel | None = None
+        self.progress: KeypointProgress | None = None
+        if config.observation != "grasp":
+            kp, kq, counts = keypoint_poses(scene)
+            self.keypoint_rewards = RewardModel(kp, kq, self.actions.twists, config.dt, config.w_rot)
+            self.progress = KeypointProgress(kp, kq, counts, config.keypoint_position_tol,
+                                             config.keypoint_angle_tol, config.keypoint_bypass_radius)
+            self._weight = 1.0 if config.observation == "keypoint" else config.keypoint_weight
         self.trial_id = 0
         self._max_gap_ns = round(config.max_gap * 1e9)
         self._last_stamp_ns = 0                    # stamp of the previous command, 0: none
@@ -79,6 +96,8 @@ class GoalEstimator:
         next command covers the nominal dt."""
         self.trial_id = trial_id
         self.hmm.reset()
+        if self.progress is not None:
+            self.progress.reset()
         self._last_stamp_ns = 0
         self._last = self._belief(None, None, None)
 
@@ -111,9 +130,21 @@ class GoalEstimator:
             self.hmm.predict(steps)
         else:
             p, q = pose_arrays(state.gripper_pose)
-            self.hmm.update(self.rewards.likelihood(p, q, action, cfg.beta, steps), validate=False, steps=steps)
+            self.hmm.update(self.likelihood(p, q, action, steps), validate=False, steps=steps)
         self._last = self._belief(user, action, start)
         return self._last
+
+    def likelihood(self, p: np.ndarray, q: np.ndarray, action: int, steps: float = 1.0) -> np.ndarray:
+        """p(action | x) ** steps for every grasp x at the gripper pose (p, q), by the
+        configured observation model; the keypoint models advance each grasp's progress first."""
+        beta = self.config.beta
+        if self.progress is None:
+            return self.rewards.likelihood(p, q, action, beta, steps)
+        index = self.progress.advance(p, q)
+        lik = self.keypoint_rewards.likelihood(p, q, action, beta)        # (M,), every keypoint
+        w = self._weight
+        mixed = lik[index] if w == 1.0 else w * lik[index] + (1.0 - w) * lik[self.progress.last]
+        return mixed if steps == 1.0 else np.power(mixed, steps, out=mixed)
 
     def _belief(self, user: UserCommand | None, action: int | None, start: int | None) -> Belief:
         grasps = self.hmm.belief
