@@ -1,39 +1,24 @@
-"""Calibrate the Boltzmann rationality beta of the inference on the default scene.
+"""Choose the inference defaults (observation model, beta, T_grasp, T_goal, floor) by held-out
+log-likelihood on the default scene.
 
-    .venv/bin/python bench/calibrate_beta.py [--seeds 6] [--rates 50,100] [--aim-period 0.02] [--dt 0.02]
+    .venv/bin/python bench/calibrate_beta.py [--small] [--top 15]
 
-Simulated modal operators (services.inference.approach.noisy_approach) approach every grasp
-of the scene from its start pose, rotating first or last, with a noisy stick direction and an
-occasional wrong press: careful (direction noise 0.15, a wrong press in 2 % of steps),
-typical (0.3, 5 %) and sloppy (0.5, 10 %) operators in equal numbers, since how noisy real
-operators are is not known. The approaches are sampled at each command rate of ``--rates``
-(default the rig's two: 50 Hz, the gamepad and keyboard; 100 Hz, the simulated operator
-answering every state), one command per period. The operator re-aims (and may slip) every
-``--aim-period`` (default 0.02 s: every command at 50 Hz, as the calibration always did;
-every other command at 100 Hz) and holds the stick in between, so every rate samples the
-same operator and only the sampling differs; ``--aim-period 0`` re-aims every command (at
-100 Hz a hand twice as jittery, whose independent errors average out faster: more reliable
-evidence per second, a property of that operator, not of the rate). Each observed twist is matched to its nearest action of U and weighed as the
-estimator weighs it (GoalEstimator): it covers one period, so its log-likelihood is taken
-times period / dt and the transition runs over period / dt nominal steps (dt = the
-estimator's nominal period, 0.02 s); the first command of an approach covers dt. For every
-beta of a grid the script runs the HMM (study T_grasp, T_goal) over the same approaches and
-prints, over all operators and rates:
+The calibration approaches are bench/inference_quality.py's two generated families on seeds
+disjoint from its evaluation (the simulated operator through the in-process rig, seeds
+1000-1009 per object; noisy straight-line approaches to every grasp pose, seeds 100-101).
+For every setting of a grid the HMM runs over all of them (a batched forward pass, the same
+arithmetic as GraspHMM and GoalEstimator: tests/test_inference_quality.py checks it against
+GoalEstimator) and the score is
 
-- log score: mean over all steps of log p(true goal | observations so far), averaged over the
-  rates (each rate counts equally, whatever its number of steps). A proper scoring rule: it
-  rewards confident belief in the right goal and punishes confident belief in a wrong one
-  hard, so it balances fast inference against overconfidence. THE CRITERION.
-- <rate> Hz: the log score at that rate alone (equal across rates when the evidence per
-  second does not depend on the rate).
-- action ll: mean log p(u_t | true grasp) per command, the Boltzmann model's own fit.
-- by half: share of approaches whose goal is above 0.5 before halfway and stays there.
-- median at: median fraction of the way at which the goal first passes 0.5 for good.
-- wrong: share of steps at which some other goal is above 0.5 (assistance toward it).
+- log p: the time-weighted mean of log p(true goal | commands so far), averaged over the two
+  families (each counts equally, whatever its length). A proper scoring rule: it rewards
+  confident belief in the right goal and punishes confident belief in a wrong one hard, so
+  it balances fast inference against overconfidence. THE CRITERION;
 
-and the best beta of each operator kind and of each rate alone. The best log score is
-marked; the default beta (services.inference.config.DEFAULT_BETA) is that value. Rewards do
-not depend on beta, so they are computed once.
+printed beside each family's log p, share of time a wrong goal is above 0.5 and mean time
+until the true goal is above 0.5 for good. Rewards do not depend on the setting, so they are
+computed once per approach: toward every grasp pose and toward every grasp's next unreached
+keypoint (services/inference/progress.py, the config's keypoint tolerances).
 """
 
 from __future__ import annotations
@@ -41,115 +26,196 @@ from __future__ import annotations
 import argparse
 import itertools
 import os
+import pickle
 import sys
 import time
 
+sys.path.insert(0, os.path.dirname(__file__))
 sys.path.insert(0, os.path.join(os.path.dirname(__file__), ".."))
 
 import numpy as np  # noqa: E402
 
 from common.scene import load_scene  # noqa: E402
-from services.inference.approach import ModalOperator, noisy_approach  # noqa: E402
-from services.inference.config import DEFAULT_BETA, InferenceConfig  # noqa: E402
+from inference_quality import Approach, families  # noqa: E402
+from services.inference.config import InferenceConfig  # noqa: E402
 from services.inference.estimator import GoalEstimator  # noqa: E402
-from services.inference.hmm import GraspHMM  # noqa: E402
+from services.inference.progress import KeypointProgress, keypoint_poses  # noqa: E402
 
-BETAS = (1.0, 10.0, 30.0, 100.0, 200.0, 300.0, 400.0, 500.0, 600.0, 700.0, 1000.0, 2000.0)
-#: (name, stick direction noise, chance of a wrong press per step)
-OPERATORS = (("careful", 0.15, 0.02), ("typical", 0.3, 0.05), ("sloppy", 0.5, 0.1))
-
-
-def simulate(seeds: int, dt: float, rates: list[float], aim_period: float) -> tuple[GoalEstimator, list[dict]]:
-    """Every (rate, grasp, operator, seed) approach: rewards (T, N, U), chosen (T,), progress
-    (T,) and steps (T,), the nominal steps each command covers."""
-    est = GoalEstimator(load_scene(), InferenceConfig(dt=dt))
-    cfg = est.config
-    runs = []
-    for rate, grasp, (kind, (name, noise, lapse)), orient_first, seed in itertools.product(
-            rates, range(len(est.grasp_ids)), enumerate(OPERATORS), (True, False), range(seeds)):
-        period = 1.0 / rate
-        goal = est.goal_ids.index(est.grasp_ids[grasp].split("/")[0])
-        op = ModalOperator(orient_first=orient_first, direction_noise=noise, lapse=lapse)
-        rng = np.random.default_rng([grasp, kind, int(orient_first), seed])   # as before: 50 Hz unchanged
-        rewards, chosen, progress = [], [], []
-        # Every simulated twist is at full speed, so every command matches an action of U.
-        for step in noisy_approach(est.scene, grasp, op, est.actions, period, rng, max_steps=round(40 * rate),
-                                   aim_period=aim_period):
-            action = est.actions.nearest(step.twist, cfg.min_fraction)
-            if action is None:
-                continue
-            rewards.append(est.rewards.rewards(step.p, step.q))
-            chosen.append(action)
-            progress.append(step.progress)
-        steps = np.full(len(chosen), period / cfg.dt)
-        steps[:1] = 1.0                                                   # the first covers dt
-        runs.append({"rate": rate, "grasp": grasp, "goal": goal, "kind": name, "rewards": np.array(rewards),
-                     "chosen": np.array(chosen), "progress": np.array(progress), "steps": steps})
-    return est, runs
+BETAS = (50.0, 100.0, 200.0, 400.0, 800.0, 1600.0)
+MODELS = (("grasp", 0.0), ("keypoint", 1.0), ("mixture", 0.5), ("mixture", 0.7), ("either", -1.0))
+LAGS = (0.0, 0.2)
+HOLDS = (1.0, 0.3, 0.1, 0.03, 0.01)
+T_GRASPS = (0.01, 0.03, 0.1)
+T_GOALS = (0.0, 0.001, 0.01)
+FLOORS = (1e-9, 1e-4)
+WRONG_BELOW = 0.05
 
 
-def score(est: GoalEstimator, runs: list[dict], beta: float) -> dict[str, float]:
-    cfg = est.config
-    hmm = GraspHMM(est.hmm.grasps_per_goal, cfg.t_grasp, cfg.t_goal, floor=cfg.belief_floor)
-    rates = sorted({run["rate"] for run in runs})
-    log_goal: dict[float, list] = {rate: [] for rate in rates}
-    action_ll, wrong, by_half, first_at = [], [], [], []
-    for run in runs:
-        z = beta * run["rewards"]                                         # (T, N, U)
-        top = z.max(axis=2, keepdims=True)
-        ll = np.take_along_axis(z, run["chosen"][:, None, None], axis=2)[..., 0] - \
-            (top[..., 0] + np.log(np.exp(z - top).sum(axis=2)))          # (T, N)
-        action_ll.extend(ll[:, run["grasp"]])
-        hmm.reset()
-        goals = np.array([np.bincount(hmm.goal_of, weights=hmm.update_log(row * k, steps=k), minlength=hmm.n_goals)
-                          for row, k in zip(ll, run["steps"].tolist())])  # (T, G)
-        true = goals[:, run["goal"]]
-        log_goal[run["rate"]].extend(np.log(np.maximum(true, 1e-300)))
-        others = np.delete(goals, run["goal"], axis=1)
-        wrong.extend(others.max(axis=1) > 0.5)
-        below = np.flatnonzero(true <= 0.5)
-        settle = 0 if not len(below) else below[-1] + 1                   # above 0.5 from here on
-        first = run["progress"][settle] if settle < len(true) else 1.0
-        first_at.append(first)
-        by_half.append(first < 0.5)
-    per_rate = {f"{rate:g} Hz": float(np.mean(log_goal[rate])) for rate in rates}
-    return {"log score": float(np.mean(list(per_rate.values()))), **(per_rate if len(rates) > 1 else {}),
-            "action ll": float(np.mean(action_ll)), "by half": float(np.mean(by_half)),
-            "median at": float(np.median(first_at)), "wrong": float(np.mean(wrong))}
+class Prepared:
+    """One family's approaches, padded to (B, T): steps k, observed mask, repeats, rewards;
+    what GoalEstimator.observe computes per command, by its own methods (``lag``: its
+    keypoint_lag_s)."""
+
+    def __init__(self, scene, approaches: list[Approach], lag: float) -> None:
+        est = GoalEstimator(scene, InferenceConfig(observation="keypoint", keypoint_lag_s=lag))
+        cfg, progress, kmodel = est.config, est.progress, est.keypoint_rewards
+        b, t_max = len(approaches), max(len(a) for a in approaches)
+        n, u = len(est.grasp_ids), len(est.actions)
+        self.steps = np.zeros((b, t_max))
+        self.observed = np.zeros((b, t_max), bool)
+        self.repeat = np.zeros((b, t_max), bool)
+        self.rg = np.zeros((b, t_max, n, u), np.float32)          # rewards toward each grasp pose
+        self.rk = np.zeros((b, t_max, n, u), np.float32)          # ... toward its next keypoint
+        self.chosen = np.zeros((b, t_max), int)
+        self.weights = np.zeros((b, t_max))
+        self.goal = np.array([a.goal for a in approaches])
+        self.length = np.array([len(a) for a in approaches])
+        for i, a in enumerate(approaches):
+            est.reset()
+            self.weights[i, :len(a)] = a.weights()
+            previous = None
+            for t in range(len(a)):
+                covered = est.covered_s(int(a.stamps[t]))
+                self.steps[i, t] = covered / cfg.dt
+                action = est.actions.nearest(a.twists[t], cfg.min_fraction) if a.active[t] else None
+                if covered == 0.0:
+                    continue
+                self.repeat[i, t] = action == previous
+                previous = action
+                if action is None:
+                    continue
+                self.observed[i, t] = True
+                self.chosen[i, t] = action
+                index = progress.advance(*est.lagged_pose(a.p[t], a.q[t], int(a.stamps[t])))
+                r = kmodel.rewards(a.p[t], a.q[t])                 # (M, U)
+                self.rk[i, t], self.rg[i, t] = r[index], r[progress.last]
+        self.goal_of = est.hmm.goal_of
+        self.counts = np.array(est.hmm.grasps_per_goal)
+        # "either": states (grasp, keypoint follower) and (grasp, straight to the grasp), goal by goal
+        n = len(self.goal_of)
+        self.either_order = np.concatenate([np.concatenate([np.flatnonzero(self.goal_of == g), n + np.flatnonzero(self.goal_of == g)])
+                                            for g in range(len(self.counts))])
+
+    def log_likelihood(self, beta: float, weight: float) -> np.ndarray:
+        """(B, T, N) log p(chosen | x) of the model, not yet times k."""
+        def boltzmann(r: np.ndarray) -> np.ndarray:
+            z = beta * r.astype(float)
+            top = z.max(axis=3, keepdims=True)
+            lse = top[..., 0] + np.log(np.exp(z - top).sum(axis=3))
+            return np.take_along_axis(z, self.chosen[:, :, None, None], axis=3)[..., 0] - lse
+        if weight < 0.0:                                            # "either": [keypoint, grasp] per goal
+            return np.concatenate([boltzmann(self.rk), boltzmann(self.rg)], axis=2)[:, :, self.either_order]
+        if weight == 0.0:
+            return boltzmann(self.rg)
+        if weight == 1.0:
+            return boltzmann(self.rk)
+        return np.logaddexp(np.log(weight) + boltzmann(self.rk), np.log1p(-weight) + boltzmann(self.rg))
+
+    def forward(self, ll: np.ndarray, t_grasp: float, t_goal: float, floor: float, hold: float) -> np.ndarray:
+        """(B, T, G) goal probabilities: GraspHMM's predict / update over every approach at once."""
+        b, t_max, n = ll.shape
+        n_goals = len(self.counts)
+        counts = self.counts if n == len(self.goal_of) else 2 * self.counts
+        goal_of = np.repeat(np.arange(n_goals), counts)
+        c = counts[goal_of].astype(float)                 # grasps of each state's goal
+        multi = (c > 1).astype(float)
+        leave0 = t_grasp + t_goal
+        k = self.steps[..., None]                                   # (B, T, 1)
+        if leave0 > 0.0:
+            leave = 1.0 - (1.0 - leave0) ** k if leave0 < 1.0 else (k > 0).astype(float)
+            tg, tgo = t_grasp * leave / leave0, t_goal * leave / leave0
+        else:
+            tg = tgo = np.zeros_like(k)
+        tgo = tgo if n_goals > 1 else 0.0 * tgo
+        rate = tg * multi / np.maximum(c - 1.0, 1.0)                # (B, T, N)
+        into = tgo / max(n_goals - 1, 1) / c
+        self_w = 1.0 - tg * multi - tgo - rate                      # stay - rate
+        cross = rate - into
+        z = ll * (k * np.where(self.repeat, hold, 1.0)[..., None])
+        z = np.where(self.observed[..., None], z - z.max(axis=2, keepdims=True), 0.0)
+        lik = np.exp(z)
+        onehot = np.eye(n_goals)[goal_of]                           # (N, G)
+        same = onehot @ onehot.T                                    # (N, N): same goal
+        belief = np.tile((1.0 / n_goals / c), (b, 1))
+        out = np.empty((b, t_max, n_goals))
+        use_floor = floor > 0.0
+        for t in range(t_max):
+            pred = belief * self_w[:, t] + (belief @ same) * cross[:, t] + into[:, t]
+            post = pred * lik[:, t]
+            if use_floor:
+                mass = post.sum(axis=1, keepdims=True)
+                post = np.where(self.observed[:, t, None], np.maximum(post, floor * mass), post)
+            belief = post / post.sum(axis=1, keepdims=True)
+            out[:, t] = belief @ onehot
+        return out
+
+    def score(self, probs: np.ndarray) -> dict[str, float]:
+        true = np.take_along_axis(probs, self.goal[:, None, None], axis=2)[..., 0]     # (B, T)
+        w = self.weights
+        log_p = float((w * np.log(np.maximum(true, 1e-12))).sum() / w.sum())
+        others = probs.copy()
+        np.put_along_axis(others, self.goal[:, None, None], -1.0, axis=2)
+        wrong = float((w * (others.max(axis=2) > 0.5)).sum() / w.sum())
+        t = np.cumsum(w, axis=1) - w
+        stable = []
+        for i, n in enumerate(self.length):
+            below = np.flatnonzero(true[i, :n] <= 0.5)
+            stable.append(w[i, :n].sum() if len(below) and below[-1] == n - 1 else
+                          (t[i, below[-1] + 1] if len(below) else 0.0))
+        return {"log_p": log_p, "wrong": wrong, "stable_s": float(np.mean(stable))}
 
 
 def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
-    parser.add_argument("--seeds", type=int, default=6,
-                        help="approaches per grasp, operator kind, rotation order and rate (default 6)")
-    parser.add_argument("--rates", default="50,100",
-                        help="command rates to sample the approaches at, Hz, comma separated (default 50,100)")
-    parser.add_argument("--aim-period", type=float, default=0.02,
-                        help="how often the operator re-aims the stick, s (default 0.02; 0: every command)")
-    parser.add_argument("--dt", type=float, default=InferenceConfig.dt,
-                        help="the estimator's nominal period dt, s (default 0.02)")
+    parser.add_argument("--small", action="store_true", help="fewer calibration seeds (a quick look)")
+    parser.add_argument("--top", type=int, default=12, help="rows of the best settings to print (default 12)")
+    parser.add_argument("--cache", metavar="FILE", help="keep the generated approaches in FILE (pickle) and reuse them")
     args = parser.parse_args()
-    rates = [float(r) for r in args.rates.split(",")]
     t0 = time.perf_counter()
-    est, runs = simulate(args.seeds, args.dt, rates, args.aim_period)
-    steps = sum(len(r["chosen"]) for r in runs)
-    print(f"default scene, {len(est.grasp_ids)} grasps, {len(runs)} approaches at {', '.join(f'{r:g}' for r in rates)} Hz, "
-          f"{steps} observations; re-aim every {args.aim_period:g} s, dt {est.config.dt} s, T_grasp {est.config.t_grasp}, T_goal {est.config.t_goal}")
-    rows = [(beta, score(est, runs, beta)) for beta in BETAS]
-    best = max(rows, key=lambda r: r[1]["log score"])[0]
-    names = list(rows[0][1])
-    print(f"{'beta':>7} " + " ".join(f"{n:>10}" for n in names))
-    for beta, row in rows:
-        mark = "  <- best log score" if beta == best else ""
-        mark += "  (default)" if beta == DEFAULT_BETA else ""
-        print(f"{beta:7g} " + " ".join(f"{row[n]:10.3f}" for n in names) + mark)
-    groups = [(f"{name} operators", [r for r in runs if r["kind"] == name]) for name, _n, _l in OPERATORS]
-    if len(rates) > 1:
-        groups += [(f"{rate:g} Hz", [r for r in runs if r["rate"] == rate]) for rate in rates]
-    for label, alone in groups:
-        scores = [(score(est, alone, beta)["log score"], beta) for beta in BETAS]
-        print(f"best for {label} alone: beta {max(scores)[1]:g}")
-    print(f"({time.perf_counter() - t0:.1f} s)")
+    scene = load_scene()
+    if args.cache and os.path.exists(args.cache):
+        with open(args.cache, "rb") as f:
+            fams = pickle.load(f)
+    else:
+        fams = families(scene, args.small, calibration=True)
+        if args.cache:
+            with open(args.cache, "wb") as f:
+                pickle.dump(fams, f)
+    prepared = {(name, lag): Prepared(scene, approaches, lag) for name, approaches in fams.items() for lag in LAGS}
+    names = list(fams)
+    print("calibration approaches: " + ", ".join(f"{name} {len(a)}" for name, a in fams.items()) +
+          f" (prepared in {time.perf_counter() - t0:.1f} s)", flush=True)
+
+    def evaluate(setting: tuple) -> tuple:
+        model, weight, beta, lag, hold, t_grasp, t_goal, floor = setting
+        per = {}
+        for name in names:
+            p = prepared[name, lag]
+            per[name] = p.score(p.forward(p.log_likelihood(beta, weight), t_grasp, t_goal, floor, hold))
+        return setting, per, float(np.mean([s["log_p"] for s in per.values()]))
+
+    # Stage 1: the observation model, beta, lag and hold weight at T_grasp 0.03, T_goal 0, floor 1e-9;
+    # stage 2: the transition and floor for the best few of stage 1.
+    rows = [evaluate((model, weight, beta, lag if model != "grasp" else 0.0, hold, 0.03, 0.0, 1e-9))
+            for (model, weight), beta, lag, hold in itertools.product(MODELS, BETAS, LAGS, HOLDS)
+            if model != "grasp" or lag == LAGS[0]]
+    rows.sort(key=lambda r: -r[2])
+    constrained = [r for r in rows if max(s["wrong"] for s in r[1].values()) < WRONG_BELOW]
+    best = [r[0][:5] for r in rows[:3]] + [next(r[0][:5] for r in rows if r[0][0] == "grasp")] + \
+        [r[0][:5] for r in constrained[:3]]
+    rows += [evaluate(head + rest) for head in best for rest in itertools.product(T_GRASPS, T_GOALS, FLOORS)
+             if rest != (0.03, 0.0, 1e-9)]
+    rows.sort(key=lambda r: -r[2])
+    print(f"{'model':>8} {'w':>4} {'beta':>5} {'lag':>4} {'hold':>4} {'T_grasp':>7} {'T_goal':>6} {'floor':>6} {'log p':>7} " +
+          " ".join(f"{n[:8] + ' ' + c:>15}" for n in names for c in ("log p", "wrong", "stable s")))
+    ok = [r for r in rows if max(s["wrong"] for s in r[1].values()) < WRONG_BELOW]
+    shown = rows[:args.top] + [r for r in rows if r[0][0] == "grasp"][:2] + ok[:args.top]
+    print(f"(last {min(len(ok), args.top)} rows: the best of the {len(ok)} settings with a wrong goal above 0.5 "
+          f"for under {WRONG_BELOW:.0%} of every family's time)")
+    for (model, weight, beta, lag, hold, t_grasp, t_goal, floor), per, mean in shown:
+        print(f"{model:>8} {weight:4.1f} {beta:5g} {lag:4g} {hold:4g} {t_grasp:7g} {t_goal:6g} {floor:6g} {mean:7.3f} " +
+              " ".join(f"{per[n][c]:15.3f}" for n in names for c in ("log_p", "wrong", "stable_s")))
+    print(f"({len(rows)} settings, {time.perf_counter() - t0:.1f} s)")
 
 
 if __name__ == "__main__":

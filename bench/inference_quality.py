@@ -62,7 +62,7 @@ from services.inference.estimator import GoalEstimator  # noqa: E402
 KINDS = (("careful", 0.15, 0.02), ("typical", 0.3, 0.05), ("sloppy", 0.5, 0.1))
 STRAIGHT_RATE = 50.0
 EVAL_OPERATOR_SEEDS, CAL_OPERATOR_SEED0 = 10, 1000
-EVAL_STRAIGHT_SEEDS, CAL_STRAIGHT_SEED0 = 2, 100
+EVAL_STRAIGHT_SEEDS, CAL_STRAIGHT_SEED0 = 4, 100
 LOG_FLOOR = 1e-12
 
 
@@ -131,21 +131,25 @@ def operator_family(scene: Scene, seeds: range) -> list[Approach]:
 
 
 def straight_family(scene: Scene, seeds: range) -> list[Approach]:
-    """Noisy straight-line approaches to every grasp pose (module docstring)."""
+    """Noisy straight-line approaches (module docstring): per seed, object, operator kind and
+    rotation order, one grasp of the object drawn at random, as the simulated operator draws
+    its grasp (so the goals are equally likely, as the HMM's prior says)."""
     actions, period = ActionSet(), 1.0 / STRAIGHT_RATE
-    grasps = [(g_index, obj.id, grasp.id) for g_index, obj in enumerate(scene.objects) for grasp in obj.grasps]
+    first = np.cumsum([0] + [len(obj.grasps) for obj in scene.objects])
     out = []
     for seed in seeds:
-        for x, (goal, obj_id, grasp_id) in enumerate(grasps):
+        for goal, obj in enumerate(scene.objects):
             for kind, (name, noise, lapse) in enumerate(KINDS):
                 for orient_first in (True, False):
                     op = ModalOperator(orient_first=orient_first, direction_noise=noise, lapse=lapse)
-                    rng = np.random.default_rng([x, kind, int(orient_first), seed])
-                    steps = noisy_approach(scene, x, op, actions, period, rng, max_steps=round(40 * STRAIGHT_RATE))
+                    rng = np.random.default_rng([goal, kind, int(orient_first), seed])
+                    g = int(rng.integers(len(obj.grasps)))
+                    steps = noisy_approach(scene, int(first[goal]) + g, op, actions, period, rng,
+                                           max_steps=round(40 * STRAIGHT_RATE))
                     if not steps:
                         continue
                     t = (np.arange(len(steps)) + 1) * round(period * 1e9)
-                    out.append(Approach("straight", f"{obj_id}/{grasp_id} {name} seed {seed}", goal, t,
+                    out.append(Approach("straight", f"{obj.id}/{obj.grasps[g].id} {name} seed {seed}", goal, t,
                                         np.array([s.twist for s in steps]), np.ones(len(steps), bool),
                                         np.array([s.p for s in steps]), np.array([s.q for s in steps])))
     return out

@@ -18,8 +18,13 @@ __all__ = ["DEFAULT_BETA", "OBSERVATIONS", "PRESETS", "InferenceConfig", "preset
 #:     grasp), the expert trajectory the assistant follows (services/inference/progress.py);
 #:   "mixture": p(u | x) = w p_keypoint(u | x) + (1 - w) p_grasp(u | x), w = keypoint_weight:
 #:     an operator who follows the demonstrated path and one who heads straight for the grasp
-#:     are both explained.
-OBSERVATIONS = ("grasp", "keypoint", "mixture")
+#:     are both explained, command by command;
+#:   "either": the operator is one or the other for the whole approach: the HMM has two states
+#:     per grasp, (x, keypoint follower) scored by the keypoint model and (x, straight to the
+#:     grasp) by the grasp model, splitting the grasp's prior evenly; the Belief's grasp
+#:     probabilities are the sums of the two. T_grasp moves mass among a goal's other states
+#:     (its other grasps and the grasp's other style), as it does among its grasps.
+OBSERVATIONS = ("grasp", "keypoint", "mixture", "either")
 
 #: Rationality of the Boltzmann user model, 1/m (beta multiplies rewards in metres).
 #:
@@ -106,6 +111,16 @@ class InferenceConfig:
     keypoint_position_tol: float = 0.02
     keypoint_angle_tol: float = math.radians(10.0)
     keypoint_bypass_radius: float = DEFAULT_BYPASS_RADIUS
+    #: The keypoint models advance each grasp's keypoint at the gripper pose this long ago
+    #: (s, message time): a person reacts to what they saw a reaction time earlier, so just
+    #: after reaching a keypoint they are still finishing the move toward it. 0: the pose
+    #: the command is answered at. Unstamped commands use that pose whatever this is.
+    keypoint_lag_s: float = 0.2
+    #: Evidence weight of a command repeating the previous command's action, relative to a new
+    #: choice (1: the paper's independent choices). A person holds a stick for a few tenths of
+    #: a second per decision (the simulated operator for 0.15 s, 15 commands at 100 Hz):
+    #: counting every repeat as a new choice makes the belief overconfident.
+    hold_weight: float = 1.0
 
     def __post_init__(self) -> None:
         def check(name: str, low: float, high: float, low_open: bool = False) -> None:
@@ -129,6 +144,8 @@ class InferenceConfig:
         check("keypoint_position_tol", 0.0, 1.0)
         check("keypoint_angle_tol", 0.0, math.pi)
         check("keypoint_bypass_radius", 0.0, 1.0)
+        check("keypoint_lag_s", 0.0, 2.0)
+        check("hold_weight", 0.0, 1.0)
 
     @property
     def actions(self) -> ActionSet:
@@ -143,8 +160,10 @@ class InferenceConfig:
 #:     floor 1e-9), calibrated on straight-line approaches to the grasp pose.
 PRESETS: dict[str, dict[str, object]] = {
     "default": {},
-    "paper": {"beta": 1.0, "observation": "grasp", "t_grasp": 0.01, "t_goal": 0.0, "belief_floor": 1e-9},
-    "v1": {"beta": 400.0, "observation": "grasp", "t_grasp": 0.01, "t_goal": 0.0, "belief_floor": 1e-9},
+    "paper": {"beta": 1.0, "observation": "grasp", "t_grasp": 0.01, "t_goal": 0.0, "belief_floor": 1e-9,
+              "hold_weight": 1.0},
+    "v1": {"beta": 400.0, "observation": "grasp", "t_grasp": 0.01, "t_goal": 0.0, "belief_floor": 1e-9,
+           "hold_weight": 1.0},
 }
 
 

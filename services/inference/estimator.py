@@ -43,6 +43,7 @@ columns, so they cost little more than the grasp model.
 from __future__ import annotations
 
 import time
+from collections import deque
 
 import numpy as np
 
@@ -55,6 +56,7 @@ from services.inference.progress import KeypointProgress, keypoint_poses
 from services.inference.reward_model import RewardModel
 
 __all__ = ["GoalEstimator", "INFERRED_ABOVE"]
+
 
 #: A goal is inferred (and assisted toward) when its probability exceeds this (the paper).
 INFERRED_ABOVE = 0.5
@@ -72,8 +74,19 @@ class GoalEstimator:
         grasps = [g for obj in scene.objects for g in obj.grasps]
         grasp_p = np.array([g.keypoints[-1].pose.position for g in grasps], dtype=float)
         grasp_q = np.array([g.keypoints[-1].pose.orientation for g in grasps], dtype=float)
-        self.hmm = GraspHMM([len(obj.grasps) for obj in scene.objects], config.t_grasp, config.t_goal,
+        counts = [len(obj.grasps) for obj in scene.objects]
+        either = config.observation == "either"
+        self.hmm = GraspHMM([2 * c for c in counts] if either else counts, config.t_grasp, config.t_goal,
                             floor=config.belief_floor)
+        #: "either": the HMM states of grasp x are (_styles[0][x], keypoint) and (_styles[1][x], grasp);
+        #: _order puts [keypoint likelihoods, grasp likelihoods] into the HMM's state order.
+        self._styles: tuple[np.ndarray, np.ndarray] | None = None
+        if either:
+            first = np.cumsum([0] + counts[:-1])
+            within = np.concatenate([np.arange(c) for c in counts])
+            goal = np.repeat(np.arange(len(counts)), counts)
+            self._styles = (2 * first[goal] + within, 2 * first[goal] + np.asarray(counts)[goal] + within)
+            self._order = np.argsort(np.concatenate(self._styles))
         self.rewards = RewardModel(grasp_p, grasp_q, self.actions.twists, config.dt, config.w_rot)
         #: The keypoint models' rewards over every keypoint and each grasp's progress (else None).
         self.keypoint_rewards: RewardModel | None = None
@@ -85,6 +98,9 @@ class GoalEstimator:
                                              config.keypoint_angle_tol, config.keypoint_bypass_radius)
             self._weight = 1.0 if config.observation == "keypoint" else config.keypoint_weight
         self.trial_id = 0
+        self._previous_action: int | None = None     # the previous command's action (hold_weight)
+        self._lag_ns = round(config.keypoint_lag_s * 1e9)
+        self._poses: deque[tuple[int, np.ndarray, np.ndarray]] = deque()   # (stamp, p, q) for the lag
         self._max_gap_ns = round(config.max_gap * 1e9)
         self._last_stamp_ns = 0                    # stamp of the previous command, 0: none
         #: seconds the last observed command covered (see the module docstring)
@@ -98,6 +114,8 @@ class GoalEstimator:
         self.hmm.reset()
         if self.progress is not None:
             self.progress.reset()
+        self._previous_action = None
+        self._poses.clear()
         self._last_stamp_ns = 0
         self._last = self._belief(None, None, None)
 
@@ -130,24 +148,54 @@ class GoalEstimator:
             self.hmm.predict(steps)
         else:
             p, q = pose_arrays(state.gripper_pose)
-            self.hmm.update(self.likelihood(p, q, action, steps), validate=False, steps=steps)
+            weight = steps if action != self._previous_action else steps * cfg.hold_weight
+            self.hmm.update(self.likelihood(p, q, action, weight, user.stamp_ns), validate=False, steps=steps)
+        if covered != 0.0:
+            self._previous_action = action
         self._last = self._belief(user, action, start)
         return self._last
 
-    def likelihood(self, p: np.ndarray, q: np.ndarray, action: int, steps: float = 1.0) -> np.ndarray:
+    def likelihood(self, p: np.ndarray, q: np.ndarray, action: int, steps: float = 1.0,
+                   stamp_ns: int = 0) -> np.ndarray:
         """p(action | x) ** steps for every grasp x at the gripper pose (p, q), by the
-        configured observation model; the keypoint models advance each grasp's progress first."""
+        configured observation model; the keypoint models first advance each grasp's progress
+        at the pose of ``keypoint_lag_s`` before ``stamp_ns`` (the current one when unstamped)."""
         beta = self.config.beta
         if self.progress is None:
             return self.rewards.likelihood(p, q, action, beta, steps)
-        index = self.progress.advance(p, q)
+        index = self.progress.advance(*self.lagged_pose(p, q, stamp_ns))
         lik = self.keypoint_rewards.likelihood(p, q, action, beta)        # (M,), every keypoint
         w = self._weight
-        mixed = lik[index] if w == 1.0 else w * lik[index] + (1.0 - w) * lik[self.progress.last]
+        if self._styles is not None:
+            mixed = np.concatenate([lik[index], lik[self.progress.last]])[self._order]
+        else:
+            mixed = lik[index] if w == 1.0 else w * lik[index] + (1.0 - w) * lik[self.progress.last]
         return mixed if steps == 1.0 else np.power(mixed, steps, out=mixed)
 
+    def grasp_probabilities(self) -> np.ndarray:
+        """p(grasp | xi) for every grasp, shape (N,): the HMM's belief, or for "either" the
+        sum of each grasp's two states."""
+        belief = self.hmm.belief
+        if self._styles is None:
+            return belief
+        return belief[self._styles[0]] + belief[self._styles[1]]
+
+    def lagged_pose(self, p: np.ndarray, q: np.ndarray, stamp_ns: int) -> tuple[np.ndarray, np.ndarray]:
+        """The newest observed pose at least keypoint_lag_s older than ``stamp_ns``, or the
+        oldest kept (the trial's first); (p, q) itself when unstamped or without lag."""
+        if stamp_ns <= 0 or self._lag_ns == 0:
+            return p, q
+        poses = self._poses
+        if poses and stamp_ns < poses[-1][0]:
+            poses.clear()                          # the clock restarted
+        poses.append((stamp_ns, p, q))
+        horizon = stamp_ns - self._lag_ns
+        while len(poses) >= 2 and poses[1][0] <= horizon:
+            poses.popleft()
+        return poses[0][1], poses[0][2]
+
     def _belief(self, user: UserCommand | None, action: int | None, start: int | None) -> Belief:
-        grasps = self.hmm.belief
+        grasps = self.grasp_probabilities()
         goals = self.hmm.goal_probabilities()
         best = int(np.argmax(goals))
         positive = grasps[grasps > 0.0]

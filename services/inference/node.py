@@ -37,7 +37,7 @@ from common.service import Node
 from common.session import SessionOptions
 from common.throttle import Throttle
 from common.trials import TrialFollower
-from services.inference.config import InferenceConfig
+from services.inference.config import OBSERVATIONS, PRESETS, InferenceConfig, preset
 from services.inference.estimator import GoalEstimator
 
 __all__ = ["NAME", "STATE_WAIT_S", "SCENE_TIMEOUT_S", "InferenceNode", "add_args", "config_from_args",
@@ -126,30 +126,50 @@ class InferenceNode:
 
 
 # --- process ---
+#: (flag, InferenceConfig field, type) of every setting with a flag; each defaults to the preset's.
+_FLAGS = (("--t-grasp", "t_grasp", float), ("--t-goal", "t_goal", float), ("--beta", "beta", float),
+          ("--w-rot", "w_rot", float), ("--belief-floor", "belief_floor", float),
+          ("--observation", "observation", str), ("--keypoint-weight", "keypoint_weight", float),
+          ("--keypoint-lag", "keypoint_lag_s", float), ("--hold-weight", "hold_weight", float))
+
+
 def add_args(parser: argparse.ArgumentParser) -> None:
-    """The inference flags (defaults: InferenceConfig's, i.e. the study's and calibrated)."""
+    """The inference flags: a preset (default: InferenceConfig's calibrated defaults), any
+    setting of which a flag overrides."""
     d = InferenceConfig()
     g = parser.add_argument_group("inference")
-    g.add_argument("--t-grasp", type=float, default=d.t_grasp,
-                   help=f"P(switch grasp on the same goal) per {d.dt:g} s step (default {d.t_grasp})")
-    g.add_argument("--t-goal", type=float, default=d.t_goal, help=f"P(switch goal) per {d.dt:g} s step (default {d.t_goal})")
-    g.add_argument("--beta", type=float, default=d.beta,
-                   help=f"Boltzmann rationality, 1/m (default {d.beta:g}, calibrated on the default scene)")
-    g.add_argument("--w-rot", type=float, default=d.w_rot, help=f"metres per radian in dist (default {d.w_rot})")
+    g.add_argument("--preset", choices=sorted(PRESETS), default="default",
+                   help="named settings: default (calibrated), paper (the literal model, beta 1), "
+                        "v1 (the defaults before issue 14); the flags below override it")
+    helps = {
+        "t_grasp": f"P(switch grasp on the same goal) per {d.dt:g} s step (default {d.t_grasp})",
+        "t_goal": f"P(switch goal) per {d.dt:g} s step (default {d.t_goal})",
+        "beta": f"Boltzmann rationality, 1/m (default {d.beta:g}, calibrated on the default scene)",
+        "w_rot": f"metres per radian in dist (default {d.w_rot})",
+        "belief_floor": f"smallest probability a state keeps after an observation (default {d.belief_floor:g})",
+        "observation": f"observation model: {', '.join(OBSERVATIONS)} (default {d.observation}; grasp is the paper's)",
+        "keypoint_weight": f"weight of the keypoint model in the mixture (default {d.keypoint_weight})",
+        "keypoint_lag_s": f"keypoints advance at the pose this long ago, s (default {d.keypoint_lag_s})",
+        "hold_weight": f"evidence weight of a repeated action relative to a new one (default {d.hold_weight})",
+    }
+    for flag, name, kind in _FLAGS:
+        g.add_argument(flag, type=kind, default=None, dest=name, help=helps[name])
     g.add_argument("--scene", metavar="FILE",
                    help="scene TOML (default: ask the rig, else the project's default scene)")
 
 
 def config_from_args(args: argparse.Namespace) -> InferenceConfig:
-    return InferenceConfig(t_grasp=args.t_grasp, t_goal=args.t_goal, beta=args.beta, w_rot=args.w_rot)
+    """The preset with every given flag on top (ValueError naming the field when out of range)."""
+    given = {name: getattr(args, name) for _, name, _ in _FLAGS if getattr(args, name, None) is not None}
+    return preset(getattr(args, "preset", "default"), **given)
 
 
 def serve(node: Node, scene: Scene, config: InferenceConfig, stop: threading.Event) -> InferenceNode:
     """Run inference on ``node`` until ``stop`` is set; returns the node's state (for tests)."""
     inference = InferenceNode(node, GoalEstimator(scene, config))
-    node.log.info("inference on %d grasps of %d goals, beta %g, T_grasp %g, T_goal %g",
-                  len(inference.estimator.grasp_ids), len(inference.estimator.goal_ids),
-                  config.beta, config.t_grasp, config.t_goal)
+    node.log.info("inference on %d grasps of %d goals: %s observation model, beta %g, T_grasp %g, T_goal %g, "
+                  "hold weight %g", len(inference.estimator.grasp_ids), len(inference.estimator.goal_ids),
+                  config.observation, config.beta, config.t_grasp, config.t_goal, config.hold_weight)
     stop.wait()
     node.log.info("answered %d user commands", inference.answered)
     return inference
