@@ -41,9 +41,11 @@ from services.inference.config import InferenceConfig  # noqa: E402
 from services.inference.estimator import GoalEstimator  # noqa: E402
 from services.inference.progress import KeypointProgress, keypoint_poses  # noqa: E402
 
-BETAS = (50.0, 100.0, 200.0, 400.0, 800.0, 1600.0)
-MODELS = (("grasp", 0.0), ("keypoint", 1.0), ("mixture", 0.5), ("mixture", 0.7), ("either", -1.0))
-LAGS = (0.0, 0.2)
+#: (observation, keypoint weight (-1: "either"), relative rewards, the betas to try)
+MODELS = tuple((name, weight, relative, (1.0, 2.0, 3.0, 4.0, 8.0, 16.0) if relative else (200.0, 400.0, 800.0, 1600.0, 3200.0))
+               for name, weight in (("grasp", 0.0), ("keypoint", 1.0), ("mixture", 0.5), ("either", -1.0))
+               for relative in (False, True))
+LAGS = (0.2,)
 HOLDS = (1.0, 0.3, 0.1, 0.03, 0.01)
 T_GRASPS = (0.01, 0.03, 0.1)
 T_GOALS = (0.0, 0.001, 0.01)
@@ -96,10 +98,14 @@ class Prepared:
         self.either_order = np.concatenate([np.concatenate([np.flatnonzero(self.goal_of == g), n + np.flatnonzero(self.goal_of == g)])
                                             for g in range(len(self.counts))])
 
-    def log_likelihood(self, beta: float, weight: float) -> np.ndarray:
+    def log_likelihood(self, beta: float, weight: float, relative: bool = False) -> np.ndarray:
         """(B, T, N) log p(chosen | x) of the model, not yet times k."""
         def boltzmann(r: np.ndarray) -> np.ndarray:
-            z = beta * r.astype(float)
+            z = r.astype(float)
+            if relative:
+                best = z.max(axis=3, keepdims=True)
+                z /= np.where(best > 1e-12, best, np.maximum(np.abs(z).max(axis=3, keepdims=True), 1e-12))
+            z *= beta
             top = z.max(axis=3, keepdims=True)
             lse = top[..., 0] + np.log(np.exp(z - top).sum(axis=3))
             return np.take_along_axis(z, self.chosen[:, :, None, None], axis=3)[..., 0] - lse
@@ -186,34 +192,40 @@ def main() -> None:
     print("calibration approaches: " + ", ".join(f"{name} {len(a)}" for name, a in fams.items()) +
           f" (prepared in {time.perf_counter() - t0:.1f} s)", flush=True)
 
+    lls: dict[tuple, np.ndarray] = {}
+
     def evaluate(setting: tuple) -> tuple:
-        model, weight, beta, lag, hold, t_grasp, t_goal, floor = setting
+        model, weight, relative, beta, lag, hold, t_grasp, t_goal, floor = setting
+        key = (weight, relative, beta, lag)
+        if key not in lls:                       # the likelihoods do not depend on the rest: keep the last few
+            if len(lls) > 8:
+                lls.clear()
+            lls[key] = {name: prepared[name, lag].log_likelihood(beta, weight, relative) for name in names}
         per = {}
         for name in names:
             p = prepared[name, lag]
-            per[name] = p.score(p.forward(p.log_likelihood(beta, weight), t_grasp, t_goal, floor, hold))
+            per[name] = p.score(p.forward(lls[key][name], t_grasp, t_goal, floor, hold))
         return setting, per, float(np.mean([s["log_p"] for s in per.values()]))
 
     # Stage 1: the observation model, beta, lag and hold weight at T_grasp 0.03, T_goal 0, floor 1e-9;
     # stage 2: the transition and floor for the best few of stage 1.
-    rows = [evaluate((model, weight, beta, lag if model != "grasp" else 0.0, hold, 0.03, 0.0, 1e-9))
-            for (model, weight), beta, lag, hold in itertools.product(MODELS, BETAS, LAGS, HOLDS)
-            if model != "grasp" or lag == LAGS[0]]
+    rows = [evaluate((model, weight, relative, beta, lag, hold, 0.01, 0.001, 1e-4))
+            for model, weight, relative, betas in MODELS for beta in betas for lag in LAGS for hold in HOLDS]
     rows.sort(key=lambda r: -r[2])
     constrained = [r for r in rows if max(s["wrong"] for s in r[1].values()) < WRONG_BELOW]
-    best = [r[0][:5] for r in rows[:3]] + [next(r[0][:5] for r in rows if r[0][0] == "grasp")] + \
-        [r[0][:5] for r in constrained[:3]]
+    best = [r[0][:6] for r in rows[:3]] + [next(r[0][:6] for r in rows if r[0][0] == "grasp")] + \
+        [r[0][:6] for r in constrained[:3]]
     rows += [evaluate(head + rest) for head in best for rest in itertools.product(T_GRASPS, T_GOALS, FLOORS)
-             if rest != (0.03, 0.0, 1e-9)]
+             if rest != (0.01, 0.001, 1e-4)]
     rows.sort(key=lambda r: -r[2])
-    print(f"{'model':>8} {'w':>4} {'beta':>5} {'lag':>4} {'hold':>4} {'T_grasp':>7} {'T_goal':>6} {'floor':>6} {'log p':>7} " +
+    print(f"{'model':>8} {'w':>4} {'rel':>3} {'beta':>5} {'lag':>4} {'hold':>4} {'T_grasp':>7} {'T_goal':>6} {'floor':>6} {'log p':>7} " +
           " ".join(f"{n[:8] + ' ' + c:>15}" for n in names for c in ("log p", "wrong", "stable s")))
     ok = [r for r in rows if max(s["wrong"] for s in r[1].values()) < WRONG_BELOW]
     shown = rows[:args.top] + [r for r in rows if r[0][0] == "grasp"][:2] + ok[:args.top]
     print(f"(last {min(len(ok), args.top)} rows: the best of the {len(ok)} settings with a wrong goal above 0.5 "
           f"for under {WRONG_BELOW:.0%} of every family's time)")
-    for (model, weight, beta, lag, hold, t_grasp, t_goal, floor), per, mean in shown:
-        print(f"{model:>8} {weight:4.1f} {beta:5g} {lag:4g} {hold:4g} {t_grasp:7g} {t_goal:6g} {floor:6g} {mean:7.3f} " +
+    for (model, weight, relative, beta, lag, hold, t_grasp, t_goal, floor), per, mean in shown:
+        print(f"{model:>8} {weight:4.1f} {'yes' if relative else 'no':>3} {beta:5g} {lag:4g} {hold:4g} {t_grasp:7g} {t_goal:6g} {floor:6g} {mean:7.3f} " +
               " ".join(f"{per[n][c]:15.3f}" for n in names for c in ("log_p", "wrong", "stable_s")))
     print(f"({len(rows)} settings, {time.perf_counter() - t0:.1f} s)")
 

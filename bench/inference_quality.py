@@ -16,8 +16,9 @@ Families of approaches (each generated once, then every estimator replays the sa
   (``--mcap FILE``, read with services/recorder/read.py: each trial from trial_start to its
   end, every UserCommand answered at the RobotState it names, its object the true goal).
 
-Calibration (the baselines' parameters here; the HMM defaults in bench/calibrate_beta.py) uses
-other seeds: operator seeds 1000+, straight seeds 100+, never an evaluation seed.
+Calibration (the baselines' parameters here, each family's on its own calibration approaches;
+the HMM defaults in bench/calibrate_beta.py) uses other seeds: operator seeds 1000+, straight
+seeds 100+, never an evaluation seed.
 
 Estimators: the HMM as GoalEstimator (exactly the service's code) with the paper-literal preset
 (beta 1), the pre-issue-14 defaults ("v1", beta 400), and today's defaults; nearest object and
@@ -51,7 +52,7 @@ sys.path.insert(0, os.path.join(os.path.dirname(__file__), ".."))
 import numpy as np  # noqa: E402
 
 from common.geometry import ActionSet, pose_arrays, to_pose  # noqa: E402
-from common.messages import RobotState, Scene, UserCommand  # noqa: E402
+from common.messages import RobotCommand, RobotState, Scene, UserCommand  # noqa: E402
 from common.scene import load_scene  # noqa: E402
 from services.inference.approach import ModalOperator, noisy_approach  # noqa: E402
 from services.inference.baselines import goal_distances, maxent_probabilities, nearest_probabilities  # noqa: E402
@@ -182,9 +183,8 @@ def ucmd_family(scene: Scene, specs: list[str]) -> list[Approach]:
                 applied = commands[k]
                 rows.append((UserCommand(twist=applied.twist, active=applied.active, stamp_ns=state.stamp_ns), state))
                 k += 1
-            from common.messages import RobotCommand
             twist = applied.twist if applied is not None and applied.active else (0.0,) * 6
-            state = sim.step(RobotCommand(twist=twist)).state
+            state = sim.step(RobotCommand(twist=twist, seq=k, stamp_ns=state.stamp_ns, state_seq=state.seq)).state
         out.append(_approach("recorded", f"{os.path.basename(path)} ({obj})", goals.index(obj), rows))
     return out
 
@@ -251,7 +251,8 @@ def fit_baselines(scene: Scene, calibration: list[Approach]) -> dict[str, float]
 def estimators(scene: Scene, fitted: dict[str, float]) -> list[tuple[str, object]]:
     """(name, approach -> (T, G) probabilities) for every estimator compared."""
     default = InferenceConfig()
-    name = f"HMM, new defaults ({default.observation}, beta {default.beta:g}, T_goal {default.t_goal:g})"
+    name = (f"HMM, new defaults ({default.observation} model, {'relative' if default.relative_rewards else 'absolute'} "
+            f"rewards, beta {default.beta:g}, hold {default.hold_weight:g})")
     return [
         ("HMM, paper-literal (beta 1)", lambda a: hmm_probabilities(scene, preset("paper"), a)),
         ("HMM, v1 defaults (beta 400, T_goal 0)", lambda a: hmm_probabilities(scene, preset("v1"), a)),
@@ -325,15 +326,16 @@ def main(argv: list[str] | None = None) -> int:
     if recorded:
         evaluation["recorded"] = recorded
     calibration = families(scene, args.small, calibration=True)
-    fitted = fit_baselines(scene, calibration["operator"] + calibration["straight"])
+    # Each family's baselines are fitted on its own calibration approaches (recorded: on both).
+    fits = {family: fit_baselines(scene, calibration.get(family, calibration["operator"] + calibration["straight"]))
+            for family in evaluation}
     generated = time.perf_counter() - t0
-    report = {"fitted": fitted, "families": {}}
+    report = {"fitted": fits, "families": {}}
     for family, approaches in evaluation.items():
-        rows = [(name, measures([fn(a) for a in approaches], approaches)) for name, fn in estimators(scene, fitted)]
+        rows = [(name, measures([fn(a) for a in approaches], approaches)) for name, fn in estimators(scene, fits[family])]
         report["families"][family] = rows
         print(table(family, rows), end="\n\n", flush=True)
-    print(f"baselines fitted on {len(calibration['operator'])} operator and {len(calibration['straight'])} straight "
-          f"calibration approaches: nearest epsilon {fitted['epsilon']:.3f}, max-ent beta {fitted['beta']:g}; "
+    print(f"calibration approaches: {len(calibration['operator'])} operator, {len(calibration['straight'])} straight; "
           f"generated in {generated:.1f} s, total {time.perf_counter() - t0:.1f} s")
     if args.json:
         with open(args.json, "w") as f:

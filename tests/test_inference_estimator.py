@@ -100,7 +100,8 @@ def test_ticks_without_an_action_apply_the_transition_only(user):
     before = np.array(est.hmm.belief)
     belief = est.observe(user, state)
     assert belief.observed_action is None
-    np.testing.assert_allclose(belief.grasp_probabilities, before @ est.hmm.transition_matrix(), atol=1e-15)
+    # the HMM's states (two per grasp with the "either" model) moved by the transition alone
+    np.testing.assert_allclose(est.hmm.belief, before @ est.hmm.transition_matrix(), atol=1e-15)
 
 
 def test_reset_returns_to_the_prior_with_the_new_trial():

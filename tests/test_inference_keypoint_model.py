@@ -62,7 +62,8 @@ def test_progress_follows_the_shared_keypoint_rule_for_every_grasp(seed):
 
 @pytest.mark.parametrize("observation", ["keypoint", "mixture", "either"])
 def test_the_likelihoods_are_the_boltzmann_of_rewards_toward_each_next_keypoint(observation):
-    cfg = InferenceConfig(observation=observation, keypoint_weight=0.6, keypoint_lag_s=0.0, beta=300.0)
+    cfg = InferenceConfig(observation=observation, keypoint_weight=0.6, keypoint_lag_s=0.0, beta=300.0,
+                          relative_rewards=False)
     est = GoalEstimator(SCENE, cfg)
     reference = KeypointProgress(KP, KQ, COUNTS, cfg.keypoint_position_tol, cfg.keypoint_angle_tol,
                                  cfg.keypoint_bypass_radius)
@@ -159,3 +160,31 @@ def test_service_flags_override_the_preset_and_bad_values_name_the_field():
     assert (mixed.beta, mixed.observation, mixed.hold_weight) == (1.0, "keypoint", 0.5)
     with pytest.raises(ValueError, match="keypoint_lag_s"):
         config_from_args(parser.parse_args(["--keypoint-lag", "-1"]))
+
+
+@pytest.mark.parametrize("observation", ["grasp", "keypoint"])
+def test_relative_rewards_are_the_boltzmann_of_rewards_over_the_best_actions(observation):
+    cfg = InferenceConfig(observation=observation, relative_rewards=True, beta=8.0, keypoint_lag_s=0.0)
+    est = GoalEstimator(SCENE, cfg)
+    reference = KeypointProgress(KP, KQ, COUNTS, cfg.keypoint_position_tol, cfg.keypoint_angle_tol,
+                                 cfg.keypoint_bypass_radius)
+    rng = np.random.default_rng(2)
+    for p, q in random_walk(rng, 100):
+        action = int(rng.integers(len(ActionSet())))
+        r = rewards(p, q, KP, KQ, est.actions.twists, cfg.dt, cfg.w_rot)                 # (M, U)
+        index = reference.advance(p, q) if observation == "keypoint" else reference.last
+        r = r[index]
+        scaled = r / r.max(axis=1, keepdims=True)           # every pose here has some progress to make
+        expected = np.exp(cfg.beta * scaled[:, action]) / np.exp(cfg.beta * scaled).sum(axis=1)
+        np.testing.assert_allclose(est.likelihood(p, q, action), expected, rtol=1e-9)
+    # far from and close to the target, the best action toward it is almost sure at beta 8
+    model = est.rewards
+    grasp_p = KP[reference.last[0]]
+    far, near = (model.relative_likelihood(grasp_p - np.array([d, 0.0, 0.0]), KQ[reference.last[0]], 0, 8.0)[0]
+                 for d in (0.3, 0.01))
+    assert far > 0.99 and near > 0.99
+
+
+def test_relative_rewards_must_be_a_bool():
+    with pytest.raises(ValueError, match="relative_rewards"):
+        InferenceConfig(relative_rewards=1)

@@ -67,7 +67,9 @@ def test_the_same_approach_at_25_50_and_100_hz_gives_the_same_goal_probabilities
     # the belief really moves toward B (so the agreement is not that of the prior or of a
     # saturated belief)
     b = [by_rate[50.0][at][1] for at in CHECK_AT]
-    assert 0.3 < b[0] < 0.6 and b[1] > 0.8 and b[2] > 0.99
+    # (the calibrated defaults count a held action at hold_weight: a constant stick gains
+    # confidence more slowly than the v1 defaults' 0.8 at 1 s and 0.99 at 2 s)
+    assert 0.3 < b[0] < 0.6 and b[0] + 0.1 < b[1] and b[1] + 0.1 < b[2] and b[2] > 0.8
     assert by_rate[50.0][1.0][2] > 0.01                       # C not ruled out yet at 1 s
 
 
@@ -85,7 +87,10 @@ def test_counted_per_message_the_rates_would_disagree():
 
 
 def test_50_hz_stamps_are_the_per_step_hmm_of_the_paper():
-    stamped, unstamped = GoalEstimator(SCENE), GoalEstimator(SCENE)
+    # keypoint_lag_s 0: with a lag, stamped commands look up an older pose for the keypoints
+    # and unstamped ones cannot
+    config = InferenceConfig(keypoint_lag_s=0.0)
+    stamped, unstamped = GoalEstimator(SCENE, config), GoalEstimator(SCENE, config)
     for (_, user, state), (_, bare, _) in zip(approach("D/front", 50.0), approach("D/front", 50.0, stamped=False)):
         a, b = stamped.observe(user, state), unstamped.observe(bare, state)
         assert stamped.covered == pytest.approx(0.02, abs=1e-12)
@@ -165,7 +170,7 @@ def test_inactive_commands_advance_the_clock_with_the_transition_over_their_time
     before = np.array(est.hmm.belief)
     belief = est.observe(cmd(T0_NS + 50_000_000, active=False), STATE)     # 2.5 nominal steps
     assert est.covered == pytest.approx(0.05) and belief.observed_action is None
-    np.testing.assert_allclose(belief.grasp_probabilities, before @ est.hmm.transition_matrix(2.5), atol=1e-15)
+    np.testing.assert_allclose(est.hmm.belief, before @ est.hmm.transition_matrix(2.5), atol=1e-15)
     est.observe(cmd(T0_NS + 60_000_000), STATE)
     assert est.covered == pytest.approx(0.01)                 # timed from the inactive command
 

@@ -6,7 +6,7 @@ import dataclasses
 import math
 from dataclasses import dataclass
 
-from common.config import check_range
+from common.config import check_bool, check_range
 from common.geometry import DEFAULT_W_ROT, ActionSet
 from common.keypoints import DEFAULT_BYPASS_RADIUS
 
@@ -26,43 +26,32 @@ __all__ = ["DEFAULT_BETA", "OBSERVATIONS", "PRESETS", "InferenceConfig", "preset
 #:     (its other grasps and the grasp's other style), as it does among its grasps.
 OBSERVATIONS = ("grasp", "keypoint", "mixture", "either")
 
-#: Rationality of the Boltzmann user model, 1/m (beta multiplies rewards in metres).
+#: Rationality of the Boltzmann user model. With ``relative_rewards`` (the default) it is
+#: dimensionless: it multiplies each reward divided by the best action's; without, it is 1/m
+#: and multiplies rewards in metres (the paper's model, whose literal formula is beta = 1:
+#: one 0.02 s period moves the gripper 2 mm, so exp(R) differs between actions by 0.4 % and
+#: the belief barely moves).
 #:
-#: The paper's literal formula is beta = 1. With rewards in metres, one 0.02 s control
-#: period moves the gripper 2 mm, so exp(R) differs between the best and the worst action by
-#: 0.4 % and the belief barely moves (the goal is never inferred; table below).
+#: The defaults (this beta, the observation model, hold_weight, keypoint_lag_s, T_grasp,
+#: T_goal, the floor) were chosen together by held-out log-likelihood with
+#: ``bench/calibrate_beta.py``: on calibration approaches disjoint from the evaluation of
+#: ``bench/inference_quality.py`` (the simulated operator at alpha 0 through the in-process
+#: rig, seeds 1000-1009 per object; noisy straight-line approaches to a random grasp of each
+#: object, seeds 100-103), the setting that maximizes the time-weighted mean log p(true goal)
+#: averaged over the two families, a proper scoring rule that punishes slow inference and
+#: confident wrong inference alike. Calibration (mean log p; operator / straight):
 #:
-#: 400 was calibrated on the default scene with ``bench/calibrate_beta.py``: simulated modal
-#: operators approach every grasp from the start pose (rotating first or last; careful,
-#: typical and sloppy ones, with a noisy stick direction re-aimed every 0.02 s and 2-10 %
-#: wrong presses), sampled at the rig's two command rates, 50 Hz (gamepad, keyboard) and
-#: 100 Hz (the simulated operator), each command weighed by the time it covers as the
-#: estimator does; for each beta the HMM (study T_grasp, T_goal) runs over the same 576
-#: approaches (201,000 observations). 400 maximizes the mean log-probability of the true
-#: goal over all steps (the mean of the two rates), a proper scoring rule that punishes
-#: slow inference and confident wrong inference alike; it is also the best at each rate
-#: alone and for careful and for sloppy operators alone (typical: 500). The two rates agree
-#: to 0.001 at every beta, and the optimum is flat from 300 to 600:
+#:     model                      beta  hold  T_goal  floor   log p   wrong > 0.5 (share of time)
+#:     grasp, absolute (v1-like)   200     1  0.001   1e-4   -0.616   0.044 / 0.030  (stable 4.9 s / 0.9 s)
+#:     grasp, absolute             800  0.01  0.001   1e-4   -0.367   0.177 / 0.043
+#:     either, absolute           1600  0.03  0.001   1e-4   -0.244   0.114 / 0.070
+#:     either, relative (default)    3  0.03  0       1e-4   -0.222   0.111 / 0.070
 #:
-#:     beta   log score   50 Hz    100 Hz   goal > 0.5 by halfway   a wrong goal > 0.5 (steps)
-#:        1      -1.221  -1.221    -1.220                    0.00                        0.000
-#:      100      -0.165  -0.165    -0.164                    0.96                        0.036
-#:      300      -0.114  -0.115    -0.114                    0.97                        0.042
-#:      400      -0.112  -0.112    -0.111                    0.97                        0.043
-#:      700      -0.119  -0.119    -0.119                    0.98                        0.043
-#:     2000      -0.402  -0.402    -0.403                    1.00                        0.042
-#:
-#: The wrong-goal share hardly depends on beta: at 400 it is 18 % of the steps in the first
-#: fifth of the way and under 2.5 % after, mostly while an operator turns the wrist before
-#: moving (A/top and D/top have the same orientation: turning toward one is turning toward
-#: both, and the prior favours A's two grasps over D's three).
-#:
-#: beta is per nominal period dt (rewards over dt); the evidence per second does not depend
-#: on the command rate (see ``dt``). An operator who re-aims every command
-#: (``--aim-period 0``) is a different operator at each rate: there the optimum is 300 at
-#: 25 Hz, 400 at 50 Hz and 700 at 100 Hz (independent errors twice as often average out
-#: faster), 300-400 over all three (tied to 0.001).
-DEFAULT_BETA = 400.0
+#: No setting that infers faster than the nearest-object and max-ent baselines keeps a wrong
+#: goal above 0.5 under 5 % of the operator's time: the operator's first moves toward C's
+#: approach keypoint (-y) fit D's grasps as well, and its first moves toward B's left
+#: approach (+y) fit A's (README, "Inference quality").
+DEFAULT_BETA = 3.0
 
 
 @dataclass(frozen=True)
@@ -73,9 +62,9 @@ class InferenceConfig:
     #: 0.01 per step). A step of another length gets the same per-second hazard (hmm.py).
     t_grasp: float = 0.01
     #: P(switch to another goal) per nominal step dt (brief: study default 0; users rarely
-    #: change goal), converted for other step lengths like t_grasp.
+    #: change goal; also the calibrated value), converted for other step lengths like t_grasp.
     t_goal: float = 0.0
-    #: Boltzmann rationality (1/m), see DEFAULT_BETA for how it was chosen.
+    #: Boltzmann rationality (dimensionless with relative_rewards, else 1/m), see DEFAULT_BETA.
     beta: float = DEFAULT_BETA
     #: Metres one radian of orientation error counts in dist (shared with the arbiter).
     w_rot: float = DEFAULT_W_ROT
@@ -94,16 +83,17 @@ class InferenceConfig:
     #: counts as this. 0.1 s is robot_sim's command timeout: the arm stops moving 0.1 s after
     #: the last command, so no command drove it for longer. At least dt.
     max_gap: float = 0.1
-    #: Smallest probability a state keeps after an observation (hmm.DEFAULT_FLOOR): a
-    #: numerical guard that lets a goal ruled out by a long run of evidence come back.
-    belief_floor: float = 1e-9
+    #: Smallest probability a state keeps after an observation: lets a goal ruled out by a
+    #: long run of evidence come back (after ~9 nats at 1e-4). Calibrated (DEFAULT_BETA);
+    #: the paper preset keeps the numerical guard hmm.DEFAULT_FLOOR, 1e-9.
+    belief_floor: float = 1e-4
     #: A command below this fraction of the speed limits on every axis is no input
     #: (ActionSet.nearest); such a tick applies the transition only.
     min_fraction: float = 0.05
     #: The observation model, one of OBSERVATIONS (above). "grasp" is the paper's.
-    observation: str = "mixture"
-    #: Weight w of the keypoint model in the "mixture" (ignored by the other two), in [0, 1].
-    keypoint_weight: float = 0.8
+    observation: str = "either"
+    #: Weight w of the keypoint model in the "mixture" (ignored by the others), in [0, 1].
+    keypoint_weight: float = 0.5
     #: A keypoint counts as reached within this position (m) and angle (rad) of gripper_link,
     #: or as passed once the gripper lies beyond it on the segment to the next keypoint within
     #: ``keypoint_bypass_radius`` (m) of its line: the arbiter's defaults (ArbiterConfig), so
@@ -120,7 +110,13 @@ class InferenceConfig:
     #: choice (1: the paper's independent choices). A person holds a stick for a few tenths of
     #: a second per decision (the simulated operator for 0.15 s, 15 commands at 100 Hz):
     #: counting every repeat as a new choice makes the belief overconfident.
-    hold_weight: float = 1.0
+    hold_weight: float = 0.03
+    #: Divide each state's rewards by its best action's reward before the Boltzmann
+    #: (RewardModel.relative_likelihood): a person picks the direction that makes the most
+    #: progress as readily 1 cm from the target as 30 cm from it, while absolute rewards make
+    #: every action look alike near the target. beta is then dimensionless (the simulated
+    #: operator's own rule, OperatorConfig.beta, is 8). False: the paper's absolute rewards (m).
+    relative_rewards: bool = True
 
     def __post_init__(self) -> None:
         def check(name: str, low: float, high: float, low_open: bool = False) -> None:
@@ -146,6 +142,7 @@ class InferenceConfig:
         check("keypoint_bypass_radius", 0.0, 1.0)
         check("keypoint_lag_s", 0.0, 2.0)
         check("hold_weight", 0.0, 1.0)
+        check_bool("relative_rewards", self.relative_rewards)
 
     @property
     def actions(self) -> ActionSet:
@@ -153,7 +150,9 @@ class InferenceConfig:
 
 
 #: Named settings (``--preset`` of the service; individual flags override them):
-#:   "default": InferenceConfig() (calibrated, see DEFAULT_BETA);
+#:   "default": InferenceConfig() (calibrated, see DEFAULT_BETA): "either" observation model,
+#:     relative rewards, beta 3, hold weight 0.03, keypoint lag 0.2 s, T_grasp 0.01,
+#:     T_goal 0, floor 1e-4;
 #:   "paper": the paper's literal model: beta = 1, the grasp-pose reward, the study's
 #:     T_grasp 0.01 and T_goal 0 (the belief barely moves: DEFAULT_BETA's table);
 #:   "v1": the project's defaults before issue 14 (beta 400, grasp-pose reward, T_goal 0,
@@ -161,9 +160,9 @@ class InferenceConfig:
 PRESETS: dict[str, dict[str, object]] = {
     "default": {},
     "paper": {"beta": 1.0, "observation": "grasp", "t_grasp": 0.01, "t_goal": 0.0, "belief_floor": 1e-9,
-              "hold_weight": 1.0},
+              "hold_weight": 1.0, "relative_rewards": False},
     "v1": {"beta": 400.0, "observation": "grasp", "t_grasp": 0.01, "t_goal": 0.0, "belief_floor": 1e-9,
-           "hold_weight": 1.0},
+           "hold_weight": 1.0, "relative_rewards": False},
 }
 
 

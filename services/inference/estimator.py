@@ -160,11 +160,15 @@ class GoalEstimator:
         """p(action | x) ** steps for every grasp x at the gripper pose (p, q), by the
         configured observation model; the keypoint models first advance each grasp's progress
         at the pose of ``keypoint_lag_s`` before ``stamp_ns`` (the current one when unstamped)."""
-        beta = self.config.beta
+        beta, relative = self.config.beta, self.config.relative_rewards
         if self.progress is None:
+            if relative:
+                lik = self.rewards.relative_likelihood(p, q, action, beta)
+                return lik if steps == 1.0 else np.power(lik, steps, out=lik)
             return self.rewards.likelihood(p, q, action, beta, steps)
         index = self.progress.advance(*self.lagged_pose(p, q, stamp_ns))
-        lik = self.keypoint_rewards.likelihood(p, q, action, beta)        # (M,), every keypoint
+        model = self.keypoint_rewards                                      # (M,), every keypoint
+        lik = model.relative_likelihood(p, q, action, beta) if relative else model.likelihood(p, q, action, beta)
         w = self._weight
         if self._styles is not None:
             mixed = np.concatenate([lik[index], lik[self.progress.last]])[self._order]

@@ -197,6 +197,7 @@ class RewardModel:
         #: max |R| over every pose and action: dist is a metric, so |R| <= dist(s, tau(s, u)).
         self.reward_bound = float(np.max(np.linalg.norm(v, axis=1) + self.w_rot * np.linalg.norm(w, axis=1)))
         self._half_log_actions = 0.5 * math.log(self.n_actions)
+        self._ones_u = np.ones(self.n_actions)
 
     def _init_series(self, v: np.ndarray, w: np.ndarray, lin: np.ndarray, ang: np.ndarray,
                      angle: np.ndarray) -> None:
@@ -314,6 +315,21 @@ class RewardModel:
         np.exp(z, out=z)
         lik = z[chosen] / (self._ones @ z)                # a product sums faster than .sum(axis=0)
         return lik if weight == 1.0 else np.power(lik, weight, out=lik)
+
+    def relative_likelihood(self, p: np.ndarray, q: np.ndarray, chosen: int, beta: float) -> np.ndarray:
+        """p(u = chosen | x) for every grasp with each state's rewards divided by its best
+        action's (``InferenceConfig.relative_rewards``): exp(beta R / R_best) / sum_u exp(...),
+        scale-free, so equally decisive far from the target and close to it. Where no action
+        makes progress (R_best <= 1e-12 m) the largest |R| is the scale. Shape (N,), a new array."""
+        if not beta >= 0.0:
+            raise ValueError(f"beta: {beta} must be >= 0")
+        r = self._fill(p, q, 1.0)                                            # (U, N)
+        best = r.max(axis=0)
+        scale = np.where(best > 1e-12, best, np.maximum(np.abs(r).max(axis=0), 1e-12))
+        z = r * (beta / scale)
+        z -= z.max(axis=0)
+        np.exp(z, out=z)
+        return z[chosen] / (self._ones_u @ z)
 
     def log_likelihood(self, p: np.ndarray, q: np.ndarray, chosen: int, beta: float,
                        weight: float = 1.0) -> np.ndarray:

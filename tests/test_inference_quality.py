@@ -1,0 +1,93 @@
+"""Inference quality (issue 14): the benchmark's small run prints its table and, on held-out
+approaches of every family, the default inference beats both baselines (nearest object,
+max-ent) on time to a stable correct goal and on mean log p(true goal), with a wrong goal above
+0.5 for under 5 % of the time. Also: the calibration's batched forward pass is GoalEstimator's
+arithmetic, and the recorded family reads input replay files."""
+
+from __future__ import annotations
+
+import json
+import os
+import subprocess
+import sys
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+ROOT = Path(__file__).resolve().parents[1]
+sys.path.insert(0, str(ROOT / "bench"))
+
+from calibrate_beta import Prepared  # noqa: E402
+from inference_quality import hmm_probabilities, operator_family, straight_family, ucmd_family  # noqa: E402
+
+from common.messages import UserCommand  # noqa: E402
+from common.scene import load_scene  # noqa: E402
+from services.inference.config import InferenceConfig  # noqa: E402
+from services.input.replay import RecordWriter  # noqa: E402
+
+SCENE = load_scene()
+BASELINES = ("nearest object", "max-ent")
+
+
+@pytest.fixture(scope="module")
+def small_run(tmp_path_factory) -> tuple[str, dict]:
+    out = tmp_path_factory.mktemp("quality") / "quality.json"
+    proc = subprocess.run([sys.executable, str(ROOT / "bench" / "inference_quality.py"), "--small", "--json", str(out)],
+                          cwd=ROOT, capture_output=True, text=True, timeout=300,
+                          env={**os.environ, "OPENBLAS_NUM_THREADS": "1"})
+    assert proc.returncode == 0, proc.stderr[-2000:]
+    return proc.stdout, json.loads(out.read_text())
+
+
+def test_the_small_run_prints_the_table_for_every_family(small_run):
+    stdout, report = small_run
+    for family in ("operator", "straight"):
+        assert family in report["families"] and f"{family} (" in stdout
+    assert stdout.count("| method | time until the true goal is above 0.5 and stays") == len(report["families"])
+    for rows in report["families"].values():
+        names = [name for name, _ in rows]
+        assert any(n.startswith("HMM, paper-literal") for n in names) and any(n.startswith("HMM, new defaults") for n in names)
+        assert all(any(n.startswith(b) for n in names) for b in BASELINES)
+
+
+@pytest.mark.parametrize("family", ["operator", "straight"])
+def test_the_default_beats_both_baselines_with_few_wrong_goals(small_run, family):
+    rows = dict(small_run[1]["families"][family])
+    new = next(m for n, m in rows.items() if n.startswith("HMM, new defaults"))
+    for baseline in BASELINES:
+        base = next(m for n, m in rows.items() if n.startswith(baseline))
+        assert new["stable_s"] < base["stable_s"], f"{family}: slower to a stable goal than {baseline}"
+        assert new["log_p"] > base["log_p"], f"{family}: lower mean log p(true goal) than {baseline}"
+    assert new["wrong"] < 0.05, f"{family}: a wrong goal above 0.5 for {new['wrong']:.1%} of the time"
+    assert new["never"] == 0
+
+
+@pytest.mark.parametrize("setting", [
+    dict(observation="grasp", beta=400.0, t_goal=0.0),
+    dict(observation="mixture", keypoint_weight=0.7, beta=200.0, t_goal=0.001, hold_weight=0.3, keypoint_lag_s=0.2),
+    dict(observation="either", beta=300.0, t_grasp=0.03, t_goal=0.001, hold_weight=0.1, keypoint_lag_s=0.2,
+         belief_floor=1e-4),
+])
+def test_the_calibrations_batched_forward_is_the_estimators_arithmetic(setting):
+    approaches = straight_family(SCENE, range(1))[::5] + operator_family(SCENE, range(1))[:1]
+    cfg = InferenceConfig(**setting)
+    prepared = Prepared(SCENE, approaches, cfg.keypoint_lag_s)
+    weight = {"grasp": 0.0, "keypoint": 1.0, "mixture": cfg.keypoint_weight, "either": -1.0}[cfg.observation]
+    batched = prepared.forward(prepared.log_likelihood(cfg.beta, weight), cfg.t_grasp, cfg.t_goal, cfg.belief_floor,
+                               cfg.hold_weight)
+    for i, a in enumerate(approaches):
+        # float32 rewards in the batch: agreement to ~1e-5 of a probability, not to rounding
+        np.testing.assert_allclose(batched[i, :len(a)], hmm_probabilities(SCENE, cfg, a), atol=2e-4)
+
+
+def test_the_recorded_family_replays_an_input_recording_through_the_simulator(tmp_path):
+    path = tmp_path / "toward_c.ucmd"
+    writer = RecordWriter(path)
+    for k in range(150):                     # 1.5 s toward -y at 100 Hz, then 1.5 s forward
+        twist = (0.0, -0.1, 0.0, 0.0, 0.0, 0.0) if k < 75 else (0.1, 0.0, 0.0, 0.0, 0.0, 0.0)
+        writer.write(UserCommand(twist=twist, active=True, seq=k + 1, stamp_ns=1_000_000_000 + k * 10_000_000))
+    writer.close()
+    (a,) = ucmd_family(SCENE, [f"{path}:C"])
+    assert a.goal == [o.id for o in SCENE.objects].index("C") and len(a) == 150
+    assert a.p[-1][1] < a.p[0][1] - 0.05 and a.p[-1][0] > a.p[0][0] + 0.05      # the arm moved as commanded
