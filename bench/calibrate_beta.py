@@ -50,6 +50,8 @@ HOLDS = (1.0, 0.3, 0.1, 0.03, 0.01)
 T_GRASPS = (0.01, 0.03, 0.1)
 T_GOALS = (0.0, 0.001, 0.01)
 FLOORS = (1e-9, 1e-4)
+LAPSES = (0.0, 0.03, 0.1)
+STAGE1_REST = (0.01, 0.0, 1e-4, 0.03)
 WRONG_BELOW = 0.05
 
 
@@ -98,17 +100,20 @@ class Prepared:
         self.either_order = np.concatenate([np.concatenate([np.flatnonzero(self.goal_of == g), n + np.flatnonzero(self.goal_of == g)])
                                             for g in range(len(self.counts))])
 
-    def log_likelihood(self, beta: float, weight: float, relative: bool = False) -> np.ndarray:
+    def log_likelihood(self, beta: float, weight: float, relative: bool = False, least: float = 0.001,
+                       lapse: float = 0.0) -> np.ndarray:
         """(B, T, N) log p(chosen | x) of the model, not yet times k."""
         def boltzmann(r: np.ndarray) -> np.ndarray:
             z = r.astype(float)
             if relative:
-                best = z.max(axis=3, keepdims=True)
-                z /= np.where(best > 1e-12, best, np.maximum(np.abs(z).max(axis=3, keepdims=True), 1e-12))
+                z /= np.maximum(z.max(axis=3, keepdims=True), max(least, 1e-12))
             z *= beta
             top = z.max(axis=3, keepdims=True)
             lse = top[..., 0] + np.log(np.exp(z - top).sum(axis=3))
-            return np.take_along_axis(z, self.chosen[:, :, None, None], axis=3)[..., 0] - lse
+            ll = np.take_along_axis(z, self.chosen[:, :, None, None], axis=3)[..., 0] - lse
+            if lapse:
+                ll = np.logaddexp(np.log1p(-lapse) + ll, np.log(lapse / r.shape[3]))
+            return ll
         if weight < 0.0:                                            # "either": [keypoint, grasp] per goal
             return np.concatenate([boltzmann(self.rk), boltzmann(self.rg)], axis=2)[:, :, self.either_order]
         if weight == 0.0:
@@ -195,37 +200,37 @@ def main() -> None:
     lls: dict[tuple, np.ndarray] = {}
 
     def evaluate(setting: tuple) -> tuple:
-        model, weight, relative, beta, lag, hold, t_grasp, t_goal, floor = setting
-        key = (weight, relative, beta, lag)
+        model, weight, relative, beta, lag, hold, t_grasp, t_goal, floor, lapse = setting
+        key = (weight, relative, beta, lag, lapse)
         if key not in lls:                       # the likelihoods do not depend on the rest: keep the last few
             if len(lls) > 8:
                 lls.clear()
-            lls[key] = {name: prepared[name, lag].log_likelihood(beta, weight, relative) for name in names}
+            lls[key] = {name: prepared[name, lag].log_likelihood(beta, weight, relative, lapse=lapse) for name in names}
         per = {}
         for name in names:
             p = prepared[name, lag]
             per[name] = p.score(p.forward(lls[key][name], t_grasp, t_goal, floor, hold))
         return setting, per, float(np.mean([s["log_p"] for s in per.values()]))
 
-    # Stage 1: the observation model, beta, lag and hold weight at T_grasp 0.03, T_goal 0, floor 1e-9;
-    # stage 2: the transition and floor for the best few of stage 1.
-    rows = [evaluate((model, weight, relative, beta, lag, hold, 0.01, 0.001, 1e-4))
+    # Stage 1: the observation model, beta, lag and hold weight at STAGE1_REST (T_grasp, T_goal,
+    # floor, lapse); stage 2: those four for the best few of stage 1.
+    rows = [evaluate((model, weight, relative, beta, lag, hold) + STAGE1_REST)
             for model, weight, relative, betas in MODELS for beta in betas for lag in LAGS for hold in HOLDS]
     rows.sort(key=lambda r: -r[2])
     constrained = [r for r in rows if max(s["wrong"] for s in r[1].values()) < WRONG_BELOW]
     best = [r[0][:6] for r in rows[:3]] + [next(r[0][:6] for r in rows if r[0][0] == "grasp")] + \
         [r[0][:6] for r in constrained[:3]]
-    rows += [evaluate(head + rest) for head in best for rest in itertools.product(T_GRASPS, T_GOALS, FLOORS)
-             if rest != (0.01, 0.001, 1e-4)]
+    rows += [evaluate(head + rest) for head in best for rest in itertools.product(T_GRASPS, T_GOALS, FLOORS, LAPSES)
+             if rest != STAGE1_REST]
     rows.sort(key=lambda r: -r[2])
-    print(f"{'model':>8} {'w':>4} {'rel':>3} {'beta':>5} {'lag':>4} {'hold':>4} {'T_grasp':>7} {'T_goal':>6} {'floor':>6} {'log p':>7} " +
+    print(f"{'model':>8} {'w':>4} {'rel':>3} {'beta':>5} {'lag':>4} {'hold':>4} {'T_grasp':>7} {'T_goal':>6} {'floor':>6} {'lapse':>5} {'log p':>7} " +
           " ".join(f"{n[:8] + ' ' + c:>15}" for n in names for c in ("log p", "wrong", "stable s")))
     ok = [r for r in rows if max(s["wrong"] for s in r[1].values()) < WRONG_BELOW]
     shown = rows[:args.top] + [r for r in rows if r[0][0] == "grasp"][:2] + ok[:args.top]
     print(f"(last {min(len(ok), args.top)} rows: the best of the {len(ok)} settings with a wrong goal above 0.5 "
           f"for under {WRONG_BELOW:.0%} of every family's time)")
-    for (model, weight, relative, beta, lag, hold, t_grasp, t_goal, floor), per, mean in shown:
-        print(f"{model:>8} {weight:4.1f} {'yes' if relative else 'no':>3} {beta:5g} {lag:4g} {hold:4g} {t_grasp:7g} {t_goal:6g} {floor:6g} {mean:7.3f} " +
+    for (model, weight, relative, beta, lag, hold, t_grasp, t_goal, floor, lapse), per, mean in shown:
+        print(f"{model:>8} {weight:4.1f} {'yes' if relative else 'no':>3} {beta:5g} {lag:4g} {hold:4g} {t_grasp:7g} {t_goal:6g} {floor:6g} {lapse:5g} {mean:7.3f} " +
               " ".join(f"{per[n][c]:15.3f}" for n in names for c in ("log_p", "wrong", "stable_s")))
     print(f"({len(rows)} settings, {time.perf_counter() - t0:.1f} s)")
 

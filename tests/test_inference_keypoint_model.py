@@ -63,7 +63,7 @@ def test_progress_follows_the_shared_keypoint_rule_for_every_grasp(seed):
 @pytest.mark.parametrize("observation", ["keypoint", "mixture", "either"])
 def test_the_likelihoods_are_the_boltzmann_of_rewards_toward_each_next_keypoint(observation):
     cfg = InferenceConfig(observation=observation, keypoint_weight=0.6, keypoint_lag_s=0.0, beta=300.0,
-                          relative_rewards=False)
+                          relative_rewards=False, lapse=0.0)
     est = GoalEstimator(SCENE, cfg)
     reference = KeypointProgress(KP, KQ, COUNTS, cfg.keypoint_position_tol, cfg.keypoint_angle_tol,
                                  cfg.keypoint_bypass_radius)
@@ -164,7 +164,7 @@ def test_service_flags_override_the_preset_and_bad_values_name_the_field():
 
 @pytest.mark.parametrize("observation", ["grasp", "keypoint"])
 def test_relative_rewards_are_the_boltzmann_of_rewards_over_the_best_actions(observation):
-    cfg = InferenceConfig(observation=observation, relative_rewards=True, beta=8.0, keypoint_lag_s=0.0)
+    cfg = InferenceConfig(observation=observation, relative_rewards=True, beta=8.0, keypoint_lag_s=0.0, lapse=0.0)
     est = GoalEstimator(SCENE, cfg)
     reference = KeypointProgress(KP, KQ, COUNTS, cfg.keypoint_position_tol, cfg.keypoint_angle_tol,
                                  cfg.keypoint_bypass_radius)
@@ -174,7 +174,7 @@ def test_relative_rewards_are_the_boltzmann_of_rewards_over_the_best_actions(obs
         r = rewards(p, q, KP, KQ, est.actions.twists, cfg.dt, cfg.w_rot)                 # (M, U)
         index = reference.advance(p, q) if observation == "keypoint" else reference.last
         r = r[index]
-        scaled = r / r.max(axis=1, keepdims=True)           # every pose here has some progress to make
+        scaled = r / np.maximum(r.max(axis=1, keepdims=True), cfg.relative_least_m)
         expected = np.exp(cfg.beta * scaled[:, action]) / np.exp(cfg.beta * scaled).sum(axis=1)
         np.testing.assert_allclose(est.likelihood(p, q, action), expected, rtol=1e-9)
     # far from and close to the target, the best action toward it is almost sure at beta 8
@@ -188,3 +188,19 @@ def test_relative_rewards_are_the_boltzmann_of_rewards_over_the_best_actions(obs
 def test_relative_rewards_must_be_a_bool():
     with pytest.raises(ValueError, match="relative_rewards"):
         InferenceConfig(relative_rewards=1)
+
+
+def test_a_lapse_bounds_what_one_wrong_press_costs():
+    """At a grasp pose with rotation left, a press away from it is the worst action there: without
+    a lapse it costs the grasp ~3 beta nats; with lapse e its likelihood stays >= e / |U|."""
+    grasp = KeypointProgress(KP, KQ, COUNTS, 0.02, 0.17, 0.03).last[0]
+    p, q = KP[grasp], np.array([0.0, 0.0, 0.3, 0.954])
+    for lapse in (0.0, 0.1):
+        est = GoalEstimator(SCENE, InferenceConfig(observation="grasp", lapse=lapse))
+        liks = [est.likelihood(p, q, a)[0] for a in range(len(ActionSet()))]
+        worst = min(liks)
+        if lapse:
+            assert worst >= lapse / len(liks)
+            assert math.isclose(sum(liks), 1.0, rel_tol=1e-9)     # still a distribution over U
+        else:
+            assert worst < 1e-3

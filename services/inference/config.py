@@ -117,6 +117,15 @@ class InferenceConfig:
     #: every action look alike near the target. beta is then dimensionless (the simulated
     #: operator's own rule, OperatorConfig.beta, is 8). False: the paper's absolute rewards (m).
     relative_rewards: bool = True
+    #: The least scale (m) relative rewards are divided by: 1 mm, half the progress of one
+    #: full-speed 0.02 s step (the rotation step's, at w_rot 0.1). Closer to the target than a
+    #: step, the best action's progress goes to 0 and dividing by it alone would make any
+    #: other action look impossibly bad.
+    relative_least_m: float = 0.001
+    #: Chance that a command is a slip, any action of U alike: p(u | x) = (1 - lapse) *
+    #: Boltzmann + lapse / |U|. Bounds what one wrong press can cost the true goal (relative
+    #: rewards make the worst action exp(-3 beta) as likely as the best one without it).
+    lapse: float = 0.03
 
     def __post_init__(self) -> None:
         def check(name: str, low: float, high: float, low_open: bool = False) -> None:
@@ -143,6 +152,8 @@ class InferenceConfig:
         check("keypoint_lag_s", 0.0, 2.0)
         check("hold_weight", 0.0, 1.0)
         check_bool("relative_rewards", self.relative_rewards)
+        check("relative_least_m", 0.0, 1.0)
+        check("lapse", 0.0, 1.0)
 
     @property
     def actions(self) -> ActionSet:

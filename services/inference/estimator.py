@@ -160,20 +160,28 @@ class GoalEstimator:
         """p(action | x) ** steps for every grasp x at the gripper pose (p, q), by the
         configured observation model; the keypoint models first advance each grasp's progress
         at the pose of ``keypoint_lag_s`` before ``stamp_ns`` (the current one when unstamped)."""
-        beta, relative = self.config.beta, self.config.relative_rewards
+        beta, relative, lapse = self.config.beta, self.config.relative_rewards, self.config.lapse
         if self.progress is None:
+            if not (relative or lapse):
+                return self.rewards.likelihood(p, q, action, beta, steps)
             if relative:
-                lik = self.rewards.relative_likelihood(p, q, action, beta)
-                return lik if steps == 1.0 else np.power(lik, steps, out=lik)
-            return self.rewards.likelihood(p, q, action, beta, steps)
+                lik = self.rewards.relative_likelihood(p, q, action, beta, self.config.relative_least_m)
+            else:
+                lik = self.rewards.likelihood(p, q, action, beta)
+            if lapse:
+                lik = (1.0 - lapse) * lik + lapse / self.rewards.n_actions
+            return lik if steps == 1.0 else np.power(lik, steps, out=lik)
         index = self.progress.advance(*self.lagged_pose(p, q, stamp_ns))
         model = self.keypoint_rewards                                      # (M,), every keypoint
-        lik = model.relative_likelihood(p, q, action, beta) if relative else model.likelihood(p, q, action, beta)
+        lik = (model.relative_likelihood(p, q, action, beta, self.config.relative_least_m) if relative
+               else model.likelihood(p, q, action, beta))
         w = self._weight
         if self._styles is not None:
             mixed = np.concatenate([lik[index], lik[self.progress.last]])[self._order]
         else:
             mixed = lik[index] if w == 1.0 else w * lik[index] + (1.0 - w) * lik[self.progress.last]
+        if lapse:
+            mixed = (1.0 - lapse) * mixed + lapse / model.n_actions
         return mixed if steps == 1.0 else np.power(mixed, steps, out=mixed)
 
     def grasp_probabilities(self) -> np.ndarray:

@@ -316,16 +316,17 @@ class RewardModel:
         lik = z[chosen] / (self._ones @ z)                # a product sums faster than .sum(axis=0)
         return lik if weight == 1.0 else np.power(lik, weight, out=lik)
 
-    def relative_likelihood(self, p: np.ndarray, q: np.ndarray, chosen: int, beta: float) -> np.ndarray:
+    def relative_likelihood(self, p: np.ndarray, q: np.ndarray, chosen: int, beta: float,
+                            least: float = 0.0) -> np.ndarray:
         """p(u = chosen | x) for every grasp with each state's rewards divided by its best
-        action's (``InferenceConfig.relative_rewards``): exp(beta R / R_best) / sum_u exp(...),
-        scale-free, so equally decisive far from the target and close to it. Where no action
-        makes progress (R_best <= 1e-12 m) the largest |R| is the scale. Shape (N,), a new array."""
+        action's (``InferenceConfig.relative_rewards``): exp(beta R / s) / sum_u exp(...) with
+        s = max(R_best, least), scale-free while the best action makes at least ``least`` (m)
+        of progress. ``least`` > 0 keeps a target closer than one step (where R_best -> 0)
+        from blowing every other action's share up. Shape (N,), a new array."""
         if not beta >= 0.0:
             raise ValueError(f"beta: {beta} must be >= 0")
         r = self._fill(p, q, 1.0)                                            # (U, N)
-        best = r.max(axis=0)
-        scale = np.where(best > 1e-12, best, np.maximum(np.abs(r).max(axis=0), 1e-12))
+        scale = np.maximum(r.max(axis=0), max(least, 1e-12))
         z = r * (beta / scale)
         z -= z.max(axis=0)
         np.exp(z, out=z)
