@@ -41,11 +41,16 @@ OBSERVATIONS = ("grasp", "keypoint", "mixture", "either")
 #: averaged over the two families, a proper scoring rule that punishes slow inference and
 #: confident wrong inference alike. Calibration (mean log p; operator / straight):
 #:
-#:     model                      beta  hold  T_goal  floor   log p   wrong > 0.5 (share of time)
-#:     grasp, absolute (v1-like)   200     1  0.001   1e-4   -0.616   0.044 / 0.030  (stable 4.9 s / 0.9 s)
-#:     grasp, absolute             800  0.01  0.001   1e-4   -0.367   0.177 / 0.043
-#:     either, absolute           1600  0.03  0.001   1e-4   -0.244   0.114 / 0.070
-#:     either, relative (default)    3  0.03  0       1e-4   -0.222   0.111 / 0.070
+#:     model                      beta  hold  lapse  T_goal  floor   log p   wrong > 0.5 (operator / straight)
+#:     grasp, absolute             200     1      0  0.001   1e-4   -0.616   0.044 / 0.030  (stable 4.9 s / 0.9 s)
+#:     grasp, absolute             800  0.01      0  0       1e-4   -0.367   0.177 / 0.043
+#:     either, absolute           1600  0.03      0  0.001   1e-4   -0.244   0.114 / 0.070
+#:     either, relative              3  0.03      0  0       1e-4   -0.222   0.111 / 0.070
+#:     either, relative              3  0.03   0.03  0       1e-4   -0.219   0.109 / 0.068  (stable 1.0 s / 0.6 s)
+#:     either, relative (default)    3  0.03   0.03  0       1e-9   -0.221   0.109 / 0.068
+#:
+#: (keypoint lag 0.2 s and T_grasp 0.01 throughout; 432 settings, 40 operator and 96
+#: straight calibration approaches.)
 #:
 #: No setting that infers faster than the nearest-object and max-ent baselines keeps a wrong
 #: goal above 0.5 under 5 % of the operator's time: the operator's first moves toward C's
@@ -83,10 +88,11 @@ class InferenceConfig:
     #: counts as this. 0.1 s is robot_sim's command timeout: the arm stops moving 0.1 s after
     #: the last command, so no command drove it for longer. At least dt.
     max_gap: float = 0.1
-    #: Smallest probability a state keeps after an observation: lets a goal ruled out by a
-    #: long run of evidence come back (after ~9 nats at 1e-4). Calibrated (DEFAULT_BETA);
-    #: the paper preset keeps the numerical guard hmm.DEFAULT_FLOOR, 1e-9.
-    belief_floor: float = 1e-4
+    #: Smallest probability a state keeps after an observation (hmm.DEFAULT_FLOOR): lets a
+    #: goal ruled out by a long run of evidence come back (after ~21 nats). The calibration
+    #: prefers 1e-4 by 0.002 of log p, but a floor must stay below 1 / N (10,000 states in
+    #: bench/inference.py), and with lapse > 0 one wrong press costs at most ln(|U| / lapse).
+    belief_floor: float = 1e-9
     #: A command below this fraction of the speed limits on every axis is no input
     #: (ActionSet.nearest); such a tick applies the transition only.
     min_fraction: float = 0.05
@@ -162,8 +168,8 @@ class InferenceConfig:
 
 #: Named settings (``--preset`` of the service; individual flags override them):
 #:   "default": InferenceConfig() (calibrated, see DEFAULT_BETA): "either" observation model,
-#:     relative rewards, beta 3, hold weight 0.03, keypoint lag 0.2 s, T_grasp 0.01,
-#:     T_goal 0, floor 1e-4;
+#:     relative rewards, beta 3, hold weight 0.03, keypoint lag 0.2 s, lapse 0.03,
+#:     T_grasp 0.01, T_goal 0, floor 1e-9;
 #:   "paper": the paper's literal model: beta = 1, the grasp-pose reward, the study's
 #:     T_grasp 0.01 and T_goal 0 (the belief barely moves: DEFAULT_BETA's table);
 #:   "v1": the project's defaults before issue 14 (beta 400, grasp-pose reward, T_goal 0,
