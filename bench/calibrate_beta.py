@@ -1,7 +1,9 @@
-"""Choose the inference defaults (observation model, beta, T_grasp, T_goal, floor) by held-out
-log-likelihood on the default scene.
+"""Choose the inference defaults (observation model, relative rewards, beta, keypoint lag, hold
+weight, T_grasp, T_goal, floor, lapse) by held-out log-likelihood on the default scene.
 
-    .venv/bin/python bench/calibrate_beta.py [--small] [--top 15]
+    .venv/bin/python bench/calibrate_beta.py [--small] [--top 12] [--cache FILE]
+
+(~3 min on two quiet cores, most of it generating the approaches: ``--cache`` keeps them.)
 
 The calibration approaches are bench/inference_quality.py's two generated families on seeds
 disjoint from its evaluation (the simulated operator through the in-process rig, seeds
@@ -16,7 +18,10 @@ GoalEstimator) and the score is
   it balances fast inference against overconfidence. THE CRITERION;
 
 printed beside each family's log p, share of time a wrong goal is above 0.5 and mean time
-until the true goal is above 0.5 for good. Rewards do not depend on the setting, so they are
+until the true goal is above 0.5 for good. Two stages: every observation model x beta x hold
+weight (x keypoint lag) at STAGE1_REST, then T_grasp x T_goal x floor x lapse for the best
+three, the best grasp-model setting and the best three that keep a wrong goal above 0.5 under
+5 % of every family's time. The best rows and the best of those constrained ones are printed. Rewards do not depend on the setting, so they are
 computed once per approach: toward every grasp pose and toward every grasp's next unreached
 keypoint (services/inference/progress.py, the config's keypoint tolerances).
 """
