@@ -38,6 +38,12 @@ reward toward each grasp's pose; "keypoint" toward each grasp's next unreached k
 first on ``reset``); "mixture" mixes the two likelihoods (before raising to k). The keypoint
 models run one RewardModel over every keypoint of the scene (M states) and pick each grasp's
 columns, so they cost little more than the grasp model.
+
+Beyond the paper (each a setting, off in the "paper" preset): ``relative_rewards`` divides
+each state's rewards by its best action's before the Boltzmann; ``lapse`` mixes in a uniform
+slip; ``hold_weight`` weighs a command repeating the previous command's action (a held stick)
+less than a new choice: its likelihood is raised to hold_weight * k instead of k (the
+transition still covers its whole time).
 """
 
 from __future__ import annotations
