@@ -160,6 +160,8 @@ def test_service_flags_override_the_preset_and_bad_values_name_the_field():
     assert (mixed.beta, mixed.observation, mixed.hold_weight) == (1.0, "keypoint", 0.5)
     with pytest.raises(ValueError, match="keypoint_lag_s"):
         config_from_args(parser.parse_args(["--keypoint-lag", "-1"]))
+    absolute = config_from_args(parser.parse_args(["--no-relative-rewards", "--lapse", "0.2"]))
+    assert absolute.relative_rewards is False and absolute.lapse == 0.2
 
 
 @pytest.mark.parametrize("observation", ["grasp", "keypoint"])

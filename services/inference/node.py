@@ -130,7 +130,11 @@ class InferenceNode:
 _FLAGS = (("--t-grasp", "t_grasp", float), ("--t-goal", "t_goal", float), ("--beta", "beta", float),
           ("--w-rot", "w_rot", float), ("--belief-floor", "belief_floor", float),
           ("--observation", "observation", str), ("--keypoint-weight", "keypoint_weight", float),
-          ("--keypoint-lag", "keypoint_lag_s", float), ("--hold-weight", "hold_weight", float))
+          ("--keypoint-lag", "keypoint_lag_s", float), ("--hold-weight", "hold_weight", float),
+          ("--lapse", "lapse", float), ("--relative-least", "relative_least_m", float),
+          ("--keypoint-tol", "keypoint_position_tol", float), ("--keypoint-angle-tol", "keypoint_angle_tol", float),
+          ("--keypoint-bypass", "keypoint_bypass_radius", float),
+          ("--relative-rewards", "relative_rewards", argparse.BooleanOptionalAction))
 
 
 def add_args(parser: argparse.ArgumentParser) -> None:
@@ -144,16 +148,25 @@ def add_args(parser: argparse.ArgumentParser) -> None:
     helps = {
         "t_grasp": f"P(switch grasp on the same goal) per {d.dt:g} s step (default {d.t_grasp})",
         "t_goal": f"P(switch goal) per {d.dt:g} s step (default {d.t_goal})",
-        "beta": f"Boltzmann rationality, 1/m (default {d.beta:g}, calibrated on the default scene)",
+        "beta": f"Boltzmann rationality (default {d.beta:g}, calibrated; dimensionless with relative rewards, 1/m without)",
         "w_rot": f"metres per radian in dist (default {d.w_rot})",
         "belief_floor": f"smallest probability a state keeps after an observation (default {d.belief_floor:g})",
         "observation": f"observation model: {', '.join(OBSERVATIONS)} (default {d.observation}; grasp is the paper's)",
         "keypoint_weight": f"weight of the keypoint model in the mixture (default {d.keypoint_weight})",
         "keypoint_lag_s": f"keypoints advance at the pose this long ago, s (default {d.keypoint_lag_s})",
         "hold_weight": f"evidence weight of a repeated action relative to a new one (default {d.hold_weight})",
+        "lapse": f"chance a command is a slip, any action alike (default {d.lapse})",
+        "relative_least_m": f"least scale of relative rewards, m (default {d.relative_least_m})",
+        "keypoint_position_tol": f"a keypoint is reached within this, m (default {d.keypoint_position_tol})",
+        "keypoint_angle_tol": f"... and this, rad (default {d.keypoint_angle_tol:.4f})",
+        "keypoint_bypass_radius": f"passed when beyond it within this of the next segment, m (default {d.keypoint_bypass_radius})",
+        "relative_rewards": f"divide rewards by the best action's (default {d.relative_rewards}; the paper: absolute)",
     }
     for flag, name, kind in _FLAGS:
-        g.add_argument(flag, type=kind, default=None, dest=name, help=helps[name])
+        if kind is argparse.BooleanOptionalAction:
+            g.add_argument(flag, action=kind, default=None, dest=name, help=helps[name])
+        else:
+            g.add_argument(flag, type=kind, default=None, dest=name, help=helps[name])
     g.add_argument("--scene", metavar="FILE",
                    help="scene TOML (default: ask the rig, else the project's default scene)")
 
