@@ -31,11 +31,25 @@ replayed commands with wall time), by these rules (``covered_s``):
 Commands without an observation (inactive, no matching action) advance the clock too: their
 transition covers their time. With stamps exactly dt apart (a 50 Hz source) every k is 1 and
 the estimator is the per-step HMM of the paper.
+
+Observation models (``InferenceConfig.observation``): "grasp" scores the action by the paper's
+reward toward each grasp's pose; "keypoint" toward each grasp's next unreached keypoint
+(services/inference/progress.py, advanced at the pose of every observed command, back to the
+first on ``reset``); "mixture" mixes the two likelihoods (before raising to k). The keypoint
+models run one RewardModel over every keypoint of the scene (M states) and pick each grasp's
+columns, so they cost little more than the grasp model.
+
+Beyond the paper (each a setting, off in the "paper" preset): ``relative_rewards`` divides
+each state's rewards by its best action's before the Boltzmann; ``lapse`` mixes in a uniform
+slip; ``hold_weight`` weighs a command repeating the previous command's action (a held stick)
+less than a new choice: its likelihood is raised to hold_weight * k instead of k (the
+transition still covers its whole time).
 """
 
 from __future__ import annotations
 
 import time
+from collections import deque
 
 import numpy as np
 
@@ -44,9 +58,11 @@ from common.messages import Belief, RobotState, Scene, UserCommand
 from common.scene import grasp_ids
 from services.inference.config import InferenceConfig
 from services.inference.hmm import GraspHMM
+from services.inference.progress import KeypointProgress, keypoint_poses
 from services.inference.reward_model import RewardModel
 
 __all__ = ["GoalEstimator", "INFERRED_ABOVE"]
+
 
 #: A goal is inferred (and assisted toward) when its probability exceeds this (the paper).
 INFERRED_ABOVE = 0.5
@@ -64,10 +80,33 @@ class GoalEstimator:
         grasps = [g for obj in scene.objects for g in obj.grasps]
         grasp_p = np.array([g.keypoints[-1].pose.position for g in grasps], dtype=float)
         grasp_q = np.array([g.keypoints[-1].pose.orientation for g in grasps], dtype=float)
-        self.hmm = GraspHMM([len(obj.grasps) for obj in scene.objects], config.t_grasp, config.t_goal,
+        counts = [len(obj.grasps) for obj in scene.objects]
+        either = config.observation == "either"
+        self.hmm = GraspHMM([2 * c for c in counts] if either else counts, config.t_grasp, config.t_goal,
                             floor=config.belief_floor)
+        #: "either": the HMM states of grasp x are (_styles[0][x], keypoint) and (_styles[1][x], grasp);
+        #: _order puts [keypoint likelihoods, grasp likelihoods] into the HMM's state order.
+        self._styles: tuple[np.ndarray, np.ndarray] | None = None
+        if either:
+            first = np.cumsum([0] + counts[:-1])
+            within = np.concatenate([np.arange(c) for c in counts])
+            goal = np.repeat(np.arange(len(counts)), counts)
+            self._styles = (2 * first[goal] + within, 2 * first[goal] + np.asarray(counts)[goal] + within)
+            self._order = np.argsort(np.concatenate(self._styles))
         self.rewards = RewardModel(grasp_p, grasp_q, self.actions.twists, config.dt, config.w_rot)
+        #: The keypoint models' rewards over every keypoint and each grasp's progress (else None).
+        self.keypoint_rewards: RewardModel | None = None
+        self.progress: KeypointProgress | None = None
+        if config.observation != "grasp":
+            kp, kq, counts = keypoint_poses(scene)
+            self.keypoint_rewards = RewardModel(kp, kq, self.actions.twists, config.dt, config.w_rot)
+            self.progress = KeypointProgress(kp, kq, counts, config.keypoint_position_tol,
+                                             config.keypoint_angle_tol, config.keypoint_bypass_radius)
+            self._weight = 1.0 if config.observation == "keypoint" else config.keypoint_weight
         self.trial_id = 0
+        self._previous_action: int | None = None     # the previous command's action (hold_weight)
+        self._lag_ns = round(config.keypoint_lag_s * 1e9)
+        self._poses: deque[tuple[int, np.ndarray, np.ndarray]] = deque()   # (stamp, p, q) for the lag
         self._max_gap_ns = round(config.max_gap * 1e9)
         self._last_stamp_ns = 0                    # stamp of the previous command, 0: none
         #: seconds the last observed command covered (see the module docstring)
@@ -79,6 +118,10 @@ class GoalEstimator:
         next command covers the nominal dt."""
         self.trial_id = trial_id
         self.hmm.reset()
+        if self.progress is not None:
+            self.progress.reset()
+        self._previous_action = None
+        self._poses.clear()
         self._last_stamp_ns = 0
         self._last = self._belief(None, None, None)
 
@@ -111,12 +154,66 @@ class GoalEstimator:
             self.hmm.predict(steps)
         else:
             p, q = pose_arrays(state.gripper_pose)
-            self.hmm.update(self.rewards.likelihood(p, q, action, cfg.beta, steps), validate=False, steps=steps)
+            weight = steps if action != self._previous_action else steps * cfg.hold_weight
+            self.hmm.update(self.likelihood(p, q, action, weight, user.stamp_ns), validate=False, steps=steps)
+        if covered != 0.0:
+            self._previous_action = action
         self._last = self._belief(user, action, start)
         return self._last
 
+    def likelihood(self, p: np.ndarray, q: np.ndarray, action: int, steps: float = 1.0,
+                   stamp_ns: int = 0) -> np.ndarray:
+        """p(action | x) ** steps for every grasp x at the gripper pose (p, q), by the
+        configured observation model; the keypoint models first advance each grasp's progress
+        at the pose of ``keypoint_lag_s`` before ``stamp_ns`` (the current one when unstamped)."""
+        beta, relative, lapse = self.config.beta, self.config.relative_rewards, self.config.lapse
+        if self.progress is None:
+            if not (relative or lapse):
+                return self.rewards.likelihood(p, q, action, beta, steps)
+            if relative:
+                lik = self.rewards.relative_likelihood(p, q, action, beta, self.config.relative_least_m)
+            else:
+                lik = self.rewards.likelihood(p, q, action, beta)
+            if lapse:
+                lik = (1.0 - lapse) * lik + lapse / self.rewards.n_actions
+            return lik if steps == 1.0 else np.power(lik, steps, out=lik)
+        index = self.progress.advance(*self.lagged_pose(p, q, stamp_ns))
+        model = self.keypoint_rewards                                      # (M,), every keypoint
+        lik = (model.relative_likelihood(p, q, action, beta, self.config.relative_least_m) if relative
+               else model.likelihood(p, q, action, beta))
+        w = self._weight
+        if self._styles is not None:
+            mixed = np.concatenate([lik[index], lik[self.progress.last]])[self._order]
+        else:
+            mixed = lik[index] if w == 1.0 else w * lik[index] + (1.0 - w) * lik[self.progress.last]
+        if lapse:
+            mixed = (1.0 - lapse) * mixed + lapse / model.n_actions
+        return mixed if steps == 1.0 else np.power(mixed, steps, out=mixed)
+
+    def grasp_probabilities(self) -> np.ndarray:
+        """p(grasp | xi) for every grasp, shape (N,): the HMM's belief, or for "either" the
+        sum of each grasp's two states."""
+        belief = self.hmm.belief
+        if self._styles is None:
+            return belief
+        return belief[self._styles[0]] + belief[self._styles[1]]
+
+    def lagged_pose(self, p: np.ndarray, q: np.ndarray, stamp_ns: int) -> tuple[np.ndarray, np.ndarray]:
+        """The newest observed pose at least keypoint_lag_s older than ``stamp_ns``, or the
+        oldest kept (the trial's first); (p, q) itself when unstamped or without lag."""
+        if stamp_ns <= 0 or self._lag_ns == 0:
+            return p, q
+        poses = self._poses
+        if poses and stamp_ns < poses[-1][0]:
+            poses.clear()                          # the clock restarted
+        poses.append((stamp_ns, p, q))
+        horizon = stamp_ns - self._lag_ns
+        while len(poses) >= 2 and poses[1][0] <= horizon:
+            poses.popleft()
+        return poses[0][1], poses[0][2]
+
     def _belief(self, user: UserCommand | None, action: int | None, start: int | None) -> Belief:
-        grasps = self.hmm.belief
+        grasps = self.grasp_probabilities()
         goals = self.hmm.goal_probabilities()
         best = int(np.argmax(goals))
         positive = grasps[grasps > 0.0]

@@ -197,6 +197,7 @@ class RewardModel:
         #: max |R| over every pose and action: dist is a metric, so |R| <= dist(s, tau(s, u)).
         self.reward_bound = float(np.max(np.linalg.norm(v, axis=1) + self.w_rot * np.linalg.norm(w, axis=1)))
         self._half_log_actions = 0.5 * math.log(self.n_actions)
+        self._ones_u = np.ones(self.n_actions)
 
     def _init_series(self, v: np.ndarray, w: np.ndarray, lin: np.ndarray, ang: np.ndarray,
                      angle: np.ndarray) -> None:
@@ -314,6 +315,22 @@ class RewardModel:
         np.exp(z, out=z)
         lik = z[chosen] / (self._ones @ z)                # a product sums faster than .sum(axis=0)
         return lik if weight == 1.0 else np.power(lik, weight, out=lik)
+
+    def relative_likelihood(self, p: np.ndarray, q: np.ndarray, chosen: int, beta: float,
+                            least: float = 0.0) -> np.ndarray:
+        """p(u = chosen | x) for every grasp with each state's rewards divided by its best
+        action's (``InferenceConfig.relative_rewards``): exp(beta R / s) / sum_u exp(...) with
+        s = max(R_best, least), scale-free while the best action makes at least ``least`` (m)
+        of progress. ``least`` > 0 keeps a target closer than one step (where R_best -> 0)
+        from blowing every other action's share up. Shape (N,), a new array."""
+        if not beta >= 0.0:
+            raise ValueError(f"beta: {beta} must be >= 0")
+        r = self._fill(p, q, 1.0)                                            # (U, N)
+        scale = np.maximum(r.max(axis=0), max(least, 1e-12))
+        z = r * (beta / scale)
+        z -= z.max(axis=0)
+        np.exp(z, out=z)
+        return z[chosen] / (self._ones_u @ z)
 
     def log_likelihood(self, p: np.ndarray, q: np.ndarray, chosen: int, beta: float,
                        weight: float = 1.0) -> np.ndarray:
