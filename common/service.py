@@ -239,13 +239,16 @@ class Node:
         self._entities.append(self.session.declare_subscriber(key, on_sample))
 
     def subscribe_ordered(self, handlers: dict[Topic, Callable[[Message], None]],
-                          only_from: dict[Topic, str] | None = None) -> None:
+                          only_from: dict[Topic, str] | None = None, batch_s: float = 0.0) -> None:
         """Call each topic's handler with its valid messages in the order they arrived, across
         topics: one subscription to the rig's whole key space, taken by one thread. A publisher's
         samples keep their order on the wire (one transmission queue per link), and so they do
         here: robot_sim's grasp event is handled before its next state, which separate
         subscriptions (each with its own delivery thread) do not promise under load. Keys of
-        other topics are skipped undecoded. ``only_from``: per topic, as in ``subscribe``."""
+        other topics are skipped undecoded. ``only_from``: per topic, as in ``subscribe``.
+        ``batch_s`` > 0: take everything waiting, then sleep that long, so that one wake-up takes
+        a batch instead of each sample waking the thread (for a consumer that can take its news
+        that much later: the study's orchestrator, which hears every key of the rig)."""
         only_from = only_from or {}
         senders = self.senders if only_from else None
         by_key = {self.key(topic): (keys.TOPIC_TYPES[topic], handler) for topic, handler in handlers.items()}
@@ -257,20 +260,26 @@ class Node:
 
         channel = sub.handler  # taken once: a recv on the subscriber itself would hold it borrowed against undeclare
 
+        def take(sample: zenoh.Sample) -> None:
+            key = str(sample.key_expr)
+            entry = by_key.get(key)
+            if entry is not None:
+                owner = owners.get(key)
+                if owner is not None and not senders.admits(owner[1], sample):  # type: ignore[union-attr]
+                    self._foreign(*owner)
+                    return
+                self._deliver(key, sample.payload.to_bytes(), *entry)
+
         def pump() -> None:
             while True:
                 try:
-                    sample = channel.recv()
+                    take(channel.recv())
+                    if batch_s > 0.0:  # everything waiting, then let the next samples gather
+                        while (sample := channel.try_recv()) is not None:
+                            take(sample)
+                        time.sleep(batch_s)
                 except zenoh.ZError:  # undeclared: the node is closing
                     return
-                key = str(sample.key_expr)
-                entry = by_key.get(key)
-                if entry is not None:
-                    owner = owners.get(key)
-                    if owner is not None and not senders.admits(owner[1], sample):  # type: ignore[union-attr]
-                        self._foreign(*owner)
-                        continue
-                    self._deliver(key, sample.payload.to_bytes(), *entry)
 
         threading.Thread(target=pump, name=f"{self.name}-ordered", daemon=True).start()
 

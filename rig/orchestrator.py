@@ -58,6 +58,9 @@ INSTRUCTED = ("input", "inference", "arbiter")
 FOLLOWING_IF_ALIVE = ("viz_bridge",)
 #: Wall-clock period (s) of repeating an announcement that is not yet acknowledged by all.
 REANNOUNCE_S = 0.1
+#: The orchestrator hears every key of its rig (one ordered subscription) and needs none of it at
+#: once: it takes what has gathered every 10 ms, one wake-up for ~5-10 samples of a lockstep rig.
+BATCH_S = 0.01
 
 
 class RigNotReady(RuntimeError):
@@ -149,7 +152,8 @@ class Orchestrator:
         node.subscribe_ordered({Topic.ROBOT_STATE: self._on_state, Topic.USER_COMMAND: self._on_user,
                                 Topic.BELIEF: self._on_belief, Topic.GRASP_EVENT: self._on_grasp,
                                 Topic.TRIAL_ACK: self._on_ack},
-                                only_from={Topic.USER_COMMAND: "input"})  # the rig's own input only (common.senders)
+                                only_from={Topic.USER_COMMAND: "input"},  # the rig's own input only (common.senders)
+                                batch_s=BATCH_S)
         node.announce()
 
     # --- message handlers (zenoh threads) ---
