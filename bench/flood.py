@@ -94,23 +94,14 @@ def _counters(log: str) -> dict[str, int]:
     return dict(zip(("answered", "coalesced", "foreign"), map(int, m.groups()))) if m else {}
 
 
-def main() -> int:
-    ap = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
-    ap.add_argument("--rate", type=float, default=10_000.0, help="flood UserCommands per second (default 10000)")
-    ap.add_argument("--seconds", type=float, default=5.0, help="flood length, s (default 5)")
-    ap.add_argument("--flood-only", action="store_true", help="only flood --rig at --connect, print the count")
-    ap.add_argument("--rig", default=f"flood{os.getpid()}")
-    ap.add_argument("--connect", help="with --flood-only: an endpoint of the rig")
-    args = ap.parse_args()
-    one_zenoh_thread()
-    if args.flood_only:
-        print(json.dumps({"sent": flood(args.rig, args.connect, args.rate, args.seconds)}), flush=True)
-        return 0
-
+def measure(rate: float, seconds: float, rig: str | None = None) -> dict:
+    """Belief latencies idle and under a stranger's flood of ``rate`` UserCommands/s for ``seconds``
+    on a real-time rig of processes; returns the figures (latencies in ms, CPU per foreign command)."""
     from rig.launcher import RigProcesses
 
-    with RigProcesses(rig=args.rig, services=("robot_sim", "inference", "arbiter")) as procs:
-        opts = SessionOptions(rig=args.rig, connect=(procs.endpoint,), listen=("tcp/127.0.0.1:0",))
+    rig = rig or f"flood{os.getpid()}"
+    with RigProcesses(rig=rig, services=("robot_sim", "inference", "arbiter")) as procs:
+        opts = SessionOptions(rig=rig, connect=(procs.endpoint,), listen=("tcp/127.0.0.1:0",))
         with Node("input", opts) as node:
             beliefs: dict[int, float] = {}
             node.subscribe(Topic.BELIEF, lambda b: beliefs.setdefault(b.user_seq, time.perf_counter()))
@@ -124,12 +115,12 @@ def main() -> int:
             _phase(node, pub, beliefs, 1.0)  # warm up routes and caches
             pids = {s: procs.procs[s].pid for s in ("inference", "arbiter")}
             cpu0 = {s: _cpu_s(pid) for s, pid in pids.items()}
-            idle, idle_sent = _phase(node, pub, beliefs, args.seconds)
+            idle, idle_sent = _phase(node, pub, beliefs, seconds)
             cpu1 = {s: _cpu_s(pid) for s, pid in pids.items()}
-            flooder = _flooder(args.rig, procs.endpoint, args.rate, args.seconds + 1.0)
+            flooder = _flooder(rig, procs.endpoint, rate, seconds + 1.0)
             time.sleep(1.0)  # its session joins and starts
             cpu2 = {s: _cpu_s(pid) for s, pid in pids.items()}
-            flooded, flood_sent = _phase(node, pub, beliefs, args.seconds)
+            flooded, flood_sent = _phase(node, pub, beliefs, seconds)
             cpu3 = {s: _cpu_s(pid) for s, pid in pids.items()}
             out, _ = flooder.communicate(timeout=60)
             sent = json.loads(out.strip().splitlines()[-1])["sent"] if out.strip() else 0
@@ -137,20 +128,57 @@ def main() -> int:
             arbiter = json.loads(replies[0].detail).get("counters", {}) if replies else {}
         procs.stop()
         inference = _counters(procs.tail("inference", 50))
-    print(f"flood: {sent} foreign UserCommands in {args.seconds + 1:g} s ({sent / (args.seconds + 1):.0f}/s); "
+    per_s = sent / (seconds + 1.0)
+
+    def pct(lat: np.ndarray, q: float) -> float:
+        return float(np.percentile(lat, q)) if len(lat) else float("nan")
+    cpu_us = {}
+    for s in pids:
+        idle_load, flood_load = (cpu1[s] - cpu0[s]) / seconds, (cpu3[s] - cpu2[s]) / seconds
+        cpu_us[s] = ((flood_load - idle_load) / per_s * 1e6 if per_s else float("nan"), idle_load, flood_load)
+    return {"sent": sent, "seconds": seconds, "rate": per_s, "inference": inference, "arbiter": arbiter,
+            "phases": {"idle": (idle, idle_sent), "flood": (flooded, flood_sent)},
+            "p50": {k: pct(v[0], 50) for k, v in (("idle", (idle,)), ("flood", (flooded,)))},
+            "p99": {k: pct(v[0], 99) for k, v in (("idle", (idle,)), ("flood", (flooded,)))},
+            "cpu_us": cpu_us}
+
+
+def run(quick: bool) -> list:
+    """The suite's rows (bench/__main__.py): belief p99 under the flood beside the 20 ms target."""
+    from bench.table import Row
+
+    f = measure(10_000.0, 2.0 if quick else 5.0)
+    inf, arb = f["cpu_us"]["inference"][0], f["cpu_us"]["arbiter"][0]
+    return [Row("Belief latency during a 10 k/s UserCommand flood, p99", f["p99"]["flood"], "ms", target=TARGET_P99_MS,
+                baseline=f"idle p99 {f['p99']['idle']:.2f} ms", note=f"{f['sent']} foreign commands at "
+                f"{f['rate']:.0f}/s; {inf:.0f} / {arb:.0f} us of CPU each in inference / arbiter")]
+
+
+def main() -> int:
+    ap = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
+    ap.add_argument("--rate", type=float, default=10_000.0, help="flood UserCommands per second (default 10000)")
+    ap.add_argument("--seconds", type=float, default=5.0, help="flood length, s (default 5)")
+    ap.add_argument("--flood-only", action="store_true", help="only flood --rig at --connect, print the count")
+    ap.add_argument("--rig", default=f"flood{os.getpid()}")
+    ap.add_argument("--connect", help="with --flood-only: an endpoint of the rig")
+    args = ap.parse_args()
+    one_zenoh_thread()
+    if args.flood_only:
+        print(json.dumps({"sent": flood(args.rig, args.connect, args.rate, args.seconds)}), flush=True)
+        return 0
+    f = measure(args.rate, args.seconds, args.rig)
+    sent = f["sent"]
+    print(f"flood: {sent} foreign UserCommands in {args.seconds + 1:g} s ({f['rate']:.0f}/s); "
           f"own input every {OWN_PERIOD_S * 1e3:.0f} ms")
     print(f"{'phase':<8} {'answered':>10} {'p50 ms':>8} {'p99 ms':>8} {'target p99 ms':>14}")
-    for name, lat, n in (("idle", idle, idle_sent), ("flood", flooded, flood_sent)):
-        p50, p99 = (np.percentile(lat, 50), np.percentile(lat, 99)) if len(lat) else (float("nan"),) * 2
+    for name, (lat, n) in f["phases"].items():
+        p50, p99 = f["p50"][name], f["p99"][name]
         print(f"{name:<8} {len(lat):>5}/{n:<4} {p50:>8.2f} {p99:>8.2f} {TARGET_P99_MS:>14.0f}"
               f"{'' if p99 < TARGET_P99_MS else '  MISSED'}")
+    inference, arbiter = f["inference"], f["arbiter"]
     print(f"inference: {inference.get('foreign', '?')} foreign ignored, {inference.get('coalesced', '?')} coalesced; "
           f"arbiter: {arbiter.get('foreign_user_command', 0)} foreign ignored, {arbiter.get('coalesced', 0)} coalesced")
-    per_s = sent / (args.seconds + 1.0)
-    for s in pids:
-        idle_load = (cpu1[s] - cpu0[s]) / args.seconds
-        flood_load = (cpu3[s] - cpu2[s]) / args.seconds
-        extra_us = (flood_load - idle_load) / per_s * 1e6 if per_s else float("nan")
+    for s, (extra_us, idle_load, flood_load) in f["cpu_us"].items():
         print(f"{s}: CPU {idle_load * 100:.0f} % of a core idle, {flood_load * 100:.0f} % flooded: "
               f"{extra_us:.1f} us per foreign command")
     return 0

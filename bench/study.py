@@ -3,7 +3,7 @@ and trials per minute, with one rig and with several side by side (the ratio is 
 rigs buy on this machine), and the projected time of the full 27-participant study.
 
     .venv/bin/python bench/study.py [--participants 6] [--rigs 1,2] [--objects A,B,C,D]
-    .venv/bin/python bench/study.py --participants 27 --rigs 2      # the full study, timed
+    .venv/bin/python bench/study.py --participants 27 --rigs 3      # the full study, timed
 """
 
 from __future__ import annotations

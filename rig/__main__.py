@@ -279,7 +279,8 @@ def main(argv: list[str] | None = None) -> int:
     study.set_defaults(fn=cmd_study)
     study.add_argument("--participants", type=int, default=27, help="simulated participants (default 27: 9 per condition)")
     study.add_argument("--study-seed", type=int, default=0, help="seed of the assignment, orders and operators (default 0)")
-    study.add_argument("--rigs", type=int, default=2, help="rigs side by side, each its own processes (default 2)")
+    study.add_argument("--rigs", type=int, default=3,
+                       help="rigs side by side, each its own processes (default 3: 9 participants each)")
     study.add_argument("--out", default="study-results", help="output folder (default ./study-results)")
     study.add_argument("--objects", type=_letters, default=["A", "B", "C", "D"], help="objects per round (default A,B,C,D)")
     study.add_argument("--max-attempt", type=float, default=60.0,

@@ -65,7 +65,7 @@ class StudyError(RuntimeError):
 class StudySettings:
     participants: int = 27
     study_seed: int = 0
-    rigs: int = 2
+    rigs: int = 3
     objects: tuple[str, ...] = ("A", "B", "C", "D")
     max_attempt_s: float = 60.0
     scene: str | None = None
