@@ -262,6 +262,7 @@ with Node("study", SessionOptions(rig=rig, mode="client", connect=(ep,))) as nod
     node.watch_alive(lambda service, alive: emit(ev="alive", t=time.monotonic(), service=service, alive=alive))
     node.subscribe(Topic.ROBOT_STATE, lambda s: emit(ev="state", t=time.monotonic(), stamp=s.stamp_ns))
     orch = Orchestrator(node, load_scene(), max_attempt_s=60.0)
+    orch.on_fault = lambda f: emit(ev="fault", t=time.monotonic(), service=f.service, reason=f.reason)
     orch.wait_ready(60.0)
     emit(ev="ready", t=time.monotonic())
     for line in sys.stdin:
@@ -531,8 +532,9 @@ def test_robot_sim_on_another_host_stops_when_the_link_is_cut_and_resumes_when_r
               + f"; the trial completed (time to grasp {trial['time_to_grasp_s']} s)")
 
         # 2. A long cut: past zenoh's lease, so the router drops robot_sim's session (and its
-        # liveliness token: the running trial ends as a fault of the rig) and robot_sim must
-        # reconnect when the link comes back; then a trial runs to the end.
+        # liveliness token: the running trial is interrupted, a fault of the rig) and robot_sim
+        # must reconnect when the link comes back; then the orchestrator runs the trial again
+        # from its start, to the end.
         asked = run_trial(study, "C", 2)
         assert wait_until(lambda: watch.moving_in_new_trial(asked, 1.0), 30.0), (procs.dead(), watch.a()[-3:])
 
@@ -548,18 +550,17 @@ def test_robot_sim_on_another_host_stops_when_the_link_is_cut_and_resumes_when_r
         back = wait_until(lambda: first(watch.b("alive"), lambda x: x["t"] > cut.restored
                                         and x["service"] == "robot_sim" and x["alive"]), RETRY_MAX_S + 6.0)
         assert back, "robot_sim's liveliness never came back to B"
-        aborted = watch.trial(asked)
-        assert aborted and aborted["ev"] == "trial_error" and "robot_sim went away" in aborted["error"], aborted
-        asked = run_trial(study, "C", 2)
         resumed = check_resumed(watch, cut, RETRY_MAX_S + 6.0)
-        trial = wait_until(lambda: watch.trial(asked), 40.0)
+        trial = wait_until(lambda: watch.trial(asked), 60.0)
         assert trial and trial["ev"] == "trial" and trial["success"], (trial, procs.dead())
+        faults = [x for x in watch.b("fault") if x["t"] > cut.down]
+        assert [f["service"] for f in faults] == ["robot_sim"], faults  # the interrupted run, recorded once
         print(f"long cut ({cut.restored - cut.down:.1f} s): arm stopped {stop.wall_s * 1000:.0f} ms after the link "
               f"went down ({stop.message_s * 1000:.0f} ms of robot_sim's time); "
               f"B saw robot_sim gone {gone['t'] - cut.down:.1f} s after the cut; after the link came back: robot_sim "
               f"alive in B {back['t'] - cut.restored:.2f} s, "
               + ", ".join(f"{k} {v:.2f} s" for k, v in resumed.items())
-              + f"; a new trial completed (time to grasp {trial['time_to_grasp_s']} s)")
+              + f"; the interrupted trial ran again and completed (time to grasp {trial['time_to_grasp_s']} s)")
         assert not procs.dead(), procs.dead()
         print(f"wall time {time.monotonic() - t0:.1f} s")
     except BaseException:

@@ -34,7 +34,7 @@ import io
 import sys
 from contextlib import contextmanager
 from pathlib import Path
-from typing import Any, Iterable, Iterator, Mapping, TextIO
+from typing import Any, Iterable, Iterator, Mapping, Sequence, TextIO
 
 from common.keys import Topic
 from services.recorder.measures import RecordedFault, RecordedTrial, recorded_trials
@@ -89,28 +89,26 @@ def _opened(path: Path | str | TextIO) -> Iterator[TextIO]:
             yield f
 
 
-def write_trials(path: Path | str | TextIO, trials: Iterable[RecordedTrial]) -> int:
-    """Write the trials table; return the number of rows."""
+def _write_rows(path: Path | str | TextIO, columns: Sequence[str], rows: Iterable[Mapping[str, Any]]) -> int:
+    """Write a CSV table of ``columns`` (header first); return the number of rows."""
     with _opened(path) as f:
-        w = csv.DictWriter(f, TRIAL_COLUMNS, lineterminator="\n")
+        w = csv.DictWriter(f, columns, lineterminator="\n")
         w.writeheader()
         n = 0
-        for trial in trials:
-            w.writerow(trial_row(trial))
+        for row in rows:
+            w.writerow(row)
             n += 1
     return n
+
+
+def write_trials(path: Path | str | TextIO, trials: Iterable[RecordedTrial]) -> int:
+    """Write the trials table; return the number of rows."""
+    return _write_rows(path, TRIAL_COLUMNS, (trial_row(t) for t in trials))
 
 
 def write_faults(path: Path | str | TextIO, faults: Iterable[RecordedFault]) -> int:
     """Write the faults table; return the number of rows."""
-    with _opened(path) as f:
-        w = csv.DictWriter(f, FAULT_COLUMNS, lineterminator="\n")
-        w.writeheader()
-        n = 0
-        for fault in faults:
-            w.writerow(fault_row(fault))
-            n += 1
-    return n
+    return _write_rows(path, FAULT_COLUMNS, (fault_row(f) for f in faults))
 
 
 def _get(row: Any, key: str) -> Any:
