@@ -19,9 +19,27 @@ Cheap on the normal path (the ids equal the scene's lists): a few comparisons pe
 
 from __future__ import annotations
 
-from common.messages import AssistPlan, Belief, Scene
+import logging
+from collections import Counter
 
-__all__ = ["SceneCheck"]
+from common.messages import AssistPlan, Belief, Scene
+from common.throttle import Throttle
+
+__all__ = ["SceneCheck", "rejected"]
+
+
+def rejected(counters: Counter[str], log: logging.Logger, warn: Throttle, what: str, reason: str | None) -> bool:
+    """Count a ``what`` (belief, plan) that ``reason`` says does not fit the scene, in
+    ``rejected_<what>`` and ``rejected_<what>_<reason>``, with a warning at most as often as
+    ``warn`` allows; False (nothing counted) when ``reason`` is None."""
+    if reason is None:
+        return False
+    counters[f"rejected_{what}"] += 1
+    counters[f"rejected_{what}_{reason}"] += 1
+    if warn.ready():
+        log.warning("ignored a %s that does not fit the scene: %s (%d so far)", what, reason.replace("_", " "),
+                    counters[f"rejected_{what}"])
+    return True
 
 
 class SceneCheck:

@@ -46,9 +46,10 @@ from common.messages import (Belief, ControlReply, ControlRequest, GraspEvent, P
                              TrialAck, TrialEvent, UserCommand)
 from common.service import Node, Publisher
 from common.throttle import Throttle
+from common.validate import SceneCheck, rejected
 from rig.measures import MAX_FAILURES, CommandGate, TrialLog, TrialMeasures, distance_to_object
 
-__all__ = ["Progress", "Orchestrator", "RigNotReady", "ServiceLost", "belief_problem"]
+__all__ = ["Progress", "Orchestrator", "RigNotReady", "ServiceLost"]
 
 REQUIRED = ("robot_sim", "inference", "arbiter", "input")
 #: The services a trial_start instructs; each must acknowledge it before the attempt starts.
@@ -73,22 +74,6 @@ class ServiceLost(RigNotReady):
     def __init__(self, service: str, doing: str) -> None:
         super().__init__(f"{service} went away during {doing}")
         self.service = service
-
-
-def belief_problem(belief: Belief, goals: frozenset[str]) -> str | None:
-    """Why ``belief`` cannot be used against a scene with ``goals`` (None: it can)."""
-    if len(belief.grasp_ids) != len(belief.grasp_probabilities):
-        return f"{len(belief.grasp_ids)} grasp ids but {len(belief.grasp_probabilities)} probabilities"
-    if len(belief.goal_ids) != len(belief.goal_probabilities):
-        return f"{len(belief.goal_ids)} goal ids but {len(belief.goal_probabilities)} probabilities"
-    unknown = [g for g in belief.goal_ids if g not in goals]
-    if unknown:
-        return f"goal ids not in the scene: {', '.join(map(repr, unknown[:3]))}"[:200]
-    for name in ("most_likely_goal", "inferred_goal"):
-        goal = getattr(belief, name)
-        if goal is not None and goal not in belief.goal_ids:
-            return f"{name} {goal!r} is not one of its goal ids"[:200]
-    return None
 
 
 @dataclass(frozen=True)
@@ -123,7 +108,7 @@ class Orchestrator:
         self.repair: Callable[[], None] | None = None
         #: The participant of the running session (the study's ParticipantInfo), for the context.
         self.participant: ParticipantInfo | None = None
-        self._goals = frozenset(o.id for o in scene.objects)
+        self._check = SceneCheck(scene)
         self._belief_warn = Throttle()
         self._announced: TrialEvent | None = None  # the trial_start in force (the context's trial)
         self._alpha: float | None = None  # the running trial's alpha (the context's)
@@ -186,12 +171,8 @@ class Orchestrator:
                     self._log.on_counted_user(counted)
 
     def _on_belief(self, belief: Belief) -> None:
-        problem = belief_problem(belief, self._goals)
-        if problem is not None:  # a foreign or broken Belief: counted, never used
-            self.node.counters["rejected_belief"] += 1
-            if self._belief_warn.ready():
-                self.node.log.warning("belief ignored: %s (%d so far)", problem, self.node.counters["rejected_belief"])
-            return
+        if rejected(self.node.counters, self.node.log, self._belief_warn, "belief", self._check.belief(belief)):
+            return  # a foreign or broken Belief: counted, never used
         with self._lock:
             if belief.trial_id == self._trial_id:
                 self._belief = belief

@@ -96,19 +96,17 @@ def make_node(rig: str, endpoint: str) -> Iterator[Callable[[str], Node]]:
 
 
 @pytest.fixture
-def stand_in_rig(make_node) -> Iterator[None]:
+def stand_in_rig(make_node) -> Iterator[dict]:
     """What a study runner waits for before it resumes, and no more: liveliness tokens of
     robot_sim, inference, arbiter and input, and a robot state every 0.1 s (for tests whose
-    trials are already completed in the progress file)."""
+    trials are already completed in the progress file). Yields the stand-ins' nodes by name."""
     import threading
 
     from common.keys import Topic
     from common.messages import RobotState
 
-    sim = make_node("robot_sim")
-    for name in ("inference", "arbiter", "input"):
-        make_node(name)
-    states = sim.publisher(Topic.ROBOT_STATE)
+    nodes = {name: make_node(name) for name in ("robot_sim", "inference", "arbiter", "input")}
+    states = nodes["robot_sim"].publisher(Topic.ROBOT_STATE)
     stop = threading.Event()
 
     def tick() -> None:
@@ -120,7 +118,7 @@ def stand_in_rig(make_node) -> Iterator[None]:
     ticker = threading.Thread(target=tick, daemon=True)
     ticker.start()
     try:
-        yield
+        yield nodes
     finally:
         stop.set()
         ticker.join(2.0)

@@ -19,7 +19,8 @@ from common.scene import load_scene
 from common.service import Node
 from common.session import RECONNECT, SessionOptions, zenoh_config
 from rig.launcher import RestartPolicy, RigProcesses
-from rig.orchestrator import Orchestrator, belief_problem
+from common.validate import SceneCheck
+from rig.orchestrator import Orchestrator
 from services.recorder.measures import TrialReplay, recorded_trials
 from services.recorder.read import messages
 from services.recorder.recording import Recorder
@@ -27,7 +28,6 @@ from services.recorder.tables import FAULT_COLUMNS, write_faults
 from tests.conftest import wait_for
 
 SCENE = load_scene()
-GOALS = frozenset(o.id for o in SCENE.objects)
 
 
 def _start(trial_id: int, attempt: int = 0, stamp: int = 0) -> TrialEvent:
@@ -88,21 +88,23 @@ def test_the_recorder_records_a_rig_fault_and_the_tables_list_it(tmp_path):
 
 
 def _belief(**kw) -> Belief:
-    base = dict(grasp_ids=["A/left"], grasp_probabilities=[1.0], goal_ids=["A"], goal_probabilities=[1.0],
+    a = next(o for o in SCENE.objects if o.id == "A")
+    base = dict(grasp_ids=[f"A/{a.grasps[0].id}"], grasp_probabilities=[1.0], goal_ids=["A"], goal_probabilities=[1.0],
                 most_likely_goal="A")
     return Belief(**{**base, **kw})
 
 
 @pytest.mark.parametrize("kw, problem", [
     ({}, None),
-    ({"grasp_probabilities": [0.5, 0.5]}, "1 grasp ids but 2 probabilities"),
-    ({"goal_ids": ["A", "B"]}, "2 goal ids but 1 probabilities"),
-    ({"goal_ids": ["Q"], "most_likely_goal": "Q"}, "goal ids not in the scene: 'Q'"),
-    ({"most_likely_goal": "B"}, "most_likely_goal 'B' is not one of its goal ids"),
-    ({"inferred_goal": "B"}, "inferred_goal 'B' is not one of its goal ids"),
+    ({"grasp_probabilities": [0.5, 0.5]}, "grasp_lists_differ"),
+    ({"goal_ids": ["A", "B"]}, "goal_lists_differ"),
+    ({"goal_ids": ["Q"], "most_likely_goal": "Q"}, "unknown_goal"),
+    ({"most_likely_goal": "B"}, "most_likely_goal_not_listed"),
+    ({"inferred_goal": "B"}, "inferred_goal_not_listed"),
 ])
-def test_belief_problem_names_what_a_belief_gets_wrong(kw, problem):
-    assert belief_problem(_belief(**kw), GOALS) == problem
+def test_the_progress_displays_check_names_what_a_belief_gets_wrong(kw, problem):
+    # The progress display checks beliefs as the arbiter and the viz bridge do (common.validate).
+    assert SceneCheck(SCENE).belief(_belief(**kw)) == problem
 
 
 def test_the_progress_display_counts_and_ignores_foreign_beliefs(make_node, caplog):
@@ -122,7 +124,7 @@ def test_the_progress_display_counts_and_ignores_foreign_beliefs(make_node, capl
         pub.put(_belief(trial_id=0))  # a valid one is taken
         assert wait_for(lambda: orch._belief is not None, 10)
     assert not [r for r in caplog.records if r.exc_info]  # no traceback
-    warnings = [r for r in caplog.records if "belief ignored" in r.getMessage()]
+    warnings = [r for r in caplog.records if "ignored a belief that does not fit the scene" in r.getMessage()]
     assert 1 <= len(warnings) <= 2  # rate-limited
 
 
@@ -164,42 +166,25 @@ def test_policy_backoff_and_reconnect_settings():
     assert RECONNECT["period_max_ms"] <= 500  # reconnection within 1 s of the peer listening again
 
 
-def test_a_service_gone_between_trials_is_waited_for_and_recorded_as_a_rig_fault(make_node):
+def test_a_service_gone_between_trials_is_waited_for_and_recorded_as_a_rig_fault(make_node, stand_in_rig):
     """Before a survey's answers go out (StudySession): the arbiter went away between trials; the
     orchestrator waits until it is back and the simulator ticks, and records a RigFault with no
     trial ids (nothing was interrupted)."""
     import threading
 
     study = make_node("study")
-    sim = make_node("robot_sim")
-    for name in ("inference", "input"):
-        make_node(name)
-    arbiter = make_node("arbiter")
-    states = sim.publisher(Topic.ROBOT_STATE)
-    stop = threading.Event()
+    arbiter = stand_in_rig["arbiter"]
+    orch = Orchestrator(study, SCENE)
+    heard: list[RigFault] = []
+    study.session.declare_subscriber(fault_key(study.rig), lambda s: heard.append(codec.decode(s.payload.to_bytes(), RigFault)))
+    orch.wait_ready(20)
+    assert orch.ensure_whole(threading.Event()) and orch.faults == []
+    arbiter.close()
+    assert wait_for(lambda: "arbiter" not in orch.alive, 10)
+    threading.Timer(0.5, lambda: make_node("arbiter")).start()
+    t0 = time.monotonic()
+    assert orch.ensure_whole(threading.Event(), "before the survey's answers")
+    assert time.monotonic() - t0 >= 0.4 and "arbiter" in orch.alive
+    assert [(f.service, f.trial_ids) for f in orch.faults] == [("arbiter", [])]
+    assert wait_for(lambda: [f.service for f in heard] == ["arbiter"], 10)
 
-    def tick() -> None:
-        n = 0
-        while not stop.wait(0.05):
-            n += 1
-            states.put(RobotState(seq=n, tick=n, stamp_ns=n * 10_000_000))
-
-    ticker = threading.Thread(target=tick, daemon=True)
-    ticker.start()
-    try:
-        orch = Orchestrator(study, SCENE)
-        heard: list[RigFault] = []
-        study.session.declare_subscriber(fault_key(study.rig), lambda s: heard.append(codec.decode(s.payload.to_bytes(), RigFault)))
-        orch.wait_ready(20)
-        assert orch.ensure_whole(threading.Event()) and orch.faults == []
-        arbiter.close()
-        assert wait_for(lambda: "arbiter" not in orch.alive, 10)
-        threading.Timer(0.5, lambda: make_node("arbiter")).start()
-        t0 = time.monotonic()
-        assert orch.ensure_whole(threading.Event(), "before the survey's answers")
-        assert time.monotonic() - t0 >= 0.4 and "arbiter" in orch.alive
-        assert [(f.service, f.trial_ids) for f in orch.faults] == [("arbiter", [])]
-        assert wait_for(lambda: [f.service for f in heard] == ["arbiter"], 10)
-    finally:
-        stop.set()
-        ticker.join(2)

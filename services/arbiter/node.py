@@ -33,7 +33,7 @@ from common.service import Node
 from common.session import SessionOptions
 from common.throttle import Throttle
 from common.trials import TrialFollower
-from common.validate import SceneCheck
+from common.validate import SceneCheck, rejected
 from services.arbiter.arbiter import Arbiter
 from services.arbiter.config import ArbiterConfig
 from services.arbiter.inbox import Inbox, Snapshot
@@ -86,16 +86,8 @@ class ArbiterNode:
             self.inbox.wake()
 
     def _on_belief(self, belief: Belief) -> None:
-        reason = self.check.belief(belief)
-        if reason is None:
+        if not rejected(self.node.counters, self.log, self._belief_warn, "belief", self.check.belief(belief)):
             self.inbox.offer_belief(belief)
-            return
-        counters = self.node.counters
-        counters["rejected_belief"] += 1
-        counters[f"rejected_belief_{reason}"] += 1
-        if self._belief_warn.ready():
-            self.log.warning("ignored a belief that does not fit the scene: %s (%d so far)", reason.replace("_", " "),
-                             counters["rejected_belief"])
 
     def _on_trial(self, event: Message) -> None:
         assert isinstance(event, TrialEvent)

@@ -33,7 +33,7 @@ from common.messages import AnchorTransform, AssistPlan, Belief, GraspEvent, Hol
 from common.service import Node
 from common.throttle import Throttle
 from common.trials import TrialFollower
-from common.validate import SceneCheck
+from common.validate import SceneCheck, rejected
 from services.viz_bridge.holograms import IntentHolograms
 from services.viz_bridge.survey_page import SurveyDesk, wire as wire_survey
 from services.viz_bridge.viewer import Viewer
@@ -107,16 +107,7 @@ class VizNode:
 
     # --- inputs (zenoh threads) ---
     def _rejected(self, what: str, reason: str | None) -> bool:
-        """Count and (rate-limited) report a message that does not fit the scene."""
-        if reason is None:
-            return False
-        counters = self.node.counters
-        counters[f"rejected_{what}"] += 1
-        counters[f"rejected_{what}_{reason}"] += 1
-        if self._reject_warn.ready():
-            log.warning("ignored a %s that does not fit the scene: %s (%d so far)", what, reason.replace("_", " "),
-                        counters[f"rejected_{what}"])
-        return True
+        return rejected(self.node.counters, log, self._reject_warn, what, reason)
 
     def _on_plan(self, plan: AssistPlan) -> None:
         if self._rejected("plan", self.check.plan(plan)):
