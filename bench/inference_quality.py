@@ -13,8 +13,9 @@ Families of approaches (each generated once, then every estimator replays the sa
   or last, 50 Hz), seeds 0-1 (--small: 0).
 - recorded (only when given): input replay files (``--ucmd FILE:OBJECT``, the commands driven
   through robot_sim's ArmSim at alpha 0 with their recorded timing) and study recordings
-  (``--mcap FILE``, read with services/recorder/read.py: each trial from trial_start to its
-  end, every UserCommand answered at the RobotState it names, its object the true goal).
+  (``--mcap FILE``, read with services/recorder/read.py: each trial from trial_start to the
+  grasp's success, every UserCommand answered at the RobotState it names, its object the true
+  goal).
 
 Calibration (the baselines' parameters here, each family's on its own calibration approaches;
 the HMM defaults in bench/calibrate_beta.py) uses other seeds: operator seeds 1000+, straight
@@ -190,31 +191,43 @@ def ucmd_family(scene: Scene, specs: list[str]) -> list[Approach]:
 
 
 def mcap_family(scene: Scene, paths: list[str]) -> list[Approach]:
-    """Study recordings: each trial (trial_start to trial_end/skip) whose object is in the scene."""
+    """Study recordings, one participant at a time (its segments in order,
+    services/recorder/segments.py): each trial whose object is in the scene, from trial_start
+    to the grasp's success (where the rig's inference returns to the prior) or, failing that,
+    to trial_end/skip. The commands after the success belong to no approach: counting them as
+    one (as this did before) added a one-command "approach" per trial that never settles."""
     from services.recorder.read import messages
+    from services.recorder.segments import expand_recordings
 
     goals = [obj.id for obj in scene.objects]
-    out, rows, states, trial = [], [], {}, None
-    latest = None
-    for rec, msg in messages(paths):
-        kind = type(msg).__name__
-        if kind == "TrialEvent":
-            if msg.kind == "trial_start":
-                if trial is not None and rows:
-                    out.append(_approach("recorded", f"trial {trial[0]}", goals.index(trial[1]), rows))
-                trial = (msg.trial_id, msg.object) if msg.object in goals else None
-                rows, states, latest = [], {}, None
-            elif msg.kind in ("trial_end", "skip") and trial is not None:
-                if rows:
-                    out.append(_approach("recorded", f"trial {trial[0]}", goals.index(trial[1]), rows))
+    out = []
+    for name, segments in expand_recordings(paths).items():
+        rows, states, trial, latest = [], {}, None, None
+
+        def close() -> None:
+            if trial is not None and rows:
+                out.append(_approach("recorded", f"{name} trial {trial[0]}", goals.index(trial[1]), rows))
+
+        for _, msg in messages(segments):
+            kind = type(msg).__name__
+            if kind == "TrialEvent":
+                if msg.kind == "trial_start":
+                    close()
+                    trial = (msg.trial_id, msg.object) if msg.object in goals else None
+                    rows, states, latest = [], {}, None
+                elif msg.kind in ("trial_end", "skip"):
+                    close()
+                    trial, rows = None, []
+            elif trial is None:
+                continue
+            elif kind == "RobotState":
+                states[msg.seq] = latest = msg
+            elif kind == "UserCommand" and latest is not None:
+                rows.append((msg, states.get(msg.state_seq, latest)))
+            elif kind == "GraspEvent" and msg.outcome == "success":
+                close()
                 trial, rows = None, []
-        elif kind == "RobotState" and trial is not None:
-            states[msg.seq] = latest = msg
-        elif kind == "UserCommand" and trial is not None and latest is not None:
-            rows.append((msg, states.get(msg.state_seq, latest)))
-        elif kind == "GraspEvent" and trial is not None and msg.outcome == "success" and rows:
-            out.append(_approach("recorded", f"trial {trial[0]}", goals.index(trial[1]), rows))
-            rows = []
+        close()
     return out
 
 

@@ -106,3 +106,38 @@ def test_the_recorded_family_replays_an_input_recording_through_the_simulator(tm
     (a,) = ucmd_family(SCENE, [f"{path}:C"])
     assert a.goal == [o.id for o in SCENE.objects].index("C") and len(a) == 150
     assert a.p[-1][1] < a.p[0][1] - 0.05 and a.p[-1][0] > a.p[0][0] + 0.05      # the arm moved as commanded
+
+
+def test_the_recorded_family_reads_a_study_recording_one_approach_per_trial_up_to_the_grasp(tmp_path):
+    """A real recording (the recorder's writer): two trials of one participant; each is one
+    approach from trial_start to the grasp's success, the commands after it in none."""
+    from common import codec, keys
+    from common import messages as m
+    from common.keys import Topic
+    from inference_quality import mcap_family
+    from services.recorder.recording import Recorder
+    from services.recorder.segments import create_segment
+
+    path, n, f = create_segment(tmp_path, "P01")
+    rec, rig, seq, t = Recorder(f, "bench", "P01", n), "bench", 0, 1_000_000_000
+
+    def put(topic, msg):
+        nonlocal t
+        t += 10_000_000
+        rec.on_sample(keys.key(rig, topic), codec.encode(msg), t)
+
+    for trial_id, obj in ((1, "C"), (2, "A")):
+        put(Topic.TRIAL_EVENT, m.TrialEvent(kind="trial_start", trial_id=trial_id, object=obj))
+        for k in range(30):
+            seq += 1
+            put(Topic.ROBOT_STATE, m.RobotState(seq=seq, stamp_ns=seq * 10_000_000, trial_id=trial_id))
+            put(Topic.USER_COMMAND, m.UserCommand(twist=(0.0, -0.1, 0.0, 0.0, 0.0, 0.0), active=True, seq=seq,
+                                              state_seq=seq, stamp_ns=seq * 10_000_000))
+            if k == 19:
+                put(Topic.GRASP_EVENT, m.GraspEvent(outcome="success", object=obj, trial_id=trial_id))
+        put(Topic.TRIAL_EVENT, m.TrialEvent(kind="trial_end", trial_id=trial_id, object=obj, success=True))
+    rec.finish()
+    approaches = mcap_family(SCENE, [str(path)])
+    goals = [o.id for o in SCENE.objects]
+    assert [(a.label, a.goal, len(a)) for a in approaches] == [
+        ("P01 trial 1", goals.index("C"), 20), ("P01 trial 2", goals.index("A"), 20)]
