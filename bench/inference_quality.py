@@ -24,7 +24,9 @@ seeds 100+, never an evaluation seed.
 Estimators: the HMM as GoalEstimator (exactly the service's code) with the paper-literal preset
 (beta 1), the pre-issue-14 defaults ("v1", beta 400), and today's defaults; nearest object and
 max-ent with a hard min over grasps (services/inference/baselines.py, epsilon and beta fitted on
-the calibration approaches).
+the calibration approaches). On the operator family, a reference row: the simulated operator's
+own decision model scoring every grasp (bench/operator_oracle.py), the exact posterior, so the
+best any estimator can do there, and a measure of how ambiguous the approaches are.
 
 Columns, per family (times in the approach's message time, each command weighted by the time
 to the next):
@@ -45,7 +47,7 @@ import json
 import os
 import sys
 import time
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 
 os.environ.setdefault("OPENBLAS_NUM_THREADS", "1")
 sys.path.insert(0, os.path.join(os.path.dirname(__file__), ".."))
@@ -59,6 +61,7 @@ from services.inference.approach import ModalOperator, noisy_approach  # noqa: E
 from services.inference.baselines import goal_distances, maxent_probabilities, nearest_probabilities  # noqa: E402
 from services.inference.config import InferenceConfig, preset  # noqa: E402
 from services.inference.estimator import GoalEstimator  # noqa: E402
+from bench.operator_oracle import LoggedOperator, oracle_probabilities  # noqa: E402
 
 #: (name, stick direction noise, chance of a wrong press per step), as bench/calibrate_beta.py had.
 KINDS = (("careful", 0.15, 0.02), ("typical", 0.3, 0.05), ("sloppy", 0.5, 0.1))
@@ -66,6 +69,7 @@ STRAIGHT_RATE = 50.0
 EVAL_OPERATOR_SEEDS, CAL_OPERATOR_SEED0 = 10, 1000
 EVAL_STRAIGHT_SEEDS, CAL_STRAIGHT_SEED0 = 4, 100
 LOG_FLOOR = 1e-12
+ORACLE = "reference: the operator's own model (exact posterior, not an estimator the rig can run)"
 
 
 @dataclass
@@ -81,6 +85,9 @@ class Approach:
     active: np.ndarray   # (T,) bool
     p: np.ndarray        # (T, 3)
     q: np.ndarray        # (T, 4)
+    #: operator family only: the states answered and the operator's decisions (for the oracle)
+    states: list = field(default_factory=list)
+    decisions: list = field(default_factory=list)
 
     def __len__(self) -> int:
         return len(self.stamps)
@@ -105,6 +112,7 @@ def operator_family(scene: Scene, seeds: range) -> list[Approach]:
     import rig.inprocess as inprocess
 
     captured: list[list] = []
+    operators: list[LoggedOperator] = []
 
     class Capture(GoalEstimator):
         """The rig's estimator, keeping what it was asked: one list per reset (attempt)."""
@@ -117,18 +125,35 @@ def operator_family(scene: Scene, seeds: range) -> list[Approach]:
             captured[-1].append((user, state))
             return super().observe(user, state)
 
+    class Logged(LoggedOperator):
+        """The rig's operator, keeping each attempt's decisions (instruct starts an attempt)."""
+
+        def __init__(self, *args, **kwargs) -> None:
+            super().__init__(*args, **kwargs)
+            operators.append(self)
+            self.attempt_decisions: list[list] = []
+
+        def instruct(self, object_id: str, condition: str = "none") -> None:
+            super().instruct(object_id, condition)
+            self.attempt_decisions.append((self.grasp, self.decisions))
+
     out = []
-    original = inprocess.GoalEstimator
-    inprocess.GoalEstimator = Capture
+    originals = inprocess.GoalEstimator, inprocess.SimulatedOperator
+    inprocess.GoalEstimator, inprocess.SimulatedOperator = Capture, Logged
     try:
         for seed in seeds:
             for goal, obj in enumerate(scene.objects):
                 captured.clear()
+                operators.clear()
                 inprocess.run_trial(scene, inprocess.TrialSettings(object=obj.id, alpha=0.0, seed=seed))
-                for k, rows in enumerate(r for r in captured if r):
-                    out.append(_approach("operator", f"{obj.id} seed {seed} attempt {k}", goal, rows))
+                # one reset per attempt (the rig resets the estimator, then instructs the operator)
+                attempts = [(rows, d) for rows, d in zip(captured, operators[0].attempt_decisions) if rows]
+                for k, (rows, (grasp, decisions)) in enumerate(attempts):
+                    a = _approach("operator", f"{grasp} seed {seed} attempt {k}", goal, rows)
+                    a.states, a.decisions = [s for _, s in rows], decisions
+                    out.append(a)
     finally:
-        inprocess.GoalEstimator = original
+        inprocess.GoalEstimator, inprocess.SimulatedOperator = originals
     return out
 
 
@@ -261,8 +286,9 @@ def fit_baselines(scene: Scene, calibration: list[Approach]) -> dict[str, float]
     return {"epsilon": epsilon, "beta": beta}
 
 
-def estimators(scene: Scene, fitted: dict[str, float]) -> list[tuple[str, object]]:
-    """(name, approach -> (T, G) probabilities) for every estimator compared."""
+def estimators(scene: Scene, fitted: dict[str, float], family: str = "") -> list[tuple[str, object]]:
+    """(name, approach -> (T, G) probabilities) for every estimator compared; on the operator
+    family also the operator's own model (bench/operator_oracle.py), the best possible."""
     default = InferenceConfig()
     name = (f"HMM, new defaults ({default.observation} model, {'relative' if default.relative_rewards else 'absolute'} "
             f"rewards, beta {default.beta:g}, hold {default.hold_weight:g})")
@@ -274,7 +300,7 @@ def estimators(scene: Scene, fitted: dict[str, float]) -> list[tuple[str, object
         (f"max-ent, hard min over grasps (beta {fitted['beta']:g})",
          lambda a: maxent_probabilities(goal_distances(scene, a.p, a.q), fitted["beta"])),
         (name, lambda a: hmm_probabilities(scene, default, a)),
-    ]
+    ] + ([(ORACLE, lambda a: oracle_probabilities(scene, a.states, a.decisions))] if family == "operator" else [])
 
 
 # --- measures ---
@@ -345,7 +371,7 @@ def main(argv: list[str] | None = None) -> int:
     generated = time.perf_counter() - t0
     report = {"fitted": fits, "families": {}}
     for family, approaches in evaluation.items():
-        rows = [(name, measures([fn(a) for a in approaches], approaches)) for name, fn in estimators(scene, fits[family])]
+        rows = [(name, measures([fn(a) for a in approaches], approaches)) for name, fn in estimators(scene, fits[family], family)]
         report["families"][family] = rows
         print(table(family, rows), end="\n\n", flush=True)
     print(f"calibration approaches: {len(calibration['operator'])} operator, {len(calibration['straight'])} straight; "

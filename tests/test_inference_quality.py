@@ -141,3 +141,26 @@ def test_the_recorded_family_reads_a_study_recording_one_approach_per_trial_up_t
     goals = [o.id for o in SCENE.objects]
     assert [(a.label, a.goal, len(a)) for a in approaches] == [
         ("P01 trial 1", goals.index("C"), 20), ("P01 trial 2", goals.index("A"), 20)]
+
+
+def test_the_oracle_replays_the_operator_exactly_under_its_own_grasp_only():
+    """bench/operator_oracle.py: replayed under the grasp the operator drew, every recorded
+    decision is one the operator's rule can make (same decision times, actions and speeds);
+    under every other grasp of the scene some decision is not."""
+    from operator_oracle import hypotheses
+
+    names = [f"{o.id}/{g.id}" for o in SCENE.objects for g in o.grasps]
+    approaches = operator_family(SCENE, range(1))
+    assert len({a.label.split()[0] for a in approaches}) >= 4
+    for a in approaches:
+        *_, (hyps, _) = hypotheses(SCENE, a.states, a.decisions)
+        assert [n for n, h in zip(names, hyps) if h.impossible == 0] == [a.label.split()[0]], a.label
+        assert len(a.decisions) > 10
+
+
+def test_the_oracle_is_at_least_as_good_as_the_default_on_log_p(small_run):
+    """The exact posterior of the operator family scores the true goal no worse than the HMM."""
+    rows = dict(small_run[1]["families"]["operator"])
+    oracle = next(m for n, m in rows.items() if n.startswith("reference: the operator's own model"))
+    new, _ = new_defaults(small_run[1], "operator")
+    assert oracle["log_p"] > new["log_p"] and oracle["stable_s"] < new["stable_s"]

@@ -266,7 +266,11 @@ class SimulatedOperator:
         per_axis = np.clip(error / (self._speed * c.fine_horizon_s), c.fine_min_fraction, 1.0)
         return np.repeat(per_axis, 2)
 
-    def _choose(self, p: np.ndarray, q: np.ndarray, target: tuple[np.ndarray, np.ndarray], t: int) -> None:
+    def action_probabilities(self, p: np.ndarray, q: np.ndarray,
+                             target: tuple[np.ndarray, np.ndarray]) -> tuple[np.ndarray, np.ndarray]:
+        """(probability of each of the 12 actions, its speed fraction) at the pose (p, q) heading
+        for ``target``: the decision rule of OperatorConfig. bench/operator_oracle.py scores
+        recorded decisions with it."""
         c = self.config
         fractions = self._fractions(p, q, target)
         twists = self._unit * fractions[:, None]
@@ -280,8 +284,15 @@ class SimulatedOperator:
         utility[other:other + 6] -= c.switch_cost
         z = c.beta * (utility - np.max(utility))
         prob = np.exp(z)
-        prob /= prob.sum()
-        action = int(self.rng.choice(12, p=prob))
+        return prob / prob.sum(), fractions
+
+    def _choose(self, p: np.ndarray, q: np.ndarray, target: tuple[np.ndarray, np.ndarray], t: int) -> None:
+        prob, fractions = self.action_probabilities(p, q, target)
+        self._take(int(self.rng.choice(12, p=prob)), fractions, t)
+
+    def _take(self, action: int, fractions: np.ndarray, t: int) -> None:
+        """Press ``action`` from now on (switching modes first when it is of the other mode)."""
+        c = self.config
         if ActionSet.mode_of(action) != self.modal.mode:
             self.modal.toggle_mode()
             self._quiet_until = t + max(int(c.mode_switch_s * 1e9), 1)
