@@ -24,9 +24,10 @@ seeds 100+, never an evaluation seed.
 Estimators: the HMM as GoalEstimator (exactly the service's code) with the paper-literal preset
 (beta 1), the pre-issue-14 defaults ("v1", beta 400), and today's defaults; nearest object and
 max-ent with a hard min over grasps (services/inference/baselines.py, epsilon and beta fitted on
-the calibration approaches). On the operator family, a reference row: the simulated operator's
-own decision model scoring every grasp (bench/operator_oracle.py), the exact posterior, so the
-best any estimator can do there, and a measure of how ambiguous the approaches are.
+the calibration approaches). On the generated families, a reference row: the generator's own
+model scoring every grasp (the simulated operator's decision rule, bench/operator_oracle.py; the
+noisy straight-line operator's, bench/straight_oracle.py), the exact posterior: the best any
+estimator can do there, and a measure of how ambiguous the approaches are.
 
 Columns, per family (times in the approach's message time, each command weighted by the time
 to the next):
@@ -62,6 +63,7 @@ from services.inference.baselines import goal_distances, maxent_probabilities, n
 from services.inference.config import InferenceConfig, preset  # noqa: E402
 from services.inference.estimator import GoalEstimator  # noqa: E402
 from bench.operator_oracle import LoggedOperator, oracle_probabilities  # noqa: E402
+from bench.straight_oracle import straight_oracle_probabilities  # noqa: E402
 
 #: (name, stick direction noise, chance of a wrong press per step), as bench/calibrate_beta.py had.
 KINDS = (("careful", 0.15, 0.02), ("typical", 0.3, 0.05), ("sloppy", 0.5, 0.1))
@@ -69,7 +71,7 @@ STRAIGHT_RATE = 50.0
 EVAL_OPERATOR_SEEDS, CAL_OPERATOR_SEED0 = 10, 1000
 EVAL_STRAIGHT_SEEDS, CAL_STRAIGHT_SEED0 = 4, 100
 LOG_FLOOR = 1e-12
-ORACLE = "reference: the operator's own model (exact posterior, not an estimator the rig can run)"
+ORACLE = "reference: the generator's own model (exact posterior; not an estimator the rig can run)"
 
 
 @dataclass
@@ -287,8 +289,9 @@ def fit_baselines(scene: Scene, calibration: list[Approach]) -> dict[str, float]
 
 
 def estimators(scene: Scene, fitted: dict[str, float], family: str = "") -> list[tuple[str, object]]:
-    """(name, approach -> (T, G) probabilities) for every estimator compared; on the operator
-    family also the operator's own model (bench/operator_oracle.py), the best possible."""
+    """(name, approach -> (T, G) probabilities) for every estimator compared; on the generated
+    families also the generator's own model (bench/operator_oracle.py, bench/straight_oracle.py),
+    the best possible."""
     default = InferenceConfig()
     name = (f"HMM, new defaults ({default.observation} model, {'relative' if default.relative_rewards else 'absolute'} "
             f"rewards, beta {default.beta:g}, hold {default.hold_weight:g})")
@@ -300,7 +303,9 @@ def estimators(scene: Scene, fitted: dict[str, float], family: str = "") -> list
         (f"max-ent, hard min over grasps (beta {fitted['beta']:g})",
          lambda a: maxent_probabilities(goal_distances(scene, a.p, a.q), fitted["beta"])),
         (name, lambda a: hmm_probabilities(scene, default, a)),
-    ] + ([(ORACLE, lambda a: oracle_probabilities(scene, a.states, a.decisions))] if family == "operator" else [])
+    ] + {"operator": [(ORACLE, lambda a: oracle_probabilities(scene, a.states, a.decisions))],
+         "straight": [(ORACLE, lambda a: straight_oracle_probabilities(scene, a.p, a.q, a.twists, KINDS,
+                                                                       dt=1.0 / STRAIGHT_RATE))]}.get(family, [])
 
 
 # --- measures ---

@@ -158,9 +158,28 @@ def test_the_oracle_replays_the_operator_exactly_under_its_own_grasp_only():
         assert len(a.decisions) > 10
 
 
-def test_the_oracle_is_at_least_as_good_as_the_default_on_log_p(small_run):
-    """The exact posterior of the operator family scores the true goal no worse than the HMM."""
-    rows = dict(small_run[1]["families"]["operator"])
-    oracle = next(m for n, m in rows.items() if n.startswith("reference: the operator's own model"))
-    new, _ = new_defaults(small_run[1], "operator")
+@pytest.mark.parametrize("family", ["operator", "straight"])
+def test_the_oracle_is_better_than_the_default(small_run, family):
+    """The exact posterior of a generated family scores the true goal better than the HMM and
+    settles sooner."""
+    rows = dict(small_run[1]["families"][family])
+    oracle = next(m for n, m in rows.items() if n.startswith("reference: the generator's own model"))
+    new, _ = new_defaults(small_run[1], family)
     assert oracle["log_p"] > new["log_p"] and oracle["stable_s"] < new["stable_s"]
+
+
+@pytest.mark.parametrize("sigma", [0.15, 0.5, 2.0])
+def test_the_straight_oracles_direction_density_is_the_noisy_aims(sigma):
+    """bench/straight_oracle.py's closed form against sampled aims (e + sigma n, normalized):
+    it integrates to 1 over the sphere and gives each polar cap around e its sampled share."""
+    from straight_oracle import projected_normal_log_density
+
+    c = np.linspace(-1.0, 1.0, 20001)
+    density = np.exp([projected_normal_log_density(x, sigma) for x in c])
+    assert 2 * np.pi * np.trapezoid(density, c) == pytest.approx(1.0, abs=1e-4)
+    rng = np.random.default_rng(0)
+    aims = np.array([1.0, 0.0, 0.0]) + sigma * rng.standard_normal((200_000, 3))
+    cos = aims[:, 0] / np.linalg.norm(aims, axis=1)
+    for edge in (0.99, 0.9, 0.5, 0.0, -0.5):
+        inside = c >= edge
+        assert 2 * np.pi * np.trapezoid(density[inside], c[inside]) == pytest.approx(np.mean(cos >= edge), abs=5e-3)
