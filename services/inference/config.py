@@ -53,9 +53,11 @@ OBSERVATIONS = ("grasp", "keypoint", "mixture", "either")
 #: straight calibration approaches.)
 #:
 #: No setting that infers faster than the nearest-object and max-ent baselines keeps a wrong
-#: goal above 0.5 under 5 % of the operator's time: the operator's first moves toward C's
-#: approach keypoint (-y) fit D's grasps as well, and its first moves toward B's left
-#: approach (+y) fit A's (README, "Inference quality").
+#: goal above 0.5 under 5 % of the operator's time, and no calibrated estimator can: the exact
+#: posterior (the operator's own decision model, bench/operator_oracle.py) has 7.9 %, because
+#: the operator's first moves toward B's left approach (+y) are what A's grasps would do too,
+#: and its first moves toward D (-y) fit C's one grasp as well as D's three (README,
+#: "Inference quality").
 DEFAULT_BETA = 3.0
 
 
