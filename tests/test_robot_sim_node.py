@@ -214,3 +214,5 @@ def test_clipped_and_refused_input_is_logged_rate_limited_and_reported_by_get(ma
     [reply] = peer.get(Topic.SIM_CONTROL, ControlReply, ControlRequest(command="get"))
     assert reply.ok and "speed_clipped_commands 30" in reply.detail and "refused_closes 29" in reply.detail
     assert "motion_clipped_ticks" in reply.detail and "speed_scaled_ticks" in reply.detail
+    # the same counts are the node's counters, so the stats key and `rig health` show them
+    assert sim_side.counters["speed_clipped_commands"] == 30 and sim_side.counters["refused_closes"] == 29

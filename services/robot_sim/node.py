@@ -128,6 +128,7 @@ class SimNode:
         e.g. a sender stamping with wall time never moves the arm, a sender asking for 1 m/s
         gets 0.18, and the operator should know why rather than be left puzzled."""
         sim = self.sim
+        dict.update(self.node.counters, sim.counters())  # the core's counts (set, not added), also on the stats key
         for name, logged in self._counter_logged.items():
             count = getattr(sim, name)
             if count > logged and self._counter_warn[name].ready():
