@@ -114,12 +114,14 @@ def recover(node, wait_s: float | None = None) -> StudyContext | None:
             wait_s = float(os.environ.get(RECOVER_ENV, FIRST_START_S))
         except ValueError:
             wait_s = FIRST_START_S
+    from common.runtime import SHUTDOWN  # late: runtime is the entry point's, not a dependency
+
     start = time.monotonic()
     end = start + max(0.0, wait_s)
     key = context_key(node.rig)
-    while True:
+    while not SHUTDOWN.is_set():  # a stop signal during the wait: give up, the service exits
         left = end - time.monotonic()
-        for reply in node.session.get(key, timeout=max(0.1, min(1.0, left))):
+        for reply in node.session.get(key, timeout=max(0.1, min(0.25, left))):
             if reply.ok is not None:
                 try:
                     ctx = codec.decode(reply.ok.payload.to_bytes(), StudyContext)
@@ -135,7 +137,8 @@ def recover(node, wait_s: float | None = None) -> StudyContext | None:
                 return ctx
         if time.monotonic() >= end:
             return None
-        time.sleep(0.05)  # nobody answered yet: the peers are still reconnecting
+        SHUTDOWN.wait(0.05)  # nobody answered yet: the peers are still reconnecting
+    return None
 
 
 def continue_numbering(publisher, seq: int) -> None:

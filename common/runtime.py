@@ -115,6 +115,12 @@ class RateLoop:
             deadline += period
 
 
+#: Set by the SIGINT/SIGTERM handler of ``service_main`` with the service's stop event, for what
+#: runs before the service's body has the event: a restarted service waiting for the study's
+#: context (common.context.recover) gives up at once instead of holding the signal for seconds.
+SHUTDOWN = threading.Event()
+
+
 def service_main(name: str, description: str, add_args: Callable[[argparse.ArgumentParser], None] | None,
                  run: Run, argv: Sequence[str] | None = None) -> int:
     """Entry point shared by every ``python -m services.<name>``."""
@@ -136,6 +142,7 @@ def service_main(name: str, description: str, add_args: Callable[[argparse.Argum
     def on_signal(signum: int, _frame: object) -> None:
         logging.getLogger(f"sc.{name}").info("signal %d: stopping", signum)
         stop.set()
+        SHUTDOWN.set()
 
     signal.signal(signal.SIGINT, on_signal)
     signal.signal(signal.SIGTERM, on_signal)

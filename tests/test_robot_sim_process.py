@@ -30,3 +30,23 @@ def test_the_service_publishes_states_and_exits_0_within_2s_of_sigterm(make_node
     assert rc == 0
     assert elapsed < 2.0
     assert wait_for(lambda: "robot_sim" not in alive, timeout=5)  # its liveliness token went with it
+
+
+@pytest.mark.parametrize("service", [["services.robot_sim"], ["services.input", "--source", "simulated"]],
+                         ids=["robot_sim", "input"])
+def test_a_restarted_service_waiting_for_the_study_context_exits_0_soon_after_sigterm(rig, endpoint, monkeypatch,
+                                                                                    service):
+    """Restarted by the launcher (SC_RECOVER_S set), a service asks for the running study's
+    context before it acts; with no study on the rig it would wait the whole 20 s. A SIGTERM
+    during that wait ends it within 2 s, cleanly (common.runtime.SHUTDOWN)."""
+    monkeypatch.setenv("SC_RECOVER_S", "20")
+    with spawned(*service, "--rig", rig, "--connect", endpoint, "--listen", "tcp/127.0.0.1:0",
+                 "--log-level", "WARNING") as proc:
+        time.sleep(4.0)  # started, signal handlers installed, waiting for the context
+        assert proc.poll() is None
+        t0 = time.monotonic()
+        proc.send_signal(signal.SIGTERM)
+        rc = proc.wait(timeout=20)
+        elapsed = time.monotonic() - t0
+    assert rc == 0
+    assert elapsed < 2.0
