@@ -121,7 +121,7 @@ def recover(node, wait_s: float | None = None) -> StudyContext | None:
     key = context_key(node.rig)
     while not SHUTDOWN.is_set():  # a stop signal during the wait: give up, the service exits
         left = end - time.monotonic()
-        for reply in node.session.get(key, timeout=max(0.1, min(0.25, left))):
+        for reply in node.session.get(key, timeout=max(0.1, min(1.0, left))):
             if reply.ok is not None:
                 try:
                     ctx = codec.decode(reply.ok.payload.to_bytes(), StudyContext)
