@@ -9,12 +9,12 @@ service that owns it (UserCommands from input, TrialEvents from the study) asks
 
 - True when the sample's session is registered for ``service``;
 - True when no session is registered for ``service`` at all (a rig without that service, as in
-  tests that drive a node by hand; a secured rig whose router ACL admits no registration
-  tokens: there the ACL itself decides who may put);
+  tests that drive a node by hand: then anyone is taken);
 - False otherwise: a second session on the rig, a script, a raw ``zenoh put`` (no SourceInfo).
 
 This is identification, not authentication: a deliberate impostor can declare a token or forge
-a SourceInfo. Stopping that is the secured rig's router ACL (services/router/secure.py).
+a SourceInfo. Stopping that is the secured rig's router ACL (services/router/secure.py), which
+also lets each account declare only its own service's registration tokens.
 The check costs about 1 us per sample and runs before the payload is decoded.
 """
 

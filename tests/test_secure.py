@@ -317,6 +317,28 @@ def test_only_the_study_runner_resets_or_sets_alpha_and_nobody_poses_as_robot_si
             assert len(replies) == 1 and replies[0].detail != "impostor", (topic, replies)
 
 
+def test_each_account_registers_its_own_sessions_and_none_registers_as_another(secured):
+    """The sender checks (common/senders.py) work on a secured rig: a service's registration
+    token alive/<service>/<zid> passes the ACL, another account's for that service does not."""
+    from common.senders import Senders
+
+    with ExitStack() as stack:
+        study = secured.node(stack, "study")
+        senders = Senders(study.session, secured.rig)
+        stack.callback(senders.undeclare)
+        user = secured.node(stack, "input")
+        user.announce()
+        assert wait_for(lambda: senders.registered("input") == {str(user.session.zid())}, timeout=5.0)
+        impostor = secured.node(stack, "arbiter")
+        token = impostor.session.liveliness().declare_token(
+            keys.sender_key(secured.rig, "input", str(impostor.session.zid())))
+        stack.callback(token.undeclare)
+        impostor.announce()
+        assert wait_for(lambda: senders.registered("arbiter") == {str(impostor.session.zid())}, timeout=5.0)
+        time.sleep(0.3)
+        assert senders.registered("input") == {str(user.session.zid())}
+
+
 @pytest.mark.timeout(240)
 def test_a_secured_rig_runs_a_trial_and_the_viewer_gets_the_holograms_and_nothing_else(secured):
     """Every service on its own account (lockstep, in this process): the trial completes, so the

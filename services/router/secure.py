@@ -20,7 +20,8 @@ message it receives from a client, ingress, and sends to one, egress), for keys 
 ``sc/<rig>/``:
 
 - every service may subscribe to any key of its rig, watch its liveliness tokens, declare its
-  own token ``alive/<service>`` (and no other: nobody can pose as robot_sim) and query ``scene``;
+  own token ``alive/<service>`` and its sessions' registration tokens ``alive/<service>/<zid>``
+  (and no other's: nobody can pose as robot_sim, or register as input) and query ``scene``;
   the router delivers it anything of its rig (egress);
 - puts: only the arbiter on ``robot/command`` (and ``arbiter/assist_plan``); only robot_sim on
   ``robot/state`` and ``robot/grasp_event``; input on ``input/user_command``; inference on
@@ -103,7 +104,10 @@ def access_control(rig: str) -> dict:
     subjects, policies = [], []
     for service in SERVICES:
         own = [f"{service}-token"]
-        rules.append(_rule(f"{service}-token", ["ingress"], ["liveliness_token"], [keys.alive_key(rig, service)]))
+        # its alive token and the registration tokens of its sessions (common/senders.py), so a
+        # consumer's sender check works here too and no account registers as another service
+        rules.append(_rule(f"{service}-token", ["ingress"], ["liveliness_token"],
+                           [keys.alive_key(rig, service), keys.alive_key(rig, service) + "/*"]))
         # its counters (common/stats.py), for python -m rig health
         rules.append(_rule(f"{service}-stats", ["ingress"], ["put"], [keys.stats_key(rig, service)]))
         own.append(f"{service}-stats")
