@@ -277,8 +277,10 @@ class RigProcesses:
         path = self.log_dir / f"{service}.log"
         return "\n".join(path.read_text().splitlines()[-lines:]) if path.exists() else ""
 
-    def stop(self, timeout: float = 3.0) -> dict[str, int]:
-        """SIGTERM every service, wait, kill stragglers; return the exit codes."""
+    def stop(self, timeout: float = 10.0) -> dict[str, int]:
+        """SIGTERM every service, wait, kill stragglers; return the exit codes. A service stops
+        well within a second on an idle machine; ``timeout`` is for a loaded one (the recorder
+        drains its queue and writes the segment's summary, which a kill would cost it)."""
         self._stopping.set()  # no restarts from here on
         if self._supervisor is not None:
             self._supervisor.join()
