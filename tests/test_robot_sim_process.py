@@ -12,6 +12,14 @@ from common.messages import RobotState
 from tests.conftest import spawned, wait_for
 
 
+def _sigterm(proc) -> tuple[int, float]:
+    """SIGTERM ``proc``; its exit code and the seconds it took to exit (at most 20 s waited)."""
+    t0 = time.monotonic()
+    proc.send_signal(signal.SIGTERM)
+    rc = proc.wait(timeout=20)
+    return rc, time.monotonic() - t0
+
+
 @pytest.mark.parametrize("mode", [[], ["--lockstep"]], ids=["real-time", "lockstep"])
 def test_the_service_publishes_states_and_exits_0_within_2s_of_sigterm(make_node, rig, endpoint, mode):
     observer = make_node("observer")  # listens on the test's endpoint; the service connects to it
@@ -23,10 +31,7 @@ def test_the_service_publishes_states_and_exits_0_within_2s_of_sigterm(make_node
         up = wait_for(lambda: "robot_sim" in alive and len(states) >= 3, timeout=15)
         assert up, f"no states from the service (exit code {proc.poll()})"
         assert [s.tick for s in states[:2]] == sorted(s.tick for s in states[:2])
-        t0 = time.monotonic()
-        proc.send_signal(signal.SIGTERM)
-        rc = proc.wait(timeout=5)
-        elapsed = time.monotonic() - t0
+        rc, elapsed = _sigterm(proc)
     assert rc == 0
     assert elapsed < 2.0
     assert wait_for(lambda: "robot_sim" not in alive, timeout=5)  # its liveliness token went with it
@@ -44,9 +49,6 @@ def test_a_restarted_service_waiting_for_the_study_context_exits_0_soon_after_si
                  "--log-level", "WARNING") as proc:
         time.sleep(4.0)  # started, signal handlers installed, waiting for the context
         assert proc.poll() is None
-        t0 = time.monotonic()
-        proc.send_signal(signal.SIGTERM)
-        rc = proc.wait(timeout=20)
-        elapsed = time.monotonic() - t0
+        rc, elapsed = _sigterm(proc)
     assert rc == 0
     assert elapsed < 2.0
