@@ -11,6 +11,9 @@ over each object's grasps, exactly how the operator draws) is then exact for thi
 calibrated by construction, and as sharp as the evidence allows. Where even it puts a wrong
 object above 0.5, the approach is ambiguous to anyone watching the same commands.
 
+Exact at alpha 0 (the operator family): with assistance, the operator's hand-over decisions
+draw noise the oracle does not know, so it has no row on the recorded family.
+
 A decision the hypothesis cannot produce (the real operator closed the gripper where the
 hypothesis would move, or the other way round) gets probability ``IMPOSSIBLE``, not 0, so that
 one odd decision does not end a hypothesis for good.
@@ -28,9 +31,10 @@ from services.input.simulated import OperatorConfig, SimulatedOperator
 
 __all__ = ["CLOSE", "LoggedOperator", "hypotheses", "oracle_probabilities"]
 
-#: A decision that closes the gripper (the other decisions are action indices 0-11, or None
-#: for one that pressed nothing: a hand-over).
+#: A decision is (action index 0-11, its speed fraction), (CLOSE, 0) for closing the gripper, or
+#: None for one that pressed nothing (a hand-over).
 CLOSE = -1
+Decision = tuple[int, float] | None
 IMPOSSIBLE = 1e-6
 #: How far a decision's speed fraction may be from the hypothesis's and still be its.
 SPEED_TOLERANCE = 1e-6
@@ -42,7 +46,7 @@ class LoggedOperator(SimulatedOperator):
 
     def __init__(self, *args, **kwargs) -> None:
         super().__init__(*args, **kwargs)
-        self.decisions: list[tuple[int, int | None]] = []
+        self.decisions: list[tuple[int, Decision]] = []
 
     def instruct(self, object_id: str, condition: str = "none") -> None:
         super().instruct(object_id, condition)
@@ -62,7 +66,7 @@ class _Hypothesis(SimulatedOperator):
     """The operator heading for one given grasp, pressing what it is told, scoring each decision."""
 
     def __init__(self, scene: Scene, config: OperatorConfig, object_id: str, grasp_index: int,
-                 observed: dict[int, int | None]) -> None:
+                 observed: dict[int, Decision]) -> None:
         super().__init__(scene, config, seed=0)
         self.instruct(object_id)
         self._use_grasp(self._objects[object_id].grasps[grasp_index], 0)
@@ -107,7 +111,7 @@ class _Hypothesis(SimulatedOperator):
         self._take(action, fractions, t)
 
 
-def hypotheses(scene: Scene, states: list[RobotState], decisions: list[tuple[int, tuple | None]],
+def hypotheses(scene: Scene, states: list[RobotState], decisions: list[tuple[int, Decision]],
                config: OperatorConfig | None = None) -> Iterator[tuple[list[_Hypothesis], np.ndarray]]:
     """Every grasp's hypothesis (scene order) and the log prior of each, advanced through
     ``states`` one at a time: yields after each state."""
@@ -121,7 +125,7 @@ def hypotheses(scene: Scene, states: list[RobotState], decisions: list[tuple[int
         yield hyps, log_prior
 
 
-def oracle_probabilities(scene: Scene, states: list[RobotState], decisions: list[tuple[int, tuple | None]],
+def oracle_probabilities(scene: Scene, states: list[RobotState], decisions: list[tuple[int, Decision]],
                          config: OperatorConfig | None = None) -> np.ndarray:
     """(T, G) object probabilities after each of ``states`` (the states the operator answered,
     in order) given its ``decisions`` (LoggedOperator.decisions of that approach)."""
