@@ -73,6 +73,7 @@ class Prepared:
         self.steps = np.zeros((b, t_max))
         self.observed = np.zeros((b, t_max), bool)
         self.repeat = np.zeros((b, t_max), bool)
+        self.held = np.zeros((b, t_max))                          # steps the action was held before
         self.rg = np.zeros((b, t_max, n, u), np.float32)          # rewards toward each grasp pose
         self.rk = np.zeros((b, t_max, n, u), np.float32)          # ... toward its next keypoint
         self.chosen = np.zeros((b, t_max), int)
@@ -82,7 +83,7 @@ class Prepared:
         for i, a in enumerate(approaches):
             est.reset()
             self.weights[i, :len(a)] = a.weights()
-            previous = None
+            previous, held = None, 0.0
             for t in range(len(a)):
                 covered = est.covered_s(int(a.stamps[t]))
                 self.steps[i, t] = covered / cfg.dt
@@ -93,6 +94,8 @@ class Prepared:
                 previous = action
                 if action is None:
                     continue
+                held = held if self.repeat[i, t] else 0.0
+                self.held[i, t], held = held, held + self.steps[i, t]
                 self.observed[i, t] = True
                 self.chosen[i, t] = action
                 index = progress.advance(*est.lagged_pose(a.p[t], a.q[t], int(a.stamps[t])))
@@ -127,8 +130,10 @@ class Prepared:
             return boltzmann(self.rk)
         return np.logaddexp(np.log(weight) + boltzmann(self.rk), np.log1p(-weight) + boltzmann(self.rg))
 
-    def forward(self, ll: np.ndarray, t_grasp: float, t_goal: float, floor: float, hold: float) -> np.ndarray:
-        """(B, T, G) goal probabilities: GraspHMM's predict / update over every approach at once."""
+    def forward(self, ll: np.ndarray, t_grasp: float, t_goal: float, floor: float, hold: float,
+                ramp_steps: float = 0.0) -> np.ndarray:
+        """(B, T, G) goal probabilities: GraspHMM's predict / update over every approach at once
+        (``ramp_steps``: InferenceConfig.evidence_ramp_s / dt, as observation.evidence_weight)."""
         b, t_max, n = ll.shape
         n_goals = len(self.counts)
         counts = self.counts if n == len(self.goal_of) else 2 * self.counts
@@ -147,7 +152,12 @@ class Prepared:
         into = tgo / max(n_goals - 1, 1) / c
         self_w = 1.0 - tg * multi - tgo - rate                      # stay - rate
         cross = rate - into
-        z = ll * (k * np.where(self.repeat, hold, 1.0)[..., None])
+        if ramp_steps > 0.0:
+            full = np.clip(ramp_steps - self.held, 0.0, self.steps)
+            exponent = full / ramp_steps + (self.steps - full) * hold
+        else:
+            exponent = self.steps * np.where(self.repeat, hold, 1.0)
+        z = ll * exponent[..., None]
         z = np.where(self.observed[..., None], z - z.max(axis=2, keepdims=True), 0.0)
         lik = np.exp(z)
         onehot = np.eye(n_goals)[goal_of]                           # (N, G)

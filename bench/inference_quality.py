@@ -71,6 +71,10 @@ STRAIGHT_RATE = 50.0
 EVAL_OPERATOR_SEEDS, CAL_OPERATOR_SEED0 = 10, 1000
 EVAL_STRAIGHT_SEEDS, CAL_STRAIGHT_SEED0 = 4, 100
 LOG_FLOOR = 1e-12
+#: A candidate default, not yet the study's: the evidence ramp (InferenceConfig.evidence_ramp_s)
+#: with the beta that goes with it on the calibration approaches (README, "Inference quality").
+RAMPED = InferenceConfig(evidence_ramp_s=0.1, beta=5.0)
+RAMPED_NAME = "HMM, new defaults + evidence ramp 0.1 s, beta 5 (candidate)"
 ORACLE = "reference: the generator's own model (exact posterior; not an estimator the rig can run)"
 
 
@@ -303,6 +307,7 @@ def estimators(scene: Scene, fitted: dict[str, float], family: str = "") -> list
         (f"max-ent, hard min over grasps (beta {fitted['beta']:g})",
          lambda a: maxent_probabilities(goal_distances(scene, a.p, a.q), fitted["beta"])),
         (name, lambda a: hmm_probabilities(scene, default, a)),
+        (RAMPED_NAME, lambda a: hmm_probabilities(scene, RAMPED, a)),
     ] + {"operator": [(ORACLE, lambda a: oracle_probabilities(scene, a.states, a.decisions))],
          "straight": [(ORACLE, lambda a: straight_oracle_probabilities(scene, a.p, a.q, a.twists, KINDS,
                                                                        dt=1.0 / STRAIGHT_RATE))]}.get(family, [])

@@ -82,6 +82,7 @@ def test_a_wrong_goal_is_above_one_half_for_under_5_percent_of_the_time(small_ru
          relative_rewards=False, lapse=0.05),
     dict(observation="either", beta=300.0, t_grasp=0.03, t_goal=0.001, hold_weight=0.1, keypoint_lag_s=0.2,
          belief_floor=1e-4, relative_rewards=False, lapse=0.0),
+    dict(evidence_ramp_s=0.1, beta=5.0),                     # the defaults with the evidence ramp
 ])
 def test_the_calibrations_batched_forward_is_the_estimators_arithmetic(setting):
     approaches = straight_family(SCENE, range(1))[::5] + operator_family(SCENE, range(1))[:1]
@@ -90,10 +91,29 @@ def test_the_calibrations_batched_forward_is_the_estimators_arithmetic(setting):
     weight = {"grasp": 0.0, "keypoint": 1.0, "mixture": cfg.keypoint_weight, "either": -1.0}[cfg.observation]
     ll = prepared.log_likelihood(cfg.beta, weight, cfg.relative_rewards, cfg.relative_least_m, cfg.lapse)
     batched = prepared.forward(ll, cfg.t_grasp, cfg.t_goal, cfg.belief_floor,
-                               cfg.hold_weight)
+                               cfg.hold_weight, cfg.evidence_ramp_s / cfg.dt)
     for i, a in enumerate(approaches):
         # float32 rewards in the batch: agreement to ~1e-5 of a probability, not to rounding
         np.testing.assert_allclose(batched[i, :len(a)], hmm_probabilities(SCENE, cfg, a), atol=2e-4)
+
+
+@pytest.mark.parametrize("rate_hz", [50.0, 100.0, 200.0])
+def test_the_evidence_ramp_gives_a_held_choice_one_unit_at_any_rate_and_a_slip_a_sliver(rate_hz):
+    """observation.evidence_weight with a 0.1 s ramp (5 nominal 0.02 s steps): a choice held
+    0.3 s weighs 1 + hold * (the 0.2 s after the ramp) whatever the command rate; a one-command
+    slip weighs its share of the ramp; ramp 0 is the old rule (the first command in full)."""
+    from services.inference.observation import evidence_weight
+
+    steps, ramp, hold = 50.0 / rate_hz, 5.0, 0.03
+    n = round(0.3 * rate_hz)
+    total, held = 0.0, 0.0
+    for k in range(n):
+        total += evidence_weight(steps, held, ramp, hold, new=k == 0)
+        held += steps
+    assert total == pytest.approx(1.0 + hold * 10.0)
+    assert evidence_weight(steps, 0.0, ramp, hold, new=True) == pytest.approx(steps / ramp)
+    assert evidence_weight(steps, 0.0, 0.0, hold, True) == steps
+    assert evidence_weight(steps, 7.0, 0.0, hold, False) == pytest.approx(steps * hold)
 
 
 def test_the_recorded_family_replays_an_input_recording_through_the_simulator(tmp_path):

@@ -119,6 +119,13 @@ class InferenceConfig:
     #: a second per decision (the simulated operator for 0.15 s, 15 commands at 100 Hz):
     #: counting every repeat as a new choice makes the belief overconfident.
     hold_weight: float = 0.03
+    #: How long (s, message time) a new action takes to count in full: each command of its
+    #: first ``evidence_ramp_s`` carries its share of one new choice's weight, the rest of it
+    #: hold_weight (observation.evidence_weight). A one-tick slip then weighs dt / ramp of a
+    #: choice held that long, and a choice weighs the same at every command rate. 0: a new
+    #: action's first command alone carries the full weight (what the study used). Measured,
+    #: not yet the default (README, "Inference quality").
+    evidence_ramp_s: float = 0.0
     #: Divide each state's rewards by its best action's reward before the Boltzmann
     #: (RewardModel.relative_likelihood): a person picks the direction that makes the most
     #: progress as readily 1 cm from the target as 30 cm from it, while absolute rewards make
@@ -159,6 +166,7 @@ class InferenceConfig:
         check("keypoint_bypass_radius", 0.0, 1.0)
         check("keypoint_lag_s", 0.0, 2.0)
         check("hold_weight", 0.0, 1.0)
+        check("evidence_ramp_s", 0.0, 2.0)
         check_bool("relative_rewards", self.relative_rewards)
         check("relative_least_m", 0.0, 1.0)
         check("lapse", 0.0, 1.0)

@@ -43,7 +43,9 @@ Beyond the paper (each a setting, off in the "paper" preset): ``relative_rewards
 each state's rewards by its best action's before the Boltzmann; ``lapse`` mixes in a uniform
 slip; ``hold_weight`` weighs a command repeating the previous command's action (a held stick)
 less than a new choice: its likelihood is raised to hold_weight * k instead of k (the
-transition still covers its whole time).
+transition still covers its whole time); ``evidence_ramp_s`` (off by default) spreads a new
+choice's weight over its first seconds instead of its first command
+(``observation.evidence_weight``).
 """
 
 from __future__ import annotations
@@ -58,6 +60,7 @@ from common.messages import Belief, RobotState, Scene, UserCommand
 from common.scene import grasp_ids
 from services.inference.config import InferenceConfig
 from services.inference.hmm import GraspHMM
+from services.inference.observation import evidence_weight
 from services.inference.progress import KeypointProgress, keypoint_poses
 from services.inference.reward_model import RewardModel
 
@@ -105,6 +108,8 @@ class GoalEstimator:
             self._weight = 1.0 if config.observation == "keypoint" else config.keypoint_weight
         self.trial_id = 0
         self._previous_action: int | None = None     # the previous command's action (hold_weight)
+        self._held = 0.0                              # nominal steps it has been held (evidence_ramp_s)
+        self._ramp_steps = config.evidence_ramp_s / config.dt
         self._lag_ns = round(config.keypoint_lag_s * 1e9)
         self._poses: deque[tuple[int, np.ndarray, np.ndarray]] = deque()   # (stamp, p, q) for the lag
         self._max_gap_ns = round(config.max_gap * 1e9)
@@ -120,7 +125,7 @@ class GoalEstimator:
         self.hmm.reset()
         if self.progress is not None:
             self.progress.reset()
-        self._previous_action = None
+        self._previous_action, self._held = None, 0.0
         self._poses.clear()
         self._last_stamp_ns = 0
         self._last = self._belief(None, None, None)
@@ -154,7 +159,10 @@ class GoalEstimator:
             self.hmm.predict(steps)
         else:
             p, q = pose_arrays(state.gripper_pose)
-            weight = steps if action != self._previous_action else steps * cfg.hold_weight
+            new = action != self._previous_action
+            self._held = 0.0 if new else self._held
+            weight = evidence_weight(steps, self._held, self._ramp_steps, cfg.hold_weight, new)
+            self._held += steps
             self.hmm.update(self.likelihood(p, q, action, weight, user.stamp_ns), validate=False, steps=steps)
         if covered != 0.0:
             self._previous_action = action

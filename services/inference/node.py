@@ -241,6 +241,7 @@ _FLAGS = (("--t-grasp", "t_grasp", float), ("--t-goal", "t_goal", float), ("--be
           ("--w-rot", "w_rot", float), ("--belief-floor", "belief_floor", float),
           ("--observation", "observation", str), ("--keypoint-weight", "keypoint_weight", float),
           ("--keypoint-lag", "keypoint_lag_s", float), ("--hold-weight", "hold_weight", float),
+          ("--evidence-ramp", "evidence_ramp_s", float),
           ("--lapse", "lapse", float), ("--relative-least", "relative_least_m", float),
           ("--keypoint-tol", "keypoint_position_tol", float), ("--keypoint-angle-tol", "keypoint_angle_tol", float),
           ("--keypoint-bypass", "keypoint_bypass_radius", float),
@@ -265,6 +266,8 @@ def add_args(parser: argparse.ArgumentParser) -> None:
         "keypoint_weight": f"weight of the keypoint model in the mixture (default {d.keypoint_weight})",
         "keypoint_lag_s": f"keypoints advance at the pose this long ago, s (default {d.keypoint_lag_s})",
         "hold_weight": f"evidence weight of a repeated action relative to a new one (default {d.hold_weight})",
+        "evidence_ramp_s": f"a new action counts in full over its first this many s (default {d.evidence_ramp_s:g}: "
+                           "its first command)",
         "lapse": f"chance a command is a slip, any action alike (default {d.lapse})",
         "relative_least_m": f"least scale of relative rewards, m (default {d.relative_least_m})",
         "keypoint_position_tol": f"a keypoint is reached within this, m (default {d.keypoint_position_tol})",

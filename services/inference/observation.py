@@ -17,7 +17,7 @@ import numpy as np
 
 from common.geometry import DEFAULT_W_ROT, pose_distance, tau
 
-__all__ = ["rewards", "boltzmann_log_likelihood", "boltzmann_likelihood"]
+__all__ = ["rewards", "boltzmann_log_likelihood", "boltzmann_likelihood", "evidence_weight"]
 
 
 def rewards(p: np.ndarray, q: np.ndarray, grasp_p: np.ndarray, grasp_q: np.ndarray,
@@ -56,3 +56,15 @@ def boltzmann_log_likelihood(rewards: np.ndarray, chosen: int, beta: float) -> n
 def boltzmann_likelihood(rewards: np.ndarray, chosen: int, beta: float) -> np.ndarray:
     """p(u = chosen | x) for every state x (Eq. 4 with beta), from ``rewards`` (N, |U|): (N,)."""
     return np.exp(boltzmann_log_likelihood(rewards, chosen, beta))
+
+
+def evidence_weight(steps: float, held: float, ramp: float, hold: float, new: bool) -> float:
+    """The exponent of one command's likelihood: ``steps`` nominal steps of an action held for
+    ``held`` steps before it (``new``: it differs from the previous command's). With ``ramp``
+    (steps) > 0 the action's first ``ramp`` steps share one choice's weight, 1, and every step
+    after them weighs ``hold``; with ramp 0 a new action's command weighs ``steps`` and a
+    repeat ``hold * steps`` (InferenceConfig.hold_weight, evidence_ramp_s)."""
+    if ramp <= 0.0:
+        return steps if new else steps * hold
+    full = min(steps, max(0.0, ramp - held))
+    return full / ramp + (steps - full) * hold
