@@ -123,7 +123,9 @@ def test_reset_over_the_control_queryable_and_the_scene_is_served(make_node):
     rec = Recorder(peer)
     commands = peer.publisher(Topic.ROBOT_COMMAND)
     with running(sim_side, ArmSim(SCENE)):
-        assert fetch_scene(peer) == SCENE
+        served: list = []
+        assert wait_for(lambda: served.append(fetch_scene(peer, timeout=0.5)) or served[-1] is not None, timeout=10.0)
+        assert served[-1] == SCENE
         assert wait_for(lambda: rec.latest() is not None)
         for _ in range(20):
             state = rec.latest()
@@ -175,7 +177,9 @@ def test_lockstep_waits_for_the_answer_to_each_state_and_is_deterministic(make_n
 
     rec.on_state = answer
     sim_node = SimNode(sim_side, ArmSim(SCENE, config))
-    assert fetch_scene(peer) is not None  # the route to the peer's subscriber is up before state 1
+    # the route to the peer's subscriber is up before state 1 (a query before the queryable's
+    # declaration has reached the peer gets no reply: ask until one comes)
+    assert wait_for(lambda: fetch_scene(peer, timeout=0.5) is not None, timeout=10.0)
     stop = threading.Event()
     thread = threading.Thread(target=sim_node.run, args=(stop,), daemon=True)
     thread.start()
