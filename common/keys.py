@@ -143,9 +143,9 @@ def sender_key(rig: str, service: str, zid: str) -> str:
     return f"{alive_key(rig, service)}/{check_rig(zid)}"
 
 
-def sender_prefix(rig: str) -> str:
-    """Key expression matching every registration token of ``rig``."""
-    return f"{ROOT}/{check_rig(rig)}/alive/*/*"
+def sender_prefix(rig: str, service: str = "*") -> str:
+    """Key expression matching every registration token of ``rig`` (of ``service`` only, if given)."""
+    return f"{ROOT}/{check_rig(rig)}/alive/{service if service == '*' else check_rig(service)}/*"
 
 
 def sender_of(key: str) -> tuple[str, str]:

@@ -138,6 +138,7 @@ def service_main(name: str, description: str, add_args: Callable[[argparse.Argum
     except ValueError as exc:
         parser.error(str(exc))
     stop = threading.Event()
+    SHUTDOWN.clear()
 
     def on_signal(signum: int, _frame: object) -> None:
         logging.getLogger(f"sc.{name}").info("signal %d: stopping", signum)

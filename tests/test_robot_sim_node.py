@@ -123,9 +123,8 @@ def test_reset_over_the_control_queryable_and_the_scene_is_served(make_node):
     rec = Recorder(peer)
     commands = peer.publisher(Topic.ROBOT_COMMAND)
     with running(sim_side, ArmSim(SCENE)):
-        served: list = []
-        assert wait_for(lambda: served.append(fetch_scene(peer, timeout=0.5)) or served[-1] is not None, timeout=10.0)
-        assert served[-1] == SCENE
+        assert wait_for(lambda: fetch_scene(peer, timeout=0.5) is not None, timeout=10.0)  # the queryable reached us
+        assert fetch_scene(peer) == SCENE
         assert wait_for(lambda: rec.latest() is not None)
         for _ in range(20):
             state = rec.latest()

@@ -107,7 +107,7 @@ def access_control(rig: str) -> dict:
         # its alive token and the registration tokens of its sessions (common/senders.py), so a
         # consumer's sender check works here too and no account registers as another service
         rules.append(_rule(f"{service}-token", ["ingress"], ["liveliness_token"],
-                           [keys.alive_key(rig, service), keys.alive_key(rig, service) + "/*"]))
+                           [keys.alive_key(rig, service), keys.sender_prefix(rig, service)]))
         # its counters (common/stats.py), for python -m rig health
         rules.append(_rule(f"{service}-stats", ["ingress"], ["put"], [keys.stats_key(rig, service)]))
         own.append(f"{service}-stats")
