@@ -99,6 +99,7 @@ services:
     command: ["sc-service", "input", "--source", "simulated", "--seed", "${SC_SEED:-0}"]
     environment:
       <<: *env
+      SC_LOCKSTEP: ${SC_LOCKSTEP:-0}
       SC_ARGS: ${SC_INPUT_ARGS:-}
     healthcheck:
       <<: *health
@@ -110,6 +111,7 @@ services:
               "--foxglove-port", "${SC_FOXGLOVE_PORT:-8765}", "--https-port", "${SC_HTTPS_PORT:-8443}"]
     environment:
       <<: *env
+      SC_LOCKSTEP: ${SC_LOCKSTEP:-0}
       SC_ARGS: ${SC_VIZ_ARGS:-}
     volumes: ["rig-data:/data"]
     healthcheck:

@@ -279,6 +279,7 @@ class AssistPlan(Message):
     keypoints of the most likely grasp, in order. ``u_r``: the assistive command (None when
     there is no target). ``u_h``: the user's command. ``u_star``: the blended command.
     ``fallback``: assistance disabled (pure teleoperation) because of ``fallback_reason``.
+    ``state_seq``: the RobotState this plan answers (its RobotCommand's ``state_seq``).
     """
 
     target_goal: Id | None = None
@@ -293,6 +294,7 @@ class AssistPlan(Message):
     fallback: bool = False
     fallback_reason: Text | None = None
     trial_id: Count = 0
+    state_seq: Count = 0
 
 
 # --- visualization --------------------------------------------------------------------------
@@ -321,11 +323,16 @@ class Hologram(msgspec.Struct, frozen=True, kw_only=True):
 
 
 class HologramScene(Message):
-    """The full set of holograms for the current visualization ``condition``."""
+    """Holograms for the current visualization ``condition``: the changes of one input, or a
+    keyframe (a deleteall of every namespace, then the whole set). ``state_seq``: in lockstep, the
+    changes of the AssistPlan answering that RobotState (published for every plan, empty when
+    nothing changed), so the simulated operator knows the headset shows everything up to it; 0
+    otherwise."""
 
     condition: Condition = "none"
     items: Annotated[list[Hologram], msgspec.Meta(max_length=MAX_HOLOGRAMS)] = []
     trial_id: Count = 0
+    state_seq: Count = 0
 
 
 class AnchorTransform(Message):
@@ -345,7 +352,11 @@ class TrialEvent(Message, kw_only=True):
     ``kind``: round_start, trial_start, trial_end, round_end, skip. ``trial_id``: increases
     per trial. ``object``: the instructed object letter. ``alpha``: the round's arbitration
     factor (None: leave the arbiter's alpha as it is). ``condition``: the participant's visualization condition. ``attempt``: failed
-    grasps so far on this object. ``success``: for trial_end.
+    grasps so far on this object. ``success``: for trial_end. ``seed``: the participant's seed
+    (``ParticipantInfo.seed``, or the trial's ``--seed``): a simulated operator draws this
+    attempt's randomness from it with the round, object and attempt
+    (``services.input.simulated.attempt_seed``), and, with ``--population``, its parameters
+    (None: the operator keeps its own stream).
     """
 
     kind: Literal["round_start", "trial_start", "trial_end", "round_end", "skip"]
@@ -356,6 +367,7 @@ class TrialEvent(Message, kw_only=True):
     condition: Condition = "none"
     attempt: Count = 0
     success: bool | None = None
+    seed: int | None = None
 
 
 class TrialAck(Message, kw_only=True):

@@ -195,6 +195,7 @@ class Node:
         self._sender_token: zenoh.LivelinessToken | None = None
         self._senders: Senders | None = None
         self._foreign_logs: dict[str, Throttle] = {}
+        self._querier_source: zenoh.SourceInfo | None = None
         self.closing = False  # set by close(): messages still arriving are dropped, and what a handler raises is not a bug
 
     # --- naming ---
@@ -283,10 +284,10 @@ class Node:
 
         threading.Thread(target=pump, name=f"{self.name}-ordered", daemon=True).start()
 
-    def latest(self, topic: Topic) -> Latest:
-        """A latest-only channel fed by a subscription to ``topic``."""
+    def latest(self, topic: Topic, only_from: str | None = None) -> Latest:
+        """A latest-only channel fed by a subscription to ``topic`` (``only_from``: as in ``subscribe``)."""
         chan: Latest = Latest()
-        self.subscribe(topic, chan.offer)
+        self.subscribe(topic, chan.offer, only_from=only_from)
         return chan
 
     def _deliver(self, key: str, payload: bytes, cls: type[T], handler: Callable[[T], None]) -> None:
@@ -337,46 +338,66 @@ class Node:
             return None
 
     # --- queries ---
-    def queryable(self, topic: Topic, handler: Callable[[Message | None], msgspec.Struct]) -> None:
+    def queryable(self, topic: Topic, handler: Callable[[Message | None], msgspec.Struct],
+                  only_from: str | None = None,
+                  foreign: Callable[[Message | None], msgspec.Struct | None] | None = None) -> None:
         """Answer queries on ``topic``: ``handler`` gets the decoded request (None when the query
         has no payload) and returns the reply message. Undecodable requests are counted and get
-        no reply."""
+        no reply. ``only_from``: requests of other sessions than that service's (common.senders)
+        go to ``foreign`` instead (it may answer, e.g. a read-only request, or refuse), or, with
+        no ``foreign``, are counted in ``counters["foreign_<topic>"]`` and get no reply."""
         cls = keys.TOPIC_TYPES[topic]
         key = self.key(topic)
         stats = self.key_stats(key)
         replies = [0]
         stats.count_sent(lambda: replies[0])
+        senders = self.senders if only_from is not None else None
 
         def on_query(query: zenoh.Query) -> None:
             stats.received += 1
+            admitted = senders is None or senders.admits(only_from, query)  # type: ignore[arg-type]
+            if not admitted and foreign is None:
+                self._foreign(topic, only_from)  # type: ignore[arg-type]
+                return
             request = None
             if query.payload is not None:
                 request = self._decode(key, query.payload.to_bytes(), cls)
                 if request is None:
                     return
             try:
-                reply = handler(request)
+                reply = handler(request) if admitted else foreign(request)  # type: ignore[misc]
             except Exception:
                 self.log.exception("queryable %s failed", key)
                 return
-            query.reply(key, codec.encode(reply))
-            replies[0] += 1
+            if reply is not None:
+                query.reply(key, codec.encode(reply))
+                replies[0] += 1
 
         self._entities.append(self.session.declare_queryable(key, on_query))
 
     def get(self, topic: Topic, reply_type: type[T], request: Message | None = None, timeout: float = 2.0) -> list[T]:
-        """Query ``topic`` and return the valid replies (decoded as ``reply_type``)."""
+        """Query ``topic`` and return the valid replies (decoded as ``reply_type``). The query
+        names this node's session as its sender, as every put does (common.senders)."""
         key = self.key(topic)
         stats = self.key_stats(key)
         payload = codec.encode(request) if request is not None else None
         out: list[T] = []
-        for reply in self.session.get(key, payload=payload, timeout=timeout):
+        for reply in self.session.get(key, payload=payload, timeout=timeout, source_info=self._query_source(key)):
             if reply.ok is not None:
                 stats.received += 1
                 msg = self._decode(key, reply.ok.payload.to_bytes(), reply_type)
                 if msg is not None:
                     out.append(msg)
         return out
+
+    def _query_source(self, key: str) -> zenoh.SourceInfo:
+        """The SourceInfo of this node's queries: an entity of its session (a querier, declared on
+        the first query; zenoh has no other way to name one)."""
+        if self._querier_source is None:
+            querier = self.session.declare_querier(key)
+            self._entities.append(querier)
+            self._querier_source = zenoh.SourceInfo(querier.id, 0)
+        return self._querier_source
 
     # --- liveliness ---
     def announce(self) -> None:

@@ -175,6 +175,8 @@ def cmd_study(args: argparse.Namespace) -> int:
         print(f"python -m rig study: error: {exc}", file=sys.stderr)
         return 2
     out = Path(args.out)
+    if args.inprocess:
+        return _study_inprocess(settings, out, args.workers)
     total = args.participants * 4 * len(args.objects)
     stop = threading.Event()
     signal.signal(signal.SIGINT, lambda *_: stop.set())
@@ -201,6 +203,25 @@ def cmd_study(args: argparse.Namespace) -> int:
     if run.faults or run.restarts:
         print(f"rig faults: {run.faults} trials interrupted and run again, {run.restarts} service processes "
               "restarted (see faults.csv)")
+    for name, path in run.files.items():
+        print(f"  {name}: {path}")
+    if run.note:
+        print(f"rig study: {run.note}", file=sys.stderr)
+    return 0
+
+
+def _study_inprocess(settings, out: Path, workers: int | None) -> int:
+    """``rig study --inprocess``: the same protocol, trials and tables with the cores in process."""
+    from rig.inprocess_study import run_inprocess_study
+    from rig.study import StudyError
+
+    try:
+        run = run_inprocess_study(settings, out, workers)
+    except StudyError as exc:
+        print(f"rig study failed: {exc}", file=sys.stderr)
+        return 1
+    print(f"{len(run.participants_done)} participants, {run.trials} trials in {run.wall_s:.0f} s in process "
+          f"({run.trials_per_minute:.1f} trials/min, {run.sim_per_wall:.2f} simulated s per wall s)")
     for name, path in run.files.items():
         print(f"  {name}: {path}")
     if run.note:
@@ -286,6 +307,11 @@ def main(argv: list[str] | None = None) -> int:
     study.add_argument("--max-attempt", type=float, default=60.0,
                        help="sim seconds one grasp attempt may take before it counts as failed (default 60)")
     study.add_argument("--scene", default=DEFAULT_SCENE, help="scene file (default: the project's default scene)")
+    study.add_argument("--inprocess", action="store_true",
+                       help="wire the cores in process (no zenoh, no recordings): the same trials and tables, "
+                            "the reference the multi-process study is compared with (rig/inprocess_study.py)")
+    study.add_argument("--workers", type=int, default=None,
+                       help="with --inprocess: participants run side by side in this many processes (default: cores)")
     from rig.health import add_args as health_args
 
     health = sub.add_parser("health", help="a running rig's stats table (exit 1 when a service is missing)",

@@ -50,6 +50,8 @@ log = logging.getLogger("sc.rig")
 #: (SIGINT/SIGTERM: a Ctrl-C reaches the whole process group before ``stop``), and 2, a
 #: configuration the service refused (a restart would refuse it again).
 NOT_RESTARTED = (0, 2)
+#: The services that take part in the lockstep protocol (each has a ``--lockstep`` flag).
+LOCKSTEP_SERVICES = ("robot_sim", "arbiter", "input", "viz_bridge")
 _PR_SET_PDEATHSIG = 1
 _libc = ctypes.CDLL(None, use_errno=True) if sys.platform.startswith("linux") else None
 
@@ -190,7 +192,7 @@ class RigProcesses:
             cmd += ["--listen", self.endpoint]
         else:
             cmd += ["--connect", self.endpoint, "--listen", "tcp/127.0.0.1:0"]
-        if self.lockstep and service in ("robot_sim", "arbiter"):
+        if self.lockstep and service in LOCKSTEP_SERVICES:
             cmd.append("--lockstep")
         if service == "input":
             cmd += ["--source", "simulated"]

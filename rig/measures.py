@@ -35,7 +35,7 @@ import numpy as np
 from common.geometry import ActionSet, pose_arrays, pose_distance
 from common.messages import Belief, GraspEvent, RobotState, Scene, UserCommand
 
-__all__ = ["MAX_FAILURES", "TrialMeasures", "TrialLog", "CommandGate", "distance_to_object"]
+__all__ = ["MAX_FAILURES", "TrialMeasures", "TrialLog", "CommandGate", "attempt_overdue", "distance_to_object"]
 
 #: The protocol's limit: four failed grasps on an object and it is skipped.
 MAX_FAILURES = 4
@@ -63,11 +63,20 @@ class TrialMeasures:
 
 @dataclass
 class TrialLog:
-    """Accumulates one trial's messages and turns them into TrialMeasures."""
+    """Accumulates one trial's messages and turns them into TrialMeasures.
+
+    A trial is one or more attempts, each with its own trial_id (the states of the running
+    attempt are fed to ``on_state``). An attempt ends at its first success or failure, or, with
+    ``max_attempt_s``, at its first state more than that after the attempt's first state (a
+    timeout: a failed grasp, the operator gave up); whatever comes of an ended attempt later (a
+    second failure before the next attempt's reset, a grasp after the timeout) is not its. The
+    orchestrator, the in-process simulation and the recording's replay all end attempts by
+    these rules, so their failure counts agree whatever the timing."""
 
     object: str
     alpha: float
     seed: int = 0
+    max_attempt_s: float | None = None
     actions: ActionSet = field(default_factory=ActionSet)
     start_ns: int | None = None
     input_ticks: int = 0
@@ -81,10 +90,24 @@ class TrialLog:
     _last_mode: str | None = None
     _first_switches: int | None = None
     _last_switches: int = 0
+    attempt_id: int | None = None  # trial_id of the attempt whose states came last
+    attempt_start_ns: int | None = None  # stamp of its first state
+    _ended: set[int] = field(default_factory=set)  # trial_ids of the attempts that ended
 
     def on_state(self, state: RobotState) -> None:
+        """A state of the running attempt (the first of a new trial_id opens the attempt)."""
         if self.start_ns is None:
             self.start_ns = state.stamp_ns
+        if state.trial_id != self.attempt_id:
+            self.attempt_id, self.attempt_start_ns = state.trial_id, state.stamp_ns
+        elif (self.max_attempt_s is not None and state.trial_id not in self._ended and self.success_ns is None
+              and attempt_overdue(self.attempt_start_ns, state.stamp_ns, self.max_attempt_s)):  # type: ignore[arg-type]
+            self._ended.add(state.trial_id)
+            self.failures += 1  # ran out of time: a failed grasp
+
+    def attempt_over(self, trial_id: int) -> bool:
+        """Whether attempt ``trial_id`` has ended (its grasp succeeded or failed, or it timed out)."""
+        return trial_id in self._ended
 
     def on_user(self, cmd: UserCommand) -> None:
         """Count ``cmd`` if it arrives after the trial's first state and before its success."""
@@ -119,11 +142,12 @@ class TrialLog:
             self.correct_goal_ns = belief.stamp_ns
 
     def on_grasp(self, event: GraspEvent) -> None:
-        if self.success_ns is not None:
+        if self.success_ns is not None or event.trial_id in self._ended or event.outcome not in ("success", "failure"):
             return
+        self._ended.add(event.trial_id)
         if event.outcome == "success" and event.object == self.object:
             self.success_ns, self.grasp = event.stamp_ns, event.grasp
-        elif event.outcome in ("success", "failure"):
+        else:
             self.failures += 1  # closing on the wrong object is a failed grasp of this one
 
     @property
@@ -263,7 +287,13 @@ class CommandGate:
         if attempt.first_ns is None or (attempt.end_ns is not None and stamp_ns >= attempt.end_ns):
             return False
         # The orchestrator's timeout, in the same arithmetic: overdue once more than max_attempt_s.
-        return self.max_attempt_s is None or not (stamp_ns - attempt.first_ns) * 1e-9 > self.max_attempt_s
+        return self.max_attempt_s is None or not attempt_overdue(attempt.first_ns, stamp_ns, self.max_attempt_s)
+
+
+def attempt_overdue(first_ns: int, stamp_ns: int, max_attempt_s: float) -> bool:
+    """Whether a state stamped ``stamp_ns`` is past an attempt's time limit (its first state was
+    stamped ``first_ns``): more than ``max_attempt_s`` after it. One arithmetic for every reader."""
+    return (stamp_ns - first_ns) * 1e-9 > max_attempt_s
 
 
 def distance_to_object(scene: Scene, state: RobotState, object_id: str) -> float:

@@ -123,7 +123,7 @@ class Orchestrator:
         self._log: TrialLog | None = None
         self._gate: CommandGate | None = None  # which UserCommands are the running trial's
         self._trial_id = 0
-        self._attempt_start_ns: int | None = None
+        self._stalled: str | None = None  # why the running attempt cannot go on (lockstep stall)
         self._belief: Belief | None = None
         self._state: RobotState | None = None
         self._events = node.publisher(Topic.TRIAL_EVENT)
@@ -144,7 +144,7 @@ class Orchestrator:
     # --- message handlers (zenoh threads) ---
     def _on_state(self, state: RobotState) -> None:
         with self._lock:
-            self._state = state
+            before, self._state = self._state, state
             self._states_seen += 1
             log, gate = self._log, self._gate
             if log is None or gate is None:
@@ -152,15 +152,20 @@ class Orchestrator:
             released = gate.on_state(state)  # every state: the answers to older ones are now decided
             current = state.trial_id == self._trial_id
             if current:
+                if (before is not None and before.trial_id == state.trial_id and before.tick == state.tick
+                        and state.seq > before.seq and self._stalled is None):
+                    # robot_sim asked again: nothing answered tick `tick` within its lockstep timeout
+                    self._stalled = (f"lockstep stalled at tick {state.tick}: no command answered robot_sim's state "
+                                     f"within its lockstep timeout (an input of the loop is missing)")
+                    self._changed.notify_all()
+                over = log.attempt_over(state.trial_id)
                 log.on_state(state)
-                if self._attempt_start_ns is None:
-                    self._attempt_start_ns = state.stamp_ns
+                if log.attempt_over(state.trial_id) and not over:  # timed out: the only news a state can bring
+                    self._changed.notify_all()
             for cmd in released:
                 log.on_counted_user(cmd)
             if not current:
                 return
-            if self._attempt_overdue():  # the only news a state can bring the trial's loop (not 100 wake-ups a second)
-                self._changed.notify_all()
         if self.on_progress:
             self.on_progress(self._progress(state, log))
 
@@ -205,7 +210,7 @@ class Orchestrator:
         if belief is not None:
             goal = belief.inferred_goal or belief.most_likely_goal
             p = belief.goal_probabilities[belief.goal_ids.index(goal)]
-        start = self._attempt_start_ns or state.stamp_ns
+        start = log.attempt_start_ns or state.stamp_ns
         return Progress(log.object, log.alpha, log.failures + 1, (state.stamp_ns - start) * 1e-9,
                         belief.inferred_goal if belief else None, p, distance_to_object(self.scene, state, log.object))
 
@@ -284,7 +289,7 @@ class Orchestrator:
         stop = stop or threading.Event()
         faults = 0
         while True:
-            log = TrialLog(object_id, alpha, seed)
+            log = TrialLog(object_id, alpha, seed, max_attempt_s=self.max_attempt_s)
             try:
                 return self._run_once(log, object_id, alpha, round_, stop)
             except RigNotReady as exc:
@@ -308,14 +313,13 @@ class Orchestrator:
         self._check_alive("the start of the trial", needed)  # gone between trials: recover first
         self._control(Topic.ARBITER_CONTROL, ControlRequest(command="set_alpha", alpha=alpha))
         while log.failures < MAX_FAILURES and not log.done and not stop.is_set():
-            self.start_attempt(log, object_id, alpha, round_)
-            failures = log.failures
+            trial_id = self.start_attempt(log, object_id, alpha, round_)
             with self._lock:
-                while not (log.done or log.failures > failures or stop.is_set() or self._attempt_overdue()):
+                while not (log.done or log.attempt_over(trial_id) or stop.is_set()):
                     self._changed.wait(0.2)
                     self._check_alive(f"trial {self._trial_id}", needed)
-                if self._attempt_overdue() and not log.done and log.failures == failures:
-                    log.failures += 1  # ran out of time: a failed grasp
+                    if self._stalled is not None:
+                        raise RigNotReady(f"trial {self._trial_id}: {self._stalled}")
         with self._lock:  # the trial is over: decide the commands still held by what is known now
             if self._gate is not None and self._log is log:
                 for cmd in self._gate.release_all():
@@ -386,10 +390,12 @@ class Orchestrator:
         with self._lock:
             return self._state.stamp_ns if self._state is not None else 0
 
-    def _attempt_overdue(self) -> bool:
-        if self._state is None or self._attempt_start_ns is None:
-            return False
-        return (self._state.stamp_ns - self._attempt_start_ns) * 1e-9 > self.max_attempt_s
+    def number_trials_from(self, first: int) -> None:
+        """Number the coming trials from ``first`` on (never below what the rig used already): the
+        study numbers each participant's from its own base, so a participant's trial ids do not
+        depend on which rig ran it or who ran before on it."""
+        with self._lock:
+            self._trial_id = max(self._trial_id, first - 1)
 
     def start_attempt(self, log: TrialLog, object_id: str, alpha: float, round_: int) -> int:
         """Open a new trial for ``log``'s attempt: announce it until every INSTRUCTED service
@@ -399,9 +405,10 @@ class Orchestrator:
             if self._gate is None or self._log is not log:  # the trial's first attempt
                 self._gate = CommandGate(self.max_attempt_s)
             self._gate.start(self._trial_id)
-            self._log, self._attempt_start_ns, self._belief = log, None, None
+            self._log, self._belief, self._stalled = log, None, None
             self._ids.append(self._trial_id)
         self.announce(TrialEvent(kind="trial_start", trial_id=self._trial_id, round=round_, object=object_id,
-                                 alpha=alpha, condition=self.condition, attempt=log.failures))  # type: ignore[arg-type]
+                                 alpha=alpha, condition=self.condition, attempt=log.failures,  # type: ignore[arg-type]
+                                 seed=log.seed))
         self._control(Topic.SIM_CONTROL, ControlRequest(command="reset", trial_id=self._trial_id))
         return self._trial_id

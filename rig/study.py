@@ -53,7 +53,7 @@ from services.study.progress import Progress
 from services.study.protocol import CONDITIONS, ParticipantPlan, plan_study
 from services.study.session import StudySession
 
-__all__ = ["StudySettings", "StudyRun", "StudyError", "run_study", "completed", "write_tables", "run_analysis"]
+__all__ = ["StudySettings", "StudyRun", "StudyError", "run_study", "completed", "write_tables", "analyse", "run_analysis"]
 
 
 class StudyError(RuntimeError):
@@ -335,8 +335,15 @@ def run_study(settings: StudySettings, out: Path, progress: Callable[[dict], Non
     trials, surveys, faults = out / "trials.csv", out / "surveys.csv", out / "faults.csv"
     write_tables(out / "recordings", trials, surveys, settings.max_attempt_s, faults)
     run.files = {"trials.csv": trials, "surveys.csv": surveys, "faults.csv": faults}
+    analyse(plans, out, run)
+    return run
+
+
+def analyse(plans: list[ParticipantPlan], out: Path, run: StudyRun) -> None:
+    """Run the analysis on ``out``'s trials.csv and surveys.csv (files and note into ``run``);
+    with a condition nobody is in, only the note. StudyError if the analysis fails."""
     missing = [c for c in CONDITIONS if c not in {p.condition for p in plans}]
-    code, message = run_analysis(trials, surveys, out)
+    code, message = run_analysis(out / "trials.csv", out / "surveys.csv", out)
     if code == 0:
         run.files.update({name: out / name for name in ("results.md", "results.json", "figure.png", "figure.pdf")})
     elif code == 2 and missing:  # too few participants: not a failure of the study
@@ -349,7 +356,6 @@ def run_study(settings: StudySettings, out: Path, progress: Callable[[dict], Non
                     "or more adds the participants to this --out and analyses them all.")
     else:
         raise StudyError(f"the analysis failed (exit {code}): {message}")
-    return run
 
 
 def write_tables(recordings: Path, trials: Path, surveys: Path, max_attempt_s: float = 60.0,

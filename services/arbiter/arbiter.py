@@ -167,7 +167,7 @@ class Arbiter:
             u_r=_tuple(u_r) if u_r is not None else None,
             u_h=_tuple(u_h), u_star=_tuple(u_star), alpha=self._alpha,
             fallback=reason is not None, fallback_reason=reason,
-            trial_id=self.trial_id, stamp_ns=now,
+            trial_id=self.trial_id, state_seq=state.seq, stamp_ns=now,
         )
         return command, plan
 

@@ -12,8 +12,10 @@ each, counting a UserCommand replaced before it was answered in ``coalesced``.
 
 Real time: a worker thread answers as soon as a new RobotState or UserCommand arrives, with
 the latest of each (no timer tick). Lockstep: on state k it waits until it holds a
-UserCommand and a Belief with state_seq >= k (the belief only while inference is alive), or
-``lockstep_timeout_s`` of wall time, then answers state k once.
+UserCommand and a Belief with state_seq >= k (the belief only while inference is alive), then
+answers state k once; it never answers without them (each ``lockstep_timeout_s`` of waiting is
+counted in ``lockstep_timeouts`` and warned about), so the run cannot depend on the machine's
+load.
 """
 
 from __future__ import annotations
@@ -159,15 +161,27 @@ class ArbiterNode:
             state = self.inbox.take_state(POLL_S, answered_seq)
             if state is None:
                 continue
-            deadline = time.monotonic() + self.arbiter.config.lockstep_timeout_s
-            snapshot, complete = self.inbox.wait_answers(state, self.inference_alive, deadline, stop)
-            if stop.is_set():
-                return
+            snapshot, complete = self._await_answers(state, stop)
             if not complete:
-                self.lockstep_timeouts += 1
-                self._log_timeout(snapshot)
+                return  # stopped
             self._answer(snapshot)
             answered_seq = snapshot[0].seq
+
+    def _await_answers(self, state, stop: threading.Event) -> tuple[Snapshot, bool]:
+        """Wait for the user command and belief answering ``state`` (or the newest state, when
+        the simulator moved on), however long it takes: a state is never answered without its
+        inputs, which would make the run depend on the machine's load. Each
+        ``lockstep_timeout_s`` without them is counted and warned about (robot_sim asks again
+        and the orchestrator makes it a rig fault); only ``stop`` ends the wait unanswered."""
+        timeout = self.arbiter.config.lockstep_timeout_s
+        while True:
+            snapshot, complete = self.inbox.wait_answers(state, self.inference_alive, time.monotonic() + timeout, stop)
+            if complete or stop.is_set():
+                return snapshot, complete
+            self.lockstep_timeouts += 1
+            self.node.counters["lockstep_timeouts"] = self.lockstep_timeouts
+            self._log_timeout(snapshot)
+            state = snapshot[0]
 
     def _answer(self, snapshot: Snapshot) -> None:
         state, user, belief = snapshot
@@ -193,7 +207,7 @@ class ArbiterNode:
     def _log_timeout(self, snapshot: Snapshot) -> None:
         if self._warn.ready():
             state, user, belief = snapshot
-            self.log.warning("lockstep: state %d answered without %s after %.2f s (%d timeouts so far)",
+            self.log.warning("lockstep: state %d still waits for %s after %.2f s (%d timeouts so far)",
                              state.seq, "a user command" if user is None or user.state_seq < state.seq else "a belief",
                              self.arbiter.config.lockstep_timeout_s, self.lockstep_timeouts)
 

@@ -107,6 +107,7 @@ class GoalEstimator:
                                              config.keypoint_angle_tol, config.keypoint_bypass_radius)
             self._weight = 1.0 if config.observation == "keypoint" else config.keypoint_weight
         self.trial_id = 0
+        self._state_trial: int | None = None         # trial_id of the last state observed at
         self._previous_action: int | None = None     # the previous command's action (hold_weight)
         self._held = 0.0                              # nominal steps it has been held (evidence_ramp_s)
         self._ramp_steps = config.evidence_ramp_s / config.dt
@@ -147,8 +148,15 @@ class GoalEstimator:
         return self._last
 
     def observe(self, user: UserCommand, state: RobotState) -> Belief:
-        """One HMM step for ``user``, answering it at ``state``'s gripper pose."""
+        """One HMM step for ``user``, answering it at ``state``'s gripper pose. The first state of
+        the trial it was reset for (the simulator's reset into it) starts from the prior again:
+        commands answering the states between a trial's announcement and the reset (a rig that
+        ticks between trials) leave nothing behind."""
         start = time.perf_counter_ns()
+        if state.trial_id != self._state_trial:
+            if self._state_trial is not None and state.trial_id == self.trial_id:
+                self.reset(self.trial_id)
+            self._state_trial = state.trial_id
         cfg = self.config
         self.covered = covered = self.covered_s(user.stamp_ns)
         steps = 1.0 if covered == cfg.dt else covered / cfg.dt

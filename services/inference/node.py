@@ -28,8 +28,9 @@ they are decoded, so a flood from a stranger costs a check per sample and nothin
 
 A command is answered at the gripper pose of the RobotState it names (``state_seq``), so
 lockstep runs are deterministic: the last few states are kept by seq, and when the named state
-has not arrived yet the worker waits for it up to ``STATE_WAIT_S`` before using the newest. Live
-sources (state_seq 0) are answered at the newest state. An active command before any RobotState
+has not arrived yet the worker waits for it (until it or a newer state comes, or a newer command
+supersedes this one; never a wall-clock limit, which would make the answer depend on the
+machine's load). Live sources (state_seq 0) are answered at the newest state. An active command before any RobotState
 has no pose to score against and applies the transition only (logged).
 
 Resets: TrialEvent(kind="trial_start") starts the trial it names (acknowledged with a TrialAck,
@@ -61,14 +62,12 @@ from common.trials import TrialFollower
 from services.inference.config import OBSERVATIONS, PRESETS, InferenceConfig, preset
 from services.inference.estimator import GoalEstimator
 
-__all__ = ["NAME", "STATE_WAIT_S", "SCENE_TIMEOUT_S", "InferenceNode", "add_args", "config_from_args",
+__all__ = ["NAME", "SCENE_TIMEOUT_S", "InferenceNode", "add_args", "config_from_args",
            "resolve_scene", "serve", "run"]
 
 NAME = "inference"
 #: The service whose UserCommands are the rig's own (common.senders).
 INPUT_SERVICE = "input"
-#: How long a command waits for the RobotState it answers (s of wall time).
-STATE_WAIT_S = 0.005
 #: A larger gap in the input's seq is a jump of its numbering, not that many commands lost (10 s at 100 Hz).
 MAX_SEQ_GAP = 1000
 #: States kept by seq for commands that answer an older one (0.16 s at 100 Hz).
@@ -215,15 +214,19 @@ class InferenceNode:
             return user.state_seq in self._states
 
     def _state_for(self, user: UserCommand) -> RobotState | None:
-        """The state ``user`` answers, else the newest (waiting briefly for a late one)."""
+        """The state ``user`` answers, waiting for it as long as it may still come: until it or a
+        newer state is here, a newer command is waiting (this one is then answered at the
+        newest state: the answer nobody waits for), or the node stops. No wall-clock limit:
+        answering a command at another state than the one it names would make a lockstep run
+        depend on the machine's load (the arbiter waits for this belief, so nothing ticks
+        meanwhile). Live sources (no ``state_seq``) get the newest state at once."""
         with self._states_changed:
             if user.state_seq:
-                deadline = time.monotonic() + STATE_WAIT_S
                 while user.state_seq not in self._states and \
                         (self.latest is None or self.latest.seq < user.state_seq):
-                    left = deadline - time.monotonic()
-                    if left <= 0.0 or not self._states_changed.wait(left):
+                    if self._stop.is_set() or self._pending is not None:
                         break
+                    self._states_changed.wait(POLL_S)
                 if user.state_seq in self._states:
                     return self._states[user.state_seq]
             return self.latest

@@ -26,7 +26,7 @@ from typing import Callable
 
 from common.context import recover
 from common.keys import Topic
-from common.messages import HologramScene, ParticipantInfo, RobotState, TrialEvent, UserCommand
+from common.messages import HologramScene, RobotState, TrialEvent, UserCommand
 from common.runtime import RateLoop
 from common.scene import DEFAULT_SCENE, fetch_scene, load_scene
 from common.service import Node
@@ -38,7 +38,7 @@ from services.input.mapping import BUILTIN, load_mapping
 from services.input import population
 from services.input.operator_config import OperatorConfig
 from services.input.replay import RecordWriter, ReplaySource, read_recording
-from services.input.simulated import SimulatedOperator
+from services.input.simulated import SimulatedOperator, attempt_seed
 from services.input.source import CommandSource
 
 __all__ = ["add_args", "run", "publish_live", "publish_replay", "OperatorNode", "follow_trials_live"]
@@ -65,8 +65,11 @@ def add_args(p: argparse.ArgumentParser) -> None:
     g = p.add_argument_group("simulated operator (defaults: services/input/operator_config.py)")
     g.add_argument("--seed", type=int, default=0, help="random seed (default 0)")
     g.add_argument("--population", action="store_true",
-                   help="a simulated participant announced on study/participant becomes the operator, drawn from "
-                        "the fitted population with its seed (services/input/population.py)")
+                   help="each trial's operator is the participant its trial_start names by seed, drawn from the "
+                        "fitted population (services/input/population.py)")
+    g.add_argument("--lockstep", action="store_true",
+                   help="lockstep rig: answer a state only once the headset shows the holograms of the plan "
+                        "before it (when the trial's condition shows any and a viz bridge is on the rig)")
     g.add_argument("--scene", default=str(DEFAULT_SCENE),
                    help="scene TOML, or 'rig' to fetch it from the rig's scene queryable (default: shipped scene)")
     g.add_argument("--beta", type=float, help="Boltzmann rationality (default 8)")
@@ -131,51 +134,61 @@ def follow_trials_live(node: Node) -> TrialFollower:
 class OperatorNode:
     """Wires a SimulatedOperator to the rig: answers RobotStates, follows TrialEvents, and
     applies every HologramScene to the operator's headset view (the latest-applied view is what
-    its next decision sees; with no viz bridge on the rig it sees nothing: the "none" experience)."""
+    its next decision sees; with no viz bridge on the rig it sees nothing: the "none" experience).
+
+    Each trial_start instructs the operator for the attempt it announces, to begin at that
+    trial's first RobotState (the simulator's reset into it), with the attempt's own seed
+    (``attempt_seed`` of the event's participant seed, round, object and attempt) and, with
+    ``population``, the parameters of that participant (``population.draw(event.seed)``): so an
+    attempt's commands are a function of its seeds and the states and holograms it sees, never
+    of when the announcement arrived.
+
+    ``lockstep``: within a trial whose condition shows something and while a viz bridge is on the
+    rig, state k is answered only once the headset holds the bridge's changes for the plan
+    answering the state before it (``HologramScene.state_seq``): the holograms are applied by the
+    state they belong to, not by when they arrive. Nothing blocks a zenoh thread for it: a state
+    waits as the pending one and is answered from whichever callback completes it."""
 
     def __init__(self, node: Node, operator: SimulatedOperator, sink: Sink | None = None,
-                 population: bool = False) -> None:
+                 population: bool = False, lockstep: bool = False) -> None:
         self.operator = operator
-        self.participant: str | None = None
+        self.population = population
+        self.lockstep = lockstep
         self._lock = threading.Lock()  # states, holograms and trial events arrive on different zenoh threads
         self._sink = sink
         self._pub = node.publisher(Topic.USER_COMMAND)
         self.answered = 0
         self.holograms = 0
-        ctx = recover(node)  # restarted mid-study: the participant and the trial first (common/context.py)
-        if ctx is not None:
-            if population and ctx.participant is not None:
-                self.on_participant(ctx.participant)
-            if ctx.trial is not None:
-                self.on_trial_start(ctx.trial)
+        self._pending: RobotState | None = None  # lockstep: the state waiting for its holograms
+        self._answered: RobotState | None = None  # the last state answered
+        self._frame = 0  # state_seq of the newest HologramScene of a plan (lockstep)
+        self.waited = 0  # states that had to wait for their holograms
+        self.alive = node.watch_alive() if lockstep else None
+        ctx = recover(node)  # restarted mid-study: the trial first (common/context.py)
+        if ctx is not None and ctx.trial is not None:
+            self.on_trial_start(ctx.trial)
         node.subscribe(Topic.HOLOGRAMS, self.on_holograms)
         node.subscribe(Topic.ROBOT_STATE, self.on_state)
-        if population:
-            node.subscribe(Topic.PARTICIPANT, self.on_participant)
         # Trial events are checked by the follower (sender, trial in force, object of the scene:
         # common.trials), so a stray round_end or an unknown object never reaches the operator.
         self.trials = TrialFollower(node, self.on_trial_start, self.on_trial_event,
                                     objects=[obj.id for obj in operator.scene.objects])
         node.announce()  # last: the rig sees input only once it is wired
 
-    def on_participant(self, info: ParticipantInfo) -> None:
-        """A simulated participant starts (``--population``): from now on the operator is that
-        participant, drawn from the fitted population with the participant's seed, so each
-        simulated participant has its own skill, the same at every alpha (within subjects)."""
-        if not info.simulated or info.participant == self.participant:
-            return
-        with self._lock:
-            self.participant = info.participant
-            self.operator = SimulatedOperator(self.operator.scene, population.draw(info.seed), seed=info.seed)
-            log.info("participant %s: operator drawn from the fitted population (seed %d)", info.participant, info.seed)
-
     def on_trial_start(self, event: TrialEvent) -> None:
-        """Instruct the operator (once per announcement; acknowledged by the follower)."""
+        """Instruct the operator for the attempt (once per announcement; acknowledged by the follower)."""
+        if not event.object:
+            return
+        seed = config = None
+        if event.seed is not None:
+            seed = attempt_seed(event.seed, event.round, event.object, event.attempt)
+            if self.population:
+                config = population.draw(event.seed)
         with self._lock:
-            if event.object:
-                self.operator.instruct(event.object, event.condition)
-                log.info("trial %d: grasp %s (%s), condition %s", event.trial_id, event.object,
-                         self.operator.grasp, event.condition)
+            self.operator.instruct(event.object, event.condition, seed=seed, trial_id=event.trial_id, config=config)
+        log.info("trial %d: grasp %s (condition %s, attempt %d%s) from the trial's first state", event.trial_id,
+                 event.object, event.condition, event.attempt,
+                 "" if config is None else f", participant seed {event.seed} of the fitted population")
 
     def on_trial_event(self, event: TrialEvent) -> None:
         """Every other trial event: the end of a trial or round lets the operator stop."""
@@ -188,13 +201,36 @@ class OperatorNode:
         with self._lock:
             self.operator.see(scene)
             self.holograms += 1
+            if scene.state_seq:
+                self._frame = scene.state_seq
+                self._answer_pending()
 
     def on_state(self, state: RobotState) -> None:
         with self._lock:
-            sent = self._pub.put(self.operator.command(state))
-            self.answered += 1
-            if self._sink:
-                self._sink(sent)
+            if self._pending is not None:
+                self.waited += 1  # superseded before its holograms came (robot_sim asked again, or reset)
+            self._pending = state
+            self._answer_pending()
+
+    def _waits(self, state: RobotState) -> bool:
+        """Whether ``state`` must wait for the holograms of the plan answering the state before it."""
+        before, op = self._answered, self.operator
+        if not self.lockstep or before is None or before.trial_id != state.trial_id or state.seq <= before.seq:
+            return False  # real time, or the trial's first state (or a restarted simulator's)
+        if op.object is None or op.condition == "none" or "viz_bridge" not in self.alive:  # type: ignore[operator]
+            return False  # nothing of the assistant is shown
+        return self._frame < before.seq
+
+    def _answer_pending(self) -> None:
+        state = self._pending
+        if state is None or self._waits(state):
+            return
+        self._pending = None
+        sent = self._pub.put(self.operator.command(state))
+        self._answered = state
+        self.answered += 1
+        if self._sink:
+            self._sink(sent)
 
 
 # --- assembly -------------------------------------------------------------------------------
@@ -235,7 +271,7 @@ def run(args: argparse.Namespace, opts: SessionOptions, stop: threading.Event) -
                 if scene is None:
                     raise ValueError("scene: no scene queryable answered on the rig (use --scene FILE)")
                 OperatorNode(node, SimulatedOperator(scene, _operator_config(args), seed=args.seed), sink,
-                             population=args.population)
+                             population=args.population, lockstep=args.lockstep)
                 log.info("simulated operator (seed %d) answering robot states", args.seed)
                 stop.wait()
             elif args.source == "replay":

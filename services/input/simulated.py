@@ -49,6 +49,7 @@ the same display give the same command stream.
 from __future__ import annotations
 
 import math
+import zlib
 from collections import deque
 from typing import NamedTuple
 
@@ -61,7 +62,7 @@ from services.input.display import HeadsetView
 from services.input.operator_config import OperatorConfig
 from services.input.source import Modal
 
-__all__ = ["SimulatedOperator", "OperatorConfig", "Cues"]
+__all__ = ["SimulatedOperator", "OperatorConfig", "Cues", "attempt_seed"]
 
 
 class _Seen(NamedTuple):
@@ -72,6 +73,28 @@ class _Seen(NamedTuple):
     pose: object  # common.messages.Pose, converted to arrays only when a decision needs it
     applied: tuple
     own: tuple
+
+
+class _Instruction(NamedTuple):
+    """What ``instruct`` was told (see there)."""
+
+    object: str
+    condition: str
+    seed: int | None
+    config: OperatorConfig | None
+
+
+def attempt_seed(seed: int, round_: int, object_id: str, attempt: int) -> int:
+    """The seed of one attempt's simulated operator: from the participant's (or trial's) seed,
+    the round, the object and the attempt (its failed grasps so far), never from what ran
+    before, so an attempt is the same whichever rig runs it, after whichever trials, and when it
+    runs again after a rig fault. The in-process study and the operator on the rig both use it."""
+    words = [_ATTEMPT_STREAM, seed % 2**64, round_, attempt, zlib.crc32(object_id.encode())]
+    return int(np.random.SeedSequence(words).generate_state(1, np.uint64)[0])
+
+
+#: Keeps attempts' streams apart from every other use of the same integers as seeds.
+_ATTEMPT_STREAM = 0xA77E_3917
 
 
 class Cues(NamedTuple):
@@ -103,19 +126,15 @@ class SimulatedOperator:
 
     def __init__(self, scene: Scene, config: OperatorConfig | None = None, seed: int = 0) -> None:
         self.scene = scene
-        self.config = c = config or OperatorConfig()
+        self._configure(config or OperatorConfig())
         self.rng = np.random.default_rng(seed)
-        self.modal = Modal(linear_speed=c.linear_speed, angular_speed=c.angular_speed)
-        self.actions = ActionSet(c.linear_speed, c.angular_speed)
-        self._unit = self.actions.twists
-        self._speed = np.array([c.linear_speed] * 3 + [c.angular_speed] * 3)
         self._objects = {obj.id: obj for obj in scene.objects}
         self._object_poses = {obj.id: obj.pose for obj in scene.objects}
         self.view = HeadsetView()
         self._seen: deque[_Seen] = deque()
         self._last_stamp = -1
         self._last_trial = 0
-        self._own = ZERO_TWIST
+        self._pending: tuple[int, _Instruction] | None = None  # (trial_id, what to begin at its first state)
         self.object: str | None = None
         self.condition = "none"
         self.grasp: str | None = None
@@ -128,6 +147,22 @@ class SimulatedOperator:
         self.evidence = 0.0  # L, the hand-over evidence (module docstring)
         self._handing_over = False
         self.cues = Cues()
+        self._fresh_hands()
+
+    def _configure(self, config: OperatorConfig) -> None:
+        """Take ``config``'s parameters (a participant's, ``--population``) for what comes next."""
+        self.config = c = config
+        self.modal = Modal(linear_speed=c.linear_speed, angular_speed=c.angular_speed)
+        self.actions = ActionSet(c.linear_speed, c.angular_speed)
+        self._unit = self.actions.twists
+        self._speed = np.array([c.linear_speed] * 3 + [c.angular_speed] * 3)
+
+    def _fresh_hands(self) -> None:
+        """Nothing pressed, nothing remembered, the pad in position mode."""
+        c = self.config
+        self.modal = Modal(linear_speed=c.linear_speed, angular_speed=c.angular_speed)
+        self._own = ZERO_TWIST
+        self._seen.clear()
         self._next_decision: int | None = None
         self._action: int | None = None
         self._deflection: list[float] = [0.0] * 6
@@ -135,15 +170,38 @@ class SimulatedOperator:
         self._closed_at = 0
 
     # --- trials ---
-    def instruct(self, object_id: str, condition: str = "none") -> None:
+    def instruct(self, object_id: str, condition: str = "none", seed: int | None = None,
+                 trial_id: int | None = None, config: OperatorConfig | None = None) -> None:
         """Start a trial: grasp ``object_id``. Picks one of the object's grasps at random and
         starts from its first keypoint. ``condition`` is only recorded (for logs): what the
-        operator knows of the assistant comes from the display (``see``) and the arm."""
+        operator knows of the assistant comes from the display (``see``) and the arm.
+
+        ``seed`` (``attempt_seed``): the attempt's randomness is a fresh Generator of it, and the
+        operator starts with fresh hands (nothing pressed or remembered, position mode), so the
+        attempt does not depend on what came before it (None: the stream goes on). ``config``:
+        the participant's parameters from now on. ``trial_id``: the attempt begins at the first
+        RobotState of that trial (the simulator's reset into it), not now; until then the
+        operator is idle. So on a rig that ticks between trials, the ticks between the
+        announcement and the reset leave nothing behind."""
         if object_id not in self._objects:
             raise ValueError(f"object_id: {object_id!r} is not in the scene (objects: {', '.join(self._objects)})")
-        grasps = self._objects[object_id].grasps
+        instruction = _Instruction(object_id, condition, seed, config)
+        if trial_id is None:
+            self._begin(instruction)
+        else:
+            self.stop()
+            self._pending = (int(trial_id), instruction)
+
+    def _begin(self, instruction: "_Instruction") -> None:
+        self._pending = None
+        if instruction.config is not None:
+            self._configure(instruction.config)
+        if instruction.seed is not None:
+            self.rng = np.random.default_rng(instruction.seed)
+            self._fresh_hands()
+        grasps = self._objects[instruction.object].grasps
         grasp = grasps[int(self.rng.integers(len(grasps)))]
-        self.object, self.condition = object_id, condition
+        self.object, self.condition = instruction.object, instruction.condition
         self._use_grasp(grasp, 0)
         self.attempts, self.handovers, self.releases = 0, 0, 0
         self.evidence, self._handing_over, self.cues = 0.0, False, Cues()
@@ -162,7 +220,7 @@ class SimulatedOperator:
         self.view.apply(scene, max(self._last_stamp, 0))
 
     def stop(self) -> None:
-        """End the trial: no more input until the next ``instruct``."""
+        """End the trial: no more input until the next ``instruct`` (or its trial's first state)."""
         self.object, self.phase, self._action = None, "idle", None
 
     @property
@@ -181,6 +239,8 @@ class SimulatedOperator:
     def command(self, state: RobotState) -> UserCommand:
         """The command answering ``state`` (state_seq and stamp_ns copied from it)."""
         t = state.stamp_ns
+        if self._pending is not None and state.trial_id == self._pending[0]:
+            self._begin(self._pending[1])  # the simulator was reset into the instructed trial
         if t < self._last_stamp or state.trial_id != self._last_trial:
             # The simulator was reset (a new trial, or its clock restarted): what was seen
             # before is void, and the person reacts to the new scene after the delay again.

@@ -30,7 +30,8 @@ def add_args(parser: argparse.ArgumentParser) -> None:
     g.add_argument("--lockstep", action="store_true", default=None,
                    help="advance a tick only when the command answering the last state arrived")
     g.add_argument("--lockstep-timeout", type=float, dest="lockstep_timeout_s",
-                   help="lockstep: wall seconds to wait for that command before stepping without it (default 0.5)")
+                   help="lockstep: wall seconds to wait for that command before publishing the state again "
+                        "(never stepping without it; default 2)")
     g.add_argument("--command-timeout", type=float, dest="command_timeout_s",
                    help="commands older than this many seconds of message time stop the arm (default 0.1)")
     g.add_argument("--torso-height", type=float, dest="torso_height", help="fixed torso lift in m (default 0.35)")

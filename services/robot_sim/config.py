@@ -50,13 +50,14 @@ class SimConfig:
     grasp_angle_tol: float = math.radians(15.0)
     #: Fixed torso lift (m), within the torso's 0 .. 0.38615 m travel; see model.py for why.
     torso_height: float = DEFAULT_TORSO_HEIGHT
-    #: Lockstep mode: advance one tick only when the command answering the last state arrived
-    #: (or ``lockstep_timeout_s`` passed). Off: real time at ``rate_hz`` with the latest command.
+    #: Lockstep mode: advance one tick only when the command answering the last state arrived,
+    #: never without it. Off: real time at ``rate_hz`` with the latest command.
     lockstep: bool = False
-    #: Wall-clock wait (s) for the answering command in lockstep before stepping without one.
-    #: 0.5 s is far above a healthy pipeline's few milliseconds, so it only fires when a node
-    #: is missing, and the run still creeps forward instead of hanging.
-    lockstep_timeout_s: float = 0.5
+    #: Wall-clock wait (s) for the answering command in lockstep before publishing the same state
+    #: again (a new seq; the orchestrator makes that a rig fault during a trial). 2 s is hundreds
+    #: of times a healthy tick even on a loaded machine, so it fires only when a node is missing
+    #: or hung, never because the machine is busy (a spurious fault would only cost a rerun).
+    lockstep_timeout_s: float = 2.0
     #: The fastest gripper motion (m/s, norm of the linear part) robot_sim ever produces. A
     #: faster command is scaled down as a whole (direction kept) and counted, not refused, and
     #: the arm's real motion is held to it too (after IK and between ticks). 0.18 m/s is just

@@ -7,9 +7,10 @@ Publishes RobotState every tick and GraspEvents when they happen, serves the sce
   stops the arm when that command grows stale in message time). ``node.counters["missed_ticks"]``
   counts the clock's slots that got no tick (``missed_ticks``), also given by ``get``.
 - Lockstep: after publishing state k the node waits for a RobotCommand with
-  ``state_seq == k`` (the seq the publisher gave state k), ignoring older ones, for at most
-  ``lockstep_timeout_s`` of wall time; on a timeout it steps without a command (the arm holds)
-  and counts it in ``lockstep_timeouts``.
+  ``state_seq == k`` (the seq the publisher gave state k), ignoring older ones. It never steps
+  without one: each ``lockstep_timeout_s`` of wall time without it, it publishes the same state
+  again (same tick, a new seq; counted in ``lockstep_timeouts``), which the orchestrator takes
+  for a rig fault when it happens in a trial.
 
 A reset (from zenoh's query thread) and a tick (from the loop thread) are serialized by one
 lock, so every published state is one the core really had, in order.
@@ -27,10 +28,16 @@ from common.runtime import RateLoop
 from common.scene import serve_scene
 from common.service import Latest, Node
 from common.throttle import Throttle
+from common.trials import STUDY_SERVICE
 from services.robot_sim.sim import ArmSim
 
 __all__ = ["SimNode"]
 
+#: The service whose RobotCommands move the arm, and the one whose control requests reset it.
+ARBITER_SERVICE = "arbiter"
+
+#: Lockstep: until any command has answered, the first state is published again this often (s).
+FIRST_ASK_S = 0.2
 #: Longest single wait (s) in lockstep, so a stop request is noticed promptly.
 _POLL_S = 0.05
 
@@ -69,11 +76,15 @@ class SimNode:
         self._lock = threading.Lock()
         self._states = node.publisher(Topic.ROBOT_STATE)
         self._events = node.publisher(Topic.GRASP_EVENT)
-        self.commands: Latest = node.latest(Topic.ROBOT_COMMAND)
+        # Only the rig's own arbiter moves the arm and only its study resets it (common.senders): a
+        # stranger's commands are counted (foreign_robot_command) and dropped undecoded, its
+        # control requests refused (foreign_sim_control); anyone may ask ``get``.
+        self.commands: Latest = node.latest(Topic.ROBOT_COMMAND, only_from=ARBITER_SERVICE)
         serve_scene(node, sim.scene)
-        node.queryable(Topic.SIM_CONTROL, self._on_control)
+        node.queryable(Topic.SIM_CONTROL, self._on_control, only_from=STUDY_SERVICE, foreign=self._on_foreign_control)
         self.published_seq = 0  # seq the publisher gave the newest state: lockstep waits on it
         self.lockstep_timeouts = 0
+        self._answered_any = False  # lockstep: some command answered a state (the rig is up)
         self.ignored_commands = 0  # lockstep: commands that answered some other state
         self._clock_start: float | None = None  # real time: time.monotonic() of the first tick
         self._clock_ticks = 0
@@ -135,24 +146,22 @@ class SimNode:
                 self.node.log.warning(self._counter_messages[name], count)
                 self._counter_logged[name] = count
 
+    def _ask_after_s(self) -> float:
+        """How long to wait for an answer before asking again: the lockstep timeout, or, until
+        anything has answered at all, ``FIRST_ASK_S`` (the first state goes out before the rig's
+        other services listen; asking again soon lets the rig start without waiting the timeout)."""
+        return self.config.lockstep_timeout_s if self._answered_any else min(FIRST_ASK_S, self.config.lockstep_timeout_s)
+
     def _step_lockstep(self, stop: threading.Event) -> None:
         awaited = self.published_seq
-        deadline = time.monotonic() + self.config.lockstep_timeout_s
+        deadline = time.monotonic() + self._ask_after_s()
         while not stop.is_set():
             if self.published_seq != awaited:  # a reset published a new state: wait for its answer
                 awaited = self.published_seq
-                deadline = time.monotonic() + self.config.lockstep_timeout_s
+                deadline = time.monotonic() + self._ask_after_s()
             remaining = deadline - time.monotonic()
             if remaining <= 0.0:
-                self.lockstep_timeouts += 1
-                if self._timeout_warn.ready():
-                    self.node.log.warning("lockstep: no command for state %d within %.3f s, stepping without one "
-                                          "(%d timeouts so far)", awaited, self.config.lockstep_timeout_s,
-                                          self.lockstep_timeouts)
-                with self._lock:
-                    if self.published_seq == awaited:
-                        result = self.sim.step(None)
-                        self._publish(result.state, result.events)
+                self._ask_again(awaited)
                 return
             command = self.commands.wait(min(remaining, _POLL_S))
             if command is None:
@@ -161,9 +170,28 @@ class SimNode:
                 if command.state_seq == self.published_seq:
                     result = self.sim.step(command)
                     self._publish(result.state, result.events)
+                    self._answered_any = True
                     self._warn_counters()
                     return
             self.ignored_commands += 1
+
+    def _ask_again(self, awaited: int) -> None:
+        """No command answered state ``awaited`` within ``lockstep_timeout_s``: publish the same
+        state again (same tick and stamp, a new seq) instead of stepping without one. The tick
+        never goes ahead with an input missing, which would make the run depend on the machine's
+        load; a state lost on the way (or one published before anyone listened: the first) gets
+        answered; and the orchestrator, seeing a tick repeated during a trial, makes it a rig
+        fault and runs the trial again (rig/orchestrator.py)."""
+        if self._answered_any:  # (before anyone answered, asking again is how the rig starts)
+            self.lockstep_timeouts += 1
+            self.node.counters["lockstep_timeouts"] = self.lockstep_timeouts
+        if self._answered_any and self._timeout_warn.ready():
+            self.node.log.warning("lockstep: no command for state %d within %.3f s; publishing tick %d again "
+                                  "(%d timeouts so far)", awaited, self.config.lockstep_timeout_s, self.sim.tick,
+                                  self.lockstep_timeouts)
+        with self._lock:
+            if self.published_seq == awaited:
+                self._publish(self.sim.state, [])
 
     def run(self, stop: threading.Event) -> None:
         """Publish the first state, then tick until ``stop`` is set."""
@@ -175,6 +203,15 @@ class SimNode:
             RateLoop(self.config.rate_hz, stop, log=self.node.log).run(self._step_realtime)
 
     # --- control ---
+    def _on_foreign_control(self, request: ControlRequest | None) -> ControlReply:
+        """A control request from a session that is not the rig's study: ``get`` is answered,
+        anything else refused and counted."""
+        if request is not None and request.command == "get":
+            return self._on_control(request)
+        self.node._foreign(Topic.SIM_CONTROL, STUDY_SERVICE)
+        return ControlReply(ok=False, detail="refused: only the rig's study may reset the simulator "
+                                             "(this session is not registered as its study)")
+
     def _on_control(self, request: ControlRequest | None) -> ControlReply:
         if request is None:
             return ControlReply(ok=False, detail="send a ControlRequest (command: reset | get)")

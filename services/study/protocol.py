@@ -19,13 +19,16 @@ import itertools
 import random
 from dataclasses import dataclass
 
-__all__ = ["CONDITIONS", "STUDY_ALPHAS", "ASSISTED", "Round", "ParticipantPlan", "plan_participant", "plan_study"]
+__all__ = ["CONDITIONS", "STUDY_ALPHAS", "ASSISTED", "TRIAL_IDS_PER_PARTICIPANT", "Round", "ParticipantPlan", "plan_participant", "plan_study"]
 
 CONDITIONS = ("none", "goal", "goal+trajectory")
 #: The paper's controllers: alpha 0 (pure teleoperation, always first) and three levels of assistance.
 ASSISTED = (0.25, 0.5, 0.99)
 STUDY_ALPHAS = (0.0,) + ASSISTED
 ORDERS = tuple(itertools.permutations(ASSISTED))
+#: Trial ids a participant may use (16 trials of at most 4 attempts, each run again after at most
+#: 5 rig faults, take at most 384); up to 999 participants stay well within a trial id's range.
+TRIAL_IDS_PER_PARTICIPANT = 10_000
 
 
 @dataclass(frozen=True)
@@ -55,6 +58,12 @@ class ParticipantPlan:
     def trials(self) -> list[tuple[Round, str]]:
         """(round, object) in the order they are run."""
         return [(r, obj) for r in self.rounds for obj in r.objects]
+
+    @property
+    def first_trial_id(self) -> int:
+        """Where this participant's trial ids begin: (index + 1) * ``TRIAL_IDS_PER_PARTICIPANT``,
+        so they are the same whichever rig runs the participant and after whom."""
+        return (self.index + 1) * TRIAL_IDS_PER_PARTICIPANT
 
 
 def participant_id(index: int) -> str:

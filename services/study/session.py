@@ -18,7 +18,6 @@ service the study needs (its recorder included) is there.
 from __future__ import annotations
 
 import logging
-import random
 import threading
 from pathlib import Path
 from typing import Callable, Protocol
@@ -30,7 +29,7 @@ from common.service import Node
 from rig.orchestrator import Orchestrator
 from services.study.progress import Progress
 from services.study.protocol import ParticipantPlan, Round
-from services.study.survey_model import simulated_answers
+from services.study.survey_model import round_answers
 
 __all__ = ["StudySession", "Answerer", "RoundSurvey"]
 
@@ -81,7 +80,7 @@ class StudySession:
             return self.answer(rnd.alpha, trials)
         # The simulated participant: seeded per round, so a resumed session answers exactly as
         # an uninterrupted one would.
-        return simulated_answers(rnd.alpha, trials, random.Random(f"survey/{self.plan.seed}/{rnd.index}"))
+        return round_answers(self.plan.seed, rnd.index, rnd.alpha, trials)
 
     def info(self) -> ParticipantInfo:
         p = self.plan
@@ -92,6 +91,7 @@ class StudySession:
         """Run what is left of the plan; True when the participant is complete (False: stopped)."""
         stop = stop or threading.Event()
         p = self.plan
+        self.orch.number_trials_from(p.first_trial_id)
         self._info.put(self.info())
         done = len(self.progress.trials)
         if done:

@@ -16,7 +16,7 @@ import random
 
 from services.study.surveys import PREDICTABILITY_ITEMS, SUS_ITEMS
 
-__all__ = ["simulated_answers"]
+__all__ = ["simulated_answers", "round_answers"]
 
 
 def _likert(x: float) -> int:
@@ -36,3 +36,9 @@ def simulated_answers(alpha: float, trials: list[dict], rng: random.Random) -> d
         for item, _ in PREDICTABILITY_ITEMS:
             answers[item] = _likert(1.0 + 4.0 * acceptance / 100.0 + rng.gauss(0.0, 0.6))
     return answers
+
+
+def round_answers(participant_seed: int, round_index: int, alpha: float, trials: list[dict]) -> dict[str, int]:
+    """The simulated participant's answers after one round: seeded by the participant and the
+    round alone, so a resumed session, another rig and the in-process study answer alike."""
+    return simulated_answers(alpha, trials, random.Random(f"survey/{participant_seed}/{round_index}"))

@@ -40,6 +40,9 @@ def add_args(p: argparse.ArgumentParser) -> None:
     g.add_argument("--scene", metavar="FILE", help="scene TOML (default: ask the rig, else the project's default scene)")
     g.add_argument("--keyframe-hz", type=float, default=d.keyframe_hz,
                    help=f"full hologram keyframes per second, for late joiners (default {d.keyframe_hz:g})")
+    g.add_argument("--lockstep", action="store_true",
+                   help="lockstep rig: publish the changes of every plan (empty when nothing changed) marked with "
+                        "the state it answers, for the simulated operator to wait on; no wall-clock plan timeout")
     g.add_argument("--host", default="127.0.0.1",
                    help="address the viewers' servers listen on; 0.0.0.0 (or the machine's LAN address) for a "
                         "headset (default 127.0.0.1)")
@@ -98,7 +101,7 @@ def run(args: argparse.Namespace, opts: SessionOptions, stop: threading.Event) -
                     viewers.append(web)
             viz = holder["viz"] = VizNode(node, IntentHolograms(scene, config), viewers,
                                           anchor_file=state_dir / "anchor.json",
-                                          survey=web.survey if web is not None else None)
+                                          survey=web.survey if web is not None else None, lockstep=args.lockstep)
         except BaseException:  # e.g. a port in use: release whatever viewer did start
             for viewer in viewers:
                 viewer.close()

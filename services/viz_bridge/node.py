@@ -13,6 +13,12 @@ Beliefs and plans that do not fit the scene (lists of different lengths, unknown
 grasps: common.validate) are counted in ``node.counters`` (``rejected_belief``,
 ``rejected_plan``, by reason) and dropped with a warning at most every 5 s.
 
+Lockstep (``lockstep``): the changes of every plan are published, empty when nothing changed,
+with the plan's ``state_seq`` (``HologramScene.state_seq``), so the simulated operator answers
+the next state only once its headset shows everything up to that plan (services/input/node.py);
+and there is no wall-clock plan timeout (a lockstep rig waits for its arbiter, and one that died
+is a rig fault: a pause of the machine must not clear the sphere).
+
 An AssistPlan silent for ``plan_timeout_s`` (the arbiter died or stopped) clears the sphere
 and ghosts; the registration (``AnchorTransform.pose``) is kept in ``anchor_file`` across
 restarts and reloads. With a ``survey`` desk (the web viewer's), the study's survey requests
@@ -26,6 +32,8 @@ import logging
 import threading
 import time
 from pathlib import Path
+
+import msgspec
 
 from common.context import recover
 from common.keys import Topic
@@ -72,8 +80,9 @@ class VizNode:
 
     def __init__(self, node: Node, core: IntentHolograms, viewers: list[Viewer] | None = None,
                  anchor_file: Path | None = None, viewer_state_hz: float = 30.0,
-                 survey: SurveyDesk | None = None) -> None:
+                 survey: SurveyDesk | None = None, lockstep: bool = False) -> None:
         self.node, self.core = node, core
+        self.lockstep = lockstep
         self.viewers: list[Viewer] = list(viewers or [])
         self.anchor_file = anchor_file
         self.anchor: Pose | None = load_anchor(anchor_file)
@@ -114,7 +123,7 @@ class VizNode:
             return
         with self._lock:
             self._last_plan = time.monotonic()
-            self._emit(self.core.on_plan(plan), status=True)
+            self._emit(self.core.on_plan(plan), status=True, frame=plan.state_seq if self.lockstep else None)
 
     def _on_belief(self, belief: Belief) -> None:
         if self._rejected("belief", self.check.belief(belief)):
@@ -167,12 +176,16 @@ class VizNode:
             viewer.on_holograms(frame, keyframe=True)  # type: ignore[arg-type]
             viewer.on_status(status)
 
-    def _emit(self, items: list[Hologram], status: bool = False) -> None:
-        """Publish the changes of one input (called with the lock held, which keeps the order)."""
-        if items:
-            sent = self._holograms.put(self.core.changes(items))
+    def _emit(self, items: list[Hologram], status: bool = False, frame: int | None = None) -> None:
+        """Publish the changes of one input (called with the lock held, which keeps the order).
+        ``frame``: the state_seq of the plan they come from (lockstep): published even when empty."""
+        if items or frame is not None:
+            changes = self.core.changes(items)
+            if frame is not None:
+                changes = msgspec.structs.replace(changes, state_seq=frame)
+            sent = self._holograms.put(changes)
             self.published += 1
-            for viewer in self.viewers:
+            for viewer in self.viewers if items else ():
                 viewer.on_holograms(sent, keyframe=False)  # type: ignore[arg-type]
         now = time.monotonic()
         if self.viewers and status and (items or now - self._last_status_out >= STATUS_PERIOD_S):
@@ -189,7 +202,7 @@ class VizNode:
         while not stop.is_set():
             now = time.monotonic()
             with self._lock:
-                if self.core.plan is not None and now - self._last_plan > timeout:
+                if not self.lockstep and self.core.plan is not None and now - self._last_plan > timeout:
                     log.info("no AssistPlan for %.1f s: the arbiter is gone, intent cleared", timeout)
                     self._emit(self.core.on_plan_timeout(), status=True)
             if now >= next_frame:
