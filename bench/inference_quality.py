@@ -132,15 +132,15 @@ def operator_family(scene: Scene, seeds: range) -> list[Approach]:
             return super().observe(user, state)
 
     class Logged(LoggedOperator):
-        """The rig's operator, keeping each attempt's decisions (instruct starts an attempt)."""
+        """The rig's operator, keeping each attempt's decisions (an attempt begins at its trial's first state)."""
 
         def __init__(self, *args, **kwargs) -> None:
             super().__init__(*args, **kwargs)
             operators.append(self)
             self.attempt_decisions: list[list] = []
 
-        def instruct(self, object_id: str, condition: str = "none") -> None:
-            super().instruct(object_id, condition)
+        def _begin(self, instruction) -> None:
+            super()._begin(instruction)
             self.attempt_decisions.append((self.grasp, self.decisions))
 
     out = []

@@ -42,14 +42,14 @@ SPEED_TOLERANCE = 1e-6
 
 class LoggedOperator(SimulatedOperator):
     """The simulated operator, keeping each decision as (stamp_ns, (action, speed fraction) |
-    (CLOSE, 0) | None) in ``decisions`` (cleared by ``instruct``)."""
+    (CLOSE, 0) | None) in ``decisions`` (cleared when an attempt begins)."""
 
     def __init__(self, *args, **kwargs) -> None:
         super().__init__(*args, **kwargs)
         self.decisions: list[tuple[int, Decision]] = []
 
-    def instruct(self, object_id: str, condition: str = "none") -> None:
-        super().instruct(object_id, condition)
+    def _begin(self, instruction) -> None:
+        super()._begin(instruction)
         self.decisions = []
 
     def _decide(self, t: int) -> None:

@@ -201,12 +201,15 @@ def test_lockstep_answers_state_k_once_its_user_command_and_belief_are_in(start_
     time.sleep(0.1)
     assert sum(c.state_seq == s.seq for c in list(rig.out.commands)) == 1  # one answer per state
 
-    # Without answers, state k+1 is answered after the wall timeout, with the old (stale) input.
-    t0 = time.monotonic()
+    # Without its answers, state k+1 is never answered (an answer with the old input would make the
+    # run depend on the machine's load): each timeout is counted, and the answers, however late, are used.
     s = rig.state()
-    cmd = rig.out.command(lambda c: c.state_seq == s.seq, timeout=3.0)
-    assert cmd is not None and 0.9 <= time.monotonic() - t0
-    assert rig.arbiter.lockstep_timeouts >= 1
+    assert rig.out.command(lambda c: c.state_seq == s.seq, timeout=2.5) is None
+    assert rig.arbiter.lockstep_timeouts >= 2 and rig.arbiter.node.counters["lockstep_timeouts"] >= 2
+    u = rig.user(state_seq=s.seq)
+    rig.belief(state_seq=s.seq)
+    cmd = rig.out.command(lambda c: c.state_seq == s.seq, timeout=0.8)
+    assert cmd is not None and cmd.user_seq == u.seq
 
     # With inference gone, only the user command is waited for.
     rig.inference.close()

@@ -141,10 +141,12 @@ def test_lockstep_counts_no_missed_ticks(make_node) -> None:
     thread = threading.Thread(target=sim_node.run, args=(stop,), daemon=True)
     thread.start()
     try:
-        assert wait_for(lambda: sim_node.lockstep_timeouts >= 10, 5.0)  # no commands: it steps on timeouts
+        # No commands: it asks again (the same state, a new seq), never steps without one.
+        assert wait_for(lambda: sim_node.published_seq >= 10, 5.0)
     finally:
         stop.set()
         thread.join(5.0)
+    assert sim_node.sim.tick == 1  # the first state's tick: no step was taken
     assert sim_node.node.counters["missed_ticks"] == 0  # lockstep has no clock to miss
 
 

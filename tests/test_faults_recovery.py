@@ -133,11 +133,22 @@ def test_each_restarted_service_recovers_the_running_trial_before_it_acts(rig, t
             assert {b.trial_id for b in new} == {7}, sorted({b.trial_id for b in new})
 
             # --- robot_sim, the hub: reconnection within 1 s; clock, numbering and trial go on
-            old = watch.since(watch.states, 0)[-1]
+            before_kill = watch.since(watch.states, 0)[-1]
             killed = _kill(procs, "robot_sim")
             _restart_of(procs, "robot_sim")
-            assert wait_for(lambda: watch.since(watch.states, killed), 30), procs.tail("robot_sim")
-            first = watch.since(watch.states, killed)[0]
+
+            def restarted() -> tuple | None:
+                """(the old process's last state, the new one's first): the first break in the
+                seq run after the kill. States the old process sent just before the SIGKILL can
+                still arrive after it (they did: a first state 'after' the kill with seq old + 1),
+                so the new process is told by its numbering, which must not go back and must
+                jump past the context's newest state."""
+                seen = [before_kill] + [s for s in watch.since(watch.states, killed) if s.seq > before_kill.seq or
+                                        s.seq < before_kill.seq]
+                return next(((a, b) for a, b in zip(seen, seen[1:]) if b.seq != a.seq + 1), None)
+
+            assert wait_for(lambda: restarted() is not None, 30), procs.tail("robot_sim")
+            old, first = restarted()
             assert first.seq > old.seq and first.tick > old.tick and first.trial_id == 7, (first, old)
             assert first.seq >= old.seq + RESTART_GAP - 5  # from the context (the watch may lag a few states)
             waited = [float(m) for m in re.findall(r"robot_sim INFO study context after ([0-9.]+) s", procs.tail("robot_sim", 200))]

@@ -34,7 +34,11 @@ def test_a_stray_round_end_does_not_stop_the_operator_mid_trial(make_node, caplo
     study, wired, operator, events, acks = _operator_rig(make_node)
     node = wired.trials.node
     events.put(TrialEvent(kind="trial_start", trial_id=4, object="B", round=1, stamp_ns=1))
-    assert wait_for(lambda: len(acks) == 1) and operator.phase == "reaching" and operator.object == "B"
+    assert wait_for(lambda: len(acks) == 1) and operator.pending_trial == 4 and operator.instructed == "B"
+    operator_states = make_node("robot_sim").publisher(Topic.ROBOT_STATE)
+    assert operator_states.wait_matched()
+    operator_states.put(RobotState(gripper_pose=SCENE.start_pose, trial_id=4, stamp_ns=10_000_000))  # the reset into it
+    assert wait_for(lambda: wired.answered == 1) and operator.phase == "reaching" and operator.object == "B"
     stranger = make_node("stranger")
     assert wait_for(lambda: node.senders.registered("study"))                                 # the study's session is known
     stray = stranger.publisher(Topic.TRIAL_EVENT)
@@ -50,17 +54,15 @@ def test_a_stray_round_end_does_not_stop_the_operator_mid_trial(make_node, caplo
     assert node.counters["rejected_trial_event_round_end_during_trial"] == 1
     assert node.counters["rejected_trial_event_not_the_trial_in_force"] == 2
     assert operator.phase == "reaching" and operator.object == "B"                            # the attempt goes on
-    operator_states = make_node("robot_sim").publisher(Topic.ROBOT_STATE)
-    assert operator_states.wait_matched()
-    operator_states.put(RobotState(gripper_pose=SCENE.start_pose, trial_id=4, stamp_ns=10_000_000))
-    assert wait_for(lambda: wired.answered == 1)
+    operator_states.put(RobotState(gripper_pose=SCENE.start_pose, trial_id=4, stamp_ns=20_000_000))
+    assert wait_for(lambda: wired.answered == 2)
     # The real end of the trial, then the round's end, are obeyed.
     events.put(TrialEvent(kind="trial_end", trial_id=4, success=True))
     assert wait_for(lambda: operator.phase == "idle")
     events.put(TrialEvent(kind="round_end", round=1))
     events.put(TrialEvent(kind="round_start", round=2, alpha=0.5))
     events.put(TrialEvent(kind="trial_start", trial_id=5, object="C", round=2, stamp_ns=2))
-    assert wait_for(lambda: operator.object == "C" and len(acks) == 2)
+    assert wait_for(lambda: operator.instructed == "C" and operator.pending_trial == 5 and len(acks) == 2)
     assert node.counters["rejected_trial_event"] == 3
     assert not [r for r in caplog.records if r.exc_info]
 
@@ -77,7 +79,7 @@ def test_a_trial_start_naming_an_unknown_object_is_refused_with_one_warning_not_
     assert len(warnings) == 1 and len(warnings[0].getMessage()) < 500
     assert not [r for r in caplog.records if r.exc_info]
     events.put(TrialEvent(kind="trial_start", trial_id=10, object="A", stamp_ns=1000))
-    assert wait_for(lambda: len(acks) == 1 and operator.object == "A")
+    assert wait_for(lambda: len(acks) == 1 and operator.instructed == "A")
 
 
 def test_a_start_the_service_cannot_act_on_is_counted_not_raised(make_node, caplog):

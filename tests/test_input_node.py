@@ -92,9 +92,10 @@ def test_simulated_operator_answers_every_state_and_follows_trial_events(make_no
     states, trials = rig.publisher(Topic.ROBOT_STATE), rig.publisher(Topic.TRIAL_EVENT)
     answers: dict[int, UserCommand] = {}
 
-    def lockstep(ticks: int, start: int) -> None:
+    def lockstep(ticks: int, start: int, trial_id: int = 0) -> None:
         for k in range(start, start + ticks):
-            sent = states.put(RobotState(stamp_ns=k * 10_000_000, tick=k, gripper_pose=scene.start_pose))
+            sent = states.put(RobotState(stamp_ns=k * 10_000_000, tick=k, gripper_pose=scene.start_pose,
+                                         trial_id=trial_id))
             assert wait_for(lambda: any(c.state_seq == sent.seq for _, c in inbox.since(0.0)), 2.0), k
             answers[sent.seq] = next(c for _, c in inbox.since(0.0) if c.state_seq == sent.seq)
 
@@ -103,17 +104,20 @@ def test_simulated_operator_answers_every_state_and_follows_trial_events(make_no
     lockstep(20, 2)
     assert not any(c.active for c in answers.values())  # no instruction yet
     trials.put(TrialEvent(kind="trial_start", object="C", condition="goal", trial_id=1))
-    assert wait_for(lambda: operator.object == "C", 2.0)
-    lockstep(60, 22)
+    assert wait_for(lambda: operator._pending is not None, 2.0)  # instructed for trial 1's first state
+    lockstep(2, 22)  # the simulator not yet reset into trial 1: the operator stays idle
+    assert operator.object is None and not any(c.active for c in answers.values())
+    lockstep(58, 24, trial_id=1)  # the reset into trial 1: the attempt begins at its first state
+    assert operator.object == "C"
     ordered = [answers[s] for s in sorted(answers)]
     assert all(c.stamp_ns == (i + 2) * 10_000_000 for i, c in enumerate(ordered))
-    assert any(c.active for c in ordered[20:]) and ordered[-1].source == "simulated"
+    assert any(c.active for c in ordered[22:]) and ordered[-1].source == "simulated"
     first_active = next(i for i, c in enumerate(ordered) if c.active)
-    assert first_active >= 20 + 20  # 0.2 s reaction delay at 10 ms per state
+    assert first_active >= 22 + 20  # 0.2 s reaction delay at 10 ms per state, from the reset
     trials.put(TrialEvent(kind="trial_end", object="C", trial_id=1, success=False))
     assert wait_for(lambda: operator.object is None, 2.0)
     answers.clear()
-    lockstep(10, 82)
+    lockstep(10, 82, trial_id=1)
     assert not any(c.active for c in answers.values())
 
 
@@ -194,22 +198,23 @@ def test_bad_configuration_exits_2_naming_the_field(rig):
         assert b"beta" in proc.stderr.read()
 
 
-def test_with_population_an_announced_simulated_participant_becomes_the_operator(make_node):
-    from common.messages import ParticipantInfo
+def test_with_population_each_trial_draws_its_participant_from_the_seed_its_trial_start_names(make_node):
     from services.input import population
+    from services.input.simulated import attempt_seed
 
     study = make_node("study")
     node = make_node("input", announce=False)
     op = OperatorNode(node, SimulatedOperator(load_scene(), seed=0), population=True)
-    pub = study.publisher(Topic.PARTICIPANT)
-    assert pub.wait_matched()
-    pub.put(ParticipantInfo(participant="P07", condition="goal", alphas=[0.0, 0.5, 0.25, 0.99], seed=1234,
-                            simulated=True))
-    assert wait_for(lambda: op.participant == "P07")
-    assert op.operator.config == population.draw(1234)
-    first = op.operator
-    pub.put(ParticipantInfo(participant="P07", condition="goal", alphas=[0.0, 0.5, 0.25, 0.99], seed=1234,
-                            simulated=True))  # the same participant again (a resumed session): kept
-    pub.put(ParticipantInfo(participant="P08", condition="goal", alphas=[0.0, 0.5, 0.25, 0.99], seed=99))
-    time.sleep(0.3)  # P08 is a real participant (simulated False): the operator is not replaced
-    assert op.operator is first and op.participant == "P07"
+    trials, states = study.publisher(Topic.TRIAL_EVENT), study.publisher(Topic.ROBOT_STATE)
+    assert trials.wait_matched() and states.wait_matched()
+    event = TrialEvent(kind="trial_start", trial_id=4, round=2, object="B", condition="goal", attempt=1, seed=1234)
+    trials.put(event)
+    assert wait_for(lambda: op.operator._pending is not None)
+    assert op.operator.config != population.draw(1234)  # not before the trial's first state
+    states.put(RobotState(trial_id=4, tick=9, stamp_ns=90_000_000, gripper_pose=load_scene().start_pose))
+    assert wait_for(lambda: op.answered == 1)
+    assert op.operator.config == population.draw(1234) and op.operator.object == "B"
+    # The attempt's randomness is its own seed's: the same grasp as a fresh operator with that seed picks.
+    fresh = SimulatedOperator(load_scene(), population.draw(1234), seed=attempt_seed(1234, 2, "B", 1))
+    fresh.instruct("B", "goal")
+    assert op.operator.grasp == fresh.grasp

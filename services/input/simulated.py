@@ -224,6 +224,16 @@ class SimulatedOperator:
         self.object, self.phase, self._action = None, "idle", None
 
     @property
+    def instructed(self) -> str | None:
+        """The object it was last told to grasp: its attempt begun, or to begin at its trial's first state."""
+        return self._pending[1].object if self._pending is not None else self.object
+
+    @property
+    def pending_trial(self) -> int | None:
+        """The trial whose first state will begin the instructed attempt (None: none pending)."""
+        return self._pending[0] if self._pending is not None else None
+
+    @property
     def target(self) -> tuple[np.ndarray, np.ndarray] | None:
         """(position, quaternion) of the keypoint the operator is heading for, if any."""
         if self.object is None or self.phase != "reaching":
