@@ -104,9 +104,9 @@ FITTED = Population(beta=Lognormal(median=1.98, sigma=0.14, lo=0.5, hi=50.0))
 FIT: dict = {
     "command": ".venv/bin/python bench/fit_population.py --seed 0",
     "target": PAPER_BASELINE,
-    "achieved": (88.54, 36.57),
+    "achieved": (88.20, 38.64),
     "participants": 20,
-    "check": {"ids": [0, 1, 2], "effort": [94.0, 54.75, 77.5]},
+    "check": {"ids": [0, 1, 2], "effort": [90.25, 49.0, 56.75]},
 }
 
 
