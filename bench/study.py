@@ -1,14 +1,17 @@
 """Throughput of the simulated study on the multi-process rig: simulated seconds per wall second
 and trials per minute, with one rig and with several side by side (the ratio is what the extra
-rigs buy on this machine), and the projected time of the full 27-participant study.
+rigs buy on this machine), and the projected time of the full 27-participant study; with
+``--inprocess``, the same study with the cores in process (``rig study --inprocess``), timed in
+the same run, its ratio to the multi-process study, and whether the two wrote the same tables.
 
-    .venv/bin/python bench/study.py [--participants 6] [--rigs 1,2] [--objects A,B,C,D]
-    .venv/bin/python bench/study.py --participants 27 --rigs 3      # the full study, timed
+    .venv/bin/python bench/study.py [--participants 6] [--rigs 1,2] [--objects A,B,C,D] [--inprocess]
+    .venv/bin/python bench/study.py --participants 27 --rigs 3 --inprocess   # the full study both ways, timed
 """
 
 from __future__ import annotations
 
 import argparse
+import os
 import sys
 import tempfile
 import time
@@ -20,6 +23,7 @@ sys.path.insert(0, str(ROOT))
 
 from bench.table import Row  # noqa: E402
 from common.runtime import one_zenoh_thread  # noqa: E402
+from rig.inprocess_study import run_inprocess_study  # noqa: E402
 from rig.study import StudyRun, StudySettings, run_study  # noqa: E402
 
 FULL_STUDY_TRIALS = 27 * 4 * 4  # participants x rounds x objects
@@ -29,13 +33,32 @@ FULL_STUDY_SIM_S, FULL_STUDY_WALL_S = 4644.0, 900.0
 
 
 def measure(participants: int, rigs: int, objects: tuple[str, ...], study_seed: int = 0,
-            progress: Callable[[dict], None] | None = None) -> StudyRun:
+            progress: Callable[[dict], None] | None = None, tables: dict[str, str] | None = None) -> StudyRun:
     """One simulated study, lockstep, into a temporary folder (the recordings are not kept);
-    ``progress`` is called with each completed trial's row."""
+    ``progress`` is called with each completed trial's row; ``tables`` gets the text of
+    trials.csv and surveys.csv."""
     one_zenoh_thread()  # as `python -m rig study` does (before this process's first zenoh session)
     with tempfile.TemporaryDirectory() as tmp:
-        return run_study(StudySettings(participants=participants, study_seed=study_seed, rigs=rigs, objects=objects),
-                         Path(tmp), progress=progress)
+        run = run_study(StudySettings(participants=participants, study_seed=study_seed, rigs=rigs, objects=objects),
+                        Path(tmp), progress=progress)
+        _keep_tables(Path(tmp), tables)
+        return run
+
+
+def measure_inprocess(participants: int, objects: tuple[str, ...], study_seed: int = 0,
+                      tables: dict[str, str] | None = None) -> StudyRun:
+    """The same study with the cores in process (one worker per core), timed alike."""
+    with tempfile.TemporaryDirectory() as tmp:
+        run = run_inprocess_study(StudySettings(participants=participants, study_seed=study_seed, objects=objects),
+                                  Path(tmp))  # its wall_s counts the worker processes' start-up, as the rig's its own
+        _keep_tables(Path(tmp), tables)
+        return run
+
+
+def _keep_tables(out: Path, tables: dict[str, str] | None) -> None:
+    if tables is not None:
+        for name in ("trials.csv", "surveys.csv"):
+            tables[name] = (out / name).read_text() if (out / name).exists() else ""
 
 
 def run(quick: bool) -> list[Row]:
@@ -43,11 +66,24 @@ def run(quick: bool) -> list[Row]:
     settings (two rigs, each participant a recorder of its own), start-up included."""
     participants, rigs, objects = (1, 1, ("A",)) if quick else (2, 2, ("A", "B"))
     done_at: list[float] = []  # when each trial completed: the rate once the rigs are up
-    run = measure(participants, rigs, objects, progress=lambda _row: done_at.append(time.monotonic()))
+    rig_tables: dict[str, str] = {}
+    ip_tables: dict[str, str] = {}
+    run = measure(participants, rigs, objects, progress=lambda _row: done_at.append(time.monotonic()),
+                  tables=rig_tables)
     if run.trials == 0 or run.sim_s <= 0.0:
         raise RuntimeError(f"the study ran no trial ({run.note or 'no note'})")
     steady = 60.0 * (len(done_at) - 1) / (done_at[-1] - done_at[0]) if len(done_at) > 1 else run.trials_per_minute
-    return [Row("lockstep study throughput", run.sim_per_wall, "sim s / wall s",
+    inproc = measure_inprocess(participants, objects, tables=ip_tables)
+    same = "the same tables" if ip_tables == rig_tables else "OTHER TABLES than the rig's"
+    # 27 participants keep every core busy; a study of fewer than cores keeps only that many.
+    cores = os.cpu_count() or 1
+    busy = min(participants, cores) / cores
+    return [Row("in-process study", inproc.wall_s * FULL_STUDY_TRIALS / inproc.trials * busy, "s (27 participants)",
+                target=90.0, baseline=f"{inproc.trials} trials in {inproc.wall_s:.1f} s, the rig "
+                                      f"{run.wall_s:.1f} s: x{run.wall_s / inproc.wall_s:.1f} faster; {same}",
+                note="projected from the same study as the row below (start-up included); "
+                     "bench/study.py --participants 27 --rigs 3 --inprocess times the full one"),
+            Row("lockstep study throughput", run.sim_per_wall, "sim s / wall s",
                 target=round(FULL_STUDY_SIM_S / FULL_STUDY_WALL_S, 2), at_least=True,
                 baseline=f"{run.trials_per_minute:.1f} trials/min, {steady:.1f} after the first trial: the full "
                          f"study (432 trials) in ~{FULL_STUDY_TRIALS / steady:.0f} min (aim 15 min)",
@@ -61,17 +97,27 @@ def main() -> int:
     ap.add_argument("--rigs", default="1,2", help="rig counts to compare (default 1,2)")
     ap.add_argument("--objects", default="A,B,C,D", help="objects per round (default A,B,C,D)")
     ap.add_argument("--study-seed", type=int, default=0)
+    ap.add_argument("--inprocess", action="store_true",
+                    help="also run the study with the cores in process, timed in the same run, and compare the tables")
     args = ap.parse_args()
     objects = tuple(o for o in args.objects.split(",") if o)
     base = None
+    rig_tables: dict[str, str] = {}
     print(f"simulated study, {args.participants} participants x 4 rounds x {len(objects)} objects, lockstep")
     for rigs in [int(r) for r in args.rigs.split(",")]:
-        run = measure(args.participants, rigs, objects, args.study_seed)
-        base = base or run.trials_per_minute
+        run = measure(args.participants, rigs, objects, args.study_seed, tables=rig_tables)
+        base = base or run
         full_min = FULL_STUDY_TRIALS / run.trials_per_minute if run.trials_per_minute else float("inf")
         print(f"  {rigs} rig(s): {run.trials} trials in {run.wall_s:6.1f} s wall, {run.sim_s:7.1f} s simulated: "
               f"{run.sim_per_wall:5.2f} sim s / wall s, {run.trials_per_minute:5.1f} trials/min "
-              f"({run.trials_per_minute / base:4.2f}x one rig); 27 participants would take {full_min:5.1f} min")
+              f"({run.trials_per_minute / base.trials_per_minute:4.2f}x one rig); 27 participants would take "
+              f"{full_min:5.1f} min")
+    if args.inprocess and base is not None:
+        ip_tables: dict[str, str] = {}
+        inproc = measure_inprocess(args.participants, objects, args.study_seed, tables=ip_tables)
+        print(f"  in process: {inproc.trials} trials in {inproc.wall_s:6.1f} s wall "
+              f"(x{run.wall_s / inproc.wall_s:.1f} the last rig run's speed); tables "
+              f"{'identical to' if ip_tables == rig_tables else 'DIFFERENT from'} the rig's")
     return 0
 
 

@@ -41,6 +41,7 @@ EXPECTED = [
     "Belief crossing 0.5 -> goal sphere, HologramScene on zenoh, p99",
     "Belief crossing 0.5 -> goal sphere, the headset's wss frame, p50",
     "Belief crossing 0.5 -> goal sphere, the headset's wss frame, p99",
+    "in-process study",
     "lockstep study throughput",
     "real-time rigs sustained at 100 Hz with < 1 % missed ticks",
     "robot_sim missed ticks, one real-time rig",
@@ -85,6 +86,7 @@ def test_quick_suite_prints_every_row_with_numbers_that_parse() -> None:
     for stem in ("robot_sim: one tick", "robot_sim: a tick cut at the table"):
         assert value(rows[f"{stem}, p99"]["measured"]) >= value(rows[f"{stem}, median"]["measured"]) > 0.0
     assert value(rows["lockstep study throughput"]["measured"]) > 0.0
+    assert "the same tables" in rows["in-process study"]["baseline/ratio"]  # the rig and the cores agree
     rigs = value(rows["real-time rigs sustained at 100 Hz with < 1 % missed ticks"]["measured"])
     assert rigs == int(rigs) and 0 <= rigs <= 2  # --quick tries at most 2
     flood = ROOT / "bench" / "flood.py"
