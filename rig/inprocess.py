@@ -1,6 +1,6 @@
 """The rig's cores wired in one process: the same chain as the zenoh lockstep protocol, with no
 network in between, for fast and deterministic batch simulation (pilot studies, regression,
-the manipulation check).
+the manipulation check, ``rig study --inprocess``).
 
 Per tick k: RobotState k -> the viz bridge's core (IntentHolograms) follows it -> simulated
 operator answers it (UserCommand) -> inference observes it (Belief) -> arbiter blends
@@ -9,9 +9,12 @@ its grasp events go to the viz core too. Every change the viz core returns is wr
 HologramScene exactly as ``services/viz_bridge/node.py`` publishes it and applied to the
 operator's headset view at once, and a keyframe every 1 / ``keyframe_hz`` s of message time, as
 the node sends; each attempt opens with the trial_start event the orchestrator would send, with
-the trial's condition, and the trial ends with its trial_end (or skip). So the operator sees the
-holograms of the previous tick's plan, as it would over the wire, and never the plan itself.
-Deterministic: one seeded operator, no threads, no clocks but the simulator's.
+the trial's condition, and the trial ends with its trial_end (or skip). So the operator answering
+state k sees the holograms of the plan for state k - 1, as the lockstep rig's operator does (it
+waits for them: services/input/node.py), and never the plan itself; each attempt begins at the
+simulator's reset into it, with the attempt's own operator seed, as on the rig. Deterministic:
+no threads, no clocks but the simulator's; and equal, trial for trial, to the multi-process
+lockstep rig (tests/test_determinism.py).
 """
 
 from __future__ import annotations

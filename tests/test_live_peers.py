@@ -63,7 +63,7 @@ def live_peer_command(service: str, rig: str, endpoint: str, tmp: str) -> list[s
     lockstep, headless test rig needs: lockstep for the arbiter, the simulated operator,
     the viz bridge's viewers on free ports and its state in the test's folder)."""
     argv = ["--rig", rig, "--connect", endpoint]
-    if service == "arbiter":
+    if service in ("arbiter", "input", "viz_bridge"):
         argv += ["--lockstep"]
     if service == "input":
         argv += ["--source", "simulated", "--seed", "5"]
