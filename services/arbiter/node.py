@@ -34,7 +34,7 @@ from common.scene import DEFAULT_SCENE, load_scene
 from common.service import Node
 from common.session import SessionOptions
 from common.throttle import Throttle
-from common.trials import TrialFollower
+from common.trials import STUDY_SERVICE, TrialFollower
 from common.validate import SceneCheck, rejected
 from services.arbiter.arbiter import Arbiter
 from services.arbiter.config import ArbiterConfig
@@ -71,7 +71,8 @@ class ArbiterNode:
         node.subscribe(Topic.USER_COMMAND, self.inbox.offer_user, only_from=INPUT_SERVICE)
         node.subscribe(Topic.BELIEF, self._on_belief)
         node.subscribe(Topic.GRASP_EVENT, self._on_grasp)
-        node.queryable(Topic.ARBITER_CONTROL, self._on_control)
+        # set_alpha and reset only from the rig's study (common.senders); anyone may ask get.
+        node.queryable(Topic.ARBITER_CONTROL, self._on_control, only_from=STUDY_SERVICE, foreign=self._on_foreign_control)
         self.trials = TrialFollower(node, self._on_trial, self._on_trial, objects=self.check.goal_ids)
         ctx = recover(node)  # restarted mid-study: the round's alpha and the trial first (common/context.py)
         if ctx is not None:
@@ -110,6 +111,15 @@ class ArbiterNode:
         if event.outcome == "success":
             with self._lock:
                 self.arbiter.reset_plan()
+
+    def _on_foreign_control(self, request: Message | None) -> ControlReply:
+        """A control request from a session that is not the rig's study: ``get`` is answered,
+        anything else refused and counted (``foreign_arbiter_control``)."""
+        if isinstance(request, ControlRequest) and request.command == "get":
+            return self._on_control(request)
+        self.node._foreign(Topic.ARBITER_CONTROL, STUDY_SERVICE)
+        return ControlReply(ok=False, detail="refused: only the rig's study may set alpha or reset the arbiter "
+                                             "(this session is not registered as its study)")
 
     def _on_control(self, request: Message | None) -> ControlReply:
         if not isinstance(request, ControlRequest):

@@ -1,11 +1,12 @@
 """A stranger on a running rig (issue 20): a second zenoh session that, during a trial, publishes
 RobotCommands with gripper ``close`` (and a twist) at 100 Hz, answering every state as the
-arbiter would (its stamp and seq), and asks robot_sim to ``reset`` every 0.1 s. robot_sim takes
-RobotCommands only from the rig's arbiter and control requests (other than ``get``) only from its
-study (common.senders): none of the stranger's is applied, so there is no grasp attempt of its
-making and the trial's measures are exactly those of the same trial run in process (the rig is
-deterministic: any command of the stranger's that got through would change them); every one is
-counted on robot_sim's stats key, and every reset is refused with a reason.
+arbiter would (its stamp and seq), asks robot_sim to ``reset`` and the arbiter to ``set_alpha``
+0.99 every 0.1 s. robot_sim takes RobotCommands only from the rig's arbiter, and both take
+control requests (other than ``get``) only from the rig's study (common.senders): none of the
+stranger's is applied, so there is no grasp attempt of its making and the trial's measures are
+exactly those of the same trial run in process (the rig is deterministic: any command or alpha of
+the stranger's that got through would change them); every one is counted on the services' stats
+keys, and every control request is refused with a reason.
 """
 
 from __future__ import annotations
@@ -37,7 +38,7 @@ def test_a_strangers_commands_and_resets_on_a_running_rig_are_counted_and_never_
             events: list[GraspEvent] = []
             stats: list[ServiceStats] = []
             node.subscribe(Topic.GRASP_EVENT, events.append)
-            node.session.declare_subscriber(keys.stats_key(rig, "robot_sim"),
+            node.session.declare_subscriber(keys.stats_prefix(rig),
                                             lambda s: stats.append(codec.decode(s.payload.to_bytes(), ServiceStats)))
             latest: list[RobotState] = []
             stranger.subscribe(Topic.ROBOT_STATE, lambda s: latest.append(s))
@@ -59,6 +60,8 @@ def test_a_strangers_commands_and_resets_on_a_running_rig_are_counted_and_never_
                         next_reset += 0.1
                         replies = stranger.get(Topic.SIM_CONTROL, ControlReply,
                                                ControlRequest(command="reset", trial_id=999), timeout=1.0)
+                        replies += stranger.get(Topic.ARBITER_CONTROL, ControlReply,
+                                                ControlRequest(command="set_alpha", alpha=0.99), timeout=1.0)
                         sent["resets"] += 1
                         sent["refused"] += sum(not r.ok and "refused" in r.detail for r in replies)
                     time.sleep(0.01)
@@ -72,16 +75,18 @@ def test_a_strangers_commands_and_resets_on_a_running_rig_are_counted_and_never_
             finally:
                 done.set()
                 thread.join(5.0)
-            status = stranger.get(Topic.SIM_CONTROL, ControlReply, ControlRequest(command="get"))  # anyone may ask
-            assert status and status[0].ok
+            for topic in (Topic.SIM_CONTROL, Topic.ARBITER_CONTROL):  # anyone may ask get
+                status = stranger.get(topic, ControlReply, ControlRequest(command="get"))
+                assert status and status[0].ok, topic
             n_stats = len(stats)
-            assert wait_for(lambda: len(stats) > n_stats + 1, 5.0)  # a report after the attack ended
-            counters = stats[-1].counters
+            assert wait_for(lambda: len(stats) > n_stats + 8, 5.0)  # reports after the attack ended
+            counters = {s.service: s.counters for s in stats}  # each service's newest
     assert measures == reference, (measures, reference)  # not one command of the stranger's was applied
     trial_ids = set(orch._ids)
     assert all(e.trial_id in trial_ids for e in events) and len(events) == 1 + measures["failures"]
     assert sent["commands"] > 100 and sent["resets"] >= 10
-    assert sent["refused"] == sent["resets"]
-    assert counters["foreign_robot_command"] >= sent["commands"] - 5  # (the last few may be on their way)
-    assert counters["foreign_sim_control"] == sent["resets"]
+    assert sent["refused"] == 2 * sent["resets"]  # every reset and every set_alpha
+    assert counters["robot_sim"]["foreign_robot_command"] >= sent["commands"] - 5  # (the last few may be on their way)
+    assert counters["robot_sim"]["foreign_sim_control"] == sent["resets"]
+    assert counters["arbiter"]["foreign_arbiter_control"] == sent["resets"]
     assert not any(s.trial_id == 999 for s in latest)  # no reset of the stranger's happened
