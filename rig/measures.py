@@ -77,6 +77,7 @@ class TrialLog:
     success_ns: int | None = None
     grasp: str | None = None
     correct_goal_ns: int | None = None
+    _early_goal_ns: list[int] = field(default_factory=list)  # beliefs on the object that came before any state
     _last_action: int | None = None
     _last_mode: str | None = None
     _first_switches: int | None = None
@@ -85,6 +86,9 @@ class TrialLog:
     def on_state(self, state: RobotState) -> None:
         if self.start_ns is None:
             self.start_ns = state.stamp_ns
+            early = [t for t in self._early_goal_ns if t >= self.start_ns]
+            if early:
+                self.correct_goal_ns = min(early)
 
     def on_user(self, cmd: UserCommand) -> None:
         """Count ``cmd`` if it arrives after the trial's first state and before its success."""
@@ -113,9 +117,16 @@ class TrialLog:
     def on_belief(self, belief: Belief) -> None:
         """The first belief on the instructed object, from the trial's first state on: a belief
         of the new trial answering a state from before its reset (inference was instructed a
-        tick before the simulator reset) is stamped earlier and does not count."""
-        if (self.correct_goal_ns is None and self.start_ns is not None and belief.inferred_goal == self.object
-                and belief.stamp_ns >= self.start_ns):
+        tick before the simulator reset) is stamped earlier and does not count. Decided by the
+        stamps, not by which came first: the belief answering the first state comes from
+        another publisher than the state and may reach a subscriber before it (the recorder
+        did, on a loaded machine, while the orchestrator had the state first), so one that comes
+        before any state is kept until the first state says whether it counts."""
+        if self.correct_goal_ns is not None or belief.inferred_goal != self.object:
+            return
+        if self.start_ns is None:
+            self._early_goal_ns.append(belief.stamp_ns)
+        elif belief.stamp_ns >= self.start_ns:
             self.correct_goal_ns = belief.stamp_ns
 
     def on_grasp(self, event: GraspEvent) -> None:

@@ -232,3 +232,26 @@ def test_time_to_correct_goal_never_counts_a_belief_from_before_the_trials_first
     assert log.measures().time_to_correct_goal_s is None
     log.on_belief(Belief(grasp_ids=[], grasp_probabilities=[], goal_ids=["A", "B"], goal_probabilities=[0.1, 0.9], most_likely_goal="B", inferred_goal="B", stamp_ns=1_250_000_000))
     assert log.measures().time_to_correct_goal_s == 0.25
+
+
+def test_time_to_correct_goal_counts_the_belief_on_the_first_state_even_when_it_comes_before_that_state():
+    """The belief answering the trial's first state comes from inference, the state from
+    robot_sim: a subscriber may get the belief first (the recorder did, under load, while the
+    orchestrator had the state first). Both must measure 0: the stamps decide, not the order."""
+    from common.messages import Belief, RobotState
+    from rig.measures import TrialLog
+
+    def belief(stamp_ns: int) -> Belief:
+        return Belief(grasp_ids=[], grasp_probabilities=[], goal_ids=["A", "B"], goal_probabilities=[0.1, 0.9],
+                      most_likely_goal="B", inferred_goal="B", stamp_ns=stamp_ns)
+
+    first = RobotState(stamp_ns=1_000_000_000)
+    state_first, belief_first = TrialLog("B", 0.5), TrialLog("B", 0.5)
+    state_first.on_state(first)
+    for b in (belief(990_000_000), belief(1_000_000_000), belief(1_010_000_000)):
+        state_first.on_belief(b)
+    for b in (belief(990_000_000), belief(1_000_000_000)):  # both before the state; the first answers the old trial
+        belief_first.on_belief(b)
+    belief_first.on_state(first)
+    belief_first.on_belief(belief(1_010_000_000))
+    assert state_first.measures().time_to_correct_goal_s == belief_first.measures().time_to_correct_goal_s == 0.0
