@@ -17,7 +17,8 @@ viz bridge when it is on the rig, and whatever the caller adds, e.g. the study's
 goes away during a trial (its liveliness token gone: a crash, a SIGKILL), or a control request
 or announcement nobody answers, interrupts the trial: the orchestrator stops counting it, waits
 up to ``recover_timeout_s`` for every needed service to be back (the launcher restarts them;
-``repair``, called first, restarts what the caller runs itself: the study's recorder) and the
+``repair``, called first and again once they are, restarts what the caller runs itself and
+waits until it works: the study's recorder, whose token alone does not say it records) and the
 simulator to tick, publishes a ``common.context.RigFault`` naming the interrupted trial
 (recorded; ``faults``, ``on_fault``) and the participant's ParticipantInfo again (a restarted
 recorder's segment names whom it holds), and runs the trial again from its start, with new
@@ -103,8 +104,9 @@ class Orchestrator:
         self.needed: set[str] = set(REQUIRED)
         self.faults: list[RigFault] = []  # every rig fault of this orchestrator, in order
         self.on_fault: Callable[[RigFault], None] | None = None
-        #: Called first when the rig is to recover from a fault: the caller restarts what it runs
-        #: itself (the study: its recorder, and waits until it records again).
+        #: Called first when the rig is to recover from a fault, and again once every needed
+        #: service is back: the caller restarts what it runs itself (the study: its recorder, and
+        #: waits until it records again; one that died and came back meanwhile has a token too).
         self.repair: Callable[[], None] | None = None
         #: The participant of the running session (the study's ParticipantInfo), for the context.
         self.participant: ParticipantInfo | None = None
@@ -373,6 +375,8 @@ class Orchestrator:
             time.sleep(0.05)
         else:
             return False
+        if self.repair is not None:  # and last: what the caller runs may have died and come back meanwhile
+            self.repair()
         with self._lock:  # the simulator may have restarted: continue its numbering of trials
             if self._state is not None:
                 self._trial_id = max(self._trial_id, self._state.trial_id)
