@@ -218,3 +218,37 @@ def test_with_population_each_trial_draws_its_participant_from_the_seed_its_tria
     fresh = SimulatedOperator(load_scene(), population.draw(1234), seed=attempt_seed(1234, 2, "B", 1))
     fresh.instruct("B", "goal")
     assert op.operator.grasp == fresh.grasp
+
+
+def test_lockstep_operator_answers_a_state_once_it_sees_the_holograms_of_the_plan_before_it(make_node):
+    """A lockstep operator in a trial that shows something, with a viz bridge on the rig: state k
+    waits for the bridge's HologramScene of the plan for state k - 1 (its state_seq), whichever
+    arrives first; a tick robot_sim publishes again (a stalled loop) is answered at once."""
+    scene = load_scene()
+    input_node, rig = make_node("input", announce=False), make_node("study")
+    make_node("viz_bridge")  # its token: a bridge is on the rig
+    wired = OperatorNode(input_node, SimulatedOperator(scene, seed=3), lockstep=True)
+    inbox = Inbox(rig)
+    states, trials = rig.publisher(Topic.ROBOT_STATE), rig.publisher(Topic.TRIAL_EVENT)
+    holograms = rig.publisher(Topic.HOLOGRAMS)
+    assert states.wait_matched() and trials.wait_matched() and holograms.wait_matched()
+    assert wait_for(lambda: "viz_bridge" in wired.alive)
+    trials.put(TrialEvent(kind="trial_start", object="B", condition="goal", trial_id=2, seed=5))
+    assert wait_for(lambda: wired.operator.pending_trial == 2)
+
+    def state(tick: int) -> RobotState:
+        return states.put(RobotState(tick=tick, stamp_ns=tick * 10_000_000, trial_id=2, gripper_pose=scene.start_pose))
+
+    def answered(s: RobotState, timeout: float = 2.0) -> bool:
+        return wait_for(lambda: any(c.state_seq == s.seq for _, c in inbox.since(0.0)), timeout)
+
+    first = state(10)
+    assert answered(first)  # the trial's first state: nothing to wait for
+    second = state(11)
+    assert not answered(second, 0.5)  # waits for the holograms of the plan for the first state
+    holograms.put(HologramScene(condition="goal", trial_id=2, state_seq=first.seq))
+    assert answered(second)
+    third = state(12)
+    assert not answered(third, 0.5)
+    again = state(12)  # robot_sim asks again for tick 12: answered without the holograms
+    assert answered(again) and not answered(third, 0.0)

@@ -147,7 +147,9 @@ class OperatorNode:
     rig, state k is answered only once the headset holds the bridge's changes for the plan
     answering the state before it (``HologramScene.state_seq``): the holograms are applied by the
     state they belong to, not by when they arrive. Nothing blocks a zenoh thread for it: a state
-    waits as the pending one and is answered from whichever callback completes it."""
+    waits as the pending one and is answered from whichever callback completes it. A tick that
+    robot_sim publishes again (a stalled loop) is answered at once: what it waited for may never
+    come, and the orchestrator runs the trial again."""
 
     def __init__(self, node: Node, operator: SimulatedOperator, sink: Sink | None = None,
                  population: bool = False, lockstep: bool = False) -> None:
@@ -161,6 +163,8 @@ class OperatorNode:
         self.holograms = 0
         self._pending: RobotState | None = None  # lockstep: the state waiting for its holograms
         self._answered: RobotState | None = None  # the last state answered
+        self._newest: RobotState | None = None  # the last state received
+        self._again = False  # the pending state is robot_sim asking again for a tick (a stall)
         self._frame = 0  # state_seq of the newest HologramScene of a plan (lockstep)
         self.waited = 0  # states that had to wait for their holograms
         self.alive = node.watch_alive() if lockstep else None
@@ -207,6 +211,13 @@ class OperatorNode:
 
     def on_state(self, state: RobotState) -> None:
         with self._lock:
+            newest = self._newest
+            # robot_sim publishing a tick again (same trial and tick, a new seq) is asking again: the
+            # loop stalled (a service died or a sample was lost, so the holograms awaited may never
+            # come). It is answered at once; the orchestrator runs the trial again anyway.
+            self._again = (newest is not None and (newest.trial_id, newest.tick) == (state.trial_id, state.tick)
+                           and state.seq > newest.seq)
+            self._newest = state
             if self._pending is not None:
                 self.waited += 1  # superseded before its holograms came (robot_sim asked again, or reset)
             self._pending = state
@@ -215,8 +226,9 @@ class OperatorNode:
     def _waits(self, state: RobotState) -> bool:
         """Whether ``state`` must wait for the holograms of the plan answering the state before it."""
         before, op = self._answered, self.operator
-        if not self.lockstep or before is None or before.trial_id != state.trial_id or state.seq <= before.seq:
-            return False  # real time, or the trial's first state (or a restarted simulator's)
+        if (not self.lockstep or before is None or before.trial_id != state.trial_id or state.seq <= before.seq
+                or self._again):
+            return False  # real time, the trial's first state (or a restarted simulator's), or asked again
         if op.object is None or op.condition == "none" or "viz_bridge" not in self.alive:  # type: ignore[operator]
             return False  # nothing of the assistant is shown
         return self._frame < before.seq
