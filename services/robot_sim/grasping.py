@@ -74,6 +74,7 @@ class Gripper:
         self.targets = [GraspTarget(obj.id, g.id, self._home[obj.id].actInv(se3_of(g.keypoints[-1].pose)))
                         for obj in scene.objects for g in obj.grasps]
         self.refused_closes = 0  # close requests while already closed (kept across resets)
+        self._poses: dict[str, tuple[pin.SE3, Pose]] = {}  # object_poses' last answer per object
         self.reset()
 
     def reset(self) -> None:
@@ -137,5 +138,14 @@ class Gripper:
             self.objects[self.held] = gripper.act(self._in_gripper)
 
     def object_poses(self) -> dict[str, Pose]:
-        return {k: pose_of(v) for k, v in self.objects.items()}
+        """Every object's pose (a new dict). An object's placement is replaced, never changed in
+        place, when it moves, so a Pose is converted again only for a placement it was not
+        converted from: the held object's, once per tick; the others' never."""
+        out = {}
+        for k, placement in self.objects.items():
+            cached = self._poses.get(k)
+            if cached is None or cached[0] is not placement:
+                cached = self._poses[k] = (placement, pose_of(placement))
+            out[k] = cached[1]
+        return out
 

@@ -19,6 +19,7 @@ from dataclasses import dataclass
 
 import numpy as np
 import pinocchio as pin
+from scipy.linalg.lapack import dgesdd as _dgesdd
 
 from services.robot_sim.model import BOUNDED_Q_INDEX, bounded_mask, lower_limits, upper_limits, velocity_limits
 
@@ -32,6 +33,13 @@ _VMAX = velocity_limits()
 # Mid-range and half-range of the bounded joints (placeholders 0 and 1 for the continuous ones).
 _MID = np.where(_BOUNDED, 0.5 * (np.where(_BOUNDED, _LOWER, -1.0) + np.where(_BOUNDED, _UPPER, 1.0)), 0.0)
 _HALF_RANGE = np.where(_BOUNDED, 0.5 * (np.where(_BOUNDED, _UPPER, 1.0) - np.where(_BOUNDED, _LOWER, -1.0)), 1.0)
+# The same as Python floats and index lists, for the per-joint loops.
+_BOUNDED_L, _LOWER_L, _UPPER_L, _VMAX_L = _BOUNDED.tolist(), _LOWER.tolist(), _UPPER.tolist(), _VMAX.tolist()
+_MID_L, _HALF_RANGE_L = _MID.tolist(), _HALF_RANGE.tolist()
+_BOUNDED_INDEX = np.flatnonzero(_BOUNDED).tolist()
+_BOUNDED_COUNT = len(_BOUNDED_INDEX)
+#: (index into q, lower, upper) of each bounded joint, for clamp_configuration.
+_CLAMPS = tuple(zip(BOUNDED_Q_INDEX.tolist(), _LOWER[_BOUNDED].tolist(), _UPPER[_BOUNDED].tolist()))
 
 
 def damped_solve(J: np.ndarray, v: np.ndarray, damping: float, threshold: float) -> np.ndarray:
@@ -39,6 +47,18 @@ def damped_solve(J: np.ndarray, v: np.ndarray, damping: float, threshold: float)
     lambda^2 = damping^2 * (1 - (s_min / threshold)^2) when s_min < threshold, else undamped."""
     U, s, Vt = np.linalg.svd(J, full_matrices=False)
     return _damped(U, s, Vt, v, damping, threshold)
+
+
+def _svd(J: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """Full SVD of J: LAPACK's dgesdd called directly, as ``np.linalg.svd`` calls it (the same
+    numbers) without its wrapper's checks and error-state set-up, which cost more than the
+    decomposition of a 6 x 7 matrix; ``np.linalg.svd`` itself if LAPACK did not converge.
+    U and Vt in C order, as numpy returns them: the products with them then sum in the same
+    order, to the bit."""
+    U, s, Vt, info = _dgesdd(J)
+    if info != 0:
+        return np.linalg.svd(J)
+    return np.ascontiguousarray(U), s, np.ascontiguousarray(Vt)
 
 
 def _damped(U: np.ndarray, s: np.ndarray, Vt: np.ndarray, v: np.ndarray, damping: float,
@@ -60,49 +80,72 @@ def limited_joint_velocity(J: np.ndarray, twist: np.ndarray, angles: np.ndarray,
     and removed from the solve; the remaining joints are re-solved for what it could not give.
     The result is then scaled as a whole into the velocity limits and, as the last guard
     against rounding, clipped so that ``angles + dq * dt`` stays within the position limits.
+
+    The solves are numpy's; the per-joint bookkeeping around them is plain Python floats (seven
+    numbers: numpy's per-call cost was most of this function's), the same operations joint by
+    joint, so the result is the same to the bit.
     """
     n = J.shape[1]
-    free = np.ones(n, dtype=bool)
+    a = angles.tolist()
+    free = [True] * n
     fixed = np.zeros(n)
-    dq = np.zeros(n)
-    for _ in range(int(_BOUNDED.sum()) + 1):
-        residual = twist - J[:, ~free] @ fixed[~free]
-        dq = fixed.copy()
-        if free.all():
-            U, s, Vt = np.linalg.svd(J)  # full: Vt's last row spans the null space
-            dq = _damped(U, s, Vt, residual, damping, threshold)
+    dq: list[float] = [0.0] * n
+    for _ in range(_BOUNDED_COUNT + 1):
+        if all(free):  # nothing fixed: the residual is the twist itself
+            U, s, Vt = _svd(J)  # full: Vt's last row spans the null space
+            solved = _damped(U, s, Vt, twist, damping, threshold)
             if posture_gain > 0.0:
-                dq += _posture(Vt[-1], angles, posture_gain)
-        elif free.any():
-            dq[free] = damped_solve(J[:, free], residual, damping, threshold)
-        dq = _scale_into_velocity_limits(dq)
-        landing = angles + dq * dt
-        over = free & _BOUNDED & ((landing > _UPPER) | (landing < _LOWER))
-        if not over.any():
+                solved += _posture(Vt[-1], a, posture_gain)
+        else:
+            mask = np.array(free)
+            residual = twist - J[:, ~mask] @ fixed[~mask]
+            solved = fixed.copy()
+            if mask.any():
+                solved[mask] = damped_solve(J[:, mask], residual, damping, threshold)
+        dq = _scale_into_velocity_limits(solved.tolist())
+        over = [i for i in _BOUNDED_INDEX if free[i] and _outside(a[i] + dq[i] * dt, i)]
+        if not over:
             break
-        fixed[over] = (np.clip(landing, _LOWER, _UPPER)[over] - angles[over]) / dt
-        free &= ~over
-    landing = np.where(_BOUNDED, np.clip(angles + dq * dt, _LOWER, _UPPER), angles + dq * dt)
-    dq = np.where(_BOUNDED, (landing - angles) / dt, dq)
-    return np.clip(dq, -_VMAX, _VMAX)
+        for i in over:
+            fixed[i] = (_clip(a[i] + dq[i] * dt, _LOWER_L[i], _UPPER_L[i]) - a[i]) / dt
+            free[i] = False
+    for i in _BOUNDED_INDEX:
+        dq[i] = (_clip(a[i] + dq[i] * dt, _LOWER_L[i], _UPPER_L[i]) - a[i]) / dt
+    return np.array([_clip(v, -vmax, vmax) for v, vmax in zip(dq, _VMAX_L)])
 
 
-def _posture(null: np.ndarray, angles: np.ndarray, gain: float) -> np.ndarray:
+def _outside(landing: float, i: int) -> bool:
+    return landing > _UPPER_L[i] or landing < _LOWER_L[i]
+
+
+def _clip(x: float, lo: float, hi: float) -> float:
+    """np.clip of one float (NaN passes through, as there)."""
+    return lo if x < lo else hi if x > hi else x
+
+
+def _posture(null: np.ndarray, angles: list[float], gain: float) -> np.ndarray:
     """Joint velocity along the null-space direction ``null`` (unit, J @ null = 0) that best
     pulls the bounded joints toward mid-range."""
-    pull = np.where(_BOUNDED, -gain * (angles - _MID) / _HALF_RANGE, 0.0)
+    pull = np.array([-gain * (a - mid) / half if bounded else 0.0
+                     for a, mid, half, bounded in zip(angles, _MID_L, _HALF_RANGE_L, _BOUNDED_L)])
     return null * float(null @ pull)
 
 
-def _scale_into_velocity_limits(dq: np.ndarray) -> np.ndarray:
+def _scale_into_velocity_limits(dq: list[float]) -> list[float]:
     """Scale the whole vector so that no |dq_i| exceeds its limit; the direction is kept."""
-    ratio = float(np.max(np.abs(dq) / _VMAX))
-    return dq / ratio if ratio > 1.0 else dq
+    ratio = max([abs(v) / vmax for v, vmax in zip(dq, _VMAX_L)])
+    return [v / ratio for v in dq] if ratio > 1.0 else dq
 
 
 def clamp_configuration(model: pin.Model, q: np.ndarray) -> np.ndarray:
-    """``q`` with every bounded joint clipped into its position limits (in place, returned)."""
-    q[BOUNDED_Q_INDEX] = np.clip(q[BOUNDED_Q_INDEX], _LOWER[_BOUNDED], _UPPER[_BOUNDED])
+    """``q`` with every bounded joint clipped into its position limits (in place, returned).
+    Joint by joint: np.clip on four elements costs several times the loop."""
+    for i, lo, hi in _CLAMPS:
+        x = q[i]
+        if x < lo:
+            q[i] = lo
+        elif x > hi:
+            q[i] = hi
     return q
 
 

@@ -53,6 +53,7 @@ from __future__ import annotations
 
 import math
 from dataclasses import dataclass
+from typing import Sequence
 
 import numpy as np
 import pinocchio as pin
@@ -63,13 +64,15 @@ from services.robot_sim.config import SimConfig
 from services.robot_sim.grasping import Gripper, pose_of
 from services.robot_sim.ik import clamp_configuration, limited_joint_velocity
 from services.robot_sim.limits import BodyLimits
-from services.robot_sim.model import ARM_LINKS, fetch_model, from_angles, to_angles
+from services.robot_sim.model import ARM_JOINTS, ARM_LINKS, fetch_model, from_angles, to_angles
 from services.robot_sim.start import start_configuration
 
 __all__ = ["ArmSim", "StepResult"]
 
 _LWA = pin.ReferenceFrame.LOCAL_WORLD_ALIGNED
 _GRIPPER_REQUESTS = ("open", "close", "none")
+#: What _accept returns for a command that does not move the arm: no twist, no request.
+_HOLD = ((0.0,) * 6, "none", 0)
 #: Bisection steps when a step must be cut at a boundary: the step is kept to 1/1024 of itself
 #: (under 2 um at the default speed limit).
 _BISECTIONS = 10
@@ -115,7 +118,10 @@ class ArmSim:
         self.model = fetch_model(self.config.torso_height)
         self.data = self.model.createData()
         self.gripper_frame = self.model.getFrameId("gripper_link")
-        self._link_frames = [(name, self.model.getFrameId(name)) for name in ARM_LINKS]
+        # ARM_LINKS: the torso first (fixed to the base: its pose is the same every tick), the
+        # gripper last (its pose is also the state's gripper_pose).
+        assert ARM_LINKS[0] == "torso_lift_link" and ARM_LINKS[-1] == "gripper_link"
+        self._moving_link_frames = [(name, self.model.getFrameId(name)) for name in ARM_LINKS[1:]]
         self._chain_frames = [self.model.getFrameId(name) for name in CHAIN_LINKS]
         self.limits = BodyLimits(scene.table, self.config.table_margin, self.config.workspace_min,
                                  self.config.workspace_max)
@@ -149,6 +155,10 @@ class ArmSim:
         self._depths = self._zero_depths  # body points' depths now: no step may increase any of them
         self._points = np.zeros((len(self._zero_depths), 3))
         self._evaluated: _Candidate | None = None  # the candidate self.data holds
+        self._angles_of: np.ndarray | None = None  # the configuration self._angles_now is of
+        self._angles_now = np.zeros(len(ARM_JOINTS))
+        pin.framesForwardKinematics(self.model, self.data, self.q_start)  # the torso is where it always is
+        self._torso_pose = LinkPose(ARM_LINKS[0], pose_of(self.data.oMf[self.model.getFrameId(ARM_LINKS[0])]))
         self.reset(0)
         #: How deep the start configuration is in the table or outside the workspace (m; 0 for
         #: a scene whose start pose respects the limits, as the default scene's does).
@@ -219,7 +229,7 @@ class ArmSim:
         """Advance one tick with ``command`` (see the module docstring for which commands move
         the arm) and return the new state and the grasp events of this tick."""
         twist, request, seq = self._accept(command)
-        if not (np.any(twist) and self._move(twist)):
+        if not (any(twist) and self._move(np.array(twist))):
             self._dq = np.zeros(self.model.nv)
             self._applied = np.zeros(6)
             pin.framesForwardKinematics(self.model, self.data, self._q)
@@ -233,9 +243,9 @@ class ArmSim:
         self._state = self._make_state()
         return StepResult(self._state, events)
 
-    def _accept(self, command: RobotCommand | None) -> tuple[np.ndarray, str, int]:
+    def _accept(self, command: RobotCommand | None) -> tuple[Sequence[float], str, int]:
         """(twist to follow, gripper request to apply, command seq) for ``command``."""
-        hold = (np.zeros(6), "none", 0)
+        hold = _HOLD
         if command is None or command.stamp_ns < self._reset_ns:
             return hold
         now = self.time_ns
@@ -258,7 +268,7 @@ class ArmSim:
             request = command.gripper
         return twist, request, command.seq
 
-    def _valid_twist(self, command: RobotCommand) -> np.ndarray | None:
+    def _valid_twist(self, command: RobotCommand) -> list[float] | None:
         """The twist to follow (scaled into the speed limits), or None to reject the command."""
         if command.gripper not in _GRIPPER_REQUESTS:
             return None
@@ -270,13 +280,13 @@ class ArmSim:
             return None
         scaled = self._within_speed_limits(values)
         if scaled is None:
-            return np.array(values)
+            return values
         if command is not self._last_clipped:
             self._last_clipped = command
             self.speed_clipped_commands += 1
         return scaled
 
-    def _within_speed_limits(self, values: list[float]) -> np.ndarray | None:
+    def _within_speed_limits(self, values: list[float]) -> list[float] | None:
         """None if the twist ``values`` (six finite floats) is within both speed limits, else
         the twist scaled down to fit. Works on ``twist / max|twist|`` (components in [-1, 1]),
         so finite values as large as 1e308 neither overflow nor lose their direction."""
@@ -291,14 +301,14 @@ class ArmSim:
             scale = min(scale, self._max_v / lin)
         if ang > 0.0:
             scale = min(scale, self._max_w / ang)
-        return None if scale >= big else np.array(unit) * scale
+        return None if scale >= big else [u * scale for u in unit]
 
     # --- motion within the limits ---
     def _move(self, twist: np.ndarray) -> bool:
         """Step the arm toward ``twist`` as far as every limit allows; False if it holds.
         On return ``self.data`` holds the forward kinematics of the (new) current configuration."""
         J = pin.computeFrameJacobian(self.model, self.data, self._q, self.gripper_frame, _LWA)
-        angles = to_angles(self.model, self._q)
+        angles = self._angles()
         scaled = [False]
         dq = self._solve(J, twist, angles, scaled)
         candidate = self._speed_checked(dq, scaled)
@@ -441,21 +451,29 @@ class ArmSim:
         self._points, self._depths = c.points, c.depths
         return self.data.oMf[self.gripper_frame]
 
+    def _angles(self) -> np.ndarray:
+        """The 7 joint angles of the current configuration, computed once per configuration
+        (the state reports them and the next step's IK starts from them)."""
+        if self._angles_of is not self._q:
+            self._angles_of, self._angles_now = self._q, to_angles(self.model, self._q)
+        return self._angles_now
+
     def _make_state(self) -> RobotState:
         """The state message of the current configuration (forward kinematics already done)."""
-        gripper_pose = self.data.oMf[self.gripper_frame]
-        links = [LinkPose(name, pose_of(self.data.oMf[fid])) for name, fid in self._link_frames]
+        oMf = self.data.oMf
+        links = [LinkPose(name, pose_of(oMf[fid])) for name, fid in self._moving_link_frames]
+        links.insert(0, self._torso_pose)
         return RobotState(
             stamp_ns=self.time_ns,
             tick=self.tick,
-            q=[float(a) for a in to_angles(self.model, self._q)],
-            dq=[float(v) for v in self._dq],
-            gripper_pose=pose_of(gripper_pose),
+            q=self._angles().tolist(),
+            dq=self._dq.tolist(),
+            gripper_pose=links[-1].pose,  # ARM_LINKS ends with gripper_link
             gripper_aperture=self.gripper.aperture,
             held_object=self.gripper.held,
             object_poses=self.gripper.object_poses(),
             link_poses=links,
-            applied_twist=tuple(float(v) for v in self._applied),  # type: ignore[arg-type]
+            applied_twist=tuple(self._applied.tolist()),  # type: ignore[arg-type]
             command_seq=self._command_seq,
             trial_id=self.trial_id,
         )
