@@ -119,8 +119,8 @@ class ActionSet:
     NAMES = ("+x", "-x", "+y", "-y", "+z", "-z", "+roll", "-roll", "+pitch", "-pitch", "+yaw", "-yaw")
 
     @cached_property
-    def _scale(self) -> np.ndarray:
-        return np.array([self.linear_speed] * 3 + [self.angular_speed] * 3)
+    def _scale(self) -> tuple[float, ...]:
+        return (float(self.linear_speed),) * 3 + (float(self.angular_speed),) * 3
 
     @property
     def twists(self) -> np.ndarray:
@@ -139,10 +139,16 @@ class ActionSet:
         """Index of the action in U nearest to an observed ``twist``, or None when the twist is
         below ``min_fraction`` of the speed limits on every axis (no input). Axes are compared
         in units of their speed limit, so linear and angular commands weigh alike."""
-        scaled = np.asarray(twist, float) / self._scale
-        if not np.all(np.isfinite(scaled)) or np.max(np.abs(scaled)) < min_fraction:
+        # Plain floats (this runs on every command): the numbers numpy's twist / scale gives.
+        values = twist.tolist() if isinstance(twist, np.ndarray) else twist
+        scaled = [float(v) / s for v, s in zip(values, self._scale, strict=True)]
+        if not all(map(math.isfinite, scaled)):
             return None
-        axis = int(np.argmax(np.abs(scaled)))
+        size = [abs(v) for v in scaled]
+        top = max(size)
+        if top < min_fraction:
+            return None
+        axis = size.index(top)  # the first of equal maxima, as np.argmax
         return 2 * axis + (0 if scaled[axis] > 0 else 1)
 
     @staticmethod

@@ -12,10 +12,9 @@ final keypoint (the grasp) is never passed.
 from __future__ import annotations
 
 import math
+from typing import Sequence
 
-import numpy as np
-
-from common.geometry import quat_angle
+from common.quat_math import angle_between, dist3
 
 __all__ = ["DEFAULT_BYPASS_RADIUS", "bypassed", "advance"]
 
@@ -23,26 +22,30 @@ __all__ = ["DEFAULT_BYPASS_RADIUS", "bypassed", "advance"]
 DEFAULT_BYPASS_RADIUS = 0.03
 
 
-def bypassed(p: np.ndarray, kp: np.ndarray, i: int, bypass_radius: float) -> bool:
+def bypassed(p: Sequence[float], kp: Sequence[Sequence[float]], i: int, bypass_radius: float) -> bool:
     """Whether position ``p`` lies past keypoint ``i`` on the line to keypoint ``i + 1``.
-    ``kp``: (K, 3) keypoint positions."""
-    seg = kp[i + 1] - kp[i]
-    length = math.sqrt(float(seg @ seg))
+    ``kp``: (K, 3) keypoint positions (an array or a list of triples)."""
+    x0, y0, z0 = kp[i]
+    x1, y1, z1 = kp[i + 1]
+    sx, sy, sz = x1 - x0, y1 - y0, z1 - z0
+    length = math.sqrt(sx * sx + sy * sy + sz * sz)
     if length < 1e-9:
         return True  # coincident keypoints: reaching one reaches both
-    d = p - kp[i]
-    along = float(d @ seg) / length
-    lateral = math.sqrt(max(0.0, float(d @ d) - along * along))
+    dx, dy, dz = p[0] - x0, p[1] - y0, p[2] - z0
+    along = (dx * sx + dy * sy + dz * sz) / length
+    lateral = math.sqrt(max(0.0, (dx * dx + dy * dy + dz * dz) - along * along))
     return along > 0.0 and lateral <= bypass_radius
 
 
-def advance(p: np.ndarray, q: np.ndarray, kp: np.ndarray, kq: np.ndarray, index: int, tol_m: float,
-            tol_rad: float, bypass_radius: float = DEFAULT_BYPASS_RADIUS) -> int:
+def advance(p: Sequence[float], q: Sequence[float], kp: Sequence[Sequence[float]], kq: Sequence[Sequence[float]],
+            index: int, tol_m: float, tol_rad: float, bypass_radius: float = DEFAULT_BYPASS_RADIUS) -> int:
     """The index of the next unpassed keypoint, starting from ``index`` (never going back).
-    ``kp`` (K, 3) and ``kq`` (K, 4): the trajectory's keypoints."""
+    ``kp`` (K, 3) and ``kq`` (K, 4): the trajectory's keypoints (arrays or lists of tuples).
+    Plain floats (it runs for every grasp on every state): the same operations as the numpy
+    geometry, to the bit (quat_math.dist3, angle_between)."""
     last = len(kp) - 1
     while index < last:
-        within = float(np.linalg.norm(kp[index] - p)) <= tol_m and float(quat_angle(q, kq[index])) <= tol_rad
+        within = dist3(kp[index], p) <= tol_m and angle_between(q, kq[index]) <= tol_rad
         if not (within or bypassed(p, kp, index, bypass_radius)):
             break
         index += 1

@@ -23,14 +23,14 @@ from __future__ import annotations
 
 import math
 
-import numpy as np
-
 from common.messages import AssistPlan, Belief, Message, RobotCommand, RobotState, Scene, UserCommand
 from services.arbiter.assist import AssistDecision, AssistiveController
-from services.arbiter.blend import blend
+from services.arbiter.blend import Twist6, blend
 from services.arbiter.config import ArbiterConfig
 
 __all__ = ["Arbiter", "FALLBACK_REASONS"]
+
+_ZERO: Twist6 = (0.0,) * 6  # type: ignore[assignment]
 
 #: Why assistance can be off, as written in AssistPlan.fallback_reason.
 FALLBACK_REASONS = ("inference_gone", "no_belief", "belief_stale")
@@ -74,7 +74,10 @@ class Arbiter:
         self._state_trial: int | None = None  # trial_id of the last state seen
         self._user_age = _MessageAge()
         self._belief_age = _MessageAge()
-        self._limits = (self._config.linear_speed, self._config.angular_speed)
+        # (first index, speed limit, a squared norm below which a part is surely within it: 1e-9
+        # under limit^2, far more than the few ulps by which _safe's exact test can differ)
+        self._parts = tuple((lo, limit, limit * limit * (1.0 - 1e-9))
+                            for lo, limit in ((0, self._config.linear_speed), (3, self._config.angular_speed)))
 
     @property
     def config(self) -> ArbiterConfig:
@@ -150,12 +153,13 @@ class Arbiter:
             u_r = self._safe(decision.u_r)
             u_star = blend(u_r, u_h, self._alpha)
         elif reason is None and c.literal_blend:
-            u_star = (1.0 - self._alpha) * u_h
+            rest = 1.0 - self._alpha
+            u_star = tuple(rest * x for x in u_h)
         else:
             u_star = u_h
         u_star = self._safe(u_star)
 
-        command = RobotCommand(twist=_tuple(u_star), gripper=gripper, state_seq=state.seq,
+        command = RobotCommand(twist=u_star, gripper=gripper, state_seq=state.seq,
                                user_seq=user.seq if user is not None else 0, alpha=self._alpha,
                                stamp_ns=now)
         plan = AssistPlan(
@@ -164,21 +168,20 @@ class Arbiter:
             grasp_distribution=[min(1.0, max(0.0, w)) for w in decision.grasp_distribution] if decision else [],
             most_likely_grasp=decision.most_likely_grasp if decision else None,
             remaining_keypoints=list(decision.remaining_keypoints) if decision else [],
-            u_r=_tuple(u_r) if u_r is not None else None,
-            u_h=_tuple(u_h), u_star=_tuple(u_star), alpha=self._alpha,
+            u_r=u_r, u_h=u_h, u_star=u_star, alpha=self._alpha,
             fallback=reason is not None, fallback_reason=reason,
             trial_id=self.trial_id, state_seq=state.seq, stamp_ns=now,
         )
         return command, plan
 
-    def _user_input(self, user: UserCommand | None, now: int) -> tuple[np.ndarray, str]:
+    def _user_input(self, user: UserCommand | None, now: int) -> tuple[Twist6, str]:
         """u_h (sanitized) and the gripper request to forward."""
         if user is None:
-            return np.zeros(6), "none"
+            return _ZERO, "none"
         first_time = user is not self._last_user and user != self._last_user
         self._last_user = user
         if self._user_age.age_ns(user, now) > self._config.user_timeout_s * 1e9:
-            return np.zeros(6), "none"
+            return _ZERO, "none"
         return self._safe(user.twist), (user.gripper if first_time else "none")
 
     def _fallback_reason(self, belief: Belief | None, now: int, inference_alive: bool) -> str | None:
@@ -190,26 +193,24 @@ class Arbiter:
             return "belief_stale"
         return None
 
-    def _safe(self, u: object) -> np.ndarray:
-        """A twist that is finite and within the speed limits: non-finite or malformed input
-        becomes zero (it carries no usable direction); each part is clipped to its limit,
-        keeping its direction. Plain floats: six numbers are cheaper without numpy."""
+    def _safe(self, u: object) -> Twist6:
+        """A twist that is finite and within the speed limits, as six floats: non-finite or
+        malformed input becomes zero (it carries no usable direction); each part is clipped to
+        its limit, keeping its direction. Plain floats: six numbers are cheaper without numpy."""
         try:
             vals = [float(x) for x in u]  # type: ignore[union-attr]
         except (TypeError, ValueError):
-            return np.zeros(6)
-        if len(vals) != 6 or not all(math.isfinite(x) for x in vals):
-            return np.zeros(6)
-        for lo, limit in ((0, self._limits[0]), (3, self._limits[1])):
-            part = vals[lo:lo + 3]
-            m = max(abs(x) for x in part)
+            return _ZERO
+        if len(vals) != 6 or not all(map(math.isfinite, vals)):
+            return _ZERO
+        for lo, limit, clear in self._parts:
+            x, y, z = vals[lo:lo + 3]
+            if x * x + y * y + z * z < clear:
+                continue  # well inside the limit: the exact test below would keep it too
+            m = max(abs(x), abs(y), abs(z))
             if m > 0.0:
-                unit = [x / m for x in part]  # scaled first so the norm cannot overflow
-                n = math.sqrt(sum(x * x for x in unit))
+                unit = [x / m, y / m, z / m]  # scaled first so the norm cannot overflow
+                n = math.sqrt(sum(v * v for v in unit))
                 if m * n > limit:
-                    vals[lo:lo + 3] = [x * (limit / n) for x in unit]
-        return np.array(vals)
-
-
-def _tuple(u: np.ndarray) -> tuple[float, float, float, float, float, float]:
-    return tuple(float(x) for x in u)  # type: ignore[return-value]
+                    vals[lo:lo + 3] = [v * (limit / n) for v in unit]
+        return tuple(vals)  # type: ignore[return-value]

@@ -132,22 +132,20 @@ class AssistiveController:
         pose = _pose(gripper_pose)
         if target is None or pose is None:
             return None
-        p, q = pose
+        pt, qt = pose
         if target != self._goal:
             self._goal = target
             self._index = {t.grasp_id: 0 for t in self._goals[target]}
         trajectories = self._goals[target]
-        weights = self._grasp_distribution(belief, trajectories)
-        self._advance(p, q, trajectories)
+        w = self._grasp_distribution(belief, trajectories)
+        self._advance(pt, qt, trajectories)
 
         c = self.config
         idx = [self._index[t.grasp_id] for t in trajectories]
         # Scalar arithmetic (common.quat_math): with ~16 candidates and 2-3 grasps, numpy's
         # per-call overhead cost more than the numbers (this runs on every state).
-        pt, qt = tuple(p.tolist()), tuple(q.tolist())
         kps = [t.p_list[i] for t, i in zip(trajectories, idx)]
         kqs = [t.q_list[i] for t, i in zip(trajectories, idx)]
-        w = weights.tolist()
         q_inv = qm.conj(qt)
         rs = [qm.mul(kq, q_inv) for kq in kqs]  # the rotation still to go, per grasp
         order = sorted(range(len(w)), key=lambda k: -w[k])  # stable: the likeliest grasp's line first on ties
@@ -155,17 +153,16 @@ class AssistiveController:
         candidates = lines + self._fixed_list
         turns = [qm.exp_rotvec(u[3:], c.dt) for u in lines] + self._fixed_turn_list
         kq_conjs = [qm.conj(kq) for kq in kqs]
-        expected = [qm.expected_distance(pt, qt, u, turn, kps, kq_conjs, w, c.dt, c.w_rot)
-                    for u, turn in zip(candidates, turns)]
+        expected = qm.expected_distances(pt, qt, candidates, turns, kps, kq_conjs, w, c.dt, c.w_rot)
         best = min(range(len(expected)), key=expected.__getitem__)  # the first of equal minima
         before = sum(wk * (qm.dist3(kp, pt) + c.w_rot * qm.angle(r)) for wk, kp, r in zip(w, kps, rs))
 
-        ml = int(np.argmax(weights))
+        ml = max(range(len(w)), key=w.__getitem__)  # the first of equal maxima, as np.argmax
         best_traj = trajectories[ml]
         return AssistDecision(
             target_goal=target,
             grasp_ids=[t.grasp_id for t in trajectories],
-            grasp_distribution=[float(w) for w in weights],
+            grasp_distribution=w,
             most_likely_grasp=best_traj.grasp_id,
             remaining_keypoints=list(best_traj.poses[idx[ml]:]),
             u_r=np.array(candidates[best]),
@@ -178,28 +175,28 @@ class AssistiveController:
 
         Judged on ``goal_probabilities`` (Eq. 1) with this controller's threshold, so the
         threshold is the arbiter's setting; at 0.5 this is the belief's ``inferred_goal``."""
-        probs = np.asarray(belief.goal_probabilities, float)
-        if probs.size == 0 or probs.size != len(belief.goal_ids) or not np.all(np.isfinite(probs)):
+        probs = [float(x) for x in belief.goal_probabilities]
+        if not probs or len(probs) != len(belief.goal_ids) or not all(map(math.isfinite, probs)):
             return None
-        best = int(np.argmax(probs))
+        best = max(range(len(probs)), key=probs.__getitem__)  # the first of equal maxima, as np.argmax
         goal = belief.goal_ids[best]
         return goal if probs[best] > self.config.threshold and goal in self._goals else None
 
     @staticmethod
-    def _grasp_distribution(belief: Belief, trajectories: list[_Trajectory]) -> np.ndarray:
+    def _grasp_distribution(belief: Belief, trajectories: list[_Trajectory]) -> list[float]:
         """p(x | goal): the belief's grasp probabilities of the goal's grasps, normalized within
         the goal; uniform when the belief gives them no (valid) mass."""
         by_id = dict(zip(belief.grasp_ids, belief.grasp_probabilities))
-        w = np.array([by_id.get(t.grasp_id, 0.0) for t in trajectories], float)
-        w = np.where(np.isfinite(w) & (w > 0.0), w, 0.0)
-        total = w.sum()
-        return w / total if total > 0.0 else np.full(len(trajectories), 1.0 / len(trajectories))
+        w = [float(by_id.get(t.grasp_id, 0.0)) for t in trajectories]
+        w = [x if math.isfinite(x) and x > 0.0 else 0.0 for x in w]
+        total = sum(w)
+        return [x / total for x in w] if total > 0.0 else [1.0 / len(trajectories)] * len(trajectories)
 
-    def _advance(self, p: np.ndarray, q: np.ndarray, trajectories: list[_Trajectory]) -> None:
+    def _advance(self, p: qm.Vec3, q: qm.Quat, trajectories: list[_Trajectory]) -> None:
         c = self.config
         for t in trajectories:
-            self._index[t.grasp_id] = advance(p, q, t.p, t.q, self._index[t.grasp_id], c.keypoint_position_tol,
-                                              c.keypoint_angle_tol, c.keypoint_bypass_radius)
+            self._index[t.grasp_id] = advance(p, q, t.p_list, t.q_list, self._index[t.grasp_id],
+                                              c.keypoint_position_tol, c.keypoint_angle_tol, c.keypoint_bypass_radius)
 
 
 def _trajectory(grasp_id: str, keypoints: list) -> _Trajectory:
@@ -209,10 +206,12 @@ def _trajectory(grasp_id: str, keypoints: list) -> _Trajectory:
     return _Trajectory(grasp_id, p, q, tuple(k.pose for k in keypoints), tuple(tuple(v) for v in p.tolist()), tuple(tuple(v) for v in q.tolist()))
 
 
-def _pose(pose: Pose) -> tuple[np.ndarray, np.ndarray] | None:
-    """(p, unit q) of a gripper pose, or None when it is not finite or q is degenerate."""
-    p, q = pose_arrays(pose)
-    n = float(np.linalg.norm(q))
-    if not (np.all(np.isfinite(p)) and np.isfinite(n) and n > 1e-6):
+def _pose(pose: Pose) -> tuple[qm.Vec3, qm.Quat] | None:
+    """(p, unit q) of a gripper pose as float tuples, or None when it is not finite or q is
+    degenerate (|q| as np.linalg.norm computes it, to the bit)."""
+    p = tuple(map(float, pose.position))
+    x, y, z, w = map(float, pose.orientation)
+    n = math.sqrt(x * x + y * y + z * z + w * w)
+    if not (all(map(math.isfinite, p)) and math.isfinite(n) and n > 1e-6):
         return None
-    return p, q / n
+    return p, (x / n, y / n, z / n, w / n)  # type: ignore[return-value]

@@ -8,14 +8,18 @@ arrives before calling it.
 from __future__ import annotations
 
 import math
+from typing import Sequence
 
 import numpy as np
 
-__all__ = ["blend"]
+__all__ = ["blend", "Twist6"]
+
+Twist6 = tuple[float, float, float, float, float, float]
 
 
-def blend(u_r: np.ndarray, u_h: np.ndarray, alpha: float) -> np.ndarray:
-    """u* = alpha * u_r + (1 - alpha) * u_h for two (6,) twists (vx, vy, vz, wx, wy, wz).
+def blend(u_r: Sequence[float], u_h: Sequence[float], alpha: float) -> Twist6:
+    """u* = alpha * u_r + (1 - alpha) * u_h for two (6,) twists (vx, vy, vz, wx, wy, wz), as a
+    tuple of six floats (the numbers numpy's ``alpha * u_r + (1 - alpha) * u_h`` gives).
 
     Raises ValueError when ``alpha`` is outside [0, 1] or a twist is not 6 finite numbers.
     """
@@ -23,13 +27,18 @@ def blend(u_r: np.ndarray, u_h: np.ndarray, alpha: float) -> np.ndarray:
         raise ValueError(f"alpha: {alpha!r} is outside [0, 1]")
     u_r = _twist("u_r", u_r)
     u_h = _twist("u_h", u_h)
-    return alpha * u_r + (1.0 - alpha) * u_h
+    rest = 1.0 - alpha
+    return tuple(alpha * r + rest * h for r, h in zip(u_r, u_h))  # type: ignore[return-value]
 
 
-def _twist(name: str, u: np.ndarray) -> np.ndarray:
-    u = np.asarray(u, dtype=float)
-    if u.shape != (6,):
-        raise ValueError(f"{name}: shape {u.shape}, expected (6,) (vx, vy, vz, wx, wy, wz)")
-    if not np.all(np.isfinite(u)):
-        raise ValueError(f"{name}: {u.tolist()} is not finite")
-    return u
+def _twist(name: str, u: Sequence[float]) -> Twist6:
+    """``u`` as six finite floats, or ValueError. A tuple of six floats (what the arbiter passes)
+    is checked as it is; anything else goes through numpy, which judges its shape."""
+    if not (type(u) is tuple and len(u) == 6 and all(type(x) is float for x in u)):
+        array = np.asarray(u, dtype=float)
+        if array.shape != (6,):
+            raise ValueError(f"{name}: shape {array.shape}, expected (6,) (vx, vy, vz, wx, wy, wz)")
+        u = tuple(array.tolist())
+    if not all(map(math.isfinite, u)):
+        raise ValueError(f"{name}: {list(u)} is not finite")
+    return u  # type: ignore[return-value]
