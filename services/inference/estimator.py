@@ -96,6 +96,7 @@ class GoalEstimator:
             goal = np.repeat(np.arange(len(counts)), counts)
             self._styles = (2 * first[goal] + within, 2 * first[goal] + np.asarray(counts)[goal] + within)
             self._order = np.argsort(np.concatenate(self._styles))
+            self._style_pairs = list(zip(self._styles[0].tolist(), self._styles[1].tolist()))
         self.rewards = RewardModel(grasp_p, grasp_q, self.actions.twists, config.dt, config.w_rot)
         #: The keypoint models' rewards over every keypoint and each grasp's progress (else None).
         self.keypoint_rewards: RewardModel | None = None
@@ -229,14 +230,17 @@ class GoalEstimator:
         return poses[0][1], poses[0][2]
 
     def _belief(self, user: UserCommand | None, action: int | None, start: int | None) -> Belief:
-        grasps = self.grasp_probabilities()
-        goals = self.hmm.goal_probabilities()
-        best = int(np.argmax(goals))
-        positive = grasps[grasps > 0.0]
+        # Plain floats for a few dozen numbers (the same ones: elementwise sums, bincount's
+        # order); numpy only for the entropy's log and sum.
+        belief = self.hmm.belief.tolist()
+        grasps = belief if self._styles is None else [belief[i] + belief[j] for i, j in self._style_pairs]
+        goals = self.hmm.goal_sums(belief)
+        best = max(range(len(goals)), key=goals.__getitem__)  # the first of equal maxima, as np.argmax
+        positive = np.array([p for p in grasps if p > 0.0])
         entropy = float(-(positive * np.log(positive)).sum())
         # Sums of probabilities may exceed 1 by an ulp; the wire type checks [0, 1].
-        grasp_list = np.clip(grasps, 0.0, 1.0).tolist()
-        goal_list = np.clip(goals, 0.0, 1.0).tolist()
+        grasp_list = [_unit_clip(p) for p in grasps]
+        goal_list = [_unit_clip(p) for p in goals]
         latency_us = 0.0 if start is None else (time.perf_counter_ns() - start) / 1e3
         return Belief(
             grasp_ids=list(self.grasp_ids),
@@ -253,3 +257,8 @@ class GoalEstimator:
             trial_id=self.trial_id,
             stamp_ns=user.stamp_ns if user else 0,
         )
+
+
+def _unit_clip(p: float) -> float:
+    """np.clip(p, 0, 1) of one float."""
+    return 0.0 if p < 0.0 else 1.0 if p > 1.0 else p

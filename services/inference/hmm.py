@@ -292,7 +292,15 @@ class GraspHMM:
     # --- summaries ---
     def goal_probabilities(self) -> np.ndarray:
         """p(goal | xi) for each goal: the sum over its grasps (Eq. 1), shape (G,)."""
-        return np.bincount(self.goal_of, weights=self._belief, minlength=self.n_goals)
+        return np.array(self.goal_sums(self._belief.tolist()))
+
+    def goal_sums(self, probabilities: list[float]) -> list[float]:
+        """Per goal, the sum of its states' ``probabilities`` (one per state), in state order as
+        np.bincount sums them (the same floats); plain Python for a few states."""
+        sums = [0.0] * self.n_goals
+        for goal, p in zip(self._few_goals, probabilities):
+            sums[goal] += p
+        return sums
 
     def reset(self) -> None:
         """Back to the prior (a new trial, or after a grasp)."""
