@@ -36,8 +36,9 @@ _HALF_RANGE = np.where(_BOUNDED, 0.5 * (np.where(_BOUNDED, _UPPER, 1.0) - np.whe
 # The same as Python floats and index lists, for the per-joint loops.
 _BOUNDED_L, _LOWER_L, _UPPER_L, _VMAX_L = _BOUNDED.tolist(), _LOWER.tolist(), _UPPER.tolist(), _VMAX.tolist()
 _MID_L, _HALF_RANGE_L = _MID.tolist(), _HALF_RANGE.tolist()
-_BOUNDED_INDEX = np.flatnonzero(_BOUNDED).tolist()
-_BOUNDED_COUNT = len(_BOUNDED_INDEX)
+#: (index, lower, upper) of each bounded joint.
+_BOUNDS = tuple((i, _LOWER_L[i], _UPPER_L[i]) for i in np.flatnonzero(_BOUNDED).tolist())
+_BOUNDED_COUNT = len(_BOUNDS)
 #: (index into q, lower, upper) of each bounded joint, for clamp_configuration.
 _CLAMPS = tuple(zip(BOUNDED_Q_INDEX.tolist(), _LOWER[_BOUNDED].tolist(), _UPPER[_BOUNDED].tolist()))
 
@@ -93,29 +94,30 @@ def limited_joint_velocity(J: np.ndarray, twist: np.ndarray, angles: np.ndarray,
     for _ in range(_BOUNDED_COUNT + 1):
         if all(free):  # nothing fixed: the residual is the twist itself
             U, s, Vt = _svd(J)  # full: Vt's last row spans the null space
-            solved = _damped(U, s, Vt, twist, damping, threshold)
+            dq = _damped(U, s, Vt, twist, damping, threshold).tolist()
             if posture_gain > 0.0:
-                solved += _posture(Vt[-1], a, posture_gain)
+                dq = _with_posture(dq, Vt[-1].tolist(), a, posture_gain)
         else:
             mask = np.array(free)
             residual = twist - J[:, ~mask] @ fixed[~mask]
             solved = fixed.copy()
             if mask.any():
                 solved[mask] = damped_solve(J[:, mask], residual, damping, threshold)
-        dq = _scale_into_velocity_limits(solved.tolist())
-        over = [i for i in _BOUNDED_INDEX if free[i] and _outside(a[i] + dq[i] * dt, i)]
+            dq = solved.tolist()
+        dq = _scale_into_velocity_limits(dq)
+        over = []
+        for i, lo, hi in _BOUNDS:
+            landing = a[i] + dq[i] * dt
+            if free[i] and (landing > hi or landing < lo):
+                over.append(i)
         if not over:
             break
         for i in over:
             fixed[i] = (_clip(a[i] + dq[i] * dt, _LOWER_L[i], _UPPER_L[i]) - a[i]) / dt
             free[i] = False
-    for i in _BOUNDED_INDEX:
-        dq[i] = (_clip(a[i] + dq[i] * dt, _LOWER_L[i], _UPPER_L[i]) - a[i]) / dt
+    for i, lo, hi in _BOUNDS:
+        dq[i] = (_clip(a[i] + dq[i] * dt, lo, hi) - a[i]) / dt
     return np.array([_clip(v, -vmax, vmax) for v, vmax in zip(dq, _VMAX_L)])
-
-
-def _outside(landing: float, i: int) -> bool:
-    return landing > _UPPER_L[i] or landing < _LOWER_L[i]
 
 
 def _clip(x: float, lo: float, hi: float) -> float:
@@ -123,12 +125,15 @@ def _clip(x: float, lo: float, hi: float) -> float:
     return lo if x < lo else hi if x > hi else x
 
 
-def _posture(null: np.ndarray, angles: list[float], gain: float) -> np.ndarray:
-    """Joint velocity along the null-space direction ``null`` (unit, J @ null = 0) that best
-    pulls the bounded joints toward mid-range."""
-    pull = np.array([-gain * (a - mid) / half if bounded else 0.0
-                     for a, mid, half, bounded in zip(angles, _MID_L, _HALF_RANGE_L, _BOUNDED_L)])
-    return null * float(null @ pull)
+def _with_posture(dq: list[float], null: list[float], angles: list[float], gain: float) -> list[float]:
+    """``dq`` plus the joint velocity along the null-space direction ``null`` (unit, J @ null
+    = 0) that best pulls the bounded joints toward mid-range (numpy's dot of seven: in order)."""
+    pull = [-gain * (a - mid) / half if bounded else 0.0
+            for a, mid, half, bounded in zip(angles, _MID_L, _HALF_RANGE_L, _BOUNDED_L)]
+    k = 0.0
+    for u, v in zip(null, pull):
+        k += u * v
+    return [d + u * k for d, u in zip(dq, null)]
 
 
 def _scale_into_velocity_limits(dq: list[float]) -> list[float]:

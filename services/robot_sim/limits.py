@@ -51,8 +51,8 @@ class BodyLimits:
     def allowed(self, points: np.ndarray) -> bool:
         """Whether every point is allowed (all depths 0); cheap when they are: two reductions,
         the table checked point by point only if some point is below its grown top."""
-        x0, y0, z0 = points.min(axis=0).tolist()
-        x1, y1, z1 = points.max(axis=0).tolist()
+        x0, y0, z0 = np.minimum.reduce(points, axis=0).tolist()  # the ufuncs: ndarray.min's wrapper costs as much
+        x1, y1, z1 = np.maximum.reduce(points, axis=0).tolist()
         lo, hi = self._lo, self._hi
         if x0 < lo[0] or y0 < lo[1] or z0 < lo[2] or x1 > hi[0] or y1 > hi[1] or z1 > hi[2]:
             return False

@@ -118,11 +118,18 @@ class ArmSim:
         self.model = fetch_model(self.config.torso_height)
         self.data = self.model.createData()
         self.gripper_frame = self.model.getFrameId("gripper_link")
+        self._chain_frames = [self.model.getFrameId(name) for name in CHAIN_LINKS]
+        # pinocchio hands out references into self.data's storage: the placements (and their
+        # translation and rotation arrays) below always show the latest forward kinematics, so
+        # a tick reads them without looking the frames up again. (Copy what must be kept.)
+        oMf = self.data.oMf
+        self._gripper_placement = oMf[self.gripper_frame]
+        self._gripper_rotation = self._gripper_placement.rotation
+        self._chain_translations = [oMf[f].translation for f in self._chain_frames]
         # ARM_LINKS: the torso first (fixed to the base: its pose is the same every tick), the
         # gripper last (its pose is also the state's gripper_pose).
         assert ARM_LINKS[0] == "torso_lift_link" and ARM_LINKS[-1] == "gripper_link"
-        self._moving_link_frames = [(name, self.model.getFrameId(name)) for name in ARM_LINKS[1:]]
-        self._chain_frames = [self.model.getFrameId(name) for name in CHAIN_LINKS]
+        self._moving_links = [(name, oMf[self.model.getFrameId(name)]) for name in ARM_LINKS[1:]]
         self.limits = BodyLimits(scene.table, self.config.table_margin, self.config.workspace_min,
                                  self.config.workspace_max)
         self.dt_ns = self.config.dt_ns
@@ -235,7 +242,7 @@ class ArmSim:
             pin.framesForwardKinematics(self.model, self.data, self._q)
         self._command_seq = seq
         self.tick += 1
-        gripper_pose = self.data.oMf[self.gripper_frame]
+        gripper_pose = self._gripper_placement
         events: list[GraspEvent] = []
         if request in ("open", "close"):
             events = self.gripper.request(request, gripper_pose, self.time_ns, self.trial_id)
@@ -349,9 +356,8 @@ class ArmSim:
         Leaves its forward kinematics in ``self.data``."""
         q = clamp_configuration(self.model, pin.integrate(self.model, self._q, dq * self.dt))
         pin.framesForwardKinematics(self.model, self.data, q)
-        oMf = self.data.oMf
-        origins = np.array([oMf[f].translation for f in self._chain_frames])
-        rotation = np.array(oMf[self.gripper_frame].rotation)
+        origins = np.array(self._chain_translations)
+        rotation = np.array(self._gripper_rotation)
         position = origins[-1]
         points = body_points(origins, rotation)
         depths = self._zero_depths if self.limits.allowed(points) else self.limits.depths(points)
@@ -460,8 +466,7 @@ class ArmSim:
 
     def _make_state(self) -> RobotState:
         """The state message of the current configuration (forward kinematics already done)."""
-        oMf = self.data.oMf
-        links = [LinkPose(name, pose_of(oMf[fid])) for name, fid in self._moving_link_frames]
+        links = [LinkPose(name, pose_of(placement)) for name, placement in self._moving_links]
         links.insert(0, self._torso_pose)
         return RobotState(
             stamp_ns=self.time_ns,
