@@ -43,7 +43,7 @@ class AssistDecision:
     ``grasp_ids``: the target goal's grasps ("<object>/<grasp>", scene order) and
     ``grasp_distribution`` p(x | goal) over them (sums to 1). ``remaining_keypoints``: the
     most likely grasp's keypoints from its next unreached one to the grasp. ``u_r``: the
-    chosen twist (6,). ``expected_distance``: E before the move (m), ``expected_distance_after``
+    chosen twist, six floats. ``expected_distance``: E before the move (m), ``expected_distance_after``
     E(u_r), for progress displays and tests.
     """
 
@@ -52,7 +52,7 @@ class AssistDecision:
     grasp_distribution: list[float]
     most_likely_grasp: str
     remaining_keypoints: list[Pose]
-    u_r: np.ndarray
+    u_r: tuple[float, ...]
     expected_distance: float = 0.0
     expected_distance_after: float = 0.0
 
@@ -153,9 +153,9 @@ class AssistiveController:
         candidates = lines + self._fixed_list
         turns = [qm.exp_rotvec(u[3:], c.dt) for u in lines] + self._fixed_turn_list
         kq_conjs = [qm.conj(kq) for kq in kqs]
-        expected = qm.expected_distances(pt, qt, candidates, turns, kps, kq_conjs, w, c.dt, c.w_rot)
-        best = min(range(len(expected)), key=expected.__getitem__)  # the first of equal minima
         before = sum(wk * (qm.dist3(kp, pt) + c.w_rot * qm.angle(r)) for wk, kp, r in zip(w, kps, rs))
+        # the first of equal minima of E over the candidates
+        best, after = qm.best_candidate(pt, qt, candidates, turns, kps, kq_conjs, w, c.dt, c.w_rot, before)
 
         ml = max(range(len(w)), key=w.__getitem__)  # the first of equal maxima, as np.argmax
         best_traj = trajectories[ml]
@@ -165,9 +165,9 @@ class AssistiveController:
             grasp_distribution=w,
             most_likely_grasp=best_traj.grasp_id,
             remaining_keypoints=list(best_traj.poses[idx[ml]:]),
-            u_r=np.array(candidates[best]),
+            u_r=candidates[best],
             expected_distance=float(before),
-            expected_distance_after=float(expected[best]),
+            expected_distance_after=after,
         )
 
     def _target(self, belief: Belief) -> str | None:
