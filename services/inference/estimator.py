@@ -97,6 +97,7 @@ class GoalEstimator:
             self._styles = (2 * first[goal] + within, 2 * first[goal] + np.asarray(counts)[goal] + within)
             self._order = np.argsort(np.concatenate(self._styles))
             self._style_pairs = list(zip(self._styles[0].tolist(), self._styles[1].tolist()))
+            self._order_list = self._order.tolist()
         self.rewards = RewardModel(grasp_p, grasp_q, self.actions.twists, config.dt, config.w_rot)
         #: The keypoint models' rewards over every keypoint and each grasp's progress (else None).
         self.keypoint_rewards: RewardModel | None = None
@@ -107,6 +108,7 @@ class GoalEstimator:
             self.progress = KeypointProgress(kp, kq, counts, config.keypoint_position_tol,
                                              config.keypoint_angle_tol, config.keypoint_bypass_radius)
             self._weight = 1.0 if config.observation == "keypoint" else config.keypoint_weight
+            self._last_keypoints = self.progress.last.tolist()
         self.trial_id = 0
         self._state_trial: int | None = None         # trial_id of the last state observed at
         self._previous_action: int | None = None     # the previous command's action (hold_weight)
@@ -172,7 +174,7 @@ class GoalEstimator:
             self._held = 0.0 if new else self._held
             weight = evidence_weight(steps, self._held, self._ramp_steps, cfg.hold_weight, new)
             self._held += steps
-            self.hmm.update(self.likelihood(p, q, action, weight, user.stamp_ns), validate=False, steps=steps)
+            self.hmm.update(self._likelihood(p, q, action, weight, user.stamp_ns), validate=False, steps=steps)
         if covered != 0.0:
             self._previous_action = action
         self._last = self._belief(user, action, start)
@@ -183,6 +185,11 @@ class GoalEstimator:
         """p(action | x) ** steps for every grasp x at the gripper pose (p, q), by the
         configured observation model; the keypoint models first advance each grasp's progress
         at the pose of ``keypoint_lag_s`` before ``stamp_ns`` (the current one when unstamped)."""
+        return np.asarray(self._likelihood(p, q, action, steps, stamp_ns), dtype=float)
+
+    def _likelihood(self, p: np.ndarray, q: np.ndarray, action: int, steps: float,
+                    stamp_ns: int) -> np.ndarray | list[float]:
+        """``likelihood``, as an array or (the keypoint models) a list of floats."""
         beta, relative, lapse = self.config.beta, self.config.relative_rewards, self.config.lapse
         if self.progress is None:
             if not (relative or lapse):
@@ -194,18 +201,25 @@ class GoalEstimator:
             if lapse:
                 lik = (1.0 - lapse) * lik + lapse / self.rewards.n_actions
             return lik if steps == 1.0 else np.power(lik, steps, out=lik)
-        index = self.progress.advance(*self.lagged_pose(p, q, stamp_ns))
+        index = self.progress.advance(*self.lagged_pose(p, q, stamp_ns)).tolist()
         model = self.keypoint_rewards                                      # (M,), every keypoint
         lik = (model.relative_likelihood(p, q, action, beta, self.config.relative_least_m) if relative
-               else model.likelihood(p, q, action, beta))
-        w = self._weight
+               else model.likelihood(p, q, action, beta)).tolist()
+        # Picking and mixing a dozen numbers: plain floats, the same operations as numpy's.
+        last, w = self._last_keypoints, self._weight
         if self._styles is not None:
-            mixed = np.concatenate([lik[index], lik[self.progress.last]])[self._order]
+            flat = index + last                    # each HMM state's keypoint, before _order
+            mixed = [lik[flat[k]] for k in self._order_list]
+        elif w == 1.0:
+            mixed = [lik[i] for i in index]
         else:
-            mixed = lik[index] if w == 1.0 else w * lik[index] + (1.0 - w) * lik[self.progress.last]
+            rest = 1.0 - w
+            mixed = [w * lik[i] + rest * lik[j] for i, j in zip(index, last)]
         if lapse:
-            mixed = (1.0 - lapse) * mixed + lapse / model.n_actions
-        return mixed if steps == 1.0 else np.power(mixed, steps, out=mixed)
+            keep, slip = 1.0 - lapse, lapse / model.n_actions
+            mixed = [keep * m + slip for m in mixed]
+        # numpy's power (it takes some exponents, 0.5 among them, by other routes than pow)
+        return mixed if steps == 1.0 else np.power(np.array(mixed), steps).tolist()
 
     def grasp_probabilities(self) -> np.ndarray:
         """p(grasp | xi) for every grasp, shape (N,): the HMM's belief, or for "either" the

@@ -247,9 +247,12 @@ class GraspHMM:
             return self._reject()
         return self._observe(np.exp(ll - top))
 
-    def _observe(self, scaled: np.ndarray) -> np.ndarray:
-        """Predict, weigh by ``scaled`` (the likelihood), floor and normalize (module docstring)."""
-        return self._observe_few(scaled) if self.n_states <= FEW_STATES else self._observe_many(scaled)
+    def _observe(self, scaled: np.ndarray | list[float]) -> np.ndarray:
+        """Predict, weigh by ``scaled`` (the likelihood, an array or a list of floats), floor and
+        normalize (module docstring)."""
+        if self.n_states <= FEW_STATES:
+            return self._observe_few(scaled)
+        return self._observe_many(np.asarray(scaled, dtype=float))
 
     def _observe_many(self, scaled: np.ndarray) -> np.ndarray:
         """``_observe`` with numpy, O(N) through ``_forward``."""
@@ -266,15 +269,17 @@ class GraspHMM:
         self._belief = posterior
         return posterior
 
-    def _observe_few(self, scaled: np.ndarray) -> np.ndarray:
+    def _observe_few(self, scaled: np.ndarray | list[float]) -> np.ndarray:
         """``_observe_many`` in Python floats, the same operations state by state."""
+        if isinstance(scaled, np.ndarray):
+            scaled = scaled.tolist()
         belief = self._belief.tolist()
         goal_mass = [0.0] * self.n_goals
         for goal, b in zip(self._few_goals, belief):
             goal_mass[goal] += b
         # b*(stay - rate) + B*(rate - into) + S*into with S = 1, as in _forward
         posterior = [(b * stay + goal_mass[goal] * rate + into) * lik
-                     for (goal, stay, rate, into), b, lik in zip(self._few_rates, belief, scaled.tolist())]
+                     for (goal, stay, rate, into), b, lik in zip(self._few_rates, belief, scaled)]
         mass = sum(posterior)
         if not mass > 0.0:
             return self._reject()

@@ -5,14 +5,16 @@ and so does the simulated operator; a person following a demonstrated path heads
 keypoint, not for the grasp itself. ``KeypointProgress`` keeps, per grasp, the index of its
 next unreached keypoint by the rule the assistant and the operator share (common.keypoints:
 within tolerance, or past it on the demonstrated segment to the next one; never going back;
-the grasp itself is never passed), for all grasps at once: one numpy pass over the scene's
-keypoints, then a short Python loop over the grasps.
+the grasp itself is never passed), for all grasps at once, judging only each grasp's next
+keypoint (and those after it that it passes).
 
 Indices are flat: keypoint j of grasp x is ``first[x] + j`` in the scene's order, grasp by
 grasp (the order of ``keypoint_poses``).
 """
 
 from __future__ import annotations
+
+import math
 
 import numpy as np
 
@@ -53,29 +55,49 @@ class KeypointProgress:
         self._inner = inner
         self._cos_half_tol = float(np.cos(0.5 * self.tol_rad))
         self._first_list, self._last_list = self.first.tolist(), self.last.tolist()
+        # Per keypoint, as Python floats for advance: position, unit segment, orientation.
+        self._rows = list(zip(self.kp.tolist(), self._unit.tolist(), self._kq.tolist(), self._coincident.tolist()))
+        self._tol2, self._radius2 = self.tol_m ** 2, self.bypass_radius ** 2
         self.index = self.first.copy()
+        self._index_list = self._first_list
 
     def reset(self) -> None:
         """Every grasp back to its first keypoint (a new trial, or after a grasp)."""
         self.index = self.first.copy()
+        self._index_list = self._first_list
 
     def advance(self, p: np.ndarray, q: np.ndarray) -> np.ndarray:
         """Advance past every keypoint the gripper pose (p, q) has reached or bypassed; returns
-        the flat index of each grasp's next unreached keypoint, shape (N,)."""
-        d = p - self.kp                                           # (M, 3)
-        dist2 = np.einsum("ij,ij->i", d, d)
-        along = np.einsum("ij,ij->i", d, self._unit)
-        # angle(q, kq) <= tol  <=>  |<q, kq>| >= cos(tol / 2) for unit quaternions
-        cos_half = np.abs(self._kq @ (q / np.sqrt(q @ q)))
-        within = (dist2 <= self.tol_m ** 2) & (cos_half >= self._cos_half_tol)
-        bypassed = (along > 0.0) & (dist2 - along * along <= self.bypass_radius ** 2)
-        passed = ((within | bypassed) & self._inner) | self._coincident
-        if passed.any():
-            flags = passed.tolist()
-            index = self.index.tolist()
-            for x, (i, last) in enumerate(zip(index, self._last_list)):
-                while i < last and flags[i]:
-                    i += 1
-                index[x] = i
+        the flat index of each grasp's next unreached keypoint, shape (N,).
+
+        Only each grasp's current keypoint (and, when passed, the next) is judged, in Python
+        floats: a few keypoints instead of all of them through a dozen numpy calls."""
+        point = p.tolist() if isinstance(p, np.ndarray) else list(p)
+        x, y, z, w = q.tolist() if isinstance(q, np.ndarray) else q
+        n = math.sqrt(x * x + y * y + z * z + w * w)
+        unit_q = (x / n, y / n, z / n, w / n)
+        index = list(self._index_list)
+        moved = False
+        for g, (i, last) in enumerate(zip(index, self._last_list)):
+            while i < last and self._passed(i, point, unit_q):
+                i += 1
+            if i != index[g]:
+                index[g], moved = i, True
+        if moved:
+            self._index_list = index
             self.index = np.array(index)
         return self.index
+
+    def _passed(self, i: int, p: list[float], unit_q: tuple[float, float, float, float]) -> bool:
+        """Whether keypoint ``i`` (not a grasp pose) is passed at (p, unit_q): within both
+        tolerances (angle(q, kq) <= tol  <=>  |<q, kq>| >= cos(tol / 2) for unit quaternions),
+        or past it along its segment within the bypass radius, or coincident with the next."""
+        (kx, ky, kz), (ux, uy, uz), (ax, ay, az, aw), coincident = self._rows[i]
+        dx, dy, dz = p[0] - kx, p[1] - ky, p[2] - kz
+        dist2 = dx * dx + dy * dy + dz * dz
+        if dist2 <= self._tol2:
+            qx, qy, qz, qw = unit_q
+            if abs(ax * qx + ay * qy + az * qz + aw * qw) >= self._cos_half_tol:
+                return True
+        along = dx * ux + dy * uy + dz * uz
+        return (along > 0.0 and dist2 - along * along <= self._radius2) or coincident
