@@ -48,6 +48,8 @@ the same display give the same command stream.
 
 from __future__ import annotations
 
+import bisect
+import itertools
 import math
 import zlib
 from collections import deque
@@ -55,7 +57,8 @@ from typing import NamedTuple
 
 import numpy as np
 
-from common.geometry import ActionSet, pose_arrays, pose_distance, quat_angle, quat_conj, quat_log, quat_mul, tau
+from common import quat_math as qm
+from common.geometry import ActionSet, pose_arrays
 from common.keypoints import advance
 from common.messages import ZERO_TWIST, HologramScene, RobotState, Scene, UserCommand
 from services.input.display import HeadsetView
@@ -104,7 +107,7 @@ class Cues(NamedTuple):
     sphere_elsewhere: bool = False
     ghosts_to_mine: bool = False   # the last ghost is at a grasp pose of my object
     ghosts_elsewhere: bool = False
-    next_ghost: tuple[np.ndarray, np.ndarray] | None = None
+    next_ghost: Waypoint | None = None
     ghost_grasp: str | None = None  # the grasp of my object the ghosts lead to ("B/top")
     next_index: int = 0             # the next ghost's keypoint index in that grasp
 
@@ -114,9 +117,17 @@ class Cues(NamedTuple):
         return self.sphere_elsewhere or self.ghosts_elsewhere
 
 
-def _rotation_error(q: np.ndarray, q_target: np.ndarray) -> np.ndarray:
+Waypoint = tuple[qm.Vec3, qm.Quat]
+
+
+def _floats(pose) -> Waypoint:
+    """(position, orientation) of a message Pose as float tuples (pose_arrays' numbers)."""
+    return tuple(map(float, pose.position)), tuple(map(float, pose.orientation))  # type: ignore[return-value]
+
+
+def _rotation_error(q: qm.Quat, q_target: qm.Quat) -> qm.Vec3:
     """Rotation vector (base_link) taking q to q_target: tau turns by exp(w dt) * q."""
-    return quat_log(quat_mul(q_target, quat_conj(q)))
+    return qm.log(qm.mul_vec(q_target, qm.conj(q)))
 
 
 class SimulatedOperator:
@@ -154,8 +165,8 @@ class SimulatedOperator:
         self.config = c = config
         self.modal = Modal(linear_speed=c.linear_speed, angular_speed=c.angular_speed)
         self.actions = ActionSet(c.linear_speed, c.angular_speed)
-        self._unit = self.actions.twists
-        self._speed = np.array([c.linear_speed] * 3 + [c.angular_speed] * 3)
+        self._unit = [tuple(u) for u in self.actions.twists.tolist()]
+        self._speed = (float(c.linear_speed),) * 3 + (float(c.angular_speed),) * 3
 
     def _fresh_hands(self) -> None:
         """Nothing pressed, nothing remembered, the pad in position mode."""
@@ -209,9 +220,11 @@ class SimulatedOperator:
 
     def _use_grasp(self, grasp, index: int) -> None:
         self.grasp = f"{self.object}/{grasp.id}"
-        self._keypoints = [pose_arrays(kp.pose) for kp in grasp.keypoints]
-        self._kp = np.array([k[0] for k in self._keypoints])
-        self._kq = np.array([k[1] for k in self._keypoints])
+        self._keypoints = [pose_arrays(kp.pose) for kp in grasp.keypoints]  # arrays: ``target``
+        # The same as float tuples, for the decisions (plain floats: a dozen numbers a decision).
+        self._waypoints = [_floats(kp.pose) for kp in grasp.keypoints]
+        self._kp = [w[0] for w in self._waypoints]
+        self._kq = [w[1] for w in self._waypoints]
         self.keypoint_index = min(max(index, 0), len(self._keypoints) - 1)
 
     def see(self, scene: HologramScene) -> None:
@@ -301,18 +314,18 @@ class SimulatedOperator:
     def _decide(self, t: int) -> None:
         c = self.config
         seen = self._seen[0]
-        p, q = pose_arrays(seen.pose)
+        p, q = _floats(seen.pose)
         self.cues = self._read_display()
         last = len(self._keypoints) - 1
         # Past every keypoint the arm is at (the assistant may have carried it past several,
         # or it started there): a person heads for what comes next, never back.
         for j in range(last, self.keypoint_index - 1, -1):
-            if self._within(p, q, self._keypoints[j], c.waypoint_tolerance_m, c.waypoint_tolerance_rad):
+            if self._within(p, q, self._waypoints[j], c.waypoint_tolerance_m, c.waypoint_tolerance_rad):
                 self.keypoint_index = min(j + 1, last)
                 break
         self.keypoint_index = advance(p, q, self._kp, self._kq, self.keypoint_index, c.waypoint_tolerance_m,
                                       c.waypoint_tolerance_rad, c.bypass_radius_m)
-        target = self._keypoints[self.keypoint_index]
+        target = self._waypoints[self.keypoint_index]
         if self.keypoint_index == last and self._within(p, q, target, c.grasp_tolerance_m, c.grasp_tolerance_rad):
             self.modal.request_gripper("close")
             self.phase, self._closed_at, self._action = "closing", t, None
@@ -325,42 +338,63 @@ class SimulatedOperator:
         self._choose(p, q, target, t)
 
     @staticmethod
-    def _within(p: np.ndarray, q: np.ndarray, target: tuple[np.ndarray, np.ndarray], tol_m: float,
-                tol_rad: float) -> bool:
-        return bool(np.linalg.norm(target[0] - p) <= tol_m and quat_angle(q, target[1]) <= tol_rad)
+    def _within(p: qm.Vec3, q: qm.Quat, target: Waypoint, tol_m: float, tol_rad: float) -> bool:
+        return qm.dist3(target[0], p) <= tol_m and qm.angle_between(q, target[1]) <= tol_rad
 
-    def _fractions(self, p: np.ndarray, q: np.ndarray, target: tuple[np.ndarray, np.ndarray]) -> np.ndarray:
+    def _fractions(self, p: qm.Vec3, q: qm.Quat, target: Waypoint) -> list[float]:
         """Fine speed of each of the 12 actions: slower along axes with little error left."""
         c = self.config
-        error = np.abs(np.concatenate([target[0] - p, _rotation_error(q, target[1])]))
-        per_axis = np.clip(error / (self._speed * c.fine_horizon_s), c.fine_min_fraction, 1.0)
-        return np.repeat(per_axis, 2)
+        error = [abs(a - b) for a, b in zip(target[0], p)] + [abs(v) for v in _rotation_error(q, target[1])]
+        lo = c.fine_min_fraction
+        per_axis = [min(max(e / (s * c.fine_horizon_s), lo), 1.0) for e, s in zip(error, self._speed)]
+        return [f for f in per_axis for _ in range(2)]
 
     def action_probabilities(self, p: np.ndarray, q: np.ndarray,
                              target: tuple[np.ndarray, np.ndarray]) -> tuple[np.ndarray, np.ndarray]:
         """(probability of each of the 12 actions, its speed fraction) at the pose (p, q) heading
         for ``target``: the decision rule of OperatorConfig. bench/operator_oracle.py scores
         recorded decisions with it."""
+        prob, fractions = self._rule(p, q, target)
+        return np.array(prob), np.array(fractions)
+
+    def _rule(self, p, q, target) -> tuple[list[float], list[float]]:
+        """``action_probabilities`` as lists, computed in plain floats: the operations of the
+        numpy rule (tau and pose_distance of common.geometry, numpy's sum) in their order."""
         c = self.config
+        p, q = tuple(map(float, p)), tuple(map(float, q))
+        target = (tuple(map(float, target[0])), tuple(map(float, target[1])))
         fractions = self._fractions(p, q, target)
-        twists = self._unit * fractions[:, None]
-        d0 = pose_distance(p, q, target[0], target[1], c.w_rot)
-        p1, q1 = tau(p, q, twists, c.decision_period_s)
-        reward = d0 - pose_distance(p1, q1, target[0], target[1], c.w_rot)
-        best = float(np.max(reward))
-        scale = best if best > 1e-12 else float(np.max(np.abs(reward))) or 1.0
-        utility = reward / scale
+        d0 = qm.pose_distance(p, q, target[0], target[1], c.w_rot)
+        reward = []
+        for unit, fraction in zip(self._unit, fractions):
+            p1, q1 = qm.tau(p, q, [u * fraction for u in unit], c.decision_period_s)
+            reward.append(d0 - qm.pose_distance(p1, q1, target[0], target[1], c.w_rot))
+        best = max(reward)
+        scale = best if best > 1e-12 else max(map(abs, reward)) or 1.0
+        utility = [r / scale for r in reward]
         other = 6 if self.modal.mode == "position" else 0
-        utility[other:other + 6] -= c.switch_cost
-        z = c.beta * (utility - np.max(utility))
-        prob = np.exp(z)
-        return prob / prob.sum(), fractions
+        for i in range(other, other + 6):
+            utility[i] -= c.switch_cost
+        top = max(utility)
+        prob = [math.exp(c.beta * (u - top)) for u in utility]
+        total = qm.pairwise_sum(prob)
+        return [x / total for x in prob], fractions
 
-    def _choose(self, p: np.ndarray, q: np.ndarray, target: tuple[np.ndarray, np.ndarray], t: int) -> None:
-        prob, fractions = self.action_probabilities(p, q, target)
-        self._take(int(self.rng.choice(12, p=prob)), fractions, t)
+    def _choose(self, p: qm.Vec3, q: qm.Quat, target: Waypoint, t: int) -> None:
+        prob, fractions = self._rule(p, q, target)
+        self._take(self._draw(prob), fractions, t)
 
-    def _take(self, action: int, fractions: np.ndarray, t: int) -> None:
+    def _draw(self, prob: list[float]) -> int:
+        """An action drawn with probabilities ``prob``: the draw ``rng.choice(len(prob), p=prob)``
+        makes (one uniform, the first cumulative probability above it, numpy's cumsum and
+        normalization), without its argument checks, so the stream and the choices stay those
+        of choice."""
+        u = self.rng.random()
+        cdf = list(itertools.accumulate(prob))
+        last = cdf[-1]
+        return bisect.bisect_right([x / last for x in cdf], u)
+
+    def _take(self, action: int, fractions, t: int) -> None:
         """Press ``action`` from now on (switching modes first when it is of the other mode)."""
         c = self.config
         if ActionSet.mode_of(action) != self.modal.mode:
@@ -381,16 +415,16 @@ class SimulatedOperator:
         ghosts = view.ghosts()
         if not ghosts or mine is None:
             return Cues(sphere_on_mine, sphere_elsewhere)
-        gp, gq = pose_arrays(ghosts[-1])
+        gp, gq = _floats(ghosts[-1])
         for grasp in self._objects[mine].grasps:
-            if self._within(gp, gq, pose_arrays(grasp.keypoints[-1].pose), c.ghost_tolerance_m, c.ghost_tolerance_rad):
+            if self._within(gp, gq, _floats(grasp.keypoints[-1].pose), c.ghost_tolerance_m, c.ghost_tolerance_rad):
                 break
         else:
             return Cues(sphere_on_mine, sphere_elsewhere, ghosts_elsewhere=True)
-        return Cues(sphere_on_mine, sphere_elsewhere, True, False, pose_arrays(ghosts[0]), f"{mine}/{grasp.id}",
+        return Cues(sphere_on_mine, sphere_elsewhere, True, False, _floats(ghosts[0]), f"{mine}/{grasp.id}",
                     view.ghost_ids()[0])
 
-    def _hands_over(self, seen: _Seen, p: np.ndarray, q: np.ndarray, target: tuple[np.ndarray, np.ndarray]) -> bool:
+    def _hands_over(self, seen: _Seen, p: qm.Vec3, q: qm.Quat, target: Waypoint) -> bool:
         """Withhold input this decision? The evidence accumulator of the module docstring."""
         c = self.config
         cues, dt = self.cues, c.decision_period_s
@@ -398,14 +432,14 @@ class SimulatedOperator:
             self.evidence, self._handing_over = 0.0, False
             return False
         ref = cues.next_ghost if cues.next_ghost is not None else target
-        applied, own = np.asarray(seen.applied, float), np.asarray(seen.own, float)
-        moving = bool(np.max(np.abs(applied - own) / self._speed) > c.assist_threshold)
+        applied, own = tuple(map(float, seen.applied)), tuple(map(float, seen.own))
+        moving = max(abs(a - o) / s for a, o, s in zip(applied, own, self._speed)) > c.assist_threshold
         level = self.evidence * math.exp(-dt / c.evidence_leak_s)
         toward = False
         if moving:
-            d0 = pose_distance(p, q, ref[0], ref[1], c.w_rot)
-            p1, q1 = tau(p, q, np.stack([applied, own]), dt)
-            progress = (d0 - pose_distance(p1, q1, ref[0], ref[1], c.w_rot)) / (c.linear_speed * dt)
+            d0 = qm.pose_distance(p, q, ref[0], ref[1], c.w_rot)
+            progress = [(d0 - qm.pose_distance(*qm.tau(p, q, u, dt), ref[0], ref[1], c.w_rot)) / (c.linear_speed * dt)
+                        for u in (applied, own)]
             toward = bool(progress[0] >= c.handover_min_progress and progress[0] > progress[1])
             k = c.multiplier(cues.sphere_on_mine, cues.ghosts_to_mine and cues.next_ghost is not None)
             rate = c.evidence_rate * k if toward else -c.evidence_against * k
