@@ -48,7 +48,9 @@ def test_a_strangers_commands_and_resets_on_a_running_rig_are_counted_and_never_
                 key = stranger.key(Topic.ROBOT_COMMAND)
                 pub = stranger.session.declare_publisher(key)
                 next_reset = time.monotonic()
-                while not done.is_set():
+                # Through the whole trial, and on until the quota below is sent: a fast rig
+                # finishes the trial in under a second of wall time.
+                while not (done.is_set() and sent["commands"] > 100 and sent["resets"] >= 10):
                     if latest:
                         s = latest[-1]
                         command = RobotCommand(twist=(0.05, 0.0, -0.05, 0.0, 0.0, 0.0), gripper="close",
@@ -71,7 +73,7 @@ def test_a_strangers_commands_and_resets_on_a_running_rig_are_counted_and_never_
                 measures = orch.run_trial("C", 0.5, seed=11).as_dict()
             finally:
                 done.set()
-                thread.join(5.0)
+                thread.join(10.0)
             status = stranger.get(Topic.SIM_CONTROL, ControlReply, ControlRequest(command="get"))  # anyone may ask
             assert status and status[0].ok
             n_stats = len(stats)
