@@ -46,19 +46,17 @@ _CLAMPS = tuple(zip(BOUNDED_Q_INDEX.tolist(), _LOWER[_BOUNDED].tolist(), _UPPER[
 def damped_solve(J: np.ndarray, v: np.ndarray, damping: float, threshold: float) -> np.ndarray:
     """Least-squares joint velocity for task velocity ``v`` through ``J`` (6 x n), damped by
     lambda^2 = damping^2 * (1 - (s_min / threshold)^2) when s_min < threshold, else undamped."""
-    U, s, Vt = np.linalg.svd(J, full_matrices=False)
-    return _damped(U, s, Vt, v, damping, threshold)
+    return _damped(*_svd(J, full=False), v, damping, threshold)
 
 
-def _svd(J: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
-    """Full SVD of J: LAPACK's dgesdd called directly, as ``np.linalg.svd`` calls it (the same
-    numbers) without its wrapper's checks and error-state set-up, which cost more than the
-    decomposition of a 6 x 7 matrix; ``np.linalg.svd`` itself if LAPACK did not converge.
-    U and Vt in C order, as numpy returns them: the products with them then sum in the same
-    order, to the bit."""
-    U, s, Vt, info = _dgesdd(J)
+def _svd(J: np.ndarray, full: bool = True) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """np.linalg.svd(J, full_matrices=full): LAPACK's dgesdd called directly, as numpy calls
+    it (the same numbers) without its wrapper's checks and error-state set-up, which cost more
+    than the decomposition of a 6 x 7 matrix; numpy itself if LAPACK did not converge. U and
+    Vt in C order, as numpy returns them: the products with them then sum in the same order."""
+    U, s, Vt, info = _dgesdd(J, full_matrices=int(full))
     if info != 0:
-        return np.linalg.svd(J)
+        return np.linalg.svd(J, full_matrices=full)
     return np.ascontiguousarray(U), s, np.ascontiguousarray(Vt)
 
 

@@ -339,8 +339,8 @@ class ArmSim:
         (the joint-limit re-solve can ask more of the free joints than the twist did)."""
         dq = limited_joint_velocity(J, twist, angles, self.dt, self.config.ik_damping,
                                     self.config.ik_singular_threshold, self.config.ik_posture_gain)
-        applied = J @ dq
-        lin, ang = math.sqrt(float(applied[:3] @ applied[:3])), math.sqrt(float(applied[3:] @ applied[3:]))
+        vx, vy, vz, wx, wy, wz = (J @ dq).tolist()
+        lin, ang = math.sqrt(vx * vx + vy * vy + vz * vz), math.sqrt(wx * wx + wy * wy + wz * wz)
         k = 1.0
         if lin > self._max_v:
             k = self._max_v / lin
@@ -361,10 +361,11 @@ class ArmSim:
         position = origins[-1]
         points = body_points(origins, rotation)
         depths = self._zero_depths if self.limits.allowed(points) else self.limits.depths(points)
-        d = position - self._position
-        w = pin.log3(self._rotation.T @ rotation)
-        candidate = _Candidate(dq, q, position, rotation, points, depths, math.sqrt(float(d @ d)),
-                               math.sqrt(float(w @ w)))
+        dx, dy, dz = (position - self._position).tolist()
+        wx, wy, wz = pin.log3(self._rotation.T @ rotation).tolist()
+        # |d| and |w| in floats: numpy's dot of three sums in the same order
+        candidate = _Candidate(dq, q, position, rotation, points, depths, math.sqrt(dx * dx + dy * dy + dz * dz),
+                               math.sqrt(wx * wx + wy * wy + wz * wz))
         self._evaluated = candidate
         return candidate
 
