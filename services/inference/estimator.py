@@ -50,12 +50,14 @@ choice's weight over its first seconds instead of its first command
 
 from __future__ import annotations
 
+import math
 import time
 from collections import deque
 
 import numpy as np
 
 from common.geometry import pose_arrays
+from common.quat_math import pairwise_sum
 from common.messages import Belief, RobotState, Scene, UserCommand
 from common.scene import grasp_ids
 from services.inference.config import InferenceConfig
@@ -244,14 +246,13 @@ class GoalEstimator:
         return poses[0][1], poses[0][2]
 
     def _belief(self, user: UserCommand | None, action: int | None, start: int | None) -> Belief:
-        # Plain floats for a few dozen numbers (the same ones: elementwise sums, bincount's
-        # order); numpy only for the entropy's log and sum.
+        # Plain floats for a few dozen numbers: the same operations as numpy's (elementwise sums,
+        # bincount's order, the entropy summed in numpy's pairwise order).
         belief = self.hmm.belief.tolist()
         grasps = belief if self._styles is None else [belief[i] + belief[j] for i, j in self._style_pairs]
         goals = self.hmm.goal_sums(belief)
         best = max(range(len(goals)), key=goals.__getitem__)  # the first of equal maxima, as np.argmax
-        positive = np.array([p for p in grasps if p > 0.0])
-        entropy = float(-(positive * np.log(positive)).sum())
+        entropy = -pairwise_sum([p * math.log(p) for p in grasps if p > 0.0])
         # Sums of probabilities may exceed 1 by an ulp; the wire type checks [0, 1].
         grasp_list = [_unit_clip(p) for p in grasps]
         goal_list = [_unit_clip(p) for p in goals]

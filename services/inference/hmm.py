@@ -45,6 +45,8 @@ from __future__ import annotations
 
 import numpy as np
 
+from common.quat_math import pairwise_sum
+
 __all__ = ["DEFAULT_FLOOR", "FEW_STATES", "STEP_QUANTUM", "GraspHMM"]
 
 #: Smallest probability a state keeps after an observation (see the module docstring). It
@@ -203,10 +205,16 @@ class GraspHMM:
 
     def predict(self, steps: float = 1.0) -> np.ndarray:
         """A step without observation: the transition (over ``steps`` nominal steps) only.
-        Returns the new belief."""
+        Returns the new belief. With few states in Python floats: ``_forward``'s operations
+        state by state, normalized by numpy's (pairwise) sum."""
         self._use_steps(steps)
-        predicted = self._forward(self._belief, 1.0)
-        predicted /= predicted.sum()
+        if self._few_rates is None:
+            predicted = self._forward(self._belief, 1.0)
+            predicted /= predicted.sum()
+        else:
+            forward = self._forward_few(self._belief.tolist(), [1.0] * self.n_states)
+            mass = pairwise_sum(forward)
+            predicted = np.array([x / mass for x in forward])
         self._belief = predicted
         return predicted
 
@@ -273,13 +281,7 @@ class GraspHMM:
         """``_observe_many`` in Python floats, the same operations state by state."""
         if isinstance(scaled, np.ndarray):
             scaled = scaled.tolist()
-        belief = self._belief.tolist()
-        goal_mass = [0.0] * self.n_goals
-        for goal, b in zip(self._few_goals, belief):
-            goal_mass[goal] += b
-        # b*(stay - rate) + B*(rate - into) + S*into with S = 1, as in _forward
-        posterior = [(b * stay + goal_mass[goal] * rate + into) * lik
-                     for (goal, stay, rate, into), b, lik in zip(self._few_rates, belief, scaled)]
+        posterior = self._forward_few(self._belief.tolist(), scaled)
         mass = sum(posterior)
         if not mass > 0.0:
             return self._reject()
@@ -289,6 +291,14 @@ class GraspHMM:
             mass = sum(posterior)
         self._belief = np.array([x / mass for x in posterior])
         return self._belief
+
+    def _forward_few(self, belief: list[float], scaled: list[float]) -> list[float]:
+        """``_forward`` of the stored (normalized) belief in Python floats, each state's
+        prediction times its ``scaled`` likelihood."""
+        goal_mass = self.goal_sums(belief)
+        # b*(stay - rate) + B*(rate - into) + S*into with S = 1, as in _forward
+        return [(b * stay + goal_mass[goal] * rate + into) * lik
+                for (goal, stay, rate, into), b, lik in zip(self._few_rates, belief, scaled)]
 
     def _reject(self) -> np.ndarray:
         self.rejected += 1
