@@ -343,3 +343,39 @@ def test_a_simulator_reset_voids_what_was_seen_and_restarts_the_reaction():
     after = [op.command(msgspec.structs.replace(s, trial_id=7)) for s in _still_states(40, t0_ms=2000)]
     assert not any(c.active for c in after[:20]) and any(c.active for c in after[20:])
     assert all(seen.stamp_ns >= 2000 * 1_000_000 for seen in op._seen)
+
+
+def test_the_action_draw_is_generator_choice_and_keeps_its_stream():
+    """SimulatedOperator._draw makes Generator.choice(12, p=prob)'s draw without its checks: the
+    same action for the same seed and probabilities, and the stream goes on alike after it."""
+    rng = np.random.default_rng(3)
+    op = SimulatedOperator(SCENE)
+    for seed in range(500):
+        prob = np.exp(rng.normal(size=12) * rng.choice([0.1, 3.0, 30.0]))
+        prob /= prob.sum()
+        reference = np.random.default_rng(seed)
+        op.rng = np.random.default_rng(seed)
+        assert op._draw(prob.tolist()) == int(reference.choice(12, p=prob))
+        assert op.rng.random() == reference.random()
+
+
+def test_action_probabilities_are_the_numpy_rule():
+    """The decision rule in floats equals its numpy formulation (tau, pose_distance, numpy's sum;
+    to the bit on x86-64 without AVX-512, where numpy's exp is the C library's: 1e-15 asked)."""
+    from common.geometry import pose_distance, tau
+    rng = np.random.default_rng(5)
+    op = SimulatedOperator(SCENE)
+    c = op.config
+    for _ in range(300):
+        p, tp = rng.uniform(-1, 1, 3), rng.uniform(-1, 1, 3) * rng.choice([1e-3, 0.05, 1.0])
+        q, tq = (v / np.linalg.norm(v) for v in rng.normal(size=(2, 4)))
+        prob, fractions = op.action_probabilities(p, q, (tp, tq))
+        twists = op.actions.twists * fractions[:, None]
+        d0 = pose_distance(p, q, tp, tq, c.w_rot)
+        p1, q1 = tau(p, q, twists, c.decision_period_s)
+        reward = d0 - pose_distance(p1, q1, tp, tq, c.w_rot)
+        best = float(np.max(reward))
+        utility = reward / (best if best > 1e-12 else float(np.max(np.abs(reward))) or 1.0)
+        utility[6 if op.modal.mode == "position" else 0:][:6] -= c.switch_cost
+        want = np.exp(c.beta * (utility - np.max(utility)))
+        assert np.allclose(prob, want / want.sum(), rtol=1e-15, atol=0)

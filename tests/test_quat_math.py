@@ -4,6 +4,8 @@ twists and expected distances, on random poses including near-identity and half 
 
 from __future__ import annotations
 
+import math
+
 import numpy as np
 import pytest
 
@@ -51,3 +53,79 @@ def test_expected_distance_is_the_weighted_pose_distance_after_tau():
         p1, q1 = tau(p, q, u, 0.01)
         want = sum(wk * float(pose_distance(p1, q1, kp, kq, 0.2)) for wk, kp, kq in zip(w, kps, kqs))
         assert got == pytest.approx(want, abs=1e-12)
+
+
+def _libm_like_numpy() -> bool:
+    """Whether numpy's float64 sin, cos, arctan2 and exp are the C library's here (x86-64
+    without AVX-512: yes); elsewhere numpy may take its own SIMD versions, an ulp apart."""
+    x, y = RNG.uniform(-4, 4, 4000), RNG.uniform(-4, 4, 4000)
+    pairs = zip(x.tolist(), y.tolist())
+    return all(a == math.sin(u) and b == math.cos(u) and c == math.atan2(v, u) and d == math.exp(u)
+               for (u, v), a, b, c, d in zip(pairs, np.sin(x).tolist(), np.cos(x).tolist(),
+                                             np.arctan2(y, x).tolist(), np.exp(x).tolist()))
+
+
+LIBM = _libm_like_numpy()
+
+
+def same(got, want, transcendental: bool = True) -> bool:
+    """Equal to the bit (to rounding when numpy's elementary functions are not the C library's)."""
+    got, want = np.asarray(got, float), np.asarray(want, float)
+    if LIBM or not transcendental:
+        return np.array_equal(got, want)
+    return np.allclose(got, want, rtol=1e-15, atol=1e-15)
+
+
+def test_the_mirrors_compute_geometrys_numbers_to_the_bit():
+    """mul_vec, dist3, angle_between, log, exp_rotvec, tau and pose_distance do geometry's numpy
+    operations in their order: the simulated operator and the keypoint rule moved onto them
+    without changing a decision."""
+    a, b = unit_quats(400), unit_quats(400)
+    for x, y in zip(a, b):
+        tx, ty = tuple(x.tolist()), tuple(y.tolist())
+        assert same(qm.mul_vec(tx, ty), quat_mul(x, y), transcendental=False)
+        assert same(qm.angle_between(tx, ty), quat_angle(x, y))
+        assert same(qm.log(tx), quat_log(x))
+    for _ in range(400):
+        p, kp = RNG.uniform(-1, 1, 3), RNG.uniform(-1, 1, 3)
+        assert same(qm.dist3(tuple(p), tuple(kp)), np.linalg.norm(p - kp), transcendental=False)
+        q, kq = unit_quats(2)
+        twists = RNG.uniform(-0.5, 0.5, (12, 6)) * (RNG.random((12, 6)) < 0.5)  # some parts zero
+        p1, q1 = tau(p, q, twists, 0.3)
+        want = pose_distance(p1, q1, kp, kq, 0.1)
+        for u, pu, qu, d in zip(twists, p1, q1, want):
+            got_p, got_q = qm.tau(tuple(p), tuple(q), tuple(u), 0.3)
+            assert same(got_p, pu, transcendental=False) and same(got_q, qu)
+            assert same(qm.exp_rotvec(tuple(u[3:]), 0.3), quat_exp(u[3:] * 0.3))
+            assert same(qm.pose_distance(got_p, got_q, tuple(kp), tuple(kq), 0.1), d)
+
+
+@pytest.mark.parametrize("n", [0, 1, 3, 7, 8, 9, 12, 16, 17, 64, 127, 128, 129, 200, 1000])
+def test_pairwise_sum_adds_in_numpys_order(n):
+    for _ in range(50):
+        x = RNG.normal(size=n) * RNG.uniform(0, 100, n)
+        assert qm.pairwise_sum(x.tolist()) == float(x.sum())
+
+
+def test_best_candidate_is_the_first_least_expected_distance():
+    """The skipped candidates never matter: the index and E are those of the first minimum of
+    expected_distance over all candidates, on the assistant's kind of candidate set (straight
+    lines, then the unit actions, then standing still) near and far from the keypoints."""
+    fixed = [tuple(u) for u in np.vstack([np.kron(np.eye(6), [[1.0], [-1.0]]) * np.repeat([0.1, 0.5], 3),
+                                          np.zeros((1, 6))]).tolist()]
+    for _ in range(400):
+        k = int(RNG.integers(1, 4))
+        p, q = tuple(RNG.uniform(-1, 1, 3)), tuple(unit_quats(1)[0])
+        kps = [tuple(p + RNG.normal(size=3) * RNG.choice([1e-4, 1e-3, 0.05, 0.5])) for _ in range(k)]
+        kqs = [tuple(x) for x in unit_quats(k)]
+        w = list(RNG.dirichlet(np.ones(k)))
+        lines = [qm.straight_line(p, kp, qm.mul(kq, qm.conj(q)), 0.01, 0.1, 0.5) for kp, kq in zip(kps, kqs)]
+        if RNG.random() < 0.5:  # other first candidates, so that unit actions win too
+            lines = [tuple(RNG.uniform(-1, 1, 6) * np.repeat([0.1, 0.5], 3) * RNG.random()) for _ in lines]
+        candidates = lines + fixed
+        turns = [qm.exp_rotvec(u[3:], 0.01) for u in candidates]
+        conjs = [qm.conj(kq) for kq in kqs]
+        every = [qm.expected_distance(p, q, u, t, kps, conjs, w, 0.01, 0.1) for u, t in zip(candidates, turns)]
+        first = every.index(min(every))
+        now = sum(wk * (qm.dist3(kp, p) + 0.1 * qm.angle_between(q, kq)) for wk, kp, kq in zip(w, kps, kqs))
+        assert qm.best_candidate(p, q, candidates, turns, kps, conjs, w, 0.01, 0.1, now) == (first, every[first])

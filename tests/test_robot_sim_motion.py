@@ -128,3 +128,58 @@ def test_huge_but_allowed_twists_are_scaled_into_the_velocity_limits():
     state = sim.step(command(sim, (0.5, 0.5, 0.5, 1.5, 1.5, 1.5))).state  # |v| 0.87 m/s, |w| 2.6 rad/s
     assert np.max(np.abs(state.dq) / VMAX) == pytest.approx(1.0)
     assert sim.rejected_commands == 0
+
+
+def _reference_joint_velocity(J, twist, angles, dt, damping, threshold, posture_gain):
+    """limited_joint_velocity as numpy array code (its formulation before the per-joint loops
+    moved to floats), the reference it must equal to the bit."""
+    def damped(A, v):
+        U, s, Vt = np.linalg.svd(A, full_matrices=False)
+        s_min = s[-1]
+        lam2 = 0.0 if s_min >= threshold else damping * damping * (1.0 - (s_min / threshold) ** 2)
+        return Vt[: s.size].T @ ((s / (s * s + lam2)) * (U.T @ v))
+
+    mid = np.where(BOUNDED, 0.5 * (np.where(BOUNDED, LOWER, -1.0) + np.where(BOUNDED, UPPER, 1.0)), 0.0)
+    half = np.where(BOUNDED, 0.5 * (np.where(BOUNDED, UPPER, 1.0) - np.where(BOUNDED, LOWER, -1.0)), 1.0)
+    free, fixed = np.ones(7, dtype=bool), np.zeros(7)
+    for _ in range(int(BOUNDED.sum()) + 1):
+        residual = twist - J[:, ~free] @ fixed[~free]
+        dq = fixed.copy()
+        if free.all():
+            U, s, Vt = np.linalg.svd(J)
+            lam2 = 0.0 if s[-1] >= threshold else damping * damping * (1.0 - (s[-1] / threshold) ** 2)
+            dq = Vt[:6].T @ ((s / (s * s + lam2)) * (U.T @ residual))
+            if posture_gain > 0.0:
+                null = Vt[-1]
+                dq += null * float(null @ np.where(BOUNDED, -posture_gain * (angles - mid) / half, 0.0))
+        elif free.any():
+            dq[free] = damped(J[:, free], residual)
+        ratio = float(np.max(np.abs(dq) / VMAX))
+        dq = dq / ratio if ratio > 1.0 else dq
+        landing = angles + dq * dt
+        over = free & BOUNDED & ((landing > UPPER) | (landing < LOWER))
+        if not over.any():
+            break
+        fixed[over] = (np.clip(landing, LOWER, UPPER)[over] - angles[over]) / dt
+        free &= ~over
+    landing = np.where(BOUNDED, np.clip(angles + dq * dt, LOWER, UPPER), angles + dq * dt)
+    return np.clip(np.where(BOUNDED, (landing - angles) / dt, dq), -VMAX, VMAX)
+
+
+def test_limited_joint_velocity_equals_its_numpy_formulation_to_the_bit():
+    """The per-joint bookkeeping in floats and LAPACK called directly change no bit of the IK:
+    random Jacobians (some near singular), twists and postures, bounded joints on their limits."""
+    rng = np.random.default_rng(4)
+    for k in range(3000):
+        J = rng.normal(size=(6, 7)) * rng.choice([1.0, 0.3])
+        if k % 5 == 0:
+            J[:, 3] = J[:, 2] * 0.999  # near a singularity: the damped branch
+        twist = rng.normal(size=6) * rng.choice([0.01, 0.1, 1.0])
+        angles = np.where(BOUNDED, rng.uniform(np.where(BOUNDED, LOWER, 0), np.where(BOUNDED, UPPER, 0)),
+                          rng.uniform(-3, 3, 7))
+        on_limit = BOUNDED & (rng.random(7) < 0.3)
+        angles[on_limit] = np.where(rng.random(7) < 0.5, UPPER, LOWER)[on_limit]
+        gain = float(rng.choice([0.0, 0.5]))
+        got = limited_joint_velocity(J, twist, angles, 0.01, 0.05, 0.05, gain)
+        want = _reference_joint_velocity(J, twist, angles, 0.01, 0.05, 0.05, gain)
+        assert np.array_equal(got, want), (k, got - want)
