@@ -18,7 +18,7 @@ from __future__ import annotations
 import math
 
 __all__ = ["Vec3", "Quat", "conj", "mul", "mul_vec", "exp_rotvec", "log", "angle", "angle_between", "dist3",
-           "pose_distance", "tau", "pairwise_sum", "straight_line", "expected_distance", "best_candidate"]
+           "pose_distance", "tau", "pairwise_sum", "straight_line", "expected_distance", "best_candidate", "reach"]
 
 Vec3 = tuple[float, float, float]
 Quat = tuple[float, float, float, float]
@@ -146,30 +146,26 @@ def expected_distance(p: Vec3, q: Quat, u: tuple[float, ...], turn: Quat, kps: l
     return _weighted(weights, _travel(p, u, kps, dt), _turned(q, turn, kq_conjs, w_rot))
 
 
-def best_candidate(p: Vec3, q: Quat, candidates: list[tuple[float, ...]], turns: list[Quat], kps: list[Vec3],
-                   kq_conjs: list[Quat], weights: list[float], dt: float, w_rot: float,
+def best_candidate(p: Vec3, q: Quat, candidates: list[tuple[float, ...]], turns: list[Quat], reaches: list[float],
+                   kps: list[Vec3], kq_conjs: list[Quat], weights: list[float], dt: float, w_rot: float,
                    now: float) -> tuple[int, float]:
     """(index, expected distance) of the candidate twist (with its turn) of least
-    ``expected_distance``, the first of equal ones, with the same numbers; ``now`` is the
-    expected distance standing still (E before the move), to within rounding.
+    ``expected_distance``, the first of equal ones, with the same numbers; ``reaches`` are the
+    candidates' ``reach``es and ``now`` the expected distance standing still (E before the move,
+    to within rounding).
 
     Two savings, neither changing the answer. The position part of E depends on a candidate's
     linear velocity only and the rotation part on its turn only, and most candidates share one
     of them (a unit action moves or turns, never both), so each distinct part is computed once.
-    And a candidate that cannot win is skipped: holding twist u for dt brings the gripper at
-    most |v| dt closer to any keypoint and turns it at most |w| dt toward it (the triangle
-    inequality, in position and in angle), so E(u) >= now - (|v| + w_rot |w|) dt (the weights
-    sum to 1); a candidate whose bound lies above the best E so far (by a margin far beyond
-    rounding) could not have been strictly smaller, and only a strictly smaller one wins."""
+    And a candidate that cannot win is skipped: E(u) >= now - reach(u) (see ``reach``), so one
+    whose bound lies above the best E so far could not have been strictly smaller, and only a
+    strictly smaller one wins."""
     travels: dict[tuple[float, ...], list[float]] = {}
     turned: dict[Quat, list[float]] = {}
     best, least = -1, math.inf
     for i, (u, turn) in enumerate(zip(candidates, turns)):
-        if best >= 0:
-            reach = (math.sqrt(u[0] * u[0] + u[1] * u[1] + u[2] * u[2])
-                     + w_rot * math.sqrt(u[3] * u[3] + u[4] * u[4] + u[5] * u[5])) * dt
-            if now - reach * (1.0 + _BOUND_SLACK) - _BOUND_SLACK > least:
-                continue
+        if now - reaches[i] > least:
+            continue
         v = u[:3]
         position = travels.get(v)
         if position is None:
@@ -183,7 +179,18 @@ def best_candidate(p: Vec3, q: Quat, candidates: list[tuple[float, ...]], turns:
     return best, least
 
 
-#: Relative and absolute slack (m) of best_candidate's bound: rounding moves E by ~1e-16 m.
+def reach(u: tuple[float, ...], dt: float, w_rot: float) -> float:
+    """How much holding twist ``u`` for ``dt`` can lower any weighted pose distance, with room
+    for rounding: it brings the gripper at most |v| dt closer to a keypoint and turns it at most
+    |w| dt toward it (the triangle inequality, in position and in angle), so with weights that
+    sum to 1, E(u) >= E(still) - (|v| + w_rot |w|) dt. Rounding moves E by ~1e-16 m; the slack
+    is 1e-9 (relative and in metres)."""
+    exact = (math.sqrt(u[0] * u[0] + u[1] * u[1] + u[2] * u[2])
+             + w_rot * math.sqrt(u[3] * u[3] + u[4] * u[4] + u[5] * u[5])) * dt
+    return exact * (1.0 + _BOUND_SLACK) + _BOUND_SLACK
+
+
+#: Relative and absolute slack (m) of ``reach``.
 _BOUND_SLACK = 1e-9
 
 

@@ -128,4 +128,5 @@ def test_best_candidate_is_the_first_least_expected_distance():
         every = [qm.expected_distance(p, q, u, t, kps, conjs, w, 0.01, 0.1) for u, t in zip(candidates, turns)]
         first = every.index(min(every))
         now = sum(wk * (qm.dist3(kp, p) + 0.1 * qm.angle_between(q, kq)) for wk, kp, kq in zip(w, kps, kqs))
-        assert qm.best_candidate(p, q, candidates, turns, kps, conjs, w, 0.01, 0.1, now) == (first, every[first])
+        reaches = [qm.reach(u, 0.01, 0.1) for u in candidates]
+        assert qm.best_candidate(p, q, candidates, turns, reaches, kps, conjs, w, 0.01, 0.1, now) == (first, every[first])

@@ -105,6 +105,7 @@ class AssistiveController:
         self._fixed_turn = quat_exp(self._fixed[:, 3:] * c.dt)  # their rotation over one dt, fixed
         self._fixed_list = [tuple(u) for u in self._fixed.tolist()]
         self._fixed_turn_list = [tuple(r) for r in self._fixed_turn.tolist()]
+        self._fixed_reach = [qm.reach(u, c.dt, c.w_rot) for u in self._fixed_list]
         self._goal: str | None = None
         self._index: dict[str, int] = {}
 
@@ -152,10 +153,11 @@ class AssistiveController:
         lines = [qm.straight_line(pt, kps[k], rs[k], c.dt, c.linear_speed, c.angular_speed) for k in order]
         candidates = lines + self._fixed_list
         turns = [qm.exp_rotvec(u[3:], c.dt) for u in lines] + self._fixed_turn_list
+        reaches = [qm.reach(u, c.dt, c.w_rot) for u in lines] + self._fixed_reach
         kq_conjs = [qm.conj(kq) for kq in kqs]
         before = sum(wk * (qm.dist3(kp, pt) + c.w_rot * qm.angle(r)) for wk, kp, r in zip(w, kps, rs))
         # the first of equal minima of E over the candidates
-        best, after = qm.best_candidate(pt, qt, candidates, turns, kps, kq_conjs, w, c.dt, c.w_rot, before)
+        best, after = qm.best_candidate(pt, qt, candidates, turns, reaches, kps, kq_conjs, w, c.dt, c.w_rot, before)
 
         ml = max(range(len(w)), key=w.__getitem__)  # the first of equal maxima, as np.argmax
         best_traj = trajectories[ml]
