@@ -56,7 +56,6 @@ from collections import deque
 
 import numpy as np
 
-from common.geometry import pose_arrays
 from common.quat_math import pairwise_sum
 from common.messages import Belief, RobotState, Scene, UserCommand
 from common.scene import grasp_ids
@@ -171,7 +170,8 @@ class GoalEstimator:
         elif action is None:
             self.hmm.predict(steps)
         else:
-            p, q = pose_arrays(state.gripper_pose)
+            pose = state.gripper_pose  # float tuples: RewardModel and the progress take sequences
+            p, q = tuple(map(float, pose.position)), tuple(map(float, pose.orientation))
             new = action != self._previous_action
             self._held = 0.0 if new else self._held
             weight = evidence_weight(steps, self._held, self._ramp_steps, cfg.hold_weight, new)

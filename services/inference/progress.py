@@ -72,14 +72,25 @@ class KeypointProgress:
 
         Only each grasp's current keypoint (and, when passed, the next) is judged, in Python
         floats: a few keypoints instead of all of them through a dozen numpy calls."""
-        point = p.tolist() if isinstance(p, np.ndarray) else list(p)
+        px, py, pz = p.tolist() if isinstance(p, np.ndarray) else p
         x, y, z, w = q.tolist() if isinstance(q, np.ndarray) else q
         n = math.sqrt(x * x + y * y + z * z + w * w)
-        unit_q = (x / n, y / n, z / n, w / n)
+        qx, qy, qz, qw = x / n, y / n, z / n, w / n
+        rows, tol2, radius2, cos_half_tol = self._rows, self._tol2, self._radius2, self._cos_half_tol
         index = list(self._index_list)
         moved = False
         for g, (i, last) in enumerate(zip(index, self._last_list)):
-            while i < last and self._passed(i, point, unit_q):
+            while i < last:
+                # keypoint i (not a grasp pose) is passed when within both tolerances
+                # (angle(q, kq) <= tol  <=>  |<q, kq>| >= cos(tol / 2) for unit quaternions), or
+                # past it along its segment within the bypass radius, or coincident with the next
+                (kx, ky, kz), (ux, uy, uz), (ax, ay, az, aw), coincident = rows[i]
+                dx, dy, dz = px - kx, py - ky, pz - kz
+                dist2 = dx * dx + dy * dy + dz * dz
+                if not (dist2 <= tol2 and abs(ax * qx + ay * qy + az * qz + aw * qw) >= cos_half_tol):
+                    along = dx * ux + dy * uy + dz * uz
+                    if not ((along > 0.0 and dist2 - along * along <= radius2) or coincident):
+                        break
                 i += 1
             if i != index[g]:
                 index[g], moved = i, True
@@ -87,17 +98,3 @@ class KeypointProgress:
             self._index_list = index
             self.index = np.array(index)
         return self.index
-
-    def _passed(self, i: int, p: list[float], unit_q: tuple[float, float, float, float]) -> bool:
-        """Whether keypoint ``i`` (not a grasp pose) is passed at (p, unit_q): within both
-        tolerances (angle(q, kq) <= tol  <=>  |<q, kq>| >= cos(tol / 2) for unit quaternions),
-        or past it along its segment within the bypass radius, or coincident with the next."""
-        (kx, ky, kz), (ux, uy, uz), (ax, ay, az, aw), coincident = self._rows[i]
-        dx, dy, dz = p[0] - kx, p[1] - ky, p[2] - kz
-        dist2 = dx * dx + dy * dy + dz * dz
-        if dist2 <= self._tol2:
-            qx, qy, qz, qw = unit_q
-            if abs(ax * qx + ay * qy + az * qz + aw * qw) >= self._cos_half_tol:
-                return True
-        along = dx * ux + dy * uy + dz * uz
-        return (along > 0.0 and dist2 - along * along <= self._radius2) or coincident

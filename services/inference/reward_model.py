@@ -326,9 +326,10 @@ class RewardModel:
         if not beta >= 0.0:
             raise ValueError(f"beta: {beta} must be >= 0")
         r = self._fill(p, q, 1.0)                                            # (U, N)
-        scale = np.maximum(r.max(axis=0), max(least, 1e-12))
+        # the ufuncs' reduce rather than ndarray.max: the same maxima, without its wrapper
+        scale = np.maximum(np.maximum.reduce(r, axis=0), max(least, 1e-12))
         z = r * (beta / scale)
-        z -= z.max(axis=0)
+        z -= np.maximum.reduce(z, axis=0)
         np.exp(z, out=z)
         return z[chosen] / (self._ones_u @ z)
 
