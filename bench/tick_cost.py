@@ -3,13 +3,13 @@
     .venv/bin/python bench/tick_cost.py [--participants 3] [--study-seed 0] [--trials N]
 
 Runs the first ``--participants`` participants of the study plan (``plan_study``; three give
-one per condition) through ``run_attempts``, exactly as ``rig study --inprocess`` runs them, in
-this one process, and charges the CPU time (``time.thread_time_ns``) of every call into a core
+one per condition), each with ``run_participant`` as ``rig study --inprocess`` runs it (its
+first ``--trials`` trials if given), in this one process, and charges the CPU time (``time.thread_time_ns``) of every call into a core
 to that core: the simulator (``ArmSim.step`` and ``reset``), the arbiter, inference, the
 simulated operator (``command`` and ``see``: the headset view is its input) and the viz core
 (``IntentHolograms``'s inputs, ``changes`` and ``keyframe``). "loop" is the rest of
 ``run_attempts`` (message copies, TrialLog). The timers themselves cost about a microsecond
-per call, ~10 us a tick, charged partly to the cores; the "total (untimed)" row is the same
+per call, 10-30 us a tick, charged partly to the cores; the "total (untimed)" row is the same
 workload's process CPU time in a second run without them.
 
 Prints one table: per core, CPU microseconds per tick and its share. CPU time, not wall time,
@@ -20,6 +20,7 @@ session (e.g. from a copy of the old tree) to compare.
 from __future__ import annotations
 
 import argparse
+import dataclasses
 import sys
 import time
 from collections import defaultdict
@@ -27,15 +28,13 @@ from pathlib import Path
 
 sys.path.insert(0, str(Path(__file__).resolve().parents[1]))  # run as a script: this checkout first
 
-from rig.inprocess import TrialSettings, run_attempts  # noqa: E402
+from rig.inprocess_study import run_participant  # noqa: E402
 from services.arbiter.arbiter import Arbiter  # noqa: E402
 from services.inference.estimator import GoalEstimator  # noqa: E402
-from services.input import population  # noqa: E402
 from services.input.simulated import SimulatedOperator  # noqa: E402
 from services.robot_sim.sim import ArmSim  # noqa: E402
-from services.study.protocol import plan_study  # noqa: E402
+from services.study.protocol import ParticipantPlan, plan_study  # noqa: E402
 from services.viz_bridge.holograms import IntentHolograms  # noqa: E402
-from common.scene import load_scene  # noqa: E402
 
 #: (core, class, methods) charged to that core.
 CORES = (
@@ -47,15 +46,22 @@ CORES = (
 )
 
 
+def _first_trials(plan: ParticipantPlan, trials: int | None) -> ParticipantPlan:
+    """``plan`` cut to its first ``trials`` trials (None: all), rounds left empty dropped."""
+    if trials is None:
+        return plan
+    rounds = []
+    for rnd in plan.rounds:
+        objects = rnd.objects[:max(0, trials - sum(len(r.objects) for r in rounds))]
+        if objects:
+            rounds.append(dataclasses.replace(rnd, objects=objects))
+    return dataclasses.replace(plan, rounds=tuple(rounds))
+
+
 def _workload(participants: int, study_seed: int, trials: int | None) -> None:
-    scene = load_scene()
+    """The study's first ``participants`` participants, each as ``rig study --inprocess`` runs one."""
     for plan in plan_study(study_seed, participants)[:participants]:
-        operator = population.draw(plan.seed)
-        next_id = plan.first_trial_id
-        for rnd, obj in plan.trials()[:trials]:
-            settings = TrialSettings(obj, rnd.alpha, plan.seed, plan.condition, round=rnd.index, operator=operator)
-            run = run_attempts(scene, settings, next_id)
-            next_id += len(run.trial_ids)
+        run_participant(_first_trials(plan, trials))
 
 
 def _instrument(spent: dict[str, int]) -> None:
