@@ -49,7 +49,9 @@ def test_a_strangers_commands_and_resets_on_a_running_rig_are_counted_and_never_
                 key = stranger.key(Topic.ROBOT_COMMAND)
                 pub = stranger.session.declare_publisher(key)
                 next_reset = time.monotonic()
-                while not done.is_set():
+                # Through the whole trial, and on until the quota below is sent: a fast rig
+                # finishes the trial in under a second of wall time.
+                while not (done.is_set() and sent["commands"] > 100 and sent["resets"] >= 10):
                     if latest:
                         s = latest[-1]
                         command = RobotCommand(twist=(0.05, 0.0, -0.05, 0.0, 0.0, 0.0), gripper="close",
@@ -74,7 +76,7 @@ def test_a_strangers_commands_and_resets_on_a_running_rig_are_counted_and_never_
                 measures = orch.run_trial("C", 0.5, seed=11).as_dict()
             finally:
                 done.set()
-                thread.join(5.0)
+                thread.join(10.0)
             for topic in (Topic.SIM_CONTROL, Topic.ARBITER_CONTROL):  # anyone may ask get
                 status = stranger.get(topic, ControlReply, ControlRequest(command="get"))
                 assert status and status[0].ok, topic

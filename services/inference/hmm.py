@@ -45,6 +45,8 @@ from __future__ import annotations
 
 import numpy as np
 
+from common.quat_math import pairwise_sum
+
 __all__ = ["DEFAULT_FLOOR", "FEW_STATES", "STEP_QUANTUM", "GraspHMM"]
 
 #: Smallest probability a state keeps after an observation (see the module docstring). It
@@ -203,10 +205,16 @@ class GraspHMM:
 
     def predict(self, steps: float = 1.0) -> np.ndarray:
         """A step without observation: the transition (over ``steps`` nominal steps) only.
-        Returns the new belief."""
+        Returns the new belief. With few states in Python floats: ``_forward``'s operations
+        state by state, normalized by numpy's (pairwise) sum."""
         self._use_steps(steps)
-        predicted = self._forward(self._belief, 1.0)
-        predicted /= predicted.sum()
+        if self._few_rates is None:
+            predicted = self._forward(self._belief, 1.0)
+            predicted /= predicted.sum()
+        else:
+            forward = self._forward_few(self._belief.tolist(), [1.0] * self.n_states)
+            mass = pairwise_sum(forward)
+            predicted = np.array([x / mass for x in forward])
         self._belief = predicted
         return predicted
 
@@ -247,9 +255,12 @@ class GraspHMM:
             return self._reject()
         return self._observe(np.exp(ll - top))
 
-    def _observe(self, scaled: np.ndarray) -> np.ndarray:
-        """Predict, weigh by ``scaled`` (the likelihood), floor and normalize (module docstring)."""
-        return self._observe_few(scaled) if self.n_states <= FEW_STATES else self._observe_many(scaled)
+    def _observe(self, scaled: np.ndarray | list[float]) -> np.ndarray:
+        """Predict, weigh by ``scaled`` (the likelihood, an array or a list of floats), floor and
+        normalize (module docstring)."""
+        if self.n_states <= FEW_STATES:
+            return self._observe_few(scaled)
+        return self._observe_many(np.asarray(scaled, dtype=float))
 
     def _observe_many(self, scaled: np.ndarray) -> np.ndarray:
         """``_observe`` with numpy, O(N) through ``_forward``."""
@@ -266,15 +277,11 @@ class GraspHMM:
         self._belief = posterior
         return posterior
 
-    def _observe_few(self, scaled: np.ndarray) -> np.ndarray:
+    def _observe_few(self, scaled: np.ndarray | list[float]) -> np.ndarray:
         """``_observe_many`` in Python floats, the same operations state by state."""
-        belief = self._belief.tolist()
-        goal_mass = [0.0] * self.n_goals
-        for goal, b in zip(self._few_goals, belief):
-            goal_mass[goal] += b
-        # b*(stay - rate) + B*(rate - into) + S*into with S = 1, as in _forward
-        posterior = [(b * stay + goal_mass[goal] * rate + into) * lik
-                     for (goal, stay, rate, into), b, lik in zip(self._few_rates, belief, scaled.tolist())]
+        if isinstance(scaled, np.ndarray):
+            scaled = scaled.tolist()
+        posterior = self._forward_few(self._belief.tolist(), scaled)
         mass = sum(posterior)
         if not mass > 0.0:
             return self._reject()
@@ -285,6 +292,14 @@ class GraspHMM:
         self._belief = np.array([x / mass for x in posterior])
         return self._belief
 
+    def _forward_few(self, belief: list[float], scaled: list[float]) -> list[float]:
+        """``_forward`` of the stored (normalized) belief in Python floats, each state's
+        prediction times its ``scaled`` likelihood."""
+        goal_mass = self.goal_sums(belief)
+        # b*(stay - rate) + B*(rate - into) + S*into with S = 1, as in _forward
+        return [(b * stay + goal_mass[goal] * rate + into) * lik
+                for (goal, stay, rate, into), b, lik in zip(self._few_rates, belief, scaled)]
+
     def _reject(self) -> np.ndarray:
         self.rejected += 1
         return self.predict(self._steps)
@@ -292,7 +307,15 @@ class GraspHMM:
     # --- summaries ---
     def goal_probabilities(self) -> np.ndarray:
         """p(goal | xi) for each goal: the sum over its grasps (Eq. 1), shape (G,)."""
-        return np.bincount(self.goal_of, weights=self._belief, minlength=self.n_goals)
+        return np.array(self.goal_sums(self._belief.tolist()))
+
+    def goal_sums(self, probabilities: list[float]) -> list[float]:
+        """Per goal, the sum of its states' ``probabilities`` (one per state), in state order as
+        np.bincount sums them (the same floats); plain Python for a few states."""
+        sums = [0.0] * self.n_goals
+        for goal, p in zip(self._few_goals, probabilities):
+            sums[goal] += p
+        return sums
 
     def reset(self) -> None:
         """Back to the prior (a new trial, or after a grasp)."""
