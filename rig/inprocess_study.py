@@ -8,25 +8,27 @@ same survey model (``round_answers``), the same participant-relative trial ids, 
 same analysis; but no zenoh, no processes per service and no recordings. With determinism as the
 rig's contract (README, "Determinism"), its tables equal the multi-process study's for the same
 study seed, which makes it the reference that study is checked against, and the fast way to run
-many studies. Participants are independent, so they run in ``workers`` processes side by side
-(default: one per core).
+many studies. Trials are independent (each a function of its settings alone), so they run in
+``workers`` processes side by side (default: one per core), and are put back in protocol order.
 """
 
 from __future__ import annotations
 
+import functools
 import os
 import time
 from concurrent.futures import ProcessPoolExecutor
 from pathlib import Path
 from typing import Callable
 
+from common.messages import Scene
 from common.scene import load_scene
-from rig.inprocess import TrialSettings, run_attempts
+from rig.inprocess import TrialRun, TrialSettings, run_attempts
 from rig.study import StudyRun, StudySettings, analyse
 from services.input import population
 from services.recorder.measures import RecordedTrial
 from services.recorder.tables import write_faults, write_surveys, write_trials
-from services.study.protocol import ParticipantPlan, plan_study
+from services.study.protocol import ParticipantPlan, Round, plan_study
 from services.study.survey_model import round_answers
 
 __all__ = ["run_inprocess_study", "run_participant"]
@@ -34,48 +36,67 @@ __all__ = ["run_inprocess_study", "run_participant"]
 
 def run_participant(plan: ParticipantPlan, max_attempt_s: float = 60.0,
                     scene_path: str | None = None) -> tuple[list[RecordedTrial], list[dict], float]:
-    """One participant's whole session: its trials in protocol order, its survey answers after
-    each round (rows of ``write_surveys``), and the simulated seconds it took."""
-    scene = load_scene(scene_path) if scene_path else load_scene()
-    operator = population.draw(plan.seed)
+    """One participant's whole session in this process: its trials in protocol order, its survey
+    answers after each round (rows of ``write_surveys``), and the simulated seconds it took."""
+    runs = [_trial((plan, rnd, obj, max_attempt_s, scene_path)) for rnd, obj in plan.trials()]
+    return _session(plan, runs)
+
+
+def _trial(job: tuple[ParticipantPlan, Round, str, float, str | None]) -> TrialRun:
+    """One trial of a participant (its attempts numbered from 1: ``_session`` numbers them as the
+    rig does). A trial is a function of its settings alone (the rig's determinism contract), so
+    the trials of a study can run in any order, on any worker."""
+    plan, rnd, obj, max_attempt_s, scene_path = job
+    settings = TrialSettings(obj, rnd.alpha, plan.seed, plan.condition, max_attempt_s, round=rnd.index,
+                             operator=population.draw(plan.seed))
+    return run_attempts(_scene(scene_path), settings)
+
+
+@functools.cache
+def _scene(path: str | None) -> Scene:
+    return load_scene(path) if path else load_scene()
+
+
+def _session(plan: ParticipantPlan, runs: list[TrialRun]) -> tuple[list[RecordedTrial], list[dict], float]:
+    """A participant's table rows from its trials' runs (in protocol order): trial ids from the
+    participant's first on, one per attempt, as the rig numbers them; the survey answers after
+    each round from that round's measures (``round_answers``, as the study runner asks them)."""
     trials: list[RecordedTrial] = []
     answers: list[dict] = []
-    next_id, sim_s = plan.first_trial_id, 0.0
+    next_id = plan.first_trial_id
+    runs_left = iter(runs)
     for rnd in plan.rounds:
         rows = []
-        for obj in rnd.objects:
-            settings = TrialSettings(obj, rnd.alpha, plan.seed, plan.condition, max_attempt_s, round=rnd.index,
-                                     operator=operator)
-            run = run_attempts(scene, settings, next_id)
-            next_id += len(run.trial_ids)
-            sim_s += run.sim_s
-            trials.append(RecordedTrial(plan.participant, plan.condition, rnd.index, run.trial_ids, run.measures))
+        for _obj in rnd.objects:
+            run = next(runs_left)
+            ids = tuple(range(next_id, next_id + len(run.trial_ids)))
+            next_id += len(ids)
+            trials.append(RecordedTrial(plan.participant, plan.condition, rnd.index, ids, run.measures))
             rows.append(dict(run.measures.as_dict(), participant=plan.participant, condition=plan.condition,
                              round=rnd.index))
         for item, response in round_answers(plan.seed, rnd.index, rnd.alpha, rows).items():
             answers.append(dict(participant=plan.participant, condition=plan.condition, alpha=rnd.alpha,
                                 item=item, response=response))
-    return trials, answers, sim_s
-
-
-def _job(args: tuple[ParticipantPlan, float, str | None]) -> tuple[list[RecordedTrial], list[dict], float]:
-    return run_participant(*args)
+    return trials, answers, sum(r.sim_s for r in runs)
 
 
 def run_inprocess_study(settings: StudySettings, out: Path, workers: int | None = None,
                         progress: Callable[[dict], None] | None = None) -> StudyRun:
     """Run the simulated study in process into ``out`` (tables, then the analysis). ``progress``
-    is called with each participant's trial rows as the participant completes."""
+    is called with each trial's row, a participant at a time, as each participant completes."""
     out.mkdir(parents=True, exist_ok=True)
     plans = plan_study(settings.study_seed, settings.participants, settings.objects)
     workers = max(1, min(workers or os.cpu_count() or 1, len(plans)))
     run = StudyRun()
     t0 = time.monotonic()
     results: dict[str, tuple[list[RecordedTrial], list[dict], float]] = {}
-    jobs = [(plan, settings.max_attempt_s, settings.scene) for plan in plans]
+    # One job a trial, in protocol order (each participant's long alpha-0 round first): the
+    # workers stay busy to the end, where whole participants as jobs left one core idle.
+    jobs = [(plan, rnd, obj, settings.max_attempt_s, settings.scene) for plan in plans for rnd, obj in plan.trials()]
     with ProcessPoolExecutor(workers) as pool:
-        for plan, result in zip(plans, pool.map(_job, jobs)):
-            results[plan.participant] = result
+        runs = iter(pool.map(_trial, jobs, chunksize=2))
+        for plan in plans:
+            result = results[plan.participant] = _session(plan, [next(runs) for _ in plan.trials()])
             run.trials += len(result[0])
             run.sim_s += result[2]
             run.participants_done.append(plan.participant)
