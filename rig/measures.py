@@ -71,7 +71,14 @@ class TrialLog:
     timeout: a failed grasp, the operator gave up); whatever comes of an ended attempt later (a
     second failure before the next attempt's reset, a grasp after the timeout) is not its. The
     orchestrator, the in-process simulation and the recording's replay all end attempts by
-    these rules, so their failure counts agree whatever the timing."""
+    these rules, so their failure counts agree whatever the timing.
+
+    Times (to the grasp, to the correct goal) count the message time spent in the trial's
+    attempts, from each attempt's first state to its end: the ticks a rig runs between an
+    attempt's end and the reset into the next (as many as the machine's load makes them) are not
+    the participant's. The correct goal is the first belief naming the object that answers a
+    state inside an attempt, decided by the stamps when the measures are taken, not by the order
+    beliefs and states arrive in (they come from different publishers)."""
 
     object: str
     alpha: float
@@ -85,8 +92,7 @@ class TrialLog:
     failures: int = 0
     success_ns: int | None = None
     grasp: str | None = None
-    correct_goal_ns: int | None = None
-    _early_goal_ns: list[int] = field(default_factory=list)  # beliefs on the object that came before any state
+    _goal_ns: list[int] = field(default_factory=list)  # stamps of the beliefs naming the object
     _last_action: int | None = None
     _last_mode: str | None = None
     _first_switches: int | None = None
@@ -94,20 +100,25 @@ class TrialLog:
     attempt_id: int | None = None  # trial_id of the attempt whose states came last
     attempt_start_ns: int | None = None  # stamp of its first state
     _ended: set[int] = field(default_factory=set)  # trial_ids of the attempts that ended
+    _spans: dict[int, list] = field(default_factory=dict)  # trial_id -> [first state's stamp, end's stamp]
 
     def on_state(self, state: RobotState) -> None:
         """A state of the running attempt (the first of a new trial_id opens the attempt)."""
         if self.start_ns is None:
             self.start_ns = state.stamp_ns
-            early = [t for t in self._early_goal_ns if t >= self.start_ns]
-            if early:
-                self.correct_goal_ns = min(early)
+        span = self._spans.setdefault(state.trial_id, [None, None])
+        if span[0] is None:
+            span[0] = state.stamp_ns
         if state.trial_id != self.attempt_id:
             self.attempt_id, self.attempt_start_ns = state.trial_id, state.stamp_ns
         elif (self.max_attempt_s is not None and state.trial_id not in self._ended and self.success_ns is None
               and attempt_overdue(self.attempt_start_ns, state.stamp_ns, self.max_attempt_s)):  # type: ignore[arg-type]
-            self._ended.add(state.trial_id)
+            self._end(state.trial_id, state.stamp_ns)
             self.failures += 1  # ran out of time: a failed grasp
+
+    def _end(self, trial_id: int, stamp_ns: int) -> None:
+        self._ended.add(trial_id)
+        self._spans.setdefault(trial_id, [None, None])[1] = stamp_ns
 
     def attempt_over(self, trial_id: int) -> bool:
         """Whether attempt ``trial_id`` has ended (its grasp succeeded or failed, or it timed out)."""
@@ -138,36 +149,46 @@ class TrialLog:
         self._last_action, self._last_mode = action, cmd.mode
 
     def on_belief(self, belief: Belief) -> None:
-        """The first belief on the instructed object, from the trial's first state on: a belief
-        of the new trial answering a state from before its reset (inference was instructed a
-        tick before the simulator reset) is stamped earlier and does not count. Decided by the
-        stamps, not by which came first: the belief answering the first state comes from
-        another publisher than the state and may reach a subscriber before it (the recorder
-        did, on a loaded machine, while the orchestrator had the state first), so one that comes
-        before any state is kept until the first state says whether it counts."""
-        if self.correct_goal_ns is not None or belief.inferred_goal != self.object:
-            return
-        if self.start_ns is None:
-            self._early_goal_ns.append(belief.stamp_ns)
-        elif belief.stamp_ns >= self.start_ns:
-            self.correct_goal_ns = belief.stamp_ns
+        """A belief of one of the trial's attempts (any order: see the class docstring)."""
+        if belief.inferred_goal == self.object:
+            self._goal_ns.append(belief.stamp_ns)
 
     def on_grasp(self, event: GraspEvent) -> None:
         if self.success_ns is not None or event.trial_id in self._ended or event.outcome not in ("success", "failure"):
             return
-        self._ended.add(event.trial_id)
+        self._end(event.trial_id, event.stamp_ns)
         if event.outcome == "success" and event.object == self.object:
             self.success_ns, self.grasp = event.stamp_ns, event.grasp
         else:
             self.failures += 1  # closing on the wrong object is a failed grasp of this one
+
+    def _trial_time_ns(self, t: int) -> int:
+        """Message time spent in the trial's attempts up to stamp ``t`` (an end counts as its attempt's)."""
+        total = 0
+        for first, end in sorted((span for span in self._spans.values() if span[0] is not None), key=lambda s: s[0]):
+            if t < first:
+                break
+            if end is None or t < end:
+                return total + t - first
+            total += end - first
+        return total
+
+    def _inside(self, t: int) -> bool:
+        """Whether a state stamped ``t`` is one of the trial's attempts' (before that attempt's end)."""
+        return any(first is not None and first <= t and (end is None or t < end) for first, end in self._spans.values())
+
+    @property
+    def correct_goal_ns(self) -> int | None:
+        """The stamp of the first belief naming the object, among those answering a state inside an attempt."""
+        inside = [t for t in self._goal_ns if self._inside(t)]
+        return min(inside) if inside else None
 
     @property
     def done(self) -> bool:
         return self.success_ns is not None
 
     def measures(self) -> TrialMeasures:
-        start = self.start_ns or 0
-        secs = lambda t: None if t is None else round((t - start) * 1e-9, 3)  # noqa: E731
+        secs = lambda t: None if t is None else round(self._trial_time_ns(t) * 1e-9, 3)  # noqa: E731
         acceptance = 100.0 * (1.0 - self.active_ticks / self.input_ticks) if self.input_ticks else 0.0
         return TrialMeasures(
             object=self.object, alpha=self.alpha, seed=self.seed, success=self.done, failures=self.failures,

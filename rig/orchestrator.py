@@ -183,8 +183,8 @@ class Orchestrator:
         with self._lock:
             if belief.trial_id == self._trial_id:
                 self._belief = belief
-                if self._log is not None:
-                    self._log.on_belief(belief)
+            if self._log is not None and belief.trial_id in self._ids:  # any attempt's: TrialLog decides by stamps
+                self._log.on_belief(belief)
 
     def _on_grasp(self, event: GraspEvent) -> None:
         with self._lock:

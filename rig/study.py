@@ -60,6 +60,7 @@ import subprocess
 import sys
 import threading
 import time
+from concurrent.futures import ProcessPoolExecutor
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Callable
@@ -287,33 +288,36 @@ def analyse(plans: list[ParticipantPlan], out: Path, run: StudyRun) -> None:
 
 
 def write_tables(recordings: Path, trials: Path, surveys: Path, max_attempt_s: float = 60.0,
-                 faults: Path | None = None) -> list[str]:
+                 faults: Path | None = None, workers: int | None = None) -> list[str]:
     """trials.csv and surveys.csv (and, given ``faults``, faults.csv: the trials the rig
     interrupted) from the recordings in ``recordings`` alone (the replay of
     ``services.recorder.tables``), one row per (participant, round, object) and per
     (participant, round, item): of a trial or an answer recorded twice (run again after a kill
     that fell between its end and the progress file) the later is kept, in its place. Returns
-    a line for each one dropped."""
-    from services.recorder.measures import RecordedFault, recorded_trials
+    a line for each one dropped. Participants' recordings are read side by side in ``workers``
+    processes (default: one per core): reading is most of the time it takes."""
     from services.recorder.segments import expand_recordings
-    from services.recorder.tables import survey_rows, write_faults, write_surveys, write_trials
+    from services.recorder.tables import write_faults, write_surveys, write_trials
 
     kept_trials: dict[tuple, object] = {}
     kept_answers: dict[tuple, object] = {}
     dropped: list[str] = []
     groups = expand_recordings([recordings]) if recordings.is_dir() else {}
-    interrupted: list[RecordedFault] = []
-    for participant, paths in groups.items():
-        for trial in recorded_trials(paths, max_attempt_s=max_attempt_s, faults=interrupted):
-            key = (trial.participant, trial.round, trial.measures.object)
-            if kept_trials.pop(key, None) is not None:
-                dropped.append(f"{key[0]} round {key[1]} object {key[2]}: recorded twice, the later kept")
-            kept_trials[key] = trial
-        for answer in survey_rows(paths):
-            key = (answer.participant, answer.round, answer.item)
-            if kept_answers.pop(key, None) is not None:
-                dropped.append(f"{key[0]} round {key[1]} survey item {key[2]}: recorded twice, the later kept")
-            kept_answers[key] = answer
+    interrupted: list = []
+    jobs = [(paths, max_attempt_s) for paths in groups.values()]
+    with ProcessPoolExecutor(max(1, min(workers or os.cpu_count() or 1, len(jobs) or 1))) as pool:
+        for found, answers, faulted in pool.map(_read_participant, jobs):
+            interrupted += faulted
+            for trial in found:
+                key = (trial.participant, trial.round, trial.measures.object)
+                if kept_trials.pop(key, None) is not None:
+                    dropped.append(f"{key[0]} round {key[1]} object {key[2]}: recorded twice, the later kept")
+                kept_trials[key] = trial
+            for answer in answers:
+                key = (answer.participant, answer.round, answer.item)
+                if kept_answers.pop(key, None) is not None:
+                    dropped.append(f"{key[0]} round {key[1]} survey item {key[2]}: recorded twice, the later kept")
+                kept_answers[key] = answer
     write_trials(trials, kept_trials.values())
     write_surveys(surveys, kept_answers.values())
     if faults is not None:
@@ -321,6 +325,16 @@ def write_tables(recordings: Path, trials: Path, surveys: Path, max_attempt_s: f
     for line in dropped:
         print(f"rig study: {line}", file=sys.stderr)
     return dropped
+
+
+def _read_participant(job: tuple[list[Path], float]) -> tuple[list, list, list]:
+    """One participant's recorded trials, survey answers and rig faults, from its segments."""
+    from services.recorder.measures import RecordedFault, recorded_trials
+    from services.recorder.tables import survey_rows
+
+    paths, max_attempt_s = job
+    faults: list[RecordedFault] = []
+    return recorded_trials(paths, max_attempt_s=max_attempt_s, faults=faults), survey_rows(paths), faults
 
 
 def run_analysis(trials: Path, surveys: Path, out: Path) -> tuple[int, str]:

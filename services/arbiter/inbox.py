@@ -36,6 +36,10 @@ class Inbox:
         self._fresh = False  # a state or user command arrived since the last take
         self._user_used = True  # the held user command went into an answer (or there is none)
         self._belief_fresh = False  # a belief arrived since the last take (real time: prepare u_r)
+        # Lockstep: the state seq ``wait_answers`` waits on, and whether it needs a belief; an
+        # offer wakes it only once its answers are complete (one wake-up a state, not three).
+        self._awaited: int | None = None
+        self._need_belief: Callable[[], bool] = lambda: True
 
     # --- zenoh side ---
     def offer_state(self, msg: RobotState) -> None:
@@ -52,12 +56,22 @@ class Inbox:
             if not self._user_used:
                 self.counters["coalesced"] += 1
             self._user, self._fresh, self._user_used = msg, True, False
-            self._cond.notify_all()
+            self._notify()
 
     def offer_belief(self, msg: Belief) -> None:
         with self._cond:
             self._belief, self._belief_fresh = msg, True
-            self._cond.notify_all()  # lockstep waits on it; real time prepares u_r off the input path
+            self._notify()  # lockstep waits on it; real time prepares u_r off the input path
+
+    def _notify(self) -> None:
+        """Wake the worker (with the lock held): at once, unless it waits in lockstep for answers
+        that are still incomplete."""
+        if self._awaited is None or self._complete(self._awaited, self._need_belief):
+            self._cond.notify_all()
+
+    def _complete(self, k: int, need_belief: Callable[[], bool]) -> bool:
+        return (self._user is not None and self._user.state_seq >= k
+                and (not need_belief() or (self._belief is not None and self._belief.state_seq >= k)))
 
     def wake(self) -> None:
         with self._cond:
@@ -109,14 +123,18 @@ class Inbox:
         answers were complete."""
         k = state.seq
         with self._cond:
-            while True:
-                current = self._state if self._state is not None else state
-                if current.seq != k:  # the simulator moved on (it timed out): answer the newest
-                    k = current.seq
-                complete = (self._user is not None and self._user.state_seq >= k
-                            and (not need_belief() or (self._belief is not None and self._belief.state_seq >= k)))
-                now = time.monotonic()
-                if complete or now >= deadline or stop.is_set():
-                    self._fresh, self._user_used = False, True
-                    return (current, self._user, self._belief), complete
-                self._cond.wait(min(poll_s, deadline - now))
+            self._need_belief = need_belief
+            try:
+                while True:
+                    current = self._state if self._state is not None else state
+                    if current.seq != k:  # the simulator moved on (it asked again, or reset): answer the newest
+                        k = current.seq
+                    complete = self._complete(k, need_belief)
+                    now = time.monotonic()
+                    if complete or now >= deadline or stop.is_set():
+                        self._fresh, self._user_used = False, True
+                        return (current, self._user, self._belief), complete
+                    self._awaited = k
+                    self._cond.wait(min(poll_s, deadline - now))
+            finally:
+                self._awaited = None

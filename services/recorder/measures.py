@@ -9,8 +9,8 @@
   trial_id and stamp, is the same one); it ends with ``trial_end`` or ``skip``, whose
   ``attempt`` is the final failure count (this is how a failure the orchestrator counted for
   an attempt that ran out of time, which no message says, is recovered);
-- RobotStates of the attempt's trial_id go to ``on_state``; Beliefs and GraspEvents of the
-  attempt's trial_id go to ``on_belief`` / ``on_grasp``, in recorded order; after the trial's end
+- RobotStates of the attempt's trial_id go to ``on_state``; GraspEvents of the attempt's trial_id
+  to ``on_grasp``, Beliefs of any of the trial's attempts to ``on_belief``, in recorded order; after the trial's end
   nothing does, except the success grasp the end reports if it is recorded after the end;
 - UserCommands go through the orchestrator's own ``rig.measures.CommandGate``, fed every state,
   command and grasp event of the trial: a command that answers a state (``state_seq``: the
@@ -137,7 +137,7 @@ class TrialReplay:
         elif isinstance(msg, m.UserCommand):
             self._count(self._gate.on_user(msg))
         elif isinstance(msg, m.Belief):
-            if msg.trial_id == self._trial_id:
+            if msg.trial_id in self._ids:  # any attempt's: TrialLog decides by stamps
                 self._log.on_belief(msg)
         elif isinstance(msg, m.GraspEvent):
             self._gate.on_grasp(msg)

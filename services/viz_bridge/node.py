@@ -1,7 +1,8 @@
 """The viz bridge on the rig: IntentHolograms behind a zenoh Node, fanned out to viewers.
 
-Subscribes AssistPlan, Belief, RobotState, GraspEvent and TrialEvent (following trials like the
-instructed services, so a trial_start is acknowledged and never missed: common.trials).
+Subscribes AssistPlan, RobotState, GraspEvent, TrialEvent (following trials like the
+instructed services, so a trial_start is acknowledged and never missed: common.trials) and,
+with viewers, Belief (their status overlay).
 Publishes on ``viz/holograms`` a HologramScene of changes whenever something changed, and a
 keyframe (the whole set after a deleteall of each namespace) every 1 / ``keyframe_hz`` s so a
 late joiner catches up; publishes the headset registration on ``viz/anchor`` with every
@@ -15,7 +16,8 @@ grasps: common.validate) are counted in ``node.counters`` (``rejected_belief``,
 
 Lockstep (``lockstep``): the changes of every plan are published, empty when nothing changed,
 with the plan's ``state_seq`` (``HologramScene.state_seq``), so the simulated operator answers
-the next state only once its headset shows everything up to that plan (services/input/node.py);
+the next state only once its headset shows everything up to that plan (services/input/node.py;
+in condition none, where it waits for nothing, only changes are published);
 and there is no wall-clock plan timeout (a lockstep rig waits for its arbiter, and one that died
 is a rig fault: a pause of the machine must not clear the sphere).
 
@@ -98,7 +100,8 @@ class VizNode:
         self._holograms = node.publisher(Topic.HOLOGRAMS)
         self._anchor_pub = node.publisher(Topic.ANCHOR)
         node.subscribe(Topic.ASSIST_PLAN, self._on_plan)
-        node.subscribe(Topic.BELIEF, self._on_belief)
+        if self.viewers:  # beliefs feed the viewers' status overlay only (the holograms follow the plan)
+            node.subscribe(Topic.BELIEF, self._on_belief)
         node.subscribe(Topic.ROBOT_STATE, self._on_state)
         node.subscribe(Topic.GRASP_EVENT, self._on_grasp)
         self.trials = TrialFollower(node, self._on_trial, self._on_trial, objects=self.check.goal_ids)
@@ -123,7 +126,10 @@ class VizNode:
             return
         with self._lock:
             self._last_plan = time.monotonic()
-            self._emit(self.core.on_plan(plan), status=True, frame=plan.state_seq if self.lockstep else None)
+            # Lockstep: every plan's changes, empty ones too, marked with its state, for the simulated
+            # operator to wait on; in condition none it waits on nothing (nothing of the assistant shows).
+            frame = plan.state_seq if self.lockstep and self.core.condition != "none" else None
+            self._emit(self.core.on_plan(plan), status=True, frame=frame)
 
     def _on_belief(self, belief: Belief) -> None:
         if self._rejected("belief", self.check.belief(belief)):
