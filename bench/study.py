@@ -27,9 +27,10 @@ from rig.inprocess_study import run_inprocess_study  # noqa: E402
 from rig.study import StudyRun, StudySettings, run_study  # noqa: E402
 
 FULL_STUDY_TRIALS = 27 * 4 * 4  # participants x rounds x objects
-#: The full study's simulated time (s) on the default scene, as measured (README, Measured), and
-#: the wall time it should take (s): 27 participants in 15 minutes on this machine.
-FULL_STUDY_SIM_S, FULL_STUDY_WALL_S = 4644.0, 900.0
+#: The full study's simulated time (s) on the default scene, as measured (README, Measured: the
+#: rig's count, attempts' spans included), and the wall time it should take (s): 27 participants
+#: in 15 minutes on this machine.
+FULL_STUDY_SIM_S, FULL_STUDY_WALL_S = 4236.0, 900.0
 
 
 def measure(participants: int, rigs: int, objects: tuple[str, ...], study_seed: int = 0,
@@ -62,8 +63,11 @@ def _keep_tables(out: Path, tables: dict[str, str] | None) -> None:
 
 
 def run(quick: bool) -> list[Row]:
-    """The suite's row: simulated seconds per wall second of a short study on the study's own
-    settings (two rigs, each participant a recorder of its own), start-up included."""
+    """The suite's rows: the in-process study of 27 participants (``rig study --inprocess
+    --participants 27``, timed whole: workers, trials, tables, analysis and figure; with --quick
+    the small study's time, projected), and simulated seconds per wall second of a short study on
+    the multi-process rig (two rigs, each participant a recorder of its own), start-up included;
+    the in-process study's ratio to it is of the two throughputs, measured in this run."""
     participants, rigs, objects = (1, 1, ("A",)) if quick else (2, 2, ("A", "B"))
     done_at: list[float] = []  # when each trial completed: the rate once the rigs are up
     rig_tables: dict[str, str] = {}
@@ -73,16 +77,20 @@ def run(quick: bool) -> list[Row]:
     if run.trials == 0 or run.sim_s <= 0.0:
         raise RuntimeError(f"the study ran no trial ({run.note or 'no note'})")
     steady = 60.0 * (len(done_at) - 1) / (done_at[-1] - done_at[0]) if len(done_at) > 1 else run.trials_per_minute
-    inproc = measure_inprocess(participants, objects, tables=ip_tables)
-    same = "the same tables" if ip_tables == rig_tables else "OTHER TABLES than the rig's"
-    # 27 participants keep every core busy; a study of fewer than cores keeps only that many.
-    cores = os.cpu_count() or 1
-    busy = min(participants, cores) / cores
-    return [Row("in-process study", inproc.wall_s * FULL_STUDY_TRIALS / inproc.trials * busy, "s (27 participants)",
-                target=90.0, baseline=f"{inproc.trials} trials in {inproc.wall_s:.1f} s, the rig "
-                                      f"{run.wall_s:.1f} s: x{run.wall_s / inproc.wall_s:.1f} faster; {same}",
-                note="projected from the same study as the row below (start-up included); "
-                     "bench/study.py --participants 27 --rigs 3 --inprocess times the full one"),
+    small = measure_inprocess(participants, objects, tables=ip_tables)
+    same = "the same tables as the rig's" if ip_tables == rig_tables else "OTHER TABLES than the rig's"
+    if quick:  # the small study's time per trial, over the full study's trials
+        cores = os.cpu_count() or 1
+        full, full_s, how = small, small.wall_s * FULL_STUDY_TRIALS / small.trials * min(participants, cores) / cores, \
+            "projected from the small study (--quick)"
+    else:
+        t0 = time.monotonic()
+        full = measure_inprocess(27, ("A", "B", "C", "D"))
+        full_s, how = time.monotonic() - t0, f"{full.trials} trials, {full.sim_s:.0f} sim s, timed whole"
+    return [Row("in-process study", full_s, "s (27 participants)", target=90.0,
+                baseline=f"x{full.sim_per_wall / run.sim_per_wall:.1f} the rig's sim s / wall s (row below); "
+                         f"the row below's study in process: {same}",
+                note=f"{how}; bench/study.py --participants 27 --rigs 3 --inprocess times the rig's full study too"),
             Row("lockstep study throughput", run.sim_per_wall, "sim s / wall s",
                 target=round(FULL_STUDY_SIM_S / FULL_STUDY_WALL_S, 2), at_least=True,
                 baseline=f"{run.trials_per_minute:.1f} trials/min, {steady:.1f} after the first trial: the full "

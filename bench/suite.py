@@ -36,18 +36,19 @@ sys.path.insert(0, str(ROOT))
 from bench.table import Row, format_table  # noqa: E402
 
 #: Part -> (time limit s, time limit s with --quick). Expected on a quiet machine: inference 15 s,
-#: robot_sim 5 s, latency 20 s, viz_latency 35 s, study 60 s; rigs takes what is left of the budget.
+#: robot_sim 5 s, latency 20 s, viz_latency 35 s, study 130 s (the in-process study of 27 participants
+#: is 85 of them); rigs takes what is left of the budget.
 PARTS: dict[str, tuple[float, float]] = {
     "inference": (60.0, 60.0),
     "robot_sim": (30.0, 30.0),
     "latency": (60.0, 60.0),
     "viz_latency": (90.0, 60.0),
     "flood": (60.0, 60.0),
-    "study": (120.0, 120.0),
+    "study": (200.0, 120.0),
     "rigs": (150.0, 90.0),
 }
-#: The whole suite's wall time (s): under the 5 minutes it is meant to take.
-BUDGET_S, QUICK_BUDGET_S = 285.0, 240.0
+#: The whole suite's wall time (s): about 6 minutes (5 and a half with --quick).
+BUDGET_S, QUICK_BUDGET_S = 370.0, 240.0
 
 
 def _part(name: str, quick: bool, budget_s: float, conn) -> None:
