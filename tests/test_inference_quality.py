@@ -67,8 +67,8 @@ def test_the_default_beats_both_baselines(small_run, family):
     assert new["wrong"] < v1["wrong"] or family == "straight"   # the operator's wrong share falls
 
 
-@pytest.mark.xfail(strict=True, reason="issue 14's < 5 % not met (full run: operator 12.5 %, straight 6.1 %); on "
-                   "the operator family even the exact posterior has 7.9 % (first moves fit two goals alike)")
+@pytest.mark.xfail(strict=True, reason="issue 14's < 5 % not met (full run: operator 12.7 %, straight 6.1 %); on "
+                   "the operator family even the exact posterior has 8.4 % (first moves fit two goals alike)")
 @pytest.mark.parametrize("family", ["operator", "straight"])
 def test_a_wrong_goal_is_above_one_half_for_under_5_percent_of_the_time(small_run, family):
     new, _ = new_defaults(small_run[1], family)
