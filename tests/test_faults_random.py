@@ -53,6 +53,7 @@ from services.recorder.segments import segments_of
 from services.recorder.tables import TRIAL_COLUMNS
 from services.study.protocol import plan_study
 from services.study.surveys import items_for
+from tests.processes import children, recorder_pid
 
 OBJECTS = ("A", "B")
 VICTIMS = ("robot_sim", "input", "inference", "arbiter", "viz_bridge", "recorder")
@@ -66,30 +67,9 @@ MARGIN_S = 1.0
 MEASURES = tuple(c for c in TRIAL_COLUMNS if c not in ("trial_ids", "complete"))
 
 
-def _children(root: int) -> dict[int, str]:
-    """Every live process below ``root``: pid -> command line (a zombie has none)."""
-    parents: dict[int, list[int]] = {}
-    for d in os.listdir("/proc"):
-        if d.isdigit():
-            try:
-                ppid = int(Path(f"/proc/{d}/stat").read_text().rsplit(")", 1)[1].split()[1])
-            except (OSError, IndexError, ValueError):
-                continue
-            parents.setdefault(ppid, []).append(int(d))
-    found, todo = {}, [root]
-    while todo:
-        for pid in parents.get(todo.pop(), []):
-            try:
-                found[pid] = Path(f"/proc/{pid}/cmdline").read_bytes().replace(b"\0", b" ").decode()
-            except OSError:
-                continue
-            todo.append(pid)
-    return found
-
-
 def _pids(root: int) -> dict[str, int]:
     """Victim -> the pid of its process now (those running)."""
-    return {v: pid for pid, cmd in _children(root).items() for v in VICTIMS if f"-m services.{v} " in cmd}
+    return {v: pid for pid, cmd in children(root).items() for v in VICTIMS if f"-m services.{v} " in cmd}
 
 
 def _schedule(seed: int) -> list[tuple[str, float]]:
@@ -344,11 +324,11 @@ def test_what_a_killed_recorder_had_not_flushed_is_run_or_published_again_before
     def on_trial(row: dict) -> None:
         if row["round"] != 1 or cut:
             return
-        pid = next(p for p, cmd in _children(os.getpid()).items() if "-m services.recorder " in cmd)
+        pid = recorder_pid(os.getpid())
         segment = segments_of(out / "recordings", plan.participant)[-1]
         os.kill(pid, signal.SIGKILL)
         end = time.monotonic() + 10
-        while pid in _children(os.getpid()) and time.monotonic() < end:
+        while pid in children(os.getpid()) and time.monotonic() < end:
             time.sleep(0.01)
         _cut_before(segment, "/study/survey")
         cut.append(pid)
@@ -395,7 +375,7 @@ def test_a_recorder_that_hangs_on_after_its_token_went_is_killed_and_the_study_g
 
     def on_trial(row: dict) -> None:
         if row["round"] == 1 and not stopped:
-            pid = next(p for p, cmd in _children(os.getpid()).items() if "-m services.recorder " in cmd)
+            pid = recorder_pid(os.getpid())
             os.kill(pid, signal.SIGSTOP)
             stopped.append(pid)
 

@@ -33,6 +33,7 @@ from rig.launcher import ROOT
 from services.recorder.read import SegmentInfo, messages, read_segment
 from services.recorder.segments import segments_of
 from services.study.protocol import plan_study
+from tests.processes import children
 
 SEED, OBJECTS = 0, ("A", "B")
 PLAN = plan_study(SEED, 1, OBJECTS)[0]
@@ -41,29 +42,8 @@ KILLS = ("robot_sim", "input", "inference", "arbiter", "viz_bridge", "recorder")
 EXACT = ("participant", "condition", "round", "object", "alpha", "seed", "success", "failures", "grasp")
 
 
-def _children(root: int) -> dict[int, str]:
-    """Every process below ``root``: pid -> command line."""
-    parents: dict[int, list[int]] = {}
-    for d in os.listdir("/proc"):
-        if d.isdigit():
-            try:
-                ppid = int(Path(f"/proc/{d}/stat").read_text().rsplit(")", 1)[1].split()[1])
-            except (OSError, IndexError, ValueError):
-                continue
-            parents.setdefault(ppid, []).append(int(d))
-    found, todo = {}, [root]
-    while todo:
-        for pid in parents.get(todo.pop(), []):
-            try:
-                found[pid] = Path(f"/proc/{pid}/cmdline").read_bytes().replace(b"\0", b" ").decode()
-            except OSError:
-                continue
-            todo.append(pid)
-    return found
-
-
 def _pid_of(root: int, service: str) -> int | None:
-    return next((pid for pid, cmd in _children(root).items() if f"-m services.{service} " in cmd), None)
+    return next((pid for pid, cmd in children(root).items() if f"-m services.{service} " in cmd), None)
 
 
 def _progress(out: Path) -> list[dict]:
@@ -129,7 +109,7 @@ def test_a_study_survives_each_service_killed_mid_trial_with_every_trial_once_an
             wait(lambda: _announced(tmp_path) > seen[0], f"no new trial to kill {service} in")
             time.sleep(0.3)
             pid = _pid_of(proc.pid, service)
-            assert pid is not None, (service, _children(proc.pid))
+            assert pid is not None, (service, children(proc.pid))
             os.kill(pid, signal.SIGKILL)
             kills.append((service, time.time_ns()))
             at_last_kill = completed()
