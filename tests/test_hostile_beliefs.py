@@ -17,6 +17,7 @@ from services.arbiter.arbiter import Arbiter
 from services.arbiter.node import ArbiterNode
 from services.inference.estimator import GoalEstimator
 from services.inference.node import InferenceNode
+from services.viz_bridge.foxglove_view import FoxgloveView
 from services.viz_bridge.holograms import IntentHolograms
 from services.viz_bridge.node import VizNode
 from tests.conftest import wait_for
@@ -57,7 +58,10 @@ def test_scene_check_names_what_is_wrong_and_passes_the_rigs_own():
 def arbiter_and_viz(make_node):
     stop = threading.Event()
     arbiter = ArbiterNode(make_node("arbiter", announce=False), Arbiter(SCENE), SCENE)
-    viz = VizNode(make_node("viz_bridge", announce=False), IntentHolograms(SCENE))
+    # With a viewer: beliefs feed the viewers' status overlay, and a viz bridge without one does
+    # not subscribe them at all (services/viz_bridge/node.py).
+    view = FoxgloveView(port=0)
+    viz = VizNode(make_node("viz_bridge", announce=False), IntentHolograms(SCENE), viewers=[view])
     make_node("inference")  # its liveliness: the arbiter assists
     worker = threading.Thread(target=arbiter.serve, args=(stop,))
     worker.start()
@@ -66,6 +70,7 @@ def arbiter_and_viz(make_node):
     finally:
         stop.set()
         worker.join(5.0)
+        view.close()
 
 
 def test_foreign_beliefs_that_do_not_fit_the_scene_are_counted_and_the_rig_goes_on(make_node, arbiter_and_viz, caplog):
