@@ -10,8 +10,8 @@ A payload is decoded by the mirror first (that validates everything and names wh
 then by the real type (what consumers get). Why two passes rather than one: msgspec fills a
 missing field's default and cannot say it did, and the mirror's instances are not the real type
 (equality, ``isinstance``, recorded schema names); the second pass keeps both honest. It costs
-about one more decode (``tests/test_wire_strict.py`` prints it: a RobotState of the default
-scene +5 us, a UserCommand +0.6 us, a Belief +1.1 us, CPU time on this 2-core machine).
+about one more decode (``bench/wire_cost.py`` prints it: a RobotState of the default
+scene +7.1 us (x2.1), a UserCommand +1.0 us, a Belief +1.9 us, CPU time on this 2-core machine).
 
 A payload that fails raises ``DecodeFailure`` with msgspec's reason (it names the field, e.g.
 ``Object missing required field `twist```) and a short ``reason`` from ``REASONS``, by which

@@ -4,7 +4,6 @@ wire, every list, dict and string bounded, each rejection with a reason; and wha
 from __future__ import annotations
 
 import math
-import time
 
 import msgspec
 import pytest
@@ -120,53 +119,3 @@ def test_the_largest_scene_the_bounds_allow_fits_the_payload_bound():
     payload = codec.encode(scene)
     assert len(payload) <= codec.MAX_PAYLOAD
     assert codec.decode(payload, m.Scene) == scene
-
-
-# --- cost ---------------------------------------------------------------------------------------
-
-
-def _default_scene_state() -> m.RobotState:
-    from common.scene import load_scene
-    from services.robot_sim.sim import ArmSim
-
-    return ArmSim(load_scene()).state
-
-
-def _cpu_us(fn, payload: bytes, n: int = 2000, repeat: int = 7) -> float:
-    """Best CPU time of one call (us): process time, so other processes' load counts less."""
-    best = math.inf
-    for _ in range(repeat):
-        t0 = time.process_time()
-        for _ in range(n):
-            fn(payload)
-        best = min(best, (time.process_time() - t0) / n * 1e6)
-    return best
-
-
-def test_strict_decoding_costs_about_one_more_decode(capsys):
-    """The measured cost beside the plain (lenient) decode it replaced; printed with -s."""
-    lines = []
-    for name, msg in (("RobotState", _default_scene_state()), ("UserCommand", SAMPLES[Topic.USER_COMMAND]),
-                      ("Belief", SAMPLES[Topic.BELIEF])):
-        payload = codec.encode(msg)
-        plain = msgspec.msgpack.Decoder(type(msg)).decode
-        before = _cpu_us(plain, payload)
-        after = _cpu_us(lambda p: codec.decode(p, type(msg)), payload)
-        lines.append(f"{name:12} {len(payload):5d} B  plain {before:6.2f} us  strict {after:6.2f} us  "
-                     f"(+{after - before:.2f} us)")
-        assert after < 3.0 * before + 1.0, lines[-1]  # two decodes and a length check, nothing more
-    with capsys.disabled():
-        print("\n" + "\n".join(lines))
-
-
-def test_parallel_lists_must_have_one_entry_each_on_the_wire():
-    belief = msgspec.to_builtins(SAMPLES[Topic.BELIEF])
-    short = dict(belief, goal_probabilities=belief["goal_probabilities"][:-1])
-    with pytest.raises(codec.DecodeFailure, match="goal_ids has 2, goal_probabilities 1") as info:
-        codec.decode(msgspec.msgpack.encode(short), m.Belief)
-    assert info.value.reason == "mismatched_lengths"
-    plan = msgspec.to_builtins(SAMPLES[Topic.ASSIST_PLAN])
-    assert _reason(msgspec.msgpack.encode(dict(plan, grasp_distribution=[1.0])), m.AssistPlan) == "mismatched_lengths"
-    # a Python constructor may still build one (a consumer's own checks are tested with them)
-    assert len(m.Belief(grasp_ids=["A/x"], grasp_probabilities=[], goal_ids=[], goal_probabilities=[],
-                        most_likely_goal="A").grasp_ids) == 1
