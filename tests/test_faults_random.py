@@ -98,6 +98,26 @@ def _progress(out: Path, participant: str) -> list[dict]:
     return [json.loads(line) for line in lines if line.endswith("}")]
 
 
+def _assert_tables_are_the_progress_files(out: Path, plan, records: list[dict], why: str = "") -> None:
+    """Every trial once in trials.csv, complete, and as measured live (the progress file's last line
+    for it); every survey item of every round once in surveys.csv, with the answer given."""
+    live = {(r["round"], r["object"]): r["measures"] for r in records if r["kind"] == "trial"}
+    trials = _csv(out / "trials.csv")
+    assert sorted((int(t["round"]), t["object"]) for t in trials) == sorted((r.index, o) for r, o in plan.trials()), why
+    assert all(t["complete"] == "true" for t in trials), (why, trials)
+    for t in trials:
+        measures = live[(int(t["round"]), t["object"])]
+        assert set(measures) == set(MEASURES)
+        assert {k: t[k] for k in MEASURES} == {k: _cell(measures[k]) for k in MEASURES}, (why, t, measures)
+    answers = {r["round"]: r["answers"] for r in records if r["kind"] == "survey"}
+    surveys = _csv(out / "surveys.csv")
+    by_alpha = {r.alpha: r.index for r in plan.rounds}
+    assert sorted((float(s["alpha"]), s["item"]) for s in surveys) == \
+           sorted((r.alpha, item) for r in plan.rounds for item, _ in items_for(r.alpha)), why
+    for s in surveys:
+        assert int(s["response"]) == answers[by_alpha[float(s["alpha"])]][s["item"]], (why, s)
+
+
 @dataclass
 class Run:
     """One run of a trial as recorded: its attempts' trial ids, when its first announcement was
@@ -228,24 +248,7 @@ def test_a_study_survives_20_kills_at_random_moments_with_every_trial_and_answer
     records = _progress(out, plan.participant)
     why = f"seed {seed}; kills {kills}"
 
-    # Every trial once, complete, and as measured live (the progress file's last line for it).
-    live = {(r["round"], r["object"]): r["measures"] for r in records if r["kind"] == "trial"}
-    trials = _csv(out / "trials.csv")
-    assert sorted((int(t["round"]), t["object"]) for t in trials) == sorted((r.index, o) for r, o in plan.trials()), why
-    assert all(t["complete"] == "true" for t in trials), (why, trials)
-    for t in trials:
-        measures = live[(int(t["round"]), t["object"])]
-        assert set(measures) == set(MEASURES)
-        assert {k: t[k] for k in MEASURES} == {k: _cell(measures[k]) for k in MEASURES}, (why, t, measures)
-
-    # Every survey item of every round once, with the answer given.
-    answers = {r["round"]: r["answers"] for r in records if r["kind"] == "survey"}
-    surveys = _csv(out / "surveys.csv")
-    by_alpha = {r.alpha: r.index for r in plan.rounds}
-    assert sorted((float(s["alpha"]), s["item"]) for s in surveys) == \
-           sorted((r.alpha, item) for r in plan.rounds for item, _ in items_for(r.alpha)), why
-    for s in surveys:
-        assert int(s["response"]) == answers[by_alpha[float(s["alpha"])]][s["item"]], (why, s)
+    _assert_tables_are_the_progress_files(out, plan, records, why)
 
     # The faults: recorded, in the table and the progress file alike, each after a kill of its service.
     runs, faults, up = _runs(segments_of(out / "recordings", plan.participant))
@@ -341,20 +344,7 @@ def test_what_a_killed_recorder_had_not_flushed_is_run_or_published_again_before
 
     records = _progress(out, plan.participant)
     assert [(r["round"], r["object"]) for r in records if r["kind"] == "trial"].count((1, "A")) == 2  # run again
-    live = {(r["round"], r["object"]): r["measures"] for r in records if r["kind"] == "trial"}
-    trials = _csv(out / "trials.csv")
-    assert sorted((int(t["round"]), t["object"]) for t in trials) == sorted((r.index, o) for r, o in plan.trials())
-    for t in trials:
-        assert t["complete"] == "true", t
-        measures = live[(int(t["round"]), t["object"])]
-        assert {k: t[k] for k in MEASURES} == {k: _cell(measures[k]) for k in MEASURES}, (t, measures)
-    answers = {r["round"]: r["answers"] for r in records if r["kind"] == "survey"}
-    by_alpha = {r.alpha: r.index for r in plan.rounds}
-    surveys = _csv(out / "surveys.csv")
-    assert sorted((float(s["alpha"]), s["item"]) for s in surveys) == \
-           sorted((r.alpha, item) for r in plan.rounds for item, _ in items_for(r.alpha))
-    for s in surveys:
-        assert int(s["response"]) == answers[by_alpha[float(s["alpha"])]][s["item"]], s
+    _assert_tables_are_the_progress_files(out, plan, records)
     assert [f["service"] for f in _csv(out / "faults.csv")] == ["recorder"]
 
 
@@ -395,14 +385,4 @@ def test_a_recorder_that_hangs_on_after_its_token_went_is_killed_and_the_study_g
     # (whether a fault names it depends on whether the lease ran out during a trial or after the last)
     assert {f["service"] for f in _csv(out / "faults.csv")} <= {"recorder"}
 
-    records = _progress(out, plan.participant)
-    live = {(r["round"], r["object"]): r["measures"] for r in records if r["kind"] == "trial"}
-    trials = _csv(out / "trials.csv")
-    assert sorted((int(t["round"]), t["object"]) for t in trials) == sorted((r.index, o) for r, o in plan.trials())
-    for t in trials:
-        assert t["complete"] == "true", t
-        measures = live[(int(t["round"]), t["object"])]
-        assert {k: t[k] for k in MEASURES} == {k: _cell(measures[k]) for k in MEASURES}, (t, measures)
-    surveys = _csv(out / "surveys.csv")
-    assert sorted((float(s["alpha"]), s["item"]) for s in surveys) == \
-           sorted((r.alpha, item) for r in plan.rounds for item, _ in items_for(r.alpha))
+    _assert_tables_are_the_progress_files(out, plan, _progress(out, plan.participant))
