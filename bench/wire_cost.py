@@ -1,5 +1,7 @@
 """What strict wire decoding costs (common/codec.py), beside the plain msgspec decode of the same
-type measured in the same run: CPU time of one decode, best of several batches.
+type measured in the same run: CPU time of one decode, best of several batches; and what a
+received sample costs a service beyond decoding and its handler (``Node._deliver``'s counting),
+beside the bare decode and handler.
 
     .venv/bin/python bench/wire_cost.py [--n 2000] [--repeat 7]
 
@@ -51,6 +53,25 @@ def main() -> None:
         strict = cpu_us(lambda p, cls=type(msg): codec.decode(p, cls), payload, args.n, args.repeat)
         print(f"{name:12} {len(payload):5d} B  plain {plain:6.2f} us  strict {strict:6.2f} us  "
               f"(+{strict - plain:.2f} us, x{strict / plain:.2f})")
+    counting(found[Topic.USER_COMMAND], args.n, args.repeat)
+
+
+def counting(msg, n: int, repeat: int) -> None:
+    """A received sample's cost in a Node with its counting, beside decode and handler alone."""
+    from common.service import Node
+    from common.session import SessionOptions
+
+    node = Node("bench", SessionOptions(rig="wirecost", listen=("tcp/127.0.0.1:0",)))
+    try:
+        key = node.key(Topic.USER_COMMAND)
+        node.key_stats(key)
+        payload, cls = codec.encode(msg), type(msg)
+        bare = cpu_us(lambda p: (lambda m: None)(codec.decode(p, cls)), payload, n, repeat)
+        counted = cpu_us(lambda p: node._deliver(key, p, cls, lambda m: None), payload, n, repeat)
+        print(f"{'delivery':12} {len(payload):5d} B  decode+handler {bare:6.2f} us  with counting {counted:6.2f} us "
+              f"(+{counted - bare:.2f} us)")
+    finally:
+        node.close()
 
 
 if __name__ == "__main__":

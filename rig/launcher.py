@@ -113,6 +113,32 @@ def free_port() -> int:
         return s.getsockname()[1]
 
 
+def _listening(port: int) -> bool:
+    """Whether a TCP socket listens on loopback ``port``. On Linux read from /proc/net/tcp (no
+    connection made: a probe's half-open link would be a stranger to the zenoh listener);
+    elsewhere try to connect."""
+    table = Path("/proc/net/tcp")
+    if table.exists():
+        want = f":{port:04X}"
+        for line in table.read_text().splitlines()[1:]:
+            fields = line.split()
+            if fields[1].endswith(want) and fields[3] == "0A":  # 0A: TCP_LISTEN
+                return True
+        return False
+    with socket.socket(socket.AF_INET, socket.SOCK_STREAM) as s:
+        return s.connect_ex(("127.0.0.1", port)) == 0
+
+
+def wait_listening(port: int, proc: subprocess.Popen, timeout: float = 30.0) -> bool:
+    """Wait until ``proc`` listens on ``port`` (True), has exited, or ``timeout`` s passed (False)."""
+    end = time.monotonic() + timeout
+    while not _listening(port):
+        if proc.poll() is not None or time.monotonic() >= end:
+            return False
+        time.sleep(0.02)
+    return True
+
+
 @dataclass(frozen=True)
 class RestartPolicy:
     """How the launcher restarts a service that died. ``max_restarts`` per service and run;
@@ -216,7 +242,11 @@ class RigProcesses:
             with self._lock:
                 self.procs[service] = self._spawn(service)
             if service == ("router" if self.router else "robot_sim") and not self.delays:
-                time.sleep(0.3)  # let the listener bind before the others connect (saves zenoh's retry)
+                # The hub listens before anyone connects, the others and a client the caller
+                # opens next alike (a client's open fails when nothing listens yet).
+                if not wait_listening(self.port, self.procs[service]):
+                    log.warning("rig %s: %s is not listening on %s (log %s)", self.rig, service,
+                                self.endpoint, self.log_dir / f"{service}.log")
         if self.supervise and self._supervisor is None:
             self._supervisor = threading.Thread(target=self._supervise, name="rig-supervisor", daemon=True)
             self._supervisor.start()

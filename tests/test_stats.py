@@ -7,6 +7,7 @@ import threading
 import time
 
 import msgspec
+import pytest
 
 from common import codec, keys, messages as m
 from common.keys import Topic
@@ -77,8 +78,12 @@ def test_a_node_publishes_received_sent_rejected_counters_latency_and_overruns(m
 
 
 def test_rates_are_per_interval(make_node, rig):
+    """sent_hz is what was sent in the last interval over its length: it equals the growth of the
+    cumulative count between two reports, and falls to 0 once sending stops (a rate since the
+    start would not). Counts, not wall-clock rates: no bound that load could break."""
     watcher = make_node("watcher", announce=False)
-    latest = _watch_stats(watcher, rig)
+    history: list[m.ServiceStats] = []
+    _watch_stats(watcher, rig, history)
     node = make_node("input")
     pub = node.publisher(Topic.USER_COMMAND)
     stop = threading.Event()
@@ -87,39 +92,39 @@ def test_rates_are_per_interval(make_node, rig):
         while not stop.wait(0.01):
             pub.put(m.UserCommand())
 
+    def reports() -> list[tuple[m.ServiceStats, m.TopicStats]]:
+        return [(s, _topic(s, Topic.USER_COMMAND)) for s in list(history)
+                if s.service == "input" and any(t.key == Topic.USER_COMMAND.value for t in s.topics)]
+
     t = threading.Thread(target=send, daemon=True)
     t.start()
     try:
-        assert wait_for(lambda: "input" in latest and latest["input"].seq >= 3, timeout=6.0)
-        rate = _topic(latest["input"], Topic.USER_COMMAND).sent_hz
+        assert wait_for(lambda: sum(ts.sent_hz > 0 for _, ts in reports()) >= 2, timeout=20.0)
     finally:
         stop.set()
         t.join()
-    assert 40.0 < rate < 110.0  # about 100/s (sleep granularity and load make it less)
+    assert wait_for(lambda: (r := reports()) and r[-1][1].sent_hz == 0.0 and r[-1][1].sent > 0, timeout=20.0)
+    got = reports()
+    for (before, a), (after, b) in zip(got, got[1:]):
+        assert after.seq == before.seq + 1  # consecutive reports (none lost on loopback)
+        assert b.sent_hz == pytest.approx((b.sent - a.sent) / after.interval_s, rel=1e-9, abs=1e-9)
 
 
-def test_counting_costs_little(make_node, capsys):
-    """What a received sample costs beyond decoding and the handler (printed with -s)."""
+def test_delivery_counts_each_sample_once(make_node):
+    """Each delivered sample is counted once, a broken one as received and rejected, and each
+    handled one as a handler duration. (What counting costs is a figure: bench/wire_cost.py.)"""
     node = make_node("inference", announce=False)
     key = node.key(Topic.USER_COMMAND)
     node.key_stats(key)
     payload = codec.encode(m.UserCommand(source="x"))
-
-    def cpu_us(fn, n=5000) -> float:
-        best = math.inf
-        for _ in range(5):
-            t0 = time.process_time()
-            for _ in range(n):
-                fn()
-            best = min(best, (time.process_time() - t0) / n * 1e6)
-        return best
-
-    bare = cpu_us(lambda: (lambda msg: None)(codec.decode(payload, m.UserCommand)))
-    counted = cpu_us(lambda: node._deliver(key, payload, m.UserCommand, lambda msg: None))
-    with capsys.disabled():
-        print(f"\ndecode+handler {bare:.2f} us, with counting {counted:.2f} us (+{counted - bare:.2f} us)")
-    assert counted - bare < 2.0
-    assert node.stats[key].received == 25000
+    handled: list[m.UserCommand] = []
+    for _ in range(250):
+        node._deliver(key, payload, m.UserCommand, handled.append)
+    node._deliver(key, b"\xc1", m.UserCommand, handled.append)
+    stats = node.stats[key].snapshot(1.0, f"sc/{node.rig}/")  # a node that never announced reports none itself
+    assert len(handled) == 250 and handled[0].source == "x"
+    assert stats.received == 251 and sum(stats.rejected.values()) == 1
+    assert stats.received_hz == 251.0  # over the 1 s interval given
 
 
 def test_the_recorder_records_each_services_stats_on_its_own_channel(tmp_path):
