@@ -168,9 +168,10 @@ def cmd_study(args: argparse.Namespace) -> int:
     from services.study.protocol import plan_study
 
     try:
-        settings = StudySettings(participants=args.participants, study_seed=args.study_seed, rigs=args.rigs,
+        rigs = {} if args.rigs is None else {"rigs": args.rigs}  # unset: StudySettings' default, a rig per core
+        settings = StudySettings(participants=args.participants, study_seed=args.study_seed,
                                  objects=tuple(args.objects), max_attempt_s=args.max_attempt,
-                                 scene=None if Path(args.scene) == DEFAULT_SCENE else str(args.scene))
+                                 scene=None if Path(args.scene) == DEFAULT_SCENE else str(args.scene), **rigs)
     except ValueError as exc:
         print(f"python -m rig study: error: {exc}", file=sys.stderr)
         return 2
@@ -300,8 +301,9 @@ def main(argv: list[str] | None = None) -> int:
     study.set_defaults(fn=cmd_study)
     study.add_argument("--participants", type=int, default=27, help="simulated participants (default 27: 9 per condition)")
     study.add_argument("--study-seed", type=int, default=0, help="seed of the assignment, orders and operators (default 0)")
-    study.add_argument("--rigs", type=int, default=3,
-                       help="rigs side by side, each its own processes (default 3: 9 participants each)")
+    study.add_argument("--rigs", type=int, default=None,
+                       help="rigs side by side, each its own processes (default: one per core, at most 8; "
+                            "the trials do not depend on it)")
     study.add_argument("--out", default="study-results", help="output folder (default ./study-results)")
     study.add_argument("--objects", type=_letters, default=["A", "B", "C", "D"], help="objects per round (default A,B,C,D)")
     study.add_argument("--max-attempt", type=float, default=60.0,

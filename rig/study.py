@@ -81,11 +81,19 @@ __all__ = ["StudySettings", "StudyRun", "StudyError", "run_study", "completed", 
 log = logging.getLogger("sc.study")
 
 
+def default_rigs() -> int:
+    """One rig per core this process may use (1..8). A rig's lockstep pipeline keeps about one
+    core busy; more rigs than cores only add context switches: on 2 cores, 6 participants took
+    183 s on 2 rigs and 212 s on 3 (352 against 424 CPU seconds), the same trials."""
+    cores = len(os.sched_getaffinity(0)) if hasattr(os, "sched_getaffinity") else (os.cpu_count() or 1)
+    return min(8, max(1, cores))
+
+
 @dataclass(frozen=True)
 class StudySettings:
     participants: int = 27
     study_seed: int = 0
-    rigs: int = 3
+    rigs: int = field(default_factory=default_rigs)
     objects: tuple[str, ...] = ("A", "B", "C", "D")
     max_attempt_s: float = 60.0
     scene: str | None = None
