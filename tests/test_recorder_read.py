@@ -100,3 +100,27 @@ def test_recover_writes_a_finished_copy_of_the_segments(tmp_path, capsys):
     assert list(read_recording([out]))[0].segment == 0
     with pytest.raises(FileExistsError):
         recover([first], out)
+
+
+def test_reading_some_topics_gives_what_the_mcap_package_reads_of_them(tmp_path):
+    """read_segment passes over the messages of other topics unparsed (and the message indexes):
+    on a finished recording of several channels mixed in each chunk, the messages of the topics
+    asked for are exactly mcap's own reader's, field by field, in file order; and all topics."""
+    path, n, f = create_segment(tmp_path, "R2")
+    rec = Recorder(f, RIG, "R2", n, chunk_size=4096)  # small chunks: many, each with every channel
+    for seq in range(1, 301):
+        state = m.RobotState(seq=seq, stamp_ns=seq * 10_000_000, tick=seq, q=[0.01 * seq] * 7)
+        rec.on_sample(keys.key(RIG, Topic.ROBOT_STATE), codec.encode(state), time.time_ns())
+        rec.on_sample(keys.key(RIG, Topic.USER_COMMAND), codec.encode(m.UserCommand(seq=seq, stamp_ns=state.stamp_ns)),
+                      time.time_ns())
+        if seq % 50 == 0:
+            rec.on_sample(keys.key(RIG, Topic.GRASP_EVENT),
+                          codec.encode(m.GraspEvent(seq=seq, stamp_ns=state.stamp_ns, outcome="failure", object="A")), time.time_ns())
+    rec.finish()
+    with open(path, "rb") as fh:
+        theirs = [(c.topic, msg.log_time, msg.publish_time, msg.sequence, msg.data)
+                  for _, c, msg in NonSeekingReader(fh).iter_messages(log_time_order=False)]
+    for topics in (["/robot/grasp_event"], ["/robot/state", "/robot/grasp_event"], None):
+        ours = [(r.topic, r.log_time, r.publish_time, r.sequence, r.data) for r in read_recording([path], topics)]
+        assert ours == [t for t in theirs if topics is None or t[0] in topics], topics
+    assert sum(t[0] == "/robot/grasp_event" for t in theirs) == 6

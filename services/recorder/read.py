@@ -13,8 +13,8 @@ whose tail may be a partly written record; what the ``mcap`` package (1.6) does 
   collects everything first and raises before yielding anything.
 
 ``read_segment`` is the lenient path: mcap's ``StreamReader`` with chunks handed over whole,
-each chunk decompressed and checked against its CRC, and the first error of any kind taken as the
-end of the readable data (``SegmentInfo.complete`` False, ``error`` naming it). So it yields, in
+each chunk decompressed and checked against its CRC (mcap's ``get_chunk_data_stream``), and the
+first error of any kind taken as the end of the readable data (``SegmentInfo.complete`` False, ``error`` naming it). So it yields, in
 file order (the order the recorder received them), every message of every chunk written in full,
 and nothing of a chunk that was cut.
 
@@ -36,14 +36,18 @@ from __future__ import annotations
 
 import argparse
 import json
+import struct
 import sys
+from io import BytesIO
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Iterable, Iterator
 
 import msgspec
 from mcap.records import Channel, Chunk, DataEnd, Footer, Message, Metadata, Schema
-from mcap.stream_reader import StreamReader, breakup_chunk
+from mcap.data_stream import ReadDataStream
+from mcap.opcode import Opcode
+from mcap.stream_reader import StreamReader, get_chunk_data_stream
 from mcap.writer import Writer
 
 from common.keys import STATS_TYPE, TOPIC_TYPES, Topic
@@ -83,6 +87,57 @@ class SegmentInfo:
     channels: dict[str, tuple[str, str, bytes]] = field(default_factory=dict)  # topic -> (encoding, schema name, data)
 
 
+_RECORD = struct.Struct("<BQ")  # a record's opcode and content length (the MCAP format)
+_MESSAGE = struct.Struct("<HIQQ")  # a Message's channel id, sequence, log time and publish time
+
+
+class _Records(StreamReader):
+    """mcap's StreamReader, passing over the message indexes that follow each chunk unparsed
+    (the chunks themselves say what they hold; parsing every index entry in Python was a third
+    of a table's reading time). ``_read_record`` is StreamReader's own dispatch by opcode: a
+    record it returns None for is not yielded, and the bytes read here are its whole length."""
+
+    def _read_record(self, opcode: int, length: int):  # noqa: ANN202 - StreamReader's signature
+        if opcode == Opcode.MESSAGE_INDEX:
+            self._stream.read(length)
+            return None
+        return super()._read_record(opcode, length)
+
+
+def _chunk_records(chunk: Chunk, channels: dict[int, Channel], wanted: set[str] | None) -> list:
+    """The records of one chunk, as mcap's ``breakup_chunk`` gives them (decompressed, CRC
+    checked, schemas and channels by mcap's own parsers), except that a message on a channel
+    whose topic is not ``wanted`` is passed over unparsed: a recording's chunks mix every
+    channel, a table needs a few of them, and building the others' Message records was most of
+    the time reading took (27 participants' tables: 24 s). Channels are added to ``channels``
+    as they come, so a chunk's own channels count for its messages."""
+    stream, size = get_chunk_data_stream(chunk, validate_crc=True)
+    data = stream.read(size) if size else b""
+    records: list = []
+    pos = 0
+    while pos < size:
+        opcode, length = _RECORD.unpack_from(data, pos)
+        start, pos = pos + _RECORD.size, pos + _RECORD.size + length
+        if pos > size:
+            raise ValueError(f"a record of {length} bytes runs past its chunk's end")
+        if opcode == Opcode.MESSAGE:
+            if length < _MESSAGE.size:
+                raise ValueError(f"a message record of {length} bytes")
+            channel_id, sequence, log_time, publish_time = _MESSAGE.unpack_from(data, start)
+            channel = channels.get(channel_id)
+            if wanted is not None and channel is not None and channel.topic not in wanted:
+                continue
+            records.append(Message(channel_id=channel_id, log_time=log_time, data=data[start + _MESSAGE.size:pos],
+                                   publish_time=publish_time, sequence=sequence))
+        elif opcode == Opcode.CHANNEL:
+            channel = Channel.read(ReadDataStream(BytesIO(data[start:pos])))
+            channels[channel.id] = channel
+            records.append(channel)
+        elif opcode == Opcode.SCHEMA:
+            records.append(Schema.read(ReadDataStream(BytesIO(data[start:pos]))))
+    return records
+
+
 def read_segment(path: Path | str, topics: Iterable[str] | None = None, info: SegmentInfo | None = None,
                  segment: int = 0) -> Iterator[RecordedMessage]:
     """Yield the messages of one segment in file order (those on ``topics`` only, if given),
@@ -92,11 +147,11 @@ def read_segment(path: Path | str, topics: Iterable[str] | None = None, info: Se
     schemas: dict[int, Schema] = {}
     channels: dict[int, Channel] = {}
     with open(path, "rb") as f:
-        records = iter(StreamReader(f, emit_chunks=True).records)
+        records = iter(_Records(f, emit_chunks=True).records)
         while True:
             try:
                 record = next(records)
-                inner = breakup_chunk(record, validate_crc=True) if isinstance(record, Chunk) else [record]
+                inner = _chunk_records(record, channels, wanted) if isinstance(record, Chunk) else [record]
             except StopIteration:
                 break
             except Exception as exc:  # noqa: BLE001 - any error is the end of the readable data
