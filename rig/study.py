@@ -69,6 +69,7 @@ from common.keys import Topic
 from common.scene import load_scene
 from common.service import Node
 from common.session import SessionOptions
+from rig.early_tables import EarlyTables, Fingerprint, fingerprint
 from rig.launcher import ROOT, RigProcesses, spawn
 from rig.orchestrator import Orchestrator, RigNotReady
 from rig.study_recorder import Recorder, StudyError, fill_recording, recorder_ready, wait
@@ -137,7 +138,7 @@ class StudyRun:
 
 def _rig_worker(index: int, settings: StudySettings, todo: "queue.Queue[ParticipantPlan]", out: Path,
                 run: StudyRun, lock: threading.Lock, on_trial: Callable[[dict], None], stop: threading.Event,
-                errors: list[BaseException]) -> None:
+                errors: list[BaseException], on_complete: Callable[[str], None]) -> None:
     scene_args = ["--scene", settings.scene] if settings.scene else []
     services = ("robot_sim", "inference", "arbiter", "input", "viz_bridge")
     extra = {s: list(scene_args) for s in services}
@@ -153,7 +154,8 @@ def _rig_worker(index: int, settings: StudySettings, todo: "queue.Queue[Particip
                 orch.wait_ready(settings.ready_timeout_s)
                 first_ns = orch.state_stamp_ns()
                 try:
-                    _serve_participants(node, orch, procs, todo, out, run, lock, on_trial, stop, settings.max_attempt_s)
+                    _serve_participants(node, orch, procs, todo, out, run, lock, on_trial, stop, settings.max_attempt_s,
+                                        on_complete)
                 finally:
                     with lock:  # the rig's clock: simulated seconds this rig ran
                         run.sim_s += (orch.state_stamp_ns() - first_ns) * 1e-9
@@ -165,8 +167,9 @@ def _rig_worker(index: int, settings: StudySettings, todo: "queue.Queue[Particip
 
 def _serve_participants(node: Node, orch: Orchestrator, procs: RigProcesses, todo: "queue.Queue[ParticipantPlan]",
                         out: Path, run: StudyRun, lock: threading.Lock, on_trial: Callable[[dict], None],
-                        stop: threading.Event, max_attempt_s: float) -> None:
-    """Run participants from ``todo`` on this rig, each with its own recorder, until none is left."""
+                        stop: threading.Event, max_attempt_s: float, on_complete: Callable[[str], None]) -> None:
+    """Run participants from ``todo`` on this rig, each with its own recorder, until none is left;
+    ``on_complete(participant)`` once one is complete and its recorder stopped."""
     participant_pub = node.publisher(Topic.PARTICIPANT)
     while not stop.is_set():
         try:
@@ -207,6 +210,7 @@ def _serve_participants(node: Node, orch: Orchestrator, procs: RigProcesses, tod
         if complete:
             with lock:
                 run.participants_done.append(plan.participant)
+            on_complete(plan.participant)
 
 
 def completed(plans: list[ParticipantPlan], progress_dir: Path) -> dict[str, tuple[int, bool]]:
@@ -251,29 +255,42 @@ def run_study(settings: StudySettings, out: Path, progress: Callable[[dict], Non
         if progress:
             progress(row)
 
+    early = EarlyTables(settings.max_attempt_s)
+    try:
+        _run_rigs(settings, todo, out, run, lock, on_trial, stop, errors,
+                  lambda participant: early.submit(out / "recordings", participant))
+        if on_trials_done:
+            on_trials_done()
+        if errors:
+            if isinstance(errors[0], (StudyError, RigNotReady)):
+                raise StudyError(f"{errors[0]} (progress kept in {out / 'progress'}; run the same command again "
+                                 "to resume)") from errors[0]
+            raise errors[0]
+        if stop.is_set():
+            return run
+        run.participants_done.sort(key=[p.participant for p in plans].index)
+        trials, surveys, faults = out / "trials.csv", out / "surveys.csv", out / "faults.csv"
+        write_tables(out / "recordings", trials, surveys, settings.max_attempt_s, faults, early=early.results())
+    finally:
+        early.close()
+    run.files = {"trials.csv": trials, "surveys.csv": surveys, "faults.csv": faults}
+    analyse(plans, out, run)
+    return run
+
+
+def _run_rigs(settings: StudySettings, todo: "queue.Queue[ParticipantPlan]", out: Path, run: StudyRun,
+              lock: threading.Lock, on_trial: Callable[[dict], None], stop: threading.Event,
+              errors: list[BaseException], on_complete: Callable[[str], None]) -> None:
+    """The rigs side by side, each a thread taking participants from ``todo``, until none is left."""
     t0 = time.monotonic()
-    workers = [threading.Thread(target=_rig_worker, args=(i, settings, todo, out, run, lock, on_trial, stop, errors))
+    workers = [threading.Thread(target=_rig_worker, args=(i, settings, todo, out, run, lock, on_trial, stop, errors,
+                                                          on_complete))
                for i in range(min(settings.rigs, todo.qsize()))]
     for w in workers:
         w.start()
     for w in workers:
         w.join()
     run.wall_s = time.monotonic() - t0
-    if on_trials_done:
-        on_trials_done()
-    if errors:
-        if isinstance(errors[0], (StudyError, RigNotReady)):
-            raise StudyError(f"{errors[0]} (progress kept in {out / 'progress'}; run the same command again "
-                             "to resume)") from errors[0]
-        raise errors[0]
-    if stop.is_set():
-        return run
-    run.participants_done.sort(key=[p.participant for p in plans].index)
-    trials, surveys, faults = out / "trials.csv", out / "surveys.csv", out / "faults.csv"
-    write_tables(out / "recordings", trials, surveys, settings.max_attempt_s, faults)
-    run.files = {"trials.csv": trials, "surveys.csv": surveys, "faults.csv": faults}
-    analyse(plans, out, run)
-    return run
 
 
 def analyse(plans: list[ParticipantPlan], out: Path, run: StudyRun) -> None:
@@ -296,14 +313,17 @@ def analyse(plans: list[ParticipantPlan], out: Path, run: StudyRun) -> None:
 
 
 def write_tables(recordings: Path, trials: Path, surveys: Path, max_attempt_s: float = 60.0,
-                 faults: Path | None = None, workers: int | None = None) -> list[str]:
+                 faults: Path | None = None, workers: int | None = None,
+                 early: dict[str, tuple[Fingerprint, tuple[list, list, list]]] | None = None) -> list[str]:
     """trials.csv and surveys.csv (and, given ``faults``, faults.csv: the trials the rig
     interrupted) from the recordings in ``recordings`` alone (the replay of
     ``services.recorder.tables``), one row per (participant, round, object) and per
     (participant, round, item): of a trial or an answer recorded twice (run again after a kill
     that fell between its end and the progress file) the later is kept, in its place. Returns
     a line for each one dropped. Participants' recordings are read side by side in ``workers``
-    processes (default: one per core): reading is most of the time it takes."""
+    processes (default: one per core): reading is most of the time it takes. ``early``: what
+    ``rig.early_tables`` read while the study ran, taken for a participant whose segments are
+    still the very files it read (paths, sizes, modification times)."""
     from services.recorder.segments import expand_recordings
     from services.recorder.tables import write_faults, write_surveys, write_trials
 
@@ -312,9 +332,13 @@ def write_tables(recordings: Path, trials: Path, surveys: Path, max_attempt_s: f
     dropped: list[str] = []
     groups = expand_recordings([recordings]) if recordings.is_dir() else {}
     interrupted: list = []
-    jobs = [(paths, max_attempt_s) for paths in groups.values()]
+    early = early or {}
+    ready = {p: early[p][1] for p, paths in groups.items() if p in early and early[p][0] == fingerprint(paths)}
+    jobs = [(paths, max_attempt_s) for p, paths in groups.items() if p not in ready]
     with ProcessPoolExecutor(max(1, min(workers or os.cpu_count() or 1, len(jobs) or 1))) as pool:
-        for found, answers, faulted in pool.map(_read_participant, jobs):
+        read = iter(pool.map(_read_participant, jobs))
+        for participant in groups:  # in the participants' order, however each was read
+            found, answers, faulted = ready[participant] if participant in ready else next(read)
             interrupted += faulted
             for trial in found:
                 key = (trial.participant, trial.round, trial.measures.object)

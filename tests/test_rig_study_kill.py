@@ -338,6 +338,24 @@ def test_a_trial_and_a_survey_recorded_twice_are_in_the_tables_once(killed, tmp_
     assert len(dropped) == 4 * len(OBJECTS) + 10 * 4 + 2 * 3
 
 
+def test_tables_take_a_result_read_early_only_for_the_very_files_it_was_read_from(killed, tmp_path):
+    """rig.early_tables: write_tables takes what was read while the study ran for a participant
+    whose segments are still those files (paths, sizes, mtimes), and reads any other itself."""
+    from rig.early_tables import fingerprint
+
+    p = PLANS[1].participant
+    (tmp_path / "rec").mkdir()
+    seg = tmp_path / "rec" / f"participant-{p}.mcap"
+    shutil.copy(killed.out / "recordings" / f"participant-{p}.mcap", seg)
+    nothing = ([], [], [])  # what a read of an empty recording gives: no trials, no answers, no faults
+    write_tables(tmp_path / "rec", tmp_path / "t1.csv", tmp_path / "s1.csv", early={p: (fingerprint([seg]), nothing)})
+    assert _csv(tmp_path / "t1.csv") == [] and _csv(tmp_path / "s1.csv") == []  # the early result, taken
+    stale = ((str(seg), seg.stat().st_size - 1, seg.stat().st_mtime_ns),)  # read from a shorter file
+    write_tables(tmp_path / "rec", tmp_path / "t2.csv", tmp_path / "s2.csv", early={p: (stale, nothing)})
+    assert _csv(tmp_path / "t2.csv") == [r for r in _csv(killed.out / "trials.csv") if r["participant"] == p]
+    assert _csv(tmp_path / "s2.csv") == [r for r in _csv(killed.out / "surveys.csv") if r["participant"] == p]
+
+
 _PARENT = """
 import sys, threading, time
 from rig.launcher import RigProcesses
