@@ -5,7 +5,7 @@ rigs buy on this machine), and the projected time of the full 27-participant stu
 the same run, its ratio to the multi-process study, and whether the two wrote the same tables.
 
     .venv/bin/python bench/study.py [--participants 6] [--rigs 1,2] [--objects A,B,C,D] [--inprocess]
-    .venv/bin/python bench/study.py --participants 27 --rigs 3 --inprocess   # the full study both ways, timed
+    .venv/bin/python bench/study.py --participants 27 --rigs 2 --inprocess   # the full study both ways, timed
 """
 
 from __future__ import annotations
@@ -90,7 +90,7 @@ def run(quick: bool) -> list[Row]:
     return [Row("in-process study", full_s, "s (27 participants)", target=90.0,
                 baseline=f"x{full.sim_per_wall / run.sim_per_wall:.1f} the rig's sim s / wall s (row below); "
                          f"the row below's study in process: {same}",
-                note=f"{how}; bench/study.py --participants 27 --rigs 3 --inprocess times the rig's full study too"),
+                note=f"{how}; bench/study.py --participants 27 --rigs 2 --inprocess times the rig's full study too"),
             Row("lockstep study throughput", run.sim_per_wall, "sim s / wall s",
                 target=round(FULL_STUDY_SIM_S / FULL_STUDY_WALL_S, 2), at_least=True,
                 baseline=f"{run.trials_per_minute:.1f} trials/min, {steady:.1f} after the first trial: the full "
