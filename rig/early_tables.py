@@ -62,8 +62,8 @@ class EarlyTables:
     def submit(self, recordings: Path, participant: str) -> None:
         """Start reading ``participant``'s segments in ``recordings`` (it is complete: its
         recorder has stopped). Never raises: what is not read here ``write_tables`` reads."""
-        from rig.study import _read_participant
         from services.recorder.segments import expand_recordings
+        from services.recorder.tables import read_participant
 
         try:
             paths = expand_recordings([recordings]).get(participant, [])
@@ -79,11 +79,11 @@ class EarlyTables:
             if self._pool is None:  # started with the first complete participant, not before
                 self._pool = ProcessPoolExecutor(self._workers, mp_context=multiprocessing.get_context("spawn"),
                                                  initializer=_lowly, initargs=(os.getpid(),))
-            job = self._pool.submit(_read_participant, (paths, self.max_attempt_s))
+            job = self._pool.submit(read_participant, (paths, self.max_attempt_s))
             self._jobs[participant] = (print_, job)
 
     def results(self) -> dict[str, tuple[Fingerprint, tuple[list, list, list]]]:
-        """Participant -> (fingerprint, what ``_read_participant`` returned), for every job that
+        """Participant -> (fingerprint, what ``services.recorder.tables.read_participant`` returned), for every job that
         succeeded (one that failed is left out: ``write_tables`` reads that participant itself)."""
         out = {}
         for participant, (print_, job) in self._jobs.items():

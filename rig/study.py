@@ -325,7 +325,7 @@ def write_tables(recordings: Path, trials: Path, surveys: Path, max_attempt_s: f
     ``rig.early_tables`` read while the study ran, taken for a participant whose segments are
     still the very files it read (paths, sizes, modification times)."""
     from services.recorder.segments import expand_recordings
-    from services.recorder.tables import write_faults, write_surveys, write_trials
+    from services.recorder.tables import read_participant, write_faults, write_surveys, write_trials
 
     kept_trials: dict[tuple, object] = {}
     kept_answers: dict[tuple, object] = {}
@@ -336,7 +336,7 @@ def write_tables(recordings: Path, trials: Path, surveys: Path, max_attempt_s: f
     ready = {p: early[p][1] for p, paths in groups.items() if p in early and early[p][0] == fingerprint(paths)}
     jobs = [(paths, max_attempt_s) for p, paths in groups.items() if p not in ready]
     with ProcessPoolExecutor(max(1, min(workers or os.cpu_count() or 1, len(jobs) or 1))) as pool:
-        read = iter(pool.map(_read_participant, jobs))
+        read = iter(pool.map(read_participant, jobs))
         for participant in groups:  # in the participants' order, however each was read
             found, answers, faulted = ready[participant] if participant in ready else next(read)
             interrupted += faulted
@@ -357,16 +357,6 @@ def write_tables(recordings: Path, trials: Path, surveys: Path, max_attempt_s: f
     for line in dropped:
         print(f"rig study: {line}", file=sys.stderr)
     return dropped
-
-
-def _read_participant(job: tuple[list[Path], float]) -> tuple[list, list, list]:
-    """One participant's recorded trials, survey answers and rig faults, from its segments."""
-    from services.recorder.measures import RecordedFault, recorded_trials
-    from services.recorder.tables import survey_rows
-
-    paths, max_attempt_s = job
-    faults: list[RecordedFault] = []
-    return recorded_trials(paths, max_attempt_s=max_attempt_s, faults=faults), survey_rows(paths), faults
 
 
 def run_analysis(trials: Path, surveys: Path, out: Path) -> tuple[int, str]:

@@ -43,7 +43,7 @@ from services.recorder.recording import channel_of
 from services.recorder.segments import expand_recordings
 
 __all__ = ["TRIAL_COLUMNS", "SURVEY_COLUMNS", "FAULT_COLUMNS", "trial_row", "fault_row", "write_trials", "write_faults",
-           "write_surveys", "survey_rows",
+           "write_surveys", "survey_rows", "read_participant",
            "tables_from_recordings", "main"]
 
 TRIAL_COLUMNS = ("participant", "condition", "round", "alpha", "object", "success", "failures", "completion_effort",
@@ -133,6 +133,14 @@ def survey_rows(paths: Iterable[Path | str]) -> list[Any]:
     if not _SURVEY_TOPICS:
         return []
     return [msg for _, msg in messages(paths, _SURVEY_TOPICS)]
+
+
+def read_participant(job: tuple[list[Path], float]) -> tuple[list[RecordedTrial], list[Any], list[RecordedFault]]:
+    """One participant's recorded trials, survey answers and rig faults from its segments, for
+    ``(paths, max_attempt_s)``: one picklable job of a process pool (``rig study``'s tables)."""
+    paths, max_attempt_s = job
+    faults: list[RecordedFault] = []
+    return recorded_trials(paths, max_attempt_s=max_attempt_s, faults=faults), survey_rows(paths), faults
 
 
 def tables_from_recordings(recordings: Iterable[Path | str], trials: Path | str | TextIO | None = None,
