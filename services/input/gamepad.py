@@ -72,6 +72,10 @@ class GamepadLogic:
         if code in self._range and hi > lo:
             self._range[code] = (lo, hi)
 
+    def raw_range(self, code: int) -> tuple[int, int] | None:
+        """The raw (min, max) of mapped axis ``code``; None for a code the mapping has not."""
+        return self._range.get(code)
+
     def set_value(self, code: int, value: int) -> None:
         if code in self._axes:
             self._raw[code] = value

@@ -1,0 +1,106 @@
+"""The pad read by a web page (services/input/browser.py): fed the same presses as the evdev
+source, it gives the same UserCommand stream; a silent page is no input; a button held when the
+page (re)connects is not a press; out-of-range snapshots do not decode."""
+
+from __future__ import annotations
+
+import random
+
+import msgspec
+import pytest
+from evdev import ecodes
+
+from services.input.browser import STANDARD_AXES, STANDARD_BUTTONS, STANDARD_TRIGGERS, BrowserPadSource, PadState
+from services.input.gamepad import GamepadSource
+from services.input.mapping import load_mapping
+from tests.test_input_gamepad import FakeBus, ev, syn
+
+DS4 = load_mapping("dualshock4")
+MS = 1_000_000
+CODES = {name: index for index, name in (*STANDARD_AXES.items(), *STANDARD_TRIGGERS.items())}
+
+
+def snapshot(raw: dict[int, int], held: set[int]) -> PadState:
+    """What Chrome reports of a DualShock 4 whose evdev axes read ``raw`` with ``held`` pressed:
+    axes 2 (raw - min) / (max - min) - 1, triggers (raw - min) / (max - min) as button values."""
+    axes, buttons = [0.0] * 4, [0.0] * 17
+    for code, value in raw.items():
+        index = CODES[ecodes.ABS[code]]
+        if index in STANDARD_TRIGGERS:
+            buttons[index] = value / 255
+        else:
+            axes[index] = 2 * value / 255 - 1
+    for index, name in STANDARD_BUTTONS.items():
+        buttons[index] = 1.0 if ecodes.ecodes[name] in held else buttons[index]
+    return PadState(axes=axes, buttons=buttons)
+
+
+def _fields(cmd) -> tuple:
+    return cmd.twist, cmd.mode, cmd.gripper, cmd.active, cmd.mode_switches
+
+
+def test_the_same_presses_give_the_same_commands_as_the_evdev_source():
+    rng = random.Random(7)
+    bus = FakeBus()
+    evdev_source, browser = GamepadSource(DS4, bus.opener), BrowserPadSource(DS4)
+    raw = {ecodes.ABS_X: 128, ecodes.ABS_Y: 128, ecodes.ABS_RX: 128, ecodes.ABS_RY: 128, ecodes.ABS_Z: 0, ecodes.ABS_RZ: 0}
+    held: set[int] = set()
+    browser.offer(snapshot(raw, held), 0)
+    assert _fields(evdev_source.poll(0)) == _fields(browser.poll(0))
+    toggles = 0
+    for tick in range(1, 400):
+        now, events, snaps = tick * 20 * MS, [], []
+        for _ in range(rng.randint(0, 3)):
+            if rng.random() < 0.7:  # an axis moves: anywhere, the ends and rest included
+                code = rng.choice(list(raw))
+                raw[code] = rng.choice([0, 255, 128, rng.randint(0, 255)])
+                events += [ev(ecodes.EV_ABS, code, raw[code]), syn()]
+            else:  # a button goes down or up (mode, gripper, or one the mapping ignores)
+                code = rng.choice([ecodes.BTN_SOUTH, ecodes.BTN_EAST, ecodes.BTN_NORTH])
+                held ^= {code}
+                events += [ev(ecodes.EV_KEY, code, int(code in held)), syn()]
+                toggles += code in held and code != ecodes.BTN_NORTH
+            snaps.append(snapshot(raw, held))
+        bus.pending = events
+        for snap in snaps or [snapshot(raw, held)]:  # the page sends every frame, changed or not
+            browser.offer(snap, now)
+        assert _fields(browser.poll(now)) == _fields(evdev_source.poll(now)), tick
+    assert toggles > 20  # the script pressed both toggles many times (modes and gripper changed)
+
+
+def test_a_press_and_release_between_two_ticks_toggles_once():
+    browser = BrowserPadSource(DS4)
+    rest = PadState(axes=[0.0] * 4, buttons=[0.0] * 17)
+    down = PadState(axes=[0.0] * 4, buttons=[1.0] + [0.0] * 16)
+    browser.offer(rest, 0)
+    assert browser.poll(0).mode == "position"
+    browser.offer(down, 10 * MS)
+    browser.offer(rest, 15 * MS)
+    cmd = browser.poll(20 * MS)
+    assert cmd.mode == "angular" and cmd.mode_switches == 1
+
+
+def test_a_silent_page_is_no_input_and_a_held_button_is_no_press_when_it_speaks_again():
+    browser = BrowserPadSource(DS4, stale_s=0.25)
+    assert not browser.poll(0).active  # nothing sent yet
+    full_up = PadState(axes=[0.0, -1.0, 0.0, 0.0], buttons=[0.0] * 17)
+    browser.offer(full_up, 0)
+    assert browser.poll(0).twist[0] == pytest.approx(DS4.linear_speed)
+    assert browser.poll(250 * MS).twist[0] == pytest.approx(DS4.linear_speed)  # 0.25 s: not yet silent
+    quiet = browser.poll(251 * MS)
+    assert not quiet.active and not any(quiet.twist)  # silent past 0.25 s: the stick is not held
+    held = PadState(axes=[0.0, -1.0, 0.0, 0.0], buttons=[1.0, 1.0] + [0.0] * 15)  # Cross and Circle down
+    browser.offer(held, 300 * MS)
+    back = browser.poll(300 * MS)
+    assert back.twist[0] == pytest.approx(DS4.linear_speed)
+    assert back.mode == "position" and back.gripper == "none" and back.mode_switches == 0
+
+
+@pytest.mark.parametrize("bad", [{"axes": [0.0, 1.5, 0.0, 0.0], "buttons": [0.0] * 17},
+                                 {"axes": [0.0] * 3, "buttons": [0.0] * 17},
+                                 {"axes": [0.0] * 4, "buttons": [0.0] * 16 + [-0.1]},
+                                 {"axes": [float("nan")] + [0.0] * 3, "buttons": [0.0] * 17}],
+                         ids=["axis out of range", "three axes", "negative button", "nan axis"])
+def test_a_snapshot_out_of_range_does_not_decode(bad):
+    with pytest.raises(msgspec.ValidationError):
+        msgspec.msgpack.decode(msgspec.msgpack.encode(bad), type=PadState)
