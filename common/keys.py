@@ -31,6 +31,7 @@ class Topic(str, Enum):
     """The rig's topics (pub/sub) and queryables, as paths below ``sc/<rig>/``."""
 
     USER_COMMAND = "input/user_command"
+    PAD_STATE = "input/pad_state"
     ROBOT_STATE = "robot/state"
     ROBOT_COMMAND = "robot/command"
     GRASP_EVENT = "robot/grasp_event"
@@ -55,6 +56,7 @@ class Topic(str, Enum):
 
 TOPIC_TYPES: dict[Topic, type[m.Message]] = {
     Topic.USER_COMMAND: m.UserCommand,
+    Topic.PAD_STATE: m.PadState,
     Topic.ROBOT_STATE: m.RobotState,
     Topic.ROBOT_COMMAND: m.RobotCommand,
     Topic.GRASP_EVENT: m.GraspEvent,

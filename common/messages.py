@@ -61,6 +61,7 @@ __all__ = [
     "Pose",
     "Message",
     "UserCommand",
+    "PadState",
     "RobotState",
     "LinkPose",
     "RobotCommand",
@@ -170,6 +171,21 @@ class UserCommand(Message):
     source: Id = ""
     mode_switches: Count = 0
     state_seq: Count = 0
+
+
+class PadState(Message):
+    """One snapshot of the participant's pad as a web page reads it with the Gamepad API's
+    "standard" mapping (published by ``viz_bridge`` for the page; ``input --source browser``
+    turns the snapshots into UserCommands, services/input/browser.py). ``axes``: left x, left y,
+    right x, right y, -1..1 (up and left negative); ``buttons``: the 17 standard buttons' values,
+    0..1 (6 and 7 the analog triggers). ``timestamp_ms``: the Gamepad's own timestamp (the
+    page's clock). ``page``: which page sent it (``participant`` or ``headset``)."""
+
+    axes: Annotated[list[Annotated[float, msgspec.Meta(ge=-1.0, le=1.0)]], msgspec.Meta(min_length=4, max_length=4)]
+    buttons: Annotated[list[Annotated[float, msgspec.Meta(ge=0.0, le=1.0)]],
+                       msgspec.Meta(min_length=17, max_length=17)]
+    timestamp_ms: Annotated[float, msgspec.Meta(ge=0.0, le=1e15)] = 0.0
+    page: Id = ""
 
 
 # --- robot ----------------------------------------------------------------------------------

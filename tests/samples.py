@@ -14,6 +14,8 @@ def samples() -> dict[Topic, m.Message]:
     return {
         Topic.USER_COMMAND: m.UserCommand(twist=(0.1, 0.0, -0.05, 0.0, 0.0, 0.2), mode="angular", gripper="close",
                                           active=True, source="test", mode_switches=3, state_seq=7),
+        Topic.PAD_STATE: m.PadState(axes=[0.0, -1.0, 0.25, 0.0], buttons=[1.0] + [0.0] * 5 + [0.5, 0.0] + [0.0] * 9,
+                                    timestamp_ms=1234.5, page="participant"),
         Topic.ROBOT_STATE: m.RobotState(tick=12, q=[0.1] * 7, dq=[0.0] * 7, gripper_pose=POSE, gripper_aperture=0.1,
                                         held_object="B", object_poses={"B": POSE},
                                         link_poses=[m.LinkPose("wrist_roll_link", POSE)],

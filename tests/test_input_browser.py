@@ -10,7 +10,8 @@ import msgspec
 import pytest
 from evdev import ecodes
 
-from services.input.browser import STANDARD_AXES, STANDARD_BUTTONS, STANDARD_TRIGGERS, BrowserPadSource, PadState
+from common.messages import PadState
+from services.input.browser import STANDARD_AXES, STANDARD_BUTTONS, STANDARD_TRIGGERS, BrowserPadSource
 from services.input.gamepad import GamepadSource
 from services.input.mapping import load_mapping
 from tests.test_input_gamepad import FakeBus, ev, syn
@@ -104,3 +105,46 @@ def test_a_silent_page_is_no_input_and_a_held_button_is_no_press_when_it_speaks_
 def test_a_snapshot_out_of_range_does_not_decode(bad):
     with pytest.raises(msgspec.ValidationError):
         msgspec.msgpack.decode(msgspec.msgpack.encode(bad), type=PadState)
+
+
+def test_the_input_service_drives_from_the_bridges_pad_states_and_not_a_strangers(make_node, rig, endpoint):
+    """``python -m services.input --source browser``: the viz bridge's PadStates (full up on the
+    left stick) become UserCommands at full +x speed; a stranger's session publishing the same
+    key with the stick full down changes nothing; when the bridge falls silent, no input."""
+    import threading
+
+    from common.keys import Topic
+    from tests.conftest import spawned, wait_for
+
+    watcher = make_node("watcher")
+    got: list = []
+    watcher.subscribe(Topic.USER_COMMAND, got.append)
+    alive = watcher.watch_alive()
+    bridge, stranger = make_node("viz_bridge"), make_node("stranger")
+    up = PadState(axes=[0.0, -1.0, 0.0, 0.0], buttons=[0.0] * 17, page="participant")
+    down = PadState(axes=[0.0, 1.0, 0.0, 0.0], buttons=[0.0] * 17, page="participant")
+    stop = threading.Event()
+
+    def send(node, state) -> None:
+        pub = node.publisher(Topic.PAD_STATE)
+        while not stop.wait(0.02):  # a page's frames
+            pub.put(state)
+
+    with spawned("services.input", "--source", "browser", "--rig", rig, "--connect", endpoint,
+                 "--listen", "tcp/127.0.0.1:0", "--log-level", "WARNING") as proc:
+        assert wait_for(lambda: "input" in alive or proc.poll() is not None, timeout=20.0)
+        senders = [threading.Thread(target=send, args=(bridge, up), daemon=True),
+                   threading.Thread(target=send, args=(stranger, down), daemon=True)]
+        for t in senders:
+            t.start()
+        try:
+            assert wait_for(lambda: sum(c.active for c in got) >= 20, timeout=20.0), proc.stderr.read1().decode()
+        finally:
+            stop.set()
+            for t in senders:
+                t.join()
+        driven = [c for c in got if c.active]
+        assert all(c.source == "browser" and c.twist[0] == pytest.approx(DS4.linear_speed) for c in driven)
+        n = len(got)
+        assert wait_for(lambda: len(got) > n + 25, timeout=10.0)  # 0.5 s more at 50 Hz: silent past 0.25 s
+        assert not got[-1].active and not any(got[-1].twist)

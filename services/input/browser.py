@@ -2,7 +2,8 @@
 ``CommandSource`` with the evdev source's own logic.
 
 A page (the participant page or the headset client) reads ``navigator.getGamepads()`` and sends
-``PadState`` snapshots: the four stick axes in -1..1 and the seventeen button values in 0..1, as
+``PadState`` snapshots (common/messages.py, on ``input/pad_state``): the four stick axes in
+-1..1 and the seventeen button values in 0..1, as
 the standard mapping orders them (DualShock 4, DualSense and Xbox pads on Windows, macOS and
 Linux alike). Each snapshot is turned back into the evdev events a Linux pad of the same layout
 reports (an axis to its evdev code, its value back on the mapping's raw range; a button's press
@@ -21,17 +22,15 @@ from __future__ import annotations
 
 import logging
 from collections import deque
-from typing import Annotated
 
-import msgspec
 from evdev import InputEvent, ecodes
 
-from common.messages import UserCommand
+from common.messages import PadState, UserCommand
 from services.input.gamepad import GamepadLogic
 from services.input.mapping import GamepadMapping
 from services.input.source import CommandSource
 
-__all__ = ["PadState", "STANDARD_AXES", "STANDARD_TRIGGERS", "STANDARD_BUTTONS", "raw_value", "pad_events",
+__all__ = ["STANDARD_AXES", "STANDARD_TRIGGERS", "STANDARD_BUTTONS", "raw_value", "pad_events",
            "BrowserPadSource"]
 
 #: The standard mapping's stick axes and their evdev codes (left x, left y, right x, right y).
@@ -46,18 +45,6 @@ STANDARD_BUTTONS = {0: "BTN_SOUTH", 1: "BTN_EAST", 2: "BTN_WEST", 3: "BTN_NORTH"
 #: A button value at or above this is pressed (the Gamepad API's ``pressed`` for analog buttons
 #: is the browser's own threshold; the value is what every browser reports alike).
 PRESSED = 0.5
-
-Unit = Annotated[float, msgspec.Meta(ge=-1.0, le=1.0)]
-
-
-class PadState(msgspec.Struct, frozen=True, kw_only=True):
-    """One Gamepad API snapshot of the standard mapping: ``axes`` (4, -1..1), ``buttons`` (17
-    values, 0..1). ``timestamp_ms``: the Gamepad's own ``timestamp`` (the page's clock)."""
-
-    axes: Annotated[list[Unit], msgspec.Meta(min_length=4, max_length=4)]
-    buttons: Annotated[list[Annotated[float, msgspec.Meta(ge=0.0, le=1.0)]], msgspec.Meta(min_length=17, max_length=17)]
-    timestamp_ms: Annotated[float, msgspec.Meta(ge=0.0)] = 0.0
-
 
 def raw_value(value: float, lo: int, hi: int, trigger: bool) -> int:
     """The raw evdev value a browser read as ``value`` from an axis of range ``lo..hi``."""

@@ -33,6 +33,7 @@ from common.service import Node
 from common.session import SessionOptions
 from common.trials import TrialFollower
 from services.input.gamepad import GamepadSource, open_gamepad
+from services.input.browser import BrowserPadSource
 from services.input.keyboard import KeyboardSource
 from services.input.mapping import BUILTIN, load_mapping
 from services.input import population
@@ -48,11 +49,12 @@ Sink = Callable[[UserCommand], None]
 
 
 def add_args(p: argparse.ArgumentParser) -> None:
-    p.add_argument("--source", choices=("gamepad", "keyboard", "simulated", "replay"), default="gamepad",
-                   help="input backend (default gamepad)")
+    p.add_argument("--source", choices=("gamepad", "keyboard", "browser", "simulated", "replay"), default="gamepad",
+                   help="input backend (default gamepad; browser: the pad a web page reads, sent by the viz "
+                        "bridge on input/pad_state)")
     p.add_argument("--rate", type=float, default=50.0, help="publish rate of live sources, Hz (default 50)")
     p.add_argument("--record", metavar="FILE", help="write every published UserCommand to FILE")
-    g = p.add_argument_group("gamepad and keyboard")
+    g = p.add_argument_group("gamepad, browser and keyboard")
     g.add_argument("--device", metavar="NAME_OR_PATH",
                    help="evdev device path (/dev/input/eventN) or exact name (default: any known PlayStation pad)")
     g.add_argument("--mapping", metavar="FILE",
@@ -291,6 +293,15 @@ def run(args: argparse.Namespace, opts: SessionOptions, stop: threading.Event) -
                 follow_trials_live(node)
                 n = publish_replay(node, source, stop, sink)
                 log.info("replayed %d of %d commands from %s", n, len(source.commands), args.replay)
+            elif args.source == "browser":
+                pad = BrowserPadSource(load_mapping(args.mapping or "dualshock4"), deadzone=args.deadzone,
+                                       linear_speed=args.linear_speed, angular_speed=args.angular_speed)
+                # the bridge's snapshots only: a stranger's pad must not drive the arm (common.senders)
+                node.subscribe(Topic.PAD_STATE, lambda state: pad.offer(state, time.monotonic_ns()),
+                               only_from="viz_bridge")
+                follow_trials_live(node)
+                log.info("browser pad source publishing at %.0f Hz", args.rate)
+                publish_live(node, pad, args.rate, stop, sink)
             else:
                 with _live_source(args) as source:
                     follow_trials_live(node)
