@@ -432,3 +432,36 @@ def test_a_slow_client_gets_the_newest_state_not_a_backlog(bridge):
         assert '"trial_id":499' in fake.status
     finally:
         web._loop.call_soon_threadsafe(web._clients.discard, fake)
+
+
+def test_pad_snapshots_from_a_page_reach_on_pad_and_bad_ones_are_counted(tmp_path):
+    """A page's pad snapshots over the wss (``{"type": "pad", ...}``) reach ``on_pad`` as
+    PadStates; one out of PadState's ranges is counted as rejected and never delivered."""
+    import asyncio
+    import ssl
+
+    import aiohttp
+
+    from common.messages import PadState
+
+    got: list[PadState] = []
+    web = WebView("127.0.0.1", 0, tmp_path / "state", on_anchor=lambda pose: None, on_pad=got.append)
+    try:
+        good = {"type": "pad", "axes": [0.0, -1.0, 0.5, 0.0], "buttons": [1.0] + [0.0] * 16, "timestamp_ms": 12.5,
+                "page": "participant"}
+        bad = dict(good, axes=[0.0, -3.0, 0.0, 0.0])
+
+        async def send() -> None:
+            ctx = ssl.create_default_context(cafile=str(web.creds.ca))
+            async with aiohttp.ClientSession() as session:
+                async with session.ws_connect(f"wss://127.0.0.1:{web.port}/ws", ssl=ctx) as ws:
+                    await ws.send_json(bad)
+                    await ws.send_json(good)
+                    await asyncio.sleep(0.3)
+
+        asyncio.run(send())
+        assert wait_for(lambda: len(got) == 1, timeout=5.0)
+        assert got[0].axes == [0.0, -1.0, 0.5, 0.0] and got[0].buttons[0] == 1.0 and got[0].page == "participant"
+        assert web.received_pads == 1 and web.rejected_messages == 1
+    finally:
+        web.close()

@@ -17,6 +17,7 @@ from contextlib import contextmanager
 from pathlib import Path
 from typing import Iterator
 
+from common.keys import Topic
 from common.runtime import service_main
 from common.scene import resolve_scene
 from common.service import Node
@@ -94,10 +95,11 @@ def run(args: argparse.Namespace, opts: SessionOptions, stop: threading.Event) -
             if args.https_port >= 0:
                 from services.viz_bridge.web_view import WebView
 
+                pads = node.publisher(Topic.PAD_STATE)  # the participant's pad, for input --source browser
                 with _listening("https-port", args.host, args.https_port):
                     web = WebView(args.host, args.https_port, state_dir, lambda pose: holder["viz"].set_anchor(pose),
                                   cert=Path(args.cert) if args.cert else None,
-                                  key=Path(args.key) if args.key else None)
+                                  key=Path(args.key) if args.key else None, on_pad=pads.put)
                     viewers.append(web)
             viz = holder["viz"] = VizNode(node, IntentHolograms(scene, config), viewers,
                                           anchor_file=state_dir / "anchor.json",

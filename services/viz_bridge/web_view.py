@@ -37,12 +37,12 @@ import socket
 import threading
 from collections import deque
 from pathlib import Path
-from typing import Any, Callable, Literal
+from typing import Any, Callable
 
 import msgspec
 from aiohttp import WSMsgType, web
 
-from common.messages import Hologram, HologramScene, Pose, RobotState, Scene
+from common.messages import Hologram, HologramScene, PadState, Pose, RobotState, Scene
 from common.throttle import Throttle
 from services.robot_sim.body import FINGER_THICKNESS, GRIPPER_SHAPE
 from services.robot_sim.model import GRIPPER_OPEN_APERTURE
@@ -72,11 +72,20 @@ _TYPES = {".html": "text/html; charset=utf-8", ".js": "text/javascript; charset=
 Key = tuple[str, int]
 
 
-class _AnchorIn(msgspec.Struct, frozen=True):
+class _AnchorIn(msgspec.Struct, frozen=True, tag_field="type", tag="anchor"):
     """The registration a client sends."""
 
-    type: Literal["anchor"]
     pose: Pose
+
+
+class _PadIn(msgspec.Struct, frozen=True, tag_field="type", tag="pad"):
+    """A snapshot of the participant's pad (the page's Gamepad API loop): ``PadState``'s fields,
+    validated as PadState validates them."""
+
+    axes: list[float]
+    buttons: list[float]
+    timestamp_ms: float = 0.0
+    page: str = ""
 
 
 class _Client:
@@ -127,10 +136,12 @@ class WebView:
 
     def __init__(self, host: str, port: int, state_dir: Path, on_anchor: Callable[[Pose], None],
                  cert: Path | None = None, key: Path | None = None, node_modules: Path = NODE_MODULES,
-                 survey: SurveyDesk | None = None) -> None:
+                 survey: SurveyDesk | None = None, on_pad: Callable[[PadState], None] | None = None) -> None:
         self.host = host
         self.survey = survey if survey is not None else SurveyDesk()
         self.on_anchor_from_client = on_anchor
+        self.on_pad = on_pad
+        self.received_pads = 0
         self.node_modules = Path(node_modules)
         self.creds: Credentials = credentials(Path(state_dir), host, cert, key)
         self._ssl = ssl_server_context(self.creds)
@@ -386,12 +397,23 @@ class WebView:
 
     def _received(self, data: str) -> None:
         try:
-            anchor = msgspec.json.decode(data, type=_AnchorIn)
-        except msgspec.DecodeError as exc:
+            got = msgspec.json.decode(data, type=_AnchorIn | _PadIn)
+            if isinstance(got, _PadIn):
+                pad = msgspec.convert(msgspec.structs.asdict(got), PadState)  # PadState's ranges and lengths
+        except (msgspec.DecodeError, msgspec.ValidationError) as exc:
             self.rejected_messages += 1
             if self._warn.ready():
                 log.warning("viz client sent an unusable message (%s): dropped (%d so far)", exc, self.rejected_messages)
             return
+        if isinstance(got, _PadIn):
+            self.received_pads += 1
+            if self.on_pad is not None:
+                try:
+                    self.on_pad(pad)  # on the loop thread: a put, which does not wait (the pad's latency counts)
+                except Exception:  # noqa: BLE001 - a failing callback must not stop the server
+                    log.exception("on_pad failed")
+            return
+        anchor = got
         pose = _valid_pose(anchor.pose)
         if pose is None:
             self.rejected_messages += 1
