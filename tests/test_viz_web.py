@@ -32,6 +32,8 @@ from playwright.sync_api import sync_playwright
 from common.keys import Topic
 from common.messages import AnchorTransform, AssistPlan, Belief, RobotCommand, RobotState, TrialEvent
 from common.scene import load_scene
+from common.service import Node
+from common.session import SessionOptions
 from services.robot_sim.sim import ArmSim
 from services.viz_bridge.certs import spki_sha256
 from services.viz_bridge.holograms import IntentHolograms
@@ -465,3 +467,51 @@ def test_pad_snapshots_from_a_page_reach_on_pad_and_bad_ones_are_counted(tmp_pat
         assert web.received_pads == 1 and web.rejected_messages == 1
     finally:
         web.close()
+
+
+#: A pad in the standard mapping that the test moves (window.__pad), in place of the Gamepad API.
+SCRIPTED_PAD = """
+window.__pad = { axes: [0, 0, 0, 0], buttons: new Array(17).fill(0) };
+navigator.getGamepads = () => [{
+  id: 'scripted pad (STANDARD GAMEPAD)', index: 0, connected: true, mapping: 'standard',
+  timestamp: performance.now(), axes: window.__pad.axes.slice(),
+  buttons: window.__pad.buttons.map((v) => ({ value: v, pressed: v >= 0.5, touched: v > 0 })),
+}];
+"""
+
+
+def test_a_scripted_pad_in_the_headset_page_drives_the_input_service(rig, tmp_path):
+    """The headset page reads the pad (here a scripted navigator.getGamepads) and sends it over
+    the bridge's wss; the viz bridge publishes it; ``input --source browser`` turns it into
+    UserCommands: full up on the left stick is +x at the speed limit, Cross switches the mode,
+    the stick let go is no input. Separate processes, a real browser."""
+    from rig.launcher import RigProcesses
+    from services.input.mapping import load_mapping
+
+    speed = load_mapping("dualshock4").linear_speed
+    got: list = []
+    extra = {"viz_bridge": ["--foxglove-port", "-1", "--https-port", "0", "--state-dir", str(tmp_path / "state")],
+             "input": ["--source", "browser"]}
+    with RigProcesses(rig=rig, services=("robot_sim", "viz_bridge", "input"), extra=extra,
+                      log_dir=tmp_path) as procs, \
+            Node("watcher", SessionOptions(rig=rig, connect=(procs.endpoint,), listen=("tcp/127.0.0.1:0",))) as watcher:
+        watcher.subscribe(Topic.USER_COMMAND, got.append)
+        urls = [u for u in procs.viz_urls(timeout=30.0) if u.startswith("https://")]
+        assert urls, procs.tail("viz_bridge")
+        with chromium_trusting(tmp_path / "state" / "tls" / "server.crt") as b:
+            context = b.new_context(viewport={"width": 800, "height": 600})
+            context.add_init_script(SCRIPTED_PAD)
+            page = context.new_page()
+            page.goto(urls[0])
+            page.wait_for_function("() => window.__rig && window.__rig.connected()", timeout=20_000)
+            page.evaluate("() => { window.__pad.axes[1] = -1; }")  # left stick full up
+            assert wait_for(lambda: any(c.active and c.twist[0] == pytest.approx(speed) for c in got), timeout=15.0), \
+                (procs.tail("input"), page.evaluate("() => window.__rig.pad()"), len(got),
+                 sorted({(c.active, c.twist[0], c.source) for c in got}))
+            assert all(c.source == "browser" for c in got)
+            page.evaluate("() => { window.__pad.buttons[0] = 1; }")  # Cross down: angular mode
+            assert wait_for(lambda: got[-1].mode == "angular" and got[-1].twist[3] == pytest.approx(0.5), timeout=5.0)
+            page.evaluate("() => { window.__pad.buttons[0] = 0; window.__pad.axes[1] = 0; }")
+            assert wait_for(lambda: not got[-1].active and not any(got[-1].twist), timeout=5.0)
+            assert got[-1].mode_switches == 1
+            context.close()

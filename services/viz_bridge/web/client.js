@@ -28,6 +28,7 @@
 import * as THREE from 'three';
 import { OrbitControls } from 'three/addons/controls/OrbitControls.js';
 import { XRButton } from 'three/addons/webxr/XRButton.js';
+import { startPadLoop } from './pad.js';
 
 const params = new URLSearchParams(location.search);
 const ANCHOR_KEY = 'viz.anchor';
@@ -440,6 +441,13 @@ function connect() {
 }
 connect();
 
+// --- the participant's pad (input --source browser) ---
+const padLoop = startPadLoop((msg) => {
+  if (!socket || socket.readyState !== WebSocket.OPEN) return false;
+  socket.send(JSON.stringify(msg));
+  return true;
+}, 'headset');
+
 // --- the registration (headset) ---
 function loadAnchor() {
   try {
@@ -699,6 +707,7 @@ window.__rig = {
   status: () => ({ text: statusBox.innerText, data: status, condition }),
   state: () => lastState,
   anchor: () => loadAnchor(),
+  pad: () => ({ sent: padLoop.sent(), pad: padLoop.pad() }),
   registration: () => ({ active: registration.active, x: registration.x, y: registration.y, z: registration.z, yaw: registration.yaw, pose: registration.pose() }),
   register: registration,
   xr: {

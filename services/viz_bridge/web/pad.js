@@ -1,0 +1,30 @@
+// The participant's pad, read with the Gamepad API and sent to the bridge as {"type": "pad"}
+// snapshots (services/input/browser.py turns them into UserCommands with the evdev source's
+// logic). Only a pad in the "standard" mapping is read (DualShock 4, DualSense and Xbox pads in
+// Chrome, Edge and Firefox on Windows, macOS and Linux). A snapshot goes every `periodMs`
+// whether or not anything changed: the input service takes 0.25 s without one for no input.
+
+const clamp = (v, lo, hi) => (Number.isFinite(v) ? Math.min(hi, Math.max(lo, v)) : 0);
+
+export function readPad() {
+  const pads = navigator.getGamepads ? [...navigator.getGamepads()] : [];
+  const pad = pads.find((p) => p && p.connected && p.mapping === 'standard');
+  if (!pad) return null;
+  return {
+    id: pad.id,
+    axes: Array.from({ length: 4 }, (_, i) => clamp(pad.axes[i], -1, 1)),
+    buttons: Array.from({ length: 17 }, (_, i) => clamp(pad.buttons[i] ? pad.buttons[i].value : 0, 0, 1)),
+    timestamp_ms: clamp(pad.timestamp, 0, 1e15),
+  };
+}
+
+// send(msg) -> true when it went out; page: "participant" or "headset".
+export function startPadLoop(send, page, periodMs = 16) {
+  let sent = 0;
+  let last = null;
+  const timer = setInterval(() => {
+    last = readPad();
+    if (last && send({ type: 'pad', axes: last.axes, buttons: last.buttons, timestamp_ms: last.timestamp_ms, page })) sent++;
+  }, periodMs);
+  return { stop: () => clearInterval(timer), sent: () => sent, pad: () => last };
+}
