@@ -45,6 +45,8 @@ class Topic(str, Enum):
     SURVEY = "study/survey"
     SURVEY_REQUEST = "study/survey_request"
     SURVEY_ANSWER = "study/survey_answer"
+    EXPERIMENTER = "study/experimenter"
+    SESSION = "study/session"
     # Queryables: a late joiner fetches the scene; control requests go to one service each.
     SCENE = "scene"
     SIM_CONTROL = "robot/control"
@@ -70,6 +72,8 @@ TOPIC_TYPES: dict[Topic, type[m.Message]] = {
     Topic.SURVEY: m.SurveyResponse,
     Topic.SURVEY_REQUEST: m.SurveyRequest,
     Topic.SURVEY_ANSWER: m.SurveyAnswers,
+    Topic.EXPERIMENTER: m.ExperimenterAction,
+    Topic.SESSION: m.SessionStatus,
     Topic.SCENE: m.Scene,
     Topic.SIM_CONTROL: m.ControlRequest,
     Topic.ARBITER_CONTROL: m.ControlRequest,
@@ -80,7 +84,8 @@ TOPIC_TYPES: dict[Topic, type[m.Message]] = {
 
 #: Topics whose publishers block rather than drop on congestion (see the module docstring).
 BLOCKING: frozenset[Topic] = frozenset({Topic.TRIAL_EVENT, Topic.TRIAL_ACK, Topic.GRASP_EVENT, Topic.PARTICIPANT,
-                                        Topic.SURVEY, Topic.SURVEY_REQUEST, Topic.SURVEY_ANSWER})
+                                        Topic.SURVEY, Topic.SURVEY_REQUEST, Topic.SURVEY_ANSWER,
+                                        Topic.EXPERIMENTER})
 
 
 def check_rig(rig: str) -> str:

@@ -78,6 +78,8 @@ __all__ = [
     "SurveyItem",
     "SurveyRequest",
     "SurveyAnswers",
+    "ExperimenterAction",
+    "SessionStatus",
     "Keypoint",
     "Grasp",
     "SceneObject",
@@ -365,7 +367,10 @@ class AnchorTransform(Message):
 class TrialEvent(Message, kw_only=True):
     """Study orchestration: a round or trial starts or ends.
 
-    ``kind``: round_start, trial_start, trial_end, round_end, skip. ``trial_id``: increases
+    ``kind``: round_start, trial_start, trial_end, round_end, skip; practice_start and
+    practice_end (the practice period before the rounds: teleoperation, no letter, never in the
+    tables); pause and resume (the experimenter held the running attempt: its clock stops from
+    the pause's ``stamp_ns`` to the resume's, message time). ``trial_id``: increases
     per trial. ``object``: the instructed object letter. ``alpha``: the round's arbitration
     factor (None: leave the arbiter's alpha as it is). ``condition``: the participant's visualization condition. ``attempt``: failed
     grasps so far on this object. ``success``: for trial_end. ``seed``: the participant's seed
@@ -375,7 +380,8 @@ class TrialEvent(Message, kw_only=True):
     (None: the operator keeps its own stream).
     """
 
-    kind: Literal["round_start", "trial_start", "trial_end", "round_end", "skip"]
+    kind: Literal["round_start", "trial_start", "trial_end", "round_end", "skip",
+                  "practice_start", "practice_end", "pause", "resume"]
     trial_id: Count = 0
     round: Count = 0
     object: Id | None = None
@@ -474,6 +480,57 @@ class SurveyAnswers(Message, kw_only=True):
     participant: Id
     round: Annotated[int, msgspec.Meta(ge=0)]
     answers: Annotated[dict[SurveyItemId, Likert], msgspec.Meta(min_length=1, max_length=64)]
+
+
+ExperimenterActionKind = Literal["start_practice", "end_practice", "start_round", "start_trial", "pause", "resume",
+                                 "redo_trial", "skip_object", "reregister_headset", "end_session"]
+
+
+class ExperimenterAction(Message, kw_only=True):
+    """A control pressed on the experimenter's console (``/experimenter`` on the viz bridge,
+    which publishes it; the study runner takes them from the viz bridge's session only and
+    records what it did with each as a fault or a trial event). ``action``: start_practice,
+    end_practice, start_round (the runner waits for it before each round), start_trial (before
+    each trial with ``--confirm-trials``), pause, resume, redo_trial (the running trial is a
+    rig fault with ``reason`` and runs again), skip_object (the running object is skipped, as
+    the experimenter's, not as failures), reregister_headset (the viz bridge puts the headset
+    client into registration), end_session. ``action_id``: unique per press, so a repeat is
+    not acted on twice. ``reason``: the experimenter's words (redo, skip)."""
+
+    action: ExperimenterActionKind
+    action_id: RequestId
+    reason: Text = ""
+
+
+Phase = Literal["starting", "tutorial", "practice", "waiting", "trial", "paused", "survey", "done"]
+
+
+class SessionStatus(Message, kw_only=True):
+    """What the study runner of a participant's session is doing (``study/session``, published
+    on every change and about twice a second; the console and the participant's pages show it).
+    ``phase``: starting, tutorial, practice, waiting (for the experimenter: ``waiting_for``
+    names the control), trial, paused, survey, done. ``round`` and ``alpha``: the round in
+    force (-1 and None before the first); ``object`` and ``attempt``: the running trial's
+    (empty and 0 outside one); ``elapsed_s``: the running attempt's (or the practice's) time
+    so far, pauses excluded; ``practice_left_s``: what is left of the practice period.
+    ``trials_done`` of ``trials_total``. ``pad``: the participant's pad mapping (for the
+    tutorial's drawing; empty: keyboard). ``last_action``: the action_id of the newest
+    ExperimenterAction taken (so the console sees its press arrived)."""
+
+    participant: Id
+    condition: Condition
+    phase: Phase
+    waiting_for: Literal["", "start_practice", "start_round", "start_trial"] = ""
+    round: Annotated[int, msgspec.Meta(ge=-1, le=MAX_ROUNDS)] = -1
+    alpha: Probability | None = None
+    object: Id = ""
+    attempt: Count = 0
+    elapsed_s: NonNegative = 0.0
+    practice_left_s: NonNegative = 0.0
+    trials_done: Count = 0
+    trials_total: Count = 0
+    pad: Id = ""
+    last_action: Annotated[str, msgspec.Meta(max_length=64)] = ""
 
 
 class ControlRequest(Message, kw_only=True):
@@ -590,6 +647,9 @@ MESSAGE_TYPES: tuple[type[Message], ...] = (
     SurveyResponse,
     SurveyRequest,
     SurveyAnswers,
+    ExperimenterAction,
+    SessionStatus,
+    PadState,
     ControlRequest,
     ControlReply,
     Scene,
