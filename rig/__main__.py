@@ -9,6 +9,9 @@
           cores wired in-process (deterministic, faster than real time); prints a table.
   study   the simulated study: participants through the whole protocol on the multi-process
           rig, each recorded to MCAP; then the tables, the statistics and the figure.
+  session one real participant through the paper's whole session in real time: the rig, the viz
+          bridge (headset, survey screen, experimenter's console), the recorder and the study
+          runner at the experimenter's pace; resumable.
   health  listen to a running rig's stats keys for a few seconds and print one table per service
           (alive, in/out rates, rejections, coalesced, overruns, latency); exit 1 if one is missing.
 """
@@ -314,6 +317,13 @@ def main(argv: list[str] | None = None) -> int:
                             "the reference the multi-process study is compared with (rig/inprocess_study.py)")
     study.add_argument("--workers", type=int, default=None,
                        help="with --inprocess: participants run side by side in this many processes (default: cores)")
+    from rig.session import add_args as session_args, cmd_session
+
+    session = sub.add_parser("session", help="one real participant through the whole session (tutorial, practice, "
+                                             "rounds, surveys), paced from the experimenter's console",
+                             description="A person's session (rig/session.py). The same command again resumes.")
+    session.set_defaults(fn=cmd_session)
+    session_args(session)
     from rig.health import add_args as health_args
 
     health = sub.add_parser("health", help="a running rig's stats table (exit 1 when a service is missing)",

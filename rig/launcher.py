@@ -183,7 +183,9 @@ class RigProcesses:
     tolerates any order (zenoh retries the connection to robot_sim's listener), which is
     what the start-order tests exercise. ``keep_logs``: keep the log folder after success.
     ``router``: start the embedded router first as the hub on ``port`` (off by default: one
-    process more, and robot_sim as the hub is enough while it runs). ``supervise``: restart a
+    process more, and robot_sim as the hub is enough while it runs). ``join``: the endpoint of
+    a rig that is already running (its router or robot_sim): every service started here
+    connects to it, and none is the hub. ``supervise``: restart a
     service that dies (see the module docstring), by ``restart``.
     """
 
@@ -197,6 +199,8 @@ class RigProcesses:
     router: bool = False
     log_dir: Path = field(default_factory=lambda: Path(tempfile.mkdtemp(prefix="sc-rig-")))
     supervise: bool = True
+    join: str | None = None
+    stdin_of: tuple[str, ...] = ()  # services that read this process' stdin (the terminal keyboard)
     restart: RestartPolicy = field(default_factory=RestartPolicy)
     procs: dict[str, subprocess.Popen] = field(default_factory=dict)
     exit_codes: dict[str, int] = field(default_factory=dict)
@@ -210,11 +214,11 @@ class RigProcesses:
 
     @property
     def endpoint(self) -> str:
-        return f"tcp/127.0.0.1:{self.port}"
+        return self.join or f"tcp/127.0.0.1:{self.port}"
 
     def command(self, service: str) -> list[str]:
         cmd = [sys.executable, "-m", f"services.{service}", "--rig", self.rig]
-        if service == "router" or (service == "robot_sim" and not self.router):
+        if self.join is None and (service == "router" or (service == "robot_sim" and not self.router)):
             cmd += ["--listen", self.endpoint]
         else:
             cmd += ["--connect", self.endpoint, "--listen", "tcp/127.0.0.1:0"]
@@ -231,7 +235,7 @@ class RigProcesses:
         out = open(self.log_dir / f"{service}.log", "a" if restarted else "w")
         try:
             return spawn(self.command(service), cwd=ROOT, env=env, stdout=out, stderr=subprocess.STDOUT,
-                         stdin=subprocess.DEVNULL)
+                         stdin=None if service in self.stdin_of else subprocess.DEVNULL)
         finally:
             out.close()  # the child holds its own descriptor
 
@@ -241,7 +245,7 @@ class RigProcesses:
                 time.sleep(self.delays[service])
             with self._lock:
                 self.procs[service] = self._spawn(service)
-            if service == ("router" if self.router else "robot_sim") and not self.delays:
+            if self.join is None and service == ("router" if self.router else "robot_sim") and not self.delays:
                 # The hub listens before anyone connects, the others and a client the caller
                 # opens next alike (a client's open fails when nothing listens yet).
                 if not wait_listening(self.port, self.procs[service]):

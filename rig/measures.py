@@ -35,7 +35,7 @@ import numpy as np
 from common.geometry import ActionSet, pose_arrays, pose_distance
 from common.messages import Belief, GraspEvent, RobotState, Scene, UserCommand
 
-__all__ = ["MAX_FAILURES", "TrialMeasures", "TrialLog", "CommandGate", "attempt_overdue", "distance_to_object"]
+__all__ = ["MAX_FAILURES", "TrialMeasures", "TrialLog", "CommandGate", "Pauses", "attempt_overdue", "distance_to_object"]
 
 #: The protocol's limit: four failed grasps on an object and it is skipped.
 MAX_FAILURES = 4
@@ -59,6 +59,36 @@ class TrialMeasures:
 
     def as_dict(self) -> dict:
         return asdict(self)
+
+
+@dataclass
+class Pauses:
+    """The experimenter's pauses of one trial: spans [pause, resume) of message time (the stamps
+    of the TrialEvents ``pause`` and ``resume``; one still open is a pause in force). A trial's
+    clock stops in them: attempt times, the attempt's time limit, and input (a command answering
+    a state inside a pause, or arriving while one is in force, is not the participant's effort:
+    the arm is held)."""
+
+    spans: list[list] = field(default_factory=list)
+
+    def pause(self, stamp_ns: int) -> None:
+        if not self.spans or self.spans[-1][1] is not None:
+            self.spans.append([stamp_ns, None])
+
+    def resume(self, stamp_ns: int) -> None:
+        if self.spans and self.spans[-1][1] is None:
+            self.spans[-1][1] = max(stamp_ns, self.spans[-1][0])
+
+    @property
+    def paused(self) -> bool:
+        return bool(self.spans) and self.spans[-1][1] is None
+
+    def covers(self, t: int) -> bool:
+        return any(a <= t and (b is None or t < b) for a, b in self.spans)
+
+    def within(self, lo: int, hi: int) -> int:
+        """Paused message time (ns) between stamps ``lo`` and ``hi``."""
+        return sum(max(0, min(hi, hi if b is None else b) - max(lo, a)) for a, b in self.spans)
 
 
 @dataclass
@@ -101,6 +131,7 @@ class TrialLog:
     attempt_start_ns: int | None = None  # stamp of its first state
     _ended: set[int] = field(default_factory=set)  # trial_ids of the attempts that ended
     _spans: dict[int, list] = field(default_factory=dict)  # trial_id -> [first state's stamp, end's stamp]
+    pauses: Pauses = field(default_factory=Pauses)  # the experimenter's (shared with the trial's CommandGate)
 
     def on_state(self, state: RobotState) -> None:
         """A state of the running attempt (the first of a new trial_id opens the attempt)."""
@@ -112,7 +143,8 @@ class TrialLog:
         if state.trial_id != self.attempt_id:
             self.attempt_id, self.attempt_start_ns = state.trial_id, state.stamp_ns
         elif (self.max_attempt_s is not None and state.trial_id not in self._ended and self.success_ns is None
-              and attempt_overdue(self.attempt_start_ns, state.stamp_ns, self.max_attempt_s)):  # type: ignore[arg-type]
+              and attempt_overdue(self.attempt_start_ns, state.stamp_ns, self.max_attempt_s,  # type: ignore[arg-type]
+                                  self.pauses)):
             self._end(state.trial_id, state.stamp_ns)
             self.failures += 1  # ran out of time: a failed grasp
 
@@ -133,6 +165,8 @@ class TrialLog:
     def on_counted_user(self, cmd: UserCommand) -> None:
         """Count ``cmd``, which a ``CommandGate`` found to be the trial's (it answers a state
         before the success, even when it arrived after the success's grasp event)."""
+        if self.pauses.spans and self.pauses.covers(cmd.stamp_ns):
+            return  # the arm was held: not the participant's input
         self.input_ticks += 1
         if self._first_switches is None:
             self._first_switches = cmd.mode_switches
@@ -169,9 +203,14 @@ class TrialLog:
             if t < first:
                 break
             if end is None or t < end:
-                return total + t - first
-            total += end - first
+                return total + t - first - self.pauses.within(first, t)
+            total += end - first - self.pauses.within(first, end)
         return total
+
+    def attempt_elapsed_s(self, stamp_ns: int) -> float:
+        """The running attempt's time at ``stamp_ns``, pauses excluded (the live display's)."""
+        start = self.attempt_start_ns if self.attempt_start_ns is not None else stamp_ns
+        return max(0.0, (stamp_ns - start - self.pauses.within(start, stamp_ns)) * 1e-9)
 
     def _inside(self, t: int) -> bool:
         """Whether a state stamped ``t`` is one of the trial's attempts' (before that attempt's end)."""
@@ -232,8 +271,9 @@ class CommandGate:
     Not thread-safe: the orchestrator calls it under its lock.
     """
 
-    def __init__(self, max_attempt_s: float | None = None, memory: int = 4096) -> None:
+    def __init__(self, max_attempt_s: float | None = None, memory: int = 4096, pauses: Pauses | None = None) -> None:
         self.max_attempt_s = max_attempt_s
+        self.pauses = pauses if pauses is not None else Pauses()  # the trial's (its TrialLog's)
         self._memory = memory
         self._attempts: dict[int, _Attempt] = {}
         self._current: _Attempt | None = None
@@ -286,7 +326,7 @@ class CommandGate:
                 return []
             a = self._current
             live = (a is not None and a.first_ns is not None and a.end_ns is None
-                    and self._inside(a, a.last_ns))  # type: ignore[arg-type]
+                    and self._inside(a, a.last_ns) and not self.pauses.paused)  # type: ignore[arg-type]
             return [cmd] if live else []
         self._answering = True
         if cmd.state_seq < self._newest_seq:
@@ -319,13 +359,16 @@ class CommandGate:
         if attempt.first_ns is None or (attempt.end_ns is not None and stamp_ns >= attempt.end_ns):
             return False
         # The orchestrator's timeout, in the same arithmetic: overdue once more than max_attempt_s.
-        return self.max_attempt_s is None or not attempt_overdue(attempt.first_ns, stamp_ns, self.max_attempt_s)
+        return self.max_attempt_s is None or not attempt_overdue(attempt.first_ns, stamp_ns, self.max_attempt_s,
+                                                                 self.pauses)
 
 
-def attempt_overdue(first_ns: int, stamp_ns: int, max_attempt_s: float) -> bool:
+def attempt_overdue(first_ns: int, stamp_ns: int, max_attempt_s: float, pauses: Pauses | None = None) -> bool:
     """Whether a state stamped ``stamp_ns`` is past an attempt's time limit (its first state was
-    stamped ``first_ns``): more than ``max_attempt_s`` after it. One arithmetic for every reader."""
-    return (stamp_ns - first_ns) * 1e-9 > max_attempt_s
+    stamped ``first_ns``): more than ``max_attempt_s`` after it, the experimenter's ``pauses``
+    not counted. One arithmetic for every reader."""
+    paused = pauses.within(first_ns, stamp_ns) if pauses is not None and pauses.spans else 0
+    return (stamp_ns - first_ns - paused) * 1e-9 > max_attempt_s
 
 
 def distance_to_object(scene: Scene, state: RobotState, object_id: str) -> float:

@@ -58,6 +58,8 @@ INSTRUCTED = ("input", "inference", "arbiter")
 #: Services that follow trials when they are on the rig (the headset's letter comes from the
 #: viz bridge): while alive at the announcement, their acknowledgement is awaited too.
 FOLLOWING_IF_ALIVE = ("viz_bridge",)
+#: The ``service`` of a RigFault the experimenter caused (redo trial, skip object): nobody to wait for.
+EXPERIMENTER = "experimenter"
 #: Wall-clock period (s) of repeating an announcement that is not yet acknowledged by all.
 REANNOUNCE_S = 0.1
 #: The orchestrator hears every key of its rig (one ordered subscription) and needs none of it at
@@ -67,6 +69,12 @@ BATCH_S = 0.01
 
 class RigNotReady(RuntimeError):
     """A service of the rig did not come up (or went away) in time."""
+
+
+class Redo(RigNotReady):
+    """The experimenter asked to run the trial again (a RigFault with their reason)."""
+
+    service = EXPERIMENTER
 
 
 class ServiceLost(RigNotReady):
@@ -126,6 +134,9 @@ class Orchestrator:
         self._gate: CommandGate | None = None  # which UserCommands are the running trial's
         self._trial_id = 0
         self._stalled: str | None = None  # why the running attempt cannot go on (lockstep stall)
+        #: The experimenter's request for the running trial: ("redo" | "skip", reason), taken by its wait.
+        self._request: tuple[str, str] | None = None
+        self.paused = False  # the experimenter holds the rig (pause .. resume)
         self._belief: Belief | None = None
         self._state: RobotState | None = None
         self._events = node.publisher(Topic.TRIAL_EVENT)
@@ -212,8 +223,7 @@ class Orchestrator:
         if belief is not None:
             goal = belief.inferred_goal or belief.most_likely_goal
             p = belief.goal_probabilities[belief.goal_ids.index(goal)]
-        start = log.attempt_start_ns or state.stamp_ns
-        return Progress(log.object, log.alpha, log.failures + 1, (state.stamp_ns - start) * 1e-9,
+        return Progress(log.object, log.alpha, log.failures + 1, log.attempt_elapsed_s(state.stamp_ns),
                         belief.inferred_goal if belief else None, p, distance_to_object(self.scene, state, log.object))
 
     def context(self) -> StudyContext:
@@ -238,14 +248,14 @@ class Orchestrator:
         missing = [s for s in REQUIRED if s not in self.alive]
         raise RigNotReady(f"not ready after {timeout:.0f} s: missing {missing or 'robot states'}")
 
-    def _control(self, topic: Topic, request: ControlRequest) -> None:
+    def _control(self, topic: Topic, request: ControlRequest) -> int:
         """Send a control request; no reply (a queryable not yet reachable) is retried until
-        ``ack_timeout_s``, a refusal is not."""
+        ``ack_timeout_s``, a refusal is not. Returns the reply's stamp."""
         end = time.monotonic() + self.ack_timeout_s
         while True:
             replies = self.node.get(topic, ControlReply, request, timeout=min(2.0, self.ack_timeout_s))
             if replies and replies[0].ok:
-                return
+                return replies[0].stamp_ns
             if replies or time.monotonic() >= end:
                 detail = replies[0].detail if replies else f"no reply within {self.ack_timeout_s:g} s"
                 raise RigNotReady(f"{topic.value} refused {request.command}: {detail}")
@@ -314,7 +324,8 @@ class Orchestrator:
         needed = self.needed | {s for s in FOLLOWING_IF_ALIVE if s in self.alive}
         self._check_alive("the start of the trial", needed)  # gone between trials: recover first
         self._control(Topic.ARBITER_CONTROL, ControlRequest(command="set_alpha", alpha=alpha))
-        while log.failures < MAX_FAILURES and not log.done and not stop.is_set():
+        skipped = ""
+        while log.failures < MAX_FAILURES and not log.done and not stop.is_set() and not skipped:
             trial_id = self.start_attempt(log, object_id, alpha, round_)
             with self._lock:
                 while not (log.done or log.attempt_over(trial_id) or stop.is_set()):
@@ -322,6 +333,12 @@ class Orchestrator:
                     self._check_alive(f"trial {self._trial_id}", needed)
                     if self._stalled is not None:
                         raise RigNotReady(f"trial {self._trial_id}: {self._stalled}")
+                    if self._request is not None:
+                        (kind, reason), self._request = self._request, None
+                        if kind == "redo":
+                            raise Redo(f"trial {self._trial_id}: redo by the experimenter: {reason or 'no reason given'}")
+                        skipped = reason or "no reason given"
+                        break
         with self._lock:  # the trial is over: decide the commands still held by what is known now
             if self._gate is not None and self._log is log:
                 for cmd in self._gate.release_all():
@@ -330,6 +347,14 @@ class Orchestrator:
         self._events.put(TrialEvent(kind="trial_end" if log.done else "skip", trial_id=self._trial_id,
                                     round=round_, object=object_id, alpha=alpha, condition=self.condition,  # type: ignore[arg-type]
                                     attempt=log.failures, success=log.done))
+        if skipped:  # after the skip, so a recording's replay has closed the trial's row before it sees the fault
+            fault = RigFault(trial_ids=list(self._ids), round=round_, object=object_id, alpha=alpha,
+                             condition=self.condition, attempt=log.failures, service=EXPERIMENTER,  # type: ignore[arg-type]
+                             reason=f"skip object by the experimenter: {skipped}"[:500], fault_ns=time.time_ns())
+            self._faults_pub.put(fault)
+            self.faults.append(fault)
+            if self.on_fault:
+                self.on_fault(fault)
         return log.measures()
 
     def ensure_whole(self, stop: threading.Event, doing: str = "between trials") -> bool:
@@ -369,11 +394,11 @@ class Orchestrator:
             self.repair()
         while not stop.is_set():
             back = all(s in self.alive for s in self.needed) and (
-                not fault.service or fault.service in self.alive)
+                fault.service in ("", EXPERIMENTER) or fault.service in self.alive)
             if back and self._states_seen > seen + 1:
                 break
             if time.monotonic() >= end:
-                missing = sorted(s for s in self.needed | {fault.service} - {""} if s not in self.alive)
+                missing = sorted(s for s in self.needed | {fault.service} - {"", EXPERIMENTER} if s not in self.alive)
                 raise RigNotReady(f"the rig did not come back within {self.recover_timeout_s:g} s after "
                                   f"{fault.reason} (missing: {', '.join(missing) or 'robot states'})")
             time.sleep(0.05)
@@ -381,6 +406,8 @@ class Orchestrator:
             return False
         if self.repair is not None:  # and last: what the caller runs may have died and come back meanwhile
             self.repair()
+        if self.paused:  # a restarted robot_sim does not know the experimenter holds the arm
+            self._control(Topic.SIM_CONTROL, ControlRequest(command="hold"))
         with self._lock:  # the simulator may have restarted: continue its numbering of trials
             if self._state is not None:
                 self._trial_id = max(self._trial_id, self._state.trial_id)
@@ -407,7 +434,7 @@ class Orchestrator:
         with self._lock:
             self._trial_id += 1
             if self._gate is None or self._log is not log:  # the trial's first attempt
-                self._gate = CommandGate(self.max_attempt_s)
+                self._gate = CommandGate(self.max_attempt_s, pauses=log.pauses)
             self._gate.start(self._trial_id)
             self._log, self._belief, self._stalled = log, None, None
             self._ids.append(self._trial_id)
@@ -416,3 +443,62 @@ class Orchestrator:
                                  seed=log.seed))
         self._control(Topic.SIM_CONTROL, ControlRequest(command="reset", trial_id=self._trial_id))
         return self._trial_id
+
+    # --- the experimenter (services/study/experimenter.py) ---
+    def request(self, kind: str, reason: str = "") -> bool:
+        """Ask the running trial to be run again (``redo``: a RigFault with ``reason``) or its object
+        skipped (``skip``: the trial ends as skipped, not failed, and a RigFault says why). False
+        when no trial is running."""
+        if kind not in ("redo", "skip"):
+            raise ValueError(f"kind: {kind!r} is not redo or skip")
+        with self._lock:
+            if self._log is None:
+                return False
+            self._request = (kind, reason)
+            self._changed.notify_all()
+            return True
+
+    def hold(self, paused: bool) -> int:
+        """Pause (the arm held by robot_sim, assistance off: alpha 0 on the arbiter) or resume (the
+        round's alpha back, the arm released). A TrialEvent ``pause``/``resume`` is stamped with the
+        rig's clock at which robot_sim held or released; the running trial's clock stops in
+        between (``rig.measures.Pauses``). Returns that stamp."""
+        if paused:
+            self._control(Topic.ARBITER_CONTROL, ControlRequest(command="set_alpha", alpha=0.0))
+        stamp = self._control(Topic.SIM_CONTROL, ControlRequest(command="hold" if paused else "release"))
+        with self._lock:
+            self.paused = paused
+            alpha, log, trial = self._alpha, self._log, self._announced
+            if log is not None:
+                (log.pauses.pause if paused else log.pauses.resume)(stamp)
+        if not paused and alpha is not None:
+            self._control(Topic.ARBITER_CONTROL, ControlRequest(command="set_alpha", alpha=alpha))
+        self._events.put(TrialEvent(kind="pause" if paused else "resume", trial_id=trial.trial_id if trial else 0,
+                                    round=trial.round if trial else 0, object=trial.object if trial else None,
+                                    alpha=alpha, condition=self.condition, stamp_ns=stamp))  # type: ignore[arg-type]
+        return stamp
+
+    def run_practice(self, duration_s: float, stop: threading.Event, ended: threading.Event,
+                     on_tick: Callable[[float], None] | None = None) -> float:
+        """The practice period: teleoperation (alpha 0), the objects in place (robot_sim reset into
+        a trial id of its own), no instruction letter (no trial_start), between TrialEvents
+        ``practice_start`` and ``practice_end``; never a trial of the tables. Runs ``duration_s`` of
+        wall time, pauses excluded, or until ``ended`` (the experimenter) or ``stop``; ``on_tick``
+        gets the time left about every 0.1 s. Returns the practice's length (s)."""
+        self._control(Topic.ARBITER_CONTROL, ControlRequest(command="set_alpha", alpha=0.0))
+        with self._lock:
+            self._trial_id += 1
+            trial_id, self._alpha = self._trial_id, 0.0
+        self._events.put(TrialEvent(kind="practice_start", trial_id=trial_id, alpha=0.0, condition=self.condition))  # type: ignore[arg-type]
+        self._control(Topic.SIM_CONTROL, ControlRequest(command="reset", trial_id=trial_id))
+        practised, last = 0.0, time.monotonic()
+        while practised < duration_s and not (ended.is_set() or stop.is_set()):
+            ended.wait(0.1)
+            now = time.monotonic()
+            if not self.paused:
+                practised += now - last
+            last = now
+            if on_tick:
+                on_tick(max(0.0, duration_s - practised))
+        self._events.put(TrialEvent(kind="practice_end", trial_id=trial_id, alpha=0.0, condition=self.condition))  # type: ignore[arg-type]
+        return practised

@@ -65,14 +65,13 @@ from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Callable
 
-from common.keys import Topic
 from common.scene import load_scene
 from common.service import Node
 from common.session import SessionOptions
 from rig.early_tables import EarlyTables, Fingerprint, fingerprint
 from rig.launcher import ROOT, RigProcesses, spawn
 from rig.orchestrator import Orchestrator, RigNotReady
-from rig.study_recorder import Recorder, StudyError, fill_recording, recorder_ready, wait
+from rig.study_recorder import StudyError, run_recorded
 from services.study.progress import Progress
 from services.study.protocol import CONDITIONS, ParticipantPlan, plan_study
 from services.study.session import StudySession
@@ -170,43 +169,19 @@ def _serve_participants(node: Node, orch: Orchestrator, procs: RigProcesses, tod
                         stop: threading.Event, max_attempt_s: float, on_complete: Callable[[str], None]) -> None:
     """Run participants from ``todo`` on this rig, each with its own recorder, until none is left;
     ``on_complete(participant)`` once one is complete and its recorder stopped."""
-    participant_pub = node.publisher(Topic.PARTICIPANT)
     while not stop.is_set():
         try:
             plan = todo.get_nowait()
         except queue.Empty:
             return
-        # The last participant's recorder gone from the watch first, or its token would pass for this one's.
-        wait(lambda: "recorder" not in orch.alive, 10.0)
-        recorder = Recorder(procs, out / "recordings", plan.participant)
         session = StudySession(node, orch, plan, out / "progress", on_trial=on_trial)
-        announce = lambda session=session: participant_pub.put(session.info())  # noqa: E731
-
-        def repair(recorder: Recorder = recorder, announce: Callable[[], None] = announce) -> None:
-            """Return once the recorder's process records every peer of the rig as it is now and
-            has everything the study published before (or it is lost with a process that died):
-            the one found recording before or the watchdog's next, whichever came first, its
-            token going or its process exiting (``_recorder_ready``). The orchestrator calls it
-            as it starts to recover from a fault and again once every service is back
-            (rig/orchestrator.py): its own check of the recorder is the token, and one that died
-            and came back while it waited for the others would pass for one that records. A
-            recorder that lived on is checked too: a restarted peer links to it on its own."""
-            recorder_ready(orch, recorder, orch.recover_timeout_s, stop, announce, time.time_ns())
-
-        faults = len(orch.faults)
+        faults, recorders = len(orch.faults), []
         try:
-            recorder_ready(orch, recorder, 60.0, stop, announce)
-            orch.needed.add("recorder")  # from now on the trials cannot go on without it
-            orch.repair = repair
-            complete = session.run(stop) and fill_recording(orch, session, recorder, node, repair,
-                                                             faults, stop, max_attempt_s)
+            complete = run_recorded(node, orch, procs, session, out / "recordings", stop, max_attempt_s, recorders)
         finally:
-            orch.needed.discard("recorder")
-            orch.repair = None
-            recorder.stop()
             with lock:
                 run.faults += len(orch.faults) - faults
-                run.restarts += recorder.restarts
+                run.restarts += sum(r.restarts for r in recorders)
         if complete:
             with lock:
                 run.participants_done.append(plan.participant)

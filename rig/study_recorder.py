@@ -33,7 +33,7 @@ if TYPE_CHECKING:
     from rig.orchestrator import Orchestrator
     from services.study.session import StudySession
 
-__all__ = ["StudyError", "Recorder", "recorder_ready", "fill_recording", "wait", "RECORDER_HANG_S"]
+__all__ = ["StudyError", "Recorder", "recorder_ready", "fill_recording", "run_recorded", "wait", "RECORDER_HANG_S"]
 
 log = logging.getLogger("sc.study")
 
@@ -305,3 +305,43 @@ def fill_recording(orch: Orchestrator, session: StudySession, recorder: Recorder
         for fault in lost:
             fault_pub.put(fault)
     return False
+
+
+def run_recorded(node: Node, orch: Orchestrator, procs: RigProcesses, session: StudySession, out: Path,
+                 stop: threading.Event, max_attempt_s: float, recorders: list | None = None) -> bool:
+    """Run ``session`` with its participant's own recorder (writing into ``out``), kept whole as
+    the module docstring says: the orchestrator cannot go on without it, waits for it to record
+    again after a fault (``repair``), and before the participant is finished, what a recorder
+    that died lost is run or published again. True when the participant is complete; the
+    recorder (for its restarts) goes into ``recorders`` as soon as it is started."""
+    participant_pub = node.publisher(Topic.PARTICIPANT)
+    announce = lambda: participant_pub.put(session.info())  # noqa: E731
+    # The last participant's recorder gone from the watch first, or its token would pass for this one's.
+    wait(lambda: "recorder" not in orch.alive, 10.0)
+    recorder = Recorder(procs, out, session.plan.participant)
+    if recorders is not None:
+        recorders.append(recorder)
+
+    def repair() -> None:
+        """Return once the recorder's process records every peer of the rig as it is now and
+        has everything the study published before (or it is lost with a process that died):
+        the one found recording before or the watchdog's next, whichever came first, its
+        token going or its process exiting (``recorder_ready``). The orchestrator calls it
+        as it starts to recover from a fault and again once every service is back
+        (rig/orchestrator.py): its own check of the recorder is the token, and one that died
+        and came back while it waited for the others would pass for one that records. A
+        recorder that lived on is checked too: a restarted peer links to it on its own."""
+        recorder_ready(orch, recorder, orch.recover_timeout_s, stop, announce, time.time_ns())
+
+    faults = len(orch.faults)
+    try:
+        recorder_ready(orch, recorder, 60.0, stop, announce)
+        orch.needed.add("recorder")  # from now on the trials cannot go on without it
+        orch.repair = repair
+        complete = session.run(stop) and fill_recording(orch, session, recorder, node, repair, faults, stop,
+                                                         max_attempt_s)
+    finally:
+        orch.needed.discard("recorder")
+        orch.repair = None
+        recorder.stop()
+    return complete

@@ -166,7 +166,7 @@ class TrialReplay:
                     self.unfinished += 1
                 self._log = TrialLog(event.object or "", event.alpha, self.seed)  # type: ignore[arg-type]
                 self._start, self._ids, self._complete = event, [], True
-                self._gate = CommandGate(self.max_attempt_s)
+                self._gate = CommandGate(self.max_attempt_s, pauses=self._log.pauses)
             self._log.failures = event.attempt  # type: ignore[union-attr]
             self._trial_id = event.trial_id
             self._gate.start(event.trial_id)
@@ -175,6 +175,10 @@ class TrialReplay:
             self._end = event
             if not event.success or self._log.done:
                 self._close()
+        elif event.kind in ("pause", "resume"):
+            if self._log is not None and self._end is None:  # the experimenter held the trial: its clock stops
+                pauses = self._log.pauses
+                (pauses.pause if event.kind == "pause" else pauses.resume)(event.stamp_ns)
         elif self._end is not None:
             self._close()
 

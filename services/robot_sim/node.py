@@ -83,6 +83,9 @@ class SimNode:
         serve_scene(node, sim.scene)
         node.queryable(Topic.SIM_CONTROL, self._on_control, only_from=STUDY_SERVICE, foreign=self._on_foreign_control)
         self.published_seq = 0  # seq the publisher gave the newest state: lockstep waits on it
+        #: The experimenter paused the session (``hold``): every tick holds the arm and the
+        #: gripper as they are, whatever the arbiter sends, until ``release``.
+        self.held = False
         self.lockstep_timeouts = 0
         self._answered_any = False  # lockstep: some command answered a state (the rig is up)
         self.ignored_commands = 0  # lockstep: commands that answered some other state
@@ -131,7 +134,7 @@ class SimNode:
         self._clock_ticks += 1
         missed = missed_ticks(now - self._clock_start, self._clock_ticks, self.config.rate_hz)
         self.node.counters["missed_ticks"] = max(self.node.counters["missed_ticks"], missed)
-        self.step(self.commands.peek())
+        self.step(None if self.held else self.commands.peek())
         self._warn_counters()
 
     def _warn_counters(self) -> None:
@@ -168,7 +171,7 @@ class SimNode:
                 continue
             with self._lock:
                 if command.state_seq == self.published_seq:
-                    result = self.sim.step(command)
+                    result = self.sim.step(None if self.held else command)
                     self._publish(result.state, result.events)
                     self._answered_any = True
                     self._warn_counters()
@@ -214,7 +217,13 @@ class SimNode:
 
     def _on_control(self, request: ControlRequest | None) -> ControlReply:
         if request is None:
-            return ControlReply(ok=False, detail="send a ControlRequest (command: reset | get)")
+            return ControlReply(ok=False, detail="send a ControlRequest (command: reset | hold | release | get)")
+        if request.command in ("hold", "release"):
+            with self._lock:
+                self.held = request.command == "hold"
+                stamp = self.sim.time_ns
+            self.node.log.info("%s by the study at %.3f s", "held" if self.held else "released", stamp * 1e-9)
+            return ControlReply(ok=True, stamp_ns=stamp, detail=f"{'held' if self.held else 'released'} at tick {self.sim.tick}")
         if request.command == "reset":
             with self._lock:
                 state = self.sim.reset(request.trial_id)
@@ -225,9 +234,9 @@ class SimNode:
             with self._lock:
                 sim = self.sim
                 counters = " ".join(f"{name} {count}" for name, count in sim.counters().items())
-                detail = (f"tick {sim.tick} trial {sim.trial_id} lockstep {self.config.lockstep} "
+                detail = (f"tick {sim.tick} trial {sim.trial_id} lockstep {self.config.lockstep} held {self.held} "
                           f"{counters} "
                           f"lockstep_timeouts {self.lockstep_timeouts} "
                           f"missed_ticks {self.node.counters['missed_ticks']}")
                 return ControlReply(ok=True, stamp_ns=sim.time_ns, detail=detail)
-        return ControlReply(ok=False, detail=f"command {request.command!r} unknown (allowed: reset, get)")
+        return ControlReply(ok=False, detail=f"command {request.command!r} unknown (allowed: reset, hold, release, get)")

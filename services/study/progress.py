@@ -1,6 +1,6 @@
 """A participant's progress on disk, so a session resumes after a crash from the last completed
 trial: an append-only JSON-lines file, one line per completed trial or survey, each line
-flushed and fsynced before the session moves on; a rig fault (a trial the rig interrupted and
+flushed and fsynced before the session moves on (and the end of a person's practice period); a rig fault (a trial the rig interrupted and
 ran again) is a line too, for the record.
 
 The first line is the plan (participant, condition, seeds, round order); a resumed session
@@ -37,6 +37,7 @@ class Progress:
     trials: dict[tuple[int, str], dict] = field(default_factory=dict)  # (round, object) -> measures
     surveys: dict[int, dict[str, int]] = field(default_factory=dict)  # round -> item -> response
     faults: list[dict] = field(default_factory=list)  # rig faults (the trials were run again)
+    practice_s: float | None = None  # the practice period's length, once it is over (a person's session)
 
     @classmethod
     def open(cls, path: Path, plan: ParticipantPlan) -> "Progress":
@@ -66,6 +67,8 @@ class Progress:
                 progress.trials[(record["round"], record["object"])] = record["measures"]
             elif kind == "survey":
                 progress.surveys[record["round"]] = record["answers"]
+            elif kind == "practice":
+                progress.practice_s = record["seconds"]
             elif kind == "fault":
                 progress.faults.append({k: v for k, v in record.items() if k != "kind"})
         if lines and not lines[-1].endswith("}"):
@@ -83,6 +86,11 @@ class Progress:
         """A rig fault (a trial run again): kept in the file for the record, never resumed from."""
         self.faults.append(fault)
         self._append({"kind": "fault", **fault})
+
+    def add_practice(self, seconds: float) -> None:
+        """The practice period is over: a resumed session does not practise again."""
+        self.practice_s = seconds
+        self._append({"kind": "practice", "seconds": round(seconds, 3)})
 
     def add_survey(self, round_: int, answers: dict[str, int]) -> None:
         self.surveys[round_] = answers
