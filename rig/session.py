@@ -119,15 +119,26 @@ def _services(settings: SessionSettings, args: argparse.Namespace, condition: st
 
 
 def _print_urls(procs: RigProcesses, timeout: float) -> None:
-    urls = [u for u in procs.viz_urls(timeout=timeout) if u.startswith("https://")]
+    """The viz bridge's pages, once it printed them (its log): headset, survey screen, console."""
+    log_file = procs.log_dir / "viz_bridge.log"
     end = time.monotonic() + timeout
-    console = None
-    while console is None and time.monotonic() < end:
-        console = console_line((procs.log_dir / "viz_bridge.log").read_text())
+    base = console = None
+    seen_base_at = 0.0
+    while time.monotonic() < end and procs.procs["viz_bridge"].poll() is None:
+        text = log_file.read_text() if log_file.exists() else ""
+        urls = [line.split("open ", 1)[1].strip() for line in text.splitlines()
+                if line.startswith("viz_bridge: open https://")]
+        console = console_line(text)
+        if urls and base is None:
+            base, seen_base_at = urls[0], time.monotonic()
+        if base and (console or time.monotonic() - seen_base_at > 2.0):  # both lines go out together
+            break
         time.sleep(0.05)
-    base = urls[0] if urls else "(the viz bridge printed no URL: see its log)"
+    if base is None:
+        print(f"the viz bridge printed no URL within {timeout:g} s: see {log_file}", file=sys.stderr, flush=True)
+        return
     print(f"headset:              {base}", flush=True)
-    print(f"survey screen:        {base.rstrip('/')}/survey" if urls else "", flush=True)
+    print(f"survey screen:        {base.rstrip('/')}/survey", flush=True)
     if console:
         print(f"experimenter console: {console}", flush=True)
         print(f"console token:        {console.split('token=', 1)[-1]}", flush=True)

@@ -118,12 +118,15 @@ def publish_replay(node: Node, source: ReplaySource, stop: threading.Event, sink
     return count
 
 
-def follow_trials_live(node: Node) -> TrialFollower:
+def follow_trials_live(node: Node, source: CommandSource | None = None) -> TrialFollower:
     """Acknowledge the trials for a person (or a recording) at the controls, and announce the
-    node. The experimenter tells a person what to grasp; the log says it too."""
+    node. The experimenter tells a person what to grasp; the log says it too. Each attempt's
+    reset opens the gripper: ``source``'s toggle starts open again (``CommandSource.on_reset``)."""
 
     def on_start(event: TrialEvent) -> None:
         log.info("trial %d: the operator is to grasp %s", event.trial_id, event.object)
+        if source is not None:
+            source.on_reset()
 
     follower = TrialFollower(node, on_start)
     node.announce()
@@ -299,12 +302,12 @@ def run(args: argparse.Namespace, opts: SessionOptions, stop: threading.Event) -
                 # the bridge's snapshots only: a stranger's pad must not drive the arm (common.senders)
                 node.subscribe(Topic.PAD_STATE, lambda state: pad.offer(state, time.monotonic_ns()),
                                only_from="viz_bridge")
-                follow_trials_live(node)
+                follow_trials_live(node, pad)
                 log.info("browser pad source publishing at %.0f Hz", args.rate)
                 publish_live(node, pad, args.rate, stop, sink)
             else:
                 with _live_source(args) as source:
-                    follow_trials_live(node)
+                    follow_trials_live(node, source)
                     log.info("%s source publishing at %.0f Hz", source.name, args.rate)
                     publish_live(node, source, args.rate, stop, sink)
     finally:

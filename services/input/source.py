@@ -33,6 +33,14 @@ class CommandSource(ABC):
         """Read whatever input is pending and return the command for this tick. ``now_ns``
         is the caller's clock (monotonic for live sources); the node stamps the message."""
 
+    def on_reset(self) -> None:
+        """The simulator was reset into a new attempt (a trial_start): its gripper is open again.
+        A source whose gripper control is a toggle starts it open too, or a person's first press
+        after a grasp would ask to open an open gripper and need a second press to close it."""
+        modal = getattr(getattr(self, "logic", None), "modal", None)
+        if isinstance(modal, Modal):
+            modal.gripper_opened()
+
     def close(self) -> None:
         """Release devices and terminals. Safe to call twice."""
 
@@ -75,6 +83,10 @@ class Modal:
     def toggle_gripper(self) -> None:
         self.gripper_closed = not self.gripper_closed
         self._gripper_edge = "close" if self.gripper_closed else "open"
+
+    def gripper_opened(self) -> None:
+        """The gripper was opened by someone else (a reset): the next toggle asks to close it."""
+        self.gripper_closed = False
 
     def request_gripper(self, request: str) -> None:
         """Ask for ``open`` or ``close`` directly (the simulated operator's way)."""
