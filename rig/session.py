@@ -144,6 +144,14 @@ def _print_urls(procs: RigProcesses, timeout: float) -> None:
         print(f"console token:        {console.split('token=', 1)[-1]}", flush=True)
 
 
+def _say_trial(row: dict) -> None:
+    """One line per completed trial, for the experimenter's terminal."""
+    outcome = (f"grasped in {row['time_to_grasp_s']:.1f} s" if row["success"]
+               else f"skipped after {row['failures']} failed grasps")
+    print(f"{row['participant']} round {row['round']} object {row['object']} (alpha {row['alpha']:.2f}): {outcome}, "
+          f"effort {row['completion_effort']}", flush=True)
+
+
 def cmd_session(args: argparse.Namespace) -> int:
     from rig.study import write_tables
     from services.study.experimenter import Experimenter
@@ -185,6 +193,7 @@ def cmd_session(args: argparse.Namespace) -> int:
                     trials_total=len(plan.trials()), pad="" if settings.source == "keyboard" else (args.mapping or "dualshock4")))
                 try:
                     session = StudySession(node, orch, plan, out / "progress", survey=WebSurvey(node, plan),
+                                           on_trial=_say_trial,
                                            experimenter=experimenter, board=board, practice_s=settings.practice_s,
                                            confirm_trials=settings.confirm_trials)
                     complete = run_recorded(node, orch, procs, session, out / "recordings", stop, settings.max_attempt_s)

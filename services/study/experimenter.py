@@ -28,6 +28,7 @@ from __future__ import annotations
 import logging
 import queue
 import threading
+import time
 from collections import OrderedDict
 from typing import Callable
 
@@ -105,10 +106,14 @@ class Experimenter:
         stopped (or ``timeout`` s passed) first."""
         if kind not in WAITED:
             raise ValueError(f"kind: {kind!r} is not one of {', '.join(WAITED)}")
+        end = None if timeout is None else time.monotonic() + timeout
         with self._lock:
             self._waiting, self._pressed = kind, False
-            try:
-                self._lock.wait_for(lambda: self._pressed or self.stop.is_set(), timeout=timeout)
+            try:  # in slices: ``stop`` may be set by a signal handler, which cannot notify
+                while not (self._pressed or self.stop.is_set()):
+                    if end is not None and time.monotonic() >= end:
+                        break
+                    self._lock.wait(0.1)
                 return self._pressed and not self.stop.is_set()
             finally:
                 self._waiting, self._pressed = None, False
