@@ -103,7 +103,9 @@ def run(args: argparse.Namespace, opts: SessionOptions, stop: threading.Event) -
                     viewers.append(web)
             viz = holder["viz"] = VizNode(node, IntentHolograms(scene, config), viewers,
                                           anchor_file=state_dir / "anchor.json",
-                                          survey=web.survey if web is not None else None, lockstep=args.lockstep)
+                                          survey=web.survey if web is not None else None, lockstep=args.lockstep,
+                                          session=web.session if web is not None else None,
+                                          console=web.console if web is not None else None)
         except BaseException:  # e.g. a port in use: release whatever viewer did start
             for viewer in viewers:
                 viewer.close()
@@ -112,6 +114,7 @@ def run(args: argparse.Namespace, opts: SessionOptions, stop: threading.Event) -
             # One line each, on its own: what to open (rig demo relays these lines).
             print(f"viz_bridge: open {viewer.url}", flush=True)
         if web is not None:
+            print(f"viz_bridge: experimenter console {web.console_url}", flush=True)
             log.info("study surveys (python -m services.study --survey web) at %ssurvey", web.url)
         log.info("holograms for condition %s on scene %r", config.condition, scene.name)
         viz.run(stop)

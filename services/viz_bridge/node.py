@@ -24,7 +24,9 @@ is a rig fault: a pause of the machine must not clear the sphere).
 An AssistPlan silent for ``plan_timeout_s`` (the arbiter died or stopped) clears the sphere
 and ghosts; the registration (``AnchorTransform.pose``) is kept in ``anchor_file`` across
 restarts and reloads. With a ``survey`` desk (the web viewer's), the study's survey requests
-are shown on the web page and its answers published (services/viz_bridge/survey_page.py).
+are shown on the web page and its answers published (services/viz_bridge/survey_page.py). With
+a ``session`` feed and a ``console`` (the web viewer's), the study's SessionStatus reaches the web
+pages and the experimenter's console publishes its actions (session_feed.py, console.py).
 """
 
 from __future__ import annotations
@@ -44,6 +46,7 @@ from common.service import Node
 from common.throttle import Throttle
 from common.trials import TrialFollower
 from common.validate import SceneCheck, rejected
+from services.viz_bridge import console as console_desk, session_feed
 from services.viz_bridge.holograms import IntentHolograms
 from services.viz_bridge.survey_page import SurveyDesk, wire as wire_survey
 from services.viz_bridge.viewer import Viewer
@@ -82,7 +85,8 @@ class VizNode:
 
     def __init__(self, node: Node, core: IntentHolograms, viewers: list[Viewer] | None = None,
                  anchor_file: Path | None = None, viewer_state_hz: float = 30.0,
-                 survey: SurveyDesk | None = None, lockstep: bool = False) -> None:
+                 survey: SurveyDesk | None = None, lockstep: bool = False,
+                 session: session_feed.SessionFeed | None = None, console: console_desk.Console | None = None) -> None:
         self.node, self.core = node, core
         self.lockstep = lockstep
         self.viewers: list[Viewer] = list(viewers or [])
@@ -108,6 +112,10 @@ class VizNode:
         self.survey = survey
         if survey is not None:
             wire_survey(node, survey)
+        if session is not None:  # the study's status for the web pages, and the experimenter's console
+            session_feed.wire(node, session)
+        if console is not None:
+            console_desk.wire(node, console)
         for viewer in self.viewers:
             viewer.on_scene(core.scene)
             if self.anchor is not None:

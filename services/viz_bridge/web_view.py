@@ -12,12 +12,17 @@ thread with its own asyncio event loop, and serves:
 - ``/ws``: a WebSocket sending JSON (msgspec.json) and receiving the registration;
 - ``/survey`` (``web/survey.html``, ``/survey.js``, ``/survey.css``), ``/survey/current`` and
   ``/survey/answer``: the study's post-round surveys for the experimenter's screen
-  (``survey_page``; its ``SurveyDesk`` is ``WebView.survey``, wired to the rig by the node).
+  (``survey_page``; its ``SurveyDesk`` is ``WebView.survey``, wired to the rig by the node);
+- ``/experimenter`` (with its token), ``/experimenter/state``, ``/experimenter/ws``: the
+  experimenter's console (``console_page``; its ``Console`` is ``WebView.console``);
+- ``/tutorial``, ``/tutorial/layout``, ``/session``: the participant's tutorial and the session's
+  phase (``tutorial_page``; the study's SessionStatus comes through ``WebView.session``).
 
 Sent to each client, in this order on connect: ``scene`` (the Scene, the gripper's boxes, the
 base's outline), ``anchor`` (the bridge's registration, if any), ``holograms`` (the current full
-set, as a keyframe), ``status``, ``state``; then every hologram change in order, keyframes,
-the newest robot state, status and anchor. Received: ``{"type": "anchor", "pose": [[x, y, z],
+set, as a keyframe), ``session`` (the study's phase, pad and practice time left), ``status``,
+``state``; then every hologram change in order, keyframes, the newest robot state, status,
+anchor and session, and ``{"type": "register"}`` when the console asks the headset to register. Received: ``{"type": "anchor", "pose": [[x, y, z],
 [qx, qy, qz, qw]]}`` -> ``on_anchor(Pose)``.
 
 Nothing queues without bound: each client holds at most the newest robot state and status (a
@@ -48,7 +53,12 @@ from services.robot_sim.body import FINGER_THICKNESS, GRIPPER_SHAPE
 from services.robot_sim.model import GRIPPER_OPEN_APERTURE
 from services.viz_bridge.certs import Credentials, credentials, local_addresses, ssl_server_context
 from services.viz_bridge.holograms import NAMESPACES
+from services.viz_bridge.console import Console
+from services.viz_bridge.console_page import add_routes as add_console_routes
+from services.viz_bridge.console_token import console_token
+from services.viz_bridge.session_feed import SessionFeed, public_view
 from services.viz_bridge.survey_page import SurveyDesk, add_routes as add_survey_routes
+from services.viz_bridge.tutorial_page import add_routes as add_tutorial_routes
 
 __all__ = ["WebView", "WEB_DIR", "NODE_MODULES", "MAX_PENDING", "MAX_CLIENTS", "BASE_OUTLINE"]
 
@@ -91,7 +101,7 @@ class _PadIn(msgspec.Struct, frozen=True, tag_field="type", tag="pad"):
 class _Client:
     """One connected page: what it has not been sent yet."""
 
-    __slots__ = ("ws", "pending", "state", "status", "anchor", "wake")
+    __slots__ = ("ws", "pending", "state", "status", "anchor", "session", "register", "wake")
 
     def __init__(self, ws: web.WebSocketResponse) -> None:
         self.ws = ws
@@ -99,12 +109,14 @@ class _Client:
         self.state: str | None = None       # the newest robot state only
         self.status: str | None = None
         self.anchor: str | None = None
+        self.session: str | None = None
+        self.register: str | None = None
         self.wake = asyncio.Event()
 
     def next(self) -> str | None:
         if self.pending:
             return self.pending.popleft()
-        for slot in ("anchor", "status", "state"):
+        for slot in ("anchor", "register", "session", "status", "state"):
             msg = getattr(self, slot)
             if msg is not None:
                 setattr(self, slot, None)
@@ -136,9 +148,15 @@ class WebView:
 
     def __init__(self, host: str, port: int, state_dir: Path, on_anchor: Callable[[Pose], None],
                  cert: Path | None = None, key: Path | None = None, node_modules: Path = NODE_MODULES,
-                 survey: SurveyDesk | None = None, on_pad: Callable[[PadState], None] | None = None) -> None:
+                 survey: SurveyDesk | None = None, on_pad: Callable[[PadState], None] | None = None,
+                 session: SessionFeed | None = None, console: Console | None = None) -> None:
         self.host = host
         self.survey = survey if survey is not None else SurveyDesk()
+        # The study's session status (wired to the rig by the node) and the console it feeds.
+        self.session = session if session is not None else SessionFeed()
+        self.console = console if console is not None else Console(console_token(Path(state_dir)), self.session)
+        self.console.request_registration = self.request_registration
+        self.session.listen(self.on_session)
         self.on_anchor_from_client = on_anchor
         self.on_pad = on_pad
         self.received_pads = 0
@@ -156,6 +174,7 @@ class WebView:
         self._anchor_msg: str | None = None
         self._status_msg: str | None = None
         self._state_msg: str | None = None
+        self._session_msg: str | None = None
         self._items: dict[Key, Hologram] = {}
         self._namespaces: set[str] = set(NAMESPACES)
         self._condition = "none"
@@ -203,6 +222,21 @@ class WebView:
 
     def on_anchor(self, pose: Pose) -> None:
         self._call(self._slot, "anchor", _encode({"type": "anchor", "pose": pose}))
+
+    def on_session(self, status) -> None:
+        self._call(self._slot, "session", _encode({"type": "session", "session": public_view(status, 0.0)}))
+
+    @property
+    def console_url(self) -> str:
+        """The experimenter's console, with its token (what the bridge prints at start)."""
+        return f"{self.url}experimenter?token={self.console.token}"
+
+    def request_registration(self) -> int:
+        """(Loop thread.) Tell every connected headset client to open its registration; how many."""
+        for c in self._clients:
+            c.register = '{"type": "register"}'
+            c.wake.set()
+        return len(self._clients)
 
     def close(self) -> None:
         """Close every connection, stop the server and its thread (idempotent)."""
@@ -309,6 +343,8 @@ class WebView:
         app.router.add_get("/ca.crt", self._ca)
         app.router.add_get(r"/vendor/{package}/{path:.+}", self._vendor)
         add_survey_routes(app, self.survey)  # before the catch-all: /survey is a page, not a file
+        add_console_routes(app, self.console)
+        add_tutorial_routes(app, self.session)
         app.router.add_get(r"/{name:[A-Za-z0-9_.-]+}", self._static)
         return app
 
@@ -365,6 +401,7 @@ class WebView:
         if self._scene_msg is not None:
             client.pending.append(self._scene_msg)
         client.anchor, client.status, client.state = self._anchor_msg, self._status_msg, self._state_msg
+        client.session = self._session_msg
         client.pending.append(self._keyframe_msg())
         client.wake.set()
         self._clients.add(client)

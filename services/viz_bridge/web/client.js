@@ -24,13 +24,20 @@
 //
 // ?emulate=hololens installs iwer's emulated headset (additive, see-through) before the XR
 // button, so a browser without a headset can start a session (the tests do).
+//
+// The study's session (a "session" message: phase, pad): while the phase is "tutorial" the
+// tutorial (tutorial_draw.js) is shown, as a DOM overlay on the desktop and as a panel over the
+// table in the headset. A "register" message (the experimenter's console) opens the
+// registration. ?view=console is the console's live view: no pad, no tutorial, no registration.
 
 import * as THREE from 'three';
 import { OrbitControls } from 'three/addons/controls/OrbitControls.js';
 import { XRButton } from 'three/addons/webxr/XRButton.js';
 import { startPadLoop } from './pad.js';
+import { drawTutorial, fetchLayout, tutorialSvg } from './tutorial_draw.js';
 
 const params = new URLSearchParams(location.search);
+const consoleView = params.get('view') === 'console';
 const ANCHOR_KEY = 'viz.anchor';
 const Q_ZUP = new THREE.Quaternion().setFromAxisAngle(new THREE.Vector3(1, 0, 0), -Math.PI / 2);
 const UP = new THREE.Vector3(0, 1, 0);
@@ -210,6 +217,7 @@ function buildScene(msg) {
 
   base.add(holoRoot);
   base.add(registration.group);
+  if (tutorial.panel) base.add(tutorial.panel);
   registration.build(msg.base);
   applyMode();
   dirty = true;
@@ -437,13 +445,15 @@ function connect() {
     else if (msg.type === 'state') applyState(msg.state);
     else if (msg.type === 'status') { status = msg.status; renderStatus(); }
     else if (msg.type === 'anchor') { bridgeAnchor = msg.pose; if (!registration.active) applyMode(); }
+    else if (msg.type === 'session') { session = msg.session; if (!consoleView) updateTutorial(); }
+    else if (msg.type === 'register' && !consoleView) registration.begin();
   };
 }
 connect();
 
 // --- the participant's pad (input --source browser) ---
 const padLoop = startPadLoop((msg) => {
-  if (!socket || socket.readyState !== WebSocket.OPEN) return false;
+  if (consoleView || !socket || socket.readyState !== WebSocket.OPEN) return false;
   socket.send(JSON.stringify(msg));
   return true;
 }, 'headset');
@@ -557,6 +567,60 @@ function applyMode() {
   dirty = true;
 }
 
+// --- the tutorial (the study's tutorial phase) ---
+let session = null;
+const tutorial = { pad: null, layout: null, overlay: null, panel: null, loading: null };
+async function updateTutorial() {
+  const on = session && session.phase === 'tutorial';
+  const pad = session ? session.pad : '';
+  if (on && tutorial.pad !== pad && tutorial.loading !== pad) {
+    tutorial.loading = pad;
+    try {
+      tutorial.layout = await fetchLayout(pad);
+      tutorial.pad = pad;
+      if (!tutorial.overlay) {
+        tutorial.overlay = document.createElement('div');
+        tutorial.overlay.id = 'tutorial';
+        tutorial.overlay.className = 'tutorial';
+        document.body.appendChild(tutorial.overlay);
+      }
+      drawTutorial(tutorial.overlay, tutorial.layout);
+      await tutorialPanel(tutorial.layout);
+    } catch (err) {
+      note = `tutorial: ${err.message}`;
+    } finally {
+      tutorial.loading = null;
+    }
+  }
+  if (tutorial.overlay) tutorial.overlay.hidden = !on || renderer.xr.isPresenting;
+  if (tutorial.panel) tutorial.panel.visible = Boolean(on && renderer.xr.isPresenting);
+  renderStatus();
+  dirty = true;
+}
+
+// In the headset: the same drawing on a 1 m panel above the far edge of the table, facing the
+// participant behind the robot (base_link: its normal along -x, upright along +z).
+async function tutorialPanel(layout) {
+  const img = new Image();
+  img.src = `data:image/svg+xml;charset=utf-8,${encodeURIComponent(tutorialSvg(layout))}`;
+  await img.decode();
+  const canvas = document.createElement('canvas');
+  canvas.width = 1200; canvas.height = 600;
+  canvas.getContext('2d').drawImage(img, 0, 0, 1200, 600);
+  const tex = new THREE.CanvasTexture(canvas);
+  tex.colorSpace = THREE.SRGBColorSpace;
+  if (tutorial.panel) { tutorial.panel.material.map.dispose(); tutorial.panel.material.map = tex; tutorial.panel.material.needsUpdate = true; return; }
+  const panel = new THREE.Mesh(new THREE.PlaneGeometry(1.0, 0.5),
+    new THREE.MeshBasicMaterial({ map: tex, transparent: true, side: THREE.DoubleSide, depthWrite: false }));
+  panel.name = 'tutorial-panel';
+  panel.quaternion.setFromRotationMatrix(new THREE.Matrix4().makeBasis(
+    new THREE.Vector3(0, -1, 0), new THREE.Vector3(0, 0, 1), new THREE.Vector3(-1, 0, 0)));
+  panel.position.set(1.1, 0, 1.35);
+  panel.visible = false;
+  base.add(panel);
+  tutorial.panel = panel;
+}
+
 // --- XR session and input ---
 const xrButton = XRButton.createButton(renderer, { optionalFeatures: ['hand-tracking'] });
 // The mode XRButton offers: immersive-ar where supported, else immersive-vr (on HoloLens 2 both
@@ -666,6 +730,7 @@ renderer.xr.addEventListener('sessionstart', () => {
   document.getElementById('help').hidden = true;
   if (params.get('register') === '1' || !(loadAnchor() || bridgeAnchor)) registration.begin();
   applyMode();
+  updateTutorial();
 });
 renderer.xr.addEventListener('sessionend', () => {
   controls.enabled = true;
@@ -673,6 +738,7 @@ renderer.xr.addEventListener('sessionend', () => {
   registration.active = false;
   drag = null; hold = null;
   applyMode();
+  updateTutorial();
 });
 
 // --- the loop ---
@@ -708,6 +774,9 @@ window.__rig = {
   state: () => lastState,
   anchor: () => loadAnchor(),
   pad: () => ({ sent: padLoop.sent(), pad: padLoop.pad() }),
+  session: () => session,
+  tutorial: () => ({ pad: tutorial.pad, shown: Boolean(tutorial.overlay && !tutorial.overlay.hidden),
+    text: tutorial.overlay ? tutorial.overlay.innerText : '', panel: tutorial.panel ? describe(tutorial.panel) : null }),
   registration: () => ({ active: registration.active, x: registration.x, y: registration.y, z: registration.z, yaw: registration.yaw, pose: registration.pose() }),
   register: registration,
   xr: {
