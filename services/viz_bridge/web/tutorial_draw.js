@@ -14,7 +14,7 @@ const PAD_ANCHORS = {
   triangle: [800, 192, 'right'], circle: [840, 232, 'right'], cross: [800, 272, 'right'], square: [760, 232, 'right'],
 };
 // The keyboard: keys by row and column (a 62 px grid), and where the cursor keys sit.
-const KEY = 58, PITCH = 62, KX = 420, KY = 180;
+const KEY = 58, PITCH = 62, KX = 370, KY = 180;
 const ROWS = ['qwert', 'asdfg', 'zxcvbnm'];
 function keyAt(ch) {
   for (let r = 0; r < ROWS.length; r++) {
@@ -23,7 +23,7 @@ function keyAt(ch) {
   }
   return null;
 }
-const ARROWS = { up: [840, 330], down: [840, 392], left: [778, 392], right: [902, 392] };
+const ARROWS = { up: [600, 466], down: [600, 528], left: [538, 528], right: [662, 528] };  // below the space bar
 const SPACE = [KX + 60, KY + 3 * PITCH, 300];  // x, y, width of the space bar
 
 function keyAnchor(where) {
@@ -32,7 +32,7 @@ function keyAnchor(where) {
   const pts = keysOf.map(keyAt).filter(Boolean);
   if (!pts.length) return null;
   const x = pts.reduce((a, p) => a + p[0], 0) / pts.length, y = pts.reduce((a, p) => a + p[1], 0) / pts.length;
-  return [x, y, x < KX + 2 * PITCH + 20 ? 'left' : 'right'];
+  return [x, y, x < KX + 2 * PITCH + 40 ? 'left' : 'right'];
 }
 
 const esc = (s) => String(s).replace(/[&<>"]/g, (c) => ({ '&': '&amp;', '<': '&lt;', '>': '&gt;', '"': '&quot;' }[c]));
