@@ -46,6 +46,7 @@ def study(make_node, bridge):
     node = make_node("study")
     actions: list = []
     node.subscribe(Topic.EXPERIMENTER, actions.append)
+    assert bridge.web.console.publisher.wait_matched(10.0)  # the bridge's presses reach it from the first
     return node, session_pub(node), actions
 
 
@@ -136,7 +137,8 @@ def test_a_strangers_session_status_is_not_shown(bridge, study, make_node):
     view = get_json(bridge.web, f"experimenter/state?token={bridge.web.console.token}")
     assert view["session"] is None and bridge.web.session.received == 0
     assert publish_until(pub, status(participant="P07"), lambda: bridge.web.session.received > 0)
-    fake.put(status(participant="X99"))
+    before = bridge.node.counters["foreign_session"]
+    assert publish_until(fake, status(participant="X99"), lambda: bridge.node.counters["foreign_session"] > before)
     assert get_json(bridge.web, f"experimenter/state?token={bridge.web.console.token}")["session"]["participant"] == "P07"
     assert get_json(bridge.web, "session")["phase"] == "trial"
 
@@ -153,9 +155,10 @@ def test_the_console_shows_the_session_and_its_presses_reach_the_runner(bridge, 
     running = status(participant="P07", condition="goal+trajectory", phase="trial", round=2, alpha=0.75, object="C",
                      attempt=1, elapsed_s=12.3, trials_done=5, trials_total=16)
     assert publish_until(pub, running, lambda: web.session.received > 0)
+    assert faults.wait_matched(10.0)  # each fault is published once, as the orchestrator does
     for n, service in enumerate(("robot_sim", "inference")):  # the newest is listed first
-        assert publish_until(faults, RigFault(trial_ids=[n + 1], round=1, object="A", service=service, reason=f"gone {n}"),
-                             lambda n=n: len(web.console.view()["faults"]) > n)
+        faults.put(RigFault(trial_ids=[n + 1], round=1, object="A", service=service, reason=f"gone {n}"))
+    assert wait_for(lambda: len(web.console.view()["faults"]) == 2, timeout=10.0)
     with chromium_trusting(web.creds.cert) as browser:
         context = browser.new_context(viewport={"width": 1280, "height": 900})
         page = context.new_page()
@@ -178,6 +181,7 @@ def test_the_console_shows_the_session_and_its_presses_reach_the_runner(bridge, 
         assert cells[1] == "yes" and re.fullmatch(r"\d+", cells[2]), cells
         assert page.eval_on_selector_all("#health th", "ths => ths.map(t => t.textContent)")[:3] == ["service", "alive", "in/s"]
         faults_shown = page.eval_on_selector_all("#faults li", "lis => lis.map(l => l.textContent)")
+        assert len(faults_shown) == 2, faults_shown
         assert "inference" in faults_shown[0] and "gone 1" in faults_shown[0] and "robot_sim" in faults_shown[1]
 
         page.click("[data-action=pause]")

@@ -34,7 +34,7 @@ from common import codec, health_table
 from common.context import RigFault, fault_key
 from common.keys import Topic
 from common.messages import ExperimenterAction, ExperimenterActionKind, SessionStatus, Text
-from common.service import AliveSet, Node
+from common.service import AliveSet, Node, Publisher
 from common.throttle import Throttle
 from services.viz_bridge.session_feed import STUDY, SessionFeed
 
@@ -87,6 +87,7 @@ class Console:
         self.session = session
         self.expect = expect
         self.publish: Callable[[ExperimenterAction], Any] | None = None  # set by wire
+        self.publisher: Publisher | None = None                          # (its publisher: tests wait on it)
         self.request_registration: Callable[[], int] | None = None     # set by the web view (its loop)
         self.board: health_table.StatsBoard | None = None
         self.alive: AliveSet | None = None
@@ -180,6 +181,6 @@ def wire(node: Node, console: Console) -> None:
         console.on_fault(fault)
 
     node._entities.append(node.session.declare_subscriber(fault_key(node.rig), on_fault))
-    console.publish = pub.put
+    console.publisher, console.publish = pub, pub.put
 
 
