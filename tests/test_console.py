@@ -125,6 +125,7 @@ def test_malformed_presses_are_refused_counted_and_never_published(bridge, study
     assert [r["type"] for r in replies] == ["refused"] * 6 + ["sent"], replies
     assert "reason" in replies[2]["error"] and "reason" in replies[3]["error"]
     assert web.console.rejected_messages == 6
+    assert bridge.node.counters["rejected_console_press"] == 6  # in the bridge's stats: rig health shows them
     assert wait_for(lambda: len(actions) >= 1, timeout=5.0)
     assert [a.action for a in actions] == ["resume"] and actions[0].action_id == replies[-1]["action_id"]
 

@@ -92,6 +92,8 @@ class Console:
         self.board: health_table.StatsBoard | None = None
         self.alive: AliveSet | None = None
         self.rejected_messages = 0
+        #: The bridge node's counters once wired (refusals show in its stats, hence in ``rig health``).
+        self.counters: Counter = Counter()
         self.rejected_faults = 0
         self.sent: Counter = Counter()
         self._faults: deque[dict] = deque(maxlen=FAULTS_KEPT)
@@ -142,6 +144,7 @@ class Console:
                 raise Refused("this bridge is on no rig: the action would go nowhere")
         except Refused as exc:
             self.rejected_messages += 1
+            self.counters["rejected_console_press"] += 1
             if self._warn.ready():
                 log.warning("console: refused a message (%s; %d so far)", exc, self.rejected_messages)
             raise
@@ -181,6 +184,7 @@ def wire(node: Node, console: Console) -> None:
         console.on_fault(fault)
 
     node._entities.append(node.session.declare_subscriber(fault_key(node.rig), on_fault))
+    console.counters = node.counters
     console.publisher, console.publish = pub, pub.put
 
 

@@ -12,7 +12,8 @@ and its JSON alike.
   ``PUSH_MIN_S``, and every ``PUSH_S`` regardless, so the ages and the health table move) and
   taking the presses: ``{"type": "action", "action": ..., "reason": ...}`` answered with
   ``{"type": "sent", "action", "action_id"}`` once published, or ``{"type": "refused", "error"}``.
-  A socket from another site's page is refused (403), as the headset's is.
+  A socket from another site's page is refused (403), as the headset's is; past ``MAX_CONSOLES``
+  open pages, 503.
 """
 
 from __future__ import annotations
@@ -27,7 +28,7 @@ from aiohttp import WSMsgType, web
 
 from services.viz_bridge.console import Console, Refused
 
-__all__ = ["add_routes", "COOKIE", "PUSH_S", "PUSH_MIN_S"]
+__all__ = ["add_routes", "COOKIE", "PUSH_S", "PUSH_MIN_S", "MAX_CONSOLES"]
 
 log = logging.getLogger("sc.viz_bridge.console")
 
@@ -35,6 +36,8 @@ CONSOLE_DIR = Path(__file__).resolve().parent / "web" / "console"
 COOKIE = "sc_console"
 PUSH_S = 1.0
 PUSH_MIN_S = 0.1
+#: Console pages connected at once (each is pushed a view every second).
+MAX_CONSOLES = 8
 _FILES = {"console.js": "text/javascript; charset=utf-8", "console.css": "text/css; charset=utf-8"}
 _HEADERS = {"Cache-Control": "no-store", "X-Content-Type-Options": "nosniff"}
 
@@ -46,6 +49,8 @@ def _authorized(request: web.Request, token: str) -> bool:
 
 def add_routes(app: web.Application, console: Console) -> None:
     """The console's routes on ``app`` (before any catch-all route)."""
+
+    open_sockets: set[web.WebSocketResponse] = set()
 
     def check(request: web.Request) -> None:
         if not _authorized(request, console.token):
@@ -81,8 +86,11 @@ def add_routes(app: web.Application, console: Console) -> None:
         if origin is not None and origin != f"https://{request.host}":
             log.warning("console: refused a WebSocket from origin %s (served on %s)", origin, request.host)
             raise web.HTTPForbidden(text="WebSocket from another origin")
+        if len(open_sockets) >= MAX_CONSOLES:
+            raise web.HTTPServiceUnavailable(text=f"{MAX_CONSOLES} console pages are open already")
         ws = web.WebSocketResponse(heartbeat=10.0, max_msg_size=16 * 1024)
         await ws.prepare(request)
+        open_sockets.add(ws)
         loop = asyncio.get_running_loop()
         wake = asyncio.Event()
         stop_watching = console.watch(lambda: loop.call_soon_threadsafe(wake.set))
@@ -97,6 +105,7 @@ def add_routes(app: web.Application, console: Console) -> None:
                 elif msg.type == WSMsgType.ERROR:
                     break
         finally:
+            open_sockets.discard(ws)
             stop_watching()
             pusher.cancel()
             try:

@@ -631,7 +631,7 @@ if (navigator.xr) {
     .then(async (ar) => { xrMode = ar ? 'immersive-ar' : ((await navigator.xr.isSessionSupported('immersive-vr')) ? 'immersive-vr' : null); })
     .catch(() => { xrMode = null; });
 }
-document.body.appendChild(xrButton);
+if (!consoleView) document.body.appendChild(xrButton);  // the console's view is no headset
 
 const controllers = [0, 1].map((i) => renderer.xr.getController(i));
 const rays = [];
