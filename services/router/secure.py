@@ -66,9 +66,12 @@ PUTS: dict[str, tuple[Topic, ...]] = {
     "inference": (Topic.BELIEF, Topic.TRIAL_ACK),
     "arbiter": (Topic.ROBOT_COMMAND, Topic.ASSIST_PLAN, Topic.TRIAL_ACK),
     "robot_sim": (Topic.ROBOT_STATE, Topic.GRASP_EVENT),
-    # The bridge's web page answers the study's survey requests (study/survey_answer).
-    "viz_bridge": (Topic.HOLOGRAMS, Topic.ANCHOR, Topic.TRIAL_ACK, Topic.SURVEY_ANSWER),
-    "study": (Topic.TRIAL_EVENT, Topic.PARTICIPANT, Topic.SURVEY, Topic.SURVEY_REQUEST),
+    # The bridge's web page answers the study's survey requests (study/survey_answer) and relays
+    # the participant's pad (input/pad_state); its experimenter's console publishes the
+    # experimenter's actions (study/experimenter).
+    "viz_bridge": (Topic.HOLOGRAMS, Topic.ANCHOR, Topic.TRIAL_ACK, Topic.SURVEY_ANSWER, Topic.PAD_STATE,
+                   Topic.EXPERIMENTER),
+    "study": (Topic.TRIAL_EVENT, Topic.PARTICIPANT, Topic.SURVEY, Topic.SURVEY_REQUEST, Topic.SESSION),
     "recorder": (),
 }
 #: The queryables each account may declare and answer.
