@@ -4,7 +4,9 @@ Publishes the goal sphere, ghost grippers and instruction letter of the particip
 on sc/<rig>/viz/holograms (changes, plus a keyframe every second) and the headset registration
 on sc/<rig>/viz/anchor; serves the rig in 3-D to the Foxglove app (WebSocket) and to a browser or
 a HoloLens 2 (HTTPS + WebXR reference client); shows the study's post-round surveys on its
-/survey page (python -m services.study --survey web). See services/viz_bridge/node.py.
+/survey page (python -m services.study --survey web), the participant's tutorial on /tutorial and
+the experimenter's console on /experimenter (its URL, with the token kept in --state-dir, is
+printed at start). See services/viz_bridge/node.py.
 """
 
 from __future__ import annotations

@@ -22,8 +22,8 @@ Sent to each client, in this order on connect: ``scene`` (the Scene, the gripper
 base's outline), ``anchor`` (the bridge's registration, if any), ``holograms`` (the current full
 set, as a keyframe), ``session`` (the study's phase, pad and practice time left), ``status``,
 ``state``; then every hologram change in order, keyframes, the newest robot state, status,
-anchor and session, and ``{"type": "register"}`` when the console asks the headset to register. Received: ``{"type": "anchor", "pose": [[x, y, z],
-[qx, qy, qz, qw]]}`` -> ``on_anchor(Pose)``.
+anchor and session, and ``{"type": "register"}`` when the console asks the headset to register.
+Received: ``{"type": "anchor", "pose": [[x, y, z], [qx, qy, qz, qw]]}`` -> ``on_anchor(Pose)``.
 
 Nothing queues without bound: each client holds at most the newest robot state and status (a
 slow client gets the latest, never a backlog), and at most ``MAX_PENDING`` hologram messages: a
@@ -47,7 +47,7 @@ from typing import Any, Callable
 import msgspec
 from aiohttp import WSMsgType, web
 
-from common.messages import Hologram, HologramScene, PadState, Pose, RobotState, Scene
+from common.messages import Hologram, HologramScene, PadState, Pose, RobotState, Scene, SessionStatus
 from common.throttle import Throttle
 from services.robot_sim.body import FINGER_THICKNESS, GRIPPER_SHAPE
 from services.robot_sim.model import GRIPPER_OPEN_APERTURE
@@ -223,7 +223,8 @@ class WebView:
     def on_anchor(self, pose: Pose) -> None:
         self._call(self._slot, "anchor", _encode({"type": "anchor", "pose": pose}))
 
-    def on_session(self, status) -> None:
+    def on_session(self, status: SessionStatus) -> None:
+        """(Any thread.) The study's newest status: what the participant's pages need of it."""
         self._call(self._slot, "session", _encode({"type": "session", "session": public_view(status, 0.0)}))
 
     @property
