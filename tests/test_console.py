@@ -50,12 +50,15 @@ def study(make_node, bridge):
     return node, session_pub(node), actions
 
 
-def ws_exchange(web, query: str, sends: list[str], cookie: str | None = None) -> tuple[int | None, list[dict]]:
+def ws_exchange(web, query: str, sends: list[str], cookie: str | None = None,
+                origin: str | None = None) -> tuple[int | None, list[dict]]:
     """Open /experimenter/ws (``query``: e.g. ``?token=...``), send ``sends`` one by one, each
     followed by the bridge's reply to it; the handshake's HTTP status when it is refused."""
 
     async def run() -> tuple[int | None, list[dict]]:
         headers = {"Cookie": cookie} if cookie else {}
+        if origin:
+            headers["Origin"] = origin
         async with aiohttp.ClientSession() as http:
             try:
                 ws = await http.ws_connect(f"wss://127.0.0.1:{web.port}/experimenter/ws{query}", ssl=tls(web),
@@ -101,6 +104,8 @@ def test_the_console_wants_its_token_everywhere_and_keeps_it(bridge, tmp_path):
     assert get_json(web, f"experimenter/state?token={token}")["type"] == "console"
     code, replies = ws_exchange(web, "", [], cookie=f"sc_console={token}")
     assert code is None and replies[0]["type"] == "console"
+    # the token is not enough from another site's page
+    assert ws_exchange(web, f"?token={token}", [], origin="https://elsewhere.example")[0] == 403
     # the page's HTML is not reachable through the public file route either
     assert get(web, "console.html")[0] == 404
     # a second bridge on the same state directory (a restart) has the same token
