@@ -15,13 +15,12 @@ import subprocess
 import sys
 import threading
 import time
-import uuid
 from pathlib import Path
 
 import pytest
 
 from common.keys import Topic
-from common.messages import ExperimenterAction, SessionStatus, TrialEvent
+from common.messages import ExperimenterAction, RobotState, SessionStatus, TrialEvent
 from common.scene import load_scene
 from common.service import Node
 from common.session import SessionOptions
@@ -84,22 +83,32 @@ def test_a_whole_session_through_the_browser_with_a_crash_in_the_middle(rig, tmp
     command = SessionCommand(args)
     commands = [command]
     try:
-        assert wait_for(lambda: command.value("survey screen") or command.proc.poll() is not None,
+        assert wait_for(lambda: command.value("experimenter console") or command.proc.poll() is not None,
                         timeout=60.0), command.lines
+        console_url = command.value("experimenter console")
         headset = command.value("headset")
         survey_url = command.value("survey screen")
         assert headset and survey_url and headset.startswith("https://127.0.0.1:")
-        with Node("observer", opts) as observer, Node("viz_bridge", opts) as console, \
-                chromium_trusting(state_dir / "tls" / "server.crt") as browser:
-            observer.subscribe(Topic.ROBOT_STATE, pilot.on_state)
+        states: list[RobotState] = []
+        with Node("observer", opts) as observer, chromium_trusting(state_dir / "tls" / "server.crt") as browser:
+            observer.subscribe(Topic.ROBOT_STATE, lambda st: (states.append(st), pilot.on_state(st)))
             observer.subscribe(Topic.TRIAL_EVENT, lambda e: (events.append(e), pilot.on_event(e)))
             observer.subscribe(Topic.SESSION, statuses.append)
-            console.announce()
-            press_pub = console.publisher(Topic.EXPERIMENTER)
+            desk = browser.new_context(viewport={"width": 1200, "height": 900})
+            console_page = desk.new_page()
 
-            def press(action: str) -> None:
-                press_pub.put(ExperimenterAction(action=action, action_id=uuid.uuid4().hex))  # type: ignore[arg-type]
+            def open_console(url: str) -> None:
+                console_page.goto(url)
+                console_page.wait_for_function("() => document.getElementById('phase').textContent !== '\u2013'",
+                                               timeout=30_000)
 
+            def press(action: str, reason: str = "") -> None:
+                """The experimenter clicks the console's button (once the console enables it)."""
+                if reason:
+                    console_page.fill("#reason", reason)
+                console_page.click(f"button[data-action={action}]:not([disabled])", timeout=15_000)
+
+            open_console(console_url)
             context = browser.new_context(viewport={"width": 800, "height": 600})
             context.add_init_script(SCRIPTED_PAD)
             pad_page = context.new_page()
@@ -109,6 +118,7 @@ def test_a_whole_session_through_the_browser_with_a_crash_in_the_middle(rig, tmp
             survey_page.goto(survey_url)
 
             killed = False
+            done_actions: dict[str, float] = {}  # pause, resume, redo, skip: when pressed (wall clock)
             sheets: dict[int, int] = {}
             pressed: dict[tuple, float] = {}
             deadline = time.monotonic() + 800.0
@@ -129,6 +139,19 @@ def test_a_whole_session_through_the_browser_with_a_crash_in_the_middle(rig, tmp
                     press("end_practice")
                 elif now.phase == "survey" and now.round not in sheets:
                     sheets[now.round] = _answer_survey(survey_page)
+                acted = lambda a: a in done_actions  # noqa: E731
+                if now.phase == "trial" and now.trials_done == 4 and now.elapsed_s > 1.0 and not acted("pause"):
+                    press("pause")
+                    done_actions["pause"] = time.monotonic()
+                elif acted("pause") and not acted("resume") and time.monotonic() - done_actions["pause"] > 2.0:
+                    press("resume")
+                    done_actions["resume"] = time.monotonic()
+                elif now.phase == "trial" and now.trials_done == 5 and now.elapsed_s > 1.0 and not acted("redo"):
+                    press("redo_trial", "the participant let go of the pad")
+                    done_actions["redo"] = time.monotonic()
+                elif now.phase == "trial" and now.trials_done == 15 and now.elapsed_s > 1.0 and not acted("skip"):
+                    press("skip_object", "the participant asked to skip")
+                    done_actions["skip"] = time.monotonic()
                 if not killed and now.round == 2 and now.phase == "trial" and now.trials_done >= 9:
                     # a crash of the session command in the middle of round 2: then the same command again
                     os.kill(command.proc.pid, signal.SIGKILL)
@@ -137,19 +160,28 @@ def test_a_whole_session_through_the_browser_with_a_crash_in_the_middle(rig, tmp
                     statuses.clear()
                     command = SessionCommand(args)
                     commands.append(command)
-                    assert wait_for(lambda: command.value("survey screen") or command.proc.poll() is not None,
+                    assert wait_for(lambda: command.value("experimenter console") or command.proc.poll() is not None,
                                     timeout=60.0), command.lines
+                    assert command.value("experimenter console") == console_url  # the token is kept
                     pad_page.wait_for_function("() => window.__rig.connected()", timeout=30_000)
+                    open_console(console_url)
                 pad_page.wait_for_timeout(30)
             assert statuses and statuses[-1].phase == "done", (statuses[-1:], command.lines[-20:])
             assert wait_for(lambda: command.proc.poll() is not None, timeout=120.0), command.lines[-20:]
             assert command.proc.returncode == 0, command.lines[-20:]
             context.close()
+            desk.close()
     finally:
         for c in commands:
             c.close()
 
-    assert killed
+    assert killed and set(done_actions) == {"pause", "resume", "redo", "skip"}
+    # Pause held the arm: every state between the pause's stamp and the resume's has the same joints.
+    pause = next(e for e in events if e.kind == "pause")
+    resume = next(e for e in events if e.kind == "resume")
+    held = [st for st in states if pause.stamp_ns < st.stamp_ns < resume.stamp_ns]
+    assert resume.stamp_ns - pause.stamp_ns > 1.5e9 and len(held) > 50
+    assert all(st.q == held[0].q for st in held)
     trials = list(csv.DictReader(open(out / "trials.csv")))
     surveys = list(csv.DictReader(open(out / "surveys.csv")))
     assert len(trials) == 16 and len({(t["round"], t["object"]) for t in trials}) == 16
@@ -160,6 +192,12 @@ def test_a_whole_session_through_the_browser_with_a_crash_in_the_middle(rig, tmp
     assert sum(s["item"].startswith("pred") for s in surveys) == 3 * 2
     assert len({(s["alpha"], s["item"]) for s in surveys}) == len(surveys)  # each answer once
     assert sum(t["success"] in ("1", "true", "True") for t in trials) >= 12  # the pilot grasps most
+    skipped = [t for t in trials if t["success"] in ("0", "false", "False") and int(t["failures"]) < 4]
+    assert len(skipped) == 1  # the experimenter's skip: not four failures
+    faults = list(csv.DictReader(open(out / "faults.csv")))
+    reasons = [f["reason"] for f in faults if f["service"] == "experimenter"]
+    assert any("redo by the experimenter: the participant let go of the pad" in r for r in reasons), faults
+    assert any(r == "skip object by the experimenter: the participant asked to skip" for r in reasons), faults
     # The practice and the experimenter's presses are in the recording; the practice is in no table.
     from services.recorder.read import messages
     from services.recorder.recording import channel_of
