@@ -19,6 +19,8 @@
 #                                       dockerd --bridge=none)
 #   docker-compose.embedded-router.yml  the project's router instead of the eclipse/zenoh image
 #   docker-compose.gamepad.yml          input from a real PlayStation pad (/dev/input passed through)
+#   docker-compose.session.yml          a real participant's session, paced from the experimenter's
+#                                       console (what `python -m rig session` runs)
 #
 # Settings (environment or .env; defaults in brackets): SC_RIG [demo], SC_ROUTER_PORT [7447],
 # SC_FOXGLOVE_PORT [8765], SC_HTTPS_PORT [8443], SC_LOCKSTEP [0; 1 = deterministic, as fast as

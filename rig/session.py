@@ -25,7 +25,6 @@ import time
 from dataclasses import dataclass
 from pathlib import Path
 
-from common.messages import SessionStatus
 from common.scene import DEFAULT_SCENE, load_scene
 from common.service import Node
 from common.session import SessionOptions
@@ -154,10 +153,9 @@ def _say_trial(row: dict) -> None:
 
 def cmd_session(args: argparse.Namespace) -> int:
     from rig.study import write_tables
-    from services.study.experimenter import Experimenter
+    from services.study.experimenter import paced_by_console
     from services.study.protocol import plan_participant
     from services.study.session import StudySession
-    from services.study.status import StatusBoard
     from services.study.web_survey import WebSurvey
 
     try:
@@ -187,10 +185,8 @@ def cmd_session(args: argparse.Namespace) -> int:
             with Node("study", opts) as node:
                 orch = Orchestrator(node, scene, plan.condition, settings.max_attempt_s)
                 orch.wait_ready(args.ready_timeout)
-                experimenter = Experimenter(node, orch, stop)
-                board = StatusBoard(node, SessionStatus(
-                    participant=plan.participant, condition=plan.condition, phase="starting",  # type: ignore[arg-type]
-                    trials_total=len(plan.trials()), pad="" if settings.source == "keyboard" else (args.mapping or "dualshock4")))
+                pad = "" if settings.source == "keyboard" else (args.mapping or "dualshock4")
+                experimenter, board = paced_by_console(node, orch, plan, stop, pad)
                 try:
                     session = StudySession(node, orch, plan, out / "progress", survey=WebSurvey(node, plan),
                                            on_trial=_say_trial,

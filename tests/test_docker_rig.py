@@ -75,6 +75,8 @@ COMBINATIONS = [
     ("docker-compose.yml", "docker-compose.host.yml"),
     HOST_FILES,
     ("docker-compose.yml", "docker-compose.override.yml", "docker-compose.gamepad.yml"),
+    ("docker-compose.yml", "docker-compose.override.yml", "docker-compose.session.yml"),
+    ("docker-compose.yml", "docker-compose.override.yml", "docker-compose.session.yml", "docker-compose.gamepad.yml"),
 ]
 
 
@@ -100,6 +102,9 @@ def test_compose_files_validate(files):
     if "docker-compose.host.yml" in files:
         assert text.count("network_mode: host") == len(SERVICES) + 1
         assert "0.0.0.0" not in text, "host networking must keep the rig on 127.0.0.1"
+    if "docker-compose.session.yml" in files:
+        assert "- --console" in text and "- web" in text
+        assert ("- browser" in text) != ("docker-compose.gamepad.yml" in files)  # the pad file, last, wins
     if "docker-compose.gamepad.yml" in files:
         assert "- gamepad" in text and "c 13:* rmw" in text and "/dev/input:/dev/input" in text
 

@@ -41,6 +41,17 @@ def add_args(p: argparse.ArgumentParser) -> None:
     g.add_argument("--max-attempt", type=float, default=60.0,
                    help="seconds of message time one grasp attempt may take before it counts as failed (default 60)")
     g.add_argument("--ready-timeout", type=float, default=60.0, help="seconds to wait for the rig (default 60)")
+    g = p.add_argument_group("a person's session, paced from the experimenter's console (what rig session runs)")
+    g.add_argument("--console", action="store_true",
+                   help="the viz bridge's /experimenter console paces the session: the tutorial and the practice "
+                        "first, each round on its 'start round'; pause, redo, skip, end session (default: off, "
+                        "the rounds run one after another)")
+    g.add_argument("--practice", type=float, default=120.0,
+                   help="with --console: seconds of practice after the tutorial (default 120; 0: none)")
+    g.add_argument("--confirm-trials", action="store_true", help="with --console: wait for 'start trial' before each trial")
+    g.add_argument("--pad", default="dualshock4",
+                   help="with --console: the participant's pad mapping the tutorial draws ('' for the keyboard; "
+                        "default dualshock4)")
 
 
 def run(args: argparse.Namespace, opts: SessionOptions, stop: threading.Event) -> None:
@@ -52,6 +63,8 @@ def run(args: argparse.Namespace, opts: SessionOptions, stop: threading.Event) -
 
     if args.participant < 1:
         raise ValueError(f"participant: {args.participant} is outside 1..")
+    if not 0.0 <= args.practice <= 3600.0:
+        raise ValueError(f"practice: {args.practice:g} s is outside 0..3600")
     objects = tuple(o.strip() for o in args.objects.split(",") if o.strip())
     plan = plan_participant(args.study_seed, args.participant - 1, objects)
 
@@ -73,7 +86,13 @@ def run(args: argparse.Namespace, opts: SessionOptions, stop: threading.Event) -
     with Node(NAME, opts) as node:
         orch = Orchestrator(node, load_scene(args.scene), plan.condition, args.max_attempt)
         survey = WebSurvey(node, plan) if args.survey == "web" else None
-        session = StudySession(node, orch, plan, Path(args.out), answer, survey=survey)
+        experimenter = board = None
+        if args.console:
+            from services.study.experimenter import paced_by_console
+
+            experimenter, board = paced_by_console(node, orch, plan, stop, args.pad)
+        session = StudySession(node, orch, plan, Path(args.out), answer, survey=survey, experimenter=experimenter,
+                               board=board, practice_s=args.practice, confirm_trials=args.confirm_trials)
         log.info("%s: condition %s, rounds %s, seed %d", plan.participant, plan.condition, plan.alphas, plan.seed)
         try:
             orch.wait_ready(args.ready_timeout)
@@ -81,6 +100,11 @@ def run(args: argparse.Namespace, opts: SessionOptions, stop: threading.Event) -
         except RigNotReady as exc:
             log.error("rig failed: %s (progress kept in %s; run again to resume)", exc, session.progress.path)
             raise SystemExit(1)
+        finally:
+            if experimenter is not None:
+                experimenter.close()
+            if board is not None:
+                board.close()
         log.info("%s: %s", plan.participant, "complete" if complete else "stopped; run again to resume")
 
 

@@ -30,14 +30,17 @@ import queue
 import threading
 import time
 from collections import OrderedDict
-from typing import Callable
+from typing import TYPE_CHECKING, Callable
 
 from common.keys import Topic
 from common.messages import ExperimenterAction
 from common.service import Node
 from rig.orchestrator import Orchestrator, RigNotReady
 
-__all__ = ["Experimenter", "WAITED", "CONSOLE_SERVICE"]
+__all__ = ["Experimenter", "WAITED", "CONSOLE_SERVICE", "paced_by_console"]
+
+if TYPE_CHECKING:
+    from services.study.status import StatusBoard
 
 log = logging.getLogger("sc.study")
 
@@ -146,3 +149,15 @@ class Experimenter:
     def close(self) -> None:
         self._holds.put(None)
         self._worker.join(timeout=5.0)
+
+
+def paced_by_console(node: Node, orchestrator: Orchestrator, plan, stop: threading.Event,
+                     pad: str) -> tuple["Experimenter", "StatusBoard"]:
+    """The Experimenter and the StatusBoard of a person's session of ``plan`` (``pad``: the
+    mapping the tutorial draws, '' for the keyboard); close both when the session ends."""
+    from common.messages import SessionStatus
+    from services.study.status import StatusBoard
+
+    board = StatusBoard(node, SessionStatus(participant=plan.participant, condition=plan.condition,  # type: ignore[arg-type]
+                                            phase="starting", trials_total=len(plan.trials()), pad=pad))
+    return Experimenter(node, orchestrator, stop), board
