@@ -515,3 +515,56 @@ def test_a_scripted_pad_in_the_headset_page_drives_the_input_service(rig, tmp_pa
             assert wait_for(lambda: not got[-1].active and not any(got[-1].twist), timeout=5.0)
             assert got[-1].mode_switches == 1
             context.close()
+
+
+def test_the_keyboard_on_the_headset_page_drives_the_input_service(rig, tmp_path):
+    """With no pad, the page's keys (services/viz_bridge/web/keys.js) are the pad: 'w' held is
+    +x at the speed limit, shift-w the slow fraction of it, released is no input; 'm' switches
+    the mode ('w' is then +roll); the page losing focus lets go of a held key. Separate
+    processes, a real browser, real key events."""
+    from rig.launcher import RigProcesses
+    from services.input.keyboard import KeyboardConfig
+    from services.input.mapping import load_mapping
+
+    ds4 = load_mapping("dualshock4")
+    speed, slow = ds4.linear_speed, KeyboardConfig().slow_fraction
+    got: list = []
+    extra = {"viz_bridge": ["--foxglove-port", "-1", "--https-port", "0", "--state-dir", str(tmp_path / "state")],
+             "input": ["--source", "browser"]}
+    with RigProcesses(rig=rig, services=("robot_sim", "viz_bridge", "input"), extra=extra,
+                      log_dir=tmp_path) as procs, \
+            Node("watcher", SessionOptions(rig=rig, connect=(procs.endpoint,), listen=("tcp/127.0.0.1:0",))) as watcher:
+        watcher.subscribe(Topic.USER_COMMAND, got.append)
+        urls = [u for u in procs.viz_urls(timeout=30.0) if u.startswith("https://")]
+        assert urls, procs.tail("viz_bridge")
+        with chromium_trusting(tmp_path / "state" / "tls" / "server.crt") as b:
+            context = b.new_context(viewport={"width": 800, "height": 600})
+            page = context.new_page()
+            page.goto(urls[0])
+            page.wait_for_function("() => window.__rig && window.__rig.connected()", timeout=20_000)
+            assert page.evaluate("() => window.__rig.pad().sent") == 0  # no pad, no key yet: the page is silent
+            kb = page.keyboard
+
+            def after(action, predicate, timeout=10.0) -> bool:
+                n = len(got)
+                action()
+                return wait_for(lambda: any(predicate(c) for c in got[n:]), timeout=timeout)
+
+            def at_rest(c) -> bool:
+                return not c.active and not any(c.twist)
+
+            assert after(lambda: kb.down("w"), lambda c: c.active and c.twist[0] == pytest.approx(speed)), \
+                (procs.tail("input"), page.evaluate("() => window.__rig.pad()"), len(got))
+            assert all(c.source == "browser" for c in got)
+            assert after(lambda: kb.up("w"), at_rest)
+            kb.down("Shift")
+            assert after(lambda: kb.down("w"), lambda c: c.active and c.twist[0] == pytest.approx(slow * speed, abs=speed / 128))
+            kb.up("w")
+            assert after(lambda: kb.up("Shift"), at_rest)
+            assert after(lambda: kb.press("m"), lambda c: c.mode == "angular" and c.mode_switches == 1)
+            assert after(lambda: kb.down("w"), lambda c: c.twist[3] == pytest.approx(ds4.angular_speed) and not any(c.twist[:3]))
+            assert after(lambda: page.evaluate("() => window.dispatchEvent(new Event('blur'))"), at_rest)
+            assert page.evaluate("() => window.__rig.pad().keys") == []
+            kb.up("w")  # its keyup after the blur changes nothing
+            assert got[-1].mode == "angular" and got[-1].mode_switches == 1
+            context.close()

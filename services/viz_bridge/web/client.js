@@ -707,7 +707,7 @@ window.__rig = {
   status: () => ({ text: statusBox.innerText, data: status, condition }),
   state: () => lastState,
   anchor: () => loadAnchor(),
-  pad: () => ({ sent: padLoop.sent(), pad: padLoop.pad() }),
+  pad: () => ({ sent: padLoop.sent(), pad: padLoop.pad(), keys: padLoop.keys() }),
   registration: () => ({ active: registration.active, x: registration.x, y: registration.y, z: registration.z, yaw: registration.yaw, pose: registration.pose() }),
   register: registration,
   xr: {

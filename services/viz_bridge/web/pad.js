@@ -1,8 +1,11 @@
 // The participant's pad, read with the Gamepad API and sent to the bridge as {"type": "pad"}
 // snapshots (services/input/browser.py turns them into UserCommands with the evdev source's
 // logic). Only a pad in the "standard" mapping is read (DualShock 4, DualSense and Xbox pads in
-// Chrome, Edge and Firefox on Windows, macOS and Linux). A snapshot goes every `periodMs`
-// whether or not anything changed: the input service takes 0.25 s without one for no input.
+// Chrome, Edge and Firefox on Windows, macOS and Linux); without one, the page's keyboard
+// (keys.js) stands in as such a pad. A snapshot goes every `periodMs` whether or not anything
+// changed: the input service takes 0.25 s without one for no input.
+
+import { keyPad } from './keys.js';
 
 const clamp = (v, lo, hi) => (Number.isFinite(v) ? Math.min(hi, Math.max(lo, v)) : 0);
 
@@ -22,9 +25,14 @@ export function readPad() {
 export function startPadLoop(send, page, periodMs = 16) {
   let sent = 0;
   let last = null;
+  const keys = keyPad();
   const timer = setInterval(() => {
     last = readPad();
+    if (!last) {
+      const k = keys.read();
+      last = k && { id: 'keyboard', ...k, timestamp_ms: performance.now() };
+    }
     if (last && send({ type: 'pad', axes: last.axes, buttons: last.buttons, timestamp_ms: last.timestamp_ms, page })) sent++;
   }, periodMs);
-  return { stop: () => clearInterval(timer), sent: () => sent, pad: () => last };
+  return { stop: () => clearInterval(timer), sent: () => sent, pad: () => last, keys: () => keys.held() };
 }
