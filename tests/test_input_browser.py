@@ -5,6 +5,7 @@ page (re)connects is not a press; out-of-range snapshots do not decode."""
 from __future__ import annotations
 
 import random
+import time
 
 import msgspec
 import pytest
@@ -18,6 +19,7 @@ from tests.test_input_gamepad import FakeBus, ev, syn
 
 DS4 = load_mapping("dualshock4")
 MS = 1_000_000
+REST_PAD = PadState(axes=[0.0] * 4, buttons=[0.0] * 17)
 CODES = {name: index for index, name in (*STANDARD_AXES.items(), *STANDARD_TRIGGERS.items())}
 
 
@@ -148,3 +150,35 @@ def test_the_input_service_drives_from_the_bridges_pad_states_and_not_a_stranger
         n = len(got)
         assert wait_for(lambda: len(got) > n + 25, timeout=10.0)  # 0.5 s more at 50 Hz: silent past 0.25 s
         assert not got[-1].active and not any(got[-1].twist)
+
+
+def test_each_snapshot_is_published_as_it_arrives_and_the_timer_fills_the_silence(make_node):
+    """``publish_on_arrival``: with a timer far too slow to be the cause (0.1 Hz), each offered
+    snapshot gives exactly one command reflecting it; a snapshot with nothing new still gives its
+    command (the commands stay as evenly spaced as the page's frames); without snapshots the
+    timer publishes at its rate (here 50 Hz), the page gone quiet as no input."""
+    import threading
+
+    from services.input.node import publish_on_arrival
+    from tests.conftest import wait_for
+
+    node = make_node("input")
+    up = PadState(axes=[0.0, -1.0, 0.0, 0.0], buttons=[0.0] * 17)
+    for rate, snapshots in ((0.1, [REST_PAD, up, up, REST_PAD, up]), (50.0, [])):
+        pad, sent, stop = BrowserPadSource(DS4, stale_s=0.25), [], threading.Event()
+        thread = threading.Thread(target=publish_on_arrival, args=(node, pad, rate, stop, sent.append), daemon=True)
+        thread.start()
+        try:
+            assert wait_for(lambda: len(sent) == 1)  # the loop's first tick, before any snapshot
+            assert not sent[0].active
+            for k, snap in enumerate(snapshots, start=2):
+                pad.offer(snap, time.monotonic_ns())
+                assert wait_for(lambda: len(sent) >= k), (rate, k, len(sent))
+                assert len(sent) == k and sent[-1].twist[0] == pytest.approx(DS4.linear_speed if snap is up else 0.0)
+            if not snapshots:  # the timer alone: a steady stream of inactive commands
+                assert wait_for(lambda: len(sent) >= 10, timeout=5.0)
+                assert not any(c.active for c in sent)
+        finally:
+            stop.set()
+            thread.join(5.0)
+        assert not thread.is_alive()

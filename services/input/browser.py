@@ -12,8 +12,9 @@ switch and the gripper are the evdev source's, so completion effort means the sa
 source. A browser normalises a raw axis as ``2 (raw - min) / (max - min) - 1`` (a trigger as
 ``(raw - min) / (max - min)``), which ``raw_value`` inverts exactly.
 
-Snapshots are offered as they arrive (``offer``) and taken in order at each poll, so a press and
-release between two ticks still toggles. A page sends at its frame rate while a pad is
+Snapshots are offered as they arrive (``offer``, which sets ``arrived`` so the node can poll at
+once rather than at its next tick) and taken in order at each poll, so a press and release
+between two polls still toggles. A page sends at its frame rate while a pad is
 connected; no snapshot for ``stale_s`` (0.25 s) is no input (the pad at rest, commands
 inactive), as a lost link must not leave a stick held.
 """
@@ -21,6 +22,7 @@ inactive), as a lost link must not leave a stick held.
 from __future__ import annotations
 
 import logging
+import threading
 from collections import deque
 
 from evdev import InputEvent, ecodes
@@ -93,10 +95,12 @@ class BrowserPadSource(CommandSource):
         self._arrived: deque[tuple[PadState, int]] = deque()
         self._last: PadState | None = None
         self._last_ns: int | None = None
+        self.arrived = threading.Event()  # set by offer: a snapshot is waiting for a poll
         self.log = log or logging.getLogger("sc.input.browser")
 
     def offer(self, state: PadState, received_ns: int) -> None:
         self._arrived.append((state, received_ns))  # deque.append: safe from another thread
+        self.arrived.set()
 
     def poll(self, now_ns: int) -> UserCommand:
         while self._arrived:

@@ -2,6 +2,10 @@
 
 - gamepad / keyboard: a fixed-rate loop (``--rate``, default 50 Hz) polls the source and
   publishes every tick, active or not, so a silent operator is visible as inactive commands.
+- browser: a command as each pad snapshot arrives (``publish_on_arrival``; the page sends one
+  every 16 ms, so 62.5 commands a second), and at ``--rate`` while none arrives: waiting for the
+  next tick would add up to a period (20 ms at 50 Hz) to a change already 0-16 ms late from the
+  page's own loop.
 - replay: each recorded command is published once, at its recorded time offset; the node
   exits when the recording ends.
 - simulated: the operator answers every RobotState with a UserCommand carrying that state's
@@ -42,7 +46,7 @@ from services.input.replay import RecordWriter, ReplaySource, read_recording
 from services.input.simulated import SimulatedOperator, attempt_seed
 from services.input.source import CommandSource
 
-__all__ = ["add_args", "run", "publish_live", "publish_replay", "OperatorNode", "follow_trials_live"]
+__all__ = ["add_args", "run", "publish_live", "publish_on_arrival", "publish_replay", "OperatorNode", "follow_trials_live"]
 
 log = logging.getLogger("sc.input")
 Sink = Callable[[UserCommand], None]
@@ -52,7 +56,9 @@ def add_args(p: argparse.ArgumentParser) -> None:
     p.add_argument("--source", choices=("gamepad", "keyboard", "browser", "simulated", "replay"), default="gamepad",
                    help="input backend (default gamepad; browser: the pad a web page reads, sent by the viz "
                         "bridge on input/pad_state)")
-    p.add_argument("--rate", type=float, default=50.0, help="publish rate of live sources, Hz (default 50)")
+    p.add_argument("--rate", type=float, default=50.0,
+                   help="publish rate of live sources, Hz (default 50; browser: while no pad snapshot arrives, "
+                        "else one command per snapshot)")
     p.add_argument("--record", metavar="FILE", help="write every published UserCommand to FILE")
     g = p.add_argument_group("gamepad, browser and keyboard")
     g.add_argument("--device", metavar="NAME_OR_PATH",
@@ -95,6 +101,41 @@ def publish_live(node: Node, source: CommandSource, rate_hz: float, stop: thread
 
     loop.run(step)
     return loop
+
+
+#: The least time between two commands of ``publish_on_arrival``: a page sending faster than
+#: this (a hostile one, or several at once) gives at most 250 commands a second.
+MIN_GAP_S = 0.004
+
+
+def publish_on_arrival(node: Node, source: BrowserPadSource, rate_hz: float, stop: threading.Event,
+                       sink: Sink | None = None, min_gap_s: float = MIN_GAP_S) -> int:
+    """Publish ``source``'s command as each pad snapshot arrives (at most one per ``min_gap_s``),
+    and every 1 / ``rate_hz`` s while none does. Returns how many went out on an arrival.
+
+    One command per snapshot, changed or not, keeps the commands evenly spaced in time (the
+    page's loop is), which the measures need: acceptance is a fraction of input ticks, so
+    commands bunched around changes would weigh moving ticks more than resting ones."""
+    if not 0.0 < rate_hz <= 10_000.0:
+        raise ValueError(f"rate_hz: {rate_hz} is outside (0, 10000]")
+    pub = node.publisher(Topic.USER_COMMAND)
+    period, gap = int(1e9 / rate_hz), int(min_gap_s * 1e9)
+    last_ns, on_arrival = time.monotonic_ns() - period, 0
+    while not stop.is_set():
+        # In slices of at most 0.1 s, so a stop is seen whatever the period.
+        arrived = source.arrived.wait(min(0.1, max(0.0, (last_ns + period - time.monotonic_ns()) / 1e9)))
+        wait = last_ns + gap - time.monotonic_ns()
+        if wait > 0 and stop.wait(wait / 1e9):
+            break
+        source.arrived.clear()  # before the poll: a snapshot arriving during it wakes the next wait
+        if not arrived and time.monotonic_ns() - last_ns < period:
+            continue  # a slice of the wait, or woken a hair early
+        last_ns = time.monotonic_ns()
+        sent = pub.put(source.poll(last_ns))
+        on_arrival += arrived
+        if sink:
+            sink(sent)
+    return on_arrival
 
 
 def publish_replay(node: Node, source: ReplaySource, stop: threading.Event, sink: Sink | None = None,
@@ -300,8 +341,8 @@ def run(args: argparse.Namespace, opts: SessionOptions, stop: threading.Event) -
                 node.subscribe(Topic.PAD_STATE, lambda state: pad.offer(state, time.monotonic_ns()),
                                only_from="viz_bridge")
                 follow_trials_live(node)
-                log.info("browser pad source publishing at %.0f Hz", args.rate)
-                publish_live(node, pad, args.rate, stop, sink)
+                log.info("browser pad source publishing on each snapshot, and at %.0f Hz without", args.rate)
+                publish_on_arrival(node, pad, args.rate, stop, sink)
             else:
                 with _live_source(args) as source:
                     follow_trials_live(node)
