@@ -68,7 +68,11 @@ BARE = """async (url) => {
 }"""
 #: Which page, in the table's words.
 PAGES = {"headset": "the headset page (three.js on swiftshader)", "bare": "a page with the pad loop only"}
+#: Records the gaps between the firings of a 16 ms interval, as the pad loop's own timer sees them.
+GAPS = """() => { window.__gaps = []; let last = performance.now();
+  setInterval(() => { const t = performance.now(); window.__gaps.push(t - last); last = t; }, 16); }"""
 TARGET_MS = 20.0
+VIEW = (640, 480)
 
 
 class Watch:
@@ -86,13 +90,15 @@ class Watch:
 def flips(page, watch: Watch, changes: int, speed: float, rng: random.Random) -> dict[str, object]:
     """Flip the scripted stick ``changes`` times (after 10 to warm up); ms from each flip to its
     UserCommand ("command"), its PadState ("pad_state") and the page's loop reading it ("read");
-    page stamps outside this script's bracket ("outside"), flips that reached nothing ("missed")."""
+    page stamps outside this script's bracket ("outside"), flips that reached nothing ("missed");
+    the gaps between a 16 ms interval's firings in the page meanwhile ("gaps")."""
     out: dict[str, object] = {"command": [], "pad_state": [], "read": [], "outside": 0, "missed": 0}
     origin_ms = page.evaluate("() => performance.timeOrigin")  # the scripted pad's timestamps are performance.now()
     end = time.monotonic() + 30
     while not any(x == 0.0 for _, x in watch.commands[-5:]) and time.monotonic() < end:
         time.sleep(0.05)  # the input service hears the page: commands at rest
     value = 0.0
+    page.evaluate(GAPS)
     for i in range(changes + 10):
         value = -1.0 if value == 0.0 else 0.0
         want = speed if value == -1.0 else 0.0
@@ -115,6 +121,7 @@ def flips(page, watch: Watch, changes: int, speed: float, rng: random.Random) ->
                 out["read"].append(origin_ms + pad[1] - stamp / 1e6)  # type: ignore[union-attr]
                 out["outside"] += not before - 1_000_000 <= stamp <= after + 1_000_000  # type: ignore[operator]
         time.sleep(rng.uniform(0.06, 0.12))  # spaced, at a random phase of the page's and input's loops
+    out["gaps"] = page.evaluate("() => window.__gaps")
     if not out["command"]:
         raise RuntimeError(f"no change reached input/user_command ({out['missed']} missed)")
     return out
@@ -145,7 +152,7 @@ def measure(changes: int, rate_hz: float = 50.0) -> dict[str, dict[str, object]]
                                              args=CHROMIUM_ARGS + [f"--ignore-certificate-errors-spki-list={spki_sha256(cert)}"])
                 try:
                     for kind in PAGES:
-                        context = browser.new_context(viewport={"width": 640, "height": 480})
+                        context = browser.new_context(viewport={"width": VIEW[0], "height": VIEW[1]})
                         context.add_init_script(SCRIPTED_PAD)
                         page = context.new_page()
                         if kind == "headset":
@@ -170,6 +177,11 @@ def _pct(x: list[float]) -> dict[str, float]:
             "p99": float(np.percentile(a, 99)), "max": float(a.max())}
 
 
+def missing() -> str | None:
+    """What this part needs and the machine lacks (bench/suite.py then skips it)."""
+    return None if Path(CHROMIUM).exists() else f"no chromium at {CHROMIUM} (apt-get install -y chromium)"
+
+
 def run(quick: bool) -> list[Row]:
     """The suite's rows: page axis change -> UserCommand, p50 and p99, on each page, beside the
     PadState of the same changes."""
@@ -179,7 +191,8 @@ def run(quick: bool) -> list[Row]:
         m = results[kind]
         cmd, pad = _pct(m["command"]), _pct(m["pad_state"])  # type: ignore[arg-type]
         for q in ("p50", "p99"):
-            rows.append(Row(f"page axis change -> UserCommand, {where}, {q}", cmd[q], "ms", target=TARGET_MS,
+            rows.append(Row(f"page axis change -> UserCommand, {where}, {q}", cmd[q], "ms",
+                            target=TARGET_MS if q == "p99" else None,
                             baseline=f"PadState on input/pad_state {q} {number(pad[q])} ms; x{number(cmd[q] / pad[q])}",
                             note=f"chromium, scripted pad -> wss -> viz_bridge -> input --source browser, processes; "
                                  f"n = {len(m['command'])}"))  # type: ignore[arg-type]
@@ -203,6 +216,7 @@ def main() -> int:
         print(f"  UserCommand on input/user_command: {line(cmd)}")
         print(f"  PadState on input/pad_state:       {line(pad)}")
         print(f"    the page's loop reading the pad: {line(read)}")
+        print(f"  a 16 ms interval in the page fired every {line(_pct(m['gaps']))}")  # type: ignore[arg-type]
         print(f"  input's own share at p50 {cmd['p50'] - pad['p50']:.2f} ms; command / pad_state "
               f"p50 x{cmd['p50'] / pad['p50']:.2f}, p99 x{cmd['p99'] / pad['p99']:.2f}; "
               f"page stamps outside this script's bracket (+-1 ms): {m['outside']}")

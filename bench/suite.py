@@ -6,9 +6,11 @@
 Parts, in this order, each in a fresh process of its own (one part's zenoh sessions, threads
 and load never touch the next one's figures; a part that hangs is ended at its time limit):
 inference (update cost by N), robot_sim (tick cost), latency (UserCommand -> RobotCommand beside
-the raw zenoh round trip), viz_latency (belief -> hologram), flood (when bench/flood.py has
-``run``), study (lockstep throughput), rigs (real-time rigs sustained; it gets what is left of
-the time budget). Each part's module exposes ``run(quick: bool) -> list[bench.table.Row]``.
+the raw zenoh round trip), viz_latency (belief -> hologram), browser_input (a page's axis change
+-> UserCommand; skipped without chromium), flood (when bench/flood.py has ``run``), study
+(lockstep throughput), rigs (real-time rigs sustained; it gets what is left of the time budget).
+Each part's module exposes ``run(quick: bool) -> list[bench.table.Row]``, and may expose
+``missing() -> str | None``: what the part needs and this machine lacks (then it is skipped).
 
 The table goes to standard output in Markdown; progress and the parts' own output go to
 standard error. Exit status 1 when a part failed (its row then says so), else 0.
@@ -36,19 +38,20 @@ sys.path.insert(0, str(ROOT))
 from bench.table import Row, format_table  # noqa: E402
 
 #: Part -> (time limit s, time limit s with --quick). Expected on a quiet machine: inference 15 s,
-#: robot_sim 5 s, latency 20 s, viz_latency 35 s, study 130 s (the in-process study of 27 participants
-#: is 85 of them); rigs takes what is left of the budget.
+#: robot_sim 5 s, latency 20 s, viz_latency 35 s, browser_input 70 s (45 s with --quick), study 130 s
+#: (the in-process study of 27 participants is 85 of them); rigs takes what is left of the budget.
 PARTS: dict[str, tuple[float, float]] = {
     "inference": (60.0, 60.0),
     "robot_sim": (30.0, 30.0),
     "latency": (60.0, 60.0),
     "viz_latency": (90.0, 60.0),
+    "browser_input": (150.0, 90.0),
     "flood": (60.0, 60.0),
     "study": (200.0, 120.0),
     "rigs": (150.0, 90.0),
 }
-#: The whole suite's wall time (s): about 6 minutes (5 and a half with --quick).
-BUDGET_S, QUICK_BUDGET_S = 370.0, 240.0
+#: The whole suite's wall time (s): about 7 minutes (5 with --quick).
+BUDGET_S, QUICK_BUDGET_S = 440.0, 285.0
 
 
 def _part(name: str, quick: bool, budget_s: float, conn) -> None:
@@ -60,6 +63,10 @@ def _part(name: str, quick: bool, budget_s: float, conn) -> None:
         run = getattr(module, "run", None)
         if run is None:
             conn.send(("skip", f"bench/{name}.py has no run(quick)"))
+            return
+        lacking = getattr(module, "missing", lambda: None)()
+        if lacking:
+            conn.send(("skip", lacking))
             return
         rows = run(quick, budget_s=budget_s) if name == "rigs" else run(quick)
         conn.send(("rows", [r for r in rows if isinstance(r, Row)]))

@@ -8,10 +8,12 @@ from __future__ import annotations
 import math
 import os
 import re
+import shutil
 import subprocess
 import sys
 import threading
 import time
+from pathlib import Path
 
 import pytest
 
@@ -25,6 +27,10 @@ from services.robot_sim.node import SimNode, missed_ticks
 from services.robot_sim.sim import ArmSim
 from tests.conftest import ROOT, wait_for
 
+#: bench/browser_input.py's rows, there when chromium is (the part is skipped without it).
+BROWSER_STEMS = [f"page axis change -> UserCommand, {where}" for where in
+                 ("the headset page (three.js on swiftshader)", "a page with the pad loop only")
+                 ] if (shutil.which("chromium") or Path("/usr/bin/chromium").exists()) else []
 #: Every measure the suite prints (flood's rows come from bench/flood.py when it has run()).
 EXPECTED = [
     "inference: GoalEstimator.observe, default scene (N = 8)",
@@ -41,6 +47,7 @@ EXPECTED = [
     "Belief crossing 0.5 -> goal sphere, HologramScene on zenoh, p99",
     "Belief crossing 0.5 -> goal sphere, the headset's wss frame, p50",
     "Belief crossing 0.5 -> goal sphere, the headset's wss frame, p99",
+    *(f"{stem}, {q}" for stem in BROWSER_STEMS for q in ("p50", "p99")),
     "in-process study",
     "lockstep study throughput",
     "real-time rigs sustained at 100 Hz with < 1 % missed ticks",
@@ -83,6 +90,9 @@ def test_quick_suite_prints_every_row_with_numbers_that_parse() -> None:
                  "Belief crossing 0.5 -> goal sphere, the headset's wss frame"):
         assert value(rows[f"{stem}, p99"]["measured"]) >= value(rows[f"{stem}, p50"]["measured"]) > 0.0
         assert "raw zenoh" in rows[f"{stem}, p50"]["baseline/ratio"]  # measured beside it, in the same run
+    for stem in BROWSER_STEMS:
+        assert value(rows[f"{stem}, p99"]["measured"]) >= value(rows[f"{stem}, p50"]["measured"]) > 0.0
+        assert "PadState on input/pad_state" in rows[f"{stem}, p50"]["baseline/ratio"]
     for stem in ("robot_sim: one tick", "robot_sim: a tick cut at the table"):
         assert value(rows[f"{stem}, p99"]["measured"]) >= value(rows[f"{stem}, median"]["measured"]) > 0.0
     assert value(rows["lockstep study throughput"]["measured"]) > 0.0
