@@ -773,7 +773,7 @@ window.__rig = {
   status: () => ({ text: statusBox.innerText, data: status, condition }),
   state: () => lastState,
   anchor: () => loadAnchor(),
-  pad: () => ({ sent: padLoop.sent(), pad: padLoop.pad() }),
+  pad: () => ({ sent: padLoop.sent(), pad: padLoop.pad(), keys: padLoop.keys() }),
   session: () => session,
   tutorial: () => ({ pad: tutorial.pad, shown: Boolean(tutorial.overlay && !tutorial.overlay.hidden),
     text: tutorial.overlay ? tutorial.overlay.innerText : '', panel: tutorial.panel ? describe(tutorial.panel) : null }),
