@@ -42,20 +42,12 @@ from common.session import SessionOptions  # noqa: E402
 from rig.launcher import RigProcesses, free_port  # noqa: E402
 from services.input.mapping import load_mapping  # noqa: E402
 from services.viz_bridge.certs import spki_sha256  # noqa: E402
+from tests.test_viz_web import SCRIPTED_PAD  # noqa: E402  (a standard-mapping pad the script moves)
 
 CHROMIUM = shutil.which("chromium") or "/usr/bin/chromium"
 CHROMIUM_ARGS = ["--use-angle=swiftshader", "--enable-unsafe-swiftshader", "--no-sandbox", "--disable-gpu",
                  "--disable-background-networking", "--disable-component-update", "--disable-sync",
                  "--no-first-run"]
-#: tests/test_viz_web.py's SCRIPTED_PAD: a standard-mapping pad the script moves (window.__pad).
-SCRIPTED_PAD = """
-window.__pad = { axes: [0, 0, 0, 0], buttons: new Array(17).fill(0) };
-navigator.getGamepads = () => [{
-  id: 'scripted pad (STANDARD GAMEPAD)', index: 0, connected: true, mapping: 'standard',
-  timestamp: performance.now(), axes: window.__pad.axes.slice(),
-  buttons: window.__pad.buttons.map((v) => ({ value: v, pressed: v >= 0.5, touched: v > 0 })),
-}];
-"""
 #: Moves the stick and returns when, on the wall clock (epoch ms), in the same task.
 FLIP = "(v) => { window.__pad.axes[1] = v; return performance.timeOrigin + performance.now(); }"
 #: The pad loop alone in a page of the bridge's origin (its 404 page), on the bridge's wss: the

@@ -183,6 +183,9 @@ def test_the_console_shows_the_session_and_its_presses_reach_the_runner(bridge, 
         assert page.is_disabled("[data-action=redo_trial]")  # no reason typed yet
         # the health table: the arbiter is alive and reports its traffic
         page.wait_for_selector("#health tr[data-service=arbiter]", timeout=10_000)
+        # its row appears with its token; its figures with its first stats, about a second later
+        page.wait_for_function("() => /^\\d+$/.test(document.querySelectorAll("
+                               "'#health tr[data-service=arbiter] td')[2].textContent)", timeout=10_000)
         cells = page.eval_on_selector_all("#health tr[data-service=arbiter] td", "tds => tds.map(t => t.textContent)")
         assert cells[1] == "yes" and re.fullmatch(r"\d+", cells[2]), cells
         assert page.eval_on_selector_all("#health th", "ths => ths.map(t => t.textContent)")[:3] == ["service", "alive", "in/s"]

@@ -8,14 +8,13 @@ from __future__ import annotations
 
 import json
 import threading
-import uuid
 
 import pytest
 
 from common import codec
 from common.context import RigFault, fault_key
 from common.keys import Topic
-from common.messages import ExperimenterAction, GraspEvent, RobotState, SessionStatus, TrialAck, TrialEvent
+from common.messages import ExperimenterAction, GraspEvent, RobotState, SessionStatus, TrialEvent
 from common.scene import load_scene
 from common.service import Node
 from common.session import SessionOptions
@@ -26,11 +25,8 @@ from services.study.experimenter import Experimenter
 from services.study.protocol import ParticipantPlan, Round, plan_participant
 from services.study.session import StudySession
 from services.study.status import StatusBoard
+from tests.stand_in_console import StandInConsole
 from tests.conftest import wait_for
-
-
-def _press(pub, action: str, reason: str = "") -> None:
-    pub.put(ExperimenterAction(action=action, action_id=uuid.uuid4().hex, reason=reason))  # type: ignore[arg-type]
 
 
 @pytest.mark.timeout(300)
@@ -44,10 +40,7 @@ def test_the_console_paces_pauses_redoes_skips_and_ends_a_session(rig, tmp_path)
         opts = SessionOptions(rig=rig, connect=(procs.endpoint,), listen=("tcp/127.0.0.1:0",))
         with Node("study", opts) as node, Node("viz_bridge", opts) as console, Node("observer", opts) as observer, \
                 Node("stranger", opts) as stranger:
-            acks = console.publisher(Topic.TRIAL_ACK)  # the stand-in follows trials as the viz bridge does
-            console.subscribe(Topic.TRIAL_EVENT, lambda e: e.kind == "trial_start" and acks.put(
-                TrialAck(service="viz_bridge", trial_id=e.trial_id, trial_stamp_ns=e.stamp_ns)))
-            console.announce()
+            desk = StandInConsole(console)
             statuses: list[SessionStatus] = []
             events: list[TrialEvent] = []
             states: list[RobotState] = []
@@ -60,7 +53,6 @@ def test_the_console_paces_pauses_redoes_skips_and_ends_a_session(rig, tmp_path)
             observer.session.declare_subscriber(fault_key(rig), lambda s: faults.append(
                 codec.decode(s.payload.to_bytes(), RigFault)))
             observer.announce()
-            press = console.publisher(Topic.EXPERIMENTER)
 
             stop = threading.Event()
             orch = Orchestrator(node, load_scene(), plan.condition, max_attempt_s=60.0)
@@ -77,27 +69,27 @@ def test_the_console_paces_pauses_redoes_skips_and_ends_a_session(rig, tmp_path)
                 last = lambda: statuses[-1] if statuses else None  # noqa: E731
                 assert wait_for(lambda: last() and last().waiting_for == "start_practice", timeout=20.0)
                 assert last().phase == "tutorial"
-                _press(press, "start_round")  # not what the session waits for: ignored
-                _press(press, "start_practice")
+                desk.press("start_round")  # not what the session waits for: ignored
+                desk.press("start_practice")
                 assert wait_for(lambda: last().phase == "practice", timeout=10.0)
-                _press(press, "end_practice")  # ends the 30 s practice early
+                desk.press("end_practice")  # ends the 30 s practice early
                 assert wait_for(lambda: last().waiting_for == "start_round", timeout=10.0)
                 kinds = [e.kind for e in events]
                 assert "practice_start" in kinds and "practice_end" in kinds and "trial_start" not in kinds
                 assert experimenter.ignored == 1
 
-                _press(press, "start_round")
+                desk.press("start_round")
                 assert wait_for(lambda: any(e.kind == "trial_start" for e in events), timeout=10.0)
                 first = next(e for e in events if e.kind == "trial_start")
                 assert wait_for(lambda: sum(s.trial_id == first.trial_id for s in states) > 25, timeout=20.0)
-                _press(press, "pause")
+                desk.press("pause")
                 assert wait_for(lambda: last().phase == "paused", timeout=10.0)
                 pause = next(e for e in events if e.kind == "pause")
                 held_from = len(states)
                 assert wait_for(lambda: states[-1].stamp_ns - pause.stamp_ns > 1.2e9, timeout=10.0)
                 held = [s for s in states[held_from:] if s.stamp_ns > pause.stamp_ns]
                 assert held and all(s.gripper_pose == held[0].gripper_pose and s.q == held[0].q for s in held)
-                _press(press, "resume")
+                desk.press("resume")
                 assert wait_for(lambda: any(e.kind == "resume" for e in events), timeout=10.0)
                 resume = next(e for e in events if e.kind == "resume")
                 assert resume.stamp_ns - pause.stamp_ns > 1e9
@@ -113,7 +105,7 @@ def test_the_console_paces_pauses_redoes_skips_and_ends_a_session(rig, tmp_path)
                                 timeout=20.0)
                 second = [e for e in events if e.kind == "trial_start"][-1]
                 assert wait_for(lambda: sum(s.trial_id == second.trial_id for s in states) > 25, timeout=20.0)
-                _press(press, "redo_trial", "the headset slipped")
+                desk.press("redo_trial", "the headset slipped")
                 assert wait_for(lambda: faults, timeout=20.0)
                 assert faults[0].service == "experimenter" and "the headset slipped" in faults[0].reason
                 assert faults[0].trial_ids == [second.trial_id]
@@ -122,11 +114,11 @@ def test_the_console_paces_pauses_redoes_skips_and_ends_a_session(rig, tmp_path)
                 again = [e for e in events if e.kind == "trial_start"][-1]
                 assert (again.object, again.attempt) == (second.object, 0)  # from its start
                 assert wait_for(lambda: sum(s.trial_id == again.trial_id for s in states) > 10, timeout=20.0)
-                _press(press, "skip_object", "participant asked")
+                desk.press("skip_object", "participant asked")
                 assert wait_for(lambda: len(session.progress.trials) == 2, timeout=20.0)
                 assert wait_for(lambda: last().waiting_for == "start_round", timeout=20.0)  # survey by the model
                 stranger.publisher(Topic.EXPERIMENTER).put(ExperimenterAction(action="start_round", action_id="x1"))
-                _press(press, "end_session")
+                desk.press("end_session")
                 runner.join(timeout=20.0)
                 assert result == [False]  # stopped, resumable
                 assert not any(e.kind == "round_start" and e.round == 1 for e in events)  # the stranger's press did nothing

@@ -35,7 +35,7 @@ def test_every_flag_of_every_service_is_in_the_readme(service):
     assert missing == [], f"README does not document {service}'s {missing}"
 
 
-@pytest.mark.parametrize("command", ["demo", "trial", "check", "attach", "study"])
+@pytest.mark.parametrize("command", ["demo", "trial", "check", "attach", "study", "session"])
 def test_every_flag_of_the_rig_commands_is_in_the_readme(command):
     missing = sorted(f for f in _flags_of_rig(command) if f not in README)
     assert missing == [], f"README does not document rig {command}'s {missing}"

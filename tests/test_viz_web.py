@@ -469,6 +469,35 @@ def test_pad_snapshots_from_a_page_reach_on_pad_and_bad_ones_are_counted(tmp_pat
         web.close()
 
 
+@contextmanager
+def input_rig_page(rig: str, tmp_path: Path, init_script: str | None = None):
+    """robot_sim, the viz bridge and ``input --source browser`` as processes, the headset page open
+    in chromium (with ``init_script``) and connected: (procs, page, the UserCommands seen)."""
+    from rig.launcher import RigProcesses
+
+    got: list = []
+    (tmp_path / "logs").mkdir()
+    extra = {"viz_bridge": ["--foxglove-port", "-1", "--https-port", "0", "--state-dir", str(tmp_path / "state")],
+             "input": ["--source", "browser"]}
+    with RigProcesses(rig=rig, services=("robot_sim", "viz_bridge", "input"), extra=extra,
+                      log_dir=tmp_path / "logs") as procs, \
+            Node("watcher", SessionOptions(rig=rig, connect=(procs.endpoint,), listen=("tcp/127.0.0.1:0",))) as watcher:
+        watcher.subscribe(Topic.USER_COMMAND, got.append)
+        urls = [u for u in procs.viz_urls(timeout=30.0) if u.startswith("https://")]
+        assert urls, procs.tail("viz_bridge")
+        with chromium_trusting(tmp_path / "state" / "tls" / "server.crt") as b:
+            context = b.new_context(viewport={"width": 800, "height": 600})
+            if init_script:
+                context.add_init_script(init_script)
+            page = context.new_page()
+            page.goto(urls[0])
+            page.wait_for_function("() => window.__rig && window.__rig.connected()", timeout=20_000)
+            try:
+                yield procs, page, got
+            finally:
+                context.close()
+
+
 #: A pad in the standard mapping that the test moves (window.__pad), in place of the Gamepad API.
 SCRIPTED_PAD = """
 window.__pad = { axes: [0, 0, 0, 0], buttons: new Array(17).fill(0) };
@@ -485,36 +514,20 @@ def test_a_scripted_pad_in_the_headset_page_drives_the_input_service(rig, tmp_pa
     the bridge's wss; the viz bridge publishes it; ``input --source browser`` turns it into
     UserCommands: full up on the left stick is +x at the speed limit, Cross switches the mode,
     the stick let go is no input. Separate processes, a real browser."""
-    from rig.launcher import RigProcesses
     from services.input.mapping import load_mapping
 
     speed = load_mapping("dualshock4").linear_speed
-    got: list = []
-    extra = {"viz_bridge": ["--foxglove-port", "-1", "--https-port", "0", "--state-dir", str(tmp_path / "state")],
-             "input": ["--source", "browser"]}
-    with RigProcesses(rig=rig, services=("robot_sim", "viz_bridge", "input"), extra=extra,
-                      log_dir=tmp_path) as procs, \
-            Node("watcher", SessionOptions(rig=rig, connect=(procs.endpoint,), listen=("tcp/127.0.0.1:0",))) as watcher:
-        watcher.subscribe(Topic.USER_COMMAND, got.append)
-        urls = [u for u in procs.viz_urls(timeout=30.0) if u.startswith("https://")]
-        assert urls, procs.tail("viz_bridge")
-        with chromium_trusting(tmp_path / "state" / "tls" / "server.crt") as b:
-            context = b.new_context(viewport={"width": 800, "height": 600})
-            context.add_init_script(SCRIPTED_PAD)
-            page = context.new_page()
-            page.goto(urls[0])
-            page.wait_for_function("() => window.__rig && window.__rig.connected()", timeout=20_000)
-            page.evaluate("() => { window.__pad.axes[1] = -1; }")  # left stick full up
-            assert wait_for(lambda: any(c.active and c.twist[0] == pytest.approx(speed) for c in got), timeout=15.0), \
-                (procs.tail("input"), page.evaluate("() => window.__rig.pad()"), len(got),
-                 sorted({(c.active, c.twist[0], c.source) for c in got}))
-            assert all(c.source == "browser" for c in got)
-            page.evaluate("() => { window.__pad.buttons[0] = 1; }")  # Cross down: angular mode
-            assert wait_for(lambda: got[-1].mode == "angular" and got[-1].twist[3] == pytest.approx(0.5), timeout=5.0)
-            page.evaluate("() => { window.__pad.buttons[0] = 0; window.__pad.axes[1] = 0; }")
-            assert wait_for(lambda: not got[-1].active and not any(got[-1].twist), timeout=5.0)
-            assert got[-1].mode_switches == 1
-            context.close()
+    with input_rig_page(rig, tmp_path, SCRIPTED_PAD) as (procs, page, got):
+        page.evaluate("() => { window.__pad.axes[1] = -1; }")  # left stick full up
+        assert wait_for(lambda: any(c.active and c.twist[0] == pytest.approx(speed) for c in got), timeout=15.0), \
+            (procs.tail("input"), page.evaluate("() => window.__rig.pad()"), len(got),
+             sorted({(c.active, c.twist[0], c.source) for c in got}))
+        assert all(c.source == "browser" for c in got)
+        page.evaluate("() => { window.__pad.buttons[0] = 1; }")  # Cross down: angular mode
+        assert wait_for(lambda: got[-1].mode == "angular" and got[-1].twist[3] == pytest.approx(0.5), timeout=5.0)
+        page.evaluate("() => { window.__pad.buttons[0] = 0; window.__pad.axes[1] = 0; }")
+        assert wait_for(lambda: not got[-1].active and not any(got[-1].twist), timeout=5.0)
+        assert got[-1].mode_switches == 1
 
 
 def test_the_keyboard_on_the_headset_page_drives_the_input_service(rig, tmp_path):
@@ -522,49 +535,34 @@ def test_the_keyboard_on_the_headset_page_drives_the_input_service(rig, tmp_path
     +x at the speed limit, shift-w the slow fraction of it, released is no input; 'm' switches
     the mode ('w' is then +roll); the page losing focus lets go of a held key. Separate
     processes, a real browser, real key events."""
-    from rig.launcher import RigProcesses
     from services.input.keyboard import KeyboardConfig
     from services.input.mapping import load_mapping
 
     ds4 = load_mapping("dualshock4")
     speed, slow = ds4.linear_speed, KeyboardConfig().slow_fraction
-    got: list = []
-    extra = {"viz_bridge": ["--foxglove-port", "-1", "--https-port", "0", "--state-dir", str(tmp_path / "state")],
-             "input": ["--source", "browser"]}
-    with RigProcesses(rig=rig, services=("robot_sim", "viz_bridge", "input"), extra=extra,
-                      log_dir=tmp_path) as procs, \
-            Node("watcher", SessionOptions(rig=rig, connect=(procs.endpoint,), listen=("tcp/127.0.0.1:0",))) as watcher:
-        watcher.subscribe(Topic.USER_COMMAND, got.append)
-        urls = [u for u in procs.viz_urls(timeout=30.0) if u.startswith("https://")]
-        assert urls, procs.tail("viz_bridge")
-        with chromium_trusting(tmp_path / "state" / "tls" / "server.crt") as b:
-            context = b.new_context(viewport={"width": 800, "height": 600})
-            page = context.new_page()
-            page.goto(urls[0])
-            page.wait_for_function("() => window.__rig && window.__rig.connected()", timeout=20_000)
-            assert page.evaluate("() => window.__rig.pad().sent") == 0  # no pad, no key yet: the page is silent
-            kb = page.keyboard
+    with input_rig_page(rig, tmp_path) as (procs, page, got):
+        assert page.evaluate("() => window.__rig.pad().sent") == 0  # no pad, no key yet: the page is silent
+        kb = page.keyboard
 
-            def after(action, predicate, timeout=10.0) -> bool:
-                n = len(got)
-                action()
-                return wait_for(lambda: any(predicate(c) for c in got[n:]), timeout=timeout)
+        def after(action, predicate, timeout=10.0) -> bool:
+            n = len(got)
+            action()
+            return wait_for(lambda: any(predicate(c) for c in got[n:]), timeout=timeout)
 
-            def at_rest(c) -> bool:
-                return not c.active and not any(c.twist)
+        def at_rest(c) -> bool:
+            return not c.active and not any(c.twist)
 
-            assert after(lambda: kb.down("w"), lambda c: c.active and c.twist[0] == pytest.approx(speed)), \
-                (procs.tail("input"), page.evaluate("() => window.__rig.pad()"), len(got))
-            assert all(c.source == "browser" for c in got)
-            assert after(lambda: kb.up("w"), at_rest)
-            kb.down("Shift")
-            assert after(lambda: kb.down("w"), lambda c: c.active and c.twist[0] == pytest.approx(slow * speed, abs=speed / 128))
-            kb.up("w")
-            assert after(lambda: kb.up("Shift"), at_rest)
-            assert after(lambda: kb.press("m"), lambda c: c.mode == "angular" and c.mode_switches == 1)
-            assert after(lambda: kb.down("w"), lambda c: c.twist[3] == pytest.approx(ds4.angular_speed) and not any(c.twist[:3]))
-            assert after(lambda: page.evaluate("() => window.dispatchEvent(new Event('blur'))"), at_rest)
-            assert page.evaluate("() => window.__rig.pad().keys") == []
-            kb.up("w")  # its keyup after the blur changes nothing
-            assert got[-1].mode == "angular" and got[-1].mode_switches == 1
-            context.close()
+        assert after(lambda: kb.down("w"), lambda c: c.active and c.twist[0] == pytest.approx(speed)), \
+            (procs.tail("input"), page.evaluate("() => window.__rig.pad()"), len(got))
+        assert all(c.source == "browser" for c in got)
+        assert after(lambda: kb.up("w"), at_rest)
+        kb.down("Shift")
+        assert after(lambda: kb.down("w"), lambda c: c.active and c.twist[0] == pytest.approx(slow * speed, abs=speed / 128))
+        kb.up("w")
+        assert after(lambda: kb.up("Shift"), at_rest)
+        assert after(lambda: kb.press("m"), lambda c: c.mode == "angular" and c.mode_switches == 1)
+        assert after(lambda: kb.down("w"), lambda c: c.twist[3] == pytest.approx(ds4.angular_speed) and not any(c.twist[:3]))
+        assert after(lambda: page.evaluate("() => window.dispatchEvent(new Event('blur'))"), at_rest)
+        assert page.evaluate("() => window.__rig.pad().keys") == []
+        kb.up("w")  # its keyup after the blur changes nothing
+        assert got[-1].mode == "angular" and got[-1].mode_switches == 1
