@@ -60,6 +60,8 @@ INSTRUCTED = ("input", "inference", "arbiter")
 FOLLOWING_IF_ALIVE = ("viz_bridge",)
 #: The ``service`` of a RigFault the experimenter caused (redo trial, skip object): nobody to wait for.
 EXPERIMENTER = "experimenter"
+#: How the RigFault of an object the experimenter skipped begins its reason (the trial is not run again).
+SKIPPED_BY_EXPERIMENTER = "skip object by the experimenter: "
 #: Wall-clock period (s) of repeating an announcement that is not yet acknowledged by all.
 REANNOUNCE_S = 0.1
 #: The orchestrator hears every key of its rig (one ordered subscription) and needs none of it at
@@ -350,7 +352,7 @@ class Orchestrator:
         if skipped:  # after the skip, so a recording's replay has closed the trial's row before it sees the fault
             fault = RigFault(trial_ids=list(self._ids), round=round_, object=object_id, alpha=alpha,
                              condition=self.condition, attempt=log.failures, service=EXPERIMENTER,  # type: ignore[arg-type]
-                             reason=f"skip object by the experimenter: {skipped}"[:500], fault_ns=time.time_ns())
+                             reason=f"{SKIPPED_BY_EXPERIMENTER}{skipped}"[:500], fault_ns=time.time_ns())
             self._faults_pub.put(fault)
             self.faults.append(fault)
             if self.on_fault:

@@ -26,7 +26,7 @@ from common.context import RigFault
 from common.keys import Topic
 from common.messages import ParticipantInfo, SurveyResponse, TrialEvent
 from common.service import Node
-from rig.orchestrator import Orchestrator
+from rig.orchestrator import SKIPPED_BY_EXPERIMENTER, Orchestrator
 from services.study.experimenter import Experimenter
 from services.study.progress import Progress
 from services.study.protocol import ParticipantPlan, Round
@@ -83,7 +83,7 @@ class StudySession:
 
     def _on_fault(self, fault: RigFault) -> None:
         """A trial (or the time between two) the rig interrupted: in the progress file too."""
-        again = fault.trial_ids and not fault.reason.startswith("skip object")
+        again = fault.trial_ids and not fault.reason.startswith(SKIPPED_BY_EXPERIMENTER)
         log.warning("%s: rig fault (%s); %s", self.plan.participant, fault.reason,
                     "the trial runs again from its start" if again else "the session goes on")
         self.progress.add_fault({"round": fault.round, "object": fault.object, "trial_ids": fault.trial_ids,
