@@ -41,7 +41,7 @@ demo: $(STAMP)
 	$(PY) -m rig demo
 
 test: $(STAMP) system
-	$(PY) -m pytest -q
+	$(PY) -m pytest -q --durations=25
 
 clean:
 	rm -rf $(VENV) node_modules .pytest_cache .hypothesis build deploy/wheels/*.whl deploy/wheels/.key

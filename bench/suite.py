@@ -50,8 +50,8 @@ PARTS: dict[str, tuple[float, float]] = {
     "study": (200.0, 120.0),
     "rigs": (150.0, 90.0),
 }
-#: The whole suite's wall time (s): about 7 minutes (5 with --quick).
-BUDGET_S, QUICK_BUDGET_S = 440.0, 285.0
+#: The whole suite's wall time (s): about 7 minutes (4 with --quick: CI checks that it runs; the rigs part gets less).
+BUDGET_S, QUICK_BUDGET_S = 440.0, 240.0
 
 
 def _part(name: str, quick: bool, budget_s: float, conn) -> None:

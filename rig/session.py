@@ -184,10 +184,11 @@ def cmd_session(args: argparse.Namespace) -> int:
             opts = SessionOptions(rig=procs.rig, connect=(procs.endpoint,), listen=("tcp/127.0.0.1:0",))
             with Node("study", opts) as node:
                 orch = Orchestrator(node, scene, plan.condition, settings.max_attempt_s)
-                orch.wait_ready(args.ready_timeout)
                 pad = "" if settings.source == "keyboard" else (args.mapping or "dualshock4")
+                # the console shows the session "starting" while the rig comes up
                 experimenter, board = paced_by_console(node, orch, plan, stop, pad)
                 try:
+                    orch.wait_ready(args.ready_timeout)
                     session = StudySession(node, orch, plan, out / "progress", survey=WebSurvey(node, plan),
                                            on_trial=_say_trial,
                                            experimenter=experimenter, board=board, practice_s=settings.practice_s,

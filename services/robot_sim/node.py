@@ -121,9 +121,11 @@ class SimNode:
 
     # --- ticks ---
     def step(self, command: RobotCommand | None) -> RobotState:
-        """One tick with ``command``, published."""
+        """One tick with ``command`` (none while held), published. ``held`` is read under the lock
+        that ``hold`` takes: a tick under way when the hold arrives either ends before the hold's
+        stamp or holds."""
         with self._lock:
-            result = self.sim.step(command)
+            result = self.sim.step(None if self.held else command)
             self._publish(result.state, result.events)
             return result.state
 
@@ -134,7 +136,7 @@ class SimNode:
         self._clock_ticks += 1
         missed = missed_ticks(now - self._clock_start, self._clock_ticks, self.config.rate_hz)
         self.node.counters["missed_ticks"] = max(self.node.counters["missed_ticks"], missed)
-        self.step(None if self.held else self.commands.peek())
+        self.step(self.commands.peek())
         self._warn_counters()
 
     def _warn_counters(self) -> None:
