@@ -22,7 +22,7 @@ from typing import Callable, Sequence
 from common.session import SessionOptions, add_session_args, options_from_args
 from common.throttle import Throttle
 
-__all__ = ["RateLoop", "service_main", "setup_logging", "BoundedFormatter", "MAX_LOG_LINE", "one_zenoh_thread",
+__all__ = ["RateLoop", "service_main", "stop_on_signals", "setup_logging", "BoundedFormatter", "MAX_LOG_LINE", "one_zenoh_thread",
            "ZENOH_RUNTIME", "loop_overruns"]
 
 #: zenoh's own runtimes (receive, transmit, accept, network) handed over to its application
@@ -121,6 +121,37 @@ class RateLoop:
 SHUTDOWN = threading.Event()
 
 
+def stop_on_signals(*events: threading.Event, log: logging.Logger | None = None) -> None:
+    """SIGINT and SIGTERM set ``events``: from a thread, never from the signal handler. Event.set
+    takes a lock, and a second signal that arrives while the handler holds it (SIGTERM at a
+    parent's death right after another, say) runs the handler again on the same thread, which then
+    waits for its own lock for good: a robot_sim was found left running that way, its session long
+    killed. So the Python handler does nothing; Python's C-level handler writes the signal's number
+    to a pipe (``signal.set_wakeup_fd``) that a daemon thread reads. Call it from the main thread."""
+    r, w = os.pipe()
+    os.set_blocking(w, False)
+    signal.set_wakeup_fd(w, warn_on_full_buffer=False)
+    wanted = {int(signal.SIGINT), int(signal.SIGTERM)}
+
+    def watch() -> None:
+        while True:
+            for signum in os.read(r, 64):
+                if signum in wanted:
+                    if log is not None:
+                        log.info("signal %d: stopping", signum)
+                    for event in events:
+                        event.set()
+
+    threading.Thread(target=watch, name="signals", daemon=True).start()
+    for sig in wanted:
+        signal.signal(sig, _no_op)
+
+
+def _no_op(_signum: int, _frame: object) -> None:
+    """A Python-level handler, so that the signal is caught (and its number written to the wakeup
+    pipe) instead of killing the process."""
+
+
 def service_main(name: str, description: str, add_args: Callable[[argparse.ArgumentParser], None] | None,
                  run: Run, argv: Sequence[str] | None = None) -> int:
     """Entry point shared by every ``python -m services.<name>``."""
@@ -140,13 +171,7 @@ def service_main(name: str, description: str, add_args: Callable[[argparse.Argum
     stop = threading.Event()
     SHUTDOWN.clear()
 
-    def on_signal(signum: int, _frame: object) -> None:
-        logging.getLogger(f"sc.{name}").info("signal %d: stopping", signum)
-        stop.set()
-        SHUTDOWN.set()
-
-    signal.signal(signal.SIGINT, on_signal)
-    signal.signal(signal.SIGTERM, on_signal)
+    stop_on_signals(stop, SHUTDOWN, log=logging.getLogger(f"sc.{name}"))
     try:
         run(args, opts, stop)
     except ValueError as exc:  # bad configuration: name the field, exit 2 like argparse

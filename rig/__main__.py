@@ -20,13 +20,12 @@ from __future__ import annotations
 
 import argparse
 import json
-import signal
 import sys
 import threading
 from pathlib import Path
 
 from common.scene import DEFAULT_SCENE, load_scene
-from common.runtime import one_zenoh_thread, setup_logging
+from common.runtime import one_zenoh_thread, setup_logging, stop_on_signals
 from common.service import Node
 from common.session import SessionOptions, add_session_args, options_from_args
 from rig.display import LiveDisplay, format_table
@@ -65,8 +64,7 @@ def run_plan(opts: SessionOptions, args: argparse.Namespace, plan: list[tuple[in
     """Run ``plan`` (round, alpha, object) on the rig reachable with ``opts``."""
     scene = load_scene(args.scene)
     stop = threading.Event()
-    signal.signal(signal.SIGINT, lambda *_: stop.set())
-    signal.signal(signal.SIGTERM, lambda *_: stop.set())
+    stop_on_signals(stop)
     display = LiveDisplay(enabled=live)
     results: list[dict] = []
     with Node("study", opts) as node:
@@ -183,8 +181,7 @@ def cmd_study(args: argparse.Namespace) -> int:
         return _study_inprocess(settings, out, args.workers)
     total = args.participants * 4 * len(args.objects)
     stop = threading.Event()
-    signal.signal(signal.SIGINT, lambda *_: stop.set())
-    signal.signal(signal.SIGTERM, lambda *_: stop.set())
+    stop_on_signals(stop)
     try:
         done = completed(plan_study(settings.study_seed, settings.participants, settings.objects), out / "progress")
         with tqdm(total=total, initial=sum(n for n, _ in done.values()), unit="trial",

@@ -18,13 +18,13 @@ from __future__ import annotations
 
 import argparse
 import logging
-import signal
 import sys
 import threading
 import time
 from dataclasses import dataclass
 from pathlib import Path
 
+from common.runtime import stop_on_signals
 from common.scene import DEFAULT_SCENE, load_scene
 from common.service import Node
 from common.session import SessionOptions
@@ -169,8 +169,7 @@ def cmd_session(args: argparse.Namespace) -> int:
         return 2
     plan = plan_participant(settings.study_seed, settings.participant - 1, settings.objects)
     stop = threading.Event()
-    signal.signal(signal.SIGINT, lambda *_: stop.set())
-    signal.signal(signal.SIGTERM, lambda *_: stop.set())
+    stop_on_signals(stop)
     services, extra = _services(settings, args, plan.condition)
     out = settings.out
     out.mkdir(parents=True, exist_ok=True)

@@ -17,12 +17,11 @@ from __future__ import annotations
 import argparse
 import logging
 import os
-import signal
 import sys
 import threading
 from typing import Sequence
 
-from common.runtime import setup_logging
+from common.runtime import setup_logging, stop_on_signals
 from services.router.router import DEFAULT_LISTEN, RouterError, RouterOptions, open_router
 
 DESCRIPTION = ("A zenoh router in router mode: the hub of a local rig, or of several rigs (each its --rig "
@@ -67,12 +66,7 @@ def main(argv: Sequence[str] | None = None) -> int:
     log = logging.getLogger("sc.router")
     stop = threading.Event()
 
-    def on_signal(signum: int, _frame: object) -> None:
-        log.info("signal %d: stopping", signum)
-        stop.set()
-
-    signal.signal(signal.SIGINT, on_signal)
-    signal.signal(signal.SIGTERM, on_signal)
+    stop_on_signals(stop, log=log)
     try:
         opts = options(args)
         session, token = open_router(opts)
