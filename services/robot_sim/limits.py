@@ -10,13 +10,15 @@ The forbidden regions, in ``base_link``:
 ``depths(points)`` gives, per point (see body.py), how deep it is inside the forbidden regions:
 0 for an allowed point (a point on a boundary is allowed), else the distance it must travel to
 get out (the table solid's penetration depth, plus the distance to the workspace box).
-``escapes(points)`` gives the unit direction of that shortest way out, for sliding along a
+``within_speed_limits`` scales a commanded twist into the speed limits (robot_sim and the ROS
+bridge, services/robot_ros, both use it). ``escapes(points)`` gives the unit direction of that shortest way out, for sliding along a
 boundary instead of stopping at it; out of the table it is up whenever up is at most
 ``RIDE_UP`` longer than sideways, so a point grazing the table's (grown) edge rides up over it.
 """
 
 from __future__ import annotations
 
+import math
 from typing import Sequence
 
 import numpy as np
@@ -24,12 +26,31 @@ import numpy as np
 from common.messages import Table
 from services.robot_sim.body import quat_to_matrix
 
-__all__ = ["BodyLimits", "RIDE_UP"]
+__all__ = ["BodyLimits", "RIDE_UP", "within_speed_limits"]
 
 #: Out of the table's solid, up is preferred over sideways when it is at most this much (m)
 #: longer: a gripper slid along the top whose palm dips a few micrometres below the margin (a
 #: slight tilt) rides over the table's front edge instead of being held back at it.
 RIDE_UP = 0.002
+
+
+def within_speed_limits(values: list[float], max_v: float, max_w: float) -> list[float] | None:
+    """None if the twist ``values`` (six finite floats) is within both speed limits (m/s of the
+    linear part, rad/s of the angular part), else the twist scaled down as a whole to fit. Works
+    on ``twist / max|twist|`` (components in [-1, 1]), so finite values as large as 1e308
+    neither overflow nor lose their direction."""
+    big = max(map(abs, values))
+    if big == 0.0:
+        return None
+    unit = [v / big for v in values]
+    lin = math.sqrt(unit[0] * unit[0] + unit[1] * unit[1] + unit[2] * unit[2])
+    ang = math.sqrt(unit[3] * unit[3] + unit[4] * unit[4] + unit[5] * unit[5])
+    scale = big
+    if lin > 0.0:
+        scale = min(scale, max_v / lin)
+    if ang > 0.0:
+        scale = min(scale, max_w / ang)
+    return None if scale >= big else [u * scale for u in unit]
 
 
 class BodyLimits:

@@ -63,7 +63,7 @@ from services.robot_sim.body import ARM_POINT_COUNT, CHAIN_LINKS, body_points
 from services.robot_sim.config import SimConfig
 from services.robot_sim.grasping import Gripper, pose_of
 from services.robot_sim.ik import clamp_configuration, limited_joint_velocity
-from services.robot_sim.limits import BodyLimits
+from services.robot_sim.limits import BodyLimits, within_speed_limits
 from services.robot_sim.model import ARM_JOINTS, ARM_LINKS, fetch_model, from_angles, to_angles
 from services.robot_sim.start import start_configuration
 
@@ -295,20 +295,8 @@ class ArmSim:
 
     def _within_speed_limits(self, values: list[float]) -> list[float] | None:
         """None if the twist ``values`` (six finite floats) is within both speed limits, else
-        the twist scaled down to fit. Works on ``twist / max|twist|`` (components in [-1, 1]),
-        so finite values as large as 1e308 neither overflow nor lose their direction."""
-        big = max(map(abs, values))
-        if big == 0.0:
-            return None
-        unit = [v / big for v in values]
-        lin = math.sqrt(unit[0] * unit[0] + unit[1] * unit[1] + unit[2] * unit[2])
-        ang = math.sqrt(unit[3] * unit[3] + unit[4] * unit[4] + unit[5] * unit[5])
-        scale = big
-        if lin > 0.0:
-            scale = min(scale, self._max_v / lin)
-        if ang > 0.0:
-            scale = min(scale, self._max_w / ang)
-        return None if scale >= big else [u * scale for u in unit]
+        the twist scaled down to fit (limits.within_speed_limits, shared with the ROS bridge)."""
+        return within_speed_limits(values, self._max_v, self._max_w)
 
     # --- motion within the limits ---
     def _move(self, twist: np.ndarray) -> bool:
