@@ -1,0 +1,108 @@
+"""robot_ros settings: the Fetch's ROS interface and how the bridge runs, one frozen dataclass.
+
+The limits (speeds, table margin, workspace box, torso height) are robot_sim's SimConfig, read
+from the same ``--sim-config`` TOML, so the real arm is held to exactly the simulator's limits.
+Bad values raise ValueError naming the field and its allowed range, at construction.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass, fields, replace
+from pathlib import Path
+from typing import Any
+
+import msgspec
+
+from common.config import check_range, check_ranges
+
+__all__ = ["RosConfig", "RESET_MOTIONS"]
+
+#: How a reset brings the arm back to the start pose: the bridge drives the gripper there with
+#: twists (through every limit), or the experimenter moves it (the reset is answered once it is there).
+RESET_MOTIONS = ("twist", "experimenter")
+
+
+@dataclass(frozen=True)
+class RosConfig:
+    """The Fetch's topics, frames and rates (fetch_ros's defaults), and the bridge's watchdogs."""
+
+    #: sensor_msgs/JointState of every joint, ~100 Hz on a Fetch.
+    joint_states_topic: str = "/joint_states"
+    #: geometry_msgs/TwistStamped for the arm's Cartesian twist controller (fetch_ros's
+    #: arm_controller/cartesian_twist), in ``twist_frame``.
+    twist_topic: str = "/arm_controller/cartesian_twist/command"
+    #: The frame the twist is given in: the rig's twists are gripper_link's origin in base_link.
+    twist_frame: str = "base_link"
+    #: control_msgs/GripperCommandAction server of the gripper.
+    gripper_action: str = "/gripper_controller/gripper_action"
+    #: Rate (Hz) of TwistStamped commands: the arm controller's 100 Hz.
+    twist_rate_hz: float = 100.0
+    #: Gripper goal positions (m, the gap between the fingers): Fetch's fingers open to 0.1 m.
+    gripper_open_position: float = 0.10
+    gripper_closed_position: float = 0.0
+    #: Gripper goal max_effort (N): fetch_ros's gripper controller caps it near 60 N.
+    gripper_max_effort: float = 60.0
+    #: No joint state for this long (s of wall time) and the arm is not known: zero twist.
+    joint_state_timeout_s: float = 0.1
+    #: A bounded joint may not be driven closer than this (rad) to its limit.
+    joint_limit_margin: float = 0.05
+    #: Each twist is checked against where it takes the arm over this horizon (s): a twist
+    #: is followed for up to the command timeout, plus a joint-state period.
+    lookahead_s: float = 0.11
+    #: The ROS master is checked this often (s); lost: zero twist, a clear error, exit 1.
+    master_check_s: float = 0.5
+    #: Reset: "twist" (the bridge drives the gripper back to the start pose) or "experimenter".
+    reset_motion: str = "twist"
+    #: ...at this speed (m/s, within max_linear_speed)...
+    reset_speed: float = 0.08
+    #: ...until within these tolerances of the start pose (m, rad).
+    reset_position_tol: float = 0.01
+    reset_angle_tol: float = math.radians(3.0)
+    #: Seconds to wait for the master and the first joint state at start.
+    connect_timeout_s: float = 10.0
+
+    _RANGES = {
+        "twist_rate_hz": (1.0, 1000.0),
+        "gripper_open_position": (0.0, 0.2),
+        "gripper_closed_position": (0.0, 0.2),
+        "gripper_max_effort": (0.0, 1000.0),
+        "joint_state_timeout_s": (0.001, 5.0),
+        "joint_limit_margin": (0.0, 0.5),
+        "lookahead_s": (0.001, 1.0),
+        "master_check_s": (0.01, 10.0),
+        "reset_speed": (0.001, 1.0),
+        "reset_position_tol": (0.001, 0.2),
+        "reset_angle_tol": (0.001, math.pi),
+        "connect_timeout_s": (0.1, 600.0),
+    }
+
+    def __post_init__(self) -> None:
+        for name in ("joint_states_topic", "twist_topic", "gripper_action"):
+            value = getattr(self, name)
+            if not (isinstance(value, str) and value.startswith("/") and " " not in value and len(value) > 1):
+                raise ValueError(f"{name}: {value!r} must be an absolute ROS name (/like/this)")
+        if not (isinstance(self.twist_frame, str) and self.twist_frame and " " not in self.twist_frame):
+            raise ValueError(f"twist_frame: {self.twist_frame!r} must be a frame name")
+        check_ranges(self, self._RANGES)
+        check_range("gripper_closed_position", self.gripper_closed_position, 0.0, self.gripper_open_position,
+                    allowed=f"[0, gripper_open_position {self.gripper_open_position}] m")
+        if self.reset_motion not in RESET_MOTIONS:
+            raise ValueError(f"reset_motion: {self.reset_motion!r} is not one of {', '.join(RESET_MOTIONS)}")
+
+    @classmethod
+    def from_toml(cls, path: str | Path) -> "RosConfig":
+        """Settings from a TOML file of RosConfig fields (any subset; the rest keep defaults)."""
+        try:
+            data = msgspec.toml.decode(Path(path).read_bytes())
+        except (OSError, msgspec.DecodeError) as exc:
+            raise ValueError(f"ros config: cannot read {path}: {exc}") from exc
+        return cls().with_overrides(**data)
+
+    def with_overrides(self, **values: Any) -> "RosConfig":
+        """A copy with the given fields replaced; None values are skipped (unset flags)."""
+        names = {f.name for f in fields(self)}
+        for name in values:
+            if name not in names:
+                raise ValueError(f"{name}: not a robot_ros setting (allowed: {', '.join(sorted(names))})")
+        return replace(self, **{k: v for k, v in values.items() if v is not None})
