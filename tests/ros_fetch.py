@@ -1,0 +1,138 @@
+"""A stand-in Fetch on a ROS 1 master, for the bridge's tests: ``python -m tests.ros_fetch``.
+
+What a Fetch shows the bridge, with the project's pinocchio model as its arm: ``/joint_states``
+at 100 Hz (the seven arm joints, the torso lift, both fingers, stamped with ROS time), the
+arm's Cartesian twist controller on ``/arm_controller/cartesian_twist/command`` (it integrates
+the newest TwistStamped in base_link through damped least-squares IK and the joint limits, and
+stops when none came for ``CONTROLLER_TIMEOUT_S``, as fetch_ros's controller does) and the
+gripper's ``GripperCommandAction`` server with control_msgs' message definitions (a close within
+the grasp tolerances of a keypoint stalls on the object; elsewhere the fingers close to 0).
+
+Every TwistStamped it receives is written to ``--log`` (JSON lines: wall time of receipt, the
+header stamp, the twist and the arm's joint angles when it arrived), so a test checks what the
+bridge sent against where the arm was. It starts at the scene's start configuration.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import signal
+import sys
+import threading
+import time
+
+import numpy as np
+import pinocchio as pin
+
+from common.scene import DEFAULT_SCENE, load_scene
+from services.robot_ros.ros_import import import_ros
+from services.robot_sim.config import SimConfig
+from services.robot_sim.grasping import Gripper
+from services.robot_sim.ik import clamp_configuration, limited_joint_velocity
+from services.robot_sim.model import ARM_JOINTS, DEFAULT_TORSO_HEIGHT, fetch_model, to_angles
+from services.robot_sim.start import start_configuration
+
+RATE_HZ = 100.0
+#: The controller holds the arm when no twist came for this long (s).
+CONTROLLER_TIMEOUT_S = 0.25
+#: A stalled close leaves the fingers this far apart (m): the object's width.
+OBJECT_WIDTH = 0.06
+#: How long the fingers take to open or close (s).
+GRIPPER_TRAVEL_S = 0.2
+
+
+def main(argv: list[str] | None = None) -> int:
+    parser = argparse.ArgumentParser(prog="python -m tests.ros_fetch")
+    parser.add_argument("--log", required=True)
+    parser.add_argument("--scene", default=str(DEFAULT_SCENE))
+    args = parser.parse_args(argv)
+    import_ros()
+    import actionlib
+    import rospy
+    from geometry_msgs.msg import TwistStamped
+    from sensor_msgs.msg import JointState
+
+    from services.robot_ros.control_msgs import classes
+
+    msgs = classes()
+    scene = load_scene(args.scene)
+    config = SimConfig()
+    model = fetch_model(DEFAULT_TORSO_HEIGHT)
+    data = model.createData()
+    frame = model.getFrameId("gripper_link")
+    q = np.array(start_configuration(DEFAULT_TORSO_HEIGHT, scene.start_pose))
+    lock = threading.Lock()
+    latest: list = [None, 0.0]  # twist, monotonic receipt
+    fingers = [0.05]
+    log = open(args.log, "w", buffering=1)
+    stop = threading.Event()
+    signal.signal(signal.SIGTERM, lambda *_: stop.set())
+    signal.signal(signal.SIGINT, lambda *_: stop.set())
+    rospy.init_node("fetch_stand_in", disable_signals=True)
+
+    def on_twist(msg: TwistStamped) -> None:
+        t = msg.twist
+        twist = [t.linear.x, t.linear.y, t.linear.z, t.angular.x, t.angular.y, t.angular.z]
+        with lock:
+            angles = to_angles(model, q).tolist()
+            if msg.header.frame_id == "base_link":
+                latest[0], latest[1] = np.array(twist), time.monotonic()
+        log.write(json.dumps({"t": time.time(), "stamp": msg.header.stamp.to_nsec(), "frame": msg.header.frame_id,
+                              "twist": twist, "angles": angles}) + "\n")
+
+    rospy.Subscriber("/arm_controller/cartesian_twist/command", TwistStamped, on_twist, queue_size=1,
+                     tcp_nodelay=True)
+    states = rospy.Publisher("/joint_states", JointState, queue_size=1, tcp_nodelay=True)
+    grasps = Gripper(scene, config.grasp_position_tol, config.grasp_angle_tol)
+
+    def execute(goal) -> None:  # type: ignore[no-untyped-def]
+        result = msgs["GripperCommandResult"]()
+        with lock:
+            pin.framesForwardKinematics(model, data, q)
+            placement = pin.SE3(data.oMf[frame])
+        if goal.command.position >= 0.05:
+            end, stalled = 0.05, False
+        else:
+            _target, p, a = grasps.nearest(placement)
+            stalled = p <= config.grasp_position_tol and a <= config.grasp_angle_tol
+            end = OBJECT_WIDTH / 2 if stalled else goal.command.position / 2
+        time.sleep(GRIPPER_TRAVEL_S)
+        fingers[0] = end
+        result.position, result.effort = 2 * end, goal.command.max_effort if stalled else 0.0
+        result.stalled, result.reached_goal = stalled, not stalled
+        server.set_succeeded(result)
+
+    server = actionlib.SimpleActionServer("/gripper_controller/gripper_action", msgs["GripperCommandAction"],
+                                          execute, auto_start=False)
+    server.start()
+    names = [j.name for j in ARM_JOINTS] + ["torso_lift_joint", "l_gripper_finger_joint", "r_gripper_finger_joint"]
+    dt = 1.0 / RATE_HZ
+    next_at = time.monotonic()
+    print("fetch stand-in ready", flush=True)
+    while not stop.is_set() and not rospy.is_shutdown():
+        with lock:
+            twist, at = latest
+            dq = np.zeros(model.nv)
+            if twist is not None and time.monotonic() - at <= CONTROLLER_TIMEOUT_S and np.any(twist):
+                J = pin.computeFrameJacobian(model, data, q, frame, pin.ReferenceFrame.LOCAL_WORLD_ALIGNED)
+                dq = limited_joint_velocity(J, twist, to_angles(model, q), dt, config.ik_damping,
+                                            config.ik_singular_threshold)
+                q = clamp_configuration(model, pin.integrate(model, q, dq * dt))
+            angles = to_angles(model, q)
+        msg = JointState()
+        msg.header.stamp = rospy.Time.now()
+        msg.name = names
+        msg.position = angles.tolist() + [DEFAULT_TORSO_HEIGHT, fingers[0], fingers[0]]
+        msg.velocity = dq.tolist() + [0.0, 0.0, 0.0]
+        msg.effort = [0.0] * len(names)
+        states.publish(msg)
+        next_at += dt
+        stop.wait(max(0.0, next_at - time.monotonic()))
+    rospy.signal_shutdown("stand-in stopping")
+    log.close()
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())
