@@ -74,6 +74,7 @@ class MeasuredArm:
         """The body points at the measured configuration."""
         return self.points_at(self.q)
 
-    def jacobian(self) -> np.ndarray:
-        """gripper_link's 6 x 7 Jacobian (LOCAL_WORLD_ALIGNED: the rig's twist convention)."""
-        return pin.computeFrameJacobian(self.model, self.data, self.q, self.gripper_frame, _LWA)
+    def jacobian(self, q: np.ndarray | None = None) -> np.ndarray:
+        """gripper_link's 6 x 7 Jacobian at ``q`` (default: the measured configuration),
+        LOCAL_WORLD_ALIGNED: the rig's twist convention."""
+        return pin.computeFrameJacobian(self.model, self.data, self.q if q is None else q, self.gripper_frame, _LWA)

@@ -61,7 +61,7 @@ class Bridge:
     def __init__(self, node: Node, scene: Scene, sim: SimConfig, ros: RosConfig) -> None:
         self.node, self.scene, self.sim, self.ros = node, scene, sim, ros
         self.arm = MeasuredArm(sim.torso_height)
-        self.guard = TwistGuard(scene, sim, ros.lookahead_s, ros.joint_limit_margin)
+        self.guard = TwistGuard(scene, sim, ros.lookahead_s, ros.joint_limit_margin, ros.guard_clearance)
         self.gripper = RealGripper(scene, sim.grasp_position_tol, sim.grasp_angle_tol)
         self.start = se3_of(scene.start_pose)
         self.link = None  # set by attach()
@@ -118,7 +118,9 @@ class Bridge:
 
     # --- a tick ---
     def step(self) -> tuple[float, ...]:
-        """Publish the newest state (if a new joint state came) and the twist to send; returns it."""
+        """Publish the newest state (if a new joint state came) and the twist to send; returns it.
+        The twist's stamp is the wall clock at the decision, taken with the decision, so its
+        header says when the bridge last judged a command fresh (tests bound it by that)."""
         sample = self._joints.peek()
         fresh = sample is not None and time.monotonic() - self._joints.received_at <= self.ros.joint_state_timeout_s
         twist: tuple[float, ...] = ZERO
@@ -131,17 +133,15 @@ class Bridge:
                     self._take(sample)  # type: ignore[arg-type]
                 twist, request = self._decide()
             self.sent = twist
+            stamp_ns = time.time_ns()
         if request != "none" and self.link is not None:
             self.link.send_gripper(request)
-        self._send(twist)
-        return twist
-
-    def _send(self, twist: tuple[float, ...]) -> None:
         if self.link is not None:
-            self.link.publish_twist(twist)
+            self.link.publish_twist(twist, stamp_ns)
         self.node.counters["twists"] += 1
         if not any(twist):
             self.node.counters["zero_twists"] += 1
+        return twist
 
     def _take(self, sample: JointSample) -> None:
         self._processed = sample

@@ -47,6 +47,11 @@ class RosConfig:
     joint_state_timeout_s: float = 0.1
     #: A bounded joint may not be driven closer than this (rad) to its limit.
     joint_limit_margin: float = 0.05
+    #: The guard keeps the arm this far (m) inside robot_sim's limits (the table grown by this
+    #: much more, the workspace box shrunk by it): what the arm really does may differ a little
+    #: from the guard's prediction (a joint state up to a period old, the controller's own IK; at
+    #: a stretched elbow, tens of micrometres were seen), and that difference must not reach the limits.
+    guard_clearance: float = 0.002
     #: Each twist is checked against where it takes the arm over this horizon (s): a twist
     #: is followed for up to the command timeout, plus a joint-state period.
     lookahead_s: float = 0.11
@@ -69,6 +74,7 @@ class RosConfig:
         "gripper_max_effort": (0.0, 1000.0),
         "joint_state_timeout_s": (0.001, 5.0),
         "joint_limit_margin": (0.0, 0.5),
+        "guard_clearance": (0.0, 0.05),
         "lookahead_s": (0.001, 1.0),
         "master_check_s": (0.01, 10.0),
         "reset_speed": (0.001, 1.0),

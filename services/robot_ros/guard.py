@@ -4,13 +4,18 @@ the arm, before it goes to the robot.
 robot_sim checks each step it integrates; a real arm follows a twist for as long as it is sent
 (and its controller keeps the last one for a while), so the bridge checks where the twist would
 take the arm over ``lookahead_s`` (the command timeout plus a joint-state period) from the
-measured configuration, integrating the joint velocities of the same damped least-squares IK
-robot_sim uses (a Cartesian controller's own IK differs a little; the horizon and the table
-margin cover that):
+measured configuration: the motion is integrated in ``SUBSTEPS`` steps, each through the same
+damped least-squares IK with joint velocity and position limits that robot_sim uses (the
+Jacobian taken again at each step, so a turning or nearly stretched arm is followed along its
+curve), and every step's body points are judged. (A Cartesian controller's own IK may move the
+elbow a little differently; the table margin stands for that, as it does for the links'
+thickness.)
 
 1. speed: scaled as a whole into ``max_linear_speed`` / ``max_angular_speed``
    (robot_sim's limits.within_speed_limits); non-finite twists are refused (zero);
-2. table and workspace (robot_sim's limits.BodyLimits on body.py's points): a twist that takes
+2. table and workspace (robot_sim's limits.BodyLimits on body.py's points, ``guard_clearance``
+   stricter than robot_sim's so that the real motion's departure from the prediction stays
+   within robot_sim's own): a twist that takes
    any point deeper than it is now loses, per such point, its linear component into the
    boundary (the direction out, ``escapes``), then is cut to the largest fraction that passes
    (bisection); none passes: zero;
@@ -29,15 +34,17 @@ import pinocchio as pin
 
 from common.messages import Scene
 from services.robot_sim.config import SimConfig
-from services.robot_sim.ik import damped_solve
+from services.robot_sim.ik import clamp_configuration, limited_joint_velocity
 from services.robot_sim.limits import BodyLimits, within_speed_limits
-from services.robot_sim.model import bounded_mask, lower_limits, upper_limits
+from services.robot_sim.model import bounded_mask, lower_limits, to_angles, upper_limits
 from services.robot_ros.arm import MeasuredArm
 
 __all__ = ["TwistGuard", "Verdict", "ZERO"]
 
 ZERO = (0.0,) * 6
 _BISECTIONS = 8
+#: Steps the horizon is integrated in (each judged).
+SUBSTEPS = 4
 _SLIDE_ROUNDS = 3
 #: Depths may grow by this much (m) and still count as not deeper (rounding of the FK).
 _EPS = 1e-9
@@ -56,9 +63,12 @@ class Verdict:
 class TwistGuard:
     """Checks twists against the limits from an arm's measured configuration."""
 
-    def __init__(self, scene: Scene, sim: SimConfig, lookahead_s: float, joint_margin: float) -> None:
+    def __init__(self, scene: Scene, sim: SimConfig, lookahead_s: float, joint_margin: float,
+                 clearance: float = 0.0) -> None:
         self.sim = sim
-        self.limits = BodyLimits(scene.table, sim.table_margin, sim.workspace_min, sim.workspace_max)
+        # robot_sim's limits, ``clearance`` stricter: the prediction's error must not reach them
+        self.limits = BodyLimits(scene.table, sim.table_margin + clearance,
+                                 [v + clearance for v in sim.workspace_min], [v - clearance for v in sim.workspace_max])
         self.horizon = float(lookahead_s)
         bounded = bounded_mask()
         self._bounded = bounded
@@ -108,18 +118,27 @@ class TwistGuard:
     def _ok(self, arm: MeasuredArm, J: np.ndarray, v: np.ndarray, now_depths: np.ndarray,
             now_excess: np.ndarray) -> tuple[bool, np.ndarray | None]:
         """Whether following ``v`` for the horizon takes no point deeper and no joint further
-        into its margin; the points that would go deeper (None when only joints fail)."""
+        into its margin at any step; the points that would go deeper (None when only joints fail)."""
         c = self.sim
-        dq = damped_solve(J, v, c.ik_damping, c.ik_singular_threshold)
-        q = pin.integrate(arm.model, arm.q, dq * self.horizon)
-        angles = arm.angles + dq * self.horizon  # the continuous joints have no limit to check
-        points = arm.points_at(q)
+        dt = self.horizon / SUBSTEPS
+        q, angles, jac = arm.q, arm.angles, J
+        ok: tuple[bool, np.ndarray | None] = (True, None)
+        for k in range(SUBSTEPS):
+            if k:
+                jac = arm.jacobian(q)
+            dq = limited_joint_velocity(jac, v, angles, dt, c.ik_damping, c.ik_singular_threshold)
+            q = clamp_configuration(arm.model, pin.integrate(arm.model, q, dq * dt))
+            angles = to_angles(arm.model, q)
+            points = arm.points_at(q)
+            deeper = self.limits.depths(points) > now_depths + _EPS
+            if deeper.any():
+                ok = (False, points[deeper])
+                break
+            if not np.all(self._joint_excess(angles) <= now_excess + _EPS):
+                ok = (False, None)
+                break
         pin.framesForwardKinematics(arm.model, arm.data, arm.q)  # back at the measured configuration
-        deeper = self.limits.depths(points) > now_depths + _EPS
-        joints_ok = bool(np.all(self._joint_excess(angles) <= now_excess + _EPS))
-        if not deeper.any():
-            return joints_ok, None
-        return False, points[deeper]
+        return ok
 
     def _largest_fraction(self, arm: MeasuredArm, J: np.ndarray, v: np.ndarray, now_depths: np.ndarray,
                           now_excess: np.ndarray) -> np.ndarray | None:

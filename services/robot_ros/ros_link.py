@@ -131,9 +131,10 @@ class RosLink:
         self.seq = 0
 
     # --- out ---
-    def publish_twist(self, twist: tuple[float, ...]) -> None:
+    def publish_twist(self, twist: tuple[float, ...], stamp_ns: int) -> None:
+        """A TwistStamped of ``twist`` stamped ``stamp_ns`` (wall clock: ROS time on a real robot)."""
         msg = self._TwistStamped()
-        msg.header.stamp = self._rospy.Time.now()
+        msg.header.stamp = self._rospy.Time(stamp_ns // 1_000_000_000, stamp_ns % 1_000_000_000)
         msg.header.frame_id = self.config.twist_frame
         msg.twist.linear.x, msg.twist.linear.y, msg.twist.linear.z = twist[:3]
         msg.twist.angular.x, msg.twist.angular.y, msg.twist.angular.z = twist[3:]
