@@ -45,10 +45,13 @@ def main(argv: list[str] | None = None) -> int:
     parser = argparse.ArgumentParser(prog="python -m tests.ros_pusher")
     parser.add_argument("--rig", required=True)
     parser.add_argument("--connect", required=True)
+    parser.add_argument("--mode", choices=("peer", "client"), default="peer",
+                        help="client: its one link is the one to the router (for cutting it)")
     parser.add_argument("--twist", help="six comma-separated numbers (default: a slow circle)")
     args = parser.parse_args(argv)
     twist = tuple(float(v) for v in args.twist.split(",")) if args.twist else None
-    opts = SessionOptions(rig=args.rig, connect=(args.connect,), listen=("tcp/127.0.0.1:0",))
+    listen = ("tcp/127.0.0.1:0",) if args.mode == "peer" else ()
+    opts = SessionOptions(rig=args.rig, mode=args.mode, connect=(args.connect,), listen=listen)
     stop = threading.Event()
     with Node("arbiter", opts) as node:
         Pusher(node, (lambda state: twist) if twist else None)

@@ -170,6 +170,7 @@ def test_the_limits_hold_on_the_real_arm_whatever_the_arbiter_asks(tmp_path, rig
             with stranger:
                 pub = stranger.publisher(Topic.ROBOT_COMMAND)
                 ros.pusher("--twist", "0.2,0.1,-1.0,0.0,0.0,0.6")
+                assert _moving(ros.twist_log, time.time()), "the arm never moved"
 
                 def low() -> bool:
                     records = read_twists(ros.twist_log)[-50:]
@@ -212,14 +213,14 @@ def _late_moving(path, t: float) -> list[dict]:
     return [r for r in read_twists(path) if any(r["twist"]) and r["stamp"] * 1e-9 > t + STOP_BOUND_S]
 
 
-RUNS = 3
+RUNS = 10
 
 
 @needs_ros
 @pytest.mark.timeout(300)
 def test_stop_arbiter_kill_and_link_loss_zero_the_twist(tmp_path, rig):
     """With an arbiter moving the arm: the study's ``stop``, the arbiter SIGKILLed, and the rig's
-    link cut (the router SIGKILLed) each bring zero twists: none non-zero stamped later than
+    link cut (the router SIGKILLed, the arbiter a client of it) each bring zero twists: none non-zero stamped later than
     150 ms after it (the bridge stamps a twist when it decides it). The wall time to the first
     zero twist the Fetch received is printed."""
     measured: dict[str, list[float]] = {"stop": [], "arbiter SIGKILL": [], "link cut": []}
@@ -240,7 +241,7 @@ def test_stop_arbiter_kill_and_link_loss_zero_the_twist(tmp_path, rig):
                 measured["arbiter SIGKILL"].append(_first_zero_after(ros.twist_log, t))
                 assert _late_moving(ros.twist_log, t) == []
         for _ in range(RUNS):
-            ros.pusher()
+            ros.pusher("--mode", "client")  # its only link to the bridge is through the router
             assert _moving(ros.twist_log, time.time())
             t = time.time()
             ros.stop("router", signal.SIGKILL)
