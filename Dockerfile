@@ -8,6 +8,10 @@
 # script fills it on the host), else from the package index (gcc is then installed in the
 # build stage only, for evdev's sdist). The final stage has the virtualenv and the sources only.
 ARG BASE_IMAGE=python:3.11-slim
+# ROS_PACKAGES: Debian packages the final stage needs besides (the ROS bridge's rospy and messages:
+# docker-compose.ros.yml). Installed only when the base lacks them; deploy/build-images.sh --ros
+# builds a base that has them, so its build needs no network.
+ARG ROS_PACKAGES=""
 
 FROM ${BASE_IMAGE} AS deps
 ENV PIP_DISABLE_PIP_VERSION_CHECK=1 PIP_NO_CACHE_DIR=1 PIP_ROOT_USER_ACTION=ignore
@@ -31,6 +35,12 @@ COPY deploy/trim-venv.py /tmp/trim-venv.py
 RUN python3 /tmp/trim-venv.py /opt/venv
 
 FROM ${BASE_IMAGE}
+ARG ROS_PACKAGES
+RUN missing=""; for p in $ROS_PACKAGES; do dpkg -s "$p" >/dev/null 2>&1 || missing="$missing $p"; done; \
+    if [ -n "$missing" ]; then \
+        apt-get update -qq && apt-get install -y -qq --no-install-recommends $missing >/dev/null \
+        && rm -rf /var/lib/apt/lists/*; \
+    fi
 # pinocchio's wheels link the system's OpenMP and quadmath runtimes (the local base has them).
 RUN if ! ldconfig -p | grep -q 'libgomp.so.1 ' || ! ldconfig -p | grep -q 'libquadmath.so.0 '; then \
         apt-get update -qq && apt-get install -y -qq --no-install-recommends libgomp1 libquadmath0 >/dev/null \

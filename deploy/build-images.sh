@@ -12,7 +12,12 @@
 #      BASE_IMAGE=the base image, pip installing from deploy/wheels with --no-index; docker's
 #      layer cache makes a rebuild with unchanged pyproject.toml take seconds.
 #
-# Usage: deploy/build-images.sh [--base-only] [--no-project]
+# --ros: the ROS bridge's image instead (docker-compose.ros.yml): the base also gets Debian's
+#   rospy, actionlib, genpy and the sensor/geometry messages from debootstrap (SC_BASE_IMAGE default
+#   sc-rig-base-ros:bookworm), and the project image built on it is SC_IMAGE default
+#   shared-control-rig-ros:latest. Same Dockerfile, same wheels, no network in the docker build.
+#
+# Usage: deploy/build-images.sh [--base-only] [--no-project] [--ros]
 # Environment: SC_BASE_IMAGE, SC_IMAGE, SC_DOCKER_CACHE (default ~/.cache/sc-rig-docker),
 #   PYTHON (Python 3.11 used for pip; default .venv/bin/python, else python3),
 #   DEBIAN_MIRROR (default http://deb.debian.org/debian).
@@ -22,8 +27,15 @@ set -euo pipefail
 
 ROOT=$(cd "$(dirname "$0")/.." && pwd)
 cd "$ROOT"
-BASE_IMAGE=${SC_BASE_IMAGE:-sc-rig-base:bookworm}
-IMAGE=${SC_IMAGE:-shared-control-rig:latest}
+ros=0
+for arg in "$@"; do if [[ $arg == --ros ]]; then ros=1; fi; done
+if [[ $ros == 1 ]]; then
+    BASE_IMAGE=${SC_BASE_IMAGE:-sc-rig-base-ros:bookworm}
+    IMAGE=${SC_IMAGE:-shared-control-rig-ros:latest}
+else
+    BASE_IMAGE=${SC_BASE_IMAGE:-sc-rig-base:bookworm}
+    IMAGE=${SC_IMAGE:-shared-control-rig:latest}
+fi
 CACHE=${SC_DOCKER_CACHE:-${XDG_CACHE_HOME:-$HOME/.cache}/sc-rig-docker}
 MIRROR=${DEBIAN_MIRROR:-http://deb.debian.org/debian}
 WHEELS=deploy/wheels
@@ -35,7 +47,8 @@ for arg in "$@"; do
     case $arg in
         --base-only) base_only=1 ;;
         --no-project) project=0 ;;
-        -h|--help) sed -n '2,21p' "$0"; exit 0 ;;
+        --ros) ;;
+        -h|--help) sed -n '2,26p' "$0"; exit 0 ;;
         *) echo "build-images: unknown argument $arg" >&2; exit 2 ;;
     esac
 done
@@ -47,9 +60,15 @@ took() { awk -v a="$1" -v b="$(now)" 'BEGIN { printf "%.1f", b - a }'; }
 # --- 1. base image --------------------------------------------------------------------------
 SUITE=bookworm
 INCLUDE=python3,python3-venv,python3-pip,libgomp1,libquadmath0  # pinocchio needs libgomp, boost libquadmath
+ROS_PACKAGES="python3-rospy python3-sensor-msgs python3-geometry-msgs python3-actionlib python3-genpy"
+FLAVOUR=""
+if [[ $ros == 1 ]]; then
+    INCLUDE=$INCLUDE,${ROS_PACKAGES// /,}
+    FLAVOUR=ros-
+fi
 RECIPE="debootstrap --variant=minbase --include=$INCLUDE $SUITE; trimmed; v1"
 KEY=$(printf '%s' "$RECIPE" | sha256sum | cut -c1-16)
-TARBALL=$CACHE/base-$SUITE-$KEY.tar
+TARBALL=$CACHE/base-$FLAVOUR$SUITE-$KEY.tar
 
 build_base() {
     local t0 have
@@ -76,7 +95,7 @@ build_base() {
                "$rootfs"/usr/share/locale/* "$rootfs"/var/log/*.log "$rootfs"/etc/resolv.conf \
                "$rootfs"/etc/hostname
         tar --numeric-owner -C "$rootfs" -cf "$TARBALL.tmp" . && mv "$TARBALL.tmp" "$TARBALL"
-        find "$CACHE" -maxdepth 1 -name "base-*.tar" ! -path "$TARBALL" -delete  # other recipes' roots
+        find "$CACHE" -maxdepth 1 -name "base-$FLAVOUR$SUITE-*.tar" ! -path "$TARBALL" -delete  # this flavour's other recipes
         rm -rf "$rootfs"
         trap - EXIT
     else
@@ -140,7 +159,9 @@ build_project() {
     local old_image old_deps deps
     old_image=$(docker image inspect --format '{{.Id}}' "$IMAGE" 2>/dev/null || true)
     old_deps=$(docker image inspect --format '{{.Id}}' "$IMAGE-deps" 2>/dev/null || true)
-    DOCKER_BUILDKIT=0 docker build --network host --build-arg BASE_IMAGE="$BASE_IMAGE" -t "$IMAGE" . \
+    local ros_arg=()
+    if [[ $ros == 1 ]]; then ros_arg=(--build-arg "ROS_PACKAGES=$ROS_PACKAGES"); fi
+    DOCKER_BUILDKIT=0 docker build --network host --build-arg BASE_IMAGE="$BASE_IMAGE" "${ros_arg[@]}" -t "$IMAGE" . \
         >"$CACHE/build.log" 2>&1 || { tail -30 "$CACHE/build.log" >&2; log "docker build failed (log: $CACHE/build.log)"; exit 1; }
     # The last " ---> ID" before the second FROM is the dependency stage's image.
     deps=$(awk '/^Step [0-9]+\/[0-9]+ : FROM /{ if (++n == 2) { print id; exit } } /^ ---> [0-9a-f]+$/{ id = $2 }' "$CACHE/build.log")

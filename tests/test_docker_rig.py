@@ -77,6 +77,8 @@ COMBINATIONS = [
     ("docker-compose.yml", "docker-compose.override.yml", "docker-compose.gamepad.yml"),
     ("docker-compose.yml", "docker-compose.override.yml", "docker-compose.session.yml"),
     ("docker-compose.yml", "docker-compose.override.yml", "docker-compose.session.yml", "docker-compose.gamepad.yml"),
+    ("docker-compose.yml", "docker-compose.override.yml", "docker-compose.ros.yml"),
+    HOST_FILES + ("docker-compose.ros.yml",),
 ]
 
 
@@ -105,6 +107,10 @@ def test_compose_files_validate(files):
     if "docker-compose.session.yml" in files:
         assert "- --console" in text and "- web" in text
         assert ("- browser" in text) != ("docker-compose.gamepad.yml" in files)  # the pad file, last, wins
+    if "docker-compose.ros.yml" in files:  # the bridge in robot_sim's place, on the host's network
+        sim = re.search(r"^  robot_sim:\n(.*?)(?=^  \S)", block, re.M | re.S).group(1)
+        assert "- robot_ros" in sim and "ROS_MASTER_URI" in sim and "ROS_IP" in sim and "network_mode: host" in sim
+        assert "shared-control-rig-ros" in sim
     if "docker-compose.gamepad.yml" in files:
         assert "- gamepad" in text and "c 13:* rmw" in text and "/dev/input:/dev/input" in text
 

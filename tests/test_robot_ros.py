@@ -12,6 +12,7 @@ skip and say what to install (``make system`` installs it as root where apt-get 
 from __future__ import annotations
 
 import json
+import math
 import os
 import signal
 import subprocess
@@ -119,11 +120,12 @@ def _counters(node: Node) -> dict[str, int]:
 
 @needs_ros
 @pytest.mark.timeout(240)
-def test_a_trial_of_the_simulated_operator_runs_through_ros_to_a_grasp(tmp_path, rig):
+def test_trials_of_the_simulated_operator_run_through_ros_to_a_grasp(tmp_path, rig):
     """The rig's inference, arbiter and simulated operator (processes) and an orchestrator run
-    a trial on the bridge and the stand-in Fetch: the grasp succeeds through the gripper action,
-    the measures come from the bridge's RobotStates, and every twist the Fetch got was within
-    the limits."""
+    two trials on the bridge and the stand-in Fetch: each grasp succeeds through the gripper
+    action, the measures come from the bridge's RobotStates (the orchestrator's TrialLog, as on
+    robot_sim), the second trial's reset releases the first object and brings the arm back to
+    the start pose before the trial starts, and every twist the Fetch got was within the limits."""
     from rig.launcher import RigProcesses
     from rig.orchestrator import Orchestrator
 
@@ -139,13 +141,22 @@ def test_a_trial_of_the_simulated_operator_runs_through_ros_to_a_grasp(tmp_path,
             orch = Orchestrator(node, scene, max_attempt_s=60.0, ack_timeout_s=30.0)
             orch.wait_ready(60.0)
             measures = orch.run_trial("B", 0.99, seed=1)
+            holding = [s for s in states if s.held_object == "B"]
+            # the next trial's reset opens the gripper and drives the arm back to the start pose
+            # (answered only once it is there), so the arm starts the trial where robot_sim's would
+            second = orch.run_trial("C", 0.99, seed=1)
             codes = procs.stop()
         assert ros.stop("bridge") == 0, ros.log("bridge")[-3000:]
-    assert measures.success, (measures, ros.log("bridge")[-3000:])
+    assert measures.success and second.success, (measures, second, ros.log("bridge")[-3000:])
+    assert holding, "no state held B"
+    last_trial = max(s.trial_id for s in states)
+    start = next(s for s in states if s.trial_id == last_trial)  # the reset's state
+    assert start.held_object is None and start.tick > holding[-1].tick
+    assert math.dist(start.gripper_pose.position, scene.start_pose.position) <= RosConfig().reset_position_tol
     assert measures.time_to_grasp_s is not None and measures.time_to_grasp_s > 0.0
     assert measures.input_ticks > 0 and measures.grasp is not None
-    assert [e.outcome for e in events if e.outcome != "release"][-1] == "success" and events[-1].object == "B"
-    assert any(s.held_object == "B" for s in states)
+    outcomes = [(e.outcome, e.object) for e in events]
+    assert ("success", "B") in outcomes and ("release", "B") in outcomes and outcomes[-1] == ("success", "C")
     stamps = [s.stamp_ns for s in states]
     assert stamps == sorted(stamps) and len(set(stamps)) == len(stamps)  # the robot's clock, never back
     assert all(c == 0 for c in codes.values()), codes
