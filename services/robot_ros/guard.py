@@ -17,8 +17,8 @@ thickness.)
    stricter than robot_sim's so that the real motion's departure from the prediction stays
    within robot_sim's own): a twist that takes
    any point deeper than it is now loses, per such point, its linear component into the
-   boundary (the direction out, ``escapes``), then is cut to the largest fraction that passes
-   (bisection); none passes: zero;
+   boundary (the direction out, ``escapes``), then is cut to the largest fraction of that that
+   passes (bisection); none passes: zero;
 3. joints: no bounded joint may end within ``joint_limit_margin`` of its limit unless it moves
    away from it; checked the same way.
 
@@ -42,7 +42,7 @@ from services.robot_ros.arm import MeasuredArm
 __all__ = ["TwistGuard", "Verdict", "ZERO"]
 
 ZERO = (0.0,) * 6
-_BISECTIONS = 8
+_BISECTIONS = 6  # the fraction kept to 1/64 of the twist
 #: Steps the horizon is integrated in (each judged).
 SUBSTEPS = 4
 _SLIDE_ROUNDS = 3
@@ -105,10 +105,9 @@ class TwistGuard:
             ok, bad_points = self._ok(arm, J, slid, now_depths, now_excess)
             if ok:
                 return Verdict(tuple(slid.tolist()), speed_scaled=scaled is not None, cut=True)
-        for base in (slid, v):
-            best = self._largest_fraction(arm, J, base, now_depths, now_excess)
-            if best is not None:
-                return Verdict(tuple(best.tolist()), speed_scaled=scaled is not None, cut=True)
+        best = self._largest_fraction(arm, J, slid, now_depths, now_excess)
+        if best is not None:
+            return Verdict(tuple(best.tolist()), speed_scaled=scaled is not None, cut=True)
         return Verdict(ZERO, speed_scaled=scaled is not None, cut=True)
 
     def _joint_excess(self, angles: np.ndarray) -> np.ndarray:
@@ -130,10 +129,11 @@ class TwistGuard:
             q = clamp_configuration(arm.model, pin.integrate(arm.model, q, dq * dt))
             angles = to_angles(arm.model, q)
             points = arm.points_at(q)
-            deeper = self.limits.depths(points) > now_depths + _EPS
-            if deeper.any():
-                ok = (False, points[deeper])
-                break
+            if not self.limits.allowed(points):  # (the cheap test first: nothing near a boundary)
+                deeper = self.limits.depths(points) > now_depths + _EPS
+                if deeper.any():
+                    ok = (False, points[deeper])
+                    break
             if not np.all(self._joint_excess(angles) <= now_excess + _EPS):
                 ok = (False, None)
                 break

@@ -94,6 +94,16 @@ def _init_node_keeping_logging(rospy) -> None:  # type: ignore[no-untyped-def]
     root.handlers[:] = handlers
     root.setLevel(level)
     logging.getLogger("rospy").setLevel(logging.WARNING)  # its connection chatter is not the rig's news
+    logging.getLogger("rosout").addFilter(_StaleGoalStatus())
+
+
+class _StaleGoalStatus:
+    """Drops actionlib's "Got a transition callback on a goal handle that we're not tracking":
+    SimpleActionClient forgets a finished goal when the next is sent, and the server's status
+    array names the old goal for a while longer. Harmless, but logged as an ERROR."""
+
+    def filter(self, record) -> bool:  # type: ignore[no-untyped-def]
+        return "goal handle that we're not tracking" not in str(record.msg)
 
 
 class RosLink:
