@@ -28,4 +28,3 @@ services:
       SC_ARGS: ${SC_ROBOT_ROS_ARGS:-}
       ROS_MASTER_URI: ${ROS_MASTER_URI:-http://localhost:11311}
       ROS_IP: ${ROS_IP:-127.0.0.1}
-      ROS_HOME: /tmp/ros
