@@ -1,5 +1,8 @@
 """The rig in containers, for real: build the images, bring the compose rig up, run a study.
 
+``test_ros_bridge_image_builds_offline`` (engine needed) builds the ROS bridge's image the same
+way (``build-images.sh --ros``) and checks rospy and the generated gripper action in it.
+
 ``test_compose_files_validate`` runs wherever docker-compose (or ``docker compose``) is
 installed, engine or not: every combination of the compose files the README names must pass
 ``config``, and the router image must be the eclipse/zenoh release of the installed
@@ -288,3 +291,20 @@ def test_compose_rig_runs_a_study(engine, record_property):
         print("docker timings: " + ", ".join(f"{k} {v:.1f}" for k, v in times.items()))
     assert down.returncode == 0, down.stderr
     assert _leftovers(project) == {"containers": [], "volumes": [], "networks": []}
+
+
+@pytest.mark.timeout(1800)
+def test_ros_bridge_image_builds_offline(engine):
+    """deploy/build-images.sh --ros: a debootstrap base with Debian's rospy and the project image
+    on it, no registry and no package index in the build; in it the bridge imports rospy and
+    generates control_msgs' GripperCommandAction with its real md5sum, and refuses lockstep."""
+    build = _run([str(ROOT / "deploy" / "build-images.sh"), "--ros"], timeout=1700)
+    print("ros image timings: " + ", ".join(line[5:] for line in build.stdout.splitlines() if line.startswith("time ")))
+    image = "shared-control-rig-ros:latest"
+    probe = ("from services.robot_ros.ros_import import import_ros; import_ros(); import rospy; "
+             "from services.robot_ros.control_msgs import classes; print(classes()['GripperCommandAction']._md5sum)")
+    out = _run(["docker", "run", "--rm", "--network", "host", image, "python", "-c", probe], timeout=120)
+    assert out.stdout.split()[-1] == "950b2a6ebe831f5d4f4ceaba3d8be01e", out.stdout + out.stderr
+    refused = _run(["docker", "run", "--rm", "--network", "host", "-e", "SC_LOCKSTEP=1", image, "sc-service", "robot_ros"],
+                   timeout=120, check=False)
+    assert refused.returncode == 2 and "lockstep: robot_ros drives a real arm in real time only" in refused.stderr
