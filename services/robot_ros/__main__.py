@@ -94,6 +94,9 @@ def run(args: argparse.Namespace, opts: SessionOptions, stop: threading.Event) -
         bridge.attach(link)
         lost = _watch_master(bridge, link, ros, stop, log)
         if not _first_joint_state(bridge, ros, stop):
+            if stop.is_set():  # stopped while waiting: nothing to say
+                link.shutdown()
+                return
             log.error("no %s within %.0f s from the robot at %s: is the robot's driver running?",
                       ros.joint_states_topic, ros.connect_timeout_s, link.uri)
             link.shutdown()

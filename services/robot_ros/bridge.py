@@ -128,6 +128,10 @@ class Bridge:
         with self._lock:
             if not fresh:
                 self.node.counters["stale_joint_states"] += 1
+                if self._warn.ready():
+                    self.node.log.warning("no joint state from the robot for over %.3f s: zero twist until one comes "
+                                          "(%d ticks so far)", self.ros.joint_state_timeout_s,
+                                          self.node.counters["stale_joint_states"])
             else:
                 if sample is not self._processed:
                     self._take(sample)  # type: ignore[arg-type]
