@@ -10,7 +10,8 @@ the grasp tolerances of a keypoint stalls on the object; elsewhere the fingers c
 
 Every TwistStamped it receives is written to ``--log`` (JSON lines: wall time of receipt, the
 header stamp, the twist and the arm's joint angles when it arrived), so a test checks what the
-bridge sent against where the arm was. It starts at the scene's start configuration.
+bridge sent against where the arm was. It starts at the scene's start configuration. With
+``--object-pose ID=X,Y,Z`` it also plays a lab's tracking system (PoseStamped on /mocap/ID/pose).
 """
 
 from __future__ import annotations
@@ -46,11 +47,14 @@ def main(argv: list[str] | None = None) -> int:
     parser = argparse.ArgumentParser(prog="python -m tests.ros_fetch")
     parser.add_argument("--log", required=True)
     parser.add_argument("--scene", default=str(DEFAULT_SCENE))
+    parser.add_argument("--object-pose", action="append", default=[], metavar="ID=X,Y,Z",
+                        help="publish object ID's pose (base_link, upright) on /mocap/ID/pose at 10 Hz, as a "
+                             "lab's tracking would")
     args = parser.parse_args(argv)
     import_ros()
     import actionlib
     import rospy
-    from geometry_msgs.msg import TwistStamped
+    from geometry_msgs.msg import PoseStamped, TwistStamped
     from sensor_msgs.msg import JointState
 
     from services.robot_ros.control_msgs import classes
@@ -106,9 +110,18 @@ def main(argv: list[str] | None = None) -> int:
     server = actionlib.SimpleActionServer("/gripper_controller/gripper_action", msgs["GripperCommandAction"],
                                           execute, auto_start=False)
     server.start()
+    tracked = []
+    for spec in args.object_pose:
+        object_id, xyz = spec.split("=")
+        pose = PoseStamped()
+        pose.header.frame_id = "base_link"
+        pose.pose.position.x, pose.pose.position.y, pose.pose.position.z = (float(v) for v in xyz.split(","))
+        pose.pose.orientation.w = 1.0
+        tracked.append((rospy.Publisher(f"/mocap/{object_id}/pose", PoseStamped, queue_size=1), pose))
     names = [j.name for j in ARM_JOINTS] + ["torso_lift_joint", "l_gripper_finger_joint", "r_gripper_finger_joint"]
     dt = 1.0 / RATE_HZ
     next_at = time.monotonic()
+    ticks = 0
     print("fetch stand-in ready", flush=True)
     while not stop.is_set() and not rospy.is_shutdown():
         with lock:
@@ -127,6 +140,10 @@ def main(argv: list[str] | None = None) -> int:
         msg.velocity = dq.tolist() + [0.0, 0.0, 0.0]
         msg.effort = [0.0] * len(names)
         states.publish(msg)
+        ticks += 1
+        for publisher, pose in tracked if ticks % 10 == 0 else ():
+            pose.header.stamp = msg.header.stamp
+            publisher.publish(pose)
         next_at += dt
         stop.wait(max(0.0, next_at - time.monotonic()))
     rospy.signal_shutdown("stand-in stopping")

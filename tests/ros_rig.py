@@ -44,8 +44,8 @@ def ros_missing() -> str | None:
 class RosRig:
     """roscore, router, stand-in Fetch; ``bridge()`` and ``pusher()`` start the others."""
 
-    def __init__(self, tmp: Path, rig: str) -> None:
-        self.tmp, self.rig = tmp, rig
+    def __init__(self, tmp: Path, rig: str, fetch_args: tuple[str, ...] = ()) -> None:
+        self.tmp, self.rig, self.fetch_args = tmp, rig, fetch_args
         self.ros_port, self.zenoh_port = free_port(), free_port()
         self.endpoint = f"tcp/127.0.0.1:{self.zenoh_port}"
         self.master = f"http://127.0.0.1:{self.ros_port}"
@@ -87,7 +87,7 @@ class RosRig:
             assert wait_for(lambda: master_alive(self.master) is None, timeout=30.0, every=0.1), self.log("roscore")
             self.module("router", "services.router", "--listen", self.endpoint)
             self._ready("router", "router ready")
-            self.module("fetch", "tests.ros_fetch", "--log", str(self.twist_log))
+            self.module("fetch", "tests.ros_fetch", "--log", str(self.twist_log), *self.fetch_args)
             self._ready("fetch", "fetch stand-in ready")
         except BaseException:
             self.close()

@@ -46,6 +46,7 @@ STOP_BOUND_S = 0.15
     ("twist_topic", "arm_controller/command", "twist_topic: 'arm_controller/command' must be an absolute ROS name"),
     ("gripper_closed_position", 0.15, "gripper_closed_position: 0.15 is outside [0, gripper_open_position 0.1] m"),
     ("reset_motion", "teleport", "reset_motion: 'teleport' is not one of twist, experimenter"),
+    ("object_pose_topic", "/mocap/pose", "object_pose_topic: '/mocap/pose' must be empty or an absolute ROS name"),
 ])
 def test_bad_settings_name_the_field_and_its_range(field, value, expected):
     with pytest.raises(ValueError, match=expected.replace("[", r"\[").replace("]", r"\]").replace("(", r"\(")):
@@ -282,3 +283,25 @@ def test_roscore_killed_zero_twist_clear_error_exit_1(tmp_path, rig):
         assert "ROS master at http://127.0.0.1:" in log and "lost" in log
         last = read_twists(ros.twist_log)[-1]
     assert not any(last["twist"]), last  # the Fetch heard the zero twists: peer links outlive the master
+
+
+@needs_ros
+@pytest.mark.timeout(120)
+def test_objects_follow_the_labs_tracking_when_it_publishes_them(tmp_path, rig):
+    """object_pose_topic set: an object's pose in the RobotStates is where the tracking says; the
+    others stay at the scene's poses."""
+    scene = load_scene()
+    config = tmp_path / "ros.toml"
+    config.write_text('object_pose_topic = "/mocap/{object}/pose"\n')
+    with RosRig(tmp_path, rig, fetch_args=("--object-pose", "C=0.9,0.2,0.8")) as ros:
+        ros.bridge("--ros-config", str(config))
+        with _study(ros) as node:
+            states: list[RobotState] = []
+            node.subscribe(Topic.ROBOT_STATE, states.append)
+            assert wait_for(lambda: states and states[-1].object_poses["C"].position != scene.objects[2].pose.position,
+                            timeout=10.0)
+            last = states[-1]
+        assert ros.stop("bridge") == 0
+    assert scene.objects[2].id == "C"
+    assert last.object_poses["C"].position == pytest.approx((0.9, 0.2, 0.8))
+    assert last.object_poses["A"].position == pytest.approx(scene.objects[0].pose.position)

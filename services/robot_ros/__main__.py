@@ -87,7 +87,8 @@ def run(args: argparse.Namespace, opts: SessionOptions, stop: threading.Event) -
     with Node(SERVICE, opts) as node:
         bridge = Bridge(node, scene, sim, ros)
         try:
-            link = RosLink(ros, bridge.on_joint_state, bridge.on_gripper_result)
+            link = RosLink(ros, bridge.on_joint_state, bridge.on_gripper_result, bridge.on_object_pose,
+                           tuple(o.id for o in scene.objects))
         except MasterLost as exc:
             log.error("%s", exc)
             raise SystemExit(1) from exc

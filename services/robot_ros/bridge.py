@@ -7,6 +7,8 @@ list need no change. Each tick of a ``twist_rate_hz`` loop:
 - a new joint state becomes a RobotState (stamped with the joint state's stamp: the rig's clock
   is the robot's; poses by the project's model, objects from the scene, the held one riding
   with the gripper);
+- the objects are where the scene puts them, or where the lab's tracking says
+  (``object_pose_topic``), the held one riding with the gripper;
 - the twist to send is decided and published as a TwistStamped: zero unless a fresh command of
   the arbiter's session asks otherwise, and then only what the guard (guard.py) lets through
   from where the measured joints put the arm. Zero whenever: no joint state for
@@ -30,8 +32,9 @@ import time
 import numpy as np
 import pinocchio as pin
 
+from common.context import RESTART_GAP, continue_numbering, recover
 from common.keys import Topic
-from common.messages import ControlReply, ControlRequest, GraspEvent, RobotCommand, RobotState, Scene
+from common.messages import ControlReply, ControlRequest, GraspEvent, Pose, RobotCommand, RobotState, Scene
 from common.scene import serve_scene
 from common.service import Latest, Node
 from common.throttle import Throttle
@@ -87,9 +90,14 @@ class Bridge:
         self.sent = ZERO
         self.master_problem: str | None = None
         for name in ("rejected_commands", "speed_clipped_commands", "motion_clipped_ticks", "stale_ticks",
-                     "clock_mismatch_ticks", "stale_joint_states", "zero_twists", "twists"):
+                     "clock_mismatch_ticks", "stale_joint_states", "zero_twists", "twists", "rejected_object_poses"):
             node.counters[name] = 0
         self._warn = Throttle()
+        ctx = recover(node)  # restarted mid-study: the trial and the numbering go on (common/context.py)
+        if ctx is not None and ctx.state_seq:
+            self.tick = ctx.tick + RESTART_GAP - 1  # the first state takes the one tick left, as robot_sim's reset
+            self.trial_id = ctx.trial.trial_id if ctx.trial else 0
+            continue_numbering(self._states, ctx.state_seq + RESTART_GAP)
 
     # --- wiring ---
     def attach(self, link) -> None:  # type: ignore[no-untyped-def]
@@ -111,6 +119,18 @@ class Bridge:
             self._events.put(event)
         self.node.log.info("gripper %s: stalled %s reached_goal %s position %.4f m -> %s", kind, stalled, reached,
                            position, ", ".join(e.outcome for e in events) or "nothing held")
+
+    def on_object_pose(self, object_id: str, frame: str, position: tuple, orientation: tuple) -> None:
+        """rospy's thread: the lab's tracking moved an object (ignored while it is held: it rides
+        with the gripper; refused, and counted, in another frame or not finite)."""
+        values = (*position, *orientation)
+        norm = math.sqrt(sum(v * v for v in orientation)) if all(map(math.isfinite, values)) else 0.0
+        if frame != self.ros.twist_frame or abs(norm - 1.0) > 1e-3:
+            self.node.counters["rejected_object_poses"] += 1
+            return
+        with self._lock:
+            if self.gripper.held != object_id:
+                self.gripper.objects[object_id] = se3_of(Pose(tuple(position), tuple(v / norm for v in orientation)))
 
     def _on_alive(self, service: str, alive: bool) -> None:
         if service == ARBITER_SERVICE:

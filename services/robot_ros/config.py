@@ -36,6 +36,11 @@ class RosConfig:
     twist_frame: str = "base_link"
     #: control_msgs/GripperCommandAction server of the gripper.
     gripper_action: str = "/gripper_controller/gripper_action"
+    #: Where the lab's tracking publishes each object's pose (geometry_msgs/PoseStamped in
+    #: ``twist_frame``), ``{object}`` standing for the scene's object id, e.g.
+    #: "/vrpn_client_node/{object}/pose". Empty: the objects are where the scene puts them (the
+    #: held one rides with the gripper).
+    object_pose_topic: str = ""
     #: Rate (Hz) of TwistStamped commands: the arm controller's 100 Hz.
     twist_rate_hz: float = 100.0
     #: Gripper goal positions (m, the gap between the fingers): Fetch's fingers open to 0.1 m.
@@ -88,6 +93,10 @@ class RosConfig:
             value = getattr(self, name)
             if not (isinstance(value, str) and value.startswith("/") and " " not in value and len(value) > 1):
                 raise ValueError(f"{name}: {value!r} must be an absolute ROS name (/like/this)")
+        topic = self.object_pose_topic
+        if topic and not (isinstance(topic, str) and topic.startswith("/") and "{object}" in topic and " " not in topic):
+            raise ValueError(f"object_pose_topic: {topic!r} must be empty or an absolute ROS name with {{object}} "
+                             "in it (e.g. /vrpn_client_node/{object}/pose)")
         if not (isinstance(self.twist_frame, str) and self.twist_frame and " " not in self.twist_frame):
             raise ValueError(f"twist_frame: {self.twist_frame!r} must be a frame name")
         check_ranges(self, self._RANGES)

@@ -110,10 +110,12 @@ class RosLink:
     """rospy's node, the twist publisher, the joint-state subscriber and the gripper client."""
 
     def __init__(self, config: RosConfig, on_joint_state: Callable[[JointSample], None],
-                 on_gripper_result: Callable[[str, bool, bool, float], None]) -> None:
+                 on_gripper_result: Callable[[str, bool, bool, float], None],
+                 on_object_pose: Callable[[str, str, tuple, tuple], None] | None = None,
+                 objects: tuple[str, ...] = ()) -> None:
         import actionlib
         import rospy
-        from geometry_msgs.msg import TwistStamped
+        from geometry_msgs.msg import PoseStamped, TwistStamped
         from sensor_msgs.msg import JointState
 
         from services.robot_ros.control_msgs import classes
@@ -137,6 +139,15 @@ class RosLink:
                 on_joint_state(sample)
 
         self._js = rospy.Subscriber(config.joint_states_topic, JointState, on_js, queue_size=1, tcp_nodelay=True)
+        self._objects = []
+        if config.object_pose_topic and on_object_pose is not None:
+            for object_id in objects:
+                def on_pose(msg, object_id=object_id) -> None:  # type: ignore[no-untyped-def]
+                    p, o = msg.pose.position, msg.pose.orientation
+                    on_object_pose(object_id, msg.header.frame_id, (p.x, p.y, p.z), (o.x, o.y, o.z, o.w))
+
+                self._objects.append(rospy.Subscriber(config.object_pose_topic.format(object=object_id), PoseStamped,
+                                                      on_pose, queue_size=1))
         self._gripper = actionlib.SimpleActionClient(config.gripper_action, self._gripper_msgs["GripperCommandAction"])
         self.seq = 0
 
