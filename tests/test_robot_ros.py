@@ -305,3 +305,39 @@ def test_objects_follow_the_labs_tracking_when_it_publishes_them(tmp_path, rig):
     assert scene.objects[2].id == "C"
     assert last.object_poses["C"].position == pytest.approx((0.9, 0.2, 0.8))
     assert last.object_poses["A"].position == pytest.approx(scene.objects[0].pose.position)
+
+
+@needs_ros
+@pytest.mark.timeout(240)
+def test_a_bridge_killed_mid_trial_is_a_rig_fault_and_the_trial_runs_again(tmp_path, rig):
+    """SIGKILL the bridge while the simulated operator moves the arm (the Fetch's controller
+    holds the arm once twists stop): the orchestrator records a rig fault, and once the bridge
+    is started again (it asks the study for its context, as robot_sim does) the trial runs
+    again, its reset driving the arm home, to a grasp."""
+    import threading
+
+    from rig.launcher import RigProcesses
+    from rig.orchestrator import Orchestrator
+
+    scene = load_scene()
+    with RosRig(tmp_path, rig) as ros:
+        ros.bridge()
+        with RigProcesses(rig=rig, join=ros.endpoint, services=("inference", "arbiter", "input"),
+                          extra={"input": ["--seed", "2"]}) as procs, _study(ros) as node:
+            orch = Orchestrator(node, scene, max_attempt_s=60.0, ack_timeout_s=30.0)
+            orch.wait_ready(60.0)
+            result: list = []
+            runner = threading.Thread(target=lambda: result.append(orch.run_trial("D", 0.99, seed=2)), daemon=True)
+            runner.start()
+            assert _moving(ros.twist_log, time.time()), "the trial never moved the arm"
+            ros.stop("bridge", signal.SIGKILL)
+            ros.env["SC_RECOVER_S"] = "10"
+            ros.bridge()
+            runner.join(timeout=180)
+            codes = procs.stop()
+        assert ros.stop("bridge") == 0
+    assert result and result[0].success, (result, ros.log("bridge")[-3000:])
+    assert len(orch.faults) == 1 and orch.faults[0].service == "robot_sim", orch.faults
+    assert "study context after" in ros.log("bridge")
+    assert all(c == 0 for c in codes.values()), codes
+    assert twist_violations(read_twists(ros.twist_log), scene, SimConfig()) == []
