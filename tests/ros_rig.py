@@ -149,8 +149,11 @@ def _kill(procs: dict[int, str]) -> None:
 
 
 def read_twists(path: Path) -> list[dict]:
-    """The stand-in Fetch's record of every TwistStamped it received."""
-    return [json.loads(line) for line in path.read_text().splitlines() if line.strip()]
+    """The stand-in Fetch's record of every TwistStamped it received (a last line it is still
+    writing is left for the next read)."""
+    text = path.read_text()
+    complete = text[: text.rfind("\n") + 1]
+    return [json.loads(line) for line in complete.splitlines() if line.strip()]
 
 
 def twist_violations(records: list[dict], scene, sim) -> list[str]:  # type: ignore[no-untyped-def]

@@ -142,13 +142,13 @@ def test_trials_of_the_simulated_operator_run_through_ros_to_a_grasp(tmp_path, r
             orch = Orchestrator(node, scene, max_attempt_s=60.0, ack_timeout_s=30.0)
             orch.wait_ready(60.0)
             measures = orch.run_trial("B", 0.99, seed=1)
-            holding = [s for s in states if s.held_object == "B"]
             # the next trial's reset opens the gripper and drives the arm back to the start pose
             # (answered only once it is there), so the arm starts the trial where robot_sim's would
             second = orch.run_trial("C", 0.99, seed=1)
             codes = procs.stop()
         assert ros.stop("bridge") == 0, ros.log("bridge")[-3000:]
     assert measures.success and second.success, (measures, second, ros.log("bridge")[-3000:])
+    holding = [s for s in states if s.held_object == "B"]  # (the grasp event comes before the states that hold it)
     assert holding, "no state held B"
     last_trial = max(s.trial_id for s in states)
     start = next(s for s in states if s.trial_id == last_trial)  # the reset's state
@@ -221,7 +221,10 @@ def _moving(path, after: float) -> bool:
 
 
 def _late_moving(path, t: float) -> list[dict]:
-    """Non-zero twists stamped (the bridge's decision, ROS header stamp) later than t + STOP_BOUND_S."""
+    """Non-zero twists stamped (the bridge's decision, ROS header stamp) later than t + STOP_BOUND_S,
+    once the Fetch has received twists for twice that long after ``t`` (so that there is
+    something to check: the bridge keeps sending zero twists at 100 Hz)."""
+    assert wait_for(lambda: any(r["t"] > t + 2 * STOP_BOUND_S for r in read_twists(path)), timeout=10.0)
     return [r for r in read_twists(path) if any(r["twist"]) and r["stamp"] * 1e-9 > t + STOP_BOUND_S]
 
 
