@@ -2,11 +2,15 @@
 
 What a Fetch shows the bridge, with the project's pinocchio model as its arm: ``/joint_states``
 at 100 Hz (the seven arm joints, the torso lift, both fingers, stamped with ROS time), the
-arm's Cartesian twist controller on ``/arm_controller/cartesian_twist/command`` (it integrates
-the newest TwistStamped in base_link through damped least-squares IK and the joint limits, and
-stops when none came for ``CONTROLLER_TIMEOUT_S``, as fetch_ros's controller does) and the
+arm's Cartesian twist controller on ``/arm_controller/cartesian_twist/command`` and the
 gripper's ``GripperCommandAction`` server with control_msgs' message definitions (a close within
 the grasp tolerances of a keypoint stalls on the object; elsewhere the fingers close to 0).
+
+The controller does what fetch_ros's robot_controllers/CartesianTwistController does: the newest
+TwistStamped is wrist_roll_link's twist in the root's axes (an empty frame_id stops it), solved
+by damped least squares, all joint speeds scaled down together to at most 0.5 rad/s, joint
+velocity changes limited to 1 rad/s^2 (so a zero twist stops the arm over a few tenths of a
+second), positions clamped to the limits; no twist for 0.5 s and it stops (the arm held).
 
 Every TwistStamped it receives is written to ``--log`` (JSON lines: wall time of receipt, the
 header stamp, the twist and the arm's joint angles when it arrived), so a test checks what the
@@ -30,13 +34,16 @@ from common.scene import DEFAULT_SCENE, load_scene
 from services.robot_ros.ros_import import import_ros
 from services.robot_sim.config import SimConfig
 from services.robot_sim.grasping import Gripper
-from services.robot_sim.ik import clamp_configuration, limited_joint_velocity
+from services.robot_sim.ik import clamp_configuration, damped_solve
 from services.robot_sim.model import ARM_JOINTS, DEFAULT_TORSO_HEIGHT, fetch_model, to_angles
 from services.robot_sim.start import start_configuration
 
 RATE_HZ = 100.0
-#: The controller holds the arm when no twist came for this long (s).
-CONTROLLER_TIMEOUT_S = 0.25
+#: The controller stops (the arm held) when no twist came for this long (s), as fetch_ros's.
+CONTROLLER_TIMEOUT_S = 0.5
+#: fetch_ros's CartesianTwistController: joint speed cap (rad/s) and acceleration limit (rad/s^2).
+JOINT_SPEED = 0.5
+JOINT_ACCEL = 1.0
 #: A stalled close leaves the fingers this far apart (m): the object's width.
 OBJECT_WIDTH = 0.06
 #: How long the fingers take to open or close (s).
@@ -65,6 +72,7 @@ def main(argv: list[str] | None = None) -> int:
     model = fetch_model(DEFAULT_TORSO_HEIGHT)
     data = model.createData()
     frame = model.getFrameId("gripper_link")
+    tip = model.getFrameId("wrist_roll_link")  # the controller's chain ends there
     q = np.array(start_configuration(DEFAULT_TORSO_HEIGHT, scene.start_pose))
     lock = threading.Lock()
     latest: list = [None, 0.0]  # twist, monotonic receipt
@@ -80,8 +88,10 @@ def main(argv: list[str] | None = None) -> int:
         twist = [t.linear.x, t.linear.y, t.linear.z, t.angular.x, t.angular.y, t.angular.z]
         with lock:
             angles = to_angles(model, q).tolist()
-            if msg.header.frame_id == "base_link":
+            if msg.header.frame_id:  # the root's axes (base_link's); empty: stop
                 latest[0], latest[1] = np.array(twist), time.monotonic()
+            else:
+                latest[0] = None
         log.write(json.dumps({"t": time.time(), "stamp": msg.header.stamp.to_nsec(), "frame": msg.header.frame_id,
                               "twist": twist, "angles": angles}) + "\n")
 
@@ -123,14 +133,21 @@ def main(argv: list[str] | None = None) -> int:
     next_at = time.monotonic()
     ticks = 0
     print("fetch stand-in ready", flush=True)
+    dq = np.zeros(model.nv)
     while not stop.is_set() and not rospy.is_shutdown():
         with lock:
             twist, at = latest
-            dq = np.zeros(model.nv)
-            if twist is not None and time.monotonic() - at <= CONTROLLER_TIMEOUT_S and np.any(twist):
-                J = pin.computeFrameJacobian(model, data, q, frame, pin.ReferenceFrame.LOCAL_WORLD_ALIGNED)
-                dq = limited_joint_velocity(J, twist, to_angles(model, q), dt, config.ik_damping,
-                                            config.ik_singular_threshold)
+            if twist is None or time.monotonic() - at > CONTROLLER_TIMEOUT_S:
+                dq = np.zeros(model.nv)  # stopped: the arm held where it is
+            else:
+                J = pin.computeFrameJacobian(model, data, q, tip, pin.ReferenceFrame.LOCAL_WORLD_ALIGNED)
+                target = damped_solve(J, twist, config.ik_damping, config.ik_singular_threshold)
+                fastest = float(np.abs(target).max())
+                if fastest > JOINT_SPEED:
+                    target *= JOINT_SPEED / fastest
+                change = float(np.abs(target - dq).max())
+                scale = min(1.0, JOINT_ACCEL * dt / change) if change > 0.0 else 1.0
+                dq = dq + (target - dq) * scale
                 q = clamp_configuration(model, pin.integrate(model, q, dq * dt))
             angles = to_angles(model, q)
         msg = JointState()

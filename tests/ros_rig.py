@@ -20,6 +20,7 @@ from pathlib import Path
 
 import numpy as np
 
+from services.robot_ros.arm import MeasuredArm
 from tests.conftest import ROOT, free_port, wait_for
 from tests.processes import children
 
@@ -157,35 +158,42 @@ def read_twists(path: Path) -> list[dict]:
 
 
 def twist_violations(records: list[dict], scene, sim) -> list[str]:  # type: ignore[no-untyped-def]
-    """What is wrong with the twists the Fetch received: faster than a speed limit; sent while
-    the arm (at the joints it had when the twist arrived) was inside the table or outside the
-    workspace; or pointing any body point deeper into them over the next controller period
-    (10 ms, moved as the stand-in moves the arm: damped least squares within the joint limits)."""
+    """What is wrong with the twists the Fetch received (wrist_roll_link's, as its controller
+    takes them; the rig's gripper_link twist is the same motion): faster than a speed limit (of
+    gripper_link's origin, the rig's convention); sent while the arm (at the joints it had when
+    the twist arrived) was inside the table or outside the workspace; or pointing any body point
+    deeper into them over the next controller period (10 ms of the twist's damped least-squares
+    joint motion)."""
     import pinocchio as pin
 
-    from services.robot_ros.arm import MeasuredArm
-    from services.robot_sim.ik import clamp_configuration, limited_joint_velocity
+    from services.robot_sim.ik import damped_solve
     from services.robot_sim.limits import BodyLimits
 
     arm = MeasuredArm(sim.torso_height)
+    tip = arm.model.getFrameId("wrist_roll_link")
     limits = BodyLimits(scene.table, sim.table_margin, sim.workspace_min, sim.workspace_max)
     problems = []
     for r in records:
-        v = np.array(r["twist"], dtype=float)
-        lin, ang = float(np.linalg.norm(v[:3])), float(np.linalg.norm(v[3:]))
-        if not (math.isfinite(lin) and math.isfinite(ang)) or lin > sim.max_linear_speed * (1 + 1e-9) \
+        arm.update(np.array(r["angles"]))
+        wire = np.array(r["twist"], dtype=float)
+        w = wire[3:]
+        v = wire[:3] + np.cross(w, arm.origin("gripper_link") - arm.origin("wrist_roll_link"))
+        lin, ang = float(np.linalg.norm(v)), float(np.linalg.norm(w))
+        # (the lever from the wrist to the gripper is taken at the joints the Fetch had when the twist
+        # arrived, up to a period after the bridge's: at 0.9 rad/s, ~0.1 % of the speed)
+        if not (math.isfinite(lin) and math.isfinite(ang)) or lin > sim.max_linear_speed * 1.001 \
                 or ang > sim.max_angular_speed * (1 + 1e-9):
             problems.append(f"too fast at {r['t']:.3f}: |v| {lin:.4f} m/s, |w| {ang:.4f} rad/s")
             continue
-        arm.update(np.array(r["angles"]))
         now = limits.depths(arm.points())
         if now.max() > 0.0:
             problems.append(f"arm {now.max():.6f} m inside the table or outside the workspace at {r['t']:.3f}")
-        if not v.any():
+        if not wire.any():
             continue
-        dq = limited_joint_velocity(arm.jacobian(), v, arm.angles, 0.01, sim.ik_damping, sim.ik_singular_threshold)
-        after = limits.depths(arm.points_at(clamp_configuration(arm.model, pin.integrate(arm.model, arm.q, dq * 0.01))))
+        J = pin.computeFrameJacobian(arm.model, arm.data, arm.q, tip, pin.ReferenceFrame.LOCAL_WORLD_ALIGNED)
+        dq = damped_solve(J, wire, sim.ik_damping, sim.ik_singular_threshold)
+        after = limits.depths(arm.points_at(pin.integrate(arm.model, arm.q, dq * 0.01)))
         if np.any(after > now + 1e-6):
-            problems.append(f"twist {v.round(4).tolist()} at {r['t']:.3f} takes a point "
+            problems.append(f"twist {wire.round(4).tolist()} at {r['t']:.3f} takes a point "
                             f"{float((after - now).max()):.6f} m deeper")
     return problems

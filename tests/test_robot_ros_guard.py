@@ -13,6 +13,7 @@ import pytest
 
 from common.scene import load_scene
 from services.robot_ros.arm import MeasuredArm
+from services.robot_ros.config import RosConfig
 from services.robot_ros.guard import ZERO, TwistGuard
 from services.robot_sim.config import SimConfig
 from services.robot_sim.ik import clamp_configuration, limited_joint_velocity
@@ -31,8 +32,9 @@ def _arm() -> MeasuredArm:
     return arm
 
 
-def _guard(clearance: float = 0.002) -> TwistGuard:
-    return TwistGuard(SCENE, SIM, lookahead_s=0.11, joint_margin=0.05, clearance=clearance)
+def _guard() -> TwistGuard:
+    ros = RosConfig()
+    return TwistGuard(SCENE, SIM, ros.lookahead_s, ros.joint_limit_margin, ros.guard_clearance)
 
 
 def _follow(arm: MeasuredArm, twist) -> None:  # type: ignore[no-untyped-def]

@@ -60,6 +60,10 @@ class MeasuredArm:
         """gripper_link in base_link (a copy)."""
         return pin.SE3(self.data.oMf[self.gripper_frame])
 
+    def origin(self, link: str) -> np.ndarray:
+        """``link``'s origin in base_link at the measured configuration (a copy)."""
+        return np.array(self.data.oMf[self.model.getFrameId(link)].translation)
+
     def link_poses(self) -> list[LinkPose]:
         """Every ARM_LINKS pose, base to tool (the last is gripper_link's)."""
         return [LinkPose(name, pose_of(self.data.oMf[f])) for name, f in self._links]

@@ -157,15 +157,25 @@ class Bridge:
                     self._take(sample)  # type: ignore[arg-type]
                 twist, request = self._decide()
             self.sent = twist
+            wire = self._at_twist_point(twist) if fresh else twist
             stamp_ns = time.time_ns()
         if request != "none" and self.link is not None:
             self.link.send_gripper(request)
         if self.link is not None:
-            self.link.publish_twist(twist, stamp_ns)
+            self.link.publish_twist(wire, stamp_ns)
         self.node.counters["twists"] += 1
         if not any(twist):
             self.node.counters["zero_twists"] += 1
         return twist
+
+    def _at_twist_point(self, twist: tuple[float, ...]) -> tuple[float, ...]:
+        """The rig's twist (gripper_link's origin) as the controller means it (``twist_point``'s
+        origin): the same rigid motion, v + w x (point - gripper)."""
+        if self.ros.twist_point == "gripper_link" or not any(twist[3:]):
+            return twist
+        w = np.array(twist[3:])
+        lever = self.arm.origin(self.ros.twist_point) - self.arm.origin("gripper_link")
+        return tuple((np.array(twist[:3]) + np.cross(w, lever)).tolist()) + tuple(twist[3:])
 
     def _take(self, sample: JointSample) -> None:
         self._processed = sample

@@ -30,10 +30,16 @@ class RosConfig:
     #: sensor_msgs/JointState of every joint, ~100 Hz on a Fetch.
     joint_states_topic: str = "/joint_states"
     #: geometry_msgs/TwistStamped for the arm's Cartesian twist controller (fetch_ros's
-    #: arm_controller/cartesian_twist), in ``twist_frame``.
+    #: robot_controllers/CartesianTwistController on arm_controller/cartesian_twist), in ``twist_frame``.
     twist_topic: str = "/arm_controller/cartesian_twist/command"
-    #: The frame the twist is given in: the rig's twists are gripper_link's origin in base_link.
+    #: The frame_id the twists carry. That controller takes any frame_id but "end_effector_frame"
+    #: as its root's (torso_lift_link: base_link's axes, the torso only lifts), and an empty one
+    #: as "stop the controller", so zero twists are sent with this frame too (the arm is held).
     twist_frame: str = "base_link"
+    #: The link whose origin's velocity the controller's linear part means: its KDL chain ends at
+    #: wrist_roll_link (its tip_name default). The rig's twists are of gripper_link's origin, so
+    #: the bridge sends v + w x (point - gripper) (the same motion). "gripper_link": sent as is.
+    twist_point: str = "wrist_roll_link"
     #: control_msgs/GripperCommandAction server of the gripper.
     gripper_action: str = "/gripper_controller/gripper_action"
     #: Where the lab's tracking publishes each object's pose (geometry_msgs/PoseStamped in
@@ -57,9 +63,12 @@ class RosConfig:
     #: from the guard's prediction (a joint state up to a period old, the controller's own IK; at
     #: a stretched elbow, tens of micrometres were seen), and that difference must not reach the limits.
     guard_clearance: float = 0.002
-    #: Each twist is checked against where it takes the arm over this horizon (s): a twist
-    #: is followed for up to the command timeout, plus a joint-state period.
-    lookahead_s: float = 0.11
+    #: Each twist is checked against where it takes the arm over this horizon (s): the twist is
+    #: followed until the next one (10 ms), at most for the command timeout (0.1 s) before a zero
+    #: twist, and that controller then slows its joints at 1 rad/s^2 (robot_controllers'
+    #: accel_limit): from the 0.2-0.3 rad/s the rig's speeds ask of a joint, another ~0.15 s of
+    #: slowing motion. 0.3 s covers all of it.
+    lookahead_s: float = 0.3
     #: The ROS master is checked this often (s); lost: zero twist, a clear error, exit 1.
     master_check_s: float = 0.5
     #: Reset: "twist" (the bridge drives the gripper back to the start pose) or "experimenter".
@@ -99,6 +108,10 @@ class RosConfig:
                              "in it (e.g. /vrpn_client_node/{object}/pose)")
         if not (isinstance(self.twist_frame, str) and self.twist_frame and " " not in self.twist_frame):
             raise ValueError(f"twist_frame: {self.twist_frame!r} must be a frame name")
+        from services.robot_sim.model import ARM_LINKS
+
+        if self.twist_point not in ARM_LINKS:
+            raise ValueError(f"twist_point: {self.twist_point!r} is not one of the arm's links ({', '.join(ARM_LINKS)})")
         check_ranges(self, self._RANGES)
         check_range("gripper_closed_position", self.gripper_closed_position, 0.0, self.gripper_open_position,
                     allowed=f"[0, gripper_open_position {self.gripper_open_position}] m")

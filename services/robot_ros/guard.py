@@ -3,7 +3,7 @@ the arm, before it goes to the robot.
 
 robot_sim checks each step it integrates; a real arm follows a twist for as long as it is sent
 (and its controller keeps the last one for a while), so the bridge checks where the twist would
-take the arm over ``lookahead_s`` (the command timeout plus a joint-state period) from the
+take the arm over ``lookahead_s`` (until the controller has stopped after a zero twist) from the
 measured configuration: the motion is integrated in ``SUBSTEPS`` steps, each through the same
 damped least-squares IK with joint velocity and position limits that robot_sim uses (the
 Jacobian taken again at each step, so a turning or nearly stretched arm is followed along its
