@@ -52,7 +52,8 @@ class RosConfig:
     #: Gripper goal positions (m, the gap between the fingers): Fetch's fingers open to 0.1 m.
     gripper_open_position: float = 0.10
     gripper_closed_position: float = 0.0
-    #: Gripper goal max_effort (N): fetch_ros's gripper controller caps it near 60 N.
+    #: Gripper goal max_effort (N). Fetch's own examples ask 35-100 N; 60 N is a middle value,
+    #: not tried on a robot: set it for the lab's objects.
     gripper_max_effort: float = 60.0
     #: No joint state for this long (s of wall time) and the arm is not known: zero twist.
     joint_state_timeout_s: float = 0.1
