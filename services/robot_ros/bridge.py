@@ -291,9 +291,7 @@ class Bridge:
                     self.resetting = None
                 self.node.log.info("%s by the study at %.3f s", command, self.now_ns * 1e-9)
                 return ControlReply(ok=True, stamp_ns=self.now_ns or 1, detail=f"{command} at tick {self.tick}")
-            if command == "reset":
-                if self.held:
-                    return ControlReply(ok=False, detail="held: release the arm before a reset")
+            if command == "reset":  # while held, the arm goes home once released (a pause is not undone)
                 return self._reset(request.trial_id)
             if command == "get":
                 c = self.node.counters
