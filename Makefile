@@ -25,7 +25,7 @@ venv: $(STAMP)
 # build), docker.io, docker-compose and debootstrap for the compose rig (tests/test_docker_rig.py
 # builds its base image with debootstrap and caches it in ~/.cache/sc-rig-docker), iproute2 for
 # the network-namespace test, and Debian's ROS 1 core (roscore, rospy, actionlib, genpy and the
-# sensor/geometry messages) for the ROS bridge's tests (tests/test_robot_ros.py). Elsewhere those
+# sensor/geometry/trajectory messages) for the ROS bridge's tests (tests/test_robot_ros.py). Elsewhere those
 # tests skip and say why.
 system:
 	@missing=""; \
@@ -35,7 +35,7 @@ system:
 	command -v debootstrap >/dev/null || missing="$$missing debootstrap"; \
 	command -v ss >/dev/null && command -v ip >/dev/null || missing="$$missing iproute2"; \
 	command -v roscore >/dev/null || missing="$$missing ros-core"; \
-	for pkg in rospy sensor_msgs geometry_msgs actionlib genpy; do \
+	for pkg in rospy sensor_msgs geometry_msgs actionlib genpy trajectory_msgs; do \
 		[ -d /usr/lib/python3/dist-packages/$$pkg ] || missing="$$missing python3-$$(echo $$pkg | tr _ -)"; done; \
 	if [ -n "$$missing" ] && [ "$$(id -u)" = 0 ] && command -v apt-get >/dev/null; then \
 		(apt-get update -qq && apt-get install -y -qq $$missing) >/dev/null; fi

@@ -20,7 +20,7 @@ services:
       context: .
       args:
         BASE_IMAGE: ${SC_ROS_BASE_IMAGE:-python:3.11-slim}
-        ROS_PACKAGES: python3-rospy python3-sensor-msgs python3-geometry-msgs python3-actionlib python3-genpy
+        ROS_PACKAGES: python3-rospy python3-sensor-msgs python3-geometry-msgs python3-actionlib python3-genpy python3-trajectory-msgs
     command: ["sc-service", "robot_ros"]
     network_mode: host
     environment:

@@ -13,7 +13,7 @@
 #      layer cache makes a rebuild with unchanged pyproject.toml take seconds.
 #
 # --ros: the ROS bridge's image instead (docker-compose.ros.yml): the base also gets Debian's
-#   rospy, actionlib, genpy and the sensor/geometry messages from debootstrap (SC_BASE_IMAGE default
+#   rospy, actionlib, genpy and the sensor/geometry/trajectory messages from debootstrap (SC_BASE_IMAGE default
 #   sc-rig-base-ros:bookworm), and the project image built on it is SC_IMAGE default
 #   shared-control-rig-ros:latest. Same Dockerfile, same wheels, no network in the docker build.
 #
@@ -60,7 +60,7 @@ took() { awk -v a="$1" -v b="$(now)" 'BEGIN { printf "%.1f", b - a }'; }
 # --- 1. base image --------------------------------------------------------------------------
 SUITE=bookworm
 INCLUDE=python3,python3-venv,python3-pip,libgomp1,libquadmath0  # pinocchio needs libgomp, boost libquadmath
-ROS_PACKAGES="python3-rospy python3-sensor-msgs python3-geometry-msgs python3-actionlib python3-genpy"
+ROS_PACKAGES="python3-rospy python3-sensor-msgs python3-geometry-msgs python3-actionlib python3-genpy python3-trajectory-msgs"
 FLAVOUR=""
 if [[ $ros == 1 ]]; then
     INCLUDE=$INCLUDE,${ROS_PACKAGES// /,}

@@ -4,7 +4,10 @@ What a Fetch shows the bridge, with the project's pinocchio model as its arm: ``
 at 100 Hz (the seven arm joints, the torso lift, both fingers, stamped with ROS time), the
 arm's Cartesian twist controller on ``/arm_controller/cartesian_twist/command`` and the
 gripper's ``GripperCommandAction`` server with control_msgs' message definitions (a close within
-the grasp tolerances of a keypoint stalls on the object; elsewhere the fingers close to 0).
+the grasp tolerances of a keypoint stalls on the object; elsewhere the fingers close to 0), and
+the arm's ``FollowJointTrajectory`` action on ``/arm_controller/follow_joint_trajectory`` (linear
+between the points in time; a twist arriving meanwhile aborts it, as the controller manager
+stops a trajectory controller when the twist controller claims the joints).
 
 The controller does what fetch_ros's robot_controllers/CartesianTwistController does: the newest
 TwistStamped is wrist_roll_link's twist in the root's axes (an empty frame_id stops it), solved
@@ -35,7 +38,7 @@ from services.robot_ros.ros_import import import_ros
 from services.robot_sim.config import SimConfig
 from services.robot_sim.grasping import Gripper
 from services.robot_sim.ik import clamp_configuration, damped_solve
-from services.robot_sim.model import ARM_JOINTS, DEFAULT_TORSO_HEIGHT, fetch_model, to_angles
+from services.robot_sim.model import ARM_JOINTS, DEFAULT_TORSO_HEIGHT, fetch_model, from_angles, to_angles
 from services.robot_sim.start import start_configuration
 
 RATE_HZ = 100.0
@@ -120,6 +123,44 @@ def main(argv: list[str] | None = None) -> int:
     server = actionlib.SimpleActionServer("/gripper_controller/gripper_action", msgs["GripperCommandAction"],
                                           execute, auto_start=False)
     server.start()
+    trajectory_msgs = classes("FollowJointTrajectory")
+    following = [False]
+
+    def follow(goal) -> None:  # type: ignore[no-untyped-def]
+        """The arm's trajectory controller: linear between the points, in time; a twist while it
+        runs takes the arm (the controller manager stops this one), and the goal aborts."""
+        nonlocal q
+        result = trajectory_msgs["FollowJointTrajectoryResult"]()
+        index = [goal.trajectory.joint_names.index(j.name) for j in ARM_JOINTS]
+        times = [0.0] + [p.time_from_start.to_sec() for p in goal.trajectory.points]
+        with lock:
+            start, began, latest[0] = to_angles(model, q), time.monotonic(), None
+            following[0] = True
+        stops = [start] + [np.array([p.positions[i] for i in index]) for p in goal.trajectory.points]
+        try:
+            while not stop.is_set():
+                t = time.monotonic() - began
+                with lock:
+                    if latest[0] is not None:  # a twist came: the twist controller has the arm
+                        result.error_code, result.error_string = -4, "preempted by the twist controller"
+                        trajectory_server.set_aborted(result)
+                        return
+                    k = next((i for i in range(1, len(times)) if t < times[i]), None)
+                    if k is None:
+                        q = from_angles(model, stops[-1])
+                        break
+                    f = (t - times[k - 1]) / (times[k] - times[k - 1])
+                    q = clamp_configuration(model, from_angles(model, stops[k - 1] + (stops[k] - stops[k - 1]) * f))
+                time.sleep(dt / 2)
+        finally:
+            with lock:
+                following[0] = False
+        trajectory_server.set_succeeded(result)
+
+    trajectory_server = actionlib.SimpleActionServer("/arm_controller/follow_joint_trajectory",
+                                                     trajectory_msgs["FollowJointTrajectoryAction"], follow,
+                                                     auto_start=False)
+    trajectory_server.start()
     tracked = []
     for spec in args.object_pose:
         object_id, xyz = spec.split("=")
@@ -137,8 +178,8 @@ def main(argv: list[str] | None = None) -> int:
     while not stop.is_set() and not rospy.is_shutdown():
         with lock:
             twist, at = latest
-            if twist is None or time.monotonic() - at > CONTROLLER_TIMEOUT_S:
-                dq = np.zeros(model.nv)  # stopped: the arm held where it is
+            if following[0] or twist is None or time.monotonic() - at > CONTROLLER_TIMEOUT_S:
+                dq = np.zeros(model.nv)  # stopped (or following a trajectory): twists do not move it
             else:
                 J = pin.computeFrameJacobian(model, data, q, tip, pin.ReferenceFrame.LOCAL_WORLD_ALIGNED)
                 target = damped_solve(J, twist, config.ik_damping, config.ik_singular_threshold)

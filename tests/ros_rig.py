@@ -27,7 +27,7 @@ from tests.processes import children
 __all__ = ["ros_missing", "RosRig", "read_twists", "twist_violations"]
 
 _INSTALL = ("apt-get install ros-core python3-rospy python3-sensor-msgs python3-geometry-msgs python3-actionlib "
-            "python3-genpy (make system does, as root)")
+            "python3-genpy python3-trajectory-msgs (make system does, as root)")
 
 
 def ros_missing() -> str | None:
@@ -35,7 +35,8 @@ def ros_missing() -> str | None:
     process keeps its sys.path free of ROS.)"""
     if shutil.which("roscore") is None:
         return f"no roscore on PATH: {_INSTALL}"
-    out = subprocess.run([sys.executable, "-c", "from services.robot_ros.ros_import import import_ros; import_ros()"],
+    out = subprocess.run([sys.executable, "-c", "from services.robot_ros.ros_import import import_ros; import_ros(); "
+                          "import trajectory_msgs.msg"],
                          cwd=ROOT, capture_output=True, text=True, timeout=60, env=dict(os.environ, PYTHONPATH=str(ROOT)))
     if out.returncode != 0:
         return f"rospy cannot be imported ({out.stderr.strip().splitlines()[-1:]}): {_INSTALL}"

@@ -45,7 +45,7 @@ STOP_BOUND_S = 0.15
     ("lookahead_s", float("nan"), "lookahead_s: nan is outside"),
     ("twist_topic", "arm_controller/command", "twist_topic: 'arm_controller/command' must be an absolute ROS name"),
     ("gripper_closed_position", 0.15, "gripper_closed_position: 0.15 is outside [0, gripper_open_position 0.1] m"),
-    ("reset_motion", "teleport", "reset_motion: 'teleport' is not one of twist, experimenter"),
+    ("reset_motion", "teleport", "reset_motion: 'teleport' is not one of twist, trajectory, experimenter"),
     ("object_pose_topic", "/mocap/pose", "object_pose_topic: '/mocap/pose' must be empty or an absolute ROS name"),
 ])
 def test_bad_settings_name_the_field_and_its_range(field, value, expected):
@@ -76,9 +76,9 @@ def test_lockstep_and_bad_flags_exit_2_with_a_clear_message(argv, expected):
 # --- ROS ---------------------------------------------------------------------------------------
 
 @needs_ros
-def test_generated_gripper_action_has_control_msgs_md5sums():
-    """A real gripper controller checks the md5sum of every topic's type: the generated classes
-    must carry control_msgs' own (taken from control_msgs' generated libraries)."""
+def test_generated_actions_have_control_msgs_md5sums():
+    """A real controller checks the md5sum of every topic's type: the generated gripper and
+    trajectory actions must carry control_msgs' own (taken from control_msgs' generated libraries)."""
     code = ("import json; from services.robot_ros.ros_import import import_ros; import_ros(); "
             "from services.robot_ros.control_msgs import classes; "
             "print(json.dumps({n: [c._md5sum, c._type] for n, c in classes().items()}))")
@@ -90,6 +90,14 @@ def test_generated_gripper_action_has_control_msgs_md5sums():
     assert got["GripperCommandActionGoal"][0] == "aa581f648a35ed681db2ec0bf7a82bea"
     assert got["GripperCommandGoal"][0] == "86fd82f4ddc48a4cb6856cfa69217e43"
     assert got["GripperCommandResult"][0] == "e4cbff56d3562bcf113da5a5adeef91f"
+    code = code.replace("classes()", "classes('FollowJointTrajectory')")
+    out = subprocess.run([sys.executable, "-c", code], cwd=ROOT, capture_output=True, text=True, timeout=60,
+                         env=dict(os.environ, PYTHONPATH=str(ROOT)))
+    assert out.returncode == 0, out.stderr
+    got = json.loads(out.stdout)
+    assert got["FollowJointTrajectoryAction"] == ["bc4f9b743838566551c0390c65f1a248",
+                                                  "control_msgs/FollowJointTrajectoryAction"]
+    assert got["FollowJointTrajectoryResult"][0] == "493383b18409bfb604b4e26c676401d2"
 
 
 @needs_ros
@@ -121,18 +129,20 @@ def _counters(node: Node) -> dict[str, int]:
 
 @needs_ros
 @pytest.mark.timeout(240)
-def test_trials_of_the_simulated_operator_run_through_ros_to_a_grasp(tmp_path, rig):
+@pytest.mark.parametrize("reset_motion", ["twist", "trajectory"])
+def test_trials_of_the_simulated_operator_run_through_ros_to_a_grasp(tmp_path, rig, reset_motion):
     """The rig's inference, arbiter and simulated operator (processes) and an orchestrator run
     two trials on the bridge and the stand-in Fetch: each grasp succeeds through the gripper
     action, the measures come from the bridge's RobotStates (the orchestrator's TrialLog, as on
     robot_sim), the second trial's reset releases the first object and brings the arm back to
-    the start pose before the trial starts, and every twist the Fetch got was within the limits."""
+    the start pose before the trial starts (by twists, or by a joint trajectory to the start
+    configuration itself), and every twist the Fetch got was within the limits."""
     from rig.launcher import RigProcesses
     from rig.orchestrator import Orchestrator
 
     scene = load_scene()
     with RosRig(tmp_path, rig) as ros:
-        ros.bridge()
+        ros.bridge("--reset-motion", reset_motion)
         with RigProcesses(rig=rig, join=ros.endpoint, services=("inference", "arbiter", "input"),
                           extra={"input": ["--seed", "1"]}) as procs, _study(ros) as node:
             events: list[GraspEvent] = []
@@ -154,6 +164,15 @@ def test_trials_of_the_simulated_operator_run_through_ros_to_a_grasp(tmp_path, r
     start = next(s for s in states if s.trial_id == last_trial)  # the reset's state
     assert start.held_object is None and start.tick > holding[-1].tick
     assert math.dist(start.gripper_pose.position, scene.start_pose.position) <= RosConfig().reset_position_tol
+    if reset_motion == "trajectory":  # the start configuration, not only the pose
+        import numpy as np
+
+        from services.robot_sim.model import fetch_model, to_angles
+        from services.robot_sim.start import start_configuration
+
+        home = to_angles(fetch_model(), np.array(start_configuration(SimConfig().torso_height, scene.start_pose)))
+        assert np.abs(np.angle(np.exp(1j * (np.array(start.q) - home)))).max() < 1e-6
+        assert "joint trajectory home" in ros.log("bridge")
     assert measures.time_to_grasp_s is not None and measures.time_to_grasp_s > 0.0
     assert measures.input_ticks > 0 and measures.grasp is not None
     outcomes = [(e.outcome, e.object) for e in events]

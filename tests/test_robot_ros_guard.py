@@ -95,3 +95,18 @@ def test_a_joint_inside_its_margin_is_not_driven_further():
         before = arm.angles[0]
         _follow(arm, verdict.twist)
         assert arm.angles[0] <= before + 1e-9
+
+
+def test_a_joint_path_through_the_table_is_refused_and_a_clear_one_taken():
+    """The reset trajectory's check (guard.path_ok): the straight joint path from the start
+    configuration to one with the elbow 0.9 rad less flexed (the forearm swung down through the
+    table) crosses it; a turn of the wrist does not."""
+    arm, guard = _arm(), _guard()
+    start = arm.angles.copy()
+    down = start.copy()
+    down[3] -= 0.9
+    assert not guard.path_ok(arm, [start + (down - start) * k / 50 for k in range(1, 51)])
+    wrist = start.copy()
+    wrist[6] += 0.3
+    assert guard.path_ok(arm, [start + (wrist - start) * k / 50 for k in range(1, 51)])
+    assert np.allclose(arm.angles, start)  # the arm's model back at the measured joints

@@ -18,8 +18,9 @@ list need no change. Each tick of a ``twist_rate_hz`` loop:
 - a gripper request (an edge, once per command) becomes a gripper goal; its result a GraspEvent.
 
 A reset (the study's, before each trial) drives the gripper back to the scene's start pose with
-twists through the same guard (or waits for the experimenter to move it, ``reset_motion``), and
-is answered only once the arm is there: until then the query gets no reply and the orchestrator
+twists through the same guard, or sends the arm's trajectory controller a joint trajectory to the
+start configuration (when its straight joint path keeps every limit), or waits for the
+experimenter to move it (``reset_motion``), and is answered only once the arm is there: until then the query gets no reply and the orchestrator
 asks again, so it waits for the arm. Lockstep is the simulator's alone (refused in __main__).
 """
 
@@ -40,8 +41,10 @@ from common.service import Latest, Node
 from common.throttle import Throttle
 from common.trials import STUDY_SERVICE
 from services.robot_sim.config import SimConfig
-from services.robot_sim.grasping import pose_of, se3_of
-from services.robot_ros.arm import MeasuredArm
+from services.robot_sim.grasping import se3_of
+from services.robot_sim.model import bounded_mask, to_angles
+from services.robot_sim.start import start_configuration
+from services.robot_ros.arm import ARM_JOINT_NAMES, MeasuredArm
 from services.robot_ros.config import RosConfig
 from services.robot_ros.grasp import RealGripper
 from services.robot_ros.guard import ZERO, TwistGuard
@@ -56,6 +59,9 @@ _GRIPPER_REQUESTS = ("open", "close", "none")
 #: Reset servo gains (1/s): a 10 cm error asks 0.15 m/s, capped at reset_speed.
 _RESET_GAIN = 1.5
 _RESET_TURN = 0.5  # rad/s, cap of the reset's rotation
+#: Waypoints of the reset trajectory, and samples of its path checked against the limits.
+_TRAJECTORY_POINTS = 10
+_PATH_SAMPLES = 50
 
 
 class Bridge:
@@ -87,6 +93,9 @@ class Bridge:
         self.stopped = False
         self.arbiter_gone = False
         self.resetting: int | None = None  # trial id a reset is bringing the arm back for
+        self.reset_mode = ros.reset_motion  # this reset's: a trajectory whose path fails falls back to twists
+        self.trajectory_running = False  # no twists meanwhile: one would start the twist controller, stopping it
+        self.start_angles = to_angles(self.arm.model, start_configuration(sim.torso_height, scene.start_pose))
         self.sent = ZERO
         self.master_problem: str | None = None
         for name in ("rejected_commands", "speed_clipped_commands", "motion_clipped_ticks", "stale_ticks",
@@ -146,6 +155,10 @@ class Bridge:
         twist: tuple[float, ...] = ZERO
         request = "none"
         with self._lock:
+            if self.trajectory_running:  # the trajectory controller has the arm: states only
+                if fresh and sample is not self._processed:
+                    self._take(sample)  # type: ignore[arg-type]
+                return ZERO
             if not fresh:
                 self.node.counters["stale_joint_states"] += 1
                 if self._warn.ready():
@@ -240,7 +253,7 @@ class Bridge:
         return float(np.linalg.norm(dp)) <= self.ros.reset_position_tol and float(np.linalg.norm(dw)) <= self.ros.reset_angle_tol
 
     def _reset_twist(self) -> tuple[float, ...]:
-        if self.ros.reset_motion != "twist" or self.at_start():
+        if self.reset_mode != "twist" or self.at_start():
             return ZERO
         dp, dw = self._start_error()
         v, w = _RESET_GAIN * dp, _RESET_GAIN * dw
@@ -254,14 +267,17 @@ class Bridge:
         """Begin (or go on with) a reset into ``trial_id``; the reply once the arm is at the start."""
         if self.resetting != trial_id:
             self.resetting = trial_id
+            self.reset_mode = self.ros.reset_motion
             if self.gripper.closed or self.gripper.held is not None:
                 if self.gripper.may_request("open") and self.link is not None:
                     self.link.send_gripper("open")
-            if self.ros.reset_motion == "experimenter" and not self.at_start():
+            if self.reset_mode == "trajectory" and not self.held and self._processed is not None:
+                self._send_home_trajectory(trial_id)
+            if self.reset_mode == "experimenter" and not self.at_start():
                 self.node.log.warning("reset into trial %d: move the arm to the start pose %s (the trial starts "
                                       "once it is within %.3f m and %.1f deg)", trial_id, self.scene.start_pose,
                                       self.ros.reset_position_tol, math.degrees(self.ros.reset_angle_tol))
-        if self._processed is None or not self.at_start() or self.gripper.closed:
+        if self._processed is None or self.trajectory_running or not self.at_start() or self.gripper.closed:
             return None  # no reply: the orchestrator asks again, and so waits for the arm
         self.resetting = None
         self.trial_id = int(trial_id)
@@ -270,6 +286,36 @@ class Bridge:
         self._reset_ns = self.now_ns
         self._command_seq = 0
         return ControlReply(ok=True, stamp_ns=self.now_ns, detail=f"reset into trial {trial_id} at tick {self.tick}")
+
+    def _send_home_trajectory(self, trial_id: int) -> None:
+        """A joint trajectory from the measured joints to the start configuration, if its straight
+        joint path keeps every limit (guard.path_ok); else this reset drives home with twists."""
+        now = self.arm.angles
+        delta = np.where(bounded_mask(), self.start_angles - now,
+                         np.angle(np.exp(1j * (self.start_angles - now))))  # continuous joints: the short way
+        if float(np.abs(delta).max()) < 1e-3:
+            return  # already there
+        duration = max(2.0, float(np.abs(delta).max()) / self.ros.reset_joint_speed)
+        path = [now + delta * k / _TRAJECTORY_POINTS for k in range(1, _TRAJECTORY_POINTS + 1)]
+        if self.link is None or not self.guard.path_ok(self.arm, [now + delta * k / _PATH_SAMPLES
+                                                                for k in range(1, _PATH_SAMPLES + 1)]):
+            self.node.log.warning("reset into trial %d: the joint path to the start configuration crosses the "
+                                  "table or workspace limits; driving the gripper home with twists instead", trial_id)
+            self.reset_mode = "twist"
+            return
+        self.trajectory_running = True
+        self.link.send_trajectory(ARM_JOINT_NAMES, [(p.tolist(), duration * k / _TRAJECTORY_POINTS)
+                                                    for k, p in enumerate(path, start=1)], self._trajectory_done)
+        self.node.log.info("reset into trial %d: joint trajectory home over %.1f s", trial_id, duration)
+
+    def _trajectory_done(self, ok: bool, why: str) -> None:
+        """actionlib's thread: the reset trajectory ended (a failure: the rest with twists)."""
+        with self._lock:
+            self.trajectory_running = False
+            if not ok and self.resetting is not None:
+                self.reset_mode = "twist"
+        if not ok:
+            self.node.log.warning("reset trajectory ended without reaching the start (%s): going on with twists", why)
 
     # --- control ---
     def _on_foreign_control(self, request: ControlRequest | None) -> ControlReply:
@@ -289,6 +335,9 @@ class Bridge:
                 self.stopped = command == "stop" or (self.stopped and command != "release")
                 if self.held:
                     self.resetting = None
+                    if self.trajectory_running and self.link is not None:  # the arm stops where it is
+                        self.link.cancel_trajectory()
+                        self.trajectory_running = False
                 self.node.log.info("%s by the study at %.3f s", command, self.now_ns * 1e-9)
                 return ControlReply(ok=True, stamp_ns=self.now_ns or 1, detail=f"{command} at tick {self.tick}")
             if command == "reset":  # while held, the arm goes home once released (a pause is not undone)

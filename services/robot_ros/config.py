@@ -18,9 +18,11 @@ from common.config import check_range, check_ranges
 
 __all__ = ["RosConfig", "RESET_MOTIONS"]
 
-#: How a reset brings the arm back to the start pose: the bridge drives the gripper there with
-#: twists (through every limit), or the experimenter moves it (the reset is answered once it is there).
-RESET_MOTIONS = ("twist", "experimenter")
+#: How a reset brings the arm back: the bridge drives the gripper to the start pose with twists
+#: (through every limit), or sends the arm's trajectory controller a joint trajectory to the start
+#: configuration (only if the straight joint path keeps every limit; else with twists), or the
+#: experimenter moves it. The reset is answered once the gripper is at the start pose.
+RESET_MOTIONS = ("twist", "trajectory", "experimenter")
 
 
 @dataclass(frozen=True)
@@ -72,8 +74,12 @@ class RosConfig:
     lookahead_s: float = 0.3
     #: The ROS master is checked this often (s); lost: zero twist, a clear error, exit 1.
     master_check_s: float = 0.5
-    #: Reset: "twist" (the bridge drives the gripper back to the start pose) or "experimenter".
+    #: Reset: "twist", "trajectory" or "experimenter" (RESET_MOTIONS).
     reset_motion: str = "twist"
+    #: control_msgs/FollowJointTrajectoryAction server of the arm (reset_motion "trajectory").
+    trajectory_action: str = "/arm_controller/follow_joint_trajectory"
+    #: The reset trajectory's pace (rad/s of the joint that moves furthest; at least 2 s long).
+    reset_joint_speed: float = 0.3
     #: ...at this speed (m/s, within max_linear_speed)...
     reset_speed: float = 0.08
     #: ...until within these tolerances of the start pose (m, rad).
@@ -93,13 +99,14 @@ class RosConfig:
         "lookahead_s": (0.001, 1.0),
         "master_check_s": (0.01, 10.0),
         "reset_speed": (0.001, 1.0),
+        "reset_joint_speed": (0.01, 1.0),
         "reset_position_tol": (0.001, 0.2),
         "reset_angle_tol": (0.001, math.pi),
         "connect_timeout_s": (0.1, 600.0),
     }
 
     def __post_init__(self) -> None:
-        for name in ("joint_states_topic", "twist_topic", "gripper_action"):
+        for name in ("joint_states_topic", "twist_topic", "gripper_action", "trajectory_action"):
             value = getattr(self, name)
             if not (isinstance(value, str) and value.startswith("/") and " " not in value and len(value) > 1):
                 raise ValueError(f"{name}: {value!r} must be an absolute ROS name (/like/this)")

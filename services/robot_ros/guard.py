@@ -36,7 +36,7 @@ from common.messages import Scene
 from services.robot_sim.config import SimConfig
 from services.robot_sim.ik import clamp_configuration, limited_joint_velocity
 from services.robot_sim.limits import BodyLimits, within_speed_limits
-from services.robot_sim.model import bounded_mask, lower_limits, to_angles, upper_limits
+from services.robot_sim.model import bounded_mask, from_angles, lower_limits, to_angles, upper_limits
 from services.robot_ros.arm import MeasuredArm
 
 __all__ = ["TwistGuard", "Verdict", "ZERO"]
@@ -109,6 +109,19 @@ class TwistGuard:
         if best is not None:
             return Verdict(tuple(best.tolist()), speed_scaled=scaled is not None, cut=True)
         return Verdict(ZERO, speed_scaled=scaled is not None, cut=True)
+
+    def path_ok(self, arm: MeasuredArm, path: list[np.ndarray]) -> bool:
+        """Whether every configuration of ``path`` (joint angles, e.g. samples of a trajectory)
+        keeps the body no deeper in the forbidden regions than it is now."""
+        now = self.limits.depths(arm.points())
+        ok = True
+        for angles in path:
+            points = arm.points_at(from_angles(arm.model, angles))
+            if not self.limits.allowed(points) and np.any(self.limits.depths(points) > now + _EPS):
+                ok = False
+                break
+        pin.framesForwardKinematics(arm.model, arm.data, arm.q)  # back at the measured configuration
+        return ok
 
     def _joint_excess(self, angles: np.ndarray) -> np.ndarray:
         """How far each bounded joint is inside its margin (rad, 0 when clear)."""

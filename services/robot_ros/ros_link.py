@@ -149,6 +149,11 @@ class RosLink:
                 self._objects.append(rospy.Subscriber(config.object_pose_topic.format(object=object_id), PoseStamped,
                                                       on_pose, queue_size=1))
         self._gripper = actionlib.SimpleActionClient(config.gripper_action, self._gripper_msgs["GripperCommandAction"])
+        self._trajectory = None
+        if config.reset_motion == "trajectory":
+            self._trajectory_msgs = classes("FollowJointTrajectory")
+            self._trajectory = actionlib.SimpleActionClient(config.trajectory_action,
+                                                            self._trajectory_msgs["FollowJointTrajectoryAction"])
         self.seq = 0
 
     # --- out ---
@@ -183,6 +188,28 @@ class RosLink:
                 self._on_gripper_result(kind, bool(result.stalled), bool(result.reached_goal), float(result.position))
 
         self._gripper.send_goal(goal, done_cb=done)
+
+    def send_trajectory(self, names: tuple[str, ...], points: list[tuple[list[float], float]],
+                        done: Callable[[bool, str], None]) -> None:
+        """A FollowJointTrajectory goal through ``points`` ((positions, seconds from start));
+        ``done(ok, why)`` when it ends."""
+        from trajectory_msgs.msg import JointTrajectoryPoint
+
+        goal = self._trajectory_msgs["FollowJointTrajectoryGoal"]()
+        goal.trajectory.joint_names = list(names)
+        for positions, at in points:
+            goal.trajectory.points.append(JointTrajectoryPoint(positions=positions, velocities=[],
+                                                               time_from_start=self._rospy.Duration.from_sec(at)))
+
+        def finished(_status, result) -> None:  # type: ignore[no-untyped-def]
+            ok = result is not None and result.error_code == 0
+            done(ok, "done" if ok else (result.error_string if result is not None else "no result (preempted)"))
+
+        self._trajectory.send_goal(goal, done_cb=finished)  # type: ignore[union-attr]
+
+    def cancel_trajectory(self) -> None:
+        if self._trajectory is not None:
+            self._trajectory.cancel_all_goals()
 
     # --- master ---
     def master_problem(self) -> str | None:
