@@ -297,14 +297,17 @@ def test_compose_rig_runs_a_study(engine, record_property):
 def test_ros_bridge_image_builds_offline(engine):
     """deploy/build-images.sh --ros: a debootstrap base with Debian's rospy and the project image
     on it, no registry and no package index in the build; in it the bridge imports rospy and
-    generates control_msgs' GripperCommandAction with its real md5sum, and refuses lockstep."""
+    generates control_msgs' GripperCommandAction and FollowJointTrajectoryAction with their real
+    md5sums, and refuses lockstep."""
     build = _run([str(ROOT / "deploy" / "build-images.sh"), "--ros"], timeout=1700)
     print("ros image timings: " + ", ".join(line[5:] for line in build.stdout.splitlines() if line.startswith("time ")))
     image = "shared-control-rig-ros:latest"
     probe = ("from services.robot_ros.ros_import import import_ros; import_ros(); import rospy; "
-             "from services.robot_ros.control_msgs import classes; print(classes()['GripperCommandAction']._md5sum)")
+             "from services.robot_ros.control_msgs import classes; print(classes()['GripperCommandAction']._md5sum, "
+             "classes('FollowJointTrajectory')['FollowJointTrajectoryAction']._md5sum)")
     out = _run(["docker", "run", "--rm", "--network", "host", image, "python", "-c", probe], timeout=120)
-    assert out.stdout.split()[-1] == "950b2a6ebe831f5d4f4ceaba3d8be01e", out.stdout + out.stderr
+    assert out.stdout.split()[-2:] == ["950b2a6ebe831f5d4f4ceaba3d8be01e", "bc4f9b743838566551c0390c65f1a248"], \
+        out.stdout + out.stderr
     refused = _run(["docker", "run", "--rm", "--network", "host", "-e", "SC_LOCKSTEP=1", image, "sc-service", "robot_ros"],
                    timeout=120, check=False)
     assert refused.returncode == 2 and "lockstep: robot_ros drives a real arm in real time only" in refused.stderr
