@@ -363,3 +363,4 @@ def test_a_bridge_killed_mid_trial_is_a_rig_fault_and_the_trial_runs_again(tmp_p
     assert "study context after" in ros.log("bridge")
     assert all(c == 0 for c in codes.values()), codes
     assert twist_violations(read_twists(ros.twist_log), scene, SimConfig()) == []
+

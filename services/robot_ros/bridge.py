@@ -95,6 +95,7 @@ class Bridge:
         self.resetting: int | None = None  # trial id a reset is bringing the arm back for
         self.reset_mode = ros.reset_motion  # this reset's: a trajectory whose path fails falls back to twists
         self.trajectory_running = False  # no twists meanwhile: one would start the twist controller, stopping it
+        self._trajectory_sent = False
         self.start_angles = to_angles(self.arm.model, start_configuration(sim.torso_height, scene.start_pose))
         self.sent = ZERO
         self.master_problem: str | None = None
@@ -172,10 +173,12 @@ class Bridge:
             self.sent = twist
             wire = self._at_twist_point(twist) if fresh else twist
             stamp_ns = time.time_ns()
-        if request != "none" and self.link is not None:
-            self.link.send_gripper(request)
-        if self.link is not None:
-            self.link.publish_twist(wire, stamp_ns)
+            # published under the lock: a reset's trajectory started by the query thread must not
+            # be followed by a twist decided before it (the twist controller would take the arm)
+            if request != "none" and self.link is not None:
+                self.link.send_gripper(request)
+            if self.link is not None:
+                self.link.publish_twist(wire, stamp_ns)
         self.node.counters["twists"] += 1
         if not any(twist):
             self.node.counters["zero_twists"] += 1
@@ -271,12 +274,21 @@ class Bridge:
             if self.gripper.closed or self.gripper.held is not None:
                 if self.gripper.may_request("open") and self.link is not None:
                     self.link.send_gripper("open")
+            self._trajectory_sent = False
             if self.reset_mode == "trajectory" and not self.held and self._processed is not None:
-                self._send_home_trajectory(trial_id)
+                self._trajectory_sent = self._send_home_trajectory(trial_id)
+                if not self._trajectory_sent:  # first the gripper home by twists, then the joints from there
+                    self.reset_mode = "twist"
             if self.reset_mode == "experimenter" and not self.at_start():
                 self.node.log.warning("reset into trial %d: move the arm to the start pose %s (the trial starts "
                                       "once it is within %.3f m and %.1f deg)", trial_id, self.scene.start_pose,
                                       self.ros.reset_position_tol, math.degrees(self.ros.reset_angle_tol))
+        if (self.ros.reset_motion == "trajectory" and not self._trajectory_sent and not self.trajectory_running
+                and self._processed is not None and self.at_start()):
+            # home by twists: the start configuration from the start pose (the elbow where it should be)
+            self._trajectory_sent = True
+            if self._send_home_trajectory(trial_id):
+                return None
         if self._processed is None or self.trajectory_running or not self.at_start() or self.gripper.closed:
             return None  # no reply: the orchestrator asks again, and so waits for the arm
         self.resetting = None
@@ -287,26 +299,27 @@ class Bridge:
         self._command_seq = 0
         return ControlReply(ok=True, stamp_ns=self.now_ns, detail=f"reset into trial {trial_id} at tick {self.tick}")
 
-    def _send_home_trajectory(self, trial_id: int) -> None:
+    def _send_home_trajectory(self, trial_id: int) -> bool:
         """A joint trajectory from the measured joints to the start configuration, if its straight
-        joint path keeps every limit (guard.path_ok); else this reset drives home with twists."""
+        joint path keeps every limit (guard.path_ok); False (and a note) if not. True when sent,
+        or when the arm is there already."""
         now = self.arm.angles
         delta = np.where(bounded_mask(), self.start_angles - now,
                          np.angle(np.exp(1j * (self.start_angles - now))))  # continuous joints: the short way
         if float(np.abs(delta).max()) < 1e-3:
-            return  # already there
+            return True  # already there
         duration = max(2.0, float(np.abs(delta).max()) / self.ros.reset_joint_speed)
         path = [now + delta * k / _TRAJECTORY_POINTS for k in range(1, _TRAJECTORY_POINTS + 1)]
         if self.link is None or not self.guard.path_ok(self.arm, [now + delta * k / _PATH_SAMPLES
                                                                 for k in range(1, _PATH_SAMPLES + 1)]):
-            self.node.log.warning("reset into trial %d: the joint path to the start configuration crosses the "
-                                  "table or workspace limits; driving the gripper home with twists instead", trial_id)
-            self.reset_mode = "twist"
-            return
+            self.node.log.info("reset into trial %d: the joint path to the start configuration from here crosses "
+                               "the table or workspace limits", trial_id)
+            return False
         self.trajectory_running = True
         self.link.send_trajectory(ARM_JOINT_NAMES, [(p.tolist(), duration * k / _TRAJECTORY_POINTS)
                                                     for k, p in enumerate(path, start=1)], self._trajectory_done)
         self.node.log.info("reset into trial %d: joint trajectory home over %.1f s", trial_id, duration)
+        return True
 
     def _trajectory_done(self, ok: bool, why: str) -> None:
         """actionlib's thread: the reset trajectory ended (a failure: the rest with twists)."""
