@@ -28,7 +28,7 @@ def _flags(module: str) -> set[str]:
     return set(re.findall(r"(?<![\w-])(--[a-z][a-z0-9-]+)", out.stdout)) - {"--help"}
 
 
-@pytest.mark.parametrize("service", ["input", "inference", "arbiter", "viz_bridge", "robot_sim", "study", "recorder",
+@pytest.mark.parametrize("service", ["input", "inference", "arbiter", "viz_bridge", "robot_sim", "robot_ros", "study", "recorder",
                                      "router", "router.secure"])
 def test_every_flag_of_every_service_is_in_the_readme(service):
     missing = sorted(f for f in _flags(f"services.{service}") if f"`{f}" not in README)
