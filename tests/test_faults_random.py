@@ -58,6 +58,7 @@ from tests.processes import children, recorder_pid
 OBJECTS = ("A", "B")
 VICTIMS = ("robot_sim", "input", "inference", "arbiter", "viz_bridge", "recorder")
 KILLS, PER_SERVICE = 20, 4
+TRIALS = 4 * len(OBJECTS)  # the participant's: four rounds of every object
 #: Kills between two completed trials, at most: a trial is given up after 5 rig faults.
 PER_TRIAL = 4
 #: The wait (s) before each kill, drawn uniformly once the last victim is back.
@@ -228,7 +229,10 @@ def test_a_study_survives_20_kills_at_random_moments_with_every_trial_and_answer
             if sum(k.trials_done == trials_done() for k in kills) >= PER_TRIAL and not wait(
                     lambda: sum(k.trials_done == trials_done() for k in kills) < PER_TRIAL, "no trial completed"):
                 break
-            time.sleep(delay)
+            # The schedule's delay, unless the study runs ahead of it (fewer kills than its share of
+            # the trials done): then at once, so the 20 kills fit however fast the machine runs the
+            # study (seed 108384 once ended its 8 trials after 19 kills)
+            time.sleep(0.0 if len(kills) < KILLS * trials_done() / TRIALS else delay)
             if not wait(lambda: victim in _pids(proc.pid), f"no {victim} to kill"):
                 break
             pid = _pids(proc.pid)[victim]
