@@ -107,6 +107,11 @@ def spawn(cmd: list[str], **kwargs) -> subprocess.Popen:
     return _spawner.popen(cmd, **kwargs)
 
 
+def opened_urls(text: str) -> list[str]:
+    """The URLs in the viz bridge's "viz_bridge: open URL" lines of ``text`` (its output)."""
+    return [line.split("open ", 1)[1].strip() for line in text.splitlines() if line.startswith("viz_bridge: open ")]
+
+
 def free_port() -> int:
     with socket.socket(socket.AF_INET, socket.SOCK_STREAM) as s:
         s.bind(("127.0.0.1", 0))
@@ -294,7 +299,7 @@ class RigProcesses:
         end = time.monotonic() + timeout
         while True:
             text = path.read_text() if path.exists() else ""
-            urls = [line.split("open ", 1)[1].strip() for line in text.splitlines() if line.startswith("viz_bridge: open ")]
+            urls = opened_urls(text)
             if len(urls) >= 2 or time.monotonic() >= end or self.procs["viz_bridge"].poll() is not None:
                 return urls
             time.sleep(0.05)

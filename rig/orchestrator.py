@@ -313,10 +313,7 @@ class Orchestrator:
                     raise RigNotReady(f"{exc}; {self.max_faults} rig faults in this trial already, giving up") from exc
                 if not self._recover(fault, stop):
                     return log.measures()  # stopped while waiting: the caller drops it
-                self._faults_pub.put(fault)
-                self.faults.append(fault)
-                if self.on_fault:
-                    self.on_fault(fault)
+                self._record(fault)
 
     def _run_once(self, log: TrialLog, object_id: str, alpha: float, round_: int,
                   stop: threading.Event) -> TrialMeasures:
@@ -353,10 +350,7 @@ class Orchestrator:
             fault = RigFault(trial_ids=list(self._ids), round=round_, object=object_id, alpha=alpha,
                              condition=self.condition, attempt=log.failures, service=EXPERIMENTER,  # type: ignore[arg-type]
                              reason=f"{SKIPPED_BY_EXPERIMENTER}{skipped}"[:500], fault_ns=time.time_ns())
-            self._faults_pub.put(fault)
-            self.faults.append(fault)
-            if self.on_fault:
-                self.on_fault(fault)
+            self._record(fault)
         return log.measures()
 
     def ensure_whole(self, stop: threading.Event, doing: str = "between trials") -> bool:
@@ -371,11 +365,15 @@ class Orchestrator:
                              reason=str(exc)[:500], fault_ns=time.time_ns())
             if not self._recover(fault, stop):
                 return False
-            self._faults_pub.put(fault)
-            self.faults.append(fault)
-            if self.on_fault:
-                self.on_fault(fault)
+            self._record(fault)
         return True
+
+    def _record(self, fault: RigFault) -> None:
+        """A rig fault, published (the recorder's), kept (``faults``) and told (``on_fault``)."""
+        self._faults_pub.put(fault)
+        self.faults.append(fault)
+        if self.on_fault:
+            self.on_fault(fault)
 
     def _interrupted(self, log: TrialLog, object_id: str, alpha: float, round_: int, exc: RigNotReady) -> RigFault:
         """Stop counting the trial ``exc`` interrupted; the RigFault that says so."""

@@ -28,7 +28,7 @@ from common.runtime import stop_on_signals
 from common.scene import DEFAULT_SCENE, load_scene
 from common.service import Node
 from common.session import SessionOptions
-from rig.launcher import RigProcesses, free_port
+from rig.launcher import RigProcesses, free_port, opened_urls
 from rig.orchestrator import Orchestrator, RigNotReady
 from rig.study_recorder import StudyError, run_recorded
 
@@ -118,29 +118,23 @@ def _services(settings: SessionSettings, args: argparse.Namespace, condition: st
 
 
 def _print_urls(procs: RigProcesses, timeout: float) -> None:
-    """The viz bridge's pages, once it printed them (its log): headset, survey screen, console."""
+    """The viz bridge's pages, once it printed them (its log): headset, survey screen, console.
+    It prints the console's line right after its "open" lines, so that line says they are all out."""
     log_file = procs.log_dir / "viz_bridge.log"
     end = time.monotonic() + timeout
-    base = console = None
-    seen_base_at = 0.0
-    while time.monotonic() < end and procs.procs["viz_bridge"].poll() is None:
-        text = log_file.read_text() if log_file.exists() else ""
-        urls = [line.split("open ", 1)[1].strip() for line in text.splitlines()
-                if line.startswith("viz_bridge: open https://")]
-        console = console_line(text)
-        if urls and base is None:
-            base, seen_base_at = urls[0], time.monotonic()
-        if base and (console or time.monotonic() - seen_base_at > 2.0):  # both lines go out together
-            break
+    text, console = "", None
+    while console is None and time.monotonic() < end and procs.procs["viz_bridge"].poll() is None:
         time.sleep(0.05)
-    if base is None:
+        text = log_file.read_text() if log_file.exists() else ""
+        console = console_line(text)
+    urls = [u for u in opened_urls(text) if u.startswith("https://")]
+    if console is None or not urls:
         print(f"the viz bridge printed no URL within {timeout:g} s: see {log_file}", file=sys.stderr, flush=True)
         return
-    print(f"headset:              {base}", flush=True)
-    print(f"survey screen:        {base.rstrip('/')}/survey", flush=True)
-    if console:
-        print(f"experimenter console: {console}", flush=True)
-        print(f"console token:        {console.split('token=', 1)[-1]}", flush=True)
+    print(f"headset:              {urls[0]}", flush=True)
+    print(f"survey screen:        {urls[0].rstrip('/')}/survey", flush=True)
+    print(f"experimenter console: {console}", flush=True)
+    print(f"console token:        {console.split('token=', 1)[-1]}", flush=True)
 
 
 def _say_trial(row: dict) -> None:
