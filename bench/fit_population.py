@@ -93,7 +93,7 @@ def _means(results: list[tuple]) -> dict:
 def surrogate(ids: list[int], grid: list[float], workers: int) -> tuple[np.ndarray, np.ndarray]:
     """z (n, 3) and effort (n, len(grid)) of each participant at each grid beta, alpha = 0."""
     objects = [o.id for o in load_scene().objects][:OBJECTS]
-    zs = np.array([Population.normals(p) for p in ids])
+    zs = np.array([FITTED.normals(p) for p in ids])
     jobs = []
     for b_i, beta in sorted(enumerate(grid), key=lambda x: x[1]):  # slowest (low beta) first
         for p_i, p in enumerate(ids):

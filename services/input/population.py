@@ -76,15 +76,32 @@ class Population:
     decision_period_s: Lognormal = Lognormal(0.15, 0.2, 0.06, 0.5)
     reaction_delay_s: Lognormal = Lognormal(0.25, 0.2, 0.1, 0.8)
     base: OperatorConfig = OperatorConfig()
+    #: Further varying parameters (OperatorConfig field, distribution), e.g. from ``rig fit``:
+    #: each takes the next standard normal, so the first three parameters' draws never change.
+    more: tuple[tuple[str, Lognormal], ...] = ()
 
-    @staticmethod
-    def normals(seed: int) -> np.ndarray:
-        """The participant's three standard normals (beta, decision period, reaction delay)."""
-        return np.random.default_rng([_STREAM, int(seed)]).standard_normal(3)
+    def __post_init__(self) -> None:
+        fields = set(OperatorConfig.__dataclass_fields__)
+        for name, _ in self.more:
+            if name not in fields or name in ("beta", "decision_period_s", "reaction_delay_s"):
+                raise ValueError(f"population parameter {name!r}: not a further OperatorConfig field "
+                                 f"(one of {', '.join(sorted(fields - {'beta', 'decision_period_s', 'reaction_delay_s'}))})")
+
+    @property
+    def distributions(self) -> dict[str, Lognormal]:
+        """Every varying parameter's distribution, in the order of the participant's normals."""
+        return {"beta": self.beta, "decision_period_s": self.decision_period_s,
+                "reaction_delay_s": self.reaction_delay_s, **dict(self.more)}
+
+    def normals(self, seed: int) -> np.ndarray:
+        """The participant's standard normals, one per varying parameter (``distributions``'
+        order). A Generator's normals come in sequence, so the first three are the same for any
+        number of parameters: a population with more varying parameters keeps its participants'
+        beta, decision period and reaction delay."""
+        return np.random.default_rng([_STREAM, int(seed)]).standard_normal(len(self.distributions))
 
     def config(self, z: np.ndarray) -> OperatorConfig:
-        return replace(self.base, beta=self.beta.at(z[0]), decision_period_s=self.decision_period_s.at(z[1]),
-                       reaction_delay_s=self.reaction_delay_s.at(z[2]))
+        return replace(self.base, **{name: dist.at(float(z[i])) for i, (name, dist) in enumerate(self.distributions.items())})
 
     def draw(self, seed: int) -> OperatorConfig:
         """Participant ``seed``: the same seed always gives the same participant."""
