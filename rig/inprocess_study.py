@@ -26,29 +26,33 @@ from common.scene import load_scene
 from rig.inprocess import TrialRun, TrialSettings, run_attempts
 from rig.study import StudyRun, StudySettings, analyse
 from services.input import population
+from services.input.population import Population
 from services.recorder.measures import RecordedTrial
 from services.recorder.tables import write_faults, write_surveys, write_trials
-from services.study.protocol import ParticipantPlan, Round, plan_study
+from services.study.protocol import ParticipantPlan, plan_study
 from services.study.survey_model import round_answers
 
 __all__ = ["run_inprocess_study", "run_participant"]
 
 
-def run_participant(plan: ParticipantPlan, max_attempt_s: float = 60.0,
-                    scene_path: str | None = None) -> tuple[list[RecordedTrial], list[dict], float]:
+def run_participant(plan: ParticipantPlan, max_attempt_s: float = 60.0, scene_path: str | None = None,
+                    people: Population = population.FITTED) -> tuple[list[RecordedTrial], list[dict], float]:
     """One participant's whole session in this process: its trials in protocol order, its survey
-    answers after each round (rows of ``write_surveys``), and the simulated seconds it took."""
-    runs = [_trial((plan, rnd, obj, max_attempt_s, scene_path)) for rnd, obj in plan.trials()]
+    answers after each round (rows of ``write_surveys``), and the simulated seconds it took. The
+    operator is participant ``plan.seed`` of ``people`` (default: the fitted population)."""
+    runs = [_trial((plan, rnd, obj, max_attempt_s, scene_path, people)) for rnd, obj in plan.trials()]
     return _session(plan, runs)
 
 
-def _trial(job: tuple[ParticipantPlan, Round, str, float, str | None]) -> TrialRun:
+def _trial(job: tuple) -> TrialRun:
     """One trial of a participant (its attempts numbered from 1: ``_session`` numbers them as the
-    rig does). A trial is a function of its settings alone (the rig's determinism contract), so
-    the trials of a study can run in any order, on any worker."""
-    plan, rnd, obj, max_attempt_s, scene_path = job
+    rig does): job = (plan, round, object, max_attempt_s, scene path[, population]). A trial is a
+    function of its settings alone (the rig's determinism contract), so the trials of a study can
+    run in any order, on any worker."""
+    plan, rnd, obj, max_attempt_s, scene_path, *rest = job
+    people: Population = rest[0] if rest else population.FITTED
     settings = TrialSettings(obj, rnd.alpha, plan.seed, plan.condition, max_attempt_s, round=rnd.index,
-                             operator=population.draw(plan.seed))
+                             operator=people.draw(plan.seed))
     return run_attempts(_scene(scene_path), settings)
 
 
