@@ -12,6 +12,8 @@
   session one real participant through the paper's whole session in real time: the rig, the viz
           bridge (headset, survey screen, experimenter's console), the recorder and the study
           runner at the experimenter's pace; resumable.
+  power   the power of the paper's tests for several study sizes: simulated participants (a pool
+          per condition) on a Dask cluster, studies drawn from them, each analysed as a real one.
   health  listen to a running rig's stats keys for a few seconds and print one table per service
           (alive, in/out rates, rejections, coalesced, overruns, latency); exit 1 if one is missing.
 """
@@ -321,6 +323,12 @@ def main(argv: list[str] | None = None) -> int:
                              description="A person's session (rig/session.py). The same command again resumes.")
     session.set_defaults(fn=cmd_session)
     session_args(session)
+    from rig.power.cli import add_args as power_args, cmd_power
+
+    power = sub.add_parser("power", help="power of the paper's tests for study sizes N, from simulated studies on Dask",
+                           description="Power analysis (rig/power/). A rerun with the same --out resumes.")
+    power.set_defaults(fn=cmd_power)
+    power_args(power)
     from rig.health import add_args as health_args
 
     health = sub.add_parser("health", help="a running rig's stats table (exit 1 when a service is missing)",
