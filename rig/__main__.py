@@ -240,7 +240,8 @@ def cmd_health(args: argparse.Namespace) -> int:
     return health(args, opts)
 
 
-def main(argv: list[str] | None = None) -> int:
+def build_parser() -> argparse.ArgumentParser:
+    """Every command's flags (also what the manual's flags page is generated from)."""
     parser = argparse.ArgumentParser(prog="python -m rig", description=__doc__,
                                      formatter_class=argparse.RawDescriptionHelpFormatter)
     sub = parser.add_subparsers(dest="command", required=True)
@@ -328,7 +329,11 @@ def main(argv: list[str] | None = None) -> int:
     health.set_defaults(fn=cmd_health)
     health_args(health)
     add_session_args(health)
-    args = parser.parse_args(argv)
+    return parser
+
+
+def main(argv: list[str] | None = None) -> int:
+    args = build_parser().parse_args(argv)
     setup_logging("rig", "WARNING")  # bounded lines (runtime.BoundedFormatter), warnings and errors only
     one_zenoh_thread()  # before the orchestrator's session, as every service process does
     return args.fn(args)

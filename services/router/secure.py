@@ -243,7 +243,8 @@ def generate(rig: str, out: Path, hosts: Sequence[str] = (), port: int = DEFAULT
     return Layout(out, router_file, passwords_file, clients, creds.ca, connect)  # type: ignore[arg-type]
 
 
-def main(argv: Sequence[str] | None = None) -> int:
+def build_parser() -> argparse.ArgumentParser:
+    """The command's flags (also what the manual's flags page is generated from)."""
     p = argparse.ArgumentParser(prog="python -m services.router.secure",
                                 description="Write a rig's TLS certificates, router config (TLS, user/password "
                                             "authentication, access control) and a client config per service "
@@ -259,6 +260,11 @@ def main(argv: Sequence[str] | None = None) -> int:
     p.add_argument("--config-dir", metavar="DIR",
                    help="where DIR will be when the files are used, e.g. a container's mount (default: DIR itself)")
     p.add_argument("--force", action="store_true", help="replace the passwords and configs of an existing DIR")
+    return p
+
+
+def main(argv: Sequence[str] | None = None) -> int:
+    p = build_parser()
     args = p.parse_args(argv)
     try:
         layout = generate(args.rig, Path(args.out), args.host, args.port, args.listen,
