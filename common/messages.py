@@ -143,7 +143,11 @@ class Pose(msgspec.Struct, frozen=True, array_like=True):
 
 class Message(msgspec.Struct, frozen=True, tag=True, kw_only=True):
     """Header common to every message: schema version, per-publisher sequence number and
-    message time. ``seq`` and ``stamp_ns`` are filled by the publisher when left at 0."""
+    message time. ``seq`` and ``stamp_ns`` are filled by the publisher when left at 0.
+
+    ``schema``: the wire protocol's version, ``SCHEMA_VERSION`` (a payload with another is
+    rejected). ``seq``: per publisher, from 1. ``stamp_ns``: message time (ns); robot_sim is
+    the rig's clock, so a node copies the stamp of the state it answers."""
 
     schema: int = SCHEMA_VERSION
     seq: Count = 0
