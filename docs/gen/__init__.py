@@ -1,0 +1,1 @@
+"""The manual's generated reference pages (mkdocs-gen-files runs pages.py at build time)."""
