@@ -39,3 +39,20 @@ def test_a_broken_link_fails_the_build(tmp_path):
     out = build(tmp_path / "mkdocs.yml", tmp_path / "site", tmp_path)
     assert out.returncode != 0
     assert "no-such-page.md" in out.stderr
+
+
+# The README's sections before it became a front door (issue 24), each now in the manual.
+MOVED = ["The rig's commands", "Running a participant", "The intent holograms and their viewers", "The study",
+         "A participant", "Surveys on the experimenter's screen", "Recording", "The simulated study",
+         "The in-process study", "Faults during a study", "The simulated study's results", "The analysis",
+         "Topics and messages", "Who is the rig.", "Determinism, the contract", "robot_sim is the last line of defence",
+         "Every service's flags", "Running one service against live peers", "Deploy", "A real Fetch",
+         "Safety, at least robot_sim's", "Performance", "Measured", "Manipulation check", "Latency", "Flood",
+         "Inference quality", "Libraries, and why", "Layout"]
+
+
+def test_every_section_the_readme_had_is_in_the_manual():
+    manual = "\n".join(p.read_text() for p in (ROOT / "docs").glob("*.md"))
+    lost = [title for title in MOVED if f"# {title}" not in manual and f"**{title}" not in manual
+            and f"{title}:" not in manual]
+    assert lost == []

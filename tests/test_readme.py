@@ -1,13 +1,11 @@
-"""The README stays true: it opens with the two commands, and documents every service's flags."""
+"""The README stays a front door: it opens with the two commands, stays short, and its links
+into the manual lead somewhere. (The flags and topics it used to list are the manual's generated
+reference now: tests/test_docs_reference.py.)"""
 
 from __future__ import annotations
 
 import re
-import subprocess
-import sys
 from pathlib import Path
-
-import pytest
 
 ROOT = Path(__file__).resolve().parents[1]
 README = (ROOT / "README.md").read_text()
@@ -21,35 +19,18 @@ def test_readme_opens_with_exactly_the_two_commands():
     assert "make test" in ci
 
 
-def _flags(module: str) -> set[str]:
-    out = subprocess.run([sys.executable, "-m", module, "--help"], cwd=ROOT, capture_output=True, text=True,
-                         timeout=60, env={"PYTHONPATH": str(ROOT), "PATH": ""})
-    assert out.returncode == 0, out.stderr
-    return set(re.findall(r"(?<![\w-])(--[a-z][a-z0-9-]+)", out.stdout)) - {"--help"}
+def test_readme_is_at_most_150_lines():
+    assert len(README.splitlines()) <= 150
 
 
-@pytest.mark.parametrize("service", ["input", "inference", "arbiter", "viz_bridge", "robot_sim", "robot_ros", "study", "recorder",
-                                     "router", "router.secure"])
-def test_every_flag_of_every_service_is_in_the_readme(service):
-    missing = sorted(f for f in _flags(f"services.{service}") if f"`{f}" not in README)
-    assert missing == [], f"README does not document {service}'s {missing}"
+def test_every_link_of_the_readme_leads_to_a_file_of_the_repository():
+    links = re.findall(r"\]\(([^)#]+)(?:#[^)]*)?\)", README)
+    assert len(links) >= 10  # the manual's pages
+    missing = [link for link in links if not link.startswith("http") and not (ROOT / link).exists()]
+    assert missing == []
 
 
-@pytest.mark.parametrize("command", ["demo", "trial", "check", "attach", "study", "session"])
-def test_every_flag_of_the_rig_commands_is_in_the_readme(command):
-    missing = sorted(f for f in _flags_of_rig(command) if f not in README)
-    assert missing == [], f"README does not document rig {command}'s {missing}"
-
-
-def _flags_of_rig(command: str) -> set[str]:
-    out = subprocess.run([sys.executable, "-m", "rig", command, "--help"], cwd=ROOT, capture_output=True,
-                         text=True, timeout=60, env={"PYTHONPATH": str(ROOT), "PATH": ""})
-    assert out.returncode == 0, out.stderr
-    return set(re.findall(r"(?<![\w-])(--[a-z][a-z0-9-]+)", out.stdout)) - {"--help"}
-
-
-def test_every_topic_is_in_the_readme_table():
-    from common.keys import Topic
-
-    for topic in Topic:
-        assert f"`{topic.value}`" in README or topic.value in README, topic
+def test_every_page_of_the_manual_is_linked_from_the_readme():
+    pages = {p.relative_to(ROOT).as_posix() for p in (ROOT / "docs").glob("*.md")} - {"docs/index.md", "docs/layers.md"}
+    unlinked = sorted(p for p in pages if f"]({p}" not in README)
+    assert unlinked == []
