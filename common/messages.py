@@ -1,6 +1,6 @@
 """The rig's wire protocol: every message that crosses zenoh, as msgspec Structs.
 
-Conventions (see README "Topics and messages"):
+Conventions (see the manual, docs/system.md, "Topics and messages"):
 
 - Frames: everything is in the robot's ``base_link`` (x forward, y left, z up), metres,
   radians; quaternions are (x, y, z, w). The tool frame is ``gripper_link``.
