@@ -41,7 +41,8 @@ def _uses() -> set[tuple[str, str, Topic]]:
             topics = [Topic[n.attr] for n in names
                       if isinstance(n, ast.Attribute) and isinstance(n.value, ast.Name) and n.value.id == "Topic"]
             verb = node.func.attr
-            role = "pub" if verb in PUBLISHING else "sub" if verb in TAKING else "answer" if verb == "queryable" else None
+            role = ("pub" if verb in PUBLISHING else "sub" if verb in TAKING
+                    else "answer" if verb == "queryable" else None)
             found |= {(account, role, t) for t in topics if role}
     return found
 

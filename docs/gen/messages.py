@@ -108,7 +108,8 @@ def messages_section() -> list[str]:
         for field in cls.__struct_fields__:
             prop = props.get(field, {})
             default = f"`{msgspec.json.encode(prop['default']).decode()}`" if "default" in prop else "required"
-            lines.append(f"| `{field}` | {_cell(_type(prop))} | {_cell(default)} | {_cell(_doc(field, docs.get(field, '')))} |")
+            doc = _cell(_doc(field, docs.get(field, "")))
+            lines.append(f"| `{field}` | {_cell(_type(prop))} | {_cell(default)} | {doc} |")
         lines.append("")
     return lines
 

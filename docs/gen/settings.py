@@ -17,7 +17,8 @@ __all__ = ["CONFIGS", "checked_ranges", "page"]
 
 #: class path -> how it is set (the flag or file that takes its fields).
 CONFIGS = {
-    "services.robot_sim.config:SimConfig": "robot_sim and robot_ros: `--sim-config FILE` (TOML of these fields); some have flags",
+    "services.robot_sim.config:SimConfig": "robot_sim and robot_ros: `--sim-config FILE` (TOML of these "
+                                            "fields); some have flags",
     "services.robot_ros.config:RosConfig": "robot_ros: `--ros-config FILE` (TOML of these fields); some have flags",
     "services.inference.config:InferenceConfig": "inference: its flags and `--preset`",
     "services.arbiter.config:ArbiterConfig": "arbiter: its flags",
@@ -93,6 +94,7 @@ def page() -> str:
             if field.name.startswith("_"):
                 continue
             doc = " ".join(docs.get(field.name, "").split()).replace("|", "\\|")
-            lines.append(f"| `{field.name}` | {_type(field)} | {_default(field)} | {ranges.get(field.name, '')} | {doc} |")
+            checked = ranges.get(field.name, "")
+            lines.append(f"| `{field.name}` | {_type(field)} | {_default(field)} | {checked} | {doc} |")
         lines.append("")
     return "\n".join(lines)
