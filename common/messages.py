@@ -200,8 +200,8 @@ class PadState(Message):
 class LinkPose(msgspec.Struct, frozen=True, array_like=True):
     """World (``base_link``) pose of one named link of the arm, for drawing it."""
 
-    name: Id
-    pose: Pose
+    name: Id  # the link's name (e.g. ``shoulder_pan_link``)
+    pose: Pose  # its pose in ``base_link``
 
 
 class RobotState(Message):
@@ -254,6 +254,7 @@ class GraspEvent(Message, kw_only=True):
     grasp), ``release`` (opened while holding). ``object``: the object grasped, or the nearest
     one on failure. ``grasp``: the grasp id that matched, if any. ``position_error`` (m) and
     ``angle_error`` (rad): distance from ``gripper_link`` to the nearest grasp keypoint.
+    ``trial_id``: the trial robot_sim was last reset into.
     """
 
     outcome: Literal["success", "failure", "release"]
@@ -276,7 +277,7 @@ class Belief(Message, kw_only=True):
     ``entropy``: of the grasp distribution (nats). ``observed_action``: index into the action
     set U of the matched user action, or None for a transition-only step. ``latency_us``: cost
     of this update. ``user_seq``: the UserCommand it observed; ``state_seq``: that command's
-    ``state_seq`` (lockstep runs wait on it).
+    ``state_seq`` (lockstep runs wait on it). ``trial_id``: the trial in force when it was computed.
     """
 
     grasp_ids: Annotated[list[Id], msgspec.Meta(max_length=MAX_GRASP_STATES)]
@@ -302,6 +303,8 @@ class AssistPlan(Message):
     there is no target). ``u_h``: the user's command. ``u_star``: the blended command.
     ``fallback``: assistance disabled (pure teleoperation) because of ``fallback_reason``.
     ``state_seq``: the RobotState this plan answers (its RobotCommand's ``state_seq``).
+    ``most_likely_grasp``: the target goal's grasp whose keypoints u_r heads for. ``alpha``: the
+    arbitration factor of the blend. ``trial_id``: the trial in force.
     """
 
     target_goal: Id | None = None
@@ -330,6 +333,7 @@ class Hologram(msgspec.Struct, frozen=True, kw_only=True):
     text (the instruction letter). ``frame``: the frame of ``pose``. ``scale``: extent (m)
     along the item's axes. ``rgba``: colour in [0, 1]; avoid dark colours (an optical
     see-through display shows black as transparent). ``lifetime_s``: 0 means until replaced.
+    ``text``: what a text item shows (the instruction letter).
     """
 
     ns: Id
@@ -349,7 +353,8 @@ class HologramScene(Message):
     keyframe (a deleteall of every namespace, then the whole set). ``state_seq``: in lockstep, the
     changes of the AssistPlan answering that RobotState (published for every plan, empty when
     nothing changed), so the simulated operator knows the headset shows everything up to it; 0
-    otherwise."""
+    otherwise. ``items``: the changes (or the keyframe), in order. ``trial_id``: the trial in
+    force."""
 
     condition: Condition = "none"
     items: Annotated[list[Hologram], msgspec.Meta(max_length=MAX_HOLOGRAMS)] = []
@@ -360,9 +365,9 @@ class HologramScene(Message):
 class AnchorTransform(Message):
     """``base_link`` expressed in the headset's anchor frame (calibration), its own stream."""
 
-    parent: Id = "headset_anchor"
-    child: Id = "base_link"
-    pose: Pose = Pose((0.0, 0.0, 0.0))
+    parent: Id = "headset_anchor"  # the headset's anchor frame
+    child: Id = "base_link"  # the robot's frame
+    pose: Pose = Pose((0.0, 0.0, 0.0))  # ``child`` in ``parent``
 
 
 # --- study ----------------------------------------------------------------------------------
@@ -387,7 +392,7 @@ class TrialEvent(Message, kw_only=True):
     kind: Literal["round_start", "trial_start", "trial_end", "round_end", "skip",
                   "practice_start", "practice_end", "pause", "resume"]
     trial_id: Count = 0
-    round: Count = 0
+    round: Count = 0  # the round's index in the participant's order (from 0)
     object: Id | None = None
     alpha: Probability | None = None
     condition: Condition = "none"
@@ -415,7 +420,9 @@ class ParticipantInfo(Message, kw_only=True):
     """The study's assignment of one participant (published by the study runner when a session
     starts or resumes, so a recording names who it holds). ``alphas``: the round order (alpha 0
     first, the rest counterbalanced); ``seed``: the participant's seed (object orders, the
-    simulated operator); ``study_seed``: the study's, from which all assignments follow."""
+    simulated operator); ``study_seed``: the study's, from which all assignments follow.
+    ``participant``: the participant's id (``P07``). ``condition``: their visualization
+    condition. ``simulated``: a simulated participant, not a person."""
 
     participant: Id
     condition: Condition
@@ -428,7 +435,9 @@ class ParticipantInfo(Message, kw_only=True):
 class SurveyResponse(Message, kw_only=True):
     """One answer of a post-round survey: ``item`` ``sus1``..``sus10`` (1-5) or ``pred1``,
     ``pred2`` (the paper's two predictability items, 1-5, rounds with alpha > 0 only).
-    ``simulated``: given by the simulated participant's survey model, not by a person."""
+    ``simulated``: given by the simulated participant's survey model, not by a person.
+    ``participant``, ``condition``, ``alpha``, ``round``: whose answer, after which round.
+    ``response``: 1 (strongly disagree) .. 5 (strongly agree)."""
 
     participant: Id
     condition: Condition
@@ -463,7 +472,8 @@ class SurveyRequest(Message, kw_only=True):
     starts late still gets it. ``items``: the statements, in the order asked (SUS ``sus1`` ..
     ``sus10``, then ``pred1``, ``pred2`` after an assisted round). ``scale``: the labels of
     answers 1..5. ``request_id``: new for every request, a resumed session's re-asked survey
-    included."""
+    included. ``participant``, ``condition``, ``alpha``, ``round``: whose surveys, after which
+    round."""
 
     request_id: RequestId
     participant: Id
@@ -478,7 +488,8 @@ class SurveyAnswers(Message, kw_only=True):
     """The answers to the ``SurveyRequest`` named by ``request_id`` (published by the viz bridge
     once its page's submission passed validation: every item answered once, 1..5), item id ->
     answer. The bridge publishes them again when the request is repeated, so a runner that missed
-    them still gets them; the runner takes the first and ignores repeats."""
+    them still gets them; the runner takes the first and ignores repeats. ``participant``,
+    ``round``: the request's. ``answers``: item id -> answer, 1..5."""
 
     request_id: RequestId
     participant: Id
@@ -519,7 +530,8 @@ class SessionStatus(Message, kw_only=True):
     so far, pauses excluded; ``practice_left_s``: what is left of the practice period.
     ``trials_done`` of ``trials_total``. ``pad``: the participant's pad mapping (for the
     tutorial's drawing; empty: keyboard). ``last_action``: the action_id of the newest
-    ExperimenterAction taken (so the console sees its press arrived)."""
+    ExperimenterAction taken (so the console sees its press arrived). ``participant``,
+    ``condition``: whose session."""
 
     participant: Id
     condition: Condition
@@ -563,25 +575,25 @@ class Keypoint(msgspec.Struct, frozen=True, kw_only=True):
     """One point of an expert-demonstrated grasp trajectory: a ``gripper_link`` pose in
     ``base_link`` and its role (approach, pre-grasp, grasp). The last keypoint is the grasp."""
 
-    label: Literal["approach", "pre-grasp", "grasp"]
-    pose: Pose
+    label: Literal["approach", "pre-grasp", "grasp"]  # its role
+    pose: Pose  # ``gripper_link``'s pose there, in ``base_link``
 
 
 class Grasp(msgspec.Struct, frozen=True, kw_only=True):
     """One way of grasping an object: 2-3 keypoints ending at the grasp pose."""
 
-    id: Id
-    keypoints: Annotated[list[Keypoint], msgspec.Meta(max_length=MAX_KEYPOINTS)]
+    id: Id  # the grasp's id within its object (``front``); the HMM's state is ``<object>/<id>``
+    keypoints: Annotated[list[Keypoint], msgspec.Meta(max_length=MAX_KEYPOINTS)]  # in order
 
 
 class SceneObject(msgspec.Struct, frozen=True, kw_only=True):
     """An object on the table, named by a letter. ``size``: bounding box (m) about ``pose``."""
 
-    id: Id
-    name: Name
+    id: Id  # its letter (``A``)
+    name: Name  # what it is, for people
     pose: Pose
     size: Vec3
-    grasps: Annotated[list[Grasp], msgspec.Meta(max_length=MAX_GRASPS)]
+    grasps: Annotated[list[Grasp], msgspec.Meta(max_length=MAX_GRASPS)]  # every way to grasp it
 
 
 class Table(msgspec.Struct, frozen=True, kw_only=True):
@@ -594,10 +606,10 @@ class Table(msgspec.Struct, frozen=True, kw_only=True):
 class Scene(Message, kw_only=True):
     """The task scene: the table, the objects with their grasps, the arm's start pose."""
 
-    name: Name = "default"
-    table: Table
-    objects: Annotated[list[SceneObject], msgspec.Meta(max_length=MAX_OBJECTS)]
-    start_pose: Pose
+    name: Name = "default"  # the scene's name
+    table: Table  # the table
+    objects: Annotated[list[SceneObject], msgspec.Meta(max_length=MAX_OBJECTS)]  # the objects, with their grasps
+    start_pose: Pose  # ``gripper_link``'s pose at the start of every attempt
 
 
 # --- operations -----------------------------------------------------------------------------
@@ -626,7 +638,8 @@ class ServiceStats(Message, kw_only=True):
     (``common.stats``). ``topics``: per key, see TopicStats. ``counters``: the service's own
     (``Node.counters``: coalesced commands, rejected trial events, lockstep timeouts...).
     ``overruns``: fixed-rate loop steps that ended past their deadline. ``interval_s``: the time
-    the rates and latencies cover; ``uptime_s``: since the node started."""
+    the rates and latencies cover; ``uptime_s``: since the node started. ``service``: who
+    publishes it."""
 
     service: Id
     uptime_s: NonNegative = 0.0

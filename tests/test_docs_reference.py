@@ -109,3 +109,12 @@ def test_field_docs_come_from_the_comments_above_the_fields():
     source = inspect.getsource(SimConfig)
     row = next(line for line in SETTINGS.splitlines() if line.startswith("| `max_linear_speed` |"))
     assert "scaled down as a whole" in row and "scaled down as a whole" in source
+
+
+def test_every_message_field_has_its_doc_in_the_code():
+    """Each field's doc comes from its class's docstring (``field``: text) or a comment on its line."""
+    from docs.gen.docstrings import struct_field_docs
+
+    undocumented = [f"{cls.__name__}.{name}" for cls in message_page.struct_types()
+                    for name, doc in struct_field_docs(cls).items() if not doc]
+    assert undocumented == []

@@ -4,11 +4,12 @@ written once, beside the code they describe."""
 
 from __future__ import annotations
 
+import fnmatch
 import inspect
 import re
 
 _SENTENCE = re.compile(r"(?<=[.;])\s+(?=``)|(?<=\.)\s+(?=[A-Z(])")
-_NAME = re.compile(r"``([A-Za-z_][A-Za-z0-9_]*)``")
+_NAME = re.compile(r"``([A-Za-z_][A-Za-z0-9_*]*)``")
 
 
 def struct_field_docs(cls: type) -> dict[str, str]:
@@ -32,10 +33,21 @@ def struct_field_docs(cls: type) -> dict[str, str]:
     for base in cls.__mro__[1:]:  # inherited fields (the header) are documented on their class
         if base.__doc__ and set(getattr(base, "__struct_fields__", ())) & (fields - set(docs)):
             docs.update({k: v for k, v in struct_field_docs(base).items() if k not in docs and v})
-    for name in fields - set(docs):  # named only inside another field's sentence
+    comments = _trailing_comments(cls)
+    for name in fields - set(docs):  # a comment on its line, else named only inside another sentence
         mention = next((s for s in _SENTENCE.split(" ".join(doc.split())) if f"``{name}``" in s), "")
-        docs[name] = mention
+        docs[name] = comments.get(name) or mention
     return docs
+
+
+def _trailing_comments(cls: type) -> dict[str, str]:
+    """field -> the ``# comment`` at the end of its line in the class body."""
+    try:
+        source = inspect.getsource(cls)
+    except (OSError, TypeError):
+        return {}
+    found = re.findall(r"^    ([a-z_][a-z0-9_]*)\s*:[^#\n]*#\s*(.+)$", source, flags=re.M)
+    return dict(found)
 
 
 def _leads(sentence: str, fields: set[str]) -> list[str]:
@@ -43,7 +55,7 @@ def _leads(sentence: str, fields: set[str]) -> list[str]:
     if not sentence.startswith("``") or ":" not in sentence:
         return []
     names = _NAME.findall(sentence.split(":", 1)[0])
-    return [n for n in names if n in fields]
+    return [f for n in names for f in sorted(fields) if fnmatch.fnmatchcase(f, n)]  # ``latency_*_us`` too
 
 
 def dataclass_field_docs(cls: type) -> dict[str, str]:
