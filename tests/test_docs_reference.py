@@ -79,6 +79,12 @@ def test_every_flag_of_every_service_is_on_the_flags_page(service):
     assert missing == [], f"the flags page lacks services.{service}'s {missing}"
 
 
+@pytest.mark.parametrize("module", flags.TOOLS)
+def test_every_flag_of_the_tools_is_on_the_flags_page(module):
+    missing = sorted(_help_flags(module) - _listed(_sections(FLAGS, "##")[module]))
+    assert missing == [], f"the flags page lacks {module}'s {missing}"
+
+
 @pytest.mark.parametrize("command", flags.RIG_COMMANDS)
 def test_every_flag_of_every_rig_command_is_on_the_flags_page(command):
     missing = sorted(_help_flags("rig", command) - _listed(_sections(FLAGS, "##")[f"rig {command}"]))

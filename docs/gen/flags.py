@@ -10,13 +10,15 @@ from pathlib import Path
 from common.session import add_session_args
 
 ROOT = Path(__file__).resolve().parents[2]
-__all__ = ["SERVICES", "RIG_COMMANDS", "service_parser", "rig_parsers", "page"]
+__all__ = ["SERVICES", "RIG_COMMANDS", "TOOLS", "service_parser", "rig_parsers", "page"]
 
 #: Services that start through common.runtime.service_main, by module below services/.
 SERVICES = ("robot_sim", "robot_ros", "inference", "arbiter", "input", "viz_bridge", "recorder", "study")
 #: Commands with a parser of their own: module -> the function that builds it.
 OWN_PARSERS = {"router": "services.router.__main__:parser", "router.secure": "services.router.secure:build_parser"}
 RIG_COMMANDS = ("demo", "trial", "check", "attach", "study", "session", "health")
+#: Other commands whose parser is built by a function: module run with -m -> that function.
+TOOLS = {"analysis": "analysis.__main__:_parser"}
 
 
 def service_parser(service: str) -> argparse.ArgumentParser:
@@ -61,6 +63,10 @@ def _row(action: argparse.Action) -> str:
 
 def _table(parser: argparse.ArgumentParser, skip_session: bool) -> list[str]:
     rows = ["| flag | default | meaning |", "|---|---|---|"]
+    for action in parser._actions:  # positional arguments first, as --help lists them
+        if not action.option_strings and not isinstance(action, argparse._SubParsersAction):
+            help_text = " ".join((action.help or "").split()).replace("|", "\\|")
+            rows.append(f"| `{action.metavar or action.dest}` (positional) | required | {help_text} |")
     session = {"--rig", "--mode", "--connect", "--listen", "--config", "--multicast", "--log-level"}
     for action in flags(parser):
         if skip_session and set(action.option_strings) & session:
@@ -82,6 +88,11 @@ def page() -> str:
         parser = service_parser(service)
         lines += [f"## services.{service}", "", f"`python -m services.{service}`", "", *_first(parser), ""]
         lines += _table(parser, skip_session=service in SERVICES) + [""]
+    for module, where in TOOLS.items():
+        name, function = where.split(":")
+        parser = getattr(importlib.import_module(name), function)()
+        lines += [f"## {module}", "", f"`python -m {module}`", "", *_first(parser), ""]
+        lines += _table(parser, skip_session=False) + [""]
     for name, parser in rig_parsers().items():
         lines += [f"## rig {name}", "", f"`python -m rig {name}`: {parser.description or ''}", ""]
         lines += _table(parser, skip_session=False) + [""]
