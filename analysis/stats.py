@@ -161,8 +161,9 @@ def mixed_anova(values: pd.DataFrame, what: str = "measure") -> list[Effect]:
     ss, ms = _col(aov, "SS"), _col(aov, "MS")
     total_ss = float(((values["value"] - values["value"].mean()) ** 2).sum())
     effects = []
+    errors = _error_ss(values)
     for i, name in enumerate(("visualization", "controller", "interaction")):
-        err = _error_ss(values, name)
+        err = errors[name]
         e = Effect(name, _num(aov["F"].iloc[i]), int(df1.iloc[i]), int(df2.iloc[i]), _num(p_unc.iloc[i]),
                    float(ss.iloc[i]), float(ms.iloc[i]), err, _num(np2.iloc[i]),
                    _num(eps.iloc[i]) if i else None, _num(p_gg.iloc[i]) if i else None,
@@ -175,17 +176,17 @@ def mixed_anova(values: pd.DataFrame, what: str = "measure") -> list[Effect]:
     return effects
 
 
-def _error_ss(values: pd.DataFrame, effect: str) -> float:
-    """The error sum of squares of an effect: S/G for the between effect, A x S/G for the others.
+def _error_ss(values: pd.DataFrame) -> dict[str, float]:
+    """Each effect's error sum of squares: S/G for the between effect, A x S/G for the others.
     (Only to tell a zero error apart; the tests' numbers come from pingouin.)"""
     wide = values.pivot(index="participant", columns="alpha", values="value")
     cond = values.drop_duplicates("participant").set_index("participant")["condition"].reindex(wide.index)
     row = wide.mean(axis=1)
-    if effect == "visualization":
-        return float(wide.shape[1] * ((row - row.groupby(cond).transform("mean")) ** 2).sum())
+    between = float(wide.shape[1] * ((row - row.groupby(cond).transform("mean")) ** 2).sum())
     resid = wide - wide.groupby(cond).transform("mean")
     resid = resid.sub(resid.mean(axis=1), axis=0)
-    return float((resid.to_numpy() ** 2).sum())
+    within = float((resid.to_numpy() ** 2).sum())
+    return {"visualization": between, "controller": within, "interaction": within}
 
 
 def morey_normalised(values: pd.DataFrame) -> pd.DataFrame:
