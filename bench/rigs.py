@@ -32,8 +32,8 @@ from common.scene import load_scene  # noqa: E402
 from common.service import Node  # noqa: E402
 from common.session import SessionOptions  # noqa: E402
 from rig.launcher import RigProcesses  # noqa: E402
-from rig.orchestrator import Orchestrator  # noqa: E402
 from services.robot_sim.config import SimConfig  # noqa: E402
+from services.study.orchestrator import Orchestrator  # noqa: E402
 
 _MISSED = re.compile(r"\bmissed_ticks (\d+)\b")
 

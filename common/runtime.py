@@ -178,19 +178,3 @@ def service_main(name: str, description: str, add_args: Callable[[argparse.Argum
         logging.getLogger(f"sc.{name}").error("%s", exc)
         return 2
     return 0
-
-
-def placeholder(name: str, what: str) -> Run:
-    """The run function of a service whose body is not built yet: it joins the rig and holds
-    its liveliness token, and says plainly (at start and in --help) that it does nothing else."""
-
-    def run(_args: argparse.Namespace, opts: SessionOptions, stop: threading.Event) -> None:
-        from common.service import Node  # late import: runtime must not need zenoh for --help
-
-        log = logging.getLogger(f"sc.{name}")
-        log.warning("%s: body not implemented yet (%s); this process only holds its liveliness token", name, what)
-        with Node(name, opts) as node:
-            node.announce()
-            stop.wait()
-
-    return run

@@ -21,7 +21,7 @@ on a congested link rather than dropping the sample for every subscriber. All ot
 ``CongestionControl.DROP`` (zenoh's default): a late state or command is worse than a lost one.
 Both are reliable (zenoh's default reliability) and at the same priority, so they share one
 transmission queue per link: a session's samples keep their order across topics (robot_sim's
-grasp events stay before its next state, which ``rig.measures.CommandGate`` relies on), and a
+grasp events stay before its next state, which ``common.measures.CommandGate`` relies on), and a
 blocked put holds the dropping samples queued behind it too (zenoh closes a link that stays full
 past its ``wait_before_close``). Blocking topics are rare enough that this costs nothing while
 the link keeps up.

@@ -30,7 +30,7 @@ from common.service import Node
 from common.session import SessionOptions, add_session_args, options_from_args
 from rig.display import LiveDisplay, format_table
 from rig.launcher import RigProcesses
-from rig.orchestrator import Orchestrator, RigNotReady
+from services.study.orchestrator import Orchestrator, RigNotReady
 
 STUDY_ALPHAS = (0.0, 0.25, 0.5, 0.99)
 CONDITIONS = ("none", "goal", "goal+trajectory")

@@ -6,8 +6,8 @@ import sys
 import threading
 import time
 
-from rig.measures import TrialMeasures
-from rig.orchestrator import Progress
+from common.measures import TrialMeasures
+from services.study.orchestrator import Progress
 
 __all__ = ["LiveDisplay", "format_table"]
 

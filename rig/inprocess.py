@@ -24,8 +24,8 @@ from dataclasses import dataclass, field
 
 import msgspec
 
+from common.measures import MAX_FAILURES, TrialLog, TrialMeasures
 from common.messages import Hologram, Scene, TrialEvent
-from rig.measures import MAX_FAILURES, TrialLog, TrialMeasures
 from services.arbiter.arbiter import Arbiter
 from services.arbiter.config import ArbiterConfig
 from services.inference.config import InferenceConfig

@@ -29,8 +29,8 @@ from common.scene import DEFAULT_SCENE, load_scene
 from common.service import Node
 from common.session import SessionOptions
 from rig.launcher import RigProcesses, free_port, opened_urls
-from rig.orchestrator import Orchestrator, RigNotReady
 from rig.study_recorder import StudyError, run_recorded
+from services.study.orchestrator import Orchestrator, RigNotReady
 
 __all__ = ["add_args", "cmd_session", "SessionSettings", "console_line"]
 

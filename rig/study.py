@@ -22,7 +22,7 @@ Faults: the launcher restarts a rig service that dies (rig/launcher.py). A parti
 recorder is the study's own: a watchdog thread restarts its process whenever it exits unasked
 (at most the launcher's ``max_restarts`` times, after its backoff), and each new process writes
 the next segment. The orchestrator pauses the trial such a death interrupts, waits for the rig to
-be whole and runs the trial again from its start (rig/orchestrator.py). Whole includes the
+be whole and runs the trial again from its start (services/study/orchestrator.py). Whole includes the
 recorder recording every peer, which its liveliness token does not tell: the orchestrator's
 ``repair``, called as it starts to recover and again once every service is back, returns only
 when the recorder's process (the one found recording before, or the watchdog's next) has
@@ -70,8 +70,8 @@ from common.service import Node
 from common.session import SessionOptions
 from rig.early_tables import EarlyTables, Fingerprint, fingerprint
 from rig.launcher import ROOT, RigProcesses, spawn
-from rig.orchestrator import Orchestrator, RigNotReady
 from rig.study_recorder import StudyError, run_recorded
+from services.study.orchestrator import Orchestrator, RigNotReady
 from services.study.progress import Progress
 from services.study.protocol import CONDITIONS, ParticipantPlan, plan_study
 from services.study.session import StudySession

@@ -30,7 +30,7 @@ from common.service import Node, Publisher
 from rig.launcher import NOT_RESTARTED, ROOT, RigProcesses, spawn
 
 if TYPE_CHECKING:
-    from rig.orchestrator import Orchestrator
+    from services.study.orchestrator import Orchestrator
     from services.study.session import StudySession
 
 __all__ = ["StudyError", "Recorder", "recorder_ready", "fill_recording", "run_recorded", "wait", "RECORDER_HANG_S"]
@@ -328,7 +328,7 @@ def run_recorded(node: Node, orch: Orchestrator, procs: RigProcesses, session: S
         the one found recording before or the watchdog's next, whichever came first, its
         token going or its process exiting (``recorder_ready``). The orchestrator calls it
         as it starts to recover from a fault and again once every service is back
-        (rig/orchestrator.py): its own check of the recorder is the token, and one that died
+        (services/study/orchestrator.py): its own check of the recorder is the token, and one that died
         and came back while it waited for the others would pass for one that records. A
         recorder that lived on is checked too: a restarted peer links to it on its own."""
         recorder_ready(orch, recorder, orch.recover_timeout_s, stop, announce, time.time_ns())

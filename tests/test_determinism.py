@@ -34,7 +34,7 @@ from common.service import Node
 from common.session import SessionOptions
 from rig.inprocess import TrialSettings, run_trial
 from rig.launcher import ROOT, RigProcesses
-from rig.orchestrator import Orchestrator
+from services.study.orchestrator import Orchestrator
 from tests.conftest import wait_for
 
 STUDY = ["--participants", "2", "--objects", "A,B", "--study-seed", "5"]

@@ -16,7 +16,7 @@ from common.scene import load_scene
 from common.service import Node
 from common.session import SessionOptions
 from rig.launcher import ROOT, RigProcesses, free_port
-from rig.orchestrator import Orchestrator
+from services.study.orchestrator import Orchestrator
 from tests.conftest import wait_for
 
 

@@ -14,14 +14,14 @@ import pytest
 from common import codec
 from common.context import RigFault, fault_key
 from common.keys import Topic
+from common.measures import MAX_FAILURES
 from common.messages import ExperimenterAction, GraspEvent, RobotState, SessionStatus, TrialEvent
 from common.scene import load_scene
 from common.service import Node
 from common.session import SessionOptions
 from rig.launcher import RigProcesses
-from rig.measures import MAX_FAILURES
-from rig.orchestrator import Orchestrator
 from services.study.experimenter import Experimenter
+from services.study.orchestrator import Orchestrator
 from services.study.protocol import ParticipantPlan, Round, plan_participant
 from services.study.session import StudySession
 from services.study.status import StatusBoard

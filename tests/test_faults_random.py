@@ -268,7 +268,7 @@ def test_a_study_survives_20_kills_at_random_moments_with_every_trial_and_answer
         kill.fault = fault
 
     # Every kill inside a run interrupted it. The viz bridge only when it was up as the run began
-    # (the orchestrator needs it then only: rig/orchestrator.py, FOLLOWING_IF_ALIVE).
+    # (the orchestrator needs it then only: services/study/orchestrator.py, FOLLOWING_IF_ALIVE).
     margin = int(MARGIN_S * 1e9)
     for kill in kills:
         run = next((r for r in reversed(runs) if r.start_ns < kill.at_ns), None)

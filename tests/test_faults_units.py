@@ -20,11 +20,11 @@ from common.service import Node
 from common.session import RECONNECT, SessionOptions, zenoh_config
 from rig.launcher import RestartPolicy, RigProcesses
 from common.validate import SceneCheck
-from rig.orchestrator import Orchestrator
 from services.recorder.measures import TrialReplay, recorded_trials
 from services.recorder.read import messages
 from services.recorder.recording import Recorder
 from services.recorder.tables import FAULT_COLUMNS, write_faults
+from services.study.orchestrator import Orchestrator
 from tests.conftest import wait_for
 
 SCENE = load_scene()

@@ -21,7 +21,7 @@ from common.scene import load_scene
 from common.service import Node
 from common.session import SessionOptions
 from rig.launcher import ROOT, RigProcesses
-from rig.orchestrator import Orchestrator
+from services.study.orchestrator import Orchestrator
 
 FLOOD_RATE, FLOOD_S = 10_000, 5.0
 #: More than any bounded buffer needs, far less than 50,000 queued commands would take.

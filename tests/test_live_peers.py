@@ -19,7 +19,7 @@ from common.scene import load_scene
 from common.service import Node
 from common.session import SessionOptions
 from rig.launcher import RigProcesses
-from rig.orchestrator import Orchestrator
+from services.study.orchestrator import Orchestrator
 from tests.conftest import spawned, wait_for
 
 SCENE = load_scene()

@@ -24,7 +24,6 @@ from common.messages import GraspEvent, TrialEvent
 from common.scene import load_scene
 from common.service import Node
 from common.session import SessionOptions
-from rig.orchestrator import Orchestrator
 from services.arbiter.arbiter import Arbiter
 from services.arbiter.config import ArbiterConfig
 from services.arbiter.node import ArbiterNode
@@ -35,6 +34,7 @@ from services.input.simulated import SimulatedOperator
 from services.robot_sim.config import SimConfig
 from services.robot_sim.node import SimNode
 from services.robot_sim.sim import ArmSim
+from services.study.orchestrator import Orchestrator
 from tests.conftest import free_port
 from tests.test_router import router_process
 

@@ -1,4 +1,4 @@
-"""rig.measures.CommandGate: which UserCommands are a trial's, by what they answer, whatever the
+"""common.measures.CommandGate: which UserCommands are a trial's, by what they answer, whatever the
 order in which the operator's and the robot's messages arrive (the live orchestrator and the
 recorder's replay both count through it)."""
 
@@ -9,7 +9,7 @@ from dataclasses import dataclass
 from hypothesis import given, settings, strategies as st
 
 from common import messages as m
-from rig.measures import CommandGate, TrialLog
+from common.measures import CommandGate, TrialLog
 
 MOVE = (0.1, 0.0, 0.0, 0.0, 0.0, 0.0)
 TURN = (0.0, 0.0, 0.0, 0.0, 0.0, 0.5)
@@ -222,7 +222,7 @@ def test_time_to_correct_goal_never_counts_a_belief_from_before_the_trials_first
     """Inference is instructed a tick before the simulator resets, so its first belief of the
     new trial can answer (and be stamped as) the last state of the old one."""
     from common.messages import Belief, RobotState
-    from rig.measures import TrialLog
+    from common.measures import TrialLog
 
     log = TrialLog("B", 0.5)
     early = Belief(grasp_ids=[], grasp_probabilities=[], goal_ids=["A", "B"], goal_probabilities=[0.1, 0.9], most_likely_goal="B", inferred_goal="B", stamp_ns=990_000_000)
@@ -239,7 +239,7 @@ def test_time_to_correct_goal_counts_the_belief_on_the_first_state_even_when_it_
     robot_sim: a subscriber may get the belief first (the recorder did, under load, while the
     orchestrator had the state first). Both must measure 0: the stamps decide, not the order."""
     from common.messages import Belief, RobotState
-    from rig.measures import TrialLog
+    from common.measures import TrialLog
 
     def belief(stamp_ns: int) -> Belief:
         return Belief(grasp_ids=[], grasp_probabilities=[], goal_ids=["A", "B"], goal_probabilities=[0.1, 0.9],

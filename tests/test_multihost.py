@@ -250,7 +250,7 @@ from common.keys import Topic
 from common.scene import load_scene
 from common.service import Node
 from common.session import SessionOptions
-from rig.orchestrator import Orchestrator
+from services.study.orchestrator import Orchestrator
 rig, ep = sys.argv[1], sys.argv[2]
 lock = threading.Lock()
 def emit(**kw):

@@ -3,7 +3,7 @@ alone equal the live orchestrator's, field by field, and the tables CLI lists th
 
 A real lockstep rig (separate processes over zenoh), the recorder as its own process, four
 trials run by the rig's Orchestrator. Both count UserCommands through the same
-``rig.measures.CommandGate`` (by what a command answers, not by when it arrives), so the measures
+``common.measures.CommandGate`` (by what a command answers, not by when it arrives), so the measures
 must be equal, every field, and so must the very commands counted: the test sees which ones the
 live TrialLog counted (a TrialLog subclass that notes them, the orchestrator otherwise untouched)
 and compares them with the replay's.
@@ -21,17 +21,17 @@ from pathlib import Path
 
 import pytest
 
-import rig.orchestrator as orchestrator_module
+import services.study.orchestrator as orchestrator_module
 from common import messages as m
+from common.measures import TrialLog
 from common.scene import load_scene
 from common.service import Node
 from common.session import SessionOptions
 from rig.launcher import ROOT, RigProcesses
-from rig.measures import TrialLog
-from rig.orchestrator import Orchestrator
 from services.recorder.measures import MEASURE_TOPICS, TrialReplay
 from services.recorder.read import SegmentInfo, messages
 from services.recorder.segments import segments_of
+from services.study.orchestrator import Orchestrator
 from tests.conftest import spawned, wait_for
 
 TRIALS = [("A", 0.0), ("B", 0.5), ("C", 0.25), ("D", 0.99)]

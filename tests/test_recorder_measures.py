@@ -12,7 +12,7 @@ import pytest
 from common import codec, keys
 from common import messages as m
 from common.keys import Topic
-from rig.measures import TrialLog
+from common.measures import TrialLog
 from services.recorder.measures import TrialReplay, recorded_trials
 from services.recorder.recording import Recorder
 from services.recorder.segments import create_segment

@@ -24,8 +24,8 @@ import pytest
 
 from common import messages as m
 from common.keys import Topic
+from common.measures import TrialLog
 from rig.launcher import ROOT
-from rig.measures import TrialLog
 from services.recorder.measures import recorded_trials
 from services.recorder.read import SegmentInfo, messages
 from tests.conftest import spawned, wait_for

@@ -138,7 +138,7 @@ def test_trials_of_the_simulated_operator_run_through_ros_to_a_grasp(tmp_path, r
     the start pose before the trial starts (by twists, or by a joint trajectory to the start
     configuration itself), and every twist the Fetch got was within the limits."""
     from rig.launcher import RigProcesses
-    from rig.orchestrator import Orchestrator
+    from services.study.orchestrator import Orchestrator
 
     scene = load_scene()
     with RosRig(tmp_path, rig) as ros:
@@ -339,7 +339,7 @@ def test_a_bridge_killed_mid_trial_is_a_rig_fault_and_the_trial_runs_again(tmp_p
     import threading
 
     from rig.launcher import RigProcesses
-    from rig.orchestrator import Orchestrator
+    from services.study.orchestrator import Orchestrator
 
     scene = load_scene()
     with RosRig(tmp_path, rig) as ros:

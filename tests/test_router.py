@@ -138,7 +138,7 @@ def test_without_listen_or_file_it_listens_on_loopback_7447_only():
 def test_rig_processes_with_the_router_as_hub_run_a_trial_and_survive_robot_sims_restart(rig):
     """RigProcesses(router=True): every service connects to the router; a trial runs; robot_sim
     is stopped and started again, and the rig (whose hub did not go away) runs the next one."""
-    from rig.orchestrator import Orchestrator
+    from services.study.orchestrator import Orchestrator
     from common.scene import load_scene
 
     with RigProcesses(rig=rig, lockstep=True, router=True, extra={"input": ["--seed", "1"]}) as procs:

@@ -37,7 +37,6 @@ from common.messages import ControlReply, ControlRequest, HologramScene, RobotCo
 from common.scene import load_scene
 from common.service import Node
 from common.session import SessionOptions, zenoh_config
-from rig.orchestrator import Orchestrator
 from services.arbiter.arbiter import Arbiter
 from services.arbiter.config import ArbiterConfig
 from services.arbiter.node import ArbiterNode
@@ -50,6 +49,7 @@ from services.robot_sim.node import SimNode
 from services.robot_sim.sim import ArmSim
 from services.router.router import RouterError
 from services.router.secure import SERVICES, VIEWER, generate
+from services.study.orchestrator import Orchestrator
 from services.viz_bridge.holograms import IntentHolograms
 from services.viz_bridge.node import VizNode
 from tests.conftest import free_port, spawned, wait_for

@@ -22,7 +22,7 @@ from common.service import Node
 from common.session import SessionOptions
 from rig.inprocess import TrialSettings, run_trial
 from rig.launcher import RigProcesses
-from rig.orchestrator import Orchestrator
+from services.study.orchestrator import Orchestrator
 from tests.conftest import wait_for
 
 SCENE = load_scene()

@@ -16,7 +16,7 @@ from common.scene import load_scene
 from common.service import Node
 from common.session import SessionOptions
 from rig.launcher import RigProcesses
-from rig.orchestrator import Orchestrator
+from services.study.orchestrator import Orchestrator
 from services.study.protocol import plan_participant
 from services.study.session import StudySession
 from tests.conftest import spawned, wait_for

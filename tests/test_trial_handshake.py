@@ -11,14 +11,13 @@ from typing import Callable
 import pytest
 
 from common.keys import Topic
+from common.measures import TrialLog
 from common.messages import TrialAck, TrialEvent, UserCommand
 from common.scene import load_scene
 from common.service import Node
 from common.session import SessionOptions
 from common.trials import TrialFollower
 from rig.launcher import RigProcesses
-from rig.measures import TrialLog
-from rig.orchestrator import Orchestrator, RigNotReady
 from services.arbiter.arbiter import Arbiter
 from services.arbiter.node import ArbiterNode
 from services.inference.estimator import GoalEstimator
@@ -27,6 +26,7 @@ from services.input.node import OperatorNode
 from services.input.simulated import SimulatedOperator
 from services.robot_sim.node import SimNode
 from services.robot_sim.sim import ArmSim
+from services.study.orchestrator import Orchestrator, RigNotReady
 from tests.conftest import free_port, wait_for
 
 SCENE = load_scene()

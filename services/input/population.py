@@ -19,7 +19,7 @@ the hand-over is what the visualizations must earn, so it is not fitted to any c
 paper. Every other cell of the paper (alpha 0.25 / 0.5 / 0.99, acceptance of assistance by
 condition) is a prediction: ``bench/fit_population.py`` prints them beside the paper's values.
 
-The measure: completion effort counts discrete user actions (``rig/measures.py``: a new unit
+The measure: completion effort counts discrete user actions (``common/measures.py``: a new unit
 action, a mode switch, a gripper press) over every attempt on the object; a participant's value
 is the mean over its four alpha = 0 grasps (objects A-D), and the SD is across participants,
 the unit of the paper's mixed ANOVA (F(3, 72)). It cannot be the SD across single grasps: a

@@ -1,7 +1,7 @@
 """The per-trial measures from a recording alone, by the live orchestrator's rules.
 
 ``TrialReplay`` is fed the recorded messages in recorded order and hands them to the same
-``rig.measures.TrialLog`` that ``rig.orchestrator.Orchestrator`` uses, under the same conditions:
+``common.measures.TrialLog`` that ``services.study.orchestrator.Orchestrator`` uses, under the same conditions:
 
 - a trial (one ``run_trial``: one object until it is grasped or skipped) opens with a
   ``trial_start`` of ``attempt`` 0; each further attempt is a ``trial_start`` with a new
@@ -12,7 +12,7 @@
 - RobotStates of the attempt's trial_id go to ``on_state``; GraspEvents of the attempt's trial_id
   to ``on_grasp``, Beliefs of any of the trial's attempts to ``on_belief``, in recorded order; after the trial's end
   nothing does, except the success grasp the end reports if it is recorded after the end;
-- UserCommands go through the orchestrator's own ``rig.measures.CommandGate``, fed every state,
+- UserCommands go through the orchestrator's own ``common.measures.CommandGate``, fed every state,
   command and grasp event of the trial: a command that answers a state (``state_seq``: the
   simulated operator) counts iff that state is one of an attempt's and before the attempt's end
   (its success or failure, or its timeout, ``max_attempt_s`` after its first state: give the
@@ -53,7 +53,7 @@ from typing import Iterable
 from common import messages as m
 from common.context import RigFault
 from common.keys import Topic
-from rig.measures import CommandGate, TrialLog, TrialMeasures
+from common.measures import CommandGate, TrialLog, TrialMeasures
 from services.recorder.read import SegmentInfo, messages
 from services.recorder.recording import EXTRA_CHANNELS, channel_of
 

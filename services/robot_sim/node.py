@@ -186,7 +186,7 @@ class SimNode:
         never goes ahead with an input missing, which would make the run depend on the machine's
         load; a state lost on the way (or one published before anyone listened: the first) gets
         answered; and the orchestrator, seeing a tick repeated during a trial, makes it a rig
-        fault and runs the trial again (rig/orchestrator.py)."""
+        fault and runs the trial again (services/study/orchestrator.py)."""
         if self._answered_any:  # (before anyone answered, asking again is how the rig starts)
             self.lockstep_timeouts += 1
             self.node.counters["lockstep_timeouts"] = self.lockstep_timeouts

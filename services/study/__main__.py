@@ -55,7 +55,7 @@ def add_args(p: argparse.ArgumentParser) -> None:
 
 
 def run(args: argparse.Namespace, opts: SessionOptions, stop: threading.Event) -> None:
-    from rig.orchestrator import Orchestrator, RigNotReady
+    from services.study.orchestrator import Orchestrator, RigNotReady
     from services.study.protocol import plan_participant
     from services.study.session import StudySession
     from services.study.surveys import ask_terminal

@@ -10,7 +10,7 @@ dropped, common.senders) and each ``action_id`` once (the console may send a pre
 - ``end_practice``: ends the practice period early.
 - ``pause`` / ``resume``: the rig holds (robot_sim holds the arm, the arbiter's alpha 0) and
   the running attempt's clock stops, recorded as TrialEvents ``pause`` and ``resume``
-  (rig/orchestrator.py ``hold``); taken in order by one worker thread, because each is a
+  (services/study/orchestrator.py ``hold``); taken in order by one worker thread, because each is a
   round trip to two services.
 - ``redo_trial``: the running trial is a rig fault with the experimenter's reason and runs
   again; ``skip_object``: the running object is skipped, recorded as the experimenter's skip
@@ -35,7 +35,7 @@ from typing import TYPE_CHECKING, Callable
 from common.keys import Topic
 from common.messages import ExperimenterAction
 from common.service import Node
-from rig.orchestrator import Orchestrator, RigNotReady
+from services.study.orchestrator import Orchestrator, RigNotReady
 
 __all__ = ["Experimenter", "WAITED", "CONSOLE_SERVICE", "paced_by_console"]
 

@@ -10,7 +10,7 @@ may wait and be stopped (the web page: services/study/web_survey.py); a survey s
 was answered records nothing, and the resumed session asks it again. Each completed trial and
 survey goes to the progress file before the next begins, so a session killed at any point resumes
 at the first trial it had not completed, and no trial is recorded twice or lost in its tables.
-A rig fault (a service went away: rig/orchestrator.py runs the trial again once the rig is back)
+A rig fault (a service went away: services/study/orchestrator.py runs the trial again once the rig is back)
 is a ``fault`` line of the progress file; the survey's answers are published only once every
 service the study needs (its recorder included) is there.
 """
@@ -26,8 +26,8 @@ from common.context import RigFault
 from common.keys import Topic
 from common.messages import ParticipantInfo, SurveyResponse, TrialEvent
 from common.service import Node
-from rig.orchestrator import SKIPPED_BY_EXPERIMENTER, Orchestrator
 from services.study.experimenter import Experimenter
+from services.study.orchestrator import SKIPPED_BY_EXPERIMENTER, Orchestrator
 from services.study.progress import Progress
 from services.study.protocol import ParticipantPlan, Round
 from services.study.status import StatusBoard

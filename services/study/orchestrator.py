@@ -45,10 +45,10 @@ from common.context import RigFault, StudyContext, fault_key, serve_context
 from common.keys import Topic
 from common.messages import (Belief, ControlReply, ControlRequest, GraspEvent, ParticipantInfo, RobotState, Scene,
                              TrialAck, TrialEvent, UserCommand)
+from common.measures import MAX_FAILURES, CommandGate, TrialLog, TrialMeasures, distance_to_object
 from common.service import Node, Publisher
 from common.throttle import Throttle
 from common.validate import SceneCheck, rejected
-from rig.measures import MAX_FAILURES, CommandGate, TrialLog, TrialMeasures, distance_to_object
 
 __all__ = ["Progress", "Orchestrator", "RigNotReady", "ServiceLost"]
 
@@ -462,7 +462,7 @@ class Orchestrator:
         """Pause (the arm held by robot_sim, assistance off: alpha 0 on the arbiter) or resume (the
         round's alpha back, the arm released). A TrialEvent ``pause``/``resume`` is stamped with the
         rig's clock at which robot_sim held or released; the running trial's clock stops in
-        between (``rig.measures.Pauses``). Returns that stamp."""
+        between (``common.measures.Pauses``). Returns that stamp."""
         if paused:
             self._control(Topic.ARBITER_CONTROL, ControlRequest(command="set_alpha", alpha=0.0))
         stamp = self._control(Topic.SIM_CONTROL, ControlRequest(command="hold" if paused else "release"))
