@@ -4,9 +4,10 @@
 # BASE_IMAGE: any Debian-like image with Python 3.11 and its venv module. The default is the
 # public one; where no registry is reachable, deploy/build-images.sh builds a local base from
 # Debian's packages (debootstrap) and passes it here.
-# Dependencies come from deploy/wheels/ with --no-index when that folder holds wheels (the
-# script fills it on the host), else from the package index (gcc is then installed in the
-# build stage only, for evdev's sdist). The final stage has the virtualenv and the sources only.
+# Dependencies (pyproject's, and the gamepad extra's for the input service's pad sources) come
+# from deploy/wheels/ with --no-index when that folder holds wheels (the script fills it on the
+# host), else from the package index (gcc is then installed in the build stage only, for evdev's
+# sdist). The final stage has the virtualenv and the sources only.
 ARG BASE_IMAGE=python:3.11-slim
 # ROS_PACKAGES: Debian packages the final stage needs besides (the ROS bridge's rospy and messages:
 # docker-compose.ros.yml). Installed only when the base lacks them; deploy/build-images.sh --ros
@@ -18,7 +19,7 @@ ENV PIP_DISABLE_PIP_VERSION_CHECK=1 PIP_NO_CACHE_DIR=1 PIP_ROOT_USER_ACTION=igno
 COPY deploy/wheels/ /wheels/
 COPY pyproject.toml /tmp/pyproject.toml
 RUN set -eu; \
-    python3 -c 'import tomllib; print("\n".join(tomllib.load(open("/tmp/pyproject.toml", "rb"))["project"]["dependencies"]))' \
+    python3 -c 'import tomllib; p = tomllib.load(open("/tmp/pyproject.toml", "rb"))["project"]; print("\n".join(p["dependencies"] + p["optional-dependencies"]["gamepad"]))' \
         > /tmp/requirements.txt; \
     python3 -m venv /opt/venv; \
     if ls /wheels/*.whl >/dev/null 2>&1; then \

@@ -14,8 +14,8 @@ STAMP  := $(VENV)/.installed
 $(STAMP): pyproject.toml package-lock.json
 	$(PYTHON) -m venv $(VENV)
 	$(PY) -m pip install --quiet --upgrade pip
+	npm ci --no-audit --no-fund --loglevel=error  # first: the build copies the web client's three and iwer
 	$(PY) -m pip install --quiet '.[test]'
-	npm ci --no-audit --no-fund --loglevel=error
 	touch $(STAMP)
 
 venv: $(STAMP)
@@ -49,4 +49,4 @@ test: $(STAMP) system
 	$(PY) -m pytest -q --durations=25
 
 clean:
-	rm -rf $(VENV) node_modules .pytest_cache .hypothesis build deploy/wheels/*.whl deploy/wheels/.key
+	rm -rf $(VENV) node_modules .pytest_cache .hypothesis build dist deploy/wheels/*.whl deploy/wheels/.key

@@ -14,9 +14,19 @@ report (Markdown and JSON), figure (matplotlib), paper (the paper's reported val
 
 from __future__ import annotations
 
+import importlib
+
 from .errors import AnalysisError
-from .pipeline import analyze
 from .sus import sus_score
-from .tables import SURVEY_COLUMNS, TRIAL_COLUMNS, load
 
 __all__ = ["AnalysisError", "SURVEY_COLUMNS", "TRIAL_COLUMNS", "analyze", "load", "sus_score"]
+
+#: Loaded on first use (PEP 562), so that ``python -m analysis`` without the ``analysis`` extra
+#: (pandas, pingouin, matplotlib) gets as far as saying so.
+_LATER = {"analyze": "pipeline", "load": "tables", "SURVEY_COLUMNS": "tables", "TRIAL_COLUMNS": "tables"}
+
+
+def __getattr__(name: str):
+    if name in _LATER:
+        return getattr(importlib.import_module(f".{_LATER[name]}", __name__), name)
+    raise AttributeError(f"module {__name__!r} has no attribute {name!r}")

@@ -14,6 +14,7 @@ import sys
 from pathlib import Path
 
 from .errors import AnalysisError
+from common.extras import MissingExtra, needs
 
 
 def _parser() -> argparse.ArgumentParser:
@@ -32,9 +33,10 @@ def _parser() -> argparse.ArgumentParser:
 def main(argv: list[str] | None = None) -> int:
     args = _parser().parse_args(argv)
     try:
-        from .pipeline import analyze
-        from .report import markdown, to_json
-        from .tables import load
+        with needs("analysis", "python -m analysis"):
+            from .pipeline import analyze
+            from .report import markdown, to_json
+            from .tables import load
 
         results = analyze(load(args.table, args.surveys))
         text_md, text_json = markdown(results), to_json(results)
@@ -44,12 +46,13 @@ def main(argv: list[str] | None = None) -> int:
                 out.mkdir(parents=True, exist_ok=True)
                 (out / "results.md").write_text(text_md)
                 (out / "results.json").write_text(text_json + "\n")
-                from .figure import save
+                with needs("analysis", "python -m analysis --out"):
+                    from .figure import save
 
                 save(results, out)
             except OSError as e:
                 raise AnalysisError(f"{out}: cannot write the results: {e.strerror or e}") from None
-    except AnalysisError as e:
+    except (AnalysisError, MissingExtra) as e:
         print(f"analysis: error: {e}", file=sys.stderr)
         return 2
     for note in results["notes"]:

@@ -19,6 +19,7 @@ import time
 from dataclasses import dataclass
 from typing import Callable, Sequence
 
+from common.extras import MissingExtra
 from common.session import SessionOptions, add_session_args, options_from_args
 from common.throttle import Throttle
 
@@ -174,7 +175,7 @@ def service_main(name: str, description: str, add_args: Callable[[argparse.Argum
     stop_on_signals(stop, SHUTDOWN, log=logging.getLogger(f"sc.{name}"))
     try:
         run(args, opts, stop)
-    except ValueError as exc:  # bad configuration: name the field, exit 2 like argparse
+    except (ValueError, MissingExtra) as exc:  # bad configuration, an extra missing: exit 2 like argparse
         logging.getLogger(f"sc.{name}").error("%s", exc)
         return 2
     return 0

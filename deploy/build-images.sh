@@ -130,7 +130,8 @@ build_wheels() {
     tmp=$(mktemp -d "$WHEELS/.new.XXXXXX")
     trap 'rm -rf "$tmp"' EXIT
     "$PYTHON" -c 'import tomllib, sys
-print("\n".join(tomllib.load(open("pyproject.toml", "rb"))["project"]["dependencies"]))' >"$tmp/requirements.txt"
+p = tomllib.load(open("pyproject.toml", "rb"))["project"]
+print("\n".join(p["dependencies"] + p["optional-dependencies"]["gamepad"]))' >"$tmp/requirements.txt"
     log "pip wheel of pyproject.toml's dependencies into $WHEELS"
     # pip wheel: binary wheels are copied as they are, sdists (evdev) are built here, for this
     # Python and glibc (bookworm's, like the base image's). Existing wheels are offered first.

@@ -24,6 +24,7 @@ import sys
 import threading
 from pathlib import Path
 
+from common.extras import MissingExtra
 from common.scene import DEFAULT_SCENE, load_scene
 from common.runtime import one_zenoh_thread, setup_logging, stop_on_signals
 from common.service import Node
@@ -241,7 +242,8 @@ def cmd_health(args: argparse.Namespace) -> int:
 
 
 def main(argv: list[str] | None = None) -> int:
-    parser = argparse.ArgumentParser(prog="python -m rig", description=__doc__,
+    prog = "sc-rig" if Path(sys.argv[0]).name == "sc-rig" else "python -m rig"  # the console command or -m
+    parser = argparse.ArgumentParser(prog=prog, description=__doc__,
                                      formatter_class=argparse.RawDescriptionHelpFormatter)
     sub = parser.add_subparsers(dest="command", required=True)
     helps = {"demo": "the main job: the full rig as processes, live progress, per-grasp summary",
@@ -331,7 +333,11 @@ def main(argv: list[str] | None = None) -> int:
     args = parser.parse_args(argv)
     setup_logging("rig", "WARNING")  # bounded lines (runtime.BoundedFormatter), warnings and errors only
     one_zenoh_thread()  # before the orchestrator's session, as every service process does
-    return args.fn(args)
+    try:
+        return args.fn(args)
+    except MissingExtra as exc:  # a command that needs an extra that is not installed
+        print(f"{parser.prog}: error: {exc}", file=sys.stderr)
+        return 2
 
 
 if __name__ == "__main__":

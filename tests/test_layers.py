@@ -19,10 +19,10 @@ import pytest
 ROOT = Path(__file__).resolve().parents[1]
 
 #: Who may import whom (docs/layers.md): each top-level package and the packages it may use.
-#: common and analysis are the ground floor and import no other package of the project.
+#: common is the ground floor; analysis stands beside the services, on common alone.
 MAY_IMPORT = {
     "common": {"common"},
-    "analysis": {"analysis"},
+    "analysis": {"common", "analysis"},
     "services": {"common", "services"},
     "rig": {"common", "services", "rig", "analysis"},
     "bench": {"common", "services", "rig", "analysis", "bench", "tests"},

@@ -9,12 +9,13 @@ kernel's documentation; they are resolved to numbers once, at load time.
 
 from __future__ import annotations
 
+from functools import cache
 from pathlib import Path
 from typing import Literal
 
 import msgspec
-from evdev import ecodes
 
+from common.extras import needs
 from services.input.source import AXES
 
 __all__ = ["AxisMapping", "GamepadMapping", "MappingError", "BUILTIN", "load_mapping", "parse_mapping",
@@ -23,6 +24,15 @@ __all__ = ["AxisMapping", "GamepadMapping", "MappingError", "BUILTIN", "load_map
 MAPPINGS_DIR = Path(__file__).with_name("mappings")
 #: The mappings shipped with the package, by name.
 BUILTIN = {"dualshock4": MAPPINGS_DIR / "dualshock4.toml", "dualsense": MAPPINGS_DIR / "dualsense.toml"}
+
+
+@cache
+def _codes() -> dict[str, int]:
+    """evdev's code numbers by name. Imported here, not above: the input service's other sources
+    (simulated, keyboard, replay) run without evdev (the ``gamepad`` extra)."""
+    with needs("gamepad", "a gamepad mapping (the gamepad and browser sources)"):
+        from evdev import ecodes
+    return ecodes.ecodes
 
 
 class MappingError(ValueError):
@@ -44,7 +54,7 @@ class AxisMapping(msgspec.Struct, frozen=True, kw_only=True):
 
     @property
     def number(self) -> int:
-        return ecodes.ecodes[self.code]
+        return _codes()[self.code]
 
 
 class GamepadMapping(msgspec.Struct, frozen=True, kw_only=True):
@@ -63,11 +73,11 @@ class GamepadMapping(msgspec.Struct, frozen=True, kw_only=True):
 
     @property
     def mode_code(self) -> int:
-        return ecodes.ecodes[self.mode_button]
+        return _codes()[self.mode_button]
 
     @property
     def gripper_code(self) -> int:
-        return ecodes.ecodes[self.gripper_button]
+        return _codes()[self.gripper_button]
 
 
 def _signed_axis(where: str, value: str) -> tuple[int, float] | None:
@@ -90,14 +100,14 @@ def validate_mapping(m: GamepadMapping) -> GamepadMapping:
             raise MappingError(f"$.{name}: {v} is outside (0, 10]")
     for name in ("mode_button", "gripper_button"):
         code = getattr(m, name)
-        if ecodes.ecodes.get(code) is None or not code.startswith(("BTN_", "KEY_")):
+        if _codes().get(code) is None or not code.startswith(("BTN_", "KEY_")):
             raise MappingError(f"$.{name}: {code!r} is not an evdev key code like BTN_SOUTH")
     if m.mode_button == m.gripper_button:
         raise MappingError("$.gripper_button: must differ from mode_button")
     seen: set[str] = set()
     for i, ax in enumerate(m.axes):
         where = f"$.axes[{i}]"
-        if not ax.code.startswith("ABS_") or ecodes.ecodes.get(ax.code) is None:
+        if not ax.code.startswith("ABS_") or _codes().get(ax.code) is None:
             raise MappingError(f"{where}.code: {ax.code!r} is not an evdev absolute axis like ABS_X")
         if ax.code in seen:
             raise MappingError(f"{where}.code: {ax.code} is mapped twice")

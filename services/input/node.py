@@ -26,9 +26,10 @@ import argparse
 import logging
 import threading
 import time
-from typing import Callable
+from typing import TYPE_CHECKING, Callable
 
 from common.context import recover
+from common.extras import needs
 from common.keys import Topic
 from common.messages import HologramScene, RobotState, TrialEvent, UserCommand
 from common.runtime import RateLoop
@@ -36,8 +37,6 @@ from common.scene import DEFAULT_SCENE, fetch_scene, load_scene
 from common.service import Node
 from common.session import SessionOptions
 from common.trials import TrialFollower
-from services.input.gamepad import GamepadSource, open_gamepad
-from services.input.browser import BrowserPadSource
 from services.input.keyboard import KeyboardSource
 from services.input.mapping import BUILTIN, load_mapping
 from services.input import population
@@ -45,6 +44,9 @@ from services.input.operator_config import OperatorConfig
 from services.input.replay import RecordWriter, ReplaySource, read_recording
 from services.input.simulated import SimulatedOperator, attempt_seed
 from services.input.source import CommandSource
+
+if TYPE_CHECKING:
+    from services.input.browser import BrowserPadSource
 
 __all__ = ["add_args", "run", "publish_live", "publish_on_arrival", "publish_replay", "OperatorNode", "follow_trials_live"]
 
@@ -307,6 +309,8 @@ def _operator_config(args: argparse.Namespace) -> OperatorConfig:
 def _live_source(args: argparse.Namespace) -> CommandSource:
     if args.source == "keyboard":
         return KeyboardSource(linear_speed=args.linear_speed or 0.10, angular_speed=args.angular_speed or 0.5)
+    with needs("gamepad", "--source gamepad"):  # evdev: not needed by the other sources
+        from services.input.gamepad import GamepadSource, open_gamepad
     auto = args.mapping is None
     if auto:
         mapping = load_mapping("dualsense" if args.device and "dualsense" in args.device.lower() else "dualshock4")
@@ -338,6 +342,8 @@ def run(args: argparse.Namespace, opts: SessionOptions, stop: threading.Event) -
                 n = publish_replay(node, source, stop, sink)
                 log.info("replayed %d of %d commands from %s", n, len(source.commands), args.replay)
             elif args.source == "browser":
+                with needs("gamepad", "--source browser"):  # evdev's events and codes
+                    from services.input.browser import BrowserPadSource
                 pad = BrowserPadSource(load_mapping(args.mapping or "dualshock4"), deadzone=args.deadzone,
                                        linear_speed=args.linear_speed, angular_speed=args.angular_speed)
                 # the bridge's snapshots only: a stranger's pad must not drive the arm (common.senders)

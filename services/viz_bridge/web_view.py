@@ -6,7 +6,9 @@ thread with its own asyncio event loop, and serves:
 - ``/`` (``web/index.html``), ``/client.js``, ``/style.css``: the reference client (three.js,
   ES modules and an import map, no bundler);
 - ``/vendor/three/...`` and ``/vendor/iwer/...``: straight from the repository's
-  ``node_modules`` (``npm ci`` of the set-up installs them; a 503 page says so when missing);
+  ``node_modules`` (``npm ci`` of the set-up installs them), or in an installed copy from the
+  package's ``vendor/``, which the wheel's build fills from them (``vendor``); a 503 page says so
+  when missing;
 - ``/ca.crt``: the local certificate authority to install on the headset (when the bridge
   made its own certificates);
 - ``/ws``: a WebSocket sending JSON (msgspec.json) and receiving the registration;
@@ -60,13 +62,16 @@ from services.viz_bridge.session_feed import SessionFeed, public_view
 from services.viz_bridge.survey_page import SurveyDesk, add_routes as add_survey_routes
 from services.viz_bridge.tutorial_page import add_routes as add_tutorial_routes
 
-__all__ = ["WebView", "WEB_DIR", "NODE_MODULES", "MAX_PENDING", "MAX_CLIENTS", "BASE_OUTLINE"]
+__all__ = ["WebView", "WEB_DIR", "NODE_MODULES", "VENDOR_DIR", "MAX_PENDING", "MAX_CLIENTS", "BASE_OUTLINE"]
 
 log = logging.getLogger("sc.viz_bridge.web")
 
 ROOT = Path(__file__).resolve().parents[2]
 WEB_DIR = Path(__file__).resolve().parent / "web"
-NODE_MODULES = ROOT / "node_modules"
+#: The files of node_modules the client loads, as an installed copy carries them (setup.py).
+VENDOR_DIR = Path(__file__).resolve().parent / "vendor"
+#: Where /vendor/ is served from: a checkout's node_modules, an installed copy's vendor/.
+NODE_MODULES = ROOT / "node_modules" if (ROOT / "pyproject.toml").is_file() else VENDOR_DIR
 VENDORED = ("three", "iwer")
 #: Hologram messages a client may have unsent before its backlog becomes one keyframe.
 MAX_PENDING = 64
