@@ -6,8 +6,8 @@ Built with ``pip wheel --no-deps`` (build isolation: the build gets setuptools a
 build/ folder, whose stale files setuptools would pack, stays out) beside the checkout's
 node_modules, which the build copies the web client's three.js and iwer from. Installed with
 plain ``pip install`` and no extra: the base install. Measured on the 2-core rig machine: the
-build ~3 s, the install of every dependency ~55 s (pip's configured local indexes, nothing
-downloaded), the demo ~20 s.
+build 3 s, the install of every dependency 50 s (pip's configured local indexes and find-links;
+no download, so no cache to warm), the demo 9 s, the whole module 70 s. The wheel is 1.0 MB.
 """
 
 from __future__ import annotations
