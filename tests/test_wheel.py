@@ -12,6 +12,7 @@ no download, so no cache to warm), the demo 9 s, the whole module 70 s. The whee
 
 from __future__ import annotations
 
+import json
 import os
 import shutil
 import ssl
@@ -19,6 +20,7 @@ import subprocess
 import sys
 import urllib.request
 from pathlib import Path
+from typing import Iterator
 
 import pytest
 
@@ -42,8 +44,9 @@ def _copy_sources(dest: Path) -> None:
 
 
 @pytest.fixture(scope="module")
-def installed(tmp_path_factory) -> dict:
-    """A fresh virtualenv with the wheel installed, and a clean environment to run it in."""
+def installed(tmp_path_factory) -> Iterator[dict]:
+    """A fresh virtualenv with the wheel installed, and a clean environment to run it in; removed
+    afterwards (it holds 0.8 GB, pinocchio's libraries mostly, which pytest would keep 3 runs)."""
     assert (ROOT / "node_modules" / "three" / "package.json").is_file(), \
         f"{ROOT / 'node_modules'} lacks three: run `npm ci` in the repository root (the set-up does)"
     base = tmp_path_factory.mktemp("wheel")
@@ -55,12 +58,14 @@ def installed(tmp_path_factory) -> dict:
                    cwd=base, env=env, check=True)
     (wheel,) = dist.glob("shared_control_rig-*.whl")
     subprocess.run([sys.executable, "-m", "venv", str(venv)], check=True)
-    subprocess.run([str(venv / "bin" / "python"), "-m", "pip", "install", "--quiet", str(wheel)], cwd=base, env=env,
-                   check=True)
+    # --no-compile: no bytecode for the 0.8 GB of dependencies; what runs compiles as it imports.
+    subprocess.run([str(venv / "bin" / "python"), "-m", "pip", "install", "--quiet", "--no-compile", str(wheel)],
+                   cwd=base, env=env, check=True)
     work = base / "work"  # outside the checkout: nothing of it on sys.path
     (work / "home").mkdir(parents=True)
     run_env = dict(env, HOME=str(work / "home"), PATH=f"{venv / 'bin'}{os.pathsep}{env.get('PATH', '')}")
-    return {"wheel": wheel, "venv": venv, "work": work, "env": run_env}
+    yield {"wheel": wheel, "venv": venv, "work": work, "env": run_env}
+    shutil.rmtree(base, ignore_errors=True)
 
 
 def _run(installed: dict, *cmd: str, timeout: float = 300) -> subprocess.CompletedProcess:
@@ -137,6 +142,30 @@ def test_the_installed_viz_bridge_serves_the_headset_page_and_three(installed, t
         except subprocess.TimeoutExpired:
             proc.kill()
             proc.wait()
+
+
+def test_a_base_install_imports_every_module_of_the_rig_without_an_extra(installed):
+    """Every module of common/, services/ and rig/ (each service's __main__ included) imports in a
+    base install without pulling in a package of an extra, but the pad sources, which are the
+    gamepad extra's own (the input service imports them late, for --source gamepad and browser)."""
+    probe = ("import importlib, json, pkgutil, sys\n"
+             "from common.extras import EXTRAS\n"
+             "import common, services, rig\n"
+             "names = [m.name for p in (common, services, rig) for m in pkgutil.walk_packages(p.__path__, p.__name__ + '.')]\n"
+             "failed = {}\n"
+             "for name in names:\n"
+             "    try:\n"
+             "        importlib.import_module(name)\n"
+             "    except ModuleNotFoundError as exc:\n"
+             "        failed[name] = exc.name\n"
+             "extras = sorted({m for ms in EXTRAS.values() for m in ms} & set(sys.modules))\n"
+             "print(json.dumps({'count': len(names), 'failed': failed, 'extras': extras}))\n")
+    done = _run(installed, "python", "-c", probe)
+    assert done.returncode == 0, done.stderr[-3000:]
+    found = json.loads(done.stdout)
+    assert found["count"] > 100
+    assert found["failed"] == {"services.input.browser": "evdev", "services.input.gamepad": "evdev"}
+    assert found["extras"] == []
 
 
 def test_a_base_install_names_the_extra_a_command_needs(installed, tmp_path):
