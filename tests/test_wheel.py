@@ -58,9 +58,9 @@ def installed(tmp_path_factory) -> Iterator[dict]:
                    cwd=base, env=env, check=True)
     (wheel,) = dist.glob("shared_control_rig-*.whl")
     subprocess.run([sys.executable, "-m", "venv", str(venv)], check=True)
-    # --no-compile: no bytecode for the 0.8 GB of dependencies; what runs compiles as it imports.
-    subprocess.run([str(venv / "bin" / "python"), "-m", "pip", "install", "--quiet", "--no-compile", str(wheel)],
-                   cwd=base, env=env, check=True)
+    # Compiled as pip does by default: else the demo's five processes compile the same modules at once.
+    subprocess.run([str(venv / "bin" / "python"), "-m", "pip", "install", "--quiet", str(wheel)], cwd=base, env=env,
+                   check=True)
     work = base / "work"  # outside the checkout: nothing of it on sys.path
     (work / "home").mkdir(parents=True)
     run_env = dict(env, HOME=str(work / "home"), PATH=f"{venv / 'bin'}{os.pathsep}{env.get('PATH', '')}")
@@ -96,9 +96,10 @@ def test_the_wheel_holds_the_web_client_and_the_data_files(installed):
 
 
 def test_sc_rig_demo_completes_a_trial_from_the_installed_wheel(installed, tmp_path):
+    # --ready-timeout: a bound on the services' start, generous for a machine shared by many.
     demo = _run(installed, "sc-rig", "demo", "--lockstep", "--alphas", "0", "--objects", "A", "--rig",
                 f"wheel{os.getpid()}", "--https-port", "0", "--foxglove-port", "0", "--viz-state-dir",
-                str(tmp_path / "viz"))
+                str(tmp_path / "viz"), "--ready-timeout", "300", timeout=600)
     assert demo.returncode == 0, demo.stderr[-3000:]
     assert "A at alpha 0.00: grasped in" in demo.stdout, demo.stdout
     row = next(line.split() for line in demo.stdout.splitlines() if line.split()[:2] == ["A", "0.00"])
