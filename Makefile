@@ -15,6 +15,7 @@ $(STAMP): pyproject.toml package-lock.json
 	$(PYTHON) -m venv $(VENV)
 	$(PY) -m pip install --quiet --upgrade pip
 	npm ci --no-audit --no-fund --loglevel=error  # first: the build copies the web client's three and iwer
+	rm -rf build  # setuptools would pack the stale files of an earlier build's build/lib too
 	$(PY) -m pip install --quiet '.[test]'
 	touch $(STAMP)
 
