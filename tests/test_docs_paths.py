@@ -1,6 +1,6 @@
 """The manual and the README name only what exists: every repository path they mention
 (``services/robot_sim/limits.py``, ``bench/study.py``) is a file or folder of the checkout, and
-every dotted name (``common.keys.BLOCKING``, ``rig.measures.TrialLog``) imports. A file moved or
+every dotted name (``common.keys.BLOCKING``, ``common.measures.TrialLog``) imports. A file moved or
 renamed fails here with the page's stale mention, not silently in a reader's hands."""
 
 from __future__ import annotations

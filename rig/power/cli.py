@@ -49,10 +49,16 @@ def _interrupt(signum, frame) -> None:
 
 
 def cmd_power(args: argparse.Namespace) -> int:
+    from common.extras import needs
     from rig.power.cache import CacheMismatch, ResultCache
-    from rig.power.engine import cluster_client, run_simulations, tqdm_progress
-    from rig.power.report import summarize, table_text, write_report
     from rig.power.settings import PowerSettings
+
+    with needs("power", "rig power"):
+        import distributed  # noqa: F401
+        import statsmodels  # noqa: F401
+
+        from rig.power.engine import cluster_client, run_simulations, tqdm_progress
+        from rig.power.report import summarize, table_text, write_report
 
     try:
         settings = PowerSettings(participants=args.participants, studies=args.studies, alpha_level=args.alpha_level,
