@@ -144,7 +144,7 @@ def _rig_worker(index: int, settings: StudySettings, todo: "queue.Queue[Particip
     extra["input"] += ["--seed", "0", "--population"]  # each participant its own operator, from the fitted population
     extra["viz_bridge"] += ["--foxglove-port", "-1", "--https-port", "-1", "--state-dir", str(out / "viz")]
     try:
-        with RigProcesses(rig=f"{settings.rig_prefix}{index}x{int(time.time()) % 100000}", lockstep=True,
+        with RigProcesses(rig=f"{settings.rig_prefix}{index}x{os.getpid()}x{int(time.time()) % 100000}", lockstep=True,
                           services=services, extra=extra) as procs:
             opts = SessionOptions(rig=procs.rig, connect=(procs.endpoint,), listen=("tcp/127.0.0.1:0",))
             with Node("study", opts) as node:

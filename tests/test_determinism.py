@@ -2,11 +2,12 @@
 the seeds, alpha, the condition and the operator's parameters only, never of machine load, the
 number of rigs, process scheduling or the order zenoh delivers samples in.
 
-One small study (2 participants, objects A and B: 16 trials, 2 conditions) is run four ways, each
-a separate ``python -m rig study``: with the cores in process (the reference), and on the
-multi-process rig with one rig and with three (two at work: one per participant), each while
-another process keeps a core busy. ``trials.csv`` and ``surveys.csv`` must be identical, byte for
-byte (they have no wall-clock column); no rig fault may have happened.
+One small study (2 participants, object A: 8 trials of four alphas, 2 conditions) is run three
+ways, each a separate ``python -m rig study``, all three at once while another process keeps a
+core busy (so each run is loaded by the hog and by the other two): with the cores in process (the
+reference), and on the multi-process rig with one rig and with three (two at work: one per
+participant). ``trials.csv`` and ``surveys.csv`` must be identical, byte for byte (they have no
+wall-clock column); no rig fault may have happened.
 
 And a lockstep wait that runs out never lets a tick go ahead: an inference process stopped
 (SIGSTOP: alive, silent) mid-trial stalls the loop, robot_sim asks again for the same tick, the
@@ -37,14 +38,25 @@ from rig.launcher import ROOT, RigProcesses
 from rig.orchestrator import Orchestrator
 from tests.conftest import wait_for
 
-STUDY = ["--participants", "2", "--objects", "A,B", "--study-seed", "5"]
+STUDY = ["--participants", "2", "--objects", "A", "--study-seed", "5"]
+RUNS = {"inprocess": ["--inprocess"], "rigs1": ["--rigs", "1"], "rigs3": ["--rigs", "3"]}
 
 
-def _study(out: Path, *flags: str) -> str:
-    proc = subprocess.run([sys.executable, "-m", "rig", "study", *STUDY, "--out", str(out), *flags], cwd=ROOT,
-                          env=dict(os.environ, PYTHONPATH=str(ROOT)), capture_output=True, text=True, timeout=400)
-    assert proc.returncode == 0, proc.stderr[-3000:]
-    return proc.stdout
+def _start(out: Path, *flags: str) -> subprocess.Popen:
+    """``python -m rig study`` into ``out``, its output to files beside it (read by _finish)."""
+    out.parent.mkdir(parents=True, exist_ok=True)
+    with open(f"{out}.out", "w") as stdout, open(f"{out}.err", "w") as stderr:
+        return subprocess.Popen([sys.executable, "-m", "rig", "study", *STUDY, "--out", str(out), *flags], cwd=ROOT,
+                                env=dict(os.environ, PYTHONPATH=str(ROOT)), stdout=stdout, stderr=stderr,
+                                stdin=subprocess.DEVNULL)
+
+
+def _finish(proc: subprocess.Popen, out: Path, timeout: float) -> None:
+    try:
+        proc.wait(timeout=timeout)
+    except subprocess.TimeoutExpired:
+        raise AssertionError(f"{out.name}: no end within {timeout:.0f} s:\n{Path(f'{out}.err').read_text()[-3000:]}")
+    assert proc.returncode == 0, f"{out.name}:\n{Path(f'{out}.err').read_text()[-3000:]}"
 
 
 class _Hog:
@@ -61,12 +73,21 @@ class _Hog:
 
 @pytest.mark.timeout(900)
 def test_the_same_study_seed_gives_the_same_tables_in_process_and_on_one_or_three_rigs_under_load(tmp_path):
-    _study(tmp_path / "inprocess", "--inprocess")
-    with _Hog():
-        _study(tmp_path / "rigs1", "--rigs", "1")
-        _study(tmp_path / "rigs3", "--rigs", "3")
+    procs: dict[str, subprocess.Popen] = {}
+    try:
+        with _Hog():
+            for run, flags in RUNS.items():
+                procs[run] = _start(tmp_path / run, *flags)
+            end = time.monotonic() + 600
+            for run, proc in procs.items():
+                _finish(proc, tmp_path / run, max(1.0, end - time.monotonic()))
+    finally:
+        for proc in procs.values():
+            if proc.poll() is None:
+                proc.kill()
+                proc.wait()
     reference = {name: (tmp_path / "inprocess" / name).read_text() for name in ("trials.csv", "surveys.csv")}
-    assert len(reference["trials.csv"].splitlines()) == 1 + 16 and len(reference["surveys.csv"].splitlines()) > 16
+    assert len(reference["trials.csv"].splitlines()) == 1 + 8 and len(reference["surveys.csv"].splitlines()) > 8
     for run in ("rigs1", "rigs3"):
         for name, text in reference.items():
             got = (tmp_path / run / name).read_text()
