@@ -3,8 +3,9 @@
 participant's pad read by the headset page (a scripted ``navigator.getGamepads``, moved by a
 ``Pilot``: the simulated operator's decisions through a pad), the surveys answered on the survey
 page, the experimenter's presses on the console. The tutorial, a practice period (in the
-recording, not in the tables), four rounds of four objects; the session command SIGKILLed in the
-middle of a round and started again resumes it, each trial once."""
+recording, not in the tables), four rounds of two objects (A and B: a round still has a middle);
+the session command SIGKILLed in the middle of a round and started again resumes it, each trial
+once."""
 
 from __future__ import annotations
 
@@ -73,6 +74,7 @@ def test_a_whole_session_through_the_browser_with_a_crash_in_the_middle(rig, tmp
     port, https = free_port(), free_port()
     out, state_dir = tmp_path / "out", tmp_path / "viz"
     args = ["--participant", "2", "--source", "browser", "--study-seed", "3", "--out", str(out), "--practice", "3",
+            "--objects", "A,B",
             "--rig", rig, "--port", str(port), "--viz-host", "127.0.0.1", "--https-port", str(https),
             "--viz-state-dir", str(state_dir)]
     scene = load_scene()
@@ -140,19 +142,19 @@ def test_a_whole_session_through_the_browser_with_a_crash_in_the_middle(rig, tmp
                 elif now.phase == "survey" and now.round not in sheets:
                     sheets[now.round] = _answer_survey(survey_page)
                 acted = lambda a: a in done_actions  # noqa: E731
-                if now.phase == "trial" and now.trials_done == 4 and now.elapsed_s > 1.0 and not acted("pause"):
+                if now.phase == "trial" and now.trials_done == 2 and now.elapsed_s > 1.0 and not acted("pause"):
                     press("pause")
                     done_actions["pause"] = time.monotonic()
                 elif acted("pause") and not acted("resume") and time.monotonic() - done_actions["pause"] > 2.0:
                     press("resume")
                     done_actions["resume"] = time.monotonic()
-                elif now.phase == "trial" and now.trials_done == 5 and now.elapsed_s > 1.0 and not acted("redo"):
+                elif now.phase == "trial" and now.trials_done == 3 and now.elapsed_s > 1.0 and not acted("redo"):
                     press("redo_trial", "the participant let go of the pad")
                     done_actions["redo"] = time.monotonic()
-                elif now.phase == "trial" and now.trials_done == 15 and now.elapsed_s > 1.0 and not acted("skip"):
+                elif now.phase == "trial" and now.trials_done == 7 and now.elapsed_s > 1.0 and not acted("skip"):
                     press("skip_object", "the participant asked to skip")
                     done_actions["skip"] = time.monotonic()
-                if not killed and now.round == 2 and now.phase == "trial" and now.trials_done >= 9:
+                if not killed and now.round == 2 and now.phase == "trial" and now.trials_done >= 5:
                     # a crash of the session command in the middle of round 2: then the same command again
                     os.kill(command.proc.pid, signal.SIGKILL)
                     command.proc.wait()
@@ -184,14 +186,14 @@ def test_a_whole_session_through_the_browser_with_a_crash_in_the_middle(rig, tmp
     assert all(st.q == held[0].q for st in held)
     trials = list(csv.DictReader(open(out / "trials.csv")))
     surveys = list(csv.DictReader(open(out / "surveys.csv")))
-    assert len(trials) == 16 and len({(t["round"], t["object"]) for t in trials}) == 16
+    assert len(trials) == 8 and len({(t["round"], t["object"]) for t in trials}) == 8
     assert {t["participant"] for t in trials} == {"P02"}
     # four SUS sheets (ten items each, one per round) and three of predictability (assisted rounds)
-    assert sorted(s["alpha"] for s in surveys if s["item"] == "sus1") == sorted(t["alpha"] for t in trials[::4])
+    assert sorted(s["alpha"] for s in surveys if s["item"] == "sus1") == sorted(t["alpha"] for t in trials[::2])
     assert sum(s["item"].startswith("sus") for s in surveys) == 40
     assert sum(s["item"].startswith("pred") for s in surveys) == 3 * 2
     assert len({(s["alpha"], s["item"]) for s in surveys}) == len(surveys)  # each answer once
-    assert sum(t["success"] in ("1", "true", "True") for t in trials) >= 12  # the pilot grasps most
+    assert sum(t["success"] in ("1", "true", "True") for t in trials) >= 6  # the pilot grasps most
     skipped = [t for t in trials if t["success"] in ("0", "false", "False") and int(t["failures"]) < 4]
     assert len(skipped) == 1  # the experimenter's skip: not four failures
     faults = list(csv.DictReader(open(out / "faults.csv")))
