@@ -73,7 +73,7 @@ def _answer_survey(page) -> int:
 def test_a_whole_session_through_the_browser_with_a_crash_in_the_middle(rig, tmp_path):
     port, https = free_port(), free_port()
     out, state_dir = tmp_path / "out", tmp_path / "viz"
-    args = ["--participant", "2", "--source", "browser", "--study-seed", "3", "--out", str(out), "--practice", "3",
+    args = ["--participant", "2", "--source", "browser", "--study-seed", "3", "--out", str(out), "--practice", "60",
             "--objects", "A,B",
             "--rig", rig, "--port", str(port), "--viz-host", "127.0.0.1", "--https-port", str(https),
             "--viz-state-dir", str(state_dir)]
@@ -119,7 +119,7 @@ def test_a_whole_session_through_the_browser_with_a_crash_in_the_middle(rig, tmp
             survey_page = context.new_page()
             survey_page.goto(survey_url)
 
-            killed = False
+            killed = ended_practice = False
             done_actions: dict[str, float] = {}  # pause, resume, redo, skip: when pressed (wall clock)
             sheets: dict[int, int] = {}
             pressed: dict[tuple, float] = {}
@@ -137,8 +137,11 @@ def test_a_whole_session_through_the_browser_with_a_crash_in_the_middle(rig, tmp
                 if now.waiting_for and time.monotonic() - pressed.get(key, 0.0) > 2.0:
                     pressed[key] = time.monotonic()
                     press(now.waiting_for)
-                elif now.phase == "practice" and now.practice_left_s < 2.0:
+                elif now.phase == "practice" and not ended_practice:
+                    # the press ends it, never the clock (60 s): pressed while the practice's last
+                    # seconds ran, the button could be disabled under the click by the practice's own end
                     press("end_practice")
+                    ended_practice = True
                 elif now.phase == "survey" and now.round not in sheets:
                     sheets[now.round] = _answer_survey(survey_page)
                 acted = lambda a: a in done_actions  # noqa: E731
@@ -210,4 +213,4 @@ def test_a_whole_session_through_the_browser_with_a_crash_in_the_middle(rig, tmp
     recorded = [m for _, m in messages(segments, [channel_of(Topic.TRIAL_EVENT), channel_of(Topic.EXPERIMENTER)])]
     kinds = [m.kind for m in recorded if isinstance(m, TrialEvent)]
     assert kinds.count("practice_start") == 1 and kinds.count("practice_end") == 1
-    assert {m.action for m in recorded if isinstance(m, ExperimenterAction)} >= {"start_practice", "start_round"}
+    assert {m.action for m in recorded if isinstance(m, ExperimenterAction)} >= {"start_practice", "end_practice", "start_round"}
