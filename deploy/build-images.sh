@@ -7,7 +7,9 @@
 #      ($SC_DOCKER_CACHE/base-<recipe>.tar) when there is one; otherwise debootstrapped (~1 min).
 #   2. the wheels of the project's dependencies, downloaded (or built, for sdists) on this host
 #      into deploy/wheels/ (git-ignored, kept between runs): skipped while pyproject.toml's hash
-#      (and the host's Python) are the ones recorded in deploy/wheels/.key.
+#      (and the host's Python) are the ones recorded in deploy/wheels/.key; a checkout without
+#      them (a fresh clone) copies them from $SC_DOCKER_CACHE/wheels-<key>/ when an earlier build
+#      left them there (the same files: docker's layer cache then holds for the dependency stage).
 #   3. the project image (SC_IMAGE, default shared-control-rig:latest) from ./Dockerfile with
 #      BASE_IMAGE=the base image, pip installing from deploy/wheels with --no-index; docker's
 #      layer cache makes a rebuild with unchanged pyproject.toml take seconds.
@@ -125,6 +127,15 @@ build_wheels() {
         echo "time wheels_s=$(took "$t0") (cached)"
         return
     fi
+    local stash=$CACHE/wheels-$key
+    if [[ -f $stash/.key && $(cat "$stash/.key") == "$key" ]] && ls "$stash"/*.whl >/dev/null 2>&1; then
+        rm -f "$WHEELS"/*.whl
+        cp -p "$stash"/*.whl "$WHEELS"/
+        cp "$stash/.key" "$WHEELS/.key"
+        log "wheels copied from $stash (key $key)"
+        echo "time wheels_s=$(took "$t0") (cached in $CACHE)"
+        return
+    fi
     "$PYTHON" -c 'import sys; assert sys.version_info[:2] == (3, 11), sys.version' \
         || { log "$PYTHON is not Python 3.11, the base image's"; exit 1; }
     tmp=$(mktemp -d "$WHEELS/.new.XXXXXX")
@@ -141,6 +152,13 @@ print("\n".join(tomllib.load(open("pyproject.toml", "rb"))["project"]["dependenc
     rm -rf "$tmp"
     trap - EXIT
     echo "$key" >"$WHEELS/.key"
+    # Kept for the next checkout (only this key's: the others are of an older pyproject.toml).
+    mkdir -p "$CACHE"
+    rm -rf "$stash.tmp"
+    mkdir "$stash.tmp"
+    cp -p "$WHEELS"/*.whl "$WHEELS/.key" "$stash.tmp"/
+    find "$CACHE" -maxdepth 1 -name 'wheels-*' -type d ! -path "$stash.tmp" -exec rm -rf {} +
+    mv "$stash.tmp" "$stash"
     log "$(ls "$WHEELS"/*.whl | wc -l) wheels, $(du -sh "$WHEELS" | cut -f1)"
     echo "time wheels_s=$(took "$t0")"
 }
