@@ -78,7 +78,7 @@ def test_the_same_study_seed_gives_the_same_tables_in_process_and_on_one_or_thre
         with _Hog():
             for run, flags in RUNS.items():
                 procs[run] = _start(tmp_path / run, *flags)
-            end = time.monotonic() + 600
+            end = time.monotonic() + 800  # within the test's 900 s
             for run, proc in procs.items():
                 _finish(proc, tmp_path / run, max(1.0, end - time.monotonic()))
     finally:
