@@ -18,7 +18,7 @@ import multiprocessing
 import os
 import threading
 import time
-from concurrent.futures import Future, ProcessPoolExecutor
+from concurrent.futures import BrokenExecutor, Future, ProcessPoolExecutor
 from pathlib import Path
 
 __all__ = ["EarlyTables", "Fingerprint", "fingerprint"]
@@ -79,7 +79,11 @@ class EarlyTables:
             if self._pool is None:  # started with the first complete participant, not before
                 self._pool = ProcessPoolExecutor(self._workers, mp_context=multiprocessing.get_context("spawn"),
                                                  initializer=_lowly, initargs=(os.getpid(),))
-            job = self._pool.submit(read_participant, (paths, self.max_attempt_s))
+            try:
+                job = self._pool.submit(read_participant, (paths, self.max_attempt_s))
+            except BrokenExecutor as exc:  # a reader died (killed, crashed): the pool takes no more
+                log.warning("not reading %s's recording early: %s", participant, exc)
+                return
             self._jobs[participant] = (print_, job)
 
     def results(self) -> dict[str, tuple[Fingerprint, tuple[list, list, list]]]:
