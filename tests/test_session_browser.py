@@ -3,8 +3,9 @@
 participant's pad read by the headset page (a scripted ``navigator.getGamepads``, moved by a
 ``Pilot``: the simulated operator's decisions through a pad), the surveys answered on the survey
 page, the experimenter's presses on the console. The tutorial, a practice period (in the
-recording, not in the tables), four rounds of four objects; the session command SIGKILLed in the
-middle of a round and started again resumes it, each trial once."""
+recording, not in the tables), four rounds of two objects (A and B: a round still has a middle);
+the session command SIGKILLed in the middle of a round and started again resumes it, each trial
+once."""
 
 from __future__ import annotations
 
@@ -72,7 +73,8 @@ def _answer_survey(page) -> int:
 def test_a_whole_session_through_the_browser_with_a_crash_in_the_middle(rig, tmp_path):
     port, https = free_port(), free_port()
     out, state_dir = tmp_path / "out", tmp_path / "viz"
-    args = ["--participant", "2", "--source", "browser", "--study-seed", "3", "--out", str(out), "--practice", "3",
+    args = ["--participant", "2", "--source", "browser", "--study-seed", "3", "--out", str(out), "--practice", "60",
+            "--objects", "A,B",
             "--rig", rig, "--port", str(port), "--viz-host", "127.0.0.1", "--https-port", str(https),
             "--viz-state-dir", str(state_dir)]
     scene = load_scene()
@@ -117,7 +119,7 @@ def test_a_whole_session_through_the_browser_with_a_crash_in_the_middle(rig, tmp
             survey_page = context.new_page()
             survey_page.goto(survey_url)
 
-            killed = False
+            killed = ended_practice = False
             done_actions: dict[str, float] = {}  # pause, resume, redo, skip: when pressed (wall clock)
             sheets: dict[int, int] = {}
             pressed: dict[tuple, float] = {}
@@ -135,24 +137,27 @@ def test_a_whole_session_through_the_browser_with_a_crash_in_the_middle(rig, tmp
                 if now.waiting_for and time.monotonic() - pressed.get(key, 0.0) > 2.0:
                     pressed[key] = time.monotonic()
                     press(now.waiting_for)
-                elif now.phase == "practice" and now.practice_left_s < 2.0:
+                elif now.phase == "practice" and not ended_practice:
+                    # the press ends it, never the clock (60 s): pressed while the practice's last
+                    # seconds ran, the button could be disabled under the click by the practice's own end
                     press("end_practice")
+                    ended_practice = True
                 elif now.phase == "survey" and now.round not in sheets:
                     sheets[now.round] = _answer_survey(survey_page)
                 acted = lambda a: a in done_actions  # noqa: E731
-                if now.phase == "trial" and now.trials_done == 4 and now.elapsed_s > 1.0 and not acted("pause"):
+                if now.phase == "trial" and now.trials_done == 2 and now.elapsed_s > 1.0 and not acted("pause"):
                     press("pause")
                     done_actions["pause"] = time.monotonic()
                 elif acted("pause") and not acted("resume") and time.monotonic() - done_actions["pause"] > 2.0:
                     press("resume")
                     done_actions["resume"] = time.monotonic()
-                elif now.phase == "trial" and now.trials_done == 5 and now.elapsed_s > 1.0 and not acted("redo"):
+                elif now.phase == "trial" and now.trials_done == 3 and now.elapsed_s > 1.0 and not acted("redo"):
                     press("redo_trial", "the participant let go of the pad")
                     done_actions["redo"] = time.monotonic()
-                elif now.phase == "trial" and now.trials_done == 15 and now.elapsed_s > 1.0 and not acted("skip"):
+                elif now.phase == "trial" and now.trials_done == 7 and now.elapsed_s > 1.0 and not acted("skip"):
                     press("skip_object", "the participant asked to skip")
                     done_actions["skip"] = time.monotonic()
-                if not killed and now.round == 2 and now.phase == "trial" and now.trials_done >= 9:
+                if not killed and now.round == 2 and now.phase == "trial" and now.trials_done >= 5:
                     # a crash of the session command in the middle of round 2: then the same command again
                     os.kill(command.proc.pid, signal.SIGKILL)
                     command.proc.wait()
@@ -184,14 +189,14 @@ def test_a_whole_session_through_the_browser_with_a_crash_in_the_middle(rig, tmp
     assert all(st.q == held[0].q for st in held)
     trials = list(csv.DictReader(open(out / "trials.csv")))
     surveys = list(csv.DictReader(open(out / "surveys.csv")))
-    assert len(trials) == 16 and len({(t["round"], t["object"]) for t in trials}) == 16
+    assert len(trials) == 8 and len({(t["round"], t["object"]) for t in trials}) == 8
     assert {t["participant"] for t in trials} == {"P02"}
     # four SUS sheets (ten items each, one per round) and three of predictability (assisted rounds)
-    assert sorted(s["alpha"] for s in surveys if s["item"] == "sus1") == sorted(t["alpha"] for t in trials[::4])
+    assert sorted(s["alpha"] for s in surveys if s["item"] == "sus1") == sorted(t["alpha"] for t in trials[::2])
     assert sum(s["item"].startswith("sus") for s in surveys) == 40
     assert sum(s["item"].startswith("pred") for s in surveys) == 3 * 2
     assert len({(s["alpha"], s["item"]) for s in surveys}) == len(surveys)  # each answer once
-    assert sum(t["success"] in ("1", "true", "True") for t in trials) >= 12  # the pilot grasps most
+    assert sum(t["success"] in ("1", "true", "True") for t in trials) >= 6  # the pilot grasps most
     skipped = [t for t in trials if t["success"] in ("0", "false", "False") and int(t["failures"]) < 4]
     assert len(skipped) == 1  # the experimenter's skip: not four failures
     faults = list(csv.DictReader(open(out / "faults.csv")))
@@ -208,4 +213,4 @@ def test_a_whole_session_through_the_browser_with_a_crash_in_the_middle(rig, tmp
     recorded = [m for _, m in messages(segments, [channel_of(Topic.TRIAL_EVENT), channel_of(Topic.EXPERIMENTER)])]
     kinds = [m.kind for m in recorded if isinstance(m, TrialEvent)]
     assert kinds.count("practice_start") == 1 and kinds.count("practice_end") == 1
-    assert {m.action for m in recorded if isinstance(m, ExperimenterAction)} >= {"start_practice", "start_round"}
+    assert {m.action for m in recorded if isinstance(m, ExperimenterAction)} >= {"start_practice", "end_practice", "start_round"}
