@@ -175,6 +175,7 @@ def cmd_study(args: argparse.Namespace) -> int:
         rigs = {} if args.rigs is None else {"rigs": args.rigs}  # unset: StudySettings' default, a rig per core
         settings = StudySettings(participants=args.participants, study_seed=args.study_seed,
                                  objects=tuple(args.objects), max_attempt_s=args.max_attempt,
+                                 population=args.population,
                                  scene=None if Path(args.scene) == DEFAULT_SCENE else str(args.scene), **rigs)
     except ValueError as exc:
         print(f"python -m rig study: error: {exc}", file=sys.stderr)
@@ -314,6 +315,9 @@ def build_parser() -> argparse.ArgumentParser:
     study.add_argument("--max-attempt", type=float, default=60.0,
                        help="sim seconds one grasp attempt may take before it counts as failed (default 60)")
     study.add_argument("--scene", default=DEFAULT_SCENE, help="scene file (default: the project's default scene)")
+    study.add_argument("--population", metavar="FILE", default=None,
+                       help="draw the simulated participants from this population file (rig fit writes one; "
+                            "default: the fitted population, services/input/population.py)")
     study.add_argument("--inprocess", action="store_true",
                        help="wire the cores in process (no zenoh, no recordings): the same trials and tables, "
                             "the reference the multi-process study is compared with (rig/inprocess_study.py)")

@@ -97,6 +97,9 @@ class StudySettings:
     objects: tuple[str, ...] = ("A", "B", "C", "D")
     max_attempt_s: float = 60.0
     scene: str | None = None
+    #: A population file (services/input/population_file.py) to draw the participants from
+    #: (None: the fitted population, services/input/population.py).
+    population: str | None = None
     rig_prefix: str = "study"
     ready_timeout_s: float = 60.0
 
@@ -142,6 +145,8 @@ def _rig_worker(index: int, settings: StudySettings, todo: "queue.Queue[Particip
     services = ("robot_sim", "inference", "arbiter", "input", "viz_bridge")
     extra = {s: list(scene_args) for s in services}
     extra["input"] += ["--seed", "0", "--population"]  # each participant its own operator, from the fitted population
+    if settings.population:
+        extra["input"] += ["--population-file", str(Path(settings.population).resolve())]  # or from this one
     extra["viz_bridge"] += ["--foxglove-port", "-1", "--https-port", "-1", "--state-dir", str(out / "viz")]
     try:
         with RigProcesses(rig=f"{settings.rig_prefix}{index}x{os.getpid()}x{int(time.time()) % 100000}", lockstep=True,

@@ -39,7 +39,7 @@ from common.session import SessionOptions
 from common.trials import TrialFollower
 from services.input.keyboard import KeyboardSource
 from services.input.mapping import BUILTIN, load_mapping
-from services.input import population
+from services.input.population import FITTED, Population
 from services.input.operator_config import OperatorConfig
 from services.input.replay import RecordWriter, ReplaySource, read_recording
 from services.input.simulated import SimulatedOperator, attempt_seed
@@ -77,6 +77,9 @@ def add_args(p: argparse.ArgumentParser) -> None:
     g.add_argument("--population", action="store_true",
                    help="each trial's operator is the participant its trial_start names by seed, drawn from the "
                         "fitted population (services/input/population.py)")
+    g.add_argument("--population-file", metavar="FILE",
+                   help="with --population: draw the participants from this population file "
+                        "(services/input/population_file.py; rig fit writes one) instead of the fitted one")
     g.add_argument("--lockstep", action="store_true",
                    help="lockstep rig: answer a state only once the headset shows the holograms of the plan "
                         "before it (when the trial's condition shows any and a viz bridge is on the rig)")
@@ -200,9 +203,10 @@ class OperatorNode:
     come, and the orchestrator runs the trial again."""
 
     def __init__(self, node: Node, operator: SimulatedOperator, sink: Sink | None = None,
-                 population: bool = False, lockstep: bool = False) -> None:
+                 population: bool | Population = False, lockstep: bool = False) -> None:
         self.operator = operator
-        self.population = population
+        # True: the fitted population; a Population: that one (--population-file).
+        self.population = FITTED if population is True else population
         self.lockstep = lockstep
         self._lock = threading.Lock()  # states, holograms and trial events arrive on different zenoh threads
         self._sink = sink
@@ -235,7 +239,7 @@ class OperatorNode:
         if event.seed is not None:
             seed = attempt_seed(event.seed, event.round, event.object, event.attempt)
             if self.population:
-                config = population.draw(event.seed)
+                config = self.population.draw(event.seed)
         with self._lock:
             self.operator.instruct(event.object, event.condition, seed=seed, trial_id=event.trial_id, config=config)
         log.info("trial %d: grasp %s (condition %s, attempt %d%s) from the trial's first state", event.trial_id,
@@ -321,6 +325,17 @@ def _live_source(args: argparse.Namespace) -> CommandSource:
                          linear_speed=args.linear_speed, angular_speed=args.angular_speed, auto_mapping=auto)
 
 
+def _population(args: argparse.Namespace) -> bool | Population:
+    """--population's participants: the fitted population, or --population-file's."""
+    if args.population_file is None:
+        return bool(args.population)
+    if not args.population:
+        raise ValueError("population-file: needs --population")
+    from services.input.population_file import load_population
+
+    return load_population(args.population_file)
+
+
 def run(args: argparse.Namespace, opts: SessionOptions, stop: threading.Event) -> None:
     if args.source == "replay" and not args.replay:
         raise ValueError("replay: --source replay needs --replay FILE")
@@ -333,7 +348,7 @@ def run(args: argparse.Namespace, opts: SessionOptions, stop: threading.Event) -
                 if scene is None:
                     raise ValueError("scene: no scene queryable answered on the rig (use --scene FILE)")
                 OperatorNode(node, SimulatedOperator(scene, _operator_config(args), seed=args.seed), sink,
-                             population=args.population, lockstep=args.lockstep)
+                             population=_population(args), lockstep=args.lockstep)
                 log.info("simulated operator (seed %d) answering robot states", args.seed)
                 stop.wait()
             elif args.source == "replay":

@@ -1,0 +1,115 @@
+"""What one participant did and saw, read from its recording (``rig fit``'s data).
+
+An attempt is one trial id: the states the operator answered (from the simulator's reset into
+it), the command answering each (by ``state_seq``), and the HologramScenes its headset got, each
+placed where the lockstep rig applies it: the changes for the plan answering state k right after
+state k (``HologramScene.state_seq``), a keyframe (``state_seq`` 0) after the newest state before
+it in the recording. The trial's TrialEvent gives the object, the condition, alpha and the seed.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+from pathlib import Path
+
+from common.keys import Topic
+from common.messages import HologramScene, ParticipantInfo, RobotState, TrialEvent, UserCommand
+from services.recorder.read import messages
+from services.recorder.segments import expand_recordings
+
+__all__ = ["Attempt", "Participant", "read_participants", "FitDataError"]
+
+
+class FitDataError(ValueError):
+    """A recording ``rig fit`` cannot use; the message names the file."""
+
+
+@dataclass
+class Attempt:
+    """One trial id of a participant: ``steps`` in the order the operator lived them, each a
+    RobotState (to answer, with ``commands[state.seq]`` what was answered) or a HologramScene."""
+
+    trial_id: int
+    object: str
+    condition: str
+    alpha: float
+    seed: int | None
+    steps: list[RobotState | HologramScene] = field(default_factory=list)
+    commands: dict[int, UserCommand] = field(default_factory=dict)
+
+    @property
+    def states(self) -> list[RobotState]:
+        return [s for s in self.steps if isinstance(s, RobotState)]
+
+
+@dataclass
+class Participant:
+    name: str
+    condition: str
+    attempts: list[Attempt]
+    source: str
+    seed: int | None = None  # ParticipantInfo.seed: a simulated participant's draw (Population.draw)
+
+    @property
+    def ticks(self) -> int:
+        return sum(len(a.states) for a in self.attempts)
+
+
+_TOPICS = ["/" + t.value for t in (Topic.ROBOT_STATE, Topic.USER_COMMAND, Topic.HOLOGRAMS, Topic.TRIAL_EVENT,
+                                   Topic.PARTICIPANT)]
+
+
+def _read(paths: list[Path], name: str) -> Participant:
+    starts: dict[int, TrialEvent] = {}
+    states: dict[int, list[RobotState]] = {}
+    commands: dict[int, UserCommand] = {}
+    holograms: list[tuple[int, int, HologramScene]] = []  # (after state seq, file order, scene)
+    newest_seq, order, participant, seed = 0, 0, name, None
+    for rec, msg in messages(paths, _TOPICS):
+        order += 1
+        if isinstance(msg, RobotState):
+            states.setdefault(msg.trial_id, []).append(msg)
+            newest_seq = max(newest_seq, msg.seq)
+        elif isinstance(msg, UserCommand):
+            if msg.state_seq:
+                commands[msg.state_seq] = msg
+        elif isinstance(msg, HologramScene):
+            holograms.append((msg.state_seq or newest_seq, order, msg))
+        elif isinstance(msg, TrialEvent) and msg.kind == "trial_start" and msg.object:
+            starts[msg.trial_id] = msg
+        elif isinstance(msg, ParticipantInfo):
+            participant, seed = msg.participant or participant, msg.seed
+    if not starts:
+        raise FitDataError(f"{paths[0]}: no trial_start events (not a study recording?)")
+    attempts = []
+    by_trial: dict[int, list[tuple[int, int, HologramScene]]] = {}
+    for h in holograms:
+        by_trial.setdefault(h[2].trial_id, []).append(h)
+    for trial_id, start in sorted(starts.items()):
+        seen = sorted({s.seq: s for s in states.get(trial_id, [])}.values(), key=lambda s: s.seq)
+        seen = [s for s in seen if s.seq in commands]  # a state nobody answered (the attempt's end) is no decision
+        if not seen:
+            continue
+        first = seen[0].seq
+        keyed: list[tuple[int, int, RobotState | HologramScene]] = [(s.seq, 0, s) for s in seen]
+        keyed += [(max(after, first), 1 + o, h) for after, o, h in by_trial.get(trial_id, [])]
+        keyed.sort(key=lambda k: (k[0], k[1]))
+        attempt = Attempt(trial_id, start.object, start.condition, float(start.alpha or 0.0), start.seed,
+                          [k[2] for k in keyed], {s.seq: commands[s.seq] for s in seen})
+        attempts.append(attempt)
+    conditions = {a.condition for a in attempts}
+    if len(conditions) != 1:
+        raise FitDataError(f"{paths[0]}: attempts of several conditions ({', '.join(sorted(conditions))}): "
+                           "one participant per recording")
+    return Participant(participant, conditions.pop(), attempts, str(paths[0]), seed)
+
+
+def read_participants(paths: list[str | Path]) -> list[Participant]:
+    """One Participant per recording (its segments together) of ``paths`` (files or folders)."""
+    for p in paths:
+        if not Path(p).exists():
+            raise FitDataError(f"{p}: no such recording")
+    groups = expand_recordings([Path(p) for p in paths])
+    if not groups:
+        raise FitDataError(f"{', '.join(map(str, paths))}: no MCAP recordings")
+    return [_read(list(segs), Path(name).stem.removeprefix("participant-")) for name, segs in sorted(groups.items())]
