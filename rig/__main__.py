@@ -323,6 +323,13 @@ def build_parser() -> argparse.ArgumentParser:
                             "the reference the multi-process study is compared with (rig/inprocess_study.py)")
     study.add_argument("--workers", type=int, default=None,
                        help="with --inprocess: participants run side by side in this many processes (default: cores)")
+    from rig.fit_cli import add_args as fit_args, cmd_fit
+
+    fit = sub.add_parser("fit", help="fit the simulated operator's parameters to recorded participants "
+                                     "(maximum likelihood); write their population file",
+                         description="Maximum-likelihood fit of the simulated operator (rig/fit.py, docs/fit.md).")
+    fit.set_defaults(fn=cmd_fit)
+    fit_args(fit)
     from rig.session import add_args as session_args, cmd_session
 
     session = sub.add_parser("session", help="one real participant through the whole session (tutorial, practice, "

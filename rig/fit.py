@@ -18,8 +18,10 @@ reaction_delay_s     0.1 - 0.8 s    set of timings that put every change on a de
 beta                 0.1 - 100      the action choices (Boltzmann rationality)
 switch_cost          0.001 - 5      how often the choices switch modes
 evidence_rate        0.01 - 20      when the participant lets go in assisted trials
-goal_gain            0.001 - 50     ... with the goal sphere shown (goal, goal+trajectory only)
-trajectory_gain      0.001 - 50     ... with the ghost grippers shown (goal+trajectory only)
+goal_gain            0.001 - 50     ... with the goal sphere shown (goal participants)
+trajectory_gain      0.001 - 50     ... with the ghost grippers shown too (goal+trajectory
+                                    participants; the two are shown together there, so only
+                                    their sum is identified: goal_gain stays at its default)
 ==================== ============== ===========================================================
 
 The optimiser is scipy.optimize.minimize (L-BFGS-B) on the log of each parameter within its
@@ -78,15 +80,14 @@ HESSIAN_STEP = 1e-2
 
 
 def free_parameters(label: str, assisted: bool) -> list[str]:
-    """What the data of a participant with display ``label`` can identify (the hand-over model's
-    only with assisted trials, a display gain only when that display was shown)."""
+    """What the data of a participant with display ``label`` can identify: the hand-over model's
+    only with assisted trials; goal_gain under "goal"; under "goal+trajectory" the sphere and the
+    ghosts are shown together, so only the sum of the gains is identified: trajectory_gain is
+    fitted with goal_gain at its default."""
     names = ["beta", "switch_cost"]
     if assisted:
         names.append("evidence_rate")
-        if label in ("goal", "goal+trajectory"):
-            names.append("goal_gain")
-        if label == "goal+trajectory":
-            names.append("trajectory_gain")
+        names += {"goal": ["goal_gain"], "goal+trajectory": ["trajectory_gain"]}.get(label, [])
     return names
 
 
