@@ -69,11 +69,17 @@ def attempt_rows(replays: list[Replay]) -> list[Hypothesis]:
     return out
 
 
+def _logsumexp_rows(z: np.ndarray) -> np.ndarray:
+    """log sum exp along rows, -inf entries allowed (plain numpy: scipy's checks cost more than the sum)."""
+    m = z.max(axis=1, keepdims=True)
+    return np.log(np.exp(z - m).sum(axis=1)) + m[:, 0]
+
+
 def action_log_likelihood(h: Hypothesis, beta: float, switch_cost: float) -> float:
     if not len(h.utility):
         return 0.0
     z = beta * (h.utility - switch_cost * h.other)
-    return float(np.sum(logsumexp(np.where(h.chosen, z, -np.inf), axis=1) - logsumexp(z, axis=1)))
+    return float(np.sum(_logsumexp_rows(np.where(h.chosen, z, -np.inf)) - _logsumexp_rows(z)))
 
 
 class _Filter:
@@ -119,12 +125,14 @@ def handover_log_likelihood(h: Hypothesis, f: _Filter, label: str) -> float:
     show_sphere, show_ghosts = label in ("goal", "goal+trajectory"), label == "goal+trajectory"
     p = np.zeros(GRID)
     p[0] = 1.0
-    prev, total = False, 0.0
+    prev, total, at_zero = False, 0.0, True  # at_zero: L is 0 for sure (nothing has moved the arm yet)
     for moving, to_ghost, to_own, s_mine, s_else, g_mine, g_else, handing in h.handover:
+        if at_zero and not moving and not handing:
+            continue  # L stays 0 and nobody lets go: probability 1
         if (show_sphere and s_else) or (show_ghosts and g_else):  # veto
             p[:] = 0.0
             p[0] = 1.0
-            prev = False
+            prev, at_zero = False, True
             if handing:
                 total += math.log(IMPOSSIBLE)
             continue
@@ -144,7 +152,7 @@ def handover_log_likelihood(h: Hypothesis, f: _Filter, label: str) -> float:
         else:
             total += math.log(mass)
             p = np.where(keep, q, 0.0) / mass
-        prev = bool(handing)
+        prev, at_zero = bool(handing), False
     return total
 
 

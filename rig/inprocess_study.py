@@ -96,7 +96,12 @@ def run_inprocess_study(settings: StudySettings, out: Path, workers: int | None 
     results: dict[str, tuple[list[RecordedTrial], list[dict], float]] = {}
     # One job a trial, in protocol order (each participant's long alpha-0 round first): the
     # workers stay busy to the end, where whole participants as jobs left one core idle.
-    jobs = [(plan, rnd, obj, settings.max_attempt_s, settings.scene) for plan in plans for rnd, obj in plan.trials()]
+    people = population.FITTED
+    if settings.population:  # rig study --population FILE
+        from services.input.population_file import load_population
+
+        people = load_population(settings.population)
+    jobs = [(plan, rnd, obj, settings.max_attempt_s, settings.scene, people) for plan in plans for rnd, obj in plan.trials()]
     with ProcessPoolExecutor(workers) as pool:
         runs = iter(pool.map(_trial, jobs, chunksize=2))
         for plan in plans:

@@ -110,6 +110,10 @@ class StudySettings:
             raise ValueError(f"rigs: {self.rigs} is outside 1..8")
         if not self.objects or len(set(self.objects)) != len(self.objects):
             raise ValueError(f"objects: {','.join(self.objects)!r} must name at least one object, each once")
+        if self.population:  # a bad file fails here, naming the file and the field, not in a rig's input service
+            from services.input.population_file import load_population
+
+            load_population(self.population)
 
 
 @dataclass

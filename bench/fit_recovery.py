@@ -1,0 +1,127 @@
+"""Parameter recovery of ``rig fit``: simulated participants drawn from a known population,
+recorded by the real recorder on the multi-process rig (``rig study --population``), fitted;
+prints per participant and parameter the truth, the estimate and its SE, then per parameter the
+bias, the RMSE and the coverage of the 95 % interval (estimate +- 1.96 SE).
+
+    .venv/bin/python bench/fit_recovery.py --participants 9 --objects A,B --out /tmp/fit-recovery
+
+(tests/test_fit_recovery.py runs a small one in CI; docs/fit.md has this run's table.)
+"""
+
+from __future__ import annotations
+
+import argparse
+import math
+import os
+import subprocess
+import sys
+import time
+from pathlib import Path
+
+from rig.launcher import ROOT
+from services.input.population import Lognormal, Population
+from services.input.population_file import write_population
+
+__all__ = ["TRUTH", "record_study", "recovery_rows", "summary", "main"]
+
+#: The known population the participants are drawn from: wider in beta and the hand-over rate
+#: than the fitted one, so that recovery is checked over a range; switch_cost and the rate vary too.
+TRUTH = Population(
+    beta=Lognormal(3.0, 0.4, 0.5, 50.0),
+    decision_period_s=Lognormal(0.15, 0.2, 0.06, 0.5),
+    reaction_delay_s=Lognormal(0.25, 0.2, 0.1, 0.8),
+    more=(("switch_cost", Lognormal(0.3, 0.4, 0.01, 3.0)), ("evidence_rate", Lognormal(1.0, 0.3, 0.1, 10.0))),
+)
+
+
+def record_study(out: Path, participants: int, objects: str, study_seed: int, rigs: int,
+                 truth: Population = TRUTH) -> Path:
+    """Run ``rig study`` (multi-process, recorded) with participants of ``truth``; its recordings' folder."""
+    out.mkdir(parents=True, exist_ok=True)
+    truth_file = out / "truth.toml"
+    write_population(truth_file, truth)
+    env = dict(os.environ, PYTHONPATH=str(ROOT))
+    cmd = [sys.executable, "-m", "rig", "study", "--participants", str(participants), "--objects", objects,
+           "--study-seed", str(study_seed), "--rigs", str(rigs), "--population", str(truth_file),
+           "--out", str(out / "study")]
+    run = subprocess.run(cmd, cwd=ROOT, env=env, capture_output=True, text=True)
+    if run.returncode != 0:
+        raise RuntimeError(f"rig study failed ({run.returncode}): {run.stderr[-3000:]}")
+    return out / "study" / "recordings"
+
+
+def recovery_rows(fits, truth: Population = TRUTH) -> list[dict]:
+    """(participant, condition, parameter, true, estimate, SE, identified) for every fitted parameter."""
+    rows = []
+    for f in fits:
+        config = truth.draw(f.seed)
+        for name, est in f.estimates.items():
+            rows.append(dict(participant=f.name, condition=f.condition, parameter=name, true=getattr(config, name),
+                             estimate=est, se=f.se[name], identified=name not in f.not_identified))
+    return rows
+
+
+def summary(rows: list[dict]) -> list[dict]:
+    """Per parameter over its identified estimates: n, bias, RMSE, coverage of the 95 % interval."""
+    out = []
+    for name in dict.fromkeys(r["parameter"] for r in rows):
+        got = [r for r in rows if r["parameter"] == name and r["identified"] and r["se"] >= 0]
+        if not got:
+            out.append(dict(parameter=name, n=0))
+            continue
+        err = [r["estimate"] - r["true"] for r in got]
+        out.append(dict(parameter=name, n=len(got), bias=sum(err) / len(err),
+                        rmse=math.sqrt(sum(e * e for e in err) / len(err)),
+                        coverage=sum(abs(e) <= 1.96 * r["se"] for e, r in zip(err, got)) / len(got),
+                        not_identified=sum(1 for r in rows if r["parameter"] == name and not r["identified"])))
+    return out
+
+
+def format_tables(rows: list[dict], summ: list[dict]) -> str:
+    lines = ["| participant | condition | parameter | true | estimate | SE |", "|---|---|---|---:|---:|---:|"]
+    for r in rows:
+        se = f"{r['se']:.4g}" if r["se"] >= 0 else "-"
+        flag = "" if r["identified"] else " (not identified)"
+        lines.append(f"| {r['participant']} | {r['condition']} | {r['parameter']}{flag} | {r['true']:.4g} | "
+                     f"{r['estimate']:.4g} | {se} |")
+    lines += ["", "| parameter | n | bias | RMSE | 95 % coverage | not identified |", "|---|---:|---:|---:|---:|---:|"]
+    for s in summ:
+        if s["n"]:
+            lines.append(f"| {s['parameter']} | {s['n']} | {s['bias']:+.4g} | {s['rmse']:.4g} | "
+                         f"{s['coverage']:.0%} | {s['not_identified']} |")
+        else:
+            lines.append(f"| {s['parameter']} | 0 | - | - | - | all |")
+    return "\n".join(lines)
+
+
+def main(argv: list[str] | None = None) -> int:
+    p = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    p.add_argument("--participants", type=int, default=9)
+    p.add_argument("--objects", default="A")
+    p.add_argument("--study-seed", type=int, default=0)
+    p.add_argument("--rigs", type=int, default=2)
+    p.add_argument("--workers", type=int, default=2, help="participants fitted side by side")
+    p.add_argument("--out", default="fit-recovery", help="folder for the truth, the study and the fitted population")
+    args = p.parse_args(argv)
+    from rig.fit import main_fit
+
+    out = Path(args.out)
+    t0 = time.monotonic()
+    recordings = record_study(out, args.participants, args.objects, args.study_seed, args.rigs)
+    t1 = time.monotonic()
+    fits = main_fit([str(recordings)], str(out / "population.toml"), workers=args.workers)
+    t2 = time.monotonic()
+    rows = recovery_rows(fits)
+    print(format_tables(rows, summary(rows)))
+    print()
+    labels = [f"{f.name} ({f.condition}): " + ", ".join(f"{k} {v:.1f}" for k, v in f.labels.items()) for f in fits]
+    print("Refitted log-likelihood under each label the recording can rebuild:\n  " + "\n  ".join(labels))
+    ticks = sum(f.ticks for f in fits)
+    print(f"\nlog-likelihood per tick {sum(f.log_likelihood for f in fits) / ticks:.4f}, null model (display ignored) "
+          f"{sum(f.null_log_likelihood for f in fits) / ticks:.4f}; {ticks} ticks")
+    print(f"study {t1 - t0:.0f} s, fit {t2 - t1:.0f} s (wall); population: {out / 'population.toml'}")
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())
