@@ -22,7 +22,7 @@ from rig.launcher import ROOT
 from services.input.population import Lognormal, Population
 from services.input.population_file import write_population
 
-__all__ = ["TRUTH", "record_study", "recovery_rows", "summary", "main"]
+__all__ = ["TRUTH", "main", "record_study", "recovery_rows", "summary"]
 
 #: The known population the participants are drawn from: wider in beta and the hand-over rate
 #: than the fitted one, so that recovery is checked over a range; switch_cost and the rate vary too.
@@ -44,7 +44,7 @@ def record_study(out: Path, participants: int, objects: str, study_seed: int, ri
     cmd = [sys.executable, "-m", "rig", "study", "--participants", str(participants), "--objects", objects,
            "--study-seed", str(study_seed), "--rigs", str(rigs), "--population", str(truth_file),
            "--out", str(out / "study")]
-    run = subprocess.run(cmd, cwd=ROOT, env=env, capture_output=True, text=True)
+    run = subprocess.run(cmd, check=False, cwd=ROOT, env=env, capture_output=True, text=True, timeout=3600)
     if run.returncode != 0:
         raise RuntimeError(f"rig study failed ({run.returncode}): {run.stderr[-3000:]}")
     return out / "study" / "recordings"
@@ -56,8 +56,8 @@ def recovery_rows(fits, truth: Population = TRUTH) -> list[dict]:
     for f in fits:
         config = truth.draw(f.seed)
         for name, est in f.estimates.items():
-            rows.append(dict(participant=f.name, condition=f.condition, parameter=name, true=getattr(config, name),
-                             estimate=est, se=f.se[name], identified=name not in f.not_identified))
+            rows.append({"participant": f.name, "condition": f.condition, "parameter": name, "true": getattr(config, name),
+                             "estimate": est, "se": f.se[name], "identified": name not in f.not_identified})
     return rows
 
 
@@ -67,13 +67,13 @@ def summary(rows: list[dict]) -> list[dict]:
     for name in dict.fromkeys(r["parameter"] for r in rows):
         got = [r for r in rows if r["parameter"] == name and r["identified"] and r["se"] >= 0]
         if not got:
-            out.append(dict(parameter=name, n=0))
+            out.append({"parameter": name, "n": 0})
             continue
         err = [r["estimate"] - r["true"] for r in got]
-        out.append(dict(parameter=name, n=len(got), bias=sum(err) / len(err),
-                        rmse=math.sqrt(sum(e * e for e in err) / len(err)),
-                        coverage=sum(abs(e) <= 1.96 * r["se"] for e, r in zip(err, got)) / len(got),
-                        not_identified=sum(1 for r in rows if r["parameter"] == name and not r["identified"])))
+        out.append({"parameter": name, "n": len(got), "bias": sum(err) / len(err),
+                        "rmse": math.sqrt(sum(e * e for e in err) / len(err)),
+                        "coverage": sum(abs(e) <= 1.96 * r["se"] for e, r in zip(err, got)) / len(got),
+                        "not_identified": sum(1 for r in rows if r["parameter"] == name and not r["identified"])})
     return out
 
 

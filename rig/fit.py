@@ -47,12 +47,13 @@ showing less).
 from __future__ import annotations
 
 import math
+from collections.abc import Sequence
 from concurrent.futures import ProcessPoolExecutor
 from dataclasses import dataclass, field, fields, replace
 from pathlib import Path
 
 import numpy as np
-from scipy.optimize import minimize
+from scipy.optimize import minimize  # type: ignore[import-untyped]
 
 from common.messages import Scene
 from common.scene import load_scene
@@ -64,7 +65,7 @@ from services.input.operator_config import OperatorConfig
 from services.input.population import FITTED, Lognormal, Population
 from services.input.population_file import write_population
 
-__all__ = ["BOUNDS", "ParticipantFit", "fit_participant", "fit_population", "population_of", "main_fit"]
+__all__ = ["BOUNDS", "ParticipantFit", "fit_participant", "fit_population", "main_fit", "population_of"]
 
 #: Search bounds of the likelihood's free parameters (natural units).
 BOUNDS: dict[str, tuple[float, float]] = {
@@ -216,7 +217,8 @@ def population_of(fits: list[ParticipantFit]) -> tuple[Population, list[str]]:
         median = float(min(max(math.exp(logs.mean()), lo), hi))
         dists[name] = Lognormal(median, float(min(math.sqrt(max(var, 0.0)), 3.0)), lo, hi)
     first = {n: dists.pop(n) if n in dists else getattr(FITTED, n) for n in ("beta", "decision_period_s", "reaction_delay_s")}
-    population = Population(**first, more=tuple(dists.items()))
+    population = Population(beta=first["beta"], decision_period_s=first["decision_period_s"],
+                            reaction_delay_s=first["reaction_delay_s"], more=tuple(dists.items()))
     varying = set(population.distributions)
     return population, [f.name for f in fields(OperatorConfig) if f.name not in varying]
 
@@ -226,7 +228,7 @@ def _fit_one(job: tuple[Participant, str | None]) -> ParticipantFit:
     return fit_participant(p, load_scene(scene_path) if scene_path else load_scene())
 
 
-def fit_population(paths: list[str | Path], scene_path: str | None = None,
+def fit_population(paths: Sequence[str | Path], scene_path: str | None = None,
                    workers: int = 1) -> tuple[list[ParticipantFit], Population, list[str]]:
     """Fit every participant of the recordings ``paths``; then their population."""
     participants = read_participants(paths)
@@ -243,14 +245,14 @@ def fit_population(paths: list[str | Path], scene_path: str | None = None,
 def fit_table(fits: list[ParticipantFit]) -> dict:
     """The ``[fit]`` table: the optimiser, the bounds, the quality against the null model."""
     ticks = sum(f.ticks for f in fits)
-    return dict(
-        optimiser="scipy.optimize.minimize L-BFGS-B on log parameters; SE from the inverse numerical Hessian",
-        bounds={**{n: list(b) for n, b in BOUNDS.items()}, **{n: list(b) for n, b in TIMING_BOUNDS.items()}},
-        participants=len(fits), ticks=ticks,
-        log_likelihood_per_tick=sum(f.log_likelihood for f in fits) / ticks,
-        null_log_likelihood_per_tick=sum(f.null_log_likelihood for f in fits) / ticks,
-        null_model="the same model with the display removed (label none: no sphere, no ghosts, no veto), refitted",
-    )
+    return {
+        "optimiser": "scipy.optimize.minimize L-BFGS-B on log parameters; SE from the inverse numerical Hessian",
+        "bounds": {**{n: list(b) for n, b in BOUNDS.items()}, **{n: list(b) for n, b in TIMING_BOUNDS.items()}},
+        "participants": len(fits), "ticks": ticks,
+        "log_likelihood_per_tick": sum(f.log_likelihood for f in fits) / ticks,
+        "null_log_likelihood_per_tick": sum(f.null_log_likelihood for f in fits) / ticks,
+        "null_model": "the same model with the display removed (label none: no sphere, no ghosts, no veto), refitted",
+    }
 
 
 def main_fit(paths: list[str], out: str, scene_path: str | None = None, workers: int = 1) -> list[ParticipantFit]:

@@ -30,12 +30,12 @@ import math
 from dataclasses import astuple, dataclass
 
 import numpy as np
-from scipy.special import logsumexp, ndtr
+from scipy.special import logsumexp, ndtr  # type: ignore[import-untyped]
 
 from rig.fit_replay import Replay
 from services.input.operator_config import OperatorConfig
 
-__all__ = ["Hypothesis", "attempt_rows", "log_likelihood", "IMPOSSIBLE", "GRID", "LABELS"]
+__all__ = ["GRID", "IMPOSSIBLE", "LABELS", "Hypothesis", "attempt_rows", "log_likelihood"]
 
 #: The probability of something the model cannot do (a decision that grasp cannot make, a tick
 #: that timing cannot produce), so that one odd tick does not end a hypothesis for good

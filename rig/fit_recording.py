@@ -9,15 +9,22 @@ it in the recording. The trial's TrialEvent gives the object, the condition, alp
 
 from __future__ import annotations
 
+from collections.abc import Sequence
 from dataclasses import dataclass, field
 from pathlib import Path
 
 from common.keys import Topic
-from common.messages import HologramScene, ParticipantInfo, RobotState, TrialEvent, UserCommand
+from common.messages import (
+    HologramScene,
+    ParticipantInfo,
+    RobotState,
+    TrialEvent,
+    UserCommand,
+)
 from services.recorder.read import messages
 from services.recorder.segments import expand_recordings
 
-__all__ = ["Attempt", "Participant", "read_participants", "FitDataError"]
+__all__ = ["Attempt", "FitDataError", "Participant", "read_participants"]
 
 
 class FitDataError(ValueError):
@@ -62,17 +69,16 @@ _TOPICS = ["/" + t.value for t in (Topic.ROBOT_STATE, Topic.USER_COMMAND, Topic.
 def _read(paths: list[Path], name: str) -> Participant:
     starts: dict[int, TrialEvent] = {}
     states: dict[int, list[RobotState]] = {}
-    commands: dict[int, UserCommand] = {}
+    commands: dict[tuple[int, int], UserCommand] = {}  # by the (seq, stamp) of the state answered: seqs restart with a rig
     holograms: list[tuple[int, int, HologramScene]] = []  # (after state seq, file order, scene)
-    newest_seq, order, participant, seed = 0, 0, name, None
-    for rec, msg in messages(paths, _TOPICS):
-        order += 1
+    newest_seq, participant, seed = 0, name, None
+    for order, (_rec, msg) in enumerate(messages(paths, _TOPICS), 1):
         if isinstance(msg, RobotState):
             states.setdefault(msg.trial_id, []).append(msg)
             newest_seq = max(newest_seq, msg.seq)
         elif isinstance(msg, UserCommand):
             if msg.state_seq:
-                commands[msg.state_seq] = msg
+                commands[(msg.state_seq, msg.stamp_ns)] = msg
         elif isinstance(msg, HologramScene):
             holograms.append((msg.state_seq or newest_seq, order, msg))
         elif isinstance(msg, TrialEvent) and msg.kind == "trial_start" and msg.object:
@@ -87,16 +93,19 @@ def _read(paths: list[Path], name: str) -> Participant:
         by_trial.setdefault(h[2].trial_id, []).append(h)
     for trial_id, start in sorted(starts.items()):
         seen = sorted({s.seq: s for s in states.get(trial_id, [])}.values(), key=lambda s: s.seq)
-        seen = [s for s in seen if s.seq in commands]  # a state nobody answered (the attempt's end) is no decision
+        seen = [s for s in seen if (s.seq, s.stamp_ns) in commands]  # a state nobody answered (the end) is no decision
         if not seen:
             continue
         first = seen[0].seq
         keyed: list[tuple[int, int, RobotState | HologramScene]] = [(s.seq, 0, s) for s in seen]
         keyed += [(max(after, first), 1 + o, h) for after, o, h in by_trial.get(trial_id, [])]
         keyed.sort(key=lambda k: (k[0], k[1]))
-        attempt = Attempt(trial_id, start.object, start.condition, float(start.alpha or 0.0), start.seed,
-                          [k[2] for k in keyed], {s.seq: commands[s.seq] for s in seen})
+        attempt = Attempt(trial_id, start.object or "", start.condition, float(start.alpha or 0.0), start.seed,
+                          [k[2] for k in keyed], {s.seq: commands[(s.seq, s.stamp_ns)] for s in seen})
         attempts.append(attempt)
+    if not attempts:
+        raise FitDataError(f"{paths[0]}: no attempt has commands answering its states (UserCommand.state_seq): "
+                           "rig fit needs a lockstep recording (a live source does not say which state it answered)")
     conditions = {a.condition for a in attempts}
     if len(conditions) != 1:
         raise FitDataError(f"{paths[0]}: attempts of several conditions ({', '.join(sorted(conditions))}): "
@@ -104,7 +113,7 @@ def _read(paths: list[Path], name: str) -> Participant:
     return Participant(participant, conditions.pop(), attempts, str(paths[0]), seed)
 
 
-def read_participants(paths: list[str | Path]) -> list[Participant]:
+def read_participants(paths: Sequence[str | Path]) -> list[Participant]:
     """One Participant per recording (its segments together) of ``paths`` (files or folders)."""
     for p in paths:
         if not Path(p).exists():

@@ -73,7 +73,7 @@ class Replay(SimulatedOperator):
         self.decisions = 0
         self._obs: tuple = ("none",)
 
-    def run(self, steps: list[RobotState | HologramScene]) -> "Replay":
+    def run(self, steps: list[RobotState | HologramScene]) -> Replay:
         for step in steps:
             if isinstance(step, HologramScene):
                 self.see(step)
@@ -117,8 +117,9 @@ class Replay(SimulatedOperator):
             self.modal.gripper_opened()
             self.modal._gripper_edge = "none"
             if self._obs[0] in ("act", "mode"):
-                p, q = tuple(map(float, self._seen[0].pose.position)), tuple(map(float, self._seen[0].pose.orientation))
-                self._choose(p, q, self._waypoints[self.keypoint_index], t)
+                pose = self._seen[0].pose
+                self._choose(tuple(map(float, pose.position)), tuple(map(float, pose.orientation)),  # type: ignore[attr-defined]
+                             self._waypoints[self.keypoint_index], t)
 
     def _choose(self, p, q, target, t: int) -> None:
         kind = self._obs[0]
@@ -151,7 +152,7 @@ class Replay(SimulatedOperator):
         d0 = qm.pose_distance(p, q, target[0], target[1], c.w_rot)
         reward = []
         for unit, fraction in zip(self._unit, fractions):
-            p1, q1 = qm.tau(p, q, [u * fraction for u in unit], c.decision_period_s)
+            p1, q1 = qm.tau(p, q, tuple(u * fraction for u in unit), c.decision_period_s)
             reward.append(d0 - qm.pose_distance(p1, q1, target[0], target[1], c.w_rot))
         best = max(reward)
         scale = best if best > 1e-12 else max(map(abs, reward)) or 1.0
@@ -179,7 +180,7 @@ class Replay(SimulatedOperator):
         self._handing_over = handing
         if handing and not cues.veto and cues.ghost_grasp not in (None, self.grasp):
             # Letting the arm follow the ghosts is accepting their grasp: carry on along it.
-            grasp = next(g for g in self._objects[self.object].grasps if f"{self.object}/{g.id}" == cues.ghost_grasp)
+            grasp = next(g for g in self._objects[self.object or ""].grasps if f"{self.object}/{g.id}" == cues.ghost_grasp)
             self._use_grasp(grasp, cues.next_index)
         return handing
 

@@ -24,7 +24,7 @@ import numpy as np
 
 from rig.fit_recording import Attempt
 
-__all__ = ["Timing", "fit_timing", "change_times"]
+__all__ = ["Timing", "change_times", "fit_timing"]
 
 #: Search ranges (s): OperatorConfig's plausible ranges (services/input/population.py's clips).
 PERIOD_RANGE = (0.06, 0.5)
@@ -52,7 +52,7 @@ def change_times(attempt: Attempt, mode_switch_s: float) -> tuple[list[int], int
     tick = states[1].stamp_ns - t0 if len(states) > 1 else 10_000_000
     quiet = int(mode_switch_s * 1e9)
     out: list[int] = []
-    before = ((0.0,) * 6, "position", False)  # fresh hands: nothing pressed, position mode
+    before: tuple = ((0.0,) * 6, "position", False)  # fresh hands: nothing pressed, position mode
     toggled: int | None = None  # the stamp of the last mode switch
     for s in states:
         cmd = attempt.commands[s.seq]
