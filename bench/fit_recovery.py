@@ -102,14 +102,17 @@ def main(argv: list[str] | None = None) -> int:
     p.add_argument("--rigs", type=int, default=2)
     p.add_argument("--workers", type=int, default=2, help="participants fitted side by side")
     p.add_argument("--out", default="fit-recovery", help="folder for the truth, the study and the fitted population")
+    p.add_argument("--recordings", nargs="+", metavar="MCAP",
+                   help="fit these recordings of TRUTH's participants instead of running a study (e.g. an earlier run's)")
     args = p.parse_args(argv)
     from rig.fit import main_fit
 
     out = Path(args.out)
     t0 = time.monotonic()
-    recordings = record_study(out, args.participants, args.objects, args.study_seed, args.rigs)
+    out.mkdir(parents=True, exist_ok=True)
+    recordings = args.recordings or [str(record_study(out, args.participants, args.objects, args.study_seed, args.rigs))]
     t1 = time.monotonic()
-    fits = main_fit([str(recordings)], str(out / "population.toml"), workers=args.workers)
+    fits = main_fit(recordings, str(out / "population.toml"), workers=args.workers)
     t2 = time.monotonic()
     rows = recovery_rows(fits)
     print(format_tables(rows, summary(rows)))
