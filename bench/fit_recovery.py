@@ -13,6 +13,7 @@ from __future__ import annotations
 import argparse
 import math
 import os
+import signal
 import subprocess
 import sys
 import time
@@ -44,9 +45,22 @@ def record_study(out: Path, participants: int, objects: str, study_seed: int, ri
     cmd = [sys.executable, "-m", "rig", "study", "--participants", str(participants), "--objects", objects,
            "--study-seed", str(study_seed), "--rigs", str(rigs), "--population", str(truth_file),
            "--out", str(out / "study")]
-    run = subprocess.run(cmd, check=False, cwd=ROOT, env=env, capture_output=True, text=True, timeout=3600)
-    if run.returncode != 0:
-        raise RuntimeError(f"rig study failed ({run.returncode}): {run.stderr[-3000:]}")
+    # Its own session: if we are interrupted (a test's timeout), SIGTERM reaches the study, which
+    # stops its rigs' processes itself; a kill of the study alone would leave them running.
+    proc = subprocess.Popen(cmd, cwd=ROOT, env=env, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True,
+                            start_new_session=True)
+    try:
+        _, stderr = proc.communicate()
+    except BaseException:
+        os.killpg(proc.pid, signal.SIGTERM)
+        try:
+            proc.wait(timeout=30)
+        except subprocess.TimeoutExpired:
+            os.killpg(proc.pid, signal.SIGKILL)
+            proc.wait()
+        raise
+    if proc.returncode != 0:
+        raise RuntimeError(f"rig study failed ({proc.returncode}): {stderr[-3000:]}")
     return out / "study" / "recordings"
 
 

@@ -21,6 +21,9 @@ from rig.__main__ import main as rig_main
 from rig.fit import main_fit
 from services.input.population_file import load_population
 
+#: The study and the fit take about 25 + 10 s of CPU; the timeout leaves room for a loaded machine.
+pytestmark = pytest.mark.timeout(600)
+
 STUDY_SEED = 4  # P01 goal+trajectory, P02 goal (services/study/protocol.py's assignment)
 
 
