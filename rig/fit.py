@@ -35,7 +35,7 @@ evidence_noise, the thresholds, speeds and tolerances) is not identified by this
 its default; the file lists them.
 
 The population: per parameter, a lognormal (every free parameter is positive) with the median
-the geometric mean of the participants' estimates and sigma the SD of their logs less their mean
+the geometric mean of the participants' estimates and sigma^2 the variance of their logs less their mean
 squared log-scale SE (the estimates' own noise), clipped at 0.
 
 Fit quality: the log-likelihood per tick of the fitted model and of the null model that ignores
