@@ -29,8 +29,9 @@ __all__ = ["Timing", "change_times", "fit_timing"]
 #: Search ranges (s): OperatorConfig's plausible ranges (services/input/population.py's clips).
 PERIOD_RANGE = (0.06, 0.5)
 DELAY_RANGE = (0.1, 0.8)
-#: Delay grid inside the admissible tick (s).
-DELAY_STEP = 0.0002
+#: Delay grid inside the admissible tick (s): 0.2 ms left the true delay between grid points often
+#: enough that the period's SE under-covered (83 %, 12 participants); 0.05 ms covers it.
+DELAY_STEP = 0.00005
 #: Feasible periods closer than this (s) are one candidate.
 CLUSTER_GAP = 0.001
 
