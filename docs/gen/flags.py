@@ -16,7 +16,7 @@ __all__ = ["SERVICES", "RIG_COMMANDS", "TOOLS", "service_parser", "rig_parsers",
 SERVICES = ("robot_sim", "robot_ros", "inference", "arbiter", "input", "viz_bridge", "recorder", "study")
 #: Commands with a parser of their own: module -> the function that builds it.
 OWN_PARSERS = {"router": "services.router.__main__:parser", "router.secure": "services.router.secure:build_parser"}
-RIG_COMMANDS = ("demo", "trial", "check", "attach", "study", "session", "health", "power")
+RIG_COMMANDS = ("demo", "trial", "check", "attach", "study", "session", "health", "power", "fit")
 #: Other commands whose parser is built by a function: module run with -m -> that function.
 TOOLS = {"analysis": "analysis.__main__:_parser"}
 
