@@ -25,7 +25,7 @@ def format_fits(fits) -> str:
         for name, value in f.estimates.items():
             se = f.se[name]
             flag = "  not identified (left out of the population)" if name in f.not_identified else ""
-            lines.append(f"  {name:18s} {value:10.4f}  SE {se:.4f}{flag}" if se >= 0 else f"  {name:18s} {value:10.4f}  SE -{flag}")
+            lines.append(f"  {name:18s} {value:10.4g}  SE {se:.3g}{flag}" if se >= 0 else f"  {name:18s} {value:10.4g}  SE -{flag}")
     return "\n".join(lines)
 
 
