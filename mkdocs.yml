@@ -33,6 +33,7 @@ nav:
   - Running a participant: participant.md
   - Simulated studies:
       - simulated-studies.md
+      - Fitting the operator: fit.md
       - Power: power.md
   - Recordings and analysis: recordings.md
   - Deploying: deploying.md
