@@ -244,9 +244,11 @@ def test_desktop_client_shows_sphere_ghosts_and_overlay_and_clears_them(bridge, 
         assert close(page.evaluate("() => window.__rig.object('object-B').position"), three(b_obj.pose.position))
         # the arm is drawn from the simulator's link poses: the gripper at the latest state's
         # gripper_link, which has moved off the start pose
-        state = page.evaluate("() => window.__rig.state()")
+        # (one evaluate: the page sets both in one handler, so they belong to the same state; two
+        # evaluates could straddle a new state while the arm moves)
+        state, drawn = page.evaluate("() => [window.__rig.state(), window.__rig.object('gripper').position]")
         gripper_link = dict((n, p) for n, p in state["link_poses"])["gripper_link"]
-        assert close(page.evaluate("() => window.__rig.object('gripper').position"), three(gripper_link[0]))
+        assert close(drawn, three(gripper_link[0]))
         assert gripper_link[0][0] > SCENE.start_pose.position[0] + 0.005
         # the overlay
         text = wait_page(page, lambda p: (t := p.evaluate("() => window.__rig.status().text")) and "0.83" in t and t)
