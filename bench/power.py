@@ -1,4 +1,4 @@
-"""rig power's cost: the default power analysis (N = 9, 18, 27, 36; 500 studies each; a pool of 90
+"""rig power's cost: the default power analysis (N = 9, 18, 27, 36; 500 studies each; a pool of 60
 per condition) timed end to end, beside what running every study afresh would cost.
 
     .venv/bin/python -m bench.power            # the figure: about 15-20 min on 2 quiet cores

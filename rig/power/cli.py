@@ -29,8 +29,8 @@ def add_args(p: argparse.ArgumentParser) -> None:
                    help="study sizes N, multiples of 3 (default 9,18,27,36)")
     p.add_argument("--studies", type=int, default=500, help="simulated studies per N (default 500)")
     p.add_argument("--alpha-level", type=float, default=0.05, help="significance level, at most 0.05 (default 0.05)")
-    p.add_argument("--pool", type=int, default=90,
-                   help="simulated participants per condition the studies are drawn from (default 90; "
+    p.add_argument("--pool", type=int, default=60,
+                   help="simulated participants per condition the studies are drawn from (default 60; "
                         "each costs about 6 core-s)")
     p.add_argument("--seed", type=int, default=0, help="seed of the pool's participants and of the draws (default 0)")
     p.add_argument("--objects", type=_letters, default=("A", "B", "C", "D"), help="objects per round (default A,B,C,D)")

@@ -17,7 +17,7 @@ class PowerSettings:
     """``participants``: the study sizes N (multiples of 3: N / 3 per condition), default the
     paper's 27 and its neighbours 9, 18, 36. ``studies`` (500) simulated studies per N.
     ``alpha_level`` (0.05): the significance level; at most the analysis' own 0.05, at which it
-    decides to run a post hoc test. ``pool`` (90) simulated participants per condition, each run
+    decides to run a post hoc test. ``pool`` (60) simulated participants per condition, each run
     once (rig/power/pool.py): the cost of a run is mostly theirs (about 6 core-s each), and the
     power's interval narrows as the pool grows. ``seed`` (0): of the pool's participants and of
     the draws. ``objects``, ``max_attempt_s``: the protocol's, as ``rig study``'s flags.
@@ -26,7 +26,7 @@ class PowerSettings:
     participants: tuple[int, ...] = (9, 18, 27, 36)
     studies: int = 500
     alpha_level: float = 0.05
-    pool: int = 90
+    pool: int = 60
     seed: int = 0
     objects: tuple[str, ...] = ("A", "B", "C", "D")
     max_attempt_s: float = 60.0
