@@ -60,7 +60,7 @@ from common.scene import load_scene
 from rig.fit_likelihood import LABELS, Hypothesis, attempt_rows, log_likelihood
 from rig.fit_recording import Participant, read_participants
 from rig.fit_replay import replay_attempt
-from rig.fit_timing import DELAY_RANGE, PERIOD_RANGE, fit_timing
+from rig.fit_timing import DELAY_RANGE, PERIOD_RANGE, Timing, fit_timing
 from services.input.operator_config import OperatorConfig
 from services.input.population import FITTED, Lognormal, Population
 from services.input.population_file import write_population
@@ -161,9 +161,13 @@ def _rows(scene: Scene, p: Participant, c: OperatorConfig) -> list[list[Hypothes
 def fit_participant(p: Participant, scene: Scene, base: OperatorConfig | None = None) -> ParticipantFit:
     """One participant's estimates (see the module docstring)."""
     base = replace(base or OperatorConfig(), beta=FITTED.beta.median)
-    # Timing: every cluster of the feasible set, judged by the action choices it implies.
+    realtime = any(a.realtime for a in p.attempts)
+    # Timing: every cluster of the feasible set, judged by the action choices it implies; a
+    # real-time recording's changes are not on any clock (docs/fit.md): the defaults, not identified.
+    timings = ([Timing(base.decision_period_s, -1.0, base.reaction_delay_s, -1.0, 0, 0)] if realtime
+               else fit_timing(p.attempts, base.mode_switch_s))
     best = None
-    for timing in fit_timing(p.attempts, base.mode_switch_s):
+    for timing in timings:
         c = replace(base, decision_period_s=timing.decision_period_s, reaction_delay_s=timing.reaction_delay_s)
         rows = _rows(scene, p, c)
         _, ll, _ = _maximise(rows, c, ["beta", "switch_cost"], p.condition, handover=False)
@@ -184,7 +188,7 @@ def fit_participant(p: Participant, scene: Scene, base: OperatorConfig | None = 
         log_se = np.full(len(names), np.inf)
     estimates = {"decision_period_s": timing.decision_period_s, "reaction_delay_s": timing.reaction_delay_s}
     se = {"decision_period_s": timing.decision_period_se, "reaction_delay_s": timing.reaction_delay_se}
-    not_identified = []
+    not_identified = list(TIMING) if realtime else []
     for n, s in zip(names, log_se):
         value = getattr(fitted, n)
         at_bound = not BOUNDS[n][0] * 1.01 < value < BOUNDS[n][1] / 1.01

@@ -5,6 +5,12 @@ it), the command answering each (by ``state_seq``), and the HologramScenes its h
 placed where the lockstep rig applies it: the changes for the plan answering state k right after
 state k (``HologramScene.state_seq``), a keyframe (``state_seq`` 0) after the newest state before
 it in the recording. The trial's TrialEvent gives the object, the condition, alpha and the seed.
+
+A recording none of whose UserCommands names a state (``state_seq`` 0 throughout: a live source,
+``rig session``) is a real-time one: its states and holograms are taken in the order the
+recorder logged them, and each state's command is the one in force over its tick
+(``rig/fit_realtime.py``); the attempt says so (``realtime``). Which path a recording takes is
+decided by that alone, per recording.
 """
 
 from __future__ import annotations
@@ -21,6 +27,7 @@ from common.messages import (
     TrialEvent,
     UserCommand,
 )
+from rig.fit_realtime import commands_in_force
 from services.recorder.read import messages
 from services.recorder.segments import expand_recordings
 
@@ -43,6 +50,7 @@ class Attempt:
     seed: int | None
     steps: list[RobotState | HologramScene] = field(default_factory=list)
     commands: dict[int, UserCommand] = field(default_factory=dict)
+    realtime: bool = False  # commands by time, not by state_seq (module docstring)
 
     @property
     def states(self) -> list[RobotState]:
@@ -71,22 +79,30 @@ def _read(paths: list[Path], name: str) -> Participant:
     states: dict[int, list[RobotState]] = {}
     commands: dict[tuple[int, int], UserCommand] = {}  # by the (seq, stamp) of the state answered: seqs restart with a rig
     holograms: list[tuple[int, int, HologramScene]] = []  # (after state seq, file order, scene)
+    live: list[tuple[int, UserCommand]] = []  # (log time, command) of the commands naming no state
+    logged: dict[int, int] = {}  # id of a state or hologram message -> its log time (real time)
     newest_seq, participant, seed = 0, name, None
-    for order, (_rec, msg) in enumerate(messages(paths, _TOPICS), 1):
+    for order, (rec, msg) in enumerate(messages(paths, _TOPICS), 1):
         if isinstance(msg, RobotState):
             states.setdefault(msg.trial_id, []).append(msg)
             newest_seq = max(newest_seq, msg.seq)
+            logged[id(msg)] = rec.log_time
         elif isinstance(msg, UserCommand):
             if msg.state_seq:
                 commands[(msg.state_seq, msg.stamp_ns)] = msg
+            else:
+                live.append((rec.log_time, msg))
         elif isinstance(msg, HologramScene):
             holograms.append((msg.state_seq or newest_seq, order, msg))
+            logged[id(msg)] = rec.log_time
         elif isinstance(msg, TrialEvent) and msg.kind == "trial_start" and msg.object:
             starts[msg.trial_id] = msg
         elif isinstance(msg, ParticipantInfo):
             participant, seed = msg.participant or participant, msg.seed
     if not starts:
         raise FitDataError(f"{paths[0]}: no trial_start events (not a study recording?)")
+    if not commands and live:
+        return _realtime(paths, participant, seed, starts, states, holograms, live, logged)
     attempts = []
     by_trial: dict[int, list[tuple[int, int, HologramScene]]] = {}
     for h in holograms:
@@ -104,13 +120,40 @@ def _read(paths: list[Path], name: str) -> Participant:
                           [k[2] for k in keyed], {s.seq: commands[(s.seq, s.stamp_ns)] for s in seen})
         attempts.append(attempt)
     if not attempts:
-        raise FitDataError(f"{paths[0]}: no attempt has commands answering its states (UserCommand.state_seq): "
-                           "rig fit needs a lockstep recording (a live source does not say which state it answered)")
+        raise FitDataError(f"{paths[0]}: no attempt has commands answering its states (UserCommand.state_seq), "
+                           "and no command of a live source to time them by either")
+    return _participant(paths, participant, seed, attempts)
+
+
+def _participant(paths: list[Path], name: str, seed: int | None, attempts: list[Attempt]) -> Participant:
     conditions = {a.condition for a in attempts}
     if len(conditions) != 1:
         raise FitDataError(f"{paths[0]}: attempts of several conditions ({', '.join(sorted(conditions))}): "
                            "one participant per recording")
-    return Participant(participant, conditions.pop(), attempts, str(paths[0]), seed)
+    return Participant(name, conditions.pop(), attempts, str(paths[0]), seed)
+
+
+def _realtime(paths: list[Path], name: str, seed: int | None, starts: dict[int, TrialEvent],
+              states: dict[int, list[RobotState]], holograms: list[tuple[int, int, HologramScene]],
+              live: list[tuple[int, UserCommand]], logged: dict[int, int]) -> Participant:
+    """The attempts of a real-time recording (module docstring)."""
+    live.sort(key=lambda c: c[0])
+    command_times, cmds = [t for t, _ in live], [c for _, c in live]
+    attempts = []
+    for trial_id, start in sorted(starts.items()):
+        seen = sorted({s.seq: s for s in states.get(trial_id, [])}.values(), key=lambda s: logged[id(s)])
+        if len(seen) < 2:
+            continue
+        in_force = commands_in_force([logged[id(s)] for s in seen], command_times, cmds)
+        steps: list[tuple[int, int, RobotState | HologramScene]] = [(logged[id(s)], 0, s) for s in seen]
+        steps += [(max(logged[id(h)], steps[0][0]), 1, h) for _, _, h in holograms if h.trial_id == trial_id]
+        steps.sort(key=lambda k: (k[0], k[1]))
+        attempts.append(Attempt(trial_id, start.object or "", start.condition, float(start.alpha or 0.0), start.seed,
+                                [k[2] for k in steps], {s.seq: c for s, c in zip(seen, in_force)}, realtime=True))
+    if not attempts:
+        raise FitDataError(f"{paths[0]}: a real-time recording (no UserCommand names a state) with no attempt of "
+                           "two or more states")
+    return _participant(paths, name, seed, attempts)
 
 
 def read_participants(paths: Sequence[str | Path]) -> list[Participant]:

@@ -30,7 +30,7 @@ from common.messages import HologramScene, RobotState, Scene
 from rig.fit_recording import Attempt
 from services.input.simulated import OperatorConfig, SimulatedOperator
 
-__all__ = ["ActionRow", "HandoverRow", "Replay", "replay_attempt"]
+__all__ = ["ActionRow", "HandoverRow", "RealtimeReplay", "Replay", "replay_attempt"]
 
 #: How far a recorded speed fraction may be from the model's and still be its (float noise).
 SPEED_TOLERANCE = 1e-6
@@ -59,6 +59,9 @@ class HandoverRow:
 class Replay(SimulatedOperator):
     """See the module docstring: one grasp hypothesis of one attempt."""
 
+    #: Lockstep: every tick and every speed must be the model's (``RealtimeReplay``: neither).
+    exact = True
+
     def __init__(self, scene: Scene, config: OperatorConfig, attempt: Attempt, grasp_index: int) -> None:
         super().__init__(scene, config, seed=0)
         self.instruct(attempt.object)
@@ -79,7 +82,7 @@ class Replay(SimulatedOperator):
                 self.see(step)
             else:
                 mine, theirs = self.command(step), self._recorded[bisect.bisect_left(self._stamps, step.stamp_ns)]
-                if (mine.mode != theirs.mode or mine.gripper != theirs.gripper
+                if self.exact and (mine.mode != theirs.mode or mine.gripper != theirs.gripper
                         or any(abs(a - b) > TWIST_TOLERANCE for a, b in zip(mine.twist, theirs.twist))):
                     self.mismatches += 1
         return self
@@ -132,7 +135,7 @@ class Replay(SimulatedOperator):
         if kind == "act":
             action, fraction = self._obs[1], self._obs[2]
             chosen = [a == action for a in range(12)]
-            if abs(fractions[action] - fraction) > SPEED_TOLERANCE:
+            if self.exact and abs(fractions[action] - fraction) > SPEED_TOLERANCE:
                 self.impossible += 1  # the speed says it heads elsewhere
             fractions = list(fractions)
             fractions[action] = fraction
@@ -185,8 +188,51 @@ class Replay(SimulatedOperator):
         return handing
 
 
+class RealtimeReplay(Replay):
+    """A real-time attempt (``Attempt.realtime``): a person's command changes are not on the
+    model's decision ticks, and its commands lag the states they answer by the input's own
+    period and the transport. So the model keeps its clock (``decision_period_s`` and
+    ``reaction_delay_s`` at their values: a real-time recording does not identify them, see
+    docs/fit.md), and what the participant chose at a decision is what it held for most of the
+    window up to the next one: an action (a twist's dominant axis and sign, as the inference's
+    observation model reads a command; its speed is not scored), nothing (a hand-over), a mode
+    switch alone, or a gripper close anywhere in the window or the first half of the next (the
+    press lags). No tick is required to reproduce the recorded command."""
+
+    exact = False
+
+    def command(self, state: RobotState):
+        cmd = super().command(state)
+        # The self-motion the hand-over reads is the arm's against what the participant commanded.
+        self._own = self._recorded[bisect.bisect_left(self._stamps, state.stamp_ns)].twist
+        return cmd
+
+    def _observe(self, t: int) -> tuple:
+        i = bisect.bisect_left(self._stamps, t)
+        period = int(self.config.decision_period_s * 1e9)
+        end = self._next_decision if self._next_decision is not None else t + period
+        j = bisect.bisect_left(self._stamps, end)
+        close_end = bisect.bisect_left(self._stamps, end + period // 2)
+        if any(c.gripper == "close" for c in self._recorded[i:close_end]):
+            return ("close",)
+        held: dict[int, int] = {}
+        for c in self._recorded[i:max(j, i + 1)]:
+            key = self._action_of(c.twist)[0] if any(c.twist) else -1
+            held[key] = held.get(key, 0) + 1
+        top = max(held, key=lambda k: held[k]) if held else -1
+        if top >= 0:
+            return ("act", top, 1.0)
+        mode = self._recorded[min(max(j, i + 1), len(self._recorded)) - 1].mode
+        if mode != self.modal.mode:
+            return ("mode", mode)
+        if t < self._quiet_until:
+            return ("unseen",)
+        return ("none",)
+
+
 def replay_attempt(scene: Scene, config: OperatorConfig, attempt: Attempt) -> list[Replay]:
     """Every grasp hypothesis of ``attempt`` (the instructed object's grasps, in scene order)."""
     grasps = next(obj for obj in scene.objects if obj.id == attempt.object).grasps
-    return [Replay(scene, config, attempt, k).run(attempt.steps) for k in range(len(grasps))]
+    kind = RealtimeReplay if attempt.realtime else Replay
+    return [kind(scene, config, attempt, k).run(attempt.steps) for k in range(len(grasps))]
 
