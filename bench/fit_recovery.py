@@ -6,6 +6,12 @@ bias, the RMSE and the coverage of the 95 % interval (estimate +- 1.96 SE).
     .venv/bin/python bench/fit_recovery.py --participants 9 --objects A,B --out /tmp/fit-recovery
 
 (tests/test_fit_recovery.py runs a small one in CI; docs/fit.md has this run's table.)
+
+``--realtime N``: instead, N participants recorded one after another on the real-time rig, each a
+Pilot of TRUTH's draw with the timing at its defaults (what a real-time fit assumes) through the
+browser source (tests/realtime_recording.py; tests/test_fit_realtime.py is its CI run):
+
+    .venv/bin/python bench/fit_recovery.py --realtime 6 --objects A,B,C --alpha 0.5 --condition goal+trajectory
 """
 
 from __future__ import annotations
@@ -19,7 +25,10 @@ import sys
 import time
 from pathlib import Path
 
+from dataclasses import replace
+
 from rig.launcher import ROOT
+from services.input.operator_config import OperatorConfig
 from services.input.population import Lognormal, Population
 from services.input.population_file import write_population
 
@@ -64,11 +73,25 @@ def record_study(out: Path, participants: int, objects: str, study_seed: int, ri
     return out / "study" / "recordings"
 
 
-def recovery_rows(fits, truth: Population = TRUTH) -> list[dict]:
+def realtime_truth(seed: int, truth: Population = TRUTH) -> OperatorConfig:
+    """A real-time participant: ``truth``'s draw with the timing a real-time fit keeps (the defaults)."""
+    c, default = truth.draw(seed), OperatorConfig()
+    return replace(c, decision_period_s=default.decision_period_s, reaction_delay_s=default.reaction_delay_s)
+
+
+def record_realtime_study(out: Path, participants: int, objects: str, alpha: float, condition: str) -> list[str]:
+    """``participants`` real-time recordings (module docstring), participant k of seed k."""
+    from tests.realtime_recording import record_realtime
+
+    return [str(record_realtime(out / f"P{k:02d}", realtime_truth(k), objects.split(","), alpha, condition,
+                                seed=k, participant=f"P{k:02d}")) for k in range(1, participants + 1)]
+
+
+def recovery_rows(fits, truth: Population = TRUTH, realtime: bool = False) -> list[dict]:
     """(participant, condition, parameter, true, estimate, SE, identified) for every fitted parameter."""
     rows = []
     for f in fits:
-        config = truth.draw(f.seed)
+        config = realtime_truth(f.seed, truth) if realtime else truth.draw(f.seed)
         for name, est in f.estimates.items():
             rows.append({"participant": f.name, "condition": f.condition, "parameter": name, "true": getattr(config, name),
                              "estimate": est, "se": f.se[name], "identified": name not in f.not_identified})
@@ -108,6 +131,10 @@ def format_tables(rows: list[dict], summ: list[dict]) -> str:
     return "\n".join(lines)
 
 
+def _is_realtime(fit) -> bool:
+    return "decision_period_s" in fit.not_identified and fit.se["decision_period_s"] < 0
+
+
 def main(argv: list[str] | None = None) -> int:
     p = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     p.add_argument("--participants", type=int, default=9)
@@ -118,17 +145,26 @@ def main(argv: list[str] | None = None) -> int:
     p.add_argument("--out", default="fit-recovery", help="folder for the truth, the study and the fitted population")
     p.add_argument("--recordings", nargs="+", metavar="MCAP",
                    help="fit these recordings of TRUTH's participants instead of running a study (e.g. an earlier run's)")
+    p.add_argument("--realtime", type=int, default=0, metavar="N",
+                   help="N participants on the real-time rig instead (module docstring)")
+    p.add_argument("--alpha", type=float, default=0.5, help="with --realtime: the trials' alpha")
+    p.add_argument("--condition", default="goal+trajectory", help="with --realtime: the display")
     args = p.parse_args(argv)
     from rig.fit import main_fit
 
     out = Path(args.out)
     t0 = time.monotonic()
     out.mkdir(parents=True, exist_ok=True)
-    recordings = args.recordings or [str(record_study(out, args.participants, args.objects, args.study_seed, args.rigs))]
+    if args.recordings:
+        recordings = args.recordings
+    elif args.realtime:
+        recordings = record_realtime_study(out, args.realtime, args.objects, args.alpha, args.condition)
+    else:
+        recordings = [str(record_study(out, args.participants, args.objects, args.study_seed, args.rigs))]
     t1 = time.monotonic()
     fits = main_fit(recordings, str(out / "population.toml"), workers=args.workers)
     t2 = time.monotonic()
-    rows = recovery_rows(fits)
+    rows = recovery_rows(fits, realtime=bool(args.realtime) or all(_is_realtime(f) for f in fits))
     print(format_tables(rows, summary(rows)))
     print()
     labels = [f"{f.name} ({f.condition}): " + ", ".join(f"{k} {v:.1f}" for k, v in f.labels.items()) for f in fits]
