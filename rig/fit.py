@@ -38,6 +38,10 @@ The population: per parameter, a lognormal (every free parameter is positive) wi
 the geometric mean of the participants' estimates and sigma^2 the variance of their logs less their mean
 squared log-scale SE (the estimates' own noise), clipped at 0.
 
+A real-time recording (a person's: no command names a state, ``rig/fit_recording.py``) is
+replayed by ``RealtimeReplay`` on the model's own clock: the timing is not identified from it and
+stays at its defaults, reported so; the rest is fitted as above (docs/fit.md, "Real-time recordings").
+
 Fit quality: the log-likelihood per tick of the fitted model and of the null model that ignores
 the display (label "none": no sphere, no ghosts, no veto, refitted the same way), and the refitted
 log-likelihood under every label the recording can rebuild (the participant's own and the ones
