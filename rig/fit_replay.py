@@ -202,9 +202,13 @@ class RealtimeReplay(Replay):
     exact = False
 
     def command(self, state: RobotState):
+        # The self-motion the hand-over reads is the arm's against what the participant pressed
+        # as the state was made: the command in force over its tick (logged before the next
+        # state), not the older one the arm applied (the input's lag would read as self-motion
+        # at every change; with the applied one the hand-over rate came out a third of the truth).
+        self._own = own = self._recorded[bisect.bisect_left(self._stamps, state.stamp_ns)].twist
         cmd = super().command(state)
-        # The self-motion the hand-over reads is the arm's against what the participant commanded.
-        self._own = self._recorded[bisect.bisect_left(self._stamps, state.stamp_ns)].twist
+        self._own = own
         return cmd
 
     def _observe(self, t: int) -> tuple:
