@@ -73,25 +73,29 @@ def record_study(out: Path, participants: int, objects: str, study_seed: int, ri
     return out / "study" / "recordings"
 
 
-def realtime_truth(seed: int, truth: Population = TRUTH) -> OperatorConfig:
-    """A real-time participant: ``truth``'s draw with the timing a real-time fit keeps (the defaults)."""
+def realtime_truth(seed: int, truth: Population = TRUTH, drawn_timing: bool = False) -> OperatorConfig:
+    """A real-time participant: ``truth``'s draw with the timing a real-time fit keeps (the
+    defaults), or (``drawn_timing``) its own, to see what the fit's fixed timing costs."""
     c, default = truth.draw(seed), OperatorConfig()
+    if drawn_timing:
+        return c
     return replace(c, decision_period_s=default.decision_period_s, reaction_delay_s=default.reaction_delay_s)
 
 
-def record_realtime_study(out: Path, participants: int, objects: str, alpha: float, condition: str) -> list[str]:
+def record_realtime_study(out: Path, participants: int, objects: str, alpha: float, condition: str,
+                          drawn_timing: bool = False) -> list[str]:
     """``participants`` real-time recordings (module docstring), participant k of seed k."""
     from tests.realtime_recording import record_realtime
 
-    return [str(record_realtime(out / f"P{k:02d}", realtime_truth(k), objects.split(","), alpha, condition,
-                                seed=k, participant=f"P{k:02d}")) for k in range(1, participants + 1)]
+    return [str(record_realtime(out / f"P{k:02d}", realtime_truth(k, drawn_timing=drawn_timing), objects.split(","),
+                                alpha, condition, seed=k, participant=f"P{k:02d}")) for k in range(1, participants + 1)]
 
 
-def recovery_rows(fits, truth: Population = TRUTH, realtime: bool = False) -> list[dict]:
+def recovery_rows(fits, truth: Population = TRUTH, realtime: bool = False, drawn_timing: bool = False) -> list[dict]:
     """(participant, condition, parameter, true, estimate, SE, identified) for every fitted parameter."""
     rows = []
     for f in fits:
-        config = realtime_truth(f.seed, truth) if realtime else truth.draw(f.seed)
+        config = realtime_truth(f.seed, truth, drawn_timing) if realtime else truth.draw(f.seed)
         for name, est in f.estimates.items():
             rows.append({"participant": f.name, "condition": f.condition, "parameter": name, "true": getattr(config, name),
                              "estimate": est, "se": f.se[name], "identified": name not in f.not_identified})
@@ -149,6 +153,8 @@ def main(argv: list[str] | None = None) -> int:
                    help="N participants on the real-time rig instead (module docstring)")
     p.add_argument("--alpha", type=float, default=0.5, help="with --realtime: the trials' alpha")
     p.add_argument("--condition", default="goal+trajectory", help="with --realtime: the display")
+    p.add_argument("--drawn-timing", action="store_true",
+                   help="with --realtime: the participants keep their drawn timing (the fit assumes the defaults)")
     args = p.parse_args(argv)
     from rig.fit import main_fit
 
@@ -158,13 +164,15 @@ def main(argv: list[str] | None = None) -> int:
     if args.recordings:
         recordings = args.recordings
     elif args.realtime:
-        recordings = record_realtime_study(out, args.realtime, args.objects, args.alpha, args.condition)
+        recordings = record_realtime_study(out, args.realtime, args.objects, args.alpha, args.condition,
+                                           args.drawn_timing)
     else:
         recordings = [str(record_study(out, args.participants, args.objects, args.study_seed, args.rigs))]
     t1 = time.monotonic()
     fits = main_fit(recordings, str(out / "population.toml"), workers=args.workers)
     t2 = time.monotonic()
-    rows = recovery_rows(fits, realtime=bool(args.realtime) or all(_is_realtime(f) for f in fits))
+    rows = recovery_rows(fits, realtime=bool(args.realtime) or all(_is_realtime(f) for f in fits),
+                         drawn_timing=args.drawn_timing)
     print(format_tables(rows, summary(rows)))
     print()
     labels = [f"{f.name} ({f.condition}): " + ", ".join(f"{k} {v:.1f}" for k, v in f.labels.items()) for f in fits]
