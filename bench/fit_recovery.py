@@ -23,9 +23,8 @@ import signal
 import subprocess
 import sys
 import time
-from pathlib import Path
-
 from dataclasses import replace
+from pathlib import Path
 
 from rig.launcher import ROOT
 from services.input.operator_config import OperatorConfig

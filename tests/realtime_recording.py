@@ -38,9 +38,16 @@ PAD_PERIOD_S = 0.016
 
 def _pad_loop(url: str, ca: Path, pilot: Pilot, stop: threading.Event, connected: threading.Event) -> None:
     async def run() -> None:
-        ctx = ssl.create_default_context(cafile=str(ca))
         async with aiohttp.ClientSession() as http:
-            async with http.ws_connect(url, ssl=ctx) as ws:
+            while not stop.is_set():  # the bridge makes its certificates, then listens: until then, again
+                try:
+                    ws = await http.ws_connect(url, ssl=ssl.create_default_context(cafile=str(ca)))
+                    break
+                except (aiohttp.ClientError, OSError, ssl.SSLError):
+                    await asyncio.sleep(0.1)
+            else:
+                return
+            async with ws:
                 connected.set()
                 while not stop.is_set():
                     axes, buttons = pilot.pad()
@@ -73,20 +80,22 @@ def record_realtime(out: Path, config: OperatorConfig, objects: list[str], alpha
                 with pilot._lock:
                     pilot.operator.see(scene_msg)
 
-            observer.subscribe(Topic.ROBOT_STATE, pilot.on_state)
-            observer.subscribe(Topic.TRIAL_EVENT, pilot.on_event)
+            observer.subscribe(Topic.ROBOT_STATE, pilot.on_state)  # type: ignore[arg-type]
+            observer.subscribe(Topic.TRIAL_EVENT, pilot.on_event)  # type: ignore[arg-type]
             observer.subscribe(Topic.HOLOGRAMS, holograms)
             pad = threading.Thread(target=_pad_loop, args=(f"wss://127.0.0.1:{https}/ws", state_dir / "tls" / "ca.crt",
                                                            pilot, stop, connected), daemon=True)
             info = ParticipantInfo(participant=participant, condition=condition, alphas=[alpha], seed=seed)  # type: ignore[arg-type]
             pub = node.publisher(Topic.PARTICIPANT)
             recorder = Recorder(procs, recordings, participant)
+
+            def announce() -> None:
+                pub.put(info)
+
             try:
-                recorder_ready(orch, recorder, 60.0, stop, lambda: pub.put(info))
-                if not procs.viz_urls(timeout=60.0):  # printed once its certificates and server are up
-                    raise RuntimeError("the viz bridge never opened its page")
+                recorder_ready(orch, recorder, 60.0, stop, announce)
                 pad.start()
-                if not connected.wait(30.0):
+                if not connected.wait(60.0):
                     raise RuntimeError("the pad's WebSocket never connected to the viz bridge")
                 for k, obj in enumerate(objects):
                     orch.run_trial(obj, alpha, seed=seed * 100 + k)
