@@ -196,8 +196,8 @@ class RealtimeReplay(Replay):
     docs/fit.md), and what the participant chose at a decision is what it held for most of the
     window up to the next one: an action (a twist's dominant axis and sign, as the inference's
     observation model reads a command; its speed is not scored), nothing (a hand-over), a mode
-    switch alone, or a gripper close anywhere in the window or the first half of the next (the
-    press lags). No tick is required to reproduce the recorded command."""
+    switch alone, or a gripper close anywhere in the window (looking into the next one took the
+    next decision's close for this one's: an impossible take-back at every attempt's end). No tick is required to reproduce the recorded command."""
 
     exact = False
 
@@ -216,8 +216,7 @@ class RealtimeReplay(Replay):
         period = int(self.config.decision_period_s * 1e9)
         end = self._next_decision if self._next_decision is not None else t + period
         j = bisect.bisect_left(self._stamps, end)
-        close_end = bisect.bisect_left(self._stamps, end + period // 2)
-        if any(c.gripper == "close" for c in self._recorded[i:close_end]):
+        if any(c.gripper == "close" for c in self._recorded[i:max(j, i + 1)]):
             return ("close",)
         held: dict[int, int] = {}
         for c in self._recorded[i:max(j, i + 1)]:
