@@ -6,10 +6,9 @@ through the viz bridge's WebSocket, recorded by the real recorder; then fitted f
 What a real-time recording identifies (docs/fit.md): the action choice and the hand-over; not the
 timing, which stays at its defaults (the Pilot's are the defaults). Tolerances as for lockstep
 recordings (tests/test_fit_recovery.py): within 3 SE on the log scale and a factor 2, for beta and
-the hand-over rate (this participant's, 1.5: lower rates come out low in real time, docs/fit.md);
-the switch cost and the trajectory gain are fitted but not checked (near the identification limit
-from three trials).
-Cost: about 30 s wall (real time: three trials of 5-11 s and the rig's start) and 15 s of CPU.
+the hand-over rate; the switch cost and the trajectory gain are fitted but not checked (the switch
+cost is near the identification limit from three trials: docs/fit.md's real-time table).
+Cost: 25-28 s wall (real time: three trials of 5-11 s and the rig's start) and 15-17 s of CPU.
 """
 
 from __future__ import annotations
@@ -63,6 +62,6 @@ def test_the_fit_recovers_the_choice_and_hand_over_parameters(recorded):
 
 def test_a_wrong_condition_label_lowers_the_likelihood(recorded):
     _, fit = recorded
-    # The display removed (the null model), it explains far less; never more (it is nested).
-    # ("goal", the ghosts removed, can come close: goal_gain, refitted, stands in for them.)
+    # The display removed (the null model), it explains far less. ("goal", the ghosts removed, can
+    # come close: goal_gain, refitted, stands in for them.)
     assert fit.labels["goal+trajectory"] > fit.labels["none"] + 5.0, fit.labels
