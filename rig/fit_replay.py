@@ -26,7 +26,7 @@ from dataclasses import dataclass
 
 from common import quat_math as qm
 from common.geometry import ActionSet
-from common.messages import HologramScene, RobotState, Scene
+from common.messages import HologramScene, RobotState, Scene, UserCommand
 from rig.fit_recording import Attempt
 from services.input.simulated import OperatorConfig, SimulatedOperator
 
@@ -193,15 +193,16 @@ class RealtimeReplay(Replay):
     model's decision ticks, and its commands lag the states they answer by the input's own
     period and the transport. So the model keeps its clock (``decision_period_s`` and
     ``reaction_delay_s`` at their values: a real-time recording does not identify them, see
-    docs/fit.md), and what the participant chose at a decision is what it held for most of the
-    window up to the next one: an action (a twist's dominant axis and sign, as the inference's
-    observation model reads a command; its speed is not scored), nothing (a hand-over), a mode
-    switch alone, or a gripper close anywhere in the window (looking into the next one took the
-    next decision's close for this one's: an impossible take-back at every attempt's end). No tick is required to reproduce the recorded command."""
+    docs/fit.md), and what the participant chose at a decision is read from the window up to the
+    next one: a gripper close anywhere in it (only in it: looking into the next window took the
+    next decision's close early, an impossible take-back at every attempt's end), else what it
+    held for most of the window: an action (a twist's dominant axis and sign, as the inference's
+    observation model reads a command; its speed is not scored), a mode switch alone, or nothing
+    (a hand-over). No tick is required to reproduce the recorded command."""
 
     exact = False
 
-    def command(self, state: RobotState):
+    def command(self, state: RobotState) -> UserCommand:
         # The self-motion the hand-over reads is the arm's against what the participant pressed
         # as the state was made: the command in force over its tick (logged before the next
         # state), not the older one the arm applied (the input's lag would read as self-motion
@@ -213,21 +214,19 @@ class RealtimeReplay(Replay):
 
     def _observe(self, t: int) -> tuple:
         i = bisect.bisect_left(self._stamps, t)
-        period = int(self.config.decision_period_s * 1e9)
-        end = self._next_decision if self._next_decision is not None else t + period
-        j = bisect.bisect_left(self._stamps, end)
-        if any(c.gripper == "close" for c in self._recorded[i:max(j, i + 1)]):
+        end = self._next_decision if self._next_decision is not None else t + int(self.config.decision_period_s * 1e9)
+        window = self._recorded[i:max(bisect.bisect_left(self._stamps, end), i + 1)]
+        if any(c.gripper == "close" for c in window):
             return ("close",)
         held: dict[int, int] = {}
-        for c in self._recorded[i:max(j, i + 1)]:
+        for c in window:
             key = self._action_of(c.twist)[0] if any(c.twist) else -1
             held[key] = held.get(key, 0) + 1
-        top = max(held, key=lambda k: held[k]) if held else -1
+        top = max(held, key=lambda k: held[k])
         if top >= 0:
             return ("act", top, 1.0)
-        mode = self._recorded[min(max(j, i + 1), len(self._recorded)) - 1].mode
-        if mode != self.modal.mode:
-            return ("mode", mode)
+        if window[-1].mode != self.modal.mode:
+            return ("mode", window[-1].mode)
         if t < self._quiet_until:
             return ("unseen",)
         return ("none",)
