@@ -33,7 +33,7 @@ import logging
 import threading
 import time
 from collections import Counter
-from typing import Callable, Generic, TypeVar
+from typing import Any, Callable, Generic, TypeVar
 
 import msgspec
 import zenoh
@@ -90,7 +90,8 @@ class Publisher:
         """Block until some subscriber matches this key (declarations propagate asynchronously),
         or ``timeout`` s pass; return whether one does. For tests and start-up, not hot paths."""
         end = time.monotonic() + timeout
-        while not self._pub.matching_status.matching:
+        # zenoh's stub says bool; the property returns a zenoh.MatchingStatus
+        while not self._pub.matching_status.matching:  # type: ignore[attr-defined]
             if time.monotonic() >= end:
                 return False
             time.sleep(0.005)
@@ -218,7 +219,9 @@ class Node:
         self.key_stats(pub.key).count_sent(lambda: pub.sent)
         return pub
 
-    def subscribe(self, topic: Topic, callback: Callable[[Message], None], only_from: str | None = None) -> None:
+    # Handlers take Any: a message's type follows from its topic (keys.TOPIC_TYPES), which a type
+    # checker cannot see through the Topic enum.
+    def subscribe(self, topic: Topic, callback: Callable[[Any], object], only_from: str | None = None) -> None:
         """Call ``callback`` with each valid message of ``topic``; count and drop the rest.
         ``only_from``: take only samples of that service's registered sessions (common.senders);
         others are counted in ``counters["foreign_<topic>"]`` and dropped undecoded."""
@@ -239,7 +242,7 @@ class Node:
 
         self._entities.append(self.session.declare_subscriber(key, on_sample))
 
-    def subscribe_ordered(self, handlers: dict[Topic, Callable[[Message], None]],
+    def subscribe_ordered(self, handlers: dict[Topic, Callable[[Any], object]],
                           only_from: dict[Topic, str] | None = None, batch_s: float = 0.0) -> None:
         """Call each topic's handler with its valid messages in the order they arrived, across
         topics: one subscription to the rig's whole key space, taken by one thread. A publisher's
@@ -290,7 +293,7 @@ class Node:
         self.subscribe(topic, chan.offer, only_from=only_from)
         return chan
 
-    def _deliver(self, key: str, payload: bytes, cls: type[T], handler: Callable[[T], None]) -> None:
+    def _deliver(self, key: str, payload: bytes, cls: type[T], handler: Callable[[T], object]) -> None:
         """Decode ``payload`` (counted and dropped if it does not) and hand it to ``handler``;
         a bug in one handler must not kill the thread that delivers everyone's messages. Counts
         the sample, its rejection or its handler's duration (``Node.stats``)."""
@@ -338,9 +341,9 @@ class Node:
             return None
 
     # --- queries ---
-    def queryable(self, topic: Topic, handler: Callable[[Message | None], msgspec.Struct],
+    def queryable(self, topic: Topic, handler: Callable[[Any], msgspec.Struct | None],
                   only_from: str | None = None,
-                  foreign: Callable[[Message | None], msgspec.Struct | None] | None = None) -> None:
+                  foreign: Callable[[Any], msgspec.Struct | None] | None = None) -> None:
         """Answer queries on ``topic``: ``handler`` gets the decoded request (None when the query
         has no payload) and returns the reply message. Undecodable requests are counted and get
         no reply. ``only_from``: requests of other sessions than that service's (common.senders)
