@@ -125,7 +125,7 @@ class _Decoders(typing.NamedTuple):
 
 
 @cache
-def _decoders_for_type(cls: type) -> _Decoders:
+def _decoders_for_type(cls: type[msgspec.Struct]) -> _Decoders:
     mirror = strict_mirror(cls)
     strict = Union[mirror, _Never] if cls.__struct_config__.tag is not None else mirror
     return _Decoders(msgspec.msgpack.Decoder(strict), msgspec.msgpack.Decoder(cls))

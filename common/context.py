@@ -51,7 +51,7 @@ RESTART_GAP = 100
 Reason = Annotated[str, msgspec.Meta(max_length=500)]
 
 
-class StudyContext(Message, kw_only=True):
+class StudyContext(Message, frozen=True, kw_only=True):
     """What a restarted service needs of the running study (served, never published).
 
     ``trial``: the trial_start in force (None between trials). ``alpha``: the round's
@@ -69,7 +69,7 @@ class StudyContext(Message, kw_only=True):
     state_stamp_ns: int = 0
 
 
-class RigFault(Message, kw_only=True):
+class RigFault(Message, frozen=True, kw_only=True):
     """A trial interrupted by the rig: ``service`` went away (or did not answer: ``reason``)
     during the trial of ``object`` in ``round`` at ``alpha``, whose attempts so far had
     ``trial_ids`` (the last one interrupted) and ``attempt`` failed grasps. Published once the

@@ -153,7 +153,7 @@ class Message(msgspec.Struct, frozen=True, tag=True, kw_only=True):
 # --- operator -------------------------------------------------------------------------------
 
 
-class UserCommand(Message):
+class UserCommand(Message, frozen=True):
     """What the operator asks for this input tick (published by ``input`` at a fixed rate).
 
     ``twist``: requested gripper twist in ``base_link`` (m/s, rad/s), already scaled to the
@@ -175,7 +175,7 @@ class UserCommand(Message):
     state_seq: Count = 0
 
 
-class PadState(Message):
+class PadState(Message, frozen=True):
     """One snapshot of the participant's pad as a web page reads it with the Gamepad API's
     "standard" mapping (published by ``viz_bridge`` for the page; ``input --source browser``
     turns the snapshots into UserCommands, services/input/browser.py). ``axes``: left x, left y,
@@ -200,7 +200,7 @@ class LinkPose(msgspec.Struct, frozen=True, array_like=True):
     pose: Pose
 
 
-class RobotState(Message):
+class RobotState(Message, frozen=True):
     """The arm after one simulator tick (published by ``robot_sim`` every tick).
 
     ``tick``: simulator tick count since start (message time is ``stamp_ns``).
@@ -227,7 +227,7 @@ class RobotState(Message):
     trial_id: Count = 0
 
 
-class RobotCommand(Message):
+class RobotCommand(Message, frozen=True):
     """The blended command u* the arbiter sends to the robot.
 
     ``twist``: gripper twist in ``base_link`` (m/s, rad/s). ``gripper``: passed through from
@@ -243,7 +243,7 @@ class RobotCommand(Message):
     alpha: Probability = 0.0
 
 
-class GraspEvent(Message, kw_only=True):
+class GraspEvent(Message, frozen=True, kw_only=True):
     """A gripper close or open and its outcome (published by ``robot_sim``).
 
     ``outcome``: ``success`` (the object is now attached), ``failure`` (closed away from every
@@ -263,7 +263,7 @@ class GraspEvent(Message, kw_only=True):
 # --- assistance -----------------------------------------------------------------------------
 
 
-class Belief(Message, kw_only=True):
+class Belief(Message, frozen=True, kw_only=True):
     """The HMM's belief after one update (published by ``inference``).
 
     ``grasp_ids``/``grasp_probabilities``: one entry per hidden state (goal, grasp), ids as
@@ -289,7 +289,7 @@ class Belief(Message, kw_only=True):
     trial_id: Count = 0
 
 
-class AssistPlan(Message):
+class AssistPlan(Message, frozen=True):
     """What the assistant intends (published by ``arbiter`` each tick, for the viz bridge).
 
     ``target_goal``: the goal being assisted toward, or None. ``grasp_ids`` and
@@ -340,7 +340,7 @@ class Hologram(msgspec.Struct, frozen=True, kw_only=True):
     text: Text = ""
 
 
-class HologramScene(Message):
+class HologramScene(Message, frozen=True):
     """Holograms for the current visualization ``condition``: the changes of one input, or a
     keyframe (a deleteall of every namespace, then the whole set). ``state_seq``: in lockstep, the
     changes of the AssistPlan answering that RobotState (published for every plan, empty when
@@ -353,7 +353,7 @@ class HologramScene(Message):
     state_seq: Count = 0
 
 
-class AnchorTransform(Message):
+class AnchorTransform(Message, frozen=True):
     """``base_link`` expressed in the headset's anchor frame (calibration), its own stream."""
 
     parent: Id = "headset_anchor"
@@ -364,7 +364,7 @@ class AnchorTransform(Message):
 # --- study ----------------------------------------------------------------------------------
 
 
-class TrialEvent(Message, kw_only=True):
+class TrialEvent(Message, frozen=True, kw_only=True):
     """Study orchestration: a round or trial starts or ends.
 
     ``kind``: round_start, trial_start, trial_end, round_end, skip; practice_start and
@@ -392,7 +392,7 @@ class TrialEvent(Message, kw_only=True):
     seed: int | None = None
 
 
-class TrialAck(Message, kw_only=True):
+class TrialAck(Message, frozen=True, kw_only=True):
     """A service confirms that it received the trial_start of ``trial_id`` (and was
     instructed by it). The orchestrator starts an attempt only once every service it needs
     has acknowledged; until then it re-announces the trial, so a trial_start lost to a
@@ -407,7 +407,7 @@ class TrialAck(Message, kw_only=True):
     trial_stamp_ns: Count = 0
 
 
-class ParticipantInfo(Message, kw_only=True):
+class ParticipantInfo(Message, frozen=True, kw_only=True):
     """The study's assignment of one participant (published by the study runner when a session
     starts or resumes, so a recording names who it holds). ``alphas``: the round order (alpha 0
     first, the rest counterbalanced); ``seed``: the participant's seed (object orders, the
@@ -421,7 +421,7 @@ class ParticipantInfo(Message, kw_only=True):
     simulated: bool = False
 
 
-class SurveyResponse(Message, kw_only=True):
+class SurveyResponse(Message, frozen=True, kw_only=True):
     """One answer of a post-round survey: ``item`` ``sus1``..``sus10`` (1-5) or ``pred1``,
     ``pred2`` (the paper's two predictability items, 1-5, rounds with alpha > 0 only).
     ``simulated``: given by the simulated participant's survey model, not by a person."""
@@ -452,7 +452,7 @@ class SurveyItem(msgspec.Struct, frozen=True, kw_only=True):
     text: Annotated[str, msgspec.Meta(min_length=1, max_length=1000)]
 
 
-class SurveyRequest(Message, kw_only=True):
+class SurveyRequest(Message, frozen=True, kw_only=True):
     """The study runner asks a round's surveys on a screen (``--survey web``; the viz bridge's
     ``/survey`` page shows it). Published with one stamp and repeated unchanged about every
     second until a ``SurveyAnswers`` with the same ``request_id`` arrives, so a bridge that
@@ -470,7 +470,7 @@ class SurveyRequest(Message, kw_only=True):
     scale: tuple[ScaleLabel, ScaleLabel, ScaleLabel, ScaleLabel, ScaleLabel]
 
 
-class SurveyAnswers(Message, kw_only=True):
+class SurveyAnswers(Message, frozen=True, kw_only=True):
     """The answers to the ``SurveyRequest`` named by ``request_id`` (published by the viz bridge
     once its page's submission passed validation: every item answered once, 1..5), item id ->
     answer. The bridge publishes them again when the request is repeated, so a runner that missed
@@ -486,7 +486,7 @@ ExperimenterActionKind = Literal["start_practice", "end_practice", "start_round"
                                  "redo_trial", "skip_object", "reregister_headset", "end_session"]
 
 
-class ExperimenterAction(Message, kw_only=True):
+class ExperimenterAction(Message, frozen=True, kw_only=True):
     """A control pressed on the experimenter's console (``/experimenter`` on the viz bridge,
     which publishes it; the study runner takes them from the viz bridge's session only and
     records what it did with each as a fault or a trial event). ``action``: start_practice,
@@ -505,7 +505,7 @@ class ExperimenterAction(Message, kw_only=True):
 Phase = Literal["starting", "tutorial", "practice", "waiting", "trial", "paused", "survey", "done"]
 
 
-class SessionStatus(Message, kw_only=True):
+class SessionStatus(Message, frozen=True, kw_only=True):
     """What the study runner of a participant's session is doing (``study/session``, published
     on every change and about twice a second; the console and the participant's pages show it).
     ``phase``: starting, tutorial, practice, waiting (for the experimenter: ``waiting_for``
@@ -533,7 +533,7 @@ class SessionStatus(Message, kw_only=True):
     last_action: Annotated[str, msgspec.Meta(max_length=64)] = ""
 
 
-class ControlRequest(Message, kw_only=True):
+class ControlRequest(Message, frozen=True, kw_only=True):
     """A request to a node's control queryable (e.g. set alpha, reset the simulator).
 
     ``command``: what to do (``set_alpha``, ``reset``, ``get``). ``alpha``: for set_alpha.
@@ -545,7 +545,7 @@ class ControlRequest(Message, kw_only=True):
     trial_id: Count = 0
 
 
-class ControlReply(Message, kw_only=True):
+class ControlReply(Message, frozen=True, kw_only=True):
     """The answer to a ControlRequest: ``ok`` and a human-readable ``detail``."""
 
     ok: bool
@@ -587,7 +587,7 @@ class Table(msgspec.Struct, frozen=True, kw_only=True):
     size: Vec3
 
 
-class Scene(Message, kw_only=True):
+class Scene(Message, frozen=True, kw_only=True):
     """The task scene: the table, the objects with their grasps, the arm's start pose."""
 
     name: Name = "default"
@@ -617,7 +617,7 @@ class TopicStats(msgspec.Struct, frozen=True, kw_only=True):
     latency_max_us: NonNegative = 0.0
 
 
-class ServiceStats(Message, kw_only=True):
+class ServiceStats(Message, frozen=True, kw_only=True):
     """A service's counters, published about once a second on ``sc/<rig>/stats/<service>``
     (``common.stats``). ``topics``: per key, see TopicStats. ``counters``: the service's own
     (``Node.counters``: coalesced commands, rejected trial events, lockstep timeouts...).

@@ -16,6 +16,7 @@ AVX-512 does; tests/test_quat_math.py checks it).
 from __future__ import annotations
 
 import math
+from collections.abc import Sequence
 
 __all__ = ["Vec3", "Quat", "conj", "mul", "mul_vec", "exp_rotvec", "log", "angle", "angle_between", "dist3",
            "pose_distance", "tau", "pairwise_sum", "straight_line", "expected_distance", "best_candidate", "reach"]
@@ -24,7 +25,7 @@ Vec3 = tuple[float, float, float]
 Quat = tuple[float, float, float, float]
 
 
-def conj(q: Quat) -> Quat:
+def conj(q: Sequence[float]) -> Quat:
     return (-q[0], -q[1], -q[2], q[3])
 
 
@@ -38,7 +39,7 @@ def mul(a: Quat, b: Quat) -> Quat:
             aw * bw - ax * bx - ay * by - az * bz)
 
 
-def mul_vec(a: Quat, b: Quat) -> Quat:
+def mul_vec(a: Sequence[float], b: Sequence[float]) -> Quat:
     """a * b as geometry.quat_mul computes it: the vector form (aw bv + bw av) + av x bv with
     numpy's cross product, and aw bw - (av . bv) summed in order."""
     ax, ay, az, aw = a
@@ -72,13 +73,13 @@ def angle(r: Quat) -> float:
     return 2.0 * math.atan2(math.sqrt(r[0] * r[0] + r[1] * r[1] + r[2] * r[2]), abs(r[3]))
 
 
-def angle_between(a: Quat, b: Quat) -> float:
+def angle_between(a: Sequence[float], b: Sequence[float]) -> float:
     """geometry.quat_angle(a, b) (rad, [0, pi]): 2 atan2(|v|, |w|) of conj(a) * b, to the bit."""
     vx, vy, vz, w = mul_vec(conj(a), b)
     return 2.0 * math.atan2(math.sqrt(vx * vx + vy * vy + vz * vz), abs(w))
 
 
-def dist3(a: tuple[float, ...], b: tuple[float, ...]) -> float:
+def dist3(a: Sequence[float], b: Sequence[float]) -> float:
     """|a - b|, as np.linalg.norm(a - b) computes it (to the bit)."""
     dx, dy, dz = a[0] - b[0], a[1] - b[1], a[2] - b[2]
     return math.sqrt(dx * dx + dy * dy + dz * dz)
