@@ -9,6 +9,7 @@ so the inference can score all grasps against all actions in one call.
 from __future__ import annotations
 
 import math
+from collections.abc import Sequence
 from dataclasses import dataclass
 from functools import cached_property
 
@@ -135,7 +136,7 @@ class ActionSet:
     def __len__(self) -> int:
         return 12
 
-    def nearest(self, twist: np.ndarray, min_fraction: float = 0.05) -> int | None:
+    def nearest(self, twist: np.ndarray | Sequence[float], min_fraction: float = 0.05) -> int | None:
         """Index of the action in U nearest to an observed ``twist``, or None when the twist is
         below ``min_fraction`` of the speed limits on every axis (no input). Axes are compared
         in units of their speed limit, so linear and angular commands weigh alike."""

@@ -50,7 +50,7 @@ def mul_vec(a: Sequence[float], b: Sequence[float]) -> Quat:
             aw * bw - (ax * bx + ay * by + az * bz))
 
 
-def exp_rotvec(w: tuple[float, ...], dt: float) -> Quat:
+def exp_rotvec(w: Sequence[float], dt: float) -> Quat:
     """The unit quaternion of turning at angular velocity ``w`` (rad/s) for ``dt`` s
     (geometry.quat_exp of w * dt, to the bit)."""
     x, y, z = w[0] * dt, w[1] * dt, w[2] * dt
@@ -90,7 +90,7 @@ def pose_distance(pa: Vec3, qa: Quat, pb: Vec3, qb: Quat, w_rot: float) -> float
     return dist3(pa, pb) + w_rot * angle_between(qa, qb)
 
 
-def tau(p: Vec3, q: Quat, twist: tuple[float, ...], dt: float) -> tuple[Vec3, Quat]:
+def tau(p: Vec3, q: Quat, twist: Sequence[float], dt: float) -> tuple[Vec3, Quat]:
     """geometry.tau of one twist: (p + v dt, exp(w dt) * q)."""
     moved = (p[0] + twist[0] * dt, p[1] + twist[1] * dt, p[2] + twist[2] * dt)
     return moved, mul_vec(exp_rotvec(twist[3:], dt), q)

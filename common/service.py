@@ -77,7 +77,7 @@ class Publisher:
         """Messages published so far."""
         return self._seq
 
-    def put(self, msg: Message) -> Message:
+    def put(self, msg: T) -> T:
         """Publish ``msg`` and return it as sent (with its seq and stamp)."""
         with self._lock:
             self._seq += 1

@@ -23,14 +23,14 @@ from __future__ import annotations
 
 import math
 
-from common.messages import AssistPlan, Belief, Message, RobotCommand, RobotState, Scene, UserCommand
+from common.messages import AssistPlan, Belief, GripperRequest, Message, RobotCommand, RobotState, Scene, UserCommand
 from services.arbiter.assist import AssistDecision, AssistiveController
 from services.arbiter.blend import Twist6, blend
 from services.arbiter.config import ArbiterConfig
 
 __all__ = ["Arbiter", "FALLBACK_REASONS"]
 
-_ZERO: Twist6 = (0.0,) * 6  # type: ignore[assignment]
+_ZERO: Twist6 = (0.0,) * 6
 
 #: Why assistance can be off, as written in AssistPlan.fallback_reason.
 FALLBACK_REASONS = ("inference_gone", "no_belief", "belief_stale")
@@ -149,6 +149,7 @@ class Arbiter:
         self.last_decision = decision
 
         u_r = None
+        u_star: tuple[float, ...]
         if decision is not None:
             u_r = self._safe(decision.u_r)
             u_star = blend(u_r, u_h, self._alpha)
@@ -174,7 +175,7 @@ class Arbiter:
         )
         return command, plan
 
-    def _user_input(self, user: UserCommand | None, now: int) -> tuple[Twist6, str]:
+    def _user_input(self, user: UserCommand | None, now: int) -> tuple[Twist6, GripperRequest]:
         """u_h (sanitized) and the gripper request to forward."""
         if user is None:
             return _ZERO, "none"
@@ -198,7 +199,7 @@ class Arbiter:
         malformed input becomes zero (it carries no usable direction); each part is clipped to
         its limit, keeping its direction. Plain floats: six numbers are cheaper without numpy."""
         try:
-            vals = [float(x) for x in u]  # type: ignore[union-attr]
+            vals = [float(x) for x in u]  # type: ignore[attr-defined]  # u is anything: TypeError below
         except (TypeError, ValueError):
             return _ZERO
         if len(vals) != 6 or not all(map(math.isfinite, vals)):

@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import dataclasses
 import math
+from typing import Any
 from dataclasses import dataclass
 
 from common.config import check_bool, check_range
@@ -184,7 +185,7 @@ class InferenceConfig:
 #:     T_grasp 0.01 and T_goal 0 (the belief barely moves: DEFAULT_BETA's table);
 #:   "v1": the project's defaults before issue 14 (beta 400, grasp-pose reward, T_goal 0,
 #:     floor 1e-9), calibrated on straight-line approaches to the grasp pose.
-PRESETS: dict[str, dict[str, object]] = {
+PRESETS: dict[str, dict[str, Any]] = {
     "default": {},
     "paper": {"beta": 1.0, "observation": "grasp", "t_grasp": 0.01, "t_goal": 0.0, "belief_floor": 1e-9,
               "hold_weight": 1.0, "relative_rewards": False},
@@ -193,7 +194,7 @@ PRESETS: dict[str, dict[str, object]] = {
 }
 
 
-def preset(name: str, **overrides: object) -> InferenceConfig:
+def preset(name: str, **overrides: Any) -> InferenceConfig:
     """The InferenceConfig of preset ``name`` (PRESETS), with ``overrides`` on top."""
     if name not in PRESETS:
         raise ValueError(f"preset: {name!r} is not one of {', '.join(PRESETS)}")

@@ -53,6 +53,7 @@ from __future__ import annotations
 import math
 import time
 from collections import deque
+from collections.abc import Sequence
 
 import numpy as np
 
@@ -66,6 +67,9 @@ from services.inference.progress import KeypointProgress, keypoint_poses
 from services.inference.reward_model import RewardModel
 
 __all__ = ["GoalEstimator", "INFERRED_ABOVE"]
+
+#: A position or quaternion: an array or plain floats (the estimator passes float tuples).
+Vector = np.ndarray | Sequence[float]
 
 
 #: A goal is inferred (and assisted toward) when its probability exceeds this (the paper).
@@ -116,7 +120,7 @@ class GoalEstimator:
         self._held = 0.0                              # nominal steps it has been held (evidence_ramp_s)
         self._ramp_steps = config.evidence_ramp_s / config.dt
         self._lag_ns = round(config.keypoint_lag_s * 1e9)
-        self._poses: deque[tuple[int, np.ndarray, np.ndarray]] = deque()   # (stamp, p, q) for the lag
+        self._poses: deque[tuple[int, Vector, Vector]] = deque()   # (stamp, p, q) for the lag
         self._max_gap_ns = round(config.max_gap * 1e9)
         self._last_stamp_ns = 0                    # stamp of the previous command, 0: none
         #: seconds the last observed command covered (see the module docstring)
@@ -182,14 +186,14 @@ class GoalEstimator:
         self._last = self._belief(user, action, start)
         return self._last
 
-    def likelihood(self, p: np.ndarray, q: np.ndarray, action: int, steps: float = 1.0,
+    def likelihood(self, p: Vector, q: Vector, action: int, steps: float = 1.0,
                    stamp_ns: int = 0) -> np.ndarray:
         """p(action | x) ** steps for every grasp x at the gripper pose (p, q), by the
         configured observation model; the keypoint models first advance each grasp's progress
         at the pose of ``keypoint_lag_s`` before ``stamp_ns`` (the current one when unstamped)."""
         return np.asarray(self._likelihood(p, q, action, steps, stamp_ns), dtype=float)
 
-    def _likelihood(self, p: np.ndarray, q: np.ndarray, action: int, steps: float,
+    def _likelihood(self, p: Vector, q: Vector, action: int, steps: float,
                     stamp_ns: int) -> np.ndarray | list[float]:
         """``likelihood``, as an array or (the keypoint models) a list of floats."""
         beta, relative, lapse = self.config.beta, self.config.relative_rewards, self.config.lapse
@@ -205,6 +209,7 @@ class GoalEstimator:
             return lik if steps == 1.0 else np.power(lik, steps, out=lik)
         index = self.progress.advance(*self.lagged_pose(p, q, stamp_ns)).tolist()
         model = self.keypoint_rewards                                      # (M,), every keypoint
+        assert model is not None                                           # set with self.progress
         lik = (model.relative_likelihood(p, q, action, beta, self.config.relative_least_m) if relative
                else model.likelihood(p, q, action, beta)).tolist()
         # Picking and mixing a dozen numbers: plain floats, the same operations as numpy's.
@@ -231,7 +236,7 @@ class GoalEstimator:
             return belief
         return belief[self._styles[0]] + belief[self._styles[1]]
 
-    def lagged_pose(self, p: np.ndarray, q: np.ndarray, stamp_ns: int) -> tuple[np.ndarray, np.ndarray]:
+    def lagged_pose(self, p: Vector, q: Vector, stamp_ns: int) -> tuple[Vector, Vector]:
         """The newest observed pose at least keypoint_lag_s older than ``stamp_ns``, or the
         oldest kept (the trial's first); (p, q) itself when unstamped or without lag."""
         if stamp_ns <= 0 or self._lag_ns == 0:

@@ -43,6 +43,8 @@ a jittering one (wall-clock stamps) rebuilds them for every command.
 
 from __future__ import annotations
 
+import math
+
 import numpy as np
 
 from common.quat_math import pairwise_sum
@@ -109,7 +111,7 @@ class GraspHMM:
         self.goal_of = np.repeat(np.arange(self.n_goals), counts)
         self._few_goals = self.goal_of.tolist()
         self._leave = self.t_grasp + self.t_goal            # P(leave the grasp) per nominal step
-        self._steps: float | None = None                    # the step length the rates are for
+        self._steps = math.nan                              # the step length the rates are for (none yet)
         self._rate_cache: dict[float, list] = {}
         self._use_steps(1.0)
         self._prior = (1.0 / self.n_goals / size)[self.goal_of]
@@ -218,7 +220,7 @@ class GraspHMM:
         self._belief = predicted
         return predicted
 
-    def update(self, likelihood: np.ndarray, *, validate: bool = True, steps: float = 1.0) -> np.ndarray:
+    def update(self, likelihood: np.ndarray | list[float], *, validate: bool = True, steps: float = 1.0) -> np.ndarray:
         """The forward algorithm (Eq. 5), normalized: belief ~ p(u | x) * predicted belief.
 
         ``likelihood``: p(u_t | x) for every state, shape (N,), finite and >= 0 (any common

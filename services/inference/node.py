@@ -46,6 +46,7 @@ import argparse
 import logging
 import threading
 import time
+from typing import Any
 from collections import OrderedDict
 
 import msgspec
@@ -240,7 +241,7 @@ class InferenceNode:
 
 # --- process ---
 #: (flag, InferenceConfig field, type) of every setting with a flag; each defaults to the preset's.
-_FLAGS = (("--t-grasp", "t_grasp", float), ("--t-goal", "t_goal", float), ("--beta", "beta", float),
+_FLAGS: tuple[tuple[str, str, Any], ...] = (("--t-grasp", "t_grasp", float), ("--t-goal", "t_goal", float), ("--beta", "beta", float),
           ("--w-rot", "w_rot", float), ("--belief-floor", "belief_floor", float),
           ("--observation", "observation", str), ("--keypoint-weight", "keypoint_weight", float),
           ("--keypoint-lag", "keypoint_lag_s", float), ("--hold-weight", "hold_weight", float),

@@ -15,12 +15,16 @@ grasp (the order of ``keypoint_poses``).
 from __future__ import annotations
 
 import math
+from collections.abc import Sequence
 
 import numpy as np
 
 from common.messages import Scene
 
 __all__ = ["KeypointProgress", "keypoint_poses"]
+
+#: A position or quaternion: an array or plain floats (the estimator passes float tuples).
+Vector = np.ndarray | Sequence[float]
 
 
 def keypoint_poses(scene: Scene) -> tuple[np.ndarray, np.ndarray, list[int]]:
@@ -66,7 +70,7 @@ class KeypointProgress:
         self.index = self.first.copy()
         self._index_list = self._first_list
 
-    def advance(self, p: np.ndarray, q: np.ndarray) -> np.ndarray:
+    def advance(self, p: Vector, q: Vector) -> np.ndarray:
         """Advance past every keypoint the gripper pose (p, q) has reached or bypassed; returns
         the flat index of each grasp's next unreached keypoint, shape (N,).
 

@@ -29,12 +29,16 @@ the reference.
 from __future__ import annotations
 
 import math
+from collections.abc import Sequence
 
 import numpy as np
 
 from common.geometry import DEFAULT_W_ROT, quat_conj, quat_exp
 
 __all__ = ["FEW_STATES", "RewardModel", "SERIES_ABOVE_STATES"]
+
+#: A position or quaternion: an array or plain floats (the estimator passes float tuples).
+Vector = np.ndarray | Sequence[float]
 
 #: At or below this many states the direct path runs (see the docstring); above, the series
 #: path, when the turns are small enough for it. Measured on the bench machine (1.2 us per
@@ -131,7 +135,7 @@ class _Direct:
         self._z = np.empty((n_actions, n))
         self._ones = np.ones(n_actions)
 
-    def values(self, p: np.ndarray, q: np.ndarray) -> np.ndarray:
+    def values(self, p: Vector, q: Vector) -> np.ndarray:
         """Distances and half-angles for the gripper pose (p, q), see the class docstring.
         q need not be unit: r scales with |q|, which atan2 does not see."""
         self._y[:3], self._y[3:7] = p, q
@@ -148,12 +152,12 @@ class _Direct:
             self._beta, self._scaled = beta, beta * self._combine
             self._gaps = list(self._scaled[None, :, :] - self._scaled[:, None, :])
 
-    def rewards(self, p: np.ndarray, q: np.ndarray, scale: float, out: np.ndarray) -> np.ndarray:
+    def rewards(self, p: Vector, q: Vector, scale: float, out: np.ndarray) -> np.ndarray:
         """``scale`` * R at (p, q), (U, N), into ``out``."""
         self._use_beta(scale)
         return np.matmul(self._scaled, self.values(p, q), out=out)
 
-    def likelihood(self, p: np.ndarray, q: np.ndarray, chosen: int, beta: float,
+    def likelihood(self, p: Vector, q: Vector, chosen: int, beta: float,
                    weight: float = 1.0) -> np.ndarray:
         """p(chosen | x) ** weight for every grasp, a new array. |beta (R_u - R_chosen)| <= 2
         beta max |R|, so while beta max |R| < 300 no exp overflows."""
@@ -222,11 +226,11 @@ class RewardModel:
             "cos1": (na, n), "sin1": (na, n), "tmp": (na, n)}.items()}
 
     # --- rewards ---
-    def rewards(self, p: np.ndarray, q: np.ndarray) -> np.ndarray:
+    def rewards(self, p: Vector, q: Vector) -> np.ndarray:
         """R_x(s, u) at the gripper pose (p, q): shape (N, U), metres (a new array)."""
         return self._fill(p, q, 1.0).T.copy()
 
-    def _fill(self, p: np.ndarray, q: np.ndarray, scale: float) -> np.ndarray:
+    def _fill(self, p: Vector, q: Vector, scale: float) -> np.ndarray:
         """``scale`` * the rewards, written into the (U, N) buffer."""
         out = self._buf
         if self._direct is not None:
@@ -282,6 +286,7 @@ class RewardModel:
         big_x = np.multiply(cos1, k * np.sqrt(vsq), out=cos1)
         big_x -= np.multiply(sin1, k * np.abs(w0), out=sin1)
         x2 = np.multiply(big_x, big_x, out=w["tmp"])
+        assert self._asin is not None                                        # the series is for it
         coef = [c / k ** (2 * j) for j, c in enumerate(self._asin)]
         np.multiply(x2, coef[-1], out=rows)
         for c in coef[-2:0:-1]:                                              # Horner in X^2
@@ -292,7 +297,7 @@ class RewardModel:
         return rows
 
     # --- observation probabilities ---
-    def likelihood(self, p: np.ndarray, q: np.ndarray, chosen: int, beta: float,
+    def likelihood(self, p: Vector, q: Vector, chosen: int, beta: float,
                    weight: float = 1.0) -> np.ndarray:
         """p(u = chosen | x) ** weight at the gripper pose (p, q) for every grasp: shape (N,).
 
@@ -316,7 +321,7 @@ class RewardModel:
         lik = z[chosen] / (self._ones @ z)                # a product sums faster than .sum(axis=0)
         return lik if weight == 1.0 else np.power(lik, weight, out=lik)
 
-    def relative_likelihood(self, p: np.ndarray, q: np.ndarray, chosen: int, beta: float,
+    def relative_likelihood(self, p: Vector, q: Vector, chosen: int, beta: float,
                             least: float = 0.0) -> np.ndarray:
         """p(u = chosen | x) for every grasp with each state's rewards divided by its best
         action's (``InferenceConfig.relative_rewards``): exp(beta R / s) / sum_u exp(...) with
@@ -333,7 +338,7 @@ class RewardModel:
         np.exp(z, out=z)
         return z[chosen] / (self._ones_u @ z)
 
-    def log_likelihood(self, p: np.ndarray, q: np.ndarray, chosen: int, beta: float,
+    def log_likelihood(self, p: Vector, q: Vector, chosen: int, beta: float,
                        weight: float = 1.0) -> np.ndarray:
         """weight * log p(u = chosen | x) at the gripper pose (p, q) for every grasp: shape
         (N,), with the row maximum taken out so no beta overflows."""

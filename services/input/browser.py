@@ -71,10 +71,11 @@ def pad_events(before: PadState | None, now: PadState, logic: GamepadLogic) -> l
         old = None if before is None else (before.buttons[index] if trigger else before.axes[index])
         if old is None or old != value:
             events.append(InputEvent(0, 0, ecodes.EV_ABS, code, raw_value(value, *span, trigger)))
-    for index, code_name in STANDARD_BUTTONS.items() if before is not None else ():
-        pressed = now.buttons[index] >= PRESSED
-        if pressed != (before.buttons[index] >= PRESSED):
-            events.append(InputEvent(0, 0, ecodes.EV_KEY, ecodes.ecodes[code_name], int(pressed)))
+    if before is not None:
+        for index, code_name in STANDARD_BUTTONS.items():
+            pressed = now.buttons[index] >= PRESSED
+            if pressed != (before.buttons[index] >= PRESSED):
+                events.append(InputEvent(0, 0, ecodes.EV_KEY, ecodes.ecodes[code_name], int(pressed)))
     events.append(InputEvent(0, 0, ecodes.EV_SYN, ecodes.SYN_REPORT, 0))
     return events
 

@@ -17,7 +17,7 @@ from __future__ import annotations
 
 import errno
 import logging
-from typing import Callable, Iterable, Protocol
+from typing import Any, Callable, Iterable, Protocol
 
 import numpy as np
 from evdev import InputEvent, ecodes
@@ -33,7 +33,7 @@ class Device(Protocol):
     """What the source needs of an evdev.InputDevice."""
 
     name: str
-    path: str
+    path: str | bytes  # as evdev's
 
     def read(self) -> Iterable[InputEvent]: ...  # raises BlockingIOError when nothing is pending
     def absinfo(self, axis_num: int): ...         # -> evdev.AbsInfo (value, min, max, ...)
@@ -189,7 +189,7 @@ class GamepadSource(CommandSource):
                  auto_mapping: bool = False, log: logging.Logger | None = None) -> None:
         if not 0.0 < reconnect_s <= 60.0:
             raise ValueError(f"reconnect_s: {reconnect_s} is outside (0, 60]")
-        self._overrides = dict(deadzone=deadzone, linear_speed=linear_speed, angular_speed=angular_speed)
+        self._overrides: dict[str, Any] = dict(deadzone=deadzone, linear_speed=linear_speed, angular_speed=angular_speed)
         self.logic = GamepadLogic(mapping, **self._overrides)
         self._opener = opener
         self._auto = auto_mapping

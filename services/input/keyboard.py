@@ -25,6 +25,7 @@ import os
 import select
 import termios
 import tty
+from typing import Any
 from dataclasses import dataclass
 
 import numpy as np
@@ -138,7 +139,7 @@ class KeyboardSource(CommandSource):
         if not os.isatty(self.fd):
             raise ValueError("keyboard: the keyboard source needs a terminal on stdin (got a pipe or file)")
         self.logic = KeyboardLogic(config, Modal(linear_speed=linear_speed, angular_speed=angular_speed))
-        self._saved = termios.tcgetattr(self.fd)
+        self._saved: list[Any] | None = termios.tcgetattr(self.fd)
         tty.setcbreak(self.fd)  # no echo, no line buffering; Ctrl-C still raises SIGINT
 
     def poll(self, now_ns: int) -> UserCommand:

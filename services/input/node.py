@@ -347,10 +347,10 @@ def run(args: argparse.Namespace, opts: SessionOptions, stop: threading.Event) -
                 log.info("browser pad source publishing on each snapshot, and at %.0f Hz without", args.rate)
                 publish_on_arrival(node, pad, args.rate, stop, sink)
             else:
-                with _live_source(args) as source:
-                    follow_trials_live(node, source)
-                    log.info("%s source publishing at %.0f Hz", source.name, args.rate)
-                    publish_live(node, source, args.rate, stop, sink)
+                with _live_source(args) as live:
+                    follow_trials_live(node, live)
+                    log.info("%s source publishing at %.0f Hz", live.name, args.rate)
+                    publish_live(node, live, args.rate, stop, sink)
     finally:
         if recorder:
             recorder.close()

@@ -452,6 +452,7 @@ class SimulatedOperator:
             self.releases += 1
         if self._handing_over and cues.ghost_grasp not in (None, self.grasp):
             # Letting the arm follow the ghosts is accepting their grasp: carry on along it.
+            assert self.object is not None  # it has keypoints: it follows a grasp of its object
             grasp = next(g for g in self._objects[self.object].grasps if f"{self.object}/{g.id}" == cues.ghost_grasp)
             self._use_grasp(grasp, cues.next_index)
         return self._handing_over

@@ -10,6 +10,7 @@ switches and gripper requests the same way.
 from __future__ import annotations
 
 from abc import ABC, abstractmethod
+from collections.abc import Sequence
 from dataclasses import dataclass
 
 import numpy as np
@@ -93,7 +94,7 @@ class Modal:
         self.gripper_closed = request == "close"
         self._gripper_edge = request
 
-    def command(self, deflection: np.ndarray | None, source: str, state_seq: int = 0,
+    def command(self, deflection: np.ndarray | Sequence[float] | None, source: str, state_seq: int = 0,
                 stamp_ns: int = 0) -> UserCommand:
         """The command for this tick. ``deflection`` is six values in [-1, 1] (fractions of
         the speed limit per axis; None or all zero for no motion). The gripper request and the
