@@ -15,6 +15,7 @@ tests themselves use the units stats.py describes).
 
 from __future__ import annotations
 
+from typing import Any
 
 import numpy as np
 import pandas as pd
@@ -126,7 +127,7 @@ def analyze(data: StudyData) -> dict:
         "significance": SIGNIFICANCE,
         "measures": {m.name: _measure(m, data.values[m.name]) for m in MEASURES},
     }
-    fails = {"levels": [{"condition": c, **_m_sd(data.failures.loc[data.failures["condition"] == c, "failures"])}
+    fails: dict[str, Any] = {"levels": [{"condition": c, **_m_sd(data.failures.loc[data.failures["condition"] == c, "failures"])}
                         for c in CONDITIONS],
              "paper": _paper_effect(PAPER_FAILURES)}
     try:

@@ -108,9 +108,9 @@ def flips(page, watch: Watch, changes: int, speed: float, rng: random.Random) ->
             if cmd is None or pad is None:
                 out["missed"] += 1  # type: ignore[operator]
             else:
-                out["command"].append((cmd - stamp) / 1e6)  # type: ignore[union-attr]
-                out["pad_state"].append((pad[0] - stamp) / 1e6)  # type: ignore[union-attr]
-                out["read"].append(origin_ms + pad[1] - stamp / 1e6)  # type: ignore[union-attr]
+                out["command"].append((cmd - stamp) / 1e6)
+                out["pad_state"].append((pad[0] - stamp) / 1e6)
+                out["read"].append(origin_ms + pad[1] - stamp / 1e6)
                 out["outside"] += not before - 1_000_000 <= stamp <= after + 1_000_000  # type: ignore[operator]
         time.sleep(rng.uniform(0.06, 0.12))  # spaced, at a random phase of the page's and input's loops
     out["gaps"] = page.evaluate("() => window.__gaps")

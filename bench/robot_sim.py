@@ -157,7 +157,7 @@ def _extents_job(job: tuple[str, float, int, str]) -> tuple[np.ndarray, np.ndarr
     extents = _Extents(scene)
 
     class Recording(ArmSim):
-        def step(self, command):  # type: ignore[override]
+        def step(self, command):
             result = super().step(command)
             extents.add(self.body_points)
             return result

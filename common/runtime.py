@@ -96,7 +96,7 @@ class RateLoop:
             raise ValueError(f"rate_hz: {self.rate_hz} is outside (0, 10000]")
         _loops.append(self)
 
-    def run(self, step: Callable[[], None]) -> None:
+    def run(self, step: Callable[[], object]) -> None:
         period = 1.0 / self.rate_hz
         deadline = time.monotonic() + period
         warn = Throttle()

@@ -50,6 +50,7 @@ from common.throttle import Throttle
 __all__ = ["Node", "Publisher", "Latest", "AliveSet"]
 
 T = TypeVar("T", bound=Message)
+V = TypeVar("V")  # what a Latest keeps: a message, or robot_ros' joint samples
 
 
 class Publisher:
@@ -101,28 +102,28 @@ class Publisher:
         self._pub.undeclare()
 
 
-class Latest(Generic[T]):
+class Latest(Generic[V]):
     """A ring of one: keeps only the newest message, so a slow consumer sees the latest
     command rather than a backlog. ``wait`` blocks until a message newer than the last
     ``take`` arrives."""
 
     def __init__(self) -> None:
         self._cond = threading.Condition()
-        self._msg: T | None = None
+        self._msg: V | None = None
         self._fresh = False
         self.received_at = 0.0  # time.monotonic() of the newest message
 
-    def offer(self, msg: T) -> None:
+    def offer(self, msg: V) -> None:
         with self._cond:
             self._msg, self._fresh, self.received_at = msg, True, time.monotonic()
             self._cond.notify_all()
 
-    def peek(self) -> T | None:
+    def peek(self) -> V | None:
         """The newest message (fresh or not), without consuming it."""
         with self._cond:
             return self._msg
 
-    def take(self) -> T | None:
+    def take(self) -> V | None:
         """The newest message if one arrived since the last take, else None."""
         with self._cond:
             if not self._fresh:
@@ -130,7 +131,7 @@ class Latest(Generic[T]):
             self._fresh = False
             return self._msg
 
-    def wait(self, timeout: float | None = None) -> T | None:
+    def wait(self, timeout: float | None = None) -> V | None:
         """Block until a fresh message arrives (or ``timeout`` s) and take it."""
         with self._cond:
             if not self._fresh:

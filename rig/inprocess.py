@@ -21,6 +21,7 @@ from __future__ import annotations
 
 import dataclasses
 from dataclasses import dataclass, field
+from typing import Any
 
 import msgspec
 
@@ -90,7 +91,7 @@ def run_attempts(scene: Scene, settings: TrialSettings, first_id: int = 1) -> Tr
     log = TrialLog(settings.object, settings.alpha, settings.seed, max_attempt_s=settings.max_attempt_s)
     ids: list[int] = []
     seq = 0
-    event = dict(round=settings.round, object=settings.object, alpha=settings.alpha, condition=settings.condition,
+    event: dict[str, Any] = dict(round=settings.round, object=settings.object, alpha=settings.alpha, condition=settings.condition,
                  seed=settings.seed)
     while log.failures < MAX_FAILURES and not log.done:
         trial_id = first_id + len(ids)

@@ -61,6 +61,7 @@ def _dies_with(parent: int):
     calls and takes no lock that another thread of the parent could hold at the fork (the
     function and its arguments are made before it), the reason the subprocess docs give for
     preexec_fn being unsafe in a threaded parent."""
+    assert _libc is not None  # Linux only, as its caller
     prctl, option, sig = _libc.prctl, _PR_SET_PDEATHSIG, int(signal.SIGTERM)
 
     def preexec() -> None:

@@ -304,7 +304,8 @@ class CommandGate:
             if attempt.first_ns is None:
                 attempt.first_ns = state.stamp_ns
             attempt.last_ns = state.stamp_ns
-        out, keep = [], deque(maxlen=self._memory)
+        keep: deque[UserCommand] = deque(maxlen=self._memory)
+        out = []
         for cmd in self._held:
             if cmd.state_seq < state.seq:
                 if self._counts(cmd):

@@ -104,7 +104,7 @@ class Orchestrator:
     """Drives trials on the rig that ``node`` belongs to."""
 
     def __init__(self, node: Node, scene: Scene, condition: str = "none", max_attempt_s: float = 60.0,
-                 on_progress: Callable[[Progress], None] | None = None, ack_timeout_s: float = 10.0,
+                 on_progress: Callable[[Progress], object] | None = None, ack_timeout_s: float = 10.0,
                  recover_timeout_s: float = 60.0, max_faults: int = 5) -> None:
         self.node, self.scene, self.condition = node, scene, condition
         self.max_attempt_s = max_attempt_s
@@ -479,7 +479,7 @@ class Orchestrator:
         return stamp
 
     def run_practice(self, duration_s: float, stop: threading.Event, ended: threading.Event,
-                     on_tick: Callable[[float], None] | None = None) -> float:
+                     on_tick: Callable[[float], object] | None = None) -> float:
         """The practice period: teleoperation (alpha 0), the objects in place (robot_sim reset into
         a trial id of its own), no instruction letter (no trial_start), between TrialEvents
         ``practice_start`` and ``practice_end``; never a trial of the tables. Runs ``duration_s`` of

@@ -71,7 +71,7 @@ from common.session import SessionOptions
 from rig.early_tables import EarlyTables, Fingerprint, fingerprint
 from rig.launcher import ROOT, RigProcesses, spawn
 from rig.orchestrator import Orchestrator, RigNotReady
-from rig.study_recorder import StudyError, run_recorded
+from rig.study_recorder import Recorder, StudyError, run_recorded
 from services.study.progress import Progress
 from services.study.protocol import CONDITIONS, ParticipantPlan, plan_study
 from services.study.session import StudySession
@@ -175,7 +175,8 @@ def _serve_participants(node: Node, orch: Orchestrator, procs: RigProcesses, tod
         except queue.Empty:
             return
         session = StudySession(node, orch, plan, out / "progress", on_trial=on_trial)
-        faults, recorders = len(orch.faults), []
+        recorders: list[Recorder] = []
+        faults = len(orch.faults)
         try:
             complete = run_recorded(node, orch, procs, session, out / "recordings", stop, max_attempt_s, recorders)
         finally:
@@ -207,7 +208,7 @@ def completed(plans: list[ParticipantPlan], progress_dir: Path) -> dict[str, tup
     return done
 
 
-def run_study(settings: StudySettings, out: Path, progress: Callable[[dict], None] | None = None,
+def run_study(settings: StudySettings, out: Path, progress: Callable[[dict], object] | None = None,
               stop: threading.Event | None = None, on_trials_done: Callable[[], None] | None = None) -> StudyRun:
     """Run the simulated study into ``out``; then tables and analysis. ``progress`` is called
     with each completed trial's row, ``on_trials_done`` once the trials are over (before the
@@ -220,7 +221,8 @@ def run_study(settings: StudySettings, out: Path, progress: Callable[[dict], Non
     for plan in plans:
         if not before[plan.participant][1]:
             todo.put(plan)
-    run, lock, errors = StudyRun(), threading.Lock(), []
+    errors: list[BaseException] = []
+    run, lock = StudyRun(), threading.Lock()
     run.earlier_trials = sum(n for n, _ in before.values())
     run.participants_done = [p for p, (_, complete) in before.items() if complete]
 
@@ -300,9 +302,10 @@ def write_tables(recordings: Path, trials: Path, surveys: Path, max_attempt_s: f
     ``rig.early_tables`` read while the study ran, taken for a participant whose segments are
     still the very files it read (paths, sizes, modification times)."""
     from services.recorder.segments import expand_recordings
+    from services.recorder.measures import RecordedTrial
     from services.recorder.tables import read_participant, write_faults, write_surveys, write_trials
 
-    kept_trials: dict[tuple, object] = {}
+    kept_trials: dict[tuple, RecordedTrial] = {}
     kept_answers: dict[tuple, object] = {}
     dropped: list[str] = []
     groups = expand_recordings([recordings]) if recordings.is_dir() else {}

@@ -137,7 +137,8 @@ class _SegmentTail:
     the last one may be being written, or cut by a kill."""
 
     def __init__(self, path: Path) -> None:
-        self.path, self._offset, self._topics = path, 0, {}
+        self._topics: dict[int, str] = {}
+        self.path, self._offset = path, 0
 
     def read(self, since_ns: int = 0) -> list[tuple[str, int, int]]:
         from mcap.data_stream import ReadDataStream
@@ -205,7 +206,7 @@ def wait(condition: Callable[[], bool], timeout: float, every: float = 0.05) -> 
 
 
 def recorder_ready(orch: Orchestrator, recorder: Recorder, timeout: float, stop: threading.Event,
-                    announce: Callable[[], None], since_ns: int = 0) -> None:
+                    announce: Callable[[], object], since_ns: int = 0) -> None:
     """Wait until the recorder's process (the one running now, or the watchdog's next) is up and
     records every peer of the rig (see ``RECORDER_HEARS``) and the study: its liveliness token,
     on the orchestrator's own watch of the rig (one liveliness subscriber per rig, not one more
@@ -222,7 +223,8 @@ def recorder_ready(orch: Orchestrator, recorder: Recorder, timeout: float, stop:
 
     wanted = {channel_of(t) for t in RECORDER_HEARS} | {channel_of(Topic.PARTICIPANT)}
     end = time.monotonic() + timeout
-    pid, seen, gone_at = 0, set(), None
+    seen: set[str] = set()
+    pid, gone_at = 0, None
     while not stop.is_set():
         proc, _ = recorder.current()
         if recorder.exit_code is not None:

@@ -95,8 +95,8 @@ class RecorderNode:
                 return
             batch = [("sample", str(sample.key_expr), sample.payload.to_bytes())]
             try:
-                while (sample := self._samples.try_recv()) is not None:
-                    batch.append(("sample", str(sample.key_expr), sample.payload.to_bytes()))
+                while (more := self._samples.try_recv()) is not None:
+                    batch.append(("sample", str(more.key_expr), more.payload.to_bytes()))
             except zenoh.ZError:  # undeclared while draining: keep what was taken, then stop
                 self._put_all(batch)
                 return

@@ -11,7 +11,7 @@ from __future__ import annotations
 
 import re
 from pathlib import Path
-from typing import Iterable
+from typing import BinaryIO, Iterable
 
 __all__ = ["check_participant", "segment_path", "parse_segment", "create_segment", "segments_of",
            "expand_recordings"]
@@ -42,7 +42,7 @@ def parse_segment(path: Path) -> tuple[str, int] | None:
     return (m.group("id"), n) if n >= 1 else None
 
 
-def create_segment(out: Path, participant: str) -> tuple[Path, int, "object"]:
+def create_segment(out: Path, participant: str) -> tuple[Path, int, BinaryIO]:
     """Create the first free segment of ``participant`` in ``out`` (made if missing): returns
     (path, segment number, the file opened for binary writing). Exclusive: never reuses a file."""
     out = Path(out)

@@ -123,7 +123,7 @@ def run(args: argparse.Namespace, opts: SessionOptions, stop: threading.Event) -
         raise SystemExit(1)
 
 
-def _first_joint_state(bridge, ros: RosConfig, stop: threading.Event) -> bool:  # type: ignore[no-untyped-def]
+def _first_joint_state(bridge, ros: RosConfig, stop: threading.Event) -> bool:
     end = time.monotonic() + ros.connect_timeout_s
     while time.monotonic() < end and not stop.is_set():
         if bridge._joints.peek() is not None:
@@ -133,7 +133,7 @@ def _first_joint_state(bridge, ros: RosConfig, stop: threading.Event) -> bool:  
     return False
 
 
-def _watch_master(bridge, link, ros: RosConfig, stop: threading.Event, log: logging.Logger) -> threading.Event:  # type: ignore[no-untyped-def]
+def _watch_master(bridge, link, ros: RosConfig, stop: threading.Event, log: logging.Logger) -> threading.Event:
     """A thread asking the master for its pid every master_check_s; on failure: zero twists
     (bridge.master_problem), a clear error, and the service stops (exit 1)."""
     lost = threading.Event()

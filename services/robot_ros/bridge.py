@@ -97,7 +97,7 @@ class Bridge:
         self.trajectory_running = False  # no twists meanwhile: one would start the twist controller, stopping it
         self._trajectory_sent = False
         self.start_angles = to_angles(self.arm.model, start_configuration(sim.torso_height, scene.start_pose))
-        self.sent = ZERO
+        self.sent: tuple[float, ...] = ZERO
         self.master_problem: str | None = None
         for name in ("rejected_commands", "speed_clipped_commands", "motion_clipped_ticks", "stale_ticks",
                      "clock_mismatch_ticks", "stale_joint_states", "zero_twists", "twists", "rejected_object_poses"):
@@ -110,7 +110,7 @@ class Bridge:
             continue_numbering(self._states, ctx.state_seq + RESTART_GAP)
 
     # --- wiring ---
-    def attach(self, link) -> None:  # type: ignore[no-untyped-def]
+    def attach(self, link) -> None:
         self.link = link
 
     def on_joint_state(self, sample: JointSample) -> None:

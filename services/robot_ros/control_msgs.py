@@ -14,6 +14,7 @@ from __future__ import annotations
 
 from functools import lru_cache
 from pathlib import Path
+from typing import Any
 
 __all__ = ["classes", "REAL_MD5", "PKG", "ACTIONS"]
 
@@ -58,7 +59,7 @@ def _definitions(name: str) -> dict[str, str]:
     return out
 
 
-def _own_text(cls: type) -> str:
+def _own_text(cls: Any) -> str:  # a genpy message class (genpy has no types)
     """A generated ROS class's own definition (its _full_text without the dependencies)."""
     return cls._full_text.split(_SEP)[0]
 

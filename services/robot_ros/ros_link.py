@@ -12,7 +12,7 @@ import os
 import socket
 import xmlrpc.client
 from dataclasses import dataclass
-from typing import Callable
+from typing import Any, Callable
 
 import numpy as np
 
@@ -46,7 +46,7 @@ class _Timeout(xmlrpc.client.Transport):
         super().__init__()
         self._timeout = timeout
 
-    def make_connection(self, host):  # type: ignore[no-untyped-def]
+    def make_connection(self, host):
         conn = super().make_connection(host)
         conn.timeout = self._timeout
         return conn
@@ -55,13 +55,14 @@ class _Timeout(xmlrpc.client.Transport):
 def master_alive(uri: str, timeout: float = 0.5) -> str | None:
     """None when the master at ``uri`` answers getPid within ``timeout`` s, else why not."""
     try:
-        code, msg, _pid = xmlrpc.client.ServerProxy(uri, transport=_Timeout(timeout)).getPid("/sc_robot_ros")
+        reply: Any = xmlrpc.client.ServerProxy(uri, transport=_Timeout(timeout)).getPid("/sc_robot_ros")
+        code, msg, _pid = reply  # XML-RPC: [code, status message, pid]
     except (OSError, socket.timeout, xmlrpc.client.Error) as exc:
         return f"{type(exc).__name__}: {exc}"
     return None if code == 1 else f"getPid answered {code} {msg}"
 
 
-def joint_sample(msg, stamp_ns: int) -> JointSample | None:  # type: ignore[no-untyped-def]
+def joint_sample(msg, stamp_ns: int) -> JointSample | None:
     """The arm joints of a sensor_msgs/JointState, or None if it lacks one of them (a Fetch
     publishes all joints together; a partial message, e.g. the gripper's alone, is skipped)."""
     index = {name: i for i, name in enumerate(msg.name)}
@@ -80,7 +81,7 @@ def joint_sample(msg, stamp_ns: int) -> JointSample | None:  # type: ignore[no-u
     return JointSample(stamp_ns, pos, vel, torso, aperture)
 
 
-def _init_node_keeping_logging(rospy) -> None:  # type: ignore[no-untyped-def]
+def _init_node_keeping_logging(rospy) -> None:
     """rospy.init_node, then the service's logging as it was: rospy's logging set-up (a
     fileConfig) disables every logger that exists and replaces the root's handlers."""
     import logging
@@ -102,7 +103,7 @@ class _StaleGoalStatus:
     SimpleActionClient forgets a finished goal when the next is sent, and the server's status
     array names the old goal for a while longer. Harmless, but logged as an ERROR."""
 
-    def filter(self, record) -> bool:  # type: ignore[no-untyped-def]
+    def filter(self, record) -> bool:
         return "goal handle that we're not tracking" not in str(record.msg)
 
 
@@ -133,7 +134,7 @@ class RosLink:
         self._gripper_msgs = classes()
         self._on_gripper_result = on_gripper_result
 
-        def on_js(msg) -> None:  # type: ignore[no-untyped-def]
+        def on_js(msg) -> None:
             sample = joint_sample(msg, msg.header.stamp.to_nsec() or rospy.Time.now().to_nsec())
             if sample is not None:
                 on_joint_state(sample)
@@ -142,7 +143,7 @@ class RosLink:
         self._objects = []
         if config.object_pose_topic and on_object_pose is not None:
             for object_id in objects:
-                def on_pose(msg, object_id=object_id) -> None:  # type: ignore[no-untyped-def]
+                def on_pose(msg, object_id=object_id) -> None:
                     p, o = msg.pose.position, msg.pose.orientation
                     on_object_pose(object_id, msg.header.frame_id, (p.x, p.y, p.z), (o.x, o.y, o.z, o.w))
 
@@ -181,7 +182,7 @@ class RosLink:
         goal.command.position = c.gripper_open_position if kind == "open" else c.gripper_closed_position
         goal.command.max_effort = c.gripper_max_effort
 
-        def done(_status, result) -> None:  # type: ignore[no-untyped-def]
+        def done(_status, result) -> None:
             if result is None:  # preempted or lost: take it as not holding
                 self._on_gripper_result(kind, False, False, float("nan"))
             else:
@@ -201,7 +202,7 @@ class RosLink:
             goal.trajectory.points.append(JointTrajectoryPoint(positions=positions, velocities=[],
                                                                time_from_start=self._rospy.Duration.from_sec(at)))
 
-        def finished(_status, result) -> None:  # type: ignore[no-untyped-def]
+        def finished(_status, result) -> None:
             ok = result is not None and result.error_code == 0
             done(ok, "done" if ok else (result.error_string if result is not None else "no result (preempted)"))
 

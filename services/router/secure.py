@@ -240,7 +240,7 @@ def generate(rig: str, out: Path, hosts: Sequence[str] = (), port: int = DEFAULT
         clients[name] = out / f"{name}.json5"
         _write(clients[name], _json5(f"account {name} of rig {rig} (holds its password: keep it 0600)\n{usage}", conf),
                secret=True)
-    return Layout(out, router_file, passwords_file, clients, creds.ca, connect)  # type: ignore[arg-type]
+    return Layout(out, router_file, passwords_file, clients, creds.ca, connect)
 
 
 def main(argv: Sequence[str] | None = None) -> int:

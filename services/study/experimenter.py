@@ -158,6 +158,6 @@ def paced_by_console(node: Node, orchestrator: Orchestrator, plan, stop: threadi
     from common.messages import SessionStatus
     from services.study.status import StatusBoard
 
-    board = StatusBoard(node, SessionStatus(participant=plan.participant, condition=plan.condition,  # type: ignore[arg-type]
+    board = StatusBoard(node, SessionStatus(participant=plan.participant, condition=plan.condition,
                                             phase="starting", trials_total=len(plan.trials()), pad=pad))
     return Experimenter(node, orchestrator, stop), board

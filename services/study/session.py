@@ -37,15 +37,16 @@ __all__ = ["StudySession", "Answerer", "RoundSurvey"]
 
 log = logging.getLogger("sc.study")
 
-#: Asks the surveys of one round: (alpha, the round's trial measures) -> item -> response 1..5.
-Answerer = Callable[[float, list[dict]], dict[str, int]]
+#: Asks the surveys of one round: (alpha, the round's trial measures) -> item -> response 1..5,
+#: or None when stopped first.
+Answerer = Callable[[float, list[dict]], dict[str, int] | None]
 
 
 class RoundSurvey(Protocol):
     """Asks the surveys of one round, waiting as long as it takes: (the round, its trial
     measures, the session's stop event) -> item -> response 1..5, or None when stopped first."""
 
-    def __call__(self, rnd: Round, trials: list[dict], stop: threading.Event) -> dict[str, int] | None: ...
+    def __call__(self, rnd: Round, trials: list[dict], stop: threading.Event, /) -> dict[str, int] | None: ...
 
 
 class StudySession:

@@ -101,7 +101,7 @@ def server_names(host: str | None = None, extra: Iterable[str] = ()) -> list[Nam
     hostname = socket.gethostname()
     candidates = [hostname, socket.getfqdn()]
     try:
-        candidates += [info[4][0] for info in socket.getaddrinfo(hostname, None, proto=socket.IPPROTO_TCP)]
+        candidates += [str(info[4][0]) for info in socket.getaddrinfo(hostname, None, proto=socket.IPPROTO_TCP)]
     except OSError:
         pass
     if host is not None and host.strip() not in _WILDCARD:
@@ -123,7 +123,7 @@ def _san(names: Iterable[Name]) -> x509.SubjectAlternativeName:
                                         for n in names])
 
 
-def _covered(cert: x509.Certificate) -> set[Name]:
+def _covered(cert: x509.Certificate) -> set[Name | ipaddress.IPv4Network | ipaddress.IPv6Network]:
     try:
         san = cert.extensions.get_extension_for_class(x509.SubjectAlternativeName).value
     except x509.ExtensionNotFound:
@@ -183,7 +183,9 @@ def _load_ca(tls: Path) -> tuple[x509.Certificate, rsa.RSAPrivateKey] | None:
     except (OSError, ValueError, TypeError) as exc:
         log.warning("local CA in %s unreadable (%s): making a new one", tls, exc)
         return None
-    if not isinstance(key, rsa.RSAPrivateKey) or key.public_key().public_numbers() != cert.public_key().public_numbers():
+    public = cert.public_key()
+    if (not isinstance(key, rsa.RSAPrivateKey) or not isinstance(public, rsa.RSAPublicKey)
+            or key.public_key().public_numbers() != public.public_numbers()):
         log.warning("local CA in %s: key and certificate do not match: making a new one", tls)
         return None
     if cert.not_valid_after_utc - _now() < RENEW_BEFORE:
@@ -200,12 +202,17 @@ def _server_ok(tls: Path, ca: x509.Certificate, names: list[Name]) -> bool:
         key = serialization.load_pem_private_key((tls / "server.key").read_bytes(), password=None)
     except (OSError, ValueError, TypeError):
         return False
-    if not isinstance(key, rsa.RSAPrivateKey) or key.public_key().public_numbers() != cert.public_key().public_numbers():
+    public = cert.public_key()
+    if (not isinstance(key, rsa.RSAPrivateKey) or not isinstance(public, rsa.RSAPublicKey)
+            or key.public_key().public_numbers() != public.public_numbers()):
         return False
     if cert.issuer != ca.subject:
         return False
+    ca_key = ca.public_key()
+    if not isinstance(ca_key, rsa.RSAPublicKey):
+        return False
     try:
-        ca.public_key().verify(cert.signature, cert.tbs_certificate_bytes, padding.PKCS1v15(),  # type: ignore[union-attr]
+        ca_key.verify(cert.signature, cert.tbs_certificate_bytes, padding.PKCS1v15(),
                                cert.signature_hash_algorithm)  # type: ignore[arg-type]
     except InvalidSignature:
         return False

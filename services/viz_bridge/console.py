@@ -98,11 +98,11 @@ class Console:
         self._faults: deque[dict] = deque(maxlen=FAULTS_KEPT)
         self._lock = threading.Lock()
         self._warn = Throttle()
-        self._watchers: list[Callable[[], None]] = []
+        self._watchers: list[Callable[[], object]] = []
         session.listen(lambda _status: self.changed())
 
     # --- news (zenoh threads) ---
-    def watch(self, wake: Callable[[], None]) -> Callable[[], None]:
+    def watch(self, wake: Callable[[], object]) -> Callable[[], None]:
         """Call ``wake()`` on every change (a page's push loop); returns the call that stops it."""
         self._watchers.append(wake)
         return lambda: self._watchers.remove(wake) if wake in self._watchers else None

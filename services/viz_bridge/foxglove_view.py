@@ -44,7 +44,7 @@ import logging
 import math
 import threading
 import time
-from typing import Iterable, Sequence
+from typing import Any, Iterable, Sequence
 
 import foxglove
 from foxglove import Channel
@@ -184,10 +184,10 @@ def gripper_cubes(at: Pose, rgba: Sequence[float], boxes: Sequence[Box] = GRIPPE
 
 def hologram_entity(h: Hologram, stamp_ns: int) -> Dict:
     """One added Hologram as a SceneEntity ``<ns>/<id>`` in its frame."""
-    meta = {"kind": h.kind}
+    meta: dict[str, str] = {"kind": h.kind}
     if h.text:
         meta["text"] = h.text
-    common = {"metadata": meta, "lifetime_s": h.lifetime_s}
+    common: dict[str, Any] = {"metadata": meta, "lifetime_s": h.lifetime_s}
     eid = hologram_id(h.ns, h.id)
     if h.kind == "sphere":
         return entity(eid, stamp_ns, h.frame, spheres=[{"pose": pose(h.pose), "size": vec3(h.scale), "color": color(h.rgba)}],
@@ -282,7 +282,7 @@ def segment_cylinder(a: Sequence[float], b: Sequence[float], diameter: float, rg
 def arm_entity(state: RobotState, stamp_ns: int) -> Dict:
     """The arm: cylinders between consecutive link origins (from base_link's), spheres at the
     joints, and the gripper's boxes at its pose and aperture."""
-    origins: list[Sequence[float]] = []
+    origins: list[tuple[float, float, float]] = []
     if state.link_poses:
         origins = [(0.0, 0.0, 0.0)] + [lp.pose.position for lp in state.link_poses if lp.name != "gripper_link"]
         origins.append(state.gripper_pose.position)
@@ -406,7 +406,7 @@ class FoxgloveView:
         self.sent: dict[str, int] = dict.fromkeys(TOPICS, 0)  # messages logged per topic
 
         self._context = foxglove.Context()
-        self._channels = {
+        self._channels: dict[str, SceneUpdateChannel | FrameTransformsChannel | Channel] = {
             TOPIC_SCENE: SceneUpdateChannel(TOPIC_SCENE, context=self._context),
             TOPIC_ARM: SceneUpdateChannel(TOPIC_ARM, context=self._context),
             TOPIC_HOLOGRAMS: SceneUpdateChannel(TOPIC_HOLOGRAMS, context=self._context),

@@ -26,8 +26,10 @@ the plan. A plan from an earlier trial than the current one is ignored.
 from __future__ import annotations
 
 import math
+from typing import cast
 
-from common.messages import AssistPlan, Belief, GraspEvent, Hologram, HologramScene, Pose, RobotState, Scene, TrialEvent
+from common.messages import (AssistPlan, Belief, Condition, GraspEvent, Hologram, HologramScene, Pose, RobotState, Scene,
+                             TrialEvent)
 from services.viz_bridge.config import CONDITIONS, VizConfig
 
 __all__ = ["IntentHolograms", "NAMESPACES", "GOAL", "GHOSTS", "INSTRUCTION"]
@@ -44,7 +46,7 @@ class IntentHolograms:
     def __init__(self, scene: Scene, config: VizConfig | None = None) -> None:
         self.scene = scene
         self.config = config or VizConfig()
-        self.condition = self.config.condition
+        self.condition = cast(Condition, self.config.condition)  # one of them (VizConfig checks it)
         self._objects = {obj.id: obj for obj in scene.objects}
         self._grasps = {f"{obj.id}/{g.id}": g for obj in scene.objects for g in obj.grasps}
         self._object_poses: dict[str, Pose] = {obj.id: obj.pose for obj in scene.objects}
@@ -65,7 +67,7 @@ class IntentHolograms:
         """Switch the visualization condition (a new participant)."""
         if condition not in CONDITIONS:
             raise ValueError(f"condition: {condition!r} is not one of {', '.join(CONDITIONS)}")
-        self.condition = condition
+        self.condition = cast(Condition, condition)  # one of them (checked above)
         return self._update()
 
     def on_trial(self, event: TrialEvent) -> list[Hologram]:

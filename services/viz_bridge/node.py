@@ -65,7 +65,7 @@ def load_anchor(path: Path | None) -> Pose | None:
         return None
     try:
         data = json.loads(path.read_text())
-        return Pose(tuple(data["position"]), tuple(data["orientation"]))  # type: ignore[arg-type]
+        return Pose(tuple(data["position"]), tuple(data["orientation"]))
     except (OSError, ValueError, KeyError, TypeError) as exc:
         log.warning("anchor file %s unreadable (%s): starting unregistered", path, exc)
         return None
@@ -187,7 +187,7 @@ class VizNode:
                 self._anchor_pub.put(AnchorTransform(pose=self.anchor))
             status = self.core.status()
         for viewer in self.viewers:
-            viewer.on_holograms(frame, keyframe=True)  # type: ignore[arg-type]
+            viewer.on_holograms(frame, keyframe=True)
             viewer.on_status(status)
 
     def _emit(self, items: list[Hologram], status: bool = False, frame: int | None = None) -> None:
@@ -200,7 +200,7 @@ class VizNode:
             sent = self._holograms.put(changes)
             self.published += 1
             for viewer in self.viewers if items else ():
-                viewer.on_holograms(sent, keyframe=False)  # type: ignore[arg-type]
+                viewer.on_holograms(sent, keyframe=False)
         now = time.monotonic()
         if self.viewers and status and (items or now - self._last_status_out >= STATUS_PERIOD_S):
             self._last_status_out = now

@@ -66,4 +66,4 @@ class SessionFeed:
 
 def wire(node: Node, feed: SessionFeed) -> None:
     """Subscribe ``feed`` to the study's session status (call before ``node.announce()``)."""
-    node.subscribe(Topic.SESSION, feed.on_status, only_from=STUDY)  # type: ignore[arg-type]
+    node.subscribe(Topic.SESSION, feed.on_status, only_from=STUDY)

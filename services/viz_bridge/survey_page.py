@@ -246,8 +246,8 @@ def wire(node: Node, desk: SurveyDesk) -> None:
             pub.put(again)
 
     desk.publish = pub.put
-    node.subscribe(Topic.SURVEY_REQUEST, on_request)  # type: ignore[arg-type]
-    node.subscribe(Topic.SURVEY_ANSWER, desk.on_answers)  # type: ignore[arg-type]
+    node.subscribe(Topic.SURVEY_REQUEST, on_request)
+    node.subscribe(Topic.SURVEY_ANSWER, desk.on_answers)
 
 
 def add_routes(app: web.Application, desk: SurveyDesk) -> None:

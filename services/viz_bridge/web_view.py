@@ -148,7 +148,7 @@ class WebView:
 
     def __init__(self, host: str, port: int, state_dir: Path, on_anchor: Callable[[Pose], None],
                  cert: Path | None = None, key: Path | None = None, node_modules: Path = NODE_MODULES,
-                 survey: SurveyDesk | None = None, on_pad: Callable[[PadState], None] | None = None,
+                 survey: SurveyDesk | None = None, on_pad: Callable[[PadState], object] | None = None,
                  session: SessionFeed | None = None, console: Console | None = None) -> None:
         self.host = host
         self.survey = survey if survey is not None else SurveyDesk()
