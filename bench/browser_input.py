@@ -27,6 +27,7 @@ import sys
 import tempfile
 import threading
 import time
+from typing import Any
 from pathlib import Path
 
 import numpy as np
@@ -84,7 +85,7 @@ def flips(page, watch: Watch, changes: int, speed: float, rng: random.Random) ->
     UserCommand ("command"), its PadState ("pad_state") and the page's loop reading it ("read");
     page stamps outside this script's bracket ("outside"), flips that reached nothing ("missed");
     the gaps between a 16 ms interval's firings in the page meanwhile ("gaps")."""
-    out: dict[str, object] = {"command": [], "pad_state": [], "read": [], "outside": 0, "missed": 0}
+    out: dict[str, Any] = {"command": [], "pad_state": [], "read": [], "outside": 0, "missed": 0}
     origin_ms = page.evaluate("() => performance.timeOrigin")  # the scripted pad's timestamps are performance.now()
     end = time.monotonic() + 30
     while not any(x == 0.0 for _, x in watch.commands[-5:]) and time.monotonic() < end:
@@ -106,12 +107,12 @@ def flips(page, watch: Watch, changes: int, speed: float, rng: random.Random) ->
             pad = next(((t, r) for t, x, r in watch.pads[npd:] if t >= stamp and x == value), None)
         if i >= 10:
             if cmd is None or pad is None:
-                out["missed"] += 1  # type: ignore[operator]
+                out["missed"] += 1
             else:
                 out["command"].append((cmd - stamp) / 1e6)
                 out["pad_state"].append((pad[0] - stamp) / 1e6)
                 out["read"].append(origin_ms + pad[1] - stamp / 1e6)
-                out["outside"] += not before - 1_000_000 <= stamp <= after + 1_000_000  # type: ignore[operator]
+                out["outside"] += not before - 1_000_000 <= stamp <= after + 1_000_000
         time.sleep(rng.uniform(0.06, 0.12))  # spaced, at a random phase of the page's and input's loops
     out["gaps"] = page.evaluate("() => window.__gaps")
     if not out["command"]:

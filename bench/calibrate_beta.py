@@ -68,6 +68,7 @@ class Prepared:
     def __init__(self, scene, approaches: list[Approach], lag: float) -> None:
         est = GoalEstimator(scene, InferenceConfig(observation="keypoint", keypoint_lag_s=lag))
         cfg, progress, kmodel = est.config, est.progress, est.keypoint_rewards
+        assert progress is not None and kmodel is not None  # the keypoint model has both
         b, t_max = len(approaches), max(len(a) for a in approaches)
         n, u = len(est.grasp_ids), len(est.actions)
         self.steps = np.zeros((b, t_max))
@@ -205,14 +206,14 @@ def main() -> None:
     else:
         fams = families(scene, args.small, calibration=True)
         if args.cache:
-            with open(args.cache, "wb") as f:
-                pickle.dump(fams, f)
+            with open(args.cache, "wb") as out:
+                pickle.dump(fams, out)
     prepared = {(name, lag): Prepared(scene, approaches, lag) for name, approaches in fams.items() for lag in LAGS}
     names = list(fams)
     print("calibration approaches: " + ", ".join(f"{name} {len(a)}" for name, a in fams.items()) +
           f" (prepared in {time.perf_counter() - t0:.1f} s)", flush=True)
 
-    lls: dict[tuple, np.ndarray] = {}
+    lls: dict[tuple, dict[str, np.ndarray]] = {}
 
     def evaluate(setting: tuple) -> tuple:
         model, weight, relative, beta, lag, hold, t_grasp, t_goal, floor, lapse = setting

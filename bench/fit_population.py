@@ -131,6 +131,7 @@ def search(zs: np.ndarray, effort: np.ndarray, grid: list[float]) -> dict:
                 clamped = int(np.sum((lb < log_grid[0]) | (lb > log_grid[-1])))
                 best = {"median": float(median), "sigma": float(sigma), "mean": m, "sd": sd, "loss": loss,
                         "outside_grid": clamped, "failed": int(np.sum(np.isnan(effort)))}
+    assert best is not None  # the grids are not empty
     return best
 
 

@@ -60,7 +60,7 @@ def median_us(fn, repeats: int) -> float:
 def synthetic(n: int, rng: np.random.Generator) -> tuple[list[int], np.ndarray, np.ndarray]:
     counts: list[int] = []
     while sum(counts) < n:
-        counts.append(int(min(rng.integers(1, 4), n - sum(counts))))
+        counts.append(min(int(rng.integers(1, 4)), n - sum(counts)))
     p = rng.uniform([0.4, -0.5, 0.7], [1.0, 0.5, 1.1], (n, 3))
     q = rng.normal(size=(n, 4))
     return counts, p, q / np.linalg.norm(q, axis=1, keepdims=True)

@@ -48,6 +48,7 @@ import json
 import os
 import sys
 import time
+from typing import Any, Callable
 from dataclasses import dataclass, field
 
 os.environ.setdefault("OPENBLAS_NUM_THREADS", "1")
@@ -118,7 +119,7 @@ def operator_family(scene: Scene, seeds: range) -> list[Approach]:
     import rig.inprocess as inprocess
 
     captured: list[list] = []
-    operators: list[LoggedOperator] = []
+    operators: list[Logged] = []
 
     class Capture(GoalEstimator):
         """The rig's estimator, keeping what it was asked: one list per reset (attempt)."""
@@ -137,7 +138,7 @@ def operator_family(scene: Scene, seeds: range) -> list[Approach]:
         def __init__(self, *args, **kwargs) -> None:
             super().__init__(*args, **kwargs)
             operators.append(self)
-            self.attempt_decisions: list[list] = []
+            self.attempt_decisions: list[tuple] = []
 
         def _begin(self, instruction) -> None:
             super()._begin(instruction)
@@ -145,7 +146,8 @@ def operator_family(scene: Scene, seeds: range) -> list[Approach]:
 
     out = []
     originals = inprocess.GoalEstimator, inprocess.SimulatedOperator
-    inprocess.GoalEstimator, inprocess.SimulatedOperator = Capture, Logged
+    # Patched for the capture (restored below): a module's classes swapped, which mypy does not allow.
+    inprocess.GoalEstimator, inprocess.SimulatedOperator = Capture, Logged  # type: ignore[misc]
     try:
         for seed in seeds:
             for goal, obj in enumerate(scene.objects):
@@ -159,7 +161,7 @@ def operator_family(scene: Scene, seeds: range) -> list[Approach]:
                     a.states, a.decisions = [s for _, s in rows], decisions
                     out.append(a)
     finally:
-        inprocess.GoalEstimator, inprocess.SimulatedOperator = originals
+        inprocess.GoalEstimator, inprocess.SimulatedOperator = originals  # type: ignore[misc]
     return out
 
 
@@ -231,14 +233,17 @@ def mcap_family(scene: Scene, paths: list[str]) -> list[Approach]:
     from services.recorder.segments import expand_recordings
 
     goals = [obj.id for obj in scene.objects]
-    out = []
+    out: list[Approach] = []
     for name, segments in expand_recordings(paths).items():
-        rows, states, trial, latest = [], {}, None, None
+        rows: list[tuple] = []
+        states: dict[int, Any] = {}
+        trial, latest = None, None
 
         def close() -> None:
             if trial is not None and rows:
                 out.append(_approach("recorded", f"{name} trial {trial[0]}", goals.index(trial[1]), rows))
 
+        msg: Any  # a message of the recording, taken by its type's name
         for _, msg in messages(segments):
             kind = type(msg).__name__
             if kind == "TrialEvent":
@@ -292,7 +297,7 @@ def fit_baselines(scene: Scene, calibration: list[Approach]) -> dict[str, float]
     return {"epsilon": epsilon, "beta": beta}
 
 
-def estimators(scene: Scene, fitted: dict[str, float], family: str = "") -> list[tuple[str, object]]:
+def estimators(scene: Scene, fitted: dict[str, float], family: str = "") -> list[tuple[str, Callable[[Approach], np.ndarray]]]:
     """(name, approach -> (T, G) probabilities) for every estimator compared; on the generated
     families also the generator's own model (bench/operator_oracle.py, bench/straight_oracle.py),
     the best possible."""
@@ -316,7 +321,7 @@ def estimators(scene: Scene, fitted: dict[str, float], family: str = "") -> list
 # --- measures ---
 def measures(probs: list[np.ndarray], approaches: list[Approach]) -> dict[str, float]:
     stable, never, wrong_s, total_s, log_num = [], 0, 0.0, 0.0, 0.0
-    right_at = {f: [] for f in (0.25, 0.5, 0.75)}
+    right_at: dict[float, list[float]] = {f: [] for f in (0.25, 0.5, 0.75)}
     for pr, a in zip(probs, approaches):
         w = a.weights()
         t = np.concatenate([[0.0], np.cumsum(w)])[:-1]           # time of each command
@@ -379,7 +384,7 @@ def main(argv: list[str] | None = None) -> int:
     fits = {family: fit_baselines(scene, calibration.get(family, calibration["operator"] + calibration["straight"]))
             for family in evaluation}
     generated = time.perf_counter() - t0
-    report = {"fitted": fits, "families": {}}
+    report: dict[str, Any] = {"fitted": fits, "families": {}}
     for family, approaches in evaluation.items():
         rows = [(name, measures([fn(a) for a in approaches], approaches)) for name, fn in estimators(scene, fits[family], family)]
         report["families"][family] = rows

@@ -21,7 +21,7 @@ one odd decision does not end a hypothesis for good.
 
 from __future__ import annotations
 
-from collections.abc import Iterator
+from collections.abc import Iterator, Sequence
 
 import numpy as np
 
@@ -86,7 +86,7 @@ class _Hypothesis(SimulatedOperator):
                 p, q = pose_arrays(self._seen[0].pose)
                 self._press(seen, self.action_probabilities(p, q, self._keypoints[self.keypoint_index]), t)
 
-    def _choose(self, p: np.ndarray, q: np.ndarray, target, t: int) -> None:
+    def _choose(self, p: Sequence[float], q: Sequence[float], target, t: int) -> None:
         seen = self.observed.get(t)
         if seen is None or seen[0] == CLOSE:  # it closed (or let go) where this would move
             self._impossible()

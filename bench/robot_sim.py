@@ -40,7 +40,7 @@ from services.robot_sim.config import WORKSPACE_RANGE, SimConfig  # noqa: E402
 from services.robot_sim.sim import ArmSim  # noqa: E402
 
 
-def twist_at(k: int) -> tuple[float, ...]:
+def twist_at(k: int) -> tuple[float, float, float, float, float, float]:
     a = 2.0 * math.pi * k / 400.0  # one circle every 4 s of sim time
     return (0.05 * math.cos(a), 0.05 * math.sin(a), 0.02 * math.sin(2 * a), 0.1 * math.sin(a), 0.1 * math.cos(a), 0.0)
 

@@ -15,6 +15,7 @@ any command after it would have stopped) gets ``IMPOSSIBLE``.
 from __future__ import annotations
 
 import math
+from typing import Any
 
 import numpy as np
 
@@ -54,7 +55,7 @@ def straight_oracle_probabilities(scene: Scene, p: np.ndarray, q: np.ndarray, tw
     goal_of = np.array([g for g, obj in enumerate(scene.objects) for _ in obj.grasps])
     log_prior_grasp = np.array([-math.log(len(scene.objects) * len(obj.grasps)) for obj in scene.objects
                                 for _ in obj.grasps])
-    hyps = []  # (grasp, sigma, lapse, phases, log prior)
+    hyps: list[list[Any]] = []  # (grasp, sigma, lapse, phases, log prior)
     for grasp in range(len(gp)):
         for _, sigma, lapse in kinds:
             for orient_first in (True, False):
@@ -90,6 +91,7 @@ def straight_oracle_probabilities(scene: Scene, p: np.ndarray, q: np.ndarray, tw
                 if np.any(other != 0.0) or not np.any(part != 0.0):
                     ll[i] += math.log(IMPOSSIBLE)
                 else:
+                    assert error is not None  # phase < 2: the loop above set it
                     c = float(part @ error / (np.linalg.norm(part) * np.linalg.norm(error)))
                     ll[i] += math.log(1.0 - lapse) + projected_normal_log_density(min(max(c, -1.0), 1.0), sigma)
         z = np.exp(ll - ll.max())

@@ -33,7 +33,7 @@ from services.arbiter.arbiter import Arbiter  # noqa: E402
 from services.inference.estimator import GoalEstimator  # noqa: E402
 from services.input.simulated import SimulatedOperator  # noqa: E402
 from services.robot_sim.sim import ArmSim  # noqa: E402
-from services.study.protocol import ParticipantPlan, plan_study  # noqa: E402
+from services.study.protocol import ParticipantPlan, Round, plan_study  # noqa: E402
 from services.viz_bridge.holograms import IntentHolograms  # noqa: E402
 
 #: (core, class, methods) charged to that core.
@@ -50,7 +50,7 @@ def _first_trials(plan: ParticipantPlan, trials: int | None) -> ParticipantPlan:
     """``plan`` cut to its first ``trials`` trials (None: all), rounds left empty dropped."""
     if trials is None:
         return plan
-    rounds = []
+    rounds: list[Round] = []
     for rnd in plan.rounds:
         objects = rnd.objects[:max(0, trials - sum(len(r.objects) for r in rounds))]
         if objects:
@@ -94,7 +94,8 @@ def _instrument(spent: dict[str, int]) -> None:
     for core, cls, methods in CORES:
         for name in methods:
             setattr(cls, name, timed(core, getattr(cls, name)))
-    ArmSim.step, ArmSim.reset = counted(ArmSim.step), counted(ArmSim.reset)
+    # Methods wrapped to count the sim's calls (the bench's own instrumentation; mypy allows no method assignment).
+    ArmSim.step, ArmSim.reset = counted(ArmSim.step), counted(ArmSim.reset)  # type: ignore[method-assign]
 
 
 def main(argv: list[str] | None = None) -> int:

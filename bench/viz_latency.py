@@ -185,8 +185,8 @@ def measure(samples: int) -> dict[str, list[float]]:
         wss.close()
         for t in threads:
             t.join(5.0)
-        for n in reversed(nodes):
-            n.close()
+        for peer in reversed(nodes):
+            peer.close()
 
     if not to_zenoh or not to_wss or not raw:
         raise RuntimeError(f"too few samples: {len(to_zenoh)} on zenoh, {len(to_wss)} on wss, {len(raw)} raw")

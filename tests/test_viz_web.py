@@ -431,7 +431,7 @@ def test_a_slow_client_gets_the_newest_state_not_a_backlog(bridge):
             web.on_robot_state(RobotState(tick=tick))
         assert wait_for(lambda: fake.state is not None and '"tick":199' in fake.state, timeout=5.0)
         assert len(fake.pending) <= web_view.MAX_PENDING
-        assert '"trial_id":499' in fake.status
+        assert fake.status is not None and '"trial_id":499' in fake.status
     finally:
         web._loop.call_soon_threadsafe(web._clients.discard, fake)
 

@@ -53,6 +53,7 @@ import itertools
 import math
 import zlib
 from collections import deque
+from collections.abc import Sequence
 from typing import NamedTuple
 
 import numpy as np
@@ -60,7 +61,7 @@ import numpy as np
 from common import quat_math as qm
 from common.geometry import ActionSet, pose_arrays
 from common.keypoints import advance
-from common.messages import ZERO_TWIST, HologramScene, RobotState, Scene, UserCommand
+from common.messages import ZERO_TWIST, HologramScene, Pose, RobotState, Scene, UserCommand
 from services.input.display import HeadsetView
 from services.input.operator_config import OperatorConfig
 from services.input.source import Modal
@@ -73,7 +74,7 @@ class _Seen(NamedTuple):
     moved, and what the operator itself had commanded for the tick that produced it."""
 
     stamp_ns: int
-    pose: object  # common.messages.Pose, converted to arrays only when a decision needs it
+    pose: Pose  # converted to arrays only when a decision needs it
     applied: tuple
     own: tuple
 
@@ -349,7 +350,7 @@ class SimulatedOperator:
         per_axis = [min(max(e / (s * c.fine_horizon_s), lo), 1.0) for e, s in zip(error, self._speed)]
         return [f for f in per_axis for _ in range(2)]
 
-    def action_probabilities(self, p: np.ndarray, q: np.ndarray,
+    def action_probabilities(self, p: np.ndarray | Sequence[float], q: np.ndarray | Sequence[float],
                              target: tuple[np.ndarray, np.ndarray]) -> tuple[np.ndarray, np.ndarray]:
         """(probability of each of the 12 actions, its speed fraction) at the pose (p, q) heading
         for ``target``: the decision rule of OperatorConfig. bench/operator_oracle.py scores
