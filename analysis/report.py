@@ -128,7 +128,8 @@ def markdown(results: dict) -> str:
     n = inp["participants"]
     lines = [
         "# Results", "",
-        f"{sum(n.values())} participants ({', '.join(f'{c} {n[c]}' for c in CONDITIONS)}); {inp['trials']} grasp trials,"
+        f"{sum(n.values())} participants ({', '.join(f'{c} {n[c]}' for c in CONDITIONS)});"
+        f" {inp['trials']} grasp trials,"
         f" {inp['successful_grasps']} successful; {inp['survey_rows']} survey answers.",
         "",
         "Mixed-design ANOVAs with visualization between and controller (alpha) within participants;"

@@ -25,7 +25,6 @@ import random
 import shutil
 import sys
 import tempfile
-import threading
 import time
 from typing import Any
 from pathlib import Path
@@ -37,7 +36,6 @@ sys.path.insert(0, str(ROOT))
 
 from bench.table import Row, number  # noqa: E402
 from common.keys import Topic  # noqa: E402
-from common.messages import PadState, UserCommand  # noqa: E402
 from common.service import Node  # noqa: E402
 from common.session import SessionOptions  # noqa: E402
 from rig.launcher import RigProcesses, free_port  # noqa: E402
@@ -120,7 +118,7 @@ def flips(page, watch: Watch, changes: int, speed: float, rng: random.Random) ->
     return out
 
 
-def measure(changes: int, rate_hz: float = 50.0) -> dict[str, dict[str, object]]:
+def measure(changes: int, rate_hz: float = 50.0) -> dict[str, dict[str, Any]]:
     """``flips`` on each page of PAGES, one after the other, on one rig and one browser; the
     headset page's frame rate meanwhile as its "fps"."""
     from playwright.sync_api import sync_playwright
@@ -182,13 +180,13 @@ def run(quick: bool) -> list[Row]:
     rows = []
     for kind, where in PAGES.items():
         m = results[kind]
-        cmd, pad = _pct(m["command"]), _pct(m["pad_state"])  # type: ignore[arg-type]
+        cmd, pad = _pct(m["command"]), _pct(m["pad_state"])
         for q in ("p50", "p99"):
             rows.append(Row(f"page axis change -> UserCommand, {where}, {q}", cmd[q], "ms",
                             target=TARGET_MS if q == "p99" else None,
                             baseline=f"PadState on input/pad_state {q} {number(pad[q])} ms; x{number(cmd[q] / pad[q])}",
                             note=f"chromium, scripted pad -> wss -> viz_bridge -> input --source browser, processes; "
-                                 f"n = {len(m['command'])}"))  # type: ignore[arg-type]
+                                 f"n = {len(m['command'])}"))
     return rows
 
 
@@ -203,13 +201,13 @@ def main() -> int:
           f"input --rate {args.rate:g} Hz, loopback")
     for kind, where in PAGES.items():
         m = results[kind]
-        cmd, pad, read = _pct(m["command"]), _pct(m["pad_state"]), _pct(m["read"])  # type: ignore[arg-type]
-        print(f"{where} ({len(m['command'])} timed, {m['missed']} missed"  # type: ignore[arg-type]
+        cmd, pad, read = _pct(m["command"]), _pct(m["pad_state"]), _pct(m["read"])
+        print(f"{where} ({len(m['command'])} timed, {m['missed']} missed"
               + (f"; it rendered {m['fps']:.0f} frames a second meanwhile" if "fps" in m else "") + "):")
         print(f"  UserCommand on input/user_command: {line(cmd)}")
         print(f"  PadState on input/pad_state:       {line(pad)}")
         print(f"    the page's loop reading the pad: {line(read)}")
-        print(f"  a 16 ms interval in the page fired every {line(_pct(m['gaps']))}")  # type: ignore[arg-type]
+        print(f"  a 16 ms interval in the page fired every {line(_pct(m['gaps']))}")
         print(f"  input's own share at p50 {cmd['p50'] - pad['p50']:.2f} ms; command / pad_state "
               f"p50 x{cmd['p50'] / pad['p50']:.2f}, p99 x{cmd['p99'] / pad['p99']:.2f}; "
               f"page stamps outside this script's bracket (+-1 ms): {m['outside']}")

@@ -21,7 +21,8 @@ printed beside each family's log p, share of time a wrong goal is above 0.5 and 
 until the true goal is above 0.5 for good. Two stages: every observation model x beta x hold
 weight (x keypoint lag) at STAGE1_REST, then T_grasp x T_goal x floor x lapse for the best
 three, the best grasp-model setting and the best three that keep a wrong goal above 0.5 under
-5 % of every family's time. The best rows and the best of those constrained ones are printed. Rewards do not depend on the setting, so they are
+5 % of every family's time. The best rows and the best of those constrained ones are printed. Rewards do not depend
+on the setting, so they are
 computed once per approach: toward every grasp pose and toward every grasp's next unreached
 keypoint (services/inference/progress.py, the config's keypoint tolerances).
 """
@@ -44,7 +45,6 @@ from common.scene import load_scene  # noqa: E402
 from inference_quality import Approach, families  # noqa: E402
 from services.inference.config import InferenceConfig  # noqa: E402
 from services.inference.estimator import GoalEstimator  # noqa: E402
-from services.inference.progress import KeypointProgress, keypoint_poses  # noqa: E402
 
 #: (observation, keypoint weight (-1: "either"), relative rewards, the betas to try)
 MODELS = tuple((name, weight, relative, (1.0, 2.0, 3.0, 4.0, 8.0, 16.0) if relative else (200.0, 400.0, 800.0, 1600.0, 3200.0))
@@ -239,14 +239,16 @@ def main() -> None:
     rows += [evaluate(head + rest) for head in best for rest in itertools.product(T_GRASPS, T_GOALS, FLOORS, LAPSES)
              if rest != STAGE1_REST]
     rows.sort(key=lambda r: -r[2])
-    print(f"{'model':>8} {'w':>4} {'rel':>3} {'beta':>5} {'lag':>4} {'hold':>4} {'T_grasp':>7} {'T_goal':>6} {'floor':>6} {'lapse':>5} {'log p':>7} " +
+    print(f"{'model':>8} {'w':>4} {'rel':>3} {'beta':>5} {'lag':>4} {'hold':>4} {'T_grasp':>7} {'T_goal':>6} "
+          f"{'floor':>6} {'lapse':>5} {'log p':>7} " +
           " ".join(f"{n[:8] + ' ' + c:>15}" for n in names for c in ("log p", "wrong", "stable s")))
     ok = [r for r in rows if max(s["wrong"] for s in r[1].values()) < WRONG_BELOW]
     shown = rows[:args.top] + [r for r in rows if r[0][0] == "grasp"][:2] + ok[:args.top]
     print(f"(last {min(len(ok), args.top)} rows: the best of the {len(ok)} settings with a wrong goal above 0.5 "
           f"for under {WRONG_BELOW:.0%} of every family's time)")
     for (model, weight, relative, beta, lag, hold, t_grasp, t_goal, floor, lapse), per, mean in shown:
-        print(f"{model:>8} {weight:4.1f} {'yes' if relative else 'no':>3} {beta:5g} {lag:4g} {hold:4g} {t_grasp:7g} {t_goal:6g} {floor:6g} {lapse:5g} {mean:7.3f} " +
+        print(f"{model:>8} {weight:4.1f} {'yes' if relative else 'no':>3} {beta:5g} {lag:4g} {hold:4g} {t_grasp:7g} "
+              f"{t_goal:6g} {floor:6g} {lapse:5g} {mean:7.3f} " +
               " ".join(f"{per[n][c]:15.3f}" for n in names for c in ("log_p", "wrong", "stable_s")))
     print(f"({len(rows)} settings, {time.perf_counter() - t0:.1f} s)")
 

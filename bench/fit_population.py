@@ -10,7 +10,8 @@
 2. Search. For each (median, sigma) of beta's lognormal on a fine grid, participant i gets
    beta_i = median exp(sigma z_i); its effort is interpolated between its grid runs in
    log effort against log beta (effort is close to a power of beta), linearly extrapolated from
-   the end segments for a beta outside the grid; the population's mean and SD (across participants) are compared with the paper's
+   the end segments for a beta outside the grid; the population's mean and SD (across participants) are compared with
+   the paper's
    M = 88.77, SD = 35.85; the (median, sigma) with the least squared relative error wins.
 3. Check. The same participants at their exact fitted betas grasp the four objects at alpha 0:
    the achieved M and SD (recorded in population.FIT). At alpha 0 nothing moves the arm by

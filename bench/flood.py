@@ -21,7 +21,6 @@ import os
 import re
 import subprocess
 import sys
-import threading
 import time
 from pathlib import Path
 
@@ -31,7 +30,7 @@ ROOT = Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(ROOT))
 
 from common.keys import Topic  # noqa: E402
-from common.messages import Belief, ControlReply, ControlRequest, UserCommand  # noqa: E402
+from common.messages import ControlReply, ControlRequest, UserCommand  # noqa: E402
 from common.runtime import one_zenoh_thread  # noqa: E402
 from common.service import Node  # noqa: E402
 from common.session import SessionOptions  # noqa: E402

@@ -150,7 +150,8 @@ def run(quick: bool) -> list[Row]:
         wanted = f"; target x{TARGET_SPEEDUP:.0f} ({'met' if speedup >= TARGET_SPEEDUP else 'NOT met'})" \
             if n == max(f.sizes) else ""
         rows.append(Row(f"inference: one update, N = {n}", r["update"], "us", target=TARGET_US.get(n),
-                        baseline=f"dense N x N step {number(r['dense'])} us; dense / O(N) forward step x{number(speedup)}{wanted}",
+                        baseline=f"dense N x N step {number(r['dense'])} us;"
+                                 f" dense / O(N) forward step x{number(speedup)}{wanted}",
                         note="rewards + likelihood + forward step; median"))
     return rows
 

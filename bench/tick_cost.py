@@ -4,7 +4,8 @@
 
 Runs the first ``--participants`` participants of the study plan (``plan_study``; three give
 one per condition), each with ``run_participant`` as ``rig study --inprocess`` runs it (its
-first ``--trials`` trials if given), in this one process, and charges the CPU time (``time.thread_time_ns``) of every call into a core
+first ``--trials`` trials if given), in this one process, and charges the CPU time (``time.thread_time_ns``) of every
+call into a core
 to that core: the simulator (``ArmSim.step`` and ``reset``), the arbiter, inference, the
 simulated operator (``command`` and ``see``: the headset view is its input) and the viz core
 (``IntentHolograms``'s inputs, ``changes`` and ``keyframe``). "loop" is the rest of

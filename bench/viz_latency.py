@@ -31,7 +31,7 @@ sys.path.insert(0, str(ROOT))
 
 from bench.table import Row, number  # noqa: E402
 from common.keys import Topic  # noqa: E402
-from common.messages import Belief, HologramScene, Pose, RobotState, UserCommand  # noqa: E402
+from common.messages import Belief, HologramScene, RobotState, UserCommand  # noqa: E402
 from common.scene import grasp_ids, load_scene  # noqa: E402
 from common.service import Node  # noqa: E402
 from common.session import SessionOptions  # noqa: E402
@@ -60,7 +60,8 @@ def belief(p_b: float) -> Belief:
 
 def pct(a: list[float]) -> str:
     x = np.array(a) * 1e3
-    return f"p50 {np.percentile(x, 50):6.2f} ms   p99 {np.percentile(x, 99):6.2f} ms   max {x.max():6.2f} ms   (n={x.size})"
+    return (f"p50 {np.percentile(x, 50):6.2f} ms   p99 {np.percentile(x, 99):6.2f} ms   "
+            f"max {x.max():6.2f} ms   (n={x.size})")
 
 
 class WssClient:

@@ -372,7 +372,8 @@ class TrialEvent(Message, frozen=True, kw_only=True):
     tables); pause and resume (the experimenter held the running attempt: its clock stops from
     the pause's ``stamp_ns`` to the resume's, message time). ``trial_id``: increases
     per trial. ``object``: the instructed object letter. ``alpha``: the round's arbitration
-    factor (None: leave the arbiter's alpha as it is). ``condition``: the participant's visualization condition. ``attempt``: failed
+    factor (None: leave the arbiter's alpha as it is). ``condition``: the participant's visualization condition.
+    ``attempt``: failed
     grasps so far on this object. ``success``: for trial_end. ``seed``: the participant's seed
     (``ParticipantInfo.seed``, or the trial's ``--seed``): a simulated operator draws this
     attempt's randomness from it with the round, object and attempt

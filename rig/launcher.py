@@ -8,7 +8,8 @@ service. Each child's log goes to a file in ``log_dir``; ``stop`` sends SIGTERM 
 services exit 0 within 2 s) and kills any that do not.
 
 Supervision (``supervise``, on by default): a service that fails while the rig runs (a crash,
-a SIGKILL, the OOM killer: any exit but 0 and 2, see ``NOT_RESTARTED``) is started again with the same command, after ``RestartPolicy``'s
+a SIGKILL, the OOM killer: any exit but 0 and 2, see ``NOT_RESTARTED``) is started again with the same command, after
+``RestartPolicy``'s
 backoff (0 s for the first restart, then doubling from 0.5 s to at most 4 s), at most
 ``max_restarts`` times per service; each restart is logged (and noted in the service's log,
 which the new process appends to) and kept in ``restarts``. A restarted service gets

@@ -143,8 +143,8 @@ class TrialLog:
         if state.trial_id != self.attempt_id:
             self.attempt_id, self.attempt_start_ns = state.trial_id, state.stamp_ns
         elif (self.max_attempt_s is not None and state.trial_id not in self._ended and self.success_ns is None
-              and attempt_overdue(self.attempt_start_ns, state.stamp_ns, self.max_attempt_s,  # type: ignore[arg-type]
-                                  self.pauses)):
+              and self.attempt_start_ns is not None
+              and attempt_overdue(self.attempt_start_ns, state.stamp_ns, self.max_attempt_s, self.pauses)):
             self._end(state.trial_id, state.stamp_ns)
             self.failures += 1  # ran out of time: a failed grasp
 
@@ -326,8 +326,8 @@ class CommandGate:
                 self.foreign += 1  # the trial's operator answers states; this one answers none
                 return []
             a = self._current
-            live = (a is not None and a.first_ns is not None and a.end_ns is None
-                    and self._inside(a, a.last_ns) and not self.pauses.paused)  # type: ignore[arg-type]
+            live = (a is not None and a.first_ns is not None and a.last_ns is not None and a.end_ns is None
+                    and self._inside(a, a.last_ns) and not self.pauses.paused)
             return [cmd] if live else []
         self._answering = True
         if cmd.state_seq < self._newest_seq:

@@ -6,7 +6,8 @@ it instructs has acknowledged it (TrialAck, see common.trials), resets the simul
 (control queryable), then watches the rig's messages until the instructed object is
 grasped. A trial no service could be told of is a fault of the rig (RigNotReady), never a
 failed grasp: announcements are repeated every ``REANNOUNCE_S`` and control requests retried
-until ``ack_timeout_s``, so services may start, in any order, right before the trial. A failed grasp, or an attempt that runs past ``max_attempt_s`` of message time, counts
+until ``ack_timeout_s``, so services may start, in any order, right before the trial. A failed grasp, or an attempt
+that runs past ``max_attempt_s`` of message time, counts
 as a failure and restarts the attempt; four failures skip the object (the paper's protocol).
 The measures are computed by the same ``TrialLog`` as the in-process simulation, and which
 UserCommands are a trial's is decided by content, by the same ``CommandGate`` as the recorder's
@@ -43,8 +44,8 @@ import msgspec
 
 from common.context import RigFault, StudyContext, fault_key, serve_context
 from common.keys import Topic
-from common.messages import (Belief, ControlReply, ControlRequest, GraspEvent, ParticipantInfo, RobotState, Scene,
-                             TrialAck, TrialEvent, UserCommand)
+from common.messages import (Belief, Condition, ControlReply, ControlRequest, GraspEvent, ParticipantInfo, RobotState,
+                             Scene, TrialAck, TrialEvent, UserCommand)
 from common.service import Node, Publisher
 from common.throttle import Throttle
 from common.validate import SceneCheck, rejected
@@ -103,7 +104,7 @@ class Progress:
 class Orchestrator:
     """Drives trials on the rig that ``node`` belongs to."""
 
-    def __init__(self, node: Node, scene: Scene, condition: str = "none", max_attempt_s: float = 60.0,
+    def __init__(self, node: Node, scene: Scene, condition: Condition = "none", max_attempt_s: float = 60.0,
                  on_progress: Callable[[Progress], object] | None = None, ack_timeout_s: float = 10.0,
                  recover_timeout_s: float = 60.0, max_faults: int = 5) -> None:
         self.node, self.scene, self.condition = node, scene, condition
@@ -232,7 +233,7 @@ class Orchestrator:
         """What ``study/context`` answers: the trial in force, the round's alpha, the rig's clock."""
         with self._lock:
             state = self._state
-            return StudyContext(trial=self._announced, alpha=self._alpha, condition=self.condition,  # type: ignore[arg-type]
+            return StudyContext(trial=self._announced, alpha=self._alpha, condition=self.condition,
                                 participant=self.participant,
                                 state_seq=state.seq if state else 0, tick=state.tick if state else 0,
                                 state_stamp_ns=state.stamp_ns if state else 0)
@@ -344,11 +345,11 @@ class Orchestrator:
                     log.on_counted_user(cmd)
             self._log, self._gate, self._announced = None, None, None
         self._events.put(TrialEvent(kind="trial_end" if log.done else "skip", trial_id=self._trial_id,
-                                    round=round_, object=object_id, alpha=alpha, condition=self.condition,  # type: ignore[arg-type]
+                                    round=round_, object=object_id, alpha=alpha, condition=self.condition,
                                     attempt=log.failures, success=log.done))
         if skipped:  # after the skip, so a recording's replay has closed the trial's row before it sees the fault
             fault = RigFault(trial_ids=list(self._ids), round=round_, object=object_id, alpha=alpha,
-                             condition=self.condition, attempt=log.failures, service=EXPERIMENTER,  # type: ignore[arg-type]
+                             condition=self.condition, attempt=log.failures, service=EXPERIMENTER,
                              reason=f"{SKIPPED_BY_EXPERIMENTER}{skipped}"[:500], fault_ns=time.time_ns())
             self._record(fault)
         return log.measures()
@@ -361,7 +362,7 @@ class Orchestrator:
             self._check_alive(doing)
         except ServiceLost as exc:
             self.node.log.warning("rig fault %s: %s; waiting for the rig to be back", doing, exc)
-            fault = RigFault(trial_ids=[], alpha=self._alpha, condition=self.condition, service=exc.service,  # type: ignore[arg-type]
+            fault = RigFault(trial_ids=[], alpha=self._alpha, condition=self.condition, service=exc.service,
                              reason=str(exc)[:500], fault_ns=time.time_ns())
             if not self._recover(fault, stop):
                 return False
@@ -383,7 +384,7 @@ class Orchestrator:
         self.node.log.warning("rig fault in trial %d (%s, round %d): %s; the trial runs again once the rig is back",
                               self._trial_id, object_id, round_, exc)
         return RigFault(trial_ids=list(self._ids), round=round_, object=object_id, alpha=alpha,
-                        condition=self.condition, attempt=log.failures, service=service,  # type: ignore[arg-type]
+                        condition=self.condition, attempt=log.failures, service=service,
                         reason=str(exc)[:500], fault_ns=time.time_ns())
 
     def _recover(self, fault: RigFault, stop: threading.Event) -> bool:
@@ -439,7 +440,7 @@ class Orchestrator:
             self._log, self._belief, self._stalled = log, None, None
             self._ids.append(self._trial_id)
         self.announce(TrialEvent(kind="trial_start", trial_id=self._trial_id, round=round_, object=object_id,
-                                 alpha=alpha, condition=self.condition, attempt=log.failures,  # type: ignore[arg-type]
+                                 alpha=alpha, condition=self.condition, attempt=log.failures,
                                  seed=log.seed))
         self._control(Topic.SIM_CONTROL, ControlRequest(command="reset", trial_id=self._trial_id))
         return self._trial_id
@@ -475,7 +476,7 @@ class Orchestrator:
             self._control(Topic.ARBITER_CONTROL, ControlRequest(command="set_alpha", alpha=alpha))
         self._events.put(TrialEvent(kind="pause" if paused else "resume", trial_id=trial.trial_id if trial else 0,
                                     round=trial.round if trial else 0, object=trial.object if trial else None,
-                                    alpha=alpha, condition=self.condition, stamp_ns=stamp))  # type: ignore[arg-type]
+                                    alpha=alpha, condition=self.condition, stamp_ns=stamp))
         return stamp
 
     def run_practice(self, duration_s: float, stop: threading.Event, ended: threading.Event,
@@ -489,7 +490,7 @@ class Orchestrator:
         with self._lock:
             self._trial_id += 1
             trial_id, self._alpha = self._trial_id, 0.0
-        self._events.put(TrialEvent(kind="practice_start", trial_id=trial_id, alpha=0.0, condition=self.condition))  # type: ignore[arg-type]
+        self._events.put(TrialEvent(kind="practice_start", trial_id=trial_id, alpha=0.0, condition=self.condition))
         self._control(Topic.SIM_CONTROL, ControlRequest(command="reset", trial_id=trial_id))
         practised, last = 0.0, time.monotonic()
         while practised < duration_s and not (ended.is_set() or stop.is_set()):
@@ -500,5 +501,5 @@ class Orchestrator:
             last = now
             if on_tick:
                 on_tick(max(0.0, duration_s - practised))
-        self._events.put(TrialEvent(kind="practice_end", trial_id=trial_id, alpha=0.0, condition=self.condition))  # type: ignore[arg-type]
+        self._events.put(TrialEvent(kind="practice_end", trial_id=trial_id, alpha=0.0, condition=self.condition))
         return practised

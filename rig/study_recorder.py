@@ -301,7 +301,7 @@ def fill_recording(orch: Orchestrator, session: StudySession, recorder: Recorder
                                           round=r))
         survey_pub, fault_pub = node.publisher(Topic.SURVEY), Publisher(node.session, fault_key(node.rig), block=True)
         for r, item, response in resend:
-            survey_pub.put(SurveyResponse(participant=plan.participant, condition=plan.condition,  # type: ignore[arg-type]
+            survey_pub.put(SurveyResponse(participant=plan.participant, condition=plan.condition,
                                           alpha=rounds[r].alpha, round=r, item=item, response=response,
                                           simulated=session.simulated))
         for fault in lost:

@@ -53,7 +53,6 @@ def _split_plot(values: pd.DataFrame) -> dict:
     groups = [c for c in CONDITIONS if c in set(cond)]
     g = len(groups)
     grand = y.mean()
-    subj = y.mean(axis=1)
     col = y.mean(axis=0)
     ss_total = ((y - grand) ** 2).sum()
     ss_g = ss_sg = ss_ga = 0.0

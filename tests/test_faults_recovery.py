@@ -4,7 +4,8 @@ SIGKILLed in turn; the launcher restarts it and it recovers the running trial fr
 the trial and hide what the service recovered by itself) before it acts:
 
 - arbiter: the arm stops within robot_sim's command timeout of the last command (message time;
-  plus the two ticks in which robot_sim finds it stale and shows it), and the restarted arbiter is at alpha 0.99 in trial 7, not at its --alpha 0 in trial 0;
+  plus the two ticks in which robot_sim finds it stale and shows it), and the restarted arbiter is at alpha 0.99 in
+  trial 7, not at its --alpha 0 in trial 0;
 - inference: every belief of the restarted process carries trial_id 7;
 - robot_sim (the rig's hub): its peers reconnect within 1 s of it listening (its context query
   answered), and its states go on in trial 7 with seq and tick past the old ones;

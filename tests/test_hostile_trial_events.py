@@ -72,7 +72,8 @@ def test_a_trial_start_naming_an_unknown_object_is_refused_with_one_warning_not_
     study, wired, operator, events, acks = _operator_rig(make_node)
     node = wired.trials.node
     for i in range(200):  # an orchestrator repeating it, or a flood of them
-        events.put(TrialEvent(kind="trial_start", trial_id=9, object="Z" * 60, stamp_ns=100 + i))  # within the wire bound (64): the check is the study's
+        # within the wire bound (64): the check is the study's
+        events.put(TrialEvent(kind="trial_start", trial_id=9, object="Z" * 60, stamp_ns=100 + i))
     assert wait_for(lambda: node.counters["rejected_trial_event_unknown_object"] == 200, 10.0)
     assert acks == [] and operator.phase == "idle"                # not acknowledged: not instructed
     warnings = [r for r in caplog.records if r.name == "sc.input" and "ignored trial event" in r.getMessage()]

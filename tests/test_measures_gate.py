@@ -225,12 +225,14 @@ def test_time_to_correct_goal_never_counts_a_belief_from_before_the_trials_first
     from rig.measures import TrialLog
 
     log = TrialLog("B", 0.5)
-    early = Belief(grasp_ids=[], grasp_probabilities=[], goal_ids=["A", "B"], goal_probabilities=[0.1, 0.9], most_likely_goal="B", inferred_goal="B", stamp_ns=990_000_000)
+    early = Belief(grasp_ids=[], grasp_probabilities=[], goal_ids=["A", "B"], goal_probabilities=[0.1, 0.9],
+                   most_likely_goal="B", inferred_goal="B", stamp_ns=990_000_000)
     log.on_belief(early)  # before any state of the trial: nothing to measure from
     log.on_state(RobotState(stamp_ns=1_000_000_000))
     log.on_belief(early)  # stamped before the trial's first state
     assert log.measures().time_to_correct_goal_s is None
-    log.on_belief(Belief(grasp_ids=[], grasp_probabilities=[], goal_ids=["A", "B"], goal_probabilities=[0.1, 0.9], most_likely_goal="B", inferred_goal="B", stamp_ns=1_250_000_000))
+    log.on_belief(Belief(grasp_ids=[], grasp_probabilities=[], goal_ids=["A", "B"], goal_probabilities=[0.1, 0.9],
+                         most_likely_goal="B", inferred_goal="B", stamp_ns=1_250_000_000))
     assert log.measures().time_to_correct_goal_s == 0.25
 
 

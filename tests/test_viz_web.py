@@ -24,6 +24,7 @@ import urllib.request
 from contextlib import contextmanager
 from pathlib import Path
 from types import SimpleNamespace
+from typing import Literal
 
 import msgspec
 import pytest
@@ -124,8 +125,8 @@ class Episode:
                 self.belief_pub.put(self.belief)
             self._stop.wait(0.05)
 
-    def trial(self, kind: str) -> None:
-        self.trial_pub.put(TrialEvent(kind=kind, trial_id=1, object="B", condition="goal+trajectory",  # type: ignore[arg-type]
+    def trial(self, kind: Literal["trial_start", "trial_end"]) -> None:
+        self.trial_pub.put(TrialEvent(kind=kind, trial_id=1, object="B", condition="goal+trajectory",
                                       alpha=0.5, success=True if kind == "trial_end" else None))
 
     @staticmethod

@@ -205,7 +205,8 @@ def _trajectory(grasp_id: str, keypoints: list) -> _Trajectory:
     arrays = [pose_arrays(k.pose) for k in keypoints]
     q = np.array([a[1] / np.linalg.norm(a[1]) for a in arrays])
     p = np.array([a[0] for a in arrays])
-    return _Trajectory(grasp_id, p, q, tuple(k.pose for k in keypoints), tuple(tuple(v) for v in p.tolist()), tuple(tuple(v) for v in q.tolist()))
+    return _Trajectory(grasp_id, p, q, tuple(k.pose for k in keypoints), tuple(tuple(v) for v in p.tolist()),
+                       tuple(tuple(v) for v in q.tolist()))
 
 
 def _pose(pose: Pose) -> tuple[qm.Vec3, qm.Quat] | None:

@@ -1,7 +1,8 @@
 """The arbiter's zenoh node: the Arbiter core wired to the rig.
 
 Subscribes RobotState, UserCommand and Belief (latest only), TrialEvent (trial_start resets
-the plan for the new trial and sets the round's alpha; acknowledged, see common.trials) and GraspEvent (a success ends the
+the plan for the new trial and sets the round's alpha; acknowledged, see common.trials) and GraspEvent (a success
+ends the
 plan); watches inference's liveliness token; answers ControlRequests on
 ``Topic.ARBITER_CONTROL`` (set_alpha, get, reset); publishes RobotCommand and AssistPlan.
 

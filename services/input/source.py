@@ -15,7 +15,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from common.messages import ZERO_TWIST, UserCommand
+from common.messages import ZERO_TWIST, Mode, UserCommand
 
 __all__ = ["CommandSource", "Modal", "AXES"]
 
@@ -64,7 +64,7 @@ class Modal:
 
     linear_speed: float = 0.10
     angular_speed: float = 0.50
-    mode: str = "position"
+    mode: Mode = "position"
     mode_switches: int = 0
     gripper_closed: bool = False
     _gripper_edge: str = "none"

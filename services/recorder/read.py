@@ -14,7 +14,8 @@ whose tail may be a partly written record; what the ``mcap`` package (1.6) does 
 
 ``read_segment`` is the lenient path: mcap's ``StreamReader`` with chunks handed over whole,
 each chunk decompressed and checked against its CRC (mcap's ``get_chunk_data_stream``), and the
-first error of any kind taken as the end of the readable data (``SegmentInfo.complete`` False, ``error`` naming it). So it yields, in
+first error of any kind taken as the end of the readable data (``SegmentInfo.complete`` False, ``error`` naming it).
+So it yields, in
 file order (the order the recorder received them), every message of every chunk written in full,
 and nothing of a chunk that was cut.
 

@@ -47,8 +47,8 @@ from common import messages as m
 from common.keys import TOPIC_TYPES, Topic
 from services.recorder.foxglove3d import SCENE_UPDATE_SCHEMA, Scene3D
 
-__all__ = ["Liveliness", "Undecodable", "Recorder", "EXTRA_CHANNELS", "channel_of", "json_schema", "schema_name", "FLUSH_TYPES", "COMPRESSIONS",
-           "TOPIC_ALIVE", "TOPIC_UNDECODABLE", "RECORDING_METADATA", "STATS_METADATA"]
+__all__ = ["Liveliness", "Undecodable", "Recorder", "EXTRA_CHANNELS", "channel_of", "json_schema", "schema_name",
+           "FLUSH_TYPES", "COMPRESSIONS", "TOPIC_ALIVE", "TOPIC_UNDECODABLE", "RECORDING_METADATA", "STATS_METADATA"]
 
 TOPIC_ALIVE, TOPIC_UNDECODABLE = "/alive", "/_undecodable"
 #: Channels of messages that are not a ``Topic``'s (common/context.py): channel -> type.

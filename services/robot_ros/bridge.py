@@ -20,7 +20,8 @@ list need no change. Each tick of a ``twist_rate_hz`` loop:
 A reset (the study's, before each trial) drives the gripper back to the scene's start pose with
 twists through the same guard, or sends the arm's trajectory controller a joint trajectory to the
 start configuration (when its straight joint path keeps every limit), or waits for the
-experimenter to move it (``reset_motion``), and is answered only once the arm is there: until then the query gets no reply and the orchestrator
+experimenter to move it (``reset_motion``), and is answered only once the arm is there: until then the query gets no
+reply and the orchestrator
 asks again, so it waits for the arm. Lockstep is the simulator's alone (refused in __main__).
 """
 
@@ -35,7 +36,7 @@ import pinocchio as pin
 
 from common.context import RESTART_GAP, continue_numbering, recover
 from common.keys import Topic
-from common.messages import ControlReply, ControlRequest, GraspEvent, Pose, RobotCommand, RobotState, Scene
+from common.messages import ControlReply, ControlRequest, Pose, RobotCommand, RobotState, Scene
 from common.scene import serve_scene
 from common.service import Latest, Node
 from common.throttle import Throttle
@@ -206,8 +207,8 @@ class Bridge:
                            dq=sample.velocities.tolist(), gripper_pose=links[-1].pose,
                            gripper_aperture=self.gripper.aperture, held_object=self.gripper.held,
                            object_poses=self.gripper.object_poses(), link_poses=links,
-                           applied_twist=self.sent, command_seq=self._command_seq,  # type: ignore[arg-type]
-                           trial_id=self.trial_id)
+                           applied_twist=self.sent,  # type: ignore[arg-type]
+                           command_seq=self._command_seq, trial_id=self.trial_id)
         self._states.put(state)
 
     def _decide(self) -> tuple[tuple[float, ...], str]:

@@ -11,7 +11,8 @@ The forbidden regions, in ``base_link``:
 0 for an allowed point (a point on a boundary is allowed), else the distance it must travel to
 get out (the table solid's penetration depth, plus the distance to the workspace box).
 ``within_speed_limits`` scales a commanded twist into the speed limits (robot_sim and the ROS
-bridge, services/robot_ros, both use it). ``escapes(points)`` gives the unit direction of that shortest way out, for sliding along a
+bridge, services/robot_ros, both use it). ``escapes(points)`` gives the unit direction of that shortest way out, for
+sliding along a
 boundary instead of stopping at it; out of the table it is up whenever up is at most
 ``RIDE_UP`` longer than sideways, so a point grazing the table's (grown) edge rides up over it.
 """

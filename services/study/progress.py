@@ -1,6 +1,7 @@
 """A participant's progress on disk, so a session resumes after a crash from the last completed
 trial: an append-only JSON-lines file, one line per completed trial or survey, each line
-flushed and fsynced before the session moves on (and the end of a person's practice period); a rig fault (a trial the rig interrupted and
+flushed and fsynced before the session moves on (and the end of a person's practice period); a rig fault (a trial the
+rig interrupted and
 ran again) is a line too, for the record.
 
 The first line is the plan (participant, condition, seeds, round order); a resumed session

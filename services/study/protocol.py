@@ -19,9 +19,12 @@ import itertools
 import random
 from dataclasses import dataclass
 
-__all__ = ["CONDITIONS", "STUDY_ALPHAS", "ASSISTED", "TRIAL_IDS_PER_PARTICIPANT", "Round", "ParticipantPlan", "plan_participant", "plan_study"]
+from common.messages import Condition
 
-CONDITIONS = ("none", "goal", "goal+trajectory")
+__all__ = ["CONDITIONS", "STUDY_ALPHAS", "ASSISTED", "TRIAL_IDS_PER_PARTICIPANT", "Round", "ParticipantPlan",
+           "plan_participant", "plan_study"]
+
+CONDITIONS: tuple[Condition, ...] = ("none", "goal", "goal+trajectory")
 #: The paper's controllers: alpha 0 (pure teleoperation, always first) and three levels of assistance.
 ASSISTED = (0.25, 0.5, 0.99)
 STUDY_ALPHAS = (0.0,) + ASSISTED
@@ -46,7 +49,7 @@ class ParticipantPlan:
 
     participant: str
     index: int
-    condition: str
+    condition: Condition
     seed: int
     study_seed: int
     rounds: tuple[Round, ...]
@@ -71,7 +74,7 @@ def participant_id(index: int) -> str:
     return f"P{index + 1:02d}"
 
 
-def _condition(study_seed: int, index: int) -> str:
+def _condition(study_seed: int, index: int) -> Condition:
     block = list(CONDITIONS)
     random.Random(f"condition/{study_seed}/{index // 3}").shuffle(block)
     return block[index % 3]

@@ -99,7 +99,7 @@ class StudySession:
 
     def info(self) -> ParticipantInfo:
         p = self.plan
-        return ParticipantInfo(participant=p.participant, condition=p.condition, alphas=p.alphas,  # type: ignore[arg-type]
+        return ParticipantInfo(participant=p.participant, condition=p.condition, alphas=p.alphas,
                                seed=p.seed, study_seed=p.study_seed, simulated=self.simulated)
 
     def _show(self, **fields) -> None:
@@ -179,7 +179,7 @@ class StudySession:
                 if answers is None or not self.orch.ensure_whole(stop, "before the survey's answers"):
                     return False  # stopped before the survey was answered: it is asked again on resume
                 for item, response in answers.items():
-                    self._surveys.put(SurveyResponse(participant=p.participant, condition=p.condition,  # type: ignore[arg-type]
+                    self._surveys.put(SurveyResponse(participant=p.participant, condition=p.condition,
                                                      alpha=rnd.alpha, round=rnd.index, item=item,
                                                      response=response, simulated=self.simulated))
                 self.progress.add_survey(rnd.index, answers)

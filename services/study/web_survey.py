@@ -65,7 +65,7 @@ class WebSurvey:
         """A new request for ``rnd``'s surveys (a new request id, stamped once)."""
         p = self.plan
         return SurveyRequest(request_id=f"{p.participant}-r{rnd.index}-{secrets.token_hex(4)}",
-                             participant=p.participant, condition=p.condition,  # type: ignore[arg-type]
+                             participant=p.participant, condition=p.condition,
                              alpha=rnd.alpha, round=rnd.index,
                              items=[SurveyItem(id=item, text=text) for item, text in items_for(rnd.alpha)],
                              scale=SCALE_LABELS, stamp_ns=time.time_ns())

@@ -14,7 +14,8 @@ On each start ``credentials(state_dir, host)`` reuses what is there and makes wh
 the authority once (or again when its files are unreadable, which means installing it again),
 the server certificate again whenever it no longer covers the host names the bridge is reached
 by (``server_names``: localhost, 127.0.0.1, ::1, the machine's hostname and its addresses, the
-``--host`` address, or with ``--host 0.0.0.0`` every local address), is not signed by the authority, or expires within 30 days. ``--cert/--key``
+``--host`` address, or with ``--host 0.0.0.0`` every local address), is not signed by the authority, or expires
+within 30 days. ``--cert/--key``
 files given by the user are taken as they are (no authority then).
 """
 

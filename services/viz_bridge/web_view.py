@@ -47,7 +47,7 @@ from typing import Any, Callable
 import msgspec
 from aiohttp import WSMsgType, web
 
-from common.messages import Hologram, HologramScene, PadState, Pose, RobotState, Scene, SessionStatus
+from common.messages import Condition, Hologram, HologramScene, PadState, Pose, RobotState, Scene, SessionStatus
 from common.throttle import Throttle
 from services.robot_sim.body import FINGER_THICKNESS, GRIPPER_SHAPE
 from services.robot_sim.model import GRIPPER_OPEN_APERTURE
@@ -177,7 +177,7 @@ class WebView:
         self._session_msg: str | None = None
         self._items: dict[Key, Hologram] = {}
         self._namespaces: set[str] = set(NAMESPACES)
-        self._condition = "none"
+        self._condition: Condition = "none"
         self._trial_id = 0
         self._closed = False
         self._loop = asyncio.new_event_loop()
@@ -282,7 +282,7 @@ class WebView:
 
     def _keyframe_msg(self) -> str:
         clear = [Hologram(ns=ns, id=0, action="deleteall") for ns in sorted(self._namespaces)]
-        scene = HologramScene(condition=self._condition, trial_id=self._trial_id,  # type: ignore[arg-type]
+        scene = HologramScene(condition=self._condition, trial_id=self._trial_id,
                               items=clear + list(self._items.values()))
         return _encode({"type": "holograms", "keyframe": True, "scene": scene})
 
