@@ -3,6 +3,7 @@ when the host names change, and a real TLS handshake verifies the server against
 
 from __future__ import annotations
 
+import datetime as dt
 import ipaddress
 import socket
 import ssl
@@ -12,6 +13,9 @@ import threading
 
 import pytest
 from cryptography import x509
+from cryptography.hazmat.primitives import serialization
+from cryptography.hazmat.primitives.asymmetric import ed25519
+from cryptography.x509.oid import NameOID
 
 from services.viz_bridge.certs import credentials, local_addresses, server_names, spki_sha256, ssl_server_context
 
@@ -88,6 +92,31 @@ def test_a_damaged_server_cert_or_ca_is_made_again(tmp_path):
     first.ca.with_name("ca.key").write_text("garbage")
     renewed = credentials(tmp_path)
     assert handshake(renewed, "localhost")  # a new CA, and a server cert signed by it
+
+
+
+def ed25519_cert() -> bytes:
+    """A self-signed certificate of a key type the bridge never makes (its keys are RSA)."""
+    key = ed25519.Ed25519PrivateKey.generate()
+    name = x509.Name([x509.NameAttribute(NameOID.COMMON_NAME, "not the bridge's")])
+    now = dt.datetime.now(dt.timezone.utc)
+    cert = (x509.CertificateBuilder().subject_name(name).issuer_name(name).public_key(key.public_key())
+            .serial_number(1).not_valid_before(now).not_valid_after(now + dt.timedelta(days=365)).sign(key, None))
+    return cert.public_bytes(serialization.Encoding.PEM)
+
+
+def test_a_server_cert_or_ca_of_another_key_type_is_made_again(tmp_path):
+    """A certificate whose key is not RSA does not match the RSA key beside it: made again (it
+    raised AttributeError: only RSA keys have public_numbers)."""
+    first = credentials(tmp_path)
+    other = ed25519_cert()
+    first.cert.write_bytes(other)
+    fixed = credentials(tmp_path)
+    assert fixed.ca.read_bytes() == first.ca.read_bytes() and fixed.cert.read_bytes() != other
+    assert handshake(fixed, "localhost")
+    first.ca.write_bytes(other)
+    renewed = credentials(tmp_path)
+    assert renewed.ca.read_bytes() != other and handshake(renewed, "localhost")
 
 
 def test_given_cert_and_key_are_taken_as_they_are(tmp_path):
