@@ -80,7 +80,7 @@ class RigFault(Message, frozen=True, kw_only=True):
     round: int = 0
     object: str | None = None
     alpha: Probability | None = None
-    condition: Condition = "none"
+    condition: Condition = "none"  # the participant's
     attempt: int = 0
     service: str = ""
     reason: Reason = ""

@@ -12,6 +12,8 @@
   session one real participant through the paper's whole session in real time: the rig, the viz
           bridge (headset, survey screen, experimenter's console), the recorder and the study
           runner at the experimenter's pace; resumable.
+  power   the power of the paper's tests for several study sizes: simulated participants (a pool
+          per condition) on a Dask cluster, studies drawn from them, each analysed as a real one.
   health  listen to a running rig's stats keys for a few seconds and print one table per service
           (alive, in/out rates, rejections, coalesced, overruns, latency); exit 1 if one is missing.
 """
@@ -24,13 +26,14 @@ import sys
 import threading
 from pathlib import Path
 
+from common.extras import MissingExtra
 from common.scene import DEFAULT_SCENE, load_scene
 from common.runtime import one_zenoh_thread, setup_logging, stop_on_signals
 from common.service import Node
 from common.session import SessionOptions, add_session_args, options_from_args
 from rig.display import LiveDisplay, format_table
 from rig.launcher import RigProcesses
-from rig.orchestrator import Orchestrator, RigNotReady
+from services.study.orchestrator import Orchestrator, RigNotReady
 
 STUDY_ALPHAS = (0.0, 0.25, 0.5, 0.99)
 CONDITIONS = ("none", "goal", "goal+trajectory")
@@ -240,8 +243,10 @@ def cmd_health(args: argparse.Namespace) -> int:
     return health(args, opts)
 
 
-def main(argv: list[str] | None = None) -> int:
-    parser = argparse.ArgumentParser(prog="python -m rig", description=__doc__,
+def build_parser() -> argparse.ArgumentParser:
+    """Every command's flags (also what the manual's flags page is generated from)."""
+    prog = "sc-rig" if Path(sys.argv[0]).name == "sc-rig" else "python -m rig"  # the console command or -m
+    parser = argparse.ArgumentParser(prog=prog, description=__doc__,
                                      formatter_class=argparse.RawDescriptionHelpFormatter)
     sub = parser.add_subparsers(dest="command", required=True)
     helps = {"demo": "the main job: the full rig as processes, live progress, per-grasp summary",
@@ -321,6 +326,12 @@ def main(argv: list[str] | None = None) -> int:
                              description="A person's session (rig/session.py). The same command again resumes.")
     session.set_defaults(fn=cmd_session)
     session_args(session)
+    from rig.power.cli import add_args as power_args, cmd_power
+
+    power = sub.add_parser("power", help="power of the paper's tests for study sizes N, from simulated studies on Dask",
+                           description="Power analysis (rig/power/). A rerun with the same --out resumes.")
+    power.set_defaults(fn=cmd_power)
+    power_args(power)
     from rig.health import add_args as health_args
 
     health = sub.add_parser("health", help="a running rig's stats table (exit 1 when a service is missing)",
@@ -328,10 +339,19 @@ def main(argv: list[str] | None = None) -> int:
     health.set_defaults(fn=cmd_health)
     health_args(health)
     add_session_args(health)
+    return parser
+
+
+def main(argv: list[str] | None = None) -> int:
+    parser = build_parser()
     args = parser.parse_args(argv)
     setup_logging("rig", "WARNING")  # bounded lines (runtime.BoundedFormatter), warnings and errors only
     one_zenoh_thread()  # before the orchestrator's session, as every service process does
-    return args.fn(args)
+    try:
+        return args.fn(args)
+    except MissingExtra as exc:  # a command that needs an extra that is not installed
+        print(f"{parser.prog}: error: {exc}", file=sys.stderr)
+        return 2
 
 
 if __name__ == "__main__":

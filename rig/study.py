@@ -22,7 +22,7 @@ Faults: the launcher restarts a rig service that dies (rig/launcher.py). A parti
 recorder is the study's own: a watchdog thread restarts its process whenever it exits unasked
 (at most the launcher's ``max_restarts`` times, after its backoff), and each new process writes
 the next segment. The orchestrator pauses the trial such a death interrupts, waits for the rig to
-be whole and runs the trial again from its start (rig/orchestrator.py). Whole includes the
+be whole and runs the trial again from its start (services/study/orchestrator.py). Whole includes the
 recorder recording every peer, which its liveliness token does not tell: the orchestrator's
 ``repair``, called as it starts to recover and again once every service is back, returns only
 when the recorder's process (the one found recording before, or the watchdog's next) has
@@ -70,8 +70,8 @@ from common.service import Node
 from common.session import SessionOptions
 from rig.early_tables import EarlyTables, Fingerprint, fingerprint
 from rig.launcher import ROOT, RigProcesses, spawn
-from rig.orchestrator import Orchestrator, RigNotReady
 from rig.study_recorder import Recorder, StudyError, run_recorded
+from services.study.orchestrator import Orchestrator, RigNotReady
 from services.study.progress import Progress
 from services.study.protocol import CONDITIONS, ParticipantPlan, plan_study
 from services.study.session import StudySession
@@ -144,7 +144,7 @@ def _rig_worker(index: int, settings: StudySettings, todo: "queue.Queue[Particip
     extra["input"] += ["--seed", "0", "--population"]  # each participant its own operator, from the fitted population
     extra["viz_bridge"] += ["--foxglove-port", "-1", "--https-port", "-1", "--state-dir", str(out / "viz")]
     try:
-        with RigProcesses(rig=f"{settings.rig_prefix}{index}x{int(time.time()) % 100000}", lockstep=True,
+        with RigProcesses(rig=f"{settings.rig_prefix}{index}x{os.getpid()}x{int(time.time()) % 100000}", lockstep=True,
                           services=services, extra=extra) as procs:
             opts = SessionOptions(rig=procs.rig, connect=(procs.endpoint,), listen=("tcp/127.0.0.1:0",))
             with Node("study", opts) as node:
