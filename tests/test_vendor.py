@@ -34,7 +34,8 @@ def _client(tmp_path: Path, script: str) -> tuple[Path, Path]:
         "three/build/three.module.js": "import { A } from './three.core.js';\nexport { A };\n",
         "three/build/three.core.js": "// text that says: import it from 'nowhere'\nexport const A = 1;\n",
         "three/build/three.webgpu.js": "export const B = 2;\n",
-        "three/examples/jsm/lines/Line2.js": "import {\n  A,\n} from 'three';\nimport { S } from './LineSegments2.js';\n",
+        "three/examples/jsm/lines/Line2.js": "import {\n  A,\n} from 'three';\n"
+                                             "import { S } from './LineSegments2.js';\n",
         "three/examples/jsm/lines/LineSegments2.js": "export const S = 3;\n",
         "iwer/build/iwer.module.js": "export const X = 4;\n",
     }.items():
