@@ -30,7 +30,7 @@ import math
 from dataclasses import astuple, dataclass
 
 import numpy as np
-from scipy.special import logsumexp, ndtr  # type: ignore[import-untyped]
+from scipy.special import logsumexp, ndtr
 
 from rig.fit_replay import Replay
 from services.input.operator_config import OperatorConfig

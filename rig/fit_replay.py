@@ -118,7 +118,7 @@ class Replay(SimulatedOperator):
             self.modal._gripper_edge = "none"
             if self._obs[0] in ("act", "mode"):
                 pose = self._seen[0].pose
-                self._choose(tuple(map(float, pose.position)), tuple(map(float, pose.orientation)),  # type: ignore[attr-defined]
+                self._choose(tuple(map(float, pose.position)), tuple(map(float, pose.orientation)),
                              self._waypoints[self.keypoint_index], t)
 
     def _choose(self, p, q, target, t: int) -> None:
