@@ -3,8 +3,8 @@
 over the packages pyproject's [tool.mypy] names). Each test fails with the tool's own report.
 
 mypy is incremental with its cache in ~/.cache/shared-control-rig/mypy (pyproject's cache_dir),
-so a fresh clone on a machine that ran it before starts warm (about 1 s; 15-30 s cold, on two
-busy cores); ruff's cache is ``.ruff_cache`` in the checkout (ignored by git; cold it takes 0.5 s)."""
+so a fresh clone on a machine that ran it before starts warm (about 1 s; cold, 14 s of CPU and
+26-64 s on two busy cores); ruff's cache is ``.ruff_cache`` in the checkout (ignored by git; cold it takes 0.5 s)."""
 
 from __future__ import annotations
 
@@ -35,7 +35,7 @@ def test_ruff_format() -> None:
     assert proc.returncode == 0, _report(proc) + "\n`ruff format --diff .` shows the changes, `ruff format .` makes them"
 
 
-@pytest.mark.timeout(300)  # a cold run on a loaded machine: 45 s seen at load 30 on two cores
+@pytest.mark.timeout(300)  # a cold run on a loaded machine: 64 s seen at load 20 on two cores
 def test_mypy() -> None:
     proc = _run("mypy")
     assert proc.returncode == 0, _report(proc)
