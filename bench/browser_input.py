@@ -25,8 +25,8 @@ import random
 import shutil
 import sys
 import tempfile
-import threading
 import time
+from typing import Any
 from pathlib import Path
 
 import numpy as np
@@ -36,7 +36,6 @@ sys.path.insert(0, str(ROOT))
 
 from bench.table import Row, number  # noqa: E402
 from common.keys import Topic  # noqa: E402
-from common.messages import PadState, UserCommand  # noqa: E402
 from common.service import Node  # noqa: E402
 from common.session import SessionOptions  # noqa: E402
 from rig.launcher import RigProcesses, free_port  # noqa: E402
@@ -84,7 +83,7 @@ def flips(page, watch: Watch, changes: int, speed: float, rng: random.Random) ->
     UserCommand ("command"), its PadState ("pad_state") and the page's loop reading it ("read");
     page stamps outside this script's bracket ("outside"), flips that reached nothing ("missed");
     the gaps between a 16 ms interval's firings in the page meanwhile ("gaps")."""
-    out: dict[str, object] = {"command": [], "pad_state": [], "read": [], "outside": 0, "missed": 0}
+    out: dict[str, Any] = {"command": [], "pad_state": [], "read": [], "outside": 0, "missed": 0}
     origin_ms = page.evaluate("() => performance.timeOrigin")  # the scripted pad's timestamps are performance.now()
     end = time.monotonic() + 30
     while not any(x == 0.0 for _, x in watch.commands[-5:]) and time.monotonic() < end:
@@ -106,12 +105,12 @@ def flips(page, watch: Watch, changes: int, speed: float, rng: random.Random) ->
             pad = next(((t, r) for t, x, r in watch.pads[npd:] if t >= stamp and x == value), None)
         if i >= 10:
             if cmd is None or pad is None:
-                out["missed"] += 1  # type: ignore[operator]
+                out["missed"] += 1
             else:
-                out["command"].append((cmd - stamp) / 1e6)  # type: ignore[union-attr]
-                out["pad_state"].append((pad[0] - stamp) / 1e6)  # type: ignore[union-attr]
-                out["read"].append(origin_ms + pad[1] - stamp / 1e6)  # type: ignore[union-attr]
-                out["outside"] += not before - 1_000_000 <= stamp <= after + 1_000_000  # type: ignore[operator]
+                out["command"].append((cmd - stamp) / 1e6)
+                out["pad_state"].append((pad[0] - stamp) / 1e6)
+                out["read"].append(origin_ms + pad[1] - stamp / 1e6)
+                out["outside"] += not before - 1_000_000 <= stamp <= after + 1_000_000
         time.sleep(rng.uniform(0.06, 0.12))  # spaced, at a random phase of the page's and input's loops
     out["gaps"] = page.evaluate("() => window.__gaps")
     if not out["command"]:
@@ -119,7 +118,7 @@ def flips(page, watch: Watch, changes: int, speed: float, rng: random.Random) ->
     return out
 
 
-def measure(changes: int, rate_hz: float = 50.0) -> dict[str, dict[str, object]]:
+def measure(changes: int, rate_hz: float = 50.0) -> dict[str, dict[str, Any]]:
     """``flips`` on each page of PAGES, one after the other, on one rig and one browser; the
     headset page's frame rate meanwhile as its "fps"."""
     from playwright.sync_api import sync_playwright
@@ -181,13 +180,13 @@ def run(quick: bool) -> list[Row]:
     rows = []
     for kind, where in PAGES.items():
         m = results[kind]
-        cmd, pad = _pct(m["command"]), _pct(m["pad_state"])  # type: ignore[arg-type]
+        cmd, pad = _pct(m["command"]), _pct(m["pad_state"])
         for q in ("p50", "p99"):
             rows.append(Row(f"page axis change -> UserCommand, {where}, {q}", cmd[q], "ms",
                             target=TARGET_MS if q == "p99" else None,
                             baseline=f"PadState on input/pad_state {q} {number(pad[q])} ms; x{number(cmd[q] / pad[q])}",
                             note=f"chromium, scripted pad -> wss -> viz_bridge -> input --source browser, processes; "
-                                 f"n = {len(m['command'])}"))  # type: ignore[arg-type]
+                                 f"n = {len(m['command'])}"))
     return rows
 
 
@@ -202,13 +201,13 @@ def main() -> int:
           f"input --rate {args.rate:g} Hz, loopback")
     for kind, where in PAGES.items():
         m = results[kind]
-        cmd, pad, read = _pct(m["command"]), _pct(m["pad_state"]), _pct(m["read"])  # type: ignore[arg-type]
-        print(f"{where} ({len(m['command'])} timed, {m['missed']} missed"  # type: ignore[arg-type]
+        cmd, pad, read = _pct(m["command"]), _pct(m["pad_state"]), _pct(m["read"])
+        print(f"{where} ({len(m['command'])} timed, {m['missed']} missed"
               + (f"; it rendered {m['fps']:.0f} frames a second meanwhile" if "fps" in m else "") + "):")
         print(f"  UserCommand on input/user_command: {line(cmd)}")
         print(f"  PadState on input/pad_state:       {line(pad)}")
         print(f"    the page's loop reading the pad: {line(read)}")
-        print(f"  a 16 ms interval in the page fired every {line(_pct(m['gaps']))}")  # type: ignore[arg-type]
+        print(f"  a 16 ms interval in the page fired every {line(_pct(m['gaps']))}")
         print(f"  input's own share at p50 {cmd['p50'] - pad['p50']:.2f} ms; command / pad_state "
               f"p50 x{cmd['p50'] / pad['p50']:.2f}, p99 x{cmd['p99'] / pad['p99']:.2f}; "
               f"page stamps outside this script's bracket (+-1 ms): {m['outside']}")

@@ -60,7 +60,7 @@ def median_us(fn, repeats: int) -> float:
 def synthetic(n: int, rng: np.random.Generator) -> tuple[list[int], np.ndarray, np.ndarray]:
     counts: list[int] = []
     while sum(counts) < n:
-        counts.append(int(min(rng.integers(1, 4), n - sum(counts))))
+        counts.append(min(int(rng.integers(1, 4)), n - sum(counts)))
     p = rng.uniform([0.4, -0.5, 0.7], [1.0, 0.5, 1.1], (n, 3))
     q = rng.normal(size=(n, 4))
     return counts, p, q / np.linalg.norm(q, axis=1, keepdims=True)
@@ -150,7 +150,8 @@ def run(quick: bool) -> list[Row]:
         wanted = f"; target x{TARGET_SPEEDUP:.0f} ({'met' if speedup >= TARGET_SPEEDUP else 'NOT met'})" \
             if n == max(f.sizes) else ""
         rows.append(Row(f"inference: one update, N = {n}", r["update"], "us", target=TARGET_US.get(n),
-                        baseline=f"dense N x N step {number(r['dense'])} us; dense / O(N) forward step x{number(speedup)}{wanted}",
+                        baseline=f"dense N x N step {number(r['dense'])} us;"
+                                 f" dense / O(N) forward step x{number(speedup)}{wanted}",
                         note="rewards + likelihood + forward step; median"))
     return rows
 

@@ -4,7 +4,8 @@
 
 Runs the first ``--participants`` participants of the study plan (``plan_study``; three give
 one per condition), each with ``run_participant`` as ``rig study --inprocess`` runs it (its
-first ``--trials`` trials if given), in this one process, and charges the CPU time (``time.thread_time_ns``) of every call into a core
+first ``--trials`` trials if given), in this one process, and charges the CPU time (``time.thread_time_ns``) of every
+call into a core
 to that core: the simulator (``ArmSim.step`` and ``reset``), the arbiter, inference, the
 simulated operator (``command`` and ``see``: the headset view is its input) and the viz core
 (``IntentHolograms``'s inputs, ``changes`` and ``keyframe``). "loop" is the rest of
@@ -33,7 +34,7 @@ from services.arbiter.arbiter import Arbiter  # noqa: E402
 from services.inference.estimator import GoalEstimator  # noqa: E402
 from services.input.simulated import SimulatedOperator  # noqa: E402
 from services.robot_sim.sim import ArmSim  # noqa: E402
-from services.study.protocol import ParticipantPlan, plan_study  # noqa: E402
+from services.study.protocol import ParticipantPlan, Round, plan_study  # noqa: E402
 from services.viz_bridge.holograms import IntentHolograms  # noqa: E402
 
 #: (core, class, methods) charged to that core.
@@ -50,7 +51,7 @@ def _first_trials(plan: ParticipantPlan, trials: int | None) -> ParticipantPlan:
     """``plan`` cut to its first ``trials`` trials (None: all), rounds left empty dropped."""
     if trials is None:
         return plan
-    rounds = []
+    rounds: list[Round] = []
     for rnd in plan.rounds:
         objects = rnd.objects[:max(0, trials - sum(len(r.objects) for r in rounds))]
         if objects:
@@ -94,7 +95,8 @@ def _instrument(spent: dict[str, int]) -> None:
     for core, cls, methods in CORES:
         for name in methods:
             setattr(cls, name, timed(core, getattr(cls, name)))
-    ArmSim.step, ArmSim.reset = counted(ArmSim.step), counted(ArmSim.reset)
+    # Methods wrapped to count the sim's calls (the bench's own instrumentation; mypy allows no method assignment).
+    ArmSim.step, ArmSim.reset = counted(ArmSim.step), counted(ArmSim.reset)  # type: ignore[method-assign]
 
 
 def main(argv: list[str] | None = None) -> int:

@@ -33,7 +33,7 @@ import logging
 import threading
 import time
 from collections import Counter
-from typing import Callable, Generic, TypeVar
+from typing import Any, Callable, Generic, TypeVar
 
 import msgspec
 import zenoh
@@ -50,6 +50,7 @@ from common.throttle import Throttle
 __all__ = ["Node", "Publisher", "Latest", "AliveSet"]
 
 T = TypeVar("T", bound=Message)
+V = TypeVar("V")  # what a Latest keeps: a message, or robot_ros' joint samples
 
 
 class Publisher:
@@ -77,7 +78,7 @@ class Publisher:
         """Messages published so far."""
         return self._seq
 
-    def put(self, msg: Message) -> Message:
+    def put(self, msg: T) -> T:
         """Publish ``msg`` and return it as sent (with its seq and stamp)."""
         with self._lock:
             self._seq += 1
@@ -90,7 +91,8 @@ class Publisher:
         """Block until some subscriber matches this key (declarations propagate asynchronously),
         or ``timeout`` s pass; return whether one does. For tests and start-up, not hot paths."""
         end = time.monotonic() + timeout
-        while not self._pub.matching_status.matching:
+        # zenoh's stub says bool; the property returns a zenoh.MatchingStatus
+        while not self._pub.matching_status.matching:  # type: ignore[attr-defined]
             if time.monotonic() >= end:
                 return False
             time.sleep(0.005)
@@ -100,28 +102,28 @@ class Publisher:
         self._pub.undeclare()
 
 
-class Latest(Generic[T]):
+class Latest(Generic[V]):
     """A ring of one: keeps only the newest message, so a slow consumer sees the latest
     command rather than a backlog. ``wait`` blocks until a message newer than the last
     ``take`` arrives."""
 
     def __init__(self) -> None:
         self._cond = threading.Condition()
-        self._msg: T | None = None
+        self._msg: V | None = None
         self._fresh = False
         self.received_at = 0.0  # time.monotonic() of the newest message
 
-    def offer(self, msg: T) -> None:
+    def offer(self, msg: V) -> None:
         with self._cond:
             self._msg, self._fresh, self.received_at = msg, True, time.monotonic()
             self._cond.notify_all()
 
-    def peek(self) -> T | None:
+    def peek(self) -> V | None:
         """The newest message (fresh or not), without consuming it."""
         with self._cond:
             return self._msg
 
-    def take(self) -> T | None:
+    def take(self) -> V | None:
         """The newest message if one arrived since the last take, else None."""
         with self._cond:
             if not self._fresh:
@@ -129,7 +131,7 @@ class Latest(Generic[T]):
             self._fresh = False
             return self._msg
 
-    def wait(self, timeout: float | None = None) -> T | None:
+    def wait(self, timeout: float | None = None) -> V | None:
         """Block until a fresh message arrives (or ``timeout`` s) and take it."""
         with self._cond:
             if not self._fresh:
@@ -218,7 +220,9 @@ class Node:
         self.key_stats(pub.key).count_sent(lambda: pub.sent)
         return pub
 
-    def subscribe(self, topic: Topic, callback: Callable[[Message], None], only_from: str | None = None) -> None:
+    # Handlers take Any: a message's type follows from its topic (keys.TOPIC_TYPES), which a type
+    # checker cannot see through the Topic enum.
+    def subscribe(self, topic: Topic, callback: Callable[[Any], object], only_from: str | None = None) -> None:
         """Call ``callback`` with each valid message of ``topic``; count and drop the rest.
         ``only_from``: take only samples of that service's registered sessions (common.senders);
         others are counted in ``counters["foreign_<topic>"]`` and dropped undecoded."""
@@ -239,7 +243,7 @@ class Node:
 
         self._entities.append(self.session.declare_subscriber(key, on_sample))
 
-    def subscribe_ordered(self, handlers: dict[Topic, Callable[[Message], None]],
+    def subscribe_ordered(self, handlers: dict[Topic, Callable[[Any], object]],
                           only_from: dict[Topic, str] | None = None, batch_s: float = 0.0) -> None:
         """Call each topic's handler with its valid messages in the order they arrived, across
         topics: one subscription to the rig's whole key space, taken by one thread. A publisher's
@@ -290,7 +294,7 @@ class Node:
         self.subscribe(topic, chan.offer, only_from=only_from)
         return chan
 
-    def _deliver(self, key: str, payload: bytes, cls: type[T], handler: Callable[[T], None]) -> None:
+    def _deliver(self, key: str, payload: bytes, cls: type[T], handler: Callable[[T], object]) -> None:
         """Decode ``payload`` (counted and dropped if it does not) and hand it to ``handler``;
         a bug in one handler must not kill the thread that delivers everyone's messages. Counts
         the sample, its rejection or its handler's duration (``Node.stats``)."""
@@ -338,9 +342,9 @@ class Node:
             return None
 
     # --- queries ---
-    def queryable(self, topic: Topic, handler: Callable[[Message | None], msgspec.Struct],
+    def queryable(self, topic: Topic, handler: Callable[[Any], msgspec.Struct | None],
                   only_from: str | None = None,
-                  foreign: Callable[[Message | None], msgspec.Struct | None] | None = None) -> None:
+                  foreign: Callable[[Any], msgspec.Struct | None] | None = None) -> None:
         """Answer queries on ``topic``: ``handler`` gets the decoded request (None when the query
         has no payload) and returns the reply message. Undecodable requests are counted and get
         no reply. ``only_from``: requests of other sessions than that service's (common.senders)

@@ -8,7 +8,8 @@ service. Each child's log goes to a file in ``log_dir``; ``stop`` sends SIGTERM 
 services exit 0 within 2 s) and kills any that do not.
 
 Supervision (``supervise``, on by default): a service that fails while the rig runs (a crash,
-a SIGKILL, the OOM killer: any exit but 0 and 2, see ``NOT_RESTARTED``) is started again with the same command, after ``RestartPolicy``'s
+a SIGKILL, the OOM killer: any exit but 0 and 2, see ``NOT_RESTARTED``) is started again with the same command, after
+``RestartPolicy``'s
 backoff (0 s for the first restart, then doubling from 0.5 s to at most 4 s), at most
 ``max_restarts`` times per service; each restart is logged (and noted in the service's log,
 which the new process appends to) and kept in ``restarts``. A restarted service gets
@@ -61,6 +62,7 @@ def _dies_with(parent: int):
     calls and takes no lock that another thread of the parent could hold at the fork (the
     function and its arguments are made before it), the reason the subprocess docs give for
     preexec_fn being unsafe in a threaded parent."""
+    assert _libc is not None  # Linux only, as its caller
     prctl, option, sig = _libc.prctl, _PR_SET_PDEATHSIG, int(signal.SIGTERM)
 
     def preexec() -> None:

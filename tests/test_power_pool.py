@@ -4,7 +4,6 @@ results kept in --out let a run resume and refuse other settings."""
 
 from __future__ import annotations
 
-import csv
 import io
 import json
 

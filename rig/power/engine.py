@@ -83,10 +83,10 @@ def run_simulations(settings: PowerSettings, cache: ResultCache, client,
     if todo:
         # One object on every worker (scatter of a dict would scatter each value under its key).
         [shared] = client.scatter([pool], broadcast=True, hash=False)
-        futures = {client.submit(_study_task, shared, settings.seed, n, i, settings.pool,
-                                 key=f"sc-study-{n}-{i}-{tag}", pure=False): (n, i) for n, i in todo}
-        for future in as_completed(futures):
-            n, i = futures[future]
+        study_of = {client.submit(_study_task, shared, settings.seed, n, i, settings.pool,
+                                  key=f"sc-study-{n}-{i}-{tag}", pure=False): (n, i) for n, i in todo}
+        for future in as_completed(study_of):
+            n, i = study_of[future]
             outcome = future.result()
             studies[(n, i)] = outcome
             cache.append("studies.jsonl", {"participants": n, "study": i, "outcome": outcome})

@@ -18,6 +18,7 @@ from __future__ import annotations
 
 from dataclasses import dataclass, replace
 
+from common.messages import Condition
 from services.input.population import Population
 from services.recorder.tables import trial_row
 from services.study.protocol import CONDITIONS, ORDERS, ParticipantPlan, Round, plan_participant
@@ -29,7 +30,7 @@ __all__ = ["PoolEntry", "PoolKey", "pool_keys", "pool_plan", "run_pool_entry"]
 class PoolKey:
     """One pool participant: its condition and its index within that condition's pool."""
 
-    condition: str
+    condition: Condition
     index: int
 
     @property

@@ -5,6 +5,7 @@ from __future__ import annotations
 
 import json
 from pathlib import Path
+from typing import Any
 
 import numpy as np
 
@@ -35,7 +36,7 @@ def summarize(settings: PowerSettings, sims: Simulations) -> dict:
     pool, studies = sims
     members = {n: [study_members(settings.seed, n, i, settings.pool) for i in range(settings.studies)]
                for n in settings.participants}
-    tests = []
+    tests: list[dict[str, Any]] = []
     for test in PAPER_TESTS:
         by_n = {}
         for n in settings.participants:

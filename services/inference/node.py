@@ -46,6 +46,7 @@ import argparse
 import logging
 import threading
 import time
+from typing import Any
 from collections import OrderedDict
 
 import msgspec
@@ -240,7 +241,7 @@ class InferenceNode:
 
 # --- process ---
 #: (flag, InferenceConfig field, type) of every setting with a flag; each defaults to the preset's.
-_FLAGS = (("--t-grasp", "t_grasp", float), ("--t-goal", "t_goal", float), ("--beta", "beta", float),
+_FLAGS: tuple[tuple[str, str, Any], ...] = (("--t-grasp", "t_grasp", float), ("--t-goal", "t_goal", float), ("--beta", "beta", float),
           ("--w-rot", "w_rot", float), ("--belief-floor", "belief_floor", float),
           ("--observation", "observation", str), ("--keypoint-weight", "keypoint_weight", float),
           ("--keypoint-lag", "keypoint_lag_s", float), ("--hold-weight", "hold_weight", float),
@@ -262,7 +263,8 @@ def add_args(parser: argparse.ArgumentParser) -> None:
     helps = {
         "t_grasp": f"P(switch grasp on the same goal) per {d.dt:g} s step (default {d.t_grasp})",
         "t_goal": f"P(switch goal) per {d.dt:g} s step (default {d.t_goal})",
-        "beta": f"Boltzmann rationality (default {d.beta:g}, calibrated; dimensionless with relative rewards, 1/m without)",
+        "beta": f"Boltzmann rationality (default {d.beta:g}, calibrated; dimensionless with relative rewards,"
+                " 1/m without)",
         "w_rot": f"metres per radian in dist (default {d.w_rot})",
         "belief_floor": f"smallest probability a state keeps after an observation (default {d.belief_floor:g})",
         "observation": f"observation model: {', '.join(OBSERVATIONS)} (default {d.observation}; grasp is the paper's)",
@@ -275,7 +277,8 @@ def add_args(parser: argparse.ArgumentParser) -> None:
         "relative_least_m": f"least scale of relative rewards, m (default {d.relative_least_m})",
         "keypoint_position_tol": f"a keypoint is reached within this, m (default {d.keypoint_position_tol})",
         "keypoint_angle_tol": f"... and this, rad (default {d.keypoint_angle_tol:.4f})",
-        "keypoint_bypass_radius": f"passed when beyond it within this of the next segment, m (default {d.keypoint_bypass_radius})",
+        "keypoint_bypass_radius": f"passed when beyond it within this of the next segment, m"
+                                  f" (default {d.keypoint_bypass_radius})",
         "relative_rewards": f"divide rewards by the best action's (default {d.relative_rewards}; the paper: absolute)",
     }
     for flag, name, kind in _FLAGS:

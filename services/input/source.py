@@ -10,11 +10,12 @@ switches and gripper requests the same way.
 from __future__ import annotations
 
 from abc import ABC, abstractmethod
+from collections.abc import Sequence
 from dataclasses import dataclass
 
 import numpy as np
 
-from common.messages import ZERO_TWIST, UserCommand
+from common.messages import ZERO_TWIST, Mode, UserCommand
 
 __all__ = ["CommandSource", "Modal", "AXES"]
 
@@ -63,7 +64,7 @@ class Modal:
 
     linear_speed: float = 0.10
     angular_speed: float = 0.50
-    mode: str = "position"
+    mode: Mode = "position"
     mode_switches: int = 0
     gripper_closed: bool = False
     _gripper_edge: str = "none"
@@ -93,7 +94,7 @@ class Modal:
         self.gripper_closed = request == "close"
         self._gripper_edge = request
 
-    def command(self, deflection: np.ndarray | None, source: str, state_seq: int = 0,
+    def command(self, deflection: np.ndarray | Sequence[float] | None, source: str, state_seq: int = 0,
                 stamp_ns: int = 0) -> UserCommand:
         """The command for this tick. ``deflection`` is six values in [-1, 1] (fractions of
         the speed limit per axis; None or all zero for no motion). The gripper request and the

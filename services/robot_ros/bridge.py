@@ -20,7 +20,8 @@ list need no change. Each tick of a ``twist_rate_hz`` loop:
 A reset (the study's, before each trial) drives the gripper back to the scene's start pose with
 twists through the same guard, or sends the arm's trajectory controller a joint trajectory to the
 start configuration (when its straight joint path keeps every limit), or waits for the
-experimenter to move it (``reset_motion``), and is answered only once the arm is there: until then the query gets no reply and the orchestrator
+experimenter to move it (``reset_motion``), and is answered only once the arm is there: until then the query gets no
+reply and the orchestrator
 asks again, so it waits for the arm. Lockstep is the simulator's alone (refused in __main__).
 """
 
@@ -35,7 +36,7 @@ import pinocchio as pin
 
 from common.context import RESTART_GAP, continue_numbering, recover
 from common.keys import Topic
-from common.messages import ControlReply, ControlRequest, GraspEvent, Pose, RobotCommand, RobotState, Scene
+from common.messages import ControlReply, ControlRequest, Pose, RobotCommand, RobotState, Scene
 from common.scene import serve_scene
 from common.service import Latest, Node
 from common.throttle import Throttle
@@ -97,7 +98,7 @@ class Bridge:
         self.trajectory_running = False  # no twists meanwhile: one would start the twist controller, stopping it
         self._trajectory_sent = False
         self.start_angles = to_angles(self.arm.model, start_configuration(sim.torso_height, scene.start_pose))
-        self.sent = ZERO
+        self.sent: tuple[float, ...] = ZERO
         self.master_problem: str | None = None
         for name in ("rejected_commands", "speed_clipped_commands", "motion_clipped_ticks", "stale_ticks",
                      "clock_mismatch_ticks", "stale_joint_states", "zero_twists", "twists", "rejected_object_poses"):
@@ -110,7 +111,7 @@ class Bridge:
             continue_numbering(self._states, ctx.state_seq + RESTART_GAP)
 
     # --- wiring ---
-    def attach(self, link) -> None:  # type: ignore[no-untyped-def]
+    def attach(self, link) -> None:
         self.link = link
 
     def on_joint_state(self, sample: JointSample) -> None:
@@ -206,8 +207,8 @@ class Bridge:
                            dq=sample.velocities.tolist(), gripper_pose=links[-1].pose,
                            gripper_aperture=self.gripper.aperture, held_object=self.gripper.held,
                            object_poses=self.gripper.object_poses(), link_poses=links,
-                           applied_twist=self.sent, command_seq=self._command_seq,  # type: ignore[arg-type]
-                           trial_id=self.trial_id)
+                           applied_twist=self.sent,  # type: ignore[arg-type]
+                           command_seq=self._command_seq, trial_id=self.trial_id)
         self._states.put(state)
 
     def _decide(self) -> tuple[tuple[float, ...], str]:
