@@ -18,15 +18,23 @@ from common.extras import MissingExtra, needs
 
 
 def _parser() -> argparse.ArgumentParser:
-    p = argparse.ArgumentParser(prog="python -m analysis", description=(
-        "The study's statistics after Brooks & Szafir: mixed-design ANOVAs (visualization between,"
-        " controller within) of completion effort, acceptance, SUS and predictability with Dunnett's"
-        " post hoc tests, a one-way ANOVA of grasp failures and Cronbach's alpha of the predictability"
-        " scale."))
+    p = argparse.ArgumentParser(
+        prog="python -m analysis",
+        description=(
+            "The study's statistics after Brooks & Szafir: mixed-design ANOVAs (visualization between,"
+            " controller within) of completion effort, acceptance, SUS and predictability with Dunnett's"
+            " post hoc tests, a one-way ANOVA of grasp failures and Cronbach's alpha of the predictability"
+            " scale."
+        ),
+    )
     p.add_argument("table", metavar="TABLE.csv", help="per-trial table (one row per object per round per participant)")
     p.add_argument("surveys", metavar="SURVEYS.csv", help="survey table (one row per item answered)")
-    p.add_argument("--json", action="store_true", help="print the results as JSON (every F, df and p) instead of the table")
-    p.add_argument("--out", metavar="DIR", help="also write results.md, results.json, figure.png and figure.pdf into DIR")
+    p.add_argument(
+        "--json", action="store_true", help="print the results as JSON (every F, df and p) instead of the table"
+    )
+    p.add_argument(
+        "--out", metavar="DIR", help="also write results.md, results.json, figure.png and figure.pdf into DIR"
+    )
     return p
 
 

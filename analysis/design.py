@@ -11,8 +11,18 @@ from __future__ import annotations
 from dataclasses import dataclass
 
 __all__ = [
-    "ALPHAS", "BASELINE_ALPHA", "BASELINE_CONDITION", "CONDITIONS", "LIKERT", "MEASURES",
-    "Measure", "PRED_ITEMS", "SIGNIFICANCE", "SUS_ITEMS", "alpha_label", "match_alpha",
+    "ALPHAS",
+    "BASELINE_ALPHA",
+    "BASELINE_CONDITION",
+    "CONDITIONS",
+    "LIKERT",
+    "MEASURES",
+    "Measure",
+    "PRED_ITEMS",
+    "SIGNIFICANCE",
+    "SUS_ITEMS",
+    "alpha_label",
+    "match_alpha",
 ]
 
 CONDITIONS: tuple[str, ...] = ("none", "goal", "goal+trajectory")
@@ -31,15 +41,17 @@ LIKERT = (1, 5)
 
 @dataclass(frozen=True)
 class Measure:
-    name: str      # key in the results and the JSON
-    label: str     # for the table and the figure
+    name: str  # key in the results and the JSON
+    label: str  # for the table and the figure
     unit: str
     alphas: tuple[float, ...]  # the controller levels it is measured at
 
 
 MEASURES: tuple[Measure, ...] = (
     Measure("completion_effort", "Completion effort", "user actions per successful grasp", ALPHAS),
-    Measure("acceptance", "Acceptance of assistance", "% of a successful grasp's trajectory with no user input", ALPHAS),
+    Measure(
+        "acceptance", "Acceptance of assistance", "% of a successful grasp's trajectory with no user input", ALPHAS
+    ),
     Measure("sus", "Usability (SUS)", "SUS score, 0-100", ALPHAS),
     Measure("predictability", "Predictability", "mean of the two 5-point items", tuple(a for a in ALPHAS if a > 0)),
 )

@@ -43,8 +43,18 @@ def _panel(ax, m: dict, letter: str) -> None:
         means = [np.nan if v is None else v for v in means]
         sds = [np.nan if v is None else v for v in sds]  # one participant: no SD, no error bar
         label = f"α = {alpha_label(a)}" + (" *" if a in within else "")
-        ax.bar(xs, means, width, yerr=sds, capsize=2, label=label, color=shades[ALPHAS.index(a)],
-               edgecolor="black", linewidth=0.4, error_kw={"elinewidth": 0.8})
+        ax.bar(
+            xs,
+            means,
+            width,
+            yerr=sds,
+            capsize=2,
+            label=label,
+            color=shades[ALPHAS.index(a)],
+            edgecolor="black",
+            linewidth=0.4,
+            error_kw={"elinewidth": 0.8},
+        )
         reach = np.add(means, np.nan_to_num(sds))
         top = max(top, float(np.nanmax(reach)) if np.isfinite(reach).any() else 0.0)
     between = _significant(m["dunnett"]["visualization"])
@@ -66,9 +76,15 @@ def draw(results: dict) -> plt.Figure:
     fig, axes = plt.subplots(2, 2, figsize=(10, 8), constrained_layout=True)
     for ax, name, letter in zip(axes.flat, PANELS, "ABCD"):
         _panel(ax, results["measures"][name], letter)
-    fig.text(0.5, -0.01, "Bars: mean, error bars: SD. * Dunnett's test, p < 0.05: a bracket, that condition against"
-             " No Visualization; in a legend, that controller against α = 0 (pooled over the conditions).",
-             ha="center", va="top", fontsize=8)
+    fig.text(
+        0.5,
+        -0.01,
+        "Bars: mean, error bars: SD. * Dunnett's test, p < 0.05: a bracket, that condition against"
+        " No Visualization; in a legend, that controller against α = 0 (pooled over the conditions).",
+        ha="center",
+        va="top",
+        fontsize=8,
+    )
     return fig
 
 

@@ -30,8 +30,11 @@ __all__ = ["analyze"]
 
 def _m_sd(x) -> dict:
     x = np.asarray(x, float)
-    return {"n": int(len(x)), "M": float(x.mean()) if len(x) else None,
-            "SD": float(x.std(ddof=1)) if len(x) > 1 else None}
+    return {
+        "n": int(len(x)),
+        "M": float(x.mean()) if len(x) else None,
+        "SD": float(x.std(ddof=1)) if len(x) > 1 else None,
+    }
 
 
 def _paper_effect(effect) -> dict:
@@ -41,8 +44,12 @@ def _paper_effect(effect) -> dict:
 def _paper_level(level) -> dict | None:
     if level is None:
         return None
-    return {"M": level.M, "SD": level.SD, "p": None if level.p is None else level.p.value,
-            "p_below": None if level.p is None else level.p.below}
+    return {
+        "M": level.M,
+        "SD": level.SD,
+        "p": None if level.p is None else level.p.value,
+        "p_below": None if level.p is None else level.p.below,
+    }
 
 
 def _split_complete(values: pd.DataFrame) -> tuple[pd.DataFrame, list[dict]]:
@@ -51,8 +58,9 @@ def _split_complete(values: pd.DataFrame) -> tuple[pd.DataFrame, list[dict]]:
     for p, g in values.groupby("participant", sort=False):
         lacking = g.loc[g["value"].isna(), "alpha"]
         if len(lacking):
-            dropped.append({"participant": p, "condition": g["condition"].iloc[0],
-                            "missing_alphas": [float(a) for a in lacking]})
+            dropped.append(
+                {"participant": p, "condition": g["condition"].iloc[0], "missing_alphas": [float(a) for a in lacking]}
+            )
         else:
             keep.append(p)
     return values[values["participant"].isin(keep)].reset_index(drop=True), dropped
@@ -61,29 +69,51 @@ def _split_complete(values: pd.DataFrame) -> tuple[pd.DataFrame, list[dict]]:
 def _unprefixed(error: Exception, label: str) -> str:
     """The message without the measure's name in front (the report puts it there)."""
     msg = str(error)
-    return msg[len(label) + 2:] if msg.startswith(f"{label}: ") else msg
+    return msg[len(label) + 2 :] if msg.startswith(f"{label}: ") else msg
 
 
 def _measure(measure, values: pd.DataFrame) -> dict:
     complete, dropped = _split_complete(values)
     paper = PAPER.get(measure.name, {})
     out: dict = {
-        "label": measure.label, "unit": measure.unit, "alphas": list(measure.alphas),
+        "label": measure.label,
+        "unit": measure.unit,
+        "alphas": list(measure.alphas),
         "participants": {c: int(complete.loc[complete["condition"] == c, "participant"].nunique()) for c in CONDITIONS},
-        "dropped": dropped, "note": None, "anova": None,
+        "dropped": dropped,
+        "note": None,
+        "anova": None,
         "dunnett": {"controller": None, "visualization": None},
         "paper": {factor: _paper_effect(eff) for factor, (eff, _) in paper.items()},
     }
     paper_levels = {factor: levels for factor, (_, levels) in paper.items()}
     out["levels"] = {
-        "controller": [{"level": a, **_m_sd(complete.loc[complete["alpha"] == a, "value"]),
-                        "paper": _paper_level(paper_levels.get("controller", {}).get(a))} for a in measure.alphas],
-        "visualization": [{"level": c, **_m_sd(complete.loc[complete["condition"] == c, "value"]),
-                           "paper": _paper_level(paper_levels.get("visualization", {}).get(c))} for c in CONDITIONS],
+        "controller": [
+            {
+                "level": a,
+                **_m_sd(complete.loc[complete["alpha"] == a, "value"]),
+                "paper": _paper_level(paper_levels.get("controller", {}).get(a)),
+            }
+            for a in measure.alphas
+        ],
+        "visualization": [
+            {
+                "level": c,
+                **_m_sd(complete.loc[complete["condition"] == c, "value"]),
+                "paper": _paper_level(paper_levels.get("visualization", {}).get(c)),
+            }
+            for c in CONDITIONS
+        ],
     }
-    out["cells"] = [{"condition": c, "alpha": a,
-                     **_m_sd(complete.loc[(complete["condition"] == c) & (complete["alpha"] == a), "value"])}
-                    for c in CONDITIONS for a in measure.alphas]
+    out["cells"] = [
+        {
+            "condition": c,
+            "alpha": a,
+            **_m_sd(complete.loc[(complete["condition"] == c) & (complete["alpha"] == a), "value"]),
+        }
+        for c in CONDITIONS
+        for a in measure.alphas
+    ]
     try:
         effects = mixed_anova(complete, measure.label)
     except Degenerate as e:
@@ -94,11 +124,18 @@ def _measure(measure, values: pd.DataFrame) -> dict:
     for factor, run in (("controller", dunnett_within), ("visualization", dunnett_between)):
         eff = by_name[factor]
         p = eff.p_for_post_hoc
-        entry: dict = {"baseline": BASELINE_ALPHA if factor == "controller" else BASELINE_CONDITION,
-                       "run": False, "reason": None, "df": None, "comparisons": []}
+        entry: dict = {
+            "baseline": BASELINE_ALPHA if factor == "controller" else BASELINE_CONDITION,
+            "run": False,
+            "reason": None,
+            "df": None,
+            "comparisons": [],
+        }
         if factor == "controller" and BASELINE_ALPHA not in measure.alphas:
-            entry["reason"] = (f"{measure.label.lower()} has no alpha {alpha_label(BASELINE_ALPHA)} baseline"
-                               " (it is measured only after rounds with alpha > 0)")
+            entry["reason"] = (
+                f"{measure.label.lower()} has no alpha {alpha_label(BASELINE_ALPHA)} baseline"
+                " (it is measured only after rounds with alpha > 0)"
+            )
         elif p is None:
             entry["reason"] = f"the {factor} effect is undefined ({eff.note})"
         elif p >= SIGNIFICANCE:
@@ -109,8 +146,11 @@ def _measure(measure, values: pd.DataFrame) -> dict:
             except Degenerate as e:
                 entry["reason"] = _unprefixed(e, measure.label)
             else:
-                entry.update(run=True, df=res.df,
-                             comparisons=[{"level": c.level, "statistic": c.statistic, "p": c.p} for c in res.comparisons])
+                entry.update(
+                    run=True,
+                    df=res.df,
+                    comparisons=[{"level": c.level, "statistic": c.statistic, "p": c.p} for c in res.comparisons],
+                )
         out["dunnett"][factor] = entry
     return out
 
@@ -127,9 +167,13 @@ def analyze(data: StudyData) -> dict:
         "significance": SIGNIFICANCE,
         "measures": {m.name: _measure(m, data.values[m.name]) for m in MEASURES},
     }
-    fails: dict[str, Any] = {"levels": [{"condition": c, **_m_sd(data.failures.loc[data.failures["condition"] == c, "failures"])}
-                        for c in CONDITIONS],
-             "paper": _paper_effect(PAPER_FAILURES)}
+    fails: dict[str, Any] = {
+        "levels": [
+            {"condition": c, **_m_sd(data.failures.loc[data.failures["condition"] == c, "failures"])}
+            for c in CONDITIONS
+        ],
+        "paper": _paper_effect(PAPER_FAILURES),
+    }
     try:
         res = one_way(data.failures, "failures", "grasp failures")
         fails.update(F=res.F, df1=res.df1, df2=res.df2, p=res.p, note=res.note)
@@ -146,8 +190,9 @@ def analyze(data: StudyData) -> dict:
         cron.update(alpha=None, ci95=None, note=_unprefixed(e, "predictability scale"))
     results["cronbach"] = cron
     cut = data.trials[~data.trials["complete"]]
-    results["input"]["incomplete_trials"] = [{"participant": r.participant, "round": int(r.round), "object": r.object}
-                                             for r in cut.itertuples()]
+    results["input"]["incomplete_trials"] = [
+        {"participant": r.participant, "round": int(r.round), "object": r.object} for r in cut.itertuples()
+    ]
     results["notes"] = _notes(results)
     return results
 
@@ -158,12 +203,16 @@ def _notes(results: dict) -> list[str]:
     cut = results["input"]["incomplete_trials"]
     if cut:
         shown = ", ".join(f"{t['participant']} round {t['round']} object {t['object']}" for t in cut)
-        notes.append(f"{len(cut)} trial{'s' if len(cut) > 1 else ''} recorded incompletely (complete = false),"
-                     f" kept in the analysis: {shown}")
+        notes.append(
+            f"{len(cut)} trial{'s' if len(cut) > 1 else ''} recorded incompletely (complete = false),"
+            f" kept in the analysis: {shown}"
+        )
     for name, m in results["measures"].items():
         for d in m["dropped"]:
-            notes.append(f"{m['label']}: participant {d['participant']} ({d['condition']}) left out: no value at alpha "
-                         f"{', '.join(alpha_label(a) for a in d['missing_alphas'])}")
+            notes.append(
+                f"{m['label']}: participant {d['participant']} ({d['condition']}) left out: no value at alpha "
+                f"{', '.join(alpha_label(a) for a in d['missing_alphas'])}"
+            )
         if m["note"]:
             notes.append(f"{m['label']}: not analysed: {m['note']}")
         for effect in (m["anova"] or {}).values():

@@ -11,8 +11,11 @@ from .design import CONDITIONS, alpha_label
 
 __all__ = ["fmt_p", "markdown", "to_json", "plain"]
 
-_EFFECT_NAMES = {"visualization": "visualization", "controller": "controller",
-                 "interaction": "visualization x controller"}
+_EFFECT_NAMES = {
+    "visualization": "visualization",
+    "controller": "controller",
+    "interaction": "visualization x controller",
+}
 
 
 def plain(obj):
@@ -75,7 +78,9 @@ def _level_name(factor: str, level) -> str:
 def _measure_md(m: dict) -> list[str]:
     lines = [f"## {m['label']} ({m['unit']})", ""]
     n = m["participants"]
-    lines.append(f"{sum(n.values())} participants with a value at every level ({', '.join(f'{c} {n[c]}' for c in CONDITIONS)}).")
+    lines.append(
+        f"{sum(n.values())} participants with a value at every level ({', '.join(f'{c} {n[c]}' for c in CONDITIONS)})."
+    )
     lines.append("")
     if m["note"]:
         lines += [f"Not analysed: {m['note']}", ""]
@@ -84,8 +89,10 @@ def _measure_md(m: dict) -> list[str]:
         for key, effect in m["anova"].items():
             gg = "" if key == "visualization" else fmt_p(effect["p_gg"])
             shown = _f(effect) if effect["F"] is not None else f"undefined ({effect['note']})"
-            lines.append(f"| {_EFFECT_NAMES[key]} | {shown} | {fmt_p(effect['p'])} | {gg} | "
-                         f"{_paper_effect(m['paper'].get(key))} |")
+            lines.append(
+                f"| {_EFFECT_NAMES[key]} | {shown} | {fmt_p(effect['p'])} | {gg} | "
+                f"{_paper_effect(m['paper'].get(key))} |"
+            )
         lines.append("")
     for factor in ("controller", "visualization"):
         d = m["dunnett"][factor]
@@ -97,21 +104,30 @@ def _measure_md(m: dict) -> list[str]:
             head = f"Dunnett's test against {baseline} (df {d['df']})"
         else:
             head = f"no Dunnett's test against {baseline}: {d['reason']}"
-        lines += [f"{factor.capitalize()} levels; {head}.", "",
-                  f"| {factor} | n | M | SD | p vs baseline | paper M | paper SD | paper p |",
-                  "|---|---|---|---|---|---|---|---|"]
+        lines += [
+            f"{factor.capitalize()} levels; {head}.",
+            "",
+            f"| {factor} | n | M | SD | p vs baseline | paper M | paper SD | paper p |",
+            "|---|---|---|---|---|---|---|---|",
+        ]
         for lv in m["levels"][factor]:
             level = lv["level"]
             is_base = d is not None and level == d["baseline"]
             p = "(baseline)" if is_base else fmt_p(p_by_level.get(level)) if p_by_level else ""
             paper = lv["paper"] or {}
             paper_p = fmt_p(paper["p"], paper["p_below"]) if paper.get("p") is not None else ""
-            lines.append(f"| {_level_name(factor, level)} | {lv['n']} | {_num(lv['M'])} | {_num(lv['SD'])} | {p} | "
-                         f"{_paper_num(paper.get('M'))} | {_paper_num(paper.get('SD'))} | {paper_p} |")
+            lines.append(
+                f"| {_level_name(factor, level)} | {lv['n']} | {_num(lv['M'])} | {_num(lv['SD'])} | {p} | "
+                f"{_paper_num(paper.get('M'))} | {_paper_num(paper.get('SD'))} | {paper_p} |"
+            )
         lines.append("")
     alphas = m["alphas"]
-    lines += ["Cells, M (SD):", "", "| condition | " + " | ".join(f"alpha = {alpha_label(a)}" for a in alphas) + " |",
-              "|---|" + "---|" * len(alphas)]
+    lines += [
+        "Cells, M (SD):",
+        "",
+        "| condition | " + " | ".join(f"alpha = {alpha_label(a)}" for a in alphas) + " |",
+        "|---|" + "---|" * len(alphas),
+    ]
     cells = {(c["condition"], c["alpha"]): c for c in m["cells"]}
     for cond in CONDITIONS:
         row = []
@@ -127,7 +143,8 @@ def markdown(results: dict) -> str:
     inp = results["input"]
     n = inp["participants"]
     lines = [
-        "# Results", "",
+        "# Results",
+        "",
         f"{sum(n.values())} participants ({', '.join(f'{c} {n[c]}' for c in CONDITIONS)});"
         f" {inp['trials']} grasp trials,"
         f" {inp['successful_grasps']} successful; {inp['survey_rows']} survey answers.",
@@ -142,18 +159,22 @@ def markdown(results: dict) -> str:
         lines += _measure_md(m)
     f = results["failures"]
     lines += ["## Grasp failures (per participant, summed over the rounds)", ""]
-    test = f"One-way ANOVA across the conditions: {_f(f)}, p = {fmt_p(f['p'])}" if f["F"] is not None \
+    test = (
+        f"One-way ANOVA across the conditions: {_f(f)}, p = {fmt_p(f['p'])}"
+        if f["F"] is not None
         else f"One-way ANOVA across the conditions: not computable: {f['note']}"
-    lines += [test + f" (paper: {_paper_effect(f['paper'])}).", "",
-              "| condition | n | M | SD |", "|---|---|---|---|"]
+    )
+    lines += [test + f" (paper: {_paper_effect(f['paper'])}).", "", "| condition | n | M | SD |", "|---|---|---|---|"]
     for lv in f["levels"]:
         lines.append(f"| {lv['condition']} | {lv['n']} | {_num(lv['M'])} | {_num(lv['SD'])} |")
     lines.append("")
     c = results["cronbach"]
     lines += ["## Predictability scale", ""]
     if c["alpha"] is not None:
-        lines.append(f"Cronbach's alpha of {', '.join(c['items'])} = {c['alpha']:.3f} (95% CI {c['ci95'][0]:.3f}"
-                     f" to {c['ci95'][1]:.3f}; {c['sheets']} answer sheets) (paper: {c['paper']:.3f}).")
+        lines.append(
+            f"Cronbach's alpha of {', '.join(c['items'])} = {c['alpha']:.3f} (95% CI {c['ci95'][0]:.3f}"
+            f" to {c['ci95'][1]:.3f}; {c['sheets']} answer sheets) (paper: {c['paper']:.3f})."
+        )
     else:
         lines.append(f"Cronbach's alpha: not computable: {c['note']} (paper: {c['paper']:.3f}).")
     lines.append("")

@@ -45,8 +45,18 @@ from .design import BASELINE_ALPHA, BASELINE_CONDITION, CONDITIONS, SIGNIFICANCE
 from .errors import AnalysisError
 
 __all__ = [
-    "Comparison", "Degenerate", "DunnettResult", "Effect", "OneWay", "cronbach", "dunnett_between",
-    "dunnett_within", "mixed_anova", "morey_normalised", "one_way", "require_cells",
+    "Comparison",
+    "Degenerate",
+    "DunnettResult",
+    "Effect",
+    "OneWay",
+    "cronbach",
+    "dunnett_between",
+    "dunnett_within",
+    "mixed_anova",
+    "morey_normalised",
+    "one_way",
+    "require_cells",
 ]
 
 #: the seed of scipy's quasi-Monte Carlo integration of Dunnett's p
@@ -60,17 +70,17 @@ class Degenerate(AnalysisError):
 
 @dataclass
 class Effect:
-    effect: str          # visualization | controller | interaction
+    effect: str  # visualization | controller | interaction
     F: float | None
     df1: int
     df2: int
-    p: float | None      # uncorrected, the paper's form
+    p: float | None  # uncorrected, the paper's form
     SS: float
     MS: float
     SS_error: float
     np2: float | None = None
-    eps: float | None = None           # Greenhouse-Geisser epsilon (within effects, >= 3 levels)
-    p_gg: float | None = None          # Greenhouse-Geisser corrected p
+    eps: float | None = None  # Greenhouse-Geisser epsilon (within effects, >= 3 levels)
+    p_gg: float | None = None  # Greenhouse-Geisser corrected p
     sphericity_W: float | None = None  # Mauchly's W and its p
     sphericity_p: float | None = None
     note: str | None = None
@@ -96,9 +106,9 @@ class Comparison:
 
 @dataclass
 class DunnettResult:
-    factor: str             # controller | visualization
+    factor: str  # controller | visualization
     baseline: float | str
-    df: int                 # scipy's degrees of freedom
+    df: int  # scipy's degrees of freedom
     comparisons: list[Comparison] = field(default_factory=list)
 
     def as_dict(self) -> dict:
@@ -138,8 +148,10 @@ def require_cells(values: pd.DataFrame, what: str, minimum: int = MIN_PER_CONDIT
         if n < minimum:
             who = sorted(values.loc[values["condition"] == condition, "participant"].unique())
             named = f" ({', '.join(map(str, who))})" if who else ""
-            raise Degenerate(f"{what}: condition '{condition}' has {n} participant{'s' if n != 1 else ''} with"
-                             f" complete data{named}; each condition needs at least {minimum}")
+            raise Degenerate(
+                f"{what}: condition '{condition}' has {n} participant{'s' if n != 1 else ''} with"
+                f" complete data{named}; each condition needs at least {minimum}"
+            )
 
 
 def mixed_anova(values: pd.DataFrame, what: str = "measure") -> list[Effect]:
@@ -152,8 +164,9 @@ def mixed_anova(values: pd.DataFrame, what: str = "measure") -> list[Effect]:
         raise Degenerate(f"{what}: every value is {values['value'].iloc[0]:g}; there is no variance to analyse")
     with warnings.catch_warnings(), np.errstate(all="ignore"):
         warnings.simplefilter("ignore")
-        aov = pingouin.mixed_anova(data=values, dv="value", within="alpha", subject="participant",
-                                   between="condition", correction=True)
+        aov = pingouin.mixed_anova(
+            data=values, dv="value", within="alpha", subject="participant", between="condition", correction=True
+        )
     df1, df2 = _col(aov, "DF1", "ddof1"), _col(aov, "DF2", "ddof2")
     p_unc, p_gg = _col(aov, "p_unc", "p-unc"), _col(aov, "p_GG_corr", "p-GG-corr")
     np2, eps = _col(aov, "np2"), _col(aov, "eps")
@@ -164,14 +177,28 @@ def mixed_anova(values: pd.DataFrame, what: str = "measure") -> list[Effect]:
     errors = _error_ss(values)
     for i, name in enumerate(("visualization", "controller", "interaction")):
         err = errors[name]
-        e = Effect(name, _num(aov["F"].iloc[i]), int(df1.iloc[i]), int(df2.iloc[i]), _num(p_unc.iloc[i]),
-                   float(ss.iloc[i]), float(ms.iloc[i]), err, _num(np2.iloc[i]),
-                   _num(eps.iloc[i]) if i else None, _num(p_gg.iloc[i]) if i else None,
-                   _num(w.iloc[i]) if i else None, _num(p_spher.iloc[i]) if i else None)
+        e = Effect(
+            name,
+            _num(aov["F"].iloc[i]),
+            int(df1.iloc[i]),
+            int(df2.iloc[i]),
+            _num(p_unc.iloc[i]),
+            float(ss.iloc[i]),
+            float(ms.iloc[i]),
+            err,
+            _num(np2.iloc[i]),
+            _num(eps.iloc[i]) if i else None,
+            _num(p_gg.iloc[i]) if i else None,
+            _num(w.iloc[i]) if i else None,
+            _num(p_spher.iloc[i]) if i else None,
+        )
         if err <= 1e-12 * total_ss:
             e.F = e.p = e.p_gg = e.np2 = None
-            e.note = ("no variance between participants within a condition; F is undefined" if name == "visualization"
-                      else "no variance of the participants' changes across controllers within a condition; F is undefined")
+            e.note = (
+                "no variance between participants within a condition; F is undefined"
+                if name == "visualization"
+                else "no variance of the participants' changes across controllers within a condition; F is undefined"
+            )
         effects.append(e)
     return effects
 
@@ -230,11 +257,17 @@ def dunnett_within(values: pd.DataFrame, what: str = "measure") -> DunnettResult
     samples = [normal[a].to_numpy() for a in levels]
     control = normal[BASELINE_ALPHA].to_numpy()
     if _pooled_zero(samples, control):
-        raise Degenerate(f"{what}: the participants' changes across controllers do not vary; Dunnett's test is undefined")
+        raise Degenerate(
+            f"{what}: the participants' changes across controllers do not vary; Dunnett's test is undefined"
+        )
     res = _dunnett(samples, control)
     df = sum(len(s) for s in samples) + len(control) - len(samples) - 1
-    return DunnettResult("controller", BASELINE_ALPHA, df,
-                         [Comparison(a, float(t), float(p)) for a, t, p in zip(levels, res.statistic, res.pvalue)])
+    return DunnettResult(
+        "controller",
+        BASELINE_ALPHA,
+        df,
+        [Comparison(a, float(t), float(p)) for a, t, p in zip(levels, res.statistic, res.pvalue)],
+    )
 
 
 def dunnett_between(values: pd.DataFrame, what: str = "measure") -> DunnettResult:
@@ -249,8 +282,12 @@ def dunnett_between(values: pd.DataFrame, what: str = "measure") -> DunnettResul
         raise Degenerate(f"{what}: participants do not vary within conditions; Dunnett's test is undefined")
     res = _dunnett(samples, control)
     df = sum(len(s) for s in samples) + len(control) - len(samples) - 1
-    return DunnettResult("visualization", BASELINE_CONDITION, df,
-                         [Comparison(c, float(t), float(p)) for c, t, p in zip(levels, res.statistic, res.pvalue)])
+    return DunnettResult(
+        "visualization",
+        BASELINE_CONDITION,
+        df,
+        [Comparison(c, float(t), float(p)) for c, t, p in zip(levels, res.statistic, res.pvalue)],
+    )
 
 
 def one_way(table: pd.DataFrame, column: str, what: str) -> OneWay:
@@ -263,8 +300,13 @@ def one_way(table: pd.DataFrame, column: str, what: str) -> OneWay:
     if not values.max() > values.min():
         return OneWay(None, df1, df2, None, f"every participant has {values[0]:g}; there is no variance to test")
     if all(g.max() == g.min() for g in groups):
-        return OneWay(None, df1, df2, None, "no variance within conditions (each condition's participants"
-                      " all have the same value); F is undefined")
+        return OneWay(
+            None,
+            df1,
+            df2,
+            None,
+            "no variance within conditions (each condition's participants all have the same value); F is undefined",
+        )
     with warnings.catch_warnings(), np.errstate(all="ignore"):
         warnings.simplefilter("ignore")
         res = scipy.stats.f_oneway(*groups)
@@ -276,11 +318,13 @@ def cronbach(items: pd.DataFrame, what: str = "scale") -> tuple[float, tuple[flo
     import pingouin
 
     if len(items) < 3:
-        raise Degenerate(f"{what}: {len(items)} answer sheet{'s' if len(items) != 1 else ''}; Cronbach's alpha"
-                         " needs at least 3")
+        raise Degenerate(
+            f"{what}: {len(items)} answer sheet{'s' if len(items) != 1 else ''}; Cronbach's alpha needs at least 3"
+        )
     if (items.var(ddof=1) == 0).any() or items.sum(axis=1).var(ddof=1) == 0:
-        raise Degenerate(f"{what}: an item (or the total) has the same response on every sheet; Cronbach's alpha"
-                         " is undefined")
+        raise Degenerate(
+            f"{what}: an item (or the total) has the same response on every sheet; Cronbach's alpha is undefined"
+        )
     with warnings.catch_warnings(), np.errstate(all="ignore"):
         warnings.simplefilter("ignore")
         alpha, ci = pingouin.cronbach_alpha(data=items)

@@ -56,8 +56,18 @@ from .sus import sus_score
 __all__ = ["SURVEY_COLUMNS", "StudyData", "TRIAL_COLUMNS", "load", "prepare", "read_table"]
 
 TRIAL_COLUMNS: tuple[str, ...] = (
-    "participant", "condition", "round", "alpha", "object", "success", "failures",
-    "completion_effort", "acceptance_pct", "time_to_grasp_s", "mode_switches", "time_to_correct_goal_s",
+    "participant",
+    "condition",
+    "round",
+    "alpha",
+    "object",
+    "success",
+    "failures",
+    "completion_effort",
+    "acceptance_pct",
+    "time_to_grasp_s",
+    "mode_switches",
+    "time_to_correct_goal_s",
 )
 SURVEY_COLUMNS: tuple[str, ...] = ("participant", "condition", "alpha", "item", "response")
 
@@ -69,7 +79,7 @@ _FALSE = {"0", "false", "no"}
 class StudyData:
     """The validated tables and what the statistics need from them."""
 
-    trials: pd.DataFrame   # typed per-trial rows
+    trials: pd.DataFrame  # typed per-trial rows
     surveys: pd.DataFrame  # typed survey rows
     participants: pd.Series  # participant -> condition, in first-seen order
     values: dict[str, pd.DataFrame]  # measure -> participant, condition, alpha, value (NaN: no value)
@@ -97,13 +107,16 @@ def read_table(path: str | Path, columns: tuple[str, ...], what: str) -> tuple[l
             if missing:
                 raise AnalysisError(
                     f"{path}: missing column{'s' if len(missing) > 1 else ''} {', '.join(repr(c) for c in missing)}"
-                    f" (a {what} needs: {', '.join(columns)})")
+                    f" (a {what} needs: {', '.join(columns)})"
+                )
             rows, lines = [], []
             for fields in reader:
                 if not any(f.strip() for f in fields):
                     continue
                 if len(fields) != len(header):
-                    raise AnalysisError(f"{path} line {reader.line_num}: {len(fields)} fields, the header has {len(header)}")
+                    raise AnalysisError(
+                        f"{path} line {reader.line_num}: {len(fields)} fields, the header has {len(header)}"
+                    )
                 rows.append({h: f.strip() for h, f in zip(header, fields)})
                 lines.append(reader.line_num)
         except UnicodeDecodeError:
@@ -163,8 +176,9 @@ class _Cells:
         if not value:
             if not required:
                 return math.nan
-            raise AnalysisError(f"{self.path} line {line}, column '{column}': empty, but a successful grasp's"
-                                " row needs a value")
+            raise AnalysisError(
+                f"{self.path} line {line}, column '{column}': empty, but a successful grasp's row needs a value"
+            )
         try:
             number = float(value)
             ok = math.isfinite(number)
@@ -189,22 +203,24 @@ def _parse_trials(path, rows, lines) -> pd.DataFrame:
     out = []
     for row, line in zip(rows, lines):
         success = cells.boolean(row, line, "success")
-        out.append({
-            "line": line,
-            "participant": cells.text(row, line, "participant"),
-            "condition": cells.condition(row, line),
-            "round": cells.integer(row, line, "round", lo=0),
-            "alpha": cells.alpha(row, line),
-            "object": cells.text(row, line, "object"),
-            "success": success,
-            "failures": cells.integer(row, line, "failures"),
-            "completion_effort": cells.number(row, line, "completion_effort", required=success),
-            "acceptance_pct": cells.number(row, line, "acceptance_pct", hi=100.0, required=success),
-            "time_to_grasp_s": cells.number(row, line, "time_to_grasp_s", required=success),
-            "mode_switches": cells.integer(row, line, "mode_switches"),
-            "time_to_correct_goal_s": cells.number(row, line, "time_to_correct_goal_s", required=False),
-            "complete": cells.boolean(row, line, "complete") if row.get("complete") else True,
-        })
+        out.append(
+            {
+                "line": line,
+                "participant": cells.text(row, line, "participant"),
+                "condition": cells.condition(row, line),
+                "round": cells.integer(row, line, "round", lo=0),
+                "alpha": cells.alpha(row, line),
+                "object": cells.text(row, line, "object"),
+                "success": success,
+                "failures": cells.integer(row, line, "failures"),
+                "completion_effort": cells.number(row, line, "completion_effort", required=success),
+                "acceptance_pct": cells.number(row, line, "acceptance_pct", hi=100.0, required=success),
+                "time_to_grasp_s": cells.number(row, line, "time_to_grasp_s", required=success),
+                "mode_switches": cells.integer(row, line, "mode_switches"),
+                "time_to_correct_goal_s": cells.number(row, line, "time_to_correct_goal_s", required=False),
+                "complete": cells.boolean(row, line, "complete") if row.get("complete") else True,
+            }
+        )
     df = pd.DataFrame(out)
     # measures of a grasp that did not succeed are not the paper's measures: drop them
     df.loc[~df["success"], ["completion_effort", "acceptance_pct"]] = np.nan
@@ -213,21 +229,30 @@ def _parse_trials(path, rows, lines) -> pd.DataFrame:
     for (p, r), g in df.groupby(["participant", "round"], sort=False):
         if g["alpha"].nunique() > 1:
             shown = " and ".join(alpha_label(a) for a in sorted(g["alpha"].unique()))
-            raise AnalysisError(f"{path}: participant {p} round {r} has rows with alpha {shown} (lines "
-                                f"{', '.join(map(str, g['line']))}); a round uses one controller")
+            raise AnalysisError(
+                f"{path}: participant {p} round {r} has rows with alpha {shown} (lines "
+                f"{', '.join(map(str, g['line']))}); a round uses one controller"
+            )
     rounds = df.drop_duplicates(["participant", "round"])
     for (p, a), g in rounds.groupby(["participant", "alpha"], sort=False):
         if len(g) > 1:
-            raise AnalysisError(f"{path}: participant {p} has alpha {alpha_label(a)} in rounds "
-                                f"{', '.join(map(str, g['round']))}; the design has one round per alpha")
+            raise AnalysisError(
+                f"{path}: participant {p} has alpha {alpha_label(a)} in rounds "
+                f"{', '.join(map(str, g['round']))}; the design has one round per alpha"
+            )
     dup = df[df.duplicated(["participant", "round", "object"], keep=False)]
     if len(dup):
         first = dup.iloc[0]
-        same = dup[(dup["participant"] == first["participant"]) & (dup["round"] == first["round"])
-                   & (dup["object"] == first["object"])]
-        raise AnalysisError(f"{path}: participant {first['participant']} round {first['round']} object "
-                            f"{first['object']} appears twice (lines {', '.join(map(str, same['line']))});"
-                            " one row per object per round")
+        same = dup[
+            (dup["participant"] == first["participant"])
+            & (dup["round"] == first["round"])
+            & (dup["object"] == first["object"])
+        ]
+        raise AnalysisError(
+            f"{path}: participant {first['participant']} round {first['round']} object "
+            f"{first['object']} appears twice (lines {', '.join(map(str, same['line']))});"
+            " one row per object per round"
+        )
     _all_levels(path, df)
     return df
 
@@ -236,8 +261,10 @@ def _one_condition_each(path, df: pd.DataFrame) -> None:
     for p, g in df.groupby("participant", sort=False):
         if g["condition"].nunique() > 1:
             shown = " and ".join(sorted(g["condition"].unique()))
-            raise AnalysisError(f"{path}: participant {p} has rows in conditions {shown}; visualization is a"
-                                " between-participants factor (one condition per participant)")
+            raise AnalysisError(
+                f"{path}: participant {p} has rows in conditions {shown}; visualization is a"
+                " between-participants factor (one condition per participant)"
+            )
 
 
 def _all_levels(path, df: pd.DataFrame) -> None:
@@ -246,12 +273,15 @@ def _all_levels(path, df: pd.DataFrame) -> None:
     if absent:
         raise AnalysisError(
             f"{path}: no participant in condition{'s' if len(absent) > 1 else ''} {', '.join(repr(c) for c in absent)};"
-            f" the analysis compares all three ({', '.join(CONDITIONS)})")
+            f" the analysis compares all three ({', '.join(CONDITIONS)})"
+        )
     alphas = set(df["alpha"])
     absent = [alpha_label(a) for a in ALPHAS if a not in alphas]
     if absent:
-        raise AnalysisError(f"{path}: no round with alpha {', '.join(absent)}; the analysis compares all four"
-                            f" controllers ({', '.join(map(alpha_label, ALPHAS))})")
+        raise AnalysisError(
+            f"{path}: no round with alpha {', '.join(absent)}; the analysis compares all four"
+            f" controllers ({', '.join(map(alpha_label, ALPHAS))})"
+        )
 
 
 def _parse_surveys(path, rows, lines, participants: pd.Series, rounds: set, trials_path) -> pd.DataFrame:
@@ -264,42 +294,65 @@ def _parse_surveys(path, rows, lines, participants: pd.Series, rounds: set, tria
         alpha = cells.alpha(row, line)
         item = row["item"]
         if item not in items:
-            raise cells.fail(line, "item", item, f"a known item ({SUS_ITEMS[0]}..{SUS_ITEMS[-1]}, {', '.join(PRED_ITEMS)})")
+            raise cells.fail(
+                line, "item", item, f"a known item ({SUS_ITEMS[0]}..{SUS_ITEMS[-1]}, {', '.join(PRED_ITEMS)})"
+            )
         if item in PRED_ITEMS and alpha == 0:
-            raise AnalysisError(f"{path} line {line}: item '{item}' at alpha 0; the predictability items are"
-                                " asked only after rounds with alpha > 0")
+            raise AnalysisError(
+                f"{path} line {line}: item '{item}' at alpha 0; the predictability items are"
+                " asked only after rounds with alpha > 0"
+            )
         if participant not in participants.index:
             raise AnalysisError(f"{path} line {line}: participant {participant} has no rows in {trials_path}")
         if participants[participant] != condition:
-            raise AnalysisError(f"{path} line {line}: participant {participant} is in condition '{condition}' here"
-                                f" but '{participants[participant]}' in {trials_path}")
+            raise AnalysisError(
+                f"{path} line {line}: participant {participant} is in condition '{condition}' here"
+                f" but '{participants[participant]}' in {trials_path}"
+            )
         if (participant, alpha) not in rounds:
-            raise AnalysisError(f"{path} line {line}: participant {participant} has no round with alpha"
-                                f" {alpha_label(alpha)} in {trials_path}")
-        out.append({"line": line, "participant": participant, "condition": condition, "alpha": alpha,
-                    "item": item, "response": cells.integer(row, line, "response", *LIKERT)})
+            raise AnalysisError(
+                f"{path} line {line}: participant {participant} has no round with alpha"
+                f" {alpha_label(alpha)} in {trials_path}"
+            )
+        out.append(
+            {
+                "line": line,
+                "participant": participant,
+                "condition": condition,
+                "alpha": alpha,
+                "item": item,
+                "response": cells.integer(row, line, "response", *LIKERT),
+            }
+        )
     df = pd.DataFrame(out)
     dup = df[df.duplicated(["participant", "alpha", "item"], keep=False)]
     if len(dup):
         f = dup.iloc[0]
         same = dup[(dup["participant"] == f["participant"]) & (dup["alpha"] == f["alpha"]) & (dup["item"] == f["item"])]
-        raise AnalysisError(f"{path}: participant {f['participant']} answered {f['item']} at alpha "
-                            f"{alpha_label(f['alpha'])} twice (lines {', '.join(map(str, same['line']))})")
+        raise AnalysisError(
+            f"{path}: participant {f['participant']} answered {f['item']} at alpha "
+            f"{alpha_label(f['alpha'])} twice (lines {', '.join(map(str, same['line']))})"
+        )
     for scale in (SUS_ITEMS, PRED_ITEMS):
         sheet = df[df["item"].isin(scale)]
         for (p, a), g in sheet.groupby(["participant", "alpha"], sort=False):
             missing = [i for i in scale if i not in set(g["item"])]
             if missing:
-                raise AnalysisError(f"{path}: participant {p} at alpha {alpha_label(a)} lacks item"
-                                    f"{'s' if len(missing) > 1 else ''} {', '.join(missing)}"
-                                    f" (answered {', '.join(i for i in scale if i not in missing)})")
+                raise AnalysisError(
+                    f"{path}: participant {p} at alpha {alpha_label(a)} lacks item"
+                    f"{'s' if len(missing) > 1 else ''} {', '.join(missing)}"
+                    f" (answered {', '.join(i for i in scale if i not in missing)})"
+                )
     return df
 
 
 def _grid(participants: pd.Series, alphas, values: dict) -> pd.DataFrame:
     """participant x alpha rows, NaN where ``values`` has no (participant, alpha) entry."""
-    rows = [{"participant": p, "condition": c, "alpha": a, "value": values.get((p, a), np.nan)}
-            for p, c in participants.items() for a in alphas]
+    rows = [
+        {"participant": p, "condition": c, "alpha": a, "value": values.get((p, a), np.nan)}
+        for p, c in participants.items()
+        for a in alphas
+    ]
     return pd.DataFrame(rows)
 
 
@@ -319,17 +372,22 @@ def prepare(trials: pd.DataFrame, surveys: pd.DataFrame) -> StudyData:
     values["sus"] = _grid(participants, ALPHAS, sus)
 
     pred = surveys[surveys["item"].isin(PRED_ITEMS)]
-    wide = (pred.pivot_table(index=["participant", "alpha"], columns="item", values="response", aggfunc="first")
-            .reindex(columns=list(PRED_ITEMS)).reset_index())
+    wide = (
+        pred.pivot_table(index=["participant", "alpha"], columns="item", values="response", aggfunc="first")
+        .reindex(columns=list(PRED_ITEMS))
+        .reset_index()
+    )
     wide.columns.name = None
     wide.insert(1, "condition", wide["participant"].map(participants))
-    predictability = {(r.participant, r.alpha): float(np.mean([getattr(r, i) for i in PRED_ITEMS]))
-                      for r in wide.itertuples()}
+    predictability = {
+        (r.participant, r.alpha): float(np.mean([getattr(r, i) for i in PRED_ITEMS])) for r in wide.itertuples()
+    }
     values["predictability"] = _grid(participants, tuple(a for a in ALPHAS if a > 0), predictability)
 
     failures = trials.groupby("participant", sort=False)["failures"].sum()
-    failures = pd.DataFrame({"participant": failures.index, "condition": failures.index.map(participants),
-                             "failures": failures.to_numpy()})
+    failures = pd.DataFrame(
+        {"participant": failures.index, "condition": failures.index.map(participants), "failures": failures.to_numpy()}
+    )
     return StudyData(trials, surveys, participants, values, failures, wide)
 
 

@@ -44,9 +44,16 @@ from services.viz_bridge.certs import spki_sha256  # noqa: E402
 from tests.test_viz_web import SCRIPTED_PAD  # noqa: E402  (a standard-mapping pad the script moves)
 
 CHROMIUM = shutil.which("chromium") or "/usr/bin/chromium"
-CHROMIUM_ARGS = ["--use-angle=swiftshader", "--enable-unsafe-swiftshader", "--no-sandbox", "--disable-gpu",
-                 "--disable-background-networking", "--disable-component-update", "--disable-sync",
-                 "--no-first-run"]
+CHROMIUM_ARGS = [
+    "--use-angle=swiftshader",
+    "--enable-unsafe-swiftshader",
+    "--no-sandbox",
+    "--disable-gpu",
+    "--disable-background-networking",
+    "--disable-component-update",
+    "--disable-sync",
+    "--no-first-run",
+]
 #: Moves the stick and returns when, on the wall clock (epoch ms), in the same task.
 FLIP = "(v) => { window.__pad.axes[1] = v; return performance.timeOrigin + performance.now(); }"
 #: The pad loop alone in a page of the bridge's origin (its 404 page), on the bridge's wss: the
@@ -72,10 +79,14 @@ class Watch:
     def __init__(self, node: Node) -> None:
         self.commands: list[tuple[int, float]] = []  # (arrival ns, twist x)
         self.pads: list[tuple[int, float, float]] = []  # (arrival ns, axis 1, the page's read time ms)
-        node.subscribe(Topic.USER_COMMAND, lambda c: self.commands.append((time.time_ns(), c.twist[0])),
-                       only_from="input")
-        node.subscribe(Topic.PAD_STATE, lambda p: self.pads.append((time.time_ns(), p.axes[1], p.timestamp_ms)),
-                       only_from="viz_bridge")
+        node.subscribe(
+            Topic.USER_COMMAND, lambda c: self.commands.append((time.time_ns(), c.twist[0])), only_from="input"
+        )
+        node.subscribe(
+            Topic.PAD_STATE,
+            lambda p: self.pads.append((time.time_ns(), p.axes[1], p.timestamp_ms)),
+            only_from="viz_bridge",
+        )
 
 
 def flips(page, watch: Watch, changes: int, speed: float, rng: random.Random) -> dict[str, object]:
@@ -127,20 +138,32 @@ def measure(changes: int, rate_hz: float = 50.0) -> dict[str, dict[str, Any]]:
     rng = random.Random(21)
     results: dict[str, dict[str, object]] = {}
     with tempfile.TemporaryDirectory() as tmp:
-        extra = {"viz_bridge": ["--foxglove-port", "-1", "--https-port", "0", "--state-dir", f"{tmp}/state"],
-                 "input": ["--source", "browser", "--rate", str(rate_hz)]}
-        with RigProcesses(rig=f"padbench{free_port()}", services=("robot_sim", "viz_bridge", "input"), extra=extra,
-                          log_dir=Path(tmp)) as procs, \
-                Node("bench", SessionOptions(rig=procs.rig, connect=(procs.endpoint,),
-                                             listen=("tcp/127.0.0.1:0",))) as node:
+        extra = {
+            "viz_bridge": ["--foxglove-port", "-1", "--https-port", "0", "--state-dir", f"{tmp}/state"],
+            "input": ["--source", "browser", "--rate", str(rate_hz)],
+        }
+        with (
+            RigProcesses(
+                rig=f"padbench{free_port()}",
+                services=("robot_sim", "viz_bridge", "input"),
+                extra=extra,
+                log_dir=Path(tmp),
+            ) as procs,
+            Node(
+                "bench", SessionOptions(rig=procs.rig, connect=(procs.endpoint,), listen=("tcp/127.0.0.1:0",))
+            ) as node,
+        ):
             watch = Watch(node)
             urls = [u for u in procs.viz_urls(timeout=30.0) if u.startswith("https://")]
             if not urls:
                 raise RuntimeError(f"the viz bridge gave no https URL:\n{procs.tail('viz_bridge')}")
             cert = Path(tmp) / "state" / "tls" / "server.crt"
             with sync_playwright() as pw:
-                browser = pw.chromium.launch(executable_path=CHROMIUM, headless=True,
-                                             args=CHROMIUM_ARGS + [f"--ignore-certificate-errors-spki-list={spki_sha256(cert)}"])
+                browser = pw.chromium.launch(
+                    executable_path=CHROMIUM,
+                    headless=True,
+                    args=CHROMIUM_ARGS + [f"--ignore-certificate-errors-spki-list={spki_sha256(cert)}"],
+                )
                 try:
                     for kind in PAGES:
                         context = browser.new_context(viewport={"width": VIEW[0], "height": VIEW[1]})
@@ -155,7 +178,9 @@ def measure(changes: int, rate_hz: float = 50.0) -> dict[str, dict[str, Any]]:
                             page.evaluate(BARE, urls[0].replace("https://", "wss://") + "ws")
                         results[kind] = flips(page, watch, changes, speed, rng)
                         if kind == "headset":
-                            results[kind]["fps"] = (page.evaluate("() => window.__rig.frames()") - frames0) / (time.monotonic() - t0)
+                            results[kind]["fps"] = (page.evaluate("() => window.__rig.frames()") - frames0) / (
+                                time.monotonic() - t0
+                            )
                         context.close()
                 finally:
                     browser.close()
@@ -164,8 +189,12 @@ def measure(changes: int, rate_hz: float = 50.0) -> dict[str, dict[str, Any]]:
 
 def _pct(x: list[float]) -> dict[str, float]:
     a = np.array(x)
-    return {"p50": float(np.percentile(a, 50)), "p95": float(np.percentile(a, 95)),
-            "p99": float(np.percentile(a, 99)), "max": float(a.max())}
+    return {
+        "p50": float(np.percentile(a, 50)),
+        "p95": float(np.percentile(a, 95)),
+        "p99": float(np.percentile(a, 99)),
+        "max": float(a.max()),
+    }
 
 
 def missing() -> str | None:
@@ -182,11 +211,17 @@ def run(quick: bool) -> list[Row]:
         m = results[kind]
         cmd, pad = _pct(m["command"]), _pct(m["pad_state"])
         for q in ("p50", "p99"):
-            rows.append(Row(f"page axis change -> UserCommand, {where}, {q}", cmd[q], "ms",
-                            target=TARGET_MS if q == "p99" else None,
-                            baseline=f"PadState on input/pad_state {q} {number(pad[q])} ms; x{number(cmd[q] / pad[q])}",
-                            note=f"chromium, scripted pad -> wss -> viz_bridge -> input --source browser, processes; "
-                                 f"n = {len(m['command'])}"))
+            rows.append(
+                Row(
+                    f"page axis change -> UserCommand, {where}, {q}",
+                    cmd[q],
+                    "ms",
+                    target=TARGET_MS if q == "p99" else None,
+                    baseline=f"PadState on input/pad_state {q} {number(pad[q])} ms; x{number(cmd[q] / pad[q])}",
+                    note=f"chromium, scripted pad -> wss -> viz_bridge -> input --source browser, processes; "
+                    f"n = {len(m['command'])}",
+                )
+            )
     return rows
 
 
@@ -197,20 +232,27 @@ def main() -> int:
     args = ap.parse_args()
     results = measure(args.changes, args.rate)
     line = lambda d: "   ".join(f"{k} {v:6.2f} ms" for k, v in d.items())  # noqa: E731
-    print(f"page axis change -> first UserCommand reflecting it, {args.changes} changes a page, "
-          f"input --rate {args.rate:g} Hz, loopback")
+    print(
+        f"page axis change -> first UserCommand reflecting it, {args.changes} changes a page, "
+        f"input --rate {args.rate:g} Hz, loopback"
+    )
     for kind, where in PAGES.items():
         m = results[kind]
         cmd, pad, read = _pct(m["command"]), _pct(m["pad_state"]), _pct(m["read"])
-        print(f"{where} ({len(m['command'])} timed, {m['missed']} missed"
-              + (f"; it rendered {m['fps']:.0f} frames a second meanwhile" if "fps" in m else "") + "):")
+        print(
+            f"{where} ({len(m['command'])} timed, {m['missed']} missed"
+            + (f"; it rendered {m['fps']:.0f} frames a second meanwhile" if "fps" in m else "")
+            + "):"
+        )
         print(f"  UserCommand on input/user_command: {line(cmd)}")
         print(f"  PadState on input/pad_state:       {line(pad)}")
         print(f"    the page's loop reading the pad: {line(read)}")
         print(f"  a 16 ms interval in the page fired every {line(_pct(m['gaps']))}")
-        print(f"  input's own share at p50 {cmd['p50'] - pad['p50']:.2f} ms; command / pad_state "
-              f"p50 x{cmd['p50'] / pad['p50']:.2f}, p99 x{cmd['p99'] / pad['p99']:.2f}; "
-              f"page stamps outside this script's bracket (+-1 ms): {m['outside']}")
+        print(
+            f"  input's own share at p50 {cmd['p50'] - pad['p50']:.2f} ms; command / pad_state "
+            f"p50 x{cmd['p50'] / pad['p50']:.2f}, p99 x{cmd['p99'] / pad['p99']:.2f}; "
+            f"page stamps outside this script's bracket (+-1 ms): {m['outside']}"
+        )
         print(f"  target p99 < {TARGET_MS:g} ms: {'met' if cmd['p99'] < TARGET_MS else 'NOT met'}")
     return 0
 

@@ -47,9 +47,11 @@ from services.inference.config import InferenceConfig  # noqa: E402
 from services.inference.estimator import GoalEstimator  # noqa: E402
 
 #: (observation, keypoint weight (-1: "either"), relative rewards, the betas to try)
-MODELS = tuple((name, weight, relative, (1.0, 2.0, 3.0, 4.0, 8.0, 16.0) if relative else (200.0, 400.0, 800.0, 1600.0, 3200.0))
-               for name, weight in (("grasp", 0.0), ("keypoint", 1.0), ("mixture", 0.5), ("either", -1.0))
-               for relative in (False, True))
+MODELS = tuple(
+    (name, weight, relative, (1.0, 2.0, 3.0, 4.0, 8.0, 16.0) if relative else (200.0, 400.0, 800.0, 1600.0, 3200.0))
+    for name, weight in (("grasp", 0.0), ("keypoint", 1.0), ("mixture", 0.5), ("either", -1.0))
+    for relative in (False, True)
+)
 LAGS = (0.2,)
 HOLDS = (1.0, 0.3, 0.1, 0.03, 0.01)
 T_GRASPS = (0.01, 0.03, 0.1)
@@ -74,16 +76,16 @@ class Prepared:
         self.steps = np.zeros((b, t_max))
         self.observed = np.zeros((b, t_max), bool)
         self.repeat = np.zeros((b, t_max), bool)
-        self.held = np.zeros((b, t_max))                          # steps the action was held before
-        self.rg = np.zeros((b, t_max, n, u), np.float32)          # rewards toward each grasp pose
-        self.rk = np.zeros((b, t_max, n, u), np.float32)          # ... toward its next keypoint
+        self.held = np.zeros((b, t_max))  # steps the action was held before
+        self.rg = np.zeros((b, t_max, n, u), np.float32)  # rewards toward each grasp pose
+        self.rk = np.zeros((b, t_max, n, u), np.float32)  # ... toward its next keypoint
         self.chosen = np.zeros((b, t_max), int)
         self.weights = np.zeros((b, t_max))
         self.goal = np.array([a.goal for a in approaches])
         self.length = np.array([len(a) for a in approaches])
         for i, a in enumerate(approaches):
             est.reset()
-            self.weights[i, :len(a)] = a.weights()
+            self.weights[i, : len(a)] = a.weights()
             previous, held = None, 0.0
             for t in range(len(a)):
                 covered = est.covered_s(int(a.stamps[t]))
@@ -100,18 +102,24 @@ class Prepared:
                 self.observed[i, t] = True
                 self.chosen[i, t] = action
                 index = progress.advance(*est.lagged_pose(a.p[t], a.q[t], int(a.stamps[t])))
-                r = kmodel.rewards(a.p[t], a.q[t])                 # (M, U)
+                r = kmodel.rewards(a.p[t], a.q[t])  # (M, U)
                 self.rk[i, t], self.rg[i, t] = r[index], r[progress.last]
         self.goal_of = est.hmm.goal_of
         self.counts = np.array(est.hmm.grasps_per_goal)
         # "either": states (grasp, keypoint follower) and (grasp, straight to the grasp), goal by goal
         n = len(self.goal_of)
-        self.either_order = np.concatenate([np.concatenate([np.flatnonzero(self.goal_of == g), n + np.flatnonzero(self.goal_of == g)])
-                                            for g in range(len(self.counts))])
+        self.either_order = np.concatenate(
+            [
+                np.concatenate([np.flatnonzero(self.goal_of == g), n + np.flatnonzero(self.goal_of == g)])
+                for g in range(len(self.counts))
+            ]
+        )
 
-    def log_likelihood(self, beta: float, weight: float, relative: bool = False, least: float = 0.001,
-                       lapse: float = 0.0) -> np.ndarray:
+    def log_likelihood(
+        self, beta: float, weight: float, relative: bool = False, least: float = 0.001, lapse: float = 0.0
+    ) -> np.ndarray:
         """(B, T, N) log p(chosen | x) of the model, not yet times k."""
+
         def boltzmann(r: np.ndarray) -> np.ndarray:
             z = r.astype(float)
             if relative:
@@ -123,7 +131,8 @@ class Prepared:
             if lapse:
                 ll = np.logaddexp(np.log1p(-lapse) + ll, np.log(lapse / r.shape[3]))
             return ll
-        if weight < 0.0:                                            # "either": [keypoint, grasp] per goal
+
+        if weight < 0.0:  # "either": [keypoint, grasp] per goal
             return np.concatenate([boltzmann(self.rk), boltzmann(self.rg)], axis=2)[:, :, self.either_order]
         if weight == 0.0:
             return boltzmann(self.rg)
@@ -131,27 +140,28 @@ class Prepared:
             return boltzmann(self.rk)
         return np.logaddexp(np.log(weight) + boltzmann(self.rk), np.log1p(-weight) + boltzmann(self.rg))
 
-    def forward(self, ll: np.ndarray, t_grasp: float, t_goal: float, floor: float, hold: float,
-                ramp_steps: float = 0.0) -> np.ndarray:
+    def forward(
+        self, ll: np.ndarray, t_grasp: float, t_goal: float, floor: float, hold: float, ramp_steps: float = 0.0
+    ) -> np.ndarray:
         """(B, T, G) goal probabilities: GraspHMM's predict / update over every approach at once
         (``ramp_steps``: InferenceConfig.evidence_ramp_s / dt, as observation.evidence_weight)."""
         b, t_max, n = ll.shape
         n_goals = len(self.counts)
         counts = self.counts if n == len(self.goal_of) else 2 * self.counts
         goal_of = np.repeat(np.arange(n_goals), counts)
-        c = counts[goal_of].astype(float)                 # grasps of each state's goal
+        c = counts[goal_of].astype(float)  # grasps of each state's goal
         multi = (c > 1).astype(float)
         leave0 = t_grasp + t_goal
-        k = self.steps[..., None]                                   # (B, T, 1)
+        k = self.steps[..., None]  # (B, T, 1)
         if leave0 > 0.0:
             leave = 1.0 - (1.0 - leave0) ** k if leave0 < 1.0 else (k > 0).astype(float)
             tg, tgo = t_grasp * leave / leave0, t_goal * leave / leave0
         else:
             tg = tgo = np.zeros_like(k)
         tgo = tgo if n_goals > 1 else 0.0 * tgo
-        rate = tg * multi / np.maximum(c - 1.0, 1.0)                # (B, T, N)
+        rate = tg * multi / np.maximum(c - 1.0, 1.0)  # (B, T, N)
         into = tgo / max(n_goals - 1, 1) / c
-        self_w = 1.0 - tg * multi - tgo - rate                      # stay - rate
+        self_w = 1.0 - tg * multi - tgo - rate  # stay - rate
         cross = rate - into
         if ramp_steps > 0.0:
             full = np.clip(ramp_steps - self.held, 0.0, self.steps)
@@ -161,8 +171,8 @@ class Prepared:
         z = ll * exponent[..., None]
         z = np.where(self.observed[..., None], z - z.max(axis=2, keepdims=True), 0.0)
         lik = np.exp(z)
-        onehot = np.eye(n_goals)[goal_of]                           # (N, G)
-        same = onehot @ onehot.T                                    # (N, N): same goal
+        onehot = np.eye(n_goals)[goal_of]  # (N, G)
+        same = onehot @ onehot.T  # (N, N): same goal
         belief = np.tile((1.0 / n_goals / c), (b, 1))
         out = np.empty((b, t_max, n_goals))
         use_floor = floor > 0.0
@@ -177,7 +187,7 @@ class Prepared:
         return out
 
     def score(self, probs: np.ndarray) -> dict[str, float]:
-        true = np.take_along_axis(probs, self.goal[:, None, None], axis=2)[..., 0]     # (B, T)
+        true = np.take_along_axis(probs, self.goal[:, None, None], axis=2)[..., 0]  # (B, T)
         w = self.weights
         log_p = float((w * np.log(np.maximum(true, 1e-12))).sum() / w.sum())
         others = probs.copy()
@@ -187,8 +197,9 @@ class Prepared:
         stable = []
         for i, n in enumerate(self.length):
             below = np.flatnonzero(true[i, :n] <= 0.5)
-            stable.append(w[i, :n].sum() if len(below) and below[-1] == n - 1 else
-                          (t[i, below[-1] + 1] if len(below) else 0.0))
+            stable.append(
+                w[i, :n].sum() if len(below) and below[-1] == n - 1 else (t[i, below[-1] + 1] if len(below) else 0.0)
+            )
         return {"log_p": log_p, "wrong": wrong, "stable_s": float(np.mean(stable))}
 
 
@@ -210,15 +221,19 @@ def main() -> None:
                 pickle.dump(fams, out)
     prepared = {(name, lag): Prepared(scene, approaches, lag) for name, approaches in fams.items() for lag in LAGS}
     names = list(fams)
-    print("calibration approaches: " + ", ".join(f"{name} {len(a)}" for name, a in fams.items()) +
-          f" (prepared in {time.perf_counter() - t0:.1f} s)", flush=True)
+    print(
+        "calibration approaches: "
+        + ", ".join(f"{name} {len(a)}" for name, a in fams.items())
+        + f" (prepared in {time.perf_counter() - t0:.1f} s)",
+        flush=True,
+    )
 
     lls: dict[tuple, dict[str, np.ndarray]] = {}
 
     def evaluate(setting: tuple) -> tuple:
         model, weight, relative, beta, lag, hold, t_grasp, t_goal, floor, lapse = setting
         key = (weight, relative, beta, lag, lapse)
-        if key not in lls:                       # the likelihoods do not depend on the rest: keep the last few
+        if key not in lls:  # the likelihoods do not depend on the rest: keep the last few
             if len(lls) > 8:
                 lls.clear()
             lls[key] = {name: prepared[name, lag].log_likelihood(beta, weight, relative, lapse=lapse) for name in names}
@@ -230,26 +245,44 @@ def main() -> None:
 
     # Stage 1: the observation model, beta, lag and hold weight at STAGE1_REST (T_grasp, T_goal,
     # floor, lapse); stage 2: those four for the best few of stage 1.
-    rows = [evaluate((model, weight, relative, beta, lag, hold) + STAGE1_REST)
-            for model, weight, relative, betas in MODELS for beta in betas for lag in LAGS for hold in HOLDS]
+    rows = [
+        evaluate((model, weight, relative, beta, lag, hold) + STAGE1_REST)
+        for model, weight, relative, betas in MODELS
+        for beta in betas
+        for lag in LAGS
+        for hold in HOLDS
+    ]
     rows.sort(key=lambda r: -r[2])
     constrained = [r for r in rows if max(s["wrong"] for s in r[1].values()) < WRONG_BELOW]
-    best = [r[0][:6] for r in rows[:3]] + [next(r[0][:6] for r in rows if r[0][0] == "grasp")] + \
-        [r[0][:6] for r in constrained[:3]]
-    rows += [evaluate(head + rest) for head in best for rest in itertools.product(T_GRASPS, T_GOALS, FLOORS, LAPSES)
-             if rest != STAGE1_REST]
+    best = (
+        [r[0][:6] for r in rows[:3]]
+        + [next(r[0][:6] for r in rows if r[0][0] == "grasp")]
+        + [r[0][:6] for r in constrained[:3]]
+    )
+    rows += [
+        evaluate(head + rest)
+        for head in best
+        for rest in itertools.product(T_GRASPS, T_GOALS, FLOORS, LAPSES)
+        if rest != STAGE1_REST
+    ]
     rows.sort(key=lambda r: -r[2])
-    print(f"{'model':>8} {'w':>4} {'rel':>3} {'beta':>5} {'lag':>4} {'hold':>4} {'T_grasp':>7} {'T_goal':>6} "
-          f"{'floor':>6} {'lapse':>5} {'log p':>7} " +
-          " ".join(f"{n[:8] + ' ' + c:>15}" for n in names for c in ("log p", "wrong", "stable s")))
+    print(
+        f"{'model':>8} {'w':>4} {'rel':>3} {'beta':>5} {'lag':>4} {'hold':>4} {'T_grasp':>7} {'T_goal':>6} "
+        f"{'floor':>6} {'lapse':>5} {'log p':>7} "
+        + " ".join(f"{n[:8] + ' ' + c:>15}" for n in names for c in ("log p", "wrong", "stable s"))
+    )
     ok = [r for r in rows if max(s["wrong"] for s in r[1].values()) < WRONG_BELOW]
-    shown = rows[:args.top] + [r for r in rows if r[0][0] == "grasp"][:2] + ok[:args.top]
-    print(f"(last {min(len(ok), args.top)} rows: the best of the {len(ok)} settings with a wrong goal above 0.5 "
-          f"for under {WRONG_BELOW:.0%} of every family's time)")
+    shown = rows[: args.top] + [r for r in rows if r[0][0] == "grasp"][:2] + ok[: args.top]
+    print(
+        f"(last {min(len(ok), args.top)} rows: the best of the {len(ok)} settings with a wrong goal above 0.5 "
+        f"for under {WRONG_BELOW:.0%} of every family's time)"
+    )
     for (model, weight, relative, beta, lag, hold, t_grasp, t_goal, floor, lapse), per, mean in shown:
-        print(f"{model:>8} {weight:4.1f} {'yes' if relative else 'no':>3} {beta:5g} {lag:4g} {hold:4g} {t_grasp:7g} "
-              f"{t_goal:6g} {floor:6g} {lapse:5g} {mean:7.3f} " +
-              " ".join(f"{per[n][c]:15.3f}" for n in names for c in ("log_p", "wrong", "stable_s")))
+        print(
+            f"{model:>8} {weight:4.1f} {'yes' if relative else 'no':>3} {beta:5g} {lag:4g} {hold:4g} {t_grasp:7g} "
+            f"{t_goal:6g} {floor:6g} {lapse:5g} {mean:7.3f} "
+            + " ".join(f"{per[n][c]:15.3f}" for n in names for c in ("log_p", "wrong", "stable_s"))
+        )
     print(f"({len(rows)} settings, {time.perf_counter() - t0:.1f} s)")
 
 

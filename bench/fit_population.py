@@ -43,6 +43,7 @@ from dataclasses import replace
 from pathlib import Path
 
 import numpy as np
+
 sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
 
 from common.scene import load_scene  # noqa: E402
@@ -86,8 +87,11 @@ def _means(results: list[tuple]) -> dict:
     out = {}
     for key, rows in by.items():
         ok = [r for r in rows if r[0] is not None]
-        out[key] = (float(np.mean([r[0] for r in ok])) if ok else float("nan"),
-                    float(np.mean([r[1] for r in ok])) if ok else float("nan"), len(rows) - len(ok))
+        out[key] = (
+            float(np.mean([r[0] for r in ok])) if ok else float("nan"),
+            float(np.mean([r[1] for r in ok])) if ok else float("nan"),
+            len(rows) - len(ok),
+        )
     return out
 
 
@@ -130,8 +134,15 @@ def search(zs: np.ndarray, effort: np.ndarray, grid: list[float]) -> dict:
             loss = ((m - target_m) / target_m) ** 2 + ((sd - target_sd) / target_sd) ** 2
             if best is None or loss < best["loss"]:
                 clamped = int(np.sum((lb < log_grid[0]) | (lb > log_grid[-1])))
-                best = {"median": float(median), "sigma": float(sigma), "mean": m, "sd": sd, "loss": loss,
-                        "outside_grid": clamped, "failed": int(np.sum(np.isnan(effort)))}
+                best = {
+                    "median": float(median),
+                    "sigma": float(sigma),
+                    "mean": m,
+                    "sd": sd,
+                    "loss": loss,
+                    "outside_grid": clamped,
+                    "failed": int(np.sum(np.isnan(effort))),
+                }
     assert best is not None  # the grids are not empty
     return best
 
@@ -139,16 +150,24 @@ def search(zs: np.ndarray, effort: np.ndarray, grid: list[float]) -> dict:
 def check_alpha0(pop: Population, ids: list[int], workers: int) -> dict:
     """Each participant's (effort, acceptance, failures) at alpha 0, at its exact fitted beta."""
     objects = [o.id for o in load_scene().objects][:OBJECTS]
-    jobs = [(p_i, obj, 0.0, participant_seed(p, k), "none", pop.draw(p))
-            for p_i, p in enumerate(ids) for k, obj in enumerate(objects)]
+    jobs = [
+        (p_i, obj, 0.0, participant_seed(p, k), "none", pop.draw(p))
+        for p_i, p in enumerate(ids)
+        for k, obj in enumerate(objects)
+    ]
     return _means(_run(jobs, workers))
 
 
 def predict(pop: Population, ids: list[int], workers: int) -> dict:
     """(participant index, alpha, condition) -> (effort, acceptance, failures), alpha > 0."""
     objects = [o.id for o in load_scene().objects][:OBJECTS]
-    jobs = [((p_i, alpha, c), obj, alpha, participant_seed(p, k), c, pop.draw(p))
-            for alpha in ALPHAS[1:] for c in CONDITIONS for p_i, p in enumerate(ids) for k, obj in enumerate(objects)]
+    jobs = [
+        ((p_i, alpha, c), obj, alpha, participant_seed(p, k), c, pop.draw(p))
+        for alpha in ALPHAS[1:]
+        for c in CONDITIONS
+        for p_i, p in enumerate(ids)
+        for k, obj in enumerate(objects)
+    ]
     return _means(_run(jobs, workers))
 
 
@@ -161,30 +180,57 @@ def table(base: dict, cells: dict, n: int) -> tuple[str, dict]:
     """The prediction table: ``base`` from check_alpha0, ``cells`` from predict (first n participants)."""
     out: dict = {"cells": [], "effort_by_alpha": {}, "acceptance_by_condition": {}}
     f = lambda ms: f"{ms[0]:6.1f} ± {ms[1]:<6.1f}"  # noqa: E731
-    lines = [f"{'alpha':>5}  {'condition':<16} {'n':>2}  {'effort M ± SD':>15}  {'paper (pooled)':>15}  "
-             f"{'accept % M ± SD':>15}  {'paper (pooled)':>15}  failed"]
+    lines = [
+        f"{'alpha':>5}  {'condition':<16} {'n':>2}  {'effort M ± SD':>15}  {'paper (pooled)':>15}  "
+        f"{'accept % M ± SD':>15}  {'paper (pooled)':>15}  failed"
+    ]
     e0, a0 = _ms(v[0] for v in base.values()), _ms(v[1] for v in base.values())
-    lines.append(f"{0.0:5.2f}  {'(every display)':<16} {len(base):2d}  {f(e0)}  {f(PAPER_EFFORT[0.0])}  {f(a0)}  "
-                 f"{'-':>15}  {sum(v[2] for v in base.values()):6d}")
-    out["cells"].append({"alpha": 0.0, "condition": "all", "participants": len(base), "effort": e0, "acceptance": a0,
-                         "paper_effort_pooled": PAPER_EFFORT[0.0]})
+    lines.append(
+        f"{0.0:5.2f}  {'(every display)':<16} {len(base):2d}  {f(e0)}  {f(PAPER_EFFORT[0.0])}  {f(a0)}  "
+        f"{'-':>15}  {sum(v[2] for v in base.values()):6d}"
+    )
+    out["cells"].append(
+        {
+            "alpha": 0.0,
+            "condition": "all",
+            "participants": len(base),
+            "effort": e0,
+            "acceptance": a0,
+            "paper_effort_pooled": PAPER_EFFORT[0.0],
+        }
+    )
     for alpha in ALPHAS[1:]:
         for c in CONDITIONS:
             e, a = _ms(cells[(p, alpha, c)][0] for p in range(n)), _ms(cells[(p, alpha, c)][1] for p in range(n))
             failed = sum(cells[(p, alpha, c)][2] for p in range(n))
-            lines.append(f"{alpha:5.2f}  {c:<16} {n:2d}  {f(e)}  {f(PAPER_EFFORT[alpha])}  {f(a)}  "
-                         f"{f(PAPER_ACCEPTANCE[c])}  {failed:6d}")
-            out["cells"].append({"alpha": alpha, "condition": c, "participants": n, "effort": e, "acceptance": a,
-                                 "failed_grasps": failed, "paper_effort_pooled": PAPER_EFFORT[alpha],
-                                 "paper_acceptance_pooled": PAPER_ACCEPTANCE[c]})
+            lines.append(
+                f"{alpha:5.2f}  {c:<16} {n:2d}  {f(e)}  {f(PAPER_EFFORT[alpha])}  {f(a)}  "
+                f"{f(PAPER_ACCEPTANCE[c])}  {failed:6d}"
+            )
+            out["cells"].append(
+                {
+                    "alpha": alpha,
+                    "condition": c,
+                    "participants": n,
+                    "effort": e,
+                    "acceptance": a,
+                    "failed_grasps": failed,
+                    "paper_effort_pooled": PAPER_EFFORT[alpha],
+                    "paper_acceptance_pooled": PAPER_ACCEPTANCE[c],
+                }
+            )
     lines.append("")
     lines.append("pooled as the paper reports them (M ± SD across participants' means):")
     out["effort_by_alpha"][0.0] = e0
-    lines.append(f"  effort alpha 0.00: {f(e0)}  paper {f(PAPER_EFFORT[0.0])}  ({len(base)} participants: the fit's check)")
+    lines.append(
+        f"  effort alpha 0.00: {f(e0)}  paper {f(PAPER_EFFORT[0.0])}  ({len(base)} participants: the fit's check)"
+    )
     for alpha in ALPHAS[1:]:
         e = _ms(cells[(p, alpha, c)][0] for p in range(n) for c in CONDITIONS)
-        lines.append(f"  effort alpha {alpha:4.2f}: {f(e)}  paper {f(PAPER_EFFORT[alpha])}  "
-                     f"({n} participants x {len(CONDITIONS)} conditions)")
+        lines.append(
+            f"  effort alpha {alpha:4.2f}: {f(e)}  paper {f(PAPER_EFFORT[alpha])}  "
+            f"({n} participants x {len(CONDITIONS)} conditions)"
+        )
         out["effort_by_alpha"][alpha] = e
     for c in CONDITIONS:
         a = _ms(float(np.nanmean([cells[(p, al, c)][1] for al in ALPHAS[1:]])) for p in range(n))
@@ -198,13 +244,20 @@ def main(argv: list[str] | None = None) -> int:
     p.add_argument("--seed", type=int, default=0, help="participant ids are seed * 10000 + i (default 0)")
     p.add_argument("--participants", type=int, default=20, help="participants of the fit and its check (default 20)")
     p.add_argument("--grid", default="1.6,2.0,2.5", help="betas of the surrogate (default 1.6,2.0,2.5)")
-    p.add_argument("--predict", type=int, default=9,
-                   help="participants (the first of the fit's) in every assisted cell (default 9)")
+    p.add_argument(
+        "--predict",
+        type=int,
+        default=9,
+        help="participants (the first of the fit's) in every assisted cell (default 9)",
+    )
     p.add_argument("--check", type=int, default=3, help="participants whose alpha-0 effort is recorded for the test")
     p.add_argument("--workers", type=int, default=min(2, os.cpu_count() or 1))
     p.add_argument("--no-table", action="store_true", help="fit and check only")
-    p.add_argument("--no-fit", action="store_true",
-                   help="skip the surrogate and search: check and predict with population.py's FITTED")
+    p.add_argument(
+        "--no-fit",
+        action="store_true",
+        help="skip the surrogate and search: check and predict with population.py's FITTED",
+    )
     p.add_argument("--json", action="store_true", help="also print the results as JSON")
     args = p.parse_args(argv)
     grid = sorted(float(b) for b in args.grid.split(","))
@@ -218,37 +271,49 @@ def main(argv: list[str] | None = None) -> int:
     else:
         zs, effort = surrogate(ids, grid, args.workers)
         fit = search(zs, effort, grid)
-        print(f"surrogate: {len(ids)} participants x {len(grid)} betas x {OBJECTS} grasps at alpha 0 "
-              f"({time.monotonic() - t0:.0f} s)")
+        print(
+            f"surrogate: {len(ids)} participants x {len(grid)} betas x {OBJECTS} grasps at alpha 0 "
+            f"({time.monotonic() - t0:.0f} s)"
+        )
         for b_i, beta in enumerate(grid):
-            print(f"  beta {beta:4.2f}: participants' effort M {np.nanmean(effort[:, b_i]):6.1f}, "
-                  f"SD {np.nanstd(effort[:, b_i], ddof=1):5.1f}")
+            print(
+                f"  beta {beta:4.2f}: participants' effort M {np.nanmean(effort[:, b_i]):6.1f}, "
+                f"SD {np.nanstd(effort[:, b_i], ddof=1):5.1f}"
+            )
         median, sigma = float(f"{fit['median']:.3g}"), float(f"{fit['sigma']:.2g}")
-        print(f"fit: beta ~ lognormal(median {median}, sigma {sigma}); surrogate alpha-0 effort M {fit['mean']:.1f}, "
-              f"SD {fit['sd']:.1f} (paper {PAPER_BASELINE[0]}, {PAPER_BASELINE[1]}); "
-              f"{fit['outside_grid']} participants' beta outside the grid (extrapolated), "
-              f"{fit['failed']} grid runs without a successful grasp")
+        print(
+            f"fit: beta ~ lognormal(median {median}, sigma {sigma}); surrogate alpha-0 effort M {fit['mean']:.1f}, "
+            f"SD {fit['sd']:.1f} (paper {PAPER_BASELINE[0]}, {PAPER_BASELINE[1]}); "
+            f"{fit['outside_grid']} participants' beta outside the grid (extrapolated), "
+            f"{fit['failed']} grid runs without a successful grasp"
+        )
     t1 = time.monotonic()
     pop = FITTED.with_beta(median, sigma)
     result: dict = {"fit": {"median": median, "sigma": sigma, "surrogate": fit}}
     base = check_alpha0(pop, ids, args.workers)
     achieved = _ms(v[0] for v in base.values())
     t2 = time.monotonic()
-    print(f"check at the exact betas: alpha-0 effort M {achieved[0]:.1f}, SD {achieved[1]:.1f} over {len(ids)} "
-          f"participants ({t2 - t1:.0f} s)")
+    print(
+        f"check at the exact betas: alpha-0 effort M {achieved[0]:.1f}, SD {achieved[1]:.1f} over {len(ids)} "
+        f"participants ({t2 - t1:.0f} s)"
+    )
     check = [round(base[i][0], 2) for i in range(min(args.check, len(ids)))]
     if not args.no_table:
         n = min(args.predict, len(ids))
         cells = predict(pop, ids[:n], args.workers)
         text, result["table"] = table(base, cells, n)
-        print(f"\nprediction: {n} participants x {len(ALPHAS) - 1} alphas x {len(CONDITIONS)} conditions x {OBJECTS} "
-              f"grasps ({time.monotonic() - t2:.0f} s)")
+        print(
+            f"\nprediction: {n} participants x {len(ALPHAS) - 1} alphas x {len(CONDITIONS)} conditions x {OBJECTS} "
+            f"grasps ({time.monotonic() - t2:.0f} s)"
+        )
         print(text)
     print("\nconstants for services/input/population.py:")
     print(f"FITTED = Population(beta=Lognormal(median={median}, sigma={sigma}, lo=0.5, hi=50.0))")
-    print(f'FIT = {{"command": ".venv/bin/python bench/fit_population.py --seed {args.seed}", '
-          f'"target": PAPER_BASELINE, "achieved": ({achieved[0]:.2f}, {achieved[1]:.2f}), '
-          f'"participants": {len(ids)}, "check": {{"ids": {ids[:len(check)]}, "effort": {check}}}}}')
+    print(
+        f'FIT = {{"command": ".venv/bin/python bench/fit_population.py --seed {args.seed}", '
+        f'"target": PAPER_BASELINE, "achieved": ({achieved[0]:.2f}, {achieved[1]:.2f}), '
+        f'"participants": {len(ids)}, "check": {{"ids": {ids[: len(check)]}, "effort": {check}}}}}'
+    )
     print(f"total {time.monotonic() - t0:.0f} s")
     if args.json:
         print(json.dumps(result, default=float))

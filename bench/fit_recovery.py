@@ -26,10 +26,14 @@ import time
 from dataclasses import replace
 from pathlib import Path
 
-from rig.launcher import ROOT
-from services.input.operator_config import OperatorConfig
-from services.input.population import Lognormal, Population
-from services.input.population_file import write_population
+sys.path.insert(0, str(Path(__file__).resolve().parents[1]))  # this checkout, not an installed copy
+
+from common.messages import Condition  # noqa: E402
+from rig.launcher import ROOT  # noqa: E402
+from services.input.operator_config import OperatorConfig  # noqa: E402
+from services.input.population import Lognormal, Population  # noqa: E402
+from services.input.population_file import write_population  # noqa: E402
+from services.study.protocol import CONDITIONS  # noqa: E402
 
 __all__ = ["TRUTH", "main", "record_study", "recovery_rows", "summary"]
 
@@ -43,20 +47,37 @@ TRUTH = Population(
 )
 
 
-def record_study(out: Path, participants: int, objects: str, study_seed: int, rigs: int,
-                 truth: Population = TRUTH) -> Path:
+def record_study(
+    out: Path, participants: int, objects: str, study_seed: int, rigs: int, truth: Population = TRUTH
+) -> Path:
     """Run ``rig study`` (multi-process, recorded) with participants of ``truth``; its recordings' folder."""
     out.mkdir(parents=True, exist_ok=True)
     truth_file = out / "truth.toml"
     write_population(truth_file, truth)
     env = dict(os.environ, PYTHONPATH=str(ROOT))
-    cmd = [sys.executable, "-m", "rig", "study", "--participants", str(participants), "--objects", objects,
-           "--study-seed", str(study_seed), "--rigs", str(rigs), "--population", str(truth_file),
-           "--out", str(out / "study")]
+    cmd = [
+        sys.executable,
+        "-m",
+        "rig",
+        "study",
+        "--participants",
+        str(participants),
+        "--objects",
+        objects,
+        "--study-seed",
+        str(study_seed),
+        "--rigs",
+        str(rigs),
+        "--population",
+        str(truth_file),
+        "--out",
+        str(out / "study"),
+    ]
     # Its own session: if we are interrupted (a test's timeout), SIGTERM reaches the study, which
     # stops its rigs' processes itself; a kill of the study alone would leave them running.
-    proc = subprocess.Popen(cmd, cwd=ROOT, env=env, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True,
-                            start_new_session=True)
+    proc = subprocess.Popen(
+        cmd, cwd=ROOT, env=env, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True, start_new_session=True
+    )
     try:
         _, stderr = proc.communicate()
     except BaseException:
@@ -81,13 +102,26 @@ def realtime_truth(seed: int, truth: Population = TRUTH, drawn_timing: bool = Fa
     return replace(c, decision_period_s=default.decision_period_s, reaction_delay_s=default.reaction_delay_s)
 
 
-def record_realtime_study(out: Path, participants: int, objects: str, alpha: float, condition: str,
-                          drawn_timing: bool = False) -> list[str]:
+def record_realtime_study(
+    out: Path, participants: int, objects: str, alpha: float, condition: Condition, drawn_timing: bool = False
+) -> list[str]:
     """``participants`` real-time recordings (module docstring), participant k of seed k."""
     from tests.realtime_recording import record_realtime
 
-    return [str(record_realtime(out / f"P{k:02d}", realtime_truth(k, drawn_timing=drawn_timing), objects.split(","),
-                                alpha, condition, seed=k, participant=f"P{k:02d}")) for k in range(1, participants + 1)]
+    return [
+        str(
+            record_realtime(
+                out / f"P{k:02d}",
+                realtime_truth(k, drawn_timing=drawn_timing),
+                objects.split(","),
+                alpha,
+                condition,
+                seed=k,
+                participant=f"P{k:02d}",
+            )
+        )
+        for k in range(1, participants + 1)
+    ]
 
 
 def recovery_rows(fits, truth: Population = TRUTH, realtime: bool = False, drawn_timing: bool = False) -> list[dict]:
@@ -96,8 +130,17 @@ def recovery_rows(fits, truth: Population = TRUTH, realtime: bool = False, drawn
     for f in fits:
         config = realtime_truth(f.seed, truth, drawn_timing) if realtime else truth.draw(f.seed)
         for name, est in f.estimates.items():
-            rows.append({"participant": f.name, "condition": f.condition, "parameter": name, "true": getattr(config, name),
-                             "estimate": est, "se": f.se[name], "identified": name not in f.not_identified})
+            rows.append(
+                {
+                    "participant": f.name,
+                    "condition": f.condition,
+                    "parameter": name,
+                    "true": getattr(config, name),
+                    "estimate": est,
+                    "se": f.se[name],
+                    "identified": name not in f.not_identified,
+                }
+            )
     return rows
 
 
@@ -110,10 +153,16 @@ def summary(rows: list[dict]) -> list[dict]:
             out.append({"parameter": name, "n": 0})
             continue
         err = [r["estimate"] - r["true"] for r in got]
-        out.append({"parameter": name, "n": len(got), "bias": sum(err) / len(err),
-                        "rmse": math.sqrt(sum(e * e for e in err) / len(err)),
-                        "coverage": sum(abs(e) <= 1.96 * r["se"] for e, r in zip(err, got)) / len(got),
-                        "not_identified": sum(1 for r in rows if r["parameter"] == name and not r["identified"])})
+        out.append(
+            {
+                "parameter": name,
+                "n": len(got),
+                "bias": sum(err) / len(err),
+                "rmse": math.sqrt(sum(e * e for e in err) / len(err)),
+                "coverage": sum(abs(e) <= 1.96 * r["se"] for e, r in zip(err, got)) / len(got),
+                "not_identified": sum(1 for r in rows if r["parameter"] == name and not r["identified"]),
+            }
+        )
     return out
 
 
@@ -122,13 +171,17 @@ def format_tables(rows: list[dict], summ: list[dict]) -> str:
     for r in rows:
         se = f"{r['se']:.4g}" if r["se"] >= 0 else "-"
         flag = "" if r["identified"] else " (not identified)"
-        lines.append(f"| {r['participant']} | {r['condition']} | {r['parameter']}{flag} | {r['true']:.4g} | "
-                     f"{r['estimate']:.4g} | {se} |")
+        lines.append(
+            f"| {r['participant']} | {r['condition']} | {r['parameter']}{flag} | {r['true']:.4g} | "
+            f"{r['estimate']:.4g} | {se} |"
+        )
     lines += ["", "| parameter | n | bias | RMSE | 95 % coverage | not identified |", "|---|---:|---:|---:|---:|---:|"]
     for s in summ:
         if s["n"]:
-            lines.append(f"| {s['parameter']} | {s['n']} | {s['bias']:+.4g} | {s['rmse']:.4g} | "
-                         f"{s['coverage']:.0%} | {s['not_identified']} |")
+            lines.append(
+                f"| {s['parameter']} | {s['n']} | {s['bias']:+.4g} | {s['rmse']:.4g} | "
+                f"{s['coverage']:.0%} | {s['not_identified']} |"
+            )
         else:
             lines.append(f"| {s['parameter']} | 0 | - | - | - | all |")
     return "\n".join(lines)
@@ -146,14 +199,26 @@ def main(argv: list[str] | None = None) -> int:
     p.add_argument("--rigs", type=int, default=2)
     p.add_argument("--workers", type=int, default=2, help="participants fitted side by side")
     p.add_argument("--out", default="fit-recovery", help="folder for the truth, the study and the fitted population")
-    p.add_argument("--recordings", nargs="+", metavar="MCAP",
-                   help="fit these recordings of TRUTH's participants instead of running a study (e.g. an earlier run's)")
-    p.add_argument("--realtime", type=int, default=0, metavar="N",
-                   help="N participants on the real-time rig instead (module docstring)")
+    p.add_argument(
+        "--recordings",
+        nargs="+",
+        metavar="MCAP",
+        help="fit these recordings of TRUTH's participants instead of running a study (e.g. an earlier run's)",
+    )
+    p.add_argument(
+        "--realtime",
+        type=int,
+        default=0,
+        metavar="N",
+        help="N participants on the real-time rig instead (module docstring)",
+    )
     p.add_argument("--alpha", type=float, default=0.5, help="with --realtime: the trials' alpha")
-    p.add_argument("--condition", default="goal+trajectory", help="with --realtime: the display")
-    p.add_argument("--drawn-timing", action="store_true",
-                   help="with --realtime: the participants keep their drawn timing (the fit assumes the defaults)")
+    p.add_argument("--condition", default="goal+trajectory", choices=CONDITIONS, help="with --realtime: the display")
+    p.add_argument(
+        "--drawn-timing",
+        action="store_true",
+        help="with --realtime: the participants keep their drawn timing (the fit assumes the defaults)",
+    )
     args = p.parse_args(argv)
     from rig.fit import main_fit
 
@@ -163,22 +228,26 @@ def main(argv: list[str] | None = None) -> int:
     if args.recordings:
         recordings = args.recordings
     elif args.realtime:
-        recordings = record_realtime_study(out, args.realtime, args.objects, args.alpha, args.condition,
-                                           args.drawn_timing)
+        recordings = record_realtime_study(
+            out, args.realtime, args.objects, args.alpha, args.condition, args.drawn_timing
+        )
     else:
         recordings = [str(record_study(out, args.participants, args.objects, args.study_seed, args.rigs))]
     t1 = time.monotonic()
     fits = main_fit(recordings, str(out / "population.toml"), workers=args.workers)
     t2 = time.monotonic()
-    rows = recovery_rows(fits, realtime=bool(args.realtime) or all(_is_realtime(f) for f in fits),
-                         drawn_timing=args.drawn_timing)
+    rows = recovery_rows(
+        fits, realtime=bool(args.realtime) or all(_is_realtime(f) for f in fits), drawn_timing=args.drawn_timing
+    )
     print(format_tables(rows, summary(rows)))
     print()
     labels = [f"{f.name} ({f.condition}): " + ", ".join(f"{k} {v:.1f}" for k, v in f.labels.items()) for f in fits]
     print("Refitted log-likelihood under each label the recording can rebuild:\n  " + "\n  ".join(labels))
     ticks = sum(f.ticks for f in fits)
-    print(f"\nlog-likelihood per tick {sum(f.log_likelihood for f in fits) / ticks:.4f}, null model (display ignored) "
-          f"{sum(f.null_log_likelihood for f in fits) / ticks:.4f}; {ticks} ticks")
+    print(
+        f"\nlog-likelihood per tick {sum(f.log_likelihood for f in fits) / ticks:.4f}, null model (display ignored) "
+        f"{sum(f.null_log_likelihood for f in fits) / ticks:.4f}; {ticks} ticks"
+    )
     print(f"study {t1 - t0:.0f} s, fit {t2 - t1:.0f} s (wall); population: {out / 'population.toml'}")
     return 0
 

@@ -62,9 +62,25 @@ def flood(rig: str, connect: str, rate: float, seconds: float, name: str = "stra
 
 
 def _flooder(rig: str, connect: str, rate: float, seconds: float) -> subprocess.Popen:
-    return subprocess.Popen([sys.executable, str(Path(__file__).resolve()), "--flood-only", "--rig", rig, "--connect",
-                             connect, "--rate", str(rate), "--seconds", str(seconds)], cwd=ROOT,
-                            stdout=subprocess.PIPE, text=True, env=dict(os.environ, PYTHONPATH=str(ROOT)))
+    return subprocess.Popen(
+        [
+            sys.executable,
+            str(Path(__file__).resolve()),
+            "--flood-only",
+            "--rig",
+            rig,
+            "--connect",
+            connect,
+            "--rate",
+            str(rate),
+            "--seconds",
+            str(seconds),
+        ],
+        cwd=ROOT,
+        stdout=subprocess.PIPE,
+        text=True,
+        env=dict(os.environ, PYTHONPATH=str(ROOT)),
+    )
 
 
 def _phase(node: Node, pub, beliefs: dict, seconds: float) -> tuple[np.ndarray, int]:
@@ -131,15 +147,22 @@ def measure(rate: float, seconds: float, rig: str | None = None) -> dict:
 
     def pct(lat: np.ndarray, q: float) -> float:
         return float(np.percentile(lat, q)) if len(lat) else float("nan")
+
     cpu_us = {}
     for s in pids:
         idle_load, flood_load = (cpu1[s] - cpu0[s]) / seconds, (cpu3[s] - cpu2[s]) / seconds
         cpu_us[s] = ((flood_load - idle_load) / per_s * 1e6 if per_s else float("nan"), idle_load, flood_load)
-    return {"sent": sent, "seconds": seconds, "rate": per_s, "inference": inference, "arbiter": arbiter,
-            "phases": {"idle": (idle, idle_sent), "flood": (flooded, flood_sent)},
-            "p50": {k: pct(v[0], 50) for k, v in (("idle", (idle,)), ("flood", (flooded,)))},
-            "p99": {k: pct(v[0], 99) for k, v in (("idle", (idle,)), ("flood", (flooded,)))},
-            "cpu_us": cpu_us}
+    return {
+        "sent": sent,
+        "seconds": seconds,
+        "rate": per_s,
+        "inference": inference,
+        "arbiter": arbiter,
+        "phases": {"idle": (idle, idle_sent), "flood": (flooded, flood_sent)},
+        "p50": {k: pct(v[0], 50) for k, v in (("idle", (idle,)), ("flood", (flooded,)))},
+        "p99": {k: pct(v[0], 99) for k, v in (("idle", (idle,)), ("flood", (flooded,)))},
+        "cpu_us": cpu_us,
+    }
 
 
 def run(quick: bool) -> list:
@@ -148,9 +171,17 @@ def run(quick: bool) -> list:
 
     f = measure(10_000.0, 2.0 if quick else 5.0)
     inf, arb = f["cpu_us"]["inference"][0], f["cpu_us"]["arbiter"][0]
-    return [Row("Belief latency during a 10 k/s UserCommand flood, p99", f["p99"]["flood"], "ms", target=TARGET_P99_MS,
-                baseline=f"idle p99 {f['p99']['idle']:.2f} ms", note=f"{f['sent']} foreign commands at "
-                f"{f['rate']:.0f}/s; {inf:.0f} / {arb:.0f} us of CPU each in inference / arbiter")]
+    return [
+        Row(
+            "Belief latency during a 10 k/s UserCommand flood, p99",
+            f["p99"]["flood"],
+            "ms",
+            target=TARGET_P99_MS,
+            baseline=f"idle p99 {f['p99']['idle']:.2f} ms",
+            note=f"{f['sent']} foreign commands at "
+            f"{f['rate']:.0f}/s; {inf:.0f} / {arb:.0f} us of CPU each in inference / arbiter",
+        )
+    ]
 
 
 def main() -> int:
@@ -167,19 +198,27 @@ def main() -> int:
         return 0
     f = measure(args.rate, args.seconds, args.rig)
     sent = f["sent"]
-    print(f"flood: {sent} foreign UserCommands in {args.seconds + 1:g} s ({f['rate']:.0f}/s); "
-          f"own input every {OWN_PERIOD_S * 1e3:.0f} ms")
+    print(
+        f"flood: {sent} foreign UserCommands in {args.seconds + 1:g} s ({f['rate']:.0f}/s); "
+        f"own input every {OWN_PERIOD_S * 1e3:.0f} ms"
+    )
     print(f"{'phase':<8} {'answered':>10} {'p50 ms':>8} {'p99 ms':>8} {'target p99 ms':>14}")
     for name, (lat, n) in f["phases"].items():
         p50, p99 = f["p50"][name], f["p99"][name]
-        print(f"{name:<8} {len(lat):>5}/{n:<4} {p50:>8.2f} {p99:>8.2f} {TARGET_P99_MS:>14.0f}"
-              f"{'' if p99 < TARGET_P99_MS else '  MISSED'}")
+        print(
+            f"{name:<8} {len(lat):>5}/{n:<4} {p50:>8.2f} {p99:>8.2f} {TARGET_P99_MS:>14.0f}"
+            f"{'' if p99 < TARGET_P99_MS else '  MISSED'}"
+        )
     inference, arbiter = f["inference"], f["arbiter"]
-    print(f"inference: {inference.get('foreign', '?')} foreign ignored, {inference.get('coalesced', '?')} coalesced; "
-          f"arbiter: {arbiter.get('foreign_user_command', 0)} foreign ignored, {arbiter.get('coalesced', 0)} coalesced")
+    print(
+        f"inference: {inference.get('foreign', '?')} foreign ignored, {inference.get('coalesced', '?')} coalesced; "
+        f"arbiter: {arbiter.get('foreign_user_command', 0)} foreign ignored, {arbiter.get('coalesced', 0)} coalesced"
+    )
     for s, (extra_us, idle_load, flood_load) in f["cpu_us"].items():
-        print(f"{s}: CPU {idle_load * 100:.0f} % of a core idle, {flood_load * 100:.0f} % flooded: "
-              f"{extra_us:.1f} us per foreign command")
+        print(
+            f"{s}: CPU {idle_load * 100:.0f} % of a core idle, {flood_load * 100:.0f} % flooded: "
+            f"{extra_us:.1f} us per foreign command"
+        )
     return 0
 
 

@@ -70,8 +70,7 @@ def bench_size(n: int, repeats: int, cfg: InferenceConfig, rng: np.random.Genera
     counts, grasp_p, grasp_q = synthetic(n, rng)
     model = RewardModel(grasp_p, grasp_q, cfg.actions.twists, cfg.dt, cfg.w_rot)
     hmm = GraspHMM(counts, cfg.t_grasp, cfg.t_goal, floor=cfg.belief_floor)
-    poses = [(rng.uniform([0.4, -0.5, 0.7], [1.0, 0.5, 1.1]), q / np.linalg.norm(q))
-             for q in rng.normal(size=(64, 4))]
+    poses = [(rng.uniform([0.4, -0.5, 0.7], [1.0, 0.5, 1.1]), q / np.linalg.norm(q)) for q in rng.normal(size=(64, 4))]
     actions = rng.integers(0, len(ActionSet()), 64)
     k = iter(range(10**9))
 
@@ -81,8 +80,9 @@ def bench_size(n: int, repeats: int, cfg: InferenceConfig, rng: np.random.Genera
 
     def update_half() -> None:
         i = next(k) % 64
-        hmm.update(model.likelihood(poses[i][0], poses[i][1], int(actions[i]), cfg.beta, 0.5),
-                   validate=False, steps=0.5)
+        hmm.update(
+            model.likelihood(poses[i][0], poses[i][1], int(actions[i]), cfg.beta, 0.5), validate=False, steps=0.5
+        )
 
     lik = model.likelihood(poses[0][0], poses[0][1], 0, cfg.beta)
     dense_t = hmm.transition_matrix()
@@ -94,10 +94,12 @@ def bench_size(n: int, repeats: int, cfg: InferenceConfig, rng: np.random.Genera
     for fn in (update, update_half, dense):  # warm caches and the allocator
         for _ in range(5):
             fn()
-    out = {"update": median_us(update, repeats),
-           "update k=0.5": median_us(update_half, repeats),
-           "forward": median_us(lambda: hmm.update(lik, validate=False), repeats),
-           "dense": median_us(dense, max(10, repeats // 10) if n > 2000 else repeats)}
+    out = {
+        "update": median_us(update, repeats),
+        "update k=0.5": median_us(update_half, repeats),
+        "forward": median_us(lambda: hmm.update(lik, validate=False), repeats),
+        "dense": median_us(dense, max(10, repeats // 10) if n > 2000 else repeats),
+    }
     hmm.reset()
     return out
 
@@ -127,11 +129,14 @@ def measure(repeats: int = 300, sizes: tuple[int, ...] = SIZES) -> Figures:
     # Stamped commands: 10 ms apart (a simulated operator at 100 Hz: k = 0.5 every time, the
     # transition rates cached) and 20 ms +- 1 ms apart (wall-clock jitter: rebuilt every time).
     stamped = {}
-    for label, periods in (("stamped 100 Hz", np.full(4096, 10_000_000)),
-                           ("stamped 50 Hz, jittered", rng.integers(19_000_000, 21_000_001, 4096))):
+    for label, periods in (
+        ("stamped 100 Hz", np.full(4096, 10_000_000)),
+        ("stamped 50 Hz, jittered", rng.integers(19_000_000, 21_000_001, 4096)),
+    ):
         stamps = iter(np.cumsum(periods).tolist() * 1000)
-        stamped[label] = median_us(lambda: est.observe(msgspec.structs.replace(user, stamp_ns=next(stamps)), state),
-                                   repeats * 3)
+        stamped[label] = median_us(
+            lambda: est.observe(msgspec.structs.replace(user, stamp_ns=next(stamps)), state), repeats * 3
+        )
     return Figures(noop, len(est.grasp_ids), observe, stamped, {n: bench_size(n, repeats, cfg, rng) for n in sizes})
 
 
@@ -143,16 +148,32 @@ TARGET_SPEEDUP = 50.0
 def run(quick: bool) -> list[Row]:
     """The suite's rows: observe on the default scene, and one update by N beside the dense step."""
     f = measure(repeats=40 if quick else 300)
-    rows = [Row(f"inference: GoalEstimator.observe, default scene (N = {f.scene_n})", f.observe_us, "us",
-                note=f"Belief message included; median; a no-op numpy call takes {number(f.noop_us)} us")]
+    rows = [
+        Row(
+            f"inference: GoalEstimator.observe, default scene (N = {f.scene_n})",
+            f.observe_us,
+            "us",
+            note=f"Belief message included; median; a no-op numpy call takes {number(f.noop_us)} us",
+        )
+    ]
     for n, r in f.sizes.items():
         speedup = r["dense"] / r["forward"]
-        wanted = f"; target x{TARGET_SPEEDUP:.0f} ({'met' if speedup >= TARGET_SPEEDUP else 'NOT met'})" \
-            if n == max(f.sizes) else ""
-        rows.append(Row(f"inference: one update, N = {n}", r["update"], "us", target=TARGET_US.get(n),
-                        baseline=f"dense N x N step {number(r['dense'])} us;"
-                                 f" dense / O(N) forward step x{number(speedup)}{wanted}",
-                        note="rewards + likelihood + forward step; median"))
+        wanted = (
+            f"; target x{TARGET_SPEEDUP:.0f} ({'met' if speedup >= TARGET_SPEEDUP else 'NOT met'})"
+            if n == max(f.sizes)
+            else ""
+        )
+        rows.append(
+            Row(
+                f"inference: one update, N = {n}",
+                r["update"],
+                "us",
+                target=TARGET_US.get(n),
+                baseline=f"dense N x N step {number(r['dense'])} us;"
+                f" dense / O(N) forward step x{number(speedup)}{wanted}",
+                note="rewards + likelihood + forward step; median",
+            )
+        )
     return rows
 
 
@@ -165,11 +186,15 @@ def main() -> None:
     print(f"GoalEstimator.observe on the default scene (N = {f.scene_n}, Belief included): {f.observe_us:.1f} us")
     for label, us in f.stamped_us.items():
         print(f"  {label}: {us:.1f} us (msgspec.structs.replace included)")
-    print(f"{'N':>7} {'update us':>10} {'k=0.5 us':>9} {'forward us':>11} {'dense us':>10} {'dense/forward':>14} "
-          f"{'dense/update':>13}")
+    print(
+        f"{'N':>7} {'update us':>10} {'k=0.5 us':>9} {'forward us':>11} {'dense us':>10} {'dense/forward':>14} "
+        f"{'dense/update':>13}"
+    )
     for n, r in f.sizes.items():
-        print(f"{n:7d} {r['update']:10.1f} {r['update k=0.5']:9.1f} {r['forward']:11.1f} {r['dense']:10.1f} "
-              f"{r['dense'] / r['forward']:14.1f} {r['dense'] / r['update']:13.1f}")
+        print(
+            f"{n:7d} {r['update']:10.1f} {r['update k=0.5']:9.1f} {r['forward']:11.1f} {r['dense']:10.1f} "
+            f"{r['dense'] / r['forward']:14.1f} {r['dense'] / r['update']:13.1f}"
+        )
     print("targets: update <= 50 us at N = 12, <= 2000 us at N = 10000; >= 50x faster than dense at N = 10000")
 
 

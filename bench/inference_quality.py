@@ -87,11 +87,11 @@ class Approach:
     family: str
     label: str
     goal: int
-    stamps: np.ndarray   # (T,) int64
-    twists: np.ndarray   # (T, 6)
-    active: np.ndarray   # (T,) bool
-    p: np.ndarray        # (T, 3)
-    q: np.ndarray        # (T, 4)
+    stamps: np.ndarray  # (T,) int64
+    twists: np.ndarray  # (T, 6)
+    active: np.ndarray  # (T,) bool
+    p: np.ndarray  # (T, 3)
+    q: np.ndarray  # (T, 4)
     #: operator family only: the states answered and the operator's decisions (for the oracle)
     states: list = field(default_factory=list)
     decisions: list = field(default_factory=list)
@@ -108,9 +108,16 @@ class Approach:
 
 def _approach(family: str, label: str, goal: int, rows: list[tuple[UserCommand, RobotState]]) -> Approach:
     poses = [pose_arrays(s.gripper_pose) for _, s in rows]
-    return Approach(family, label, goal, np.array([u.stamp_ns for u, _ in rows], np.int64),
-                    np.array([u.twist for u, _ in rows], float), np.array([u.active for u, _ in rows], bool),
-                    np.array([p for p, _ in poses], float), np.array([q for _, q in poses], float))
+    return Approach(
+        family,
+        label,
+        goal,
+        np.array([u.stamp_ns for u, _ in rows], np.int64),
+        np.array([u.twist for u, _ in rows], float),
+        np.array([u.active for u, _ in rows], bool),
+        np.array([p for p, _ in poses], float),
+        np.array([q for _, q in poses], float),
+    )
 
 
 # --- families ---
@@ -179,14 +186,24 @@ def straight_family(scene: Scene, seeds: range) -> list[Approach]:
                     op = ModalOperator(orient_first=orient_first, direction_noise=noise, lapse=lapse)
                     rng = np.random.default_rng([goal, kind, int(orient_first), seed])
                     g = int(rng.integers(len(obj.grasps)))
-                    steps = noisy_approach(scene, int(first[goal]) + g, op, actions, period, rng,
-                                           max_steps=round(40 * STRAIGHT_RATE))
+                    steps = noisy_approach(
+                        scene, int(first[goal]) + g, op, actions, period, rng, max_steps=round(40 * STRAIGHT_RATE)
+                    )
                     if not steps:
                         continue
                     t = (np.arange(len(steps)) + 1) * round(period * 1e9)
-                    out.append(Approach("straight", f"{obj.id}/{obj.grasps[g].id} {name} seed {seed}", goal, t,
-                                        np.array([s.twist for s in steps]), np.ones(len(steps), bool),
-                                        np.array([s.p for s in steps]), np.array([s.q for s in steps])))
+                    out.append(
+                        Approach(
+                            "straight",
+                            f"{obj.id}/{obj.grasps[g].id} {name} seed {seed}",
+                            goal,
+                            t,
+                            np.array([s.twist for s in steps]),
+                            np.ones(len(steps), bool),
+                            np.array([s.p for s in steps]),
+                            np.array([s.q for s in steps]),
+                        )
+                    )
     return out
 
 
@@ -282,8 +299,10 @@ def hmm_probabilities(scene: Scene, config: InferenceConfig, a: Approach) -> np.
 
 def log_score(probs: list[np.ndarray], approaches: list[Approach]) -> float:
     """Time-weighted mean log p(true goal) over ``approaches``."""
-    num = sum(float(w @ np.log(np.maximum(pr[:, a.goal], LOG_FLOOR))) for pr, a, w in
-              ((pr, a, a.weights()) for pr, a in zip(probs, approaches)))
+    num = sum(
+        float(w @ np.log(np.maximum(pr[:, a.goal], LOG_FLOOR)))
+        for pr, a, w in ((pr, a, a.weights()) for pr, a in zip(probs, approaches))
+    )
     return num / sum(float(a.weights().sum()) for a in approaches)
 
 
@@ -297,25 +316,36 @@ def fit_baselines(scene: Scene, calibration: list[Approach]) -> dict[str, float]
     return {"epsilon": epsilon, "beta": beta}
 
 
-def estimators(scene: Scene, fitted: dict[str, float], family: str = "") -> list[tuple[str, Callable[[Approach], np.ndarray]]]:
+def estimators(
+    scene: Scene, fitted: dict[str, float], family: str = ""
+) -> list[tuple[str, Callable[[Approach], np.ndarray]]]:
     """(name, approach -> (T, G) probabilities) for every estimator compared; on the generated
     families also the generator's own model (bench/operator_oracle.py, bench/straight_oracle.py),
     the best possible."""
     default = InferenceConfig()
-    name = (f"HMM, new defaults ({default.observation} model, {'relative' if default.relative_rewards else 'absolute'} "
-            f"rewards, beta {default.beta:g}, hold {default.hold_weight:g})")
+    name = (
+        f"HMM, new defaults ({default.observation} model, {'relative' if default.relative_rewards else 'absolute'} "
+        f"rewards, beta {default.beta:g}, hold {default.hold_weight:g})"
+    )
     return [
         ("HMM, paper-literal (beta 1)", lambda a: hmm_probabilities(scene, preset("paper"), a)),
         ("HMM, v1 defaults (beta 400, T_goal 0)", lambda a: hmm_probabilities(scene, preset("v1"), a)),
-        (f"nearest object (epsilon {fitted['epsilon']:.2f})",
-         lambda a: nearest_probabilities(goal_distances(scene, a.p, a.q), fitted["epsilon"])),
-        (f"max-ent, hard min over grasps (beta {fitted['beta']:g})",
-         lambda a: maxent_probabilities(goal_distances(scene, a.p, a.q), fitted["beta"])),
+        (
+            f"nearest object (epsilon {fitted['epsilon']:.2f})",
+            lambda a: nearest_probabilities(goal_distances(scene, a.p, a.q), fitted["epsilon"]),
+        ),
+        (
+            f"max-ent, hard min over grasps (beta {fitted['beta']:g})",
+            lambda a: maxent_probabilities(goal_distances(scene, a.p, a.q), fitted["beta"]),
+        ),
         (name, lambda a: hmm_probabilities(scene, default, a)),
         (RAMPED_NAME, lambda a: hmm_probabilities(scene, RAMPED, a)),
-    ] + {"operator": [(ORACLE, lambda a: oracle_probabilities(scene, a.states, a.decisions))],
-         "straight": [(ORACLE, lambda a: straight_oracle_probabilities(scene, a.p, a.q, a.twists, KINDS,
-                                                                       dt=1.0 / STRAIGHT_RATE))]}.get(family, [])
+    ] + {
+        "operator": [(ORACLE, lambda a: oracle_probabilities(scene, a.states, a.decisions))],
+        "straight": [
+            (ORACLE, lambda a: straight_oracle_probabilities(scene, a.p, a.q, a.twists, KINDS, dt=1.0 / STRAIGHT_RATE))
+        ],
+    }.get(family, [])
 
 
 # --- measures ---
@@ -324,7 +354,7 @@ def measures(probs: list[np.ndarray], approaches: list[Approach]) -> dict[str, f
     right_at: dict[float, list[float]] = {f: [] for f in (0.25, 0.5, 0.75)}
     for pr, a in zip(probs, approaches):
         w = a.weights()
-        t = np.concatenate([[0.0], np.cumsum(w)])[:-1]           # time of each command
+        t = np.concatenate([[0.0], np.cumsum(w)])[:-1]  # time of each command
         true = pr[:, a.goal]
         below = np.flatnonzero(true <= 0.5)
         if len(below) and below[-1] == len(true) - 1:
@@ -339,20 +369,31 @@ def measures(probs: list[np.ndarray], approaches: list[Approach]) -> dict[str, f
         for f in right_at:
             k = min(int(np.searchsorted(t, f * w.sum())), len(t) - 1)
             right_at[f].append(int(np.argmax(pr[k])) == a.goal)
-    return {"stable_s": float(np.mean(stable)), "never": never, "wrong": wrong_s / total_s,
-            "log_p": log_num / total_s, **{f"right_{round(f * 100)}": float(np.mean(v)) for f, v in right_at.items()},
-            "approaches": len(approaches)}
+    return {
+        "stable_s": float(np.mean(stable)),
+        "never": never,
+        "wrong": wrong_s / total_s,
+        "log_p": log_num / total_s,
+        **{f"right_{round(f * 100)}": float(np.mean(v)) for f, v in right_at.items()},
+        "approaches": len(approaches),
+    }
 
 
 def table(family: str, rows: list[tuple[str, dict]]) -> str:
     n = rows[0][1]["approaches"]
-    lines = [f"{family} ({n} approaches)", "",
-             "| method | time until the true goal is above 0.5 and stays | share of the trial a wrong goal is above 0.5 "
-             "| mean log p(true goal) | argmax right at 25 / 50 / 75 % of the approach |", "|---|---|---|---|---|"]
+    lines = [
+        f"{family} ({n} approaches)",
+        "",
+        "| method | time until the true goal is above 0.5 and stays | share of the trial a wrong goal is above 0.5 "
+        "| mean log p(true goal) | argmax right at 25 / 50 / 75 % of the approach |",
+        "|---|---|---|---|---|",
+    ]
     for name, m in rows:
         never = f" ({m['never']} never)" if m["never"] else ""
-        lines.append(f"| {name} | {m['stable_s']:.2f} s{never} | {100 * m['wrong']:.1f} % | {m['log_p']:.2f} | "
-                     f"{m['right_25']:.2f} / {m['right_50']:.2f} / {m['right_75']:.2f} |")
+        lines.append(
+            f"| {name} | {m['stable_s']:.2f} s{never} | {100 * m['wrong']:.1f} % | {m['log_p']:.2f} | "
+            f"{m['right_25']:.2f} / {m['right_50']:.2f} / {m['right_75']:.2f} |"
+        )
     return "\n".join(lines)
 
 
@@ -361,8 +402,10 @@ def families(scene: Scene, small: bool, calibration: bool) -> dict[str, list[App
     n_op, n_st = (2, 1) if small else (EVAL_OPERATOR_SEEDS, EVAL_STRAIGHT_SEEDS)
     if calibration:
         n_op = 1 if small else EVAL_OPERATOR_SEEDS
-        return {"operator": operator_family(scene, range(CAL_OPERATOR_SEED0, CAL_OPERATOR_SEED0 + n_op)),
-                "straight": straight_family(scene, range(CAL_STRAIGHT_SEED0, CAL_STRAIGHT_SEED0 + n_st))}
+        return {
+            "operator": operator_family(scene, range(CAL_OPERATOR_SEED0, CAL_OPERATOR_SEED0 + n_op)),
+            "straight": straight_family(scene, range(CAL_STRAIGHT_SEED0, CAL_STRAIGHT_SEED0 + n_st)),
+        }
     return {"operator": operator_family(scene, range(n_op)), "straight": straight_family(scene, range(n_st))}
 
 
@@ -381,16 +424,23 @@ def main(argv: list[str] | None = None) -> int:
         evaluation["recorded"] = recorded
     calibration = families(scene, args.small, calibration=True)
     # Each family's baselines are fitted on its own calibration approaches (recorded: on both).
-    fits = {family: fit_baselines(scene, calibration.get(family, calibration["operator"] + calibration["straight"]))
-            for family in evaluation}
+    fits = {
+        family: fit_baselines(scene, calibration.get(family, calibration["operator"] + calibration["straight"]))
+        for family in evaluation
+    }
     generated = time.perf_counter() - t0
     report: dict[str, Any] = {"fitted": fits, "families": {}}
     for family, approaches in evaluation.items():
-        rows = [(name, measures([fn(a) for a in approaches], approaches)) for name, fn in estimators(scene, fits[family], family)]
+        rows = [
+            (name, measures([fn(a) for a in approaches], approaches))
+            for name, fn in estimators(scene, fits[family], family)
+        ]
         report["families"][family] = rows
         print(table(family, rows), end="\n\n", flush=True)
-    print(f"calibration approaches: {len(calibration['operator'])} operator, {len(calibration['straight'])} straight; "
-          f"generated in {generated:.1f} s, total {time.perf_counter() - t0:.1f} s")
+    print(
+        f"calibration approaches: {len(calibration['operator'])} operator, {len(calibration['straight'])} straight; "
+        f"generated in {generated:.1f} s, total {time.perf_counter() - t0:.1f} s"
+    )
     if args.json:
         with open(args.json, "w") as f:
             json.dump(report, f, indent=1)

@@ -60,9 +60,19 @@ def measure_pair(samples: int) -> tuple[np.ndarray, np.ndarray]:
     """(raw zenoh ping-pong, UserCommand -> RobotCommand), microseconds, ``samples`` each, in one
     run of the rig's processes."""
     with RigProcesses(rig=f"bench{free_port()}", services=("robot_sim", "inference", "arbiter")) as procs:
-        pong = spawn([sys.executable, str(Path(__file__).with_name("pong.py")), "--rig", procs.rig,
-                      "--connect", procs.endpoint, "--log-level", "WARNING"],
-                     env={**os.environ, "PYTHONPATH": str(ROOT)})
+        pong = spawn(
+            [
+                sys.executable,
+                str(Path(__file__).with_name("pong.py")),
+                "--rig",
+                procs.rig,
+                "--connect",
+                procs.endpoint,
+                "--log-level",
+                "WARNING",
+            ],
+            env={**os.environ, "PYTHONPATH": str(ROOT)},
+        )
         try:
             opts = SessionOptions(rig=procs.rig, connect=(procs.endpoint,), listen=("tcp/127.0.0.1:0",))
             with Node("input", opts) as node:
@@ -72,8 +82,13 @@ def measure_pair(samples: int) -> tuple[np.ndarray, np.ndarray]:
                     time.sleep(0.05)
                 time.sleep(1.0)
                 raw = measure(node, Topic.BENCH_PING, Topic.BENCH_PONG, samples, lambda m, s: m.seq == s)
-                rig = measure(node, Topic.USER_COMMAND, Topic.ROBOT_COMMAND, samples,
-                              lambda m, s: isinstance(m, RobotCommand) and m.user_seq == s)
+                rig = measure(
+                    node,
+                    Topic.USER_COMMAND,
+                    Topic.ROBOT_COMMAND,
+                    samples,
+                    lambda m, s: isinstance(m, RobotCommand) and m.user_seq == s,
+                )
         finally:
             pong.send_signal(signal.SIGTERM)
             pong.wait(5)
@@ -92,9 +107,16 @@ def run(quick: bool) -> list[Row]:
     rows = []
     for q in (50, 99):
         r, z = float(np.percentile(rig, q)), float(np.percentile(raw, q))
-        rows.append(Row(f"UserCommand -> RobotCommand, p{q}", r, "us", target=TARGET_US,
-                        baseline=f"raw zenoh round trip p{q} {number(z)} us; x{number(r / z)}",
-                        note=f"input -> arbiter -> robot_sim's key, across processes; n = {len(rig)}"))
+        rows.append(
+            Row(
+                f"UserCommand -> RobotCommand, p{q}",
+                r,
+                "us",
+                target=TARGET_US,
+                baseline=f"raw zenoh round trip p{q} {number(z)} us; x{number(r / z)}",
+                note=f"input -> arbiter -> robot_sim's key, across processes; n = {len(rig)}",
+            )
+        )
     return rows
 
 
@@ -105,8 +127,10 @@ def main() -> int:
     raw, rig = measure_pair(args.samples)
     for name, v in (("raw zenoh ping-pong (2 hops)", raw), ("UserCommand -> RobotCommand", rig)):
         print(f"{name:30s} n={len(v):5d}  p50 {np.percentile(v, 50):7.0f} us  p99 {np.percentile(v, 99):7.0f} us")
-    print(f"{'ratio rig / raw':30s}          p50 {np.percentile(rig, 50) / np.percentile(raw, 50):7.2f}     "
-          f"p99 {np.percentile(rig, 99) / np.percentile(raw, 99):7.2f}")
+    print(
+        f"{'ratio rig / raw':30s}          p50 {np.percentile(rig, 50) / np.percentile(raw, 50):7.2f}     "
+        f"p99 {np.percentile(rig, 99) / np.percentile(raw, 99):7.2f}"
+    )
     return 0
 
 

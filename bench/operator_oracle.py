@@ -65,8 +65,9 @@ class LoggedOperator(SimulatedOperator):
 class _Hypothesis(SimulatedOperator):
     """The operator heading for one given grasp, pressing what it is told, scoring each decision."""
 
-    def __init__(self, scene: Scene, config: OperatorConfig, object_id: str, grasp_index: int,
-                 observed: dict[int, Decision]) -> None:
+    def __init__(
+        self, scene: Scene, config: OperatorConfig, object_id: str, grasp_index: int, observed: dict[int, Decision]
+    ) -> None:
         super().__init__(scene, config, seed=0)
         self.instruct(object_id)
         self._use_grasp(self._objects[object_id].grasps[grasp_index], 0)
@@ -111,8 +112,9 @@ class _Hypothesis(SimulatedOperator):
         self._take(action, fractions, t)
 
 
-def hypotheses(scene: Scene, states: list[RobotState], decisions: list[tuple[int, Decision]],
-               config: OperatorConfig | None = None) -> Iterator[tuple[list[_Hypothesis], np.ndarray]]:
+def hypotheses(
+    scene: Scene, states: list[RobotState], decisions: list[tuple[int, Decision]], config: OperatorConfig | None = None
+) -> Iterator[tuple[list[_Hypothesis], np.ndarray]]:
     """Every grasp's hypothesis (scene order) and the log prior of each, advanced through
     ``states`` one at a time: yields after each state."""
     config = config or OperatorConfig()
@@ -125,8 +127,9 @@ def hypotheses(scene: Scene, states: list[RobotState], decisions: list[tuple[int
         yield hyps, log_prior
 
 
-def oracle_probabilities(scene: Scene, states: list[RobotState], decisions: list[tuple[int, Decision]],
-                         config: OperatorConfig | None = None) -> np.ndarray:
+def oracle_probabilities(
+    scene: Scene, states: list[RobotState], decisions: list[tuple[int, Decision]], config: OperatorConfig | None = None
+) -> np.ndarray:
     """(T, G) object probabilities after each of ``states`` (the states the operator answered,
     in order) given its ``decisions`` (LoggedOperator.decisions of that approach)."""
     goal_of = np.array([g for g, obj in enumerate(scene.objects) for _ in obj.grasps])

@@ -30,13 +30,20 @@ from bench.table import Row, format_table  # noqa: E402
 AIM_MIN = 20.0
 
 
-def run(quick: bool) -> list[Row]:
-    args = (["--participants", "6,9", "--studies", "20", "--pool", "6", "--objects", "A"] if quick else [])
-    with tempfile.TemporaryDirectory(prefix="sc-bench-power-") as tmp:
+def run(quick: bool, keep: str | None = None) -> list[Row]:
+    """The row; ``keep``: a folder for the run's results (power.json, the figure), else a temporary one."""
+    args = ["--participants", "6,9", "--studies", "20", "--pool", "6", "--objects", "A"] if quick else []
+    with tempfile.TemporaryDirectory(prefix="sc-bench-power-") as scratch:
+        tmp = keep or scratch
         before = resource.getrusage(resource.RUSAGE_CHILDREN)
         t0 = time.monotonic()
-        subprocess.run([sys.executable, "-m", "rig", "power", *args, "--out", tmp], cwd=ROOT, check=True,
-                       env=dict(os.environ, PYTHONPATH=str(ROOT)), stdout=sys.stderr)
+        subprocess.run(
+            [sys.executable, "-m", "rig", "power", *args, "--out", tmp],
+            cwd=ROOT,
+            check=True,
+            env=dict(os.environ, PYTHONPATH=str(ROOT)),
+            stdout=sys.stderr,
+        )
         wall = time.monotonic() - t0
         after = resource.getrusage(resource.RUSAGE_CHILDREN)
         summary = json.loads((Path(tmp) / "power.json").read_text())
@@ -47,17 +54,29 @@ def run(quick: bool) -> list[Row]:
     cores = os.cpu_count() or 1
     # CPU per pool participant, generously: the whole run's CPU over the pool (the studies' analyses included).
     fresh_min = cpu / pool * fresh_participants / cores / 60
-    label = "rig power (N=" + ",".join(map(str, s["participants"])) + f"; {s['studies']} studies; pool {s['pool_per_condition']}/condition)"
-    return [Row(label, wall / 60, "min", target=None if quick else AIM_MIN,
-                baseline=f"fresh studies ~{fresh_min:.0f} min, x{fresh_min / (wall / 60):.0f}",
-                note=f"{pool} pool participants, {cpu:.0f} CPU s on {cores} cores")]
+    label = (
+        "rig power (N="
+        + ",".join(map(str, s["participants"]))
+        + f"; {s['studies']} studies; pool {s['pool_per_condition']}/condition)"
+    )
+    return [
+        Row(
+            label,
+            wall / 60,
+            "min",
+            target=None if quick else AIM_MIN,
+            baseline=f"fresh studies ~{fresh_min:.0f} min, x{fresh_min / (wall / 60):.0f}",
+            note=f"{pool} pool participants, {cpu:.0f} CPU s on {cores} cores",
+        )
+    ]
 
 
 def main() -> int:
     p = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     p.add_argument("--quick", action="store_true", help="a small run: it runs, the number is not the figure")
+    p.add_argument("--out", default=None, help="keep the run's results here (power.json, power.png); a new folder")
     args = p.parse_args()
-    print(format_table(run(args.quick)))
+    print(format_table(run(args.quick, args.out)))
     return 0
 
 

@@ -39,8 +39,11 @@ FRESH_SEED = 7_000_000
 
 def _fresh_study(job: tuple[int, int, tuple[str, ...]]) -> dict:
     n, study, objects = job
-    entries = [run_pool_entry(FRESH_SEED + study, PoolKey(c, j), FITTED, objects, 60.0)
-               for c in CONDITIONS for j in range(n // 3)]
+    entries = [
+        run_pool_entry(FRESH_SEED + study, PoolKey(c, j), FITTED, objects, 60.0)
+        for c in CONDITIONS
+        for j in range(n // 3)
+    ]
     return study_outcome(entries)
 
 
@@ -55,12 +58,36 @@ def main() -> int:
     with ProcessPoolExecutor(os.cpu_count() or 1) as pool:
         fresh = list(pool.map(_fresh_study, [(args.participants, i, objects) for i in range(args.studies)]))
     with tempfile.TemporaryDirectory(prefix="sc-fresh-") as tmp:
-        subprocess.run([sys.executable, "-m", "rig", "power", "--participants", str(args.participants), "--studies",
-                        str(args.studies), "--pool", str(args.pool), "--objects", args.objects, "--out", tmp],
-                       cwd=ROOT, env=dict(os.environ, PYTHONPATH=str(ROOT)), check=True, stdout=sys.stderr)
-        drawn = {t["name"]: t["by_n"][str(args.participants)] for t in json.loads((Path(tmp) / "power.json").read_text())["tests"]}
-    print(f"N = {args.participants}, {args.studies} studies each; pool {args.pool} per condition, "
-          f"objects {args.objects}\n")
+        subprocess.run(
+            [
+                sys.executable,
+                "-m",
+                "rig",
+                "power",
+                "--participants",
+                str(args.participants),
+                "--studies",
+                str(args.studies),
+                "--pool",
+                str(args.pool),
+                "--objects",
+                args.objects,
+                "--out",
+                tmp,
+            ],
+            cwd=ROOT,
+            env=dict(os.environ, PYTHONPATH=str(ROOT)),
+            check=True,
+            stdout=sys.stderr,
+        )
+        drawn = {
+            t["name"]: t["by_n"][str(args.participants)]
+            for t in json.loads((Path(tmp) / "power.json").read_text())["tests"]
+        }
+    print(
+        f"N = {args.participants}, {args.studies} studies each; pool {args.pool} per condition, "
+        f"objects {args.objects}\n"
+    )
     print("| test | fresh studies | drawn from the pool | difference / SE |\n|---|---|---|---|")
     for test in PAPER_TESTS:
         hits = sum(significant(o[test.name], 0.05) for o in fresh)
@@ -69,8 +96,10 @@ def main() -> int:
         d = drawn[test.name]
         se = math.sqrt(pf * (1 - pf) / len(fresh) + d["mc_se"] ** 2 + d["pool_se"] ** 2)
         z = (d["power"] - pf) / se if se > 0 else 0.0
-        print(f"| {test.name} | {pf:.2f} [{lo:.2f}, {hi:.2f}] "
-              f"| {d['power']:.2f} [{d['lo']:.2f}, {d['hi']:.2f}] | {z:+.1f} |")
+        print(
+            f"| {test.name} | {pf:.2f} [{lo:.2f}, {hi:.2f}] "
+            f"| {d['power']:.2f} [{d['lo']:.2f}, {d['hi']:.2f}] | {z:+.1f} |"
+        )
     return 0
 
 

@@ -38,18 +38,24 @@ def tables(results: dict) -> str:
     for measure in results["measures"].values():
         for effect in _EFFECTS:
             paper = measure["paper"].get(effect)
-            out.append(f"| {measure['label']} | {effect} | {_f(measure['anova'][effect])} | "
-                       f"{_f(paper) if paper else '-'} |")
+            out.append(
+                f"| {measure['label']} | {effect} | {_f(measure['anova'][effect])} | {_f(paper) if paper else '-'} |"
+            )
     out += ["", "| measure | level | rig M (SD) | paper M (SD) |", "|---|---|---|---|"]
     for measure in results["measures"].values():
         for factor in ("controller", "visualization"):
             for level in measure["levels"][factor]:
                 paper = level.get("paper") or {}
-                out.append(f"| {measure['label']} | {_level_name(level['level'])} | {_m_sd(level['M'], level['SD'])} | "
-                           f"{_m_sd(paper.get('M'), paper.get('SD'))} |")
+                out.append(
+                    f"| {measure['label']} | {_level_name(level['level'])} | {_m_sd(level['M'], level['SD'])} | "
+                    f"{_m_sd(paper.get('M'), paper.get('SD'))} |"
+                )
     failures, cronbach = results["failures"], results["cronbach"]
-    out += ["", f"Grasp failures, one-way ANOVA across conditions: {_f(failures)} (paper: {_f(failures['paper'])}).",
-            f"Cronbach's alpha of the predictability items: {cronbach['alpha']:.2f} (paper {cronbach['paper']})."]
+    out += [
+        "",
+        f"Grasp failures, one-way ANOVA across conditions: {_f(failures)} (paper: {_f(failures['paper'])}).",
+        f"Cronbach's alpha of the predictability items: {cronbach['alpha']:.2f} (paper {cronbach['paper']}).",
+    ]
     return "\n".join(out)
 
 

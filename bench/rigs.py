@@ -56,8 +56,9 @@ class LiveRig:
     """One real-time rig's processes and a study node here running its trials back to back."""
 
     def __init__(self, index: int, alpha: float) -> None:
-        self.procs = RigProcesses(rig=f"rigs{index}x{int(time.time() * 1000) % 10**7}",
-                                  extra={"input": ["--seed", str(index)]}).start()
+        self.procs = RigProcesses(
+            rig=f"rigs{index}x{int(time.time() * 1000) % 10**7}", extra={"input": ["--seed", str(index)]}
+        ).start()
         opts = SessionOptions(rig=self.procs.rig, connect=(self.procs.endpoint,), listen=("tcp/127.0.0.1:0",))
         self.node = Node("study", opts)
         self.orch = Orchestrator(self.node, load_scene())
@@ -156,19 +157,35 @@ def sustained(steps: list[Step], limit: float) -> int:
 
 def run(quick: bool, budget_s: float | None = None) -> list[Row]:
     """The suite's rows: rigs sustained, and the missed ticks with one rig."""
-    settings = RigsSettings(window_s=3.0, settle_s=1.0, max_rigs=2, budget_s=budget_s or 40.0) if quick else \
-        RigsSettings(budget_s=budget_s or 120.0)
+    settings = (
+        RigsSettings(window_s=3.0, settle_s=1.0, max_rigs=2, budget_s=budget_s or 40.0)
+        if quick
+        else RigsSettings(budget_s=budget_s or 120.0)
+    )
     steps, why = measure(settings)
     n = sustained(steps, settings.limit)
     counts = ", ".join(f"{s.rigs}: {100 * s.worst:.2f} %" for s in steps)
-    reason = {"missed": f"stopped at the first count with a rig at >= {100 * settings.limit:g} %",
-              "max_rigs": f"stopped at {settings.max_rigs} rigs, the most tried: at least {n}",
-              "budget": f"stopped by the time budget: at least {n}"}[why]
-    return [Row("real-time rigs sustained at 100 Hz with < 1 % missed ticks", n, "rigs",
-                baseline=f"worst rig's missed ticks by rigs running: {counts}",
-                note=f"each rig 4 processes + trials back to back; {settings.window_s:g} s window; {reason}"),
-            Row("robot_sim missed ticks, one real-time rig", 100 * steps[0].worst, "%", target=100 * settings.limit,
-                note=f"slots of the 100 Hz clock with no tick, over {settings.window_s:g} s of trials")]
+    reason = {
+        "missed": f"stopped at the first count with a rig at >= {100 * settings.limit:g} %",
+        "max_rigs": f"stopped at {settings.max_rigs} rigs, the most tried: at least {n}",
+        "budget": f"stopped by the time budget: at least {n}",
+    }[why]
+    return [
+        Row(
+            "real-time rigs sustained at 100 Hz with < 1 % missed ticks",
+            n,
+            "rigs",
+            baseline=f"worst rig's missed ticks by rigs running: {counts}",
+            note=f"each rig 4 processes + trials back to back; {settings.window_s:g} s window; {reason}",
+        ),
+        Row(
+            "robot_sim missed ticks, one real-time rig",
+            100 * steps[0].worst,
+            "%",
+            target=100 * settings.limit,
+            note=f"slots of the 100 Hz clock with no tick, over {settings.window_s:g} s of trials",
+        ),
+    ]
 
 
 def main() -> int:
@@ -182,8 +199,10 @@ def main() -> int:
     steps, why = measure(settings)
     for step in steps:
         print(f"{step.rigs} rig(s): missed ticks per rig " + ", ".join(f"{100 * m:.2f} %" for m in step.missed))
-    print(f"sustained at 100 Hz with < {100 * settings.limit:g} % missed ticks: {sustained(steps, settings.limit)} "
-          f"rig(s) (stopped: {why})")
+    print(
+        f"sustained at 100 Hz with < {100 * settings.limit:g} % missed ticks: {sustained(steps, settings.limit)} "
+        f"rig(s) (stopped: {why})"
+    )
     return 0
 
 

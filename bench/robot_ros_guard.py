@@ -52,8 +52,10 @@ def main(argv: list[str] | None = None) -> int:
     pressed = _times(arm, guard, (0.0, 0.0, -0.18, 0.0, 0.0, 0.0), args.checks)
     for name, values in (("free twist", free), ("pressed into the table", pressed)):
         q = statistics.quantiles(values, n=100)
-        print(f"robot_ros guard, {name}: median {statistics.median(values):.0f} us, p99 {q[98]:.0f} us "
-              f"({args.checks} checks; the controller's period is 10000 us)")
+        print(
+            f"robot_ros guard, {name}: median {statistics.median(values):.0f} us, p99 {q[98]:.0f} us "
+            f"({args.checks} checks; the controller's period is 10000 us)"
+        )
     return 0
 
 

@@ -79,10 +79,20 @@ def measure_ticks(ticks: int) -> TickFigures:
         step_us.append((t1 - t0) * 1e6)
         encode_us.append((t2 - t1) * 1e6)
         total_us.append((t2 - t0) * 1e6)
-    times = {"step (IK + integrate + state)": step_us, "encode RobotState": encode_us, "tick total": total_us,
-             "step against the table": boundary_cost(max(100, ticks // 10))}
-    return TickFigures(sim.dt * 1e6, sim.config.rate_hz, times, size, sim.rejected_commands,
-                       np.round(result.state.gripper_pose.position, 3).tolist())
+    times = {
+        "step (IK + integrate + state)": step_us,
+        "encode RobotState": encode_us,
+        "tick total": total_us,
+        "step against the table": boundary_cost(max(100, ticks // 10)),
+    }
+    return TickFigures(
+        sim.dt * 1e6,
+        sim.config.rate_hz,
+        times,
+        size,
+        sim.rejected_commands,
+        np.round(result.state.gripper_pose.position, 3).tolist(),
+    )
 
 
 def tick_cost(ticks: int) -> None:
@@ -90,8 +100,10 @@ def tick_cost(ticks: int) -> None:
     print(f"robot_sim tick cost over {ticks} ticks (budget {f.budget_us:.0f} us at {f.rate_hz:.0f} Hz)")
     for name in f.times_us:
         med, p99 = f.percentiles(name)
-        print(f"  {name:30s} median {med:7.1f} us  p99 {p99:7.1f} us  "
-              f"({100 * med / f.budget_us:.1f} % / {100 * p99 / f.budget_us:.1f} % of budget)")
+        print(
+            f"  {name:30s} median {med:7.1f} us  p99 {p99:7.1f} us  "
+            f"({100 * med / f.budget_us:.1f} % / {100 * p99 / f.budget_us:.1f} % of budget)"
+        )
     print(f"  RobotState payload {f.payload_bytes} bytes; rejected {f.rejected}; gripper moved to {f.final_position}")
 
 
@@ -100,14 +112,24 @@ def run(quick: bool) -> list[Row]:
     against the tick's budget."""
     f = measure_ticks(300 if quick else 3000)
     rows = []
-    for name, label in (("tick total", "robot_sim: one tick"), ("step against the table", "robot_sim: a tick cut at the table")):
+    for name, label in (
+        ("tick total", "robot_sim: one tick"),
+        ("step against the table", "robot_sim: a tick cut at the table"),
+    ):
         med, p99 = f.percentiles(name)
         for stat, value in (("median", med), ("p99", p99)):
-            rows.append(Row(f"{label}, {stat}", value, "us", target=f.budget_us,
-                            baseline=f"{100 * value / f.budget_us:.1f} % of the {f.budget_us:.0f} us tick at "
-                                     f"{f.rate_hz:.0f} Hz",
-                            note=f"IK + limits + integration{' + encode' if name == 'tick total' else ''}, "
-                                 f"{len(f.times_us[name])} ticks"))
+            rows.append(
+                Row(
+                    f"{label}, {stat}",
+                    value,
+                    "us",
+                    target=f.budget_us,
+                    baseline=f"{100 * value / f.budget_us:.1f} % of the {f.budget_us:.0f} us tick at "
+                    f"{f.rate_hz:.0f} Hz",
+                    note=f"IK + limits + integration{' + encode' if name == 'tick total' else ''}, "
+                    f"{len(f.times_us[name])} ticks",
+                )
+            )
     return rows
 
 
@@ -179,14 +201,18 @@ def extents(seeds: int, alphas: list[float], condition: str) -> None:
     clearance = min(r[2] for r in results)
     ticks = sum(r[3] for r in results)
     ok = sum(r[4] for r in results)
-    print(f"body extents over {len(jobs)} in-process trials ({len(objects)} objects x alphas {alphas} x "
-          f"{seeds} seeds, condition {condition}; {ticks} ticks; {ok} succeeded)")
+    print(
+        f"body extents over {len(jobs)} in-process trials ({len(objects)} objects x alphas {alphas} x "
+        f"{seeds} seeds, condition {condition}; {ticks} ticks; {ok} succeeded)"
+    )
     print(f"  min {np.round(lo, 3).tolist()}  max {np.round(hi, 3).tolist()} (m, base_link)")
     print(f"  lowest point over the table's footprint: {clearance:.3f} m above its top")
     config = SimConfig()
-    print(f"  default workspace box {list(config.workspace_min)} .. {list(config.workspace_max)}: "
-          f"margin below {np.round(lo - config.workspace_min, 3).tolist()}, "
-          f"above {np.round(np.array(config.workspace_max) - hi, 3).tolist()}")
+    print(
+        f"  default workspace box {list(config.workspace_min)} .. {list(config.workspace_max)}: "
+        f"margin below {np.round(lo - config.workspace_min, 3).tolist()}, "
+        f"above {np.round(np.array(config.workspace_max) - hi, 3).tolist()}"
+    )
 
 
 def main() -> None:

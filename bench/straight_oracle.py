@@ -43,9 +43,15 @@ def _is_unit_action(twist: np.ndarray, units: np.ndarray) -> bool:
     return bool(np.any(np.all(np.abs(units - twist) < 1e-12, axis=1)))
 
 
-def straight_oracle_probabilities(scene: Scene, p: np.ndarray, q: np.ndarray, twists: np.ndarray,
-                                  kinds: tuple[tuple[str, float, float], ...],
-                                  actions: ActionSet | None = None, dt: float = 0.02) -> np.ndarray:
+def straight_oracle_probabilities(
+    scene: Scene,
+    p: np.ndarray,
+    q: np.ndarray,
+    twists: np.ndarray,
+    kinds: tuple[tuple[str, float, float], ...],
+    actions: ActionSet | None = None,
+    dt: float = 0.02,
+) -> np.ndarray:
     """(T, G) object probabilities after each command of one noisy straight approach: poses
     ``p`` (T, 3), ``q`` (T, 4) at which ``twists`` (T, 6) were sent every ``dt``; ``kinds``
     the (name, sigma, lapse) the family draws from."""
@@ -53,8 +59,9 @@ def straight_oracle_probabilities(scene: Scene, p: np.ndarray, q: np.ndarray, tw
     units = actions.twists
     gp, gq = grasp_poses(scene)
     goal_of = np.array([g for g, obj in enumerate(scene.objects) for _ in obj.grasps])
-    log_prior_grasp = np.array([-math.log(len(scene.objects) * len(obj.grasps)) for obj in scene.objects
-                                for _ in obj.grasps])
+    log_prior_grasp = np.array(
+        [-math.log(len(scene.objects) * len(obj.grasps)) for obj in scene.objects for _ in obj.grasps]
+    )
     hyps: list[list[Any]] = []  # (grasp, sigma, lapse, phases, log prior)
     for grasp in range(len(gp)):
         for _, sigma, lapse in kinds:
@@ -81,7 +88,7 @@ def straight_oracle_probabilities(scene: Scene, p: np.ndarray, q: np.ndarray, tw
                         break
                 phase += 1
             h[4] = phase
-            if phase == 2:                      # it would have stopped before this command
+            if phase == 2:  # it would have stopped before this command
                 ll[i] += math.log(IMPOSSIBLE)
             elif lapse_only:
                 ll[i] += math.log(lapse / len(units)) if lapse > 0 else math.log(IMPOSSIBLE)

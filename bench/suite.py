@@ -118,12 +118,19 @@ def run_part(name: str, quick: bool, limit_s: float, budget_s: float) -> tuple[l
 
 
 def main(argv: list[str] | None = None) -> int:
-    ap = argparse.ArgumentParser(prog="python -m bench", description=__doc__.split("\n\n(This")[0],
-                                 formatter_class=argparse.RawDescriptionHelpFormatter)
+    ap = argparse.ArgumentParser(
+        prog="python -m bench",
+        description=__doc__.split("\n\n(This")[0],
+        formatter_class=argparse.RawDescriptionHelpFormatter,
+    )
     ap.add_argument("--quick", action="store_true", help="fewer samples and 1-2 rigs: checks that it runs (CI)")
     ap.add_argument("--only", default="", help=f"comma-separated parts to run (default all: {','.join(PARTS)})")
-    ap.add_argument("--budget", type=float, default=None,
-                    help=f"wall time of the whole suite, s (default {BUDGET_S:g}; {QUICK_BUDGET_S:g} with --quick)")
+    ap.add_argument(
+        "--budget",
+        type=float,
+        default=None,
+        help=f"wall time of the whole suite, s (default {BUDGET_S:g}; {QUICK_BUDGET_S:g} with --quick)",
+    )
     args = ap.parse_args(argv)
     names = [n for n in args.only.split(",") if n] or list(PARTS)
     unknown = [n for n in names if n not in PARTS]
@@ -147,8 +154,10 @@ def main(argv: list[str] | None = None) -> int:
             failed.append(name)
     print(format_table(rows))
     took = time.monotonic() - t0
-    print(f"\n{len(names)} parts in {took:.0f} s{' (--quick)' if args.quick else ''}"
-          + (f"; FAILED: {', '.join(failed)}" if failed else ""))
+    print(
+        f"\n{len(names)} parts in {took:.0f} s{' (--quick)' if args.quick else ''}"
+        + (f"; FAILED: {', '.join(failed)}" if failed else "")
+    )
     return 1 if failed else 0
 
 

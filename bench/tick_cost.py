@@ -53,7 +53,7 @@ def _first_trials(plan: ParticipantPlan, trials: int | None) -> ParticipantPlan:
         return plan
     rounds: list[Round] = []
     for rnd in plan.rounds:
-        objects = rnd.objects[:max(0, trials - sum(len(r.objects) for r in rounds))]
+        objects = rnd.objects[: max(0, trials - sum(len(r.objects) for r in rounds))]
         if objects:
             rounds.append(dataclasses.replace(rnd, objects=objects))
     return dataclasses.replace(plan, rounds=tuple(rounds))
@@ -84,12 +84,14 @@ def _instrument(spent: dict[str, int]) -> None:
                 spent[core] += took
                 if stack:
                     spent[stack[-1]] -= took
+
         return wrapper
 
     def counted(method):
         def wrapper(*args, **kwargs):
             spent["ticks"] += 1
             return method(*args, **kwargs)
+
         return wrapper
 
     for core, cls, methods in CORES:

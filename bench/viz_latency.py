@@ -52,16 +52,26 @@ def belief(p_b: float) -> Belief:
     """A belief with goal B at ``p_b`` and the rest spread evenly."""
     rest = (1.0 - p_b) / (len(GOALS) - 1)
     goal_p = [p_b if g == "B" else rest for g in GOALS]
-    grasp_p = [goal_p[GOALS.index(gid.split("/")[0])] / sum(1 for x in GRASPS if x.split("/")[0] == gid.split("/")[0])
-               for gid in GRASPS]
-    return Belief(grasp_ids=GRASPS, grasp_probabilities=grasp_p, goal_ids=GOALS, goal_probabilities=goal_p,
-                  most_likely_goal="B" if p_b >= rest else "A", inferred_goal="B" if p_b > 0.5 else None)
+    grasp_p = [
+        goal_p[GOALS.index(gid.split("/")[0])] / sum(1 for x in GRASPS if x.split("/")[0] == gid.split("/")[0])
+        for gid in GRASPS
+    ]
+    return Belief(
+        grasp_ids=GRASPS,
+        grasp_probabilities=grasp_p,
+        goal_ids=GOALS,
+        goal_probabilities=goal_p,
+        most_likely_goal="B" if p_b >= rest else "A",
+        inferred_goal="B" if p_b > 0.5 else None,
+    )
 
 
 def pct(a: list[float]) -> str:
     x = np.array(a) * 1e3
-    return (f"p50 {np.percentile(x, 50):6.2f} ms   p99 {np.percentile(x, 99):6.2f} ms   "
-            f"max {x.max():6.2f} ms   (n={x.size})")
+    return (
+        f"p50 {np.percentile(x, 50):6.2f} ms   p99 {np.percentile(x, 99):6.2f} ms   "
+        f"max {x.max():6.2f} ms   (n={x.size})"
+    )
 
 
 class WssClient:
@@ -94,8 +104,11 @@ class WssClient:
                     if '"goal"' not in msg.data:
                         continue
                     data = json.loads(msg.data)
-                    if data.get("type") == "holograms" and not data.get("keyframe") and any(
-                            h["ns"] == "goal" and h.get("action", "add") == "add" for h in data["scene"]["items"]):
+                    if (
+                        data.get("type") == "holograms"
+                        and not data.get("keyframe")
+                        and any(h["ns"] == "goal" and h.get("action", "add") == "add" for h in data["scene"]["items"])
+                    ):
                         self.sphere_at.append(time.perf_counter())
 
     def close(self) -> None:
@@ -123,8 +136,10 @@ def measure(samples: int) -> dict[str, list[float]]:
         inference = node("inference")
         inference.announce()  # the arbiter assists only while inference is alive
         sim = node("robot_sim")
-        threads = [threading.Thread(target=arbiter.serve, args=(stop,), daemon=True),
-                   threading.Thread(target=viz.run, args=(stop,), daemon=True)]
+        threads = [
+            threading.Thread(target=arbiter.serve, args=(stop,), daemon=True),
+            threading.Thread(target=viz.run, args=(stop,), daemon=True),
+        ]
 
         def states() -> None:
             pub, k = sim.publisher(Topic.ROBOT_STATE), 1
@@ -142,7 +157,8 @@ def measure(samples: int) -> dict[str, list[float]]:
 
         def on_holograms(msg: HologramScene) -> None:
             if any(h.ns == "goal" and h.action == "add" for h in msg.items) and not any(
-                    h.action == "deleteall" for h in msg.items):
+                h.action == "deleteall" for h in msg.items
+            ):
                 zenoh_at.append(time.perf_counter())
 
         holograms.subscribe(Topic.HOLOGRAMS, on_holograms)
@@ -206,10 +222,16 @@ def run(quick: bool) -> list[Row]:
     for key, where in (("zenoh", "HologramScene on zenoh"), ("wss", "the headset's wss frame")):
         for q in (50, 99):
             v, z = float(np.percentile(m[key], q)), float(np.percentile(m["raw"], q))
-            rows.append(Row(f"Belief crossing 0.5 -> goal sphere, {where}, p{q}", v, "ms",
-                            target=TARGET_MS if key == "wss" else None,
-                            baseline=f"raw zenoh one-way p{q} {number(z)} ms; x{number(v / z)}",
-                            note=f"real arbiter + viz bridge, 100 Hz states, one process; n = {len(m[key])}"))
+            rows.append(
+                Row(
+                    f"Belief crossing 0.5 -> goal sphere, {where}, p{q}",
+                    v,
+                    "ms",
+                    target=TARGET_MS if key == "wss" else None,
+                    baseline=f"raw zenoh one-way p{q} {number(z)} ms; x{number(v / z)}",
+                    note=f"real arbiter + viz bridge, 100 Hz states, one process; n = {len(m[key])}",
+                )
+            )
     return rows
 
 
@@ -223,8 +245,10 @@ def main() -> int:
     print(f"  on zenoh (viz/holograms):   {pct(to_zenoh)}")
     print(f"  on the headset's wss frame: {pct(to_wss)}")
     print(f"  raw zenoh one-way (same run): {pct(raw)}")
-    print(f"  ratio wss / raw at p50: {np.percentile(to_wss, 50) / np.percentile(raw, 50):.1f}x; "
-          f"target p99 < 16.7 ms: {'met' if np.percentile(to_wss, 99) < 16.7e-3 else 'NOT met'}")
+    print(
+        f"  ratio wss / raw at p50: {np.percentile(to_wss, 50) / np.percentile(raw, 50):.1f}x; "
+        f"target p99 < 16.7 ms: {'met' if np.percentile(to_wss, 99) < 16.7e-3 else 'NOT met'}"
+    )
     return 0
 
 

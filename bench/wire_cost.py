@@ -46,13 +46,18 @@ def main() -> None:
     ap.add_argument("--repeat", type=int, default=7, help="batches; the best is kept (default 7)")
     args = ap.parse_args()
     found = samples()
-    for name, msg in (("RobotState", ArmSim(load_scene()).state), ("UserCommand", found[Topic.USER_COMMAND]),
-                      ("Belief", found[Topic.BELIEF])):
+    for name, msg in (
+        ("RobotState", ArmSim(load_scene()).state),
+        ("UserCommand", found[Topic.USER_COMMAND]),
+        ("Belief", found[Topic.BELIEF]),
+    ):
         payload = codec.encode(msg)
         plain = cpu_us(msgspec.msgpack.Decoder(type(msg)).decode, payload, args.n, args.repeat)
         strict = cpu_us(lambda p, cls=type(msg): codec.decode(p, cls), payload, args.n, args.repeat)
-        print(f"{name:12} {len(payload):5d} B  plain {plain:6.2f} us  strict {strict:6.2f} us  "
-              f"(+{strict - plain:.2f} us, x{strict / plain:.2f})")
+        print(
+            f"{name:12} {len(payload):5d} B  plain {plain:6.2f} us  strict {strict:6.2f} us  "
+            f"(+{strict - plain:.2f} us, x{strict / plain:.2f})"
+        )
     counting(found[Topic.USER_COMMAND], args.n, args.repeat)
 
 
@@ -68,8 +73,10 @@ def counting(msg, n: int, repeat: int) -> None:
         payload, cls = codec.encode(msg), type(msg)
         bare = cpu_us(lambda p: (lambda m: None)(codec.decode(p, cls)), payload, n, repeat)
         counted = cpu_us(lambda p: node._deliver(key, p, cls, lambda m: None), payload, n, repeat)
-        print(f"{'delivery':12} {len(payload):5d} B  decode+handler {bare:6.2f} us  with counting {counted:6.2f} us "
-              f"(+{counted - bare:.2f} us)")
+        print(
+            f"{'delivery':12} {len(payload):5d} B  decode+handler {bare:6.2f} us  with counting {counted:6.2f} us "
+            f"(+{counted - bare:.2f} us)"
+        )
     finally:
         node.close()
 

@@ -40,8 +40,17 @@ T = TypeVar("T", bound=Message)
 MAX_PAYLOAD = 1 << 20
 
 #: Why a payload was rejected (the keys of ``TopicStats.rejected``).
-REASONS = ("not_msgpack", "wrong_tag", "wrong_schema", "missing_field", "wrong_type", "out_of_range",
-           "too_large", "invalid_value", "mismatched_lengths")
+REASONS = (
+    "not_msgpack",
+    "wrong_tag",
+    "wrong_schema",
+    "missing_field",
+    "wrong_type",
+    "out_of_range",
+    "too_large",
+    "invalid_value",
+    "mismatched_lengths",
+)
 
 #: Lists that go together on the wire (one entry per id): checked by the strict mirror only, so
 #: a Python constructor may still build a broken message (to test a consumer's own checks).
@@ -57,7 +66,9 @@ def _parallel_check(pairs: tuple[tuple[str, str], ...]):
         for a, b in pairs:
             if len(getattr(self, a)) != len(getattr(self, b)):
                 raise ValueError(f"{_MISMATCH}: {a} has {len(getattr(self, a))}, {b} {len(getattr(self, b))}")
+
     return __post_init__
+
 
 _encoder = msgspec.msgpack.Encoder()
 
@@ -114,9 +125,17 @@ def strict_mirror(cls: type[msgspec.Struct]) -> type[msgspec.Struct]:
         fields.append((name, tp))
     pairs = PARALLEL_LISTS.get(cls.__name__)
     namespace = {"__post_init__": _parallel_check(pairs)} if pairs else None
-    return msgspec.defstruct(f"Strict{cls.__name__}", fields, frozen=True, kw_only=not config.array_like,
-                             array_like=config.array_like, tag=config.tag, tag_field=config.tag_field,
-                             module=__name__, namespace=namespace)
+    return msgspec.defstruct(
+        f"Strict{cls.__name__}",
+        fields,
+        frozen=True,
+        kw_only=not config.array_like,
+        array_like=config.array_like,
+        tag=config.tag,
+        tag_field=config.tag_field,
+        module=__name__,
+        namespace=namespace,
+    )
 
 
 class _Decoders(typing.NamedTuple):
@@ -154,8 +173,13 @@ def classify(error: str) -> str:
         return "missing_field"
     if "length <=" in error:
         return "too_large"
-    if "Expected `int` <=" in error or "Expected `int` >=" in error or "Expected `float` <=" in error \
-            or "Expected `float` >=" in error or "out of range" in error:
+    if (
+        "Expected `int` <=" in error
+        or "Expected `int` >=" in error
+        or "Expected `float` <=" in error
+        or "Expected `float` >=" in error
+        or "out of range" in error
+    ):
         return "out_of_range"
     if error.startswith("Expected"):
         return "wrong_type"

@@ -9,12 +9,18 @@ from typing import Mapping
 __all__ = ["check_range", "check_ranges", "check_bool"]
 
 
-def check_range(name: str, value: object, lo: float, hi: float, *, low_open: bool = False,
-                allowed: str | None = None) -> None:
+def check_range(
+    name: str, value: object, lo: float, hi: float, *, low_open: bool = False, allowed: str | None = None
+) -> None:
     """Raise ValueError unless ``value`` is a finite number in [lo, hi] ((lo, hi] if low_open).
     ``allowed``: the range as the error should state it (e.g. "(0, 10] m/s")."""
-    ok = (isinstance(value, (int, float)) and not isinstance(value, bool) and math.isfinite(value)
-          and (lo < value if low_open else lo <= value) and value <= hi)
+    ok = (
+        isinstance(value, (int, float))
+        and not isinstance(value, bool)
+        and math.isfinite(value)
+        and (lo < value if low_open else lo <= value)
+        and value <= hi
+    )
     if not ok:
         bracket = "(" if low_open else "["
         raise ValueError(f"{name}: {value!r} is outside {allowed or f'{bracket}{lo}, {hi}]'}")

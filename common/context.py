@@ -31,8 +31,20 @@ from common import codec
 from common.keys import ROOT, check_rig
 from common.messages import Condition, Message, ParticipantInfo, Probability, TrialEvent
 
-__all__ = ["StudyContext", "RigFault", "CONTEXT", "FAULT", "context_key", "fault_key", "serve_context", "recover",
-           "RECOVER_ENV", "RESTART_RECOVER_S", "RESTART_GAP", "continue_numbering"]
+__all__ = [
+    "StudyContext",
+    "RigFault",
+    "CONTEXT",
+    "FAULT",
+    "context_key",
+    "fault_key",
+    "serve_context",
+    "recover",
+    "RECOVER_ENV",
+    "RESTART_RECOVER_S",
+    "RESTART_GAP",
+    "continue_numbering",
+]
 
 #: Paths below ``sc/<rig>/``: the orchestrator's context queryable and the rig-fault records.
 CONTEXT, FAULT = "study/context", "study/rig_fault"
@@ -130,10 +142,14 @@ def recover(node, wait_s: float | None = None) -> StudyContext | None:
                     node.log.warning("study context undecodable: %s", str(exc)[:200])
                     continue
                 trial = ctx.trial
-                node.log.info("study context after %.2f s: %s, alpha %s, condition %s, clock at tick %d",
-                              time.monotonic() - start,
-                              f"trial {trial.trial_id} ({trial.object})" if trial else "no trial running",
-                              ctx.alpha, ctx.condition, ctx.tick)
+                node.log.info(
+                    "study context after %.2f s: %s, alpha %s, condition %s, clock at tick %d",
+                    time.monotonic() - start,
+                    f"trial {trial.trial_id} ({trial.object})" if trial else "no trial running",
+                    ctx.alpha,
+                    ctx.condition,
+                    ctx.tick,
+                )
                 return ctx
         if time.monotonic() >= end:
             return None

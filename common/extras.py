@@ -30,5 +30,6 @@ def needs(extra: str, what: str) -> Iterator[None]:
     except ModuleNotFoundError as exc:
         if (exc.name or "").split(".")[0] not in EXTRAS[extra]:
             raise
-        raise MissingExtra(f"{what} needs {exc.name}, which is not installed: pip install '{DIST}[{extra}]'",
-                           name=exc.name) from exc
+        raise MissingExtra(
+            f"{what} needs {exc.name}, which is not installed: pip install '{DIST}[{extra}]'", name=exc.name
+        ) from exc

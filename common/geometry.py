@@ -81,8 +81,9 @@ def quat_angle(qa: np.ndarray, qb: np.ndarray) -> np.ndarray:
     return 2.0 * np.arctan2(np.linalg.norm(r[..., :3], axis=-1), np.abs(r[..., 3]))
 
 
-def pose_distance(pa: np.ndarray, qa: np.ndarray, pb: np.ndarray, qb: np.ndarray,
-                  w_rot: float = DEFAULT_W_ROT) -> np.ndarray:
+def pose_distance(
+    pa: np.ndarray, qa: np.ndarray, pb: np.ndarray, qb: np.ndarray, w_rot: float = DEFAULT_W_ROT
+) -> np.ndarray:
     """dist(a, b) = |p_a - p_b| + w_rot * angle(q_a, q_b) (m). A metric on poses."""
     return np.linalg.norm(np.asarray(pa, float) - pb, axis=-1) + w_rot * quat_angle(qa, qb)
 

@@ -41,7 +41,9 @@ def check(services: Sequence[str], opts, timeout: float) -> tuple[list[str], str
         end = time.monotonic() + timeout
         while missing:
             found = set()
-            for reply in session.liveliness().get(keys.alive_prefix(opts.rig), timeout=max(0.1, end - time.monotonic())):
+            for reply in session.liveliness().get(
+                keys.alive_prefix(opts.rig), timeout=max(0.1, end - time.monotonic())
+            ):
                 if reply.ok is not None:
                     found.add(keys.service_of(str(reply.ok.key_expr)))
             missing = [s for s in missing if s not in found]

@@ -33,9 +33,17 @@ def row(service: str, stats: ServiceStats | None, alive: bool) -> list[str]:
     why = f"{total} (" + ", ".join(f"{r} {n}" for r, n in sorted(rejected.items())) + ")" if total else "0"
     p50 = max((t.latency_p50_us for t in stats.topics), default=0.0)
     p99 = max((t.latency_p99_us for t in stats.topics), default=0.0)
-    return [service, "yes" if alive else "NO", f"{sum(t.received_hz for t in stats.topics):.0f}",
-            f"{sum(t.sent_hz for t in stats.topics):.0f}", why, str(stats.counters.get("coalesced", 0)),
-            str(stats.overruns), f"{p50 / 1e3:.2f}", f"{p99 / 1e3:.2f}"]
+    return [
+        service,
+        "yes" if alive else "NO",
+        f"{sum(t.received_hz for t in stats.topics):.0f}",
+        f"{sum(t.sent_hz for t in stats.topics):.0f}",
+        why,
+        str(stats.counters.get("coalesced", 0)),
+        str(stats.overruns),
+        f"{p50 / 1e3:.2f}",
+        f"{p99 / 1e3:.2f}",
+    ]
 
 
 def rows(latest: dict[str, ServiceStats], alive: frozenset[str], expect: tuple[str, ...] = EXPECTED) -> list[list[str]]:
@@ -48,8 +56,12 @@ def format_health(latest: dict[str, ServiceStats], alive: frozenset[str], expect
     """The table as text, columns aligned."""
     table = [HEADER] + rows(latest, alive, expect)
     widths = [max(len(r[i]) for r in table) for i in range(len(HEADER))]
-    return "\n".join("  ".join(cell.ljust(w) if i in (0, 4) else cell.rjust(w) for i, (cell, w) in
-                               enumerate(zip(r, widths))).rstrip() for r in table)
+    return "\n".join(
+        "  ".join(
+            cell.ljust(w) if i in (0, 4) else cell.rjust(w) for i, (cell, w) in enumerate(zip(r, widths))
+        ).rstrip()
+        for r in table
+    )
 
 
 def missing(latest: dict[str, ServiceStats], alive: frozenset[str], expect: tuple[str, ...] = EXPECTED) -> list[str]:

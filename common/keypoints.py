@@ -37,8 +37,16 @@ def bypassed(p: Sequence[float], kp: Sequence[Sequence[float]], i: int, bypass_r
     return along > 0.0 and lateral <= bypass_radius
 
 
-def advance(p: Sequence[float], q: Sequence[float], kp: Sequence[Sequence[float]], kq: Sequence[Sequence[float]],
-            index: int, tol_m: float, tol_rad: float, bypass_radius: float = DEFAULT_BYPASS_RADIUS) -> int:
+def advance(
+    p: Sequence[float],
+    q: Sequence[float],
+    kp: Sequence[Sequence[float]],
+    kq: Sequence[Sequence[float]],
+    index: int,
+    tol_m: float,
+    tol_rad: float,
+    bypass_radius: float = DEFAULT_BYPASS_RADIUS,
+) -> int:
     """The index of the next unpassed keypoint, starting from ``index`` (never going back).
     ``kp`` (K, 3) and ``kq`` (K, 4): the trajectory's keypoints (arrays or lists of tuples).
     Plain floats (it runs for every grasp on every state): the same operations as the numpy

@@ -19,9 +19,24 @@ from enum import Enum
 
 from common import messages as m
 
-__all__ = ["Topic", "TOPIC_TYPES", "BLOCKING", "key", "rig_wildcard", "alive_key", "alive_prefix", "service_of",
-           "check_rig", "stats_key", "stats_prefix", "stats_service", "STATS_TYPE", "sender_key", "sender_prefix",
-           "sender_of"]
+__all__ = [
+    "Topic",
+    "TOPIC_TYPES",
+    "BLOCKING",
+    "key",
+    "rig_wildcard",
+    "alive_key",
+    "alive_prefix",
+    "service_of",
+    "check_rig",
+    "stats_key",
+    "stats_prefix",
+    "stats_service",
+    "STATS_TYPE",
+    "sender_key",
+    "sender_prefix",
+    "sender_of",
+]
 
 ROOT = "sc"
 _RIG_RE = re.compile(r"^[A-Za-z0-9_\-]+$")
@@ -83,9 +98,18 @@ TOPIC_TYPES: dict[Topic, type[m.Message]] = {
 
 
 #: Topics whose publishers block rather than drop on congestion (see the module docstring).
-BLOCKING: frozenset[Topic] = frozenset({Topic.TRIAL_EVENT, Topic.TRIAL_ACK, Topic.GRASP_EVENT, Topic.PARTICIPANT,
-                                        Topic.SURVEY, Topic.SURVEY_REQUEST, Topic.SURVEY_ANSWER,
-                                        Topic.EXPERIMENTER})
+BLOCKING: frozenset[Topic] = frozenset(
+    {
+        Topic.TRIAL_EVENT,
+        Topic.TRIAL_ACK,
+        Topic.GRASP_EVENT,
+        Topic.PARTICIPANT,
+        Topic.SURVEY,
+        Topic.SURVEY_REQUEST,
+        Topic.SURVEY_ANSWER,
+        Topic.EXPERIMENTER,
+    }
+)
 
 
 def check_rig(rig: str) -> str:
@@ -133,7 +157,7 @@ def stats_service(rig: str, key_expr: str) -> str | None:
     """The service whose stats key ``key_expr`` is, or None when it is not a stats key of ``rig``."""
     prefix = f"{ROOT}/{rig}/stats/"
     if key_expr.startswith(prefix):
-        service = key_expr[len(prefix):]
+        service = key_expr[len(prefix) :]
         if _RIG_RE.match(service):
             return service
     return None

@@ -35,7 +35,15 @@ import numpy as np
 from common.geometry import ActionSet, pose_arrays, pose_distance
 from common.messages import Belief, GraspEvent, RobotState, Scene, UserCommand
 
-__all__ = ["MAX_FAILURES", "TrialMeasures", "TrialLog", "CommandGate", "Pauses", "attempt_overdue", "distance_to_object"]
+__all__ = [
+    "MAX_FAILURES",
+    "TrialMeasures",
+    "TrialLog",
+    "CommandGate",
+    "Pauses",
+    "attempt_overdue",
+    "distance_to_object",
+]
 
 #: The protocol's limit: four failed grasps on an object and it is skipped.
 MAX_FAILURES = 4
@@ -142,9 +150,13 @@ class TrialLog:
             span[0] = state.stamp_ns
         if state.trial_id != self.attempt_id:
             self.attempt_id, self.attempt_start_ns = state.trial_id, state.stamp_ns
-        elif (self.max_attempt_s is not None and state.trial_id not in self._ended and self.success_ns is None
-              and self.attempt_start_ns is not None
-              and attempt_overdue(self.attempt_start_ns, state.stamp_ns, self.max_attempt_s, self.pauses)):
+        elif (
+            self.max_attempt_s is not None
+            and state.trial_id not in self._ended
+            and self.success_ns is None
+            and self.attempt_start_ns is not None
+            and attempt_overdue(self.attempt_start_ns, state.stamp_ns, self.max_attempt_s, self.pauses)
+        ):
             self._end(state.trial_id, state.stamp_ns)
             self.failures += 1  # ran out of time: a failed grasp
 
@@ -230,11 +242,20 @@ class TrialLog:
         secs = lambda t: None if t is None else round(self._trial_time_ns(t) * 1e-9, 3)  # noqa: E731
         acceptance = 100.0 * (1.0 - self.active_ticks / self.input_ticks) if self.input_ticks else 0.0
         return TrialMeasures(
-            object=self.object, alpha=self.alpha, seed=self.seed, success=self.done, failures=self.failures,
-            time_to_grasp_s=secs(self.success_ns), completion_effort=self.effort,
-            acceptance_pct=round(acceptance, 2), time_to_correct_goal_s=secs(self.correct_goal_ns),
-            input_ticks=self.input_ticks, active_ticks=self.active_ticks,
-            mode_switches=self._last_switches - (self._first_switches or 0), grasp=self.grasp)
+            object=self.object,
+            alpha=self.alpha,
+            seed=self.seed,
+            success=self.done,
+            failures=self.failures,
+            time_to_grasp_s=secs(self.success_ns),
+            completion_effort=self.effort,
+            acceptance_pct=round(acceptance, 2),
+            time_to_correct_goal_s=secs(self.correct_goal_ns),
+            input_ticks=self.input_ticks,
+            active_ticks=self.active_ticks,
+            mode_switches=self._last_switches - (self._first_switches or 0),
+            grasp=self.grasp,
+        )
 
 
 @dataclass
@@ -326,8 +347,14 @@ class CommandGate:
                 self.foreign += 1  # the trial's operator answers states; this one answers none
                 return []
             a = self._current
-            live = (a is not None and a.first_ns is not None and a.last_ns is not None and a.end_ns is None
-                    and self._inside(a, a.last_ns) and not self.pauses.paused)
+            live = (
+                a is not None
+                and a.first_ns is not None
+                and a.last_ns is not None
+                and a.end_ns is None
+                and self._inside(a, a.last_ns)
+                and not self.pauses.paused
+            )
             return [cmd] if live else []
         self._answering = True
         if cmd.state_seq < self._newest_seq:
@@ -360,8 +387,9 @@ class CommandGate:
         if attempt.first_ns is None or (attempt.end_ns is not None and stamp_ns >= attempt.end_ns):
             return False
         # The orchestrator's timeout, in the same arithmetic: overdue once more than max_attempt_s.
-        return self.max_attempt_s is None or not attempt_overdue(attempt.first_ns, stamp_ns, self.max_attempt_s,
-                                                                 self.pauses)
+        return self.max_attempt_s is None or not attempt_overdue(
+            attempt.first_ns, stamp_ns, self.max_attempt_s, self.pauses
+        )
 
 
 def attempt_overdue(first_ns: int, stamp_ns: int, max_attempt_s: float, pauses: Pauses | None = None) -> bool:

@@ -188,8 +188,7 @@ class PadState(Message, frozen=True):
     page's clock). ``page``: which page sent it (``participant`` or ``headset``)."""
 
     axes: Annotated[list[Annotated[float, msgspec.Meta(ge=-1.0, le=1.0)]], msgspec.Meta(min_length=4, max_length=4)]
-    buttons: Annotated[list[Annotated[float, msgspec.Meta(ge=0.0, le=1.0)]],
-                       msgspec.Meta(min_length=17, max_length=17)]
+    buttons: Annotated[list[Annotated[float, msgspec.Meta(ge=0.0, le=1.0)]], msgspec.Meta(min_length=17, max_length=17)]
     timestamp_ms: Annotated[float, msgspec.Meta(ge=0.0, le=1e15)] = 0.0
     page: Id = ""
 
@@ -390,8 +389,17 @@ class TrialEvent(Message, frozen=True, kw_only=True):
     (None: the operator keeps its own stream).
     """
 
-    kind: Literal["round_start", "trial_start", "trial_end", "round_end", "skip",
-                  "practice_start", "practice_end", "pause", "resume"]
+    kind: Literal[
+        "round_start",
+        "trial_start",
+        "trial_end",
+        "round_end",
+        "skip",
+        "practice_start",
+        "practice_end",
+        "pause",
+        "resume",
+    ]
     trial_id: Count = 0
     round: Count = 0  # the round's index in the participant's order (from 0)
     object: Id | None = None
@@ -498,8 +506,18 @@ class SurveyAnswers(Message, frozen=True, kw_only=True):
     answers: Annotated[dict[SurveyItemId, Likert], msgspec.Meta(min_length=1, max_length=64)]
 
 
-ExperimenterActionKind = Literal["start_practice", "end_practice", "start_round", "start_trial", "pause", "resume",
-                                 "redo_trial", "skip_object", "reregister_headset", "end_session"]
+ExperimenterActionKind = Literal[
+    "start_practice",
+    "end_practice",
+    "start_round",
+    "start_trial",
+    "pause",
+    "resume",
+    "redo_trial",
+    "skip_object",
+    "reregister_headset",
+    "end_session",
+]
 
 
 class ExperimenterAction(Message, frozen=True, kw_only=True):

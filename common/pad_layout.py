@@ -18,25 +18,55 @@ from typing import Literal
 
 import msgspec
 
-__all__ = ["Control", "Layout", "layout", "MAPPINGS_DIR", "KEYBOARD", "MODE_KEY", "GRIPPER_KEY", "ARROW_KEYS", "AXIS_WORDS"]
+__all__ = [
+    "Control",
+    "Layout",
+    "layout",
+    "MAPPINGS_DIR",
+    "KEYBOARD",
+    "MODE_KEY",
+    "GRIPPER_KEY",
+    "ARROW_KEYS",
+    "AXIS_WORDS",
+]
 
 MAPPINGS_DIR = Path(__file__).resolve().parents[1] / "services" / "input" / "mappings"
 _PAD_NAME = re.compile(r"^[a-z0-9_]{1,32}$")
 
 #: What a signed twist axis means to the participant (base_link: x forward, y left, z up).
-AXIS_WORDS = {"+x": "forward", "-x": "back", "+y": "left", "-y": "right", "+z": "up", "-z": "down",
-              "+roll": "roll +", "-roll": "roll \u2212", "+pitch": "pitch +", "-pitch": "pitch \u2212",
-              "+yaw": "yaw +", "-yaw": "yaw \u2212"}
+AXIS_WORDS = {
+    "+x": "forward",
+    "-x": "back",
+    "+y": "left",
+    "-y": "right",
+    "+z": "up",
+    "-z": "down",
+    "+roll": "roll +",
+    "-roll": "roll \u2212",
+    "+pitch": "pitch +",
+    "-pitch": "pitch \u2212",
+    "+yaw": "yaw +",
+    "-yaw": "yaw \u2212",
+}
 #: evdev axis -> (where it is drawn, its name, the motion that reads low, the one that reads high).
 #: A stick reads low up and left, so its mapped sign is flipped for "up"/"left".
-_AXES = {"ABS_X": ("left_stick", "Left stick", "left", "right"), "ABS_Y": ("left_stick", "Left stick", "up", "down"),
-         "ABS_RX": ("right_stick", "Right stick", "left", "right"),
-         "ABS_RY": ("right_stick", "Right stick", "up", "down"),
-         "ABS_Z": ("l2", "L2 trigger", "", "press"), "ABS_RZ": ("r2", "R2 trigger", "", "press")}
+_AXES = {
+    "ABS_X": ("left_stick", "Left stick", "left", "right"),
+    "ABS_Y": ("left_stick", "Left stick", "up", "down"),
+    "ABS_RX": ("right_stick", "Right stick", "left", "right"),
+    "ABS_RY": ("right_stick", "Right stick", "up", "down"),
+    "ABS_Z": ("l2", "L2 trigger", "", "press"),
+    "ABS_RZ": ("r2", "R2 trigger", "", "press"),
+}
 #: evdev key -> (where it is drawn, its name on a PlayStation pad).
-_BUTTONS = {"BTN_SOUTH": ("cross", "Cross \u2715"), "BTN_EAST": ("circle", "Circle \u25cb"),
-            "BTN_WEST": ("square", "Square \u25a1"), "BTN_NORTH": ("triangle", "Triangle \u25b3"),
-            "BTN_TL": ("l1", "L1"), "BTN_TR": ("r1", "R1")}
+_BUTTONS = {
+    "BTN_SOUTH": ("cross", "Cross \u2715"),
+    "BTN_EAST": ("circle", "Circle \u25cb"),
+    "BTN_WEST": ("square", "Square \u25a1"),
+    "BTN_NORTH": ("triangle", "Triangle \u25b3"),
+    "BTN_TL": ("l1", "L1"),
+    "BTN_TR": ("r1", "R1"),
+}
 _TITLES = {"dualshock4": "DualShock 4", "dualsense": "DualSense"}
 
 #: services/input/keyboard.py's keys: (key for +, key for -, position axis, angular axis).
@@ -103,10 +133,16 @@ def _axis_control(ax: _Axis) -> Control:
         raise ValueError(f"axis {ax.code}: not a control the tutorial can draw ({', '.join(_AXES)})")
     where, name, low, high = _AXES[ax.code]
     if ax.kind == "trigger":  # rests at 0: a press drives the mapped sign
-        return Control(where=where, name=name, kind="trigger", position=_words("", ax.position),
-                       angular=_words("", ax.angular))
-    return Control(where=where, name=f"{name} {low} / {high}", kind="stick",
-                   position=_words(_flip(ax.position), ax.position), angular=_words(_flip(ax.angular), ax.angular))
+        return Control(
+            where=where, name=name, kind="trigger", position=_words("", ax.position), angular=_words("", ax.angular)
+        )
+    return Control(
+        where=where,
+        name=f"{name} {low} / {high}",
+        kind="stick",
+        position=_words(_flip(ax.position), ax.position),
+        angular=_words(_flip(ax.angular), ax.angular),
+    )
 
 
 def _button(code: str, action: str) -> Control:
@@ -121,12 +157,23 @@ def _keyboard() -> Layout:
         arrows = f" (or {ARROW_KEYS[plus]} / {ARROW_KEYS[minus]})" if plus in ARROW_KEYS else ""
         return f"{plus.upper()} / {minus.upper()}{arrows}"
 
-    controls = [Control(where=f"key_{plus}{minus}", name=name(plus, minus), kind="key",
-                        position=_words(f"+{lin}", f"-{lin}"), angular=_words(f"+{ang}", f"-{ang}"))
-                for plus, minus, lin, ang in KEYBOARD]
-    return Layout(pad="keyboard", title="Keyboard", controls=controls,
-                  mode=Control(where="key_m", name="M", kind="key", action=TOGGLE_MODE),
-                  gripper=Control(where="key_space", name="Space", kind="key", action=TOGGLE_GRIPPER))
+    controls = [
+        Control(
+            where=f"key_{plus}{minus}",
+            name=name(plus, minus),
+            kind="key",
+            position=_words(f"+{lin}", f"-{lin}"),
+            angular=_words(f"+{ang}", f"-{ang}"),
+        )
+        for plus, minus, lin, ang in KEYBOARD
+    ]
+    return Layout(
+        pad="keyboard",
+        title="Keyboard",
+        controls=controls,
+        mode=Control(where="key_m", name="M", kind="key", action=TOGGLE_MODE),
+        gripper=Control(where="key_space", name="Space", kind="key", action=TOGGLE_GRIPPER),
+    )
 
 
 @lru_cache(maxsize=16)
@@ -143,5 +190,10 @@ def layout(pad: str) -> Layout:
     except (OSError, msgspec.DecodeError, msgspec.ValidationError) as exc:
         raise ValueError(f"pad {pad!r}: {path} unreadable ({exc})") from exc
     controls = [_axis_control(ax) for ax in mapping.axes if (ax.position, ax.angular) != ("none", "none")]
-    return Layout(pad=pad, title=_TITLES.get(pad, pad), controls=controls,
-                  mode=_button(mapping.mode_button, TOGGLE_MODE), gripper=_button(mapping.gripper_button, TOGGLE_GRIPPER))
+    return Layout(
+        pad=pad,
+        title=_TITLES.get(pad, pad),
+        controls=controls,
+        mode=_button(mapping.mode_button, TOGGLE_MODE),
+        gripper=_button(mapping.gripper_button, TOGGLE_GRIPPER),
+    )

@@ -18,8 +18,25 @@ from __future__ import annotations
 import math
 from collections.abc import Sequence
 
-__all__ = ["Vec3", "Quat", "conj", "mul", "mul_vec", "exp_rotvec", "log", "angle", "angle_between", "dist3",
-           "pose_distance", "tau", "pairwise_sum", "straight_line", "expected_distance", "best_candidate", "reach"]
+__all__ = [
+    "Vec3",
+    "Quat",
+    "conj",
+    "mul",
+    "mul_vec",
+    "exp_rotvec",
+    "log",
+    "angle",
+    "angle_between",
+    "dist3",
+    "pose_distance",
+    "tau",
+    "pairwise_sum",
+    "straight_line",
+    "expected_distance",
+    "best_candidate",
+    "reach",
+]
 
 Vec3 = tuple[float, float, float]
 Quat = tuple[float, float, float, float]
@@ -33,10 +50,12 @@ def mul(a: Quat, b: Quat) -> Quat:
     """Hamilton product a * b."""
     ax, ay, az, aw = a
     bx, by, bz, bw = b
-    return (aw * bx + bw * ax + ay * bz - az * by,
-            aw * by + bw * ay + az * bx - ax * bz,
-            aw * bz + bw * az + ax * by - ay * bx,
-            aw * bw - ax * bx - ay * by - az * bz)
+    return (
+        aw * bx + bw * ax + ay * bz - az * by,
+        aw * by + bw * ay + az * bx - ax * bz,
+        aw * bz + bw * az + ax * by - ay * bx,
+        aw * bw - ax * bx - ay * by - az * bz,
+    )
 
 
 def mul_vec(a: Sequence[float], b: Sequence[float]) -> Quat:
@@ -44,10 +63,12 @@ def mul_vec(a: Sequence[float], b: Sequence[float]) -> Quat:
     numpy's cross product, and aw bw - (av . bv) summed in order."""
     ax, ay, az, aw = a
     bx, by, bz, bw = b
-    return ((aw * bx + bw * ax) + (ay * bz - az * by),
-            (aw * by + bw * ay) + (az * bx - ax * bz),
-            (aw * bz + bw * az) + (ax * by - ay * bx),
-            aw * bw - (ax * bx + ay * by + az * bz))
+    return (
+        (aw * bx + bw * ax) + (ay * bz - az * by),
+        (aw * by + bw * ay) + (az * bx - ax * bz),
+        (aw * bz + bw * az) + (ax * by - ay * bx),
+        aw * bw - (ax * bx + ay * by + az * bz),
+    )
 
 
 def exp_rotvec(w: Sequence[float], dt: float) -> Quat:
@@ -129,8 +150,9 @@ def _saturated(x: float, y: float, z: float, limit: float) -> Vec3:
     return (x, y, z)
 
 
-def straight_line(p: Vec3, kp: Vec3, r: Quat, dt: float, linear_speed: float,
-                  angular_speed: float) -> tuple[float, float, float, float, float, float]:
+def straight_line(
+    p: Vec3, kp: Vec3, r: Quat, dt: float, linear_speed: float, angular_speed: float
+) -> tuple[float, float, float, float, float, float]:
     """The twist from position ``p`` straight to ``kp`` and through the rotation ``r`` still to
     go, each part landing in one ``dt`` when closer than a step at full speed, else saturated
     (assist.straight_line_twist's numbers)."""
@@ -139,17 +161,36 @@ def straight_line(p: Vec3, kp: Vec3, r: Quat, dt: float, linear_speed: float,
     return v + _saturated(rx / dt, ry / dt, rz / dt, angular_speed)
 
 
-def expected_distance(p: Vec3, q: Quat, u: tuple[float, ...], turn: Quat, kps: list[Vec3], kq_conjs: list[Quat],
-                      weights: list[float], dt: float, w_rot: float) -> float:
+def expected_distance(
+    p: Vec3,
+    q: Quat,
+    u: tuple[float, ...],
+    turn: Quat,
+    kps: list[Vec3],
+    kq_conjs: list[Quat],
+    weights: list[float],
+    dt: float,
+    w_rot: float,
+) -> float:
     """sum_x w_x dist(tau((p, q), u), k_x): the pose after holding twist ``u`` for ``dt``
     (``turn`` = exp(w dt), given because fixed candidates reuse it) against each keypoint k_x,
     whose orientations come conjugated (``kq_conjs``: fixed per keypoint, so conjugated once)."""
     return _weighted(weights, _travel(p, u, kps, dt), _turned(q, turn, kq_conjs, w_rot))
 
 
-def best_candidate(p: Vec3, q: Quat, candidates: list[tuple[float, ...]], turns: list[Quat], reaches: list[float],
-                   kps: list[Vec3], kq_conjs: list[Quat], weights: list[float], dt: float, w_rot: float,
-                   now: float) -> tuple[int, float]:
+def best_candidate(
+    p: Vec3,
+    q: Quat,
+    candidates: list[tuple[float, ...]],
+    turns: list[Quat],
+    reaches: list[float],
+    kps: list[Vec3],
+    kq_conjs: list[Quat],
+    weights: list[float],
+    dt: float,
+    w_rot: float,
+    now: float,
+) -> tuple[int, float]:
     """(index, expected distance) of the candidate twist (with its turn) of least
     ``expected_distance``, the first of equal ones, with the same numbers; ``reaches`` are the
     candidates' ``reach``es and ``now`` the expected distance standing still (E before the move,
@@ -186,8 +227,9 @@ def reach(u: tuple[float, ...], dt: float, w_rot: float) -> float:
     |w| dt toward it (the triangle inequality, in position and in angle), so with weights that
     sum to 1, E(u) >= E(still) - (|v| + w_rot |w|) dt. Rounding moves E by ~1e-16 m; the slack
     is 1e-9 (relative and in metres)."""
-    exact = (math.sqrt(u[0] * u[0] + u[1] * u[1] + u[2] * u[2])
-             + w_rot * math.sqrt(u[3] * u[3] + u[4] * u[4] + u[5] * u[5])) * dt
+    exact = (
+        math.sqrt(u[0] * u[0] + u[1] * u[1] + u[2] * u[2]) + w_rot * math.sqrt(u[3] * u[3] + u[4] * u[4] + u[5] * u[5])
+    ) * dt
     return exact * (1.0 + _BOUND_SLACK) + _BOUND_SLACK
 
 

@@ -23,8 +23,17 @@ from common.extras import MissingExtra
 from common.session import SessionOptions, add_session_args, options_from_args
 from common.throttle import Throttle
 
-__all__ = ["RateLoop", "service_main", "stop_on_signals", "setup_logging", "BoundedFormatter", "MAX_LOG_LINE", "one_zenoh_thread",
-           "ZENOH_RUNTIME", "loop_overruns"]
+__all__ = [
+    "RateLoop",
+    "service_main",
+    "stop_on_signals",
+    "setup_logging",
+    "BoundedFormatter",
+    "MAX_LOG_LINE",
+    "one_zenoh_thread",
+    "ZENOH_RUNTIME",
+    "loop_overruns",
+]
 
 #: zenoh's own runtimes (receive, transmit, accept, network) handed over to its application
 #: runtime: one zenoh worker thread per process instead of five. On two cores shared by a rig's
@@ -38,6 +47,7 @@ def one_zenoh_thread() -> None:
     """Set ``ZENOH_RUNTIME`` (unless the user set it) before this process opens its first zenoh
     session: zenoh reads it once, when its runtimes start."""
     os.environ.setdefault("ZENOH_RUNTIME", ZENOH_RUNTIME)
+
 
 Run = Callable[[argparse.Namespace, SessionOptions, threading.Event], None]
 
@@ -60,7 +70,7 @@ class BoundedFormatter(logging.Formatter):
         keep = MAX_LOG_LINE - 40
         head, tail = (keep * 2) // 5, keep - (keep * 2) // 5
         note = f" ... [{len(raw) - keep} bytes cut] ... "
-        return (raw[:head].decode("utf-8", "ignore") + note + raw[len(raw) - tail:].decode("utf-8", "ignore"))
+        return raw[:head].decode("utf-8", "ignore") + note + raw[len(raw) - tail :].decode("utf-8", "ignore")
 
 
 def setup_logging(name: str, level: str = "INFO") -> None:
@@ -108,8 +118,12 @@ class RateLoop:
             if now > deadline:
                 self.overruns += 1
                 if warn.ready():
-                    self.log.warning("loop overrun by %.1f ms (%d overruns in %d ticks)",
-                                     (now - deadline) * 1e3, self.overruns, self.ticks)
+                    self.log.warning(
+                        "loop overrun by %.1f ms (%d overruns in %d ticks)",
+                        (now - deadline) * 1e3,
+                        self.overruns,
+                        self.ticks,
+                    )
                 deadline = now + period
                 continue
             self.stop.wait(deadline - now)
@@ -153,11 +167,17 @@ def _no_op(_signum: int, _frame: object) -> None:
     pipe) instead of killing the process."""
 
 
-def service_main(name: str, description: str, add_args: Callable[[argparse.ArgumentParser], None] | None,
-                 run: Run, argv: Sequence[str] | None = None) -> int:
+def service_main(
+    name: str,
+    description: str,
+    add_args: Callable[[argparse.ArgumentParser], None] | None,
+    run: Run,
+    argv: Sequence[str] | None = None,
+) -> int:
     """Entry point shared by every ``python -m services.<name>``."""
-    parser = argparse.ArgumentParser(prog=f"python -m services.{name}", description=description,
-                                     formatter_class=argparse.RawDescriptionHelpFormatter)
+    parser = argparse.ArgumentParser(
+        prog=f"python -m services.{name}", description=description, formatter_class=argparse.RawDescriptionHelpFormatter
+    )
     if add_args:
         add_args(parser)
     parser.add_argument("--log-level", default="INFO", help="logging level (default INFO)")

@@ -20,8 +20,17 @@ from common.keys import Topic
 from common.messages import Pose, Scene
 from common.service import Node
 
-__all__ = ["DEFAULT_SCENE", "SceneError", "load_scene", "parse_scene", "validate_scene", "serve_scene",
-           "fetch_scene", "resolve_scene", "grasp_ids"]
+__all__ = [
+    "DEFAULT_SCENE",
+    "SceneError",
+    "load_scene",
+    "parse_scene",
+    "validate_scene",
+    "serve_scene",
+    "fetch_scene",
+    "resolve_scene",
+    "grasp_ids",
+]
 
 #: The default scene shipped with the project: a table in front of the Fetch with four
 #: objects A-D (B is the houseplant), 1-3 grasps each.
@@ -40,7 +49,9 @@ class SceneError(ValueError):
 def _check_pose(where: str, pose: Pose) -> None:
     norm = math.sqrt(sum(c * c for c in pose.orientation))
     if abs(norm - 1.0) > 1e-3:
-        raise SceneError(f"{where}: orientation has norm {norm:.4f}, allowed 1 +/- 0.001 (a unit quaternion x, y, z, w)")
+        raise SceneError(
+            f"{where}: orientation has norm {norm:.4f}, allowed 1 +/- 0.001 (a unit quaternion x, y, z, w)"
+        )
     if any(abs(c) > WORKSPACE_M for c in pose.position):
         raise SceneError(f"{where}: position {pose.position} is outside +/-{WORKSPACE_M} m of base_link")
 

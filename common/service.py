@@ -176,8 +176,13 @@ class Node:
     opened elsewhere; the node then leaves closing it to the caller.
     """
 
-    def __init__(self, name: str, opts: SessionOptions, session: zenoh.Session | None = None,
-                 stats_period_s: float | None = STATS_PERIOD_S) -> None:
+    def __init__(
+        self,
+        name: str,
+        opts: SessionOptions,
+        session: zenoh.Session | None = None,
+        stats_period_s: float | None = STATS_PERIOD_S,
+    ) -> None:
         self.name = name
         self.rig = opts.rig
         self.log = logging.getLogger(f"sc.{name}")
@@ -198,7 +203,9 @@ class Node:
         self._senders: Senders | None = None
         self._foreign_logs: dict[str, Throttle] = {}
         self._querier_source: zenoh.SourceInfo | None = None
-        self.closing = False  # set by close(): messages still arriving are dropped, and what a handler raises is not a bug
+        self.closing = (
+            False  # set by close(): messages still arriving are dropped, and what a handler raises is not a bug
+        )
 
     # --- naming ---
     def key(self, topic: Topic) -> str:
@@ -230,6 +237,7 @@ class Node:
         key = self.key(topic)
         self.key_stats(key)
         if only_from is None:
+
             def on_sample(sample: zenoh.Sample) -> None:
                 self._deliver(key, sample.payload.to_bytes(), cls, callback)
         else:
@@ -243,8 +251,12 @@ class Node:
 
         self._entities.append(self.session.declare_subscriber(key, on_sample))
 
-    def subscribe_ordered(self, handlers: dict[Topic, Callable[[Any], object]],
-                          only_from: dict[Topic, str] | None = None, batch_s: float = 0.0) -> None:
+    def subscribe_ordered(
+        self,
+        handlers: dict[Topic, Callable[[Any], object]],
+        only_from: dict[Topic, str] | None = None,
+        batch_s: float = 0.0,
+    ) -> None:
         """Call each topic's handler with its valid messages in the order they arrived, across
         topics: one subscription to the rig's whole key space, taken by one thread. A publisher's
         samples keep their order on the wire (one transmission queue per link), and so they do
@@ -327,8 +339,12 @@ class Node:
         name = f"foreign_{topic.name.lower()}"
         self.counters[name] += 1
         if self._foreign_logs.setdefault(name, Throttle()).ready():
-            self.log.warning("ignored %s from a session that is not the rig's %s (%d so far)",
-                             topic.value, service, self.counters[name])
+            self.log.warning(
+                "ignored %s from a session that is not the rig's %s (%d so far)",
+                topic.value,
+                service,
+                self.counters[name],
+            )
 
     def _decode(self, key: str, payload: bytes, cls: type[T]) -> T | None:
         try:
@@ -337,14 +353,19 @@ class Node:
             self.drops[key] += 1
             self.key_stats(key).reject(exc.reason)
             if self._drop_logs.setdefault(key, Throttle()).ready():
-                self.log.warning("dropped undecodable payload on %s (%d so far; %s): %.300s", key, self.drops[key],
-                                 exc.reason, exc)
+                self.log.warning(
+                    "dropped undecodable payload on %s (%d so far; %s): %.300s", key, self.drops[key], exc.reason, exc
+                )
             return None
 
     # --- queries ---
-    def queryable(self, topic: Topic, handler: Callable[[Any], msgspec.Struct | None],
-                  only_from: str | None = None,
-                  foreign: Callable[[Any], msgspec.Struct | None] | None = None) -> None:
+    def queryable(
+        self,
+        topic: Topic,
+        handler: Callable[[Any], msgspec.Struct | None],
+        only_from: str | None = None,
+        foreign: Callable[[Any], msgspec.Struct | None] | None = None,
+    ) -> None:
         """Answer queries on ``topic``: ``handler`` gets the decoded request (None when the query
         has no payload) and returns the reply message. Undecodable requests are counted and get
         no reply. ``only_from``: requests of other sessions than that service's (common.senders)
@@ -412,11 +433,13 @@ class Node:
         if self._token is None:
             # The sender registration first: a peer that sees this node alive already knows its session.
             self._sender_token = self.session.liveliness().declare_token(
-                keys.sender_key(self.rig, self.name, str(self.session.zid())))
+                keys.sender_key(self.rig, self.name, str(self.session.zid()))
+            )
             self._token = self.session.liveliness().declare_token(keys.alive_key(self.rig, self.name))
             if self._stats_period_s is not None and self._reporter is None:
-                self._reporter = StatsReporter(self.session, self.rig, self.name, self.stats, self.counters,
-                                               loop_overruns, self._stats_period_s)
+                self._reporter = StatsReporter(
+                    self.session, self.rig, self.name, self.stats, self.counters, loop_overruns, self._stats_period_s
+                )
 
     def watch_alive(self, on_change: Callable[[str, bool], None] | None = None) -> AliveSet:
         """Track which services of the rig are alive (history included)."""

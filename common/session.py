@@ -77,16 +77,31 @@ def add_session_args(parser: argparse.ArgumentParser) -> None:
     """Add the connection flags shared by every service to ``parser``."""
     g = parser.add_argument_group("zenoh session (same for every service)")
     g.add_argument("--rig", help="rig namespace: keys are sc/<rig>/... (env SC_RIG; default 'default')")
-    g.add_argument("--mode", choices=MODES,
-                   help="zenoh mode (env SC_MODE; default: the --config file's, else peer)")
-    g.add_argument("--connect", action="append", metavar="ENDPOINT",
-                   help="endpoint to connect to, e.g. tcp/127.0.0.1:7447; repeatable (env SC_CONNECT)")
-    g.add_argument("--listen", action="append", metavar="ENDPOINT",
-                   help="endpoint to listen on, e.g. tcp/0.0.0.0:7447; repeatable (env SC_LISTEN)")
-    g.add_argument("--config", dest="zenoh_config", metavar="FILE",
-                   help="zenoh json5 config file for TLS/auth/ACL; flags apply on top (env SC_ZENOH_CONFIG)")
-    g.add_argument("--multicast", action="store_true", default=None,
-                   help="enable multicast scouting (off by default; env SC_MULTICAST=1)")
+    g.add_argument("--mode", choices=MODES, help="zenoh mode (env SC_MODE; default: the --config file's, else peer)")
+    g.add_argument(
+        "--connect",
+        action="append",
+        metavar="ENDPOINT",
+        help="endpoint to connect to, e.g. tcp/127.0.0.1:7447; repeatable (env SC_CONNECT)",
+    )
+    g.add_argument(
+        "--listen",
+        action="append",
+        metavar="ENDPOINT",
+        help="endpoint to listen on, e.g. tcp/0.0.0.0:7447; repeatable (env SC_LISTEN)",
+    )
+    g.add_argument(
+        "--config",
+        dest="zenoh_config",
+        metavar="FILE",
+        help="zenoh json5 config file for TLS/auth/ACL; flags apply on top (env SC_ZENOH_CONFIG)",
+    )
+    g.add_argument(
+        "--multicast",
+        action="store_true",
+        default=None,
+        help="enable multicast scouting (off by default; env SC_MULTICAST=1)",
+    )
 
 
 def options_from_args(args: argparse.Namespace, env: Mapping[str, str] | None = None) -> SessionOptions:
@@ -141,5 +156,7 @@ def open_session(opts: SessionOptions) -> zenoh.Session:
         if "listener" in reason:
             raise ValueError(f"listen: {reason}{source}") from None
         where = ", ".join(opts.connect) or json.loads(conf.get_json("connect/endpoints")) or "no endpoints"
-        raise ValueError(f"connect: no zenoh session with {where}{source}: {reason} "
-                         "(router down, wrong user or password, or its certificate not trusted?)") from None
+        raise ValueError(
+            f"connect: no zenoh session with {where}{source}: {reason} "
+            "(router down, wrong user or password, or its certificate not trusted?)"
+        ) from None

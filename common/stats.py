@@ -76,15 +76,22 @@ class KeyStats:
     def snapshot(self, interval_s: float, relative_to: str) -> TopicStats:
         """This key's TopicStats for the interval just ended (rates, latencies), and start the next."""
         n, self._n = self._n, 0
-        durations = sorted(self._lat[:min(n, LATENCY_RING)])
+        durations = sorted(self._lat[: min(n, LATENCY_RING)])
         received, sent = self.received, self.sent
         with self._lock:
             rejected = dict(self.rejected)
         rate = (lambda now, last: max(0, now - last) / interval_s) if interval_s > 0 else (lambda now, last: 0.0)
-        stats = TopicStats(key=self.key[len(relative_to):][-64:], received=received, sent=sent, rejected=rejected,
-                           received_hz=rate(received, self._last_received), sent_hz=rate(sent, self._last_sent),
-                           latency_p50_us=_percentile(durations, 0.50), latency_p99_us=_percentile(durations, 0.99),
-                           latency_max_us=durations[-1] / 1e3 if durations else 0.0)
+        stats = TopicStats(
+            key=self.key[len(relative_to) :][-64:],
+            received=received,
+            sent=sent,
+            rejected=rejected,
+            received_hz=rate(received, self._last_received),
+            sent_hz=rate(sent, self._last_sent),
+            latency_p50_us=_percentile(durations, 0.50),
+            latency_p99_us=_percentile(durations, 0.99),
+            latency_max_us=durations[-1] / 1e3 if durations else 0.0,
+        )
         self._last_received, self._last_sent = received, sent
         return stats
 
@@ -103,8 +110,16 @@ class StatsReporter:
     callable giving the loop overruns so far. A put that fails because the session is closing
     ends the thread quietly (no shutdown tracebacks)."""
 
-    def __init__(self, session: zenoh.Session, rig: str, service: str, book: dict[str, KeyStats],
-                 counters: Counter[str], overruns: Callable[[], int], period_s: float = STATS_PERIOD_S) -> None:
+    def __init__(
+        self,
+        session: zenoh.Session,
+        rig: str,
+        service: str,
+        book: dict[str, KeyStats],
+        counters: Counter[str],
+        overruns: Callable[[], int],
+        period_s: float = STATS_PERIOD_S,
+    ) -> None:
         if not 0.0 < period_s <= 3600.0:
             raise ValueError(f"stats period: {period_s} is outside (0, 3600]")
         self.service, self.book, self.counters, self.overruns = service, book, counters, overruns
@@ -126,10 +141,16 @@ class StatsReporter:
         topics = [self.book[k].snapshot(interval, self._prefix) for k in sorted(self.book)[:MAX_ENTRIES]]
         counters = dict(sorted(self.counters.items())[:MAX_ENTRIES])
         self._seq += 1
-        return ServiceStats(seq=self._seq, stamp_ns=time.time_ns(), service=self.service,
-                            uptime_s=now - self._started, interval_s=interval, topics=topics,
-                            counters={k[:64]: min(max(0, int(v)), COUNT_MAX) for k, v in counters.items()},
-                            overruns=self.overruns())
+        return ServiceStats(
+            seq=self._seq,
+            stamp_ns=time.time_ns(),
+            service=self.service,
+            uptime_s=now - self._started,
+            interval_s=interval,
+            topics=topics,
+            counters={k[:64]: min(max(0, int(v)), COUNT_MAX) for k, v in counters.items()},
+            overruns=self.overruns(),
+        )
 
     def publish(self) -> ServiceStats:
         stats = self.snapshot()

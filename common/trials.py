@@ -51,8 +51,13 @@ class TrialFollower:
     """Subscribes ``node`` to the trial events and acknowledges each trial_start.
     ``objects``: the scene's object ids (None: any object is taken)."""
 
-    def __init__(self, node: Node, on_start: Callable[[TrialEvent], None],
-                 on_other: Callable[[TrialEvent], None] | None = None, objects: Iterable[str] | None = None) -> None:
+    def __init__(
+        self,
+        node: Node,
+        on_start: Callable[[TrialEvent], None],
+        on_other: Callable[[TrialEvent], None] | None = None,
+        objects: Iterable[str] | None = None,
+    ) -> None:
         self.name = node.name
         self.node = node
         self._on_start, self._on_other = on_start, on_other
@@ -117,6 +122,12 @@ class TrialFollower:
         counters[f"rejected_trial_event_{reason}"] += 1
         if self._warn.ready():
             obj = repr(event.object)[:40]
-            self.node.log.warning("ignored trial event %s (trial %d, object %s): %s%s (%d rejected so far)",
-                                  event.kind, event.trial_id, obj, reason.replace("_", " "),
-                                  f": {detail[:200]}" if detail else "", counters["rejected_trial_event"])
+            self.node.log.warning(
+                "ignored trial event %s (trial %d, object %s): %s%s (%d rejected so far)",
+                event.kind,
+                event.trial_id,
+                obj,
+                reason.replace("_", " "),
+                f": {detail[:200]}" if detail else "",
+                counters["rejected_trial_event"],
+            )

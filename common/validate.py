@@ -37,8 +37,12 @@ def rejected(counters: Counter[str], log: logging.Logger, warn: Throttle, what: 
     counters[f"rejected_{what}"] += 1
     counters[f"rejected_{what}_{reason}"] += 1
     if warn.ready():
-        log.warning("ignored a %s that does not fit the scene: %s (%d so far)", what, reason.replace("_", " "),
-                    counters[f"rejected_{what}"])
+        log.warning(
+            "ignored a %s that does not fit the scene: %s (%d so far)",
+            what,
+            reason.replace("_", " "),
+            counters[f"rejected_{what}"],
+        )
     return True
 
 
@@ -80,7 +84,8 @@ class SceneCheck:
         if p.target_goal is not None and self.scene is not None and p.target_goal not in self._goals:
             return "unknown_goal"
         if not self._known(p.grasp_ids, self._grasps) or (
-                p.target_goal is not None and any(not g.startswith(p.target_goal + "/") for g in p.grasp_ids)):
+            p.target_goal is not None and any(not g.startswith(p.target_goal + "/") for g in p.grasp_ids)
+        ):
             return "unknown_grasp"
         if p.most_likely_grasp is not None:
             n = self._keypoints.get(p.most_likely_grasp, None if self.scene is not None else len(p.remaining_keypoints))

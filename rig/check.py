@@ -36,12 +36,22 @@ def _one(job: tuple[Scene, TrialSettings]) -> dict:
     return run_trial(scene, settings).as_dict()
 
 
-def manipulation_check(scene: Scene, alphas: list[float], trials: int, condition: str, seed: int = 0,
-                       workers: int | None = None, population: bool = False) -> dict:
+def manipulation_check(
+    scene: Scene,
+    alphas: list[float],
+    trials: int,
+    condition: str,
+    seed: int = 0,
+    workers: int | None = None,
+    population: bool = False,
+) -> dict:
     objects = [o.id for o in scene.objects]
     operator = (lambda i: draw(seed + i)) if population else (lambda i: OperatorConfig())  # noqa: E731
-    jobs = [(scene, TrialSettings(objects[i % len(objects)], a, seed + i, condition, operator=operator(i)))
-            for a in alphas for i in range(trials)]
+    jobs = [
+        (scene, TrialSettings(objects[i % len(objects)], a, seed + i, condition, operator=operator(i)))
+        for a in alphas
+        for i in range(trials)
+    ]
     workers = workers or min(2, os.cpu_count() or 1)
     with ProcessPoolExecutor(workers) as pool:
         results = list(pool.map(_one, jobs))
@@ -57,28 +67,41 @@ def manipulation_check(scene: Scene, alphas: list[float], trials: int, condition
     for a, rs in by_alpha.items():
         ok = [r for r in rs if r["success"]]
         col = lambda k: np.array([r[k] for r in ok if r[k] is not None], float)  # noqa: E731
-        rows.append({
-            "alpha": a, "trials": len(rs), "success_pct": 100.0 * len(ok) / len(rs),
-            "effort_mean": float(np.mean(efforts[a])) if len(ok) else None,
-            "effort_sd": float(np.std(efforts[a], ddof=1)) if len(ok) > 1 else None,
-            "acceptance_mean": float(np.mean(col("acceptance_pct"))) if len(ok) else None,
-            "time_mean_s": float(np.mean(col("time_to_grasp_s"))) if len(ok) else None,
-            "failures": int(sum(r["failures"] for r in rs)),
-            "dunnett_p_vs_alpha0": pvalues.get(a),
-            "paper_effort": PAPER_EFFORT.get(a),
-        })
-    return {"condition": condition, "population": population, "rows": rows, "trials": results,
-            "text": _text(rows, condition, trials, population)}
+        rows.append(
+            {
+                "alpha": a,
+                "trials": len(rs),
+                "success_pct": 100.0 * len(ok) / len(rs),
+                "effort_mean": float(np.mean(efforts[a])) if len(ok) else None,
+                "effort_sd": float(np.std(efforts[a], ddof=1)) if len(ok) > 1 else None,
+                "acceptance_mean": float(np.mean(col("acceptance_pct"))) if len(ok) else None,
+                "time_mean_s": float(np.mean(col("time_to_grasp_s"))) if len(ok) else None,
+                "failures": int(sum(r["failures"] for r in rs)),
+                "dunnett_p_vs_alpha0": pvalues.get(a),
+                "paper_effort": PAPER_EFFORT.get(a),
+            }
+        )
+    return {
+        "condition": condition,
+        "population": population,
+        "rows": rows,
+        "trials": results,
+        "text": _text(rows, condition, trials, population),
+    }
 
 
 def _text(rows: list[dict], condition: str, trials: int, population: bool = False) -> str:
     f = lambda v, fmt: "-" if v is None else fmt.format(v)  # noqa: E731
     who = "fitted population's participants" if population else "default operators"
-    out = [f"manipulation check: {trials} seeded trials per alpha ({who}), condition {condition}",
-           "alpha  success %  effort (M ± SD)   paper  accept %  time s  failures  Dunnett p vs 0"]
+    out = [
+        f"manipulation check: {trials} seeded trials per alpha ({who}), condition {condition}",
+        "alpha  success %  effort (M ± SD)   paper  accept %  time s  failures  Dunnett p vs 0",
+    ]
     for r in rows:
-        out.append(f"{r['alpha']:5.2f}  {r['success_pct']:9.0f}  {f(r['effort_mean'], '{:6.1f}')} ± "
-                   f"{f(r['effort_sd'], '{:<6.1f}')}  {f(r['paper_effort'], '{:6.2f}')}  "
-                   f"{f(r['acceptance_mean'], '{:8.1f}')}  {f(r['time_mean_s'], '{:6.1f}')}  {r['failures']:8d}  "
-                   f"{f(r['dunnett_p_vs_alpha0'], '{:.4f}')}")
+        out.append(
+            f"{r['alpha']:5.2f}  {r['success_pct']:9.0f}  {f(r['effort_mean'], '{:6.1f}')} ± "
+            f"{f(r['effort_sd'], '{:<6.1f}')}  {f(r['paper_effort'], '{:6.2f}')}  "
+            f"{f(r['acceptance_mean'], '{:8.1f}')}  {f(r['time_mean_s'], '{:6.1f}')}  {r['failures']:8d}  "
+            f"{f(r['dunnett_p_vs_alpha0'], '{:.4f}')}"
+        )
     return "\n".join(out)

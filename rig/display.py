@@ -11,10 +11,17 @@ from services.study.orchestrator import Progress
 
 __all__ = ["LiveDisplay", "format_table"]
 
-COLUMNS = (("object", "obj", "{}"), ("alpha", "alpha", "{:.2f}"), ("success", "ok", "{}"),
-           ("failures", "fail", "{}"), ("time_to_grasp_s", "time s", "{:.1f}"),
-           ("completion_effort", "effort", "{}"), ("acceptance_pct", "accept %", "{:.1f}"),
-           ("time_to_correct_goal_s", "goal s", "{:.1f}"), ("grasp", "grasp", "{}"))
+COLUMNS = (
+    ("object", "obj", "{}"),
+    ("alpha", "alpha", "{:.2f}"),
+    ("success", "ok", "{}"),
+    ("failures", "fail", "{}"),
+    ("time_to_grasp_s", "time s", "{:.1f}"),
+    ("completion_effort", "effort", "{}"),
+    ("acceptance_pct", "accept %", "{:.1f}"),
+    ("time_to_correct_goal_s", "goal s", "{:.1f}"),
+    ("grasp", "grasp", "{}"),
+)
 
 
 class LiveDisplay:
@@ -35,9 +42,15 @@ class LiveDisplay:
         if not (self.enabled and self.live) or now - self._last < 0.1:
             return
         self._last = now
-        goal = f"{p.inferred_goal} {p.goal_probability:4.0%}" if p.inferred_goal else f"none (max {p.goal_probability:3.0%})"
-        line = (f"grasp {p.object} (attempt {p.attempt})  alpha {p.alpha:.2f}  t {p.sim_time_s:5.1f} s  "
-                f"inferred {goal}  distance {p.distance_m * 100:5.1f} cm")
+        goal = (
+            f"{p.inferred_goal} {p.goal_probability:4.0%}"
+            if p.inferred_goal
+            else f"none (max {p.goal_probability:3.0%})"
+        )
+        line = (
+            f"grasp {p.object} (attempt {p.attempt})  alpha {p.alpha:.2f}  t {p.sim_time_s:5.1f} s  "
+            f"inferred {goal}  distance {p.distance_m * 100:5.1f} cm"
+        )
         with self._lock:
             self.stream.write("\r" + line.ljust(100))
             self.stream.flush()
@@ -46,8 +59,10 @@ class LiveDisplay:
         if not self.enabled:
             return
         verdict = f"grasped in {m.time_to_grasp_s:.1f} s" if m.success else f"skipped after {m.failures} failures"
-        text = (f"{m.object} at alpha {m.alpha:.2f}: {verdict}, effort {m.completion_effort}, "
-                f"acceptance {m.acceptance_pct:.0f} %")
+        text = (
+            f"{m.object} at alpha {m.alpha:.2f}: {verdict}, effort {m.completion_effort}, "
+            f"acceptance {m.acceptance_pct:.0f} %"
+        )
         with self._lock:
             self.stream.write(("\r" + text.ljust(100) if self.live else text) + "\n")
             self.stream.flush()

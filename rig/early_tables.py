@@ -77,8 +77,12 @@ class EarlyTables:
             if self._closed:
                 return
             if self._pool is None:  # started with the first complete participant, not before
-                self._pool = ProcessPoolExecutor(self._workers, mp_context=multiprocessing.get_context("spawn"),
-                                                 initializer=_lowly, initargs=(os.getpid(),))
+                self._pool = ProcessPoolExecutor(
+                    self._workers,
+                    mp_context=multiprocessing.get_context("spawn"),
+                    initializer=_lowly,
+                    initargs=(os.getpid(),),
+                )
             try:
                 job = self._pool.submit(read_participant, (paths, self.max_attempt_s))
             except BrokenExecutor as exc:  # a reader died (killed, crashed): the pool takes no more

@@ -73,8 +73,11 @@ __all__ = ["BOUNDS", "ParticipantFit", "fit_participant", "fit_population", "mai
 
 #: Search bounds of the likelihood's free parameters (natural units).
 BOUNDS: dict[str, tuple[float, float]] = {
-    "beta": (0.1, 100.0), "switch_cost": (1e-3, 5.0), "evidence_rate": (0.01, 20.0),
-    "goal_gain": (1e-3, 50.0), "trajectory_gain": (1e-3, 50.0),
+    "beta": (0.1, 100.0),
+    "switch_cost": (1e-3, 5.0),
+    "evidence_rate": (0.01, 20.0),
+    "goal_gain": (1e-3, 50.0),
+    "trajectory_gain": (1e-3, 50.0),
 }
 TIMING = ("decision_period_s", "reaction_delay_s")
 TIMING_BOUNDS = {"decision_period_s": PERIOD_RANGE, "reaction_delay_s": DELAY_RANGE}
@@ -108,7 +111,7 @@ class ParticipantFit:
     not_identified: list[str]
     log_likelihood: float
     labels: dict[str, float] = field(default_factory=dict)  # refitted log-likelihood under each label
-    mismatches: int = 0       # decisions and ticks the fitted model cannot produce (0: all explained)
+    mismatches: int = 0  # decisions and ticks the fitted model cannot produce (0: all explained)
     unexplained_changes: int = 0
 
     @property
@@ -116,18 +119,28 @@ class ParticipantFit:
         return self.labels["none"]
 
     def row(self) -> dict:
-        return dict(name=self.name, condition=self.condition, source=self.source,
-                    **({"seed": self.seed} if self.seed is not None else {}), ticks=self.ticks,
-                    estimates=self.estimates, se=self.se, not_identified=self.not_identified,
-                    log_likelihood=self.log_likelihood, null_log_likelihood=self.null_log_likelihood,
-                    log_likelihood_per_tick=self.log_likelihood / self.ticks,
-                    null_log_likelihood_per_tick=self.null_log_likelihood / self.ticks,
-                    labels=self.labels, mismatched_ticks=self.mismatches,
-                    unexplained_changes=self.unexplained_changes)
+        return dict(
+            name=self.name,
+            condition=self.condition,
+            source=self.source,
+            **({"seed": self.seed} if self.seed is not None else {}),
+            ticks=self.ticks,
+            estimates=self.estimates,
+            se=self.se,
+            not_identified=self.not_identified,
+            log_likelihood=self.log_likelihood,
+            null_log_likelihood=self.null_log_likelihood,
+            log_likelihood_per_tick=self.log_likelihood / self.ticks,
+            null_log_likelihood_per_tick=self.null_log_likelihood / self.ticks,
+            labels=self.labels,
+            mismatched_ticks=self.mismatches,
+            unexplained_changes=self.unexplained_changes,
+        )
 
 
-def _maximise(rows: list[list[Hypothesis]], base: OperatorConfig, names: list[str], label: str,
-              handover: bool = True) -> tuple[OperatorConfig, float, np.ndarray]:
+def _maximise(
+    rows: list[list[Hypothesis]], base: OperatorConfig, names: list[str], label: str, handover: bool = True
+) -> tuple[OperatorConfig, float, np.ndarray]:
     """(the best config, its log-likelihood, the optimum in log parameters)."""
     lo = np.log([BOUNDS[n][0] for n in names])
     hi = np.log([BOUNDS[n][1] for n in names])
@@ -152,9 +165,9 @@ def _hessian(f, x: np.ndarray, h: float = HESSIAN_STEP) -> np.ndarray:
         for j in range(i, n):
             ei, ej = np.eye(n)[i] * h, np.eye(n)[j] * h
             if i == j:
-                out[i, i] = (f(x + ei) - 2 * f0 + f(x - ei)) / h ** 2
+                out[i, i] = (f(x + ei) - 2 * f0 + f(x - ei)) / h**2
             else:
-                out[i, j] = out[j, i] = (f(x + ei + ej) - f(x + ei - ej) - f(x - ei + ej) + f(x - ei - ej)) / (4 * h ** 2)
+                out[i, j] = out[j, i] = (f(x + ei + ej) - f(x + ei - ej) - f(x - ei + ej) + f(x - ei - ej)) / (4 * h**2)
     return out
 
 
@@ -168,8 +181,11 @@ def fit_participant(p: Participant, scene: Scene, base: OperatorConfig | None = 
     realtime = any(a.realtime for a in p.attempts)
     # Timing: every cluster of the feasible set, judged by the action choices it implies; a
     # real-time recording's changes are not on any clock (docs/fit.md): the defaults, not identified.
-    timings = ([Timing(base.decision_period_s, -1.0, base.reaction_delay_s, -1.0, 0, 0)] if realtime
-               else fit_timing(p.attempts, base.mode_switch_s))
+    timings = (
+        [Timing(base.decision_period_s, -1.0, base.reaction_delay_s, -1.0, 0, 0)]
+        if realtime
+        else fit_timing(p.attempts, base.mode_switch_s)
+    )
     best = None
     for timing in timings:
         c = replace(base, decision_period_s=timing.decision_period_s, reaction_delay_s=timing.reaction_delay_s)
@@ -183,8 +199,14 @@ def fit_participant(p: Participant, scene: Scene, base: OperatorConfig | None = 
     names = free_parameters(p.condition, assisted)
     fitted, ll, x = _maximise(rows, c, names, p.condition)
     lo, hi = np.log([BOUNDS[n][0] for n in names]), np.log([BOUNDS[n][1] for n in names])
-    hess = _hessian(lambda v: -log_likelihood(rows, replace(c, **{n: float(np.exp(e)) for n, e in zip(names, np.clip(v, lo, hi))}),
-                                               p.condition), x)
+    hess = _hessian(
+        lambda v: (
+            -log_likelihood(
+                rows, replace(c, **{n: float(np.exp(e)) for n, e in zip(names, np.clip(v, lo, hi))}), p.condition
+            )
+        ),
+        x,
+    )
     try:
         cov = np.linalg.inv(hess)
         log_se = np.sqrt(np.where(np.diag(cov) > 0, np.diag(cov), np.inf))
@@ -201,13 +223,24 @@ def fit_participant(p: Participant, scene: Scene, base: OperatorConfig | None = 
         estimates[n], se[n] = value, float(value * s) if np.isfinite(s) else float("inf")
     se = {k: (v if math.isfinite(v) else -1.0) for k, v in se.items()}  # TOML has no inf: -1 is "none"
     labels = {p.condition: ll}
-    for label in LABELS[:LABELS.index(p.condition)]:  # the displays the recording can rebuild: less shown
+    for label in LABELS[: LABELS.index(p.condition)]:  # the displays the recording can rebuild: less shown
         labels[label] = _maximise(rows, fitted, free_parameters(label, assisted), label)[1]
     # Ticks and decisions the model cannot produce, under each attempt's best-explained grasp.
     penalties = sum(min(h.penalty for h in hyps) for hyps in rows)
-    return ParticipantFit(p.name, p.condition, p.source, p.seed, p.ticks, estimates, se, not_identified, ll,
-                          dict(sorted(labels.items(), key=lambda kv: LABELS.index(kv[0]))),
-                          mismatches=penalties, unexplained_changes=timing.unexplained)
+    return ParticipantFit(
+        p.name,
+        p.condition,
+        p.source,
+        p.seed,
+        p.ticks,
+        estimates,
+        se,
+        not_identified,
+        ll,
+        dict(sorted(labels.items(), key=lambda kv: LABELS.index(kv[0]))),
+        mismatches=penalties,
+        unexplained_changes=timing.unexplained,
+    )
 
 
 def population_of(fits: list[ParticipantFit]) -> tuple[Population, list[str]]:
@@ -224,9 +257,15 @@ def population_of(fits: list[ParticipantFit]) -> tuple[Population, list[str]]:
         lo, hi = TIMING_BOUNDS[name] if name in TIMING else BOUNDS[name]
         median = float(min(max(math.exp(logs.mean()), lo), hi))
         dists[name] = Lognormal(median, float(min(math.sqrt(max(var, 0.0)), 3.0)), lo, hi)
-    first = {n: dists.pop(n) if n in dists else getattr(FITTED, n) for n in ("beta", "decision_period_s", "reaction_delay_s")}
-    population = Population(beta=first["beta"], decision_period_s=first["decision_period_s"],
-                            reaction_delay_s=first["reaction_delay_s"], more=tuple(dists.items()))
+    first = {
+        n: dists.pop(n) if n in dists else getattr(FITTED, n) for n in ("beta", "decision_period_s", "reaction_delay_s")
+    }
+    population = Population(
+        beta=first["beta"],
+        decision_period_s=first["decision_period_s"],
+        reaction_delay_s=first["reaction_delay_s"],
+        more=tuple(dists.items()),
+    )
     varying = set(population.distributions)
     return population, [f.name for f in fields(OperatorConfig) if f.name not in varying]
 
@@ -236,8 +275,9 @@ def _fit_one(job: tuple[Participant, str | None]) -> ParticipantFit:
     return fit_participant(p, load_scene(scene_path) if scene_path else load_scene())
 
 
-def fit_population(paths: Sequence[str | Path], scene_path: str | None = None,
-                   workers: int = 1) -> tuple[list[ParticipantFit], Population, list[str]]:
+def fit_population(
+    paths: Sequence[str | Path], scene_path: str | None = None, workers: int = 1
+) -> tuple[list[ParticipantFit], Population, list[str]]:
     """Fit every participant of the recordings ``paths``; then their population."""
     participants = read_participants(paths)
     jobs = [(p, scene_path) for p in participants]
@@ -256,7 +296,8 @@ def fit_table(fits: list[ParticipantFit]) -> dict:
     return {
         "optimiser": "scipy.optimize.minimize L-BFGS-B on log parameters; SE from the inverse numerical Hessian",
         "bounds": {**{n: list(b) for n, b in BOUNDS.items()}, **{n: list(b) for n, b in TIMING_BOUNDS.items()}},
-        "participants": len(fits), "ticks": ticks,
+        "participants": len(fits),
+        "ticks": ticks,
         "log_likelihood_per_tick": sum(f.log_likelihood for f in fits) / ticks,
         "null_log_likelihood_per_tick": sum(f.null_log_likelihood for f in fits) / ticks,
         "null_model": "the same model with the display removed (label none: no sphere, no ghosts, no veto), refitted",
@@ -266,6 +307,7 @@ def fit_table(fits: list[ParticipantFit]) -> dict:
 def main_fit(paths: list[str], out: str, scene_path: str | None = None, workers: int = 1) -> list[ParticipantFit]:
     """``rig fit``: fit, write ``out`` (services/input/population_file.py), return the fits."""
     fits, population, defaults = fit_population(paths, scene_path, workers)
-    write_population(out, population, fit=dict(fit_table(fits), not_identified=defaults),
-                     participants=[f.row() for f in fits])
+    write_population(
+        out, population, fit=dict(fit_table(fits), not_identified=defaults), participants=[f.row() for f in fits]
+    )
     return fits

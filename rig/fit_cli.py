@@ -10,8 +10,12 @@ __all__ = ["add_args", "cmd_fit", "format_fits"]
 
 
 def add_args(p: argparse.ArgumentParser) -> None:
-    p.add_argument("recordings", nargs="+", metavar="RECORDING",
-                   help="participant recordings (participant-PNN.mcap, its segments, or a folder of them)")
+    p.add_argument(
+        "recordings",
+        nargs="+",
+        metavar="RECORDING",
+        help="participant recordings (participant-PNN.mcap, its segments, or a folder of them)",
+    )
     p.add_argument("--out", required=True, metavar="FILE", help="population file to write (TOML)")
     p.add_argument("--scene", default=None, help="scene file of the recordings (default: the project's)")
     p.add_argument("--workers", type=int, default=1, help="participants fitted side by side (default 1)")
@@ -20,12 +24,18 @@ def add_args(p: argparse.ArgumentParser) -> None:
 def format_fits(fits) -> str:
     lines = []
     for f in fits:
-        lines.append(f"{f.name} ({f.condition}, {f.ticks} ticks): log-likelihood per tick {f.log_likelihood / f.ticks:.4f}, "
-                     f"null (display ignored) {f.null_log_likelihood / f.ticks:.4f}")
+        lines.append(
+            f"{f.name} ({f.condition}, {f.ticks} ticks): log-likelihood per tick {f.log_likelihood / f.ticks:.4f}, "
+            f"null (display ignored) {f.null_log_likelihood / f.ticks:.4f}"
+        )
         for name, value in f.estimates.items():
             se = f.se[name]
             flag = "  not identified (left out of the population)" if name in f.not_identified else ""
-            lines.append(f"  {name:18s} {value:10.4g}  SE {se:.3g}{flag}" if se >= 0 else f"  {name:18s} {value:10.4g}  SE -{flag}")
+            lines.append(
+                f"  {name:18s} {value:10.4g}  SE {se:.3g}{flag}"
+                if se >= 0
+                else f"  {name:18s} {value:10.4g}  SE -{flag}"
+            )
     return "\n".join(lines)
 
 

@@ -50,11 +50,11 @@ LABELS = ("none", "goal", "goal+trajectory")
 class Hypothesis:
     """One grasp hypothesis of one attempt, as arrays."""
 
-    utility: np.ndarray   # (n, 12)
-    other: np.ndarray     # (n, 12) bool
-    chosen: np.ndarray    # (n, 12) bool
+    utility: np.ndarray  # (n, 12)
+    other: np.ndarray  # (n, 12) bool
+    chosen: np.ndarray  # (n, 12) bool
     handover: np.ndarray  # (m, 8) bool: HandoverRow's fields in order
-    penalty: int          # impossible decisions + mismatched ticks
+    penalty: int  # impossible decisions + mismatched ticks
 
 
 def attempt_rows(replays: list[Replay]) -> list[Hypothesis]:
@@ -140,7 +140,7 @@ def handover_log_likelihood(h: Hypothesis, f: _Filter, label: str) -> float:
             toward = to_ghost if show_ghosts else to_own
             k = c.multiplier(show_sphere and s_mine, show_ghosts and g_mine)
             q = p @ f.moving(c.evidence_rate * k if toward else -c.evidence_against * k)
-            gives = (f.at_resume if prev else (f.at_threshold if toward else np.zeros(GRID, bool)))
+            gives = f.at_resume if prev else (f.at_threshold if toward else np.zeros(GRID, bool))
         else:
             q = p @ f.still
             gives = np.zeros(GRID, bool)
@@ -156,14 +156,17 @@ def handover_log_likelihood(h: Hypothesis, f: _Filter, label: str) -> float:
     return total
 
 
-def log_likelihood(attempts: list[list[Hypothesis]], c: OperatorConfig, label: str,
-                   handover: bool = True) -> float:
+def log_likelihood(attempts: list[list[Hypothesis]], c: OperatorConfig, label: str, handover: bool = True) -> float:
     """The participant's log-likelihood under ``c`` with the display of ``label`` (module
     docstring); ``handover`` False leaves the hand-over part out (the timing candidates' check)."""
     f = _Filter(c) if handover else None
     total = 0.0
     for hyps in attempts:
-        parts = [action_log_likelihood(h, c.beta, c.switch_cost) + h.penalty * math.log(IMPOSSIBLE)
-                 + (handover_log_likelihood(h, f, label) if f is not None else 0.0) for h in hyps]
+        parts = [
+            action_log_likelihood(h, c.beta, c.switch_cost)
+            + h.penalty * math.log(IMPOSSIBLE)
+            + (handover_log_likelihood(h, f, label) if f is not None else 0.0)
+            for h in hyps
+        ]
         total += float(logsumexp(parts) - math.log(len(parts)))
     return total

@@ -24,8 +24,9 @@ __all__ = ["commands_in_force"]
 _REST = UserCommand()
 
 
-def commands_in_force(state_times: list[int], command_times: list[int],
-                      commands: list[UserCommand]) -> list[UserCommand]:
+def commands_in_force(
+    state_times: list[int], command_times: list[int], commands: list[UserCommand]
+) -> list[UserCommand]:
     """For each state (its log time, ascending) the command in force over its tick (module
     docstring); ``command_times`` ascending, one per command."""
     out = []

@@ -70,14 +70,18 @@ class Participant:
         return sum(len(a.states) for a in self.attempts)
 
 
-_TOPICS = ["/" + t.value for t in (Topic.ROBOT_STATE, Topic.USER_COMMAND, Topic.HOLOGRAMS, Topic.TRIAL_EVENT,
-                                   Topic.PARTICIPANT)]
+_TOPICS = [
+    "/" + t.value
+    for t in (Topic.ROBOT_STATE, Topic.USER_COMMAND, Topic.HOLOGRAMS, Topic.TRIAL_EVENT, Topic.PARTICIPANT)
+]
 
 
 def _read(paths: list[Path], name: str) -> Participant:
     starts: dict[int, TrialEvent] = {}
     states: dict[int, list[RobotState]] = {}
-    commands: dict[tuple[int, int], UserCommand] = {}  # by the (seq, stamp) of the state answered: seqs restart with a rig
+    commands: dict[
+        tuple[int, int], UserCommand
+    ] = {}  # by the (seq, stamp) of the state answered: seqs restart with a rig
     holograms: list[tuple[int, int, HologramScene]] = []  # (after state seq, file order, scene)
     live: list[tuple[int, UserCommand]] = []  # (log time, command) of the commands naming no state
     logged: dict[int, int] = {}  # id of a state or hologram message -> its log time (real time)
@@ -116,26 +120,44 @@ def _read(paths: list[Path], name: str) -> Participant:
         keyed: list[tuple[int, int, RobotState | HologramScene]] = [(s.seq, 0, s) for s in seen]
         keyed += [(max(after, first), 1 + o, h) for after, o, h in by_trial.get(trial_id, [])]
         keyed.sort(key=lambda k: (k[0], k[1]))
-        attempt = Attempt(trial_id, start.object or "", start.condition, float(start.alpha or 0.0), start.seed,
-                          [k[2] for k in keyed], {s.seq: commands[(s.seq, s.stamp_ns)] for s in seen})
+        attempt = Attempt(
+            trial_id,
+            start.object or "",
+            start.condition,
+            float(start.alpha or 0.0),
+            start.seed,
+            [k[2] for k in keyed],
+            {s.seq: commands[(s.seq, s.stamp_ns)] for s in seen},
+        )
         attempts.append(attempt)
     if not attempts:
-        raise FitDataError(f"{paths[0]}: no attempt has commands answering its states (UserCommand.state_seq), "
-                           "and no command of a live source to time them by either")
+        raise FitDataError(
+            f"{paths[0]}: no attempt has commands answering its states (UserCommand.state_seq), "
+            "and no command of a live source to time them by either"
+        )
     return _participant(paths, participant, seed, attempts)
 
 
 def _participant(paths: list[Path], name: str, seed: int | None, attempts: list[Attempt]) -> Participant:
     conditions = {a.condition for a in attempts}
     if len(conditions) != 1:
-        raise FitDataError(f"{paths[0]}: attempts of several conditions ({', '.join(sorted(conditions))}): "
-                           "one participant per recording")
+        raise FitDataError(
+            f"{paths[0]}: attempts of several conditions ({', '.join(sorted(conditions))}): "
+            "one participant per recording"
+        )
     return Participant(name, conditions.pop(), attempts, str(paths[0]), seed)
 
 
-def _realtime(paths: list[Path], name: str, seed: int | None, starts: dict[int, TrialEvent],
-              states: dict[int, list[RobotState]], holograms: list[tuple[int, int, HologramScene]],
-              live: list[tuple[int, UserCommand]], logged: dict[int, int]) -> Participant:
+def _realtime(
+    paths: list[Path],
+    name: str,
+    seed: int | None,
+    starts: dict[int, TrialEvent],
+    states: dict[int, list[RobotState]],
+    holograms: list[tuple[int, int, HologramScene]],
+    live: list[tuple[int, UserCommand]],
+    logged: dict[int, int],
+) -> Participant:
     """The attempts of a real-time recording (module docstring)."""
     live.sort(key=lambda c: c[0])
     command_times, cmds = [t for t, _ in live], [c for _, c in live]
@@ -148,11 +170,22 @@ def _realtime(paths: list[Path], name: str, seed: int | None, starts: dict[int, 
         steps: list[tuple[int, int, RobotState | HologramScene]] = [(logged[id(s)], 0, s) for s in seen]
         steps += [(max(logged[id(h)], steps[0][0]), 1, h) for _, _, h in holograms if h.trial_id == trial_id]
         steps.sort(key=lambda k: (k[0], k[1]))
-        attempts.append(Attempt(trial_id, start.object or "", start.condition, float(start.alpha or 0.0), start.seed,
-                                [k[2] for k in steps], {s.seq: c for s, c in zip(seen, in_force)}, realtime=True))
+        attempts.append(
+            Attempt(
+                trial_id,
+                start.object or "",
+                start.condition,
+                float(start.alpha or 0.0),
+                start.seed,
+                [k[2] for k in steps],
+                {s.seq: c for s, c in zip(seen, in_force)},
+                realtime=True,
+            )
+        )
     if not attempts:
-        raise FitDataError(f"{paths[0]}: a real-time recording (no UserCommand names a state) with no attempt of "
-                           "two or more states")
+        raise FitDataError(
+            f"{paths[0]}: a real-time recording (no UserCommand names a state) with no attempt of two or more states"
+        )
     return _participant(paths, name, seed, attempts)
 
 

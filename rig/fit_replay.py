@@ -39,21 +39,21 @@ TWIST_TOLERANCE = 1e-9
 
 @dataclass(frozen=True)
 class ActionRow:
-    utility: tuple[float, ...]    # R(u) / R_best, the 12 actions
+    utility: tuple[float, ...]  # R(u) / R_best, the 12 actions
     other_mode: tuple[bool, ...]  # the actions that need a mode switch first
-    chosen: tuple[bool, ...]      # what the participant pressed (one action, or every action of a mode)
+    chosen: tuple[bool, ...]  # what the participant pressed (one action, or every action of a mode)
 
 
 @dataclass(frozen=True)
 class HandoverRow:
-    moving: bool           # the arm moves by itself (assist_threshold)
-    toward_ghost: bool     # ... toward the next ghost (or the own keypoint when no ghosts are accepted)
-    toward_own: bool       # ... toward the operator's own next keypoint
+    moving: bool  # the arm moves by itself (assist_threshold)
+    toward_ghost: bool  # ... toward the next ghost (or the own keypoint when no ghosts are accepted)
+    toward_own: bool  # ... toward the operator's own next keypoint
     sphere_on_mine: bool
     sphere_elsewhere: bool
-    ghosts_to_mine: bool   # ghosts lead to a grasp of my object, a next ghost to head to
+    ghosts_to_mine: bool  # ghosts lead to a grasp of my object, a next ghost to head to
     ghosts_elsewhere: bool
-    handing_over: bool     # observed: nothing pressed at this decision
+    handing_over: bool  # observed: nothing pressed at this decision
 
 
 class Replay(SimulatedOperator):
@@ -71,8 +71,8 @@ class Replay(SimulatedOperator):
         self._recorded = [attempt.commands[s.seq] for s in states]
         self.actions_rows: list[ActionRow] = []
         self.handover_rows: list[HandoverRow] = []
-        self.impossible = 0   # decisions this grasp could not have made
-        self.mismatches = 0   # ticks whose command this copy does not reproduce
+        self.impossible = 0  # decisions this grasp could not have made
+        self.mismatches = 0  # ticks whose command this copy does not reproduce
         self.decisions = 0
         self._obs: tuple = ("none",)
 
@@ -82,8 +82,11 @@ class Replay(SimulatedOperator):
                 self.see(step)
             else:
                 mine, theirs = self.command(step), self._recorded[bisect.bisect_left(self._stamps, step.stamp_ns)]
-                if self.exact and (mine.mode != theirs.mode or mine.gripper != theirs.gripper
-                        or any(abs(a - b) > TWIST_TOLERANCE for a, b in zip(mine.twist, theirs.twist))):
+                if self.exact and (
+                    mine.mode != theirs.mode
+                    or mine.gripper != theirs.gripper
+                    or any(abs(a - b) > TWIST_TOLERANCE for a, b in zip(mine.twist, theirs.twist))
+                ):
                     self.mismatches += 1
         return self
 
@@ -121,8 +124,12 @@ class Replay(SimulatedOperator):
             self.modal._gripper_edge = "none"
             if self._obs[0] in ("act", "mode"):
                 pose = self._seen[0].pose
-                self._choose(tuple(map(float, pose.position)), tuple(map(float, pose.orientation)),
-                             self._waypoints[self.keypoint_index], t)
+                self._choose(
+                    tuple(map(float, pose.position)),
+                    tuple(map(float, pose.orientation)),
+                    self._waypoints[self.keypoint_index],
+                    t,
+                )
 
     def _choose(self, p, q, target, t: int) -> None:
         kind = self._obs[0]
@@ -171,19 +178,32 @@ class Replay(SimulatedOperator):
 
         def toward(ref) -> bool:
             d0 = qm.pose_distance(p, q, ref[0], ref[1], c.w_rot)
-            progress = [(d0 - qm.pose_distance(*qm.tau(p, q, u, dt), ref[0], ref[1], c.w_rot)) / (c.linear_speed * dt)
-                        for u in (applied, own)]
+            progress = [
+                (d0 - qm.pose_distance(*qm.tau(p, q, u, dt), ref[0], ref[1], c.w_rot)) / (c.linear_speed * dt)
+                for u in (applied, own)
+            ]
             return bool(progress[0] >= c.handover_min_progress and progress[0] > progress[1])
 
         to_own = moving and toward(target)
         to_ghost = (moving and toward(cues.next_ghost)) if cues.next_ghost is not None else to_own
-        self.handover_rows.append(HandoverRow(moving, to_ghost, to_own, cues.sphere_on_mine, cues.sphere_elsewhere,
-                                              cues.ghosts_to_mine and cues.next_ghost is not None,
-                                              cues.ghosts_elsewhere, handing))
+        self.handover_rows.append(
+            HandoverRow(
+                moving,
+                to_ghost,
+                to_own,
+                cues.sphere_on_mine,
+                cues.sphere_elsewhere,
+                cues.ghosts_to_mine and cues.next_ghost is not None,
+                cues.ghosts_elsewhere,
+                handing,
+            )
+        )
         self._handing_over = handing
         if handing and not cues.veto and cues.ghost_grasp not in (None, self.grasp):
             # Letting the arm follow the ghosts is accepting their grasp: carry on along it.
-            grasp = next(g for g in self._objects[self.object or ""].grasps if f"{self.object}/{g.id}" == cues.ghost_grasp)
+            grasp = next(
+                g for g in self._objects[self.object or ""].grasps if f"{self.object}/{g.id}" == cues.ghost_grasp
+            )
             self._use_grasp(grasp, cues.next_index)
         return handing
 
@@ -215,7 +235,7 @@ class RealtimeReplay(Replay):
     def _observe(self, t: int) -> tuple:
         i = bisect.bisect_left(self._stamps, t)
         end = self._next_decision if self._next_decision is not None else t + int(self.config.decision_period_s * 1e9)
-        window = self._recorded[i:max(bisect.bisect_left(self._stamps, end), i + 1)]
+        window = self._recorded[i : max(bisect.bisect_left(self._stamps, end), i + 1)]
         if any(c.gripper == "close" for c in window):
             return ("close",)
         held: dict[int, int] = {}
@@ -237,4 +257,3 @@ def replay_attempt(scene: Scene, config: OperatorConfig, attempt: Attempt) -> li
     grasps = next(obj for obj in scene.objects if obj.id == attempt.object).grasps
     kind = RealtimeReplay if attempt.realtime else Replay
     return [kind(scene, config, attempt, k).run(attempt.steps) for k in range(len(grasps))]
-

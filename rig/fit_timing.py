@@ -42,8 +42,8 @@ class Timing:
     decision_period_se: float
     reaction_delay_s: float
     reaction_delay_se: float
-    changes: int       # command changes used
-    unexplained: int   # changes no timing in range explains (left out)
+    changes: int  # command changes used
+    unexplained: int  # changes no timing in range explains (left out)
 
 
 def change_times(attempt: Attempt, mode_switch_s: float) -> tuple[list[int], int]:
@@ -59,8 +59,12 @@ def change_times(attempt: Attempt, mode_switch_s: float) -> tuple[list[int], int
         cmd = attempt.commands[s.seq]
         now = (tuple(cmd.twist), cmd.mode, cmd.gripper != "none")
         if now != before:
-            quiet_end = (toggled is not None and not any(before[0]) and before[1] == cmd.mode
-                         and s.stamp_ns - tick < toggled + quiet <= s.stamp_ns)
+            quiet_end = (
+                toggled is not None
+                and not any(before[0])
+                and before[1] == cmd.mode
+                and s.stamp_ns - tick < toggled + quiet <= s.stamp_ns
+            )
             if not quiet_end:
                 out.append(s.stamp_ns - t0)
             if before[1] != cmd.mode:
@@ -155,5 +159,5 @@ def _summary(group: list[tuple[int, int, int]], step: int, changes: int, unexpla
     p_mean = float(np.sum(w * (a + b) / 2) / w.sum())
     p_var = float(np.sum(w * ((b - a) ** 2 / 12 + ((a + b) / 2 - p_mean) ** 2)) / w.sum())
     d_mean = float(np.sum(w * d) / w.sum())
-    d_var = float(np.sum(w * (d - d_mean) ** 2) / w.sum()) + step ** 2 / 12
+    d_var = float(np.sum(w * (d - d_mean) ** 2) / w.sum()) + step**2 / 12
     return Timing(p_mean * 1e-9, math.sqrt(p_var) * 1e-9, d_mean * 1e-9, math.sqrt(d_var) * 1e-9, changes, unexplained)

@@ -34,10 +34,18 @@ def collect(opts: SessionOptions, listen_s: float) -> tuple[dict[str, ServiceSta
 
 
 def add_args(parser: argparse.ArgumentParser) -> None:
-    parser.add_argument("--seconds", type=float, default=3.0, metavar="S",
-                        help="seconds to listen for stats (default 3; services publish about once a second)")
-    parser.add_argument("--expect", default=",".join(EXPECTED),
-                        help=f"services that must be there, comma-separated (default {','.join(EXPECTED)})")
+    parser.add_argument(
+        "--seconds",
+        type=float,
+        default=3.0,
+        metavar="S",
+        help="seconds to listen for stats (default 3; services publish about once a second)",
+    )
+    parser.add_argument(
+        "--expect",
+        default=",".join(EXPECTED),
+        help=f"services that must be there, comma-separated (default {','.join(EXPECTED)})",
+    )
 
 
 def main(args: argparse.Namespace, opts: SessionOptions) -> int:

@@ -91,16 +91,25 @@ def run_attempts(scene: Scene, settings: TrialSettings, first_id: int = 1) -> Tr
     log = TrialLog(settings.object, settings.alpha, settings.seed, max_attempt_s=settings.max_attempt_s)
     ids: list[int] = []
     seq = 0
-    event: dict[str, Any] = dict(round=settings.round, object=settings.object, alpha=settings.alpha, condition=settings.condition,
-                 seed=settings.seed)
+    event: dict[str, Any] = dict(
+        round=settings.round,
+        object=settings.object,
+        alpha=settings.alpha,
+        condition=settings.condition,
+        seed=settings.seed,
+    )
     while log.failures < MAX_FAILURES and not log.done:
         trial_id = first_id + len(ids)
         ids.append(trial_id)
         start = TrialEvent(kind="trial_start", trial_id=trial_id, attempt=log.failures, **event)
         estimator.reset(trial_id)
         arbiter.reset(trial_id)
-        operator.instruct(settings.object, settings.condition, trial_id=trial_id,
-                          seed=attempt_seed(settings.seed, settings.round, settings.object, log.failures))
+        operator.instruct(
+            settings.object,
+            settings.condition,
+            trial_id=trial_id,
+            seed=attempt_seed(settings.seed, settings.round, settings.object, log.failures),
+        )
         headset.show(viz.on_trial(start), sim.state.stamp_ns)
         state = sim.reset(trial_id)
         while True:
@@ -123,8 +132,9 @@ def run_attempts(scene: Scene, settings: TrialSettings, first_id: int = 1) -> Tr
                 headset.show(viz.on_grasp(grasp), state.stamp_ns)
             if log.done or log.attempt_over(trial_id):
                 break
-    end = TrialEvent(kind="trial_end" if log.done else "skip", trial_id=ids[-1], attempt=log.failures,
-                     success=log.done, **event)
+    end = TrialEvent(
+        kind="trial_end" if log.done else "skip", trial_id=ids[-1], attempt=log.failures, success=log.done, **event
+    )
     headset.show(viz.on_trial(end), state.stamp_ns)
     return TrialRun(log.measures(), tuple(ids), sim.time_ns * 1e-9)
 
@@ -141,6 +151,10 @@ class _Headset:
     def show(self, items: list[Hologram], stamp_ns: int) -> None:
         if items:
             self.operator.see(msgspec.structs.replace(self.viz.changes(items), stamp_ns=stamp_ns))
-        if self.next_keyframe_ns is None or stamp_ns >= self.next_keyframe_ns or stamp_ns < self.next_keyframe_ns - self.period_ns:
+        if (
+            self.next_keyframe_ns is None
+            or stamp_ns >= self.next_keyframe_ns
+            or stamp_ns < self.next_keyframe_ns - self.period_ns
+        ):
             self.operator.see(msgspec.structs.replace(self.viz.keyframe(), stamp_ns=stamp_ns))
             self.next_keyframe_ns = stamp_ns + self.period_ns

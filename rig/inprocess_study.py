@@ -35,8 +35,12 @@ from services.study.survey_model import round_answers
 __all__ = ["run_inprocess_study", "run_participant"]
 
 
-def run_participant(plan: ParticipantPlan, max_attempt_s: float = 60.0, scene_path: str | None = None,
-                    people: Population = population.FITTED) -> tuple[list[RecordedTrial], list[dict], float]:
+def run_participant(
+    plan: ParticipantPlan,
+    max_attempt_s: float = 60.0,
+    scene_path: str | None = None,
+    people: Population = population.FITTED,
+) -> tuple[list[RecordedTrial], list[dict], float]:
     """One participant's whole session in this process: its trials in protocol order, its survey
     answers after each round (rows of ``write_surveys``), and the simulated seconds it took. The
     operator is participant ``plan.seed`` of ``people`` (default: the fitted population)."""
@@ -51,8 +55,9 @@ def _trial(job: tuple) -> TrialRun:
     run in any order, on any worker."""
     plan, rnd, obj, max_attempt_s, scene_path, *rest = job
     people: Population = rest[0] if rest else population.FITTED
-    settings = TrialSettings(obj, rnd.alpha, plan.seed, plan.condition, max_attempt_s, round=rnd.index,
-                             operator=people.draw(plan.seed))
+    settings = TrialSettings(
+        obj, rnd.alpha, plan.seed, plan.condition, max_attempt_s, round=rnd.index, operator=people.draw(plan.seed)
+    )
     return run_attempts(_scene(scene_path), settings)
 
 
@@ -76,16 +81,25 @@ def _session(plan: ParticipantPlan, runs: list[TrialRun]) -> tuple[list[Recorded
             ids = tuple(range(next_id, next_id + len(run.trial_ids)))
             next_id += len(ids)
             trials.append(RecordedTrial(plan.participant, plan.condition, rnd.index, ids, run.measures))
-            rows.append(dict(run.measures.as_dict(), participant=plan.participant, condition=plan.condition,
-                             round=rnd.index))
+            rows.append(
+                dict(run.measures.as_dict(), participant=plan.participant, condition=plan.condition, round=rnd.index)
+            )
         for item, response in round_answers(plan.seed, rnd.index, rnd.alpha, rows).items():
-            answers.append(dict(participant=plan.participant, condition=plan.condition, alpha=rnd.alpha,
-                                item=item, response=response))
+            answers.append(
+                dict(
+                    participant=plan.participant,
+                    condition=plan.condition,
+                    alpha=rnd.alpha,
+                    item=item,
+                    response=response,
+                )
+            )
     return trials, answers, sum(r.sim_s for r in runs)
 
 
-def run_inprocess_study(settings: StudySettings, out: Path, workers: int | None = None,
-                        progress: Callable[[dict], None] | None = None) -> StudyRun:
+def run_inprocess_study(
+    settings: StudySettings, out: Path, workers: int | None = None, progress: Callable[[dict], None] | None = None
+) -> StudyRun:
     """Run the simulated study in process into ``out`` (tables, then the analysis). ``progress``
     is called with each trial's row, a participant at a time, as each participant completes."""
     out.mkdir(parents=True, exist_ok=True)
@@ -101,7 +115,9 @@ def run_inprocess_study(settings: StudySettings, out: Path, workers: int | None 
         from services.input.population_file import load_population
 
         people = load_population(settings.population)
-    jobs = [(plan, rnd, obj, settings.max_attempt_s, settings.scene, people) for plan in plans for rnd, obj in plan.trials()]
+    jobs = [
+        (plan, rnd, obj, settings.max_attempt_s, settings.scene, people) for plan in plans for rnd, obj in plan.trials()
+    ]
     with ProcessPoolExecutor(workers) as pool:
         runs = iter(pool.map(_trial, jobs, chunksize=2))
         for plan in plans:

@@ -241,8 +241,14 @@ class RigProcesses:
             env[RECOVER_ENV] = str(RESTART_RECOVER_S)
         out = open(self.log_dir / f"{service}.log", "a" if restarted else "w")
         try:
-            return spawn(self.command(service), cwd=ROOT, env=env, stdout=out, stderr=subprocess.STDOUT,
-                         stdin=None if service in self.stdin_of else subprocess.DEVNULL)
+            return spawn(
+                self.command(service),
+                cwd=ROOT,
+                env=env,
+                stdout=out,
+                stderr=subprocess.STDOUT,
+                stdin=None if service in self.stdin_of else subprocess.DEVNULL,
+            )
         finally:
             out.close()  # the child holds its own descriptor
 
@@ -256,8 +262,13 @@ class RigProcesses:
                 # The hub listens before anyone connects, the others and a client the caller
                 # opens next alike (a client's open fails when nothing listens yet).
                 if not wait_listening(self.port, self.procs[service]):
-                    log.warning("rig %s: %s is not listening on %s (log %s)", self.rig, service,
-                                self.endpoint, self.log_dir / f"{service}.log")
+                    log.warning(
+                        "rig %s: %s is not listening on %s (log %s)",
+                        self.rig,
+                        service,
+                        self.endpoint,
+                        self.log_dir / f"{service}.log",
+                    )
         if self.supervise and self._supervisor is None:
             self._supervisor = threading.Thread(target=self._supervise, name="rig-supervisor", daemon=True)
             self._supervisor.start()
@@ -276,13 +287,26 @@ class RigProcesses:
                     n = sum(r.service == service for r in self.restarts) + 1
                     if n > self.restart.max_restarts:
                         self.given_up.append(service)
-                        log.error("rig %s: %s exited with %s; not restarted again (%d restarts already; "
-                                  "log %s)", self.rig, service, code, n - 1, self.log_dir / f"{service}.log")
+                        log.error(
+                            "rig %s: %s exited with %s; not restarted again (%d restarts already; log %s)",
+                            self.rig,
+                            service,
+                            code,
+                            n - 1,
+                            self.log_dir / f"{service}.log",
+                        )
                         continue
                     wait = self.restart.backoff_s(n)
                     pending[service] = (now + wait, code, now)
-                    log.warning("rig %s: %s exited with %s; restarting it (%d of at most %d) in %.1f s",
-                                self.rig, service, code, n, self.restart.max_restarts, wait)
+                    log.warning(
+                        "rig %s: %s exited with %s; restarting it (%d of at most %d) in %.1f s",
+                        self.rig,
+                        service,
+                        code,
+                        n,
+                        self.restart.max_restarts,
+                        wait,
+                    )
                 for service, (at, code, seen) in list(pending.items()):
                     if now < at or self._stopping.is_set():
                         continue

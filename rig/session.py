@@ -65,32 +65,65 @@ class SessionSettings:
 
 def add_args(p: argparse.ArgumentParser) -> None:
     p.add_argument("--participant", type=int, required=True, help="participant number, from 1")
-    p.add_argument("--source", choices=SOURCES, default="gamepad",
-                   help="the participant's input: a gamepad on this machine (evdev), this terminal's keyboard, "
-                        "or the pad (or keyboard) of the headset or a web page (default gamepad)")
-    p.add_argument("--device", metavar="NAME_OR_PATH", help="with --source gamepad: the evdev device (default: any known pad)")
-    p.add_argument("--mapping", metavar="NAME", help="the pad's mapping, also what the tutorial draws (default dualshock4)")
-    p.add_argument("--study-seed", type=int, default=0, help="the study's seed: condition, round and object orders (default 0)")
-    p.add_argument("--out", default="study-sessions",
-                   help="folder of the recordings, progress files and tables (default ./study-sessions)")
-    p.add_argument("--practice", type=float, default=120.0, help="seconds of practice after the tutorial (default 120; 0: none)")
-    p.add_argument("--confirm-trials", action="store_true",
-                   help="wait for the experimenter's 'start trial' before each trial, not only before each round")
+    p.add_argument(
+        "--source",
+        choices=SOURCES,
+        default="gamepad",
+        help="the participant's input: a gamepad on this machine (evdev), this terminal's keyboard, "
+        "or the pad (or keyboard) of the headset or a web page (default gamepad)",
+    )
+    p.add_argument(
+        "--device", metavar="NAME_OR_PATH", help="with --source gamepad: the evdev device (default: any known pad)"
+    )
+    p.add_argument(
+        "--mapping", metavar="NAME", help="the pad's mapping, also what the tutorial draws (default dualshock4)"
+    )
+    p.add_argument(
+        "--study-seed", type=int, default=0, help="the study's seed: condition, round and object orders (default 0)"
+    )
+    p.add_argument(
+        "--out",
+        default="study-sessions",
+        help="folder of the recordings, progress files and tables (default ./study-sessions)",
+    )
+    p.add_argument(
+        "--practice", type=float, default=120.0, help="seconds of practice after the tutorial (default 120; 0: none)"
+    )
+    p.add_argument(
+        "--confirm-trials",
+        action="store_true",
+        help="wait for the experimenter's 'start trial' before each trial, not only before each round",
+    )
     p.add_argument("--objects", default="A,B,C,D", help="objects of each round (default A,B,C,D)")
-    p.add_argument("--max-attempt", type=float, default=60.0,
-                   help="seconds one grasp attempt may take before it counts as failed (default 60)")
+    p.add_argument(
+        "--max-attempt",
+        type=float,
+        default=60.0,
+        help="seconds one grasp attempt may take before it counts as failed (default 60)",
+    )
     p.add_argument("--scene", default=str(DEFAULT_SCENE), help="scene file (default: the project's)")
     g = p.add_argument_group("where")
     g.add_argument("--rig", default="lab", help="rig namespace (default lab)")
     g.add_argument("--port", type=int, default=0, help="loopback port of the rig's hub (default: a free one)")
-    g.add_argument("--join", metavar="ENDPOINT",
-                   help="join a rig or robot already running (its router or robot_sim, e.g. tcp/10.0.0.2:7447): "
-                        "start only the input, the viz bridge, the recorder and the runner")
-    g.add_argument("--viz-host", default="0.0.0.0",
-                   help="address the viz bridge's pages listen on (default 0.0.0.0: the headset is on the network)")
-    g.add_argument("--https-port", type=int, default=8443, help="the viz bridge's HTTPS port (default 8443; 0: a free one)")
-    g.add_argument("--viz-state-dir", metavar="DIR",
-                   help="the viz bridge's CA, certificate, registration and console token (default: the bridge's own)")
+    g.add_argument(
+        "--join",
+        metavar="ENDPOINT",
+        help="join a rig or robot already running (its router or robot_sim, e.g. tcp/10.0.0.2:7447): "
+        "start only the input, the viz bridge, the recorder and the runner",
+    )
+    g.add_argument(
+        "--viz-host",
+        default="0.0.0.0",
+        help="address the viz bridge's pages listen on (default 0.0.0.0: the headset is on the network)",
+    )
+    g.add_argument(
+        "--https-port", type=int, default=8443, help="the viz bridge's HTTPS port (default 8443; 0: a free one)"
+    )
+    g.add_argument(
+        "--viz-state-dir",
+        metavar="DIR",
+        help="the viz bridge's CA, certificate, registration and console token (default: the bridge's own)",
+    )
     g.add_argument("--ready-timeout", type=float, default=60.0, help="seconds to wait for the rig (default 60)")
 
 
@@ -107,8 +140,16 @@ def _services(settings: SessionSettings, args: argparse.Namespace, condition: st
     source = ["--source", settings.source] + (["--device", args.device] if args.device else [])
     if settings.source != "keyboard":
         source += ["--mapping", pad]
-    viz = ["--host", args.viz_host, "--https-port", str(args.https_port), "--foxglove-port", "-1",
-           "--condition", condition] + (["--state-dir", args.viz_state_dir] if args.viz_state_dir else [])
+    viz = [
+        "--host",
+        args.viz_host,
+        "--https-port",
+        str(args.https_port),
+        "--foxglove-port",
+        "-1",
+        "--condition",
+        condition,
+    ] + (["--state-dir", args.viz_state_dir] if args.viz_state_dir else [])
     extra = {"input": source, "viz_bridge": viz}
     if args.scene != str(DEFAULT_SCENE):
         for s in ("robot_sim", "inference", "arbiter", "viz_bridge"):
@@ -139,10 +180,16 @@ def _print_urls(procs: RigProcesses, timeout: float) -> None:
 
 def _say_trial(row: dict) -> None:
     """One line per completed trial, for the experimenter's terminal."""
-    outcome = (f"grasped in {row['time_to_grasp_s']:.1f} s" if row["success"]
-               else f"skipped after {row['failures']} failed grasps")
-    print(f"{row['participant']} round {row['round']} object {row['object']} (alpha {row['alpha']:.2f}): {outcome}, "
-          f"effort {row['completion_effort']}", flush=True)
+    outcome = (
+        f"grasped in {row['time_to_grasp_s']:.1f} s"
+        if row["success"]
+        else f"skipped after {row['failures']} failed grasps"
+    )
+    print(
+        f"{row['participant']} round {row['round']} object {row['object']} (alpha {row['alpha']:.2f}): {outcome}, "
+        f"effort {row['completion_effort']}",
+        flush=True,
+    )
 
 
 def cmd_session(args: argparse.Namespace) -> int:
@@ -153,10 +200,16 @@ def cmd_session(args: argparse.Namespace) -> int:
     from services.study.web_survey import WebSurvey
 
     try:
-        settings = SessionSettings(participant=args.participant, source=args.source, study_seed=args.study_seed,
-                                   out=Path(args.out), practice_s=args.practice, confirm_trials=args.confirm_trials,
-                                   objects=tuple(o.strip() for o in args.objects.split(",") if o.strip()),
-                                   max_attempt_s=args.max_attempt)
+        settings = SessionSettings(
+            participant=args.participant,
+            source=args.source,
+            study_seed=args.study_seed,
+            out=Path(args.out),
+            practice_s=args.practice,
+            confirm_trials=args.confirm_trials,
+            objects=tuple(o.strip() for o in args.objects.split(",") if o.strip()),
+            max_attempt_s=args.max_attempt,
+        )
         scene = load_scene(args.scene)
     except (ValueError, OSError) as exc:
         print(f"python -m rig session: error: {exc}", file=sys.stderr)
@@ -170,9 +223,14 @@ def cmd_session(args: argparse.Namespace) -> int:
     print(f"{plan.participant}: condition {plan.condition}, rounds {plan.alphas}; data in {out}", flush=True)
     complete = False
     try:
-        with RigProcesses(rig=args.rig, port=args.port or free_port(),
-                          services=services, extra=extra, join=args.join,
-                          stdin_of=("input",) if settings.source == "keyboard" else ()) as procs:
+        with RigProcesses(
+            rig=args.rig,
+            port=args.port or free_port(),
+            services=services,
+            extra=extra,
+            join=args.join,
+            stdin_of=("input",) if settings.source == "keyboard" else (),
+        ) as procs:
             _print_urls(procs, 30.0)
             opts = SessionOptions(rig=procs.rig, connect=(procs.endpoint,), listen=("tcp/127.0.0.1:0",))
             with Node("study", opts) as node:
@@ -182,24 +240,38 @@ def cmd_session(args: argparse.Namespace) -> int:
                 experimenter, board = paced_by_console(node, orch, plan, stop, pad)
                 try:
                     orch.wait_ready(args.ready_timeout)
-                    session = StudySession(node, orch, plan, out / "progress", survey=WebSurvey(node, plan),
-                                           on_trial=_say_trial,
-                                           experimenter=experimenter, board=board, practice_s=settings.practice_s,
-                                           confirm_trials=settings.confirm_trials)
-                    complete = run_recorded(node, orch, procs, session, out / "recordings", stop, settings.max_attempt_s)
+                    session = StudySession(
+                        node,
+                        orch,
+                        plan,
+                        out / "progress",
+                        survey=WebSurvey(node, plan),
+                        on_trial=_say_trial,
+                        experimenter=experimenter,
+                        board=board,
+                        practice_s=settings.practice_s,
+                        confirm_trials=settings.confirm_trials,
+                    )
+                    complete = run_recorded(
+                        node, orch, procs, session, out / "recordings", stop, settings.max_attempt_s
+                    )
                 finally:
                     experimenter.close()
                     board.close()
     except (RigNotReady, StudyError) as exc:
-        print(f"rig session failed: {exc} (progress kept in {out / 'progress'}; run the same command to resume)",
-              file=sys.stderr)
+        print(
+            f"rig session failed: {exc} (progress kept in {out / 'progress'}; run the same command to resume)",
+            file=sys.stderr,
+        )
         return 1
     if not complete:
-        print(f"{plan.participant}: stopped; run the same command to resume at the first trial not completed",
-              flush=True)
+        print(
+            f"{plan.participant}: stopped; run the same command to resume at the first trial not completed", flush=True
+        )
         return 0
-    lines = write_tables(out / "recordings", out / "trials.csv", out / "surveys.csv", settings.max_attempt_s,
-                         faults=out / "faults.csv")
+    lines = write_tables(
+        out / "recordings", out / "trials.csv", out / "surveys.csv", settings.max_attempt_s, faults=out / "faults.csv"
+    )
     for line in lines:
         print(line, file=sys.stderr)
     print(f"{plan.participant}: complete; tables in {out}/trials.csv, surveys.csv, faults.csv", flush=True)

@@ -76,7 +76,16 @@ from services.study.progress import Progress
 from services.study.protocol import CONDITIONS, ParticipantPlan, plan_study
 from services.study.session import StudySession
 
-__all__ = ["StudySettings", "StudyRun", "StudyError", "run_study", "completed", "write_tables", "analyse", "run_analysis"]
+__all__ = [
+    "StudySettings",
+    "StudyRun",
+    "StudyError",
+    "run_study",
+    "completed",
+    "write_tables",
+    "analyse",
+    "run_analysis",
+]
 
 log = logging.getLogger("sc.study")
 
@@ -142,9 +151,18 @@ class StudyRun:
         return 60.0 * self.trials / self.wall_s if self.wall_s else 0.0
 
 
-def _rig_worker(index: int, settings: StudySettings, todo: "queue.Queue[ParticipantPlan]", out: Path,
-                run: StudyRun, lock: threading.Lock, on_trial: Callable[[dict], None], stop: threading.Event,
-                errors: list[BaseException], on_complete: Callable[[str], None]) -> None:
+def _rig_worker(
+    index: int,
+    settings: StudySettings,
+    todo: "queue.Queue[ParticipantPlan]",
+    out: Path,
+    run: StudyRun,
+    lock: threading.Lock,
+    on_trial: Callable[[dict], None],
+    stop: threading.Event,
+    errors: list[BaseException],
+    on_complete: Callable[[str], None],
+) -> None:
     scene_args = ["--scene", settings.scene] if settings.scene else []
     services = ("robot_sim", "inference", "arbiter", "input", "viz_bridge")
     extra = {s: list(scene_args) for s in services}
@@ -153,17 +171,25 @@ def _rig_worker(index: int, settings: StudySettings, todo: "queue.Queue[Particip
         extra["input"] += ["--population-file", str(Path(settings.population).resolve())]  # or from this one
     extra["viz_bridge"] += ["--foxglove-port", "-1", "--https-port", "-1", "--state-dir", str(out / "viz")]
     try:
-        with RigProcesses(rig=f"{settings.rig_prefix}{index}x{os.getpid()}x{int(time.time()) % 100000}", lockstep=True,
-                          services=services, extra=extra) as procs:
+        with RigProcesses(
+            rig=f"{settings.rig_prefix}{index}x{os.getpid()}x{int(time.time()) % 100000}",
+            lockstep=True,
+            services=services,
+            extra=extra,
+        ) as procs:
             opts = SessionOptions(rig=procs.rig, connect=(procs.endpoint,), listen=("tcp/127.0.0.1:0",))
             with Node("study", opts) as node:
-                orch = Orchestrator(node, load_scene(settings.scene) if settings.scene else load_scene(),
-                                    max_attempt_s=settings.max_attempt_s)
+                orch = Orchestrator(
+                    node,
+                    load_scene(settings.scene) if settings.scene else load_scene(),
+                    max_attempt_s=settings.max_attempt_s,
+                )
                 orch.wait_ready(settings.ready_timeout_s)
                 first_ns = orch.state_stamp_ns()
                 try:
-                    _serve_participants(node, orch, procs, todo, out, run, lock, on_trial, stop, settings.max_attempt_s,
-                                        on_complete)
+                    _serve_participants(
+                        node, orch, procs, todo, out, run, lock, on_trial, stop, settings.max_attempt_s, on_complete
+                    )
                 finally:
                     with lock:  # the rig's clock: simulated seconds this rig ran
                         run.sim_s += (orch.state_stamp_ns() - first_ns) * 1e-9
@@ -173,9 +199,19 @@ def _rig_worker(index: int, settings: StudySettings, todo: "queue.Queue[Particip
         stop.set()
 
 
-def _serve_participants(node: Node, orch: Orchestrator, procs: RigProcesses, todo: "queue.Queue[ParticipantPlan]",
-                        out: Path, run: StudyRun, lock: threading.Lock, on_trial: Callable[[dict], None],
-                        stop: threading.Event, max_attempt_s: float, on_complete: Callable[[str], None]) -> None:
+def _serve_participants(
+    node: Node,
+    orch: Orchestrator,
+    procs: RigProcesses,
+    todo: "queue.Queue[ParticipantPlan]",
+    out: Path,
+    run: StudyRun,
+    lock: threading.Lock,
+    on_trial: Callable[[dict], None],
+    stop: threading.Event,
+    max_attempt_s: float,
+    on_complete: Callable[[str], None],
+) -> None:
     """Run participants from ``todo`` on this rig, each with its own recorder, until none is left;
     ``on_complete(participant)`` once one is complete and its recorder stopped."""
     while not stop.is_set():
@@ -211,14 +247,20 @@ def completed(plans: list[ParticipantPlan], progress_dir: Path) -> dict[str, tup
             progress = Progress.open(path, plan)
         except ValueError as exc:
             raise StudyError(str(exc)) from None
-        complete = (all(progress.done_trial(r.index, o) for r in plan.rounds for o in r.objects)
-                    and all(r.index in progress.surveys for r in plan.rounds))
+        complete = all(progress.done_trial(r.index, o) for r in plan.rounds for o in r.objects) and all(
+            r.index in progress.surveys for r in plan.rounds
+        )
         done[plan.participant] = (len(progress.trials), complete)
     return done
 
 
-def run_study(settings: StudySettings, out: Path, progress: Callable[[dict], object] | None = None,
-              stop: threading.Event | None = None, on_trials_done: Callable[[], None] | None = None) -> StudyRun:
+def run_study(
+    settings: StudySettings,
+    out: Path,
+    progress: Callable[[dict], object] | None = None,
+    stop: threading.Event | None = None,
+    on_trials_done: Callable[[], None] | None = None,
+) -> StudyRun:
     """Run the simulated study into ``out``; then tables and analysis. ``progress`` is called
     with each completed trial's row, ``on_trials_done`` once the trials are over (before the
     tables and the analysis, which print)."""
@@ -243,14 +285,24 @@ def run_study(settings: StudySettings, out: Path, progress: Callable[[dict], obj
 
     early = EarlyTables(settings.max_attempt_s)
     try:
-        _run_rigs(settings, todo, out, run, lock, on_trial, stop, errors,
-                  lambda participant: early.submit(out / "recordings", participant))
+        _run_rigs(
+            settings,
+            todo,
+            out,
+            run,
+            lock,
+            on_trial,
+            stop,
+            errors,
+            lambda participant: early.submit(out / "recordings", participant),
+        )
         if on_trials_done:
             on_trials_done()
         if errors:
             if isinstance(errors[0], (StudyError, RigNotReady)):
-                raise StudyError(f"{errors[0]} (progress kept in {out / 'progress'}; run the same command again "
-                                 "to resume)") from errors[0]
+                raise StudyError(
+                    f"{errors[0]} (progress kept in {out / 'progress'}; run the same command again to resume)"
+                ) from errors[0]
             raise errors[0]
         if stop.is_set():
             return run
@@ -264,14 +316,25 @@ def run_study(settings: StudySettings, out: Path, progress: Callable[[dict], obj
     return run
 
 
-def _run_rigs(settings: StudySettings, todo: "queue.Queue[ParticipantPlan]", out: Path, run: StudyRun,
-              lock: threading.Lock, on_trial: Callable[[dict], None], stop: threading.Event,
-              errors: list[BaseException], on_complete: Callable[[str], None]) -> None:
+def _run_rigs(
+    settings: StudySettings,
+    todo: "queue.Queue[ParticipantPlan]",
+    out: Path,
+    run: StudyRun,
+    lock: threading.Lock,
+    on_trial: Callable[[dict], None],
+    stop: threading.Event,
+    errors: list[BaseException],
+    on_complete: Callable[[str], None],
+) -> None:
     """The rigs side by side, each a thread taking participants from ``todo``, until none is left."""
     t0 = time.monotonic()
-    workers = [threading.Thread(target=_rig_worker, args=(i, settings, todo, out, run, lock, on_trial, stop, errors,
-                                                          on_complete))
-               for i in range(min(settings.rigs, todo.qsize()))]
+    workers = [
+        threading.Thread(
+            target=_rig_worker, args=(i, settings, todo, out, run, lock, on_trial, stop, errors, on_complete)
+        )
+        for i in range(min(settings.rigs, todo.qsize()))
+    ]
     for w in workers:
         w.start()
     for w in workers:
@@ -288,19 +351,27 @@ def analyse(plans: list[ParticipantPlan], out: Path, run: StudyRun) -> None:
         run.files.update({name: out / name for name in ("results.md", "results.json", "figure.png", "figure.pdf")})
     elif code == 2 and missing:  # too few participants: not a failure of the study
         n = len(plans)
-        run.note = (f"not analysed: the analysis needs at least one participant in every condition, and "
-                    f"{n} participant{'s' if n > 1 else ''} leave{'' if n > 1 else 's'} "
-                    f"{' and '.join(repr(c) for c in missing)} without one. The analysis says:\n"
-                    f"  {message}\n"
-                    "Blocks of three participants hold each condition once: the same command with --participants 3 "
-                    "or more adds the participants to this --out and analyses them all.")
+        run.note = (
+            f"not analysed: the analysis needs at least one participant in every condition, and "
+            f"{n} participant{'s' if n > 1 else ''} leave{'' if n > 1 else 's'} "
+            f"{' and '.join(repr(c) for c in missing)} without one. The analysis says:\n"
+            f"  {message}\n"
+            "Blocks of three participants hold each condition once: the same command with --participants 3 "
+            "or more adds the participants to this --out and analyses them all."
+        )
     else:
         raise StudyError(f"the analysis failed (exit {code}): {message}")
 
 
-def write_tables(recordings: Path, trials: Path, surveys: Path, max_attempt_s: float = 60.0,
-                 faults: Path | None = None, workers: int | None = None,
-                 early: dict[str, tuple[Fingerprint, tuple[list, list, list]]] | None = None) -> list[str]:
+def write_tables(
+    recordings: Path,
+    trials: Path,
+    surveys: Path,
+    max_attempt_s: float = 60.0,
+    faults: Path | None = None,
+    workers: int | None = None,
+    early: dict[str, tuple[Fingerprint, tuple[list, list, list]]] | None = None,
+) -> list[str]:
     """trials.csv and surveys.csv (and, given ``faults``, faults.csv: the trials the rig
     interrupted) from the recordings in ``recordings`` alone (the replay of
     ``services.recorder.tables``), one row per (participant, round, object) and per
@@ -352,8 +423,14 @@ def run_analysis(trials: Path, surveys: Path, out: Path) -> tuple[int, str]:
     error message: the analysis' own line when it exited 2 on its input, e.g. a condition with
     nobody in it; "" when it succeeded)."""
     sys.stdout.flush()  # what this process printed comes before the analysis' table
-    proc = spawn([sys.executable, "-m", "analysis", str(trials), str(surveys), "--out", str(out)], cwd=ROOT,
-                 env=dict(os.environ, PYTHONPATH=str(ROOT)), stdin=subprocess.DEVNULL, stderr=subprocess.PIPE, text=True)
+    proc = spawn(
+        [sys.executable, "-m", "analysis", str(trials), str(surveys), "--out", str(out)],
+        cwd=ROOT,
+        env=dict(os.environ, PYTHONPATH=str(ROOT)),
+        stdin=subprocess.DEVNULL,
+        stderr=subprocess.PIPE,
+        text=True,
+    )
     _, err = proc.communicate()
     prefix = "analysis: error: "
     lines = err.splitlines()

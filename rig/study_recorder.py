@@ -55,8 +55,21 @@ class Recorder:
     def __init__(self, procs: RigProcesses, out: Path, participant: str) -> None:
         self.out, self.participant = out, participant
         self.log = procs.log_dir / f"recorder-{participant}.log"
-        self._cmd = [sys.executable, "-m", "services.recorder", "--rig", procs.rig, "--connect", procs.endpoint,
-                     "--listen", "tcp/127.0.0.1:0", "--out", str(out), "--participant", participant]
+        self._cmd = [
+            sys.executable,
+            "-m",
+            "services.recorder",
+            "--rig",
+            procs.rig,
+            "--connect",
+            procs.endpoint,
+            "--listen",
+            "tcp/127.0.0.1:0",
+            "--out",
+            str(out),
+            "--participant",
+            participant,
+        ]
         self.policy = procs.restart
         self.restarts = 0
         self.exit_code: int | None = None  # the last process' exit, once the watchdog leaves it down
@@ -75,8 +88,14 @@ class Recorder:
         earlier = set(segments_of(self.out, self.participant))
         log = open(self.log, mode)
         try:
-            return spawn(self._cmd, cwd=ROOT, stdout=log, stderr=subprocess.STDOUT, stdin=subprocess.DEVNULL,
-                         env=dict(os.environ, PYTHONPATH=str(ROOT), PYTHONUNBUFFERED="1")), earlier
+            return spawn(
+                self._cmd,
+                cwd=ROOT,
+                stdout=log,
+                stderr=subprocess.STDOUT,
+                stdin=subprocess.DEVNULL,
+                env=dict(os.environ, PYTHONPATH=str(ROOT), PYTHONUNBUFFERED="1"),
+            ), earlier
         finally:
             log.close()
 
@@ -154,13 +173,13 @@ class _SegmentTail:
             return []
         got: list[tuple[str, int, int]] = []
         while pos + 9 <= len(data):  # a record: opcode (1 byte), length (8), content
-            opcode, length = data[pos], int.from_bytes(data[pos + 1:pos + 9], "little")
+            opcode, length = data[pos], int.from_bytes(data[pos + 1 : pos + 9], "little")
             end = pos + 9 + length
             if end > len(data):
                 break
             if opcode == Opcode.CHUNK:  # every message and channel is in a chunk (the recorder's writer)
                 try:
-                    chunk = Chunk.read(ReadDataStream(io.BytesIO(data[pos + 9:end])))
+                    chunk = Chunk.read(ReadDataStream(io.BytesIO(data[pos + 9 : end])))
                     stream, size = get_chunk_data_stream(chunk, validate_crc=True)
                 except Exception:  # noqa: BLE001 - not written in full yet: the next look reads it
                     break
@@ -205,8 +224,14 @@ def wait(condition: Callable[[], bool], timeout: float, every: float = 0.05) -> 
     return True
 
 
-def recorder_ready(orch: Orchestrator, recorder: Recorder, timeout: float, stop: threading.Event,
-                    announce: Callable[[], object], since_ns: int = 0) -> None:
+def recorder_ready(
+    orch: Orchestrator,
+    recorder: Recorder,
+    timeout: float,
+    stop: threading.Event,
+    announce: Callable[[], object],
+    since_ns: int = 0,
+) -> None:
     """Wait until the recorder's process (the one running now, or the watchdog's next) is up and
     records every peer of the rig (see ``RECORDER_HEARS``) and the study: its liveliness token,
     on the orchestrator's own watch of the rig (one liveliness subscriber per rig, not one more
@@ -228,8 +253,10 @@ def recorder_ready(orch: Orchestrator, recorder: Recorder, timeout: float, stop:
     while not stop.is_set():
         proc, _ = recorder.current()
         if recorder.exit_code is not None:
-            raise StudyError(f"the recorder of {recorder.participant} exited with {recorder.exit_code} and was "
-                             f"not restarted ({recorder.restarts} restarts already; log in {recorder.log})")
+            raise StudyError(
+                f"the recorder of {recorder.participant} exited with {recorder.exit_code} and was "
+                f"not restarted ({recorder.restarts} restarts already; log in {recorder.log})"
+            )
         if proc.pid != pid:
             pid, seen, gone_at = proc.pid, set(), None
         token = "recorder" in orch.alive
@@ -238,28 +265,45 @@ def recorder_ready(orch: Orchestrator, recorder: Recorder, timeout: float, stop:
             announce()
             tail = recorder.tail()
             if tail is not None:
-                seen.update(topic for topic, _, publish_ns in tail.read(since_ns)
-                            if topic in wanted and (topic != channel_of(Topic.PARTICIPANT) or publish_ns >= since_ns))
+                seen.update(
+                    topic
+                    for topic, _, publish_ns in tail.read(since_ns)
+                    if topic in wanted and (topic != channel_of(Topic.PARTICIPANT) or publish_ns >= since_ns)
+                )
             if seen >= wanted:
                 recorder.recording = pid
                 return
         elif proc.returncode is None and pid == recorder.recording:  # its token went: exiting (SIGKILL), or hung
             gone_at = gone_at or time.monotonic()
             if time.monotonic() - gone_at > RECORDER_HANG_S:
-                log.warning("%s: the recorder's token went away %g s ago and its process %d runs on; killed",
-                            recorder.participant, RECORDER_HANG_S, proc.pid)
+                log.warning(
+                    "%s: the recorder's token went away %g s ago and its process %d runs on; killed",
+                    recorder.participant,
+                    RECORDER_HANG_S,
+                    proc.pid,
+                )
                 proc.kill()
                 gone_at = None
         if time.monotonic() >= end:
             missing = ", ".join(sorted(wanted - seen))
-            raise StudyError(f"the recorder of {recorder.participant} did not come up within {timeout:g} s"
-                             + (f" (nothing recorded on {missing})" if token else "")
-                             + f" (log in {recorder.log})")
+            raise StudyError(
+                f"the recorder of {recorder.participant} did not come up within {timeout:g} s"
+                + (f" (nothing recorded on {missing})" if token else "")
+                + f" (log in {recorder.log})"
+            )
         time.sleep(0.1)
 
 
-def fill_recording(orch: Orchestrator, session: StudySession, recorder: Recorder, node: Node,
-                    repair: Callable[[], None], first_fault: int, stop: threading.Event, max_attempt_s: float) -> bool:
+def fill_recording(
+    orch: Orchestrator,
+    session: StudySession,
+    recorder: Recorder,
+    node: Node,
+    repair: Callable[[], None],
+    first_fault: int,
+    stop: threading.Event,
+    max_attempt_s: float,
+) -> bool:
     """Before a participant is finished: everything its progress file has (trials, survey answers)
     and the orchestrator's rig faults from ``first_fault`` on are in its recording too, or
     the trial is run again and the answer or fault published again (see the module docstring).
@@ -278,39 +322,66 @@ def fill_recording(orch: Orchestrator, session: StudySession, recorder: Recorder
         looked = recorder.restarts
         paths = segments_of(recorder.out, plan.participant)
         found: list[RecordedFault] = []
-        trials = {(t.round, t.measures.object): t
-                  for t in recorded_trials(paths, max_attempt_s=max_attempt_s, faults=found)}
+        trials = {
+            (t.round, t.measures.object): t for t in recorded_trials(paths, max_attempt_s=max_attempt_s, faults=found)
+        }
         answers = {(a.round, a.item): a.response for a in survey_rows(paths)}  # the later of one recorded twice
         known = {(tuple(f.fault.trial_ids), f.fault.service, f.fault.fault_ns) for f in found}
         rerun = [key for key in progress.trials if key not in trials or not trials[key].complete]
-        resend = [(r, item, response) for r, items in progress.surveys.items() for item, response in items.items()
-                  if answers.get((r, item)) != response]
+        resend = [
+            (r, item, response)
+            for r, items in progress.surveys.items()
+            for item, response in items.items()
+            if answers.get((r, item)) != response
+        ]
         lost = [f for f in orch.faults[first_fault:] if (tuple(f.trial_ids), f.service, f.fault_ns) not in known]
         if not (rerun or resend or lost):
             continue
-        log.warning("%s: a recorder that died lost %s; %s", plan.participant,
-                    ", ".join([f"round {r} object {o}" for r, o in rerun]
-                              + [f"round {r} item {item}" for r, item, _ in resend]
-                              + [f"the fault {f.reason!r}" for f in lost]),
-                    "running the trials again, publishing the rest again")
+        log.warning(
+            "%s: a recorder that died lost %s; %s",
+            plan.participant,
+            ", ".join(
+                [f"round {r} object {o}" for r, o in rerun]
+                + [f"round {r} item {item}" for r, item, _ in resend]
+                + [f"the fault {f.reason!r}" for f in lost]
+            ),
+            "running the trials again, publishing the rest again",
+        )
         for r, o in rerun:
             measures = orch.run_trial(o, rounds[r].alpha, plan.seed, r, stop)
             if stop.is_set():
                 return False
-            progress.add_trial(r, o, dict(measures.as_dict(), participant=plan.participant, condition=plan.condition,
-                                          round=r))
+            progress.add_trial(
+                r, o, dict(measures.as_dict(), participant=plan.participant, condition=plan.condition, round=r)
+            )
         survey_pub, fault_pub = node.publisher(Topic.SURVEY), Publisher(node.session, fault_key(node.rig), block=True)
         for r, item, response in resend:
-            survey_pub.put(SurveyResponse(participant=plan.participant, condition=plan.condition,
-                                          alpha=rounds[r].alpha, round=r, item=item, response=response,
-                                          simulated=session.simulated))
+            survey_pub.put(
+                SurveyResponse(
+                    participant=plan.participant,
+                    condition=plan.condition,
+                    alpha=rounds[r].alpha,
+                    round=r,
+                    item=item,
+                    response=response,
+                    simulated=session.simulated,
+                )
+            )
         for fault in lost:
             fault_pub.put(fault)
     return False
 
 
-def run_recorded(node: Node, orch: Orchestrator, procs: RigProcesses, session: StudySession, out: Path,
-                 stop: threading.Event, max_attempt_s: float, recorders: list | None = None) -> bool:
+def run_recorded(
+    node: Node,
+    orch: Orchestrator,
+    procs: RigProcesses,
+    session: StudySession,
+    out: Path,
+    stop: threading.Event,
+    max_attempt_s: float,
+    recorders: list | None = None,
+) -> bool:
     """Run ``session`` with its participant's own recorder (writing into ``out``), kept whole as
     the module docstring says: the orchestrator cannot go on without it, waits for it to record
     again after a fault (``repair``), and before the participant is finished, what a recorder
@@ -340,8 +411,9 @@ def run_recorded(node: Node, orch: Orchestrator, procs: RigProcesses, session: S
         recorder_ready(orch, recorder, 60.0, stop, announce)
         orch.needed.add("recorder")  # from now on the trials cannot go on without it
         orch.repair = repair
-        complete = session.run(stop) and fill_recording(orch, session, recorder, node, repair, faults, stop,
-                                                         max_attempt_s)
+        complete = session.run(stop) and fill_recording(
+            orch, session, recorder, node, repair, faults, stop, max_attempt_s
+        )
     finally:
         orch.needed.discard("recorder")
         orch.repair = None

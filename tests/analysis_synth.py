@@ -39,28 +39,51 @@ def synthetic_study(seed: int = 11, per_condition: int = 9) -> tuple[pd.DataFram
                     failures = int(min(rng.poisson(0.4), 4))
                     success = failures < 4
                     effort = max(0.0, 90 - 45 * alpha + person_effort + rng.normal(0, 12))
-                    accept = float(np.clip(30 + vis_accept[condition] + 15 * alpha + person_accept + rng.normal(0, 8), 0, 100))
-                    trials.append({
-                        "participant": pid, "condition": condition, "round": rnd, "alpha": alpha, "object": obj,
-                        "success": int(success), "failures": failures,
-                        "completion_effort": round(effort) if success else "",
-                        "acceptance_pct": round(accept, 3) if success else "",
-                        "time_to_grasp_s": round(float(rng.uniform(20, 80)), 2) if success else "",
-                        "mode_switches": int(rng.integers(0, 12)),
-                        "time_to_correct_goal_s": round(float(rng.uniform(1, 10)), 2) if rng.random() < 0.9 else "",
-                    })
+                    accept = float(
+                        np.clip(30 + vis_accept[condition] + 15 * alpha + person_accept + rng.normal(0, 8), 0, 100)
+                    )
+                    trials.append(
+                        {
+                            "participant": pid,
+                            "condition": condition,
+                            "round": rnd,
+                            "alpha": alpha,
+                            "object": obj,
+                            "success": int(success),
+                            "failures": failures,
+                            "completion_effort": round(effort) if success else "",
+                            "acceptance_pct": round(accept, 3) if success else "",
+                            "time_to_grasp_s": round(float(rng.uniform(20, 80)), 2) if success else "",
+                            "mode_switches": int(rng.integers(0, 12)),
+                            "time_to_correct_goal_s": round(float(rng.uniform(1, 10)), 2) if rng.random() < 0.9 else "",
+                        }
+                    )
                 usability = 60 + vis_sus[condition] + 8 * alpha + person_sus
                 for i in range(1, 11):
                     level = 1 + 4 * usability / 100 if i % 2 else 5 - 4 * usability / 100
                     response = int(np.clip(round(level + rng.normal(0, 0.8)), 1, 5))
-                    surveys.append({"participant": pid, "condition": condition, "alpha": alpha,
-                                    "item": f"sus{i}", "response": response})
+                    surveys.append(
+                        {
+                            "participant": pid,
+                            "condition": condition,
+                            "alpha": alpha,
+                            "item": f"sus{i}",
+                            "response": response,
+                        }
+                    )
                 if alpha > 0:
                     latent = 2.3 + vis_pred[condition] + 0.3 * alpha + person_pred
                     for item in ("pred1", "pred2"):
                         response = int(np.clip(round(latent + rng.normal(0, 0.6)), 1, 5))
-                        surveys.append({"participant": pid, "condition": condition, "alpha": alpha,
-                                        "item": item, "response": response})
+                        surveys.append(
+                            {
+                                "participant": pid,
+                                "condition": condition,
+                                "alpha": alpha,
+                                "item": item,
+                                "response": response,
+                            }
+                        )
     # one skipped object (four failures, no success) that the aggregation must leave out
     trials[5].update(success=0, failures=4, completion_effort="", acceptance_pct="", time_to_grasp_s="")
     return pd.DataFrame(trials), pd.DataFrame(surveys)

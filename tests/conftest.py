@@ -30,8 +30,14 @@ ROOT = Path(__file__).resolve().parents[1]
 def spawned(module: str, *args: str) -> Iterator[subprocess.Popen]:
     """``python -m module args`` from the repository root with piped output; on exit it is
     killed if still running and its pipes are closed, whatever the test did."""
-    proc = subprocess.Popen([sys.executable, "-m", module, *args], cwd=ROOT, env=dict(os.environ, PYTHONPATH=str(ROOT)),
-                            stdout=subprocess.PIPE, stderr=subprocess.PIPE, stdin=subprocess.DEVNULL)
+    proc = subprocess.Popen(
+        [sys.executable, "-m", module, *args],
+        cwd=ROOT,
+        env=dict(os.environ, PYTHONPATH=str(ROOT)),
+        stdout=subprocess.PIPE,
+        stderr=subprocess.PIPE,
+        stdin=subprocess.DEVNULL,
+    )
     try:
         yield proc
     finally:

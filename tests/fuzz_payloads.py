@@ -71,8 +71,25 @@ def random_bytes(rng: random.Random, topic: Topic) -> bytes:
 
 
 def not_a_message(rng: random.Random, topic: Topic) -> bytes:
-    return _encode(rng.choice([None, 0, -1, 2**64 - 1, 1.5, "UserCommand", [], [1, 2, 3], {}, {"type": None},
-                               {"kind": "round_end"}, [base(topic)], True]))
+    return _encode(
+        rng.choice(
+            [
+                None,
+                0,
+                -1,
+                2**64 - 1,
+                1.5,
+                "UserCommand",
+                [],
+                [1, 2, 3],
+                {},
+                {"type": None},
+                {"kind": "round_end"},
+                [base(topic)],
+                True,
+            ]
+        )
+    )
 
 
 def _wrong_value(value: object, rng: random.Random) -> object:
@@ -104,14 +121,28 @@ def missing_field(rng: random.Random, topic: Topic) -> bytes:
     return _encode(data)
 
 
-BAD_NUMBERS = (math.nan, math.inf, -math.inf, 1e300, -1e300, 1.7976931348623157e308, 2**64 - 1, -(2**63), 2**63,
-               1e13, -1e13)
+BAD_NUMBERS = (
+    math.nan,
+    math.inf,
+    -math.inf,
+    1e300,
+    -1e300,
+    1.7976931348623157e308,
+    2**64 - 1,
+    -(2**63),
+    2**63,
+    1e13,
+    -1e13,
+)
 
 
 def bad_number(rng: random.Random, topic: Topic) -> bytes:
     data = base(topic)
-    numbers = [pv for pv in _paths(data) if isinstance(pv[1], (int, float)) and not isinstance(pv[1], bool)
-               and pv[0] != ("schema",)]
+    numbers = [
+        pv
+        for pv in _paths(data)
+        if isinstance(pv[1], (int, float)) and not isinstance(pv[1], bool) and pv[0] != ("schema",)
+    ]
     path, _ = rng.choice(numbers)
     _set(data, path, rng.choice(BAD_NUMBERS))
     return _encode(data)
@@ -126,7 +157,7 @@ def huge(rng: random.Random, topic: Topic) -> bytes:
     # just over the bounds (common.messages: 64 for ids, 1000 for text, 1024 states), now and then far over
     n = rng.choice((m.MAX_ID + 1, m.MAX_ID + 1, m.MAX_TEXT + 1, m.MAX_GRASP_STATES + 1, 3000))
     if isinstance(value, str):
-        grown: object = "\U0001F916" * n if rng.random() < 0.2 else "x" * n
+        grown: object = "\U0001f916" * n if rng.random() < 0.2 else "x" * n
     elif isinstance(value, list):
         grown = (value * (n // max(1, len(value)) + 1))[:n] if value else [0.0] * n
     else:
@@ -156,8 +187,13 @@ def bad_header(rng: random.Random, topic: Topic) -> bytes:
 
 
 INVALID: dict[str, Callable[[random.Random, Topic], bytes]] = {
-    "random_bytes": random_bytes, "not_a_message": not_a_message, "wrong_type": wrong_type,
-    "missing_field": missing_field, "bad_number": bad_number, "huge": huge, "bad_header": bad_header,
+    "random_bytes": random_bytes,
+    "not_a_message": not_a_message,
+    "wrong_type": wrong_type,
+    "missing_field": missing_field,
+    "bad_number": bad_number,
+    "huge": huge,
+    "bad_header": bad_header,
 }
 
 
@@ -204,9 +240,13 @@ def odd_stamps(rng: random.Random, topic: Topic) -> dict:
 
 def stray_trial_events(rng: random.Random, topic: Topic) -> dict:
     data = base(Topic.TRIAL_EVENT)
-    data.update(kind=rng.choice(["round_start", "trial_start", "trial_end", "round_end", "skip"]),
-                trial_id=rng.choice([0, 1, 3, 999, 2**63 - 1]), object=rng.choice(["A", "B", "Z", None, ""]),
-                alpha=rng.choice([None, 0.0, 1.0, 0.5]), stamp_ns=rng.randrange(1, 2**62))
+    data.update(
+        kind=rng.choice(["round_start", "trial_start", "trial_end", "round_end", "skip"]),
+        trial_id=rng.choice([0, 1, 3, 999, 2**63 - 1]),
+        object=rng.choice(["A", "B", "Z", None, ""]),
+        alpha=rng.choice([None, 0.0, 1.0, 0.5]),
+        stamp_ns=rng.randrange(1, 2**62),
+    )
     return data
 
 
@@ -215,15 +255,19 @@ def extreme_values(rng: random.Random, topic: Topic) -> dict:
     data = base(topic)
     for path, value in _paths(data):
         if isinstance(value, float) and rng.random() < 0.7:
-            parent_is_rgba = "rgba" in path or "probabilities" in str(path) or "distribution" in str(path) \
-                or path[-1] in ("alpha",)
+            parent_is_rgba = (
+                "rgba" in path or "probabilities" in str(path) or "distribution" in str(path) or path[-1] in ("alpha",)
+            )
             _set(data, path, rng.choice([0.0, 1.0]) if parent_is_rgba else rng.choice([1e12, -1e12, 1e-300, 0.0]))
     return data
 
 
 HOSTILE_VALID: dict[str, Callable[[random.Random, Topic], dict]] = {
-    "unknown_objects": unknown_objects, "mismatched_ids": mismatched_ids, "odd_stamps": odd_stamps,
-    "stray_trial_events": stray_trial_events, "extreme_values": extreme_values,
+    "unknown_objects": unknown_objects,
+    "mismatched_ids": mismatched_ids,
+    "odd_stamps": odd_stamps,
+    "stray_trial_events": stray_trial_events,
+    "extreme_values": extreme_values,
 }
 
 

@@ -45,7 +45,11 @@ class Pilot:
     def on_event(self, event: TrialEvent) -> None:
         if event.kind == "trial_start" and event.object:
             with self._lock:
-                seed = attempt_seed(event.seed, event.round, event.object, event.attempt) if event.seed is not None else None
+                seed = (
+                    attempt_seed(event.seed, event.round, event.object, event.attempt)
+                    if event.seed is not None
+                    else None
+                )
                 self.operator.instruct(event.object, event.condition, seed=seed, trial_id=event.trial_id)
                 self.closed = False  # the input service opens its toggle at each trial_start
         elif event.kind in ("trial_end", "skip", "round_end", "practice_start"):
@@ -74,7 +78,7 @@ class Pilot:
         if self._pressed is not None:
             self.presses += 1
             return self._pressed, [0.0] * 3, self.mode
-        return None, deflection[offset:offset + 3], self.mode
+        return None, deflection[offset : offset + 3], self.mode
 
     def pad(self) -> tuple[list[float], list[float]]:
         """The pad's 4 axes and 17 buttons for now (call at the page's pace, ~every 30-50 ms)."""

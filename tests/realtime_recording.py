@@ -19,7 +19,7 @@ from pathlib import Path
 import aiohttp
 
 from common.keys import Topic
-from common.messages import ParticipantInfo
+from common.messages import Condition, ParticipantInfo
 from common.scene import load_scene
 from common.service import Node
 from common.session import SessionOptions
@@ -51,26 +51,49 @@ def _pad_loop(url: str, ca: Path, pilot: Pilot, stop: threading.Event, connected
                 connected.set()
                 while not stop.is_set():
                     axes, buttons = pilot.pad()
-                    await ws.send_str(json.dumps({"type": "pad", "axes": axes, "buttons": buttons,
-                                                  "timestamp_ms": time.monotonic() * 1e3}))
+                    await ws.send_str(
+                        json.dumps(
+                            {"type": "pad", "axes": axes, "buttons": buttons, "timestamp_ms": time.monotonic() * 1e3}
+                        )
+                    )
                     await asyncio.sleep(PAD_PERIOD_S)
 
     asyncio.run(run())
 
 
-def record_realtime(out: Path, config: OperatorConfig, objects: list[str], alpha: float, condition: str,
-                    seed: int = 1, participant: str = "P01") -> Path:
+def record_realtime(
+    out: Path,
+    config: OperatorConfig,
+    objects: list[str],
+    alpha: float,
+    condition: Condition,
+    seed: int = 1,
+    participant: str = "P01",
+) -> Path:
     """Run ``objects`` at ``alpha`` under ``condition`` with a Pilot of ``config``; the recordings' folder."""
     scene = load_scene()
     pilot = Pilot(scene, seed=seed)
     pilot.operator = SimulatedOperator(scene, config, seed=seed)
     https, state_dir, recordings = free_port(), out / "viz", out / "recordings"
-    extra = {"input": ["--source", "browser"],
-             "viz_bridge": ["--foxglove-port", "-1", "--https-port", str(https), "--host", "127.0.0.1",
-                            "--state-dir", str(state_dir)]}
+    extra = {
+        "input": ["--source", "browser"],
+        "viz_bridge": [
+            "--foxglove-port",
+            "-1",
+            "--https-port",
+            str(https),
+            "--host",
+            "127.0.0.1",
+            "--state-dir",
+            str(state_dir),
+        ],
+    }
     stop, connected = threading.Event(), threading.Event()
-    with RigProcesses(rig=f"fitrt{uuid.uuid4().hex[:8]}", services=("robot_sim", "inference", "arbiter", "input",
-                                                                     "viz_bridge"), extra=extra) as procs:
+    with RigProcesses(
+        rig=f"fitrt{uuid.uuid4().hex[:8]}",
+        services=("robot_sim", "inference", "arbiter", "input", "viz_bridge"),
+        extra=extra,
+    ) as procs:
         opts = SessionOptions(rig=procs.rig, connect=(procs.endpoint,), listen=("tcp/127.0.0.1:0",))
         with Node("study", opts) as node, Node("observer", opts) as observer:
             orch = Orchestrator(node, scene, condition=condition, max_attempt_s=30.0)
@@ -80,12 +103,15 @@ def record_realtime(out: Path, config: OperatorConfig, objects: list[str], alpha
                 with pilot._lock:
                     pilot.operator.see(scene_msg)
 
-            observer.subscribe(Topic.ROBOT_STATE, pilot.on_state)  # type: ignore[arg-type]
-            observer.subscribe(Topic.TRIAL_EVENT, pilot.on_event)  # type: ignore[arg-type]
+            observer.subscribe(Topic.ROBOT_STATE, pilot.on_state)
+            observer.subscribe(Topic.TRIAL_EVENT, pilot.on_event)
             observer.subscribe(Topic.HOLOGRAMS, holograms)
-            pad = threading.Thread(target=_pad_loop, args=(f"wss://127.0.0.1:{https}/ws", state_dir / "tls" / "ca.crt",
-                                                           pilot, stop, connected), daemon=True)
-            info = ParticipantInfo(participant=participant, condition=condition, alphas=[alpha], seed=seed)  # type: ignore[arg-type]
+            pad = threading.Thread(
+                target=_pad_loop,
+                args=(f"wss://127.0.0.1:{https}/ws", state_dir / "tls" / "ca.crt", pilot, stop, connected),
+                daemon=True,
+            )
+            info = ParticipantInfo(participant=participant, condition=condition, alphas=[alpha], seed=seed)
             pub = node.publisher(Topic.PARTICIPANT)
             recorder = Recorder(procs, recordings, participant)
 

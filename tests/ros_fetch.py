@@ -57,9 +57,13 @@ def main(argv: list[str] | None = None) -> int:
     parser = argparse.ArgumentParser(prog="python -m tests.ros_fetch")
     parser.add_argument("--log", required=True)
     parser.add_argument("--scene", default=str(DEFAULT_SCENE))
-    parser.add_argument("--object-pose", action="append", default=[], metavar="ID=X,Y,Z",
-                        help="publish object ID's pose (base_link, upright) on /mocap/ID/pose at 10 Hz, as a "
-                             "lab's tracking would")
+    parser.add_argument(
+        "--object-pose",
+        action="append",
+        default=[],
+        metavar="ID=X,Y,Z",
+        help="publish object ID's pose (base_link, upright) on /mocap/ID/pose at 10 Hz, as a lab's tracking would",
+    )
     args = parser.parse_args(argv)
     import_ros()
     import actionlib
@@ -95,11 +99,20 @@ def main(argv: list[str] | None = None) -> int:
                 latest[0], latest[1] = np.array(twist), time.monotonic()
             else:
                 latest[0] = None
-        log.write(json.dumps({"t": time.time(), "stamp": msg.header.stamp.to_nsec(), "frame": msg.header.frame_id,
-                              "twist": twist, "angles": angles}) + "\n")
+        log.write(
+            json.dumps(
+                {
+                    "t": time.time(),
+                    "stamp": msg.header.stamp.to_nsec(),
+                    "frame": msg.header.frame_id,
+                    "twist": twist,
+                    "angles": angles,
+                }
+            )
+            + "\n"
+        )
 
-    rospy.Subscriber("/arm_controller/cartesian_twist/command", TwistStamped, on_twist, queue_size=1,
-                     tcp_nodelay=True)
+    rospy.Subscriber("/arm_controller/cartesian_twist/command", TwistStamped, on_twist, queue_size=1, tcp_nodelay=True)
     states = rospy.Publisher("/joint_states", JointState, queue_size=1, tcp_nodelay=True)
     grasps = Gripper(scene, config.grasp_position_tol, config.grasp_angle_tol)
 
@@ -120,8 +133,9 @@ def main(argv: list[str] | None = None) -> int:
         result.stalled, result.reached_goal = stalled, not stalled
         server.set_succeeded(result)
 
-    server = actionlib.SimpleActionServer("/gripper_controller/gripper_action", msgs["GripperCommandAction"],
-                                          execute, auto_start=False)
+    server = actionlib.SimpleActionServer(
+        "/gripper_controller/gripper_action", msgs["GripperCommandAction"], execute, auto_start=False
+    )
     server.start()
     trajectory_msgs = classes("FollowJointTrajectory")
     following = [False]
@@ -157,9 +171,12 @@ def main(argv: list[str] | None = None) -> int:
                 following[0] = False
         trajectory_server.set_succeeded(result)
 
-    trajectory_server = actionlib.SimpleActionServer("/arm_controller/follow_joint_trajectory",
-                                                     trajectory_msgs["FollowJointTrajectoryAction"], follow,
-                                                     auto_start=False)
+    trajectory_server = actionlib.SimpleActionServer(
+        "/arm_controller/follow_joint_trajectory",
+        trajectory_msgs["FollowJointTrajectoryAction"],
+        follow,
+        auto_start=False,
+    )
     trajectory_server.start()
     tracked = []
     for spec in args.object_pose:

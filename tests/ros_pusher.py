@@ -31,8 +31,11 @@ class Pusher:
         node.subscribe(Topic.ROBOT_STATE, self._on_state)
 
     def _on_state(self, state: RobotState) -> None:
-        self.commands.put(RobotCommand(twist=self.twist_of(state), gripper=self.gripper_of(state),
-                                       state_seq=state.seq, stamp_ns=state.stamp_ns))
+        self.commands.put(
+            RobotCommand(
+                twist=self.twist_of(state), gripper=self.gripper_of(state), state_seq=state.seq, stamp_ns=state.stamp_ns
+            )
+        )
         self.answered += 1
 
 
@@ -45,8 +48,12 @@ def main(argv: list[str] | None = None) -> int:
     parser = argparse.ArgumentParser(prog="python -m tests.ros_pusher")
     parser.add_argument("--rig", required=True)
     parser.add_argument("--connect", required=True)
-    parser.add_argument("--mode", choices=("peer", "client"), default="peer",
-                        help="client: its one link is the one to the router (for cutting it)")
+    parser.add_argument(
+        "--mode",
+        choices=("peer", "client"),
+        default="peer",
+        help="client: its one link is the one to the router (for cutting it)",
+    )
     parser.add_argument("--twist", help="six comma-separated numbers (default: a slow circle)")
     args = parser.parse_args(argv)
     twist = tuple(float(v) for v in args.twist.split(",")) if args.twist else None

@@ -25,8 +25,10 @@ from tests.processes import children
 
 __all__ = ["ros_missing", "RosRig", "read_twists", "twist_violations"]
 
-_INSTALL = ("apt-get install ros-core python3-rospy python3-sensor-msgs python3-geometry-msgs python3-actionlib "
-            "python3-genpy python3-trajectory-msgs (make system does, as root)")
+_INSTALL = (
+    "apt-get install ros-core python3-rospy python3-sensor-msgs python3-geometry-msgs python3-actionlib "
+    "python3-genpy python3-trajectory-msgs (make system does, as root)"
+)
 
 
 def ros_missing() -> str | None:
@@ -34,9 +36,18 @@ def ros_missing() -> str | None:
     process keeps its sys.path free of ROS.)"""
     if shutil.which("roscore") is None:
         return f"no roscore on PATH: {_INSTALL}"
-    out = subprocess.run([sys.executable, "-c", "from services.robot_ros.ros_import import import_ros; import_ros(); "
-                          "import trajectory_msgs.msg"],
-                         cwd=ROOT, capture_output=True, text=True, timeout=60, env=dict(os.environ, PYTHONPATH=str(ROOT)))
+    out = subprocess.run(
+        [
+            sys.executable,
+            "-c",
+            "from services.robot_ros.ros_import import import_ros; import_ros(); import trajectory_msgs.msg",
+        ],
+        cwd=ROOT,
+        capture_output=True,
+        text=True,
+        timeout=60,
+        env=dict(os.environ, PYTHONPATH=str(ROOT)),
+    )
     if out.returncode != 0:
         return f"rospy cannot be imported ({out.stderr.strip().splitlines()[-1:]}): {_INSTALL}"
     return None
@@ -53,8 +64,14 @@ class RosRig:
         self.twist_log = tmp / "twists.jsonl"
         self.procs: dict[str, subprocess.Popen] = {}
         (tmp / "ros_home").mkdir(exist_ok=True)
-        self.env = dict(os.environ, PYTHONPATH=str(ROOT), PYTHONUNBUFFERED="1", ROS_MASTER_URI=self.master,
-                        ROS_IP="127.0.0.1", ROS_HOME=str(tmp / "ros_home"))
+        self.env = dict(
+            os.environ,
+            PYTHONPATH=str(ROOT),
+            PYTHONUNBUFFERED="1",
+            ROS_MASTER_URI=self.master,
+            ROS_IP="127.0.0.1",
+            ROS_HOME=str(tmp / "ros_home"),
+        )
         self.env.pop("ROS_HOSTNAME", None)
 
     def log(self, name: str) -> str:
@@ -64,8 +81,15 @@ class RosRig:
     def start(self, name: str, cmd: list[str]) -> subprocess.Popen:
         out = open(self.tmp / f"{name}.log", "w")
         try:
-            proc = subprocess.Popen(cmd, cwd=ROOT, env=self.env, stdout=out, stderr=subprocess.STDOUT,
-                                    stdin=subprocess.DEVNULL, start_new_session=True)
+            proc = subprocess.Popen(
+                cmd,
+                cwd=ROOT,
+                env=self.env,
+                stdout=out,
+                stderr=subprocess.STDOUT,
+                stdin=subprocess.DEVNULL,
+                start_new_session=True,
+            )
         finally:
             out.close()
         self.procs[name] = proc
@@ -76,8 +100,9 @@ class RosRig:
 
     def _ready(self, name: str, text: str, timeout: float = 60.0) -> None:
         proc = self.procs[name]
-        if not wait_for(lambda: text in self.log(name) or proc.poll() is not None, timeout=timeout, every=0.05) \
-                or text not in self.log(name):
+        if not wait_for(
+            lambda: text in self.log(name) or proc.poll() is not None, timeout=timeout, every=0.05
+        ) or text not in self.log(name):
             raise AssertionError(f"{name} never said {text!r} (exit {proc.poll()}):\n{self.log(name)[-3000:]}")
 
     def __enter__(self) -> "RosRig":
@@ -96,8 +121,17 @@ class RosRig:
         return self
 
     def bridge(self, *args: str) -> subprocess.Popen:
-        proc = self.module("bridge", "services.robot_ros", "--rig", self.rig, "--connect", self.endpoint,
-                           "--listen", "tcp/127.0.0.1:0", *args)
+        proc = self.module(
+            "bridge",
+            "services.robot_ros",
+            "--rig",
+            self.rig,
+            "--connect",
+            self.endpoint,
+            "--listen",
+            "tcp/127.0.0.1:0",
+            *args,
+        )
         self._ready("bridge", "robot_ros up")
         return proc
 
@@ -181,8 +215,11 @@ def twist_violations(records: list[dict], scene, sim) -> list[str]:  # type: ign
         lin, ang = float(np.linalg.norm(v)), float(np.linalg.norm(w))
         # (the lever from the wrist to the gripper is taken at the joints the Fetch had when the twist
         # arrived, up to a period after the bridge's: at 0.9 rad/s, ~0.1 % of the speed)
-        if not (math.isfinite(lin) and math.isfinite(ang)) or lin > sim.max_linear_speed * 1.001 \
-                or ang > sim.max_angular_speed * (1 + 1e-9):
+        if (
+            not (math.isfinite(lin) and math.isfinite(ang))
+            or lin > sim.max_linear_speed * 1.001
+            or ang > sim.max_angular_speed * (1 + 1e-9)
+        ):
             problems.append(f"too fast at {r['t']:.3f}: |v| {lin:.4f} m/s, |w| {ang:.4f} rad/s")
             continue
         now = limits.depths(arm.points())
@@ -194,6 +231,8 @@ def twist_violations(records: list[dict], scene, sim) -> list[str]:  # type: ign
         dq = damped_solve(J, wire, sim.ik_damping, sim.ik_singular_threshold)
         after = limits.depths(arm.points_at(pin.integrate(arm.model, arm.q, dq * 0.01)))
         if np.any(after > now + 1e-6):
-            problems.append(f"twist {wire.round(4).tolist()} at {r['t']:.3f} takes a point "
-                            f"{float((after - now).max()):.6f} m deeper")
+            problems.append(
+                f"twist {wire.round(4).tolist()} at {r['t']:.3f} takes a point "
+                f"{float((after - now).max()):.6f} m deeper"
+            )
     return problems

@@ -18,8 +18,13 @@ class StandInConsole:
 
     def __init__(self, node: Node) -> None:
         acks = node.publisher(Topic.TRIAL_ACK)
-        node.subscribe(Topic.TRIAL_EVENT, lambda e: e.kind == "trial_start" and acks.put(
-            TrialAck(service="viz_bridge", trial_id=e.trial_id, trial_stamp_ns=e.stamp_ns)))
+        node.subscribe(
+            Topic.TRIAL_EVENT,
+            lambda e: (
+                e.kind == "trial_start"
+                and acks.put(TrialAck(service="viz_bridge", trial_id=e.trial_id, trial_stamp_ns=e.stamp_ns))
+            ),
+        )
         node.announce()
         self._pub = node.publisher(Topic.EXPERIMENTER)
 

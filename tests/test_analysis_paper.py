@@ -26,8 +26,11 @@ def _double_centred(rng, n_rows: int, k: int) -> np.ndarray:
 
 
 def _long(y: np.ndarray, alphas) -> pd.DataFrame:
-    rows = [{"participant": f"P{i:02d}", "condition": CONDITIONS[i // PER], "alpha": a, "value": y[i, j]}
-            for i in range(y.shape[0]) for j, a in enumerate(alphas)]
+    rows = [
+        {"participant": f"P{i:02d}", "condition": CONDITIONS[i // PER], "alpha": a, "value": y[i, j]}
+        for i in range(y.shape[0])
+        for j, a in enumerate(alphas)
+    ]
     return pd.DataFrame(rows)
 
 
@@ -40,7 +43,7 @@ def test_controller_dunnett_reproduces_completion_effort():
     ss_error = ms_a / effect.F * (n - g) * (k - 1)
     rng = np.random.default_rng(0)
     e = np.vstack([_double_centred(rng, PER, k) for _ in CONDITIONS])
-    e *= np.sqrt(ss_error / (e ** 2).sum())
+    e *= np.sqrt(ss_error / (e**2).sum())
     people = rng.normal(0, 30, size=(n, 1))
     y = means + people + e
     values = _long(y, alphas)
@@ -64,7 +67,7 @@ def test_visualization_dunnett_reproduces_the_paper(measure):
     ss_sg = ms_g / effect.F * (n - g)  # = k * sum of squared deviations of participant means
     rng = np.random.default_rng(1)
     u = np.concatenate([(lambda x: x - x.mean())(rng.normal(size=PER)) for _ in CONDITIONS])
-    u *= np.sqrt(ss_sg / k / (u ** 2).sum())
+    u *= np.sqrt(ss_sg / k / (u**2).sum())
     within = np.vstack([_double_centred(rng, PER, k) for _ in CONDITIONS]) * 0.3
     y = np.repeat(means, PER)[:, None] + u[:, None] + within
     values = _long(y, alphas)

@@ -32,7 +32,11 @@ def _values(trials: pd.DataFrame, surveys: pd.DataFrame, measure: str) -> pd.Dat
         column = "acceptance_pct" if measure == "acceptance" else measure
         ok = trials[trials["success"] == 1].copy()
         ok[column] = ok[column].astype(float)
-        return ok.groupby(["participant", "condition", "alpha"], as_index=False)[column].mean().rename(columns={column: "value"})
+        return (
+            ok.groupby(["participant", "condition", "alpha"], as_index=False)[column]
+            .mean()
+            .rename(columns={column: "value"})
+        )
     if measure == "sus":
         s = surveys[surveys["item"].str.startswith("sus")].copy()
         number = s["item"].str[3:].astype(int)
@@ -40,7 +44,11 @@ def _values(trials: pd.DataFrame, surveys: pd.DataFrame, measure: str) -> pd.Dat
         out = s.groupby(["participant", "condition", "alpha"], as_index=False)["points"].sum()
         return out.assign(value=out["points"] * 2.5).drop(columns="points")
     p = surveys[surveys["item"].isin(["pred1", "pred2"])]
-    return p.groupby(["participant", "condition", "alpha"], as_index=False)["response"].mean().rename(columns={"response": "value"})
+    return (
+        p.groupby(["participant", "condition", "alpha"], as_index=False)["response"]
+        .mean()
+        .rename(columns={"response": "value"})
+    )
 
 
 def _split_plot(values: pd.DataFrame) -> dict:
@@ -64,8 +72,11 @@ def _split_plot(values: pd.DataFrame) -> dict:
         ss_ga += len(yg) * ((yg.mean(axis=0) - mg - col + grand) ** 2).sum()
     ss_a = n * ((col - grand) ** 2).sum()
     ss_asg = ss_total - ss_g - ss_sg - ss_a - ss_ga
-    df = {"visualization": (g - 1, n - g), "controller": (k - 1, (n - g) * (k - 1)),
-          "interaction": ((g - 1) * (k - 1), (n - g) * (k - 1))}
+    df = {
+        "visualization": (g - 1, n - g),
+        "controller": (k - 1, (n - g) * (k - 1)),
+        "interaction": ((g - 1) * (k - 1), (n - g) * (k - 1)),
+    }
     ss = {"visualization": (ss_g, ss_sg), "controller": (ss_a, ss_asg), "interaction": (ss_ga, ss_asg)}
     out = {}
     for name, (effect, error) in ss.items():
@@ -92,10 +103,16 @@ def _statsmodels(values: pd.DataFrame) -> dict:
     v["slot"] = v.groupby("condition")["participant"].transform(lambda s: pd.factorize(s)[0])
     v["alpha"] = v["alpha"].map(lambda a: f"a{a}")
     within = anova_lm(smf.ols("value ~ C(condition) * C(alpha) + C(condition):C(slot)", data=v).fit(), typ=1)
-    row = {"visualization": between.loc["C(condition)"], "controller": within.loc["C(alpha)"],
-           "interaction": within.loc["C(condition):C(alpha)"]}
-    df2 = {"visualization": between.loc["Residual", "df"], "controller": within.loc["Residual", "df"],
-           "interaction": within.loc["Residual", "df"]}
+    row = {
+        "visualization": between.loc["C(condition)"],
+        "controller": within.loc["C(alpha)"],
+        "interaction": within.loc["C(condition):C(alpha)"],
+    }
+    df2 = {
+        "visualization": between.loc["Residual", "df"],
+        "controller": within.loc["Residual", "df"],
+        "interaction": within.loc["Residual", "df"],
+    }
     return {name: {"F": r["F"], "df1": r["df"], "df2": df2[name], "p": r["PR(>F)"]} for name, r in row.items()}
 
 
@@ -181,8 +198,11 @@ def test_failures_one_way_anova_equals_the_textbook_f(study):
 
 def test_cronbach_alpha_equals_the_textbook_formula(study):
     _, surveys, results = study
-    items = (surveys[surveys["item"].isin(["pred1", "pred2"])]
-             .pivot_table(index=["participant", "alpha"], columns="item", values="response").to_numpy(float))
+    items = (
+        surveys[surveys["item"].isin(["pred1", "pred2"])]
+        .pivot_table(index=["participant", "alpha"], columns="item", values="response")
+        .to_numpy(float)
+    )
     k = items.shape[1]
     alpha = k / (k - 1) * (1 - items.var(axis=0, ddof=1).sum() / items.sum(axis=1).var(ddof=1))
     ours = results["cronbach"]
@@ -206,6 +226,9 @@ def test_unequal_groups_still_equal_the_textbook(tmp_path):
         ours = results["measures"][measure]["anova"]
         for reference in (_split_plot(values), _statsmodels(values)):
             for effect in ("visualization", "controller", "interaction"):
-                assert (ours[effect]["df1"], ours[effect]["df2"]) == (reference[effect]["df1"], reference[effect]["df2"])
+                assert (ours[effect]["df1"], ours[effect]["df2"]) == (
+                    reference[effect]["df1"],
+                    reference[effect]["df2"],
+                )
                 assert ours[effect]["F"] == pytest.approx(reference[effect]["F"], **TOL)
                 assert ours[effect]["p"] == pytest.approx(reference[effect]["p"], **TOL)

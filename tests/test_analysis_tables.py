@@ -37,20 +37,25 @@ def test_unknown_condition_is_named_with_its_line(tmp_path, tables):
     trials, surveys = tables
     trials.loc[3, "condition"] = "Goal"
     msg = _error(tmp_path, trials, surveys)
-    assert "trials.csv line 5, column 'condition': 'Goal' is not a known condition (none | goal | goal+trajectory)" in msg
+    assert (
+        "trials.csv line 5, column 'condition': 'Goal' is not a known condition (none | goal | goal+trajectory)" in msg
+    )
     trials, surveys = synthetic_study()
     surveys.loc[0, "condition"] = "trajectory"
     assert "surveys.csv line 2, column 'condition': 'trajectory'" in _error(tmp_path, trials, surveys)
 
 
-@pytest.mark.parametrize("column, value, expected", [
-    ("alpha", "0.3", "column 'alpha': '0.3' is not one of the design's alphas (0, 0.25, 0.5, 0.99)"),
-    ("success", "maybe", "column 'success': 'maybe' is not 1/0 or true/false"),
-    ("failures", "-1", "column 'failures': '-1' is not an integer >= 0"),
-    ("acceptance_pct", "120", "column 'acceptance_pct': '120' is not a number between 0 and 100"),
-    ("completion_effort", "", "column 'completion_effort': empty, but a successful grasp's row needs a value"),
-    ("round", "first", "column 'round': 'first' is not an integer >= 0"),
-])
+@pytest.mark.parametrize(
+    "column, value, expected",
+    [
+        ("alpha", "0.3", "column 'alpha': '0.3' is not one of the design's alphas (0, 0.25, 0.5, 0.99)"),
+        ("success", "maybe", "column 'success': 'maybe' is not 1/0 or true/false"),
+        ("failures", "-1", "column 'failures': '-1' is not an integer >= 0"),
+        ("acceptance_pct", "120", "column 'acceptance_pct': '120' is not a number between 0 and 100"),
+        ("completion_effort", "", "column 'completion_effort': empty, but a successful grasp's row needs a value"),
+        ("round", "first", "column 'round': 'first' is not an integer >= 0"),
+    ],
+)
 def test_bad_trial_values(tmp_path, tables, column, value, expected):
     trials, surveys = tables
     trials[column] = trials[column].astype(object)
@@ -85,10 +90,16 @@ def test_survey_errors(tmp_path, tables):
     assert "surveys.csv line 2, column 'response': '7' is not an integer 1..5" in _error(tmp_path, trials, s)
     s = surveys.drop(index=3)  # P01's sus4 at alpha 0
     assert "participant P01 at alpha 0 lacks item sus4" in _error(tmp_path, trials, s)
-    s = pd.concat([surveys, pd.DataFrame([{"participant": "P01", "condition": "none", "alpha": 0.0,
-                                           "item": "pred1", "response": 3}])], ignore_index=True)
-    assert "item 'pred1' at alpha 0; the predictability items are asked only after rounds with alpha > 0" in \
-        _error(tmp_path, trials, s)
+    s = pd.concat(
+        [
+            surveys,
+            pd.DataFrame([{"participant": "P01", "condition": "none", "alpha": 0.0, "item": "pred1", "response": 3}]),
+        ],
+        ignore_index=True,
+    )
+    assert "item 'pred1' at alpha 0; the predictability items are asked only after rounds with alpha > 0" in _error(
+        tmp_path, trials, s
+    )
     s = surveys.copy()
     s.loc[s["participant"] == "P01", "condition"] = "goal"
     assert "participant P01 is in condition 'goal' here but 'none' in" in _error(tmp_path, trials, s)
@@ -111,7 +122,13 @@ def test_a_round_without_success_leaves_that_participant_out_of_effort_and_accep
     trials, surveys = tables
     rows = (trials["participant"] == "P01") & (trials["alpha"] == 0.5)
     trials = trials.astype({c: object for c in ("completion_effort", "acceptance_pct", "time_to_grasp_s")})
-    trials.loc[rows, ["success", "failures", "completion_effort", "acceptance_pct", "time_to_grasp_s"]] = [0, 4, "", "", ""]
+    trials.loc[rows, ["success", "failures", "completion_effort", "acceptance_pct", "time_to_grasp_s"]] = [
+        0,
+        4,
+        "",
+        "",
+        "",
+    ]
     results = analyze(_load(tmp_path, trials, surveys))
     for name in ("completion_effort", "acceptance"):
         m = results["measures"][name]
@@ -127,9 +144,12 @@ def test_a_condition_with_one_participant_is_reported_not_raised(tmp_path, table
     results = analyze(_load(tmp_path, keep(trials), keep(surveys)))
     for m in results["measures"].values():
         assert m["anova"] is None
-        assert m["note"] == ("condition 'goal' has 1 participant with complete data (P10); each condition needs at least 2")
-    assert results["failures"]["note"] == ("condition 'goal' has 1 participant with complete data (P10);"
-                                          " each condition needs at least 2")
+        assert m["note"] == (
+            "condition 'goal' has 1 participant with complete data (P10); each condition needs at least 2"
+        )
+    assert results["failures"]["note"] == (
+        "condition 'goal' has 1 participant with complete data (P10); each condition needs at least 2"
+    )
     assert results["cronbach"]["alpha"] is not None
 
 
@@ -152,7 +172,8 @@ def test_no_variance_across_controllers_leaves_the_within_effects_undefined(tmp_
     trials, surveys = tables
     # each participant's effort the same in every round: no within-participant variance at all
     per_person = trials.groupby("participant")["completion_effort"].transform(
-        lambda s: pd.to_numeric(s, errors="coerce").mean())
+        lambda s: pd.to_numeric(s, errors="coerce").mean()
+    )
     trials = trials.astype({"completion_effort": object})
     ok = trials["success"] == 1
     trials.loc[ok, "completion_effort"] = per_person[ok].round(6)
@@ -174,6 +195,9 @@ def test_recorder_columns_are_accepted_and_incomplete_trials_named(tmp_path, tab
     trials.loc[7, "complete"] = "false"
     results = analyze(_load(tmp_path, trials, surveys))
     assert results["input"]["incomplete_trials"] == [{"participant": "P01", "round": 2, "object": "D"}]
-    assert "1 trial recorded incompletely (complete = false), kept in the analysis: P01 round 2 object D" in results["notes"]
+    assert (
+        "1 trial recorded incompletely (complete = false), kept in the analysis: P01 round 2 object D"
+        in results["notes"]
+    )
     reference = analyze(_load(tmp_path, *synthetic_study()))
     assert results["measures"]["acceptance"]["anova"] == reference["measures"]["acceptance"]["anova"]

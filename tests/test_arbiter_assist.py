@@ -27,8 +27,13 @@ def belief_for(grasp_probs: dict[str, float]) -> Belief:
     """A belief with the given grasp probabilities (the rest 0) and Eq. 1 goal sums."""
     p = np.array([grasp_probs.get(i, 0.0) for i in IDS])
     goal_p = [float(sum(p[k] for k, i in enumerate(IDS) if i.split("/")[0] == g)) for g in GOALS]
-    return Belief(grasp_ids=IDS, grasp_probabilities=[float(x) for x in p], goal_ids=GOALS,
-                  goal_probabilities=goal_p, most_likely_goal=GOALS[int(np.argmax(goal_p))])
+    return Belief(
+        grasp_ids=IDS,
+        grasp_probabilities=[float(x) for x in p],
+        goal_ids=GOALS,
+        goal_probabilities=goal_p,
+        most_likely_goal=GOALS[int(np.argmax(goal_p))],
+    )
 
 
 def random_belief(rng: np.random.Generator, goal: str, goal_p: float) -> Belief:
@@ -55,8 +60,13 @@ quaternions = st.tuples(*[st.floats(-1.0, 1.0)] * 4).filter(lambda v: np.linalg.
 
 
 @settings(max_examples=300, deadline=None)
-@given(position=positions, quat=quaternions, goal=st.sampled_from(GOALS), goal_p=st.floats(0.51, 1.0),
-       seed=st.integers(0, 2**32 - 1))
+@given(
+    position=positions,
+    quat=quaternions,
+    goal=st.sampled_from(GOALS),
+    goal_p=st.floats(0.51, 1.0),
+    seed=st.integers(0, 2**32 - 1),
+)
 def test_u_r_decreases_the_expected_distance(position, quat, goal, goal_p, seed):
     ctrl = AssistiveController(SCENE)
     p = np.array(position)
@@ -125,8 +135,10 @@ def test_u_r_alone_passes_every_keypoint_in_order_and_reaches_the_grasp(grasp):
             # behind the gripper on the demonstrated line (common.keypoints).
             assert i == seen[-1] + 1
             kp, kq = pose_arrays(keypoints[seen[-1]].pose)
-            within = np.linalg.norm(p - kp) <= cfg.keypoint_position_tol and \
-                float(quat_angle(q, kq)) <= cfg.keypoint_angle_tol
+            within = (
+                np.linalg.norm(p - kp) <= cfg.keypoint_position_tol
+                and float(quat_angle(q, kq)) <= cfg.keypoint_angle_tol
+            )
             line = np.array([pose_arrays(k.pose)[0] for k in keypoints])
             assert within or bypassed(p, line, seen[-1], cfg.keypoint_bypass_radius)
             seen.append(i)
@@ -181,13 +193,24 @@ def test_unplannable_inputs_give_no_decision():
     a = belief_for({"A/front": 0.9, "B/front": 0.1})
     assert ctrl.plan(a, Pose((float("nan"), 0.0, 1.0))) is None
     assert ctrl.plan(a, Pose((0.5, 0.0, 1.0), (0.0, 0.0, 0.0, 0.0))) is None
-    unknown = Belief(grasp_ids=["Z/top"], grasp_probabilities=[1.0], goal_ids=["Z"], goal_probabilities=[1.0],
-                     most_likely_goal="Z")
+    unknown = Belief(
+        grasp_ids=["Z/top"], grasp_probabilities=[1.0], goal_ids=["Z"], goal_probabilities=[1.0], most_likely_goal="Z"
+    )
     assert ctrl.plan(unknown, SCENE.start_pose) is None
-    nan_goal = Belief(grasp_ids=IDS, grasp_probabilities=[0.0] * 8, goal_ids=GOALS,
-                      goal_probabilities=[float("nan"), 0.9, 0.0, 0.0], most_likely_goal="B")
+    nan_goal = Belief(
+        grasp_ids=IDS,
+        grasp_probabilities=[0.0] * 8,
+        goal_ids=GOALS,
+        goal_probabilities=[float("nan"), 0.9, 0.0, 0.0],
+        most_likely_goal="B",
+    )
     assert ctrl.plan(nan_goal, SCENE.start_pose) is None
     # No valid mass on the goal's grasps: the goal's grasps are weighed alike.
-    flat = Belief(grasp_ids=IDS, grasp_probabilities=[0.0] * 8, goal_ids=GOALS,
-                  goal_probabilities=[0.0, 0.9, 0.0, 0.0], most_likely_goal="B")
+    flat = Belief(
+        grasp_ids=IDS,
+        grasp_probabilities=[0.0] * 8,
+        goal_ids=GOALS,
+        goal_probabilities=[0.0, 0.9, 0.0, 0.0],
+        most_likely_goal="B",
+    )
     assert ctrl.plan(flat, SCENE.start_pose).grasp_distribution == [0.5, 0.5]

@@ -55,15 +55,27 @@ def test_config_defaults_are_the_documented_ones():
     assert (c.belief_timeout_s, c.user_timeout_s, c.lockstep_timeout_s, c.w_rot) == (0.2, 0.2, 0.2, 0.1)
 
 
-@pytest.mark.parametrize("field, value, allowed", [
-    ("alpha", 1.5, "[0, 1]"), ("alpha", -0.1, "[0, 1]"), ("alpha", math.nan, "[0, 1]"),
-    ("threshold", 1.0, "[0, 1)"), ("threshold", -0.5, "[0, 1)"),
-    ("linear_speed", 0.0, "(0, 10]"), ("angular_speed", 11.0, "(0, 10]"),
-    ("dt", 0.0, "[1e-6, 1]"), ("keypoint_position_tol", -1.0, "[1e-6, 1]"),
-    ("keypoint_angle_tol", 4.0, "[1e-6, pi]"), ("w_rot", -0.1, "[0, 10]"),
-    ("belief_timeout_s", 0.0, "[1e-6, 60]"), ("user_timeout_s", math.inf, "[1e-6, 60]"),
-    ("lockstep_timeout_s", -1.0, "[1e-6, 60]"), ("literal_blend", 1, "true or false"), ("lockstep", "yes", "true or false"),
-])
+@pytest.mark.parametrize(
+    "field, value, allowed",
+    [
+        ("alpha", 1.5, "[0, 1]"),
+        ("alpha", -0.1, "[0, 1]"),
+        ("alpha", math.nan, "[0, 1]"),
+        ("threshold", 1.0, "[0, 1)"),
+        ("threshold", -0.5, "[0, 1)"),
+        ("linear_speed", 0.0, "(0, 10]"),
+        ("angular_speed", 11.0, "(0, 10]"),
+        ("dt", 0.0, "[1e-6, 1]"),
+        ("keypoint_position_tol", -1.0, "[1e-6, 1]"),
+        ("keypoint_angle_tol", 4.0, "[1e-6, pi]"),
+        ("w_rot", -0.1, "[0, 10]"),
+        ("belief_timeout_s", 0.0, "[1e-6, 60]"),
+        ("user_timeout_s", math.inf, "[1e-6, 60]"),
+        ("lockstep_timeout_s", -1.0, "[1e-6, 60]"),
+        ("literal_blend", 1, "true or false"),
+        ("lockstep", "yes", "true or false"),
+    ],
+)
 def test_bad_config_names_the_field_and_its_range(field, value, allowed):
     with pytest.raises(ValueError) as exc:
         ArbiterConfig(**{field: value})

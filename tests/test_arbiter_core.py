@@ -62,11 +62,14 @@ def test_below_the_threshold_the_user_passes_through_or_is_scaled_literally(alph
     assert plan.u_r is None
 
 
-@pytest.mark.parametrize("belief, alive, reason", [
-    (stamped(TARGET_A, 1000 - 201), True, "belief_stale"),
-    (stamped(TARGET_A, 995), False, "inference_gone"),
-    (None, True, "no_belief"),
-])
+@pytest.mark.parametrize(
+    "belief, alive, reason",
+    [
+        (stamped(TARGET_A, 1000 - 201), True, "belief_stale"),
+        (stamped(TARGET_A, 995), False, "inference_gone"),
+        (None, True, "no_belief"),
+    ],
+)
 def test_fallback_is_pure_teleoperation_and_says_why(belief, alive, reason):
     arb = Arbiter(SCENE, ArbiterConfig(alpha=0.99, literal_blend=True))
     cmd, plan = arb.step(state(1000), user(995), belief, inference_alive=alive)
@@ -113,8 +116,9 @@ def test_a_gripper_request_is_forwarded_once_per_user_command():
 
 
 def test_while_an_object_is_held_there_is_no_target():
-    cmd, plan = Arbiter(SCENE, ArbiterConfig(alpha=0.99)).step(state(1000, held_object="A"), user(995),
-                                                               stamped(TARGET_A, 995))
+    cmd, plan = Arbiter(SCENE, ArbiterConfig(alpha=0.99)).step(
+        state(1000, held_object="A"), user(995), stamped(TARGET_A, 995)
+    )
     assert plan.target_goal is None and plan.u_r is None and cmd.twist == U_H
 
 
@@ -145,17 +149,38 @@ def test_reset_starts_a_new_trial_and_forgets_the_plan():
 
 
 NAN, BIG = float("nan"), 1e9
-HOSTILE_TWISTS = [(NAN,) * 6, (BIG, -BIG, BIG, BIG, 0.0, -BIG), (0.0, 0.0, float("inf"), 0.0, 0.0, 0.0),
-                  (1e308, 1e308, 1e308, 1e308, 1e308, 1e308), (0.3, 0.0, 0.0, 0.0, 0.0, 2.0)]
-HOSTILE_POSES = [Pose((NAN, 0.0, 1.0)), Pose((BIG, BIG, -BIG), (0.0, 0.0, 0.0, 1.0)),
-                 Pose((0.5, 0.0, 1.0), (1e-300, 0.0, 0.0, 0.0)), Pose((0.5, 0.0, 1.0), (BIG, 0.0, 0.0, BIG)),
-                 SCENE.start_pose]
+HOSTILE_TWISTS = [
+    (NAN,) * 6,
+    (BIG, -BIG, BIG, BIG, 0.0, -BIG),
+    (0.0, 0.0, float("inf"), 0.0, 0.0, 0.0),
+    (1e308, 1e308, 1e308, 1e308, 1e308, 1e308),
+    (0.3, 0.0, 0.0, 0.0, 0.0, 2.0),
+]
+HOSTILE_POSES = [
+    Pose((NAN, 0.0, 1.0)),
+    Pose((BIG, BIG, -BIG), (0.0, 0.0, 0.0, 1.0)),
+    Pose((0.5, 0.0, 1.0), (1e-300, 0.0, 0.0, 0.0)),
+    Pose((0.5, 0.0, 1.0), (BIG, 0.0, 0.0, BIG)),
+    SCENE.start_pose,
+]
 HOSTILE_BELIEFS = [
     stamped(TARGET_A, 995),
-    stamped(Belief(grasp_ids=["A/front", "A/top"], grasp_probabilities=[NAN, BIG], goal_ids=["A"],
-                   goal_probabilities=[BIG], most_likely_goal="A"), 995),
-    stamped(Belief(grasp_ids=[], grasp_probabilities=[], goal_ids=["A", "B"], goal_probabilities=[0.9],
-                   most_likely_goal="A"), 995),
+    stamped(
+        Belief(
+            grasp_ids=["A/front", "A/top"],
+            grasp_probabilities=[NAN, BIG],
+            goal_ids=["A"],
+            goal_probabilities=[BIG],
+            most_likely_goal="A",
+        ),
+        995,
+    ),
+    stamped(
+        Belief(
+            grasp_ids=[], grasp_probabilities=[], goal_ids=["A", "B"], goal_probabilities=[0.9], most_likely_goal="A"
+        ),
+        995,
+    ),
 ]
 
 

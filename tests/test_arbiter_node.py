@@ -14,8 +14,17 @@ import numpy as np
 import pytest
 
 from common.keys import Topic
-from common.messages import (AssistPlan, Belief, ControlReply, ControlRequest, GraspEvent, RobotCommand,
-                             RobotState, TrialEvent, UserCommand)
+from common.messages import (
+    AssistPlan,
+    Belief,
+    ControlReply,
+    ControlRequest,
+    GraspEvent,
+    RobotCommand,
+    RobotState,
+    TrialEvent,
+    UserCommand,
+)
 from common.scene import load_scene
 from common.service import Node
 from services.arbiter.arbiter import Arbiter
@@ -60,7 +69,8 @@ class Rig:
         self._thread = threading.Thread(target=self.arbiter.serve, args=(self._stop,), daemon=True)
         self._thread.start()
         self.sim, self.input, self.inference, self.observer = (
-            make_node(n) for n in ("robot_sim", "input", "inference", "observer"))
+            make_node(n) for n in ("robot_sim", "input", "inference", "observer")
+        )
         self.state_pub = self.sim.publisher(Topic.ROBOT_STATE)
         self.user_pub = self.input.publisher(Topic.USER_COMMAND)
         self.belief_pub = self.inference.publisher(Topic.BELIEF)
@@ -105,12 +115,16 @@ def start_rig(make_node):
 
 def warm_up(rig: Rig) -> None:
     """Publish until every path (state, user, belief -> arbiter -> observer) has delivered."""
+
     def round_trip() -> bool:
         s = rig.state()
         rig.belief(state_seq=s.seq)
         u = rig.user(state_seq=s.seq)
-        return rig.out.command(lambda c: c.state_seq == s.seq and c.user_seq == u.seq, timeout=0.2) is not None \
+        return (
+            rig.out.command(lambda c: c.state_seq == s.seq and c.user_seq == u.seq, timeout=0.2) is not None
             and (rig.out.plan_for(s.stamp_ns, timeout=0.2) or AssistPlan()).target_goal == "A"
+        )
+
     assert wait_for(round_trip, timeout=10.0, every=0.0)
 
 
@@ -167,8 +181,13 @@ def test_trial_events_set_alpha_and_trial_and_a_grasp_success_ends_the_plan(star
     def status() -> dict:
         return json.loads(rig.control(command="get").detail)
 
-    assert wait_for(lambda: trial_pub.put(TrialEvent(kind="trial_start", trial_id=7, object="A", alpha=0.99))
-                    and status()["trial_id"] == 7, timeout=5.0)
+    assert wait_for(
+        lambda: (
+            trial_pub.put(TrialEvent(kind="trial_start", trial_id=7, object="A", alpha=0.99))
+            and status()["trial_id"] == 7
+        ),
+        timeout=5.0,
+    )
     assert status()["alpha"] == 0.99 and status()["target_goal"] is None  # the plan restarted
     rig.belief()
     rig.user()
@@ -234,8 +253,11 @@ def test_inbox_answers_the_latest_inputs_and_idles_before_the_first_state():
     assert (state.seq, user.seq, belief) == (5, 2, None)
     assert inbox.take_fresh(0.01) is None  # consumed
     # A simulator restart (seq going back) drops answers held for the old run.
-    inbox.offer_belief(Belief(grasp_ids=[], grasp_probabilities=[], goal_ids=[], goal_probabilities=[],
-                              most_likely_goal="", state_seq=5))
+    inbox.offer_belief(
+        Belief(
+            grasp_ids=[], grasp_probabilities=[], goal_ids=[], goal_probabilities=[], most_likely_goal="", state_seq=5
+        )
+    )
     inbox.offer_state(RobotState(seq=1))
     assert inbox.take_fresh(0.01) == (RobotState(seq=1), None, None)
 

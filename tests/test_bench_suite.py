@@ -28,9 +28,14 @@ from services.robot_sim.sim import ArmSim
 from tests.conftest import ROOT, wait_for
 
 #: bench/browser_input.py's rows, there when chromium is (the part is skipped without it).
-BROWSER_STEMS = [f"page axis change -> UserCommand, {where}" for where in
-                 ("the headset page (three.js on swiftshader)", "a page with the pad loop only")
-                 ] if (shutil.which("chromium") or Path("/usr/bin/chromium").exists()) else []
+BROWSER_STEMS = (
+    [
+        f"page axis change -> UserCommand, {where}"
+        for where in ("the headset page (three.js on swiftshader)", "a page with the pad loop only")
+    ]
+    if (shutil.which("chromium") or Path("/usr/bin/chromium").exists())
+    else []
+)
 #: Every measure the suite prints (flood's rows come from bench/flood.py when it has run()).
 EXPECTED = [
     "inference: GoalEstimator.observe, default scene (N = 8)",
@@ -75,8 +80,15 @@ def value(cell: str) -> float:
 
 @pytest.mark.timeout(480)
 def test_quick_suite_prints_every_row_with_numbers_that_parse() -> None:
-    proc = subprocess.run([sys.executable, "-m", "bench", "--quick"], cwd=ROOT, capture_output=True, text=True,
-                          timeout=450, env=dict(os.environ, PYTHONPATH=str(ROOT)), stdin=subprocess.DEVNULL)
+    proc = subprocess.run(
+        [sys.executable, "-m", "bench", "--quick"],
+        cwd=ROOT,
+        capture_output=True,
+        text=True,
+        timeout=450,
+        env=dict(os.environ, PYTHONPATH=str(ROOT)),
+        stdin=subprocess.DEVNULL,
+    )
     assert proc.returncode == 0, f"stdout:\n{proc.stdout}\nstderr:\n{proc.stderr[-4000:]}"
     rows = parse_table(proc.stdout)
     missing = [m for m in EXPECTED if m not in rows]
@@ -86,8 +98,11 @@ def test_quick_suite_prints_every_row_with_numbers_that_parse() -> None:
         assert math.isfinite(v) and v >= 0.0, (measure, row)
         if row["target"] != "-":
             assert re.fullmatch(r"(<=|>=) [0-9.]+ .+ \((met|NOT met)\)", row["target"]), row
-    for stem in ("UserCommand -> RobotCommand", "Belief crossing 0.5 -> goal sphere, HologramScene on zenoh",
-                 "Belief crossing 0.5 -> goal sphere, the headset's wss frame"):
+    for stem in (
+        "UserCommand -> RobotCommand",
+        "Belief crossing 0.5 -> goal sphere, HologramScene on zenoh",
+        "Belief crossing 0.5 -> goal sphere, the headset's wss frame",
+    ):
         assert value(rows[f"{stem}, p99"]["measured"]) >= value(rows[f"{stem}, p50"]["measured"]) > 0.0
         assert "raw zenoh" in rows[f"{stem}, p50"]["baseline/ratio"]  # measured beside it, in the same run
     for stem in BROWSER_STEMS:
@@ -163,10 +178,12 @@ def test_lockstep_counts_no_missed_ticks(make_node) -> None:
 
 
 def test_rows_format_as_one_markdown_table_that_parses() -> None:
-    rows = [Row("a, p50", 652.4, "us", target=10_000.0, baseline="raw zenoh 265 us; x2.46", note="n = 10"),
-            Row("throughput", 4.123, "sim s / wall s", target=5.16, at_least=True),
-            Row("a | piped", 0.000123, "s"),
-            Row("failed part", math.nan, "")]
+    rows = [
+        Row("a, p50", 652.4, "us", target=10_000.0, baseline="raw zenoh 265 us; x2.46", note="n = 10"),
+        Row("throughput", 4.123, "sim s / wall s", target=5.16, at_least=True),
+        Row("a | piped", 0.000123, "s"),
+        Row("failed part", math.nan, ""),
+    ]
     assert [r.met for r in rows] == [True, False, None, None]
     parsed = parse_table(format_table(rows))
     assert list(parsed) == ["a, p50", "throughput", "a \\| piped", "failed part"]
@@ -186,13 +203,24 @@ def test_sustained_is_the_last_count_under_the_limit() -> None:
     assert sustained([Step(1, [0.01])], 0.01) == 0
 
 
-@pytest.mark.parametrize("script, args", [("robot_sim.py", ["--ticks", "50"]),
-                                          ("inference.py", ["--repeats", "5"]),
-                                          ("latency.py", ["--samples", "20"]),
-                                          ("viz_latency.py", ["--samples", "5"])])
+@pytest.mark.parametrize(
+    "script, args",
+    [
+        ("robot_sim.py", ["--ticks", "50"]),
+        ("inference.py", ["--repeats", "5"]),
+        ("latency.py", ["--samples", "20"]),
+        ("viz_latency.py", ["--samples", "5"]),
+    ],
+)
 @pytest.mark.timeout(180)
 def test_bench_scripts_keep_their_command_lines(script: str, args: list[str]) -> None:
-    proc = subprocess.run([sys.executable, str(ROOT / "bench" / script), *args], cwd=ROOT, capture_output=True,
-                          text=True, timeout=150, stdin=subprocess.DEVNULL)
+    proc = subprocess.run(
+        [sys.executable, str(ROOT / "bench" / script), *args],
+        cwd=ROOT,
+        capture_output=True,
+        text=True,
+        timeout=150,
+        stdin=subprocess.DEVNULL,
+    )
     assert proc.returncode == 0, proc.stderr[-3000:]
     assert re.search(r"\d+(\.\d+)? (us|ms)", proc.stdout), proc.stdout

@@ -32,7 +32,9 @@ def test_ruff_check() -> None:
 
 def test_ruff_format() -> None:
     proc = _run("ruff", "format", "--check", "--output-format", "concise", ".")
-    assert proc.returncode == 0, _report(proc) + "\n`ruff format --diff .` shows the changes, `ruff format .` makes them"
+    assert proc.returncode == 0, (
+        _report(proc) + "\n`ruff format --diff .` shows the changes, `ruff format .` makes them"
+    )
 
 
 @pytest.mark.timeout(300)  # a cold run on a loaded machine: 64 s seen at load 20 on two cores

@@ -14,8 +14,7 @@ from common.keys import BLOCKING, Topic
 from tests.conftest import wait_for
 
 STUDY_TOPICS = {Topic.TRIAL_EVENT, Topic.TRIAL_ACK, Topic.GRASP_EVENT, Topic.PARTICIPANT, Topic.SURVEY}
-STREAMS = {Topic.ROBOT_STATE, Topic.USER_COMMAND, Topic.ROBOT_COMMAND, Topic.BELIEF, Topic.ASSIST_PLAN,
-           Topic.HOLOGRAMS}
+STREAMS = {Topic.ROBOT_STATE, Topic.USER_COMMAND, Topic.ROBOT_COMMAND, Topic.BELIEF, Topic.ASSIST_PLAN, Topic.HOLOGRAMS}
 
 
 def test_the_study_and_event_topics_block_the_streams_drop():

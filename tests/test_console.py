@@ -50,8 +50,9 @@ def study(make_node, bridge):
     return node, session_pub(node), actions
 
 
-def ws_exchange(web, query: str, sends: list[str], cookie: str | None = None,
-                origin: str | None = None) -> tuple[int | None, list[dict]]:
+def ws_exchange(
+    web, query: str, sends: list[str], cookie: str | None = None, origin: str | None = None
+) -> tuple[int | None, list[dict]]:
     """Open /experimenter/ws (``query``: e.g. ``?token=...``), send ``sends`` one by one, each
     followed by the bridge's reply to it; the handshake's HTTP status when it is refused."""
 
@@ -61,8 +62,9 @@ def ws_exchange(web, query: str, sends: list[str], cookie: str | None = None,
             headers["Origin"] = origin
         async with aiohttp.ClientSession() as http:
             try:
-                ws = await http.ws_connect(f"wss://127.0.0.1:{web.port}/experimenter/ws{query}", ssl=tls(web),
-                                           headers=headers)
+                ws = await http.ws_connect(
+                    f"wss://127.0.0.1:{web.port}/experimenter/ws{query}", ssl=tls(web), headers=headers
+                )
             except aiohttp.WSServerHandshakeError as err:
                 return err.status, []
             replies = []
@@ -121,10 +123,15 @@ def test_the_console_wants_its_token_everywhere_and_keeps_it(bridge, tmp_path):
 def test_malformed_presses_are_refused_counted_and_never_published(bridge, study):
     node, _, actions = study
     web = bridge.web
-    sends = ["not json", '{"type": "action", "action": "explode"}', '{"type": "action", "action": "redo_trial"}',
-             '{"type": "action", "action": "skip_object", "reason": "   "}', '{"type": "shout"}',
-             '{"type": "action", "action": "pause", "reason": "' + "x" * 1001 + '"}',
-             '{"type": "action", "action": "resume"}']
+    sends = [
+        "not json",
+        '{"type": "action", "action": "explode"}',
+        '{"type": "action", "action": "redo_trial"}',
+        '{"type": "action", "action": "skip_object", "reason": "   "}',
+        '{"type": "shout"}',
+        '{"type": "action", "action": "pause", "reason": "' + "x" * 1001 + '"}',
+        '{"type": "action", "action": "resume"}',
+    ]
     code, replies = ws_exchange(web, f"?token={web.console.token}", sends)
     assert code is None
     assert [r["type"] for r in replies] == ["refused"] * 6 + ["sent"], replies
@@ -145,7 +152,9 @@ def test_a_strangers_session_status_is_not_shown(bridge, study, make_node):
     assert publish_until(pub, status(participant="P07"), lambda: bridge.web.session.received > 0)
     before = bridge.node.counters["foreign_session"]
     assert publish_until(fake, status(participant="X99"), lambda: bridge.node.counters["foreign_session"] > before)
-    assert get_json(bridge.web, f"experimenter/state?token={bridge.web.console.token}")["session"]["participant"] == "P07"
+    assert (
+        get_json(bridge.web, f"experimenter/state?token={bridge.web.console.token}")["session"]["participant"] == "P07"
+    )
     assert get_json(bridge.web, "session")["phase"] == "trial"
 
 
@@ -158,8 +167,18 @@ def test_the_console_shows_the_session_and_its_presses_reach_the_runner(bridge, 
     web = bridge.web
     make_node("arbiter")  # a service that publishes its stats (about once a second)
     faults = Publisher(node.session, fault_key(node.rig), block=True)
-    running = status(participant="P07", condition="goal+trajectory", phase="trial", round=2, alpha=0.75, object="C",
-                     attempt=1, elapsed_s=12.3, trials_done=5, trials_total=16)
+    running = status(
+        participant="P07",
+        condition="goal+trajectory",
+        phase="trial",
+        round=2,
+        alpha=0.75,
+        object="C",
+        attempt=1,
+        elapsed_s=12.3,
+        trials_done=5,
+        trials_total=16,
+    )
     assert publish_until(pub, running, lambda: web.session.received > 0)
     assert faults.wait_matched(10.0)  # each fault is published once, as the orchestrator does
     for n, service in enumerate(("robot_sim", "inference")):  # the newest is listed first
@@ -184,11 +203,17 @@ def test_the_console_shows_the_session_and_its_presses_reach_the_runner(bridge, 
         # the health table: the arbiter is alive and reports its traffic
         page.wait_for_selector("#health tr[data-service=arbiter]", timeout=10_000)
         # its row appears with its token; its figures with its first stats, about a second later
-        page.wait_for_function("() => /^\\d+$/.test(document.querySelectorAll("
-                               "'#health tr[data-service=arbiter] td')[2].textContent)", timeout=10_000)
+        page.wait_for_function(
+            "() => /^\\d+$/.test(document.querySelectorAll('#health tr[data-service=arbiter] td')[2].textContent)",
+            timeout=10_000,
+        )
         cells = page.eval_on_selector_all("#health tr[data-service=arbiter] td", "tds => tds.map(t => t.textContent)")
         assert cells[1] == "yes" and re.fullmatch(r"\d+", cells[2]), cells
-        assert page.eval_on_selector_all("#health th", "ths => ths.map(t => t.textContent)")[:3] == ["service", "alive", "in/s"]
+        assert page.eval_on_selector_all("#health th", "ths => ths.map(t => t.textContent)")[:3] == [
+            "service",
+            "alive",
+            "in/s",
+        ]
         faults_shown = page.eval_on_selector_all("#faults li", "lis => lis.map(l => l.textContent)")
         assert len(faults_shown) == 2, faults_shown
         assert "inference" in faults_shown[0] and "gone 1" in faults_shown[0] and "robot_sim" in faults_shown[1]
@@ -204,8 +229,9 @@ def test_the_console_shows_the_session_and_its_presses_reach_the_runner(bridge, 
         assert len(actions) == 2  # one press, one message
         # the runner reports the press taken; and a new phase re-enables other controls
         pub.put(status(phase="waiting", waiting_for="start_round", object="", last_action=actions[1].action_id))
-        page.wait_for_function("() => document.getElementById('reply').textContent.includes('runner took it')",
-                               timeout=10_000)
+        page.wait_for_function(
+            "() => document.getElementById('reply').textContent.includes('runner took it')", timeout=10_000
+        )
         page.wait_for_function("() => !document.querySelector('[data-action=start_round]').disabled", timeout=10_000)
         assert page.is_disabled("[data-action=pause]")
         assert text_of(page, "#phase") == "waiting (waiting for start round)"
@@ -221,8 +247,9 @@ def test_reregister_reaches_a_connected_headset(bridge, study):
         assert headset.evaluate("() => window.__rig.registration().active") is False
         console = context.new_page()
         console.goto(web.console_url)
-        console.wait_for_function("() => !document.querySelector('[data-action=reregister_headset]').disabled",
-                                  timeout=20_000)
+        console.wait_for_function(
+            "() => !document.querySelector('[data-action=reregister_headset]').disabled", timeout=20_000
+        )
         console.click("[data-action=reregister_headset]")
         headset.wait_for_function("() => window.__rig.registration().active", timeout=10_000)
         assert wait_for(lambda: [a.action for a in actions] == ["reregister_headset"], timeout=10.0)
@@ -237,10 +264,23 @@ def test_reregister_reaches_a_connected_headset(bridge, study):
 def test_the_bridge_prints_the_console_url_and_keeps_it_across_restarts(tmp_path, rig):
     urls = []
     for _ in range(2):
-        with spawned("services.viz_bridge", "--rig", rig, "--listen", "tcp/127.0.0.1:0", "--foxglove-port", "-1",
-                     "--https-port", "0", "--state-dir", str(tmp_path)) as proc:
+        with spawned(
+            "services.viz_bridge",
+            "--rig",
+            rig,
+            "--listen",
+            "tcp/127.0.0.1:0",
+            "--foxglove-port",
+            "-1",
+            "--https-port",
+            "0",
+            "--state-dir",
+            str(tmp_path),
+        ) as proc:
             for line in proc.stdout:
-                found = re.match(rb"viz_bridge: experimenter console (https://\S+/experimenter\?token=\S+)$", line.strip())
+                found = re.match(
+                    rb"viz_bridge: experimenter console (https://\S+/experimenter\?token=\S+)$", line.strip()
+                )
                 if found:
                     urls.append(found.group(1).decode())
                     break

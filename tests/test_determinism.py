@@ -46,9 +46,14 @@ def _start(out: Path, *flags: str) -> subprocess.Popen:
     """``python -m rig study`` into ``out``, its output to files beside it (read by _finish)."""
     out.parent.mkdir(parents=True, exist_ok=True)
     with open(f"{out}.out", "w") as stdout, open(f"{out}.err", "w") as stderr:
-        return subprocess.Popen([sys.executable, "-m", "rig", "study", *STUDY, "--out", str(out), *flags], cwd=ROOT,
-                                env=dict(os.environ, PYTHONPATH=str(ROOT)), stdout=stdout, stderr=stderr,
-                                stdin=subprocess.DEVNULL)
+        return subprocess.Popen(
+            [sys.executable, "-m", "rig", "study", *STUDY, "--out", str(out), *flags],
+            cwd=ROOT,
+            env=dict(os.environ, PYTHONPATH=str(ROOT)),
+            stdout=stdout,
+            stderr=stderr,
+            stdin=subprocess.DEVNULL,
+        )
 
 
 def _finish(proc: subprocess.Popen, out: Path, timeout: float) -> None:
@@ -92,7 +97,8 @@ def test_the_same_study_seed_gives_the_same_tables_in_process_and_on_one_or_thre
         for name, text in reference.items():
             got = (tmp_path / run / name).read_text()
             assert got == text, f"{run}/{name} differs from the in-process study's:\n" + "\n".join(
-                f"  {a}\n  {b}" for a, b in zip(text.splitlines(), got.splitlines()) if a != b)
+                f"  {a}\n  {b}" for a, b in zip(text.splitlines(), got.splitlines()) if a != b
+            )
         assert len((tmp_path / run / "faults.csv").read_text().splitlines()) == 1  # the header only: no rig fault
 
 
@@ -100,7 +106,9 @@ def test_the_same_study_seed_gives_the_same_tables_in_process_and_on_one_or_thre
 def test_a_stalled_lockstep_loop_is_a_rig_fault_and_the_trial_runs_again_unchanged(rig, tmp_path):
     scene = load_scene()
     reference = run_trial(scene, TrialSettings("B", 0.5, seed=7, condition="none")).as_dict()
-    with RigProcesses(rig=rig, lockstep=True, log_dir=tmp_path, extra={"robot_sim": ["--lockstep-timeout", "0.5"]}) as procs:
+    with RigProcesses(
+        rig=rig, lockstep=True, log_dir=tmp_path, extra={"robot_sim": ["--lockstep-timeout", "0.5"]}
+    ) as procs:
         opts = SessionOptions(rig=rig, connect=(procs.endpoint,), listen=("tcp/127.0.0.1:0",))
         with Node("study", opts) as node:
             orch = Orchestrator(node, scene, condition="none")

@@ -62,7 +62,9 @@ def _free_port() -> int:
         return s.getsockname()[1]
 
 
-def _run(cmd: list[str], timeout: float = 120, env: dict | None = None, check: bool = True) -> subprocess.CompletedProcess:
+def _run(
+    cmd: list[str], timeout: float = 120, env: dict | None = None, check: bool = True
+) -> subprocess.CompletedProcess:
     out = subprocess.run(cmd, cwd=ROOT, capture_output=True, text=True, timeout=timeout, env=env)
     if check and out.returncode != 0:
         raise AssertionError(f"{' '.join(cmd)} exited {out.returncode}:\n{out.stdout[-3000:]}\n{out.stderr[-3000:]}")
@@ -85,13 +87,17 @@ COMBINATIONS = [
 ]
 
 
-@pytest.mark.parametrize("files", COMBINATIONS, ids=["+".join(f.split(".")[1] if f.count(".") > 1 else "base"
-                                                              for f in c) for c in COMBINATIONS])
+@pytest.mark.parametrize(
+    "files",
+    COMBINATIONS,
+    ids=["+".join(f.split(".")[1] if f.count(".") > 1 else "base" for f in c) for c in COMBINATIONS],
+)
 def test_compose_files_validate(files):
     compose = _compose()
     if compose is None:
-        pytest.skip("neither docker-compose nor the docker compose plugin is installed "
-                    "(apt-get install docker-compose)")
+        pytest.skip(
+            "neither docker-compose nor the docker compose plugin is installed (apt-get install docker-compose)"
+        )
     env = {k: v for k, v in os.environ.items() if not k.startswith(("SC_", "COMPOSE_"))}
     env["SC_INPUT_GID"] = "104"  # the gamepad file refuses to run without it
     cmd = compose + [a for f in files for a in ("-f", f)]
@@ -123,12 +129,14 @@ def test_gamepad_file_asks_for_the_input_group():
     if compose is None:
         pytest.skip("neither docker-compose nor the docker compose plugin is installed")
     env = {k: v for k, v in os.environ.items() if not k.startswith(("SC_", "COMPOSE_"))}
-    out = _run(compose + ["-f", "docker-compose.yml", "-f", "docker-compose.gamepad.yml", "config", "-q"], env=env,
-               check=False)
+    out = _run(
+        compose + ["-f", "docker-compose.yml", "-f", "docker-compose.gamepad.yml", "config", "-q"], env=env, check=False
+    )
     assert out.returncode != 0 and "SC_INPUT_GID" in out.stderr
 
 
 # --- the rig in containers --------------------------------------------------------------------
+
 
 class Engine:
     """A docker engine for the test: the running one, or a dockerd this test started."""
@@ -152,8 +160,13 @@ class Engine:
             pytest.skip("no docker engine is running and dockerd is not installed (apt-get install docker.io)")
         fd, name = tempfile.mkstemp(prefix="sc-dockerd-", suffix=".log")
         self.log = Path(name)
-        self.proc = subprocess.Popen(["dockerd", "--bridge=none", "--iptables=false"], stdout=fd, stderr=subprocess.STDOUT,
-                                     stdin=subprocess.DEVNULL, start_new_session=True)
+        self.proc = subprocess.Popen(
+            ["dockerd", "--bridge=none", "--iptables=false"],
+            stdout=fd,
+            stderr=subprocess.STDOUT,
+            stdin=subprocess.DEVNULL,
+            start_new_session=True,
+        )
         os.close(fd)
         end = time.monotonic() + 60
         while not self.up():
@@ -198,8 +211,17 @@ def _state(container: str) -> dict:
 
 
 def _container(project: str, service: str) -> str:
-    ids = _run(["docker", "ps", "-aq", "--filter", f"label=com.docker.compose.project={project}",
-                "--filter", f"label=com.docker.compose.service={service}"]).stdout.split()
+    ids = _run(
+        [
+            "docker",
+            "ps",
+            "-aq",
+            "--filter",
+            f"label=com.docker.compose.project={project}",
+            "--filter",
+            f"label=com.docker.compose.service={service}",
+        ]
+    ).stdout.split()
     assert len(ids) == 1, f"{service}: containers {ids}"
     return ids[0]
 
@@ -211,9 +233,14 @@ def _logs(container: str, lines: int = 40) -> str:
 
 def _leftovers(project: str) -> dict[str, list[str]]:
     label = f"label=com.docker.compose.project={project}"
-    return {kind: _run(["docker", *cmd, "--filter", label]).stdout.split()
-            for kind, cmd in (("containers", ["ps", "-aq"]), ("volumes", ["volume", "ls", "-q"]),
-                              ("networks", ["network", "ls", "-q"]))}
+    return {
+        kind: _run(["docker", *cmd, "--filter", label]).stdout.split()
+        for kind, cmd in (
+            ("containers", ["ps", "-aq"]),
+            ("volumes", ["volume", "ls", "-q"]),
+            ("networks", ["network", "ls", "-q"]),
+        )
+    }
 
 
 @pytest.mark.timeout(2400)
@@ -233,8 +260,15 @@ def test_compose_rig_runs_a_study(engine, record_property):
 
     project = f"sctest{uuid.uuid4().hex[:8]}"
     env = {k: v for k, v in os.environ.items() if not k.startswith(("SC_", "COMPOSE_"))}
-    env.update(SC_RIG=project, SC_ROUTER_PORT=str(_free_port()), SC_FOXGLOVE_PORT=str(_free_port()),
-               SC_HTTPS_PORT=str(_free_port()), SC_LOCKSTEP="1", SC_OBJECTS=OBJECTS, SC_PARTICIPANT="1")
+    env.update(
+        SC_RIG=project,
+        SC_ROUTER_PORT=str(_free_port()),
+        SC_FOXGLOVE_PORT=str(_free_port()),
+        SC_HTTPS_PORT=str(_free_port()),
+        SC_LOCKSTEP="1",
+        SC_OBJECTS=OBJECTS,
+        SC_PARTICIPANT="1",
+    )
     cmd = compose + ["-p", project] + [a for f in HOST_FILES for a in ("-f", f)]
     t1 = time.monotonic()
     try:
@@ -257,19 +291,39 @@ def test_compose_rig_runs_a_study(engine, record_property):
         for service in SERVICES:
             health = _state(_container(project, service)).get("Health", {})
             assert health.get("Status") == "healthy", f"{service}: {health}"
-        check = _run([sys.executable, "-m", "common.health", *SERVICES, "--rig", project,
-                      "--connect", f"tcp/127.0.0.1:{env['SC_ROUTER_PORT']}"], env=dict(env, PYTHONPATH=str(ROOT)))
+        check = _run(
+            [
+                sys.executable,
+                "-m",
+                "common.health",
+                *SERVICES,
+                "--rig",
+                project,
+                "--connect",
+                f"tcp/127.0.0.1:{env['SC_ROUTER_PORT']}",
+            ],
+            env=dict(env, PYTHONPATH=str(ROOT)),
+        )
         assert "healthy" in check.stdout
 
         # What the study wrote, in the rig-data volume: 4 trials, surveys, one recording.
-        summary = _run(cmd + ["exec", "-T", "recorder", "python", "-c",
-                              "import json, pathlib; d = pathlib.Path('/data');"
-                              "rows = [json.loads(l) for l in (d / 'study/P01.progress.jsonl').read_text().splitlines()];"
-                              "print(json.dumps({'trials': sum(r['kind'] == 'trial' for r in rows),"
-                              " 'surveys': sum(r['kind'] == 'survey' for r in rows),"
-                              " 'recordings': sorted(p.name for p in (d / 'recordings').glob('*.mcap')),"
-                              " 'bytes': sum(p.stat().st_size for p in (d / 'recordings').glob('*.mcap'))}))"],
-                       env=env).stdout
+        summary = _run(
+            cmd
+            + [
+                "exec",
+                "-T",
+                "recorder",
+                "python",
+                "-c",
+                "import json, pathlib; d = pathlib.Path('/data');"
+                "rows = [json.loads(l) for l in (d / 'study/P01.progress.jsonl').read_text().splitlines()];"
+                "print(json.dumps({'trials': sum(r['kind'] == 'trial' for r in rows),"
+                " 'surveys': sum(r['kind'] == 'survey' for r in rows),"
+                " 'recordings': sorted(p.name for p in (d / 'recordings').glob('*.mcap')),"
+                " 'bytes': sum(p.stat().st_size for p in (d / 'recordings').glob('*.mcap'))}))",
+            ],
+            env=env,
+        ).stdout
         summary = json.loads(summary)
         assert summary["trials"] == 4 * len(OBJECTS.split(",")) and summary["surveys"] == 4, summary
         assert summary["recordings"] == ["participant-P01.mcap"] and summary["bytes"] > 10_000, summary
@@ -282,7 +336,8 @@ def test_compose_rig_runs_a_study(engine, record_property):
         codes = {s: _state(_container(project, s))["ExitCode"] for s in SERVICES}
         stuck = {s: c for s, c in codes.items() if c != 0}
         assert not stuck, f"exit codes on stop: {stuck}\n" + "\n".join(
-            f"--- {s} (stop requested at {stop_at})\n{_logs(_container(project, s))}" for s in stuck)
+            f"--- {s} (stop requested at {stop_at})\n{_logs(_container(project, s))}" for s in stuck
+        )
     finally:
         down = _run(cmd + ["down", "-v", "--remove-orphans", "-t", "5"], env=env, timeout=180, check=False)
         times["compose_s"] = time.monotonic() - t1
@@ -302,12 +357,18 @@ def test_ros_bridge_image_builds_offline(engine):
     build = _run([str(ROOT / "deploy" / "build-images.sh"), "--ros"], timeout=1700)
     print("ros image timings: " + ", ".join(line[5:] for line in build.stdout.splitlines() if line.startswith("time ")))
     image = "shared-control-rig-ros:latest"
-    probe = ("from services.robot_ros.ros_import import import_ros; import_ros(); import rospy; "
-             "from services.robot_ros.control_msgs import classes; print(classes()['GripperCommandAction']._md5sum, "
-             "classes('FollowJointTrajectory')['FollowJointTrajectoryAction']._md5sum)")
+    probe = (
+        "from services.robot_ros.ros_import import import_ros; import_ros(); import rospy; "
+        "from services.robot_ros.control_msgs import classes; print(classes()['GripperCommandAction']._md5sum, "
+        "classes('FollowJointTrajectory')['FollowJointTrajectoryAction']._md5sum)"
+    )
     out = _run(["docker", "run", "--rm", "--network", "host", image, "python", "-c", probe], timeout=120)
-    assert out.stdout.split()[-2:] == ["950b2a6ebe831f5d4f4ceaba3d8be01e", "bc4f9b743838566551c0390c65f1a248"], \
+    assert out.stdout.split()[-2:] == ["950b2a6ebe831f5d4f4ceaba3d8be01e", "bc4f9b743838566551c0390c65f1a248"], (
         out.stdout + out.stderr
-    refused = _run(["docker", "run", "--rm", "--network", "host", "-e", "SC_LOCKSTEP=1", image, "sc-service", "robot_ros"],
-                   timeout=120, check=False)
+    )
+    refused = _run(
+        ["docker", "run", "--rm", "--network", "host", "-e", "SC_LOCKSTEP=1", image, "sc-service", "robot_ros"],
+        timeout=120,
+        check=False,
+    )
     assert refused.returncode == 2 and "lockstep: robot_ros drives a real arm in real time only" in refused.stderr

@@ -33,8 +33,11 @@ def _sections(page: str, level: str) -> dict[str, str]:
 
 
 def test_every_message_type_and_field_is_in_the_reference():
-    structs = {name: cls for name, cls in vars(messages).items()
-               if isinstance(cls, type) and issubclass(cls, msgspec.Struct) and cls.__module__ == messages.__name__}
+    structs = {
+        name: cls
+        for name, cls in vars(messages).items()
+        if isinstance(cls, type) and issubclass(cls, msgspec.Struct) and cls.__module__ == messages.__name__
+    }
     assert len(structs) > 25
     sections = _sections(TOPICS, "###")
     for name, cls in structs.items():
@@ -57,8 +60,14 @@ def test_every_documented_field_has_a_doc_from_the_code():
 
 
 def _help_flags(*command: str) -> set[str]:
-    out = subprocess.run([sys.executable, "-m", *command, "--help"], cwd=ROOT, capture_output=True, text=True,
-                         timeout=60, env={"PYTHONPATH": str(ROOT), "PATH": ""})
+    out = subprocess.run(
+        [sys.executable, "-m", *command, "--help"],
+        cwd=ROOT,
+        capture_output=True,
+        text=True,
+        timeout=60,
+        env={"PYTHONPATH": str(ROOT), "PATH": ""},
+    )
     assert out.returncode == 0, out.stderr
     return set(re.findall(r"(?<![\w-])(--[a-z][a-z0-9-]+)", out.stdout)) - {"--help"}
 
@@ -121,6 +130,10 @@ def test_every_message_field_has_its_doc_in_the_code():
     """Each field's doc comes from its class's docstring (``field``: text) or a comment on its line."""
     from docs.gen.docstrings import struct_field_docs
 
-    undocumented = [f"{cls.__name__}.{name}" for cls in message_page.struct_types()
-                    for name, doc in struct_field_docs(cls).items() if not doc]
+    undocumented = [
+        f"{cls.__name__}.{name}"
+        for cls in message_page.struct_types()
+        for name, doc in struct_field_docs(cls).items()
+        if not doc
+    ]
     assert undocumented == []

@@ -49,9 +49,28 @@ def test_simulated_operator_grasps_instructed_object(lockstep_rig, alpha, obj):
 @pytest.mark.timeout(300)
 def test_trial_command_prints_measures_as_json():
     env = dict(os.environ, PYTHONPATH=str(ROOT))
-    out = subprocess.run([sys.executable, "-m", "rig", "trial", "--alpha", "0.5", "--object", "B", "--seed", "3",
-                          "--json", "--rig", f"cli{os.getpid()}"], cwd=ROOT, env=env, capture_output=True,
-                         text=True, timeout=240)
+    out = subprocess.run(
+        [
+            sys.executable,
+            "-m",
+            "rig",
+            "trial",
+            "--alpha",
+            "0.5",
+            "--object",
+            "B",
+            "--seed",
+            "3",
+            "--json",
+            "--rig",
+            f"cli{os.getpid()}",
+        ],
+        cwd=ROOT,
+        env=env,
+        capture_output=True,
+        text=True,
+        timeout=240,
+    )
     assert out.returncode == 0, out.stderr
     m = json.loads(out.stdout.strip().splitlines()[-1])
     assert m["object"] == "B" and m["alpha"] == 0.5 and m["success"] is True
@@ -63,9 +82,30 @@ def test_trial_command_prints_measures_as_json():
 def test_demo_stops_every_process_cleanly_on_ctrl_c(rig, tmp_path):
     port = free_port()
     env = dict(os.environ, PYTHONPATH=str(ROOT))
-    demo = subprocess.Popen([sys.executable, "-m", "rig", "demo", "--rig", rig, "--port", str(port), "--lockstep",
-                             "--foxglove-port", "0", "--https-port", "0", "--viz-state-dir", str(tmp_path)],
-                            cwd=ROOT, env=env, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
+    demo = subprocess.Popen(
+        [
+            sys.executable,
+            "-m",
+            "rig",
+            "demo",
+            "--rig",
+            rig,
+            "--port",
+            str(port),
+            "--lockstep",
+            "--foxglove-port",
+            "0",
+            "--https-port",
+            "0",
+            "--viz-state-dir",
+            str(tmp_path),
+        ],
+        cwd=ROOT,
+        env=env,
+        stdout=subprocess.PIPE,
+        stderr=subprocess.PIPE,
+        text=True,
+    )
     try:
         watcher = None
         for _ in range(50):  # robot_sim must be listening before the watcher can connect

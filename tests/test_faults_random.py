@@ -113,8 +113,9 @@ def _assert_tables_are_the_progress_files(out: Path, plan, records: list[dict], 
     answers = {r["round"]: r["answers"] for r in records if r["kind"] == "survey"}
     surveys = _csv(out / "surveys.csv")
     by_alpha = {r.alpha: r.index for r in plan.rounds}
-    assert sorted((float(s["alpha"]), s["item"]) for s in surveys) == \
-           sorted((r.alpha, item) for r in plan.rounds for item, _ in items_for(r.alpha)), why
+    assert sorted((float(s["alpha"]), s["item"]) for s in surveys) == sorted(
+        (r.alpha, item) for r in plan.rounds for item, _ in items_for(r.alpha)
+    ), why
     for s in surveys:
         assert int(s["response"]) == answers[by_alpha[float(s["alpha"])]][s["item"]], (why, s)
 
@@ -175,7 +176,7 @@ def _runs(paths: list[Path]) -> tuple[list[Run], list, dict[str, list[tuple[int,
             if open_.end is None:
                 open_.end, open_.end_ns = "end", rec.log_time
             open_ = None
-    return runs, faults, {s: [(a, b if b is not None else 2 ** 63) for a, b in spans] for s, spans in up.items()}
+    return runs, faults, {s: [(a, b if b is not None else 2**63) for a, b in spans] for s, spans in up.items()}
 
 
 @dataclass
@@ -195,12 +196,27 @@ def test_a_study_survives_20_kills_at_random_moments_with_every_trial_and_answer
     plan = plan_study(seed, 1, OBJECTS)[0]
     out = tmp_path / "study"
     env = dict(os.environ, PYTHONPATH=str(ROOT), TMPDIR=str(tmp_path))
-    cmd = [sys.executable, "-m", "rig", "study", "--participants", "1", "--objects", ",".join(OBJECTS), "--rigs", "1",
-           "--study-seed", str(seed), "--out", str(out)]
+    cmd = [
+        sys.executable,
+        "-m",
+        "rig",
+        "study",
+        "--participants",
+        "1",
+        "--objects",
+        ",".join(OBJECTS),
+        "--rigs",
+        "1",
+        "--study-seed",
+        str(seed),
+        "--out",
+        str(out),
+    ]
     t0 = time.monotonic()
     with open(tmp_path / "study.out", "w") as stdout, open(tmp_path / "study.err", "w") as stderr:
-        proc = subprocess.Popen(cmd, cwd=ROOT, env=env, stdout=stdout, stderr=stderr, stdin=subprocess.DEVNULL,
-                                start_new_session=True)
+        proc = subprocess.Popen(
+            cmd, cwd=ROOT, env=env, stdout=stdout, stderr=stderr, stdin=subprocess.DEVNULL, start_new_session=True
+        )
     kills: list[Kill] = []
 
     def err() -> str:
@@ -223,11 +239,14 @@ def test_a_study_survives_20_kills_at_random_moments_with_every_trial_and_answer
         started = wait(lambda: set(_pids(proc.pid)) == set(VICTIMS), "the rig and the recorder never all ran")
         for victim, delay in schedule if started else ():
             last = kills[-1] if kills else None
-            if last is not None and not wait(lambda: _pids(proc.pid).get(last.service, last.pid) != last.pid,
-                                             f"{last.service} not back after its kill"):
+            if last is not None and not wait(
+                lambda: _pids(proc.pid).get(last.service, last.pid) != last.pid,
+                f"{last.service} not back after its kill",
+            ):
                 break
             if sum(k.trials_done == trials_done() for k in kills) >= PER_TRIAL and not wait(
-                    lambda: sum(k.trials_done == trials_done() for k in kills) < PER_TRIAL, "no trial completed"):
+                lambda: sum(k.trials_done == trials_done() for k in kills) < PER_TRIAL, "no trial completed"
+            ):
                 break
             # The schedule's delay, unless the study runs ahead of it (fewer kills than its share of
             # the trials done): then at once, so the 20 kills fit however fast the machine runs the
@@ -246,8 +265,10 @@ def test_a_study_survives_20_kills_at_random_moments_with_every_trial_and_answer
             os.killpg(proc.pid, signal.SIGKILL)
             proc.wait()
     wall = time.monotonic() - t0
-    print(f"seed {seed}: {len(kills)} kills, study {wall:.0f} s:",
-          ", ".join(f"{k.service}@{k.trials_done}" for k in kills))
+    print(
+        f"seed {seed}: {len(kills)} kills, study {wall:.0f} s:",
+        ", ".join(f"{k.service}@{k.trials_done}" for k in kills),
+    )
     assert code == 0, (f"seed {seed}", err())
     records = _progress(out, plan.participant)
     why = f"seed {seed}; kills {kills}"
@@ -258,12 +279,15 @@ def test_a_study_survives_20_kills_at_random_moments_with_every_trial_and_answer
     runs, faults, up = _runs(segments_of(out / "recordings", plan.participant))
     table = _csv(out / "faults.csv")
     key = lambda service, ids: (service, tuple(ids))  # noqa: E731
-    assert Counter(key(f["service"], [int(i) for i in f["trial_ids"].split(";") if i]) for f in table) == \
-           Counter(key(f.service, f.trial_ids) for f in faults) == \
-           Counter(key(r["service"], r["trial_ids"]) for r in records if r["kind"] == "fault"), why
+    assert (
+        Counter(key(f["service"], [int(i) for i in f["trial_ids"].split(";") if i]) for f in table)
+        == Counter(key(f.service, f.trial_ids) for f in faults)
+        == Counter(key(r["service"], r["trial_ids"]) for r in records if r["kind"] == "fault")
+    ), why
     for fault in sorted(faults, key=lambda f: f.fault_ns):
-        kill = next((k for k in kills if k.service == fault.service and k.fault is None and k.at_ns <= fault.fault_ns),
-                    None)
+        kill = next(
+            (k for k in kills if k.service == fault.service and k.fault is None and k.at_ns <= fault.fault_ns), None
+        )
         assert kill is not None, (f"seed {seed}: a fault with no kill of its service before it", fault, kills)
         kill.fault = fault
 
@@ -274,8 +298,9 @@ def test_a_study_survives_20_kills_at_random_moments_with_every_trial_and_answer
         run = next((r for r in reversed(runs) if r.start_ns < kill.at_ns), None)
         if run is None or (run.end_ns is not None and run.end_ns <= kill.at_ns):
             continue  # before the first trial, between two runs, or while the rig recovered
-        if kill.service == "viz_bridge" and not any(a < run.start_ns - margin and kill.at_ns <= b
-                                                    for a, b in up.get("viz_bridge", [])):
+        if kill.service == "viz_bridge" and not any(
+            a < run.start_ns - margin and kill.at_ns <= b for a, b in up.get("viz_bridge", [])
+        ):
             continue
         if run.end == "fault":  # (a kill just before the run's announcement is seen in the run)
             killed = {k.service for k in kills if run.start_ns - margin < k.at_ns <= run.end_ns}
@@ -299,9 +324,9 @@ def _cut_before(path: Path, channel: str) -> None:
     data = path.read_bytes()
     pos, topics = 8, {}
     while pos + 9 <= len(data):
-        opcode, length = data[pos], int.from_bytes(data[pos + 1:pos + 9], "little")
+        opcode, length = data[pos], int.from_bytes(data[pos + 1 : pos + 9], "little")
         if opcode == Opcode.CHUNK:
-            for rec in breakup_chunk(Chunk.read(ReadDataStream(io.BytesIO(data[pos + 9:pos + 9 + length])))):
+            for rec in breakup_chunk(Chunk.read(ReadDataStream(io.BytesIO(data[pos + 9 : pos + 9 + length])))):
                 if isinstance(rec, Channel):
                     topics[rec.id] = rec.topic
                 elif isinstance(rec, Message) and topics.get(rec.channel_id) == channel:
@@ -313,8 +338,7 @@ def _cut_before(path: Path, channel: str) -> None:
 
 
 @pytest.mark.timeout(120)
-def test_what_a_killed_recorder_had_not_flushed_is_run_or_published_again_before_the_participant_ends(
-        tmp_path, caplog):
+def test_what_a_killed_recorder_had_not_flushed_is_run_or_published_again_before_the_participant_ends(tmp_path, caplog):
     """The loss a SIGKILL between receiving and flushing makes, made on purpose: as round 1's
     trial completes, the recorder is SIGKILLed and its segment cut back to before round 0's
     survey answers (as if it had received nothing from there on). The study restarts it and

@@ -82,8 +82,14 @@ def test_each_restarted_service_recovers_the_running_trial_before_it_acts(rig, t
             def context() -> StudyContext:
                 with watch.lock:
                     state = watch.states[-1][1] if watch.states else None
-                return StudyContext(trial=TRIAL, alpha=0.99, condition="goal", state_seq=state.seq if state else 0,
-                                    tick=state.tick if state else 0, state_stamp_ns=state.stamp_ns if state else 0)
+                return StudyContext(
+                    trial=TRIAL,
+                    alpha=0.99,
+                    condition="goal",
+                    state_seq=state.seq if state else 0,
+                    tick=state.tick if state else 0,
+                    state_stamp_ns=state.stamp_ns if state else 0,
+                )
 
             serve_context(node.session, rig, context)
             assert wait_for(lambda: {"robot_sim", "inference", "arbiter", "input"} <= alive.snapshot(), 60)
@@ -96,8 +102,9 @@ def test_each_restarted_service_recovers_the_running_trial_before_it_acts(rig, t
 
             # --- arbiter: the arm stops within the command timeout; the new one is at 0.99 in trial 7
             t = time.monotonic()
-            assert wait_for(lambda: any(any(s.applied_twist) for s in watch.since(watch.states, t)), 30), \
+            assert wait_for(lambda: any(any(s.applied_twist) for s in watch.since(watch.states, t)), 30), (
                 "the arm never moved"
+            )
             old_seq = max(c.seq for c in watch.since(watch.commands, 0))
             killed = _kill(procs, "arbiter")
             _restart_of(procs, "arbiter")
@@ -118,8 +125,10 @@ def test_each_restarted_service_recovers_the_running_trial_before_it_acts(rig, t
             held = next(i for i in range(len(gap)) if not any(any(s.applied_twist) for s in gap[i:]))
             stopped_ms = (gap[held].stamp_ns - last_cmd) / 1e6
             assert stopped_ms <= (COMMAND_TIMEOUT_NS + 2 * DT_NS) / 1e6
-            print(f"arbiter killed: the arm held still {stopped_ms:.0f} ms of message time after its last command "
-                  f"(command timeout {COMMAND_TIMEOUT_NS / 1e6:.0f} ms)")
+            print(
+                f"arbiter killed: the arm held still {stopped_ms:.0f} ms of message time after its last command "
+                f"(command timeout {COMMAND_TIMEOUT_NS / 1e6:.0f} ms)"
+            )
             assert wait_for(lambda: "arbiter" in alive, 30), procs.tail("arbiter")
             status = json.loads(node.get(Topic.ARBITER_CONTROL, ControlReply, ControlRequest(command="get"))[0].detail)
             assert (status["alpha"], status["trial_id"]) == (0.99, 7), status
@@ -128,8 +137,9 @@ def test_each_restarted_service_recovers_the_running_trial_before_it_acts(rig, t
             old_seq = max(b.seq for b in watch.since(watch.beliefs, 0))
             killed = _kill(procs, "inference")
             _restart_of(procs, "inference")
-            assert wait_for(lambda: any(b.seq < old_seq for b in watch.since(watch.beliefs, killed)), 30), \
-                procs.tail("inference")
+            assert wait_for(lambda: any(b.seq < old_seq for b in watch.since(watch.beliefs, killed)), 30), procs.tail(
+                "inference"
+            )
             new = [b for b in watch.since(watch.beliefs, killed) if b.seq < old_seq]
             assert {b.trial_id for b in new} == {7}, sorted({b.trial_id for b in new})
 
@@ -144,15 +154,19 @@ def test_each_restarted_service_recovers_the_running_trial_before_it_acts(rig, t
                 still arrive after it (they did: a first state 'after' the kill with seq old + 1),
                 so the new process is told by its numbering, which must not go back and must
                 jump past the context's newest state."""
-                seen = [before_kill] + [s for s in watch.since(watch.states, killed) if s.seq > before_kill.seq or
-                                        s.seq < before_kill.seq]
+                seen = [before_kill] + [
+                    s for s in watch.since(watch.states, killed) if s.seq > before_kill.seq or s.seq < before_kill.seq
+                ]
                 return next(((a, b) for a, b in zip(seen, seen[1:]) if b.seq != a.seq + 1), None)
 
             assert wait_for(lambda: restarted() is not None, 30), procs.tail("robot_sim")
             old, first = restarted()
             assert first.seq > old.seq and first.tick > old.tick and first.trial_id == 7, (first, old)
             assert first.seq >= old.seq + RESTART_GAP - 5  # from the context (the watch may lag a few states)
-            waited = [float(m) for m in re.findall(r"robot_sim INFO study context after ([0-9.]+) s", procs.tail("robot_sim", 200))]
+            waited = [
+                float(m)
+                for m in re.findall(r"robot_sim INFO study context after ([0-9.]+) s", procs.tail("robot_sim", 200))
+            ]
             assert waited and waited[-1] < 1.0, procs.tail("robot_sim")
             print(f"robot_sim restarted: its peers reconnected within {waited[-1]:.2f} s of it listening")
 
@@ -160,9 +174,13 @@ def test_each_restarted_service_recovers_the_running_trial_before_it_acts(rig, t
             assert wait_for(lambda: "robot_sim" in alive and "input" in alive, 30)
             _kill(procs, "input")
             _restart_of(procs, "input")
-            assert wait_for(lambda: "--- rig: exited with -9" in procs.tail("input", 50)
-                            and "trial 7: grasp B" in procs.tail("input", 50).split("--- rig: exited with -9")[-1], 30), \
-                procs.tail("input")
+            assert wait_for(
+                lambda: (
+                    "--- rig: exited with -9" in procs.tail("input", 50)
+                    and "trial 7: grasp B" in procs.tail("input", 50).split("--- rig: exited with -9")[-1]
+                ),
+                30,
+            ), procs.tail("input")
             assert [r.service for r in procs.restarts] == ["arbiter", "inference", "robot_sim", "input"]
 
 
@@ -179,9 +197,16 @@ def test_rig_trial_survives_inference_killed_mid_trial_and_reports_the_rig_fault
 
     env = dict(os.environ, PYTHONPATH=str(ROOT), TMPDIR=str(tmp_path))
     with open(tmp_path / "out", "w") as out, open(tmp_path / "err", "w") as err:
-        proc = subprocess.Popen([sys.executable, "-m", "rig", "trial", "--alpha", "0.99", "--object", "B", "--json",
-                                 "--rig", rig], cwd=ROOT, env=env, stdout=out, stderr=err, stdin=subprocess.DEVNULL)
+        proc = subprocess.Popen(
+            [sys.executable, "-m", "rig", "trial", "--alpha", "0.99", "--object", "B", "--json", "--rig", rig],
+            cwd=ROOT,
+            env=env,
+            stdout=out,
+            stderr=err,
+            stdin=subprocess.DEVNULL,
+        )
     try:
+
         def announced() -> str:
             return "".join(p.read_text() for p in tmp_path.glob("sc-rig-*/input.log"))
 

@@ -71,12 +71,27 @@ def _cell(value) -> str:
 def test_a_study_survives_each_service_killed_mid_trial_with_every_trial_once_and_each_fault_marked(tmp_path):
     out = tmp_path / "study"
     env = dict(os.environ, PYTHONPATH=str(ROOT), TMPDIR=str(tmp_path))
-    cmd = [sys.executable, "-m", "rig", "study", "--participants", "1", "--rigs", "1", "--study-seed", str(SEED),
-           "--objects", ",".join(OBJECTS), "--out", str(out)]
+    cmd = [
+        sys.executable,
+        "-m",
+        "rig",
+        "study",
+        "--participants",
+        "1",
+        "--rigs",
+        "1",
+        "--study-seed",
+        str(SEED),
+        "--objects",
+        ",".join(OBJECTS),
+        "--out",
+        str(out),
+    ]
     t0 = time.monotonic()
     with open(tmp_path / "study.out", "w") as stdout, open(tmp_path / "study.err", "w") as stderr:
-        proc = subprocess.Popen(cmd, cwd=ROOT, env=env, stdout=stdout, stderr=stderr, stdin=subprocess.DEVNULL,
-                                start_new_session=True)
+        proc = subprocess.Popen(
+            cmd, cwd=ROOT, env=env, stdout=stdout, stderr=stderr, stdin=subprocess.DEVNULL, start_new_session=True
+        )
     kills: list[tuple[str, int]] = []  # (service, wall ns of the kill)
 
     def completed() -> int:
@@ -124,8 +139,9 @@ def test_a_study_survives_each_service_killed_mid_trial_with_every_trial_once_an
     print(f"study with {len(KILLS)} kills: {wall:.0f} s")  # shown with -rP
     assert code == 0, err[-4000:]
     assert "1 participants, 8 trials" in stdout, stdout
-    assert f"rig faults: {len(KILLS)} trials interrupted and run again, {len(KILLS)} service processes restarted" \
-           in stdout, stdout
+    assert (
+        f"rig faults: {len(KILLS)} trials interrupted and run again, {len(KILLS)} service processes restarted" in stdout
+    ), stdout
     for service in KILLS[:-1]:  # the launcher's restarts (the recorder is the study's own)
         assert re.search(rf"{service} exited with -9; restarting it", err), (service, err[-3000:])
 
@@ -135,7 +151,9 @@ def test_a_study_survives_each_service_killed_mid_trial_with_every_trial_once_an
     assert all(t["complete"] == "true" for t in trials), trials
     records = _progress(out)
     live = {(r["round"], r["object"]): r["measures"] for r in records if r["kind"] == "trial"}
-    assert [(r["round"], r["object"]) for r in records if r["kind"] == "trial"] == [(r.index, o) for r, o in PLAN.trials()]
+    assert [(r["round"], r["object"]) for r in records if r["kind"] == "trial"] == [
+        (r.index, o) for r, o in PLAN.trials()
+    ]
     for t in trials:
         measures = live[(int(t["round"]), t["object"])]
         assert {k: t[k] for k in EXACT} == {k: _cell(measures[k]) for k in EXACT}, t
@@ -151,7 +169,10 @@ def test_a_study_survives_each_service_killed_mid_trial_with_every_trial_once_an
 
     # The recording: cut by the recorder's kill and readable up to it, continued in a second segment.
     segments = segments_of(out / "recordings", PLAN.participant)
-    assert [s.name for s in segments] == [f"participant-{PLAN.participant}.mcap", f"participant-{PLAN.participant}.2.mcap"]
+    assert [s.name for s in segments] == [
+        f"participant-{PLAN.participant}.mcap",
+        f"participant-{PLAN.participant}.2.mcap",
+    ]
     first = SegmentInfo(segments[0])
     last_ns = max(rec.log_time for rec in read_segment(segments[0], None, first))
     assert not first.complete

@@ -31,8 +31,15 @@ SCENE = load_scene()
 
 
 def _start(trial_id: int, attempt: int = 0, stamp: int = 0) -> TrialEvent:
-    return TrialEvent(kind="trial_start", trial_id=trial_id, round=1, object="A", alpha=0.5, attempt=attempt,
-                      stamp_ns=stamp or trial_id * 1000)
+    return TrialEvent(
+        kind="trial_start",
+        trial_id=trial_id,
+        round=1,
+        object="A",
+        alpha=0.5,
+        attempt=attempt,
+        stamp_ns=stamp or trial_id * 1000,
+    )
 
 
 def _run(replay: TrialReplay, trial_id: int, first_seq: int, outcome: str | None) -> int:
@@ -52,8 +59,15 @@ def test_a_rig_fault_ends_the_open_trial_without_a_row_and_its_run_again_is_the_
     seq = _run(replay, 1, 1, "failure")  # a failed grasp in the run the rig then interrupts
     replay.feed(_start(2, attempt=1))
     seq = _run(replay, 2, seq, None)
-    fault = RigFault(trial_ids=[1, 2], round=1, object="A", alpha=0.5, attempt=1, service="inference",
-                     reason="inference went away during trial 2")
+    fault = RigFault(
+        trial_ids=[1, 2],
+        round=1,
+        object="A",
+        alpha=0.5,
+        attempt=1,
+        service="inference",
+        reason="inference went away during trial 2",
+    )
     replay.feed(fault)
     replay.feed(_start(3))  # the trial again from its start
     seq = _run(replay, 3, seq, "success")
@@ -61,19 +75,32 @@ def test_a_rig_fault_ends_the_open_trial_without_a_row_and_its_run_again_is_the_
     trials = replay.finish()
     assert [(t.trial_ids, t.measures.failures, t.measures.success) for t in trials] == [((3,), 0, True)]
     assert replay.unfinished == 0
-    assert [(f.participant, f.fault.service, f.fault.trial_ids) for f in replay.faults] == [("P01", "inference", [1, 2])]
+    assert [(f.participant, f.fault.service, f.fault.trial_ids) for f in replay.faults] == [
+        ("P01", "inference", [1, 2])
+    ]
 
 
 def test_the_recorder_records_a_rig_fault_and_the_tables_list_it(tmp_path):
     path = tmp_path / "participant-P01.mcap"
     rec = Recorder(open(path, "wb"), "r1", "P01")
     t = time.time_ns()
-    samples = [(Topic.PARTICIPANT, ParticipantInfo(participant="P01", condition="goal", alphas=[0.0], seed=5)),
-               (Topic.TRIAL_EVENT, _start(1)), (Topic.ROBOT_STATE, RobotState(seq=1, stamp_ns=10, trial_id=1))]
+    samples = [
+        (Topic.PARTICIPANT, ParticipantInfo(participant="P01", condition="goal", alphas=[0.0], seed=5)),
+        (Topic.TRIAL_EVENT, _start(1)),
+        (Topic.ROBOT_STATE, RobotState(seq=1, stamp_ns=10, trial_id=1)),
+    ]
     for i, (topic, msg) in enumerate(samples):
         rec.on_sample(key("r1", topic), codec.encode(msg), t + i)
-    fault = RigFault(trial_ids=[1], round=1, object="A", alpha=0.5, condition="goal", service="arbiter",
-                     reason="arbiter went away during trial 1", stamp_ns=99)
+    fault = RigFault(
+        trial_ids=[1],
+        round=1,
+        object="A",
+        alpha=0.5,
+        condition="goal",
+        service="arbiter",
+        reason="arbiter went away during trial 1",
+        stamp_ns=99,
+    )
     assert rec.on_sample(fault_key("r1"), codec.encode(fault), t + 10) is True  # flushed at once, like a trial event
     rec.finish()
     assert rec.undecodable == 0
@@ -89,19 +116,27 @@ def test_the_recorder_records_a_rig_fault_and_the_tables_list_it(tmp_path):
 
 def _belief(**kw) -> Belief:
     a = next(o for o in SCENE.objects if o.id == "A")
-    base = dict(grasp_ids=[f"A/{a.grasps[0].id}"], grasp_probabilities=[1.0], goal_ids=["A"], goal_probabilities=[1.0],
-                most_likely_goal="A")
+    base = dict(
+        grasp_ids=[f"A/{a.grasps[0].id}"],
+        grasp_probabilities=[1.0],
+        goal_ids=["A"],
+        goal_probabilities=[1.0],
+        most_likely_goal="A",
+    )
     return Belief(**{**base, **kw})
 
 
-@pytest.mark.parametrize("kw, problem", [
-    ({}, None),
-    ({"grasp_probabilities": [0.5, 0.5]}, "grasp_lists_differ"),
-    ({"goal_ids": ["A", "B"]}, "goal_lists_differ"),
-    ({"goal_ids": ["Q"], "most_likely_goal": "Q"}, "unknown_goal"),
-    ({"most_likely_goal": "B"}, "most_likely_goal_not_listed"),
-    ({"inferred_goal": "B"}, "inferred_goal_not_listed"),
-])
+@pytest.mark.parametrize(
+    "kw, problem",
+    [
+        ({}, None),
+        ({"grasp_probabilities": [0.5, 0.5]}, "grasp_lists_differ"),
+        ({"goal_ids": ["A", "B"]}, "goal_lists_differ"),
+        ({"goal_ids": ["Q"], "most_likely_goal": "Q"}, "unknown_goal"),
+        ({"most_likely_goal": "B"}, "most_likely_goal_not_listed"),
+        ({"inferred_goal": "B"}, "inferred_goal_not_listed"),
+    ],
+)
 def test_the_progress_displays_check_names_what_a_belief_gets_wrong(kw, problem):
     # The progress display checks beliefs as the arbiter and the viz bridge do (common.validate).
     assert SceneCheck(SCENE).belief(_belief(**kw)) == problem
@@ -145,8 +180,10 @@ def test_the_launcher_restarts_a_killed_service_bounded_and_leaves_a_clean_exit_
         assert len(procs.restarts) == 2 and procs.dead() == ["arbiter"]
     procs.finish(failed=False)
     assert procs.log_dir.exists()  # a run with restarts keeps its logs
-    with RigProcesses(rig=rig + "b", router=True, services=("arbiter",)) as clean, \
-            Node("watch", SessionOptions(rig=rig + "b", connect=(clean.endpoint,))) as node:
+    with (
+        RigProcesses(rig=rig + "b", router=True, services=("arbiter",)) as clean,
+        Node("watch", SessionOptions(rig=rig + "b", connect=(clean.endpoint,))) as node,
+    ):
         alive = node.watch_alive()
         assert wait_for(lambda: "arbiter" in alive, 30)  # its signal handlers are installed
         clean.procs["arbiter"].send_signal(signal.SIGTERM)  # exits 0: stopped on purpose, not restarted
@@ -162,6 +199,7 @@ def test_policy_backoff_and_reconnect_settings():
         RestartPolicy(first_backoff_s=5.0, max_backoff_s=1.0)
     conf = zenoh_config(SessionOptions(connect=("tcp/127.0.0.1:1",)))
     import json
+
     assert json.loads(conf.get_json("connect/retry")) == RECONNECT
     assert RECONNECT["period_max_ms"] <= 500  # reconnection within 1 s of the peer listening again
 
@@ -176,7 +214,9 @@ def test_a_service_gone_between_trials_is_waited_for_and_recorded_as_a_rig_fault
     arbiter = stand_in_rig["arbiter"]
     orch = Orchestrator(study, SCENE)
     heard: list[RigFault] = []
-    study.session.declare_subscriber(fault_key(study.rig), lambda s: heard.append(codec.decode(s.payload.to_bytes(), RigFault)))
+    study.session.declare_subscriber(
+        fault_key(study.rig), lambda s: heard.append(codec.decode(s.payload.to_bytes(), RigFault))
+    )
     orch.wait_ready(20)
     assert orch.ensure_whole(threading.Event()) and orch.faults == []
     arbiter.close()
@@ -187,4 +227,3 @@ def test_a_service_gone_between_trials_is_waited_for_and_recorded_as_a_rig_fault
     assert time.monotonic() - t0 >= 0.4 and "arbiter" in orch.alive
     assert [(f.service, f.trial_ids) for f in orch.faults] == [("arbiter", [])]
     assert wait_for(lambda: [f.service for f in heard] == ["arbiter"], 10)
-

@@ -65,14 +65,20 @@ def test_a_wrong_condition_label_is_detectable_in_the_likelihood(fitted):
 def test_rig_fit_writes_a_population_file_rig_power_can_read(fitted):
     fits, path = fitted
     population = load_population(path)
-    assert {"beta", "decision_period_s", "reaction_delay_s", "switch_cost", "evidence_rate"} <= set(population.distributions)
+    assert {"beta", "decision_period_s", "reaction_delay_s", "switch_cost", "evidence_rate"} <= set(
+        population.distributions
+    )
     doc = tomllib.loads(path.read_text())
     assert [p["name"] for p in doc["participants"]] == [f.name for f in fits]
     assert all(set(p["se"]) == set(p["estimates"]) for p in doc["participants"])
     assert doc["fit"]["log_likelihood_per_tick"] > doc["fit"]["null_log_likelihood_per_tick"]
     assert "evidence_against" in doc["fit"]["not_identified"]  # reported as kept at its default
     # A participant of the population drawn from the file has the fitted median beta's order.
-    assert 0.5 * population.beta.median < population.draw(0).beta < 2.0 * population.beta.median * math.exp(3 * population.beta.sigma)
+    assert (
+        0.5 * population.beta.median
+        < population.draw(0).beta
+        < 2.0 * population.beta.median * math.exp(3 * population.beta.sigma)
+    )
 
 
 def test_rig_fit_names_a_recording_it_cannot_read(tmp_path, capsys):

@@ -49,9 +49,24 @@ def _trial(rig: str, flood: bool) -> dict:
             rss0 = {s: _rss_mb(procs.procs[s].pid) for s in ("inference", "arbiter")}
             if flood:
                 flooder = subprocess.Popen(
-                    [sys.executable, str(ROOT / "bench" / "flood.py"), "--flood-only", "--rig", rig, "--connect",
-                     procs.endpoint, "--rate", str(FLOOD_RATE), "--seconds", str(FLOOD_S)],
-                    cwd=ROOT, stdout=subprocess.PIPE, text=True, env=dict(os.environ, PYTHONPATH=str(ROOT)))
+                    [
+                        sys.executable,
+                        str(ROOT / "bench" / "flood.py"),
+                        "--flood-only",
+                        "--rig",
+                        rig,
+                        "--connect",
+                        procs.endpoint,
+                        "--rate",
+                        str(FLOOD_RATE),
+                        "--seconds",
+                        str(FLOOD_S),
+                    ],
+                    cwd=ROOT,
+                    stdout=subprocess.PIPE,
+                    text=True,
+                    env=dict(os.environ, PYTHONPATH=str(ROOT)),
+                )
                 time.sleep(1.0)  # its session joins; the flood runs through the trial
             measures = orch.run_trial("B", 0.5, seed=4)
             rss1 = {s: _rss_mb(procs.procs[s].pid) for s in ("inference", "arbiter")}
@@ -62,8 +77,14 @@ def _trial(rig: str, flood: bool) -> dict:
             foreign_orch = node.counters["foreign_user_command"]
         codes = procs.stop()
         logs = {s: (procs.log_dir / f"{s}.log").read_text() for s in procs.procs}
-    return {"measures": measures, "sent": sent, "codes": codes, "logs": logs, "foreign_orch": foreign_orch,
-            "rss_growth": {s: rss1[s] - rss0[s] for s in rss0}}
+    return {
+        "measures": measures,
+        "sent": sent,
+        "codes": codes,
+        "logs": logs,
+        "foreign_orch": foreign_orch,
+        "rss_growth": {s: rss1[s] - rss0[s] for s in rss0},
+    }
 
 
 def _counts(log: str, pattern: str) -> dict[str, int]:
@@ -76,13 +97,19 @@ def _counts(log: str, pattern: str) -> dict[str, int]:
 def test_a_flood_of_foreign_user_commands_leaves_the_trial_and_its_measures_unaffected(rig):
     clean = _trial(rig + "c", flood=False)
     flooded = _trial(rig + "f", flood=True)
-    assert flooded["sent"] >= FLOOD_RATE * FLOOD_S * 0.5            # the flood happened (paced, on a loaded box)
+    assert flooded["sent"] >= FLOOD_RATE * FLOOD_S * 0.5  # the flood happened (paced, on a loaded box)
     m0, m1 = clean["measures"], flooded["measures"]
-    assert m0.success and m1 == m0, (m0, m1)                        # the trial's measures are unaffected
-    inference = _counts(flooded["logs"]["inference"], r"answered (?P<answered>\d+) user commands "
-                        r"\((?P<coalesced>\d+) coalesced, (?P<foreign>\d+) foreign ignored\) of (?P<received>\d+)")
-    arbiter = _counts(flooded["logs"]["arbiter"], r"\((?P<timeouts>\d+) lockstep timeouts, (?P<coalesced>\d+) user "
-                      r"commands coalesced, (?P<foreign>\d+) foreign ignored\)")
+    assert m0.success and m1 == m0, (m0, m1)  # the trial's measures are unaffected
+    inference = _counts(
+        flooded["logs"]["inference"],
+        r"answered (?P<answered>\d+) user commands "
+        r"\((?P<coalesced>\d+) coalesced, (?P<foreign>\d+) foreign ignored\) of (?P<received>\d+)",
+    )
+    arbiter = _counts(
+        flooded["logs"]["arbiter"],
+        r"\((?P<timeouts>\d+) lockstep timeouts, (?P<coalesced>\d+) user "
+        r"commands coalesced, (?P<foreign>\d+) foreign ignored\)",
+    )
     # Every flood command that reached a consumer is counted as foreign (zenoh may drop some
     # before they arrive: the flooder's publisher drops on congestion); none was taken as the rig's.
     for counted in (inference["foreign"], arbiter["foreign"], flooded["foreign_orch"]):

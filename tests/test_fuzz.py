@@ -45,12 +45,21 @@ SUBSCRIBED: dict[str, tuple[Topic, ...]] = {
     "inference": (Topic.ROBOT_STATE, Topic.GRASP_EVENT, Topic.USER_COMMAND, Topic.TRIAL_EVENT),
     "arbiter": (Topic.ROBOT_STATE, Topic.USER_COMMAND, Topic.BELIEF, Topic.GRASP_EVENT, Topic.TRIAL_EVENT),
     "input": (Topic.ROBOT_STATE, Topic.HOLOGRAMS, Topic.TRIAL_EVENT),
-    "viz_bridge": (Topic.ASSIST_PLAN, Topic.BELIEF, Topic.ROBOT_STATE, Topic.GRASP_EVENT, Topic.TRIAL_EVENT,
-                   Topic.SURVEY_REQUEST, Topic.SURVEY_ANSWER),
+    "viz_bridge": (
+        Topic.ASSIST_PLAN,
+        Topic.BELIEF,
+        Topic.ROBOT_STATE,
+        Topic.GRASP_EVENT,
+        Topic.TRIAL_EVENT,
+        Topic.SURVEY_REQUEST,
+        Topic.SURVEY_ANSWER,
+    ),
 }
 #: Queryables, fuzzed with requests (each one a round trip, so fewer).
-QUERIED: dict[str, tuple[Topic, ...]] = {"robot_sim": (Topic.SIM_CONTROL, Topic.SCENE),
-                                         "arbiter": (Topic.ARBITER_CONTROL,)}
+QUERIED: dict[str, tuple[Topic, ...]] = {
+    "robot_sim": (Topic.SIM_CONTROL, Topic.SCENE),
+    "arbiter": (Topic.ARBITER_CONTROL,),
+}
 SERVICES = tuple(SUBSCRIBED)
 KEYS = tuple(sorted({t for ts in SUBSCRIBED.values() for t in ts}, key=lambda t: t.value))
 PER_KEY = 10_000
@@ -64,8 +73,9 @@ class Observer:
     """The fuzzer's session: robot_sim's states (for the limits) and every service's stats."""
 
     def __init__(self, rig: str, endpoint: str, owners: tuple[str, ...] = ("input", "study")) -> None:
-        self.node = Node("fuzzer", SessionOptions(rig=rig, connect=(endpoint,), listen=("tcp/127.0.0.1:0",)),
-                         stats_period_s=None)
+        self.node = Node(
+            "fuzzer", SessionOptions(rig=rig, connect=(endpoint,), listen=("tcp/127.0.0.1:0",)), stats_period_s=None
+        )
         self.rig = rig
         self.states: list[m.RobotState] = []
         self.stats: dict[str, m.ServiceStats] = {}
@@ -103,29 +113,37 @@ class Observer:
         pub = self._pubs.get(key)
         if pub is None:
             pub = self._pubs[key] = self.node.session.declare_publisher(
-                key, congestion_control=zenoh.CongestionControl.BLOCK)
+                key, congestion_control=zenoh.CongestionControl.BLOCK
+            )
             self.node._entities.append(pub)
         pub.put(payload, source_info=zenoh.SourceInfo(pub.id, 0))  # its sender: this (registered) session
 
     def query(self, topic: Topic, payload: bytes) -> None:
         """Query ``topic`` with ``payload``; the replies are kept unread (a reply handler dropped at
         once may cancel its query before the queryable saw it)."""
-        self._pending.append(self.node.session.get(self.node.key(topic), payload=payload, timeout=20.0,
-                                                   congestion_control=zenoh.CongestionControl.BLOCK))
+        self._pending.append(
+            self.node.session.get(
+                self.node.key(topic), payload=payload, timeout=20.0, congestion_control=zenoh.CongestionControl.BLOCK
+            )
+        )
 
     def close(self) -> None:
         self.node.close()
 
 
 @contextmanager
-def fuzz_rig(rig: str, tmp_path, owners: tuple[str, ...] = ("input", "study")) -> Iterator[tuple[RigProcesses, Observer]]:
+def fuzz_rig(
+    rig: str, tmp_path, owners: tuple[str, ...] = ("input", "study")
+) -> Iterator[tuple[RigProcesses, Observer]]:
     extra = {"viz_bridge": ["--foxglove-port", "0", "--https-port", "0", "--state-dir", str(tmp_path / "viz")]}
     with RigProcesses(rig=rig, services=SERVICES, extra=extra) as procs:
         observer = Observer(rig, procs.endpoint, owners)
         try:
             # every service wired and reporting, and robot_sim ticking, before the first payload
-            assert wait_for(lambda: set(observer.stats) >= set(SERVICES) and len(observer.states) > 10, timeout=30), \
-                (sorted(observer.stats), procs.dead())
+            assert wait_for(lambda: set(observer.stats) >= set(SERVICES) and len(observer.states) > 10, timeout=30), (
+                sorted(observer.stats),
+                procs.dead(),
+            )
             yield procs, observer
         finally:
             observer.close()
@@ -140,9 +158,11 @@ def _baseline(observer: Observer) -> dict[tuple[str, Topic], Counter]:
     return out
 
 
-def _wait_counted(observer: Observer, procs: RigProcesses, expected: dict[tuple[str, Topic], Counter],
-                  timeout: float = 90.0) -> dict[tuple[str, Topic], Counter]:
+def _wait_counted(
+    observer: Observer, procs: RigProcesses, expected: dict[tuple[str, Topic], Counter], timeout: float = 90.0
+) -> dict[tuple[str, Topic], Counter]:
     """Wait until every service's stats show the rejections expected; return what they show."""
+
     def shown() -> dict[tuple[str, Topic], Counter]:
         out = {}
         for service, topic in expected:
@@ -181,7 +201,7 @@ def check_logs(procs: RigProcesses) -> dict[str, str]:
         assert not long, (service, len(long), long[:3])
         at = raw.find(b"Traceback")
         if at >= 0:
-            tracebacks[service] = raw[raw.rfind(b"\n", 0, max(0, at - 1)) + 1:at + 1500].decode("utf-8", "replace")
+            tracebacks[service] = raw[raw.rfind(b"\n", 0, max(0, at - 1)) + 1 : at + 1500].decode("utf-8", "replace")
     return tracebacks
 
 
@@ -201,8 +221,12 @@ def _rejections(plan: list[tuple[Topic, bytes]]) -> tuple[dict[tuple[str, Topic]
 def _invalid_plan(rng: random.Random) -> tuple[list[tuple[Topic, bytes]], list[tuple[Topic, bytes]]]:
     kinds = list(fz.INVALID.values())
     puts = [(topic, kinds[i % len(kinds)](rng, topic)) for topic in KEYS for i in range(PER_KEY)]
-    queries = [(topic, kinds[i % len(kinds)](rng, topic)) for ts in QUERIED.values() for topic in ts
-               for i in range(PER_QUERYABLE)]
+    queries = [
+        (topic, kinds[i % len(kinds)](rng, topic))
+        for ts in QUERIED.values()
+        for topic in ts
+        for i in range(PER_QUERYABLE)
+    ]
     rng.shuffle(puts)
     return puts, queries
 
@@ -235,8 +259,7 @@ def test_invalid_payloads_on_every_key_are_counted_and_dropped(rig, tmp_path):
             states = list(observer.states)
         codes = procs.stop(timeout=15.0)  # (generous: a loaded machine); the logs are read before they are removed
         tracebacks = check_logs(procs)
-    print(f"\n{len(puts)} puts and {len(queries)} queries sent in {sent_s:.1f} s, all counted after "
-          f"{counted_s:.1f} s")
+    print(f"\n{len(puts)} puts and {len(queries)} queries sent in {sent_s:.1f} s, all counted after {counted_s:.1f} s")
     check_limits(states)
     assert not tracebacks, tracebacks
     assert all(code == 0 for code in codes.values()), codes
@@ -267,8 +290,9 @@ def test_valid_messages_with_hostile_content(rig, tmp_path, case):
     owners = ("input",) if case == "stray_trial_events" else ("input", "study")
     with fuzz_rig(rig, tmp_path, owners) as (procs, observer), contextlib.ExitStack() as extra:
         if case == "stray_trial_events":
-            study = extra.enter_context(Node("study", SessionOptions(rig=rig, connect=(procs.endpoint,)),
-                                             stats_period_s=None))
+            study = extra.enter_context(
+                Node("study", SessionOptions(rig=rig, connect=(procs.endpoint,)), stats_period_s=None)
+            )
             study.announce()
             time.sleep(0.5)  # its registration reaches the services
         before = _baseline(observer)
@@ -284,8 +308,10 @@ def test_valid_messages_with_hostile_content(rig, tmp_path, case):
             def foreign(service: str) -> int:
                 with observer._lock:
                     return observer.stats[service].counters.get("foreign_trial_event", 0)
-            assert wait_for(lambda: all(foreign(s) == strays for s in followers), timeout=60), \
-                {s: foreign(s) for s in followers}
+
+            assert wait_for(lambda: all(foreign(s) == strays for s in followers), timeout=60), {
+                s: foreign(s) for s in followers
+            }
         time.sleep(0.5)
         with observer._lock:
             states = list(observer.states)

@@ -11,8 +11,11 @@ from common.geometry import ActionSet, pose_distance, quat_angle, quat_exp, quat
 finite = st.floats(-2.0, 2.0, allow_nan=False)
 vec3 = st.tuples(finite, finite, finite).map(np.array)
 # Random unit quaternions from 4 normals (uniform on SO(3) in the limit).
-quat = st.tuples(*[st.floats(-1, 1, allow_nan=False)] * 4).filter(
-    lambda q: np.linalg.norm(q) > 0.1).map(lambda q: np.array(q) / np.linalg.norm(q))
+quat = (
+    st.tuples(*[st.floats(-1, 1, allow_nan=False)] * 4)
+    .filter(lambda q: np.linalg.norm(q) > 0.1)
+    .map(lambda q: np.array(q) / np.linalg.norm(q))
+)
 pose = st.tuples(vec3, quat)
 twist = st.tuples(*[st.floats(-1.0, 1.0, allow_nan=False)] * 6).map(np.array)
 w_rot = st.floats(0.0, 1.0)
@@ -40,8 +43,9 @@ def test_distance_satisfies_triangle_inequality(a, b, c, w):
 def test_angle_of_a_known_rotation():
     q90 = quat_exp(np.array([0.0, 0.0, np.pi / 2]))
     assert quat_angle(np.array([0, 0, 0, 1.0]), q90) == pytest.approx(np.pi / 2)
-    assert pose_distance(np.zeros(3), np.array([0, 0, 0, 1.0]), np.array([0.3, 0.4, 0]), q90, 0.1) == \
-        pytest.approx(0.5 + 0.1 * np.pi / 2)
+    assert pose_distance(np.zeros(3), np.array([0, 0, 0, 1.0]), np.array([0.3, 0.4, 0]), q90, 0.1) == pytest.approx(
+        0.5 + 0.1 * np.pi / 2
+    )
 
 
 @given(pose, st.floats(0.001, 1.0))

@@ -11,9 +11,26 @@ from tests.conftest import ROOT
 
 
 def _health(rig: RigProcesses, *flags: str) -> subprocess.CompletedProcess:
-    return subprocess.run([sys.executable, "-m", "rig", "health", "--rig", rig.rig, "--connect", rig.endpoint,
-                           "--mode", "client", *flags], cwd=ROOT, env=dict(os.environ, PYTHONPATH=str(ROOT)),
-                          capture_output=True, text=True, timeout=60)
+    return subprocess.run(
+        [
+            sys.executable,
+            "-m",
+            "rig",
+            "health",
+            "--rig",
+            rig.rig,
+            "--connect",
+            rig.endpoint,
+            "--mode",
+            "client",
+            *flags,
+        ],
+        cwd=ROOT,
+        env=dict(os.environ, PYTHONPATH=str(ROOT)),
+        capture_output=True,
+        text=True,
+        timeout=60,
+    )
 
 
 def test_health_prints_every_service_and_fails_when_one_is_missing(rig):

@@ -25,8 +25,9 @@ from tests.conftest import wait_for
 SCENE = load_scene()
 CHECK = SceneCheck(SCENE)
 GOOD = GoalEstimator(SCENE).observe(UserCommand(), RobotState(gripper_pose=SCENE.start_pose))
-ON_A = msgspec.structs.replace(GOOD, goal_probabilities=[0.97, 0.01, 0.01, 0.01], inferred_goal="A",
-                               most_likely_goal="A")
+ON_A = msgspec.structs.replace(
+    GOOD, goal_probabilities=[0.97, 0.01, 0.01, 0.01], inferred_goal="A", most_likely_goal="A"
+)
 HOSTILE = {
     "goal_lists_differ": msgspec.structs.replace(GOOD, goal_probabilities=[0.5, 0.5]),
     "grasp_lists_differ": msgspec.structs.replace(GOOD, grasp_probabilities=[1.0]),
@@ -41,16 +42,21 @@ def test_scene_check_names_what_is_wrong_and_passes_the_rigs_own():
     assert CHECK.belief(GOOD) is None and CHECK.belief(ON_A) is None
     for reason, belief in HOSTILE.items():
         assert CHECK.belief(belief) == reason
-    plan = Arbiter(SCENE).step(RobotState(gripper_pose=SCENE.start_pose, stamp_ns=1), None,
-                               msgspec.structs.replace(ON_A, stamp_ns=1))[1]
+    plan = Arbiter(SCENE).step(
+        RobotState(gripper_pose=SCENE.start_pose, stamp_ns=1), None, msgspec.structs.replace(ON_A, stamp_ns=1)
+    )[1]
     assert plan.target_goal == "A" and CHECK.plan(plan) is None and CHECK.plan(AssistPlan()) is None
     assert CHECK.plan(msgspec.structs.replace(plan, grasp_distribution=[1.0] * 9)) == "grasp_lists_differ"
     assert CHECK.plan(msgspec.structs.replace(plan, target_goal="X")) == "unknown_goal"
     assert CHECK.plan(msgspec.structs.replace(plan, grasp_ids=["B/front", "B/left"])) == "unknown_grasp"
-    assert CHECK.plan(msgspec.structs.replace(plan, remaining_keypoints=[Pose((0.0, 0.0, 0.0))] * 9)) == \
-        "too_many_keypoints"
+    assert (
+        CHECK.plan(msgspec.structs.replace(plan, remaining_keypoints=[Pose((0.0, 0.0, 0.0))] * 9))
+        == "too_many_keypoints"
+    )
     # Without a scene only the lists' agreement is checked.
-    assert SceneCheck(None).belief(GOOD) is None and SceneCheck(None).belief(HOSTILE["unknown_goal"]) == "grasp_of_no_goal"
+    assert (
+        SceneCheck(None).belief(GOOD) is None and SceneCheck(None).belief(HOSTILE["unknown_goal"]) == "grasp_of_no_goal"
+    )
     assert SceneCheck(None).belief(HOSTILE["goal_lists_differ"]) == "goal_lists_differ"
 
 
@@ -95,8 +101,12 @@ def test_foreign_beliefs_that_do_not_fit_the_scene_are_counted_and_the_rig_goes_
     def counted(node) -> bool:
         return node.counters["rejected_belief"] + node.drops[belief_key] == n and node.drops[belief_key] == unequal
 
-    assert wait_for(lambda: counted(arbiter.node) and counted(viz.node) and viz.node.drops[plan_key] == 1, 10.0), \
-        (arbiter.node.counters, arbiter.node.drops, viz.node.counters, viz.node.drops)
+    assert wait_for(lambda: counted(arbiter.node) and counted(viz.node) and viz.node.drops[plan_key] == 1, 10.0), (
+        arbiter.node.counters,
+        arbiter.node.drops,
+        viz.node.counters,
+        viz.node.drops,
+    )
     assert arbiter.node.counters["rejected_belief_unknown_goal"] == 25
     # The rig's own belief and state still make an assisted command and a sphere on A.
     states.put(RobotState(gripper_pose=SCENE.start_pose, stamp_ns=50_000_000))

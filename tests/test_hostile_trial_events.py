@@ -40,20 +40,20 @@ def test_a_stray_round_end_does_not_stop_the_operator_mid_trial(make_node, caplo
     operator_states.put(RobotState(gripper_pose=SCENE.start_pose, trial_id=4, stamp_ns=10_000_000))  # the reset into it
     assert wait_for(lambda: wired.answered == 1) and operator.phase == "reaching" and operator.object == "B"
     stranger = make_node("stranger")
-    assert wait_for(lambda: node.senders.registered("study"))                                 # the study's session is known
+    assert wait_for(lambda: node.senders.registered("study"))  # the study's session is known
     stray = stranger.publisher(Topic.TRIAL_EVENT)
     assert stray.wait_matched()
-    stranger.session.put(key(stranger.rig, Topic.TRIAL_EVENT), UNTAGGED_ROUND_END)           # raw, no sender
-    stray.put(TrialEvent(kind="trial_end", trial_id=4))                                       # a typed one, not the study
+    stranger.session.put(key(stranger.rig, Topic.TRIAL_EVENT), UNTAGGED_ROUND_END)  # raw, no sender
+    stray.put(TrialEvent(kind="trial_end", trial_id=4))  # a typed one, not the study
     assert wait_for(lambda: node.counters["foreign_trial_event"] == 2), node.counters
     # From the study's own session, but not what a running study sends:
-    events.put(TrialEvent(kind="round_end", round=1))                                          # mid-trial
-    events.put(TrialEvent(kind="trial_end", trial_id=3))                                       # another trial
+    events.put(TrialEvent(kind="round_end", round=1))  # mid-trial
+    events.put(TrialEvent(kind="trial_end", trial_id=3))  # another trial
     events.put(TrialEvent(kind="skip", trial_id=0))
     assert wait_for(lambda: node.counters["rejected_trial_event"] == 3)
     assert node.counters["rejected_trial_event_round_end_during_trial"] == 1
     assert node.counters["rejected_trial_event_not_the_trial_in_force"] == 2
-    assert operator.phase == "reaching" and operator.object == "B"                            # the attempt goes on
+    assert operator.phase == "reaching" and operator.object == "B"  # the attempt goes on
     operator_states.put(RobotState(gripper_pose=SCENE.start_pose, trial_id=4, stamp_ns=20_000_000))
     assert wait_for(lambda: wired.answered == 2)
     # The real end of the trial, then the round's end, are obeyed.
@@ -75,7 +75,7 @@ def test_a_trial_start_naming_an_unknown_object_is_refused_with_one_warning_not_
         # within the wire bound (64): the check is the study's
         events.put(TrialEvent(kind="trial_start", trial_id=9, object="Z" * 60, stamp_ns=100 + i))
     assert wait_for(lambda: node.counters["rejected_trial_event_unknown_object"] == 200, 10.0)
-    assert acks == [] and operator.phase == "idle"                # not acknowledged: not instructed
+    assert acks == [] and operator.phase == "idle"  # not acknowledged: not instructed
     warnings = [r for r in caplog.records if r.name == "sc.input" and "ignored trial event" in r.getMessage()]
     assert len(warnings) == 1 and len(warnings[0].getMessage()) < 500
     assert not [r for r in caplog.records if r.exc_info]

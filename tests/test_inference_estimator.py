@@ -64,18 +64,20 @@ def test_the_belief_carries_the_update_and_its_provenance():
     user = command((0.0, 0.1, 0.0, 0.0, 0.0, 0.0), seq=42, state_seq=17, stamp_ns=123_456)
     belief = est.observe(user, RobotState(gripper_pose=SCENE.start_pose))
     assert belief.grasp_ids == GRASPS and belief.goal_ids == ["A", "B", "C", "D"]
-    assert belief.observed_action == 2                       # +y: toward the mug A
+    assert belief.observed_action == 2  # +y: toward the mug A
     assert (belief.user_seq, belief.state_seq, belief.trial_id, belief.stamp_ns) == (42, 17, 7, 123_456)
     assert sum(belief.grasp_probabilities) == pytest.approx(1.0, abs=1e-12)
-    sums = [sum(belief.grasp_probabilities[i] for i, g in enumerate(GRASPS) if g.startswith(goal + "/"))
-            for goal in belief.goal_ids]
+    sums = [
+        sum(belief.grasp_probabilities[i] for i, g in enumerate(GRASPS) if g.startswith(goal + "/"))
+        for goal in belief.goal_ids
+    ]
     np.testing.assert_allclose(belief.goal_probabilities, sums, atol=1e-15)
     assert belief.most_likely_goal == "A" and belief.goal_probabilities[0] > 0.25
     p = np.array(belief.grasp_probabilities)
     assert belief.entropy == pytest.approx(-(p * np.log(p)).sum())
     assert 0.0 < belief.latency_us < 1e5
-    assert est.belief() is belief                            # no update
-    decoded = codec.decode(codec.encode(belief), Belief)     # valid on the wire ([0, 1], finite)
+    assert est.belief() is belief  # no update
+    decoded = codec.decode(codec.encode(belief), Belief)  # valid on the wire ([0, 1], finite)
     assert decoded.goal_probabilities == belief.goal_probabilities
 
 
@@ -88,11 +90,15 @@ def test_the_prior_belief_infers_nothing():
     assert belief.entropy == pytest.approx(-(p * np.log(p)).sum())
 
 
-@pytest.mark.parametrize("user", [
-    command((0.1, 0, 0, 0, 0, 0), active=False),             # no input this tick
-    command((0.0, 0, 0, 0, 0, 0), gripper="close"),           # a gripper press alone
-    command((0.001, 0, 0, 0, 0, 0)),                          # inside the dead band
-], ids=["inactive", "gripper-only", "dead-band"])
+@pytest.mark.parametrize(
+    "user",
+    [
+        command((0.1, 0, 0, 0, 0, 0), active=False),  # no input this tick
+        command((0.0, 0, 0, 0, 0, 0), gripper="close"),  # a gripper press alone
+        command((0.001, 0, 0, 0, 0, 0)),  # inside the dead band
+    ],
+    ids=["inactive", "gripper-only", "dead-band"],
+)
 def test_ticks_without_an_action_apply_the_transition_only(user):
     est = GoalEstimator(SCENE, InferenceConfig(t_grasp=0.2))
     state = RobotState(gripper_pose=SCENE.start_pose)
@@ -124,11 +130,22 @@ def test_non_unit_gripper_quaternions_are_scored_like_unit_ones():
     np.testing.assert_allclose(a.grasp_probabilities, b.grasp_probabilities, rtol=1e-12)
 
 
-@pytest.mark.parametrize("field, value", [
-    ("t_grasp", -0.1), ("t_goal", 1.5), ("beta", -1.0), ("beta", math.inf), ("w_rot", -0.1),
-    ("linear_speed", 0.0), ("angular_speed", -1.0), ("dt", 0.0), ("dt", 2.0), ("belief_floor", 0.5),
-    ("min_fraction", 1.5),
-])
+@pytest.mark.parametrize(
+    "field, value",
+    [
+        ("t_grasp", -0.1),
+        ("t_goal", 1.5),
+        ("beta", -1.0),
+        ("beta", math.inf),
+        ("w_rot", -0.1),
+        ("linear_speed", 0.0),
+        ("angular_speed", -1.0),
+        ("dt", 0.0),
+        ("dt", 2.0),
+        ("belief_floor", 0.5),
+        ("min_fraction", 1.5),
+    ],
+)
 def test_bad_config_raises_naming_the_field(field, value):
     with pytest.raises(ValueError, match=field):
         InferenceConfig(**{field: value})
@@ -142,4 +159,4 @@ def test_t_grasp_plus_t_goal_above_one_is_refused():
 def test_config_defaults_are_the_studys():
     c = InferenceConfig()
     assert (c.t_grasp, c.t_goal, c.dt) == (0.01, 0.0, 0.02)
-    assert c.beta == DEFAULT_BETA > 1.0                      # calibrated, not the literal 1
+    assert c.beta == DEFAULT_BETA > 1.0  # calibrated, not the literal 1

@@ -20,8 +20,8 @@ def paper_transition(counts: list[int], t_grasp: float, t_goal: float) -> np.nda
     t = np.zeros((n, n))
     for x in range(n):
         size = counts[goal[x]]
-        grasp_mass = t_grasp if size > 1 else 0.0          # no other grasp: stays on self
-        goal_mass = t_goal if n_goals > 1 else 0.0          # no other goal: stays on self
+        grasp_mass = t_grasp if size > 1 else 0.0  # no other grasp: stays on self
+        goal_mass = t_goal if n_goals > 1 else 0.0  # no other goal: stays on self
         for y in range(n):
             if x == y:
                 t[x, y] = 1.0 - (grasp_mass + goal_mass)
@@ -43,14 +43,15 @@ def test_transition_rows_sum_to_one_and_equal_the_three_cases(counts, t_grasp, t
 
 def test_single_grasp_goal_keeps_t_grasp_on_itself():
     t = GraspHMM([1, 2], t_grasp=0.2, t_goal=0.1).transition_matrix()
-    assert t[0, 0] == pytest.approx(0.9)                  # 1 - T_goal: no other grasp to switch to
+    assert t[0, 0] == pytest.approx(0.9)  # 1 - T_goal: no other grasp to switch to
     assert t[0, 1] == pytest.approx(0.05) and t[0, 2] == pytest.approx(0.05)
     assert t[1, 1] == pytest.approx(0.7) and t[1, 2] == pytest.approx(0.2) and t[1, 0] == pytest.approx(0.1)
 
 
 def test_single_goal_scene_keeps_t_goal_on_itself():
-    np.testing.assert_allclose(GraspHMM([3], 0.3, 0.4).transition_matrix(),
-                               [[0.7, 0.15, 0.15], [0.15, 0.7, 0.15], [0.15, 0.15, 0.7]])
+    np.testing.assert_allclose(
+        GraspHMM([3], 0.3, 0.4).transition_matrix(), [[0.7, 0.15, 0.15], [0.15, 0.7, 0.15], [0.15, 0.15, 0.7]]
+    )
     np.testing.assert_array_equal(GraspHMM([1], 0.3, 0.4).transition_matrix(), [[1.0]])
 
 
@@ -93,7 +94,7 @@ def test_the_O_N_forward_equals_dense_up_to_500_states_on_any_vector(n_goals):
     hmm = GraspHMM(counts, 0.07, 0.2, floor=0.0)
     dense = hmm.transition_matrix()
     for _ in range(5):
-        b = rng.random(hmm.n_states) * 3.0               # not normalized: linearity is exact too
+        b = rng.random(hmm.n_states) * 3.0  # not normalized: linearity is exact too
         np.testing.assert_allclose(hmm._forward(b), b @ dense, rtol=0, atol=1e-12)
 
 
@@ -109,14 +110,17 @@ def test_goal_probabilities_are_sums_of_their_grasps_and_sum_to_one():
     assert b.sum() == pytest.approx(1.0, abs=1e-14)
 
 
-@pytest.mark.parametrize("args, name", [
-    (([2, 2], -0.01, 0.0), "t_grasp"),
-    (([2, 2], 0.0, -1e-9), "t_goal"),
-    (([2, 2], float("nan"), 0.0), "t_grasp"),
-    (([2, 2], 0.6, 0.5), "t_grasp \\+ t_goal"),
-    (([2, 0, 1], 0.01, 0.0), "grasps_per_goal\\[1\\]"),
-    (([], 0.01, 0.0), "grasps_per_goal"),
-])
+@pytest.mark.parametrize(
+    "args, name",
+    [
+        (([2, 2], -0.01, 0.0), "t_grasp"),
+        (([2, 2], 0.0, -1e-9), "t_goal"),
+        (([2, 2], float("nan"), 0.0), "t_grasp"),
+        (([2, 2], 0.6, 0.5), "t_grasp \\+ t_goal"),
+        (([2, 0, 1], 0.01, 0.0), "grasps_per_goal\\[1\\]"),
+        (([], 0.01, 0.0), "grasps_per_goal"),
+    ],
+)
 def test_invalid_parameters_raise_naming_the_parameter(args, name):
     with pytest.raises(ValueError, match=name):
         GraspHMM(*args)
@@ -127,13 +131,21 @@ def test_invalid_floor_raises_naming_it():
         GraspHMM([2, 2], 0.01, 0.0, floor=0.3)
 
 
-@pytest.mark.parametrize("lik", [np.ones(3), np.ones((4, 1)), np.array([1.0, np.nan, 1.0, 1.0]),
-                                 np.array([1.0, np.inf, 1.0, 1.0]), np.array([1.0, -0.1, 1.0, 1.0])])
+@pytest.mark.parametrize(
+    "lik",
+    [
+        np.ones(3),
+        np.ones((4, 1)),
+        np.array([1.0, np.nan, 1.0, 1.0]),
+        np.array([1.0, np.inf, 1.0, 1.0]),
+        np.array([1.0, -0.1, 1.0, 1.0]),
+    ],
+)
 def test_invalid_likelihoods_raise_naming_the_likelihood(lik):
     hmm = GraspHMM([2, 2], 0.01, 0.0)
     with pytest.raises(ValueError, match="likelihood"):
         hmm.update(lik)
-    np.testing.assert_allclose(hmm.belief, 0.25)           # nothing changed
+    np.testing.assert_allclose(hmm.belief, 0.25)  # nothing changed
 
 
 @pytest.mark.parametrize("ll", [np.zeros(3), np.array([0.0, np.nan, 0.0, 0.0]), np.array([0.0, np.inf, 0.0, 0.0])])
@@ -144,7 +156,7 @@ def test_invalid_log_likelihoods_raise_naming_them(ll):
 
 def test_a_likelihood_that_would_zero_the_belief_applies_the_transition_only():
     hmm = GraspHMM([2, 1, 1], 0.1, 0.3, floor=0.0)
-    hmm.update(np.array([1.0, 0.0, 0.0, 0.0]))            # all mass on state 0
+    hmm.update(np.array([1.0, 0.0, 0.0, 0.0]))  # all mass on state 0
     predicted = hmm.belief @ hmm.transition_matrix()
     np.testing.assert_allclose(hmm.update(np.zeros(4)), predicted, atol=1e-15)
     assert hmm.rejected == 1
@@ -186,7 +198,7 @@ def test_the_few_states_path_in_python_floats_equals_the_numpy_path():
     assert sum(counts) <= FEW_STATES
     rng = np.random.default_rng(4)
     few, many = GraspHMM(counts, 0.05, 0.01), GraspHMM(counts, 0.05, 0.01)
-    liks = np.exp(-rng.uniform(0.0, 60.0, size=(2_000, few.n_states)))   # the floor engages
+    liks = np.exp(-rng.uniform(0.0, 60.0, size=(2_000, few.n_states)))  # the floor engages
     liks[:1_000, :3] *= 1e-20
     for lik in liks:
         np.testing.assert_allclose(few._observe_few(lik), many._observe_many(lik), rtol=1e-12, atol=0)
@@ -194,14 +206,14 @@ def test_the_few_states_path_in_python_floats_equals_the_numpy_path():
 
 
 def test_the_floor_lets_a_ruled_out_goal_come_back():
-    evidence = np.exp([2.0, 0.0, 0.0, 0.0])               # state 0 (goal 0) over the others
+    evidence = np.exp([2.0, 0.0, 0.0, 0.0])  # state 0 (goal 0) over the others
     for floor, comes_back in [(DEFAULT_FLOOR, True), (0.0, False)]:
         hmm = GraspHMM([1, 1, 1, 1], 0.0, 0.0, floor=floor)
-        for _ in range(20_000):                             # 40,000 nats against goal 3
+        for _ in range(20_000):  # 40,000 nats against goal 3
             hmm.update(evidence)
         if floor == 0.0:
-            assert hmm.belief[3] == 0.0                     # underflowed: no evidence can revive it
-        for _ in range(15):                                 # 15 steps of e^2 = 30 nats > ln(1e9)
+            assert hmm.belief[3] == 0.0  # underflowed: no evidence can revive it
+        for _ in range(15):  # 15 steps of e^2 = 30 nats > ln(1e9)
             hmm.update(evidence[::-1])
         assert (hmm.goal_probabilities()[3] > 0.5) == comes_back
 

@@ -26,7 +26,7 @@ KP, KQ, COUNTS = keypoint_poses(SCENE)
 
 def trajectories():
     first = np.cumsum([0] + COUNTS[:-1])
-    return [(KP[f:f + c], KQ[f:f + c]) for f, c in zip(first, COUNTS)]
+    return [(KP[f : f + c], KQ[f : f + c]) for f, c in zip(first, COUNTS)]
 
 
 def random_walk(rng: np.random.Generator, n: int = 400):
@@ -55,18 +55,20 @@ def test_progress_follows_the_shared_keypoint_rule_for_every_grasp(seed):
             index[x] = advance(p, q, kp, kq, index[x], tol_m, tol_rad, bypass)
         np.testing.assert_array_equal(flat - progress.first, index)
         advanced += sum(index)
-    assert advanced > 0                         # the walk did reach keypoints
+    assert advanced > 0  # the walk did reach keypoints
     progress.reset()
     np.testing.assert_array_equal(progress.index, progress.first)
 
 
 @pytest.mark.parametrize("observation", ["keypoint", "mixture", "either"])
 def test_the_likelihoods_are_the_boltzmann_of_rewards_toward_each_next_keypoint(observation):
-    cfg = InferenceConfig(observation=observation, keypoint_weight=0.6, keypoint_lag_s=0.0, beta=300.0,
-                          relative_rewards=False, lapse=0.0)
+    cfg = InferenceConfig(
+        observation=observation, keypoint_weight=0.6, keypoint_lag_s=0.0, beta=300.0, relative_rewards=False, lapse=0.0
+    )
     est = GoalEstimator(SCENE, cfg)
-    reference = KeypointProgress(KP, KQ, COUNTS, cfg.keypoint_position_tol, cfg.keypoint_angle_tol,
-                                 cfg.keypoint_bypass_radius)
+    reference = KeypointProgress(
+        KP, KQ, COUNTS, cfg.keypoint_position_tol, cfg.keypoint_angle_tol, cfg.keypoint_bypass_radius
+    )
     rng = np.random.default_rng(1)
     for k, (p, q) in enumerate(random_walk(rng, 150)):
         action = int(rng.integers(len(ActionSet())))
@@ -78,7 +80,7 @@ def test_the_likelihoods_are_the_boltzmann_of_rewards_toward_each_next_keypoint(
             expected = toward_kp
         elif observation == "mixture":
             expected = 0.6 * toward_kp + 0.4 * toward_grasp
-        else:                                   # states goal by goal: [keypoint styles, grasp styles]
+        else:  # states goal by goal: [keypoint styles, grasp styles]
             expected = np.zeros(2 * len(index))
             expected[est._styles[0]], expected[est._styles[1]] = toward_kp, toward_grasp
         np.testing.assert_allclose(lik, expected, rtol=1e-9, atol=1e-300)
@@ -116,17 +118,27 @@ def test_the_lag_scores_against_the_keypoint_seen_a_reaction_time_ago():
     p0, q0 = np.array([0.65, 0.0, 0.88]), np.array([0.0, 0.0, 0.0, 1.0])
     assert est.lagged_pose(p0, q0, 1_000_000_000)[0] is p0
     p1 = p0 + 0.01
-    assert est.lagged_pose(p1, q0, 1_100_000_000)[0] is p0        # 0.1 s later: still the first
+    assert est.lagged_pose(p1, q0, 1_100_000_000)[0] is p0  # 0.1 s later: still the first
     assert est.lagged_pose(p1 + 0.01, q0, 1_200_000_000)[0] is p0  # exactly 0.2 s after it
     assert est.lagged_pose(p1 + 0.02, q0, 1_300_000_000)[0] is p1
-    assert est.lagged_pose(p0, q0, 0)[0] is p0                     # unstamped: the pose itself
+    assert est.lagged_pose(p0, q0, 0)[0] is p0  # unstamped: the pose itself
 
 
-@pytest.mark.parametrize("field, value", [
-    ("observation", "nearest"), ("keypoint_weight", 1.5), ("keypoint_weight", -0.1),
-    ("keypoint_position_tol", -0.01), ("keypoint_angle_tol", 4.0), ("keypoint_bypass_radius", math.nan),
-    ("keypoint_lag_s", -0.1), ("keypoint_lag_s", 3.0), ("hold_weight", 1.5), ("hold_weight", -0.5),
-])
+@pytest.mark.parametrize(
+    "field, value",
+    [
+        ("observation", "nearest"),
+        ("keypoint_weight", 1.5),
+        ("keypoint_weight", -0.1),
+        ("keypoint_position_tol", -0.01),
+        ("keypoint_angle_tol", 4.0),
+        ("keypoint_bypass_radius", math.nan),
+        ("keypoint_lag_s", -0.1),
+        ("keypoint_lag_s", 3.0),
+        ("hold_weight", 1.5),
+        ("hold_weight", -0.5),
+    ],
+)
 def test_bad_new_settings_are_refused_naming_the_field(field, value):
     with pytest.raises(ValueError, match=field):
         InferenceConfig(**{field: value})
@@ -134,7 +146,13 @@ def test_bad_new_settings_are_refused_naming_the_field(field, value):
 
 def test_presets_keep_the_paper_literal_model_available():
     paper = preset("paper")
-    assert (paper.beta, paper.observation, paper.t_grasp, paper.t_goal, paper.hold_weight) == (1.0, "grasp", 0.01, 0.0, 1.0)
+    assert (paper.beta, paper.observation, paper.t_grasp, paper.t_goal, paper.hold_weight) == (
+        1.0,
+        "grasp",
+        0.01,
+        0.0,
+        1.0,
+    )
     assert preset("default") == InferenceConfig()
     assert preset("paper", beta=2.0).beta == 2.0
     assert set(PRESETS) >= {"default", "paper", "v1"} and InferenceConfig().observation in OBSERVATIONS
@@ -156,7 +174,9 @@ def test_service_flags_override_the_preset_and_bad_values_name_the_field():
     assert config_from_args(parser.parse_args([])) == InferenceConfig()
     paper = config_from_args(parser.parse_args(["--preset", "paper"]))
     assert paper == preset("paper")
-    mixed = config_from_args(parser.parse_args(["--preset", "paper", "--observation", "keypoint", "--hold-weight", "0.5"]))
+    mixed = config_from_args(
+        parser.parse_args(["--preset", "paper", "--observation", "keypoint", "--hold-weight", "0.5"])
+    )
     assert (mixed.beta, mixed.observation, mixed.hold_weight) == (1.0, "keypoint", 0.5)
     with pytest.raises(ValueError, match="keypoint_lag_s"):
         config_from_args(parser.parse_args(["--keypoint-lag", "-1"]))
@@ -168,12 +188,13 @@ def test_service_flags_override_the_preset_and_bad_values_name_the_field():
 def test_relative_rewards_are_the_boltzmann_of_rewards_over_the_best_actions(observation):
     cfg = InferenceConfig(observation=observation, relative_rewards=True, beta=8.0, keypoint_lag_s=0.0, lapse=0.0)
     est = GoalEstimator(SCENE, cfg)
-    reference = KeypointProgress(KP, KQ, COUNTS, cfg.keypoint_position_tol, cfg.keypoint_angle_tol,
-                                 cfg.keypoint_bypass_radius)
+    reference = KeypointProgress(
+        KP, KQ, COUNTS, cfg.keypoint_position_tol, cfg.keypoint_angle_tol, cfg.keypoint_bypass_radius
+    )
     rng = np.random.default_rng(2)
     for p, q in random_walk(rng, 100):
         action = int(rng.integers(len(ActionSet())))
-        r = rewards(p, q, KP, KQ, est.actions.twists, cfg.dt, cfg.w_rot)                 # (M, U)
+        r = rewards(p, q, KP, KQ, est.actions.twists, cfg.dt, cfg.w_rot)  # (M, U)
         index = reference.advance(p, q) if observation == "keypoint" else reference.last
         r = r[index]
         scaled = r / np.maximum(r.max(axis=1, keepdims=True), cfg.relative_least_m)
@@ -182,8 +203,10 @@ def test_relative_rewards_are_the_boltzmann_of_rewards_over_the_best_actions(obs
     # far from and close to the target, the best action toward it is almost sure at beta 8
     model = est.rewards
     grasp_p = KP[reference.last[0]]
-    far, near = (model.relative_likelihood(grasp_p - np.array([d, 0.0, 0.0]), KQ[reference.last[0]], 0, 8.0)[0]
-                 for d in (0.3, 0.01))
+    far, near = (
+        model.relative_likelihood(grasp_p - np.array([d, 0.0, 0.0]), KQ[reference.last[0]], 0, 8.0)[0]
+        for d in (0.3, 0.01)
+    )
     assert far > 0.99 and near > 0.99
 
 
@@ -203,6 +226,6 @@ def test_a_lapse_bounds_what_one_wrong_press_costs():
         worst = min(liks)
         if lapse:
             assert worst >= lapse / len(liks)
-            assert math.isclose(sum(liks), 1.0, rel_tol=1e-9)     # still a distribution over U
+            assert math.isclose(sum(liks), 1.0, rel_tol=1e-9)  # still a distribution over U
         else:
             assert worst < 1e-3

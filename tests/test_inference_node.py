@@ -25,7 +25,7 @@ from tests.conftest import free_port, wait_for
 
 ROOT = Path(__file__).resolve().parents[1]
 SCENE = load_scene()
-TOWARD_A = (0.0, 0.1, 0.0, 0.0, 0.0, 0.0)                    # +y: the mug is to the left
+TOWARD_A = (0.0, 0.1, 0.0, 0.0, 0.0, 0.0)  # +y: the mug is to the left
 
 
 @pytest.fixture
@@ -58,13 +58,13 @@ def test_every_user_command_gets_a_belief_at_the_state_it_answers(rig_nodes):
     each is answered at the state it names."""
     driver, beliefs = rig_nodes
     states, users = driver.publisher(Topic.ROBOT_STATE), driver.publisher(Topic.USER_COMMAND)
-    assert states.wait_matched() and users.wait_matched()      # let the subscriptions meet
+    assert states.wait_matched() and users.wait_matched()  # let the subscriptions meet
     for k in range(1, 41):
         states.put(RobotState(tick=k, gripper_pose=SCENE.start_pose, stamp_ns=k * 10_000_000))
         users.put(UserCommand(twist=TOWARD_A, active=True, state_seq=k, stamp_ns=k * 10_000_000))
-        settle(driver, beliefs, k)                             # as lockstep does: the next state waits for it
+        settle(driver, beliefs, k)  # as lockstep does: the next state waits for it
     time.sleep(0.1)
-    assert len(beliefs) == 40                                  # one each, no more
+    assert len(beliefs) == 40  # one each, no more
     assert [b.user_seq for b in beliefs] == list(range(1, 41))
     assert [b.state_seq for b in beliefs] == list(range(1, 41))
     assert all(b.observed_action == 2 for b in beliefs)
@@ -84,7 +84,7 @@ def test_a_burst_is_coalesced_to_the_latest_and_every_command_is_accounted_for(m
         assert states.wait_matched() and users.wait_matched()
         states.put(RobotState(gripper_pose=SCENE.start_pose, stamp_ns=10_000_000))
         n = 2000
-        users.put(UserCommand(twist=TOWARD_A, active=True, stamp_ns=11_000_000))   # seq 1, answered first
+        users.put(UserCommand(twist=TOWARD_A, active=True, stamp_ns=11_000_000))  # seq 1, answered first
         assert wait_for(lambda: len(beliefs) == 1)
         for k in range(2, n + 1):
             users.put(UserCommand(twist=TOWARD_A, active=True, stamp_ns=10_000_000 + k * 1_000_000))
@@ -107,7 +107,7 @@ def test_inactive_commands_and_commands_before_any_state_apply_the_transition_on
     driver, beliefs = rig_nodes
     users = driver.publisher(Topic.USER_COMMAND)
     assert users.wait_matched()
-    users.put(UserCommand(twist=TOWARD_A, active=True))        # no RobotState yet
+    users.put(UserCommand(twist=TOWARD_A, active=True))  # no RobotState yet
     settle(driver, beliefs, 1)
     users.put(UserCommand(active=False))
     settle(driver, beliefs, 2)
@@ -139,7 +139,7 @@ def test_trial_start_and_a_successful_grasp_reset_the_belief(rig_nodes):
     assert beliefs[-1].trial_id == 5 and beliefs[-1].inferred_goal is None
     assert beliefs[-1].goal_probabilities == pytest.approx([0.25] * 4)
     push(30, 61)
-    grasps.put(GraspEvent(outcome="failure", object="A"))      # a failed grasp changes nothing
+    grasps.put(GraspEvent(outcome="failure", object="A"))  # a failed grasp changes nothing
     time.sleep(0.2)
     push(1, 62)
     assert beliefs[-1].inferred_goal == "A"
@@ -153,9 +153,24 @@ def test_trial_start_and_a_successful_grasp_reset_the_belief(rig_nodes):
 def test_the_service_process_exits_0_within_2_s_of_sigterm(rig):
     port = free_port()
     proc = subprocess.Popen(
-        [sys.executable, "-m", "services.inference", "--rig", rig, "--listen", f"tcp/127.0.0.1:{port}",
-         "--scene", str(ROOT / "common" / "scenes" / "default.toml"), "--beta", "400"],
-        cwd=ROOT, stdout=subprocess.PIPE, stderr=subprocess.STDOUT, env={**os.environ, "PYTHONUNBUFFERED": "1"})
+        [
+            sys.executable,
+            "-m",
+            "services.inference",
+            "--rig",
+            rig,
+            "--listen",
+            f"tcp/127.0.0.1:{port}",
+            "--scene",
+            str(ROOT / "common" / "scenes" / "default.toml"),
+            "--beta",
+            "400",
+        ],
+        cwd=ROOT,
+        stdout=subprocess.PIPE,
+        stderr=subprocess.STDOUT,
+        env={**os.environ, "PYTHONUNBUFFERED": "1"},
+    )
     try:
         deadline = time.monotonic() + 15.0
         output = b""
@@ -174,15 +189,20 @@ def test_the_service_process_exits_0_within_2_s_of_sigterm(rig):
 
 
 def test_bad_flags_exit_2_naming_the_field(rig):
-    out = subprocess.run([sys.executable, "-m", "services.inference", "--rig", rig, "--t-grasp", "0.8",
-                          "--t-goal", "0.5"], cwd=ROOT, capture_output=True, text=True, timeout=30)
+    out = subprocess.run(
+        [sys.executable, "-m", "services.inference", "--rig", rig, "--t-grasp", "0.8", "--t-goal", "0.5"],
+        cwd=ROOT,
+        capture_output=True,
+        text=True,
+        timeout=30,
+    )
     assert out.returncode == 2 and "t_grasp + t_goal" in out.stderr
 
 
 def test_without_a_scene_file_the_rigs_scene_is_used_else_the_default(make_node):
     inference_node, robot = make_node("inference"), make_node("robot_sim")
     stop = threading.Event()
-    assert resolve_scene(inference_node, None, 0.3, stop).name == "default"      # nobody answers
+    assert resolve_scene(inference_node, None, 0.3, stop).name == "default"  # nobody answers
     serve_scene(robot, msgspec.structs.replace(SCENE, name="rig-scene"))
     assert resolve_scene(inference_node, None, 3.0, stop).name == "rig-scene"
     assert resolve_scene(inference_node, str(ROOT / "common" / "scenes" / "default.toml"), 3.0, stop).name == "default"
@@ -195,14 +215,15 @@ def test_a_command_that_arrives_before_its_state_waits_for_it(rig_nodes, make_no
     robot = make_node("robot_sim")
     states, users = robot.publisher(Topic.ROBOT_STATE), driver.publisher(Topic.USER_COMMAND)
     assert states.wait_matched() and users.wait_matched()
-    states.put(RobotState(gripper_pose=SCENE.start_pose))                     # seq 1
+    states.put(RobotState(gripper_pose=SCENE.start_pose))  # seq 1
     time.sleep(0.1)
-    there = RobotState(gripper_pose=Pose((0.78, 0.25, 0.77)))                 # just short of A/front
+    there = RobotState(gripper_pose=Pose((0.78, 0.25, 0.77)))  # just short of A/front
     users.put(UserCommand(twist=(0.0, 0.0, -0.1, 0.0, 0.0, 0.0), active=True, state_seq=2))
     time.sleep(0.002)
-    states.put(there)                                                         # seq 2, late
+    states.put(there)  # seq 2, late
     settle(driver, beliefs, 1)
-    expected = GoalEstimator(SCENE).observe(UserCommand(twist=(0.0, 0.0, -0.1, 0.0, 0.0, 0.0), active=True),
-                                            msgspec.structs.replace(there, seq=2))
+    expected = GoalEstimator(SCENE).observe(
+        UserCommand(twist=(0.0, 0.0, -0.1, 0.0, 0.0, 0.0), active=True), msgspec.structs.replace(there, seq=2)
+    )
     assert beliefs[0].state_seq == 2
     assert beliefs[0].grasp_probabilities == pytest.approx(expected.grasp_probabilities, abs=1e-15)

@@ -33,9 +33,14 @@ BASELINES = ("nearest object", "max-ent")
 @pytest.fixture(scope="module")
 def small_run(tmp_path_factory) -> tuple[str, dict]:
     out = tmp_path_factory.mktemp("quality") / "quality.json"
-    proc = subprocess.run([sys.executable, str(ROOT / "bench" / "inference_quality.py"), "--small", "--json", str(out)],
-                          cwd=ROOT, capture_output=True, text=True, timeout=300,
-                          env={**os.environ, "OPENBLAS_NUM_THREADS": "1"})
+    proc = subprocess.run(
+        [sys.executable, str(ROOT / "bench" / "inference_quality.py"), "--small", "--json", str(out)],
+        cwd=ROOT,
+        capture_output=True,
+        text=True,
+        timeout=300,
+        env={**os.environ, "OPENBLAS_NUM_THREADS": "1"},
+    )
     assert proc.returncode == 0, proc.stderr[-2000:]
     return proc.stdout, json.loads(out.read_text())
 
@@ -47,7 +52,9 @@ def test_the_small_run_prints_the_table_for_every_family(small_run):
     assert stdout.count("| method | time until the true goal is above 0.5 and stays") == len(report["families"])
     for rows in report["families"].values():
         names = [name for name, _ in rows]
-        assert any(n.startswith("HMM, paper-literal") for n in names) and any(n.startswith("HMM, new defaults") for n in names)
+        assert any(n.startswith("HMM, paper-literal") for n in names) and any(
+            n.startswith("HMM, new defaults") for n in names
+        )
         assert all(any(n.startswith(b) for n in names) for b in BASELINES)
 
 
@@ -64,37 +71,61 @@ def test_the_default_beats_both_baselines(small_run, family):
         assert new["stable_s"] < base["stable_s"], f"{family}: slower to a stable goal than {baseline}"
         assert new["log_p"] > base["log_p"], f"{family}: lower mean log p(true goal) than {baseline}"
     v1 = next(m for n, m in rows.items() if n.startswith("HMM, v1"))
-    assert new["wrong"] < v1["wrong"] or family == "straight"   # the operator's wrong share falls
+    assert new["wrong"] < v1["wrong"] or family == "straight"  # the operator's wrong share falls
 
 
-@pytest.mark.xfail(strict=True, reason="issue 14's < 5 % not met (full run: operator 12.7 %, straight 6.1 %); on "
-                   "the operator family even the exact posterior has 8.4 % (first moves fit two goals alike)")
+@pytest.mark.xfail(
+    strict=True,
+    reason="issue 14's < 5 % not met (full run: operator 12.7 %, straight 6.1 %); on "
+    "the operator family even the exact posterior has 8.4 % (first moves fit two goals alike)",
+)
 @pytest.mark.parametrize("family", ["operator", "straight"])
 def test_a_wrong_goal_is_above_one_half_for_under_5_percent_of_the_time(small_run, family):
     new, _ = new_defaults(small_run[1], family)
     assert new["wrong"] < 0.05, f"{family}: a wrong goal above 0.5 for {new['wrong']:.1%} of the time"
 
 
-@pytest.mark.parametrize("setting", [
-    dict(observation="grasp", beta=400.0, t_goal=0.0, relative_rewards=False, hold_weight=1.0, belief_floor=1e-9),
-    dict(),                                                  # the defaults
-    dict(observation="mixture", keypoint_weight=0.7, beta=200.0, t_goal=0.001, hold_weight=0.3, keypoint_lag_s=0.2,
-         relative_rewards=False, lapse=0.05),
-    dict(observation="either", beta=300.0, t_grasp=0.03, t_goal=0.001, hold_weight=0.1, keypoint_lag_s=0.2,
-         belief_floor=1e-4, relative_rewards=False, lapse=0.0),
-    dict(evidence_ramp_s=0.1, beta=5.0),                     # the defaults with the evidence ramp
-])
+@pytest.mark.parametrize(
+    "setting",
+    [
+        dict(observation="grasp", beta=400.0, t_goal=0.0, relative_rewards=False, hold_weight=1.0, belief_floor=1e-9),
+        dict(),  # the defaults
+        dict(
+            observation="mixture",
+            keypoint_weight=0.7,
+            beta=200.0,
+            t_goal=0.001,
+            hold_weight=0.3,
+            keypoint_lag_s=0.2,
+            relative_rewards=False,
+            lapse=0.05,
+        ),
+        dict(
+            observation="either",
+            beta=300.0,
+            t_grasp=0.03,
+            t_goal=0.001,
+            hold_weight=0.1,
+            keypoint_lag_s=0.2,
+            belief_floor=1e-4,
+            relative_rewards=False,
+            lapse=0.0,
+        ),
+        dict(evidence_ramp_s=0.1, beta=5.0),  # the defaults with the evidence ramp
+    ],
+)
 def test_the_calibrations_batched_forward_is_the_estimators_arithmetic(setting):
     approaches = straight_family(SCENE, range(1))[::5] + operator_family(SCENE, range(1))[:1]
     cfg = InferenceConfig(**setting)
     prepared = Prepared(SCENE, approaches, cfg.keypoint_lag_s)
     weight = {"grasp": 0.0, "keypoint": 1.0, "mixture": cfg.keypoint_weight, "either": -1.0}[cfg.observation]
     ll = prepared.log_likelihood(cfg.beta, weight, cfg.relative_rewards, cfg.relative_least_m, cfg.lapse)
-    batched = prepared.forward(ll, cfg.t_grasp, cfg.t_goal, cfg.belief_floor,
-                               cfg.hold_weight, cfg.evidence_ramp_s / cfg.dt)
+    batched = prepared.forward(
+        ll, cfg.t_grasp, cfg.t_goal, cfg.belief_floor, cfg.hold_weight, cfg.evidence_ramp_s / cfg.dt
+    )
     for i, a in enumerate(approaches):
         # float32 rewards in the batch: agreement to ~1e-5 of a probability, not to rounding
-        np.testing.assert_allclose(batched[i, :len(a)], hmm_probabilities(SCENE, cfg, a), atol=2e-4)
+        np.testing.assert_allclose(batched[i, : len(a)], hmm_probabilities(SCENE, cfg, a), atol=2e-4)
 
 
 @pytest.mark.parametrize("rate_hz", [50.0, 100.0, 200.0])
@@ -119,13 +150,13 @@ def test_the_evidence_ramp_gives_a_held_choice_one_unit_at_any_rate_and_a_slip_a
 def test_the_recorded_family_replays_an_input_recording_through_the_simulator(tmp_path):
     path = tmp_path / "toward_c.ucmd"
     writer = RecordWriter(path)
-    for k in range(150):                     # 1.5 s toward -y at 100 Hz, then 1.5 s forward
+    for k in range(150):  # 1.5 s toward -y at 100 Hz, then 1.5 s forward
         twist = (0.0, -0.1, 0.0, 0.0, 0.0, 0.0) if k < 75 else (0.1, 0.0, 0.0, 0.0, 0.0, 0.0)
         writer.write(UserCommand(twist=twist, active=True, seq=k + 1, stamp_ns=1_000_000_000 + k * 10_000_000))
     writer.close()
     (a,) = ucmd_family(SCENE, [f"{path}:C"])
     assert a.goal == [o.id for o in SCENE.objects].index("C") and len(a) == 150
-    assert a.p[-1][1] < a.p[0][1] - 0.05 and a.p[-1][0] > a.p[0][0] + 0.05      # the arm moved as commanded
+    assert a.p[-1][1] < a.p[0][1] - 0.05 and a.p[-1][0] > a.p[0][0] + 0.05  # the arm moved as commanded
 
 
 def test_the_recorded_family_reads_a_study_recording_one_approach_per_trial_up_to_the_grasp(tmp_path):
@@ -151,8 +182,16 @@ def test_the_recorded_family_reads_a_study_recording_one_approach_per_trial_up_t
         for k in range(30):
             seq += 1
             put(Topic.ROBOT_STATE, m.RobotState(seq=seq, stamp_ns=seq * 10_000_000, trial_id=trial_id))
-            put(Topic.USER_COMMAND, m.UserCommand(twist=(0.0, -0.1, 0.0, 0.0, 0.0, 0.0), active=True, seq=seq,
-                                              state_seq=seq, stamp_ns=seq * 10_000_000))
+            put(
+                Topic.USER_COMMAND,
+                m.UserCommand(
+                    twist=(0.0, -0.1, 0.0, 0.0, 0.0, 0.0),
+                    active=True,
+                    seq=seq,
+                    state_seq=seq,
+                    stamp_ns=seq * 10_000_000,
+                ),
+            )
             if k == 19:
                 put(Topic.GRASP_EVENT, m.GraspEvent(outcome="success", object=obj, trial_id=trial_id))
         put(Topic.TRIAL_EVENT, m.TrialEvent(kind="trial_end", trial_id=trial_id, object=obj, success=True))
@@ -160,7 +199,9 @@ def test_the_recorded_family_reads_a_study_recording_one_approach_per_trial_up_t
     approaches = mcap_family(SCENE, [str(path)])
     goals = [o.id for o in SCENE.objects]
     assert [(a.label, a.goal, len(a)) for a in approaches] == [
-        ("P01 trial 1", goals.index("C"), 20), ("P01 trial 2", goals.index("A"), 20)]
+        ("P01 trial 1", goals.index("C"), 20),
+        ("P01 trial 2", goals.index("A"), 20),
+    ]
 
 
 def test_the_oracle_replays_the_operator_exactly_under_its_own_grasp_only():

@@ -20,8 +20,8 @@ SCENE = load_scene()
 GRASPS = grasp_ids(SCENE)
 P0 = np.array(SCENE.start_pose.position, float)
 Q0 = np.array(SCENE.start_pose.orientation, float)
-T0_NS = 5_000_000_000                                      # the approach starts at 5 s of message time
-CHECK_AT = (0.5, 1.0, 2.0)                                 # s into the approach
+T0_NS = 5_000_000_000  # the approach starts at 5 s of message time
+CHECK_AT = (0.5, 1.0, 2.0)  # s into the approach
 
 
 def approach(grasp: str, rate_hz: float, seconds: float = 2.0, stamped: bool = True):
@@ -34,8 +34,11 @@ def approach(grasp: str, rate_hz: float, seconds: float = 2.0, stamped: bool = T
     for k in range(round(seconds * rate_hz) + 1):
         t = k / rate_hz
         stamp = T0_NS + round(t * 1e9) if stamped else 0
-        yield t, UserCommand(twist=twist, active=True, seq=k + 1, stamp_ns=stamp), \
-            RobotState(gripper_pose=to_pose(P0 + v * t, Q0))
+        yield (
+            t,
+            UserCommand(twist=twist, active=True, seq=k + 1, stamp_ns=stamp),
+            RobotState(gripper_pose=to_pose(P0 + v * t, Q0)),
+        )
 
 
 def goals_at(grasp: str, rate_hz: float, stamped: bool = True) -> dict[float, np.ndarray]:
@@ -53,7 +56,7 @@ def goals_at(grasp: str, rate_hz: float, stamped: bool = True) -> dict[float, np
 
 def spread(by_rate: dict[float, dict[float, np.ndarray]], at: float) -> float:
     """Largest difference between two rates' probabilities of one goal after ``at`` s."""
-    probs = np.array([by_rate[rate][at] for rate in by_rate])              # (rates, goals)
+    probs = np.array([by_rate[rate][at] for rate in by_rate])  # (rates, goals)
     return float((probs.max(axis=0) - probs.min(axis=0)).max())
 
 
@@ -70,7 +73,7 @@ def test_the_same_approach_at_25_50_and_100_hz_gives_the_same_goal_probabilities
     # (the calibrated defaults count a held action at hold_weight: a constant stick gains
     # confidence more slowly than the v1 defaults' 0.8 at 1 s and 0.99 at 2 s)
     assert 0.3 < b[0] < 0.6 and b[0] + 0.1 < b[1] and b[1] + 0.1 < b[2] and b[2] > 0.8
-    assert by_rate[50.0][1.0][2] > 0.01                       # C not ruled out yet at 1 s
+    assert by_rate[50.0][1.0][2] > 0.01  # C not ruled out yet at 1 s
 
 
 @pytest.mark.parametrize("grasp", GRASPS)
@@ -99,6 +102,7 @@ def test_50_hz_stamps_are_the_per_step_hmm_of_the_paper():
 
 # --- the covered-time rules ---
 
+
 def cmd(stamp_ns: int, active: bool = True, twist=(0.0, 0.1, 0.0, 0.0, 0.0, 0.0)) -> UserCommand:
     return UserCommand(twist=twist, active=active, stamp_ns=stamp_ns)
 
@@ -108,13 +112,13 @@ STATE = RobotState(gripper_pose=SCENE.start_pose)
 
 def test_the_first_command_covers_the_nominal_period_after_construction_and_after_reset():
     est, bare = GoalEstimator(SCENE), GoalEstimator(SCENE)
-    ref = bare.observe(cmd(0), STATE)                        # unstamped: the nominal dt
+    ref = bare.observe(cmd(0), STATE)  # unstamped: the nominal dt
     first = est.observe(cmd(T0_NS), STATE)
     assert est.covered == bare.covered == 0.02
     assert first.grasp_probabilities == ref.grasp_probabilities
     est.observe(cmd(T0_NS + 20_000_000), STATE)
     est.reset(trial_id=2)
-    again = est.observe(cmd(T0_NS + 900_000_000), STATE)     # 0.88 s later, but a new trial
+    again = est.observe(cmd(T0_NS + 900_000_000), STATE)  # 0.88 s later, but a new trial
     assert est.covered == 0.02 and again.grasp_probabilities == ref.grasp_probabilities
 
 
@@ -133,7 +137,7 @@ def test_a_gap_counts_at_most_max_gap(gap_s):
     for e in (est, ref):
         e.observe(cmd(T0_NS), STATE)
     a = est.observe(cmd(T0_NS + round(gap_s * 1e9)), STATE)
-    b = ref.observe(cmd(T0_NS + 100_000_000), STATE)        # exactly max_gap
+    b = ref.observe(cmd(T0_NS + 100_000_000), STATE)  # exactly max_gap
     assert est.covered == pytest.approx(0.1) and InferenceConfig().max_gap == 0.1
     np.testing.assert_allclose(a.grasp_probabilities, b.grasp_probabilities, rtol=1e-12)
 
@@ -152,27 +156,27 @@ def test_a_repeated_stamp_covers_no_time_and_changes_nothing():
     again = est.observe(cmd(T0_NS + 20_000_000, twist=(0.1, 0, 0, 0, 0, 0)), STATE)
     assert est.covered == 0.0
     assert again.grasp_probabilities == before.grasp_probabilities
-    assert again.observed_action == 0                        # still reported
+    assert again.observed_action == 0  # still reported
 
 
 def test_an_earlier_stamp_restarts_the_clock_with_the_nominal_period():
     est = GoalEstimator(SCENE)
     est.observe(cmd(T0_NS), STATE)
-    est.observe(cmd(T0_NS - 3_000_000_000), STATE)           # the clock went back
+    est.observe(cmd(T0_NS - 3_000_000_000), STATE)  # the clock went back
     assert est.covered == 0.02
     est.observe(cmd(T0_NS - 3_000_000_000 + 10_000_000), STATE)
-    assert est.covered == pytest.approx(0.01)                 # timed from the earlier stamp
+    assert est.covered == pytest.approx(0.01)  # timed from the earlier stamp
 
 
 def test_inactive_commands_advance_the_clock_with_the_transition_over_their_time():
     est = GoalEstimator(SCENE, InferenceConfig(t_grasp=0.2))
     est.observe(cmd(T0_NS), STATE)
     before = np.array(est.hmm.belief)
-    belief = est.observe(cmd(T0_NS + 50_000_000, active=False), STATE)     # 2.5 nominal steps
+    belief = est.observe(cmd(T0_NS + 50_000_000, active=False), STATE)  # 2.5 nominal steps
     assert est.covered == pytest.approx(0.05) and belief.observed_action is None
     np.testing.assert_allclose(est.hmm.belief, before @ est.hmm.transition_matrix(2.5), atol=1e-15)
     est.observe(cmd(T0_NS + 60_000_000), STATE)
-    assert est.covered == pytest.approx(0.01)                 # timed from the inactive command
+    assert est.covered == pytest.approx(0.01)  # timed from the inactive command
 
 
 def test_max_gap_below_dt_is_refused_naming_it():
@@ -184,6 +188,7 @@ def test_max_gap_below_dt_is_refused_naming_it():
 
 
 # --- the HMM over steps of any length ---
+
 
 @pytest.mark.parametrize("counts", [[2, 1, 3, 2], [3], [1, 1], [2] * 20])
 @pytest.mark.parametrize("t_grasp, t_goal", [(0.01, 0.0), (0.1, 0.05), (0.0, 0.3), (0.5, 0.5)])
@@ -206,9 +211,9 @@ def test_the_per_second_hazard_is_kept():
     hmm = GraspHMM([2, 3], 0.01, 0.0)
     t_grasp, t_goal = hmm.switch_probabilities(0.5)
     assert (1.0 - t_grasp) ** 2 == pytest.approx(0.99, abs=1e-15) and t_goal == 0.0
-    assert hmm.switch_probabilities(5.0)[0] == pytest.approx(1.0 - 0.99 ** 5)
+    assert hmm.switch_probabilities(5.0)[0] == pytest.approx(1.0 - 0.99**5)
     always = GraspHMM([2, 2], 0.6, 0.4)
-    assert always.switch_probabilities(0.5) == pytest.approx((0.6, 0.4))      # leaves every step
+    assert always.switch_probabilities(0.5) == pytest.approx((0.6, 0.4))  # leaves every step
 
 
 def test_steps_are_checked_and_the_numpy_and_python_paths_agree():
@@ -230,6 +235,7 @@ def test_steps_are_checked_and_the_numpy_and_python_paths_agree():
 
 # --- tempered likelihoods ---
 
+
 @pytest.mark.parametrize("n", [8, FEW_STATES + 40])
 @pytest.mark.parametrize("beta", [DEFAULT_BETA, 2e5])
 def test_a_weighted_likelihood_is_the_likelihood_to_that_power(n, beta):
@@ -242,10 +248,12 @@ def test_a_weighted_likelihood_is_the_likelihood_to_that_power(n, beta):
     for chosen in (0, 7):
         ll = model.log_likelihood(p, q, chosen, beta)
         for weight in (0.0, 0.5, 1.0, 2.5, 5.0):
-            np.testing.assert_allclose(model.log_likelihood(p, q, chosen, beta, weight), weight * ll,
-                                       rtol=1e-12, atol=1e-12)
-            np.testing.assert_allclose(model.likelihood(p, q, chosen, beta, weight), np.exp(weight * ll),
-                                       rtol=1e-9, atol=1e-300)
+            np.testing.assert_allclose(
+                model.log_likelihood(p, q, chosen, beta, weight), weight * ll, rtol=1e-12, atol=1e-12
+            )
+            np.testing.assert_allclose(
+                model.likelihood(p, q, chosen, beta, weight), np.exp(weight * ll), rtol=1e-9, atol=1e-300
+            )
     with pytest.raises(ValueError, match="weight"):
         model.likelihood(p, q, 0, beta, -1.0)
 
@@ -262,5 +270,5 @@ def test_a_noisy_operator_with_an_aim_period_holds_the_stick_between_aims():
     held = noisy_approach(SCENE, 2, op, actions, 0.01, np.random.default_rng(1), aim_period=0.02)
     twists = [s.twist for s in held]
     changes = sum(not np.array_equal(a, b) for a, b in zip(twists, twists[1:]))
-    assert changes <= len(twists) // 2 + 2                  # re-aimed every other command at most
-    assert 1.6 < len(held) / len(every) < 2.4               # the same approach, sampled twice as often
+    assert changes <= len(twists) // 2 + 2  # re-aimed every other command at most
+    assert 1.6 < len(held) / len(every) < 2.4  # the same approach, sampled twice as often

@@ -38,8 +38,10 @@ def _watched(monkeypatch) -> list[set]:
     return seen
 
 
-@pytest.mark.parametrize("condition,shown", [("none", {INSTRUCTION}), ("goal", {INSTRUCTION, GOAL}),
-                                             ("goal+trajectory", {INSTRUCTION, GOAL, GHOSTS})])
+@pytest.mark.parametrize(
+    "condition,shown",
+    [("none", {INSTRUCTION}), ("goal", {INSTRUCTION, GOAL}), ("goal+trajectory", {INSTRUCTION, GOAL, GHOSTS})],
+)
 def test_the_operator_sees_exactly_the_bridges_holograms_of_its_condition(monkeypatch, condition, shown):
     seen = _watched(monkeypatch)
     m = inprocess.run_trial(SCENE, inprocess.TrialSettings("B", 0.5, 3, condition))
@@ -55,7 +57,9 @@ def test_in_process_trials_are_deterministic_with_the_headset_in_the_loop():
 
 def test_what_the_operator_sees_changes_what_it_does():
     """Same seed, same alpha: only the display differs, and so does the hand-over."""
-    runs = {c: inprocess.run_trial(SCENE, inprocess.TrialSettings("A", 0.99, 2, c)) for c in ("none", "goal+trajectory")}
+    runs = {
+        c: inprocess.run_trial(SCENE, inprocess.TrialSettings("A", 0.99, 2, c)) for c in ("none", "goal+trajectory")
+    }
     assert runs["none"].acceptance_pct != runs["goal+trajectory"].acceptance_pct
 
 
@@ -66,6 +70,8 @@ def test_at_alpha_0_no_display_changes_what_the_operator_does():
     from services.input.population import draw
 
     for seed in (0, 1):
-        runs = [inprocess.run_trial(SCENE, inprocess.TrialSettings("C", 0.0, seed, c, operator=draw(seed)))
-                for c in ("none", "goal", "goal+trajectory")]
+        runs = [
+            inprocess.run_trial(SCENE, inprocess.TrialSettings("C", 0.0, seed, c, operator=draw(seed)))
+            for c in ("none", "goal", "goal+trajectory")
+        ]
         assert runs[0] == runs[1] == runs[2]

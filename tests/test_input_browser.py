@@ -46,7 +46,14 @@ def test_the_same_presses_give_the_same_commands_as_the_evdev_source():
     rng = random.Random(7)
     bus = FakeBus()
     evdev_source, browser = GamepadSource(DS4, bus.opener), BrowserPadSource(DS4)
-    raw = {ecodes.ABS_X: 128, ecodes.ABS_Y: 128, ecodes.ABS_RX: 128, ecodes.ABS_RY: 128, ecodes.ABS_Z: 0, ecodes.ABS_RZ: 0}
+    raw = {
+        ecodes.ABS_X: 128,
+        ecodes.ABS_Y: 128,
+        ecodes.ABS_RX: 128,
+        ecodes.ABS_RY: 128,
+        ecodes.ABS_Z: 0,
+        ecodes.ABS_RZ: 0,
+    }
     held: set[int] = set()
     browser.offer(snapshot(raw, held), 0)
     assert _fields(evdev_source.poll(0)) == _fields(browser.poll(0))
@@ -99,11 +106,16 @@ def test_a_silent_page_is_no_input_and_a_held_button_is_no_press_when_it_speaks_
     assert back.mode == "position" and back.gripper == "none" and back.mode_switches == 0
 
 
-@pytest.mark.parametrize("bad", [{"axes": [0.0, 1.5, 0.0, 0.0], "buttons": [0.0] * 17},
-                                 {"axes": [0.0] * 3, "buttons": [0.0] * 17},
-                                 {"axes": [0.0] * 4, "buttons": [0.0] * 16 + [-0.1]},
-                                 {"axes": [float("nan")] + [0.0] * 3, "buttons": [0.0] * 17}],
-                         ids=["axis out of range", "three axes", "negative button", "nan axis"])
+@pytest.mark.parametrize(
+    "bad",
+    [
+        {"axes": [0.0, 1.5, 0.0, 0.0], "buttons": [0.0] * 17},
+        {"axes": [0.0] * 3, "buttons": [0.0] * 17},
+        {"axes": [0.0] * 4, "buttons": [0.0] * 16 + [-0.1]},
+        {"axes": [float("nan")] + [0.0] * 3, "buttons": [0.0] * 17},
+    ],
+    ids=["axis out of range", "three axes", "negative button", "nan axis"],
+)
 def test_a_snapshot_out_of_range_does_not_decode(bad):
     with pytest.raises(msgspec.ValidationError):
         msgspec.msgpack.decode(msgspec.msgpack.encode(bad), type=PadState)
@@ -132,11 +144,24 @@ def test_the_input_service_drives_from_the_bridges_pad_states_and_not_a_stranger
         while not stop.wait(0.02):  # a page's frames
             pub.put(state)
 
-    with spawned("services.input", "--source", "browser", "--rig", rig, "--connect", endpoint,
-                 "--listen", "tcp/127.0.0.1:0", "--log-level", "WARNING") as proc:
+    with spawned(
+        "services.input",
+        "--source",
+        "browser",
+        "--rig",
+        rig,
+        "--connect",
+        endpoint,
+        "--listen",
+        "tcp/127.0.0.1:0",
+        "--log-level",
+        "WARNING",
+    ) as proc:
         assert wait_for(lambda: "input" in alive or proc.poll() is not None, timeout=20.0)
-        senders = [threading.Thread(target=send, args=(bridge, up), daemon=True),
-                   threading.Thread(target=send, args=(stranger, down), daemon=True)]
+        senders = [
+            threading.Thread(target=send, args=(bridge, up), daemon=True),
+            threading.Thread(target=send, args=(stranger, down), daemon=True),
+        ]
         for t in senders:
             t.start()
         try:

@@ -32,8 +32,13 @@ def ghost(i: int, pose: Pose) -> Hologram:
 def test_add_replaces_delete_removes_and_deleteall_clears_only_its_namespace():
     v = HeadsetView()
     kps = [k.pose for k in OBJECTS["B"].grasps[0].keypoints]
-    v.apply(scene(sphere("A"), *(ghost(i, p) for i, p in enumerate(kps)),
-                  Hologram(ns=INSTRUCTION, id=0, kind="text", text="B")))
+    v.apply(
+        scene(
+            sphere("A"),
+            *(ghost(i, p) for i, p in enumerate(kps)),
+            Hologram(ns=INSTRUCTION, id=0, kind="text", text="B"),
+        )
+    )
     assert v.sphere_object(POSITIONS) == "A" and v.ghosts() == kps and v.instruction() == "B"
     v.apply(scene(sphere("B")))  # add on an existing (ns, id) replaces it
     assert v.sphere_object(POSITIONS) == "B" and len(v.shown(GOAL)) == 1
@@ -71,8 +76,15 @@ def test_a_keyframe_gives_the_same_view_whatever_was_held_and_lifetimes_expire()
     v.apply(scene(sphere("A"), ghost(5, OBJECTS["A"].pose)))  # stale items from before
     core.on_trial(TrialEvent(kind="trial_start", trial_id=2, object="C", condition="goal+trajectory"))
     g = OBJECTS["C"].grasps[0]
-    core.on_plan(AssistPlan(target_goal="C", most_likely_grasp=f"C/{g.id}",
-                            remaining_keypoints=[k.pose for k in g.keypoints], alpha=0.5, trial_id=2))
+    core.on_plan(
+        AssistPlan(
+            target_goal="C",
+            most_likely_grasp=f"C/{g.id}",
+            remaining_keypoints=[k.pose for k in g.keypoints],
+            alpha=0.5,
+            trial_id=2,
+        )
+    )
     v.apply(core.keyframe())
     fresh.apply(core.keyframe())
     assert v.items == fresh.items == core.items and v.trial_id == 2
@@ -89,12 +101,19 @@ def test_applying_the_viz_cores_changes_in_order_holds_exactly_its_set():
     g = OBJECTS["B"].grasps[-1]
     kps = [k.pose for k in g.keypoints]
     steps = [lambda: core.on_trial(TrialEvent(kind="trial_start", trial_id=1, object="B", condition="goal+trajectory"))]
-    steps += [lambda n=n: core.on_plan(AssistPlan(target_goal="B", most_likely_grasp=f"B/{g.id}",
-                                                  remaining_keypoints=kps[n:], alpha=0.5, trial_id=1))
-              for n in range(len(kps))]
-    steps += [lambda: core.on_state(RobotState(object_poses={"B": Pose((0.7, 0.1, 0.8))})),
-              lambda: core.on_plan(AssistPlan(target_goal="A", alpha=0.5, trial_id=1)),
-              lambda: core.on_trial(TrialEvent(kind="trial_end", trial_id=1, object="B", success=True))]
+    steps += [
+        lambda n=n: core.on_plan(
+            AssistPlan(
+                target_goal="B", most_likely_grasp=f"B/{g.id}", remaining_keypoints=kps[n:], alpha=0.5, trial_id=1
+            )
+        )
+        for n in range(len(kps))
+    ]
+    steps += [
+        lambda: core.on_state(RobotState(object_poses={"B": Pose((0.7, 0.1, 0.8))})),
+        lambda: core.on_plan(AssistPlan(target_goal="A", alpha=0.5, trial_id=1)),
+        lambda: core.on_trial(TrialEvent(kind="trial_end", trial_id=1, object="B", success=True)),
+    ]
     for step in steps:
         v.apply(core.changes(step()))
         assert v.items == core.items

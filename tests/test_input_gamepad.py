@@ -44,20 +44,24 @@ def expected(v: float, dz: float = DS4.deadzone) -> float:
 
 # --- pure logic -----------------------------------------------------------------------------
 
+
 def test_sticks_at_rest_give_an_inactive_zero_command():
     cmd = GamepadLogic(DS4).command()
     assert cmd.twist == (0.0,) * 6 and not cmd.active and cmd.mode == "position" and cmd.gripper == "none"
 
 
-@pytest.mark.parametrize("code,value,index,twist", [
-    (ecodes.ABS_Y, 0, 0, SPEED),       # left stick up: forward
-    (ecodes.ABS_Y, 255, 0, -SPEED),
-    (ecodes.ABS_X, 0, 1, SPEED),       # left stick left: +y
-    (ecodes.ABS_X, 255, 1, -SPEED),
-    (ecodes.ABS_RY, 0, 2, SPEED),      # right stick up: +z
-    (ecodes.ABS_RZ, 255, 2, SPEED),    # R2: up
-    (ecodes.ABS_Z, 255, 2, -SPEED),    # L2: down
-])
+@pytest.mark.parametrize(
+    "code,value,index,twist",
+    [
+        (ecodes.ABS_Y, 0, 0, SPEED),  # left stick up: forward
+        (ecodes.ABS_Y, 255, 0, -SPEED),
+        (ecodes.ABS_X, 0, 1, SPEED),  # left stick left: +y
+        (ecodes.ABS_X, 255, 1, -SPEED),
+        (ecodes.ABS_RY, 0, 2, SPEED),  # right stick up: +z
+        (ecodes.ABS_RZ, 255, 2, SPEED),  # R2: up
+        (ecodes.ABS_Z, 255, 2, -SPEED),  # L2: down
+    ],
+)
 def test_full_deflection_in_position_mode_drives_one_axis_at_the_speed_limit(code, value, index, twist):
     logic = GamepadLogic(DS4)
     feed(logic, axis(code, value))
@@ -69,9 +73,9 @@ def test_full_deflection_in_position_mode_drives_one_axis_at_the_speed_limit(cod
 
 def test_deadzone_hides_small_deflections_and_rescales_larger_ones():
     logic = GamepadLogic(DS4)
-    feed(logic, axis(ecodes.ABS_Y, 128 - 14))     # 11 % of full: inside the 12 % deadzone
+    feed(logic, axis(ecodes.ABS_Y, 128 - 14))  # 11 % of full: inside the 12 % deadzone
     assert not logic.command().active
-    feed(logic, axis(ecodes.ABS_Y, 128 - 40))     # 31 % up
+    feed(logic, axis(ecodes.ABS_Y, 128 - 40))  # 31 % up
     v = 40 / 128
     assert logic.command().twist[0] == pytest.approx(SPEED * expected(v))
     assert 0.0 < logic.command().twist[0] < SPEED * v  # continuous from the deadzone edge
@@ -111,8 +115,12 @@ def test_mode_button_switches_to_angular_where_the_same_controls_rotate():
 
 def test_autorepeat_and_release_do_not_toggle():
     logic = GamepadLogic(DS4)
-    feed(logic, [ev(ecodes.EV_KEY, ecodes.BTN_SOUTH, 1), syn()] + [ev(ecodes.EV_KEY, ecodes.BTN_SOUTH, 2), syn()] * 5
-         + [ev(ecodes.EV_KEY, ecodes.BTN_SOUTH, 0), syn()])
+    feed(
+        logic,
+        [ev(ecodes.EV_KEY, ecodes.BTN_SOUTH, 1), syn()]
+        + [ev(ecodes.EV_KEY, ecodes.BTN_SOUTH, 2), syn()] * 5
+        + [ev(ecodes.EV_KEY, ecodes.BTN_SOUTH, 0), syn()],
+    )
     assert logic.command().mode_switches == 1
 
 
@@ -128,8 +136,14 @@ def test_gripper_button_toggles_close_then_open_as_single_edges():
 
 def test_events_after_syn_dropped_are_discarded_until_the_next_report():
     logic = GamepadLogic(DS4)
-    feed(logic, [ev(ecodes.EV_SYN, ecodes.SYN_DROPPED, 0), ev(ecodes.EV_ABS, ecodes.ABS_Y, 0),
-                 ev(ecodes.EV_KEY, ecodes.BTN_EAST, 1)])
+    feed(
+        logic,
+        [
+            ev(ecodes.EV_SYN, ecodes.SYN_DROPPED, 0),
+            ev(ecodes.EV_ABS, ecodes.ABS_Y, 0),
+            ev(ecodes.EV_KEY, ecodes.BTN_EAST, 1),
+        ],
+    )
     assert not logic.command().active
     logic.feed(syn())
     assert logic.needs_resync
@@ -138,6 +152,7 @@ def test_events_after_syn_dropped_are_discarded_until_the_next_report():
 
 
 # --- device seam ------------------------------------------------------------------------------
+
 
 class FakeDevice:
     """An evdev device as the source sees it: read() yields pending events, raises
@@ -156,8 +171,14 @@ class FakeDevice:
 
     def absinfo(self, code: int) -> AbsInfo:
         lo, hi = self.bus.ranges.get(code, (0, 255))
-        return AbsInfo(self.bus.values.get(code, (lo + hi + 1) // 2 if code not in (ecodes.ABS_Z, ecodes.ABS_RZ) else lo),
-                       lo, hi, 0, 0, 0)
+        return AbsInfo(
+            self.bus.values.get(code, (lo + hi + 1) // 2 if code not in (ecodes.ABS_Z, ecodes.ABS_RZ) else lo),
+            lo,
+            hi,
+            0,
+            0,
+            0,
+        )
 
     def close(self) -> None:
         self.closed = True
@@ -252,6 +273,7 @@ def test_auto_mapping_picks_the_dualsense_layout_by_device_name():
 
 # --- mapping files --------------------------------------------------------------------------
 
+
 def test_builtin_mappings_load_and_name_their_devices():
     for name in BUILTIN:
         m = load_mapping(name)
@@ -268,13 +290,16 @@ angular = "-roll"
 """
 
 
-@pytest.mark.parametrize("edit,field", [
-    (("deadzone", "deadzone = 0.95\n"), "$.deadzone"),
-    (("speed", "linear_speed = 0\n"), "$.linear_speed"),
-    (("button", 'mode_button = "ABS_X"\n'), "$.mode_button"),
-    (("same", 'gripper_button = "BTN_SOUTH"\n'), "$.gripper_button"),
-    (("axis", None), "$.axes[0].position"),
-])
+@pytest.mark.parametrize(
+    "edit,field",
+    [
+        (("deadzone", "deadzone = 0.95\n"), "$.deadzone"),
+        (("speed", "linear_speed = 0\n"), "$.linear_speed"),
+        (("button", 'mode_button = "ABS_X"\n'), "$.mode_button"),
+        (("same", 'gripper_button = "BTN_SOUTH"\n'), "$.gripper_button"),
+        (("axis", None), "$.axes[0].position"),
+    ],
+)
 def test_bad_mappings_raise_naming_the_field(edit, field):
     text = edit[1] + GOOD if edit[1] else GOOD.replace('"-x"', '"-roll"')
     with pytest.raises(MappingError, match=field.replace("$", r"\$").replace("[", r"\[").replace("]", r"\]")):

@@ -18,10 +18,22 @@ def twist_at(logic: KeyboardLogic, t_ms: float) -> tuple:
     return logic.command(int(t_ms * MS)).twist
 
 
-@pytest.mark.parametrize("key,index,sign", [
-    (b"w", 0, 1), (b"s", 0, -1), (b"a", 1, 1), (b"d", 1, -1), (b"r", 2, 1), (b"f", 2, -1),
-    (b"\x1b[A", 0, 1), (b"\x1b[B", 0, -1), (b"\x1b[D", 1, 1), (b"\x1b[C", 1, -1), (b"\x1bOA", 0, 1),
-])
+@pytest.mark.parametrize(
+    "key,index,sign",
+    [
+        (b"w", 0, 1),
+        (b"s", 0, -1),
+        (b"a", 1, 1),
+        (b"d", 1, -1),
+        (b"r", 2, 1),
+        (b"f", 2, -1),
+        (b"\x1b[A", 0, 1),
+        (b"\x1b[B", 0, -1),
+        (b"\x1b[D", 1, 1),
+        (b"\x1b[C", 1, -1),
+        (b"\x1bOA", 0, 1),
+    ],
+)
 def test_each_key_drives_one_axis_in_position_mode(key, index, sign):
     logic = KeyboardLogic()
     logic.feed(key, 0)

@@ -25,7 +25,6 @@ from tests.conftest import free_port, spawned, wait_for
 from tests.test_input_gamepad import FakeBus, axis
 
 
-
 class Inbox:
     """UserCommands received by a probe node, with their arrival times."""
 
@@ -94,13 +93,14 @@ def test_simulated_operator_answers_every_state_and_follows_trial_events(make_no
 
     def lockstep(ticks: int, start: int, trial_id: int = 0) -> None:
         for k in range(start, start + ticks):
-            sent = states.put(RobotState(stamp_ns=k * 10_000_000, tick=k, gripper_pose=scene.start_pose,
-                                         trial_id=trial_id))
+            sent = states.put(
+                RobotState(stamp_ns=k * 10_000_000, tick=k, gripper_pose=scene.start_pose, trial_id=trial_id)
+            )
             assert wait_for(lambda: any(c.state_seq == sent.seq for _, c in inbox.since(0.0)), 2.0), k
             answers[sent.seq] = next(c for _, c in inbox.since(0.0) if c.state_seq == sent.seq)
 
     # The first states may race the subscription: retry until one is answered.
-    assert wait_for(lambda: (states.put(RobotState(stamp_ns=10_000_000, tick=1)) and inbox.items), 5.0, 0.05)
+    assert wait_for(lambda: states.put(RobotState(stamp_ns=10_000_000, tick=1)) and inbox.items, 5.0, 0.05)
     lockstep(20, 2)
     assert not any(c.active for c in answers.values())  # no instruction yet
     trials.put(TrialEvent(kind="trial_start", object="C", condition="goal", trial_id=1))
@@ -126,8 +126,15 @@ def test_replay_publishes_each_record_once_at_its_recorded_spacing(make_node):
     inbox = Inbox(probe)
     warm = input_node.publisher(Topic.USER_COMMAND)
     assert wait_for(lambda: warm.put(UserCommand(source="warmup")) and inbox.items, 5.0, 0.05)
-    records = [UserCommand(stamp_ns=10**12 + i * 30_000_000, twist=(0.0, 0.001 * i, 0, 0, 0, 0), active=True,
-                           gripper="close" if i == 5 else "none") for i in range(20)]
+    records = [
+        UserCommand(
+            stamp_ns=10**12 + i * 30_000_000,
+            twist=(0.0, 0.001 * i, 0, 0, 0, 0),
+            active=True,
+            gripper="close" if i == 5 else "none",
+        )
+        for i in range(20)
+    ]
     stop = threading.Event()
     t0 = time.monotonic()
     n = publish_replay(input_node, ReplaySource(records), stop)
@@ -163,8 +170,19 @@ def test_simulated_operator_node_applies_every_hologram_scene_to_its_headset_vie
 def test_simulated_node_process_records_its_answers_and_exits_0_on_sigterm(rig, make_node, tmp_path):
     port = free_port()
     record = tmp_path / "operator.ucmd"
-    with spawned("services.input", "--source", "simulated", "--seed", "1", "--rig", rig,
-                 "--listen", f"tcp/127.0.0.1:{port}", "--record", str(record)) as proc:
+    with spawned(
+        "services.input",
+        "--source",
+        "simulated",
+        "--seed",
+        "1",
+        "--rig",
+        rig,
+        "--listen",
+        f"tcp/127.0.0.1:{port}",
+        "--record",
+        str(record),
+    ) as proc:
         with Node("probe", SessionOptions(rig=rig, connect=(f"tcp/127.0.0.1:{port}",))) as probe:
             alive = probe.watch_alive()
             assert wait_for(lambda: "input" in alive, 10.0), proc.stderr.read1().decode() if proc.poll() else ""
@@ -184,7 +202,9 @@ def test_simulated_node_process_records_its_answers_and_exits_0_on_sigterm(rig, 
 
 
 def test_gamepad_node_process_without_a_device_stays_up_inactive_and_exits_0_on_sigterm(rig):
-    with spawned("services.input", "--source", "gamepad", "--rig", rig, "--listen", f"tcp/127.0.0.1:{free_port()}") as proc:
+    with spawned(
+        "services.input", "--source", "gamepad", "--rig", rig, "--listen", f"tcp/127.0.0.1:{free_port()}"
+    ) as proc:
         time.sleep(1.5)
         assert proc.poll() is None
         proc.send_signal(signal.SIGTERM)

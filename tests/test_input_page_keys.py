@@ -34,10 +34,12 @@ def keys_js(cases: list[tuple[list[str], bool]]) -> dict:
     # As a data: URL, so node takes it for the ES module it is (the repository's package.json
     # declares no "type": "module").
     source = "data:text/javascript;base64," + base64.b64encode(KEYS_JS.read_bytes()).decode()
-    script = (f"import * as k from {json.dumps(source)};"
-              f"const cases = {json.dumps(cases)};"
-              "console.log(JSON.stringify({axes: k.KEY_AXES, buttons: k.KEY_BUTTONS, arrows: k.ARROWS,"
-              " slow: k.SLOW_FRACTION, deadzone: k.DEADZONE, snaps: cases.map(([l, s]) => k.snapshotFor(l, s))}));")
+    script = (
+        f"import * as k from {json.dumps(source)};"
+        f"const cases = {json.dumps(cases)};"
+        "console.log(JSON.stringify({axes: k.KEY_AXES, buttons: k.KEY_BUTTONS, arrows: k.ARROWS,"
+        " slow: k.SLOW_FRACTION, deadzone: k.DEADZONE, snaps: cases.map(([l, s]) => k.snapshotFor(l, s))}));"
+    )
     out = subprocess.run(["node", "--input-type=module", "-e", script], capture_output=True, text=True, timeout=30)
     assert out.returncode == 0, out.stderr
     return json.loads(out.stdout)

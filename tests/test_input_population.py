@@ -29,8 +29,11 @@ def test_draws_are_seeded_reproducible_and_differ_between_participants():
 
 def test_parameters_stay_in_their_ranges_and_follow_their_distributions():
     configs = [draw(s) for s in range(400)]
-    for name, dist in (("beta", FITTED.beta), ("decision_period_s", FITTED.decision_period_s),
-                       ("reaction_delay_s", FITTED.reaction_delay_s)):
+    for name, dist in (
+        ("beta", FITTED.beta),
+        ("decision_period_s", FITTED.decision_period_s),
+        ("reaction_delay_s", FITTED.reaction_delay_s),
+    ):
         values = np.array([getattr(c, name) for c in configs])
         assert np.all((values >= dist.lo) & (values <= dist.hi)), name
         logs = np.log(values)
@@ -60,8 +63,10 @@ def test_the_fitted_constants_still_reproduce_the_recorded_participants():
     the operator) says the population must be re-fitted (the command is in population.py)."""
     objects = [o.id for o in SCENE.objects]
     for pid, recorded in zip(FIT["check"]["ids"], FIT["check"]["effort"]):
-        efforts = [run_trial(SCENE, TrialSettings(obj, 0.0, participant_seed(pid, k), "none", operator=draw(pid)))
-                   for k, obj in enumerate(objects)]
+        efforts = [
+            run_trial(SCENE, TrialSettings(obj, 0.0, participant_seed(pid, k), "none", operator=draw(pid)))
+            for k, obj in enumerate(objects)
+        ]
         assert all(m.success for m in efforts)
         mean = float(np.mean([m.completion_effort for m in efforts]))
         print(f"participant {pid}: {mean:.2f} (recorded {recorded})")

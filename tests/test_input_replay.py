@@ -12,10 +12,20 @@ MS = 1_000_000
 
 def stream(n: int = 10, period_ms: int = 20, t0: int = 5_000 * MS) -> list[UserCommand]:
     """A recorded stream: +x for a while, a gripper close at record 4, seq/stamps as published."""
-    return [UserCommand(seq=i + 1, stamp_ns=t0 + i * period_ms * MS, twist=(0.01 * i, 0, 0, 0, 0, 0),
-                        active=i > 0, gripper="close" if i == 4 else "none", source="gamepad",
-                        mode="angular" if i >= 8 else "position", mode_switches=1 if i >= 8 else 0, state_seq=i)
-            for i in range(n)]
+    return [
+        UserCommand(
+            seq=i + 1,
+            stamp_ns=t0 + i * period_ms * MS,
+            twist=(0.01 * i, 0, 0, 0, 0, 0),
+            active=i > 0,
+            gripper="close" if i == 4 else "none",
+            source="gamepad",
+            mode="angular" if i >= 8 else "position",
+            mode_switches=1 if i >= 8 else 0,
+            state_seq=i,
+        )
+        for i in range(n)
+    ]
 
 
 def test_recording_round_trips_every_field(tmp_path):

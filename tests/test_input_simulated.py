@@ -60,24 +60,42 @@ def straight_line(state: RobotState, target) -> np.ndarray:
 def plan_along(operator: SimulatedOperator, goal: str, u_r=None, alpha: float = 0.5, trial_id: int = 1) -> AssistPlan:
     """An AssistPlan heading for ``goal`` along the operator's own grasp from its current keypoint
     (or ``goal``'s first grasp when the operator is after another object)."""
-    grasp = operator.grasp if operator.grasp and operator.grasp.startswith(f"{goal}/") else next(
-        g for g in GRASPS if g.startswith(f"{goal}/"))
+    grasp = (
+        operator.grasp
+        if operator.grasp and operator.grasp.startswith(f"{goal}/")
+        else next(g for g in GRASPS if g.startswith(f"{goal}/"))
+    )
     index = operator.keypoint_index if grasp == operator.grasp else 0
-    return AssistPlan(target_goal=goal, most_likely_grasp=grasp, alpha=alpha, trial_id=trial_id,
-                      remaining_keypoints=[k.pose for k in GRASPS[grasp].keypoints][index:],
-                      u_r=None if u_r is None else tuple(u_r))
+    return AssistPlan(
+        target_goal=goal,
+        most_likely_grasp=grasp,
+        alpha=alpha,
+        trial_id=trial_id,
+        remaining_keypoints=[k.pose for k in GRASPS[grasp].keypoints][index:],
+        u_r=None if u_r is None else tuple(u_r),
+    )
 
 
-def teleoperate(sim: ArmSim, operator: SimulatedOperator, object_id: str, trial_id: int,
-                condition: str = "none", alpha: float = 0.0, limit_s: float = TIME_BOUND_S) -> Trial:
+def teleoperate(
+    sim: ArmSim,
+    operator: SimulatedOperator,
+    object_id: str,
+    trial_id: int,
+    condition: str = "none",
+    alpha: float = 0.0,
+    limit_s: float = TIME_BOUND_S,
+) -> Trial:
     """One trial in lockstep, in process: every state answered by the operator, its command
     (blended with a straight-line assistant when alpha > 0) applied by the simulator. The
     headset shows ``condition``'s holograms of that assistant (the viz bridge's core), a tick late."""
     state = sim.reset(trial_id)
     operator.instruct(object_id, condition)
     viz = IntentHolograms(SCENE, VizConfig(condition=condition))
-    operator.see(viz.changes(viz.on_trial(TrialEvent(kind="trial_start", trial_id=trial_id, object=object_id,
-                                                     condition=condition))))  # type: ignore[arg-type]
+    operator.see(
+        viz.changes(
+            viz.on_trial(TrialEvent(kind="trial_start", trial_id=trial_id, object=object_id, condition=condition))
+        )
+    )  # type: ignore[arg-type]
     t0, tick, trial = state.stamp_ns, 0, Trial(None)
     while state.stamp_ns - t0 <= limit_s * 1e9:
         tick += 1  # robot_sim's states carry seq 0 in process (the Publisher fills it): count ticks
@@ -88,9 +106,12 @@ def teleoperate(sim: ArmSim, operator: SimulatedOperator, object_id: str, trial_
         if alpha > 0 and operator.target is not None:
             u_r = straight_line(state, operator.target)
             twist = alpha * u_r + (1 - alpha) * twist
-            operator.see(viz.changes(viz.on_plan(plan_along(operator, object_id, u_r, alpha, trial_id))))  # seen next tick
-        step = sim.step(RobotCommand(twist=tuple(twist), gripper=cmd.gripper, seq=tick, state_seq=tick,
-                                     stamp_ns=state.stamp_ns))
+            operator.see(
+                viz.changes(viz.on_plan(plan_along(operator, object_id, u_r, alpha, trial_id)))
+            )  # seen next tick
+        step = sim.step(
+            RobotCommand(twist=tuple(twist), gripper=cmd.gripper, seq=tick, state_seq=tick, stamp_ns=state.stamp_ns)
+        )
         state = step.state
         if any(e.outcome == "success" and e.object == object_id for e in step.events):
             trial.success_s = (state.stamp_ns - t0) / 1e9
@@ -119,9 +140,11 @@ def teleop_runs(sim) -> list[tuple[str, SimulatedOperator, Trial]]:
 def test_pure_teleoperation_grasps_every_object_in_95_percent_of_40_seeded_runs(teleop_runs):
     ok = [t for _, _, t in teleop_runs if t.success_s is not None]
     times = [t.success_s for t in ok]
-    print(f"\nteleop: {len(ok)}/{len(teleop_runs)} grasped within {TIME_BOUND_S:.0f} s; time mean {np.mean(times):.2f} s "
-          f"max {max(times):.2f} s; user actions mean {np.mean([t.user_actions for t in ok]):.1f}; "
-          f"mode switches mean {np.mean([op.modal.mode_switches for _, op, _ in teleop_runs]):.1f}")
+    print(
+        f"\nteleop: {len(ok)}/{len(teleop_runs)} grasped within {TIME_BOUND_S:.0f} s; time mean {np.mean(times):.2f} s "
+        f"max {max(times):.2f} s; user actions mean {np.mean([t.user_actions for t in ok]):.1f}; "
+        f"mode switches mean {np.mean([op.modal.mode_switches for _, op, _ in teleop_runs]):.1f}"
+    )
     for obj in SCENE.objects:  # every object, in at least 95 % of the 40 runs
         mine = [t for o, _, t in teleop_runs if o == obj.id]
         assert len(mine) == RUNS
@@ -158,8 +181,12 @@ def test_same_seed_gives_the_same_command_stream(sim):
 
 def _still_states(n: int, pose=None, held: str | None = None, applied=(0.0,) * 6, t0_ms: int = 1000):
     pose = pose or SCENE.start_pose
-    return [RobotState(seq=k + 1, stamp_ns=(t0_ms + 10 * k) * 1_000_000, gripper_pose=pose, held_object=held,
-                       applied_twist=applied) for k in range(n)]
+    return [
+        RobotState(
+            seq=k + 1, stamp_ns=(t0_ms + 10 * k) * 1_000_000, gripper_pose=pose, held_object=held, applied_twist=applied
+        )
+        for k in range(n)
+    ]
 
 
 def test_inactive_without_instruction_and_answers_each_state_by_its_seq_and_stamp():
@@ -197,8 +224,14 @@ def test_closes_at_the_grasp_pose_and_reopens_to_retry_after_a_miss():
     assert op2.done and not op2.command(_still_states(1, t0_ms=3000)[0]).active
 
 
-def pushed(op: SimulatedOperator, display: AssistPlan | None, condition: str, n: int = 600,
-           away: bool = False, extra: list[Hologram] = ()) -> tuple[float | None, int]:
+def pushed(
+    op: SimulatedOperator,
+    display: AssistPlan | None,
+    condition: str,
+    n: int = 600,
+    away: bool = False,
+    extra: list[Hologram] = (),
+) -> tuple[float | None, int]:
     """The same trajectory for every display: the arm stands at the start pose and is pushed at
     0.05 m/s toward the operator's first keypoint (``away``: the opposite way) on top of what the
     operator asks, as under blending. ``display``: the plan the headset shows (through the viz
@@ -232,9 +265,13 @@ def displays() -> dict[str, list[tuple[float | None, int]]]:
     out: dict[str, list] = {}
     # Ghosts ending at A's grasp beside a sphere on C: the display contradicts itself.
     to_a = [Hologram(ns="ghosts", id=i, kind="gripper", pose=k.pose) for i, k in enumerate(GRASPS["A/front"].keypoints)]
-    for name, condition, goal, extra in [("nothing", "none", "C", []), ("sphere", "goal", "C", []),
-                                         ("sphere+ghosts", "goal+trajectory", "C", []), ("wrong sphere", "goal", "A", []),
-                                         ("wrong ghosts", "goal", "C", to_a)]:
+    for name, condition, goal, extra in [
+        ("nothing", "none", "C", []),
+        ("sphere", "goal", "C", []),
+        ("sphere+ghosts", "goal+trajectory", "C", []),
+        ("wrong sphere", "goal", "A", []),
+        ("wrong ghosts", "goal", "C", to_a),
+    ]:
         runs = []
         for seed in range(SEEDS):
             probe = SimulatedOperator(SCENE, seed=seed)
@@ -248,8 +285,14 @@ def test_hand_over_comes_sooner_and_lasts_longer_the_more_the_display_shows(disp
     window = 6.0
     first = {k: np.array([f if f is not None else window for f, _ in v]) for k, v in displays.items()}
     off = {k: np.array([h for _, h in v]) for k, v in displays.items()}
-    print("\n" + "\n".join(f"{k:14s}: first let go {first[k].mean():.2f} s (median {np.median(first[k]):.2f}), "
-                            f"hands-off decisions {off[k].mean():.1f}" for k in displays))
+    print(
+        "\n"
+        + "\n".join(
+            f"{k:14s}: first let go {first[k].mean():.2f} s (median {np.median(first[k]):.2f}), "
+            f"hands-off decisions {off[k].mean():.1f}"
+            for k in displays
+        )
+    )
     assert all(f is not None for f, _ in displays["nothing"])  # motion alone suffices, eventually
     for more, less in [("sphere+ghosts", "sphere"), ("sphere", "nothing")]:
         assert first[more].mean() < first[less].mean() and off[more].mean() > off[less].mean()
@@ -283,14 +326,21 @@ def test_accepting_the_ghosts_grasp_means_following_it():
     op = SimulatedOperator(SCENE, seed=2)
     op.instruct("D")
     other = next(g for g in GRASPS if g.startswith("D/") and g != op.grasp)
-    shown = AssistPlan(target_goal="D", most_likely_grasp=other, alpha=0.5, trial_id=1,
-                       remaining_keypoints=[k.pose for k in GRASPS[other].keypoints])
+    shown = AssistPlan(
+        target_goal="D",
+        most_likely_grasp=other,
+        alpha=0.5,
+        trial_id=1,
+        remaining_keypoints=[k.pose for k in GRASPS[other].keypoints],
+    )
     viz = IntentHolograms(SCENE)
     viz.on_trial(TrialEvent(kind="trial_start", trial_id=1, object="D", condition="goal+trajectory"))
     op.see(viz.keyframe())
     op.see(viz.changes(viz.on_plan(shown)))
     first = np.array(GRASPS[other].keypoints[0].pose.position)
-    heading = (first - np.array(SCENE.start_pose.position)) / np.linalg.norm(first - np.array(SCENE.start_pose.position))
+    heading = (first - np.array(SCENE.start_pose.position)) / np.linalg.norm(
+        first - np.array(SCENE.start_pose.position)
+    )
     own = np.zeros(6)
     for s in _still_states(300):
         s = msgspec.structs.replace(s, applied_twist=tuple(own + np.concatenate([0.05 * heading, np.zeros(3)])))
@@ -308,23 +358,38 @@ def test_acceptance_of_assistance_grows_with_what_the_display_shows(sim):
             until_close = next(i for i, c in enumerate(trial.commands) if c.gripper == "close")
             fractions.append(np.mean([not c.active for c in trial.commands[:until_close]]))
         return float(np.mean(fractions))
+
     f0, f1, f2 = idle_fraction("none"), idle_fraction("goal"), idle_fraction("goal+trajectory")
     print(f"\nno-input fraction at alpha 0.5: none {f0:.2f}, goal {f1:.2f}, goal+trajectory {f2:.2f}")
     assert f0 < f1 < f2
 
 
-@pytest.mark.parametrize("field,value", [
-    ("decision_period_s", 0.0), ("reaction_delay_s", -0.1), ("beta", -1.0), ("fine_min_fraction", 0.01),
-    ("grasp_tolerance_m", 0.0), ("grasp_tolerance_rad", 4.0), ("linear_speed", float("nan")),
-])
+@pytest.mark.parametrize(
+    "field,value",
+    [
+        ("decision_period_s", 0.0),
+        ("reaction_delay_s", -0.1),
+        ("beta", -1.0),
+        ("fine_min_fraction", 0.01),
+        ("grasp_tolerance_m", 0.0),
+        ("grasp_tolerance_rad", 4.0),
+        ("linear_speed", float("nan")),
+    ],
+)
 def test_bad_operator_config_names_the_field(field, value):
     with pytest.raises(ValueError, match=field):
         OperatorConfig(**{field: value})
 
 
-@pytest.mark.parametrize("kw,match", [({"handover_threshold": 0.2}, "handover_threshold"),
-                                      ({"handover_threshold": 3.0}, "handover_threshold"),
-                                      ({"evidence_leak_s": 0.0}, "evidence_leak_s"), ({"goal_gain": -1.0}, "goal_gain")])
+@pytest.mark.parametrize(
+    "kw,match",
+    [
+        ({"handover_threshold": 0.2}, "handover_threshold"),
+        ({"handover_threshold": 3.0}, "handover_threshold"),
+        ({"evidence_leak_s": 0.0}, "evidence_leak_s"),
+        ({"goal_gain": -1.0}, "goal_gain"),
+    ],
+)
 def test_bad_hand_over_parameters_name_the_field(kw, match):
     with pytest.raises(ValueError, match=match):
         OperatorConfig(**kw)
@@ -363,6 +428,7 @@ def test_action_probabilities_are_the_numpy_rule():
     """The decision rule in floats equals its numpy formulation (tau, pose_distance, numpy's sum;
     to the bit on x86-64 without AVX-512, where numpy's exp is the C library's: 1e-15 asked)."""
     from common.geometry import pose_distance, tau
+
     rng = np.random.default_rng(5)
     op = SimulatedOperator(SCENE)
     c = op.config
@@ -376,6 +442,6 @@ def test_action_probabilities_are_the_numpy_rule():
         reward = d0 - pose_distance(p1, q1, tp, tq, c.w_rot)
         best = float(np.max(reward))
         utility = reward / (best if best > 1e-12 else float(np.max(np.abs(reward))) or 1.0)
-        utility[6 if op.modal.mode == "position" else 0:][:6] -= c.switch_cost
+        utility[6 if op.modal.mode == "position" else 0 :][:6] -= c.switch_cost
         want = np.exp(c.beta * (utility - np.max(utility)))
         assert np.allclose(prob, want / want.sum(), rtol=1e-15, atol=0)

@@ -17,15 +17,18 @@ def at(x, y=0.0, z=0.8):
     return np.array([x, y, z])
 
 
-@pytest.mark.parametrize("p,index", [
-    (at(0.40), 0),               # before the approach keypoint: head for it
-    (at(0.61), 1),               # within tolerance of the approach keypoint
-    (at(0.65), 1),               # on the line past the approach keypoint: bypassed
-    (at(0.65, y=0.02), 1),       # past it, 2 cm off the line: still bypassed
-    (at(0.65, y=0.05), 0),       # past it along x but 5 cm off the line: go back to it
-    (at(0.73), 2),               # past the pre-grasp too: the grasp is next
-    (at(0.80), 2),               # beyond the grasp: the grasp stays the target
-])
+@pytest.mark.parametrize(
+    "p,index",
+    [
+        (at(0.40), 0),  # before the approach keypoint: head for it
+        (at(0.61), 1),  # within tolerance of the approach keypoint
+        (at(0.65), 1),  # on the line past the approach keypoint: bypassed
+        (at(0.65, y=0.02), 1),  # past it, 2 cm off the line: still bypassed
+        (at(0.65, y=0.05), 0),  # past it along x but 5 cm off the line: go back to it
+        (at(0.73), 2),  # past the pre-grasp too: the grasp is next
+        (at(0.80), 2),  # beyond the grasp: the grasp stays the target
+    ],
+)
 def test_next_keypoint(p, index):
     assert advance(p, Q, KP, KQ, 0, 0.02, np.radians(10)) == index
 

@@ -62,9 +62,13 @@ def _named(tree: ast.AST, package: str) -> list[tuple[str, int]]:
                         found.append((arg.value, node.lineno))
                     elif isinstance(arg, ast.JoinedStr) and arg.values and isinstance(arg.values[0], ast.Constant):
                         found.append((arg.values[0].value.rstrip("."), node.lineno))  # f"services.{name}"
-        elif (isinstance(node, ast.Call) and isinstance(node.func, (ast.Attribute, ast.Name))
-              and getattr(node.func, "attr", getattr(node.func, "id", None)) == "import_module"
-              and node.args and isinstance(node.args[0], ast.Constant)):
+        elif (
+            isinstance(node, ast.Call)
+            and isinstance(node.func, (ast.Attribute, ast.Name))
+            and getattr(node.func, "attr", getattr(node.func, "id", None)) == "import_module"
+            and node.args
+            and isinstance(node.args[0], ast.Constant)
+        ):
             found.append((node.args[0].value, node.lineno))
     return found
 
@@ -87,8 +91,12 @@ def import_graph(root: Path) -> dict[str, dict[str, int]]:
 
 
 def upward(graph: dict[str, dict[str, int]]) -> list[str]:
-    return [f"{mod} imports {dep} (line {line})" for mod, deps in sorted(graph.items())
-            for dep, line in sorted(deps.items()) if dep.split(".")[0] not in MAY_IMPORT[mod.split(".")[0]]]
+    return [
+        f"{mod} imports {dep} (line {line})"
+        for mod, deps in sorted(graph.items())
+        for dep, line in sorted(deps.items())
+        if dep.split(".")[0] not in MAY_IMPORT[mod.split(".")[0]]
+    ]
 
 
 def cycles(graph: dict[str, dict[str, int]]) -> list[list[str]]:

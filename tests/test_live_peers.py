@@ -72,8 +72,12 @@ def live_peer_command(service: str, rig: str, endpoint: str, tmp: str) -> list[s
     return argv
 
 
-TOPIC_OF = {"inference": Topic.BELIEF, "arbiter": Topic.ROBOT_COMMAND, "input": Topic.USER_COMMAND,
-            "viz_bridge": Topic.HOLOGRAMS}
+TOPIC_OF = {
+    "inference": Topic.BELIEF,
+    "arbiter": Topic.ROBOT_COMMAND,
+    "input": Topic.USER_COMMAND,
+    "viz_bridge": Topic.HOLOGRAMS,
+}
 
 
 @pytest.mark.timeout(300)

@@ -27,8 +27,7 @@ def test_completion_effort_falls_as_alpha_rises():
 @pytest.mark.timeout(600)
 def test_with_the_fitted_population_effort_falls_from_the_papers_baseline():
     """Participants of the fitted population (alpha-0 effort fitted to the paper's 88.77)."""
-    table = manipulation_check(load_scene(), [0.0, 0.5, 0.99], trials=12, condition="goal+trajectory",
-                               population=True)
+    table = manipulation_check(load_scene(), [0.0, 0.5, 0.99], trials=12, condition="goal+trajectory", population=True)
     rows = {r["alpha"]: r for r in table["rows"]}
     print("\n" + table["text"])
     assert all(r["success_pct"] >= 90.0 for r in rows.values())

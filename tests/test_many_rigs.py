@@ -115,6 +115,7 @@ def test_four_rigs_on_one_router_run_a_trial_each_at_the_same_time_without_cross
             def on_sample(sample) -> None:
                 with lock:
                     keys_by_spy[label].add(str(sample.key_expr))
+
             return on_sample
 
         watcher = Node("watcher", SessionOptions(rig=names[0], mode="client", connect=(router,)))
@@ -125,8 +126,7 @@ def test_four_rigs_on_one_router_run_a_trial_each_at_the_same_time_without_cross
             for r in rigs:
                 r.start()
             barrier = threading.Barrier(len(rigs))
-            threads = [threading.Thread(target=r.run_trial, args=(obj, 0.99, barrier))
-                       for r, obj in zip(rigs, objects)]
+            threads = [threading.Thread(target=r.run_trial, args=(obj, 0.99, barrier)) for r, obj in zip(rigs, objects)]
             for t in threads:
                 t.start()
             for t in threads:

@@ -45,7 +45,10 @@ def counted(gate: CommandGate, msgs: list) -> list[int]:
 
 def test_the_answer_to_the_first_state_counts_even_when_it_arrives_before_it():
     pre, first, second = state(1, 0), state(2, 1), state(3, 1)
-    assert counted(CommandGate(), [pre, ("start", 1), answer(pre), answer(first), first, answer(second), second]) == [2, 3]
+    assert counted(CommandGate(), [pre, ("start", 1), answer(pre), answer(first), first, answer(second), second]) == [
+        2,
+        3,
+    ]
 
 
 def test_the_answer_to_the_last_state_before_the_reset_never_counts():
@@ -57,10 +60,12 @@ def test_the_answer_to_the_last_state_before_the_reset_never_counts():
 
 def test_the_answer_to_the_success_state_never_counts_the_one_before_always_does():
     s1, s2, s3 = state(1, 1), state(2, 1), state(3, 1)
-    for order in ([s1, answer(s1), s2, answer(s2), grasp(s2, "success"), s3],  # causal
-                  [s1, s2, answer(s1), answer(s2), grasp(s2, "success"), s3],  # s2's answer before its grasp event
-                  [s1, s2, grasp(s2, "success"), answer(s1), s3, answer(s2)],  # s1's answer after the success
-                  [s1, s2, answer(s1), grasp(s2, "success"), answer(s2)]):  # the trial ends with s2's answer held
+    for order in (
+        [s1, answer(s1), s2, answer(s2), grasp(s2, "success"), s3],  # causal
+        [s1, s2, answer(s1), answer(s2), grasp(s2, "success"), s3],  # s2's answer before its grasp event
+        [s1, s2, grasp(s2, "success"), answer(s1), s3, answer(s2)],  # s1's answer after the success
+        [s1, s2, answer(s1), grasp(s2, "success"), answer(s2)],
+    ):  # the trial ends with s2's answer held
         assert counted(CommandGate(), [("start", 1), *order]) == [1], order
 
 
@@ -68,8 +73,23 @@ def test_an_attempt_ends_at_its_failure_and_the_next_one_starts_with_its_own_fir
     a1, a2, f = state(1, 1), state(2, 1), state(3, 1)  # attempt 1 fails at state 3
     after = state(4, 1)  # the simulator still in attempt 1 while the orchestrator announces attempt 2
     b1, b2 = state(5, 2), state(6, 2)
-    msgs = [("start", 1), a1, answer(a1), a2, answer(a2), f, grasp(f, "failure"), answer(f), after,
-            ("start", 2), b1, answer(after), answer(b1), b2, answer(b2)]
+    msgs = [
+        ("start", 1),
+        a1,
+        answer(a1),
+        a2,
+        answer(a2),
+        f,
+        grasp(f, "failure"),
+        answer(f),
+        after,
+        ("start", 2),
+        b1,
+        answer(after),
+        answer(b1),
+        b2,
+        answer(b2),
+    ]
     assert counted(CommandGate(), msgs) == [1, 2, 5, 6]
 
 
@@ -126,9 +146,16 @@ def runs(draw) -> Run:
             robot.append(grasp(s, outcome))
         if draw(st.integers(0, 9)):  # 1 in 10 unanswered
             twist = draw(st.sampled_from([m.ZERO_TWIST, MOVE, TURN]))
-            user.append(answer(s, seq=len(user) + 1, twist=twist, active=twist != m.ZERO_TWIST,
-                               gripper=draw(st.sampled_from(["none"] * 8 + ["close", "open"])),
-                               mode=draw(st.sampled_from(["position"] * 5 + ["rotation"]))))
+            user.append(
+                answer(
+                    s,
+                    seq=len(user) + 1,
+                    twist=twist,
+                    active=twist != m.ZERO_TWIST,
+                    gripper=draw(st.sampled_from(["none"] * 8 + ["close", "open"])),
+                    mode=draw(st.sampled_from(["position"] * 5 + ["rotation"])),
+                )
+            )
 
     for _ in range(draw(st.integers(0, 3))):
         tick(0)
@@ -211,8 +238,11 @@ def _causal(run: Run) -> Run:
         nxt = run.robot[i + 1] if i + 1 < len(run.robot) else None
         last_of_state = isinstance(msg, (m.RobotState, m.GraspEvent)) and not isinstance(nxt, m.GraspEvent)
         if last_of_state:
-            s = msg if isinstance(msg, m.RobotState) else next(
-                x for x in reversed(robot) if isinstance(x, m.RobotState))
+            s = (
+                msg
+                if isinstance(msg, m.RobotState)
+                else next(x for x in reversed(robot) if isinstance(x, m.RobotState))
+            )
             if s.seq in answers:
                 robot.append(answers[s.seq])
     return Run(robot, [])
@@ -225,14 +255,30 @@ def test_time_to_correct_goal_never_counts_a_belief_from_before_the_trials_first
     from common.measures import TrialLog
 
     log = TrialLog("B", 0.5)
-    early = Belief(grasp_ids=[], grasp_probabilities=[], goal_ids=["A", "B"], goal_probabilities=[0.1, 0.9],
-                   most_likely_goal="B", inferred_goal="B", stamp_ns=990_000_000)
+    early = Belief(
+        grasp_ids=[],
+        grasp_probabilities=[],
+        goal_ids=["A", "B"],
+        goal_probabilities=[0.1, 0.9],
+        most_likely_goal="B",
+        inferred_goal="B",
+        stamp_ns=990_000_000,
+    )
     log.on_belief(early)  # before any state of the trial: nothing to measure from
     log.on_state(RobotState(stamp_ns=1_000_000_000))
     log.on_belief(early)  # stamped before the trial's first state
     assert log.measures().time_to_correct_goal_s is None
-    log.on_belief(Belief(grasp_ids=[], grasp_probabilities=[], goal_ids=["A", "B"], goal_probabilities=[0.1, 0.9],
-                         most_likely_goal="B", inferred_goal="B", stamp_ns=1_250_000_000))
+    log.on_belief(
+        Belief(
+            grasp_ids=[],
+            grasp_probabilities=[],
+            goal_ids=["A", "B"],
+            goal_probabilities=[0.1, 0.9],
+            most_likely_goal="B",
+            inferred_goal="B",
+            stamp_ns=1_250_000_000,
+        )
+    )
     assert log.measures().time_to_correct_goal_s == 0.25
 
 
@@ -244,8 +290,15 @@ def test_time_to_correct_goal_counts_the_belief_on_the_first_state_even_when_it_
     from common.measures import TrialLog
 
     def belief(stamp_ns: int) -> Belief:
-        return Belief(grasp_ids=[], grasp_probabilities=[], goal_ids=["A", "B"], goal_probabilities=[0.1, 0.9],
-                      most_likely_goal="B", inferred_goal="B", stamp_ns=stamp_ns)
+        return Belief(
+            grasp_ids=[],
+            grasp_probabilities=[],
+            goal_ids=["A", "B"],
+            goal_probabilities=[0.1, 0.9],
+            most_likely_goal="B",
+            inferred_goal="B",
+            stamp_ns=stamp_ns,
+        )
 
     first = RobotState(stamp_ns=1_000_000_000)
     state_first, belief_first = TrialLog("B", 0.5), TrialLog("B", 0.5)

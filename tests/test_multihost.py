@@ -184,9 +184,9 @@ class Hosts:
     addr_b: str
 
     def run(self, ns: str, *cmd: str, check: bool = True) -> subprocess.CompletedProcess:
-        return subprocess.run(["ip", "netns", "exec", ns, *cmd], capture_output=True, text=True, check=check,
-                              timeout=10)
-
+        return subprocess.run(
+            ["ip", "netns", "exec", ns, *cmd], capture_output=True, text=True, check=check, timeout=10
+        )
 
 
 @pytest.fixture
@@ -314,10 +314,16 @@ class Rig:
     def start(self, name: str, ns: str, argv: list[str], piped: bool = False) -> Proc:
         log = self.log_dir / f"{name}.log"
         with open(log, "w") as err:
-            popen = spawn(["ip", "netns", "exec", ns, sys.executable, *argv], cwd=ROOT, env=self.env,
-                          stdout=subprocess.PIPE if piped else err, stderr=err,
-                          stdin=subprocess.PIPE if piped else subprocess.DEVNULL,
-                          start_new_session=True, text=True)
+            popen = spawn(
+                ["ip", "netns", "exec", ns, sys.executable, *argv],
+                cwd=ROOT,
+                env=self.env,
+                stdout=subprocess.PIPE if piped else err,
+                stderr=err,
+                stdin=subprocess.PIPE if piped else subprocess.DEVNULL,
+                start_new_session=True,
+                text=True,
+            )
         proc = self.procs[name] = Proc(name, popen, log)
         if piped:
             proc.reader = threading.Thread(target=proc.read, name=f"read-{name}", daemon=True)
@@ -448,8 +454,9 @@ def check_stopped(watch: Watch, cut: Cut) -> Stop:
     held = [x for x in s if stop["t"] <= x["t"] <= cut.restored]
     # (0.5 s: robot_sim's loop overran by up to 56 ms at a time on the loaded machine)
     assert held[-1]["t"] > cut.restored - 0.5, "robot_sim stopped publishing states while the link was out"
-    assert all(x["cmd"] == 0 and x["dq"] == 0.0 and x["q"] == stop["q"] for x in held), \
+    assert all(x["cmd"] == 0 and x["dq"] == 0.0 and x["q"] == stop["q"] for x in held), (
         "the arm moved while the link was out"
+    )
     took = Stop(stop["t"] - cut.down, (stop["stamp"] - at_cut["stamp"]) * 1e-9)
     # robot_sim's rule, in its message time: the last command it got (stamped no later than the
     # cut) turns stale one tick after the timeout: 110 ms. Measured from the newest state the
@@ -475,8 +482,11 @@ def check_resumed(watch: Watch, cut: Cut, timeout: float) -> dict[str, float]:
     got = wait_until(delays, timeout)
     assert got, f"the rig did not resume within {timeout:.0f} s of the link coming back"
     b, cmd, move = got
-    return {"states in B": b["t"] - cut.restored, "commands applied by robot_sim": cmd["t"] - cut.restored,
-            "arm moving": move["t"] - cut.restored}
+    return {
+        "states in B": b["t"] - cut.restored,
+        "commands applied by robot_sim": cmd["t"] - cut.restored,
+        "arm moving": move["t"] - cut.restored,
+    }
 
 
 def run_trial(study: Proc, obj: str, seed: int) -> float:
@@ -496,12 +506,27 @@ def test_robot_sim_on_another_host_stops_when_the_link_is_cut_and_resumes_when_r
     try:
         procs.start("router", hosts.b, ["-m", "services.router", "--rig", rig, "--listen", remote, "--listen", local_b])
         procs.wait_log("router", "router ready", 20.0)
-        procs.start("robot_sim", hosts.a, ["-m", "services.robot_sim", "--rig", rig, "--connect", remote,
-                                           "--listen", f"tcp/127.0.0.1:{SIM_LOCAL_PORT}"])
+        procs.start(
+            "robot_sim",
+            hosts.a,
+            [
+                "-m",
+                "services.robot_sim",
+                "--rig",
+                rig,
+                "--connect",
+                remote,
+                "--listen",
+                f"tcp/127.0.0.1:{SIM_LOCAL_PORT}",
+            ],
+        )
         for service in ("inference", "arbiter", "input"):
             extra = ["--source", "simulated", "--seed", "1"] if service == "input" else []
-            procs.start(service, hosts.b, ["-m", f"services.{service}", "--rig", rig, "--mode", "client",
-                                           "--connect", local_b, *extra])
+            procs.start(
+                service,
+                hosts.b,
+                ["-m", f"services.{service}", "--rig", rig, "--mode", "client", "--connect", local_b, *extra],
+            )
         procs.wait_log("robot_sim", "robot_sim up", 30.0)
         obs = procs.start("observer_a", hosts.a, ["-c", OBSERVER_A, rig, f"tcp/127.0.0.1:{SIM_LOCAL_PORT}"], piped=True)
         study = procs.start("study_b", hosts.b, ["-c", STUDY_B, rig, local_b], piped=True)
@@ -524,12 +549,14 @@ def test_robot_sim_on_another_host_stops_when_the_link_is_cut_and_resumes_when_r
         resumed = check_resumed(watch, cut, SHORT_CUT_S + 3.0)
         trial = wait_until(lambda: watch.trial(asked), 40.0)
         assert trial and trial["ev"] == "trial" and trial["success"], (trial, procs.dead())
-        print(f"short cut ({cut.restored - cut.down:.1f} s): arm stopped {stop.wall_s * 1000:.0f} ms after the link "
-              f"went down ({stop.message_s * 1000:.0f} ms of robot_sim's time; command timeout "
-              f"{COMMAND_TIMEOUT_S * 1000:.0f} ms); "
-              f"after it came back: "
-              + ", ".join(f"{k} {v:.2f} s" for k, v in resumed.items())
-              + f"; the trial completed (time to grasp {trial['time_to_grasp_s']} s)")
+        print(
+            f"short cut ({cut.restored - cut.down:.1f} s): arm stopped {stop.wall_s * 1000:.0f} ms after the link "
+            f"went down ({stop.message_s * 1000:.0f} ms of robot_sim's time; command timeout "
+            f"{COMMAND_TIMEOUT_S * 1000:.0f} ms); "
+            f"after it came back: "
+            + ", ".join(f"{k} {v:.2f} s" for k, v in resumed.items())
+            + f"; the trial completed (time to grasp {trial['time_to_grasp_s']} s)"
+        )
 
         # 2. A long cut: past zenoh's lease, so the router drops robot_sim's session (and its
         # liveliness token: the running trial is interrupted, a fault of the rig) and robot_sim
@@ -539,28 +566,38 @@ def test_robot_sim_on_another_host_stops_when_the_link_is_cut_and_resumes_when_r
         assert wait_until(lambda: watch.moving_in_new_trial(asked, 1.0), 30.0), (procs.dead(), watch.a()[-3:])
 
         def until_gone(c: Cut) -> None:
-            gone = wait_until(lambda: first(watch.b("alive"), lambda x: x["t"] > c.down and x["service"] == "robot_sim"
-                                            and not x["alive"]), LEASE_S + 5.0)
+            gone = wait_until(
+                lambda: first(
+                    watch.b("alive"), lambda x: x["t"] > c.down and x["service"] == "robot_sim" and not x["alive"]
+                ),
+                LEASE_S + 5.0,
+            )
             assert gone, "B never noticed robot_sim was gone"
             time.sleep(1.0)  # robot_sim's own lease of the router runs out about as fast
 
         cut = cut_link(switch, until_gone)
         gone = first(watch.b("alive"), lambda x: x["t"] > cut.down and x["service"] == "robot_sim")
         stop = check_stopped(watch, cut)
-        back = wait_until(lambda: first(watch.b("alive"), lambda x: x["t"] > cut.restored
-                                        and x["service"] == "robot_sim" and x["alive"]), RETRY_MAX_S + 6.0)
+        back = wait_until(
+            lambda: first(
+                watch.b("alive"), lambda x: x["t"] > cut.restored and x["service"] == "robot_sim" and x["alive"]
+            ),
+            RETRY_MAX_S + 6.0,
+        )
         assert back, "robot_sim's liveliness never came back to B"
         resumed = check_resumed(watch, cut, RETRY_MAX_S + 6.0)
         trial = wait_until(lambda: watch.trial(asked), 60.0)
         assert trial and trial["ev"] == "trial" and trial["success"], (trial, procs.dead())
         faults = [x for x in watch.b("fault") if x["t"] > cut.down]
         assert [f["service"] for f in faults] == ["robot_sim"], faults  # the interrupted run, recorded once
-        print(f"long cut ({cut.restored - cut.down:.1f} s): arm stopped {stop.wall_s * 1000:.0f} ms after the link "
-              f"went down ({stop.message_s * 1000:.0f} ms of robot_sim's time); "
-              f"B saw robot_sim gone {gone['t'] - cut.down:.1f} s after the cut; after the link came back: robot_sim "
-              f"alive in B {back['t'] - cut.restored:.2f} s, "
-              + ", ".join(f"{k} {v:.2f} s" for k, v in resumed.items())
-              + f"; the interrupted trial ran again and completed (time to grasp {trial['time_to_grasp_s']} s)")
+        print(
+            f"long cut ({cut.restored - cut.down:.1f} s): arm stopped {stop.wall_s * 1000:.0f} ms after the link "
+            f"went down ({stop.message_s * 1000:.0f} ms of robot_sim's time); "
+            f"B saw robot_sim gone {gone['t'] - cut.down:.1f} s after the cut; after the link came back: robot_sim "
+            f"alive in B {back['t'] - cut.restored:.2f} s, "
+            + ", ".join(f"{k} {v:.2f} s" for k, v in resumed.items())
+            + f"; the interrupted trial ran again and completed (time to grasp {trial['time_to_grasp_s']} s)"
+        )
         assert not procs.dead(), procs.dead()
         print(f"wall time {time.monotonic() - t0:.1f} s")
     except BaseException:

@@ -29,15 +29,18 @@ def test_more_varying_parameters_keep_the_first_three_draws_and_vary_the_rest(tm
     assert len({loaded.draw(s).switch_cost for s in range(10)}) == 10
 
 
-@pytest.mark.parametrize("text, says", [
-    ("", "no [parameters.NAME]"),
-    ("[parameters.gain]\nmedian = 1.0\nsigma = 0.1\nlo = 0.5\nhi = 2.0\n", "gain]: not an OperatorConfig field"),
-    ("[parameters.beta]\nmedian = 1.0\nsigma = 0.1\n", "needs the numbers lo, hi"),
-    ("[parameters.beta]\nmedian = 9.0\nsigma = 0.1\nlo = 0.5\nhi = 2.0\n", "must lie in"),
-    ("[parameters.beta]\ndistribution = \"normal\"\nmedian = 1.0\nsigma = 0.1\nlo = 0.5\nhi = 2.0\n", "lognormal"),
-    ("[parameters.beta]\nmedian = 1.0\nsigma = 0.1\nlo = 0.5\nhi = 2.0\n[fixed]\nbeta = 3.0\n", "both varying"),
-    ("[parameters.beta]\nmedian = 1.0\nsigma = 0.1\nlo = 0.5\nhi = 2.0\n[fixed]\nconfirm_s = -1.0\n", "confirm_s"),
-])
+@pytest.mark.parametrize(
+    "text, says",
+    [
+        ("", "no [parameters.NAME]"),
+        ("[parameters.gain]\nmedian = 1.0\nsigma = 0.1\nlo = 0.5\nhi = 2.0\n", "gain]: not an OperatorConfig field"),
+        ("[parameters.beta]\nmedian = 1.0\nsigma = 0.1\n", "needs the numbers lo, hi"),
+        ("[parameters.beta]\nmedian = 9.0\nsigma = 0.1\nlo = 0.5\nhi = 2.0\n", "must lie in"),
+        ('[parameters.beta]\ndistribution = "normal"\nmedian = 1.0\nsigma = 0.1\nlo = 0.5\nhi = 2.0\n', "lognormal"),
+        ("[parameters.beta]\nmedian = 1.0\nsigma = 0.1\nlo = 0.5\nhi = 2.0\n[fixed]\nbeta = 3.0\n", "both varying"),
+        ("[parameters.beta]\nmedian = 1.0\nsigma = 0.1\nlo = 0.5\nhi = 2.0\n[fixed]\nconfirm_s = -1.0\n", "confirm_s"),
+    ],
+)
 def test_a_bad_file_names_the_field(tmp_path, text, says):
     path = tmp_path / "bad.toml"
     path.write_text(text)
@@ -47,7 +50,9 @@ def test_a_bad_file_names_the_field(tmp_path, text, says):
 
 def test_a_fixed_first_parameter_is_a_point_mass(tmp_path):
     path = tmp_path / "p.toml"
-    path.write_text("[parameters.beta]\nmedian = 2.0\nsigma = 0.1\nlo = 0.5\nhi = 9.0\n[fixed]\nreaction_delay_s = 0.3\n")
+    path.write_text(
+        "[parameters.beta]\nmedian = 2.0\nsigma = 0.1\nlo = 0.5\nhi = 9.0\n[fixed]\nreaction_delay_s = 0.3\n"
+    )
     loaded = load_population(path)
     assert {loaded.draw(s).reaction_delay_s for s in range(5)} == {0.3}
     assert loaded.decision_period_s == FITTED.decision_period_s

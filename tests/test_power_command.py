@@ -19,14 +19,33 @@ from tests.conftest import ROOT
 # A small pool (12 per condition, one object per round) and 100 studies per N: about a minute on
 # two cores. The cross-check's N start at 12 (4 per condition): below, the F test's normal theory
 # is off for these lumpy (12-point) distributions.
-ARGS = ["--participants", "12,18", "--studies", "100", "--pool", "12", "--objects", "A", "--seed", "0", "--workers", "2"]
+ARGS = [
+    "--participants",
+    "12,18",
+    "--studies",
+    "100",
+    "--pool",
+    "12",
+    "--objects",
+    "A",
+    "--seed",
+    "0",
+    "--workers",
+    "2",
+]
 
 
 @pytest.fixture(scope="module")
 def run(tmp_path_factory):
     out = tmp_path_factory.mktemp("power")
-    proc = subprocess.run([sys.executable, "-m", "rig", "power", *ARGS, "--out", str(out)], cwd=ROOT,
-                          env=dict(os.environ, PYTHONPATH=str(ROOT)), capture_output=True, text=True, timeout=600)
+    proc = subprocess.run(
+        [sys.executable, "-m", "rig", "power", *ARGS, "--out", str(out)],
+        cwd=ROOT,
+        env=dict(os.environ, PYTHONPATH=str(ROOT)),
+        capture_output=True,
+        text=True,
+        timeout=600,
+    )
     assert proc.returncode == 0, proc.stderr[-3000:]
     return out, proc.stdout, json.loads((out / "power.json").read_text())
 
@@ -66,17 +85,34 @@ def test_the_simulated_power_of_the_visualization_effect_agrees_with_statsmodels
 @pytest.mark.timeout(660)
 def test_the_same_command_again_resumes_from_its_results_and_other_settings_are_refused(run):
     out, stdout, _ = run
-    again = subprocess.run([sys.executable, "-m", "rig", "power", *ARGS, "--out", str(out)], cwd=ROOT,
-                           env=dict(os.environ, PYTHONPATH=str(ROOT)), capture_output=True, text=True, timeout=300)
+    again = subprocess.run(
+        [sys.executable, "-m", "rig", "power", *ARGS, "--out", str(out)],
+        cwd=ROOT,
+        env=dict(os.environ, PYTHONPATH=str(ROOT)),
+        capture_output=True,
+        text=True,
+        timeout=300,
+    )
     assert again.returncode == 0 and again.stdout.splitlines()[:12] == stdout.splitlines()[:12]
     assert len((out / "pool.jsonl").read_text().splitlines()) == 36  # nothing run twice
-    other = subprocess.run([sys.executable, "-m", "rig", "power", *ARGS[:-4], "--seed", "1", "--out", str(out)],
-                           cwd=ROOT, env=dict(os.environ, PYTHONPATH=str(ROOT)), capture_output=True, text=True,
-                           timeout=120)
+    other = subprocess.run(
+        [sys.executable, "-m", "rig", "power", *ARGS[:-4], "--seed", "1", "--out", str(out)],
+        cwd=ROOT,
+        env=dict(os.environ, PYTHONPATH=str(ROOT)),
+        capture_output=True,
+        text=True,
+        timeout=120,
+    )
     assert other.returncode == 2 and "seed" in other.stderr and "differ" in other.stderr
 
 
 def test_a_bad_flag_names_the_field_and_its_range():
-    proc = subprocess.run([sys.executable, "-m", "rig", "power", "--participants", "10,12"], cwd=ROOT,
-                          env=dict(os.environ, PYTHONPATH=str(ROOT)), capture_output=True, text=True, timeout=120)
+    proc = subprocess.run(
+        [sys.executable, "-m", "rig", "power", "--participants", "10,12"],
+        cwd=ROOT,
+        env=dict(os.environ, PYTHONPATH=str(ROOT)),
+        capture_output=True,
+        text=True,
+        timeout=120,
+    )
     assert proc.returncode == 2 and "participants" in proc.stderr and "multiple of 3" in proc.stderr

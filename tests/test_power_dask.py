@@ -21,8 +21,15 @@ ENV = dict(os.environ, PYTHONPATH=str(ROOT))
 
 def _start(*cmd: str) -> subprocess.Popen:
     # Its own session: the cleanup kills whatever it started too.
-    return subprocess.Popen(list(cmd), cwd=ROOT, env=ENV, stdout=subprocess.DEVNULL, stderr=subprocess.PIPE,
-                            stdin=subprocess.DEVNULL, start_new_session=True)
+    return subprocess.Popen(
+        list(cmd),
+        cwd=ROOT,
+        env=ENV,
+        stdout=subprocess.DEVNULL,
+        stderr=subprocess.PIPE,
+        stdin=subprocess.DEVNULL,
+        start_new_session=True,
+    )
 
 
 def _stop(proc: subprocess.Popen) -> None:
@@ -42,8 +49,10 @@ def _lines(path: Path) -> int:
 
 def _numbers(out: Path) -> dict:
     summary = json.loads((out / "power.json").read_text())
-    studies = sorted((json.loads(line) for line in (out / "studies.jsonl").read_text().splitlines()),
-                     key=lambda d: (d["participants"], d["study"]))
+    studies = sorted(
+        (json.loads(line) for line in (out / "studies.jsonl").read_text().splitlines()),
+        key=lambda d: (d["participants"], d["study"]),
+    )
     return {"tests": summary["tests"], "analytic": summary["analytic"], "pool": summary["pool"], "studies": studies}
 
 
@@ -60,8 +69,22 @@ def test_a_worker_killed_mid_run_loses_only_its_task_and_the_numbers_equal_the_l
     address = f"tcp://127.0.0.1:{port}"
     procs = [_start(str(DASK), "scheduler", "--host", "127.0.0.1", "--port", str(port), "--no-dashboard")]
     try:
-        procs += [_start(str(DASK), "worker", address, "--nthreads", "1", "--no-nanny", "--no-dashboard",
-                         "--host", "127.0.0.1", "--name", f"w{i}") for i in range(2)]
+        procs += [
+            _start(
+                str(DASK),
+                "worker",
+                address,
+                "--nthreads",
+                "1",
+                "--no-nanny",
+                "--no-dashboard",
+                "--host",
+                "127.0.0.1",
+                "--name",
+                f"w{i}",
+            )
+            for i in range(2)
+        ]
         out = tmp_path / "cluster"
         run = _power(out, "--scheduler", address)
         procs.append(run)

@@ -86,10 +86,16 @@ def test_results_are_kept_line_by_line_a_torn_line_is_dropped_and_other_settings
     json.loads((tmp_path / "settings.json").read_text())
 
 
-@pytest.mark.parametrize("kwargs, says", [
-    ({"participants": (10,)}, "participants"), ({"alpha_level": 0.1}, "alpha_level"), ({"pool": 0}, "pool"),
-    ({"studies": 0}, "studies"), ({"objects": ()}, "objects"),
-])
+@pytest.mark.parametrize(
+    "kwargs, says",
+    [
+        ({"participants": (10,)}, "participants"),
+        ({"alpha_level": 0.1}, "alpha_level"),
+        ({"pool": 0}, "pool"),
+        ({"studies": 0}, "studies"),
+        ({"objects": ()}, "objects"),
+    ],
+)
 def test_bad_settings_name_the_field(kwargs, says):
     with pytest.raises(ValueError, match=says):
         PowerSettings(**kwargs)

@@ -61,8 +61,19 @@ def test_viz_bridge_on_a_busy_port_exits_2_naming_the_flag(tmp_path):
         busy.bind(("127.0.0.1", 0))
         busy.listen()
         port = busy.getsockname()[1]
-        with spawned("services.viz_bridge", "--rig", "busy", "--listen", "tcp/127.0.0.1:0", "--foxglove-port", "0",
-                     "--https-port", str(port), "--state-dir", str(tmp_path)) as proc:
+        with spawned(
+            "services.viz_bridge",
+            "--rig",
+            "busy",
+            "--listen",
+            "tcp/127.0.0.1:0",
+            "--foxglove-port",
+            "0",
+            "--https-port",
+            str(port),
+            "--state-dir",
+            str(tmp_path),
+        ) as proc:
             _, err = proc.communicate(timeout=60)
     assert proc.returncode == 2
     assert f"https-port: cannot listen on 127.0.0.1:{port}".encode() in err

@@ -19,7 +19,7 @@ RNG = np.random.default_rng(7)
 def unit_quats(n: int) -> np.ndarray:
     q = RNG.normal(size=(n, 4))
     q[: n // 4, :3] *= 1e-9  # near identity: the small-angle branches
-    q[n // 4: n // 2, 3] *= 1e-9  # near a half turn: w ~ 0, either sign
+    q[n // 4 : n // 2, 3] *= 1e-9  # near a half turn: w ~ 0, either sign
     return q / np.linalg.norm(q, axis=1, keepdims=True)
 
 
@@ -48,8 +48,17 @@ def test_expected_distance_is_the_weighted_pose_distance_after_tau():
         u = np.concatenate([RNG.uniform(-0.1, 0.1, 3), RNG.uniform(-0.5, 0.5, 3)])
         kps, kqs = RNG.uniform(-1, 1, (3, 3)), unit_quats(3)
         w = RNG.dirichlet(np.ones(3))
-        got = qm.expected_distance(tuple(p), tuple(q), tuple(u), qm.exp_rotvec(tuple(u[3:]), 0.01),
-                                   [tuple(k) for k in kps], [qm.conj(tuple(k)) for k in kqs], list(w), 0.01, 0.2)
+        got = qm.expected_distance(
+            tuple(p),
+            tuple(q),
+            tuple(u),
+            qm.exp_rotvec(tuple(u[3:]), 0.01),
+            [tuple(k) for k in kps],
+            [qm.conj(tuple(k)) for k in kqs],
+            list(w),
+            0.01,
+            0.2,
+        )
         p1, q1 = tau(p, q, u, 0.01)
         want = sum(wk * float(pose_distance(p1, q1, kp, kq, 0.2)) for wk, kp, kq in zip(w, kps, kqs))
         assert got == pytest.approx(want, abs=1e-12)
@@ -60,9 +69,12 @@ def _libm_like_numpy() -> bool:
     without AVX-512: yes); elsewhere numpy may take its own SIMD versions, an ulp apart."""
     x, y = RNG.uniform(-4, 4, 4000), RNG.uniform(-4, 4, 4000)
     pairs = zip(x.tolist(), y.tolist())
-    return all(a == math.sin(u) and b == math.cos(u) and c == math.atan2(v, u) and d == math.exp(u)
-               for (u, v), a, b, c, d in zip(pairs, np.sin(x).tolist(), np.cos(x).tolist(),
-                                             np.arctan2(y, x).tolist(), np.exp(x).tolist()))
+    return all(
+        a == math.sin(u) and b == math.cos(u) and c == math.atan2(v, u) and d == math.exp(u)
+        for (u, v), a, b, c, d in zip(
+            pairs, np.sin(x).tolist(), np.cos(x).tolist(), np.arctan2(y, x).tolist(), np.exp(x).tolist()
+        )
+    )
 
 
 LIBM = _libm_like_numpy()
@@ -111,8 +123,10 @@ def test_best_candidate_is_the_first_least_expected_distance():
     """The skipped candidates never matter: the index and E are those of the first minimum of
     expected_distance over all candidates, on the assistant's kind of candidate set (straight
     lines, then the unit actions, then standing still) near and far from the keypoints."""
-    fixed = [tuple(u) for u in np.vstack([np.kron(np.eye(6), [[1.0], [-1.0]]) * np.repeat([0.1, 0.5], 3),
-                                          np.zeros((1, 6))]).tolist()]
+    fixed = [
+        tuple(u)
+        for u in np.vstack([np.kron(np.eye(6), [[1.0], [-1.0]]) * np.repeat([0.1, 0.5], 3), np.zeros((1, 6))]).tolist()
+    ]
     for _ in range(400):
         k = int(RNG.integers(1, 4))
         p, q = tuple(RNG.uniform(-1, 1, 3)), tuple(unit_quats(1)[0])
@@ -129,4 +143,7 @@ def test_best_candidate_is_the_first_least_expected_distance():
         first = every.index(min(every))
         now = sum(wk * (qm.dist3(kp, p) + 0.1 * qm.angle_between(q, kq)) for wk, kp, kq in zip(w, kps, kqs))
         reaches = [qm.reach(u, 0.01, 0.1) for u in candidates]
-        assert qm.best_candidate(p, q, candidates, turns, reaches, kps, conjs, w, 0.01, 0.1, now) == (first, every[first])
+        assert qm.best_candidate(p, q, candidates, turns, reaches, kps, conjs, w, 0.01, 0.1, now) == (
+            first,
+            every[first],
+        )

@@ -66,9 +66,22 @@ def test_measures_from_the_recording_equal_the_live_ones(tmp_path, monkeypatch):
     LOGS.clear()
     with RigProcesses(rig=rig, lockstep=True, extra={"input": ["--seed", "4"]}) as procs:
         opts = SessionOptions(rig=rig, connect=(procs.endpoint,), listen=("tcp/127.0.0.1:0",))
-        with Node("study", opts) as node, \
-                spawned("services.recorder", "--rig", rig, "--connect", procs.endpoint, "--listen", "tcp/127.0.0.1:0",
-                        "--out", str(out), "--participant", "P01") as recorder:
+        with (
+            Node("study", opts) as node,
+            spawned(
+                "services.recorder",
+                "--rig",
+                rig,
+                "--connect",
+                procs.endpoint,
+                "--listen",
+                "tcp/127.0.0.1:0",
+                "--out",
+                str(out),
+                "--participant",
+                "P01",
+            ) as recorder,
+        ):
             line = recorder.stdout.readline().decode()
             assert line.startswith("recorder: recording "), recorder.stderr.read().decode()
             path = Path(line.split("recording ", 1)[1].strip())
@@ -101,25 +114,46 @@ def test_measures_from_the_recording_equal_the_live_ones(tmp_path, monkeypatch):
         replay_counted = [seq for tid, seq in replay.fed if tid in rec.trial_ids]
         assert replay_counted == log.counted, (
             f"{live_m.object}: live counted {sorted(set(log.counted) - set(replay_counted))} more, "
-            f"{sorted(set(replay_counted) - set(log.counted))} fewer than the replay")
+            f"{sorted(set(replay_counted) - set(log.counted))} fewer than the replay"
+        )
         assert rec.measures == live_m  # every field
-        print(f"{live_m.object}: attempts {len(rec.trial_ids)}, ticks {live_m.input_ticks}, "
-              f"effort {live_m.completion_effort}, equal")
+        print(
+            f"{live_m.object}: attempts {len(rec.trial_ids)}, ticks {live_m.input_ticks}, "
+            f"effort {live_m.completion_effort}, equal"
+        )
 
     # The tables from the recording alone.
     trials_csv = tmp_path / "trials.csv"
-    out_cli = subprocess.run([sys.executable, "-m", "services.recorder.tables", str(out), "--trials", str(trials_csv)],
-                             cwd=ROOT, env=dict(os.environ, PYTHONPATH=str(ROOT)), capture_output=True, text=True,
-                             timeout=60)
+    out_cli = subprocess.run(
+        [sys.executable, "-m", "services.recorder.tables", str(out), "--trials", str(trials_csv)],
+        cwd=ROOT,
+        env=dict(os.environ, PYTHONPATH=str(ROOT)),
+        capture_output=True,
+        text=True,
+        timeout=60,
+    )
     assert out_cli.returncode == 0, out_cli.stderr
     rows = list(csv.DictReader(trials_csv.open()))
     assert [(r["participant"], r["condition"], r["round"], r["alpha"], r["object"]) for r in rows] == [
-        ("P01", "goal+trajectory", "0", str(alpha), obj) for obj, alpha in TRIALS]
+        ("P01", "goal+trajectory", "0", str(alpha), obj) for obj, alpha in TRIALS
+    ]
     assert [r["success"] for r in rows] == ["true" if t.measures.success else "false" for t in recorded]
     for row, rec in zip(rows, recorded):
         assert row["input_ticks"] == str(rec.measures.input_ticks)
         assert row["completion_effort"] == str(rec.measures.completion_effort)
         assert row["time_to_grasp_s"] == str(rec.measures.time_to_grasp_s)
-    for column in ("participant", "condition", "round", "alpha", "object", "success", "failures", "completion_effort",
-                   "acceptance_pct", "time_to_grasp_s", "mode_switches", "time_to_correct_goal_s"):
+    for column in (
+        "participant",
+        "condition",
+        "round",
+        "alpha",
+        "object",
+        "success",
+        "failures",
+        "completion_effort",
+        "acceptance_pct",
+        "time_to_grasp_s",
+        "mode_switches",
+        "time_to_correct_goal_s",
+    ):
         assert column in rows[0]

@@ -29,10 +29,26 @@ class Stream:
         self.seq = 0
         self.cmd_seq = 0
 
-    def event(self, kind: str, trial_id: int, obj: str = "B", attempt: int = 0, success: bool | None = None,
-              stamp: int | None = None) -> m.TrialEvent:
-        e = m.TrialEvent(kind=kind, trial_id=trial_id, object=obj, alpha=0.5, condition="goal", round=2,
-                         attempt=attempt, success=success, stamp_ns=stamp if stamp is not None else 1000 + trial_id)
+    def event(
+        self,
+        kind: str,
+        trial_id: int,
+        obj: str = "B",
+        attempt: int = 0,
+        success: bool | None = None,
+        stamp: int | None = None,
+    ) -> m.TrialEvent:
+        e = m.TrialEvent(
+            kind=kind,
+            trial_id=trial_id,
+            object=obj,
+            alpha=0.5,
+            condition="goal",
+            round=2,
+            attempt=attempt,
+            success=success,
+            stamp_ns=stamp if stamp is not None else 1000 + trial_id,
+        )
         self.msgs.append(e)
         return e
 
@@ -44,8 +60,13 @@ class Stream:
 
     def cmd(self, state: m.RobotState, active: bool = False, append: bool = True) -> m.UserCommand:
         self.cmd_seq += 1
-        c = m.UserCommand(seq=self.cmd_seq, state_seq=state.seq, stamp_ns=state.stamp_ns, active=active,
-                          twist=MOVE if active else m.ZERO_TWIST)
+        c = m.UserCommand(
+            seq=self.cmd_seq,
+            state_seq=state.seq,
+            stamp_ns=state.stamp_ns,
+            active=active,
+            twist=MOVE if active else m.ZERO_TWIST,
+        )
         if append:
             self.msgs.append(c)
         return c
@@ -84,7 +105,7 @@ def test_in_causal_order_the_replay_is_the_orchestrators_trial_log():
     st.grasp(s, "success")
     st.cmd(s)
     st.event("trial_end", 1, success=True)
-    for msg in st.msgs[st.msgs.index(states[0]):]:  # what the orchestrator feeds, in this order
+    for msg in st.msgs[st.msgs.index(states[0]) :]:  # what the orchestrator feeds, in this order
         if isinstance(msg, m.RobotState):
             log.on_state(msg)
         elif isinstance(msg, m.UserCommand):
@@ -140,7 +161,9 @@ def test_attempts_failures_timeouts_and_skips():
     st.event("skip", 7, obj="C", attempt=4, success=False)
     trials = replay(st.msgs).trials
     assert [(t.measures.object, t.measures.success, t.measures.failures, t.trial_ids) for t in trials] == [
-        ("B", True, 2, (1, 2, 3)), ("C", False, 4, (4, 5, 6, 7))]
+        ("B", True, 2, (1, 2, 3)),
+        ("C", False, 4, (4, 5, 6, 7)),
+    ]
     assert trials[0].measures.input_ticks == 12  # every attempt's ticks
 
 
@@ -164,8 +187,11 @@ def test_gaps_and_unfinished_trials():
     for msg in st.msgs:
         r.feed(msg)
     r.gap()  # a recorder restart inside the trial
-    for msg in [st.grasp(st.state(1), "success"), st.event("trial_end", 1, success=True),
-                st.event("trial_start", 2, obj="C")]:
+    for msg in [
+        st.grasp(st.state(1), "success"),
+        st.event("trial_end", 1, success=True),
+        st.event("trial_start", 2, obj="C"),
+    ]:
         r.feed(msg)
     r.feed(st.event("trial_start", 2, obj="C", stamp=99))  # a restarted orchestrator: a new announcement
     trials = r.finish()
@@ -200,17 +226,31 @@ def test_the_trials_table(tmp_path):
     st.ticks(1, 4)
     st.grasp(st.state(1), "success")
     st.event("trial_end", 1, success=True)
-    topic_of = {m.TrialEvent: Topic.TRIAL_EVENT, m.RobotState: Topic.ROBOT_STATE, m.UserCommand: Topic.USER_COMMAND,
-                m.GraspEvent: Topic.GRASP_EVENT}
+    topic_of = {
+        m.TrialEvent: Topic.TRIAL_EVENT,
+        m.RobotState: Topic.ROBOT_STATE,
+        m.UserCommand: Topic.USER_COMMAND,
+        m.GraspEvent: Topic.GRASP_EVENT,
+    }
     path = _recording(tmp_path, [(topic_of[type(x)], x) for x in st.msgs])
     buf = io.StringIO()
     assert write_trials(buf, recorded_trials([path])) == 1
     rows = list(csv.DictReader(io.StringIO(buf.getvalue())))
     assert tuple(rows[0]) == TRIAL_COLUMNS
     row = rows[0]
-    assert (row["participant"], row["condition"], row["round"], row["alpha"], row["object"], row["success"],
-            row["failures"], row["input_ticks"], row["time_to_correct_goal_s"], row["trial_ids"], row["complete"]) == (
-        "T1", "goal", "2", "0.5", "B", "true", "0", "4", "", "1", "true")
+    assert (
+        row["participant"],
+        row["condition"],
+        row["round"],
+        row["alpha"],
+        row["object"],
+        row["success"],
+        row["failures"],
+        row["input_ticks"],
+        row["time_to_correct_goal_s"],
+        row["trial_ids"],
+        row["complete"],
+    ) == ("T1", "goal", "2", "0.5", "B", "true", "0", "4", "", "1", "true")
 
 
 def test_the_survey_table(tmp_path):

@@ -82,8 +82,9 @@ def test_recover_writes_a_finished_copy_of_the_segments(tmp_path, capsys):
     first.write_bytes(data)
     path, n, f = create_segment(tmp_path, "R1")
     rec = Recorder(f, RIG, "R1", n)
-    rec.on_sample(keys.key(RIG, Topic.TRIAL_EVENT), codec.encode(m.TrialEvent(kind="round_start", seq=1)),
-                  time.time_ns())
+    rec.on_sample(
+        keys.key(RIG, Topic.TRIAL_EVENT), codec.encode(m.TrialEvent(kind="round_start", seq=1)), time.time_ns()
+    )
     rec.finish()
     out = tmp_path / "recovered.mcap"
     assert main([str(first), "--recover", str(out)]) == 0  # a segment stands for all of its participant's
@@ -92,8 +93,11 @@ def test_recover_writes_a_finished_copy_of_the_segments(tmp_path, capsys):
     with open(out, "rb") as f:
         reader = make_reader(f)
         assert reader.get_summary() is not None
-        got = [(channel.topic, message.sequence) for _, channel, message in reader.iter_messages(log_time_order=False)
-               if not channel.topic.endswith("_3d")]
+        got = [
+            (channel.topic, message.sequence)
+            for _, channel, message in reader.iter_messages(log_time_order=False)
+            if not channel.topic.endswith("_3d")
+        ]
     flushed = [("/robot/state", s.seq) for b in batches[:-1] for s in b]
     assert got == flushed + [("/study/trial_event", 1)]
     assert [msg for _, msg in messages([out])] == [msg for _, msg in messages([first, path])]
@@ -111,15 +115,23 @@ def test_reading_some_topics_gives_what_the_mcap_package_reads_of_them(tmp_path)
     for seq in range(1, 301):
         state = m.RobotState(seq=seq, stamp_ns=seq * 10_000_000, tick=seq, q=[0.01 * seq] * 7)
         rec.on_sample(keys.key(RIG, Topic.ROBOT_STATE), codec.encode(state), time.time_ns())
-        rec.on_sample(keys.key(RIG, Topic.USER_COMMAND), codec.encode(m.UserCommand(seq=seq, stamp_ns=state.stamp_ns)),
-                      time.time_ns())
+        rec.on_sample(
+            keys.key(RIG, Topic.USER_COMMAND),
+            codec.encode(m.UserCommand(seq=seq, stamp_ns=state.stamp_ns)),
+            time.time_ns(),
+        )
         if seq % 50 == 0:
-            rec.on_sample(keys.key(RIG, Topic.GRASP_EVENT),
-                          codec.encode(m.GraspEvent(seq=seq, stamp_ns=state.stamp_ns, outcome="failure", object="A")), time.time_ns())
+            rec.on_sample(
+                keys.key(RIG, Topic.GRASP_EVENT),
+                codec.encode(m.GraspEvent(seq=seq, stamp_ns=state.stamp_ns, outcome="failure", object="A")),
+                time.time_ns(),
+            )
     rec.finish()
     with open(path, "rb") as fh:
-        theirs = [(c.topic, msg.log_time, msg.publish_time, msg.sequence, msg.data)
-                  for _, c, msg in NonSeekingReader(fh).iter_messages(log_time_order=False)]
+        theirs = [
+            (c.topic, msg.log_time, msg.publish_time, msg.sequence, msg.data)
+            for _, c, msg in NonSeekingReader(fh).iter_messages(log_time_order=False)
+        ]
     for topics in (["/robot/grasp_event"], ["/robot/state", "/robot/grasp_event"], None):
         ours = [(r.topic, r.log_time, r.publish_time, r.sequence, r.data) for r in read_recording([path], topics)]
         assert ours == [t for t in theirs if topics is None or t[0] in topics], topics

@@ -35,8 +35,9 @@ def _record(tmp_path, feed) -> tuple:
 def test_every_channel_has_its_types_msgspec_schema_and_messages_round_trip(tmp_path):
     sent = {topic: msgspec.structs.replace(msg, seq=7, stamp_ns=123_456_789) for topic, msg in samples().items()}
     t0 = time.time_ns()
-    path, rec = _record(tmp_path, lambda r: [r.on_sample(keys.key(RIG, t), codec.encode(msg), t0)
-                                              for t, msg in sent.items()])
+    path, rec = _record(
+        tmp_path, lambda r: [r.on_sample(keys.key(RIG, t), codec.encode(msg), t0) for t, msg in sent.items()]
+    )
     assert rec.undecodable == 0
     # A stock reader opens the finished file and sees one channel per topic.
     with open(path, "rb") as f:
@@ -66,13 +67,22 @@ def test_holograms_are_recorded_as_foxglove_scene_updates(tmp_path):
     frames = [
         m.HologramScene(condition="goal", items=[sphere, letter], trial_id=1, stamp_ns=5),
         m.HologramScene(condition="goal", items=[m.Hologram(ns="goal", id=0, action="delete")], trial_id=1, stamp_ns=6),
-        m.HologramScene(condition="goal", items=[m.Hologram(ns="goal", id=0, action="deleteall"),
-                                                 m.Hologram(ns="instruction", id=0, action="deleteall"), letter],
-                        trial_id=1, stamp_ns=7),  # a keyframe
+        m.HologramScene(
+            condition="goal",
+            items=[
+                m.Hologram(ns="goal", id=0, action="deleteall"),
+                m.Hologram(ns="instruction", id=0, action="deleteall"),
+                letter,
+            ],
+            trial_id=1,
+            stamp_ns=7,
+        ),  # a keyframe
     ]
     assert [is_keyframe(f.items) for f in frames] == [False, False, True]
-    path, _ = _record(tmp_path, lambda r: [r.on_sample(keys.key(RIG, Topic.HOLOGRAMS), codec.encode(f), time.time_ns())
-                                           for f in frames])
+    path, _ = _record(
+        tmp_path,
+        lambda r: [r.on_sample(keys.key(RIG, Topic.HOLOGRAMS), codec.encode(f), time.time_ns()) for f in frames],
+    )
     info = SegmentInfo(path)
     updates = [(rec, decode(rec)) for rec in read_segment(path, ["/holograms_3d"], info)]
     encoding, name, data = info.channels["/holograms_3d"]
@@ -121,8 +131,10 @@ def test_undecodable_samples_and_liveliness_are_recorded(tmp_path):
     assert rec.undecodable == 2
     got = [(r.topic, msg) for r, msg in messages([path])]
     alive = [msg for topic, msg in got if topic == "/alive"]
-    assert alive == [Liveliness(service="robot_sim", alive=True, key=f"sc/{RIG}/alive/robot_sim"),
-                     Liveliness(service="robot_sim", alive=False, key=f"sc/{RIG}/alive/robot_sim")]
+    assert alive == [
+        Liveliness(service="robot_sim", alive=True, key=f"sc/{RIG}/alive/robot_sim"),
+        Liveliness(service="robot_sim", alive=False, key=f"sc/{RIG}/alive/robot_sim"),
+    ]
     bad = [msg for topic, msg in got if topic == "/_undecodable"]
     assert all(isinstance(b, Undecodable) for b in bad)
     assert [b.key for b in bad] == [keys.key(RIG, Topic.ROBOT_STATE), f"sc/{RIG}/someone/else"]

@@ -14,8 +14,14 @@ from common import messages as m
 from common.keys import Topic
 from services.recorder.measures import recorded_trials
 from services.recorder.read import SegmentInfo, messages, read_recording
-from services.recorder.segments import (check_participant, create_segment, expand_recordings, parse_segment,
-                                        segment_path, segments_of)
+from services.recorder.segments import (
+    check_participant,
+    create_segment,
+    expand_recordings,
+    parse_segment,
+    segment_path,
+    segments_of,
+)
 from tests.conftest import spawned, wait_for
 
 
@@ -44,19 +50,29 @@ def test_segment_names_and_order(tmp_path):
 
 
 def _run_trial(pubs, trial_id: int, obj: str) -> None:
-    pubs[Topic.TRIAL_EVENT].put(m.TrialEvent(kind="trial_start", trial_id=trial_id, object=obj, alpha=0.5,
-                                             condition="none", round=trial_id))
+    pubs[Topic.TRIAL_EVENT].put(
+        m.TrialEvent(kind="trial_start", trial_id=trial_id, object=obj, alpha=0.5, condition="none", round=trial_id)
+    )
     stamp = trial_id * 10_000_000_000
     for i in range(20):
         stamp += 10_000_000
         state = pubs[Topic.ROBOT_STATE].put(m.RobotState(trial_id=trial_id, stamp_ns=stamp))
         if i == 19:
             pubs[Topic.GRASP_EVENT].put(m.GraspEvent(outcome="success", object=obj, trial_id=trial_id, stamp_ns=stamp))
-        pubs[Topic.USER_COMMAND].put(m.UserCommand(active=5 < i < 15, twist=(0.1, 0, 0, 0, 0, 0) if 5 < i < 15
-                                                   else m.ZERO_TWIST, state_seq=state.seq, stamp_ns=stamp))
+        pubs[Topic.USER_COMMAND].put(
+            m.UserCommand(
+                active=5 < i < 15,
+                twist=(0.1, 0, 0, 0, 0, 0) if 5 < i < 15 else m.ZERO_TWIST,
+                state_seq=state.seq,
+                stamp_ns=stamp,
+            )
+        )
         time.sleep(0.001)
-    pubs[Topic.TRIAL_EVENT].put(m.TrialEvent(kind="trial_end", trial_id=trial_id, object=obj, alpha=0.5,
-                                             condition="none", round=trial_id, success=True))
+    pubs[Topic.TRIAL_EVENT].put(
+        m.TrialEvent(
+            kind="trial_end", trial_id=trial_id, object=obj, alpha=0.5, condition="none", round=trial_id, success=True
+        )
+    )
 
 
 def _ends(path: Path) -> list[int]:
@@ -67,11 +83,23 @@ def _ends(path: Path) -> list[int]:
 def test_a_restart_writes_a_new_segment_and_the_reader_takes_both_in_order(rig, endpoint, make_node, tmp_path):
     study = make_node("study")
     alive = study.watch_alive()
-    pubs = {t: study.publisher(t, block=True) for t in (Topic.TRIAL_EVENT, Topic.ROBOT_STATE, Topic.USER_COMMAND,
-                                                      Topic.GRASP_EVENT)}
+    pubs = {
+        t: study.publisher(t, block=True)
+        for t in (Topic.TRIAL_EVENT, Topic.ROBOT_STATE, Topic.USER_COMMAND, Topic.GRASP_EVENT)
+    }
     out = tmp_path / "rec"
-    args = ("--rig", rig, "--connect", endpoint, "--listen", "tcp/127.0.0.1:0", "--out", str(out),
-            "--participant", "P03")
+    args = (
+        "--rig",
+        rig,
+        "--connect",
+        endpoint,
+        "--listen",
+        "tcp/127.0.0.1:0",
+        "--out",
+        str(out),
+        "--participant",
+        "P03",
+    )
     paths = []
     for run, (how, obj) in enumerate([(signal.SIGKILL, "A"), (signal.SIGTERM, "B")], start=1):
         with spawned("services.recorder", *args) as recorder:
@@ -102,7 +130,9 @@ def test_a_restart_writes_a_new_segment_and_the_reader_takes_both_in_order(rig, 
     assert states == sorted(states)
     trials = recorded_trials(expand_recordings([out])["P03"])
     assert [(t.participant, t.measures.object, t.round, t.trial_ids, t.complete) for t in trials] == [
-        ("P03", "A", 1, (1,), True), ("P03", "B", 2, (2,), True)]
+        ("P03", "A", 1, (1,), True),
+        ("P03", "B", 2, (2,), True),
+    ]
     # 20 states, each answered; the answer to the success state comes after the success: 19 ticks
     assert all(t.measures.success and t.measures.input_ticks == 19 for t in trials)
 

@@ -38,8 +38,10 @@ class Driver:
     would have measured from it (TrialLog fed in the order sent)."""
 
     def __init__(self, node) -> None:
-        self.pubs = {t: node.publisher(t, block=True) for t in (Topic.TRIAL_EVENT, Topic.ROBOT_STATE,
-                                                             Topic.USER_COMMAND, Topic.BELIEF, Topic.GRASP_EVENT)}
+        self.pubs = {
+            t: node.publisher(t, block=True)
+            for t in (Topic.TRIAL_EVENT, Topic.ROBOT_STATE, Topic.USER_COMMAND, Topic.BELIEF, Topic.GRASP_EVENT)
+        }
         self.sent: dict[Topic, list[m.Message]] = {t: [] for t in self.pubs}
         self.trial_id = 0
         self.clock_ns = 1_000_000_000
@@ -52,8 +54,12 @@ class Driver:
 
     def start(self, obj: str, alpha: float) -> None:
         self.trial_id += 1
-        self.put(Topic.TRIAL_EVENT, m.TrialEvent(kind="trial_start", trial_id=self.trial_id, object=obj, alpha=alpha,
-                                                 condition="goal", round=1))
+        self.put(
+            Topic.TRIAL_EVENT,
+            m.TrialEvent(
+                kind="trial_start", trial_id=self.trial_id, object=obj, alpha=alpha, condition="goal", round=1
+            ),
+        )
         self.log = TrialLog(obj, alpha)
         self.obj = obj
 
@@ -63,26 +69,59 @@ class Driver:
             state = self.put(Topic.ROBOT_STATE, m.RobotState(trial_id=self.trial_id, stamp_ns=self.clock_ns))
             self.log.on_state(state)
             if grasp_at_end and i == n - 1:
-                event = self.put(Topic.GRASP_EVENT, m.GraspEvent(outcome="success", object=self.obj, grasp="top",
-                                                                 trial_id=self.trial_id, stamp_ns=self.clock_ns))
+                event = self.put(
+                    Topic.GRASP_EVENT,
+                    m.GraspEvent(
+                        outcome="success", object=self.obj, grasp="top", trial_id=self.trial_id, stamp_ns=self.clock_ns
+                    ),
+                )
                 self.log.on_grasp(event)
             active = 5 <= i < n - 3
-            cmd = self.put(Topic.USER_COMMAND, m.UserCommand(
-                twist=(0.1 if (i // 7) % 2 else 0.0, 0.0 if (i // 7) % 2 else 0.1, 0.0, 0.0, 0.0, 0.0) if active
-                else m.ZERO_TWIST, active=active, gripper="close" if i == n - 2 else "none", state_seq=state.seq,
-                stamp_ns=state.stamp_ns, source="simulated"))
+            cmd = self.put(
+                Topic.USER_COMMAND,
+                m.UserCommand(
+                    twist=(0.1 if (i // 7) % 2 else 0.0, 0.0 if (i // 7) % 2 else 0.1, 0.0, 0.0, 0.0, 0.0)
+                    if active
+                    else m.ZERO_TWIST,
+                    active=active,
+                    gripper="close" if i == n - 2 else "none",
+                    state_seq=state.seq,
+                    stamp_ns=state.stamp_ns,
+                    source="simulated",
+                ),
+            )
             self.log.on_user(cmd)
             goal = self.obj if i > n // 2 else None
-            belief = self.put(Topic.BELIEF, m.Belief(
-                grasp_ids=[f"{g}/top" for g in GOALS], grasp_probabilities=[0.25] * 4, goal_ids=GOALS,
-                goal_probabilities=[0.25] * 4, most_likely_goal=goal or "A", inferred_goal=goal,
-                state_seq=state.seq, trial_id=self.trial_id, stamp_ns=state.stamp_ns))
+            belief = self.put(
+                Topic.BELIEF,
+                m.Belief(
+                    grasp_ids=[f"{g}/top" for g in GOALS],
+                    grasp_probabilities=[0.25] * 4,
+                    goal_ids=GOALS,
+                    goal_probabilities=[0.25] * 4,
+                    most_likely_goal=goal or "A",
+                    inferred_goal=goal,
+                    state_seq=state.seq,
+                    trial_id=self.trial_id,
+                    stamp_ns=state.stamp_ns,
+                ),
+            )
             self.log.on_belief(belief)
             time.sleep(0.0005)
 
     def end(self) -> None:
-        self.put(Topic.TRIAL_EVENT, m.TrialEvent(kind="trial_end", trial_id=self.trial_id, object=self.obj,
-                                                 alpha=self.log.alpha, condition="goal", round=1, success=True))
+        self.put(
+            Topic.TRIAL_EVENT,
+            m.TrialEvent(
+                kind="trial_end",
+                trial_id=self.trial_id,
+                object=self.obj,
+                alpha=self.log.alpha,
+                condition="goal",
+                round=1,
+                success=True,
+            ),
+        )
         self.expected.append(self.log.measures())
 
 
@@ -95,8 +134,20 @@ def test_a_sigkilled_recorder_keeps_every_trial_up_to_the_last_flush(rig, endpoi
     study = make_node("study")
     alive = study.watch_alive()
     out = tmp_path / "rec"
-    args = ("--rig", rig, "--connect", endpoint, "--listen", "tcp/127.0.0.1:0", "--out", str(out),
-            "--participant", "P02", "--flush-s", "60")
+    args = (
+        "--rig",
+        rig,
+        "--connect",
+        endpoint,
+        "--listen",
+        "tcp/127.0.0.1:0",
+        "--out",
+        str(out),
+        "--participant",
+        "P02",
+        "--flush-s",
+        "60",
+    )
     with spawned("services.recorder", *args) as recorder:
         line = recorder.stdout.readline().decode()
         assert line.startswith("recorder: recording "), recorder.stderr.read().decode()
@@ -125,10 +176,16 @@ def test_a_sigkilled_recorder_keeps_every_trial_up_to_the_last_flush(rig, endpoi
     assert infos[0].metadata["sc.recording"]["participant"] == "P02"
     for topic, msgs in complete.items():
         recorded = got.get("/" + topic.value, [])
-        assert recorded[:len(msgs)] == msgs, topic  # every message up to the last flush, in order, intact
+        assert recorded[: len(msgs)] == msgs, topic  # every message up to the last flush, in order, intact
     events = [e for e in got["/study/trial_event"]]
-    assert [(e.kind, e.trial_id) for e in events][:6] == [("trial_start", 1), ("trial_end", 1), ("trial_start", 2),
-                                                         ("trial_end", 2), ("trial_start", 3), ("trial_end", 3)]
+    assert [(e.kind, e.trial_id) for e in events][:6] == [
+        ("trial_start", 1),
+        ("trial_end", 1),
+        ("trial_start", 2),
+        ("trial_end", 2),
+        ("trial_start", 3),
+        ("trial_end", 3),
+    ]
     assert ("trial_start", 4) in [(e.kind, e.trial_id) for e in events]  # a TrialEvent flushes at once too
 
     # The measures of the finished trials, from the cut file alone, equal the orchestrator's rules.
@@ -136,12 +193,19 @@ def test_a_sigkilled_recorder_keeps_every_trial_up_to_the_last_flush(rig, endpoi
     assert [t.measures for t in trials] == drive.expected
     assert [t.trial_ids for t in trials] == [(1,), (2,), (3,)]
     table = tmp_path / "trials.csv"
-    out_cli = subprocess.run([sys.executable, "-m", "services.recorder.tables", str(path), "--trials", str(table)],
-                             cwd=ROOT, env=dict(os.environ, PYTHONPATH=str(ROOT)), capture_output=True, text=True,
-                             timeout=60)
+    out_cli = subprocess.run(
+        [sys.executable, "-m", "services.recorder.tables", str(path), "--trials", str(table)],
+        cwd=ROOT,
+        env=dict(os.environ, PYTHONPATH=str(ROOT)),
+        capture_output=True,
+        text=True,
+        timeout=60,
+    )
     assert out_cli.returncode == 0, out_cli.stderr
     assert "cut" in out_cli.stderr
     rows = list(csv.DictReader(table.open()))
     assert [(r["participant"], r["condition"], r["object"], r["alpha"], r["success"], r["complete"]) for r in rows] == [
-        ("P02", "goal", "A", "0.0", "true", "true"), ("P02", "goal", "B", "0.5", "true", "true"),
-        ("P02", "goal", "C", "0.99", "true", "true")]
+        ("P02", "goal", "A", "0.0", "true", "true"),
+        ("P02", "goal", "B", "0.5", "true", "true"),
+        ("P02", "goal", "C", "0.99", "true", "true"),
+    ]

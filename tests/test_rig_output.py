@@ -19,14 +19,41 @@ from rig.launcher import ROOT
 def _rig(args: list[str], tmp: Path, timeout: float) -> subprocess.CompletedProcess:
     """``python -m rig ARGS`` with its temporary folders under ``tmp`` (TMPDIR), stdout a pipe."""
     env = dict(os.environ, PYTHONPATH=str(ROOT), TMPDIR=str(tmp))
-    return subprocess.run([sys.executable, "-m", "rig", *args], cwd=ROOT, env=env, capture_output=True,
-                          text=True, timeout=timeout, stdin=subprocess.DEVNULL)
+    return subprocess.run(
+        [sys.executable, "-m", "rig", *args],
+        cwd=ROOT,
+        env=env,
+        capture_output=True,
+        text=True,
+        timeout=timeout,
+        stdin=subprocess.DEVNULL,
+    )
 
 
 @pytest.mark.timeout(300)
 def test_demo_into_a_pipe_prints_a_line_per_grasp_and_the_table_and_leaves_no_folder(tmp_path, rig):
-    out = _rig(["demo", "--lockstep", "--alphas", "0", "--objects", "A,D", "--seed", "2", "--rig", rig,
-                "--foxglove-port", "0", "--https-port", "0", "--viz-state-dir", str(tmp_path / "viz")], tmp_path, 240)
+    out = _rig(
+        [
+            "demo",
+            "--lockstep",
+            "--alphas",
+            "0",
+            "--objects",
+            "A,D",
+            "--seed",
+            "2",
+            "--rig",
+            rig,
+            "--foxglove-port",
+            "0",
+            "--https-port",
+            "0",
+            "--viz-state-dir",
+            str(tmp_path / "viz"),
+        ],
+        tmp_path,
+        240,
+    )
     assert out.returncode == 0, out.stderr
     lines = out.stdout.splitlines()
     assert "\r" not in out.stdout  # no status line rewritten into a file
@@ -55,8 +82,11 @@ def test_a_failing_run_keeps_its_log_folder_and_names_it(tmp_path, rig):
 
 @pytest.mark.timeout(180)
 def test_trial_with_router_runs_its_services_through_the_embedded_router(tmp_path, rig):
-    out = _rig(["trial", "--router", "--alpha", "0.99", "--object", "A", "--seed", "1", "--json", "--keep-logs",
-                "--rig", rig], tmp_path, 150)
+    out = _rig(
+        ["trial", "--router", "--alpha", "0.99", "--object", "A", "--seed", "1", "--json", "--keep-logs", "--rig", rig],
+        tmp_path,
+        150,
+    )
     assert out.returncode == 0, out.stderr
     assert json.loads(out.stdout)["success"] is True
     kept = re.search(r"service logs kept in (\S+)", out.stderr)
@@ -80,9 +110,23 @@ def test_building_the_project_prints_no_deprecation_warnings(tmp_path):
         shutil.copy(ROOT / name, src / name)
     for name in ("common", "services", "rig"):
         shutil.copytree(ROOT / name, src / name, ignore=shutil.ignore_patterns("__pycache__"))
-    out = subprocess.run([sys.executable, "-m", "pip", "wheel", "--no-deps", "--no-build-isolation", "-w",
-                          str(tmp_path / "wheel"), str(src)], capture_output=True, text=True, timeout=170,
-                         env=dict(os.environ, PIP_NO_INDEX="1", PYTHONWARNINGS="default"))
+    out = subprocess.run(
+        [
+            sys.executable,
+            "-m",
+            "pip",
+            "wheel",
+            "--no-deps",
+            "--no-build-isolation",
+            "-w",
+            str(tmp_path / "wheel"),
+            str(src),
+        ],
+        capture_output=True,
+        text=True,
+        timeout=170,
+        env=dict(os.environ, PIP_NO_INDEX="1", PYTHONWARNINGS="default"),
+    )
     assert out.returncode == 0, out.stderr
     built = out.stdout + out.stderr
     assert not re.search(r"(?i)deprecat", built), built

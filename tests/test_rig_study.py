@@ -19,9 +19,29 @@ from services.study.protocol import plan_study
 def test_a_small_simulated_study_writes_recordings_tables_results_and_figure(tmp_path):
     out = tmp_path / "study"
     env = dict(os.environ, PYTHONPATH=str(ROOT), TMPDIR=str(tmp_path))
-    run = subprocess.run([sys.executable, "-m", "rig", "study", "--participants", "6", "--rigs", "2",
-                          "--objects", "A", "--study-seed", "5", "--out", str(out)],
-                         cwd=ROOT, env=env, capture_output=True, text=True, timeout=580)
+    run = subprocess.run(
+        [
+            sys.executable,
+            "-m",
+            "rig",
+            "study",
+            "--participants",
+            "6",
+            "--rigs",
+            "2",
+            "--objects",
+            "A",
+            "--study-seed",
+            "5",
+            "--out",
+            str(out),
+        ],
+        cwd=ROOT,
+        env=env,
+        capture_output=True,
+        text=True,
+        timeout=580,
+    )
     assert run.returncode == 0, run.stderr[-3000:]
     assert "6 participants, 24 trials" in run.stdout
 

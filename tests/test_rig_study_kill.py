@@ -48,8 +48,19 @@ from services.study.protocol import plan_study
 from services.study.surveys import items_for
 
 SEED, PARTICIPANTS, OBJECTS = 0, 3, ("A", "B")
-STUDY = ["-m", "rig", "study", "--participants", str(PARTICIPANTS), "--study-seed", str(SEED), "--rigs", "1",
-         "--objects", ",".join(OBJECTS)]
+STUDY = [
+    "-m",
+    "rig",
+    "study",
+    "--participants",
+    str(PARTICIPANTS),
+    "--study-seed",
+    str(SEED),
+    "--rigs",
+    "1",
+    "--objects",
+    ",".join(OBJECTS),
+]
 PLANS = plan_study(SEED, PARTICIPANTS, OBJECTS)
 KILLED = PLANS[0]  # one rig: P01 runs first
 #: What a trial's row says that comes from trial and grasp events alone (the rest count stream samples).
@@ -105,8 +116,12 @@ def _left_running(pids, group: int | None = None, mention: str | None = None, ti
         left = {p: _cmdline(p) for p in pids if _running(p)}
         for pid in _pids():
             st = _stat(pid)
-            if st is not None and st[0] != "Z" and pid != os.getpid() and (
-                    st[2] == group or (mention and mention in _cmdline(pid))):
+            if (
+                st is not None
+                and st[0] != "Z"
+                and pid != os.getpid()
+                and (st[2] == group or (mention and mention in _cmdline(pid)))
+            ):
                 left[pid] = _cmdline(pid)
         if not left or time.monotonic() >= end:
             return left
@@ -125,8 +140,15 @@ def _study(out: Path, tmp: Path, name: str, *extra: str) -> subprocess.Popen:
     """``python -m rig study`` in its own process group (its pid is the group's id), output to files."""
     env = dict(os.environ, PYTHONPATH=str(ROOT), TMPDIR=str(tmp))
     with open(tmp / f"{name}.out", "w") as stdout, open(tmp / f"{name}.err", "w") as stderr:
-        return subprocess.Popen([sys.executable, *STUDY, "--out", str(out), *extra], cwd=ROOT, env=env,
-                                stdout=stdout, stderr=stderr, stdin=subprocess.DEVNULL, start_new_session=True)
+        return subprocess.Popen(
+            [sys.executable, *STUDY, "--out", str(out), *extra],
+            cwd=ROOT,
+            env=env,
+            stdout=stdout,
+            stderr=stderr,
+            stdin=subprocess.DEVNULL,
+            start_new_session=True,
+        )
 
 
 # --- the study's files ---
@@ -150,8 +172,11 @@ def _cell(value) -> str:  # how the tables write a value
 
 def _trial_starts(path: Path) -> list[tuple[int, str]]:
     """(round, object) of each trial's first announcement in a segment (readable while written)."""
-    return [(msg.round, msg.object) for _, msg in messages([path], ["/study/trial_event"])
-            if msg.kind == "trial_start" and msg.attempt == 0]
+    return [
+        (msg.round, msg.object)
+        for _, msg in messages([path], ["/study/trial_event"])
+        if msg.kind == "trial_start" and msg.attempt == 0
+    ]
 
 
 def _replay(path: Path) -> tuple[list, int, SegmentInfo]:
@@ -190,8 +215,11 @@ def killed(tmp_path_factory) -> Killed:
     try:
         end = time.monotonic() + 420
         while proc.poll() is None and time.monotonic() < end:
-            if _trial_keys(_progress(out, KILLED.participant)) and first_segment.exists() \
-                    and second_key in _trial_starts(first_segment):
+            if (
+                _trial_keys(_progress(out, KILLED.participant))
+                and first_segment.exists()
+                and second_key in _trial_starts(first_segment)
+            ):
                 break
             time.sleep(0.25)
         assert proc.poll() is None, (tmp / "killed.err").read_text()[-3000:]
@@ -212,8 +240,9 @@ def killed(tmp_path_factory) -> Killed:
         left_after_resume = _left_running([], group=again.pid, mention=str(out), timeout=5.0)
     finally:
         _kill_group(again)
-    resumed = subprocess.CompletedProcess(again.args, again.returncode, (tmp / "resumed.out").read_text(),
-                                          (tmp / "resumed.err").read_text())
+    resumed = subprocess.CompletedProcess(
+        again.args, again.returncode, (tmp / "resumed.out").read_text(), (tmp / "resumed.err").read_text()
+    )
     return Killed(out, tmp, done_at_kill, todo[0], at_kill, left, left_after_resume, resumed)
 
 
@@ -231,18 +260,24 @@ def test_a_study_killed_mid_trial_leaves_no_process_and_resumes_with_every_trial
     run = killed.resumed
     assert run.returncode == 0, run.stderr[-3000:]
     assert killed.left_after_resume == {}
-    assert f"{PARTICIPANTS} participants, {PARTICIPANTS * 4 * len(OBJECTS) - len(killed.done_at_kill)} trials" \
-           in run.stdout and f"; {len(killed.done_at_kill)} more were done before" in run.stdout, run.stdout
+    assert (
+        f"{PARTICIPANTS} participants, {PARTICIPANTS * 4 * len(OBJECTS) - len(killed.done_at_kill)} trials"
+        in run.stdout
+        and f"; {len(killed.done_at_kill)} more were done before" in run.stdout
+    ), run.stdout
 
     # Every (participant, round, object) exactly once, in the protocol's order; every survey item
     # exactly once per participant and round (the survey table's round is its alpha).
     trials = _csv(killed.out / "trials.csv")
-    assert [(t["participant"], int(t["round"]), t["object"]) for t in trials] == \
-           [(p.participant, r.index, o) for p in PLANS for r, o in p.trials()]
+    assert [(t["participant"], int(t["round"]), t["object"]) for t in trials] == [
+        (p.participant, r.index, o) for p in PLANS for r, o in p.trials()
+    ]
     assert all(t["complete"] == "true" for t in trials)
     surveys = _csv(killed.out / "surveys.csv")
     got = sorted((s["participant"], float(s["alpha"]), s["item"]) for s in surveys)
-    assert got == sorted((p.participant, r.alpha, item) for p in PLANS for r in p.rounds for item, _ in items_for(r.alpha))
+    assert got == sorted(
+        (p.participant, r.alpha, item) for p in PLANS for r in p.rounds for item, _ in items_for(r.alpha)
+    )
 
     # The recorded trials are the ones the runner saw live (its progress file), by what the trial
     # and grasp events say: they block rather than drop. What is counted from the streams (states,
@@ -259,8 +294,9 @@ def test_a_study_killed_mid_trial_leaves_no_process_and_resumes_with_every_trial
             measures = live[(int(t["round"]), t["object"])]
             assert set(measures) == set(TRIAL_COLUMNS) - {"trial_ids", "complete"}
             assert {k: t[k] for k in EXACT} == {k: _cell(measures[k]) for k in EXACT}, t
-            differ += [(plan.participant, t["round"], t["object"], k, t[k], v) for k, v in measures.items()
-                       if t[k] != _cell(v)]
+            differ += [
+                (plan.participant, t["round"], t["object"], k, t[k], v) for k, v in measures.items() if t[k] != _cell(v)
+            ]
         answers = {r["round"]: r["answers"] for r in records if r["kind"] == "survey"}
         alpha_round = {r.alpha: r.index for r in plan.rounds}
         for s in (s for s in surveys if s["participant"] == plan.participant):
@@ -296,7 +332,9 @@ def test_the_killed_participants_segments_give_its_table_rows_and_the_killed_tri
 
 
 @pytest.mark.timeout(1200)
-def test_with_a_condition_nobody_is_in_the_study_writes_the_tables_and_exits_0_with_the_analysis_message(killed, tmp_path):
+def test_with_a_condition_nobody_is_in_the_study_writes_the_tables_and_exits_0_with_the_analysis_message(
+    killed, tmp_path
+):
     """Two participants of the study (the third's condition has nobody): already complete, so no
     rig starts; the tables are written, the analysis says why it cannot run, the run succeeds."""
     out = tmp_path / "two"
@@ -373,8 +411,15 @@ def test_the_rigs_processes_die_with_a_parent_killed_alone(rig, tmp_path):
     """SIGKILL of the launching process alone (the OOM killer, kill -9): its services get SIGTERM
     from the kernel and exit; while it lives they run, though the thread that started them ended."""
     env = dict(os.environ, PYTHONPATH=str(ROOT), TMPDIR=str(tmp_path))
-    parent = subprocess.Popen([sys.executable, "-c", _PARENT, rig], cwd=ROOT, env=env, stdout=subprocess.PIPE,
-                              stdin=subprocess.DEVNULL, start_new_session=True, text=True)
+    parent = subprocess.Popen(
+        [sys.executable, "-c", _PARENT, rig],
+        cwd=ROOT,
+        env=env,
+        stdout=subprocess.PIPE,
+        stdin=subprocess.DEVNULL,
+        start_new_session=True,
+        text=True,
+    )
     try:
         line: list[str] = []
         reader = threading.Thread(target=lambda: line.append(parent.stdout.readline()), daemon=True)

@@ -40,14 +40,18 @@ STOP_BOUND_S = 0.15
 
 # --- settings, no ROS needed ------------------------------------------------------------------
 
-@pytest.mark.parametrize("field,value,expected", [
-    ("twist_rate_hz", 0.0, "twist_rate_hz: 0.0 is outside [1.0, 1000.0]"),
-    ("lookahead_s", float("nan"), "lookahead_s: nan is outside"),
-    ("twist_topic", "arm_controller/command", "twist_topic: 'arm_controller/command' must be an absolute ROS name"),
-    ("gripper_closed_position", 0.15, "gripper_closed_position: 0.15 is outside [0, gripper_open_position 0.1] m"),
-    ("reset_motion", "teleport", "reset_motion: 'teleport' is not one of twist, trajectory, experimenter"),
-    ("object_pose_topic", "/mocap/pose", "object_pose_topic: '/mocap/pose' must be empty or an absolute ROS name"),
-])
+
+@pytest.mark.parametrize(
+    "field,value,expected",
+    [
+        ("twist_rate_hz", 0.0, "twist_rate_hz: 0.0 is outside [1.0, 1000.0]"),
+        ("lookahead_s", float("nan"), "lookahead_s: nan is outside"),
+        ("twist_topic", "arm_controller/command", "twist_topic: 'arm_controller/command' must be an absolute ROS name"),
+        ("gripper_closed_position", 0.15, "gripper_closed_position: 0.15 is outside [0, gripper_open_position 0.1] m"),
+        ("reset_motion", "teleport", "reset_motion: 'teleport' is not one of twist, trajectory, experimenter"),
+        ("object_pose_topic", "/mocap/pose", "object_pose_topic: '/mocap/pose' must be empty or an absolute ROS name"),
+    ],
+)
 def test_bad_settings_name_the_field_and_its_range(field, value, expected):
     with pytest.raises(ValueError, match=expected.replace("[", r"\[").replace("]", r"\]").replace("(", r"\(")):
         RosConfig(**{field: value})
@@ -62,28 +66,46 @@ def test_unknown_setting_in_the_toml_is_refused_by_name(tmp_path):
     assert RosConfig.from_toml(path).twist_topic == "/my_arm/twist"
 
 
-@pytest.mark.parametrize("argv,expected", [
-    (["--lockstep"], "lockstep: robot_ros drives a real arm in real time only"),
-    (["--twist-rate", "0"], "twist_rate_hz: 0.0 is outside"),
-])
+@pytest.mark.parametrize(
+    "argv,expected",
+    [
+        (["--lockstep"], "lockstep: robot_ros drives a real arm in real time only"),
+        (["--twist-rate", "0"], "twist_rate_hz: 0.0 is outside"),
+    ],
+)
 def test_lockstep_and_bad_flags_exit_2_with_a_clear_message(argv, expected):
-    out = subprocess.run([sys.executable, "-m", "services.robot_ros", *argv], cwd=ROOT, capture_output=True,
-                         text=True, timeout=60, env=dict(os.environ, PYTHONPATH=str(ROOT)))
+    out = subprocess.run(
+        [sys.executable, "-m", "services.robot_ros", *argv],
+        cwd=ROOT,
+        capture_output=True,
+        text=True,
+        timeout=60,
+        env=dict(os.environ, PYTHONPATH=str(ROOT)),
+    )
     assert out.returncode == 2, out.stderr
     assert expected in out.stderr
 
 
 # --- ROS ---------------------------------------------------------------------------------------
 
+
 @needs_ros
 def test_generated_actions_have_control_msgs_md5sums():
     """A real controller checks the md5sum of every topic's type: the generated gripper and
     trajectory actions must carry control_msgs' own (taken from control_msgs' generated libraries)."""
-    code = ("import json; from services.robot_ros.ros_import import import_ros; import_ros(); "
-            "from services.robot_ros.control_msgs import classes; "
-            "print(json.dumps({n: [c._md5sum, c._type] for n, c in classes().items()}))")
-    out = subprocess.run([sys.executable, "-c", code], cwd=ROOT, capture_output=True, text=True, timeout=60,
-                         env=dict(os.environ, PYTHONPATH=str(ROOT)))
+    code = (
+        "import json; from services.robot_ros.ros_import import import_ros; import_ros(); "
+        "from services.robot_ros.control_msgs import classes; "
+        "print(json.dumps({n: [c._md5sum, c._type] for n, c in classes().items()}))"
+    )
+    out = subprocess.run(
+        [sys.executable, "-c", code],
+        cwd=ROOT,
+        capture_output=True,
+        text=True,
+        timeout=60,
+        env=dict(os.environ, PYTHONPATH=str(ROOT)),
+    )
     assert out.returncode == 0, out.stderr
     got = json.loads(out.stdout)
     assert got["GripperCommandAction"] == ["950b2a6ebe831f5d4f4ceaba3d8be01e", "control_msgs/GripperCommandAction"]
@@ -91,21 +113,36 @@ def test_generated_actions_have_control_msgs_md5sums():
     assert got["GripperCommandGoal"][0] == "86fd82f4ddc48a4cb6856cfa69217e43"
     assert got["GripperCommandResult"][0] == "e4cbff56d3562bcf113da5a5adeef91f"
     code = code.replace("classes()", "classes('FollowJointTrajectory')")
-    out = subprocess.run([sys.executable, "-c", code], cwd=ROOT, capture_output=True, text=True, timeout=60,
-                         env=dict(os.environ, PYTHONPATH=str(ROOT)))
+    out = subprocess.run(
+        [sys.executable, "-c", code],
+        cwd=ROOT,
+        capture_output=True,
+        text=True,
+        timeout=60,
+        env=dict(os.environ, PYTHONPATH=str(ROOT)),
+    )
     assert out.returncode == 0, out.stderr
     got = json.loads(out.stdout)
-    assert got["FollowJointTrajectoryAction"] == ["bc4f9b743838566551c0390c65f1a248",
-                                                  "control_msgs/FollowJointTrajectoryAction"]
+    assert got["FollowJointTrajectoryAction"] == [
+        "bc4f9b743838566551c0390c65f1a248",
+        "control_msgs/FollowJointTrajectoryAction",
+    ]
     assert got["FollowJointTrajectoryResult"][0] == "493383b18409bfb604b4e26c676401d2"
 
 
 @needs_ros
 def test_no_master_exits_1_naming_ros_master_uri(tmp_path, rig):
-    env = dict(os.environ, PYTHONPATH=str(ROOT), ROS_MASTER_URI=f"http://127.0.0.1:{free_port()}",
-               ROS_HOME=str(tmp_path))
-    out = subprocess.run([sys.executable, "-m", "services.robot_ros", "--rig", rig, "--listen",
-                          f"tcp/127.0.0.1:{free_port()}"], cwd=ROOT, capture_output=True, text=True, timeout=60, env=env)
+    env = dict(
+        os.environ, PYTHONPATH=str(ROOT), ROS_MASTER_URI=f"http://127.0.0.1:{free_port()}", ROS_HOME=str(tmp_path)
+    )
+    out = subprocess.run(
+        [sys.executable, "-m", "services.robot_ros", "--rig", rig, "--listen", f"tcp/127.0.0.1:{free_port()}"],
+        cwd=ROOT,
+        capture_output=True,
+        text=True,
+        timeout=60,
+        env=env,
+    )
     assert out.returncode == 1, out.stderr
     assert "no ROS master at ROS_MASTER_URI=" in out.stderr
 
@@ -143,8 +180,12 @@ def test_trials_of_the_simulated_operator_run_through_ros_to_a_grasp(tmp_path, r
     scene = load_scene()
     with RosRig(tmp_path, rig) as ros:
         ros.bridge("--reset-motion", reset_motion)
-        with RigProcesses(rig=rig, join=ros.endpoint, services=("inference", "arbiter", "input"),
-                          extra={"input": ["--seed", "1"]}) as procs, _study(ros) as node:
+        with (
+            RigProcesses(
+                rig=rig, join=ros.endpoint, services=("inference", "arbiter", "input"), extra={"input": ["--seed", "1"]}
+            ) as procs,
+            _study(ros) as node,
+        ):
             events: list[GraspEvent] = []
             states: list[RobotState] = []
             node.subscribe(Topic.GRASP_EVENT, events.append)
@@ -235,8 +276,11 @@ def _first_zero_after(path, t: float, timeout: float = 5.0) -> float | None:
 
 
 def _moving(path, after: float) -> bool:
-    return wait_for(lambda: sum(1 for r in read_twists(path)[-20:] if r["t"] > after and any(r["twist"])) >= 10,
-                    timeout=30.0, every=0.05)
+    return wait_for(
+        lambda: sum(1 for r in read_twists(path)[-20:] if r["t"] > after and any(r["twist"])) >= 10,
+        timeout=30.0,
+        every=0.05,
+    )
 
 
 def _late_moving(path, t: float) -> list[dict]:
@@ -320,8 +364,9 @@ def test_objects_follow_the_labs_tracking_when_it_publishes_them(tmp_path, rig):
         with _study(ros) as node:
             states: list[RobotState] = []
             node.subscribe(Topic.ROBOT_STATE, states.append)
-            assert wait_for(lambda: states and states[-1].object_poses["C"].position != scene.objects[2].pose.position,
-                            timeout=10.0)
+            assert wait_for(
+                lambda: states and states[-1].object_poses["C"].position != scene.objects[2].pose.position, timeout=10.0
+            )
             last = states[-1]
         assert ros.stop("bridge") == 0
     assert scene.objects[2].id == "C"
@@ -344,8 +389,12 @@ def test_a_bridge_killed_mid_trial_is_a_rig_fault_and_the_trial_runs_again(tmp_p
     scene = load_scene()
     with RosRig(tmp_path, rig) as ros:
         ros.bridge()
-        with RigProcesses(rig=rig, join=ros.endpoint, services=("inference", "arbiter", "input"),
-                          extra={"input": ["--seed", "2"]}) as procs, _study(ros) as node:
+        with (
+            RigProcesses(
+                rig=rig, join=ros.endpoint, services=("inference", "arbiter", "input"), extra={"input": ["--seed", "2"]}
+            ) as procs,
+            _study(ros) as node,
+        ):
             orch = Orchestrator(node, scene, max_attempt_s=60.0, ack_timeout_s=30.0)
             orch.wait_ready(60.0)
             result: list = []
@@ -363,4 +412,3 @@ def test_a_bridge_killed_mid_trial_is_a_rig_fault_and_the_trial_runs_again(tmp_p
     assert "study context after" in ros.log("bridge")
     assert all(c == 0 for c in codes.values()), codes
     assert twist_violations(read_twists(ros.twist_log), scene, SimConfig()) == []
-

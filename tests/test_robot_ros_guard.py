@@ -39,14 +39,22 @@ def _guard() -> TwistGuard:
 
 def _follow(arm: MeasuredArm, twist) -> None:  # type: ignore[no-untyped-def]
     """One 10 ms controller period of ``twist`` (the stand-in Fetch's motion)."""
-    dq = limited_joint_velocity(arm.jacobian(), np.array(twist), arm.angles, DT, SIM.ik_damping,
-                                SIM.ik_singular_threshold)
+    dq = limited_joint_velocity(
+        arm.jacobian(), np.array(twist), arm.angles, DT, SIM.ik_damping, SIM.ik_singular_threshold
+    )
     arm.update(to_angles(arm.model, clamp_configuration(arm.model, pin.integrate(arm.model, arm.q, dq * DT))))
 
 
-@pytest.mark.parametrize("twist", [
-    (math.nan, 0, 0, 0, 0, 0), (0, 0, 0, 0, math.inf, 0), (0, 0, 0), ("fast", 0, 0, 0, 0, 0), None,
-])
+@pytest.mark.parametrize(
+    "twist",
+    [
+        (math.nan, 0, 0, 0, 0, 0),
+        (0, 0, 0, 0, math.inf, 0),
+        (0, 0, 0),
+        ("fast", 0, 0, 0, 0, 0),
+        None,
+    ],
+)
 def test_non_finite_or_malformed_twists_are_refused(twist):
     verdict = _guard().check(_arm(), twist)
     assert verdict.rejected and verdict.twist == ZERO
@@ -63,13 +71,16 @@ def test_huge_twists_are_scaled_into_the_speed_limits_direction_kept(twist):
     assert np.allclose(v / np.abs(v).max(), unit / np.abs(unit).max())
 
 
-@pytest.mark.parametrize("twist", [
-    (0.0, 0.0, -1.0, 0.0, 0.0, 0.0),  # straight down onto the table
-    (0.3, 0.1, -1.0, 0.0, 0.0, 0.6),  # down, forward and turning
-    (-0.2, 0.0, -1.0, 0.5, 0.0, 0.0),  # down in front of the table, rolling
-    (0.0, 1.0, 0.0, 0.0, 0.0, 0.0),  # out of the workspace's side
-    (0.0, 0.0, 1.0, 0.0, 0.0, 0.0),  # up, out of its top
-])
+@pytest.mark.parametrize(
+    "twist",
+    [
+        (0.0, 0.0, -1.0, 0.0, 0.0, 0.0),  # straight down onto the table
+        (0.3, 0.1, -1.0, 0.0, 0.0, 0.6),  # down, forward and turning
+        (-0.2, 0.0, -1.0, 0.5, 0.0, 0.0),  # down in front of the table, rolling
+        (0.0, 1.0, 0.0, 0.0, 0.0, 0.0),  # out of the workspace's side
+        (0.0, 0.0, 1.0, 0.0, 0.0, 0.0),  # up, out of its top
+    ],
+)
 def test_pressing_into_the_table_or_out_of_the_workspace_never_crosses(twist):
     """4 s of full speed into a boundary: no body point ever inside the table's margin or out of
     the workspace box (robot_sim's limits), and the guard cut the twist to hold it there."""

@@ -69,8 +69,7 @@ def test_a_command_stamped_ahead_of_sim_time_is_not_followed(sim):
     assert (sim.clock_mismatch_ticks, sim.stale_ticks) == (1, 0)
 
 
-@pytest.mark.parametrize("twist", [
-    (math.nan, 0, 0, 0, 0, 0), (0, 0, 0, 0, math.inf, 0), (0, -math.inf, 0, 0, 0, 0)])
+@pytest.mark.parametrize("twist", [(math.nan, 0, 0, 0, 0, 0), (0, 0, 0, 0, math.inf, 0), (0, -math.inf, 0, 0, 0, 0)])
 def test_non_finite_commands_are_rejected_and_counted(sim, twist):
     before = sim.state.gripper_pose
     cmd = RobotCommand(twist=twist, gripper="close", stamp_ns=sim.time_ns, seq=1)
@@ -83,8 +82,10 @@ def test_non_finite_commands_are_rejected_and_counted(sim, twist):
     assert sim.rejected_commands == 2
 
 
-@pytest.mark.parametrize("twist", [
-    (1e300, 0, 0, 0, 0, 0), (0.8, 0.8, 0, 0, 0, 0), (0, 0, 0, 2.0, 2.0, 2.0), (-1.7e308, 1e-300, 0, 0, 0, 1e308)])
+@pytest.mark.parametrize(
+    "twist",
+    [(1e300, 0, 0, 0, 0, 0), (0.8, 0.8, 0, 0, 0, 0), (0, 0, 0, 2.0, 2.0, 2.0), (-1.7e308, 1e-300, 0, 0, 0, 1e308)],
+)
 def test_too_fast_commands_are_scaled_into_the_speed_limits_and_counted(sim, twist):
     cmd = RobotCommand(twist=twist, stamp_ns=sim.time_ns, seq=1)
     applied = np.array(sim.step(cmd).state.applied_twist)
@@ -94,8 +95,9 @@ def test_too_fast_commands_are_scaled_into_the_speed_limits_and_counted(sim, twi
     big = np.array(twist) / np.max(np.abs(twist))
     assert applied @ big / (np.linalg.norm(applied) * np.linalg.norm(big)) == pytest.approx(1.0, abs=1e-6)  # direction
     # at a limit (a hair below it: the real motion over the tick is held to the limit too)
-    assert max(np.linalg.norm(applied[:3]) / c.max_linear_speed,
-               np.linalg.norm(applied[3:]) / c.max_angular_speed) == pytest.approx(1.0, abs=1e-2)
+    assert max(
+        np.linalg.norm(applied[:3]) / c.max_linear_speed, np.linalg.norm(applied[3:]) / c.max_angular_speed
+    ) == pytest.approx(1.0, abs=1e-2)
     assert (sim.speed_clipped_commands, sim.rejected_commands) == (1, 0)
     sim.step(cmd)  # the same command again counts once
     assert sim.speed_clipped_commands == 1

@@ -58,8 +58,9 @@ def test_a_foreign_sender_cannot_break_the_limits_or_spam_grasp_attempts(make_no
             k = len(states)
             states.append(state)
         if k < TICKS:
-            command = RobotCommand(twist=attack(k), gripper="close", stamp_ns=state.stamp_ns, seq=k + 1,
-                                   state_seq=state.seq)
+            command = RobotCommand(
+                twist=attack(k), gripper="close", stamp_ns=state.stamp_ns, seq=k + 1, state_seq=state.seq
+            )
             intruder.session.put(key, encode(command))  # raw bytes: no rig Publisher involved
 
     intruder.subscribe(Topic.GRASP_EVENT, events.append)

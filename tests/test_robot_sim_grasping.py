@@ -57,16 +57,20 @@ def test_closing_at_a_grasp_keypoint_grasps_that_object(driver):
     assert result.state.gripper_aperture == pytest.approx(0.08, abs=1e-4)  # the mug is 8 cm across the fingers
 
 
-@pytest.mark.parametrize("offset,rotation,success", [
-    ((0.0, 0.015, 0.0), 0.0, True),  # inside 2 cm
-    ((0.0, 0.0, -0.025), 0.0, False),  # 2.5 cm off
-    ((0.0, 0.0, 0.0), math.radians(12), True),  # inside 15 degrees
-    ((0.0, 0.0, 0.0), math.radians(20), False),  # 20 degrees off
-])
+@pytest.mark.parametrize(
+    "offset,rotation,success",
+    [
+        ((0.0, 0.015, 0.0), 0.0, True),  # inside 2 cm
+        ((0.0, 0.0, -0.025), 0.0, False),  # 2.5 cm off
+        ((0.0, 0.0, 0.0), math.radians(12), True),  # inside 15 degrees
+        ((0.0, 0.0, 0.0), math.radians(20), False),  # 20 degrees off
+    ],
+)
 def test_the_grasp_tolerances_are_2cm_and_15_degrees(driver, offset, rotation, success):
     target = grasp_pose("D", "front")
-    driver.place(pin.SE3(target.rotation @ pin.exp3(np.array([rotation, 0.0, 0.0])),
-                         target.translation + np.array(offset)))
+    driver.place(
+        pin.SE3(target.rotation @ pin.exp3(np.array([rotation, 0.0, 0.0])), target.translation + np.array(offset))
+    )
     [event] = driver.send(gripper="close").events
     assert event.outcome == ("success" if success else "failure")
     assert event.object == "D"

@@ -25,8 +25,15 @@ from hypothesis import strategies as st
 
 from common.messages import RobotCommand, RobotState
 from common.scene import load_scene
-from services.robot_sim.body import (ARM_POINT_COUNT, BODY_POINT_COUNT, CHAIN_LINKS, GRIPPER_SHAPE, gripper_boxes,
-                                     quat_to_matrix, state_body_points)
+from services.robot_sim.body import (
+    ARM_POINT_COUNT,
+    BODY_POINT_COUNT,
+    CHAIN_LINKS,
+    GRIPPER_SHAPE,
+    gripper_boxes,
+    quat_to_matrix,
+    state_body_points,
+)
 from services.robot_sim.config import SimConfig
 from services.robot_sim.ik import solve_pose
 from services.robot_sim.model import bounded_mask, lower_limits, to_angles, upper_limits, velocity_limits
@@ -43,8 +50,11 @@ def table_violations(points: np.ndarray, config: SimConfig = CONFIG) -> np.ndarr
     table = SCENE.table
     cx, cy, top = table.pose.position
     hx, hy = 0.5 * table.size[0] + config.table_margin, 0.5 * table.size[1] + config.table_margin
-    inside = ((np.abs(points[:, 0] - cx) < hx - TOL) & (np.abs(points[:, 1] - cy) < hy - TOL)
-              & (points[:, 2] < top + config.table_margin - TOL))
+    inside = (
+        (np.abs(points[:, 0] - cx) < hx - TOL)
+        & (np.abs(points[:, 1] - cy) < hy - TOL)
+        & (points[:, 2] < top + config.table_margin - TOL)
+    )
     return points[inside]
 
 
@@ -58,8 +68,9 @@ def rotation_angle(a: RobotState, b: RobotState) -> float:
     return float(np.linalg.norm(pin.log3(ra.T @ rb)))
 
 
-def check_tick(before: RobotState, after: RobotState, q_before: np.ndarray, sim: ArmSim,
-               config: SimConfig = CONFIG) -> None:
+def check_tick(
+    before: RobotState, after: RobotState, q_before: np.ndarray, sim: ArmSim, config: SimConfig = CONFIG
+) -> None:
     """Every limit, from the two states (and the configurations, for joint speeds)."""
     dt = sim.dt
     applied = np.array(after.applied_twist)
@@ -91,13 +102,26 @@ extreme = st.sampled_from([0.0, 1e300, -1e300, 1.7e308, -1.7e308, 1e12, -1e12, 5
 component = st.one_of(small, small, huge, extreme)
 twist = st.tuples(*[component] * 6)
 # Attacks of issue 9: straight down, down and sideways, down while turning.
-pushes = st.sampled_from([(0, 0, -1e12, 0, 0, 0), (0, 1e12, -1e12, 0, 0, 0), (1e9, -1e9, -1e9, 0, 0, 0),
-                          (0, 0, -1.0, 5.0, 0, 0), (0, 0, -0.2, 0, -1e6, 1e6), (-1e12, 0, 0, 0, 0, 0)])
+pushes = st.sampled_from(
+    [
+        (0, 0, -1e12, 0, 0, 0),
+        (0, 1e12, -1e12, 0, 0, 0),
+        (1e9, -1e9, -1e9, 0, 0, 0),
+        (0, 0, -1.0, 5.0, 0, 0),
+        (0, 0, -0.2, 0, -1e6, 1e6),
+        (-1e12, 0, 0, 0, 0, 0),
+    ]
+)
 gripper = st.sampled_from(["none", "none", "close", "open"])
 # Arbitrary twists held a few ticks; pushes held long enough to reach a boundary (0.2-0.8 s).
-steps = st.lists(st.one_of(st.tuples(twist, gripper, st.integers(min_value=1, max_value=6)),
-                           st.tuples(pushes, gripper, st.integers(min_value=20, max_value=80))),
-                 min_size=1, max_size=20)
+steps = st.lists(
+    st.one_of(
+        st.tuples(twist, gripper, st.integers(min_value=1, max_value=6)),
+        st.tuples(pushes, gripper, st.integers(min_value=20, max_value=80)),
+    ),
+    min_size=1,
+    max_size=20,
+)
 fractions = st.lists(st.floats(min_value=0.0, max_value=1.0), min_size=7, max_size=7)
 
 
@@ -117,8 +141,9 @@ def drive(sim: ArmSim, plan, config: SimConfig = CONFIG, record: bool = False) -
         seq += 1
         for _ in range(hold):  # re-stamped every tick, like a sender answering each state
             q_before = sim.q
-            after = sim.step(RobotCommand(twist=tuple(float(v) for v in tw), gripper=grip,
-                                          stamp_ns=sim.time_ns, seq=seq)).state
+            after = sim.step(
+                RobotCommand(twist=tuple(float(v) for v in tw), gripper=grip, stamp_ns=sim.time_ns, seq=seq)
+            ).state
             check_tick(before, after, q_before, sim, config)
             moved += any(after.dq)
             before = after
@@ -141,8 +166,10 @@ def test_no_command_breaks_the_speed_table_or_workspace_limits(start, plan):
 
 
 @settings(max_examples=40, deadline=None, suppress_health_check=[HealthCheck.too_slow])
-@given(walk=st.lists(st.tuples(*[st.floats(-0.18, 0.18)] * 3, *[st.floats(-0.9, 0.9)] * 3), min_size=5, max_size=40),
-       plan=steps)
+@given(
+    walk=st.lists(st.tuples(*[st.floats(-0.18, 0.18)] * 3, *[st.floats(-0.9, 0.9)] * 3), min_size=5, max_size=40),
+    plan=steps,
+)
 def test_the_limits_hold_from_poses_reached_by_a_random_walk(walk, plan):
     sim = shared_sim()
     sim.reset(1)
@@ -151,12 +178,18 @@ def test_the_limits_hold_from_poses_reached_by_a_random_walk(walk, plan):
 
 
 def test_the_limits_hold_with_a_tighter_custom_box_and_margin():
-    config = SimConfig(table_margin=0.05, workspace_min=(0.0, -0.3, 0.78), workspace_max=(1.0, 0.3, 1.3),
-                       max_linear_speed=0.5, max_angular_speed=2.0)
+    config = SimConfig(
+        table_margin=0.05,
+        workspace_min=(0.0, -0.3, 0.78),
+        workspace_max=(1.0, 0.3, 1.3),
+        max_linear_speed=0.5,
+        max_angular_speed=2.0,
+    )
     sim = ArmSim(SCENE, config)
     rng = np.random.default_rng(7)
-    plan = [(tuple(rng.normal(size=6) * 10.0 ** rng.uniform(-2, 6)), "close", int(rng.integers(1, 10)))
-            for _ in range(60)]
+    plan = [
+        (tuple(rng.normal(size=6) * 10.0 ** rng.uniform(-2, 6)), "close", int(rng.integers(1, 10))) for _ in range(60)
+    ]
     assert drive(sim, plan, config) > 50
     assert sim.motion_clipped_ticks > 0 and sim.speed_clipped_commands > 0
 

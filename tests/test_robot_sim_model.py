@@ -8,8 +8,7 @@ import numpy as np
 import pinocchio as pin
 import pytest
 
-from services.robot_sim.model import (ARM_JOINTS, ARM_LINKS, DEFAULT_TORSO_HEIGHT, fetch_model, from_angles,
-                                      to_angles)
+from services.robot_sim.model import ARM_JOINTS, ARM_LINKS, DEFAULT_TORSO_HEIGHT, fetch_model, from_angles, to_angles
 
 GRIPPER = "gripper_link"
 
@@ -23,8 +22,14 @@ def fk(model: pin.Model, angles: list[float], frame: str = GRIPPER) -> pin.SE3:
 def test_model_has_the_seven_arm_joints_in_order_with_the_tables_limits():
     model = fetch_model()
     assert list(model.names)[1:] == [
-        "shoulder_pan_joint", "shoulder_lift_joint", "upperarm_roll_joint", "elbow_flex_joint",
-        "forearm_roll_joint", "wrist_flex_joint", "wrist_roll_joint"]
+        "shoulder_pan_joint",
+        "shoulder_lift_joint",
+        "upperarm_roll_joint",
+        "elbow_flex_joint",
+        "forearm_roll_joint",
+        "wrist_flex_joint",
+        "wrist_roll_joint",
+    ]
     assert (model.nq, model.nv) == (10, 7)  # three continuous joints stored as (cos, sin)
     np.testing.assert_allclose(model.velocityLimit, [1.256, 1.454, 1.571, 1.521, 1.571, 2.268, 2.268])
     assert model.lowerPositionLimit[0] == -1.6056 and model.upperPositionLimit[1] == 1.518
@@ -49,8 +54,9 @@ def test_forward_kinematics_of_links_at_zero_by_hand():
     model = fetch_model(0.0)
     elbow = fk(model, [0.0] * 7, "elbow_flex_link").translation
     # torso x + shoulder_pan x + shoulder_lift x + upperarm_roll x + elbow_flex x
-    np.testing.assert_allclose(elbow, [-0.086875 + 0.119525 + 0.117 + 0.219 + 0.133, 0.0,
-                                       0.37743 + 0.34858 + 0.06], atol=1e-12)
+    np.testing.assert_allclose(
+        elbow, [-0.086875 + 0.119525 + 0.117 + 0.219 + 0.133, 0.0, 0.37743 + 0.34858 + 0.06], atol=1e-12
+    )
 
 
 def test_forward_kinematics_with_pan_and_elbow_bent_by_hand():

@@ -63,8 +63,7 @@ def test_applied_twist_is_what_the_arm_did():
 
 def test_undamped_solve_is_exact_and_velocity_scaling_keeps_direction():
     sim = ArmSim(load_scene())
-    J = pin.computeFrameJacobian(sim.model, sim.data, sim.q, sim.gripper_frame,
-                                 pin.ReferenceFrame.LOCAL_WORLD_ALIGNED)
+    J = pin.computeFrameJacobian(sim.model, sim.data, sim.q, sim.gripper_frame, pin.ReferenceFrame.LOCAL_WORLD_ALIGNED)
     v = np.array([0.05, 0.0, -0.02, 0.0, 0.1, 0.0])
     np.testing.assert_allclose(J @ damped_solve(J, v, 0.05, 0.05), v, atol=1e-12)
     angles = np.array(sim.state.q)
@@ -80,8 +79,7 @@ def test_a_joint_at_its_limit_is_not_pushed_past_it_and_the_others_still_move():
     angles = np.array(sim.state.q)
     angles[3] = UPPER[3]  # elbow flex at its upper limit
     z0 = sim.set_joint_positions(angles).gripper_pose.position[2]
-    J = pin.computeFrameJacobian(sim.model, sim.data, sim.q, sim.gripper_frame,
-                                 pin.ReferenceFrame.LOCAL_WORLD_ALIGNED)
+    J = pin.computeFrameJacobian(sim.model, sim.data, sim.q, sim.gripper_frame, pin.ReferenceFrame.LOCAL_WORLD_ALIGNED)
     for sign in (1.0, -1.0):
         for axis in range(6):
             twist = np.zeros(6)
@@ -94,8 +92,11 @@ def test_a_joint_at_its_limit_is_not_pushed_past_it_and_the_others_still_move():
 
 
 finite = st.floats(min_value=-2.0, max_value=2.0, allow_nan=False)
-wild = st.one_of(finite, st.floats(allow_nan=True, allow_infinity=True),
-                 st.sampled_from([math.nan, math.inf, -math.inf, 1e300, -1e12, 5.0]))
+wild = st.one_of(
+    finite,
+    st.floats(allow_nan=True, allow_infinity=True),
+    st.sampled_from([math.nan, math.inf, -math.inf, 1e300, -1e12, 5.0]),
+)
 twists = st.lists(st.one_of(st.tuples(*[finite] * 6), st.tuples(*[wild] * 6)), min_size=1, max_size=40)
 fractions = st.lists(st.floats(min_value=0.0, max_value=1.0), min_size=7, max_size=7)
 
@@ -133,6 +134,7 @@ def test_huge_but_allowed_twists_are_scaled_into_the_velocity_limits():
 def _reference_joint_velocity(J, twist, angles, dt, damping, threshold, posture_gain):
     """limited_joint_velocity as numpy array code (its formulation before the per-joint loops
     moved to floats), the reference it must equal to the bit."""
+
     def damped(A, v):
         U, s, Vt = np.linalg.svd(A, full_matrices=False)
         s_min = s[-1]
@@ -175,8 +177,9 @@ def test_limited_joint_velocity_equals_its_numpy_formulation_to_the_bit():
         if k % 5 == 0:
             J[:, 3] = J[:, 2] * 0.999  # near a singularity: the damped branch
         twist = rng.normal(size=6) * rng.choice([0.01, 0.1, 1.0])
-        angles = np.where(BOUNDED, rng.uniform(np.where(BOUNDED, LOWER, 0), np.where(BOUNDED, UPPER, 0)),
-                          rng.uniform(-3, 3, 7))
+        angles = np.where(
+            BOUNDED, rng.uniform(np.where(BOUNDED, LOWER, 0), np.where(BOUNDED, UPPER, 0)), rng.uniform(-3, 3, 7)
+        )
         on_limit = BOUNDED & (rng.random(7) < 0.3)
         angles[on_limit] = np.where(rng.random(7) < 0.5, UPPER, LOWER)[on_limit]
         gain = float(rng.choice([0.0, 0.5]))

@@ -171,8 +171,13 @@ def test_lockstep_waits_for_the_answer_to_each_state_and_is_deterministic(make_n
         commands.put(RobotCommand(twist=(-0.1, 0, 0, 0, 0, 0), state_seq=state.seq - 1, stamp_ns=state.stamp_ns))
         twist = (0.04 * np.cos(k / 10), 0.04 * np.sin(k / 10), 0.0, 0.0, 0.0, 0.2 * np.sin(k / 7))
         gripper = "close" if k == 40 else "none"
-        sent.append(commands.put(RobotCommand(twist=tuple(float(v) for v in twist), gripper=gripper,
-                                              state_seq=state.seq, stamp_ns=state.stamp_ns)))
+        sent.append(
+            commands.put(
+                RobotCommand(
+                    twist=tuple(float(v) for v in twist), gripper=gripper, state_seq=state.seq, stamp_ns=state.stamp_ns
+                )
+            )
+        )
 
     rec.on_state = answer
     sim_node = SimNode(sim_side, ArmSim(SCENE, config))
@@ -205,8 +210,9 @@ def test_clipped_and_refused_input_is_logged_rate_limited_and_reported_by_get(ma
     sim_node = SimNode(sim_side, sim)
     caplog.set_level("WARNING", logger="sc.robot_sim")
     for k in range(30):  # too fast and down into the table, closing every tick
-        sim_node.step(RobotCommand(twist=(0.0, 0.0, -5.0, 0.0, 0.0, 0.0), gripper="close", stamp_ns=sim.time_ns,
-                                   seq=k + 1))
+        sim_node.step(
+            RobotCommand(twist=(0.0, 0.0, -5.0, 0.0, 0.0, 0.0), gripper="close", stamp_ns=sim.time_ns, seq=k + 1)
+        )
         sim_node._warn_counters()
     sim.motion_clipped_ticks += 1  # and whatever else grows: within 5 s, not logged again
     sim_node._warn_counters()

@@ -26,8 +26,18 @@ def test_the_service_publishes_states_and_exits_0_within_2s_of_sigterm(make_node
     states: list[RobotState] = []
     observer.subscribe(Topic.ROBOT_STATE, states.append)
     alive = observer.watch_alive()
-    with spawned("services.robot_sim", "--rig", rig, "--connect", endpoint, "--listen", "tcp/127.0.0.1:0",
-                 "--log-level", "WARNING", *mode) as proc:
+    with spawned(
+        "services.robot_sim",
+        "--rig",
+        rig,
+        "--connect",
+        endpoint,
+        "--listen",
+        "tcp/127.0.0.1:0",
+        "--log-level",
+        "WARNING",
+        *mode,
+    ) as proc:
         up = wait_for(lambda: "robot_sim" in alive and len(states) >= 3, timeout=15)
         assert up, f"no states from the service (exit code {proc.poll()})"
         assert [s.tick for s in states[:2]] == sorted(s.tick for s in states[:2])
@@ -37,16 +47,19 @@ def test_the_service_publishes_states_and_exits_0_within_2s_of_sigterm(make_node
     assert wait_for(lambda: "robot_sim" not in alive, timeout=5)  # its liveliness token went with it
 
 
-@pytest.mark.parametrize("service", [["services.robot_sim"], ["services.input", "--source", "simulated"]],
-                         ids=["robot_sim", "input"])
-def test_a_restarted_service_waiting_for_the_study_context_exits_0_soon_after_sigterm(rig, endpoint, monkeypatch,
-                                                                                    service):
+@pytest.mark.parametrize(
+    "service", [["services.robot_sim"], ["services.input", "--source", "simulated"]], ids=["robot_sim", "input"]
+)
+def test_a_restarted_service_waiting_for_the_study_context_exits_0_soon_after_sigterm(
+    rig, endpoint, monkeypatch, service
+):
     """Restarted by the launcher (SC_RECOVER_S set), a service asks for the running study's
     context before it acts; with no study on the rig it would wait the whole 20 s. A SIGTERM
     during that wait ends it within 2 s, cleanly (common.runtime.SHUTDOWN)."""
     monkeypatch.setenv("SC_RECOVER_S", "20")
-    with spawned(*service, "--rig", rig, "--connect", endpoint, "--listen", "tcp/127.0.0.1:0",
-                 "--log-level", "WARNING") as proc:
+    with spawned(
+        *service, "--rig", rig, "--connect", endpoint, "--listen", "tcp/127.0.0.1:0", "--log-level", "WARNING"
+    ) as proc:
         time.sleep(4.0)  # started, signal handlers installed, waiting for the context
         assert proc.poll() is None
         rc, elapsed = _sigterm(proc)

@@ -54,13 +54,16 @@ def test_help_lists_its_flags():
         assert flag in out
 
 
-@pytest.mark.parametrize("argv,expected", [
-    (["--listen", "127.0.0.1:7447"], "--listen: '127.0.0.1:7447' is not a zenoh endpoint"),
-    (["--listen", "tcp/127.0.0.1:port"], "--listen: 'tcp/127.0.0.1:port' needs an address HOST:PORT"),
-    (["--connect", "tcp/127.0.0.1:99999"], "--connect: 'tcp/127.0.0.1:99999' needs an address"),
-    (["--config", "/nonexistent/router.json5"], "--config: file '/nonexistent/router.json5' does not exist"),
-    (["--rig", "a/b"], "--rig: 'a/b' must be letters"),
-])
+@pytest.mark.parametrize(
+    "argv,expected",
+    [
+        (["--listen", "127.0.0.1:7447"], "--listen: '127.0.0.1:7447' is not a zenoh endpoint"),
+        (["--listen", "tcp/127.0.0.1:port"], "--listen: 'tcp/127.0.0.1:port' needs an address HOST:PORT"),
+        (["--connect", "tcp/127.0.0.1:99999"], "--connect: 'tcp/127.0.0.1:99999' needs an address"),
+        (["--config", "/nonexistent/router.json5"], "--config: file '/nonexistent/router.json5' does not exist"),
+        (["--rig", "a/b"], "--rig: 'a/b' must be letters"),
+    ],
+)
 def test_bad_flags_exit_2_naming_the_flag(argv, expected):
     with spawned("services.router", *argv) as proc:
         _, err = proc.communicate(timeout=30)
@@ -154,8 +157,16 @@ def test_rig_processes_with_the_router_as_hub_run_a_trial_and_survive_robot_sims
             sim.send_signal(signal.SIGTERM)
             assert sim.wait(timeout=5.0) == 0
             assert wait_for(lambda: "robot_sim" not in orch.alive, timeout=5.0)
-            with spawned("services.robot_sim", "--rig", rig, "--lockstep", "--connect", procs.endpoint,
-                         "--listen", "tcp/127.0.0.1:0") as again:
+            with spawned(
+                "services.robot_sim",
+                "--rig",
+                rig,
+                "--lockstep",
+                "--connect",
+                procs.endpoint,
+                "--listen",
+                "tcp/127.0.0.1:0",
+            ) as again:
                 orch.wait_ready(60.0)
                 second = orch.run_trial("C", 0.99, seed=1)
                 assert second.success, second

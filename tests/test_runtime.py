@@ -75,7 +75,7 @@ def test_a_log_line_is_cut_to_its_bound_and_says_so():
     lines = text.splitlines()
     assert all(len(line.encode()) <= MAX_LOG_LINE for line in lines)
     assert lines[0].startswith("WARNING bad payload: éé") and "bytes cut]" in lines[0]
-    record = text[text.index("ERROR handler failed"):text.index("WARNING short")]
+    record = text[text.index("ERROR handler failed") : text.index("WARNING short")]
     assert "Traceback" in record and "bytes cut]" in record and len(record.encode()) <= MAX_LOG_LINE + 1
     assert record.rstrip().endswith("ValueError: end of story")  # the exception itself is kept
     assert lines[-1] == "WARNING short and whole"

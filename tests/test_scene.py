@@ -37,16 +37,24 @@ def _mutate(pattern: str, repl: str, count: int = 1) -> str:
     return out
 
 
-@pytest.mark.parametrize("text,field", [
-    (_mutate(r'size = \[0\.6, 1\.2, 0\.04\]', 'size = [0.6, "wide", 0.04]'), r"\$\.table\.size\[1\]"),
-    (_mutate(r'label = "approach"', 'label = "wave"'), r"\$\.objects\[0\]\.grasps\[0\]\.keypoints\[0\]\.label"),
-    (_mutate(r'id = "B"', 'id = "A"'), r"\$\.objects\[1\]\.id"),
-    (_mutate(r'start_pose = \[\[[^]]*\], \[[^]]*\]\]', 'start_pose = [[0.55, 0.0, 1.0], [0.0, 0.0, 0.0, 2.0]]'),
-     r"\$\.start_pose: orientation has norm"),
-    (_mutate(r'start_pose = \[\[[^]]*\]', 'start_pose = [[55.0, 0.0, 1.0]'), r"\$\.start_pose: position"),
-    (TEXT.replace('label = "grasp"', 'label = "pre-grasp"', 1), r"\$\.objects\[0\]\.grasps\[0\]\.keypoints\[2\]\.label"),
-    ("name = 'x'\n", r"missing required field `table`"),
-])
+@pytest.mark.parametrize(
+    "text,field",
+    [
+        (_mutate(r"size = \[0\.6, 1\.2, 0\.04\]", 'size = [0.6, "wide", 0.04]'), r"\$\.table\.size\[1\]"),
+        (_mutate(r'label = "approach"', 'label = "wave"'), r"\$\.objects\[0\]\.grasps\[0\]\.keypoints\[0\]\.label"),
+        (_mutate(r'id = "B"', 'id = "A"'), r"\$\.objects\[1\]\.id"),
+        (
+            _mutate(r"start_pose = \[\[[^]]*\], \[[^]]*\]\]", "start_pose = [[0.55, 0.0, 1.0], [0.0, 0.0, 0.0, 2.0]]"),
+            r"\$\.start_pose: orientation has norm",
+        ),
+        (_mutate(r"start_pose = \[\[[^]]*\]", "start_pose = [[55.0, 0.0, 1.0]"), r"\$\.start_pose: position"),
+        (
+            TEXT.replace('label = "grasp"', 'label = "pre-grasp"', 1),
+            r"\$\.objects\[0\]\.grasps\[0\]\.keypoints\[2\]\.label",
+        ),
+        ("name = 'x'\n", r"missing required field `table`"),
+    ],
+)
 def test_invalid_scene_names_the_field(text, field):
     with pytest.raises(SceneError, match=field):
         parse_scene(text)
@@ -54,7 +62,7 @@ def test_invalid_scene_names_the_field(text, field):
 
 def test_too_many_keypoints_names_the_count_and_range():
     block = '[[objects.grasps.keypoints]]\nlabel = "approach"\npose = [[0.5, 0.0, 0.9], [0.0, 0.0, 0.0, 1.0]]\n'
-    header = '[[objects.grasps.keypoints]]\n'
+    header = "[[objects.grasps.keypoints]]\n"
     text = TEXT.replace(header, block + header, 1)
     with pytest.raises(SceneError, match=r"\$\.objects\[0\]\.grasps\[0\]\.keypoints: 4 keypoints, allowed 2-3"):
         parse_scene(text)

@@ -104,6 +104,7 @@ def _opens(secured: Secured, config: Path) -> bool:
 
 # --- the files ---------------------------------------------------------------------------------
 
+
 def test_the_command_writes_the_certificates_configs_and_passwords_owner_only(secured, tmp_path):
     out, layout = secured.out, secured.layout
     mode = lambda p: stat.S_IMODE(p.stat().st_mode)  # noqa: E731
@@ -136,24 +137,29 @@ def test_the_command_writes_the_certificates_configs_and_passwords_owner_only(se
 
 
 def test_the_cli_writes_a_network_and_exits_2_naming_bad_flags(tmp_path):
-    with spawned("services.router.secure", "--rig", "lab", "--out", str(tmp_path / "net"), "--host", "10.0.0.2",
-                 "--port", "7450") as proc:
+    with spawned(
+        "services.router.secure", "--rig", "lab", "--out", str(tmp_path / "net"), "--host", "10.0.0.2", "--port", "7450"
+    ) as proc:
         out, err = (b.decode() for b in proc.communicate(timeout=60))
     assert proc.returncode == 0, err
     assert "python -m services.arbiter --rig lab --config" in out and "tls/10.0.0.2:7450" in out
     server = x509.load_pem_x509_certificate((tmp_path / "net" / "tls" / "server.crt").read_bytes())
     san = server.extensions.get_extension_for_class(x509.SubjectAlternativeName).value
     assert "10.0.0.2" in {str(ip) for ip in san.get_values_for_type(x509.IPAddress)}
-    for argv, expected in ((["--rig", "a/b"], "rig: 'a/b'"), (["--rig", "lab", "--port", "0"], "--port: 0"),
-                           (["--rig", "lab", "--listen", "tcp/0.0.0.0:7447"], "--listen: 'tcp/0.0.0.0:7447' must be a tls/"),
-                           (["--rig", "lab", "--host", "h:7447"], "--host: 'h:7447'"),
-                           (["--rig", "lab"], "--out: ")):  # the folder just written: --force needed
+    for argv, expected in (
+        (["--rig", "a/b"], "rig: 'a/b'"),
+        (["--rig", "lab", "--port", "0"], "--port: 0"),
+        (["--rig", "lab", "--listen", "tcp/0.0.0.0:7447"], "--listen: 'tcp/0.0.0.0:7447' must be a tls/"),
+        (["--rig", "lab", "--host", "h:7447"], "--host: 'h:7447'"),
+        (["--rig", "lab"], "--out: "),
+    ):  # the folder just written: --force needed
         with spawned("services.router.secure", "--out", str(tmp_path / "net"), *argv) as proc:
             _, err = proc.communicate(timeout=60)
         assert proc.returncode == 2 and expected.encode() in err and b"Traceback" not in err, (argv, err)
 
 
 # --- authentication ----------------------------------------------------------------------------
+
 
 def test_a_wrong_password_unknown_user_no_credentials_or_plain_tcp_cannot_connect(secured, tmp_path):
     assert _opens(secured, secured.layout.clients[VIEWER])
@@ -166,8 +172,9 @@ def test_a_wrong_password_unknown_user_no_credentials_or_plain_tcp_cannot_connec
         conf["transport"]["auth"]["usrpwd"]["user"] = "intruder"
 
     def other_accounts_password(conf):  # the viewer's own name with the arbiter's password
-        arbiter = json.loads(zenoh.Config.from_file(str(secured.layout.clients["arbiter"])).get_json(
-            "transport/auth/usrpwd/password"))
+        arbiter = json.loads(
+            zenoh.Config.from_file(str(secured.layout.clients["arbiter"])).get_json("transport/auth/usrpwd/password")
+        )
         conf["transport"]["auth"]["usrpwd"]["password"] = arbiter
 
     def anonymous(conf):
@@ -192,7 +199,9 @@ def test_a_service_with_a_wrong_password_exits_2_and_with_its_own_file_joins(sec
         assert b"connect: no zenoh session with ['tls/127.0.0.1:" in err and b"Traceback" not in err, err
         assert "inference" not in alive
         # The generated file as it is: the service joins (client mode from the file, no other flag).
-        with spawned("services.inference", "--rig", secured.rig, "--config", str(secured.layout.clients["inference"])) as proc:
+        with spawned(
+            "services.inference", "--rig", secured.rig, "--config", str(secured.layout.clients["inference"])
+        ) as proc:
             assert wait_for(lambda: "inference" in alive or proc.poll() is not None, timeout=30.0)
             assert proc.poll() is None, proc.stderr.read().decode()
             proc.send_signal(signal.SIGTERM)
@@ -200,6 +209,7 @@ def test_a_service_with_a_wrong_password_exits_2_and_with_its_own_file_joins(sec
 
 
 # --- the access-control list -------------------------------------------------------------------
+
 
 class Intruder:
     """An account that answers every RobotState with a fast RobotCommand (and a close) on
@@ -217,8 +227,13 @@ class Intruder:
 
     def put(self, state: RobotState) -> None:
         self.sent += 1
-        command = RobotCommand(twist=(0.0, 0.15, -0.15, 0.0, 0.0, 0.8), gripper="close", seq=self.sent,
-                               stamp_ns=state.stamp_ns, state_seq=state.seq)
+        command = RobotCommand(
+            twist=(0.0, 0.15, -0.15, 0.0, 0.0, 0.8),
+            gripper="close",
+            seq=self.sent,
+            stamp_ns=state.stamp_ns,
+            state_seq=state.seq,
+        )
         for key in self.keys:
             self.node.session.put(key, encode(command))
 
@@ -241,8 +256,9 @@ def test_no_account_but_the_arbiters_moves_the_arm(secured):
         observer.subscribe(Topic.ROBOT_STATE, newest.append)
         assert wait_for(lambda: len(newest) > 5, timeout=10.0)
         # Everyone else: every service's account (robot_sim's own, from a second session) and the viewer.
-        intruders = [Intruder(stack.enter_context(Node(a, secured.opts(a))), secured.rig)
-                     for a in ACCOUNTS if a != "arbiter"]
+        intruders = [
+            Intruder(stack.enter_context(Node(a, secured.opts(a))), secured.rig) for a in ACCOUNTS if a != "arbiter"
+        ]
         viewer = next(i for i in intruders if i.node.name == VIEWER)
         before = newest[-1]
         for i in intruders:
@@ -275,8 +291,10 @@ def test_only_the_study_runner_resets_or_sets_alpha_and_nobody_poses_as_robot_si
         sim_node = SimNode(secured.node(stack, "robot_sim"), sim)
         arbiter_node = ArbiterNode(secured.node(stack, "arbiter"), Arbiter(SCENE))
         stop = threading.Event()
-        loops = [threading.Thread(target=sim_node.run, args=(stop,), daemon=True),
-                 threading.Thread(target=arbiter_node.serve, args=(stop,), daemon=True)]
+        loops = [
+            threading.Thread(target=sim_node.run, args=(stop,), daemon=True),
+            threading.Thread(target=arbiter_node.serve, args=(stop,), daemon=True),
+        ]
         for t in loops:
             t.start()
             stack.callback(t.join, 5.0)
@@ -286,10 +304,16 @@ def test_only_the_study_runner_resets_or_sets_alpha_and_nobody_poses_as_robot_si
         assert wait_for(lambda: {"robot_sim", "arbiter"} <= alive.snapshot(), timeout=10.0)
         others = {a: stack.enter_context(Node(a, secured.opts(a))) for a in ACCOUNTS if a != "study"}
         for account, node in others.items():
-            assert node.get(Topic.SIM_CONTROL, ControlReply, ControlRequest(command="reset", trial_id=77),
-                            timeout=0.5) == [], account
-            assert node.get(Topic.ARBITER_CONTROL, ControlReply, ControlRequest(command="set_alpha", alpha=0.9),
-                            timeout=0.5) == [], account
+            assert (
+                node.get(Topic.SIM_CONTROL, ControlReply, ControlRequest(command="reset", trial_id=77), timeout=0.5)
+                == []
+            ), account
+            assert (
+                node.get(
+                    Topic.ARBITER_CONTROL, ControlReply, ControlRequest(command="set_alpha", alpha=0.9), timeout=0.5
+                )
+                == []
+            ), account
         assert arbiter_node.arbiter.alpha == 0.0 and sim_node.sim.trial_id == 0
         [reply] = study.get(Topic.ARBITER_CONTROL, ControlReply, ControlRequest(command="set_alpha", alpha=0.5))
         assert reply.ok and arbiter_node.arbiter.alpha == 0.5
@@ -331,7 +355,8 @@ def test_each_account_registers_its_own_sessions_and_none_registers_as_another(s
         assert wait_for(lambda: senders.registered("input") == {str(user.session.zid())}, timeout=5.0)
         impostor = secured.node(stack, "arbiter")
         token = impostor.session.liveliness().declare_token(
-            keys.sender_key(secured.rig, "input", str(impostor.session.zid())))
+            keys.sender_key(secured.rig, "input", str(impostor.session.zid()))
+        )
         stack.callback(token.undeclare)
         impostor.announce()
         assert wait_for(lambda: senders.registered("arbiter") == {str(impostor.session.zid())}, timeout=5.0)
@@ -365,16 +390,23 @@ def test_a_secured_rig_runs_a_trial_and_the_viewer_gets_the_holograms_and_nothin
             def on_sample(sample: zenoh.Sample) -> None:
                 with lock:
                     seen[who].append(str(sample.key_expr))
+
             return on_sample
 
         viewer = stack.enter_context(zenoh.open(zenoh_config(secured.opts(VIEWER))))
-        for key in (keys.rig_wildcard(rig), keys.key(rig, Topic.ROBOT_STATE), keys.key(rig, Topic.USER_COMMAND),
-                    f"sc/{rig}/viz/**"):
+        for key in (
+            keys.rig_wildcard(rig),
+            keys.key(rig, Topic.ROBOT_STATE),
+            keys.key(rig, Topic.USER_COMMAND),
+            f"sc/{rig}/viz/**",
+        ):
             stack.callback(viewer.declare_subscriber(key, collect("viewer")).undeclare)
         holograms: list[HologramScene] = []
-        stack.callback(viewer.declare_subscriber(keys.key(rig, Topic.HOLOGRAMS),
-                                                 lambda s: holograms.append(decode(s.payload.to_bytes(), HologramScene))
-                                                 ).undeclare)
+        stack.callback(
+            viewer.declare_subscriber(
+                keys.key(rig, Topic.HOLOGRAMS), lambda s: holograms.append(decode(s.payload.to_bytes(), HologramScene))
+            ).undeclare
+        )
         recorder = secured.node(stack, "recorder")
         recorder.session.declare_subscriber(keys.rig_wildcard(rig), collect("recorder"))
         recorded: list[HologramScene] = []

@@ -28,8 +28,21 @@ def test_defaults_are_peer_default_rig_and_multicast_off():
 
 
 def test_flags_set_mode_endpoints_and_rig():
-    opts = parse(["--rig", "lab2", "--mode", "client", "--connect", "tcp/10.0.0.5:7447",
-                  "--connect", "tcp/10.0.0.6:7447", "--listen", "tcp/127.0.0.1:7500", "--multicast"])
+    opts = parse(
+        [
+            "--rig",
+            "lab2",
+            "--mode",
+            "client",
+            "--connect",
+            "tcp/10.0.0.5:7447",
+            "--connect",
+            "tcp/10.0.0.6:7447",
+            "--listen",
+            "tcp/127.0.0.1:7500",
+            "--multicast",
+        ]
+    )
     assert opts.rig == "lab2"
     assert cfg(opts, "mode") == "client"
     assert cfg(opts, "connect/endpoints") == ["tcp/10.0.0.5:7447", "tcp/10.0.0.6:7447"]
@@ -38,31 +51,43 @@ def test_flags_set_mode_endpoints_and_rig():
 
 
 def test_environment_variables_apply_and_flags_win():
-    env = {"SC_RIG": "envrig", "SC_MODE": "router", "SC_CONNECT": "tcp/127.0.0.1:1, tcp/127.0.0.1:2",
-           "SC_MULTICAST": "1"}
+    env = {
+        "SC_RIG": "envrig",
+        "SC_MODE": "router",
+        "SC_CONNECT": "tcp/127.0.0.1:1, tcp/127.0.0.1:2",
+        "SC_MULTICAST": "1",
+    }
     opts = parse([], env)
-    assert (opts.rig, opts.mode, opts.connect, opts.multicast) == \
-        ("envrig", "router", ("tcp/127.0.0.1:1", "tcp/127.0.0.1:2"), True)
+    assert (opts.rig, opts.mode, opts.connect, opts.multicast) == (
+        "envrig",
+        "router",
+        ("tcp/127.0.0.1:1", "tcp/127.0.0.1:2"),
+        True,
+    )
     assert parse(["--rig", "flag", "--mode", "peer"], env).rig == "flag"
     assert parse(["--mode", "peer"], env).mode == "peer"
 
 
 def test_config_file_is_loaded_and_flags_apply_on_top(tmp_path):
     f = tmp_path / "zenoh.json5"
-    f.write_text('{ mode: "client", connect: { endpoints: ["tcp/127.0.0.1:9"] }, '
-                 'transport: { unicast: { max_sessions: 77 } } }')
+    f.write_text(
+        '{ mode: "client", connect: { endpoints: ["tcp/127.0.0.1:9"] }, transport: { unicast: { max_sessions: 77 } } }'
+    )
     opts = parse(["--config", str(f), "--mode", "peer"])
     assert cfg(opts, "mode") == "peer"
     assert cfg(opts, "connect/endpoints") == ["tcp/127.0.0.1:9"]
     assert cfg(opts, "transport/unicast/max_sessions") == 77
 
 
-@pytest.mark.parametrize("kwargs,field", [
-    ({"rig": "has/slash"}, "rig"),
-    ({"mode": "broker"}, "mode"),
-    ({"connect": ("127.0.0.1:7447",)}, "connect"),
-    ({"config_file": "/nonexistent/zenoh.json5"}, "config"),
-])
+@pytest.mark.parametrize(
+    "kwargs,field",
+    [
+        ({"rig": "has/slash"}, "rig"),
+        ({"mode": "broker"}, "mode"),
+        ({"connect": ("127.0.0.1:7447",)}, "connect"),
+        ({"config_file": "/nonexistent/zenoh.json5"}, "config"),
+    ],
+)
 def test_bad_options_name_the_field(kwargs, field):
     with pytest.raises(ValueError, match=field):
         zenoh_config(SessionOptions(**kwargs))

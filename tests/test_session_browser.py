@@ -36,9 +36,15 @@ class SessionCommand:
     would: its children die with it by the launcher's own arrangement), its output read by a thread."""
 
     def __init__(self, args: list[str]) -> None:
-        self.proc = subprocess.Popen([sys.executable, "-m", "rig", "session", *args], cwd=ROOT,
-                                     env=dict(os.environ, PYTHONPATH=str(ROOT)), stdout=subprocess.PIPE,
-                                     stderr=subprocess.STDOUT, stdin=subprocess.DEVNULL, text=True)
+        self.proc = subprocess.Popen(
+            [sys.executable, "-m", "rig", "session", *args],
+            cwd=ROOT,
+            env=dict(os.environ, PYTHONPATH=str(ROOT)),
+            stdout=subprocess.PIPE,
+            stderr=subprocess.STDOUT,
+            stdin=subprocess.DEVNULL,
+            text=True,
+        )
         self.lines: list[str] = []
         self._reader = threading.Thread(target=self._read, daemon=True)
         self._reader.start()
@@ -72,10 +78,30 @@ def _answer_survey(page) -> int:
 def test_a_whole_session_through_the_browser_with_a_crash_in_the_middle(rig, tmp_path):
     port, https = free_port(), free_port()
     out, state_dir = tmp_path / "out", tmp_path / "viz"
-    args = ["--participant", "2", "--source", "browser", "--study-seed", "3", "--out", str(out), "--practice", "60",
-            "--objects", "A,B",
-            "--rig", rig, "--port", str(port), "--viz-host", "127.0.0.1", "--https-port", str(https),
-            "--viz-state-dir", str(state_dir)]
+    args = [
+        "--participant",
+        "2",
+        "--source",
+        "browser",
+        "--study-seed",
+        "3",
+        "--out",
+        str(out),
+        "--practice",
+        "60",
+        "--objects",
+        "A,B",
+        "--rig",
+        rig,
+        "--port",
+        str(port),
+        "--viz-host",
+        "127.0.0.1",
+        "--https-port",
+        str(https),
+        "--viz-state-dir",
+        str(state_dir),
+    ]
     scene = load_scene()
     pilot = Pilot(scene, seed=11)
     statuses: list[SessionStatus] = []
@@ -84,8 +110,9 @@ def test_a_whole_session_through_the_browser_with_a_crash_in_the_middle(rig, tmp
     command = SessionCommand(args)
     commands = [command]
     try:
-        assert wait_for(lambda: command.value("experimenter console") or command.proc.poll() is not None,
-                        timeout=60.0), command.lines
+        assert wait_for(
+            lambda: command.value("experimenter console") or command.proc.poll() is not None, timeout=60.0
+        ), command.lines
         console_url = command.value("experimenter console")
         headset = command.value("headset")
         survey_url = command.value("survey screen")
@@ -100,8 +127,9 @@ def test_a_whole_session_through_the_browser_with_a_crash_in_the_middle(rig, tmp
 
             def open_console(url: str) -> None:
                 console_page.goto(url)
-                console_page.wait_for_function("() => document.getElementById('phase').textContent !== '\u2013'",
-                                               timeout=30_000)
+                console_page.wait_for_function(
+                    "() => document.getElementById('phase').textContent !== '\u2013'", timeout=30_000
+                )
 
             def press(action: str, reason: str = "") -> None:
                 """The experimenter clicks the console's button (once the console enables it)."""
@@ -164,8 +192,9 @@ def test_a_whole_session_through_the_browser_with_a_crash_in_the_middle(rig, tmp
                     statuses.clear()
                     command = SessionCommand(args)
                     commands.append(command)
-                    assert wait_for(lambda: command.value("experimenter console") or command.proc.poll() is not None,
-                                    timeout=60.0), command.lines
+                    assert wait_for(
+                        lambda: command.value("experimenter console") or command.proc.poll() is not None, timeout=60.0
+                    ), command.lines
                     assert command.value("experimenter console") == console_url  # the token is kept
                     pad_page.wait_for_function("() => window.__rig.connected()", timeout=30_000)
                     open_console(console_url)
@@ -212,4 +241,8 @@ def test_a_whole_session_through_the_browser_with_a_crash_in_the_middle(rig, tmp
     recorded = [m for _, m in messages(segments, [channel_of(Topic.TRIAL_EVENT), channel_of(Topic.EXPERIMENTER)])]
     kinds = [m.kind for m in recorded if isinstance(m, TrialEvent)]
     assert kinds.count("practice_start") == 1 and kinds.count("practice_end") == 1
-    assert {m.action for m in recorded if isinstance(m, ExperimenterAction)} >= {"start_practice", "end_practice", "start_round"}
+    assert {m.action for m in recorded if isinstance(m, ExperimenterAction)} >= {
+        "start_practice",
+        "end_practice",
+        "start_round",
+    }

@@ -30,14 +30,44 @@ def test_a_session_joins_a_running_rig_and_leaves_it_running(rig, tmp_path):
             statuses: list[SessionStatus] = []
             observer.subscribe(Topic.SESSION, statuses.append)
             alive = observer.watch_alive()
-            cmd = [sys.executable, "-m", "rig", "session", "--participant", "4", "--source", "browser", "--practice",
-                   "0", "--out", str(tmp_path / "out"), "--rig", rig, "--join", procs.endpoint,
-                   "--viz-host", "127.0.0.1", "--https-port", str(free_port()), "--viz-state-dir", str(tmp_path / "viz")]
-            session = subprocess.Popen(cmd, cwd=ROOT, stdout=subprocess.PIPE, stderr=subprocess.STDOUT,
-                                       stdin=subprocess.DEVNULL, text=True, env={"PYTHONPATH": str(ROOT), "PATH": ""})
+            cmd = [
+                sys.executable,
+                "-m",
+                "rig",
+                "session",
+                "--participant",
+                "4",
+                "--source",
+                "browser",
+                "--practice",
+                "0",
+                "--out",
+                str(tmp_path / "out"),
+                "--rig",
+                rig,
+                "--join",
+                procs.endpoint,
+                "--viz-host",
+                "127.0.0.1",
+                "--https-port",
+                str(free_port()),
+                "--viz-state-dir",
+                str(tmp_path / "viz"),
+            ]
+            session = subprocess.Popen(
+                cmd,
+                cwd=ROOT,
+                stdout=subprocess.PIPE,
+                stderr=subprocess.STDOUT,
+                stdin=subprocess.DEVNULL,
+                text=True,
+                env={"PYTHONPATH": str(ROOT), "PATH": ""},
+            )
             try:
-                assert wait_for(lambda: statuses and statuses[-1].waiting_for == "start_round"
-                                or session.poll() is not None, timeout=90.0)
+                assert wait_for(
+                    lambda: statuses and statuses[-1].waiting_for == "start_round" or session.poll() is not None,
+                    timeout=90.0,
+                )
                 assert session.poll() is None
                 assert all(s in alive for s in ("input", "recorder", "study"))  # the session's, on the joined rig
                 desk.press("end_session")

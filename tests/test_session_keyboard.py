@@ -31,6 +31,7 @@ pytestmark = pytest.mark.timeout(600)
 
 def _answer_survey(base: str, ctx: ssl.SSLContext) -> int:
     """Answer the survey the page asks (4 = agree to every statement); how many statements."""
+
     def current() -> dict:
         with urllib.request.urlopen(base + "survey/current", context=ctx, timeout=5) as r:
             return json.loads(r.read())
@@ -39,8 +40,9 @@ def _answer_survey(base: str, ctx: ssl.SSLContext) -> int:
     req = current()["request"]
     answers = {item["id"]: 4 for item in req["items"]}
     body = json.dumps({"request_id": req["request_id"], "answers": answers}).encode()
-    post = urllib.request.Request(base + "survey/answer", data=body, method="POST",
-                                  headers={"Content-Type": "application/json"})
+    post = urllib.request.Request(
+        base + "survey/answer", data=body, method="POST", headers={"Content-Type": "application/json"}
+    )
     with urllib.request.urlopen(post, context=ctx, timeout=5) as r:
         assert r.status == 200
     return len(answers)
@@ -51,11 +53,38 @@ def test_a_keyboard_session_in_a_terminal_completes_a_round(rig, tmp_path):
 
     port, https = free_port(), free_port()
     out, state_dir = tmp_path / "out", tmp_path / "viz"
-    args = ["-m", "rig", "session", "--participant", "1", "--source", "keyboard", "--practice", "0",
-            "--out", str(out), "--rig", rig, "--port", str(port), "--viz-host", "127.0.0.1",
-            "--https-port", str(https), "--viz-state-dir", str(state_dir)]
-    term = pexpect.spawn(sys.executable, args, cwd=str(ROOT), env=dict(os.environ, PYTHONPATH=str(ROOT), TERM="xterm"),
-                         encoding="utf-8", timeout=60, dimensions=(40, 160))
+    args = [
+        "-m",
+        "rig",
+        "session",
+        "--participant",
+        "1",
+        "--source",
+        "keyboard",
+        "--practice",
+        "0",
+        "--out",
+        str(out),
+        "--rig",
+        rig,
+        "--port",
+        str(port),
+        "--viz-host",
+        "127.0.0.1",
+        "--https-port",
+        str(https),
+        "--viz-state-dir",
+        str(state_dir),
+    ]
+    term = pexpect.spawn(
+        sys.executable,
+        args,
+        cwd=str(ROOT),
+        env=dict(os.environ, PYTHONPATH=str(ROOT), TERM="xterm"),
+        encoding="utf-8",
+        timeout=60,
+        dimensions=(40, 160),
+    )
     pilot = Pilot(load_scene(), seed=5)
     statuses: list[SessionStatus] = []
     try:

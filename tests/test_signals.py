@@ -20,11 +20,19 @@ from tests.conftest import ROOT, free_port
 def test_the_signal_handler_only_wakes_a_thread():
     """The Python-level handler is the no-op; the events are set by the thread reading the wakeup
     pipe. (Run in a child: set_wakeup_fd and the handlers are process-wide.)"""
-    code = ("import signal, threading, os, time; from common import runtime as r; e = threading.Event(); "
-            "r.stop_on_signals(e); assert signal.getsignal(signal.SIGTERM) is r._no_op; "
-            "os.kill(os.getpid(), signal.SIGTERM); assert e.wait(5); print('ok')")
-    out = subprocess.run([sys.executable, "-c", code], cwd=ROOT, env=dict(os.environ, PYTHONPATH=str(ROOT)),
-                         capture_output=True, text=True, timeout=30)
+    code = (
+        "import signal, threading, os, time; from common import runtime as r; e = threading.Event(); "
+        "r.stop_on_signals(e); assert signal.getsignal(signal.SIGTERM) is r._no_op; "
+        "os.kill(os.getpid(), signal.SIGTERM); assert e.wait(5); print('ok')"
+    )
+    out = subprocess.run(
+        [sys.executable, "-c", code],
+        cwd=ROOT,
+        env=dict(os.environ, PYTHONPATH=str(ROOT)),
+        capture_output=True,
+        text=True,
+        timeout=30,
+    )
     assert out.returncode == 0 and out.stdout.strip() == "ok", out.stderr
 
 
@@ -36,9 +44,14 @@ def test_a_burst_of_sigterms_stops_a_service(service, rig):
     for _ in range(3):
         port = free_port()
         args = ["--listen", f"tcp/127.0.0.1:{port}"]
-        proc = subprocess.Popen([sys.executable, "-m", f"services.{service}", "--rig", rig, *args], cwd=ROOT,
-                                env=dict(os.environ, PYTHONPATH=str(ROOT)), stdout=subprocess.DEVNULL,
-                                stderr=subprocess.DEVNULL, stdin=subprocess.DEVNULL)
+        proc = subprocess.Popen(
+            [sys.executable, "-m", f"services.{service}", "--rig", rig, *args],
+            cwd=ROOT,
+            env=dict(os.environ, PYTHONPATH=str(ROOT)),
+            stdout=subprocess.DEVNULL,
+            stderr=subprocess.DEVNULL,
+            stdin=subprocess.DEVNULL,
+        )
         try:
             # running (listening): its main thread is in its loop or waiting, where a signal lands
             assert wait_listening(port, proc)

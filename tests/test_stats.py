@@ -50,8 +50,12 @@ def test_a_node_publishes_received_sent_rejected_counters_latency_and_overruns(m
     assert wait_for(lambda: pub.put(m.UserCommand(source="probe")) and got, timeout=5.0)
     key = sender.key(Topic.USER_COMMAND)
     good = msgspec.to_builtins(m.UserCommand())
-    bad = [b"\xc1garbage", msgspec.msgpack.encode({k: v for k, v in good.items() if k != "twist"}),
-           msgspec.msgpack.encode(dict(good, twist=[math.nan] * 6)), msgspec.msgpack.encode(dict(good, type="Belief"))]
+    bad = [
+        b"\xc1garbage",
+        msgspec.msgpack.encode({k: v for k, v in good.items() if k != "twist"}),
+        msgspec.msgpack.encode(dict(good, twist=[math.nan] * 6)),
+        msgspec.msgpack.encode(dict(good, type="Belief")),
+    ]
     for payload in bad:
         sender.session.put(key, payload)
     for _ in range(5):
@@ -60,8 +64,9 @@ def test_a_node_publishes_received_sent_rejected_counters_latency_and_overruns(m
     pub.put(m.UserCommand(source="last"))
     assert wait_for(lambda: len(got) > before)
     expected = {"not_msgpack": 1, "missing_field": 1, "out_of_range": 1, "wrong_tag": 1}
-    assert wait_for(lambda: "arbiter" in latest and _topic(latest["arbiter"], Topic.USER_COMMAND).rejected == expected,
-                    timeout=5.0), latest.get("arbiter")
+    assert wait_for(
+        lambda: "arbiter" in latest and _topic(latest["arbiter"], Topic.USER_COMMAND).rejected == expected, timeout=5.0
+    ), latest.get("arbiter")
     stats = latest["arbiter"]
     user = _topic(stats, Topic.USER_COMMAND)
     assert user.received == len(got) + len(bad)
@@ -93,8 +98,11 @@ def test_rates_are_per_interval(make_node, rig):
             pub.put(m.UserCommand())
 
     def reports() -> list[tuple[m.ServiceStats, m.TopicStats]]:
-        return [(s, _topic(s, Topic.USER_COMMAND)) for s in list(history)
-                if s.service == "input" and any(t.key == Topic.USER_COMMAND.value for t in s.topics)]
+        return [
+            (s, _topic(s, Topic.USER_COMMAND))
+            for s in list(history)
+            if s.service == "input" and any(t.key == Topic.USER_COMMAND.value for t in s.topics)
+        ]
 
     t = threading.Thread(target=send, daemon=True)
     t.start()
@@ -132,9 +140,16 @@ def test_the_recorder_records_each_services_stats_on_its_own_channel(tmp_path):
     from services.recorder.recording import Recorder
     from services.recorder.segments import create_segment
 
-    stats = m.ServiceStats(seq=3, stamp_ns=5_000, service="arbiter", uptime_s=2.0, interval_s=1.0, overruns=1,
-                           counters={"coalesced": 4},
-                           topics=[m.TopicStats(key="robot/state", received=9, rejected={"wrong_tag": 2})])
+    stats = m.ServiceStats(
+        seq=3,
+        stamp_ns=5_000,
+        service="arbiter",
+        uptime_s=2.0,
+        interval_s=1.0,
+        overruns=1,
+        counters={"coalesced": 4},
+        topics=[m.TopicStats(key="robot/state", received=9, rejected={"wrong_tag": 2})],
+    )
     path, n, f = create_segment(tmp_path, "S1")
     rec = Recorder(f, "rec", "S1", n)
     rec.on_sample(keys.stats_key("rec", "arbiter"), codec.encode(stats), time.time_ns())

@@ -38,8 +38,9 @@ def test_a_strangers_commands_and_resets_on_a_running_rig_are_counted_and_never_
             events: list[GraspEvent] = []
             stats: list[ServiceStats] = []
             node.subscribe(Topic.GRASP_EVENT, events.append)
-            node.session.declare_subscriber(keys.stats_prefix(rig),
-                                            lambda s: stats.append(codec.decode(s.payload.to_bytes(), ServiceStats)))
+            node.session.declare_subscriber(
+                keys.stats_prefix(rig), lambda s: stats.append(codec.decode(s.payload.to_bytes(), ServiceStats))
+            )
             latest: list[RobotState] = []
             stranger.subscribe(Topic.ROBOT_STATE, lambda s: latest.append(s))
             sent = {"commands": 0, "resets": 0, "refused": 0}
@@ -54,16 +55,26 @@ def test_a_strangers_commands_and_resets_on_a_running_rig_are_counted_and_never_
                 while not (done.is_set() and sent["commands"] > 100 and sent["resets"] >= 10):
                     if latest:
                         s = latest[-1]
-                        command = RobotCommand(twist=(0.05, 0.0, -0.05, 0.0, 0.0, 0.0), gripper="close",
-                                               state_seq=s.seq, stamp_ns=s.stamp_ns, seq=sent["commands"] + 1)
+                        command = RobotCommand(
+                            twist=(0.05, 0.0, -0.05, 0.0, 0.0, 0.0),
+                            gripper="close",
+                            state_seq=s.seq,
+                            stamp_ns=s.stamp_ns,
+                            seq=sent["commands"] + 1,
+                        )
                         pub.put(codec.encode(command))  # raw zenoh: no registered sender
                         sent["commands"] += 1
                     if time.monotonic() >= next_reset:
                         next_reset += 0.1
-                        replies = stranger.get(Topic.SIM_CONTROL, ControlReply,
-                                               ControlRequest(command="reset", trial_id=999), timeout=1.0)
-                        replies += stranger.get(Topic.ARBITER_CONTROL, ControlReply,
-                                                ControlRequest(command="set_alpha", alpha=0.99), timeout=1.0)
+                        replies = stranger.get(
+                            Topic.SIM_CONTROL, ControlReply, ControlRequest(command="reset", trial_id=999), timeout=1.0
+                        )
+                        replies += stranger.get(
+                            Topic.ARBITER_CONTROL,
+                            ControlReply,
+                            ControlRequest(command="set_alpha", alpha=0.99),
+                            timeout=1.0,
+                        )
                         sent["resets"] += 1
                         sent["refused"] += sum(not r.ok and "refused" in r.detail for r in replies)
                     time.sleep(0.01)

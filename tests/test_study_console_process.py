@@ -28,12 +28,30 @@ def test_the_study_service_with_console_waits_for_the_experimenter_and_stops_on_
             events: list[TrialEvent] = []
             observer.subscribe(Topic.SESSION, statuses.append)
             observer.subscribe(Topic.TRIAL_EVENT, events.append)
-            with spawned("services.study", "--rig", rig, "--connect", procs.endpoint, "--listen", "tcp/127.0.0.1:0",
-                         "--participant", "1", "--objects", "A", "--survey", "model", "--console", "--practice", "0",
-                         "--out", str(tmp_path / "study")) as proc:
+            with spawned(
+                "services.study",
+                "--rig",
+                rig,
+                "--connect",
+                procs.endpoint,
+                "--listen",
+                "tcp/127.0.0.1:0",
+                "--participant",
+                "1",
+                "--objects",
+                "A",
+                "--survey",
+                "model",
+                "--console",
+                "--practice",
+                "0",
+                "--out",
+                str(tmp_path / "study"),
+            ) as proc:
                 last = lambda: statuses[-1] if statuses else None  # noqa: E731
-                assert wait_for(lambda: last() and last().waiting_for == "start_round" or proc.poll() is not None,
-                                timeout=60.0), proc.stderr.read1().decode()
+                assert wait_for(
+                    lambda: last() and last().waiting_for == "start_round" or proc.poll() is not None, timeout=60.0
+                ), proc.stderr.read1().decode()
                 assert not any(e.kind == "round_start" for e in events)  # nothing runs before the experimenter says so
                 desk.press("start_round")
                 assert wait_for(lambda: any(e.kind == "round_end" for e in events), timeout=90.0)

@@ -27,7 +27,7 @@ def test_conditions_are_balanced_in_every_block_of_three():
     plans = plan_study(11, 27)
     assert Counter(p.condition for p in plans) == {c: 9 for c in CONDITIONS}
     for block in range(9):
-        assert {p.condition for p in plans[3 * block:3 * block + 3]} == set(CONDITIONS)
+        assert {p.condition for p in plans[3 * block : 3 * block + 3]} == set(CONDITIONS)
     # a study stopped early is off by at most one per condition
     for n in range(1, 27):
         counts = Counter(p.condition for p in plans[:n])
@@ -63,6 +63,7 @@ def test_bad_plan_arguments_name_the_problem():
 
 # --- surveys ---
 
+
 def test_sus_scoring_against_hand_worked_examples():
     neutral = {f"sus{i}": 3 for i in range(1, 11)}
     assert sus_score(neutral) == 50.0  # every item contributes 2: 20 x 2.5
@@ -71,7 +72,18 @@ def test_sus_scoring_against_hand_worked_examples():
     worst = {f"sus{i}": 1 if i % 2 else 5 for i in range(1, 11)}
     assert sus_score(worst) == 0.0
     # Brooke's worked example shape: odd 4,5,4,4,5 -> 3+4+3+3+4 = 17; even 2,1,2,1,2 -> 3+4+3+4+3 = 17
-    mixed = {"sus1": 4, "sus2": 2, "sus3": 5, "sus4": 1, "sus5": 4, "sus6": 2, "sus7": 4, "sus8": 1, "sus9": 5, "sus10": 2}
+    mixed = {
+        "sus1": 4,
+        "sus2": 2,
+        "sus3": 5,
+        "sus4": 1,
+        "sus5": 4,
+        "sus6": 2,
+        "sus7": 4,
+        "sus8": 1,
+        "sus9": 5,
+        "sus10": 2,
+    }
     assert sus_score(mixed) == (17 + 17) * 2.5 == 85.0
     with pytest.raises(ValueError, match="sus7: missing"):
         sus_score({k: v for k, v in neutral.items() if k != "sus7"})
@@ -109,6 +121,7 @@ def test_the_survey_model_is_seeded_and_within_the_scale():
 
 
 # --- progress ---
+
 
 def test_progress_resumes_and_ignores_a_line_cut_by_a_crash(tmp_path):
     plan = plan_participant(1, 0)

@@ -62,7 +62,10 @@ def test_a_session_runs_the_rounds_in_order_skips_after_four_failures_and_publis
         assert [e.attempt for e in starts[:4]] == [0, 1, 2, 3]
         assert {e.condition for e in starts} == {plan.condition}
         assert [e.kind for e in events if e.kind in ("round_start", "round_end", "skip")][:3] == [
-            "round_start", "skip", "round_end"]
+            "round_start",
+            "skip",
+            "round_end",
+        ]
         assert wait_for(lambda: len(surveys) == 10 + 3 * 12)  # SUS each round; + predictability when assisted
         assert {s.item for s in surveys if s.alpha == 0.0} == {f"sus{i}" for i in range(1, 11)}
         assert all(s.simulated and s.participant == plan.participant for s in surveys)
@@ -72,8 +75,26 @@ def test_a_session_runs_the_rounds_in_order_skips_after_four_failures_and_publis
 @pytest.mark.timeout(300)
 def test_a_killed_session_resumes_at_the_next_trial_with_no_duplicate_or_missing_trial(lockstep_rig, tmp_path):
     procs = lockstep_rig
-    args = ["--rig", procs.rig, "--connect", procs.endpoint, "--listen", "tcp/127.0.0.1:0", "--participant", "3",
-            "--study-seed", "4", "--objects", "A,B", "--survey", "model", "--out", str(tmp_path), "--max-attempt", "20"]
+    args = [
+        "--rig",
+        procs.rig,
+        "--connect",
+        procs.endpoint,
+        "--listen",
+        "tcp/127.0.0.1:0",
+        "--participant",
+        "3",
+        "--study-seed",
+        "4",
+        "--objects",
+        "A,B",
+        "--survey",
+        "model",
+        "--out",
+        str(tmp_path),
+        "--max-attempt",
+        "20",
+    ]
     progress = tmp_path / "P03.progress.jsonl"
     trials = lambda: [r for r in _lines(progress) if r["kind"] == "trial"]  # noqa: E731
     with spawned("services.study", *args) as first:

@@ -27,9 +27,14 @@ def _surveys(path: Path) -> list[dict]:
 
 
 def _runner(args: list[str], stdout: int = subprocess.DEVNULL) -> subprocess.Popen:
-    return subprocess.Popen([sys.executable, "-m", "services.study", *args], cwd=ROOT, stdin=subprocess.PIPE,
-                            stdout=stdout, stderr=subprocess.PIPE,
-                            env=dict(os.environ, PYTHONPATH=str(ROOT)))
+    return subprocess.Popen(
+        [sys.executable, "-m", "services.study", *args],
+        cwd=ROOT,
+        stdin=subprocess.PIPE,
+        stdout=stdout,
+        stderr=subprocess.PIPE,
+        env=dict(os.environ, PYTHONPATH=str(ROOT)),
+    )
 
 
 @pytest.mark.timeout(120)
@@ -39,8 +44,24 @@ def test_ctrl_c_at_the_terminal_prompt_stops_and_the_round_is_asked_again(stand_
     progress = Progress.open(progress_path, plan)
     for rnd in plan.rounds:  # every trial done: the runner goes straight to the surveys
         progress.add_trial(rnd.index, "A", {"success": True, "failures": 0, "acceptance_pct": 40.0, "alpha": rnd.alpha})
-    args = ["--rig", rig, "--connect", endpoint, "--listen", "tcp/127.0.0.1:0", "--participant", "1",
-            "--study-seed", "5", "--objects", "A", "--survey", "terminal", "--out", str(tmp_path)]
+    args = [
+        "--rig",
+        rig,
+        "--connect",
+        endpoint,
+        "--listen",
+        "tcp/127.0.0.1:0",
+        "--participant",
+        "1",
+        "--study-seed",
+        "5",
+        "--objects",
+        "A",
+        "--survey",
+        "terminal",
+        "--out",
+        str(tmp_path),
+    ]
     _run_both(args, plan, progress_path)
 
 
@@ -51,8 +72,9 @@ def _run_both(args: list[str], plan, progress_path: Path) -> None:
         first.stdin.write(b"4\n" * n_sus)  # round 0 (alpha 0: SUS only), then nothing: round 1's prompt waits
         first.stdin.flush()
         headers: list[bytes] = []  # "About the robot control ...": printed once the prompt's handler is in place
-        reader = threading.Thread(target=lambda: headers.extend(line for line in first.stdout if b"About" in line),
-                                  daemon=True)
+        reader = threading.Thread(
+            target=lambda: headers.extend(line for line in first.stdout if b"About" in line), daemon=True
+        )
         reader.start()
         assert wait_for(lambda: len(headers) >= 2, timeout=60.0)  # round 1's survey is being asked
         assert [r["round"] for r in _surveys(progress_path)] == [0]

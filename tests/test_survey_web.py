@@ -46,16 +46,24 @@ from services.viz_bridge.web_view import WebView
 from tests.conftest import spawned, wait_for
 
 CHROMIUM = shutil.which("chromium") or "/usr/bin/chromium"
-needs_chromium = pytest.mark.skipif(not Path(CHROMIUM).exists(),
-                                    reason="no Debian chromium (/usr/bin/chromium): the set-up installs it "
-                                           "with `apt-get install -y chromium`")
+needs_chromium = pytest.mark.skipif(
+    not Path(CHROMIUM).exists(),
+    reason="no Debian chromium (/usr/bin/chromium): the set-up installs it with `apt-get install -y chromium`",
+)
 SCENE = load_scene()
 
 
 def request(alpha: float = 0.5, request_id: str = "P05-r2-aa", stamp_ns: int = 1_000, round_: int = 2) -> SurveyRequest:
-    return SurveyRequest(request_id=request_id, participant="P05", condition="goal", alpha=alpha, round=round_,
-                         items=[SurveyItem(id=i, text=t) for i, t in items_for(alpha)], scale=SCALE_LABELS,
-                         stamp_ns=stamp_ns)
+    return SurveyRequest(
+        request_id=request_id,
+        participant="P05",
+        condition="goal",
+        alpha=alpha,
+        round=round_,
+        items=[SurveyItem(id=i, text=t) for i, t in items_for(alpha)],
+        scale=SCALE_LABELS,
+        stamp_ns=stamp_ns,
+    )
 
 
 def full(req: SurveyRequest, value: int = 3) -> dict[str, int]:
@@ -76,19 +84,24 @@ def test_a_complete_submission_gives_the_answers_in_the_order_asked():
     assert list(answers) == [i.id for i in req.items] == [f"sus{k}" for k in range(1, 11)] + ["pred1", "pred2"]
     assert answers == {i.id: n % 5 + 1 for n, i in enumerate(req.items)}
     assert list(check_answers(request(alpha=0.0), list(full(request(alpha=0.0)).items()))) == [
-        f"sus{k}" for k in range(1, 11)]  # no predictability items after the teleoperation round
+        f"sus{k}" for k in range(1, 11)
+    ]  # no predictability items after the teleoperation round
 
 
-@pytest.mark.parametrize("change, item, words", [
-    (lambda a: a.pop("sus4"), "sus4", "not answered"),
-    (lambda a: a.update(pred2=6), "pred2", "6 is not an answer"),
-    (lambda a: a.update(sus1=0), "sus1", "0 is not an answer"),
-    (lambda a: a.update(sus2="4"), "sus2", '"4" is not an answer'),
-    (lambda a: a.update(sus3=4.0), "sus3", "4.0 is not an answer"),
-    (lambda a: a.update(sus5=True), "sus5", "true is not an answer"),
-    (lambda a: a.update(sus6=None), "sus6", "null is not an answer"),
-    (lambda a: a.update(sus11=3), "sus11", "not a statement of this survey"),
-], ids=["missing", "six", "zero", "string", "float", "bool", "null", "unknown_item"])
+@pytest.mark.parametrize(
+    "change, item, words",
+    [
+        (lambda a: a.pop("sus4"), "sus4", "not answered"),
+        (lambda a: a.update(pred2=6), "pred2", "6 is not an answer"),
+        (lambda a: a.update(sus1=0), "sus1", "0 is not an answer"),
+        (lambda a: a.update(sus2="4"), "sus2", '"4" is not an answer'),
+        (lambda a: a.update(sus3=4.0), "sus3", "4.0 is not an answer"),
+        (lambda a: a.update(sus5=True), "sus5", "true is not an answer"),
+        (lambda a: a.update(sus6=None), "sus6", "null is not an answer"),
+        (lambda a: a.update(sus11=3), "sus11", "not a statement of this survey"),
+    ],
+    ids=["missing", "six", "zero", "string", "float", "bool", "null", "unknown_item"],
+)
 def test_a_bad_answer_is_refused_with_400_naming_the_item(change, item, words):
     req = request()
     answers = full(req)
@@ -102,8 +115,11 @@ def test_a_bad_answer_is_refused_with_400_naming_the_item(change, item, words):
 
 def test_an_item_answered_twice_is_refused_even_when_json_repeats_the_key():
     req = request()
-    raw = b'{"request_id": "P05-r2-aa", "answers": {' + b", ".join(
-        f'"{i.id}": 3'.encode() for i in req.items) + b', "sus7": 4}}'
+    raw = (
+        b'{"request_id": "P05-r2-aa", "answers": {'
+        + b", ".join(f'"{i.id}": 3'.encode() for i in req.items)
+        + b', "sus7": 4}}'
+    )
     request_id, pairs = parse_submission(raw)
     assert request_id == "P05-r2-aa" and len(pairs) == len(req.items) + 1
     with pytest.raises(Refused) as err:
@@ -122,15 +138,18 @@ def test_every_item_at_fault_is_named_in_the_order_asked():
     assert err.value.message.index("sus2") < err.value.message.index("sus9") < err.value.message.index("pred1")
 
 
-@pytest.mark.parametrize("raw, words", [
-    (b"not json", "not JSON"),
-    (b"\xff\xfe", "not JSON"),
-    (b"[1, 2]", "must be a JSON object"),
-    (b'{"answers": {}}', "request_id: missing"),
-    (b'{"request_id": 3, "answers": {}}', "request_id: missing"),
-    (b'{"request_id": "x"}', "answers: missing"),
-    (b'{"request_id": "x", "answers": [["sus1", 3]]}', "answers: missing"),
-])
+@pytest.mark.parametrize(
+    "raw, words",
+    [
+        (b"not json", "not JSON"),
+        (b"\xff\xfe", "not JSON"),
+        (b"[1, 2]", "must be a JSON object"),
+        (b'{"answers": {}}', "request_id: missing"),
+        (b'{"request_id": 3, "answers": {}}', "request_id: missing"),
+        (b'{"request_id": "x"}', "answers: missing"),
+        (b'{"request_id": "x", "answers": [["sus1", 3]]}', "answers: missing"),
+    ],
+)
 def test_a_submission_that_is_not_the_expected_json_is_refused(raw, words):
     with pytest.raises(Refused) as err:
         parse_submission(raw)
@@ -240,16 +259,30 @@ def test_the_study_side_takes_only_answers_that_match_its_request(make_node):
         assert all(r == msgspec.structs.replace(first, seq=r.seq) for r in requests)  # ...unchanged, one stamp
         assert [i.id for i in first.items] == [i for i, _ in items_for(rnd.alpha)]
         assert (first.participant, first.condition, first.round, first.alpha) == (
-            plan.participant, plan.condition, rnd.index, rnd.alpha)
+            plan.participant,
+            plan.condition,
+            rnd.index,
+            rnd.alpha,
+        )
         wanted = {i.id: 5 for i in first.items}
-        answers_pub.put(SurveyAnswers(request_id="someone-else", participant=plan.participant, round=rnd.index,
-                                      answers=wanted))
-        answers_pub.put(SurveyAnswers(request_id=first.request_id, participant=plan.participant, round=rnd.index,
-                                      answers={"sus1": 2}))  # items missing
+        answers_pub.put(
+            SurveyAnswers(request_id="someone-else", participant=plan.participant, round=rnd.index, answers=wanted)
+        )
+        answers_pub.put(
+            SurveyAnswers(
+                request_id=first.request_id, participant=plan.participant, round=rnd.index, answers={"sus1": 2}
+            )
+        )  # items missing
         assert wait_for(lambda: survey.ignored == 1, timeout=5.0)
         assert thread.is_alive()
-        answers_pub.put(SurveyAnswers(request_id=first.request_id, participant=plan.participant, round=rnd.index,
-                                      answers=dict(reversed(list(wanted.items())))))
+        answers_pub.put(
+            SurveyAnswers(
+                request_id=first.request_id,
+                participant=plan.participant,
+                round=rnd.index,
+                answers=dict(reversed(list(wanted.items()))),
+            )
+        )
         thread.join(5.0)
         assert not thread.is_alive() and out["answers"] == wanted and list(out["answers"]) == list(wanted)
     finally:
@@ -276,8 +309,13 @@ def bridge(make_node, tmp_path):
     holder: dict[str, VizNode] = {}
     web = WebView("127.0.0.1", 0, tmp_path / "state", on_anchor=lambda pose: holder["viz"].set_anchor(pose))
     try:
-        viz = VizNode(make_node("viz_bridge", announce=False), IntentHolograms(SCENE), viewers=[web],
-                      anchor_file=tmp_path / "state" / "anchor.json", survey=web.survey)
+        viz = VizNode(
+            make_node("viz_bridge", announce=False),
+            IntentHolograms(SCENE),
+            viewers=[web],
+            anchor_file=tmp_path / "state" / "anchor.json",
+            survey=web.survey,
+        )
     except BaseException:
         web.close()
         raise
@@ -294,8 +332,12 @@ def bridge(make_node, tmp_path):
 
 
 def post(bridge, payload: bytes, headers: dict | None = None) -> tuple[int, dict]:
-    req = urllib.request.Request(bridge.web.url + "survey/answer", data=payload, method="POST",
-                                 headers={"Content-Type": "application/json", **(headers or {})})
+    req = urllib.request.Request(
+        bridge.web.url + "survey/answer",
+        data=payload,
+        method="POST",
+        headers={"Content-Type": "application/json", **(headers or {})},
+    )
     try:
         with urllib.request.urlopen(req, context=bridge.ctx, timeout=5) as r:
             return r.status, json.loads(r.read())
@@ -346,8 +388,9 @@ def browser(bridge):
 
 @needs_chromium
 @pytest.mark.timeout(120)
-def test_a_person_answers_on_the_page_and_the_study_side_gets_exactly_those_answers(make_node, bridge, browser,
-                                                                                     tmp_path):
+def test_a_person_answers_on_the_page_and_the_study_side_gets_exactly_those_answers(
+    make_node, bridge, browser, tmp_path
+):
     plan = plan_participant(0, 4, objects=("A",))
     rnd = next(r for r in plan.rounds if r.alpha > 0)
     observer = make_node("observer")
@@ -386,8 +429,9 @@ def test_a_person_answers_on_the_page_and_the_study_side_gets_exactly_those_answ
         assert page.evaluate("() => document.body.dataset.request") == req.request_id
         who = page.inner_text("#who")
         assert plan.participant in who and f"round {rnd.index}" in who and f"alpha {rnd.alpha:.2f}" in who
-        shown = page.eval_on_selector_all("li.item", "els => els.map(e => [e.dataset.item, "
-                                                      "e.querySelector('legend').textContent])")
+        shown = page.eval_on_selector_all(
+            "li.item", "els => els.map(e => [e.dataset.item, e.querySelector('legend').textContent])"
+        )
         assert shown == [list(x) for x in items_for(rnd.alpha)]  # every item, its text, in order
         labels = page.eval_on_selector_all("li.item[data-item=sus1] label", "els => els.map(e => e.innerText)")
         assert [" ".join(t.split()) for t in labels] == [f"{n} {s}" for n, s in enumerate(SCALE_LABELS, start=1)]
@@ -450,8 +494,9 @@ def _lines(path: Path) -> list[dict]:
 
 
 @pytest.mark.timeout(180)
-def test_the_runner_with_survey_web_records_each_survey_once_across_a_ctrl_c_and_a_crash(make_node, stand_in_rig, bridge, rig,
-                                                                                          endpoint, tmp_path):
+def test_the_runner_with_survey_web_records_each_survey_once_across_a_ctrl_c_and_a_crash(
+    make_node, stand_in_rig, bridge, rig, endpoint, tmp_path
+):
     """Every trial is already completed in the progress file, so the runner goes straight to the
     surveys; the rig's four services are stand-ins here (liveliness and a robot state, which is
     all the runner waits for before it resumes)."""
@@ -459,18 +504,39 @@ def test_the_runner_with_survey_web_records_each_survey_once_across_a_ctrl_c_and
     progress_path = tmp_path / f"{plan.participant}.progress.jsonl"
     progress = Progress.open(progress_path, plan)
     for rnd in plan.rounds:
-        progress.add_trial(rnd.index, "A", {"success": True, "failures": 0, "acceptance_pct": 40.0,
-                                            "alpha": rnd.alpha})
+        progress.add_trial(rnd.index, "A", {"success": True, "failures": 0, "acceptance_pct": 40.0, "alpha": rnd.alpha})
     observer = make_node("observer")
     responses: list[SurveyResponse] = []
     observer.subscribe(Topic.SURVEY, responses.append)
-    args = ["--rig", rig, "--connect", endpoint, "--listen", "tcp/127.0.0.1:0", "--participant", "2",
-            "--study-seed", "3", "--objects", "A", "--survey", "web", "--out", str(tmp_path), "--ready-timeout", "30"]
+    args = [
+        "--rig",
+        rig,
+        "--connect",
+        endpoint,
+        "--listen",
+        "tcp/127.0.0.1:0",
+        "--participant",
+        "2",
+        "--study-seed",
+        "3",
+        "--objects",
+        "A",
+        "--survey",
+        "web",
+        "--out",
+        str(tmp_path),
+        "--ready-timeout",
+        "30",
+    ]
     asked: list[str] = []  # request ids, in the order answered or abandoned
 
     def pending_round(timeout: float = 30.0) -> dict:
-        assert wait_for(lambda: bridge.desk.view()["state"] == "pending" and
-                        bridge.desk.view()["request"]["request_id"] not in asked, timeout=timeout)
+        assert wait_for(
+            lambda: (
+                bridge.desk.view()["state"] == "pending" and bridge.desk.view()["request"]["request_id"] not in asked
+            ),
+            timeout=timeout,
+        )
         req = bridge.desk.view()["request"]
         asked.append(req["request_id"])
         return req
@@ -522,8 +588,14 @@ def test_the_runner_with_survey_web_records_each_survey_once_across_a_ctrl_c_and
     assert wait_for(lambda: len(responses) >= len(expected), timeout=5.0)
     time.sleep(0.2)
     assert sorted((r.round, r.item) for r in responses) == sorted(expected)  # none twice, none missing
-    assert all(r.response == expected[(r.round, r.item)] and not r.simulated and r.participant == plan.participant
-               and r.condition == plan.condition and r.alpha == plan.rounds[r.round].alpha for r in responses)
+    assert all(
+        r.response == expected[(r.round, r.item)]
+        and not r.simulated
+        and r.participant == plan.participant
+        and r.condition == plan.condition
+        and r.alpha == plan.rounds[r.round].alpha
+        for r in responses
+    )
 
 
 # --- the recorder ------------------------------------------------------------------------------
@@ -535,8 +607,9 @@ def test_the_recorder_records_the_survey_request_and_answer_topics(tmp_path):
     from services.recorder.segments import create_segment
 
     req = msgspec.structs.replace(request(), seq=3, stamp_ns=123)
-    ans = SurveyAnswers(request_id=req.request_id, participant="P05", round=2, answers=full(req, 4), seq=1,
-                        stamp_ns=456)
+    ans = SurveyAnswers(
+        request_id=req.request_id, participant="P05", round=2, answers=full(req, 4), seq=1, stamp_ns=456
+    )
     path, n, f = create_segment(tmp_path, "S1")
     rec = Recorder(f, "survey", "S1", n)
     rec.on_sample(keys.key("survey", Topic.SURVEY_REQUEST), codec.encode(req), time.time_ns())

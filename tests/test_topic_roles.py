@@ -38,11 +38,15 @@ def _uses() -> set[tuple[str, str, Topic]]:
                 continue
             first = node.args[0]
             names = [k for k in first.keys] if isinstance(first, ast.Dict) else [first]
-            topics = [Topic[n.attr] for n in names
-                      if isinstance(n, ast.Attribute) and isinstance(n.value, ast.Name) and n.value.id == "Topic"]
+            topics = [
+                Topic[n.attr]
+                for n in names
+                if isinstance(n, ast.Attribute) and isinstance(n.value, ast.Name) and n.value.id == "Topic"
+            ]
             verb = node.func.attr
-            role = ("pub" if verb in PUBLISHING else "sub" if verb in TAKING
-                    else "answer" if verb == "queryable" else None)
+            role = (
+                "pub" if verb in PUBLISHING else "sub" if verb in TAKING else "answer" if verb == "queryable" else None
+            )
             found |= {(account, role, t) for t in topics if role}
     return found
 
@@ -68,6 +72,9 @@ def test_the_askers_of_the_control_queryables_are_the_secured_rigs():
 def test_every_call_in_the_code_is_in_the_table():
     uses = _uses()
     assert len(uses) > 30  # the scan sees the nodes' calls
-    wrong = sorted((a, r, t.name) for a, r, t in uses
-                   if a not in (ROLES[t].publishers if r in ("pub", "answer") else ROLES[t].subscribers))
+    wrong = sorted(
+        (a, r, t.name)
+        for a, r, t in uses
+        if a not in (ROLES[t].publishers if r in ("pub", "answer") else ROLES[t].subscribers)
+    )
     assert wrong == [], f"calls the table does not declare: {wrong}"

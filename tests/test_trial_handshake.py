@@ -160,7 +160,6 @@ def test_services_and_orchestrator_in_random_order_instruct_every_first_trial(ri
     print(f"re-announcements over 30 starts: {reannounced}")
 
 
-
 @pytest.mark.timeout(300)
 def test_rig_processes_in_random_order_instruct_the_first_trial_in_real_time(rig):
     """The same for the demo's processes (real time, each service its own process, started in
@@ -170,8 +169,9 @@ def test_rig_processes_in_random_order_instruct_the_first_trial_in_real_time(rig
         order = ["robot_sim", "inference", "arbiter", "input"]
         rng.shuffle(order)
         delays = {name: rng.uniform(0.0, 0.6) for name in order}
-        procs = RigProcesses(rig=f"{rig}p{start}", services=tuple(order), delays=delays,
-                             extra={"input": ["--seed", str(start)]})
+        procs = RigProcesses(
+            rig=f"{rig}p{start}", services=tuple(order), delays=delays, extra={"input": ["--seed", str(start)]}
+        )
         starter = threading.Thread(target=procs.start)
         obj = rng.choice("ABCD")
         out: dict = {}

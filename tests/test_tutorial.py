@@ -30,7 +30,9 @@ def test_the_layout_says_what_the_mapping_does(pad):
         if ax.kind == "trigger":  # a press drives the mapped sign
             assert (control.position, control.angular) == (words[ax.position], words[ax.angular])
         else:  # a stick reads low up/left: the mapped sign is what down/right does
-            assert control.position.endswith(f"/ {words[ax.position]}") and control.angular.endswith(f"/ {words[ax.angular]}")
+            assert control.position.endswith(f"/ {words[ax.position]}") and control.angular.endswith(
+                f"/ {words[ax.angular]}"
+            )
     # the toggles are the mapping's buttons: Cross switches the mode, Circle the gripper
     assert mapping.mode_button == "BTN_SOUTH" and lay.mode.where == "cross" and "mode" in lay.mode.action
     assert mapping.gripper_button == "BTN_EAST" and lay.gripper.where == "circle" and "gripper" in lay.gripper.action
@@ -46,8 +48,9 @@ def test_the_keyboard_layout_is_the_keyboard_sources():
         assert ["roll", "pitch", "yaw"][axis] == ang
     assert {p for p, _, _, _ in pad_layout.KEYBOARD} | {m for _, m, _, _ in pad_layout.KEYBOARD} == set(keyboard.KEYS)
     arrows = {"\u2191": "A", "\u2193": "B", "\u2192": "C", "\u2190": "D"}  # the cursor keys' ANSI finals
-    assert {letter: keyboard.ARROWS[arrows[sym]] for letter, sym in pad_layout.ARROW_KEYS.items()} == \
-        {letter: letter for letter in pad_layout.ARROW_KEYS}
+    assert {letter: keyboard.ARROWS[arrows[sym]] for letter, sym in pad_layout.ARROW_KEYS.items()} == {
+        letter: letter for letter in pad_layout.ARROW_KEYS
+    }
     # m switches the mode and space the gripper, as the layout says
     logic = keyboard.KeyboardLogic()
     logic.feed(pad_layout.MODE_KEY.encode(), 0)
@@ -131,8 +134,11 @@ def test_the_headset_shows_the_tutorial_in_the_tutorial_phase_only(bridge, study
     with chromium_trusting(web.creds.cert) as browser:
         context, page, errors = open_page(browser, web.url)
         assert page.evaluate("() => window.__rig.tutorial().shown") is False
-        assert publish_until(study, status(phase="tutorial", pad="dualsense"),
-                             lambda: page.evaluate("() => window.__rig.tutorial().shown"))
+        assert publish_until(
+            study,
+            status(phase="tutorial", pad="dualsense"),
+            lambda: page.evaluate("() => window.__rig.tutorial().shown"),
+        )
         tut = page.evaluate("() => window.__rig.tutorial()")
         assert tut["pad"] == "dualsense"
         for text in expected_texts("dualsense"):
@@ -151,8 +157,11 @@ def test_the_emulated_headset_shows_the_tutorial_on_a_panel(bridge, study):
         page.wait_for_function("() => document.getElementById('XRButton')?.textContent === 'START XR'", timeout=10_000)
         page.click("#XRButton")
         page.wait_for_function("() => window.__rig.xr.presenting()", timeout=10_000)
-        assert publish_until(study, status(phase="tutorial", pad="dualshock4"),
-                             lambda: (p := page.evaluate("() => window.__rig.tutorial().panel")) and p["visible"])
+        assert publish_until(
+            study,
+            status(phase="tutorial", pad="dualshock4"),
+            lambda: (p := page.evaluate("() => window.__rig.tutorial().panel")) and p["visible"],
+        )
         tut = page.evaluate("() => window.__rig.tutorial()")
         assert tut["shown"] is False  # no DOM overlay in the headset: the panel
         assert tut["panel"]["scale"][0] == pytest.approx(1.0)

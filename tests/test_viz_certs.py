@@ -94,14 +94,21 @@ def test_a_damaged_server_cert_or_ca_is_made_again(tmp_path):
     assert handshake(renewed, "localhost")  # a new CA, and a server cert signed by it
 
 
-
 def ed25519_cert() -> bytes:
     """A self-signed certificate of a key type the bridge never makes (its keys are RSA)."""
     key = ed25519.Ed25519PrivateKey.generate()
     name = x509.Name([x509.NameAttribute(NameOID.COMMON_NAME, "not the bridge's")])
     now = dt.datetime.now(dt.timezone.utc)
-    cert = (x509.CertificateBuilder().subject_name(name).issuer_name(name).public_key(key.public_key())
-            .serial_number(1).not_valid_before(now).not_valid_after(now + dt.timedelta(days=365)).sign(key, None))
+    cert = (
+        x509.CertificateBuilder()
+        .subject_name(name)
+        .issuer_name(name)
+        .public_key(key.public_key())
+        .serial_number(1)
+        .not_valid_before(now)
+        .not_valid_after(now + dt.timedelta(days=365))
+        .sign(key, None)
+    )
     return cert.public_bytes(serialization.Encoding.PEM)
 
 

@@ -23,9 +23,25 @@ from common.scene import load_scene
 from services.robot_sim.body import GRIPPER_SHAPE, gripper_boxes, quat_to_matrix
 from services.viz_bridge.config import VizConfig
 from services.viz_bridge.foxglove_view import (
-    ANCHOR_FRAME, BASE_FRAME, TOPIC_ARM, TOPIC_HOLOGRAMS, TOPIC_SCENE, TOPIC_STATUS, TOPIC_TF, WORLD_FRAME,
-    FoxgloveView, arm_entity, frame_transforms, hologram_entity, hologram_update, holograms_snapshot,
-    scene_update, sdk_frame_transforms, sdk_scene_update, segment_cylinder)
+    ANCHOR_FRAME,
+    BASE_FRAME,
+    TOPIC_ARM,
+    TOPIC_HOLOGRAMS,
+    TOPIC_SCENE,
+    TOPIC_STATUS,
+    TOPIC_TF,
+    WORLD_FRAME,
+    FoxgloveView,
+    arm_entity,
+    frame_transforms,
+    hologram_entity,
+    hologram_update,
+    holograms_snapshot,
+    scene_update,
+    sdk_frame_transforms,
+    sdk_scene_update,
+    segment_cylinder,
+)
 from services.viz_bridge.holograms import GHOSTS, GOAL, INSTRUCTION, IntentHolograms
 from services.viz_bridge.node import VizNode
 from tests.conftest import ROOT, wait_for
@@ -65,10 +81,21 @@ def apply(held: dict[str, dict], update: dict) -> None:
 
 
 def test_a_sphere_hologram_is_a_sphere_at_its_pose_with_its_size_and_colour():
-    h = Hologram(ns=GOAL, id=0, kind="sphere", pose=Pose((0.84, 0.08, 0.87)), scale=(0.4, 0.4, 0.4),
-                 rgba=(0.25, 0.9, 1.0, 0.35), text="B")
+    h = Hologram(
+        ns=GOAL,
+        id=0,
+        kind="sphere",
+        pose=Pose((0.84, 0.08, 0.87)),
+        scale=(0.4, 0.4, 0.4),
+        rgba=(0.25, 0.9, 1.0, 0.35),
+        text="B",
+    )
     e = hologram_entity(h, T)
-    assert (e["id"], e["frame_id"], e["timestamp"]) == ("goal/0", "base_link", {"sec": 1_700_000_000, "nsec": 123_456_789})
+    assert (e["id"], e["frame_id"], e["timestamp"]) == (
+        "goal/0",
+        "base_link",
+        {"sec": 1_700_000_000, "nsec": 123_456_789},
+    )
     assert e["cubes"] == [] and e["texts"] == [] and len(e["spheres"]) == 1
     sphere = e["spheres"][0]
     assert vec(sphere["pose"]["position"]) == (0.84, 0.08, 0.87)
@@ -82,8 +109,9 @@ def test_a_sphere_hologram_is_a_sphere_at_its_pose_with_its_size_and_colour():
 @pytest.mark.parametrize("orientation", [(0.0, 0.0, 0.0, 1.0), TILTED])
 def test_a_ghost_is_the_gripper_shape_at_the_keypoint(orientation):
     kp = Pose((0.75, 0.3, 0.85), orientation)
-    e = hologram_entity(Hologram(ns=GHOSTS, id=2, kind="gripper", pose=kp, scale=(1.0, 1.0, 1.0),
-                                 rgba=(0.45, 1.0, 0.45, 0.55)), T)
+    e = hologram_entity(
+        Hologram(ns=GHOSTS, id=2, kind="gripper", pose=kp, scale=(1.0, 1.0, 1.0), rgba=(0.45, 1.0, 0.45, 0.55)), T
+    )
     assert e["id"] == "ghosts/2" and len(e["cubes"]) == len(GRIPPER_SHAPE) == 3
     rot = quat_to_matrix(orientation)
     for cube, box in zip(e["cubes"], GRIPPER_SHAPE):
@@ -94,8 +122,18 @@ def test_a_ghost_is_the_gripper_shape_at_the_keypoint(orientation):
 
 
 def test_the_instruction_letter_is_text():
-    e = hologram_entity(Hologram(ns=INSTRUCTION, id=0, kind="text", pose=Pose((1.0, 0.0, 1.2)), scale=(0.12,) * 3,
-                                 rgba=(1.0, 0.95, 0.6, 0.95), text="C"), T)
+    e = hologram_entity(
+        Hologram(
+            ns=INSTRUCTION,
+            id=0,
+            kind="text",
+            pose=Pose((1.0, 0.0, 1.2)),
+            scale=(0.12,) * 3,
+            rgba=(1.0, 0.95, 0.6, 0.95),
+            text="C",
+        ),
+        T,
+    )
     [text] = e["texts"]
     assert (text["text"], text["font_size"], text["billboard"]) == ("C", 0.12, True)
     assert vec(text["pose"]["position"]) == (1.0, 0.0, 1.2)
@@ -110,8 +148,12 @@ def test_deletes_become_entity_deletions():
     assert update["deletions"] == [] and [e["id"] for e in update["entities"]] == ["ghosts/0", "ghosts/1", "goal/0"]
 
     update, shown = hologram_update([Hologram(ns=GHOSTS, id=0, action="delete")], shown, T + 1)
-    assert update == {"deletions": [{"timestamp": {"sec": 1_700_000_000, "nsec": 123_456_790}, "type": "MATCHING_ID",
-                                     "id": "ghosts/0"}], "entities": []}
+    assert update == {
+        "deletions": [
+            {"timestamp": {"sec": 1_700_000_000, "nsec": 123_456_790}, "type": "MATCHING_ID", "id": "ghosts/0"}
+        ],
+        "entities": [],
+    }
     assert set(shown) == {(GHOSTS, 1), (GOAL, 0)}
 
     # a namespace's deleteall deletes exactly that namespace's entities
@@ -140,8 +182,12 @@ def test_an_episode_converted_and_applied_holds_what_the_core_shows():
     shown: dict = {}
     kps = [k.pose for k in B_FRONT.keypoints]
     steps = [lambda: core.on_trial(TrialEvent(kind="trial_start", trial_id=1, object="B", condition="goal+trajectory"))]
-    steps += [lambda p=passed: core.on_plan(AssistPlan(target_goal="B", most_likely_grasp="B/front",
-                                                       remaining_keypoints=kps[p:], trial_id=1)) for passed in range(4)]
+    steps += [
+        lambda p=passed: core.on_plan(
+            AssistPlan(target_goal="B", most_likely_grasp="B/front", remaining_keypoints=kps[p:], trial_id=1)
+        )
+        for passed in range(4)
+    ]
     for i, step in enumerate(steps):
         update, shown = hologram_update(step(), shown, T + i)
         apply(held, update)
@@ -199,8 +245,9 @@ def test_the_arm_links_every_origin_and_draws_the_gripper_at_its_pose_and_apertu
         assert math.isclose(cyl["size"]["z"], float(np.linalg.norm(b - a)))
     rot = quat_to_matrix(state.gripper_pose.orientation)
     for cube, box in zip(e["cubes"], gripper_boxes(state.gripper_aperture)):
-        np.testing.assert_allclose(position(cube), np.array(state.gripper_pose.position) + rot @ np.array(box.center),
-                                   atol=1e-9)
+        np.testing.assert_allclose(
+            position(cube), np.array(state.gripper_pose.position) + rot @ np.array(box.center), atol=1e-9
+        )
 
 
 def test_transforms_put_base_link_in_world_and_the_anchor_under_base_link():
@@ -219,11 +266,20 @@ def test_transforms_put_base_link_in_world_and_the_anchor_under_base_link():
 def test_the_dicts_build_sdk_messages_that_encode():
     core = IntentHolograms(SCENE)
     core.on_trial(TrialEvent(kind="trial_start", trial_id=1, object="B", condition="goal+trajectory"))
-    core.on_plan(AssistPlan(target_goal="B", most_likely_grasp="B/front",
-                            remaining_keypoints=[k.pose for k in B_FRONT.keypoints], trial_id=1))
+    core.on_plan(
+        AssistPlan(
+            target_goal="B",
+            most_likely_grasp="B/front",
+            remaining_keypoints=[k.pose for k in B_FRONT.keypoints],
+            trial_id=1,
+        )
+    )
     update, _ = hologram_update(core.keyframe().items, {}, T, keyframe=True)
-    for d in (update, scene_update(SCENE, {}, T), hologram_update([Hologram(ns=GOAL, id=0, action="delete")],
-                                                                  {(GOAL, 0): Hologram(ns=GOAL, id=0)}, T)[0]):
+    for d in (
+        update,
+        scene_update(SCENE, {}, T),
+        hologram_update([Hologram(ns=GOAL, id=0, action="delete")], {(GOAL, 0): Hologram(ns=GOAL, id=0)}, T)[0],
+    ):
         assert len(sdk_scene_update(d).encode()) > 0
     assert len(sdk_frame_transforms(frame_transforms(Pose((1.0, 0.0, 0.0)), T)).encode()) > 0
 
@@ -335,8 +391,14 @@ class NodeClient:
         self.deleted: list[tuple[str, str, str]] = []  # (topic, type, id)
         self.status: list[dict] = []
         self._lock = threading.Lock()
-        self.proc = subprocess.Popen(["node", str(CLIENT), url, ",".join(topics), "60"], cwd=ROOT, stdin=subprocess.PIPE,
-                                     stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
+        self.proc = subprocess.Popen(
+            ["node", str(CLIENT), url, ",".join(topics), "60"],
+            cwd=ROOT,
+            stdin=subprocess.PIPE,
+            stdout=subprocess.PIPE,
+            stderr=subprocess.PIPE,
+            text=True,
+        )
         self._reader = threading.Thread(target=self._read, daemon=True)
         self._reader.start()
 
@@ -384,7 +446,10 @@ def sdk_log(caplog):
     caplog.set_level(logging.INFO, logger="foxglove_py")
 
     def problems() -> list[str]:
-        return [r.getMessage() for r in caplog.records if r.name.startswith("foxglove") and r.levelno >= logging.WARNING]
+        return [
+            r.getMessage() for r in caplog.records if r.name.startswith("foxglove") and r.levelno >= logging.WARNING
+        ]
+
     return problems
 
 
@@ -413,27 +478,45 @@ def rig_with_view(make_node):
 
 
 def _state(t_ms: int, gripper: Pose, held: str | None = None, at: Pose | None = None) -> RobotState:
-    links = [LinkPose(name, Pose(p)) for name, p in (("torso_lift_link", (-0.09, 0.0, 1.08)),
-                                                     ("shoulder_pan_link", (0.03, 0.0, 1.08)),
-                                                     ("elbow_flex_link", (0.3, 0.05, 1.0)),
-                                                     ("wrist_flex_link", (0.45, 0.08, 0.85)))]
+    links = [
+        LinkPose(name, Pose(p))
+        for name, p in (
+            ("torso_lift_link", (-0.09, 0.0, 1.08)),
+            ("shoulder_pan_link", (0.03, 0.0, 1.08)),
+            ("elbow_flex_link", (0.3, 0.05, 1.0)),
+            ("wrist_flex_link", (0.45, 0.08, 0.85)),
+        )
+    ]
     links.append(LinkPose("gripper_link", gripper))
-    return RobotState(stamp_ns=t_ms * 1_000_000, tick=t_ms, gripper_pose=gripper, gripper_aperture=0.1,
-                      held_object=held, object_poses={"B": at} if at else {}, link_poses=links, trial_id=1)
+    return RobotState(
+        stamp_ns=t_ms * 1_000_000,
+        tick=t_ms,
+        gripper_pose=gripper,
+        gripper_aperture=0.1,
+        held_object=held,
+        object_poses={"B": at} if at else {},
+        link_poses=links,
+        trial_id=1,
+    )
 
 
-def test_a_late_foxglove_client_finds_the_sphere_at_the_goal_and_the_ghosts_at_the_keypoints(rig_with_view, make_node,
-                                                                                             sdk_log):
+def test_a_late_foxglove_client_finds_the_sphere_at_the_goal_and_the_ghosts_at_the_keypoints(
+    rig_with_view, make_node, sdk_log
+):
     viz, view = rig_with_view
     study, arbiter, sim = make_node("study"), make_node("arbiter"), make_node("robot_sim")
-    events, plans, states = (study.publisher(Topic.TRIAL_EVENT), arbiter.publisher(Topic.ASSIST_PLAN),
-                             sim.publisher(Topic.ROBOT_STATE))
+    events, plans, states = (
+        study.publisher(Topic.TRIAL_EVENT),
+        arbiter.publisher(Topic.ASSIST_PLAN),
+        sim.publisher(Topic.ROBOT_STATE),
+    )
     assert events.wait_matched() and plans.wait_matched() and states.wait_matched()
     keypoints = [k.pose for k in B_FRONT.keypoints]
 
     def plan(passed: int) -> AssistPlan:
-        return AssistPlan(target_goal="B", most_likely_grasp="B/front", remaining_keypoints=keypoints[passed:],
-                          alpha=0.5, trial_id=1)
+        return AssistPlan(
+            target_goal="B", most_likely_grasp="B/front", remaining_keypoints=keypoints[passed:], alpha=0.5, trial_id=1
+        )
 
     # the episode starts before any client is there
     events.put(TrialEvent(kind="trial_start", trial_id=1, object="B", condition="goal+trajectory"))
@@ -447,9 +530,15 @@ def test_a_late_foxglove_client_finds_the_sphere_at_the_goal_and_the_ghosts_at_t
 
     client = NodeClient(view.url, [TOPIC_HOLOGRAMS, TOPIC_SCENE, TOPIC_ARM, TOPIC_TF, TOPIC_STATUS])
     try:
-        assert wait_for(lambda: len(client.entities(TOPIC_HOLOGRAMS)) == 5 and client.entities(TOPIC_ARM)
-                        and len(client.entities(TOPIC_SCENE)) == 1 + len(SCENE.objects) and client.status,
-                        timeout=15.0), (client.lines[-5:], client.close())
+        assert wait_for(
+            lambda: (
+                len(client.entities(TOPIC_HOLOGRAMS)) == 5
+                and client.entities(TOPIC_ARM)
+                and len(client.entities(TOPIC_SCENE)) == 1 + len(SCENE.objects)
+                and client.status
+            ),
+            timeout=15.0,
+        ), (client.lines[-5:], client.close())
         [opened] = client.events("open")
         assert opened["protocol"] == "foxglove.sdk.v1"
         [advertised] = client.events("advertise")
@@ -472,8 +561,9 @@ def test_a_late_foxglove_client_finds_the_sphere_at_the_goal_and_the_ghosts_at_t
         scene = client.entities(TOPIC_SCENE)
         assert vec(scene["object/B"]["cubes"][0]["pose"]["position"]) == pytest.approx(B.pose.position)
         arm = client.entities(TOPIC_ARM)["arm"]
-        np.testing.assert_allclose(position(arm["cubes"][0]),
-                                   np.array(gripper.position) + np.array(GRIPPER_SHAPE[0].center), atol=1e-5)
+        np.testing.assert_allclose(
+            position(arm["cubes"][0]), np.array(gripper.position) + np.array(GRIPPER_SHAPE[0].center), atol=1e-5
+        )
         assert client.status[-1]["instructed"] == "B" and client.status[-1]["target_goal"] == "B"
 
         # the assistant passes the first keypoint: its ghost goes
@@ -484,13 +574,19 @@ def test_a_late_foxglove_client_finds_the_sphere_at_the_goal_and_the_ghosts_at_t
         # the arm moves and carries B: arm and object follow
         carried = Pose((0.7, 0.0, 1.0))
         states.put(_state(20, Pose((0.62, 0.0, 1.0)), held="B", at=carried))
-        assert wait_for(lambda: vec(client.entities(TOPIC_SCENE)["object/B"]["cubes"][0]["pose"]["position"])
-                        == pytest.approx(carried.position), timeout=5.0)
+        assert wait_for(
+            lambda: (
+                vec(client.entities(TOPIC_SCENE)["object/B"]["cubes"][0]["pose"]["position"])
+                == pytest.approx(carried.position)
+            ),
+            timeout=5.0,
+        )
         # the episode ends: everything goes
         events.put(TrialEvent(kind="trial_end", trial_id=1, object="B", success=True))
         assert wait_for(lambda: client.entities(TOPIC_HOLOGRAMS) == {}, timeout=5.0)
-        assert {(t, i) for t, _, i in client.deleted} >= {(TOPIC_HOLOGRAMS, i) for i in
-                                                          ("goal/0", "ghosts/1", "ghosts/2", "instruction/0")}
+        assert {(t, i) for t, _, i in client.deleted} >= {
+            (TOPIC_HOLOGRAMS, i) for i in ("goal/0", "ghosts/1", "ghosts/2", "instruction/0")
+        }
         assert client.events("error") == []
     finally:
         err = client.close()

@@ -16,13 +16,20 @@ OBJECTS = {o.id: o for o in SCENE.objects}
 GRASPS = {f"{o.id}/{g.id}": g for o in SCENE.objects for g in o.grasps}
 
 
-def plan(target: str | None, grasp: str | None = None, passed: int = 0, fallback: bool = False,
-         trial_id: int = 1) -> AssistPlan:
+def plan(
+    target: str | None, grasp: str | None = None, passed: int = 0, fallback: bool = False, trial_id: int = 1
+) -> AssistPlan:
     """The arbiter's plan toward ``grasp`` with its first ``passed`` keypoints behind it."""
     kps = [k.pose for k in GRASPS[grasp].keypoints][passed:] if grasp else []
-    return AssistPlan(target_goal=None if fallback else target, most_likely_grasp=grasp, remaining_keypoints=kps,
-                      fallback=fallback, fallback_reason="inference_gone" if fallback else None, alpha=0.5,
-                      trial_id=trial_id)
+    return AssistPlan(
+        target_goal=None if fallback else target,
+        most_likely_grasp=grasp,
+        remaining_keypoints=kps,
+        fallback=fallback,
+        fallback_reason="inference_gone" if fallback else None,
+        alpha=0.5,
+        trial_id=trial_id,
+    )
 
 
 def start(v: IntentHolograms, obj: str = "B", condition: str = "goal+trajectory", trial_id: int = 1):
@@ -64,8 +71,9 @@ def test_the_instruction_letter_shows_in_every_condition_during_the_trial(condit
     assert v.items == {}
 
 
-@pytest.mark.parametrize("condition,sphere,ghosts", [("none", False, False), ("goal", True, False),
-                                                     ("goal+trajectory", True, True)])
+@pytest.mark.parametrize(
+    "condition,sphere,ghosts", [("none", False, False), ("goal", True, False), ("goal+trajectory", True, True)]
+)
 def test_each_condition_shows_its_own_visualizations(condition, sphere, ghosts):
     v = IntentHolograms(SCENE)
     start(v, "A", condition)

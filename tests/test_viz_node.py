@@ -52,8 +52,11 @@ class Headset:
 @pytest.fixture
 def bridge(make_node, tmp_path):
     node = make_node("viz_bridge", announce=False)
-    viz = VizNode(node, IntentHolograms(SCENE, VizConfig(keyframe_hz=5.0, plan_timeout_s=0.3)),
-                  anchor_file=tmp_path / "anchor.json")
+    viz = VizNode(
+        node,
+        IntentHolograms(SCENE, VizConfig(keyframe_hz=5.0, plan_timeout_s=0.3)),
+        anchor_file=tmp_path / "anchor.json",
+    )
     stop = threading.Event()
     thread = threading.Thread(target=viz.run, args=(stop,), daemon=True)
     thread.start()
@@ -63,8 +66,13 @@ def bridge(make_node, tmp_path):
 
 
 def _plan(passed: int = 0, trial_id: int = 1) -> AssistPlan:
-    return AssistPlan(target_goal="B", most_likely_grasp="B/front", alpha=0.5, trial_id=trial_id,
-                      remaining_keypoints=[k.pose for k in B_FRONT.keypoints][passed:])
+    return AssistPlan(
+        target_goal="B",
+        most_likely_grasp="B/front",
+        alpha=0.5,
+        trial_id=trial_id,
+        remaining_keypoints=[k.pose for k in B_FRONT.keypoints][passed:],
+    )
 
 
 def test_plans_become_holograms_and_a_late_joiner_catches_up_from_the_keyframe(bridge, make_node):

@@ -43,17 +43,25 @@ from services.viz_bridge.web_view import NODE_MODULES, WebView
 from tests.conftest import wait_for
 
 CHROMIUM = shutil.which("chromium") or "/usr/bin/chromium"
-pytestmark = pytest.mark.skipif(not Path(CHROMIUM).exists(),
-                                reason="no Debian chromium (/usr/bin/chromium): the set-up installs it "
-                                       "with `apt-get install -y chromium`")
+pytestmark = pytest.mark.skipif(
+    not Path(CHROMIUM).exists(),
+    reason="no Debian chromium (/usr/bin/chromium): the set-up installs it with `apt-get install -y chromium`",
+)
 
 SCENE = load_scene()
 OBJECTS = {o.id: o for o in SCENE.objects}
 B_FRONT = [k.pose for g in OBJECTS["B"].grasps if g.id == "front" for k in g.keypoints]
 MM = 1e-3
-CHROMIUM_ARGS = ["--use-angle=swiftshader", "--enable-unsafe-swiftshader", "--no-sandbox", "--disable-gpu",
-                 "--disable-background-networking", "--disable-component-update", "--disable-sync",
-                 "--no-first-run"]
+CHROMIUM_ARGS = [
+    "--use-angle=swiftshader",
+    "--enable-unsafe-swiftshader",
+    "--no-sandbox",
+    "--disable-gpu",
+    "--disable-background-networking",
+    "--disable-component-update",
+    "--disable-sync",
+    "--no-first-run",
+]
 
 
 def three(p) -> tuple[float, float, float]:
@@ -68,8 +76,9 @@ def close(a, b, tol: float = MM) -> bool:
 
 @pytest.fixture(scope="module", autouse=True)
 def _node_modules():
-    assert (NODE_MODULES / "three" / "package.json").is_file() and (NODE_MODULES / "iwer" / "package.json").is_file(), \
+    assert (NODE_MODULES / "three" / "package.json").is_file() and (NODE_MODULES / "iwer" / "package.json").is_file(), (
         f"{NODE_MODULES} lacks three or iwer: run `npm ci` in the repository root (the set-up does)"
+    )
 
 
 @pytest.fixture
@@ -78,8 +87,12 @@ def bridge(make_node, tmp_path):
     holder: dict[str, VizNode] = {}
     web = WebView("127.0.0.1", 0, tmp_path / "state", on_anchor=lambda pose: holder["viz"].set_anchor(pose))
     try:
-        viz = VizNode(make_node("viz_bridge", announce=False), IntentHolograms(SCENE), viewers=[web],
-                      anchor_file=tmp_path / "state" / "anchor.json")
+        viz = VizNode(
+            make_node("viz_bridge", announce=False),
+            IntentHolograms(SCENE),
+            viewers=[web],
+            anchor_file=tmp_path / "state" / "anchor.json",
+        )
     except BaseException:
         web.close()
         raise
@@ -109,9 +122,15 @@ class Episode:
         self.sim.reset(1)
         self.plan: AssistPlan | None = None
         self.twist = (0.0, 0.0, 0.0, 0.0, 0.0, 0.0)
-        self.belief = Belief(grasp_ids=["B/front", "B/left", "A/front"], grasp_probabilities=[0.7, 0.13, 0.17],
-                             goal_ids=["A", "B"], goal_probabilities=[0.17, 0.83], most_likely_goal="B",
-                             inferred_goal="B", trial_id=1)
+        self.belief = Belief(
+            grasp_ids=["B/front", "B/left", "A/front"],
+            grasp_probabilities=[0.7, 0.13, 0.17],
+            goal_ids=["A", "B"],
+            goal_probabilities=[0.17, 0.83],
+            most_likely_goal="B",
+            inferred_goal="B",
+            trial_id=1,
+        )
         self._stop = threading.Event()
         self._thread = threading.Thread(target=self._loop, daemon=True)
         self._thread.start()
@@ -126,13 +145,28 @@ class Episode:
             self._stop.wait(0.05)
 
     def trial(self, kind: Literal["trial_start", "trial_end"]) -> None:
-        self.trial_pub.put(TrialEvent(kind=kind, trial_id=1, object="B", condition="goal+trajectory",
-                                      alpha=0.5, success=True if kind == "trial_end" else None))
+        self.trial_pub.put(
+            TrialEvent(
+                kind=kind,
+                trial_id=1,
+                object="B",
+                condition="goal+trajectory",
+                alpha=0.5,
+                success=True if kind == "trial_end" else None,
+            )
+        )
 
     @staticmethod
     def plan_for_b(passed: int) -> AssistPlan:
-        return AssistPlan(target_goal="B", grasp_ids=["B/front", "B/left"], grasp_distribution=[0.84, 0.16],
-                          most_likely_grasp="B/front", remaining_keypoints=B_FRONT[passed:], alpha=0.5, trial_id=1)
+        return AssistPlan(
+            target_goal="B",
+            grasp_ids=["B/front", "B/left"],
+            grasp_distribution=[0.84, 0.16],
+            most_likely_grasp="B/front",
+            remaining_keypoints=B_FRONT[passed:],
+            alpha=0.5,
+            trial_id=1,
+        )
 
     def stop(self) -> None:
         self._stop.set()
@@ -202,8 +236,12 @@ def test_the_bridge_serves_the_client_and_says_when_three_is_missing(tmp_path, b
         assert r.headers["Content-Type"].startswith("text/javascript")
     with get("ca.crt") as r:
         assert r.read() == bridge.web.creds.ca.read_bytes()
-    for bad in ("vendor/three/../../pyproject.toml", "vendor/three/%2e%2e/%2e%2e/pyproject.toml", "vendor/pip/x.js",
-                "nothere.js"):
+    for bad in (
+        "vendor/three/../../pyproject.toml",
+        "vendor/three/%2e%2e/%2e%2e/pyproject.toml",
+        "vendor/pip/x.js",
+        "nothere.js",
+    ):
         with pytest.raises(urllib.error.HTTPError) as err:
             get(bad)
         assert err.value.code in (403, 404)
@@ -227,7 +265,9 @@ def test_desktop_client_shows_sphere_ghosts_and_overlay_and_clears_them(bridge, 
 
     context, page, errors = open_page(browser, bridge.web.url)
     try:
-        shown = wait_page(page, lambda p: (h := holograms(p)) and {"goal", "ghost-0", "ghost-1", "ghost-2"} <= set(h) and h)
+        shown = wait_page(
+            page, lambda p: (h := holograms(p)) and {"goal", "ghost-0", "ghost-1", "ghost-2"} <= set(h) and h
+        )
         assert {"goal", "ghost-0", "ghost-1", "ghost-2", "instruction"} <= set(shown), shown.keys()
         # the sphere around B (its centre at B's position, converted from base_link), sized to B
         goal = shown["goal"]
@@ -253,8 +293,13 @@ def test_desktop_client_shows_sphere_ghosts_and_overlay_and_clears_them(bridge, 
         assert gripper_link[0][0] > SCENE.start_pose.position[0] + 0.005
         # the overlay
         text = wait_page(page, lambda p: (t := p.evaluate("() => window.__rig.status().text")) and "0.83" in t and t)
-        for expected in ("instructed B", "inferred goal B (p = 0.83)", "alpha 0.50", "condition goal+trajectory",
-                         "assistance toward B"):
+        for expected in (
+            "instructed B",
+            "inferred goal B (p = 0.83)",
+            "alpha 0.50",
+            "condition goal+trajectory",
+            "assistance toward B",
+        ):
             assert expected in " ".join(text.split()), text
         shot = tmp_path / "viz_client.png"
         page.wait_for_timeout(300)
@@ -296,8 +341,11 @@ def look_at(origin, target) -> tuple[float, float, float, float]:
 def point(page, target, hand: str = "right", origin=(0.25, 1.4, -0.2)) -> None:
     """Aim the emulated controller's ray at ``target`` (XR world) and let a few frames pass."""
     q = look_at(origin, target)
-    page.evaluate("""([hand, o, q]) => { const c = window.__rig.xrDevice.controllers[hand];
-        c.position.set(o[0], o[1], o[2]); c.quaternion.set(q[0], q[1], q[2], q[3]); }""", [hand, list(origin), list(q)])
+    page.evaluate(
+        """([hand, o, q]) => { const c = window.__rig.xrDevice.controllers[hand];
+        c.position.set(o[0], o[1], o[2]); c.quaternion.set(q[0], q[1], q[2], q[3]); }""",
+        [hand, list(origin), list(q)],
+    )
     frames(page, 4)
 
 
@@ -307,8 +355,9 @@ def frames(page, n: int) -> None:
 
 
 def button(page, name: str, value: float, hand: str = "right") -> None:
-    page.evaluate("([hand, name, v]) => window.__rig.xrDevice.controllers[hand].updateButtonValue(name, v)",
-                  [hand, name, value])
+    page.evaluate(
+        "([hand, name, v]) => window.__rig.xrDevice.controllers[hand].updateButtonValue(name, v)", [hand, name, value]
+    )
     frames(page, 4)
 
 
@@ -452,8 +501,13 @@ def test_pad_snapshots_from_a_page_reach_on_pad_and_bad_ones_are_counted(tmp_pat
     got: list[PadState] = []
     web = WebView("127.0.0.1", 0, tmp_path / "state", on_anchor=lambda pose: None, on_pad=got.append)
     try:
-        good = {"type": "pad", "axes": [0.0, -1.0, 0.5, 0.0], "buttons": [1.0] + [0.0] * 16, "timestamp_ms": 12.5,
-                "page": "participant"}
+        good = {
+            "type": "pad",
+            "axes": [0.0, -1.0, 0.5, 0.0],
+            "buttons": [1.0] + [0.0] * 16,
+            "timestamp_ms": 12.5,
+            "page": "participant",
+        }
         bad = dict(good, axes=[0.0, -3.0, 0.0, 0.0])
 
         async def send() -> None:
@@ -480,11 +534,16 @@ def input_rig_page(rig: str, tmp_path: Path, init_script: str | None = None):
 
     got: list = []
     (tmp_path / "logs").mkdir()
-    extra = {"viz_bridge": ["--foxglove-port", "-1", "--https-port", "0", "--state-dir", str(tmp_path / "state")],
-             "input": ["--source", "browser"]}
-    with RigProcesses(rig=rig, services=("robot_sim", "viz_bridge", "input"), extra=extra,
-                      log_dir=tmp_path / "logs") as procs, \
-            Node("watcher", SessionOptions(rig=rig, connect=(procs.endpoint,), listen=("tcp/127.0.0.1:0",))) as watcher:
+    extra = {
+        "viz_bridge": ["--foxglove-port", "-1", "--https-port", "0", "--state-dir", str(tmp_path / "state")],
+        "input": ["--source", "browser"],
+    }
+    with (
+        RigProcesses(
+            rig=rig, services=("robot_sim", "viz_bridge", "input"), extra=extra, log_dir=tmp_path / "logs"
+        ) as procs,
+        Node("watcher", SessionOptions(rig=rig, connect=(procs.endpoint,), listen=("tcp/127.0.0.1:0",))) as watcher,
+    ):
         watcher.subscribe(Topic.USER_COMMAND, got.append)
         urls = [u for u in procs.viz_urls(timeout=30.0) if u.startswith("https://")]
         assert urls, procs.tail("viz_bridge")
@@ -522,9 +581,12 @@ def test_a_scripted_pad_in_the_headset_page_drives_the_input_service(rig, tmp_pa
     speed = load_mapping("dualshock4").linear_speed
     with input_rig_page(rig, tmp_path, SCRIPTED_PAD) as (procs, page, got):
         page.evaluate("() => { window.__pad.axes[1] = -1; }")  # left stick full up
-        assert wait_for(lambda: any(c.active and c.twist[0] == pytest.approx(speed) for c in got), timeout=15.0), \
-            (procs.tail("input"), page.evaluate("() => window.__rig.pad()"), len(got),
-             sorted({(c.active, c.twist[0], c.source) for c in got}))
+        assert wait_for(lambda: any(c.active and c.twist[0] == pytest.approx(speed) for c in got), timeout=15.0), (
+            procs.tail("input"),
+            page.evaluate("() => window.__rig.pad()"),
+            len(got),
+            sorted({(c.active, c.twist[0], c.source) for c in got}),
+        )
         assert all(c.source == "browser" for c in got)
         page.evaluate("() => { window.__pad.buttons[0] = 1; }")  # Cross down: angular mode
         assert wait_for(lambda: got[-1].mode == "angular" and got[-1].twist[3] == pytest.approx(0.5), timeout=5.0)
@@ -555,16 +617,23 @@ def test_the_keyboard_on_the_headset_page_drives_the_input_service(rig, tmp_path
         def at_rest(c) -> bool:
             return not c.active and not any(c.twist)
 
-        assert after(lambda: kb.down("w"), lambda c: c.active and c.twist[0] == pytest.approx(speed)), \
-            (procs.tail("input"), page.evaluate("() => window.__rig.pad()"), len(got))
+        assert after(lambda: kb.down("w"), lambda c: c.active and c.twist[0] == pytest.approx(speed)), (
+            procs.tail("input"),
+            page.evaluate("() => window.__rig.pad()"),
+            len(got),
+        )
         assert all(c.source == "browser" for c in got)
         assert after(lambda: kb.up("w"), at_rest)
         kb.down("Shift")
-        assert after(lambda: kb.down("w"), lambda c: c.active and c.twist[0] == pytest.approx(slow * speed, abs=speed / 128))
+        assert after(
+            lambda: kb.down("w"), lambda c: c.active and c.twist[0] == pytest.approx(slow * speed, abs=speed / 128)
+        )
         kb.up("w")
         assert after(lambda: kb.up("Shift"), at_rest)
         assert after(lambda: kb.press("m"), lambda c: c.mode == "angular" and c.mode_switches == 1)
-        assert after(lambda: kb.down("w"), lambda c: c.twist[3] == pytest.approx(ds4.angular_speed) and not any(c.twist[:3]))
+        assert after(
+            lambda: kb.down("w"), lambda c: c.twist[3] == pytest.approx(ds4.angular_speed) and not any(c.twist[:3])
+        )
         assert after(lambda: page.evaluate("() => window.dispatchEvent(new Event('blur'))"), at_rest)
         assert page.evaluate("() => window.__rig.pad().keys") == []
         kb.up("w")  # its keyup after the blur changes nothing

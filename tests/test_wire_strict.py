@@ -26,8 +26,9 @@ def _reason(payload: bytes, cls: type) -> str:
     return info.value.reason
 
 
-@pytest.mark.parametrize("cls", sorted({*TOPIC_TYPES.values(), m.ServiceStats}, key=lambda c: c.__name__),
-                         ids=lambda c: c.__name__)
+@pytest.mark.parametrize(
+    "cls", sorted({*TOPIC_TYPES.values(), m.ServiceStats}, key=lambda c: c.__name__), ids=lambda c: c.__name__
+)
 def test_every_field_of_every_message_is_required_on_the_wire(cls):
     sample = next((s for s in SAMPLES.values() if type(s) is cls), None) or m.ServiceStats(service="arbiter")
     data = msgspec.to_builtins(sample)
@@ -78,10 +79,19 @@ BAD = {
     "unknown_mode": msgspec.msgpack.encode(dict(USER, mode="teleport")),
     "an_array": msgspec.msgpack.encode([1, 2, 3]),
 }
-EXPECTED = {"not_msgpack": "not_msgpack", "truncated": "not_msgpack", "wrong_type": "wrong_type",
-            "nan": "out_of_range", "inf": "out_of_range", "huge_float": "out_of_range", "huge_int": "out_of_range",
-            "negative_seq": "out_of_range", "long_string": "too_large", "unknown_mode": "invalid_value",
-            "an_array": "wrong_type"}
+EXPECTED = {
+    "not_msgpack": "not_msgpack",
+    "truncated": "not_msgpack",
+    "wrong_type": "wrong_type",
+    "nan": "out_of_range",
+    "inf": "out_of_range",
+    "huge_float": "out_of_range",
+    "huge_int": "out_of_range",
+    "negative_seq": "out_of_range",
+    "long_string": "too_large",
+    "unknown_mode": "invalid_value",
+    "an_array": "wrong_type",
+}
 
 
 @pytest.mark.parametrize("kind", list(BAD))
@@ -93,10 +103,12 @@ def test_each_rejection_has_its_reason(kind):
 def test_lists_dicts_and_strings_are_bounded():
     state = msgspec.to_builtins(SAMPLES[Topic.ROBOT_STATE])
     pose = state["gripper_pose"]
-    for field, value in (("q", [0.0] * (m.MAX_JOINTS + 1)),
-                         ("link_poses", [["l", pose]] * (m.MAX_LINKS + 1)),
-                         ("object_poses", {f"o{i}": pose for i in range(m.MAX_OBJECTS + 1)}),
-                         ("held_object", "B" * (m.MAX_ID + 1))):
+    for field, value in (
+        ("q", [0.0] * (m.MAX_JOINTS + 1)),
+        ("link_poses", [["l", pose]] * (m.MAX_LINKS + 1)),
+        ("object_poses", {f"o{i}": pose for i in range(m.MAX_OBJECTS + 1)}),
+        ("held_object", "B" * (m.MAX_ID + 1)),
+    ):
         with pytest.raises(codec.DecodeFailure, match=field) as info:
             codec.decode(msgspec.msgpack.encode(dict(state, **{field: value})), m.RobotState)
         assert info.value.reason == "too_large"
@@ -113,8 +125,9 @@ def test_a_payload_over_the_bound_is_rejected_unread():
 def test_the_largest_scene_the_bounds_allow_fits_the_payload_bound():
     pose = m.Pose((0.5, 0.1, 0.8), (0.0, 0.7071067811865476, 0.0, 0.7071067811865476))
     grasp = m.Grasp(id="g" * m.MAX_ID, keypoints=[m.Keypoint(label="approach", pose=pose)] * m.MAX_KEYPOINTS)
-    obj = m.SceneObject(id="o" * m.MAX_ID, name="n" * m.MAX_NAME, pose=pose, size=(0.1, 0.1, 0.1),
-                        grasps=[grasp] * m.MAX_GRASPS)
+    obj = m.SceneObject(
+        id="o" * m.MAX_ID, name="n" * m.MAX_NAME, pose=pose, size=(0.1, 0.1, 0.1), grasps=[grasp] * m.MAX_GRASPS
+    )
     scene = m.Scene(table=m.Table(pose=pose, size=(1.0, 1.0, 0.1)), objects=[obj] * m.MAX_OBJECTS, start_pose=pose)
     payload = codec.encode(scene)
     assert len(payload) <= codec.MAX_PAYLOAD

@@ -33,8 +33,15 @@ def running_bridge(make_node, state_dir: Path) -> Iterator[SimpleNamespace]:
     web = WebView("127.0.0.1", 0, state_dir, on_anchor=lambda pose: holder["viz"].set_anchor(pose))
     try:
         node = make_node("viz_bridge", announce=False)
-        viz = VizNode(node, IntentHolograms(SCENE), viewers=[web], anchor_file=state_dir / "anchor.json",
-                      survey=web.survey, session=web.session, console=web.console)
+        viz = VizNode(
+            node,
+            IntentHolograms(SCENE),
+            viewers=[web],
+            anchor_file=state_dir / "anchor.json",
+            survey=web.survey,
+            session=web.session,
+            console=web.console,
+        )
     except BaseException:
         web.close()
         raise
@@ -53,8 +60,19 @@ def running_bridge(make_node, state_dir: Path) -> Iterator[SimpleNamespace]:
 
 def status(**fields) -> SessionStatus:
     """A SessionStatus with plausible defaults (a trial of round 1 running)."""
-    base = dict(participant="P07", condition="goal", phase="trial", round=1, alpha=0.5, object="B", attempt=0,
-                elapsed_s=3.2, trials_done=2, trials_total=16, pad="dualshock4")
+    base = dict(
+        participant="P07",
+        condition="goal",
+        phase="trial",
+        round=1,
+        alpha=0.5,
+        object="B",
+        attempt=0,
+        elapsed_s=3.2,
+        trials_done=2,
+        trials_total=16,
+        pad="dualshock4",
+    )
     return SessionStatus(**{**base, **fields})  # type: ignore[arg-type]
 
 

@@ -48,8 +48,9 @@ def flags(parser: argparse.ArgumentParser) -> list[argparse.Action]:
 def _row(action: argparse.Action) -> str:
     names = ", ".join(f"`{o}`" for o in action.option_strings)
     if action.nargs != 0:
-        metavar = action.metavar or (("{" + ",".join(map(str, action.choices)) + "}") if action.choices
-                                     else action.dest.upper())
+        metavar = action.metavar or (
+            ("{" + ",".join(map(str, action.choices)) + "}") if action.choices else action.dest.upper()
+        )
         names += f" `{metavar}`"
     if isinstance(action, argparse._AppendAction):
         names += " (repeatable)"
@@ -76,10 +77,14 @@ def _table(parser: argparse.ArgumentParser, skip_session: bool) -> list[str]:
 
 
 def page() -> str:
-    lines = ["# Flags (generated)", "",
-             "Generated from the commands' own argparse parsers when the site is built; "
-             "`--help` on any command prints the same. Every service also takes the session flags "
-             "below (`common/session.py`), each with an environment variable; flags win.", ""]
+    lines = [
+        "# Flags (generated)",
+        "",
+        "Generated from the commands' own argparse parsers when the site is built; "
+        "`--help` on any command prints the same. Every service also takes the session flags "
+        "below (`common/session.py`), each with an environment variable; flags win.",
+        "",
+    ]
     session = argparse.ArgumentParser(add_help=False)
     add_session_args(session)
     session.add_argument("--log-level", default="INFO", help="logging level (default INFO)")

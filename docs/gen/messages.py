@@ -18,8 +18,11 @@ __all__ = ["struct_types", "page"]
 
 def struct_types() -> list[type[msgspec.Struct]]:
     """Every Struct defined in common/messages.py, then the two of common/context.py."""
-    own = [cls for _, cls in inspect.getmembers(messages, inspect.isclass)
-           if issubclass(cls, msgspec.Struct) and cls.__module__ == messages.__name__]
+    own = [
+        cls
+        for _, cls in inspect.getmembers(messages, inspect.isclass)
+        if issubclass(cls, msgspec.Struct) and cls.__module__ == messages.__name__
+    ]
     own.sort(key=lambda cls: inspect.getsourcelines(cls)[1])  # the module's order
     return own + [context.StudyContext, context.RigFault]
 
@@ -36,8 +39,11 @@ def _type(prop: dict) -> str:
     kind = prop.get("type", "any")
     if kind == "array" and "prefixItems" in prop:
         items = {_type(p) for p in prop["prefixItems"]}
-        return f"{len(prop['prefixItems'])} × {items.pop()}" if len(items) == 1 else \
-            "[" + ", ".join(_type(p) for p in prop["prefixItems"]) + "]"
+        return (
+            f"{len(prop['prefixItems'])} × {items.pop()}"
+            if len(items) == 1
+            else "[" + ", ".join(_type(p) for p in prop["prefixItems"]) + "]"
+        )
     if kind == "array":
         return f"array of {_type(prop.get('items', {}))}{_bounds(prop, 'minItems', 'maxItems', ' items')}"
     if kind == "object":
@@ -71,7 +77,7 @@ def _cell(text: str) -> str:
 
 def _doc(field: str, doc: str) -> str:
     lead = f"``{field}``: "
-    return doc[len(lead):] if doc.startswith(lead) else doc
+    return doc[len(lead) :] if doc.startswith(lead) else doc
 
 
 def _roles(names: tuple[str, ...]) -> str:
@@ -83,12 +89,16 @@ def topics_table() -> list[str]:
     for topic in Topic:
         roles, cls = ROLES[topic], TOPIC_TYPES[topic]
         kind = "queryable" if topic in QUERYABLE else "pub/sub, blocking" if topic in BLOCKING else "pub/sub"
-        rows.append(f"| `{topic.value}` | {kind} | [{cls.__name__}](#{cls.__name__.lower()}) | "
-                    f"{_roles(roles.publishers)} | {_roles(roles.subscribers)} | {_cell(roles.why)} |")
+        rows.append(
+            f"| `{topic.value}` | {kind} | [{cls.__name__}](#{cls.__name__.lower()}) | "
+            f"{_roles(roles.publishers)} | {_roles(roles.subscribers)} | {_cell(roles.why)} |"
+        )
     for path, (type_name, roles, kind) in OTHER_KEYS.items():
         message = f"[{type_name}](#{type_name.lower()})" if type_name != "-" else "token"
-        rows.append(f"| `{path}` | {kind} | {message} | {_roles(roles.publishers)} | "
-                    f"{_roles(roles.subscribers)} | {_cell(roles.why)} |")
+        rows.append(
+            f"| `{path}` | {kind} | {message} | {_roles(roles.publishers)} | "
+            f"{_roles(roles.subscribers)} | {_cell(roles.why)} |"
+        )
     return rows
 
 
@@ -115,9 +125,11 @@ def messages_section() -> list[str]:
 
 
 def page() -> str:
-    head = (f"# Topics and messages (generated)\n\nGenerated from `common/keys.py`, `common/topic_roles.py`, "
-            f"`common/messages.py` and `common/context.py` when the site is built. Every key is below "
-            f"`sc/<rig>/`; payloads are MessagePack of the Structs below, schema version "
-            f"{messages.SCHEMA_VERSION}. *Blocking* topics are published with zenoh's "
-            f"`CongestionControl.BLOCK` (`common.keys.BLOCKING`). The recorder records every key.\n")
+    head = (
+        f"# Topics and messages (generated)\n\nGenerated from `common/keys.py`, `common/topic_roles.py`, "
+        f"`common/messages.py` and `common/context.py` when the site is built. Every key is below "
+        f"`sc/<rig>/`; payloads are MessagePack of the Structs below, schema version "
+        f"{messages.SCHEMA_VERSION}. *Blocking* topics are published with zenoh's "
+        f"`CongestionControl.BLOCK` (`common.keys.BLOCKING`). The recorder records every key.\n"
+    )
     return "\n".join([head, "## Keys", "", *topics_table(), "", "## Messages", "", *messages_section()])

@@ -18,7 +18,7 @@ __all__ = ["CONFIGS", "checked_ranges", "page"]
 #: class path -> how it is set (the flag or file that takes its fields).
 CONFIGS = {
     "services.robot_sim.config:SimConfig": "robot_sim and robot_ros: `--sim-config FILE` (TOML of these "
-                                            "fields); some have flags",
+    "fields); some have flags",
     "services.robot_ros.config:RosConfig": "robot_ros: `--ros-config FILE` (TOML of these fields); some have flags",
     "services.inference.config:InferenceConfig": "inference: its flags and `--preset`",
     "services.arbiter.config:ArbiterConfig": "arbiter: its flags",
@@ -79,17 +79,27 @@ def _type(field: dataclasses.Field) -> str:
 
 
 def page() -> str:
-    lines = ["# Settings (generated)", "",
-             "Generated from the services' config dataclasses when the site is built: each field's type, "
-             "default, the range its constructor checks (a bad value exits with status 2, naming the field "
-             "and this range) and the comment above it in the code.", ""]
+    lines = [
+        "# Settings (generated)",
+        "",
+        "Generated from the services' config dataclasses when the site is built: each field's type, "
+        "default, the range its constructor checks (a bad value exits with status 2, naming the field "
+        "and this range) and the comment above it in the code.",
+        "",
+    ]
     for path, how in CONFIGS.items():
         cls = load(path)
         docs, ranges = dataclass_field_docs(cls), checked_ranges(cls)
         module = path.split(":")[0].replace(".", "/") + ".py"
         summary = " ".join((cls.__doc__ or "").split())
-        lines += [f"## {cls.__name__}", "", f"`{module}`: {summary} Set by {how}.", "",
-                  "| field | type | default | range | doc |", "|---|---|---|---|---|"]
+        lines += [
+            f"## {cls.__name__}",
+            "",
+            f"`{module}`: {summary} Set by {how}.",
+            "",
+            "| field | type | default | range | doc |",
+            "|---|---|---|---|---|",
+        ]
         for field in dataclasses.fields(cls):
             if field.name.startswith("_"):
                 continue

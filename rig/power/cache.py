@@ -32,8 +32,10 @@ class ResultCache:
             old = json.loads(path.read_text())
             differ = sorted(k for k in set(old) | set(settings) if old.get(k) != settings.get(k))
             if differ:
-                raise CacheMismatch(f"{self.out} holds a power run with other settings ({', '.join(differ)} differ): "
-                                    "use another --out, or delete the folder to start again")
+                raise CacheMismatch(
+                    f"{self.out} holds a power run with other settings ({', '.join(differ)} differ): "
+                    "use another --out, or delete the folder to start again"
+                )
         else:
             tmp = path.with_suffix(".tmp")
             tmp.write_text(json.dumps(settings, indent=2, sort_keys=True))

@@ -23,24 +23,41 @@ def _letters(text: str) -> tuple[str, ...]:
 
 
 def add_args(p: argparse.ArgumentParser) -> None:
-    p.add_argument("--population", default=None,
-                   help="population file (rig fit's output; default: the fitted population of services/input/population.py)")
-    p.add_argument("--participants", type=_ints, default=(9, 18, 27, 36),
-                   help="study sizes N, multiples of 3 (default 9,18,27,36)")
+    p.add_argument(
+        "--population",
+        default=None,
+        help="population file (rig fit's output; default: the fitted population of services/input/population.py)",
+    )
+    p.add_argument(
+        "--participants", type=_ints, default=(9, 18, 27, 36), help="study sizes N, multiples of 3 (default 9,18,27,36)"
+    )
     p.add_argument("--studies", type=int, default=500, help="simulated studies per N (default 500)")
     p.add_argument("--alpha-level", type=float, default=0.05, help="significance level, at most 0.05 (default 0.05)")
-    p.add_argument("--pool", type=int, default=60,
-                   help="simulated participants per condition the studies are drawn from (default 60; "
-                        "each costs about 6 core-s)")
+    p.add_argument(
+        "--pool",
+        type=int,
+        default=60,
+        help="simulated participants per condition the studies are drawn from (default 60; each costs about 6 core-s)",
+    )
     p.add_argument("--seed", type=int, default=0, help="seed of the pool's participants and of the draws (default 0)")
     p.add_argument("--objects", type=_letters, default=("A", "B", "C", "D"), help="objects per round (default A,B,C,D)")
-    p.add_argument("--max-attempt", type=float, default=60.0,
-                   help="sim seconds one grasp attempt may take before it counts as failed (default 60)")
-    p.add_argument("--out", default="power-results",
-                   help="output folder: results as they arrive (a rerun resumes), power.json, power.png (default ./power-results)")
-    p.add_argument("--scheduler", default=None,
-                   help="a running Dask scheduler (tcp://HOST:8786) instead of a local cluster; its workers need this "
-                        "project importable")
+    p.add_argument(
+        "--max-attempt",
+        type=float,
+        default=60.0,
+        help="sim seconds one grasp attempt may take before it counts as failed (default 60)",
+    )
+    p.add_argument(
+        "--out",
+        default="power-results",
+        help="output folder: results as they arrive (a rerun resumes), power.json, power.png (default ./power-results)",
+    )
+    p.add_argument(
+        "--scheduler",
+        default=None,
+        help="a running Dask scheduler (tcp://HOST:8786) instead of a local cluster; its workers need this "
+        "project importable",
+    )
     p.add_argument("--workers", type=int, default=None, help="local cluster's worker processes (default: one per core)")
 
 
@@ -61,9 +78,16 @@ def cmd_power(args: argparse.Namespace) -> int:
         from rig.power.report import summarize, table_text, write_report
 
     try:
-        settings = PowerSettings(participants=args.participants, studies=args.studies, alpha_level=args.alpha_level,
-                                 pool=args.pool, seed=args.seed, objects=args.objects, max_attempt_s=args.max_attempt,
-                                 population=args.population)
+        settings = PowerSettings(
+            participants=args.participants,
+            studies=args.studies,
+            alpha_level=args.alpha_level,
+            pool=args.pool,
+            seed=args.seed,
+            objects=args.objects,
+            max_attempt_s=args.max_attempt,
+            population=args.population,
+        )
         out = Path(args.out)
         cache = ResultCache(out, settings.fingerprint())
     except (ValueError, CacheMismatch) as exc:
@@ -83,7 +107,9 @@ def cmd_power(args: argparse.Namespace) -> int:
     summary["wall_s"] = time.monotonic() - t0
     files = write_report(summary, out)
     print(table_text(summary))
-    print(f"\n{summary['pool']['participants']} pool participants, "
-          f"{len(settings.participants) * settings.studies} studies in {summary['wall_s']:.0f} s; "
-          + ", ".join(str(p) for p in files.values()))
+    print(
+        f"\n{summary['pool']['participants']} pool participants, "
+        f"{len(settings.participants) * settings.studies} studies in {summary['wall_s']:.0f} s; "
+        + ", ".join(str(p) for p in files.values())
+    )
     return 0

@@ -46,8 +46,18 @@ def cluster_client(scheduler: str | None = None, workers: int | None = None) -> 
     n = workers or os.cpu_count() or 1
     logging.getLogger("distributed").setLevel(logging.WARNING)  # the in-process scheduler's INFO lines
     # On loopback, on free ports, no dashboard (a power run is read from its progress bar).
-    with LocalCluster(n_workers=n, threads_per_worker=1, processes=True, host="127.0.0.1", scheduler_port=0,
-                      dashboard_address=None, silence_logs=logging.ERROR) as cluster, Client(cluster) as client:
+    with (
+        LocalCluster(
+            n_workers=n,
+            threads_per_worker=1,
+            processes=True,
+            host="127.0.0.1",
+            scheduler_port=0,
+            dashboard_address=None,
+            silence_logs=logging.ERROR,
+        ) as cluster,
+        Client(cluster) as client,
+    ):
         yield client
 
 
@@ -55,8 +65,12 @@ def _study_task(pool: dict[PoolKey, PoolEntry], seed: int, participants: int, st
     return study_outcome([pool[k] for k in study_members(seed, participants, study, per_condition)])
 
 
-def run_simulations(settings: PowerSettings, cache: ResultCache, client,
-                    progress: Callable[[str, int, int], Callable[[], None]] | None = None) -> Simulations:
+def run_simulations(
+    settings: PowerSettings,
+    cache: ResultCache,
+    client,
+    progress: Callable[[str, int, int], Callable[[], None]] | None = None,
+) -> Simulations:
     """Every pool participant and every study of ``settings``, from the cache or from ``client``'s
     workers. ``progress(phase, total, done)`` returns a callable called once per completed task."""
     from distributed import as_completed
@@ -65,8 +79,19 @@ def run_simulations(settings: PowerSettings, cache: ResultCache, client,
     pool = {PoolEntry.from_json(d).key: PoolEntry.from_json(d) for d in cache.read("pool.jsonl")}
     keys = [k for k in pool_keys(settings.pool) if k not in pool]
     tick = progress("pool", settings.pool * 3, settings.pool * 3 - len(keys)) if progress else (lambda: None)
-    futures = [client.submit(run_pool_entry, settings.seed, k, settings.people, settings.objects,
-                             settings.max_attempt_s, key=f"sc-pool-{k.name}-{tag}", pure=False) for k in keys]
+    futures = [
+        client.submit(
+            run_pool_entry,
+            settings.seed,
+            k,
+            settings.people,
+            settings.objects,
+            settings.max_attempt_s,
+            key=f"sc-pool-{k.name}-{tag}",
+            pure=False,
+        )
+        for k in keys
+    ]
     for future in as_completed(futures):
         entry: PoolEntry = future.result()
         pool[entry.key] = entry
@@ -83,8 +108,12 @@ def run_simulations(settings: PowerSettings, cache: ResultCache, client,
     if todo:
         # One object on every worker (scatter of a dict would scatter each value under its key).
         [shared] = client.scatter([pool], broadcast=True, hash=False)
-        study_of = {client.submit(_study_task, shared, settings.seed, n, i, settings.pool,
-                                  key=f"sc-study-{n}-{i}-{tag}", pure=False): (n, i) for n, i in todo}
+        study_of = {
+            client.submit(
+                _study_task, shared, settings.seed, n, i, settings.pool, key=f"sc-study-{n}-{i}-{tag}", pure=False
+            ): (n, i)
+            for n, i in todo
+        }
         for future in as_completed(study_of):
             n, i = study_of[future]
             outcome = future.result()
@@ -106,8 +135,14 @@ def tqdm_progress(phase: str, total: int, done: int) -> Callable[[], None]:
     """A progress bar on stderr (none when stderr is not a terminal)."""
     from tqdm import tqdm
 
-    bar = tqdm(total=total, initial=done, unit="participant" if phase == "pool" else "study", desc=phase,
-               file=sys.stderr, disable=None)
+    bar = tqdm(
+        total=total,
+        initial=done,
+        unit="participant" if phase == "pool" else "study",
+        desc=phase,
+        file=sys.stderr,
+        disable=None,
+    )
     if done >= total:
         bar.close()
 
@@ -115,4 +150,5 @@ def tqdm_progress(phase: str, total: int, done: int) -> Callable[[], None]:
         bar.update(1)
         if bar.n >= total:
             bar.close()
+
     return tick

@@ -36,12 +36,18 @@ class PowerEstimate:
     lo: float
     hi: float
     studies: int
-    mc_se: float    # binomial, given the pool
+    mc_se: float  # binomial, given the pool
     pool_se: float  # the pool's first-order U-statistic error
 
     def as_dict(self) -> dict:
-        return {"power": self.power, "lo": self.lo, "hi": self.hi, "studies": self.studies,
-                "mc_se": self.mc_se, "pool_se": self.pool_se}
+        return {
+            "power": self.power,
+            "lo": self.lo,
+            "hi": self.hi,
+            "studies": self.studies,
+            "mc_se": self.mc_se,
+            "pool_se": self.pool_se,
+        }
 
 
 def wilson(hits: int, n: int, z: float = Z95) -> tuple[float, float]:
@@ -72,9 +78,10 @@ def power_interval(hits: list[bool], members: list[list[PoolKey]], per_condition
         noise = float(np.mean([p * (1 - p) / len(idx) for idx in groups]))
         # Members never drawn carry no information; K counts the whole pool all the same.
         zeta = max(0.0, float(shares.var(ddof=1)) - noise) if len(groups) > 1 else 0.0
-        pool_var += n_per_condition ** 2 / per_condition * zeta
+        pool_var += n_per_condition**2 / per_condition * zeta
     pool_se = math.sqrt(pool_var)
     widened_lo = p - math.hypot(p - lo, Z95 * pool_se)
     widened_hi = p + math.hypot(hi - p, Z95 * pool_se)
-    return PowerEstimate(p, max(0.0, widened_lo), min(1.0, widened_hi), s,
-                         math.sqrt(p * (1 - p) / s) if s else 0.0, pool_se)
+    return PowerEstimate(
+        p, max(0.0, widened_lo), min(1.0, widened_hi), s, math.sqrt(p * (1 - p) / s) if s else 0.0, pool_se
+    )

@@ -49,13 +49,22 @@ class PoolEntry:
     sim_s: float
 
     def as_json(self) -> dict:
-        return {"condition": self.key.condition, "index": self.key.index, "trials": list(self.trials),
-                "answers": list(self.answers), "sim_s": self.sim_s}
+        return {
+            "condition": self.key.condition,
+            "index": self.key.index,
+            "trials": list(self.trials),
+            "answers": list(self.answers),
+            "sim_s": self.sim_s,
+        }
 
     @staticmethod
     def from_json(doc: dict) -> "PoolEntry":
-        return PoolEntry(PoolKey(doc["condition"], int(doc["index"])), tuple(doc["trials"]), tuple(doc["answers"]),
-                         float(doc["sim_s"]))
+        return PoolEntry(
+            PoolKey(doc["condition"], int(doc["index"])),
+            tuple(doc["trials"]),
+            tuple(doc["answers"]),
+            float(doc["sim_s"]),
+        )
 
 
 def pool_keys(per_condition: int) -> list[PoolKey]:
@@ -71,8 +80,9 @@ def pool_plan(seed: int, key: PoolKey, objects: tuple[str, ...]) -> ParticipantP
     return replace(base, participant=key.name, condition=key.condition, rounds=rounds)
 
 
-def run_pool_entry(seed: int, key: PoolKey, population: Population, objects: tuple[str, ...],
-                   max_attempt_s: float) -> PoolEntry:
+def run_pool_entry(
+    seed: int, key: PoolKey, population: Population, objects: tuple[str, ...], max_attempt_s: float
+) -> PoolEntry:
     """Run pool participant ``key`` through the whole protocol in this process (a Dask task)."""
     from rig.inprocess_study import run_participant  # the rig's cores: imported where the task runs
 

@@ -34,11 +34,20 @@ class PowerSettings:
     _people: Population = field(default=FITTED, init=False, repr=False, compare=False)
 
     def __post_init__(self) -> None:
-        check_ranges(self, {"studies": (1, 100_000), "alpha_level": (1e-6, 0.05), "pool": (1, 100_000),
-                            "max_attempt_s": (1.0, 3600.0)})
+        check_ranges(
+            self,
+            {
+                "studies": (1, 100_000),
+                "alpha_level": (1e-6, 0.05),
+                "pool": (1, 100_000),
+                "max_attempt_s": (1.0, 3600.0),
+            },
+        )
         bad = [n for n in self.participants if n <= 0 or n % 3]
         if bad or not self.participants:
-            raise ValueError(f"participants: {bad or 'none'}: each N must be a positive multiple of 3 (N / 3 per condition)")
+            raise ValueError(
+                f"participants: {bad or 'none'}: each N must be a positive multiple of 3 (N / 3 per condition)"
+            )
         if not self.objects:
             raise ValueError("objects: at least one object per round")
         if self.population is not None:
@@ -50,7 +59,10 @@ class PowerSettings:
 
     def fingerprint(self) -> dict:
         """What the results depend on (the cache's key): the population by its content."""
-        doc = {k: v for k, v in asdict(self).items() if k not in ("_people", "population", "alpha_level", "studies",
-                                                                 "participants")}
+        doc = {
+            k: v
+            for k, v in asdict(self).items()
+            if k not in ("_people", "population", "alpha_level", "studies", "participants")
+        }
         doc["population"] = hashlib.sha256(repr(population_document(self.people)).encode()).hexdigest()[:16]
         return doc

@@ -76,8 +76,10 @@ class Arbiter:
         self._belief_age = _MessageAge()
         # (first index, speed limit, a squared norm below which a part is surely within it: 1e-9
         # under limit^2, far more than the few ulps by which _safe's exact test can differ)
-        self._parts = tuple((lo, limit, limit * limit * (1.0 - 1e-9))
-                            for lo, limit in ((0, self._config.linear_speed), (3, self._config.angular_speed)))
+        self._parts = tuple(
+            (lo, limit, limit * limit * (1.0 - 1e-9))
+            for lo, limit in ((0, self._config.linear_speed), (3, self._config.angular_speed))
+        )
 
     @property
     def config(self) -> ArbiterConfig:
@@ -90,8 +92,12 @@ class Arbiter:
 
     def set_alpha(self, alpha: float) -> None:
         """Set the arbitration factor for the coming steps (per round of the study)."""
-        if not (isinstance(alpha, (int, float)) and not isinstance(alpha, bool)
-                and math.isfinite(alpha) and 0.0 <= alpha <= 1.0):
+        if not (
+            isinstance(alpha, (int, float))
+            and not isinstance(alpha, bool)
+            and math.isfinite(alpha)
+            and 0.0 <= alpha <= 1.0
+        ):
             raise ValueError(f"alpha: {alpha!r} is outside [0, 1]")
         self._alpha = float(alpha)
 
@@ -131,8 +137,9 @@ class Arbiter:
             self._plan = self.controller.plan(belief, state.gripper_pose)
         return self._plan
 
-    def step(self, state: RobotState, user: UserCommand | None, belief: Belief | None,
-             inference_alive: bool = True) -> tuple[RobotCommand, AssistPlan]:
+    def step(
+        self, state: RobotState, user: UserCommand | None, belief: Belief | None, inference_alive: bool = True
+    ) -> tuple[RobotCommand, AssistPlan]:
         """The command answering ``state`` and the plan behind it."""
         c = self._config
         now = state.stamp_ns
@@ -160,18 +167,29 @@ class Arbiter:
             u_star = u_h
         u_star = self._safe(u_star)
 
-        command = RobotCommand(twist=u_star, gripper=gripper, state_seq=state.seq,
-                               user_seq=user.seq if user is not None else 0, alpha=self._alpha,
-                               stamp_ns=now)
+        command = RobotCommand(
+            twist=u_star,
+            gripper=gripper,
+            state_seq=state.seq,
+            user_seq=user.seq if user is not None else 0,
+            alpha=self._alpha,
+            stamp_ns=now,
+        )
         plan = AssistPlan(
             target_goal=decision.target_goal if decision else None,
             grasp_ids=list(decision.grasp_ids) if decision else [],
             grasp_distribution=[min(1.0, max(0.0, w)) for w in decision.grasp_distribution] if decision else [],
             most_likely_grasp=decision.most_likely_grasp if decision else None,
             remaining_keypoints=list(decision.remaining_keypoints) if decision else [],
-            u_r=u_r, u_h=u_h, u_star=u_star, alpha=self._alpha,
-            fallback=reason is not None, fallback_reason=reason,
-            trial_id=self.trial_id, state_seq=state.seq, stamp_ns=now,
+            u_r=u_r,
+            u_h=u_h,
+            u_star=u_star,
+            alpha=self._alpha,
+            fallback=reason is not None,
+            fallback_reason=reason,
+            trial_id=self.trial_id,
+            state_seq=state.seq,
+            stamp_ns=now,
         )
         return command, plan
 
@@ -205,7 +223,7 @@ class Arbiter:
         if len(vals) != 6 or not all(map(math.isfinite, vals)):
             return _ZERO
         for lo, limit, clear in self._parts:
-            x, y, z = vals[lo:lo + 3]
+            x, y, z = vals[lo : lo + 3]
             if x * x + y * y + z * z < clear:
                 continue  # well inside the limit: the exact test below would keep it too
             m = max(abs(x), abs(y), abs(z))
@@ -213,5 +231,5 @@ class Arbiter:
                 unit = [x / m, y / m, z / m]  # scaled first so the norm cannot overflow
                 n = math.sqrt(sum(v * v for v in unit))
                 if m * n > limit:
-                    vals[lo:lo + 3] = [v * (limit / n) for v in unit]
+                    vals[lo : lo + 3] = [v * (limit / n) for v in unit]
         return tuple(vals)  # type: ignore[return-value]

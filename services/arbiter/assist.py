@@ -69,8 +69,9 @@ class _Trajectory:
     q_list: tuple[tuple[float, float, float, float], ...]
 
 
-def straight_line_twist(p: np.ndarray, q: np.ndarray, pk: np.ndarray, qk: np.ndarray, dt: float,
-                        linear_speed: float, angular_speed: float) -> np.ndarray:
+def straight_line_twist(
+    p: np.ndarray, q: np.ndarray, pk: np.ndarray, qk: np.ndarray, dt: float, linear_speed: float, angular_speed: float
+) -> np.ndarray:
     """The twist that moves pose (p, q) straight toward keypoint (pk, qk): the linear part
     along pk - p, the angular part about the axis of qk * q^-1. Each part reaches the keypoint
     in exactly one ``dt`` when it is closer than one step at full speed (no overshoot), and is
@@ -78,8 +79,9 @@ def straight_line_twist(p: np.ndarray, q: np.ndarray, pk: np.ndarray, qk: np.nda
     return _straight_lines(p, np.asarray(pk, float), quat_mul(qk, quat_conj(q)), dt, linear_speed, angular_speed)
 
 
-def _straight_lines(p: np.ndarray, pk: np.ndarray, r: np.ndarray, dt: float,
-                    linear_speed: float, angular_speed: float) -> np.ndarray:
+def _straight_lines(
+    p: np.ndarray, pk: np.ndarray, r: np.ndarray, dt: float, linear_speed: float, angular_speed: float
+) -> np.ndarray:
     """straight_line_twist given r = qk * q^-1, the rotation still to go."""
     v = (pk - p) / dt
     w = quat_log(r) / dt
@@ -166,7 +168,7 @@ class AssistiveController:
             grasp_ids=[t.grasp_id for t in trajectories],
             grasp_distribution=w,
             most_likely_grasp=best_traj.grasp_id,
-            remaining_keypoints=list(best_traj.poses[idx[ml]:]),
+            remaining_keypoints=list(best_traj.poses[idx[ml] :]),
             u_r=candidates[best],
             expected_distance=float(before),
             expected_distance_after=after,
@@ -197,16 +199,30 @@ class AssistiveController:
     def _advance(self, p: qm.Vec3, q: qm.Quat, trajectories: list[_Trajectory]) -> None:
         c = self.config
         for t in trajectories:
-            self._index[t.grasp_id] = advance(p, q, t.p_list, t.q_list, self._index[t.grasp_id],
-                                              c.keypoint_position_tol, c.keypoint_angle_tol, c.keypoint_bypass_radius)
+            self._index[t.grasp_id] = advance(
+                p,
+                q,
+                t.p_list,
+                t.q_list,
+                self._index[t.grasp_id],
+                c.keypoint_position_tol,
+                c.keypoint_angle_tol,
+                c.keypoint_bypass_radius,
+            )
 
 
 def _trajectory(grasp_id: str, keypoints: list) -> _Trajectory:
     arrays = [pose_arrays(k.pose) for k in keypoints]
     q = np.array([a[1] / np.linalg.norm(a[1]) for a in arrays])
     p = np.array([a[0] for a in arrays])
-    return _Trajectory(grasp_id, p, q, tuple(k.pose for k in keypoints), tuple(tuple(v) for v in p.tolist()),
-                       tuple(tuple(v) for v in q.tolist()))
+    return _Trajectory(
+        grasp_id,
+        p,
+        q,
+        tuple(k.pose for k in keypoints),
+        tuple(tuple(v) for v in p.tolist()),
+        tuple(tuple(v) for v in q.tolist()),
+    )
 
 
 def _pose(pose: Pose) -> tuple[qm.Vec3, qm.Quat] | None:

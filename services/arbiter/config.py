@@ -76,4 +76,3 @@ class ArbiterConfig:
         check_range("lockstep_timeout_s", self.lockstep_timeout_s, 1e-6, 60.0, allowed="[1e-6, 60] s")
         for name in ("literal_blend", "lockstep"):
             check_bool(name, getattr(self, name))
-

@@ -70,8 +70,11 @@ class Inbox:
             self._cond.notify_all()
 
     def _complete(self, k: int, need_belief: Callable[[], bool]) -> bool:
-        return (self._user is not None and self._user.state_seq >= k
-                and (not need_belief() or (self._belief is not None and self._belief.state_seq >= k)))
+        return (
+            self._user is not None
+            and self._user.state_seq >= k
+            and (not need_belief() or (self._belief is not None and self._belief.state_seq >= k))
+        )
 
     def wake(self) -> None:
         with self._cond:
@@ -115,8 +118,14 @@ class Inbox:
                 return None
             return self._state
 
-    def wait_answers(self, state: RobotState, need_belief: Callable[[], bool], deadline: float,
-                     stop: threading.Event, poll_s: float = 0.05) -> tuple[Snapshot, bool]:
+    def wait_answers(
+        self,
+        state: RobotState,
+        need_belief: Callable[[], bool],
+        deadline: float,
+        stop: threading.Event,
+        poll_s: float = 0.05,
+    ) -> tuple[Snapshot, bool]:
         """Lockstep: wait until a UserCommand and (when ``need_belief()``) a Belief answering
         ``state`` are held, a newer state arrives, ``deadline`` (time.monotonic) passes or
         ``stop`` is set. Returns the inputs to answer with (the newest state) and whether the

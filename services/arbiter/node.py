@@ -50,6 +50,7 @@ INPUT_SERVICE = "input"
 #: How often (s) a waiting worker checks the stop event.
 POLL_S = 0.05
 
+
 class ArbiterNode:
     """An Arbiter on a Node. ``serve(stop)`` runs the worker in the calling thread."""
 
@@ -73,7 +74,9 @@ class ArbiterNode:
         node.subscribe(Topic.BELIEF, self._on_belief)
         node.subscribe(Topic.GRASP_EVENT, self._on_grasp)
         # set_alpha and reset only from the rig's study (common.senders); anyone may ask get.
-        node.queryable(Topic.ARBITER_CONTROL, self._on_control, only_from=STUDY_SERVICE, foreign=self._on_foreign_control)
+        node.queryable(
+            Topic.ARBITER_CONTROL, self._on_control, only_from=STUDY_SERVICE, foreign=self._on_foreign_control
+        )
         self.trials = TrialFollower(node, self._on_trial, self._on_trial, objects=self.check.goal_ids)
         ctx = recover(node)  # restarted mid-study: the round's alpha and the trial first (common/context.py)
         if ctx is not None:
@@ -119,8 +122,11 @@ class ArbiterNode:
         if isinstance(request, ControlRequest) and request.command == "get":
             return self._on_control(request)
         self.node._foreign(Topic.ARBITER_CONTROL, STUDY_SERVICE)
-        return ControlReply(ok=False, detail="refused: only the rig's study may set alpha or reset the arbiter "
-                                             "(this session is not registered as its study)")
+        return ControlReply(
+            ok=False,
+            detail="refused: only the rig's study may set alpha or reset the arbiter "
+            "(this session is not registered as its study)",
+        )
 
     def _on_control(self, request: Message | None) -> ControlReply:
         if not isinstance(request, ControlRequest):
@@ -144,11 +150,18 @@ class ArbiterNode:
         """What ``get`` reports: the settings in force and the node's counters."""
         with self._lock:
             c = self.arbiter.config
-            return {"alpha": self.arbiter.alpha, "threshold": c.threshold, "literal_blend": c.literal_blend,
-                    "lockstep": c.lockstep, "trial_id": self.arbiter.trial_id,
-                    "target_goal": self.arbiter.controller.target_goal,
-                    "inference_alive": self.inference_alive(), "answered": self.answered,
-                    "lockstep_timeouts": self.lockstep_timeouts, "counters": _snapshot(self.node.counters)}
+            return {
+                "alpha": self.arbiter.alpha,
+                "threshold": c.threshold,
+                "literal_blend": c.literal_blend,
+                "lockstep": c.lockstep,
+                "trial_id": self.arbiter.trial_id,
+                "target_goal": self.arbiter.controller.target_goal,
+                "inference_alive": self.inference_alive(),
+                "answered": self.answered,
+                "lockstep_timeouts": self.lockstep_timeouts,
+                "counters": _snapshot(self.node.counters),
+            }
 
     # --- worker ---
     def serve(self, stop: threading.Event) -> None:
@@ -218,9 +231,13 @@ class ArbiterNode:
     def _log_timeout(self, snapshot: Snapshot) -> None:
         if self._warn.ready():
             state, user, belief = snapshot
-            self.log.warning("lockstep: state %d still waits for %s after %.2f s (%d timeouts so far)",
-                             state.seq, "a user command" if user is None or user.state_seq < state.seq else "a belief",
-                             self.arbiter.config.lockstep_timeout_s, self.lockstep_timeouts)
+            self.log.warning(
+                "lockstep: state %d still waits for %s after %.2f s (%d timeouts so far)",
+                state.seq,
+                "a user command" if user is None or user.state_seq < state.seq else "a belief",
+                self.arbiter.config.lockstep_timeout_s,
+                self.lockstep_timeouts,
+            )
 
 
 def _snapshot(counters: dict[str, int]) -> dict[str, int]:
@@ -244,30 +261,67 @@ def serve(node: Node, arbiter: Arbiter, stop: threading.Event, scene: Scene | No
 def add_args(parser: argparse.ArgumentParser) -> None:
     d = ArbiterConfig()
     g = parser.add_argument_group("arbiter")
-    g.add_argument("--alpha", type=float, default=d.alpha,
-                   help=f"arbitration factor in [0, 1] until a trial event or set_alpha changes it (default {d.alpha})")
-    g.add_argument("--threshold", type=float, default=d.threshold,
-                   help=f"goal probability above which assistance engages (default {d.threshold})")
-    g.add_argument("--literal-blend", action="store_true",
-                   help="with no inferred goal send (1 - alpha) u_h (the paper's literal blend) "
-                        "instead of passing u_h through")
-    g.add_argument("--lockstep", action="store_true",
-                   help="answer state k only once a user command and a belief for k arrived")
-    g.add_argument("--belief-timeout", type=float, default=d.belief_timeout_s, metavar="S",
-                   help=f"beliefs older than this (message time) fall back to teleoperation (default {d.belief_timeout_s})")
-    g.add_argument("--user-timeout", type=float, default=d.user_timeout_s, metavar="S",
-                   help=f"user commands older than this (message time) count as no input (default {d.user_timeout_s})")
-    g.add_argument("--lockstep-timeout", type=float, default=d.lockstep_timeout_s, metavar="S",
-                   help=f"wall-clock wait for a state's answers in lockstep (default {d.lockstep_timeout_s})")
-    g.add_argument("--scene", type=Path, default=DEFAULT_SCENE, metavar="FILE",
-                   help="scene TOML with the grasps' keypoints (default: the project's default scene)")
+    g.add_argument(
+        "--alpha",
+        type=float,
+        default=d.alpha,
+        help=f"arbitration factor in [0, 1] until a trial event or set_alpha changes it (default {d.alpha})",
+    )
+    g.add_argument(
+        "--threshold",
+        type=float,
+        default=d.threshold,
+        help=f"goal probability above which assistance engages (default {d.threshold})",
+    )
+    g.add_argument(
+        "--literal-blend",
+        action="store_true",
+        help="with no inferred goal send (1 - alpha) u_h (the paper's literal blend) instead of passing u_h through",
+    )
+    g.add_argument(
+        "--lockstep", action="store_true", help="answer state k only once a user command and a belief for k arrived"
+    )
+    g.add_argument(
+        "--belief-timeout",
+        type=float,
+        default=d.belief_timeout_s,
+        metavar="S",
+        help=f"beliefs older than this (message time) fall back to teleoperation (default {d.belief_timeout_s})",
+    )
+    g.add_argument(
+        "--user-timeout",
+        type=float,
+        default=d.user_timeout_s,
+        metavar="S",
+        help=f"user commands older than this (message time) count as no input (default {d.user_timeout_s})",
+    )
+    g.add_argument(
+        "--lockstep-timeout",
+        type=float,
+        default=d.lockstep_timeout_s,
+        metavar="S",
+        help=f"wall-clock wait for a state's answers in lockstep (default {d.lockstep_timeout_s})",
+    )
+    g.add_argument(
+        "--scene",
+        type=Path,
+        default=DEFAULT_SCENE,
+        metavar="FILE",
+        help="scene TOML with the grasps' keypoints (default: the project's default scene)",
+    )
 
 
 def config_from_args(args: argparse.Namespace) -> ArbiterConfig:
     """The ArbiterConfig of the parsed flags (ValueError naming the field if one is bad)."""
-    return ArbiterConfig(alpha=args.alpha, threshold=args.threshold, literal_blend=args.literal_blend,
-                         lockstep=args.lockstep, belief_timeout_s=args.belief_timeout,
-                         user_timeout_s=args.user_timeout, lockstep_timeout_s=args.lockstep_timeout)
+    return ArbiterConfig(
+        alpha=args.alpha,
+        threshold=args.threshold,
+        literal_blend=args.literal_blend,
+        lockstep=args.lockstep,
+        belief_timeout_s=args.belief_timeout,
+        user_timeout_s=args.user_timeout,
+        lockstep_timeout_s=args.lockstep_timeout,
+    )
 
 
 def run(args: argparse.Namespace, opts: SessionOptions, stop: threading.Event) -> None:
@@ -275,6 +329,10 @@ def run(args: argparse.Namespace, opts: SessionOptions, stop: threading.Event) -
     scene = load_scene(args.scene)
     with Node("arbiter", opts) as node:
         wired = serve(node, Arbiter(scene, config), stop, scene)
-        wired.log.info("stopped after %d commands (%d lockstep timeouts, %d user commands coalesced, %d foreign "
-                       "ignored)", wired.answered, wired.lockstep_timeouts, node.counters["coalesced"],
-                       node.counters["foreign_user_command"])
+        wired.log.info(
+            "stopped after %d commands (%d lockstep timeouts, %d user commands coalesced, %d foreign ignored)",
+            wired.answered,
+            wired.lockstep_timeouts,
+            node.counters["coalesced"],
+            node.counters["foreign_user_command"],
+        )

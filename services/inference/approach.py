@@ -70,17 +70,19 @@ def grasp_poses(scene: Scene) -> tuple[np.ndarray, np.ndarray]:
     return np.array([k.position for k in kps], float), np.array([k.orientation for k in kps], float)
 
 
-def _rotation_steps(p: np.ndarray, q: np.ndarray, q_goal: np.ndarray, step: float,
-                    speed: float) -> list[tuple[np.ndarray, np.ndarray, np.ndarray]]:
-    rotvec = quat_log(quat_mul(q_goal, quat_conj(q)))          # base_link, tau turns by exp(w dt) q
+def _rotation_steps(
+    p: np.ndarray, q: np.ndarray, q_goal: np.ndarray, step: float, speed: float
+) -> list[tuple[np.ndarray, np.ndarray, np.ndarray]]:
+    rotvec = quat_log(quat_mul(q_goal, quat_conj(q)))  # base_link, tau turns by exp(w dt) q
     angle = float(np.linalg.norm(rotvec))
     axis = rotvec / angle
     twist = np.concatenate([np.zeros(3), axis * speed])
     return [(p, quat_mul(quat_exp(axis * step * k), q), twist) for k in range(int(np.floor(angle / step)))]
 
 
-def straight_line(scene: Scene, grasp: int, operator: ModalOperator, actions: ActionSet,
-                  dt: float) -> list[ApproachStep]:
+def straight_line(
+    scene: Scene, grasp: int, operator: ModalOperator, actions: ActionSet, dt: float
+) -> list[ApproachStep]:
     """The exact approach from ``scene.start_pose`` to grasp number ``grasp`` (goal by goal)."""
     gp, gq = grasp_poses(scene)
     p0 = np.array(scene.start_pose.position, float)
@@ -93,21 +95,32 @@ def straight_line(scene: Scene, grasp: int, operator: ModalOperator, actions: Ac
     steps: list[ApproachStep] = []
     q = q0
     if turn and operator.orient_first:
-        steps += [ApproachStep(p, qq, w, 0.0) for p, qq, w in
-                  _rotation_steps(p0, q0, gq[grasp], actions.angular_speed * dt, actions.angular_speed)]
+        steps += [
+            ApproachStep(p, qq, w, 0.0)
+            for p, qq, w in _rotation_steps(p0, q0, gq[grasp], actions.angular_speed * dt, actions.angular_speed)
+        ]
         q = gq[grasp]
     zero = np.zeros(3)
     for k in range(n):
         steps.append(ApproachStep(p0 + v * dt * k, q, np.concatenate([v, zero]), k / n))
     if turn and not operator.orient_first:
-        steps += [ApproachStep(p, qq, w, 1.0) for p, qq, w in
-                  _rotation_steps(gp[grasp], q0, gq[grasp], actions.angular_speed * dt, actions.angular_speed)]
+        steps += [
+            ApproachStep(p, qq, w, 1.0)
+            for p, qq, w in _rotation_steps(gp[grasp], q0, gq[grasp], actions.angular_speed * dt, actions.angular_speed)
+        ]
     return steps
 
 
-def noisy_approach(scene: Scene, grasp: int, operator: ModalOperator, actions: ActionSet, dt: float,
-                   rng: np.random.Generator, max_steps: int = 2000,
-                   aim_period: float | None = None) -> list[ApproachStep]:
+def noisy_approach(
+    scene: Scene,
+    grasp: int,
+    operator: ModalOperator,
+    actions: ActionSet,
+    dt: float,
+    rng: np.random.Generator,
+    max_steps: int = 2000,
+    aim_period: float | None = None,
+) -> list[ApproachStep]:
     """A closed-loop approach with a noisy stick (see the module docstring), one command per
     ``dt``. The operator re-aims (and may slip) every ``aim_period`` seconds (every
     round(aim_period / dt) commands), holding the stick in between; None (the default) or
@@ -123,7 +136,7 @@ def noisy_approach(scene: Scene, grasp: int, operator: ModalOperator, actions: A
     steps: list[ApproachStep] = []
     hold = 0 if aim_period is None else max(int(round(aim_period / dt)), 1) - 1
     for phase in phases:
-        held = hold                                    # a new phase: aim at once
+        held = hold  # a new phase: aim at once
         while len(steps) < max_steps:
             if phase == "translate":
                 error = gp[grasp] - p
@@ -135,13 +148,13 @@ def noisy_approach(scene: Scene, grasp: int, operator: ModalOperator, actions: A
                 if np.linalg.norm(error) < max(operator.aligned_below, actions.angular_speed * dt):
                     break
                 speed, offset = actions.angular_speed, 3
-            if held < hold:                            # still holding the last aim
+            if held < hold:  # still holding the last aim
                 held += 1
             else:
                 held = 0
                 aim = error / np.linalg.norm(error) + operator.direction_noise * rng.standard_normal(3)
                 twist = np.zeros(6)
-                twist[offset:offset + 3] = aim / np.linalg.norm(aim) * speed
+                twist[offset : offset + 3] = aim / np.linalg.norm(aim) * speed
                 if rng.random() < operator.lapse:
                     twist = units[rng.integers(len(units))]
             progress = 1.0 - float(np.linalg.norm(gp[grasp] - p)) / start

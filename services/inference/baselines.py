@@ -31,7 +31,7 @@ def goal_distances(scene: Scene, p: np.ndarray, q: np.ndarray, w_rot: float = DE
     for obj in scene.objects:
         gp = np.array([g.keypoints[-1].pose.position for g in obj.grasps], float)
         gq = np.array([g.keypoints[-1].pose.orientation for g in obj.grasps], float)
-        d = pose_distance(p[:, None], q[:, None], gp[None], gq[None], w_rot)      # (T, grasps)
+        d = pose_distance(p[:, None], q[:, None], gp[None], gq[None], w_rot)  # (T, grasps)
         columns.append(d.min(axis=1))
     return np.stack(columns, axis=1)
 

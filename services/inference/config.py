@@ -187,10 +187,24 @@ class InferenceConfig:
 #:     floor 1e-9), calibrated on straight-line approaches to the grasp pose.
 PRESETS: dict[str, dict[str, Any]] = {
     "default": {},
-    "paper": {"beta": 1.0, "observation": "grasp", "t_grasp": 0.01, "t_goal": 0.0, "belief_floor": 1e-9,
-              "hold_weight": 1.0, "relative_rewards": False},
-    "v1": {"beta": 400.0, "observation": "grasp", "t_grasp": 0.01, "t_goal": 0.0, "belief_floor": 1e-9,
-           "hold_weight": 1.0, "relative_rewards": False},
+    "paper": {
+        "beta": 1.0,
+        "observation": "grasp",
+        "t_grasp": 0.01,
+        "t_goal": 0.0,
+        "belief_floor": 1e-9,
+        "hold_weight": 1.0,
+        "relative_rewards": False,
+    },
+    "v1": {
+        "beta": 400.0,
+        "observation": "grasp",
+        "t_grasp": 0.01,
+        "t_goal": 0.0,
+        "belief_floor": 1e-9,
+        "hold_weight": 1.0,
+        "relative_rewards": False,
+    },
 }
 
 

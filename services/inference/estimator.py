@@ -90,8 +90,9 @@ class GoalEstimator:
         grasp_q = np.array([g.keypoints[-1].pose.orientation for g in grasps], dtype=float)
         counts = [len(obj.grasps) for obj in scene.objects]
         either = config.observation == "either"
-        self.hmm = GraspHMM([2 * c for c in counts] if either else counts, config.t_grasp, config.t_goal,
-                            floor=config.belief_floor)
+        self.hmm = GraspHMM(
+            [2 * c for c in counts] if either else counts, config.t_grasp, config.t_goal, floor=config.belief_floor
+        )
         #: "either": the HMM states of grasp x are (_styles[0][x], keypoint) and (_styles[1][x], grasp);
         #: _order puts [keypoint likelihoods, grasp likelihoods] into the HMM's state order.
         self._styles: tuple[np.ndarray, np.ndarray] | None = None
@@ -110,19 +111,20 @@ class GoalEstimator:
         if config.observation != "grasp":
             kp, kq, counts = keypoint_poses(scene)
             self.keypoint_rewards = RewardModel(kp, kq, self.actions.twists, config.dt, config.w_rot)
-            self.progress = KeypointProgress(kp, kq, counts, config.keypoint_position_tol,
-                                             config.keypoint_angle_tol, config.keypoint_bypass_radius)
+            self.progress = KeypointProgress(
+                kp, kq, counts, config.keypoint_position_tol, config.keypoint_angle_tol, config.keypoint_bypass_radius
+            )
             self._weight = 1.0 if config.observation == "keypoint" else config.keypoint_weight
             self._last_keypoints = self.progress.last.tolist()
         self.trial_id = 0
-        self._state_trial: int | None = None         # trial_id of the last state observed at
-        self._previous_action: int | None = None     # the previous command's action (hold_weight)
-        self._held = 0.0                              # nominal steps it has been held (evidence_ramp_s)
+        self._state_trial: int | None = None  # trial_id of the last state observed at
+        self._previous_action: int | None = None  # the previous command's action (hold_weight)
+        self._held = 0.0  # nominal steps it has been held (evidence_ramp_s)
         self._ramp_steps = config.evidence_ramp_s / config.dt
         self._lag_ns = round(config.keypoint_lag_s * 1e9)
-        self._poses: deque[tuple[int, Vector, Vector]] = deque()   # (stamp, p, q) for the lag
+        self._poses: deque[tuple[int, Vector, Vector]] = deque()  # (stamp, p, q) for the lag
         self._max_gap_ns = round(config.max_gap * 1e9)
-        self._last_stamp_ns = 0                    # stamp of the previous command, 0: none
+        self._last_stamp_ns = 0  # stamp of the previous command, 0: none
         #: seconds the last observed command covered (see the module docstring)
         self.covered = 0.0
         self._last: Belief = self._belief(None, None, None)
@@ -170,7 +172,7 @@ class GoalEstimator:
         steps = 1.0 if covered == cfg.dt else covered / cfg.dt
         action = self.actions.nearest(user.twist, cfg.min_fraction) if user.active else None
         if covered == 0.0:
-            pass                                   # no time: nothing to weigh, nothing moves
+            pass  # no time: nothing to weigh, nothing moves
         elif action is None:
             self.hmm.predict(steps)
         else:
@@ -186,15 +188,13 @@ class GoalEstimator:
         self._last = self._belief(user, action, start)
         return self._last
 
-    def likelihood(self, p: Vector, q: Vector, action: int, steps: float = 1.0,
-                   stamp_ns: int = 0) -> np.ndarray:
+    def likelihood(self, p: Vector, q: Vector, action: int, steps: float = 1.0, stamp_ns: int = 0) -> np.ndarray:
         """p(action | x) ** steps for every grasp x at the gripper pose (p, q), by the
         configured observation model; the keypoint models first advance each grasp's progress
         at the pose of ``keypoint_lag_s`` before ``stamp_ns`` (the current one when unstamped)."""
         return np.asarray(self._likelihood(p, q, action, steps, stamp_ns), dtype=float)
 
-    def _likelihood(self, p: Vector, q: Vector, action: int, steps: float,
-                    stamp_ns: int) -> np.ndarray | list[float]:
+    def _likelihood(self, p: Vector, q: Vector, action: int, steps: float, stamp_ns: int) -> np.ndarray | list[float]:
         """``likelihood``, as an array or (the keypoint models) a list of floats."""
         beta, relative, lapse = self.config.beta, self.config.relative_rewards, self.config.lapse
         if self.progress is None:
@@ -208,14 +208,17 @@ class GoalEstimator:
                 lik = (1.0 - lapse) * lik + lapse / self.rewards.n_actions
             return lik if steps == 1.0 else np.power(lik, steps, out=lik)
         index = self.progress.advance(*self.lagged_pose(p, q, stamp_ns)).tolist()
-        model = self.keypoint_rewards                                      # (M,), every keypoint
-        assert model is not None                                           # set with self.progress
-        lik = (model.relative_likelihood(p, q, action, beta, self.config.relative_least_m) if relative
-               else model.likelihood(p, q, action, beta)).tolist()
+        model = self.keypoint_rewards  # (M,), every keypoint
+        assert model is not None  # set with self.progress
+        lik = (
+            model.relative_likelihood(p, q, action, beta, self.config.relative_least_m)
+            if relative
+            else model.likelihood(p, q, action, beta)
+        ).tolist()
         # Picking and mixing a dozen numbers: plain floats, the same operations as numpy's.
         last, w = self._last_keypoints, self._weight
         if self._styles is not None:
-            flat = index + last                    # each HMM state's keypoint, before _order
+            flat = index + last  # each HMM state's keypoint, before _order
             mixed = [lik[flat[k]] for k in self._order_list]
         elif w == 1.0:
             mixed = [lik[i] for i in index]
@@ -243,7 +246,7 @@ class GoalEstimator:
             return p, q
         poses = self._poses
         if poses and stamp_ns < poses[-1][0]:
-            poses.clear()                          # the clock restarted
+            poses.clear()  # the clock restarted
         poses.append((stamp_ns, p, q))
         horizon = stamp_ns - self._lag_ns
         while len(poses) >= 2 and poses[1][0] <= horizon:

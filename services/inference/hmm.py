@@ -86,8 +86,9 @@ def _check_probability(name: str, value: float) -> float:
 class GraspHMM:
     """Goal inference over grasps: ``grasps_per_goal[g]`` states for goal g, goal by goal."""
 
-    def __init__(self, grasps_per_goal: list[int], t_grasp: float, t_goal: float, *,
-                 floor: float = DEFAULT_FLOOR) -> None:
+    def __init__(
+        self, grasps_per_goal: list[int], t_grasp: float, t_goal: float, *, floor: float = DEFAULT_FLOOR
+    ) -> None:
         self.t_grasp = _check_probability("t_grasp", t_grasp)
         self.t_goal = _check_probability("t_goal", t_goal)
         if self.t_grasp + self.t_goal > 1.0:
@@ -110,8 +111,8 @@ class GraspHMM:
         #: goal index of each state (goal sums are np.bincount over it: the fastest here).
         self.goal_of = np.repeat(np.arange(self.n_goals), counts)
         self._few_goals = self.goal_of.tolist()
-        self._leave = self.t_grasp + self.t_goal            # P(leave the grasp) per nominal step
-        self._steps = math.nan                              # the step length the rates are for (none yet)
+        self._leave = self.t_grasp + self.t_goal  # P(leave the grasp) per nominal step
+        self._steps = math.nan  # the step length the rates are for (none yet)
         self._rate_cache: dict[float, list] = {}
         self._use_steps(1.0)
         self._prior = (1.0 / self.n_goals / size)[self.goal_of]
@@ -178,7 +179,7 @@ class GraspHMM:
         """(stay - rate, rate - into, into, rate) per state, (4, N), for the numpy forward step."""
         entry = self._rates_now
         if entry[2] is None:
-            entry[2] = np.array(entry[0]).T[:, self.goal_of]                # rows contiguous
+            entry[2] = np.array(entry[0]).T[:, self.goal_of]  # rows contiguous
         return entry[2]
 
     def transition_matrix(self, steps: float = 1.0) -> np.ndarray:
@@ -299,8 +300,10 @@ class GraspHMM:
         prediction times its ``scaled`` likelihood."""
         goal_mass = self.goal_sums(belief)
         # b*(stay - rate) + B*(rate - into) + S*into with S = 1, as in _forward
-        return [(b * stay + goal_mass[goal] * rate + into) * lik
-                for (goal, stay, rate, into), b, lik in zip(self._few_rates, belief, scaled)]
+        return [
+            (b * stay + goal_mass[goal] * rate + into) * lik
+            for (goal, stay, rate, into), b, lik in zip(self._few_rates, belief, scaled)
+        ]
 
     def _reject(self) -> np.ndarray:
         self.rejected += 1

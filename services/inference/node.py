@@ -63,8 +63,7 @@ from common.trials import TrialFollower
 from services.inference.config import OBSERVATIONS, PRESETS, InferenceConfig, preset
 from services.inference.estimator import GoalEstimator
 
-__all__ = ["NAME", "SCENE_TIMEOUT_S", "InferenceNode", "add_args", "config_from_args",
-           "resolve_scene", "serve", "run"]
+__all__ = ["NAME", "SCENE_TIMEOUT_S", "InferenceNode", "add_args", "config_from_args", "resolve_scene", "serve", "run"]
 
 NAME = "inference"
 #: The service whose UserCommands are the rig's own (common.senders).
@@ -89,18 +88,18 @@ class InferenceNode:
 
     def __init__(self, node: Node, estimator: GoalEstimator) -> None:
         self.node, self.estimator, self.log = node, estimator, node.log
-        self._lock = threading.Lock()                 # the estimator: commands vs resets
+        self._lock = threading.Lock()  # the estimator: commands vs resets
         self._states_changed = threading.Condition()
         self._states: OrderedDict[int, RobotState] = OrderedDict()
-        self.latest: RobotState | None = None         # the newest RobotState
-        self.answered = 0                              # Beliefs published
-        self.received = 0                              # the rig's own UserCommands taken in
-        self.without_state = 0                         # active commands before any state
-        self._ring = threading.Condition()             # guards the ring of one, _busy, the counts
-        self._pending: UserCommand | None = None       # the ring of one
-        self._busy = False                             # a command is being answered
-        self._free_at = 0.0                            # time.monotonic() the last answer went out
-        self._last_seq = 0                             # the newest own command's seq (gap counting)
+        self.latest: RobotState | None = None  # the newest RobotState
+        self.answered = 0  # Beliefs published
+        self.received = 0  # the rig's own UserCommands taken in
+        self.without_state = 0  # active commands before any state
+        self._ring = threading.Condition()  # guards the ring of one, _busy, the counts
+        self._pending: UserCommand | None = None  # the ring of one
+        self._busy = False  # a command is being answered
+        self._free_at = 0.0  # time.monotonic() the last answer went out
+        self._last_seq = 0  # the newest own command's seq (gap counting)
         self._stop = threading.Event()
         self._warn = Throttle()
         self._pub = node.publisher(Topic.BELIEF)
@@ -123,7 +122,7 @@ class InferenceNode:
     def _on_state(self, state: RobotState) -> None:
         with self._states_changed:
             if self.latest is not None and state.seq < self.latest.seq:
-                self._states.clear()                   # robot_sim restarted: seq begins again
+                self._states.clear()  # robot_sim restarted: seq begins again
             self._states[state.seq] = state
             while len(self._states) > KEEP_STATES:
                 self._states.popitem(last=False)
@@ -151,16 +150,20 @@ class InferenceNode:
                     counters["missed_user_command"] += gap
                 else:  # not commands lost on the way: a jump (a foreign or broken numbering)
                     counters["user_command_seq_jump"] += 1
-            self._last_seq = user.seq                  # (lower: the input restarted, seq begins again)
-            if (self._busy or self._pending is not None or time.monotonic() - self._free_at < BACKLOG_GAP_S
-                    or not self._state_here(user)):
+            self._last_seq = user.seq  # (lower: the input restarted, seq begins again)
+            if (
+                self._busy
+                or self._pending is not None
+                or time.monotonic() - self._free_at < BACKLOG_GAP_S
+                or not self._state_here(user)
+            ):
                 if self._pending is not None:
-                    counters["coalesced"] += 1         # replaced before it was answered
+                    counters["coalesced"] += 1  # replaced before it was answered
                 self._pending = user
                 self._ring.notify()
                 return
             self._busy = True
-        self._answer_then_free(user)                   # the lockstep path: no thread hop
+        self._answer_then_free(user)  # the lockstep path: no thread hop
 
     # --- the worker ---
     def _work(self) -> None:
@@ -175,7 +178,7 @@ class InferenceNode:
                 self._answer_then_free(user)
             except zenoh.ZError:
                 if self.node.closing or self._stop.is_set():
-                    return                             # the node closed under us: stopping
+                    return  # the node closed under us: stopping
                 raise
 
     def _answer_then_free(self, user: UserCommand) -> None:
@@ -185,7 +188,7 @@ class InferenceNode:
             with self._ring:
                 self._busy, self._free_at = False, time.monotonic()
                 if self._pending is not None:
-                    self._ring.notify()                # one came meanwhile: the worker takes it
+                    self._ring.notify()  # one came meanwhile: the worker takes it
 
     def _answer(self, user: UserCommand) -> None:
         state = self._state_for(user)
@@ -223,8 +226,7 @@ class InferenceNode:
         meanwhile). Live sources (no ``state_seq``) get the newest state at once."""
         with self._states_changed:
             if user.state_seq:
-                while user.state_seq not in self._states and \
-                        (self.latest is None or self.latest.seq < user.state_seq):
+                while user.state_seq not in self._states and (self.latest is None or self.latest.seq < user.state_seq):
                     if self._stop.is_set() or self._pending is not None:
                         break
                     self._states_changed.wait(POLL_S)
@@ -235,21 +237,31 @@ class InferenceNode:
     def _warn_without_state(self) -> None:
         self.without_state += 1
         if self._warn.ready():
-            self.log.warning("active user command before any RobotState: transition only (%d so far)",
-                             self.without_state)
+            self.log.warning(
+                "active user command before any RobotState: transition only (%d so far)", self.without_state
+            )
 
 
 # --- process ---
 #: (flag, InferenceConfig field, type) of every setting with a flag; each defaults to the preset's.
-_FLAGS: tuple[tuple[str, str, Any], ...] = (("--t-grasp", "t_grasp", float), ("--t-goal", "t_goal", float), ("--beta", "beta", float),
-          ("--w-rot", "w_rot", float), ("--belief-floor", "belief_floor", float),
-          ("--observation", "observation", str), ("--keypoint-weight", "keypoint_weight", float),
-          ("--keypoint-lag", "keypoint_lag_s", float), ("--hold-weight", "hold_weight", float),
-          ("--evidence-ramp", "evidence_ramp_s", float),
-          ("--lapse", "lapse", float), ("--relative-least", "relative_least_m", float),
-          ("--keypoint-tol", "keypoint_position_tol", float), ("--keypoint-angle-tol", "keypoint_angle_tol", float),
-          ("--keypoint-bypass", "keypoint_bypass_radius", float),
-          ("--relative-rewards", "relative_rewards", argparse.BooleanOptionalAction))
+_FLAGS: tuple[tuple[str, str, Any], ...] = (
+    ("--t-grasp", "t_grasp", float),
+    ("--t-goal", "t_goal", float),
+    ("--beta", "beta", float),
+    ("--w-rot", "w_rot", float),
+    ("--belief-floor", "belief_floor", float),
+    ("--observation", "observation", str),
+    ("--keypoint-weight", "keypoint_weight", float),
+    ("--keypoint-lag", "keypoint_lag_s", float),
+    ("--hold-weight", "hold_weight", float),
+    ("--evidence-ramp", "evidence_ramp_s", float),
+    ("--lapse", "lapse", float),
+    ("--relative-least", "relative_least_m", float),
+    ("--keypoint-tol", "keypoint_position_tol", float),
+    ("--keypoint-angle-tol", "keypoint_angle_tol", float),
+    ("--keypoint-bypass", "keypoint_bypass_radius", float),
+    ("--relative-rewards", "relative_rewards", argparse.BooleanOptionalAction),
+)
 
 
 def add_args(parser: argparse.ArgumentParser) -> None:
@@ -257,14 +269,18 @@ def add_args(parser: argparse.ArgumentParser) -> None:
     setting of which a flag overrides."""
     d = InferenceConfig()
     g = parser.add_argument_group("inference")
-    g.add_argument("--preset", choices=sorted(PRESETS), default="default",
-                   help="named settings: default (calibrated), paper (the literal model, beta 1), "
-                        "v1 (the defaults before issue 14); the flags below override it")
+    g.add_argument(
+        "--preset",
+        choices=sorted(PRESETS),
+        default="default",
+        help="named settings: default (calibrated), paper (the literal model, beta 1), "
+        "v1 (the defaults before issue 14); the flags below override it",
+    )
     helps = {
         "t_grasp": f"P(switch grasp on the same goal) per {d.dt:g} s step (default {d.t_grasp})",
         "t_goal": f"P(switch goal) per {d.dt:g} s step (default {d.t_goal})",
         "beta": f"Boltzmann rationality (default {d.beta:g}, calibrated; dimensionless with relative rewards,"
-                " 1/m without)",
+        " 1/m without)",
         "w_rot": f"metres per radian in dist (default {d.w_rot})",
         "belief_floor": f"smallest probability a state keeps after an observation (default {d.belief_floor:g})",
         "observation": f"observation model: {', '.join(OBSERVATIONS)} (default {d.observation}; grasp is the paper's)",
@@ -272,13 +288,13 @@ def add_args(parser: argparse.ArgumentParser) -> None:
         "keypoint_lag_s": f"keypoints advance at the pose this long ago, s (default {d.keypoint_lag_s})",
         "hold_weight": f"evidence weight of a repeated action relative to a new one (default {d.hold_weight})",
         "evidence_ramp_s": f"a new action counts in full over its first this many s (default {d.evidence_ramp_s:g}: "
-                           "its first command)",
+        "its first command)",
         "lapse": f"chance a command is a slip, any action alike (default {d.lapse})",
         "relative_least_m": f"least scale of relative rewards, m (default {d.relative_least_m})",
         "keypoint_position_tol": f"a keypoint is reached within this, m (default {d.keypoint_position_tol})",
         "keypoint_angle_tol": f"... and this, rad (default {d.keypoint_angle_tol:.4f})",
         "keypoint_bypass_radius": f"passed when beyond it within this of the next segment, m"
-                                  f" (default {d.keypoint_bypass_radius})",
+        f" (default {d.keypoint_bypass_radius})",
         "relative_rewards": f"divide rewards by the best action's (default {d.relative_rewards}; the paper: absolute)",
     }
     for flag, name, kind in _FLAGS:
@@ -286,8 +302,9 @@ def add_args(parser: argparse.ArgumentParser) -> None:
             g.add_argument(flag, action=kind, default=None, dest=name, help=helps[name])
         else:
             g.add_argument(flag, type=kind, default=None, dest=name, help=helps[name])
-    g.add_argument("--scene", metavar="FILE",
-                   help="scene TOML (default: ask the rig, else the project's default scene)")
+    g.add_argument(
+        "--scene", metavar="FILE", help="scene TOML (default: ask the rig, else the project's default scene)"
+    )
 
 
 def config_from_args(args: argparse.Namespace) -> InferenceConfig:
@@ -299,13 +316,25 @@ def config_from_args(args: argparse.Namespace) -> InferenceConfig:
 def serve(node: Node, scene: Scene, config: InferenceConfig, stop: threading.Event) -> InferenceNode:
     """Run inference on ``node`` until ``stop`` is set; returns the node's state (for tests)."""
     inference = InferenceNode(node, GoalEstimator(scene, config))
-    node.log.info("inference on %d grasps of %d goals: %s observation model, beta %g, T_grasp %g, T_goal %g, "
-                  "hold weight %g", len(inference.estimator.grasp_ids), len(inference.estimator.goal_ids),
-                  config.observation, config.beta, config.t_grasp, config.t_goal, config.hold_weight)
+    node.log.info(
+        "inference on %d grasps of %d goals: %s observation model, beta %g, T_grasp %g, T_goal %g, hold weight %g",
+        len(inference.estimator.grasp_ids),
+        len(inference.estimator.goal_ids),
+        config.observation,
+        config.beta,
+        config.t_grasp,
+        config.t_goal,
+        config.hold_weight,
+    )
     stop.wait()
     inference.close()
-    node.log.info("answered %d user commands (%d coalesced, %d foreign ignored) of %d received", inference.answered,
-                  inference.coalesced, node.counters["foreign_user_command"], inference.received)
+    node.log.info(
+        "answered %d user commands (%d coalesced, %d foreign ignored) of %d received",
+        inference.answered,
+        inference.coalesced,
+        node.counters["foreign_user_command"],
+        inference.received,
+    )
     return inference
 
 

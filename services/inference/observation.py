@@ -20,12 +20,19 @@ from common.geometry import DEFAULT_W_ROT, pose_distance, tau
 __all__ = ["rewards", "boltzmann_log_likelihood", "boltzmann_likelihood", "evidence_weight"]
 
 
-def rewards(p: np.ndarray, q: np.ndarray, grasp_p: np.ndarray, grasp_q: np.ndarray,
-            twists: np.ndarray, dt: float, w_rot: float = DEFAULT_W_ROT) -> np.ndarray:
+def rewards(
+    p: np.ndarray,
+    q: np.ndarray,
+    grasp_p: np.ndarray,
+    grasp_q: np.ndarray,
+    twists: np.ndarray,
+    dt: float,
+    w_rot: float = DEFAULT_W_ROT,
+) -> np.ndarray:
     """R_x(s, u) for the gripper pose s = (p, q), every grasp x (``grasp_p`` (N, 3), ``grasp_q``
     (N, 4)) and every action u (``twists`` (U, 6)): shape (N, U), metres."""
-    here = pose_distance(p, q, grasp_p, grasp_q, w_rot)                       # (N,)
-    p_next, q_next = tau(p, q, twists, dt)                                    # (U, 3), (U, 4)
+    here = pose_distance(p, q, grasp_p, grasp_q, w_rot)  # (N,)
+    p_next, q_next = tau(p, q, twists, dt)  # (U, 3), (U, 4)
     there = pose_distance(p_next[None], q_next[None], grasp_p[:, None], grasp_q[:, None], w_rot)
     return here[:, None] - there
 

@@ -32,20 +32,24 @@ def keypoint_poses(scene: Scene) -> tuple[np.ndarray, np.ndarray, list[int]]:
     grasp in the scene's order, and each grasp's keypoint count."""
     grasps = [g for obj in scene.objects for g in obj.grasps]
     kps = [kp.pose for g in grasps for kp in g.keypoints]
-    return (np.array([k.position for k in kps], float), np.array([k.orientation for k in kps], float),
-            [len(g.keypoints) for g in grasps])
+    return (
+        np.array([k.position for k in kps], float),
+        np.array([k.orientation for k in kps], float),
+        [len(g.keypoints) for g in grasps],
+    )
 
 
 class KeypointProgress:
     """The next unreached keypoint of every grasp (module docstring)."""
 
-    def __init__(self, kp: np.ndarray, kq: np.ndarray, counts: list[int], tol_m: float, tol_rad: float,
-                 bypass_radius: float) -> None:
+    def __init__(
+        self, kp: np.ndarray, kq: np.ndarray, counts: list[int], tol_m: float, tol_rad: float, bypass_radius: float
+    ) -> None:
         self.kp = np.asarray(kp, float)
         kq = np.asarray(kq, float)
         self._kq = kq / np.linalg.norm(kq, axis=1, keepdims=True)
         self.first = np.cumsum([0] + list(counts[:-1])).astype(int)
-        self.last = self.first + np.asarray(counts) - 1           # each grasp's grasp pose
+        self.last = self.first + np.asarray(counts) - 1  # each grasp's grasp pose
         self.tol_m, self.tol_rad, self.bypass_radius = float(tol_m), float(tol_rad), float(bypass_radius)
         m = len(self.kp)
         # The segment from each keypoint to the next of its grasp (zero after a grasp pose).
@@ -55,13 +59,13 @@ class KeypointProgress:
         seg[inner] = self.kp[np.flatnonzero(inner) + 1] - self.kp[inner]
         length = np.linalg.norm(seg, axis=1)
         self._unit = seg / np.where(length > 1e-9, length, 1.0)[:, None]
-        self._coincident = inner & (length < 1e-9)             # reaching one reaches both
+        self._coincident = inner & (length < 1e-9)  # reaching one reaches both
         self._inner = inner
         self._cos_half_tol = float(np.cos(0.5 * self.tol_rad))
         self._first_list, self._last_list = self.first.tolist(), self.last.tolist()
         # Per keypoint, as Python floats for advance: position, unit segment, orientation.
         self._rows = list(zip(self.kp.tolist(), self._unit.tolist(), self._kq.tolist(), self._coincident.tolist()))
-        self._tol2, self._radius2 = self.tol_m ** 2, self.bypass_radius ** 2
+        self._tol2, self._radius2 = self.tol_m**2, self.bypass_radius**2
         self.index = self.first.copy()
         self._index_list = self._first_list
 

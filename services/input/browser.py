@@ -32,8 +32,7 @@ from services.input.gamepad import GamepadLogic
 from services.input.mapping import GamepadMapping
 from services.input.source import CommandSource
 
-__all__ = ["STANDARD_AXES", "STANDARD_TRIGGERS", "STANDARD_BUTTONS", "raw_value", "pad_events",
-           "BrowserPadSource"]
+__all__ = ["STANDARD_AXES", "STANDARD_TRIGGERS", "STANDARD_BUTTONS", "raw_value", "pad_events", "BrowserPadSource"]
 
 #: The standard mapping's stick axes and their evdev codes (left x, left y, right x, right y).
 STANDARD_AXES = {0: "ABS_X", 1: "ABS_Y", 2: "ABS_RX", 3: "ABS_RY"}
@@ -41,12 +40,27 @@ STANDARD_AXES = {0: "ABS_X", 1: "ABS_Y", 2: "ABS_RX", 3: "ABS_RY"}
 STANDARD_TRIGGERS = {6: "ABS_Z", 7: "ABS_RZ"}
 #: The standard mapping's other buttons as evdev keys (0 bottom face: Cross / A; 1 right face:
 #: Circle / B; 2 left: Square / X; 3 top: Triangle / Y), as Linux' hid-playstation and xpad name them.
-STANDARD_BUTTONS = {0: "BTN_SOUTH", 1: "BTN_EAST", 2: "BTN_WEST", 3: "BTN_NORTH", 4: "BTN_TL", 5: "BTN_TR",
-                    8: "BTN_SELECT", 9: "BTN_START", 10: "BTN_THUMBL", 11: "BTN_THUMBR", 12: "BTN_DPAD_UP",
-                    13: "BTN_DPAD_DOWN", 14: "BTN_DPAD_LEFT", 15: "BTN_DPAD_RIGHT", 16: "BTN_MODE"}
+STANDARD_BUTTONS = {
+    0: "BTN_SOUTH",
+    1: "BTN_EAST",
+    2: "BTN_WEST",
+    3: "BTN_NORTH",
+    4: "BTN_TL",
+    5: "BTN_TR",
+    8: "BTN_SELECT",
+    9: "BTN_START",
+    10: "BTN_THUMBL",
+    11: "BTN_THUMBR",
+    12: "BTN_DPAD_UP",
+    13: "BTN_DPAD_DOWN",
+    14: "BTN_DPAD_LEFT",
+    15: "BTN_DPAD_RIGHT",
+    16: "BTN_MODE",
+}
 #: A button value at or above this is pressed (the Gamepad API's ``pressed`` for analog buttons
 #: is the browser's own threshold; the value is what every browser reports alike).
 PRESSED = 0.5
+
 
 def raw_value(value: float, lo: int, hi: int, trigger: bool) -> int:
     """The raw evdev value a browser read as ``value`` from an axis of range ``lo..hi``."""
@@ -86,9 +100,15 @@ class BrowserPadSource(CommandSource):
 
     name = "browser"
 
-    def __init__(self, mapping: GamepadMapping, deadzone: float | None = None, linear_speed: float | None = None,
-                 angular_speed: float | None = None, stale_s: float = 0.25,
-                 log: logging.Logger | None = None) -> None:
+    def __init__(
+        self,
+        mapping: GamepadMapping,
+        deadzone: float | None = None,
+        linear_speed: float | None = None,
+        angular_speed: float | None = None,
+        stale_s: float = 0.25,
+        log: logging.Logger | None = None,
+    ) -> None:
         if not 0.0 < stale_s <= 5.0:
             raise ValueError(f"stale_s: {stale_s} is outside (0, 5]")
         self.logic = GamepadLogic(mapping, deadzone=deadzone, linear_speed=linear_speed, angular_speed=angular_speed)

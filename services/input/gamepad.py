@@ -36,7 +36,7 @@ class Device(Protocol):
     path: str | bytes  # as evdev's
 
     def read(self) -> Iterable[InputEvent]: ...  # raises BlockingIOError when nothing is pending
-    def absinfo(self, axis_num: int): ...         # -> evdev.AbsInfo (value, min, max, ...)
+    def absinfo(self, axis_num: int): ...  # -> evdev.AbsInfo (value, min, max, ...)
     def close(self) -> None: ...
 
 
@@ -45,9 +45,14 @@ class GamepadLogic:
     ``angular_speed`` override the mapping's values when given; ``modal`` carries the mode
     and gripper state over from a previous logic (a reconnect keeps the operator's mode)."""
 
-    def __init__(self, mapping: GamepadMapping, deadzone: float | None = None,
-                 linear_speed: float | None = None, angular_speed: float | None = None,
-                 modal: Modal | None = None) -> None:
+    def __init__(
+        self,
+        mapping: GamepadMapping,
+        deadzone: float | None = None,
+        linear_speed: float | None = None,
+        angular_speed: float | None = None,
+        modal: Modal | None = None,
+    ) -> None:
         self.mapping = mapping
         self.deadzone = mapping.deadzone if deadzone is None else deadzone
         if not 0.0 <= self.deadzone < 0.9:
@@ -58,8 +63,10 @@ class GamepadLogic:
         self.modal.__post_init__()  # validate the speeds
         self._axes = {ax.number: ax for ax in mapping.axes}
         # Per code: (axis index, sign) in position mode and in angular mode.
-        self._targets = {ax.number: (_signed_axis("position", ax.position), _signed_axis("angular", ax.angular))
-                         for ax in mapping.axes}
+        self._targets = {
+            ax.number: (_signed_axis("position", ax.position), _signed_axis("angular", ax.angular))
+            for ax in mapping.axes
+        }
         self._range = {code: (ax.min, ax.max) for code, ax in self._axes.items()}
         self._raw: dict[int, int] = {}
         self._dropping = False
@@ -148,8 +155,9 @@ def _matches(device, names: list[str], mapping: GamepadMapping) -> bool:
     if device.name not in names:
         return False
     caps = device.capabilities(absinfo=False)
-    return (mapping.mode_code in caps.get(ecodes.EV_KEY, [])
-            and all(ax.number in caps.get(ecodes.EV_ABS, []) for ax in mapping.axes))
+    return mapping.mode_code in caps.get(ecodes.EV_KEY, []) and all(
+        ax.number in caps.get(ecodes.EV_ABS, []) for ax in mapping.axes
+    )
 
 
 def open_gamepad(spec: str | None, mapping: GamepadMapping, names: list[str] | None = None) -> Device | None:
@@ -183,13 +191,22 @@ class GamepadSource(CommandSource):
 
     name = "gamepad"
 
-    def __init__(self, mapping: GamepadMapping, opener: Callable[[], Device | None],
-                 deadzone: float | None = None, linear_speed: float | None = None,
-                 angular_speed: float | None = None, reconnect_s: float = 1.0,
-                 auto_mapping: bool = False, log: logging.Logger | None = None) -> None:
+    def __init__(
+        self,
+        mapping: GamepadMapping,
+        opener: Callable[[], Device | None],
+        deadzone: float | None = None,
+        linear_speed: float | None = None,
+        angular_speed: float | None = None,
+        reconnect_s: float = 1.0,
+        auto_mapping: bool = False,
+        log: logging.Logger | None = None,
+    ) -> None:
         if not 0.0 < reconnect_s <= 60.0:
             raise ValueError(f"reconnect_s: {reconnect_s} is outside (0, 60]")
-        self._overrides: dict[str, Any] = dict(deadzone=deadzone, linear_speed=linear_speed, angular_speed=angular_speed)
+        self._overrides: dict[str, Any] = dict(
+            deadzone=deadzone, linear_speed=linear_speed, angular_speed=angular_speed
+        )
         self.logic = GamepadLogic(mapping, **self._overrides)
         self._opener = opener
         self._auto = auto_mapping
@@ -214,8 +231,10 @@ class GamepadSource(CommandSource):
         if device is None:
             if not self._missing_logged:
                 self._missing_logged = True
-                self.log.warning("no gamepad found; publishing inactive commands and looking again every %.1f s",
-                                 self._reconnect_ns / 1e9)
+                self.log.warning(
+                    "no gamepad found; publishing inactive commands and looking again every %.1f s",
+                    self._reconnect_ns / 1e9,
+                )
             return
         if self._auto:
             self.logic = GamepadLogic(mapping_for_name(device.name), modal=self.logic.modal, **self._overrides)
@@ -237,8 +256,9 @@ class GamepadSource(CommandSource):
 
     def _disconnect(self, exc: OSError) -> None:
         self.disconnects += 1
-        self.log.warning("gamepad lost (%s); publishing inactive commands until it returns",
-                         errno.errorcode.get(exc.errno or 0, exc))
+        self.log.warning(
+            "gamepad lost (%s); publishing inactive commands until it returns", errno.errorcode.get(exc.errno or 0, exc)
+        )
         try:
             self.device.close()  # type: ignore[union-attr]
         except OSError:

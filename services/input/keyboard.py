@@ -38,7 +38,12 @@ __all__ = ["KeyboardConfig", "KeyboardLogic", "KeyboardSource", "KEYS"]
 
 #: Key -> (axis index in position mode, sign). Angular mode uses axis + 3.
 KEYS: dict[str, tuple[int, float]] = {
-    "w": (0, 1.0), "s": (0, -1.0), "a": (1, 1.0), "d": (1, -1.0), "r": (2, 1.0), "f": (2, -1.0),
+    "w": (0, 1.0),
+    "s": (0, -1.0),
+    "a": (1, 1.0),
+    "d": (1, -1.0),
+    "r": (2, 1.0),
+    "f": (2, -1.0),
 }
 #: ANSI cursor keys (ESC [ A..D, or ESC O A..D in application mode) -> the letter they stand for.
 ARROWS = {"A": "w", "B": "s", "C": "d", "D": "a"}
@@ -133,8 +138,13 @@ class KeyboardSource(CommandSource):
 
     name = "keyboard"
 
-    def __init__(self, fd: int | None = None, config: KeyboardConfig | None = None,
-                 linear_speed: float = 0.10, angular_speed: float = 0.5) -> None:
+    def __init__(
+        self,
+        fd: int | None = None,
+        config: KeyboardConfig | None = None,
+        linear_speed: float = 0.10,
+        angular_speed: float = 0.5,
+    ) -> None:
         self.fd = 0 if fd is None else fd
         if not os.isatty(self.fd):
             raise ValueError("keyboard: the keyboard source needs a terminal on stdin (got a pipe or file)")

@@ -18,8 +18,15 @@ import msgspec
 from common.extras import needs
 from services.input.source import AXES
 
-__all__ = ["AxisMapping", "GamepadMapping", "MappingError", "BUILTIN", "load_mapping", "parse_mapping",
-           "mapping_for_name"]
+__all__ = [
+    "AxisMapping",
+    "GamepadMapping",
+    "MappingError",
+    "BUILTIN",
+    "load_mapping",
+    "parse_mapping",
+    "mapping_for_name",
+]
 
 MAPPINGS_DIR = Path(__file__).with_name("mappings")
 #: The mappings shipped with the package, by name.
@@ -85,8 +92,9 @@ def _signed_axis(where: str, value: str) -> tuple[int, float] | None:
     if value == "none":
         return None
     if len(value) < 2 or value[0] not in "+-" or value[1:] not in AXES:
-        raise MappingError(f"{where}: {value!r} is not 'none' or a signed axis like +x, -roll "
-                           f"(axes: {', '.join(AXES)})")
+        raise MappingError(
+            f"{where}: {value!r} is not 'none' or a signed axis like +x, -roll (axes: {', '.join(AXES)})"
+        )
     return AXES.index(value[1:]), (1.0 if value[0] == "+" else -1.0)
 
 
@@ -136,8 +144,9 @@ def load_mapping(path_or_name: str | Path) -> GamepadMapping:
     try:
         text = path.read_bytes()
     except OSError as exc:
-        raise MappingError(f"mapping: cannot read {path}: {exc.strerror} "
-                           f"(built-in mappings: {', '.join(BUILTIN)})") from exc
+        raise MappingError(
+            f"mapping: cannot read {path}: {exc.strerror} (built-in mappings: {', '.join(BUILTIN)})"
+        ) from exc
     try:
         return parse_mapping(text)
     except MappingError as exc:

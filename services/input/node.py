@@ -48,25 +48,47 @@ from services.input.source import CommandSource
 if TYPE_CHECKING:
     from services.input.browser import BrowserPadSource
 
-__all__ = ["add_args", "run", "publish_live", "publish_on_arrival", "publish_replay", "OperatorNode", "follow_trials_live"]
+__all__ = [
+    "add_args",
+    "run",
+    "publish_live",
+    "publish_on_arrival",
+    "publish_replay",
+    "OperatorNode",
+    "follow_trials_live",
+]
 
 log = logging.getLogger("sc.input")
 Sink = Callable[[UserCommand], None]
 
 
 def add_args(p: argparse.ArgumentParser) -> None:
-    p.add_argument("--source", choices=("gamepad", "keyboard", "browser", "simulated", "replay"), default="gamepad",
-                   help="input backend (default gamepad; browser: the pad a web page reads, sent by the viz "
-                        "bridge on input/pad_state)")
-    p.add_argument("--rate", type=float, default=50.0,
-                   help="publish rate of live sources, Hz (default 50; browser: while no pad snapshot arrives, "
-                        "else one command per snapshot)")
+    p.add_argument(
+        "--source",
+        choices=("gamepad", "keyboard", "browser", "simulated", "replay"),
+        default="gamepad",
+        help="input backend (default gamepad; browser: the pad a web page reads, sent by the viz "
+        "bridge on input/pad_state)",
+    )
+    p.add_argument(
+        "--rate",
+        type=float,
+        default=50.0,
+        help="publish rate of live sources, Hz (default 50; browser: while no pad snapshot arrives, "
+        "else one command per snapshot)",
+    )
     p.add_argument("--record", metavar="FILE", help="write every published UserCommand to FILE")
     g = p.add_argument_group("gamepad, browser and keyboard")
-    g.add_argument("--device", metavar="NAME_OR_PATH",
-                   help="evdev device path (/dev/input/eventN) or exact name (default: any known PlayStation pad)")
-    g.add_argument("--mapping", metavar="FILE",
-                   help=f"gamepad mapping TOML or built-in name ({', '.join(BUILTIN)}; default: by device name)")
+    g.add_argument(
+        "--device",
+        metavar="NAME_OR_PATH",
+        help="evdev device path (/dev/input/eventN) or exact name (default: any known PlayStation pad)",
+    )
+    g.add_argument(
+        "--mapping",
+        metavar="FILE",
+        help=f"gamepad mapping TOML or built-in name ({', '.join(BUILTIN)}; default: by device name)",
+    )
     g.add_argument("--deadzone", type=float, help="stick deadzone, fraction of full deflection (default: mapping's)")
     g.add_argument("--linear-speed", type=float, help="m/s at full deflection (default 0.10)")
     g.add_argument("--angular-speed", type=float, help="rad/s at full deflection (default 0.5)")
@@ -74,17 +96,29 @@ def add_args(p: argparse.ArgumentParser) -> None:
     g.add_argument("--replay", metavar="FILE", help="recording to replay (with --source replay)")
     g = p.add_argument_group("simulated operator (defaults: services/input/operator_config.py)")
     g.add_argument("--seed", type=int, default=0, help="random seed (default 0)")
-    g.add_argument("--population", action="store_true",
-                   help="each trial's operator is the participant its trial_start names by seed, drawn from the "
-                        "fitted population (services/input/population.py)")
-    g.add_argument("--population-file", metavar="FILE",
-                   help="with --population: draw the participants from this population file "
-                        "(services/input/population_file.py; rig fit writes one) instead of the fitted one")
-    g.add_argument("--lockstep", action="store_true",
-                   help="lockstep rig: answer a state only once the headset shows the holograms of the plan "
-                        "before it (when the trial's condition shows any and a viz bridge is on the rig)")
-    g.add_argument("--scene", default=str(DEFAULT_SCENE),
-                   help="scene TOML, or 'rig' to fetch it from the rig's scene queryable (default: shipped scene)")
+    g.add_argument(
+        "--population",
+        action="store_true",
+        help="each trial's operator is the participant its trial_start names by seed, drawn from the "
+        "fitted population (services/input/population.py)",
+    )
+    g.add_argument(
+        "--population-file",
+        metavar="FILE",
+        help="with --population: draw the participants from this population file "
+        "(services/input/population_file.py; rig fit writes one) instead of the fitted one",
+    )
+    g.add_argument(
+        "--lockstep",
+        action="store_true",
+        help="lockstep rig: answer a state only once the headset shows the holograms of the plan "
+        "before it (when the trial's condition shows any and a viz bridge is on the rig)",
+    )
+    g.add_argument(
+        "--scene",
+        default=str(DEFAULT_SCENE),
+        help="scene TOML, or 'rig' to fetch it from the rig's scene queryable (default: shipped scene)",
+    )
     g.add_argument("--beta", type=float, help="Boltzmann rationality (default 8)")
     g.add_argument("--decision-period", type=float, help="seconds between decisions (default 0.15)")
     g.add_argument("--reaction-delay", type=float, help="seconds of reaction delay (default 0.2)")
@@ -93,8 +127,14 @@ def add_args(p: argparse.ArgumentParser) -> None:
 # --- live sources ---------------------------------------------------------------------------
 
 
-def publish_live(node: Node, source: CommandSource, rate_hz: float, stop: threading.Event,
-                 sink: Sink | None = None, clock: Callable[[], int] = time.monotonic_ns) -> RateLoop:
+def publish_live(
+    node: Node,
+    source: CommandSource,
+    rate_hz: float,
+    stop: threading.Event,
+    sink: Sink | None = None,
+    clock: Callable[[], int] = time.monotonic_ns,
+) -> RateLoop:
     """Poll ``source`` at ``rate_hz`` and publish each command until ``stop`` is set."""
     pub = node.publisher(Topic.USER_COMMAND)
     loop = RateLoop(rate_hz, stop, log)
@@ -113,8 +153,14 @@ def publish_live(node: Node, source: CommandSource, rate_hz: float, stop: thread
 MIN_GAP_S = 0.004
 
 
-def publish_on_arrival(node: Node, source: BrowserPadSource, rate_hz: float, stop: threading.Event,
-                       sink: Sink | None = None, min_gap_s: float = MIN_GAP_S) -> int:
+def publish_on_arrival(
+    node: Node,
+    source: BrowserPadSource,
+    rate_hz: float,
+    stop: threading.Event,
+    sink: Sink | None = None,
+    min_gap_s: float = MIN_GAP_S,
+) -> int:
     """Publish ``source``'s command as each pad snapshot arrives (at most one per ``min_gap_s``),
     and every 1 / ``rate_hz`` s while none does. Returns how many went out on an arrival.
 
@@ -143,8 +189,13 @@ def publish_on_arrival(node: Node, source: BrowserPadSource, rate_hz: float, sto
     return on_arrival
 
 
-def publish_replay(node: Node, source: ReplaySource, stop: threading.Event, sink: Sink | None = None,
-                   clock: Callable[[], int] = time.monotonic_ns) -> int:
+def publish_replay(
+    node: Node,
+    source: ReplaySource,
+    stop: threading.Event,
+    sink: Sink | None = None,
+    clock: Callable[[], int] = time.monotonic_ns,
+) -> int:
     """Publish each recorded command once at its recorded offset; return how many."""
     pub = node.publisher(Topic.USER_COMMAND)
     count = 0
@@ -202,8 +253,14 @@ class OperatorNode:
     robot_sim publishes again (a stalled loop) is answered at once: what it waited for may never
     come, and the orchestrator runs the trial again."""
 
-    def __init__(self, node: Node, operator: SimulatedOperator, sink: Sink | None = None,
-                 population: bool | Population = False, lockstep: bool = False) -> None:
+    def __init__(
+        self,
+        node: Node,
+        operator: SimulatedOperator,
+        sink: Sink | None = None,
+        population: bool | Population = False,
+        lockstep: bool = False,
+    ) -> None:
         self.operator = operator
         # True: the fitted population; a Population: that one (--population-file).
         self.population = FITTED if population is True else population
@@ -227,8 +284,9 @@ class OperatorNode:
         node.subscribe(Topic.ROBOT_STATE, self.on_state)
         # Trial events are checked by the follower (sender, trial in force, object of the scene:
         # common.trials), so a stray round_end or an unknown object never reaches the operator.
-        self.trials = TrialFollower(node, self.on_trial_start, self.on_trial_event,
-                                    objects=[obj.id for obj in operator.scene.objects])
+        self.trials = TrialFollower(
+            node, self.on_trial_start, self.on_trial_event, objects=[obj.id for obj in operator.scene.objects]
+        )
         node.announce()  # last: the rig sees input only once it is wired
 
     def on_trial_start(self, event: TrialEvent) -> None:
@@ -242,9 +300,14 @@ class OperatorNode:
                 config = self.population.draw(event.seed)
         with self._lock:
             self.operator.instruct(event.object, event.condition, seed=seed, trial_id=event.trial_id, config=config)
-        log.info("trial %d: grasp %s (condition %s, attempt %d%s) from the trial's first state", event.trial_id,
-                 event.object, event.condition, event.attempt,
-                 "" if config is None else f", participant seed {event.seed} of the fitted population")
+        log.info(
+            "trial %d: grasp %s (condition %s, attempt %d%s) from the trial's first state",
+            event.trial_id,
+            event.object,
+            event.condition,
+            event.attempt,
+            "" if config is None else f", participant seed {event.seed} of the fitted population",
+        )
 
     def on_trial_event(self, event: TrialEvent) -> None:
         """Every other trial event: the end of a trial or round lets the operator stop."""
@@ -267,8 +330,11 @@ class OperatorNode:
             # robot_sim publishing a tick again (same trial and tick, a new seq) is asking again: the
             # loop stalled (a service died or a sample was lost, so the holograms awaited may never
             # come). It is answered at once; the orchestrator runs the trial again anyway.
-            self._again = (newest is not None and (newest.trial_id, newest.tick) == (state.trial_id, state.tick)
-                           and state.seq > newest.seq)
+            self._again = (
+                newest is not None
+                and (newest.trial_id, newest.tick) == (state.trial_id, state.tick)
+                and state.seq > newest.seq
+            )
             self._newest = state
             if self._pending is not None:
                 self.waited += 1  # superseded before its holograms came (robot_sim asked again, or reset)
@@ -278,8 +344,13 @@ class OperatorNode:
     def _waits(self, state: RobotState) -> bool:
         """Whether ``state`` must wait for the holograms of the plan answering the state before it."""
         before, op = self._answered, self.operator
-        if (not self.lockstep or before is None or before.trial_id != state.trial_id or state.seq <= before.seq
-                or self._again):
+        if (
+            not self.lockstep
+            or before is None
+            or before.trial_id != state.trial_id
+            or state.seq <= before.seq
+            or self._again
+        ):
             return False  # real time, the trial's first state (or a restarted simulator's), or asked again
         if op.object is None or op.condition == "none" or "viz_bridge" not in self.alive:  # type: ignore[operator]
             return False  # nothing of the assistant is shown
@@ -302,9 +373,13 @@ class OperatorNode:
 
 def _operator_config(args: argparse.Namespace) -> OperatorConfig:
     kw: dict = {}
-    for flag, field in (("beta", "beta"), ("decision_period", "decision_period_s"),
-                        ("reaction_delay", "reaction_delay_s"), ("linear_speed", "linear_speed"),
-                        ("angular_speed", "angular_speed")):
+    for flag, field in (
+        ("beta", "beta"),
+        ("decision_period", "decision_period_s"),
+        ("reaction_delay", "reaction_delay_s"),
+        ("linear_speed", "linear_speed"),
+        ("angular_speed", "angular_speed"),
+    ):
         if getattr(args, flag) is not None:
             kw[field] = getattr(args, flag)
     return OperatorConfig(**kw)
@@ -321,8 +396,14 @@ def _live_source(args: argparse.Namespace) -> CommandSource:
     else:
         mapping = load_mapping(args.mapping)
     names = [n for name in BUILTIN for n in load_mapping(name).device_names] if auto else None
-    return GamepadSource(mapping, lambda: open_gamepad(args.device, mapping, names), deadzone=args.deadzone,
-                         linear_speed=args.linear_speed, angular_speed=args.angular_speed, auto_mapping=auto)
+    return GamepadSource(
+        mapping,
+        lambda: open_gamepad(args.device, mapping, names),
+        deadzone=args.deadzone,
+        linear_speed=args.linear_speed,
+        angular_speed=args.angular_speed,
+        auto_mapping=auto,
+    )
 
 
 def _population(args: argparse.Namespace) -> bool | Population:
@@ -347,8 +428,13 @@ def run(args: argparse.Namespace, opts: SessionOptions, stop: threading.Event) -
                 scene = fetch_scene(node) if args.scene == "rig" else load_scene(args.scene)
                 if scene is None:
                     raise ValueError("scene: no scene queryable answered on the rig (use --scene FILE)")
-                OperatorNode(node, SimulatedOperator(scene, _operator_config(args), seed=args.seed), sink,
-                             population=_population(args), lockstep=args.lockstep)
+                OperatorNode(
+                    node,
+                    SimulatedOperator(scene, _operator_config(args), seed=args.seed),
+                    sink,
+                    population=_population(args),
+                    lockstep=args.lockstep,
+                )
                 log.info("simulated operator (seed %d) answering robot states", args.seed)
                 stop.wait()
             elif args.source == "replay":
@@ -359,11 +445,16 @@ def run(args: argparse.Namespace, opts: SessionOptions, stop: threading.Event) -
             elif args.source == "browser":
                 with needs("gamepad", "--source browser"):  # evdev's events and codes
                     from services.input.browser import BrowserPadSource
-                pad = BrowserPadSource(load_mapping(args.mapping or "dualshock4"), deadzone=args.deadzone,
-                                       linear_speed=args.linear_speed, angular_speed=args.angular_speed)
+                pad = BrowserPadSource(
+                    load_mapping(args.mapping or "dualshock4"),
+                    deadzone=args.deadzone,
+                    linear_speed=args.linear_speed,
+                    angular_speed=args.angular_speed,
+                )
                 # the bridge's snapshots only: a stranger's pad must not drive the arm (common.senders)
-                node.subscribe(Topic.PAD_STATE, lambda state: pad.offer(state, time.monotonic_ns()),
-                               only_from="viz_bridge")
+                node.subscribe(
+                    Topic.PAD_STATE, lambda state: pad.offer(state, time.monotonic_ns()), only_from="viz_bridge"
+                )
                 follow_trials_live(node, pad)
                 log.info("browser pad source publishing on each snapshot, and at %.0f Hz without", args.rate)
                 publish_on_arrival(node, pad, args.rate, stop, sink)

@@ -128,22 +128,42 @@ class OperatorConfig:
 
     def __post_init__(self) -> None:
         ranges = {
-            "decision_period_s": (0.01, 5.0), "reaction_delay_s": (0.0, 5.0), "beta": (0.0, 1000.0),
-            "switch_cost": (0.0, 10.0), "mode_switch_s": (0.0, 5.0), "linear_speed": (1e-4, 10.0),
-            "angular_speed": (1e-4, 10.0), "w_rot": (0.0, 10.0), "fine_horizon_s": (0.01, 10.0),
-            "fine_min_fraction": (0.05, 1.0), "waypoint_tolerance_m": (1e-4, 1.0),
-            "waypoint_tolerance_rad": (1e-4, math.pi), "bypass_radius_m": (0.0, 1.0), "grasp_tolerance_m": (1e-4, 1.0),
-            "grasp_tolerance_rad": (1e-4, math.pi), "confirm_s": (0.0, 10.0),
-            "assist_threshold": (0.0, 2.0), "handover_min_progress": (0.0, 1.0), "evidence_rate": (0.0, 100.0),
-            "goal_gain": (0.0, 100.0), "trajectory_gain": (0.0, 100.0), "evidence_against": (0.0, 100.0),
-            "evidence_leak_s": (0.01, 1000.0), "evidence_noise": (0.0, 100.0), "handover_threshold": (1e-6, 1000.0),
-            "resume_threshold": (0.0, 1000.0), "evidence_max": (1e-6, 1000.0), "ghost_tolerance_m": (1e-4, 1.0),
+            "decision_period_s": (0.01, 5.0),
+            "reaction_delay_s": (0.0, 5.0),
+            "beta": (0.0, 1000.0),
+            "switch_cost": (0.0, 10.0),
+            "mode_switch_s": (0.0, 5.0),
+            "linear_speed": (1e-4, 10.0),
+            "angular_speed": (1e-4, 10.0),
+            "w_rot": (0.0, 10.0),
+            "fine_horizon_s": (0.01, 10.0),
+            "fine_min_fraction": (0.05, 1.0),
+            "waypoint_tolerance_m": (1e-4, 1.0),
+            "waypoint_tolerance_rad": (1e-4, math.pi),
+            "bypass_radius_m": (0.0, 1.0),
+            "grasp_tolerance_m": (1e-4, 1.0),
+            "grasp_tolerance_rad": (1e-4, math.pi),
+            "confirm_s": (0.0, 10.0),
+            "assist_threshold": (0.0, 2.0),
+            "handover_min_progress": (0.0, 1.0),
+            "evidence_rate": (0.0, 100.0),
+            "goal_gain": (0.0, 100.0),
+            "trajectory_gain": (0.0, 100.0),
+            "evidence_against": (0.0, 100.0),
+            "evidence_leak_s": (0.01, 1000.0),
+            "evidence_noise": (0.0, 100.0),
+            "handover_threshold": (1e-6, 1000.0),
+            "resume_threshold": (0.0, 1000.0),
+            "evidence_max": (1e-6, 1000.0),
+            "ghost_tolerance_m": (1e-4, 1.0),
             "ghost_tolerance_rad": (1e-4, math.pi),
         }
         check_ranges(self, ranges)
         if not self.resume_threshold <= self.handover_threshold <= self.evidence_max:
-            raise ValueError(f"handover_threshold: {self.handover_threshold} must lie between resume_threshold "
-                             f"({self.resume_threshold}) and evidence_max ({self.evidence_max})")
+            raise ValueError(
+                f"handover_threshold: {self.handover_threshold} must lie between resume_threshold "
+                f"({self.resume_threshold}) and evidence_max ({self.evidence_max})"
+            )
 
     def multiplier(self, sphere_on_mine: bool, ghosts_lead_to_mine: bool) -> float:
         """How much the display sharpens the motion evidence: 1 + goal_gain [sphere on my object]

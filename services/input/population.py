@@ -61,8 +61,10 @@ class Lognormal:
 
     def __post_init__(self) -> None:
         if not (0.0 < self.lo <= self.median <= self.hi and 0.0 <= self.sigma <= 3.0):
-            raise ValueError(f"lognormal: median {self.median} must lie in [lo {self.lo}, hi {self.hi}] "
-                             f"and sigma {self.sigma} in [0, 3]")
+            raise ValueError(
+                f"lognormal: median {self.median} must lie in [lo {self.lo}, hi {self.hi}] "
+                f"and sigma {self.sigma} in [0, 3]"
+            )
 
     def at(self, z: float) -> float:
         return float(min(max(self.median * math.exp(self.sigma * z), self.lo), self.hi))
@@ -84,14 +86,20 @@ class Population:
         fields = set(OperatorConfig.__dataclass_fields__)
         for name, _ in self.more:
             if name not in fields or name in ("beta", "decision_period_s", "reaction_delay_s"):
-                raise ValueError(f"population parameter {name!r}: not a further OperatorConfig field "
-                                 f"(one of {', '.join(sorted(fields - {'beta', 'decision_period_s', 'reaction_delay_s'}))})")
+                raise ValueError(
+                    f"population parameter {name!r}: not a further OperatorConfig field "
+                    f"(one of {', '.join(sorted(fields - {'beta', 'decision_period_s', 'reaction_delay_s'}))})"
+                )
 
     @property
     def distributions(self) -> dict[str, Lognormal]:
         """Every varying parameter's distribution, in the order of the participant's normals."""
-        return {"beta": self.beta, "decision_period_s": self.decision_period_s,
-                "reaction_delay_s": self.reaction_delay_s, **dict(self.more)}
+        return {
+            "beta": self.beta,
+            "decision_period_s": self.decision_period_s,
+            "reaction_delay_s": self.reaction_delay_s,
+            **dict(self.more),
+        }
 
     def normals(self, seed: int) -> np.ndarray:
         """The participant's standard normals, one per varying parameter (``distributions``'
@@ -101,7 +109,9 @@ class Population:
         return np.random.default_rng([_STREAM, int(seed)]).standard_normal(len(self.distributions))
 
     def config(self, z: np.ndarray) -> OperatorConfig:
-        return replace(self.base, **{name: dist.at(float(z[i])) for i, (name, dist) in enumerate(self.distributions.items())})
+        return replace(
+            self.base, **{name: dist.at(float(z[i])) for i, (name, dist) in enumerate(self.distributions.items())}
+        )
 
     def draw(self, seed: int) -> OperatorConfig:
         """Participant ``seed``: the same seed always gives the same participant."""

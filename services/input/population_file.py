@@ -56,7 +56,7 @@ def load_population(path: str | Path) -> Population:
         if name not in known:
             raise PopulationFileError(f"{where}: not an OperatorConfig field (one of {', '.join(sorted(known))})")
         if not isinstance(table, dict) or table.get("distribution", "lognormal") != "lognormal":
-            raise PopulationFileError(f"{where}: distribution must be \"lognormal\"")
+            raise PopulationFileError(f'{where}: distribution must be "lognormal"')
         missing = [k for k in _KEYS if not isinstance(table.get(k), (int, float))]
         if missing:
             raise PopulationFileError(f"{where}: needs the numbers {', '.join(missing)}")
@@ -93,12 +93,18 @@ def _fixed_at(default: Population, name: str, base: OperatorConfig) -> Lognormal
 
 def population_document(population: Population, **extra: Any) -> dict:
     """The TOML document of ``population`` (plus ``extra`` tables, e.g. ``fit=...``)."""
-    doc: dict[str, Any] = {"parameters": {
-        name: {"distribution": "lognormal", **{k: getattr(d, k) for k in _KEYS}}
-        for name, d in population.distributions.items()}}
+    doc: dict[str, Any] = {
+        "parameters": {
+            name: {"distribution": "lognormal", **{k: getattr(d, k) for k in _KEYS}}
+            for name, d in population.distributions.items()
+        }
+    }
     default = OperatorConfig()
-    fixed = {f.name: getattr(population.base, f.name) for f in fields(OperatorConfig)
-             if getattr(population.base, f.name) != getattr(default, f.name) and f.name not in population.distributions}
+    fixed = {
+        f.name: getattr(population.base, f.name)
+        for f in fields(OperatorConfig)
+        if getattr(population.base, f.name) != getattr(default, f.name) and f.name not in population.distributions
+    }
     if fixed:
         doc["fixed"] = fixed
     doc.update(extra)

@@ -92,7 +92,7 @@ def read_recording(path: str | Path) -> Iterator[UserCommand]:
         if offset + _LEN.size + n > len(data):
             log.warning("%s: truncated record %d at byte %d ignored", path, index, offset)
             return
-        payload = data[offset + _LEN.size: offset + _LEN.size + n]
+        payload = data[offset + _LEN.size : offset + _LEN.size + n]
         try:
             yield codec.decode(payload, UserCommand)
         except codec.DecodeFailure as exc:
@@ -147,7 +147,8 @@ class ReplaySource(CommandSource):
             return msgspec.structs.replace(self._last, gripper="none", active=self._last.twist != ZERO_TWIST)
         newest = due[-1]
         gripper = next((c.gripper for c in reversed(due) if c.gripper != "none"), "none")
-        cmd = msgspec.structs.replace(newest, seq=0, stamp_ns=0, state_seq=0, source=self.name,
-                                      gripper=gripper, active=any(c.active for c in due))
+        cmd = msgspec.structs.replace(
+            newest, seq=0, stamp_ns=0, state_seq=0, source=self.name, gripper=gripper, active=any(c.active for c in due)
+        )
         self._last = cmd
         return cmd

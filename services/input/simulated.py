@@ -106,11 +106,11 @@ class Cues(NamedTuple):
 
     sphere_on_mine: bool = False
     sphere_elsewhere: bool = False
-    ghosts_to_mine: bool = False   # the last ghost is at a grasp pose of my object
+    ghosts_to_mine: bool = False  # the last ghost is at a grasp pose of my object
     ghosts_elsewhere: bool = False
     next_ghost: Waypoint | None = None
     ghost_grasp: str | None = None  # the grasp of my object the ghosts lead to ("B/top")
-    next_index: int = 0             # the next ghost's keypoint index in that grasp
+    next_index: int = 0  # the next ghost's keypoint index in that grasp
 
     @property
     def veto(self) -> bool:
@@ -155,7 +155,7 @@ class SimulatedOperator:
         self.phase = "idle"  # idle | reaching | closing | done
         self.attempts = 0
         self.handovers = 0  # decisions spent hands-off
-        self.releases = 0   # times it let go
+        self.releases = 0  # times it let go
         self.evidence = 0.0  # L, the hand-over evidence (module docstring)
         self._handing_over = False
         self.cues = Cues()
@@ -182,8 +182,14 @@ class SimulatedOperator:
         self._closed_at = 0
 
     # --- trials ---
-    def instruct(self, object_id: str, condition: str = "none", seed: int | None = None,
-                 trial_id: int | None = None, config: OperatorConfig | None = None) -> None:
+    def instruct(
+        self,
+        object_id: str,
+        condition: str = "none",
+        seed: int | None = None,
+        trial_id: int | None = None,
+        config: OperatorConfig | None = None,
+    ) -> None:
         """Start a trial: grasp ``object_id``. Picks one of the object's grasps at random and
         starts from its first keypoint. ``condition`` is only recorded (for logs): what the
         operator knows of the assistant comes from the display (``see``) and the arm.
@@ -324,8 +330,16 @@ class SimulatedOperator:
             if self._within(p, q, self._waypoints[j], c.waypoint_tolerance_m, c.waypoint_tolerance_rad):
                 self.keypoint_index = min(j + 1, last)
                 break
-        self.keypoint_index = advance(p, q, self._kp, self._kq, self.keypoint_index, c.waypoint_tolerance_m,
-                                      c.waypoint_tolerance_rad, c.bypass_radius_m)
+        self.keypoint_index = advance(
+            p,
+            q,
+            self._kp,
+            self._kq,
+            self.keypoint_index,
+            c.waypoint_tolerance_m,
+            c.waypoint_tolerance_rad,
+            c.bypass_radius_m,
+        )
         target = self._waypoints[self.keypoint_index]
         if self.keypoint_index == last and self._within(p, q, target, c.grasp_tolerance_m, c.grasp_tolerance_rad):
             self.modal.request_gripper("close")
@@ -350,8 +364,9 @@ class SimulatedOperator:
         per_axis = [min(max(e / (s * c.fine_horizon_s), lo), 1.0) for e, s in zip(error, self._speed)]
         return [f for f in per_axis for _ in range(2)]
 
-    def action_probabilities(self, p: np.ndarray | Sequence[float], q: np.ndarray | Sequence[float],
-                             target: tuple[np.ndarray, np.ndarray]) -> tuple[np.ndarray, np.ndarray]:
+    def action_probabilities(
+        self, p: np.ndarray | Sequence[float], q: np.ndarray | Sequence[float], target: tuple[np.ndarray, np.ndarray]
+    ) -> tuple[np.ndarray, np.ndarray]:
         """(probability of each of the 12 actions, its speed fraction) at the pose (p, q) heading
         for ``target``: the decision rule of OperatorConfig. bench/operator_oracle.py scores
         recorded decisions with it."""
@@ -422,8 +437,9 @@ class SimulatedOperator:
                 break
         else:
             return Cues(sphere_on_mine, sphere_elsewhere, ghosts_elsewhere=True)
-        return Cues(sphere_on_mine, sphere_elsewhere, True, False, _floats(ghosts[0]), f"{mine}/{grasp.id}",
-                    view.ghost_ids()[0])
+        return Cues(
+            sphere_on_mine, sphere_elsewhere, True, False, _floats(ghosts[0]), f"{mine}/{grasp.id}", view.ghost_ids()[0]
+        )
 
     def _hands_over(self, seen: _Seen, p: qm.Vec3, q: qm.Quat, target: Waypoint) -> bool:
         """Withhold input this decision? The evidence accumulator of the module docstring."""
@@ -439,8 +455,10 @@ class SimulatedOperator:
         toward = False
         if moving:
             d0 = qm.pose_distance(p, q, ref[0], ref[1], c.w_rot)
-            progress = [(d0 - qm.pose_distance(*qm.tau(p, q, u, dt), ref[0], ref[1], c.w_rot)) / (c.linear_speed * dt)
-                        for u in (applied, own)]
+            progress = [
+                (d0 - qm.pose_distance(*qm.tau(p, q, u, dt), ref[0], ref[1], c.w_rot)) / (c.linear_speed * dt)
+                for u in (applied, own)
+            ]
             toward = bool(progress[0] >= c.handover_min_progress and progress[0] > progress[1])
             k = c.multiplier(cues.sphere_on_mine, cues.ghosts_to_mine and cues.next_ghost is not None)
             rate = c.evidence_rate * k if toward else -c.evidence_against * k

@@ -94,8 +94,9 @@ class Modal:
         self.gripper_closed = request == "close"
         self._gripper_edge = request
 
-    def command(self, deflection: np.ndarray | Sequence[float] | None, source: str, state_seq: int = 0,
-                stamp_ns: int = 0) -> UserCommand:
+    def command(
+        self, deflection: np.ndarray | Sequence[float] | None, source: str, state_seq: int = 0, stamp_ns: int = 0
+    ) -> UserCommand:
         """The command for this tick. ``deflection`` is six values in [-1, 1] (fractions of
         the speed limit per axis; None or all zero for no motion). The gripper request and the
         mode-switch flag are edges: they appear in exactly one command."""
@@ -110,9 +111,16 @@ class Modal:
                 twist = tuple(v * (lin if i < 3 else ang) for i, v in enumerate(values))  # type: ignore[assignment]
         gripper, self._gripper_edge = self._gripper_edge, "none"
         switched, self._switched = self._switched, False
-        return UserCommand(twist=twist, mode=self.mode, gripper=gripper,  # type: ignore[arg-type]
-                           active=moving or switched or gripper != "none", source=source,
-                           mode_switches=self.mode_switches, state_seq=state_seq, stamp_ns=stamp_ns)
+        return UserCommand(
+            twist=twist,
+            mode=self.mode,
+            gripper=gripper,  # type: ignore[arg-type]
+            active=moving or switched or gripper != "none",
+            source=source,
+            mode_switches=self.mode_switches,
+            state_seq=state_seq,
+            stamp_ns=stamp_ns,
+        )
 
     def reset_edges(self) -> None:
         """Forget pending edges (after a disconnect nothing the device said is trusted)."""

@@ -27,13 +27,22 @@ log = logging.getLogger(f"sc.{NAME}")
 def add_args(p: argparse.ArgumentParser) -> None:
     g = p.add_argument_group("recorder")
     g.add_argument("--out", metavar="DIR", required=True, help="folder of the recordings (made if missing)")
-    g.add_argument("--participant", metavar="ID", required=True,
-                   help="participant id (letters, digits, '_', '-'): the file is DIR/participant-ID.mcap")
-    g.add_argument("--flush-s", type=float, default=1.0, metavar="S",
-                   help="longest time between flushes (chunk closed and fsynced), s; trial boundaries flush "
-                        "at once (default 1)")
-    g.add_argument("--compression", choices=("zstd", "lz4", "none"), default="zstd",
-                   help="chunk compression (default zstd)")
+    g.add_argument(
+        "--participant",
+        metavar="ID",
+        required=True,
+        help="participant id (letters, digits, '_', '-'): the file is DIR/participant-ID.mcap",
+    )
+    g.add_argument(
+        "--flush-s",
+        type=float,
+        default=1.0,
+        metavar="S",
+        help="longest time between flushes (chunk closed and fsynced), s; trial boundaries flush at once (default 1)",
+    )
+    g.add_argument(
+        "--compression", choices=("zstd", "lz4", "none"), default="zstd", help="chunk compression (default zstd)"
+    )
 
 
 def run(args: argparse.Namespace, opts: SessionOptions, stop: threading.Event) -> None:

@@ -24,8 +24,15 @@ from typing import Any
 from common.messages import Hologram, HologramScene, Pose, RobotState, Scene
 from services.viz_bridge.foxglove_view import arm_update, hologram_update, scene_update
 
-__all__ = ["TOPIC_HOLOGRAMS_3D", "TOPIC_SCENE_3D", "TOPIC_ARM_3D", "SCENE_UPDATE_SCHEMA", "json_scene_update",
-           "is_keyframe", "Scene3D"]
+__all__ = [
+    "TOPIC_HOLOGRAMS_3D",
+    "TOPIC_SCENE_3D",
+    "TOPIC_ARM_3D",
+    "SCENE_UPDATE_SCHEMA",
+    "json_scene_update",
+    "is_keyframe",
+    "Scene3D",
+]
 
 TOPIC_HOLOGRAMS_3D, TOPIC_SCENE_3D, TOPIC_ARM_3D = "/holograms_3d", "/scene_3d", "/arm_3d"
 DELETION_TYPES = {"MATCHING_ID": 0, "ALL": 1}
@@ -34,40 +41,80 @@ _PRIMITIVES = ("arrows", "cubes", "spheres", "cylinders", "lines", "triangles", 
 
 # --- the JSON Schema (after foxglove's published jsonschema/SceneUpdate.json) ----------------
 
+
 def _obj(title: str, props: dict[str, Any]) -> dict:
     return {"title": title, "type": "object", "properties": props, "required": list(props)}
 
 
 _NUM = {"type": "number"}
-_TIME = {"type": "object", "title": "time", "properties": {
-    "sec": {"type": "integer", "minimum": 0}, "nsec": {"type": "integer", "minimum": 0, "maximum": 999999999}}}
-_DURATION = {"type": "object", "title": "duration", "properties": {
-    "sec": {"type": "integer"}, "nsec": {"type": "integer", "minimum": 0, "maximum": 999999999}}}
+_TIME = {
+    "type": "object",
+    "title": "time",
+    "properties": {
+        "sec": {"type": "integer", "minimum": 0},
+        "nsec": {"type": "integer", "minimum": 0, "maximum": 999999999},
+    },
+}
+_DURATION = {
+    "type": "object",
+    "title": "duration",
+    "properties": {"sec": {"type": "integer"}, "nsec": {"type": "integer", "minimum": 0, "maximum": 999999999}},
+}
 _VEC3 = _obj("foxglove.Vector3", {"x": _NUM, "y": _NUM, "z": _NUM})
 _QUAT = _obj("foxglove.Quaternion", {"x": _NUM, "y": _NUM, "z": _NUM, "w": _NUM})
 _POSE = _obj("foxglove.Pose", {"position": _VEC3, "orientation": _QUAT})
 _COLOR = _obj("foxglove.Color", {"r": _NUM, "g": _NUM, "b": _NUM, "a": _NUM})
 _CUBE = _obj("foxglove.CubePrimitive", {"pose": _POSE, "size": _VEC3, "color": _COLOR})
 _SPHERE = _obj("foxglove.SpherePrimitive", {"pose": _POSE, "size": _VEC3, "color": _COLOR})
-_CYLINDER = _obj("foxglove.CylinderPrimitive", {"pose": _POSE, "size": _VEC3, "bottom_scale": _NUM,
-                                                "top_scale": _NUM, "color": _COLOR})
-_TEXT = _obj("foxglove.TextPrimitive", {"pose": _POSE, "billboard": {"type": "boolean"}, "font_size": _NUM,
-                                        "scale_invariant": {"type": "boolean"}, "color": _COLOR,
-                                        "text": {"type": "string"}})
+_CYLINDER = _obj(
+    "foxglove.CylinderPrimitive",
+    {"pose": _POSE, "size": _VEC3, "bottom_scale": _NUM, "top_scale": _NUM, "color": _COLOR},
+)
+_TEXT = _obj(
+    "foxglove.TextPrimitive",
+    {
+        "pose": _POSE,
+        "billboard": {"type": "boolean"},
+        "font_size": _NUM,
+        "scale_invariant": {"type": "boolean"},
+        "color": _COLOR,
+        "text": {"type": "string"},
+    },
+)
 _UNUSED = {"type": "array", "maxItems": 0, "description": "not drawn by the rig: always empty"}
-_ENTITY = _obj("foxglove.SceneEntity", {
-    "timestamp": _TIME, "frame_id": {"type": "string"}, "id": {"type": "string"}, "lifetime": _DURATION,
-    "frame_locked": {"type": "boolean"},
-    "metadata": {"type": "array", "items": _obj("foxglove.KeyValuePair", {"key": {"type": "string"},
-                                                                          "value": {"type": "string"}})},
-    "arrows": _UNUSED, "cubes": {"type": "array", "items": _CUBE}, "spheres": {"type": "array", "items": _SPHERE},
-    "cylinders": {"type": "array", "items": _CYLINDER}, "lines": _UNUSED, "triangles": _UNUSED,
-    "texts": {"type": "array", "items": _TEXT}, "models": _UNUSED})
-_DELETION = _obj("foxglove.SceneEntityDeletion", {
-    "timestamp": _TIME,
-    "type": {"title": "foxglove.SceneEntityDeletionType",
-             "oneOf": [{"title": name, "const": value} for name, value in DELETION_TYPES.items()]},
-    "id": {"type": "string"}})
+_ENTITY = _obj(
+    "foxglove.SceneEntity",
+    {
+        "timestamp": _TIME,
+        "frame_id": {"type": "string"},
+        "id": {"type": "string"},
+        "lifetime": _DURATION,
+        "frame_locked": {"type": "boolean"},
+        "metadata": {
+            "type": "array",
+            "items": _obj("foxglove.KeyValuePair", {"key": {"type": "string"}, "value": {"type": "string"}}),
+        },
+        "arrows": _UNUSED,
+        "cubes": {"type": "array", "items": _CUBE},
+        "spheres": {"type": "array", "items": _SPHERE},
+        "cylinders": {"type": "array", "items": _CYLINDER},
+        "lines": _UNUSED,
+        "triangles": _UNUSED,
+        "texts": {"type": "array", "items": _TEXT},
+        "models": _UNUSED,
+    },
+)
+_DELETION = _obj(
+    "foxglove.SceneEntityDeletion",
+    {
+        "timestamp": _TIME,
+        "type": {
+            "title": "foxglove.SceneEntityDeletionType",
+            "oneOf": [{"title": name, "const": value} for name, value in DELETION_TYPES.items()],
+        },
+        "id": {"type": "string"},
+    },
+)
 SCENE_UPDATE_SCHEMA: dict = {
     "title": "foxglove.SceneUpdate",
     "description": "An update to the entities displayed in a 3D scene (the rig's subset of foxglove's schema)",
@@ -132,6 +179,10 @@ class Scene3D:
             if moved:
                 self._last_objects = stamp_ns
                 self._sent_poses.update({k: self._poses[k] for k in moved})
-                out.append((TOPIC_SCENE_3D, json_scene_update(scene_update(self._scene, self._poses, stamp_ns,
-                                                                          table=False, only=moved))))
+                out.append(
+                    (
+                        TOPIC_SCENE_3D,
+                        json_scene_update(scene_update(self._scene, self._poses, stamp_ns, table=False, only=moved)),
+                    )
+                )
         return out

@@ -61,10 +61,14 @@ __all__ = ["RecordedTrial", "RecordedFault", "TrialReplay", "recorded_trials", "
 
 _ParticipantInfo = getattr(m, "ParticipantInfo", None)
 #: The channels the replay reads.
-MEASURE_TOPICS = tuple(channel_of(t) for t in (Topic.TRIAL_EVENT, Topic.ROBOT_STATE, Topic.USER_COMMAND,
-                                                Topic.BELIEF, Topic.GRASP_EVENT)) + tuple(
-    channel_of(t) for t in Topic if t.name == "PARTICIPANT") + tuple(
-    c for c, cls in EXTRA_CHANNELS.items() if cls is RigFault)
+MEASURE_TOPICS = (
+    tuple(
+        channel_of(t)
+        for t in (Topic.TRIAL_EVENT, Topic.ROBOT_STATE, Topic.USER_COMMAND, Topic.BELIEF, Topic.GRASP_EVENT)
+    )
+    + tuple(channel_of(t) for t in Topic if t.name == "PARTICIPANT")
+    + tuple(c for c, cls in EXTRA_CHANNELS.items() if cls is RigFault)
+)
 
 
 @dataclass(frozen=True)
@@ -93,8 +97,9 @@ class TrialReplay:
     ``trace``: keep (trial_id, seq) of every UserCommand handed to a TrialLog in ``fed``
     (trial_id: the attempt running when it was counted). ``max_attempt_s``: the orchestrator's."""
 
-    def __init__(self, participant: str = "", seed: int = 0, trace: bool = False,
-                 max_attempt_s: float | None = 60.0) -> None:
+    def __init__(
+        self, participant: str = "", seed: int = 0, trace: bool = False, max_attempt_s: float | None = 60.0
+    ) -> None:
         self.participant, self.seed, self.max_attempt_s = participant, seed, max_attempt_s
         self.trials: list[RecordedTrial] = []
         self.faults: list[RecordedFault] = []  # trials the rig interrupted (each run again)
@@ -159,8 +164,12 @@ class TrialReplay:
             if self._end is not None:
                 self._close()
             log, start = self._log, self._start
-            same_trial = (log is not None and start is not None and event.attempt > 0
-                          and (event.object, event.round, event.alpha) == (start.object, start.round, start.alpha))
+            same_trial = (
+                log is not None
+                and start is not None
+                and event.attempt > 0
+                and (event.object, event.round, event.alpha) == (start.object, start.round, start.alpha)
+            )
             if not same_trial:
                 if log is not None:
                     self.unfinished += 1
@@ -197,8 +206,11 @@ class TrialReplay:
         log.failures = end.attempt
         if end.success is not None and end.success != log.done:
             self._complete = False  # the recording lacks the grasp the orchestrator saw
-        self.trials.append(RecordedTrial(self.participant, start.condition, start.round, tuple(self._ids),
-                                         log.measures(), self._complete))
+        self.trials.append(
+            RecordedTrial(
+                self.participant, start.condition, start.round, tuple(self._ids), log.measures(), self._complete
+            )
+        )
         self._log, self._start, self._end = None, None, None
 
     def finish(self) -> list[RecordedTrial]:
@@ -210,9 +222,14 @@ class TrialReplay:
         return self.trials
 
 
-def recorded_trials(paths: Iterable[Path | str], participant: str = "", seed: int = 0,
-                    infos: list[SegmentInfo] | None = None, max_attempt_s: float | None = 60.0,
-                    faults: list[RecordedFault] | None = None) -> list[RecordedTrial]:
+def recorded_trials(
+    paths: Iterable[Path | str],
+    participant: str = "",
+    seed: int = 0,
+    infos: list[SegmentInfo] | None = None,
+    max_attempt_s: float | None = 60.0,
+    faults: list[RecordedFault] | None = None,
+) -> list[RecordedTrial]:
     """The finished trials of one participant's segments ``paths`` (in order), by replay.
     ``participant`` defaults to the one the first segment was recorded for; ``max_attempt_s``
     is the orchestrator's (the study's ``--max-attempt``); ``faults`` gets the rig faults."""

@@ -58,8 +58,15 @@ _STOP = object()
 class RecorderNode:
     """Wires a Recorder to ``node``. ``run(stop)`` blocks until ``stop`` is set, then finishes."""
 
-    def __init__(self, node: Node, recorder: Recorder, flush_s: float = 1.0, scene_retry_s: float = 1.0,
-                 linger_s: float = STOP_LINGER_S, batch_s: float = BATCH_S) -> None:
+    def __init__(
+        self,
+        node: Node,
+        recorder: Recorder,
+        flush_s: float = 1.0,
+        scene_retry_s: float = 1.0,
+        linger_s: float = STOP_LINGER_S,
+        batch_s: float = BATCH_S,
+    ) -> None:
         if not 0.0 < flush_s <= 3600.0:
             raise ValueError(f"flush-s: {flush_s} is outside (0, 3600]")
         self.node, self.recorder, self.flush_s, self.scene_retry_s = node, recorder, flush_s, scene_retry_s
@@ -184,5 +191,10 @@ class RecorderNode:
             raise RuntimeError(f"recording failed: {self.error}") from self.error
         self.recorder.finish()
         r = self.recorder
-        log.info("recorded %d messages (%d undecodable) in %d flushes: %s", sum(r.counts.values()),
-                 r.undecodable, r.flushes, dict(sorted(r.counts.items())))
+        log.info(
+            "recorded %d messages (%d undecodable) in %d flushes: %s",
+            sum(r.counts.values()),
+            r.undecodable,
+            r.flushes,
+            dict(sorted(r.counts.items())),
+        )

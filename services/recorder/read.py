@@ -55,8 +55,17 @@ from common.keys import STATS_TYPE, TOPIC_TYPES, Topic
 from services.recorder.recording import EXTRA_CHANNELS, TOPIC_ALIVE, TOPIC_UNDECODABLE, Liveliness, Undecodable
 from services.recorder.segments import expand_recordings
 
-__all__ = ["RecordedMessage", "SegmentInfo", "read_segment", "read_recording", "message_type", "decode",
-           "messages", "recover", "main"]
+__all__ = [
+    "RecordedMessage",
+    "SegmentInfo",
+    "read_segment",
+    "read_recording",
+    "message_type",
+    "decode",
+    "messages",
+    "recover",
+    "main",
+]
 
 
 @dataclass(frozen=True)
@@ -128,8 +137,15 @@ def _chunk_records(chunk: Chunk, channels: dict[int, Channel], wanted: set[str] 
             channel = channels.get(channel_id)
             if wanted is not None and channel is not None and channel.topic not in wanted:
                 continue
-            records.append(Message(channel_id=channel_id, log_time=log_time, data=data[start + _MESSAGE.size:pos],
-                                   publish_time=publish_time, sequence=sequence))
+            records.append(
+                Message(
+                    channel_id=channel_id,
+                    log_time=log_time,
+                    data=data[start + _MESSAGE.size : pos],
+                    publish_time=publish_time,
+                    sequence=sequence,
+                )
+            )
         elif opcode == Opcode.CHANNEL:
             channel = Channel.read(ReadDataStream(BytesIO(data[start:pos])))
             channels[channel.id] = channel
@@ -139,8 +155,9 @@ def _chunk_records(chunk: Chunk, channels: dict[int, Channel], wanted: set[str] 
     return records
 
 
-def read_segment(path: Path | str, topics: Iterable[str] | None = None, info: SegmentInfo | None = None,
-                 segment: int = 0) -> Iterator[RecordedMessage]:
+def read_segment(
+    path: Path | str, topics: Iterable[str] | None = None, info: SegmentInfo | None = None, segment: int = 0
+) -> Iterator[RecordedMessage]:
     """Yield the messages of one segment in file order (those on ``topics`` only, if given),
     stopping quietly at the end of what is readable; ``info`` (if given) is filled in."""
     info = info if info is not None else SegmentInfo(Path(path))
@@ -164,8 +181,11 @@ def read_segment(path: Path | str, topics: Iterable[str] | None = None, info: Se
                 elif isinstance(rec, Channel):
                     channels[rec.id] = rec
                     schema = schemas.get(rec.schema_id)
-                    info.channels[rec.topic] = (rec.message_encoding, schema.name if schema else "",
-                                                schema.data if schema else b"")
+                    info.channels[rec.topic] = (
+                        rec.message_encoding,
+                        schema.name if schema else "",
+                        schema.data if schema else b"",
+                    )
                 elif isinstance(rec, Metadata):
                     info.metadata[rec.name] = dict(rec.metadata)
                 elif isinstance(rec, Message):
@@ -174,18 +194,27 @@ def read_segment(path: Path | str, topics: Iterable[str] | None = None, info: Se
                         continue
                     schema = schemas.get(channel.schema_id)
                     info.messages += 1
-                    yield RecordedMessage(channel.topic, rec.log_time, rec.publish_time, rec.sequence, rec.data,
-                                          channel.message_encoding, schema.name if schema else "",
-                                          schema.encoding if schema else "", schema.data if schema else b"",
-                                          segment)
+                    yield RecordedMessage(
+                        channel.topic,
+                        rec.log_time,
+                        rec.publish_time,
+                        rec.sequence,
+                        rec.data,
+                        channel.message_encoding,
+                        schema.name if schema else "",
+                        schema.encoding if schema else "",
+                        schema.data if schema else b"",
+                        segment,
+                    )
                 elif isinstance(rec, (DataEnd, Footer)):
                     info.complete = True
             if info.complete:
                 break  # the summary section repeats what was read
 
 
-def read_recording(paths: Iterable[Path | str], topics: Iterable[str] | None = None,
-                   infos: list[SegmentInfo] | None = None) -> Iterator[RecordedMessage]:
+def read_recording(
+    paths: Iterable[Path | str], topics: Iterable[str] | None = None, infos: list[SegmentInfo] | None = None
+) -> Iterator[RecordedMessage]:
     """Every message of the segments ``paths``, segment after segment, each in file order.
     ``infos`` (if given) gets one SegmentInfo per segment read."""
     topics = None if topics is None else list(topics)
@@ -218,8 +247,9 @@ def decode(rec: RecordedMessage):
     return msgspec.json.decode(rec.data) if cls is None else msgspec.json.decode(rec.data, type=cls)
 
 
-def messages(paths: Iterable[Path | str], topics: Iterable[str] | None = None,
-             infos: list[SegmentInfo] | None = None) -> Iterator[tuple[RecordedMessage, object]]:
+def messages(
+    paths: Iterable[Path | str], topics: Iterable[str] | None = None, infos: list[SegmentInfo] | None = None
+) -> Iterator[tuple[RecordedMessage, object]]:
     """(recorded message, decoded message) of the segments ``paths`` in order."""
     for rec in read_recording(paths, topics, infos):
         yield rec, decode(rec)
@@ -241,8 +271,9 @@ def recover(paths: Iterable[Path | str], out: Path | str) -> list[SegmentInfo]:
                 if key not in schema_ids:
                     schema_ids[key] = writer.register_schema(rec.schema_name, rec.schema_encoding, rec.schema_data)
                 cid = channel_ids[rec.topic] = writer.register_channel(rec.topic, rec.message_encoding, schema_ids[key])
-            writer.add_message(cid, log_time=rec.log_time, data=rec.data, publish_time=rec.publish_time,
-                               sequence=rec.sequence)
+            writer.add_message(
+                cid, log_time=rec.log_time, data=rec.data, publish_time=rec.publish_time, sequence=rec.sequence
+            )
         for info in infos:
             for name, data in info.metadata.items():
                 writer.add_metadata(f"{name}#{info.path.name}", data)
@@ -251,11 +282,16 @@ def recover(paths: Iterable[Path | str], out: Path | str) -> list[SegmentInfo]:
 
 
 def main(argv: list[str] | None = None) -> int:
-    p = argparse.ArgumentParser(prog="python -m services.recorder.read",
-                                description="Say what recorded segments hold (finished or cut), optionally "
-                                            "write a finished copy of them.")
-    p.add_argument("recordings", nargs="+", metavar="RECORDING",
-                   help="segment files or directories (a segment stands for all of its participant's)")
+    p = argparse.ArgumentParser(
+        prog="python -m services.recorder.read",
+        description="Say what recorded segments hold (finished or cut), optionally write a finished copy of them.",
+    )
+    p.add_argument(
+        "recordings",
+        nargs="+",
+        metavar="RECORDING",
+        help="segment files or directories (a segment stands for all of its participant's)",
+    )
     p.add_argument("--recover", metavar="OUT", help="write a finished, indexed MCAP of the segments (one participant)")
     args = p.parse_args(argv)
     groups = expand_recordings(args.recordings)
@@ -270,8 +306,17 @@ def main(argv: list[str] | None = None) -> int:
             for _ in read_recording(paths, infos=infos):
                 pass
     for info in infos:
-        print(json.dumps({"path": str(info.path), "complete": info.complete, "messages": info.messages,
-                          "error": info.error, "metadata": info.metadata}))
+        print(
+            json.dumps(
+                {
+                    "path": str(info.path),
+                    "complete": info.complete,
+                    "messages": info.messages,
+                    "error": info.error,
+                    "metadata": info.metadata,
+                }
+            )
+        )
     return 0
 
 

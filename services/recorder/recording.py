@@ -47,8 +47,21 @@ from common import messages as m
 from common.keys import TOPIC_TYPES, Topic
 from services.recorder.foxglove3d import SCENE_UPDATE_SCHEMA, Scene3D
 
-__all__ = ["Liveliness", "Undecodable", "Recorder", "EXTRA_CHANNELS", "channel_of", "json_schema", "schema_name",
-           "FLUSH_TYPES", "COMPRESSIONS", "TOPIC_ALIVE", "TOPIC_UNDECODABLE", "RECORDING_METADATA", "STATS_METADATA"]
+__all__ = [
+    "Liveliness",
+    "Undecodable",
+    "Recorder",
+    "EXTRA_CHANNELS",
+    "channel_of",
+    "json_schema",
+    "schema_name",
+    "FLUSH_TYPES",
+    "COMPRESSIONS",
+    "TOPIC_ALIVE",
+    "TOPIC_UNDECODABLE",
+    "RECORDING_METADATA",
+    "STATS_METADATA",
+]
 
 TOPIC_ALIVE, TOPIC_UNDECODABLE = "/alive", "/_undecodable"
 #: Channels of messages that are not a ``Topic``'s (common/context.py): channel -> type.
@@ -56,8 +69,11 @@ EXTRA_CHANNELS: dict[str, type] = {"/" + context.FAULT: context.RigFault}
 RECORDING_METADATA, STATS_METADATA = "sc.recording", "sc.recorder_stats"
 COMPRESSIONS = {"zstd": CompressionType.ZSTD, "lz4": CompressionType.LZ4, "none": CompressionType.NONE}
 #: Message types written and then flushed at once: the trial boundaries and the study's records.
-FLUSH_TYPES: tuple[type, ...] = tuple(t for t in (m.TrialEvent, getattr(m, "ParticipantInfo", None),
-                                                  getattr(m, "SurveyResponse", None), context.RigFault) if t is not None)
+FLUSH_TYPES: tuple[type, ...] = tuple(
+    t
+    for t in (m.TrialEvent, getattr(m, "ParticipantInfo", None), getattr(m, "SurveyResponse", None), context.RigFault)
+    if t is not None
+)
 
 
 _json = msgspec.json.Encoder()
@@ -87,17 +103,33 @@ def channel_of(topic: Topic) -> str:
 class Recorder:
     """Writes one segment to ``stream`` (an open binary file; closed by ``finish``)."""
 
-    def __init__(self, stream: IO[bytes], rig: str, participant: str, segment: int = 1, *,
-                 compression: str = "zstd", chunk_size: int = 1 << 20, period_3d_ns: int = 100_000_000) -> None:
+    def __init__(
+        self,
+        stream: IO[bytes],
+        rig: str,
+        participant: str,
+        segment: int = 1,
+        *,
+        compression: str = "zstd",
+        chunk_size: int = 1 << 20,
+        period_3d_ns: int = 100_000_000,
+    ) -> None:
         if compression not in COMPRESSIONS:
             raise ValueError(f"compression: {compression!r} is not one of {', '.join(COMPRESSIONS)}")
         self.rig, self.participant, self.segment = keys.check_rig(rig), participant, segment
         self._stream = stream
         self._writer = Writer(stream, chunk_size=chunk_size, compression=COMPRESSIONS[compression])
         self._writer.start(profile="", library="sc-rig recorder (mcap-python)")
-        self._writer.add_metadata(RECORDING_METADATA, {
-            "rig": rig, "participant": participant, "segment": str(segment), "started_ns": str(time.time_ns()),
-            "schema_version": str(m.SCHEMA_VERSION)})
+        self._writer.add_metadata(
+            RECORDING_METADATA,
+            {
+                "rig": rig,
+                "participant": participant,
+                "segment": str(segment),
+                "started_ns": str(time.time_ns()),
+                "schema_version": str(m.SCHEMA_VERSION),
+            },
+        )
         self._by_key = {keys.key(rig, t): t for t in Topic}
         self._extra = {f"{keys.ROOT}/{rig}{channel}": (channel, cls) for channel, cls in EXTRA_CHANNELS.items()}
         self._schemas: dict[str, int] = {}
@@ -117,7 +149,8 @@ class Recorder:
             sid = self._schemas.get(schema_name)
             if sid is None:
                 sid = self._schemas[schema_name] = self._writer.register_schema(
-                    schema_name, "jsonschema", json.dumps(schema).encode())
+                    schema_name, "jsonschema", json.dumps(schema).encode()
+                )
             cid = self._channels[topic] = self._writer.register_channel(topic, "json", sid)
         return cid
 
@@ -125,11 +158,13 @@ class Recorder:
         self._last_ns = max(recv_ns, self._last_ns + 1)
         return self._last_ns
 
-    def _write(self, topic: str, schema_name: str, schema: dict, data: bytes, log_ns: int, publish_ns: int,
-               seq: int = 0) -> None:
+    def _write(
+        self, topic: str, schema_name: str, schema: dict, data: bytes, log_ns: int, publish_ns: int, seq: int = 0
+    ) -> None:
         cid = self._channel(topic, schema_name, schema)
-        self._writer.add_message(cid, log_time=log_ns, data=data, publish_time=max(0, publish_ns),
-                                 sequence=seq & 0xFFFFFFFF)
+        self._writer.add_message(
+            cid, log_time=log_ns, data=data, publish_time=max(0, publish_ns), sequence=seq & 0xFFFFFFFF
+        )
         self.counts[topic] += 1
         self._unflushed += 1
 
@@ -176,13 +211,15 @@ class Recorder:
 
     def _undecodable(self, key: str, error: str, payload: bytes, t: int) -> None:
         self.undecodable += 1
-        self._write_struct(TOPIC_UNDECODABLE, Undecodable(key=key, error=error,
-                                                          payload_b64=base64.b64encode(payload).decode()), t, t)
+        self._write_struct(
+            TOPIC_UNDECODABLE, Undecodable(key=key, error=error, payload_b64=base64.b64encode(payload).decode()), t, t
+        )
 
     def on_liveliness(self, service: str, alive: bool, recv_ns: int) -> None:
         t = self._stamp(recv_ns)
-        self._write_struct(TOPIC_ALIVE, Liveliness(service=service, alive=alive,
-                                                   key=keys.alive_key(self.rig, service)), t, t)
+        self._write_struct(
+            TOPIC_ALIVE, Liveliness(service=service, alive=alive, key=keys.alive_key(self.rig, service)), t, t
+        )
 
     def on_scene(self, scene: m.Scene, recv_ns: int) -> None:
         """The rig's scene (fetched from its queryable): on ``/scene``, and drawn on ``/scene_3d``."""
@@ -210,9 +247,15 @@ class Recorder:
             return
         self.finished = True
         self._writer.flush()
-        self._writer.add_metadata(STATS_METADATA, {"undecodable": str(self.undecodable), "flushes": str(self.flushes),
-                                                   "finished_ns": str(time.time_ns()),
-                                                   "counts": json.dumps(dict(self.counts))})
+        self._writer.add_metadata(
+            STATS_METADATA,
+            {
+                "undecodable": str(self.undecodable),
+                "flushes": str(self.flushes),
+                "finished_ns": str(time.time_ns()),
+                "counts": json.dumps(dict(self.counts)),
+            },
+        )
         self._writer.finish()
         self._stream.flush()
         os.fsync(self._stream.fileno())

@@ -13,8 +13,7 @@ import re
 from pathlib import Path
 from typing import BinaryIO, Iterable
 
-__all__ = ["check_participant", "segment_path", "parse_segment", "create_segment", "segments_of",
-           "expand_recordings"]
+__all__ = ["check_participant", "segment_path", "parse_segment", "create_segment", "segments_of", "expand_recordings"]
 
 _ID_RE = re.compile(r"^[A-Za-z0-9_-]+$")
 _FILE_RE = re.compile(r"^participant-(?P<id>[A-Za-z0-9_-]+?)(?:\.(?P<n>[0-9]+))?\.mcap$")
@@ -58,8 +57,11 @@ def create_segment(out: Path, participant: str) -> tuple[Path, int, BinaryIO]:
 
 def segments_of(out: Path, participant: str) -> list[Path]:
     """Every segment of ``participant`` in ``out``, in segment order."""
-    found = [(parsed[1], p) for p in Path(out).glob(f"participant-{check_participant(participant)}*.mcap")
-             if (parsed := parse_segment(p)) is not None and parsed[0] == participant]
+    found = [
+        (parsed[1], p)
+        for p in Path(out).glob(f"participant-{check_participant(participant)}*.mcap")
+        if (parsed := parse_segment(p)) is not None and parsed[0] == participant
+    ]
     return [p for _, p in sorted(found)]
 
 

@@ -42,13 +42,41 @@ from services.recorder.read import SegmentInfo, messages
 from services.recorder.recording import channel_of
 from services.recorder.segments import expand_recordings
 
-__all__ = ["TRIAL_COLUMNS", "SURVEY_COLUMNS", "FAULT_COLUMNS", "trial_row", "fault_row", "write_trials", "write_faults",
-           "write_surveys", "survey_rows", "read_participant",
-           "tables_from_recordings", "main"]
+__all__ = [
+    "TRIAL_COLUMNS",
+    "SURVEY_COLUMNS",
+    "FAULT_COLUMNS",
+    "trial_row",
+    "fault_row",
+    "write_trials",
+    "write_faults",
+    "write_surveys",
+    "survey_rows",
+    "read_participant",
+    "tables_from_recordings",
+    "main",
+]
 
-TRIAL_COLUMNS = ("participant", "condition", "round", "alpha", "object", "success", "failures", "completion_effort",
-                 "acceptance_pct", "time_to_grasp_s", "mode_switches", "time_to_correct_goal_s", "grasp",
-                 "input_ticks", "active_ticks", "seed", "trial_ids", "complete")
+TRIAL_COLUMNS = (
+    "participant",
+    "condition",
+    "round",
+    "alpha",
+    "object",
+    "success",
+    "failures",
+    "completion_effort",
+    "acceptance_pct",
+    "time_to_grasp_s",
+    "mode_switches",
+    "time_to_correct_goal_s",
+    "grasp",
+    "input_ticks",
+    "active_ticks",
+    "seed",
+    "trial_ids",
+    "complete",
+)
 SURVEY_COLUMNS = ("participant", "condition", "alpha", "item", "response")
 FAULT_COLUMNS = ("participant", "condition", "round", "alpha", "object", "trial_ids", "attempt", "service", "reason")
 _SURVEY_TOPICS = tuple(channel_of(t) for t in Topic if t.name == "SURVEY")
@@ -65,16 +93,31 @@ def _cell(value: Any) -> str:
 def trial_row(trial: RecordedTrial) -> dict[str, str]:
     """The trials-table row of one recorded trial."""
     mm = trial.measures
-    values = dict(mm.as_dict(), participant=trial.participant, condition=trial.condition, round=trial.round,
-                  trial_ids=";".join(map(str, trial.trial_ids)), complete=trial.complete)
+    values = dict(
+        mm.as_dict(),
+        participant=trial.participant,
+        condition=trial.condition,
+        round=trial.round,
+        trial_ids=";".join(map(str, trial.trial_ids)),
+        complete=trial.complete,
+    )
     return {c: _cell(values[c]) for c in TRIAL_COLUMNS}
 
 
 def fault_row(fault: RecordedFault) -> dict[str, str]:
     """The faults-table row of one recorded rig fault."""
     f = fault.fault
-    values = dict(participant=fault.participant, condition=f.condition, round=f.round, alpha=f.alpha, object=f.object,
-                  trial_ids=";".join(map(str, f.trial_ids)), attempt=f.attempt, service=f.service, reason=f.reason)
+    values = dict(
+        participant=fault.participant,
+        condition=f.condition,
+        round=f.round,
+        alpha=f.alpha,
+        object=f.object,
+        trial_ids=";".join(map(str, f.trial_ids)),
+        attempt=f.attempt,
+        service=f.service,
+        reason=f.reason,
+    )
     return {c: _cell(values[c]) for c in FAULT_COLUMNS}
 
 
@@ -143,8 +186,12 @@ def read_participant(job: tuple[list[Path], float]) -> tuple[list[RecordedTrial]
     return recorded_trials(paths, max_attempt_s=max_attempt_s, faults=faults), survey_rows(paths), faults
 
 
-def tables_from_recordings(recordings: Iterable[Path | str], trials: Path | str | TextIO | None = None,
-                           surveys: Path | str | TextIO | None = None, report: TextIO | None = None) -> tuple[int, int]:
+def tables_from_recordings(
+    recordings: Iterable[Path | str],
+    trials: Path | str | TextIO | None = None,
+    surveys: Path | str | TextIO | None = None,
+    report: TextIO | None = None,
+) -> tuple[int, int]:
     """Write the trials table to ``trials`` and the survey table to ``surveys`` (either may be
     None: not written) from ``recordings`` (files or directories, grouped by participant, each
     participant's segments in order); ``report`` gets a line per participant. Returns the rows
@@ -158,8 +205,10 @@ def tables_from_recordings(recordings: Iterable[Path | str], trials: Path | str 
         found += mine
         if report is not None:
             segs = ", ".join(f"{i.path.name} {'finished' if i.complete else 'cut: ' + str(i.error)}" for i in infos)
-            print(f"{participant}: {len(mine)} trials ({sum(not t.complete for t in mine)} incomplete); {segs}",
-                  file=report)
+            print(
+                f"{participant}: {len(mine)} trials ({sum(not t.complete for t in mine)} incomplete); {segs}",
+                file=report,
+            )
         if surveys is not None:
             answers += survey_rows(paths)
     n_trials = write_trials(trials, found) if trials is not None else 0
@@ -168,10 +217,16 @@ def tables_from_recordings(recordings: Iterable[Path | str], trials: Path | str 
 
 
 def main(argv: list[str] | None = None) -> int:
-    p = argparse.ArgumentParser(prog="python -m services.recorder.tables",
-                                description="Per-trial and survey tables (CSV) from recordings alone.")
-    p.add_argument("recordings", nargs="+", metavar="RECORDING",
-                   help="segment files or directories (a segment stands for every segment of its participant)")
+    p = argparse.ArgumentParser(
+        prog="python -m services.recorder.tables",
+        description="Per-trial and survey tables (CSV) from recordings alone.",
+    )
+    p.add_argument(
+        "recordings",
+        nargs="+",
+        metavar="RECORDING",
+        help="segment files or directories (a segment stands for every segment of its participant)",
+    )
     p.add_argument("--trials", metavar="CSV", help="write the per-trial table here ('-': standard output)")
     p.add_argument("--surveys", metavar="CSV", help="write the survey table here ('-': standard output)")
     args = p.parse_args(argv)

@@ -23,10 +23,12 @@ from services.robot_sim.config import SimConfig
 
 __all__ = ["add_args", "configs_from_args", "run"]
 
-DESCRIPTION = ("A real Fetch over ROS 1 (rospy) in robot_sim's place: /joint_states to RobotState, RobotCommand "
-               "twists to the arm's Cartesian twist controller (checked against robot_sim's limits from the "
-               "measured joints), gripper requests to the gripper action, grasp outcomes from its result. "
-               "Real time only.")
+DESCRIPTION = (
+    "A real Fetch over ROS 1 (rospy) in robot_sim's place: /joint_states to RobotState, RobotCommand "
+    "twists to the arm's Cartesian twist controller (checked against robot_sim's limits from the "
+    "measured joints), gripper requests to the gripper action, grasp outcomes from its result. "
+    "Real time only."
+)
 #: Zero twists sent before the bridge lets go (the controller then holds the arm).
 _FINAL_ZEROS = 5
 
@@ -34,38 +36,63 @@ _FINAL_ZEROS = 5
 def add_args(parser: argparse.ArgumentParser) -> None:
     g = parser.add_argument_group("robot_ros")
     g.add_argument("--scene", default=str(DEFAULT_SCENE), help="scene TOML file (default: the project's default scene)")
-    g.add_argument("--sim-config", metavar="FILE", help="robot_sim's SimConfig TOML: the limits (speeds, table "
-                                                        "margin, workspace box, torso height)")
-    g.add_argument("--ros-config", metavar="FILE", help="TOML file of RosConfig fields (topics, frames, rates, "
-                                                        "gripper positions); flags below override it")
-    g.add_argument("--command-timeout", type=float, dest="command_timeout_s",
-                   help="commands older than this many seconds stop the arm (default 0.1)")
+    g.add_argument(
+        "--sim-config",
+        metavar="FILE",
+        help="robot_sim's SimConfig TOML: the limits (speeds, table margin, workspace box, torso height)",
+    )
+    g.add_argument(
+        "--ros-config",
+        metavar="FILE",
+        help="TOML file of RosConfig fields (topics, frames, rates, gripper positions); flags below override it",
+    )
+    g.add_argument(
+        "--command-timeout",
+        type=float,
+        dest="command_timeout_s",
+        help="commands older than this many seconds stop the arm (default 0.1)",
+    )
     g.add_argument("--twist-rate", type=float, dest="twist_rate_hz", help="TwistStamped rate in Hz (default 100)")
     g.add_argument("--joint-states", dest="joint_states_topic", help="JointState topic (default /joint_states)")
-    g.add_argument("--twist-topic", dest="twist_topic",
-                   help="TwistStamped topic (default /arm_controller/cartesian_twist/command)")
+    g.add_argument(
+        "--twist-topic", dest="twist_topic", help="TwistStamped topic (default /arm_controller/cartesian_twist/command)"
+    )
     g.add_argument("--twist-frame", dest="twist_frame", help="frame of the twists (default base_link)")
-    g.add_argument("--gripper-action", dest="gripper_action",
-                   help="GripperCommandAction server (default /gripper_controller/gripper_action)")
-    g.add_argument("--reset-motion", choices=RESET_MOTIONS, dest="reset_motion",
-                   help="how a reset brings the arm to the start pose: twist (the bridge drives it, default) "
-                        "or experimenter (answered once someone has)")
+    g.add_argument(
+        "--gripper-action",
+        dest="gripper_action",
+        help="GripperCommandAction server (default /gripper_controller/gripper_action)",
+    )
+    g.add_argument(
+        "--reset-motion",
+        choices=RESET_MOTIONS,
+        dest="reset_motion",
+        help="how a reset brings the arm to the start pose: twist (the bridge drives it, default) "
+        "or experimenter (answered once someone has)",
+    )
     g.add_argument("--lockstep", action="store_true", help="refused: lockstep is the simulator's alone (exit 2)")
 
 
 def configs_from_args(args: argparse.Namespace) -> tuple[SimConfig, RosConfig]:
     """(SimConfig, RosConfig) from defaults, the TOML files, then flags (ValueError names the field)."""
     if args.lockstep:
-        raise ValueError("lockstep: robot_ros drives a real arm in real time only; lockstep is robot_sim's "
-                         "(drop --lockstep and SC_LOCKSTEP for this service)")
+        raise ValueError(
+            "lockstep: robot_ros drives a real arm in real time only; lockstep is robot_sim's "
+            "(drop --lockstep and SC_LOCKSTEP for this service)"
+        )
     sim = SimConfig.from_toml(args.sim_config) if args.sim_config else SimConfig()
     if sim.lockstep:
         raise ValueError("lockstep: the --sim-config file asks for lockstep; robot_ros runs in real time only")
     sim = sim.with_overrides(command_timeout_s=args.command_timeout_s)
     ros = RosConfig.from_toml(args.ros_config) if args.ros_config else RosConfig()
-    ros = ros.with_overrides(twist_rate_hz=args.twist_rate_hz, joint_states_topic=args.joint_states_topic,
-                             twist_topic=args.twist_topic, twist_frame=args.twist_frame,
-                             gripper_action=args.gripper_action, reset_motion=args.reset_motion)
+    ros = ros.with_overrides(
+        twist_rate_hz=args.twist_rate_hz,
+        joint_states_topic=args.joint_states_topic,
+        twist_topic=args.twist_topic,
+        twist_frame=args.twist_frame,
+        gripper_action=args.gripper_action,
+        reset_motion=args.reset_motion,
+    )
     return sim, ros
 
 
@@ -87,8 +114,13 @@ def run(args: argparse.Namespace, opts: SessionOptions, stop: threading.Event) -
     with Node(SERVICE, opts) as node:
         bridge = Bridge(node, scene, sim, ros)
         try:
-            link = RosLink(ros, bridge.on_joint_state, bridge.on_gripper_result, bridge.on_object_pose,
-                           tuple(o.id for o in scene.objects))
+            link = RosLink(
+                ros,
+                bridge.on_joint_state,
+                bridge.on_gripper_result,
+                bridge.on_object_pose,
+                tuple(o.id for o in scene.objects),
+            )
         except MasterLost as exc:
             log.error("%s", exc)
             raise SystemExit(1) from exc
@@ -98,16 +130,26 @@ def run(args: argparse.Namespace, opts: SessionOptions, stop: threading.Event) -
             if stop.is_set():  # stopped while waiting: nothing to say
                 link.shutdown()
                 return
-            log.error("no %s within %.0f s from the robot at %s: is the robot's driver running?",
-                      ros.joint_states_topic, ros.connect_timeout_s, link.uri)
+            log.error(
+                "no %s within %.0f s from the robot at %s: is the robot's driver running?",
+                ros.joint_states_topic,
+                ros.connect_timeout_s,
+                link.uri,
+            )
             link.shutdown()
             raise SystemExit(1)
         if not link.gripper_ready(min(5.0, ros.connect_timeout_s)):
             log.warning("gripper action %s not answering: grasps will not complete", ros.gripper_action)
         node.announce()  # last: the rig sees "robot_sim" only once the robot answers
-        log.info("robot_ros up: ROS master %s, %s -> RobotState, RobotCommand -> %s (%s, %.0f Hz), gripper %s",
-                 link.uri, ros.joint_states_topic, ros.twist_topic, ros.twist_frame, ros.twist_rate_hz,
-                 ros.gripper_action)
+        log.info(
+            "robot_ros up: ROS master %s, %s -> RobotState, RobotCommand -> %s (%s, %.0f Hz), gripper %s",
+            link.uri,
+            ros.joint_states_topic,
+            ros.twist_topic,
+            ros.twist_frame,
+            ros.twist_rate_hz,
+            ros.gripper_action,
+        )
         try:
             RateLoop(ros.twist_rate_hz, stop, log=log).run(bridge.step)
         finally:
@@ -116,8 +158,13 @@ def run(args: argparse.Namespace, opts: SessionOptions, stop: threading.Event) -
                 bridge.step()
                 time.sleep(1.0 / ros.twist_rate_hz)
             c = node.counters
-            log.info("robot_ros stopping after %d states, %d twists (%d zero), counters %s", bridge.tick,
-                     c["twists"], c["zero_twists"], dict(c))
+            log.info(
+                "robot_ros stopping after %d states, %d twists (%d zero), counters %s",
+                bridge.tick,
+                c["twists"],
+                c["zero_twists"],
+                dict(c),
+            )
             link.shutdown()
     if lost.is_set():
         raise SystemExit(1)
@@ -143,8 +190,11 @@ def _watch_master(bridge, link, ros: RosConfig, stop: threading.Event, log: logg
             problem = link.master_problem()
             if problem is not None:
                 bridge.master_problem = problem
-                log.error("ROS master at %s lost (%s): zero twist sent, robot_ros exits; restart it once the "
-                          "master is back", link.uri, problem)
+                log.error(
+                    "ROS master at %s lost (%s): zero twist sent, robot_ros exits; restart it once the master is back",
+                    link.uri,
+                    problem,
+                )
                 lost.set()
                 stop.set()
                 return

@@ -100,8 +100,17 @@ class Bridge:
         self.start_angles = to_angles(self.arm.model, start_configuration(sim.torso_height, scene.start_pose))
         self.sent: tuple[float, ...] = ZERO
         self.master_problem: str | None = None
-        for name in ("rejected_commands", "speed_clipped_commands", "motion_clipped_ticks", "stale_ticks",
-                     "clock_mismatch_ticks", "stale_joint_states", "zero_twists", "twists", "rejected_object_poses"):
+        for name in (
+            "rejected_commands",
+            "speed_clipped_commands",
+            "motion_clipped_ticks",
+            "stale_ticks",
+            "clock_mismatch_ticks",
+            "stale_joint_states",
+            "zero_twists",
+            "twists",
+            "rejected_object_poses",
+        ):
             node.counters[name] = 0
         self._warn = Throttle()
         ctx = recover(node)  # restarted mid-study: the trial and the numbering go on (common/context.py)
@@ -128,8 +137,14 @@ class Bridge:
                 events = self.gripper.opened_result(stamp, trial)
         for event in events:
             self._events.put(event)
-        self.node.log.info("gripper %s: stalled %s reached_goal %s position %.4f m -> %s", kind, stalled, reached,
-                           position, ", ".join(e.outcome for e in events) or "nothing held")
+        self.node.log.info(
+            "gripper %s: stalled %s reached_goal %s position %.4f m -> %s",
+            kind,
+            stalled,
+            reached,
+            position,
+            ", ".join(e.outcome for e in events) or "nothing held",
+        )
 
     def on_object_pose(self, object_id: str, frame: str, position: tuple, orientation: tuple) -> None:
         """rospy's thread: the lab's tracking moved an object (ignored while it is held: it rides
@@ -164,9 +179,11 @@ class Bridge:
             if not fresh:
                 self.node.counters["stale_joint_states"] += 1
                 if self._warn.ready():
-                    self.node.log.warning("no joint state from the robot for over %.3f s: zero twist until one comes "
-                                          "(%d ticks so far)", self.ros.joint_state_timeout_s,
-                                          self.node.counters["stale_joint_states"])
+                    self.node.log.warning(
+                        "no joint state from the robot for over %.3f s: zero twist until one comes (%d ticks so far)",
+                        self.ros.joint_state_timeout_s,
+                        self.node.counters["stale_joint_states"],
+                    )
             else:
                 if sample is not self._processed:
                     self._take(sample)  # type: ignore[arg-type]
@@ -203,12 +220,20 @@ class Bridge:
         self.tick += 1
         self.gripper.follow(self.arm.gripper)
         links = self.arm.link_poses()
-        state = RobotState(stamp_ns=self.now_ns, tick=self.tick, q=sample.angles.tolist(),
-                           dq=sample.velocities.tolist(), gripper_pose=links[-1].pose,
-                           gripper_aperture=self.gripper.aperture, held_object=self.gripper.held,
-                           object_poses=self.gripper.object_poses(), link_poses=links,
-                           applied_twist=self.sent,  # type: ignore[arg-type]
-                           command_seq=self._command_seq, trial_id=self.trial_id)
+        state = RobotState(
+            stamp_ns=self.now_ns,
+            tick=self.tick,
+            q=sample.angles.tolist(),
+            dq=sample.velocities.tolist(),
+            gripper_pose=links[-1].pose,
+            gripper_aperture=self.gripper.aperture,
+            held_object=self.gripper.held,
+            object_poses=self.gripper.object_poses(),
+            link_poses=links,
+            applied_twist=self.sent,  # type: ignore[arg-type]
+            command_seq=self._command_seq,
+            trial_id=self.trial_id,
+        )
         self._states.put(state)
 
     def _decide(self) -> tuple[tuple[float, ...], str]:
@@ -224,8 +249,10 @@ class Bridge:
         if command.stamp_ns > self.now_ns:
             c["clock_mismatch_ticks"] += 1
             return ZERO, "none"
-        if (self.now_ns - command.stamp_ns > self.sim.command_timeout_ns
-                or time.monotonic() - self.commands.received_at > self.sim.command_timeout_s):
+        if (
+            self.now_ns - command.stamp_ns > self.sim.command_timeout_ns
+            or time.monotonic() - self.commands.received_at > self.sim.command_timeout_s
+        ):
             c["stale_ticks"] += 1
             return ZERO, "none"
         if command.gripper not in _GRIPPER_REQUESTS:
@@ -254,7 +281,10 @@ class Bridge:
 
     def at_start(self) -> bool:
         dp, dw = self._start_error()
-        return float(np.linalg.norm(dp)) <= self.ros.reset_position_tol and float(np.linalg.norm(dw)) <= self.ros.reset_angle_tol
+        return (
+            float(np.linalg.norm(dp)) <= self.ros.reset_position_tol
+            and float(np.linalg.norm(dw)) <= self.ros.reset_angle_tol
+        )
 
     def _reset_twist(self) -> tuple[float, ...]:
         if self.reset_mode != "twist" or self.at_start():
@@ -281,11 +311,21 @@ class Bridge:
                 if not self._trajectory_sent:  # first the gripper home by twists, then the joints from there
                     self.reset_mode = "twist"
             if self.reset_mode == "experimenter" and not self.at_start():
-                self.node.log.warning("reset into trial %d: move the arm to the start pose %s (the trial starts "
-                                      "once it is within %.3f m and %.1f deg)", trial_id, self.scene.start_pose,
-                                      self.ros.reset_position_tol, math.degrees(self.ros.reset_angle_tol))
-        if (self.ros.reset_motion == "trajectory" and not self._trajectory_sent and not self.trajectory_running
-                and self._processed is not None and self.at_start()):
+                self.node.log.warning(
+                    "reset into trial %d: move the arm to the start pose %s (the trial starts "
+                    "once it is within %.3f m and %.1f deg)",
+                    trial_id,
+                    self.scene.start_pose,
+                    self.ros.reset_position_tol,
+                    math.degrees(self.ros.reset_angle_tol),
+                )
+        if (
+            self.ros.reset_motion == "trajectory"
+            and not self._trajectory_sent
+            and not self.trajectory_running
+            and self._processed is not None
+            and self.at_start()
+        ):
             # home by twists: the start configuration from the start pose (the elbow where it should be)
             self._trajectory_sent = True
             if self._send_home_trajectory(trial_id):
@@ -305,20 +345,28 @@ class Bridge:
         joint path keeps every limit (guard.path_ok); False (and a note) if not. True when sent,
         or when the arm is there already."""
         now = self.arm.angles
-        delta = np.where(bounded_mask(), self.start_angles - now,
-                         np.angle(np.exp(1j * (self.start_angles - now))))  # continuous joints: the short way
+        delta = np.where(
+            bounded_mask(), self.start_angles - now, np.angle(np.exp(1j * (self.start_angles - now)))
+        )  # continuous joints: the short way
         if float(np.abs(delta).max()) < 1e-3:
             return True  # already there
         duration = max(2.0, float(np.abs(delta).max()) / self.ros.reset_joint_speed)
         path = [now + delta * k / _TRAJECTORY_POINTS for k in range(1, _TRAJECTORY_POINTS + 1)]
-        if self.link is None or not self.guard.path_ok(self.arm, [now + delta * k / _PATH_SAMPLES
-                                                                for k in range(1, _PATH_SAMPLES + 1)]):
-            self.node.log.info("reset into trial %d: the joint path to the start configuration from here crosses "
-                               "the table or workspace limits", trial_id)
+        if self.link is None or not self.guard.path_ok(
+            self.arm, [now + delta * k / _PATH_SAMPLES for k in range(1, _PATH_SAMPLES + 1)]
+        ):
+            self.node.log.info(
+                "reset into trial %d: the joint path to the start configuration from here crosses "
+                "the table or workspace limits",
+                trial_id,
+            )
             return False
         self.trajectory_running = True
-        self.link.send_trajectory(ARM_JOINT_NAMES, [(p.tolist(), duration * k / _TRAJECTORY_POINTS)
-                                                    for k, p in enumerate(path, start=1)], self._trajectory_done)
+        self.link.send_trajectory(
+            ARM_JOINT_NAMES,
+            [(p.tolist(), duration * k / _TRAJECTORY_POINTS) for k, p in enumerate(path, start=1)],
+            self._trajectory_done,
+        )
         self.node.log.info("reset into trial %d: joint trajectory home over %.1f s", trial_id, duration)
         return True
 
@@ -336,8 +384,10 @@ class Bridge:
         if request is not None and request.command == "get":
             return self._on_control(request)  # type: ignore[return-value]
         self.node._foreign(Topic.SIM_CONTROL, STUDY_SERVICE)
-        return ControlReply(ok=False, detail="refused: only the rig's study may control the robot "
-                                             "(this session is not registered as its study)")
+        return ControlReply(
+            ok=False,
+            detail="refused: only the rig's study may control the robot (this session is not registered as its study)",
+        )
 
     def _on_control(self, request: ControlRequest | None) -> ControlReply | None:
         if request is None:
@@ -359,7 +409,10 @@ class Bridge:
             if command == "get":
                 c = self.node.counters
                 counters = " ".join(f"{n} {c[n]}" for n in sorted(c))
-                return ControlReply(ok=True, stamp_ns=self.now_ns or 1,
-                                    detail=f"robot_ros tick {self.tick} trial {self.trial_id} lockstep False "
-                                           f"held {self.held} stopped {self.stopped} resetting {self.resetting} {counters}")
+                return ControlReply(
+                    ok=True,
+                    stamp_ns=self.now_ns or 1,
+                    detail=f"robot_ros tick {self.tick} trial {self.trial_id} lockstep False "
+                    f"held {self.held} stopped {self.stopped} resetting {self.resetting} {counters}",
+                )
         return ControlReply(ok=False, detail=f"command {command!r} unknown (allowed: reset, hold, release, stop, get)")

@@ -111,18 +111,29 @@ class RosConfig:
             if not (isinstance(value, str) and value.startswith("/") and " " not in value and len(value) > 1):
                 raise ValueError(f"{name}: {value!r} must be an absolute ROS name (/like/this)")
         topic = self.object_pose_topic
-        if topic and not (isinstance(topic, str) and topic.startswith("/") and "{object}" in topic and " " not in topic):
-            raise ValueError(f"object_pose_topic: {topic!r} must be empty or an absolute ROS name with {{object}} "
-                             "in it (e.g. /vrpn_client_node/{object}/pose)")
+        if topic and not (
+            isinstance(topic, str) and topic.startswith("/") and "{object}" in topic and " " not in topic
+        ):
+            raise ValueError(
+                f"object_pose_topic: {topic!r} must be empty or an absolute ROS name with {{object}} "
+                "in it (e.g. /vrpn_client_node/{object}/pose)"
+            )
         if not (isinstance(self.twist_frame, str) and self.twist_frame and " " not in self.twist_frame):
             raise ValueError(f"twist_frame: {self.twist_frame!r} must be a frame name")
         from services.robot_sim.model import ARM_LINKS
 
         if self.twist_point not in ARM_LINKS:
-            raise ValueError(f"twist_point: {self.twist_point!r} is not one of the arm's links ({', '.join(ARM_LINKS)})")
+            raise ValueError(
+                f"twist_point: {self.twist_point!r} is not one of the arm's links ({', '.join(ARM_LINKS)})"
+            )
         check_ranges(self, self._RANGES)
-        check_range("gripper_closed_position", self.gripper_closed_position, 0.0, self.gripper_open_position,
-                    allowed=f"[0, gripper_open_position {self.gripper_open_position}] m")
+        check_range(
+            "gripper_closed_position",
+            self.gripper_closed_position,
+            0.0,
+            self.gripper_open_position,
+            allowed=f"[0, gripper_open_position {self.gripper_open_position}] m",
+        )
         if self.reset_motion not in RESET_MOTIONS:
             raise ValueError(f"reset_motion: {self.reset_motion!r} is not one of {', '.join(RESET_MOTIONS)}")
 

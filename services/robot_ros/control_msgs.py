@@ -46,16 +46,19 @@ def _definitions(name: str) -> dict[str, str]:
     and the messages it uses."""
     goal, result, feedback = (_strip(part) for part in (_HERE / f"{name}.action").read_text().split("\n---\n"))
     out = {msg: _strip((_HERE / f"{msg}.msg").read_text()) for msg in ACTIONS[name]}
-    out.update({
-        f"{name}Goal": goal,
-        f"{name}Result": result,
-        f"{name}Feedback": feedback,
-        f"{name}ActionGoal": f"Header header\nactionlib_msgs/GoalID goal_id\n{name}Goal goal",
-        f"{name}ActionResult": f"Header header\nactionlib_msgs/GoalStatus status\n{name}Result result",
-        f"{name}ActionFeedback": f"Header header\nactionlib_msgs/GoalStatus status\n{name}Feedback feedback",
-        f"{name}Action": (f"{name}ActionGoal action_goal\n{name}ActionResult action_result\n"
-                          f"{name}ActionFeedback action_feedback"),
-    })
+    out.update(
+        {
+            f"{name}Goal": goal,
+            f"{name}Result": result,
+            f"{name}Feedback": feedback,
+            f"{name}ActionGoal": f"Header header\nactionlib_msgs/GoalID goal_id\n{name}Goal goal",
+            f"{name}ActionResult": f"Header header\nactionlib_msgs/GoalStatus status\n{name}Result result",
+            f"{name}ActionFeedback": f"Header header\nactionlib_msgs/GoalStatus status\n{name}Feedback feedback",
+            f"{name}Action": (
+                f"{name}ActionGoal action_goal\n{name}ActionResult action_result\n{name}ActionFeedback action_feedback"
+            ),
+        }
+    )
     return out
 
 

@@ -55,20 +55,26 @@ class Verdict:
 
     __slots__ = ("twist", "speed_scaled", "cut", "rejected")
 
-    def __init__(self, twist: tuple[float, ...], speed_scaled: bool = False, cut: bool = False,
-                 rejected: bool = False) -> None:
+    def __init__(
+        self, twist: tuple[float, ...], speed_scaled: bool = False, cut: bool = False, rejected: bool = False
+    ) -> None:
         self.twist, self.speed_scaled, self.cut, self.rejected = twist, speed_scaled, cut, rejected
 
 
 class TwistGuard:
     """Checks twists against the limits from an arm's measured configuration."""
 
-    def __init__(self, scene: Scene, sim: SimConfig, lookahead_s: float, joint_margin: float,
-                 clearance: float = 0.0) -> None:
+    def __init__(
+        self, scene: Scene, sim: SimConfig, lookahead_s: float, joint_margin: float, clearance: float = 0.0
+    ) -> None:
         self.sim = sim
         # robot_sim's limits, ``clearance`` stricter: the prediction's error must not reach them
-        self.limits = BodyLimits(scene.table, sim.table_margin + clearance,
-                                 [v + clearance for v in sim.workspace_min], [v - clearance for v in sim.workspace_max])
+        self.limits = BodyLimits(
+            scene.table,
+            sim.table_margin + clearance,
+            [v + clearance for v in sim.workspace_min],
+            [v - clearance for v in sim.workspace_max],
+        )
         self.horizon = float(lookahead_s)
         bounded = bounded_mask()
         self._bounded = bounded
@@ -127,8 +133,9 @@ class TwistGuard:
         """How far each bounded joint is inside its margin (rad, 0 when clear)."""
         return np.maximum(np.maximum(self._lo - angles, angles - self._hi), 0.0)
 
-    def _ok(self, arm: MeasuredArm, J: np.ndarray, v: np.ndarray, now_depths: np.ndarray,
-            now_excess: np.ndarray) -> tuple[bool, np.ndarray | None]:
+    def _ok(
+        self, arm: MeasuredArm, J: np.ndarray, v: np.ndarray, now_depths: np.ndarray, now_excess: np.ndarray
+    ) -> tuple[bool, np.ndarray | None]:
         """Whether following ``v`` for the horizon takes no point deeper and no joint further
         into its margin at any step; the points that would go deeper (None when only joints fail)."""
         c = self.sim
@@ -153,8 +160,9 @@ class TwistGuard:
         pin.framesForwardKinematics(arm.model, arm.data, arm.q)  # back at the measured configuration
         return ok
 
-    def _largest_fraction(self, arm: MeasuredArm, J: np.ndarray, v: np.ndarray, now_depths: np.ndarray,
-                          now_excess: np.ndarray) -> np.ndarray | None:
+    def _largest_fraction(
+        self, arm: MeasuredArm, J: np.ndarray, v: np.ndarray, now_depths: np.ndarray, now_excess: np.ndarray
+    ) -> np.ndarray | None:
         lo, hi, best = 0.0, 1.0, None
         for _ in range(_BISECTIONS):
             mid = 0.5 * (lo + hi)

@@ -38,7 +38,9 @@ def import_ros() -> None:
         import rospy  # noqa: F401
         import sensor_msgs.msg  # noqa: F401
     except ImportError as exc:
-        raise RosMissing(f"ROS 1 Python packages are missing ({exc}); on Debian 12: apt-get install ros-core "
-                         "python3-rospy python3-sensor-msgs python3-geometry-msgs python3-actionlib python3-genpy "
-                         "python3-trajectory-msgs "
-                         f"(looked in {ROS_DIST_PACKAGES}; set SC_ROS_PYTHONPATH for another ROS install)") from exc
+        raise RosMissing(
+            f"ROS 1 Python packages are missing ({exc}); on Debian 12: apt-get install ros-core "
+            "python3-rospy python3-sensor-msgs python3-geometry-msgs python3-actionlib python3-genpy "
+            "python3-trajectory-msgs "
+            f"(looked in {ROS_DIST_PACKAGES}; set SC_ROS_PYTHONPATH for another ROS install)"
+        ) from exc

@@ -110,10 +110,14 @@ class _StaleGoalStatus:
 class RosLink:
     """rospy's node, the twist publisher, the joint-state subscriber and the gripper client."""
 
-    def __init__(self, config: RosConfig, on_joint_state: Callable[[JointSample], None],
-                 on_gripper_result: Callable[[str, bool, bool, float], None],
-                 on_object_pose: Callable[[str, str, tuple, tuple], None] | None = None,
-                 objects: tuple[str, ...] = ()) -> None:
+    def __init__(
+        self,
+        config: RosConfig,
+        on_joint_state: Callable[[JointSample], None],
+        on_gripper_result: Callable[[str, bool, bool, float], None],
+        on_object_pose: Callable[[str, str, tuple, tuple], None] | None = None,
+        objects: tuple[str, ...] = (),
+    ) -> None:
         import actionlib
         import rospy
         from geometry_msgs.msg import PoseStamped, TwistStamped
@@ -125,8 +129,10 @@ class RosLink:
         self.uri = master_uri()
         why = master_alive(self.uri, timeout=min(2.0, config.connect_timeout_s))
         if why is not None:
-            raise MasterLost(f"no ROS master at ROS_MASTER_URI={self.uri} ({why}); start roscore or the robot, "
-                             "or set ROS_MASTER_URI and ROS_IP")
+            raise MasterLost(
+                f"no ROS master at ROS_MASTER_URI={self.uri} ({why}); start roscore or the robot, "
+                "or set ROS_MASTER_URI and ROS_IP"
+            )
         self._rospy = rospy
         self._TwistStamped = TwistStamped
         _init_node_keeping_logging(rospy)
@@ -143,18 +149,23 @@ class RosLink:
         self._objects = []
         if config.object_pose_topic and on_object_pose is not None:
             for object_id in objects:
+
                 def on_pose(msg, object_id=object_id) -> None:
                     p, o = msg.pose.position, msg.pose.orientation
                     on_object_pose(object_id, msg.header.frame_id, (p.x, p.y, p.z), (o.x, o.y, o.z, o.w))
 
-                self._objects.append(rospy.Subscriber(config.object_pose_topic.format(object=object_id), PoseStamped,
-                                                      on_pose, queue_size=1))
+                self._objects.append(
+                    rospy.Subscriber(
+                        config.object_pose_topic.format(object=object_id), PoseStamped, on_pose, queue_size=1
+                    )
+                )
         self._gripper = actionlib.SimpleActionClient(config.gripper_action, self._gripper_msgs["GripperCommandAction"])
         self._trajectory = None
         if config.reset_motion == "trajectory":
             self._trajectory_msgs = classes("FollowJointTrajectory")
-            self._trajectory = actionlib.SimpleActionClient(config.trajectory_action,
-                                                            self._trajectory_msgs["FollowJointTrajectoryAction"])
+            self._trajectory = actionlib.SimpleActionClient(
+                config.trajectory_action, self._trajectory_msgs["FollowJointTrajectoryAction"]
+            )
         self.seq = 0
 
     # --- out ---
@@ -190,8 +201,9 @@ class RosLink:
 
         self._gripper.send_goal(goal, done_cb=done)
 
-    def send_trajectory(self, names: tuple[str, ...], points: list[tuple[list[float], float]],
-                        done: Callable[[bool, str], None]) -> None:
+    def send_trajectory(
+        self, names: tuple[str, ...], points: list[tuple[list[float], float]], done: Callable[[bool, str], None]
+    ) -> None:
         """A FollowJointTrajectory goal through ``points`` ((positions, seconds from start));
         ``done(ok, why)`` when it ends."""
         from trajectory_msgs.msg import JointTrajectoryPoint
@@ -199,8 +211,11 @@ class RosLink:
         goal = self._trajectory_msgs["FollowJointTrajectoryGoal"]()
         goal.trajectory.joint_names = list(names)
         for positions, at in points:
-            goal.trajectory.points.append(JointTrajectoryPoint(positions=positions, velocities=[],
-                                                               time_from_start=self._rospy.Duration.from_sec(at)))
+            goal.trajectory.points.append(
+                JointTrajectoryPoint(
+                    positions=positions, velocities=[], time_from_start=self._rospy.Duration.from_sec(at)
+                )
+            )
 
         def finished(_status, result) -> None:
             ok = result is not None and result.error_code == 0

@@ -118,14 +118,18 @@ class SimConfig:
         for name in ("workspace_min", "workspace_max"):
             value = getattr(self, name)
             vec = tuple(value) if isinstance(value, (tuple, list)) else ()
-            if len(vec) != 3 or not all(isinstance(v, (int, float)) and not isinstance(v, bool)
-                                        and math.isfinite(v) and lo <= v <= hi for v in vec):
+            if len(vec) != 3 or not all(
+                isinstance(v, (int, float)) and not isinstance(v, bool) and math.isfinite(v) and lo <= v <= hi
+                for v in vec
+            ):
                 raise ValueError(f"{name}: {value!r} is not 3 numbers (x, y, z) each in [{lo}, {hi}] m")
             boxes[name] = tuple(float(v) for v in vec)
             object.__setattr__(self, name, boxes[name])  # a TOML list becomes a tuple of floats
         if not all(a < b for a, b in zip(boxes["workspace_min"], boxes["workspace_max"])):
-            raise ValueError(f"workspace_max: {boxes['workspace_max']} must exceed workspace_min "
-                             f"{boxes['workspace_min']} in every coordinate")
+            raise ValueError(
+                f"workspace_max: {boxes['workspace_max']} must exceed workspace_min "
+                f"{boxes['workspace_min']} in every coordinate"
+            )
 
     @classmethod
     def from_toml(cls, path: str | Path) -> "SimConfig":

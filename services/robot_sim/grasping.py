@@ -71,8 +71,11 @@ class Gripper:
         self.position_tol, self.angle_tol = position_tol, angle_tol
         self._home = {obj.id: se3_of(obj.pose) for obj in scene.objects}
         self._sizes = {obj.id: np.array(obj.size, dtype=float) for obj in scene.objects}
-        self.targets = [GraspTarget(obj.id, g.id, self._home[obj.id].actInv(se3_of(g.keypoints[-1].pose)))
-                        for obj in scene.objects for g in obj.grasps]
+        self.targets = [
+            GraspTarget(obj.id, g.id, self._home[obj.id].actInv(se3_of(g.keypoints[-1].pose)))
+            for obj in scene.objects
+            for g in obj.grasps
+        ]
         self.refused_closes = 0  # close requests while already closed (kept across resets)
         self._poses: dict[str, tuple[pin.SE3, Pose]] = {}  # object_poses' last answer per object
         self.reset()
@@ -127,10 +130,24 @@ class Gripper:
         if within:
             self.held = target.object_id
             self._in_gripper = gripper.actInv(self.objects[target.object_id])
-            return GraspEvent(outcome="success", object=target.object_id, grasp=target.grasp_id,
-                              position_error=p, angle_error=a, stamp_ns=stamp_ns, trial_id=trial_id)
-        return GraspEvent(outcome="failure", object=target.object_id, grasp=None,
-                          position_error=p, angle_error=a, stamp_ns=stamp_ns, trial_id=trial_id)
+            return GraspEvent(
+                outcome="success",
+                object=target.object_id,
+                grasp=target.grasp_id,
+                position_error=p,
+                angle_error=a,
+                stamp_ns=stamp_ns,
+                trial_id=trial_id,
+            )
+        return GraspEvent(
+            outcome="failure",
+            object=target.object_id,
+            grasp=None,
+            position_error=p,
+            angle_error=a,
+            stamp_ns=stamp_ns,
+            trial_id=trial_id,
+        )
 
     def follow(self, gripper: pin.SE3) -> None:
         """Move the held object rigidly with the gripper."""
@@ -148,4 +165,3 @@ class Gripper:
                 cached = self._poses[k] = (placement, pose_of(placement))
             out[k] = cached[1]
         return out
-

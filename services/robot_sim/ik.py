@@ -60,15 +60,23 @@ def _svd(J: np.ndarray, full: bool = True) -> tuple[np.ndarray, np.ndarray, np.n
     return np.ascontiguousarray(U), s, np.ascontiguousarray(Vt)
 
 
-def _damped(U: np.ndarray, s: np.ndarray, Vt: np.ndarray, v: np.ndarray, damping: float,
-            threshold: float) -> np.ndarray:
+def _damped(
+    U: np.ndarray, s: np.ndarray, Vt: np.ndarray, v: np.ndarray, damping: float, threshold: float
+) -> np.ndarray:
     s_min = s[-1] if s.size else 0.0
     lam2 = 0.0 if s_min >= threshold else damping * damping * (1.0 - (s_min / threshold) ** 2)
     return Vt[: s.size].T @ ((s / (s * s + lam2)) * (U.T @ v))
 
 
-def limited_joint_velocity(J: np.ndarray, twist: np.ndarray, angles: np.ndarray, dt: float,
-                           damping: float, threshold: float, posture_gain: float = 0.0) -> np.ndarray:
+def limited_joint_velocity(
+    J: np.ndarray,
+    twist: np.ndarray,
+    angles: np.ndarray,
+    dt: float,
+    damping: float,
+    threshold: float,
+    posture_gain: float = 0.0,
+) -> np.ndarray:
     """Joint velocities (7,) producing ``twist`` as well as the limits allow.
 
     ``posture_gain`` (1/s) adds, in the arm's one-dimensional null space (motion that leaves
@@ -126,8 +134,10 @@ def _clip(x: float, lo: float, hi: float) -> float:
 def _with_posture(dq: list[float], null: list[float], angles: list[float], gain: float) -> list[float]:
     """``dq`` plus the joint velocity along the null-space direction ``null`` (unit, J @ null
     = 0) that best pulls the bounded joints toward mid-range (numpy's dot of seven: in order)."""
-    pull = [-gain * (a - mid) / half if bounded else 0.0
-            for a, mid, half, bounded in zip(angles, _MID_L, _HALF_RANGE_L, _BOUNDED_L)]
+    pull = [
+        -gain * (a - mid) / half if bounded else 0.0
+        for a, mid, half, bounded in zip(angles, _MID_L, _HALF_RANGE_L, _BOUNDED_L)
+    ]
     k = 0.0
     for u, v in zip(null, pull):
         k += u * v
@@ -164,9 +174,19 @@ class PoseSolution:
     iterations: int
 
 
-def solve_pose(model: pin.Model, data: pin.Data, frame_id: int, target: pin.SE3, q_seed: np.ndarray, *,
-               damping: float = 0.05, max_iterations: int = 500, position_tol: float = 1e-4,
-               angle_tol: float = 1e-3, max_step: float = 0.2) -> PoseSolution:
+def solve_pose(
+    model: pin.Model,
+    data: pin.Data,
+    frame_id: int,
+    target: pin.SE3,
+    q_seed: np.ndarray,
+    *,
+    damping: float = 0.05,
+    max_iterations: int = 500,
+    position_tol: float = 1e-4,
+    angle_tol: float = 1e-3,
+    max_step: float = 0.2,
+) -> PoseSolution:
     """Drive frame ``frame_id`` to ``target`` from ``q_seed`` by damped Gauss-Newton steps,
     each at most ``max_step`` rad (joint-space norm), keeping the bounded joints in limits.
     The error is taken in base_link (position difference and log3 of the rotation error), to
@@ -190,4 +210,3 @@ def solve_pose(model: pin.Model, data: pin.Data, frame_id: int, target: pin.SE3,
             dq *= max_step / norm
         q = clamp_configuration(model, pin.integrate(model, q, dq))
     return PoseSolution(q, False, err_p, err_w, max_iterations)
-

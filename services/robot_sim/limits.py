@@ -57,8 +57,9 @@ def within_speed_limits(values: list[float], max_v: float, max_w: float) -> list
 class BodyLimits:
     """The table solid and the workspace box of one scene and config."""
 
-    def __init__(self, table: Table, margin: float, workspace_min: Sequence[float],
-                 workspace_max: Sequence[float]) -> None:
+    def __init__(
+        self, table: Table, margin: float, workspace_min: Sequence[float], workspace_max: Sequence[float]
+    ) -> None:
         self.margin = float(margin)
         self.table_center = np.array(table.pose.position, dtype=float)
         self.table_axes = quat_to_matrix(table.pose.orientation)  # columns: the table's x, y, z in base_link

@@ -121,13 +121,22 @@ def fetch_model(torso_height: float = DEFAULT_TORSO_HEIGHT) -> pin.Model:
             jid = model.addJoint(parent, jm, placement, joint.name)
             model.velocityLimit[model.joints[jid].idx_v] = joint.max_velocity
         else:
-            jid = model.addJoint(parent, jm, placement, joint.name, np.array([1e3]), vmax,
-                                 np.array([joint.lower]), np.array([joint.upper]))
+            jid = model.addJoint(
+                parent,
+                jm,
+                placement,
+                joint.name,
+                np.array([1e3]),
+                vmax,
+                np.array([joint.lower]),
+                np.array([joint.upper]),
+            )
         frame = model.addJointFrame(jid, model.nframes - 1)
         model.addFrame(pin.Frame(joint.link, jid, frame, pin.SE3.Identity(), pin.FrameType.BODY))
         parent, placement = jid, pin.SE3.Identity()
-    model.addFrame(pin.Frame("gripper_link", parent, model.nframes - 1, _translation(GRIPPER_XYZ),
-                             pin.FrameType.OP_FRAME))
+    model.addFrame(
+        pin.Frame("gripper_link", parent, model.nframes - 1, _translation(GRIPPER_XYZ), pin.FrameType.OP_FRAME)
+    )
     return model
 
 

@@ -45,14 +45,14 @@ _POLL_S = 0.05
 #: count) when it grows: ArmSim attribute -> what it means (%d is the count).
 _COUNTER_WARNINGS = {
     "clock_mismatch_ticks": "%d ticks had a RobotCommand stamped ahead of sim time (not a state's stamp?); "
-                            "those commands are ignored",
+    "those commands are ignored",
     "rejected_commands": "%d RobotCommands rejected (a non-finite twist or an unknown gripper request); "
-                         "the arm held still",
+    "the arm held still",
     "speed_clipped_commands": "%d RobotCommands asked for more than max_linear_speed {v} m/s or "
-                              "max_angular_speed {w} rad/s; scaled down into the limits",
+    "max_angular_speed {w} rad/s; scaled down into the limits",
     "speed_scaled_ticks": "%d ticks had the arm's motion scaled down after IK to stay within {v} m/s and {w} rad/s",
     "motion_clipped_ticks": "%d ticks had the motion cut or slid at the table (margin {m} m) or the workspace "
-                            "box {lo} .. {hi}",
+    "box {lo} .. {hi}",
     "refused_closes": "%d close requests refused: the gripper was already closed (open it to try again)",
 }
 
@@ -93,8 +93,13 @@ class SimNode:
         self._clock_ticks = 0
         self._timeout_warn = Throttle()
         c = self.config
-        values = dict(v=c.max_linear_speed, w=c.max_angular_speed, m=c.table_margin,
-                      lo=list(c.workspace_min), hi=list(c.workspace_max))
+        values = dict(
+            v=c.max_linear_speed,
+            w=c.max_angular_speed,
+            m=c.table_margin,
+            lo=list(c.workspace_min),
+            hi=list(c.workspace_max),
+        )
         self._counter_messages = {name: text.format(**values) for name, text in _COUNTER_WARNINGS.items()}
         self._counter_logged = {name: 0 for name in _COUNTER_WARNINGS}
         self._counter_warn = {name: Throttle() for name in _COUNTER_WARNINGS}
@@ -104,8 +109,11 @@ class SimNode:
             sim.reset(ctx.trial.trial_id if ctx.trial else 0)
             continue_numbering(self._states, ctx.state_seq + RESTART_GAP)
         if sim.start_depth > 0.0:
-            node.log.warning("the scene's start pose puts the arm %.3f m into the table or outside the workspace "
-                             "box; it may only move out", sim.start_depth)
+            node.log.warning(
+                "the scene's start pose puts the arm %.3f m into the table or outside the workspace "
+                "box; it may only move out",
+                sim.start_depth,
+            )
         node.announce()  # last: the rig sees robot_sim only once its scene and control answer
 
     # --- publishing ---
@@ -155,7 +163,9 @@ class SimNode:
         """How long to wait for an answer before asking again: the lockstep timeout, or, until
         anything has answered at all, ``FIRST_ASK_S`` (the first state goes out before the rig's
         other services listen; asking again soon lets the rig start without waiting the timeout)."""
-        return self.config.lockstep_timeout_s if self._answered_any else min(FIRST_ASK_S, self.config.lockstep_timeout_s)
+        return (
+            self.config.lockstep_timeout_s if self._answered_any else min(FIRST_ASK_S, self.config.lockstep_timeout_s)
+        )
 
     def _step_lockstep(self, stop: threading.Event) -> None:
         awaited = self.published_seq
@@ -191,9 +201,13 @@ class SimNode:
             self.lockstep_timeouts += 1
             self.node.counters["lockstep_timeouts"] = self.lockstep_timeouts
         if self._answered_any and self._timeout_warn.ready():
-            self.node.log.warning("lockstep: no command for state %d within %.3f s; publishing tick %d again "
-                                  "(%d timeouts so far)", awaited, self.config.lockstep_timeout_s, self.sim.tick,
-                                  self.lockstep_timeouts)
+            self.node.log.warning(
+                "lockstep: no command for state %d within %.3f s; publishing tick %d again (%d timeouts so far)",
+                awaited,
+                self.config.lockstep_timeout_s,
+                self.sim.tick,
+                self.lockstep_timeouts,
+            )
         with self._lock:
             if self.published_seq == awaited:
                 self._publish(self.sim.state, [])
@@ -214,8 +228,11 @@ class SimNode:
         if request is not None and request.command == "get":
             return self._on_control(request)
         self.node._foreign(Topic.SIM_CONTROL, STUDY_SERVICE)
-        return ControlReply(ok=False, detail="refused: only the rig's study may reset the simulator "
-                                             "(this session is not registered as its study)")
+        return ControlReply(
+            ok=False,
+            detail="refused: only the rig's study may reset the simulator "
+            "(this session is not registered as its study)",
+        )
 
     def _on_control(self, request: ControlRequest | None) -> ControlReply:
         if request is None:
@@ -225,20 +242,27 @@ class SimNode:
                 self.held = request.command == "hold"
                 stamp = self.sim.time_ns
             self.node.log.info("%s by the study at %.3f s", "held" if self.held else "released", stamp * 1e-9)
-            return ControlReply(ok=True, stamp_ns=stamp, detail=f"{'held' if self.held else 'released'} at tick {self.sim.tick}")
+            return ControlReply(
+                ok=True, stamp_ns=stamp, detail=f"{'held' if self.held else 'released'} at tick {self.sim.tick}"
+            )
         if request.command == "reset":
             with self._lock:
                 state = self.sim.reset(request.trial_id)
                 self._publish(state, [])
-            return ControlReply(ok=True, stamp_ns=state.stamp_ns,
-                                detail=f"reset into trial {request.trial_id} at tick {state.tick}")
+            return ControlReply(
+                ok=True, stamp_ns=state.stamp_ns, detail=f"reset into trial {request.trial_id} at tick {state.tick}"
+            )
         if request.command == "get":
             with self._lock:
                 sim = self.sim
                 counters = " ".join(f"{name} {count}" for name, count in sim.counters().items())
-                detail = (f"tick {sim.tick} trial {sim.trial_id} lockstep {self.config.lockstep} held {self.held} "
-                          f"{counters} "
-                          f"lockstep_timeouts {self.lockstep_timeouts} "
-                          f"missed_ticks {self.node.counters['missed_ticks']}")
+                detail = (
+                    f"tick {sim.tick} trial {sim.trial_id} lockstep {self.config.lockstep} held {self.held} "
+                    f"{counters} "
+                    f"lockstep_timeouts {self.lockstep_timeouts} "
+                    f"missed_ticks {self.node.counters['missed_ticks']}"
+                )
                 return ControlReply(ok=True, stamp_ns=sim.time_ns, detail=detail)
-        return ControlReply(ok=False, detail=f"command {request.command!r} unknown (allowed: reset, hold, release, get)")
+        return ControlReply(
+            ok=False, detail=f"command {request.command!r} unknown (allowed: reset, hold, release, get)"
+        )

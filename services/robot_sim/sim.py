@@ -103,8 +103,17 @@ class _Candidate:
 
     __slots__ = ("dq", "q", "position", "rotation", "points", "depths", "distance", "angle")
 
-    def __init__(self, dq: np.ndarray, q: np.ndarray, position: np.ndarray, rotation: np.ndarray,
-                 points: np.ndarray, depths: np.ndarray, distance: float, angle: float) -> None:
+    def __init__(
+        self,
+        dq: np.ndarray,
+        q: np.ndarray,
+        position: np.ndarray,
+        rotation: np.ndarray,
+        points: np.ndarray,
+        depths: np.ndarray,
+        distance: float,
+        angle: float,
+    ) -> None:
         self.dq, self.q, self.position, self.rotation = dq, q, position, rotation
         self.points, self.depths, self.distance, self.angle = points, depths, distance, angle
 
@@ -130,8 +139,9 @@ class ArmSim:
         # gripper last (its pose is also the state's gripper_pose).
         assert ARM_LINKS[0] == "torso_lift_link" and ARM_LINKS[-1] == "gripper_link"
         self._moving_links = [(name, oMf[self.model.getFrameId(name)]) for name in ARM_LINKS[1:]]
-        self.limits = BodyLimits(scene.table, self.config.table_margin, self.config.workspace_min,
-                                 self.config.workspace_max)
+        self.limits = BodyLimits(
+            scene.table, self.config.table_margin, self.config.workspace_min, self.config.workspace_max
+        )
         self.dt_ns = self.config.dt_ns
         self.dt = self.dt_ns / 1e9
         self._max_v, self._max_w = self.config.max_linear_speed, self.config.max_angular_speed
@@ -200,9 +210,18 @@ class ArmSim:
 
     def counters(self) -> dict[str, int]:
         """Every count of stale, rejected, clipped or refused input, by name."""
-        return {name: int(getattr(self, name)) for name in (
-            "rejected_commands", "speed_clipped_commands", "speed_scaled_ticks", "motion_clipped_ticks",
-            "refused_closes", "stale_ticks", "clock_mismatch_ticks")}
+        return {
+            name: int(getattr(self, name))
+            for name in (
+                "rejected_commands",
+                "speed_clipped_commands",
+                "speed_scaled_ticks",
+                "motion_clipped_ticks",
+                "refused_closes",
+                "stale_ticks",
+                "clock_mismatch_ticks",
+            )
+        }
 
     # --- lifecycle ---
     def reset(self, trial_id: int = 0) -> RobotState:
@@ -325,8 +344,15 @@ class ArmSim:
     def _solve(self, J: np.ndarray, twist: np.ndarray, angles: np.ndarray, scaled: list[bool]) -> np.ndarray:
         """IK for ``twist``, then ``dq`` scaled down if ``J @ dq`` is faster than a speed limit
         (the joint-limit re-solve can ask more of the free joints than the twist did)."""
-        dq = limited_joint_velocity(J, twist, angles, self.dt, self.config.ik_damping,
-                                    self.config.ik_singular_threshold, self.config.ik_posture_gain)
+        dq = limited_joint_velocity(
+            J,
+            twist,
+            angles,
+            self.dt,
+            self.config.ik_damping,
+            self.config.ik_singular_threshold,
+            self.config.ik_posture_gain,
+        )
         vx, vy, vz, wx, wy, wz = (J @ dq).tolist()
         lin, ang = math.sqrt(vx * vx + vy * vy + vz * vz), math.sqrt(wx * wx + wy * wy + wz * wz)
         k = 1.0
@@ -352,8 +378,16 @@ class ArmSim:
         dx, dy, dz = (position - self._position).tolist()
         wx, wy, wz = pin.log3(self._rotation.T @ rotation).tolist()
         # |d| and |w| in floats: numpy's dot of three sums in the same order
-        candidate = _Candidate(dq, q, position, rotation, points, depths, math.sqrt(dx * dx + dy * dy + dz * dz),
-                               math.sqrt(wx * wx + wy * wy + wz * wz))
+        candidate = _Candidate(
+            dq,
+            q,
+            position,
+            rotation,
+            points,
+            depths,
+            math.sqrt(dx * dx + dy * dy + dz * dz),
+            math.sqrt(wx * wx + wy * wy + wz * wz),
+        )
         self._evaluated = candidate
         return candidate
 
@@ -383,8 +417,9 @@ class ArmSim:
     def _ok(self, c: _Candidate) -> bool:
         return self._speed_ok(c) and self._body_ok(c)
 
-    def _clipped(self, J: np.ndarray, twist: np.ndarray, angles: np.ndarray, first: _Candidate,
-                 scaled: list[bool]) -> _Candidate | None:
+    def _clipped(
+        self, J: np.ndarray, twist: np.ndarray, angles: np.ndarray, first: _Candidate, scaled: list[bool]
+    ) -> _Candidate | None:
         """The step to take when ``first`` (the full step) crosses the table or workspace: slid
         along the boundary if that passes every check, else the largest feasible fraction of
         the slid step, else of the full step, else None (hold)."""
@@ -399,8 +434,9 @@ class ArmSim:
         best = self._largest_fraction(slid_dq) if slid_dq is not None else None
         return best if best is not None else self._largest_fraction(first.dq)
 
-    def _slide_rows(self, c: _Candidate, twist: np.ndarray,
-                    rows: dict[tuple[float, ...], tuple[np.ndarray, float]]) -> None:
+    def _slide_rows(
+        self, c: _Candidate, twist: np.ndarray, rows: dict[tuple[float, ...], tuple[np.ndarray, float]]
+    ) -> None:
         """Add to ``rows`` a constraint ``a . twist >= b`` per point that ``c`` takes too deep:
         ``a . twist`` is the point's speed out of the forbidden region (v + w x r for a gripper
         point; the gripper's linear velocity stands in for an arm point's), and ``b`` lets it

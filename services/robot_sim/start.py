@@ -55,8 +55,16 @@ def _cached(torso_height: float, xyzquat: tuple[float, ...]) -> np.ndarray:
     target = se3_of(Pose(xyzquat[:3], xyzquat[3:]))  # type: ignore[arg-type]
     best: tuple[float, np.ndarray] | None = None
     for seed in _seeds():
-        sol = solve_pose(model, data, frame_id, target, from_angles(model, seed), max_iterations=300,
-                         position_tol=1e-6, angle_tol=1e-5)
+        sol = solve_pose(
+            model,
+            data,
+            frame_id,
+            target,
+            from_angles(model, seed),
+            max_iterations=300,
+            position_tol=1e-6,
+            angle_tol=1e-5,
+        )
         if sol.converged:
             score = comfort(model, data, frame_id, sol.q)
             if best is None or score > best[0]:

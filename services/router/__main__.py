@@ -24,8 +24,10 @@ from typing import Sequence
 from common.runtime import setup_logging, stop_on_signals
 from services.router.router import DEFAULT_LISTEN, RouterError, RouterOptions, open_router
 
-DESCRIPTION = ("A zenoh router in router mode: the hub of a local rig, or of several rigs (each its --rig "
-               "namespace) on a lab network, with TLS, authentication and access control from --config.")
+DESCRIPTION = (
+    "A zenoh router in router mode: the hub of a local rig, or of several rigs (each its --rig "
+    "namespace) on a lab network, with TLS, authentication and access control from --config."
+)
 
 
 def _split(value: str | None) -> tuple[str, ...]:
@@ -34,13 +36,23 @@ def _split(value: str | None) -> tuple[str, ...]:
 
 def parser() -> argparse.ArgumentParser:
     p = argparse.ArgumentParser(prog="python -m services.router", description=DESCRIPTION)
-    p.add_argument("--listen", action="append", metavar="ENDPOINT",
-                   help=f"endpoint to listen on, repeatable (env SC_LISTEN; default {DEFAULT_LISTEN}, "
-                        "or the --config file's)")
-    p.add_argument("--connect", action="append", metavar="ENDPOINT",
-                   help="another router to connect to, repeatable (env SC_CONNECT)")
-    p.add_argument("--config", metavar="FILE",
-                   help="zenoh json5 config (TLS, auth, ACL), applied first; flags apply on top (env SC_ZENOH_CONFIG)")
+    p.add_argument(
+        "--listen",
+        action="append",
+        metavar="ENDPOINT",
+        help=f"endpoint to listen on, repeatable (env SC_LISTEN; default {DEFAULT_LISTEN}, or the --config file's)",
+    )
+    p.add_argument(
+        "--connect",
+        action="append",
+        metavar="ENDPOINT",
+        help="another router to connect to, repeatable (env SC_CONNECT)",
+    )
+    p.add_argument(
+        "--config",
+        metavar="FILE",
+        help="zenoh json5 config (TLS, auth, ACL), applied first; flags apply on top (env SC_ZENOH_CONFIG)",
+    )
     p.add_argument("--rig", metavar="NAME", help="declare the liveliness token sc/<NAME>/alive/router (env SC_RIG)")
     p.add_argument("--multicast", action="store_true", help="enable multicast scouting (off by default)")
     p.add_argument("--log-level", default="INFO", help="logging level (default INFO)")

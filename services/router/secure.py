@@ -69,8 +69,14 @@ PUTS: dict[str, tuple[Topic, ...]] = {
     # The bridge's web page answers the study's survey requests (study/survey_answer) and relays
     # the participant's pad (input/pad_state); its experimenter's console publishes the
     # experimenter's actions (study/experimenter).
-    "viz_bridge": (Topic.HOLOGRAMS, Topic.ANCHOR, Topic.TRIAL_ACK, Topic.SURVEY_ANSWER, Topic.PAD_STATE,
-                   Topic.EXPERIMENTER),
+    "viz_bridge": (
+        Topic.HOLOGRAMS,
+        Topic.ANCHOR,
+        Topic.TRIAL_ACK,
+        Topic.SURVEY_ANSWER,
+        Topic.PAD_STATE,
+        Topic.EXPERIMENTER,
+    ),
     "study": (Topic.TRIAL_EVENT, Topic.PARTICIPANT, Topic.SURVEY, Topic.SURVEY_REQUEST, Topic.SESSION),
     "recorder": (),
 }
@@ -84,8 +90,17 @@ QUERIES: dict[str, tuple[Topic, ...]] = {
     "study": (Topic.SIM_CONTROL, Topic.ARBITER_CONTROL),
 }
 
-ALL_MESSAGES = ["put", "delete", "declare_subscriber", "query", "reply", "declare_queryable",
-                "liveliness_token", "liveliness_query", "declare_liveliness_subscriber"]
+ALL_MESSAGES = [
+    "put",
+    "delete",
+    "declare_subscriber",
+    "query",
+    "reply",
+    "declare_queryable",
+    "liveliness_token",
+    "liveliness_query",
+    "declare_liveliness_subscriber",
+]
 
 
 def _rule(rule_id: str, flows: list[str], messages: list[str], key_exprs: Iterable[str]) -> dict:
@@ -98,8 +113,12 @@ def access_control(rig: str) -> dict:
     k = lambda topic: keys.key(rig, topic)  # noqa: E731
     rules = [
         _rule("member-egress", ["egress"], ALL_MESSAGES, [f"{root}/**"]),
-        _rule("member-read", ["ingress"], ["declare_subscriber", "declare_liveliness_subscriber", "liveliness_query"],
-              [f"{root}/**"]),
+        _rule(
+            "member-read",
+            ["ingress"],
+            ["declare_subscriber", "declare_liveliness_subscriber", "liveliness_query"],
+            [f"{root}/**"],
+        ),
         _rule("member-scene", ["ingress"], ["query"], [k(Topic.SCENE)]),
         _rule("viewer-read", ["ingress"], ["declare_subscriber"], [f"{root}/viz/**"]),
         _rule("viewer-egress", ["egress"], ["put"], [f"{root}/viz/**"]),
@@ -109,8 +128,14 @@ def access_control(rig: str) -> dict:
         own = [f"{service}-token"]
         # its alive token and the registration tokens of its sessions (common/senders.py), so a
         # consumer's sender check works here too and no account registers as another service
-        rules.append(_rule(f"{service}-token", ["ingress"], ["liveliness_token"],
-                           [keys.alive_key(rig, service), keys.sender_prefix(rig, service)]))
+        rules.append(
+            _rule(
+                f"{service}-token",
+                ["ingress"],
+                ["liveliness_token"],
+                [keys.alive_key(rig, service), keys.sender_prefix(rig, service)],
+            )
+        )
         # its counters (common/stats.py), for python -m rig health
         rules.append(_rule(f"{service}-stats", ["ingress"], ["put"], [keys.stats_key(rig, service)]))
         own.append(f"{service}-stats")
@@ -118,15 +143,17 @@ def access_control(rig: str) -> dict:
             rules.append(_rule(f"{service}-put", ["ingress"], ["put"], map(k, PUTS[service])))
             own.append(f"{service}-put")
         if service in QUERYABLES:
-            rules.append(_rule(f"{service}-answer", ["ingress"], ["declare_queryable", "reply"],
-                               map(k, QUERYABLES[service])))
+            rules.append(
+                _rule(f"{service}-answer", ["ingress"], ["declare_queryable", "reply"], map(k, QUERYABLES[service]))
+            )
             own.append(f"{service}-answer")
         if service in QUERIES:
             rules.append(_rule(f"{service}-query", ["ingress"], ["query"], map(k, QUERIES[service])))
             own.append(f"{service}-query")
         subjects.append({"id": service, "usernames": [service]})
-        policies.append({"id": service, "subjects": [service],
-                         "rules": ["member-egress", "member-read", "member-scene"] + own})
+        policies.append(
+            {"id": service, "subjects": [service], "rules": ["member-egress", "member-read", "member-scene"] + own}
+        )
     subjects.append({"id": VIEWER, "usernames": [VIEWER]})
     policies.append({"id": VIEWER, "subjects": [VIEWER], "rules": ["viewer-read", "viewer-egress"]})
     return {"enabled": True, "default_permission": "deny", "rules": rules, "subjects": subjects, "policies": policies}
@@ -171,8 +198,15 @@ def _tls_credentials(out: Path, hosts: Sequence[str]):
         quiet.setLevel(level)
 
 
-def generate(rig: str, out: Path, hosts: Sequence[str] = (), port: int = DEFAULT_PORT,
-             listen: Sequence[str] = (), config_dir: Path | None = None, force: bool = False) -> Layout:
+def generate(
+    rig: str,
+    out: Path,
+    hosts: Sequence[str] = (),
+    port: int = DEFAULT_PORT,
+    listen: Sequence[str] = (),
+    config_dir: Path | None = None,
+    force: bool = False,
+) -> Layout:
     """Write the rig's secured network into ``out`` (see the module docstring). ``hosts``: names
     or addresses the router is reached by (the first is what the clients connect to; default
     127.0.0.1); ``listen``: the router's endpoints (default ``tls/0.0.0.0:PORT``); ``config_dir``:
@@ -193,8 +227,9 @@ def generate(rig: str, out: Path, hosts: Sequence[str] = (), port: int = DEFAULT
     out = Path(out)
     passwords_file = out / "passwords.txt"
     if passwords_file.exists() and not force:
-        raise RouterError(f"--out: {out} already holds a secured network (passwords.txt); --force replaces its "
-                          "passwords and configs")
+        raise RouterError(
+            f"--out: {out} already holds a secured network (passwords.txt); --force replaces its passwords and configs"
+        )
     out.mkdir(parents=True, exist_ok=True)
     creds = _tls_credentials(out, [h.strip("[]") for h in hosts])
     where = Path(config_dir) if config_dir is not None else out.resolve()
@@ -211,17 +246,27 @@ def generate(rig: str, out: Path, hosts: Sequence[str] = (), port: int = DEFAULT
         # No gossip: clients never learn each other's addresses, so every message crosses the ACL.
         "scouting": {"multicast": {"enabled": False}, "gossip": {"enabled": False}},
         "transport": {
-            "link": {"protocols": ["tls"],
-                     "tls": {"listen_certificate": str(tls / creds.cert.name),
-                             "listen_private_key": str(tls / creds.key.name)}},
+            "link": {
+                "protocols": ["tls"],
+                "tls": {
+                    "listen_certificate": str(tls / creds.cert.name),
+                    "listen_private_key": str(tls / creds.key.name),
+                },
+            },
             "auth": {"usrpwd": {"dictionary_file": str(where / passwords_file.name)}},
         },
         "access_control": access_control(rig),
     }
     router_file = out / "router.json5"
-    _write(router_file, _json5(f"zenoh router of rig {rig}: python -m services.router --config {where / 'router.json5'}\n"
-                               "(or zenohd -c router.json5); written by python -m services.router.secure", router),
-           secret=False)
+    _write(
+        router_file,
+        _json5(
+            f"zenoh router of rig {rig}: python -m services.router --config {where / 'router.json5'}\n"
+            "(or zenohd -c router.json5); written by python -m services.router.secure",
+            router,
+        ),
+        secret=False,
+    )
     clients: dict[str, Path] = {}
     for name in accounts:
         conf = {
@@ -233,32 +278,53 @@ def generate(rig: str, out: Path, hosts: Sequence[str] = (), port: int = DEFAULT
                 "auth": {"usrpwd": {"user": name, "password": passwords[name]}},
             },
         }
-        usage = (f"python -m services.{name} --rig {rig} --config {where / (name + '.json5')}" if name in SERVICES
-                 else "a headset's zenoh client: may only subscribe to sc/" + rig + "/viz/**")
+        usage = (
+            f"python -m services.{name} --rig {rig} --config {where / (name + '.json5')}"
+            if name in SERVICES
+            else "a headset's zenoh client: may only subscribe to sc/" + rig + "/viz/**"
+        )
         if name == "study":
             usage += f"\n(also: python -m rig attach --rig {rig} --config {where / 'study.json5'})"
         clients[name] = out / f"{name}.json5"
-        _write(clients[name], _json5(f"account {name} of rig {rig} (holds its password: keep it 0600)\n{usage}", conf),
-               secret=True)
+        _write(
+            clients[name],
+            _json5(f"account {name} of rig {rig} (holds its password: keep it 0600)\n{usage}", conf),
+            secret=True,
+        )
     return Layout(out, router_file, passwords_file, clients, creds.ca, connect)
 
 
 def build_parser() -> argparse.ArgumentParser:
     """The command's flags (also what the manual's flags page is generated from)."""
-    p = argparse.ArgumentParser(prog="python -m services.router.secure",
-                                description="Write a rig's TLS certificates, router config (TLS, user/password "
-                                            "authentication, access control) and a client config per service "
-                                            "and for a viewer.")
+    p = argparse.ArgumentParser(
+        prog="python -m services.router.secure",
+        description="Write a rig's TLS certificates, router config (TLS, user/password "
+        "authentication, access control) and a client config per service "
+        "and for a viewer.",
+    )
     p.add_argument("--rig", required=True, help="the rig's name (its keys are sc/<rig>/...)")
     p.add_argument("--out", required=True, metavar="DIR", help="folder to write into")
-    p.add_argument("--host", action="append", default=[], metavar="NAME",
-                   help="a name or address the router is reached by, repeatable; the first is what the clients "
-                        "connect to (default 127.0.0.1; the certificate always covers localhost and this machine)")
+    p.add_argument(
+        "--host",
+        action="append",
+        default=[],
+        metavar="NAME",
+        help="a name or address the router is reached by, repeatable; the first is what the clients "
+        "connect to (default 127.0.0.1; the certificate always covers localhost and this machine)",
+    )
     p.add_argument("--port", type=int, default=DEFAULT_PORT, help=f"the router's TLS port (default {DEFAULT_PORT})")
-    p.add_argument("--listen", action="append", default=[], metavar="ENDPOINT",
-                   help="the router's listen endpoint, repeatable (default tls/0.0.0.0:PORT)")
-    p.add_argument("--config-dir", metavar="DIR",
-                   help="where DIR will be when the files are used, e.g. a container's mount (default: DIR itself)")
+    p.add_argument(
+        "--listen",
+        action="append",
+        default=[],
+        metavar="ENDPOINT",
+        help="the router's listen endpoint, repeatable (default tls/0.0.0.0:PORT)",
+    )
+    p.add_argument(
+        "--config-dir",
+        metavar="DIR",
+        help="where DIR will be when the files are used, e.g. a container's mount (default: DIR itself)",
+    )
     p.add_argument("--force", action="store_true", help="replace the passwords and configs of an existing DIR")
     return p
 
@@ -267,8 +333,15 @@ def main(argv: Sequence[str] | None = None) -> int:
     p = build_parser()
     args = p.parse_args(argv)
     try:
-        layout = generate(args.rig, Path(args.out), args.host, args.port, args.listen,
-                          Path(args.config_dir) if args.config_dir else None, args.force)
+        layout = generate(
+            args.rig,
+            Path(args.out),
+            args.host,
+            args.port,
+            args.listen,
+            Path(args.config_dir) if args.config_dir else None,
+            args.force,
+        )
     except (RouterError, ValueError) as exc:
         p.error(str(exc))
     except OSError as exc:
@@ -279,8 +352,10 @@ def main(argv: Sequence[str] | None = None) -> int:
     for name in SERVICES:
         print(f"  {name + ':':<11} python -m services.{name} --rig {args.rig} --config {where / (name + '.json5')}")
     print(f"  {'viewer:':<11} {where / 'viewer.json5'} (subscribes to sc/{args.rig}/viz/** only)")
-    print(f"clients connect to {layout.connect}; passwords in {where / 'passwords.txt'} (0600); "
-          f"CA {where / 'tls' / 'ca.crt'} (keep tls/ca.key off the network)")
+    print(
+        f"clients connect to {layout.connect}; passwords in {where / 'passwords.txt'} (0600); "
+        f"CA {where / 'tls' / 'ca.crt'} (keep tls/ca.key off the network)"
+    )
     return 0
 
 

@@ -32,26 +32,46 @@ def add_args(p: argparse.ArgumentParser) -> None:
     g.add_argument("--participant", type=int, required=True, help="participant number, from 1")
     g.add_argument("--study-seed", type=int, default=0, help="the study's seed: assignment, orders, seeds (default 0)")
     g.add_argument("--out", default="study", help="folder of the progress files (default ./study)")
-    g.add_argument("--survey", choices=("terminal", "web", "model"), default="terminal",
-                   help="who answers the surveys: the participant at this terminal, the participant on the "
-                        "viz bridge's https://HOST:8443/survey page (waits, with no timeout, for the answers), "
-                        "or the simulated participant's model (default terminal)")
+    g.add_argument(
+        "--survey",
+        choices=("terminal", "web", "model"),
+        default="terminal",
+        help="who answers the surveys: the participant at this terminal, the participant on the "
+        "viz bridge's https://HOST:8443/survey page (waits, with no timeout, for the answers), "
+        "or the simulated participant's model (default terminal)",
+    )
     g.add_argument("--objects", default="A,B,C,D", help="objects of each round (default A,B,C,D)")
     g.add_argument("--scene", default=str(DEFAULT_SCENE), help="scene file (default: the project's)")
-    g.add_argument("--max-attempt", type=float, default=60.0,
-                   help="seconds of message time one grasp attempt may take before it counts as failed (default 60)")
+    g.add_argument(
+        "--max-attempt",
+        type=float,
+        default=60.0,
+        help="seconds of message time one grasp attempt may take before it counts as failed (default 60)",
+    )
     g.add_argument("--ready-timeout", type=float, default=60.0, help="seconds to wait for the rig (default 60)")
     g = p.add_argument_group("a person's session, paced from the experimenter's console (what rig session runs)")
-    g.add_argument("--console", action="store_true",
-                   help="the viz bridge's /experimenter console paces the session: the tutorial and the practice "
-                        "first, each round on its 'start round'; pause, redo, skip, end session (default: off, "
-                        "the rounds run one after another)")
-    g.add_argument("--practice", type=float, default=120.0,
-                   help="with --console: seconds of practice after the tutorial (default 120; 0: none)")
-    g.add_argument("--confirm-trials", action="store_true", help="with --console: wait for 'start trial' before each trial")
-    g.add_argument("--pad", default="dualshock4",
-                   help="with --console: the participant's pad mapping the tutorial draws ('' for the keyboard; "
-                        "default dualshock4)")
+    g.add_argument(
+        "--console",
+        action="store_true",
+        help="the viz bridge's /experimenter console paces the session: the tutorial and the practice "
+        "first, each round on its 'start round'; pause, redo, skip, end session (default: off, "
+        "the rounds run one after another)",
+    )
+    g.add_argument(
+        "--practice",
+        type=float,
+        default=120.0,
+        help="with --console: seconds of practice after the tutorial (default 120; 0: none)",
+    )
+    g.add_argument(
+        "--confirm-trials", action="store_true", help="with --console: wait for 'start trial' before each trial"
+    )
+    g.add_argument(
+        "--pad",
+        default="dualshock4",
+        help="with --console: the participant's pad mapping the tutorial draws ('' for the keyboard; "
+        "default dualshock4)",
+    )
 
 
 def run(args: argparse.Namespace, opts: SessionOptions, stop: threading.Event) -> None:
@@ -91,8 +111,18 @@ def run(args: argparse.Namespace, opts: SessionOptions, stop: threading.Event) -
             from services.study.experimenter import paced_by_console
 
             experimenter, board = paced_by_console(node, orch, plan, stop, args.pad)
-        session = StudySession(node, orch, plan, Path(args.out), answer, survey=survey, experimenter=experimenter,
-                               board=board, practice_s=args.practice, confirm_trials=args.confirm_trials)
+        session = StudySession(
+            node,
+            orch,
+            plan,
+            Path(args.out),
+            answer,
+            survey=survey,
+            experimenter=experimenter,
+            board=board,
+            practice_s=args.practice,
+            confirm_trials=args.confirm_trials,
+        )
         log.info("%s: condition %s, rounds %s, seed %d", plan.participant, plan.condition, plan.alphas, plan.seed)
         try:
             orch.wait_ready(args.ready_timeout)

@@ -87,8 +87,11 @@ class Experimenter:
                     self._lock.notify_all()
                 else:
                     self.ignored += 1
-                    log.info("experimenter: %s pressed while the session waits for %s: ignored", kind,
-                             self._waiting or "nothing")
+                    log.info(
+                        "experimenter: %s pressed while the session waits for %s: ignored",
+                        kind,
+                        self._waiting or "nothing",
+                    )
                 return
         log.info("experimenter: %s%s", kind, f" ({action.reason})" if action.reason else "")
         if kind in ("pause", "resume"):
@@ -151,13 +154,22 @@ class Experimenter:
         self._worker.join(timeout=5.0)
 
 
-def paced_by_console(node: Node, orchestrator: Orchestrator, plan, stop: threading.Event,
-                     pad: str) -> tuple["Experimenter", "StatusBoard"]:
+def paced_by_console(
+    node: Node, orchestrator: Orchestrator, plan, stop: threading.Event, pad: str
+) -> tuple["Experimenter", "StatusBoard"]:
     """The Experimenter and the StatusBoard of a person's session of ``plan`` (``pad``: the
     mapping the tutorial draws, '' for the keyboard); close both when the session ends."""
     from common.messages import SessionStatus
     from services.study.status import StatusBoard
 
-    board = StatusBoard(node, SessionStatus(participant=plan.participant, condition=plan.condition,
-                                            phase="starting", trials_total=len(plan.trials()), pad=pad))
+    board = StatusBoard(
+        node,
+        SessionStatus(
+            participant=plan.participant,
+            condition=plan.condition,
+            phase="starting",
+            trials_total=len(plan.trials()),
+            pad=pad,
+        ),
+    )
     return Experimenter(node, orchestrator, stop), board

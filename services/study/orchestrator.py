@@ -44,8 +44,19 @@ import msgspec
 
 from common.context import RigFault, StudyContext, fault_key, serve_context
 from common.keys import Topic
-from common.messages import (Belief, Condition, ControlReply, ControlRequest, GraspEvent, ParticipantInfo, RobotState,
-                             Scene, TrialAck, TrialEvent, UserCommand)
+from common.messages import (
+    Belief,
+    Condition,
+    ControlReply,
+    ControlRequest,
+    GraspEvent,
+    ParticipantInfo,
+    RobotState,
+    Scene,
+    TrialAck,
+    TrialEvent,
+    UserCommand,
+)
 from common.measures import MAX_FAILURES, CommandGate, TrialLog, TrialMeasures, distance_to_object
 from common.service import Node, Publisher
 from common.throttle import Throttle
@@ -104,9 +115,17 @@ class Progress:
 class Orchestrator:
     """Drives trials on the rig that ``node`` belongs to."""
 
-    def __init__(self, node: Node, scene: Scene, condition: Condition = "none", max_attempt_s: float = 60.0,
-                 on_progress: Callable[[Progress], object] | None = None, ack_timeout_s: float = 10.0,
-                 recover_timeout_s: float = 60.0, max_faults: int = 5) -> None:
+    def __init__(
+        self,
+        node: Node,
+        scene: Scene,
+        condition: Condition = "none",
+        max_attempt_s: float = 60.0,
+        on_progress: Callable[[Progress], object] | None = None,
+        ack_timeout_s: float = 10.0,
+        recover_timeout_s: float = 60.0,
+        max_faults: int = 5,
+    ) -> None:
         self.node, self.scene, self.condition = node, scene, condition
         self.max_attempt_s = max_attempt_s
         self.ack_timeout_s = ack_timeout_s
@@ -150,11 +169,17 @@ class Orchestrator:
         self.alive = node.watch_alive(self._on_alive)
         # In arrival order across topics, as the recorder takes them: the measures live and from
         # a recording see the same sequence (a grasp event before robot_sim's next state).
-        node.subscribe_ordered({Topic.ROBOT_STATE: self._on_state, Topic.USER_COMMAND: self._on_user,
-                                Topic.BELIEF: self._on_belief, Topic.GRASP_EVENT: self._on_grasp,
-                                Topic.TRIAL_ACK: self._on_ack},
-                                only_from={Topic.USER_COMMAND: "input"},  # the rig's own input only (common.senders)
-                                batch_s=BATCH_S)
+        node.subscribe_ordered(
+            {
+                Topic.ROBOT_STATE: self._on_state,
+                Topic.USER_COMMAND: self._on_user,
+                Topic.BELIEF: self._on_belief,
+                Topic.GRASP_EVENT: self._on_grasp,
+                Topic.TRIAL_ACK: self._on_ack,
+            },
+            only_from={Topic.USER_COMMAND: "input"},  # the rig's own input only (common.senders)
+            batch_s=BATCH_S,
+        )
         node.announce()
 
     # --- message handlers (zenoh threads) ---
@@ -168,11 +193,18 @@ class Orchestrator:
             released = gate.on_state(state)  # every state: the answers to older ones are now decided
             current = state.trial_id == self._trial_id
             if current:
-                if (before is not None and before.trial_id == state.trial_id and before.tick == state.tick
-                        and state.seq > before.seq and self._stalled is None):
+                if (
+                    before is not None
+                    and before.trial_id == state.trial_id
+                    and before.tick == state.tick
+                    and state.seq > before.seq
+                    and self._stalled is None
+                ):
                     # robot_sim asked again: nothing answered tick `tick` within its lockstep timeout
-                    self._stalled = (f"lockstep stalled at tick {state.tick}: no command answered robot_sim's state "
-                                     f"within its lockstep timeout (an input of the loop is missing)")
+                    self._stalled = (
+                        f"lockstep stalled at tick {state.tick}: no command answered robot_sim's state "
+                        f"within its lockstep timeout (an input of the loop is missing)"
+                    )
                     self._changed.notify_all()
                 over = log.attempt_over(state.trial_id)
                 log.on_state(state)
@@ -226,17 +258,29 @@ class Orchestrator:
         if belief is not None:
             goal = belief.inferred_goal or belief.most_likely_goal
             p = belief.goal_probabilities[belief.goal_ids.index(goal)]
-        return Progress(log.object, log.alpha, log.failures + 1, log.attempt_elapsed_s(state.stamp_ns),
-                        belief.inferred_goal if belief else None, p, distance_to_object(self.scene, state, log.object))
+        return Progress(
+            log.object,
+            log.alpha,
+            log.failures + 1,
+            log.attempt_elapsed_s(state.stamp_ns),
+            belief.inferred_goal if belief else None,
+            p,
+            distance_to_object(self.scene, state, log.object),
+        )
 
     def context(self) -> StudyContext:
         """What ``study/context`` answers: the trial in force, the round's alpha, the rig's clock."""
         with self._lock:
             state = self._state
-            return StudyContext(trial=self._announced, alpha=self._alpha, condition=self.condition,
-                                participant=self.participant,
-                                state_seq=state.seq if state else 0, tick=state.tick if state else 0,
-                                state_stamp_ns=state.stamp_ns if state else 0)
+            return StudyContext(
+                trial=self._announced,
+                alpha=self._alpha,
+                condition=self.condition,
+                participant=self.participant,
+                state_seq=state.seq if state else 0,
+                tick=state.tick if state else 0,
+                state_stamp_ns=state.stamp_ns if state else 0,
+            )
 
     # --- control ---
     def wait_ready(self, timeout: float = 30.0) -> None:
@@ -288,8 +332,10 @@ class Orchestrator:
             if not missing:
                 return
             if time.monotonic() >= end:
-                raise RigNotReady(f"trial {event.trial_id}: {', '.join(missing)} never acknowledged its trial_start "
-                                  f"within {self.ack_timeout_s:g} s (a fault of the rig, not a failed grasp)")
+                raise RigNotReady(
+                    f"trial {event.trial_id}: {', '.join(missing)} never acknowledged its trial_start "
+                    f"within {self.ack_timeout_s:g} s (a fault of the rig, not a failed grasp)"
+                )
 
     def _check_alive(self, doing: str, needed: set[str] | None = None) -> None:
         """ServiceLost if a needed service is gone, or went away since the trial started."""
@@ -297,8 +343,9 @@ class Orchestrator:
             if service not in self.alive or service in self._lost:
                 raise ServiceLost(service, doing)
 
-    def run_trial(self, object_id: str, alpha: float, seed: int = 0, round_: int = 0,
-                  stop: threading.Event | None = None) -> TrialMeasures:
+    def run_trial(
+        self, object_id: str, alpha: float, seed: int = 0, round_: int = 0, stop: threading.Event | None = None
+    ) -> TrialMeasures:
         """Run one grasp of ``object_id`` at ``alpha`` to success or to the failure limit; a rig
         fault runs it again from its start (see the module docstring)."""
         stop = stop or threading.Event()
@@ -316,8 +363,9 @@ class Orchestrator:
                     return log.measures()  # stopped while waiting: the caller drops it
                 self._record(fault)
 
-    def _run_once(self, log: TrialLog, object_id: str, alpha: float, round_: int,
-                  stop: threading.Event) -> TrialMeasures:
+    def _run_once(
+        self, log: TrialLog, object_id: str, alpha: float, round_: int, stop: threading.Event
+    ) -> TrialMeasures:
         self._ids = []
         with self._lock:
             self._alpha, self._lost = alpha, set()
@@ -336,7 +384,9 @@ class Orchestrator:
                     if self._request is not None:
                         (kind, reason), self._request = self._request, None
                         if kind == "redo":
-                            raise Redo(f"trial {self._trial_id}: redo by the experimenter: {reason or 'no reason given'}")
+                            raise Redo(
+                                f"trial {self._trial_id}: redo by the experimenter: {reason or 'no reason given'}"
+                            )
                         skipped = reason or "no reason given"
                         break
         with self._lock:  # the trial is over: decide the commands still held by what is known now
@@ -344,13 +394,30 @@ class Orchestrator:
                 for cmd in self._gate.release_all():
                     log.on_counted_user(cmd)
             self._log, self._gate, self._announced = None, None, None
-        self._events.put(TrialEvent(kind="trial_end" if log.done else "skip", trial_id=self._trial_id,
-                                    round=round_, object=object_id, alpha=alpha, condition=self.condition,
-                                    attempt=log.failures, success=log.done))
+        self._events.put(
+            TrialEvent(
+                kind="trial_end" if log.done else "skip",
+                trial_id=self._trial_id,
+                round=round_,
+                object=object_id,
+                alpha=alpha,
+                condition=self.condition,
+                attempt=log.failures,
+                success=log.done,
+            )
+        )
         if skipped:  # after the skip, so a recording's replay has closed the trial's row before it sees the fault
-            fault = RigFault(trial_ids=list(self._ids), round=round_, object=object_id, alpha=alpha,
-                             condition=self.condition, attempt=log.failures, service=EXPERIMENTER,
-                             reason=f"{SKIPPED_BY_EXPERIMENTER}{skipped}"[:500], fault_ns=time.time_ns())
+            fault = RigFault(
+                trial_ids=list(self._ids),
+                round=round_,
+                object=object_id,
+                alpha=alpha,
+                condition=self.condition,
+                attempt=log.failures,
+                service=EXPERIMENTER,
+                reason=f"{SKIPPED_BY_EXPERIMENTER}{skipped}"[:500],
+                fault_ns=time.time_ns(),
+            )
             self._record(fault)
         return log.measures()
 
@@ -362,8 +429,14 @@ class Orchestrator:
             self._check_alive(doing)
         except ServiceLost as exc:
             self.node.log.warning("rig fault %s: %s; waiting for the rig to be back", doing, exc)
-            fault = RigFault(trial_ids=[], alpha=self._alpha, condition=self.condition, service=exc.service,
-                             reason=str(exc)[:500], fault_ns=time.time_ns())
+            fault = RigFault(
+                trial_ids=[],
+                alpha=self._alpha,
+                condition=self.condition,
+                service=exc.service,
+                reason=str(exc)[:500],
+                fault_ns=time.time_ns(),
+            )
             if not self._recover(fault, stop):
                 return False
             self._record(fault)
@@ -381,11 +454,24 @@ class Orchestrator:
         with self._lock:  # the interrupted trial stays the one in force (the context's) until the next
             self._log, self._gate, self._awaiting = None, None, None
         service = getattr(exc, "service", "")
-        self.node.log.warning("rig fault in trial %d (%s, round %d): %s; the trial runs again once the rig is back",
-                              self._trial_id, object_id, round_, exc)
-        return RigFault(trial_ids=list(self._ids), round=round_, object=object_id, alpha=alpha,
-                        condition=self.condition, attempt=log.failures, service=service,
-                        reason=str(exc)[:500], fault_ns=time.time_ns())
+        self.node.log.warning(
+            "rig fault in trial %d (%s, round %d): %s; the trial runs again once the rig is back",
+            self._trial_id,
+            object_id,
+            round_,
+            exc,
+        )
+        return RigFault(
+            trial_ids=list(self._ids),
+            round=round_,
+            object=object_id,
+            alpha=alpha,
+            condition=self.condition,
+            attempt=log.failures,
+            service=service,
+            reason=str(exc)[:500],
+            fault_ns=time.time_ns(),
+        )
 
     def _recover(self, fault: RigFault, stop: threading.Event) -> bool:
         """Wait for every needed service and a new robot state; False when ``stop`` came first."""
@@ -395,13 +481,16 @@ class Orchestrator:
             self.repair()
         while not stop.is_set():
             back = all(s in self.alive for s in self.needed) and (
-                fault.service in ("", EXPERIMENTER) or fault.service in self.alive)
+                fault.service in ("", EXPERIMENTER) or fault.service in self.alive
+            )
             if back and self._states_seen > seen + 1:
                 break
             if time.monotonic() >= end:
                 missing = sorted(s for s in self.needed | {fault.service} - {"", EXPERIMENTER} if s not in self.alive)
-                raise RigNotReady(f"the rig did not come back within {self.recover_timeout_s:g} s after "
-                                  f"{fault.reason} (missing: {', '.join(missing) or 'robot states'})")
+                raise RigNotReady(
+                    f"the rig did not come back within {self.recover_timeout_s:g} s after "
+                    f"{fault.reason} (missing: {', '.join(missing) or 'robot states'})"
+                )
             time.sleep(0.05)
         else:
             return False
@@ -439,9 +528,18 @@ class Orchestrator:
             self._gate.start(self._trial_id)
             self._log, self._belief, self._stalled = log, None, None
             self._ids.append(self._trial_id)
-        self.announce(TrialEvent(kind="trial_start", trial_id=self._trial_id, round=round_, object=object_id,
-                                 alpha=alpha, condition=self.condition, attempt=log.failures,
-                                 seed=log.seed))
+        self.announce(
+            TrialEvent(
+                kind="trial_start",
+                trial_id=self._trial_id,
+                round=round_,
+                object=object_id,
+                alpha=alpha,
+                condition=self.condition,
+                attempt=log.failures,
+                seed=log.seed,
+            )
+        )
         self._control(Topic.SIM_CONTROL, ControlRequest(command="reset", trial_id=self._trial_id))
         return self._trial_id
 
@@ -474,13 +572,26 @@ class Orchestrator:
                 (log.pauses.pause if paused else log.pauses.resume)(stamp)
         if not paused and alpha is not None:
             self._control(Topic.ARBITER_CONTROL, ControlRequest(command="set_alpha", alpha=alpha))
-        self._events.put(TrialEvent(kind="pause" if paused else "resume", trial_id=trial.trial_id if trial else 0,
-                                    round=trial.round if trial else 0, object=trial.object if trial else None,
-                                    alpha=alpha, condition=self.condition, stamp_ns=stamp))
+        self._events.put(
+            TrialEvent(
+                kind="pause" if paused else "resume",
+                trial_id=trial.trial_id if trial else 0,
+                round=trial.round if trial else 0,
+                object=trial.object if trial else None,
+                alpha=alpha,
+                condition=self.condition,
+                stamp_ns=stamp,
+            )
+        )
         return stamp
 
-    def run_practice(self, duration_s: float, stop: threading.Event, ended: threading.Event,
-                     on_tick: Callable[[float], object] | None = None) -> float:
+    def run_practice(
+        self,
+        duration_s: float,
+        stop: threading.Event,
+        ended: threading.Event,
+        on_tick: Callable[[float], object] | None = None,
+    ) -> float:
         """The practice period: teleoperation (alpha 0), the objects in place (robot_sim reset into
         a trial id of its own), no instruction letter (no trial_start), between TrialEvents
         ``practice_start`` and ``practice_end``; never a trial of the tables. Runs ``duration_s`` of

@@ -25,9 +25,15 @@ log = logging.getLogger("sc.study")
 
 
 def plan_record(plan: ParticipantPlan) -> dict:
-    return {"kind": "plan", "participant": plan.participant, "index": plan.index, "condition": plan.condition,
-            "seed": plan.seed, "study_seed": plan.study_seed,
-            "rounds": [{"alpha": r.alpha, "objects": list(r.objects)} for r in plan.rounds]}
+    return {
+        "kind": "plan",
+        "participant": plan.participant,
+        "index": plan.index,
+        "condition": plan.condition,
+        "seed": plan.seed,
+        "study_seed": plan.study_seed,
+        "rounds": [{"alpha": r.alpha, "objects": list(r.objects)} for r in plan.rounds],
+    }
 
 
 @dataclass
@@ -61,9 +67,11 @@ class Progress:
             kind = record.get("kind")
             if n == 1:
                 if record != expected:
-                    raise ValueError(f"{path}: holds the plan of another study or participant "
-                                     f"({record.get('participant')}, study seed {record.get('study_seed')}); "
-                                     "use another --out or the same --study-seed")
+                    raise ValueError(
+                        f"{path}: holds the plan of another study or participant "
+                        f"({record.get('participant')}, study seed {record.get('study_seed')}); "
+                        "use another --out or the same --study-seed"
+                    )
             elif kind == "trial":
                 progress.trials[(record["round"], record["object"])] = record["measures"]
             elif kind == "survey":

@@ -21,8 +21,16 @@ from dataclasses import dataclass
 
 from common.messages import Condition
 
-__all__ = ["CONDITIONS", "STUDY_ALPHAS", "ASSISTED", "TRIAL_IDS_PER_PARTICIPANT", "Round", "ParticipantPlan",
-           "plan_participant", "plan_study"]
+__all__ = [
+    "CONDITIONS",
+    "STUDY_ALPHAS",
+    "ASSISTED",
+    "TRIAL_IDS_PER_PARTICIPANT",
+    "Round",
+    "ParticipantPlan",
+    "plan_participant",
+    "plan_study",
+]
 
 CONDITIONS: tuple[Condition, ...] = ("none", "goal", "goal+trajectory")
 #: The paper's controllers: alpha 0 (pure teleoperation, always first) and three levels of assistance.
@@ -88,8 +96,9 @@ def _order(study_seed: int, index: int, condition: str) -> tuple[float, ...]:
     return orders[k % len(orders)]
 
 
-def plan_participant(study_seed: int, index: int, objects: tuple[str, ...] = ("A", "B", "C", "D"),
-                     participant: str | None = None) -> ParticipantPlan:
+def plan_participant(
+    study_seed: int, index: int, objects: tuple[str, ...] = ("A", "B", "C", "D"), participant: str | None = None
+) -> ParticipantPlan:
     """The plan of the ``index``-th participant (0-based) of the study with ``study_seed``."""
     if index < 0:
         raise ValueError(f"participant index: {index} is negative")
@@ -107,6 +116,8 @@ def plan_participant(study_seed: int, index: int, objects: tuple[str, ...] = ("A
     return ParticipantPlan(participant or participant_id(index), index, condition, seed, study_seed, tuple(rounds))
 
 
-def plan_study(study_seed: int, participants: int, objects: tuple[str, ...] = ("A", "B", "C", "D")) -> list[ParticipantPlan]:
+def plan_study(
+    study_seed: int, participants: int, objects: tuple[str, ...] = ("A", "B", "C", "D")
+) -> list[ParticipantPlan]:
     """Plans of participants 0 .. participants-1."""
     return [plan_participant(study_seed, i, objects) for i in range(participants)]

@@ -52,10 +52,20 @@ class RoundSurvey(Protocol):
 class StudySession:
     """Runs ``plan`` on the rig of ``orchestrator``; progress kept in ``out_dir``."""
 
-    def __init__(self, node: Node, orchestrator: Orchestrator, plan: ParticipantPlan, out_dir: Path,
-                 answer: Answerer | None = None, on_trial: Callable[[dict], None] | None = None,
-                 survey: RoundSurvey | None = None, experimenter: Experimenter | None = None,
-                 board: StatusBoard | None = None, practice_s: float = 0.0, confirm_trials: bool = False) -> None:
+    def __init__(
+        self,
+        node: Node,
+        orchestrator: Orchestrator,
+        plan: ParticipantPlan,
+        out_dir: Path,
+        answer: Answerer | None = None,
+        on_trial: Callable[[dict], None] | None = None,
+        survey: RoundSurvey | None = None,
+        experimenter: Experimenter | None = None,
+        board: StatusBoard | None = None,
+        practice_s: float = 0.0,
+        confirm_trials: bool = False,
+    ) -> None:
         if answer is not None and survey is not None:
             raise ValueError("survey: give either answer or survey, not both")
         self.node, self.orch, self.plan = node, orchestrator, plan
@@ -79,16 +89,29 @@ class StudySession:
         orchestrator.participant = self.info()
         orchestrator.on_fault = self._on_fault
         if board is not None:
-            orchestrator.on_progress = lambda pr: board.update(publish=False, attempt=pr.attempt,
-                                                               elapsed_s=round(pr.sim_time_s, 2))
+            orchestrator.on_progress = lambda pr: board.update(
+                publish=False, attempt=pr.attempt, elapsed_s=round(pr.sim_time_s, 2)
+            )
 
     def _on_fault(self, fault: RigFault) -> None:
         """A trial (or the time between two) the rig interrupted: in the progress file too."""
         again = fault.trial_ids and not fault.reason.startswith(SKIPPED_BY_EXPERIMENTER)
-        log.warning("%s: rig fault (%s); %s", self.plan.participant, fault.reason,
-                    "the trial runs again from its start" if again else "the session goes on")
-        self.progress.add_fault({"round": fault.round, "object": fault.object, "trial_ids": fault.trial_ids,
-                                 "attempt": fault.attempt, "service": fault.service, "reason": fault.reason})
+        log.warning(
+            "%s: rig fault (%s); %s",
+            self.plan.participant,
+            fault.reason,
+            "the trial runs again from its start" if again else "the session goes on",
+        )
+        self.progress.add_fault(
+            {
+                "round": fault.round,
+                "object": fault.object,
+                "trial_ids": fault.trial_ids,
+                "attempt": fault.attempt,
+                "service": fault.service,
+                "reason": fault.reason,
+            }
+        )
 
     def _answer_round(self, rnd, trials: list[dict], _stop: threading.Event) -> dict[str, int] | None:
         if self.answer is not None:
@@ -99,8 +122,14 @@ class StudySession:
 
     def info(self) -> ParticipantInfo:
         p = self.plan
-        return ParticipantInfo(participant=p.participant, condition=p.condition, alphas=p.alphas,
-                               seed=p.seed, study_seed=p.study_seed, simulated=self.simulated)
+        return ParticipantInfo(
+            participant=p.participant,
+            condition=p.condition,
+            alphas=p.alphas,
+            seed=p.seed,
+            study_seed=p.study_seed,
+            simulated=self.simulated,
+        )
 
     def _show(self, **fields) -> None:
         if fields.get("phase", "paused") != "paused":
@@ -128,8 +157,11 @@ class StudySession:
         self._show(phase="practice", practice_left_s=self.practice_s)
         board = self.board
         practised = self.orch.run_practice(
-            self.practice_s, stop, self.experimenter.practice_ended,
-            on_tick=(lambda left: board.update(publish=False, practice_left_s=round(left, 1))) if board else None)
+            self.practice_s,
+            stop,
+            self.experimenter.practice_ended,
+            on_tick=(lambda left: board.update(publish=False, practice_left_s=round(left, 1))) if board else None,
+        )
         if stop.is_set():
             return False  # practice again on resume
         self.progress.add_practice(practised)
@@ -179,9 +211,17 @@ class StudySession:
                 if answers is None or not self.orch.ensure_whole(stop, "before the survey's answers"):
                     return False  # stopped before the survey was answered: it is asked again on resume
                 for item, response in answers.items():
-                    self._surveys.put(SurveyResponse(participant=p.participant, condition=p.condition,
-                                                     alpha=rnd.alpha, round=rnd.index, item=item,
-                                                     response=response, simulated=self.simulated))
+                    self._surveys.put(
+                        SurveyResponse(
+                            participant=p.participant,
+                            condition=p.condition,
+                            alpha=rnd.alpha,
+                            round=rnd.index,
+                            item=item,
+                            response=response,
+                            simulated=self.simulated,
+                        )
+                    )
                 self.progress.add_survey(rnd.index, answers)
         self._show(phase="done", object="", attempt=0, elapsed_s=0.0)
         return True

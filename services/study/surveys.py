@@ -16,8 +16,15 @@ from __future__ import annotations
 
 from typing import Callable, Mapping, TextIO
 
-__all__ = ["SUS_ITEMS", "PREDICTABILITY_ITEMS", "SCALE_LABELS", "items_for", "sus_score", "predictability",
-           "ask_terminal"]
+__all__ = [
+    "SUS_ITEMS",
+    "PREDICTABILITY_ITEMS",
+    "SCALE_LABELS",
+    "items_for",
+    "sus_score",
+    "predictability",
+    "ask_terminal",
+]
 
 SUS_ITEMS: tuple[tuple[str, str], ...] = (
     ("sus1", "I think that I would like to use this system frequently."),

@@ -52,8 +52,8 @@ class WebSurvey:
             raise ValueError(f"repeat_s: {repeat_s} must be positive")
         self.plan = plan
         self.repeat_s = repeat_s
-        self.requests_sent = 0   # announcements published, repeats included
-        self.ignored = 0         # SurveyAnswers of this runner's request that did not match it
+        self.requests_sent = 0  # announcements published, repeats included
+        self.ignored = 0  # SurveyAnswers of this runner's request that did not match it
         self.current: SurveyRequest | None = None
         self._answers: dict[str, int] | None = None
         self._cond = threading.Condition()
@@ -64,18 +64,29 @@ class WebSurvey:
     def request(self, rnd: Round) -> SurveyRequest:
         """A new request for ``rnd``'s surveys (a new request id, stamped once)."""
         p = self.plan
-        return SurveyRequest(request_id=f"{p.participant}-r{rnd.index}-{secrets.token_hex(4)}",
-                             participant=p.participant, condition=p.condition,
-                             alpha=rnd.alpha, round=rnd.index,
-                             items=[SurveyItem(id=item, text=text) for item, text in items_for(rnd.alpha)],
-                             scale=SCALE_LABELS, stamp_ns=time.time_ns())
+        return SurveyRequest(
+            request_id=f"{p.participant}-r{rnd.index}-{secrets.token_hex(4)}",
+            participant=p.participant,
+            condition=p.condition,
+            alpha=rnd.alpha,
+            round=rnd.index,
+            items=[SurveyItem(id=item, text=text) for item, text in items_for(rnd.alpha)],
+            scale=SCALE_LABELS,
+            stamp_ns=time.time_ns(),
+        )
 
     def __call__(self, rnd: Round, trials: list[dict], stop: threading.Event) -> dict[str, int] | None:
         req = self.request(rnd)
         with self._cond:
             self.current, self._answers = req, None
-        log.info("%s round %d (alpha %g): survey asked on the viz bridge's /survey page (request %s); "
-                 "waiting for the answers", req.participant, req.round, req.alpha, req.request_id)
+        log.info(
+            "%s round %d (alpha %g): survey asked on the viz bridge's /survey page (request %s); "
+            "waiting for the answers",
+            req.participant,
+            req.round,
+            req.alpha,
+            req.request_id,
+        )
         started = time.monotonic()
         warned = False
         try:
@@ -88,13 +99,17 @@ class WebSurvey:
                     while self._answers is None and not stop.is_set() and time.monotonic() < next_put:
                         self._cond.wait(min(0.1, max(0.0, next_put - time.monotonic())))
                     if self._answers is not None:
-                        log.info("%s round %d: survey answered (request %s)", req.participant, req.round,
-                                 req.request_id)
+                        log.info(
+                            "%s round %d: survey answered (request %s)", req.participant, req.round, req.request_id
+                        )
                         return dict(self._answers)
                 if not warned and time.monotonic() - started >= NO_BRIDGE_WARNING_S and not self._pub.wait_matched(0.0):
                     warned = True
-                    log.warning("no viz bridge subscribes to %s: start one on this rig (python -m services.viz_bridge) "
-                                "and open its https://HOST:8443/survey page; still waiting", self._pub.key)
+                    log.warning(
+                        "no viz bridge subscribes to %s: start one on this rig (python -m services.viz_bridge) "
+                        "and open its https://HOST:8443/survey page; still waiting",
+                        self._pub.key,
+                    )
             return None
         finally:
             with self._cond:
@@ -116,8 +131,9 @@ class WebSurvey:
             if problem is not None:
                 self.ignored += 1
                 if self._warn.ready():
-                    log.warning("answers to survey request %s ignored: %s (%d so far)", req.request_id, problem,
-                                self.ignored)
+                    log.warning(
+                        "answers to survey request %s ignored: %s (%d so far)", req.request_id, problem, self.ignored
+                    )
                 return
             self._answers = {item: msg.answers[item] for item in wanted}  # in the order asked
             self._cond.notify_all()

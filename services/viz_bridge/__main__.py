@@ -38,27 +38,54 @@ def add_args(p: argparse.ArgumentParser) -> None:
 
     d = VizConfig()
     g = p.add_argument_group("viz bridge")
-    g.add_argument("--condition", choices=CONDITIONS, default=d.condition,
-                   help=f"visualization condition until a trial says otherwise (default {d.condition})")
-    g.add_argument("--scene", metavar="FILE", help="scene TOML (default: ask the rig, else the project's default scene)")
-    g.add_argument("--keyframe-hz", type=float, default=d.keyframe_hz,
-                   help=f"full hologram keyframes per second, for late joiners (default {d.keyframe_hz:g})")
-    g.add_argument("--lockstep", action="store_true",
-                   help="lockstep rig: publish the changes of every plan (empty when nothing changed) marked with "
-                        "the state it answers, for the simulated operator to wait on; no wall-clock plan timeout")
-    g.add_argument("--host", default="127.0.0.1",
-                   help="address the viewers' servers listen on; 0.0.0.0 (or the machine's LAN address) for a "
-                        "headset (default 127.0.0.1)")
-    g.add_argument("--foxglove-port", type=int, default=8765,
-                   help="Foxglove WebSocket port; 0 picks a free one, -1 turns it off (default 8765)")
-    g.add_argument("--https-port", type=int, default=8443,
-                   help="HTTPS port of the headset and browser client; 0 picks a free one, -1 turns it off "
-                        "(default 8443)")
+    g.add_argument(
+        "--condition",
+        choices=CONDITIONS,
+        default=d.condition,
+        help=f"visualization condition until a trial says otherwise (default {d.condition})",
+    )
+    g.add_argument(
+        "--scene", metavar="FILE", help="scene TOML (default: ask the rig, else the project's default scene)"
+    )
+    g.add_argument(
+        "--keyframe-hz",
+        type=float,
+        default=d.keyframe_hz,
+        help=f"full hologram keyframes per second, for late joiners (default {d.keyframe_hz:g})",
+    )
+    g.add_argument(
+        "--lockstep",
+        action="store_true",
+        help="lockstep rig: publish the changes of every plan (empty when nothing changed) marked with "
+        "the state it answers, for the simulated operator to wait on; no wall-clock plan timeout",
+    )
+    g.add_argument(
+        "--host",
+        default="127.0.0.1",
+        help="address the viewers' servers listen on; 0.0.0.0 (or the machine's LAN address) for a "
+        "headset (default 127.0.0.1)",
+    )
+    g.add_argument(
+        "--foxglove-port",
+        type=int,
+        default=8765,
+        help="Foxglove WebSocket port; 0 picks a free one, -1 turns it off (default 8765)",
+    )
+    g.add_argument(
+        "--https-port",
+        type=int,
+        default=8443,
+        help="HTTPS port of the headset and browser client; 0 picks a free one, -1 turns it off (default 8443)",
+    )
     g.add_argument("--cert", metavar="PEM", help="server certificate (default: made by the bridge's own local CA)")
     g.add_argument("--key", metavar="PEM", help="private key of --cert")
-    g.add_argument("--state-dir", metavar="DIR", default=str(DEFAULT_STATE_DIR),
-                   help="where the local CA, the server certificate and the headset registration are kept "
-                        "(default ~/.local/state/sc-rig/viz_bridge)")
+    g.add_argument(
+        "--state-dir",
+        metavar="DIR",
+        default=str(DEFAULT_STATE_DIR),
+        help="where the local CA, the server certificate and the headset registration are kept "
+        "(default ~/.local/state/sc-rig/viz_bridge)",
+    )
 
 
 @contextmanager
@@ -67,8 +94,10 @@ def _listening(flag: str, host: str, port: int) -> Iterator[None]:
     try:
         yield
     except OSError as exc:
-        raise ValueError(f"{flag}: cannot listen on {host}:{port} ({exc.strerror or exc}); "
-                         "allowed: a free port, 0 for any free one, -1 to turn this viewer off") from exc
+        raise ValueError(
+            f"{flag}: cannot listen on {host}:{port} ({exc.strerror or exc}); "
+            "allowed: a free port, 0 for any free one, -1 to turn this viewer off"
+        ) from exc
 
 
 def run(args: argparse.Namespace, opts: SessionOptions, stop: threading.Event) -> None:
@@ -99,15 +128,26 @@ def run(args: argparse.Namespace, opts: SessionOptions, stop: threading.Event) -
 
                 pads = node.publisher(Topic.PAD_STATE)  # the participant's pad, for input --source browser
                 with _listening("https-port", args.host, args.https_port):
-                    web = WebView(args.host, args.https_port, state_dir, lambda pose: holder["viz"].set_anchor(pose),
-                                  cert=Path(args.cert) if args.cert else None,
-                                  key=Path(args.key) if args.key else None, on_pad=pads.put)
+                    web = WebView(
+                        args.host,
+                        args.https_port,
+                        state_dir,
+                        lambda pose: holder["viz"].set_anchor(pose),
+                        cert=Path(args.cert) if args.cert else None,
+                        key=Path(args.key) if args.key else None,
+                        on_pad=pads.put,
+                    )
                     viewers.append(web)
-            viz = holder["viz"] = VizNode(node, IntentHolograms(scene, config), viewers,
-                                          anchor_file=state_dir / "anchor.json",
-                                          survey=web.survey if web is not None else None, lockstep=args.lockstep,
-                                          session=web.session if web is not None else None,
-                                          console=web.console if web is not None else None)
+            viz = holder["viz"] = VizNode(
+                node,
+                IntentHolograms(scene, config),
+                viewers,
+                anchor_file=state_dir / "anchor.json",
+                survey=web.survey if web is not None else None,
+                lockstep=args.lockstep,
+                session=web.session if web is not None else None,
+                console=web.console if web is not None else None,
+            )
         except BaseException:  # e.g. a port in use: release whatever viewer did start
             for viewer in viewers:
                 viewer.close()

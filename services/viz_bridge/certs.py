@@ -37,7 +37,15 @@ from cryptography.hazmat.primitives import hashes, serialization
 from cryptography.hazmat.primitives.asymmetric import padding, rsa
 from cryptography.x509.oid import ExtendedKeyUsageOID, NameOID
 
-__all__ = ["Credentials", "credentials", "local_addresses", "server_names", "ssl_server_context", "spki_sha256", "TLS_DIR"]
+__all__ = [
+    "Credentials",
+    "credentials",
+    "local_addresses",
+    "server_names",
+    "ssl_server_context",
+    "spki_sha256",
+    "TLS_DIR",
+]
 
 log = logging.getLogger("sc.viz_bridge.certs")
 
@@ -120,8 +128,9 @@ def server_names(host: str | None = None, extra: Iterable[str] = ()) -> list[Nam
 
 
 def _san(names: Iterable[Name]) -> x509.SubjectAlternativeName:
-    return x509.SubjectAlternativeName([x509.IPAddress(n) if not isinstance(n, str) else x509.DNSName(n)
-                                        for n in names])
+    return x509.SubjectAlternativeName(
+        [x509.IPAddress(n) if not isinstance(n, str) else x509.DNSName(n) for n in names]
+    )
 
 
 def _covered(cert: x509.Certificate) -> set[Name | ipaddress.IPv4Network | ipaddress.IPv6Network]:
@@ -146,8 +155,9 @@ def _new_key() -> rsa.RSAPrivateKey:
 
 
 def _key_pem(key: rsa.RSAPrivateKey) -> bytes:
-    return key.private_bytes(serialization.Encoding.PEM, serialization.PrivateFormat.PKCS8,
-                             serialization.NoEncryption())
+    return key.private_bytes(
+        serialization.Encoding.PEM, serialization.PrivateFormat.PKCS8, serialization.NoEncryption()
+    )
 
 
 def _now() -> dt.datetime:
@@ -156,19 +166,40 @@ def _now() -> dt.datetime:
 
 def _make_ca(tls: Path) -> tuple[x509.Certificate, rsa.RSAPrivateKey]:
     key = _new_key()
-    name = x509.Name([x509.NameAttribute(NameOID.ORGANIZATION_NAME, "shared-control-rig"),
-                      x509.NameAttribute(NameOID.COMMON_NAME, f"Shared-control rig local CA ({socket.gethostname()})")])
+    name = x509.Name(
+        [
+            x509.NameAttribute(NameOID.ORGANIZATION_NAME, "shared-control-rig"),
+            x509.NameAttribute(NameOID.COMMON_NAME, f"Shared-control rig local CA ({socket.gethostname()})"),
+        ]
+    )
     now = _now()
     ski = x509.SubjectKeyIdentifier.from_public_key(key.public_key())
-    cert = (x509.CertificateBuilder().subject_name(name).issuer_name(name).public_key(key.public_key())
-            .serial_number(x509.random_serial_number())
-            .not_valid_before(now - dt.timedelta(minutes=5)).not_valid_after(now + dt.timedelta(days=CA_DAYS))
-            .add_extension(x509.BasicConstraints(ca=True, path_length=0), critical=True)
-            .add_extension(x509.KeyUsage(digital_signature=False, content_commitment=False, key_encipherment=False,
-                                         data_encipherment=False, key_agreement=False, key_cert_sign=True,
-                                         crl_sign=True, encipher_only=False, decipher_only=False), critical=True)
-            .add_extension(ski, critical=False)
-            .sign(key, hashes.SHA256()))
+    cert = (
+        x509.CertificateBuilder()
+        .subject_name(name)
+        .issuer_name(name)
+        .public_key(key.public_key())
+        .serial_number(x509.random_serial_number())
+        .not_valid_before(now - dt.timedelta(minutes=5))
+        .not_valid_after(now + dt.timedelta(days=CA_DAYS))
+        .add_extension(x509.BasicConstraints(ca=True, path_length=0), critical=True)
+        .add_extension(
+            x509.KeyUsage(
+                digital_signature=False,
+                content_commitment=False,
+                key_encipherment=False,
+                data_encipherment=False,
+                key_agreement=False,
+                key_cert_sign=True,
+                crl_sign=True,
+                encipher_only=False,
+                decipher_only=False,
+            ),
+            critical=True,
+        )
+        .add_extension(ski, critical=False)
+        .sign(key, hashes.SHA256())
+    )
     _write(tls / "ca.key", _key_pem(key), secret=True)
     _write(tls / "ca.crt", cert.public_bytes(serialization.Encoding.PEM))
     log.warning("made a new local certificate authority %s: install it on the headset (README)", tls / "ca.crt")
@@ -185,8 +216,11 @@ def _load_ca(tls: Path) -> tuple[x509.Certificate, rsa.RSAPrivateKey] | None:
         log.warning("local CA in %s unreadable (%s): making a new one", tls, exc)
         return None
     public = cert.public_key()
-    if (not isinstance(key, rsa.RSAPrivateKey) or not isinstance(public, rsa.RSAPublicKey)
-            or key.public_key().public_numbers() != public.public_numbers()):
+    if (
+        not isinstance(key, rsa.RSAPrivateKey)
+        or not isinstance(public, rsa.RSAPublicKey)
+        or key.public_key().public_numbers() != public.public_numbers()
+    ):
         log.warning("local CA in %s: key and certificate do not match: making a new one", tls)
         return None
     if cert.not_valid_after_utc - _now() < RENEW_BEFORE:
@@ -204,8 +238,11 @@ def _server_ok(tls: Path, ca: x509.Certificate, names: list[Name]) -> bool:
     except (OSError, ValueError, TypeError):
         return False
     public = cert.public_key()
-    if (not isinstance(key, rsa.RSAPrivateKey) or not isinstance(public, rsa.RSAPublicKey)
-            or key.public_key().public_numbers() != public.public_numbers()):
+    if (
+        not isinstance(key, rsa.RSAPrivateKey)
+        or not isinstance(public, rsa.RSAPublicKey)
+        or key.public_key().public_numbers() != public.public_numbers()
+    ):
         return False
     if cert.issuer != ca.subject:
         return False
@@ -213,15 +250,16 @@ def _server_ok(tls: Path, ca: x509.Certificate, names: list[Name]) -> bool:
     if not isinstance(ca_key, rsa.RSAPublicKey):
         return False
     try:
-        ca_key.verify(cert.signature, cert.tbs_certificate_bytes, padding.PKCS1v15(),
-                               cert.signature_hash_algorithm)  # type: ignore[arg-type]
+        ca_key.verify(cert.signature, cert.tbs_certificate_bytes, padding.PKCS1v15(), cert.signature_hash_algorithm)  # type: ignore[arg-type]
     except InvalidSignature:
         return False
     if cert.not_valid_after_utc - _now() < RENEW_BEFORE:
         return False
     missing = set(names) - _covered(cert)
     if missing:
-        log.info("server certificate does not cover %s: making a new one", ", ".join(map(str, sorted(missing, key=str))))
+        log.info(
+            "server certificate does not cover %s: making a new one", ", ".join(map(str, sorted(missing, key=str)))
+        )
         return False
     return True
 
@@ -230,27 +268,54 @@ def _make_server(tls: Path, ca: x509.Certificate, ca_key: rsa.RSAPrivateKey, nam
     key = _new_key()
     now = _now()
     first = next((n for n in names if isinstance(n, str) and n != "localhost"), "localhost")
-    cert = (x509.CertificateBuilder()
-            .subject_name(x509.Name([x509.NameAttribute(NameOID.ORGANIZATION_NAME, "shared-control-rig"),
-                                     x509.NameAttribute(NameOID.COMMON_NAME, str(first))]))
-            .issuer_name(ca.subject).public_key(key.public_key()).serial_number(x509.random_serial_number())
-            .not_valid_before(now - dt.timedelta(minutes=5)).not_valid_after(now + dt.timedelta(days=SERVER_DAYS))
-            .add_extension(x509.BasicConstraints(ca=False, path_length=None), critical=True)
-            .add_extension(x509.KeyUsage(digital_signature=True, content_commitment=False, key_encipherment=True,
-                                         data_encipherment=False, key_agreement=False, key_cert_sign=False,
-                                         crl_sign=False, encipher_only=False, decipher_only=False), critical=True)
-            .add_extension(x509.ExtendedKeyUsage([ExtendedKeyUsageOID.SERVER_AUTH]), critical=False)
-            .add_extension(_san(names), critical=False)
-            .add_extension(x509.SubjectKeyIdentifier.from_public_key(key.public_key()), critical=False)
-            .add_extension(x509.AuthorityKeyIdentifier.from_issuer_public_key(ca_key.public_key()), critical=False)
-            .sign(ca_key, hashes.SHA256()))
+    cert = (
+        x509.CertificateBuilder()
+        .subject_name(
+            x509.Name(
+                [
+                    x509.NameAttribute(NameOID.ORGANIZATION_NAME, "shared-control-rig"),
+                    x509.NameAttribute(NameOID.COMMON_NAME, str(first)),
+                ]
+            )
+        )
+        .issuer_name(ca.subject)
+        .public_key(key.public_key())
+        .serial_number(x509.random_serial_number())
+        .not_valid_before(now - dt.timedelta(minutes=5))
+        .not_valid_after(now + dt.timedelta(days=SERVER_DAYS))
+        .add_extension(x509.BasicConstraints(ca=False, path_length=None), critical=True)
+        .add_extension(
+            x509.KeyUsage(
+                digital_signature=True,
+                content_commitment=False,
+                key_encipherment=True,
+                data_encipherment=False,
+                key_agreement=False,
+                key_cert_sign=False,
+                crl_sign=False,
+                encipher_only=False,
+                decipher_only=False,
+            ),
+            critical=True,
+        )
+        .add_extension(x509.ExtendedKeyUsage([ExtendedKeyUsageOID.SERVER_AUTH]), critical=False)
+        .add_extension(_san(names), critical=False)
+        .add_extension(x509.SubjectKeyIdentifier.from_public_key(key.public_key()), critical=False)
+        .add_extension(x509.AuthorityKeyIdentifier.from_issuer_public_key(ca_key.public_key()), critical=False)
+        .sign(ca_key, hashes.SHA256())
+    )
     _write(tls / "server.key", _key_pem(key), secret=True)
     _write(tls / "server.crt", cert.public_bytes(serialization.Encoding.PEM))
     log.info("made server certificate %s for %s", tls / "server.crt", ", ".join(map(str, names)))
 
 
-def credentials(state_dir: Path, host: str | None = None, cert: Path | None = None, key: Path | None = None,
-                extra_names: Iterable[str] = ()) -> Credentials:
+def credentials(
+    state_dir: Path,
+    host: str | None = None,
+    cert: Path | None = None,
+    key: Path | None = None,
+    extra_names: Iterable[str] = (),
+) -> Credentials:
     """The server's TLS files: ``cert``/``key`` when given (both or neither; checked to load),
     else the local authority's in ``state_dir/tls`` (made or renewed as the module says)."""
     if (cert is None) != (key is None):
@@ -262,7 +327,9 @@ def credentials(state_dir: Path, host: str | None = None, cert: Path | None = No
         try:
             ssl.create_default_context(ssl.Purpose.CLIENT_AUTH).load_cert_chain(str(cert), str(key))
         except (ssl.SSLError, OSError) as exc:
-            raise ValueError(f"--cert/--key: {cert} and {key} do not load as a certificate and its key ({exc})") from exc
+            raise ValueError(
+                f"--cert/--key: {cert} and {key} do not load as a certificate and its key ({exc})"
+            ) from exc
         return Credentials(Path(cert), Path(key), None)
     tls = Path(state_dir) / TLS_DIR
     tls.mkdir(parents=True, exist_ok=True)

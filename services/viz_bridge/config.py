@@ -59,5 +59,7 @@ class VizConfig:
             for channel, value in zip("rgba", rgba):
                 check_range(f"{name}.{channel}", value, 0.0, 1.0)
             if max(rgba[:3]) < 0.5:  # dark: invisible on an additive display
-                raise ValueError(f"{name}: {rgba!r} is dark; an additive display shows it as transparent "
-                                 "(allowed: brightest channel >= 0.5)")
+                raise ValueError(
+                    f"{name}: {rgba!r} is dark; an additive display shows it as transparent "
+                    "(allowed: brightest channel >= 0.5)"
+                )

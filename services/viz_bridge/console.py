@@ -62,10 +62,18 @@ def enabled(status: SessionStatus | None) -> dict[str, bool]:
         return {a: a == "reregister_headset" for a in ACTIONS}
     phase, waiting = status.phase, status.waiting_for
     running = phase in ("trial", "paused")
-    return {"start_practice": waiting == "start_practice", "end_practice": phase == "practice",
-            "start_round": waiting == "start_round", "start_trial": waiting == "start_trial",
-            "pause": phase in ("trial", "practice"), "resume": phase == "paused", "redo_trial": running,
-            "skip_object": running, "reregister_headset": True, "end_session": phase != "done"}
+    return {
+        "start_practice": waiting == "start_practice",
+        "end_practice": phase == "practice",
+        "start_round": waiting == "start_round",
+        "start_trial": waiting == "start_trial",
+        "pause": phase in ("trial", "practice"),
+        "resume": phase == "paused",
+        "redo_trial": running,
+        "skip_object": running,
+        "reregister_headset": True,
+        "end_session": phase != "done",
+    }
 
 
 def _session_view(status: SessionStatus | None, age_s: float | None) -> dict | None:
@@ -86,8 +94,8 @@ class Console:
         self.session = session
         self.expect = expect
         self.publish: Callable[[ExperimenterAction], Any] | None = None  # set by wire
-        self.publisher: Publisher | None = None                          # (its publisher: tests wait on it)
-        self.request_registration: Callable[[], int] | None = None     # set by the web view (its loop)
+        self.publisher: Publisher | None = None  # (its publisher: tests wait on it)
+        self.request_registration: Callable[[], int] | None = None  # set by the web view (its loop)
         self.board: health_table.StatsBoard | None = None
         self.alive: AliveSet | None = None
         self.rejected_messages = 0
@@ -124,10 +132,15 @@ class Console:
         alive = self.alive.snapshot() if self.alive is not None else frozenset()
         with self._lock:
             faults = list(self._faults)
-        return {"type": "console", "connected": self.publish is not None, "session": _session_view(status, age),
-                "enabled": enabled(status),
-                "health": {"header": health_table.HEADER, "rows": health_table.rows(latest, alive, self.expect)},
-                "faults": faults, "rejected_messages": self.rejected_messages}
+        return {
+            "type": "console",
+            "connected": self.publish is not None,
+            "session": _session_view(status, age),
+            "enabled": enabled(status),
+            "health": {"header": health_table.HEADER, "rows": health_table.rows(latest, alive, self.expect)},
+            "faults": faults,
+            "rejected_messages": self.rejected_messages,
+        }
 
     def take(self, text: str | bytes) -> ExperimenterAction:
         """The ExperimenterAction a page message asks for; Refused (counted) when it is none."""
@@ -185,5 +198,3 @@ def wire(node: Node, console: Console) -> None:
     node._entities.append(node.session.declare_subscriber(fault_key(node.rig), on_fault))
     console.counters = node.counters
     console.publisher, console.publish = pub, pub.put
-
-

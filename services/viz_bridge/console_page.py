@@ -54,19 +54,24 @@ def add_routes(app: web.Application, console: Console) -> None:
 
     def check(request: web.Request) -> None:
         if not _authorized(request, console.token):
-            log.warning("console: refused %s %s from %s without the token", request.method, request.path,
-                        request.remote)
-            raise web.HTTPUnauthorized(text="the experimenter console needs its token: open the URL the bridge "
-                                            "printed at start (viz_bridge: experimenter console ...)",
-                                       headers=_HEADERS)
+            log.warning(
+                "console: refused %s %s from %s without the token", request.method, request.path, request.remote
+            )
+            raise web.HTTPUnauthorized(
+                text="the experimenter console needs its token: open the URL the bridge "
+                "printed at start (viz_bridge: experimenter console ...)",
+                headers=_HEADERS,
+            )
 
     async def page(request: web.Request) -> web.StreamResponse:
         check(request)
-        response = web.FileResponse(CONSOLE_DIR / "console.html",
-                                    headers={"Content-Type": "text/html; charset=utf-8", **_HEADERS})
+        response = web.FileResponse(
+            CONSOLE_DIR / "console.html", headers={"Content-Type": "text/html; charset=utf-8", **_HEADERS}
+        )
         if "token" in request.query:  # the page's files and socket then carry it, and the URL need not
-            response.set_cookie(COOKIE, console.token, path="/experimenter", secure=True, httponly=True,
-                                samesite="Strict")
+            response.set_cookie(
+                COOKIE, console.token, path="/experimenter", secure=True, httponly=True, samesite="Strict"
+            )
         return response
 
     async def file(request: web.Request) -> web.StreamResponse:

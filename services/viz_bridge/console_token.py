@@ -33,8 +33,9 @@ def console_token(state_dir: Path) -> str:
     except FileNotFoundError:
         text = None
     except (OSError, UnicodeDecodeError) as exc:
-        raise ValueError(f"--state-dir: cannot read the console token {path} ({exc}); "
-                         "delete it to make a new one") from exc
+        raise ValueError(
+            f"--state-dir: cannot read the console token {path} ({exc}); delete it to make a new one"
+        ) from exc
     if text is not None and valid_token(text):
         if path.stat().st_mode & 0o077:
             log.warning("console token %s was readable by others: made private (mode 0600)", path)

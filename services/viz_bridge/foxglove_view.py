@@ -58,12 +58,38 @@ from services.robot_sim.body import GRIPPER_SHAPE, Box, gripper_boxes
 
 __all__ = [
     "FoxgloveView",
-    "TOPIC_SCENE", "TOPIC_ARM", "TOPIC_HOLOGRAMS", "TOPIC_TF", "TOPIC_STATUS", "TOPICS",
-    "WORLD_FRAME", "BASE_FRAME", "ANCHOR_FRAME",
-    "vec3", "quat", "pose", "color", "stamp", "rotate", "compose",
-    "entity", "deletion", "hologram_id", "hologram_entity", "gripper_cubes", "hologram_update",
-    "holograms_snapshot", "table_entity", "object_entity", "scene_update", "segment_cylinder",
-    "arm_entity", "arm_update", "frame_transforms", "sdk_scene_update", "sdk_frame_transforms",
+    "TOPIC_SCENE",
+    "TOPIC_ARM",
+    "TOPIC_HOLOGRAMS",
+    "TOPIC_TF",
+    "TOPIC_STATUS",
+    "TOPICS",
+    "WORLD_FRAME",
+    "BASE_FRAME",
+    "ANCHOR_FRAME",
+    "vec3",
+    "quat",
+    "pose",
+    "color",
+    "stamp",
+    "rotate",
+    "compose",
+    "entity",
+    "deletion",
+    "hologram_id",
+    "hologram_entity",
+    "gripper_cubes",
+    "hologram_update",
+    "holograms_snapshot",
+    "table_entity",
+    "object_entity",
+    "scene_update",
+    "segment_cylinder",
+    "arm_entity",
+    "arm_update",
+    "frame_transforms",
+    "sdk_scene_update",
+    "sdk_frame_transforms",
 ]
 
 log = logging.getLogger("sc.viz_bridge.foxglove")
@@ -139,8 +165,12 @@ def rotate(q: Sequence[float], v: Sequence[float]) -> tuple[float, float, float]
 def _qmul(a: Sequence[float], b: Sequence[float]) -> tuple[float, float, float, float]:
     ax, ay, az, aw = a
     bx, by, bz, bw = b
-    return (aw * bx + ax * bw + ay * bz - az * by, aw * by - ax * bz + ay * bw + az * bx,
-            aw * bz + ax * by - ay * bx + az * bw, aw * bw - ax * bx - ay * by - az * bz)
+    return (
+        aw * bx + ax * bw + ay * bz - az * by,
+        aw * by - ax * bz + ay * bw + az * bx,
+        aw * bz + ax * by - ay * bx + az * bw,
+        aw * bw - ax * bx - ay * by - az * bz,
+    )
 
 
 def compose(parent: Pose, offset: Sequence[float]) -> tuple[float, float, float]:
@@ -150,14 +180,31 @@ def compose(parent: Pose, offset: Sequence[float]) -> tuple[float, float, float]
     return (p[0] + r[0], p[1] + r[1], p[2] + r[2])
 
 
-def entity(id: str, stamp_ns: int, frame_id: str = BASE_FRAME, *, cubes: Iterable[Dict] = (),
-           spheres: Iterable[Dict] = (), cylinders: Iterable[Dict] = (), texts: Iterable[Dict] = (),
-           metadata: dict[str, str] | None = None, lifetime_s: float = 0.0) -> Dict:
+def entity(
+    id: str,
+    stamp_ns: int,
+    frame_id: str = BASE_FRAME,
+    *,
+    cubes: Iterable[Dict] = (),
+    spheres: Iterable[Dict] = (),
+    cylinders: Iterable[Dict] = (),
+    texts: Iterable[Dict] = (),
+    metadata: dict[str, str] | None = None,
+    lifetime_s: float = 0.0,
+) -> Dict:
     """A SceneEntity. ``frame_locked``: it follows its frame as that moves in the display frame."""
-    return {"timestamp": stamp(stamp_ns), "frame_id": frame_id, "id": id,
-            "lifetime": stamp(int(round(lifetime_s * 1e9))) if lifetime_s > 0 else None,
-            "frame_locked": True, "metadata": [{"key": k, "value": v} for k, v in (metadata or {}).items()],
-            "cubes": list(cubes), "spheres": list(spheres), "cylinders": list(cylinders), "texts": list(texts)}
+    return {
+        "timestamp": stamp(stamp_ns),
+        "frame_id": frame_id,
+        "id": id,
+        "lifetime": stamp(int(round(lifetime_s * 1e9))) if lifetime_s > 0 else None,
+        "frame_locked": True,
+        "metadata": [{"key": k, "value": v} for k, v in (metadata or {}).items()],
+        "cubes": list(cubes),
+        "spheres": list(spheres),
+        "cylinders": list(cylinders),
+        "texts": list(texts),
+    }
 
 
 def deletion(stamp_ns: int, id: str | None = None) -> Dict:
@@ -171,14 +218,20 @@ def hologram_id(ns: str, id: int) -> str:
     return f"{ns}/{id}"
 
 
-def gripper_cubes(at: Pose, rgba: Sequence[float], boxes: Sequence[Box] = GRIPPER_SHAPE,
-                  scale: Sequence[float] = (1.0, 1.0, 1.0)) -> list[Dict]:
+def gripper_cubes(
+    at: Pose, rgba: Sequence[float], boxes: Sequence[Box] = GRIPPER_SHAPE, scale: Sequence[float] = (1.0, 1.0, 1.0)
+) -> list[Dict]:
     """The gripper's boxes (in gripper_link's frame) as cubes, gripper_link at ``at``."""
     out = []
     for box in boxes:
         centre = compose(at, [c * s for c, s in zip(box.center, scale)])
-        out.append({"pose": pose(Pose(centre, at.orientation)), "size": vec3([d * s for d, s in zip(box.size, scale)]),
-                    "color": color(rgba)})
+        out.append(
+            {
+                "pose": pose(Pose(centre, at.orientation)),
+                "size": vec3([d * s for d, s in zip(box.size, scale)]),
+                "color": color(rgba),
+            }
+        )
     return out
 
 
@@ -190,17 +243,36 @@ def hologram_entity(h: Hologram, stamp_ns: int) -> Dict:
     common: dict[str, Any] = {"metadata": meta, "lifetime_s": h.lifetime_s}
     eid = hologram_id(h.ns, h.id)
     if h.kind == "sphere":
-        return entity(eid, stamp_ns, h.frame, spheres=[{"pose": pose(h.pose), "size": vec3(h.scale), "color": color(h.rgba)}],
-                      **common)
+        return entity(
+            eid,
+            stamp_ns,
+            h.frame,
+            spheres=[{"pose": pose(h.pose), "size": vec3(h.scale), "color": color(h.rgba)}],
+            **common,
+        )
     if h.kind == "gripper":
         return entity(eid, stamp_ns, h.frame, cubes=gripper_cubes(h.pose, h.rgba, scale=h.scale), **common)
-    return entity(eid, stamp_ns, h.frame, texts=[{"pose": pose(h.pose), "billboard": True, "font_size": float(h.scale[2]),
-                                                  "scale_invariant": False, "color": color(h.rgba), "text": h.text}],
-                  **common)
+    return entity(
+        eid,
+        stamp_ns,
+        h.frame,
+        texts=[
+            {
+                "pose": pose(h.pose),
+                "billboard": True,
+                "font_size": float(h.scale[2]),
+                "scale_invariant": False,
+                "color": color(h.rgba),
+                "text": h.text,
+            }
+        ],
+        **common,
+    )
 
 
-def hologram_update(items: Iterable[Hologram], shown: dict[Key, Hologram], stamp_ns: int,
-                    keyframe: bool = False) -> tuple[Dict, dict[Key, Hologram]]:
+def hologram_update(
+    items: Iterable[Hologram], shown: dict[Key, Hologram], stamp_ns: int, keyframe: bool = False
+) -> tuple[Dict, dict[Key, Hologram]]:
     """The SceneUpdate for one HologramScene's items applied in order to ``shown`` (what the
     client holds), and what it holds afterwards (``shown`` itself is not changed). A keyframe
     becomes the deletion of every entity and then the whole new set."""
@@ -236,27 +308,48 @@ def holograms_snapshot(shown: dict[Key, Hologram], stamp_ns: int) -> Dict:
 def table_entity(table: Table, stamp_ns: int) -> Dict:
     """The table as a cube: its pose is the centre of the top surface."""
     centre = compose(table.pose, (0.0, 0.0, -0.5 * table.size[2]))
-    return entity("table", stamp_ns, cubes=[{"pose": pose(Pose(centre, table.pose.orientation)), "size": vec3(table.size),
-                                             "color": color(TABLE_RGBA)}])
+    return entity(
+        "table",
+        stamp_ns,
+        cubes=[
+            {"pose": pose(Pose(centre, table.pose.orientation)), "size": vec3(table.size), "color": color(TABLE_RGBA)}
+        ],
+    )
 
 
 def object_entity(obj: SceneObject, at: Pose, stamp_ns: int) -> Dict:
     """An object as a cube of its bounding box at ``at``, its letter floating above it."""
     label = (at.position[0], at.position[1], at.position[2] + 0.5 * obj.size[2] + 0.6 * LABEL_SIZE)
-    return entity(f"object/{obj.id}", stamp_ns, metadata={"object": obj.id, "name": obj.name},
-                  cubes=[{"pose": pose(at), "size": vec3(obj.size), "color": color(OBJECT_RGBA)}],
-                  texts=[{"pose": pose(Pose(label)), "billboard": True, "font_size": LABEL_SIZE,
-                          "scale_invariant": False, "color": color(LABEL_RGBA), "text": obj.id}])
+    return entity(
+        f"object/{obj.id}",
+        stamp_ns,
+        metadata={"object": obj.id, "name": obj.name},
+        cubes=[{"pose": pose(at), "size": vec3(obj.size), "color": color(OBJECT_RGBA)}],
+        texts=[
+            {
+                "pose": pose(Pose(label)),
+                "billboard": True,
+                "font_size": LABEL_SIZE,
+                "scale_invariant": False,
+                "color": color(LABEL_RGBA),
+                "text": obj.id,
+            }
+        ],
+    )
 
 
-def scene_update(scene: Scene, object_poses: dict[str, Pose], stamp_ns: int, *, table: bool = True,
-                 only: Iterable[str] | None = None) -> Dict:
+def scene_update(
+    scene: Scene, object_poses: dict[str, Pose], stamp_ns: int, *, table: bool = True, only: Iterable[str] | None = None
+) -> Dict:
     """The table (unless ``table`` is False) and the objects (those in ``only``, else all) at
     their current poses (``object_poses``, else the scene's)."""
     wanted = None if only is None else set(only)
     entities = [table_entity(scene.table, stamp_ns)] if table else []
-    entities += [object_entity(o, object_poses.get(o.id, o.pose), stamp_ns) for o in scene.objects
-                 if wanted is None or o.id in wanted]
+    entities += [
+        object_entity(o, object_poses.get(o.id, o.pose), stamp_ns)
+        for o in scene.objects
+        if wanted is None or o.id in wanted
+    ]
     return {"deletions": [], "entities": entities}
 
 
@@ -275,8 +368,13 @@ def segment_cylinder(a: Sequence[float], b: Sequence[float], diameter: float, rg
         n = math.sqrt(x * x + y * y + w * w)
         q = (x / n, y / n, 0.0, w / n)
     mid = ((a[0] + b[0]) / 2, (a[1] + b[1]) / 2, (a[2] + b[2]) / 2)
-    return {"pose": pose(Pose(mid, q)), "size": vec3((diameter, diameter, length)), "bottom_scale": 1.0,
-            "top_scale": 1.0, "color": color(rgba)}
+    return {
+        "pose": pose(Pose(mid, q)),
+        "size": vec3((diameter, diameter, length)),
+        "bottom_scale": 1.0,
+        "top_scale": 1.0,
+        "color": color(rgba),
+    }
 
 
 def arm_entity(state: RobotState, stamp_ns: int) -> Dict:
@@ -286,13 +384,23 @@ def arm_entity(state: RobotState, stamp_ns: int) -> Dict:
     if state.link_poses:
         origins = [(0.0, 0.0, 0.0)] + [lp.pose.position for lp in state.link_poses if lp.name != "gripper_link"]
         origins.append(state.gripper_pose.position)
-    cylinders = [c for c in (segment_cylinder(a, b, LINK_DIAMETER, LINK_RGBA) for a, b in zip(origins, origins[1:]))
-                 if c is not None]
-    spheres = [{"pose": pose(Pose(o)), "size": vec3((JOINT_DIAMETER,) * 3), "color": color(JOINT_RGBA)}
-               for o in origins[1:-1]]
+    cylinders = [
+        c
+        for c in (segment_cylinder(a, b, LINK_DIAMETER, LINK_RGBA) for a, b in zip(origins, origins[1:]))
+        if c is not None
+    ]
+    spheres = [
+        {"pose": pose(Pose(o)), "size": vec3((JOINT_DIAMETER,) * 3), "color": color(JOINT_RGBA)} for o in origins[1:-1]
+    ]
     cubes = gripper_cubes(state.gripper_pose, GRIPPER_RGBA, gripper_boxes(state.gripper_aperture))
-    return entity("arm", stamp_ns, cylinders=cylinders, spheres=spheres, cubes=cubes,
-                  metadata={"held_object": state.held_object or ""})
+    return entity(
+        "arm",
+        stamp_ns,
+        cylinders=cylinders,
+        spheres=spheres,
+        cubes=cubes,
+        metadata={"held_object": state.held_object or ""},
+    )
 
 
 def arm_update(state: RobotState, stamp_ns: int) -> Dict:
@@ -302,15 +410,29 @@ def arm_update(state: RobotState, stamp_ns: int) -> Dict:
 def frame_transforms(anchor: Pose | None, stamp_ns: int) -> Dict:
     """base_link in world (identity) and, when registered, headset_anchor in base_link (the
     inverse of ``anchor``, base_link in headset_anchor)."""
-    out = [{"timestamp": stamp(stamp_ns), "parent_frame_id": WORLD_FRAME, "child_frame_id": BASE_FRAME,
-            "translation": vec3((0.0, 0.0, 0.0)), "rotation": quat((0.0, 0.0, 0.0, 1.0))}]
+    out = [
+        {
+            "timestamp": stamp(stamp_ns),
+            "parent_frame_id": WORLD_FRAME,
+            "child_frame_id": BASE_FRAME,
+            "translation": vec3((0.0, 0.0, 0.0)),
+            "rotation": quat((0.0, 0.0, 0.0, 1.0)),
+        }
+    ]
     if anchor is not None:
         x, y, z, w = anchor.orientation
         n = math.sqrt(x * x + y * y + z * z + w * w)
         inv = (-x / n, -y / n, -z / n, w / n)
         t = rotate(inv, anchor.position)
-        out.append({"timestamp": stamp(stamp_ns), "parent_frame_id": BASE_FRAME, "child_frame_id": ANCHOR_FRAME,
-                    "translation": vec3((-t[0], -t[1], -t[2])), "rotation": quat(inv)})
+        out.append(
+            {
+                "timestamp": stamp(stamp_ns),
+                "parent_frame_id": BASE_FRAME,
+                "child_frame_id": ANCHOR_FRAME,
+                "translation": vec3((-t[0], -t[1], -t[2])),
+                "rotation": quat(inv),
+            }
+        )
     return {"transforms": out}
 
 
@@ -338,28 +460,45 @@ def _sdk_primitive(cls, d: Dict):
 
 def _sdk_entity(d: Dict) -> fm.SceneEntity:
     return fm.SceneEntity(
-        timestamp=_sdk_time(d["timestamp"], fm.Timestamp), frame_id=d["frame_id"], id=d["id"],
-        lifetime=_sdk_time(d["lifetime"], fm.Duration), frame_locked=d["frame_locked"],
+        timestamp=_sdk_time(d["timestamp"], fm.Timestamp),
+        frame_id=d["frame_id"],
+        id=d["id"],
+        lifetime=_sdk_time(d["lifetime"], fm.Duration),
+        frame_locked=d["frame_locked"],
         metadata=[fm.KeyValuePair(key=m["key"], value=m["value"]) for m in d["metadata"]],
         cubes=[_sdk_primitive(fm.CubePrimitive, c) for c in d["cubes"]],
         spheres=[_sdk_primitive(fm.SpherePrimitive, s) for s in d["spheres"]],
         cylinders=[_sdk_primitive(fm.CylinderPrimitive, c) for c in d["cylinders"]],
-        texts=[_sdk_primitive(fm.TextPrimitive, t) for t in d["texts"]])
+        texts=[_sdk_primitive(fm.TextPrimitive, t) for t in d["texts"]],
+    )
 
 
 def sdk_scene_update(d: Dict) -> fm.SceneUpdate:
     """A foxglove.SceneUpdate from the dict of ``hologram_update``, ``scene_update`` etc."""
     return fm.SceneUpdate(
-        deletions=[fm.SceneEntityDeletion(timestamp=_sdk_time(x["timestamp"], fm.Timestamp), type=_DELETION_TYPES[x["type"]],
-                                          id=x["id"]) for x in d["deletions"]],
-        entities=[_sdk_entity(e) for e in d["entities"]])
+        deletions=[
+            fm.SceneEntityDeletion(
+                timestamp=_sdk_time(x["timestamp"], fm.Timestamp), type=_DELETION_TYPES[x["type"]], id=x["id"]
+            )
+            for x in d["deletions"]
+        ],
+        entities=[_sdk_entity(e) for e in d["entities"]],
+    )
 
 
 def sdk_frame_transforms(d: Dict) -> fm.FrameTransforms:
-    return fm.FrameTransforms(transforms=[
-        fm.FrameTransform(timestamp=_sdk_time(t["timestamp"], fm.Timestamp), parent_frame_id=t["parent_frame_id"],
-                          child_frame_id=t["child_frame_id"], translation=fm.Vector3(**t["translation"]),
-                          rotation=fm.Quaternion(**t["rotation"])) for t in d["transforms"]])
+    return fm.FrameTransforms(
+        transforms=[
+            fm.FrameTransform(
+                timestamp=_sdk_time(t["timestamp"], fm.Timestamp),
+                parent_frame_id=t["parent_frame_id"],
+                child_frame_id=t["child_frame_id"],
+                translation=fm.Vector3(**t["translation"]),
+                rotation=fm.Quaternion(**t["rotation"]),
+            )
+            for t in d["transforms"]
+        ]
+    )
 
 
 # --- the view ------------------------------------------------------------------------------------
@@ -382,8 +521,15 @@ class FoxgloveView:
     ``port`` 0 picks a free port; ``.port`` is the one bound and ``.url`` the address to open.
     """
 
-    def __init__(self, host: str = "127.0.0.1", port: int = 8765, *, resend_s: float = 2.0,
-                 max_pending: int = 64, name: str = "shared-control rig") -> None:
+    def __init__(
+        self,
+        host: str = "127.0.0.1",
+        port: int = 8765,
+        *,
+        resend_s: float = 2.0,
+        max_pending: int = 64,
+        name: str = "shared-control rig",
+    ) -> None:
         self.resend_s, self.max_pending = resend_s, max_pending
         self._cond = threading.Condition()
         self._closed = False
@@ -413,8 +559,9 @@ class FoxgloveView:
             TOPIC_TF: FrameTransformsChannel(TOPIC_TF, context=self._context),
             TOPIC_STATUS: Channel(TOPIC_STATUS, schema=STATUS_SCHEMA, context=self._context),
         }
-        self._server = foxglove.start_server(name=name, host=host, port=port, server_listener=_Listener(self),
-                                             context=self._context)
+        self._server = foxglove.start_server(
+            name=name, host=host, port=port, server_listener=_Listener(self), context=self._context
+        )
         self.host, self.port = host, self._server.port
         self.url = f"ws://[{host}]:{self.port}" if ":" in host else f"ws://{host}:{self.port}"
         self._thread = threading.Thread(target=self._run, name="foxglove-view", daemon=True)
@@ -476,8 +623,14 @@ class FoxgloveView:
         return self._last_stamp
 
     def _dirty(self) -> bool:
-        return bool(self._pending or self._snapshots or self._scene_dirty or self._state_dirty
-                    or self._status_dirty or self._anchor_dirty)
+        return bool(
+            self._pending
+            or self._snapshots
+            or self._scene_dirty
+            or self._state_dirty
+            or self._status_dirty
+            or self._anchor_dirty
+        )
 
     def _run(self) -> None:
         next_resend = time.monotonic() + self.resend_s
@@ -498,8 +651,18 @@ class FoxgloveView:
                 status, status_dirty, self._status_dirty = self._status, self._status_dirty, False
                 anchor, anchor_dirty, self._anchor_dirty = self._anchor, self._anchor_dirty, False
             try:
-                self._send(snapshots, pending, scene, scene_dirty, state, state_dirty, status, status_dirty,
-                           anchor, anchor_dirty)
+                self._send(
+                    snapshots,
+                    pending,
+                    scene,
+                    scene_dirty,
+                    state,
+                    state_dirty,
+                    status,
+                    status_dirty,
+                    anchor,
+                    anchor_dirty,
+                )
             except Exception:  # noqa: BLE001 - the sender must outlive one bad message
                 if self._errors.ready():
                     log.exception("Foxglove view: sending failed")
@@ -508,9 +671,19 @@ class FoxgloveView:
         self._channels[topic].log(msg)
         self.sent[topic] += 1
 
-    def _send(self, snapshots: set[str], pending: list[tuple[list[Hologram], bool]], scene: Scene | None,
-              scene_dirty: bool, state: RobotState | None, state_dirty: bool, status: dict | None,
-              status_dirty: bool, anchor: Pose | None, anchor_dirty: bool) -> None:
+    def _send(
+        self,
+        snapshots: set[str],
+        pending: list[tuple[list[Hologram], bool]],
+        scene: Scene | None,
+        scene_dirty: bool,
+        state: RobotState | None,
+        state_dirty: bool,
+        status: dict | None,
+        status_dirty: bool,
+        anchor: Pose | None,
+        anchor_dirty: bool,
+    ) -> None:
         now = self._stamp()
         # Only topics someone subscribes to are converted; the state is kept whatever happens,
         # and a client that subscribes later gets its snapshot (asked for by on_subscribe).
@@ -535,8 +708,9 @@ class FoxgloveView:
             if scene_dirty or TOPIC_SCENE in snapshots:
                 self._log(TOPIC_SCENE, sdk_scene_update(scene_update(scene, self._object_poses, now)))
             elif moved:
-                self._log(TOPIC_SCENE, sdk_scene_update(scene_update(scene, self._object_poses, now, table=False,
-                                                                     only=moved)))
+                self._log(
+                    TOPIC_SCENE, sdk_scene_update(scene_update(scene, self._object_poses, now, table=False, only=moved))
+                )
         if state is not None and TOPIC_ARM in live and (state_dirty or TOPIC_ARM in snapshots):
             self._log(TOPIC_ARM, sdk_scene_update(arm_update(state, now)))
         if TOPIC_TF in live and (anchor_dirty or TOPIC_TF in snapshots):

@@ -28,8 +28,18 @@ from __future__ import annotations
 import math
 from typing import cast
 
-from common.messages import (AssistPlan, Belief, Condition, GraspEvent, Hologram, HologramScene, Pose, RobotState, Scene,
-                             TrialEvent)
+from common.messages import (
+    AssistPlan,
+    Belief,
+    Condition,
+    GraspEvent,
+    Hologram,
+    HologramScene,
+    Pose,
+    RobotState,
+    Scene,
+    TrialEvent,
+)
 from services.viz_bridge.config import CONDITIONS, VizConfig
 
 __all__ = ["IntentHolograms", "NAMESPACES", "GOAL", "GHOSTS", "INSTRUCTION"]
@@ -52,8 +62,9 @@ class IntentHolograms:
         self._object_poses: dict[str, Pose] = {obj.id: obj.pose for obj in scene.objects}
         table = scene.table
         far_half_x = table.pose.position[0] + table.size[0] / 4.0
-        self._letter_pose = Pose((far_half_x, table.pose.position[1],
-                                  table.pose.position[2] + self.config.letter_above_table))
+        self._letter_pose = Pose(
+            (far_half_x, table.pose.position[1], table.pose.position[2] + self.config.letter_above_table)
+        )
         self.items: dict[Key, Hologram] = {}
         self.trial_id = 0
         self.instructed: str | None = None
@@ -115,8 +126,7 @@ class IntentHolograms:
     def keyframe(self) -> HologramScene:
         """Everything shown now, preceded by a deleteall of every namespace."""
         clear = [Hologram(ns=ns, id=0, action="deleteall") for ns in NAMESPACES]
-        return HologramScene(condition=self.condition, items=clear + list(self.items.values()),
-                             trial_id=self.trial_id)
+        return HologramScene(condition=self.condition, items=clear + list(self.items.values()), trial_id=self.trial_id)
 
     def changes(self, items: list[Hologram]) -> HologramScene:
         """A HologramScene carrying ``items`` (the changes of one input)."""
@@ -130,19 +140,31 @@ class IntentHolograms:
             i = self.belief.goal_ids.index(goal) if goal in self.belief.goal_ids else -1
             p = self.belief.goal_probabilities[i] if 0 <= i < len(self.belief.goal_probabilities) else 0.0
         plan = self.plan
-        return {"trial_id": self.trial_id, "instructed": self.instructed, "condition": self.condition,
-                "inferred_goal": self.belief.inferred_goal if self.belief else None, "most_likely_goal": goal,
-                "goal_probability": p, "alpha": plan.alpha if plan else None,
-                "target_goal": plan.target_goal if plan and not plan.fallback else None,
-                "fallback": plan.fallback_reason if plan and plan.fallback else None}
+        return {
+            "trial_id": self.trial_id,
+            "instructed": self.instructed,
+            "condition": self.condition,
+            "inferred_goal": self.belief.inferred_goal if self.belief else None,
+            "most_likely_goal": goal,
+            "goal_probability": p,
+            "alpha": plan.alpha if plan else None,
+            "target_goal": plan.target_goal if plan and not plan.fallback else None,
+            "fallback": plan.fallback_reason if plan and plan.fallback else None,
+        }
 
     # --- the wanted set, and the difference to what is shown ---
     def _wanted(self) -> dict[Key, Hologram]:
         wanted: dict[Key, Hologram] = {}
         if self.in_trial and self.instructed:
-            wanted[(INSTRUCTION, 0)] = Hologram(ns=INSTRUCTION, id=0, kind="text", pose=self._letter_pose,
-                                                scale=(self.config.letter_height,) * 3,
-                                                rgba=self.config.letter_rgba, text=self.instructed)
+            wanted[(INSTRUCTION, 0)] = Hologram(
+                ns=INSTRUCTION,
+                id=0,
+                kind="text",
+                pose=self._letter_pose,
+                scale=(self.config.letter_height,) * 3,
+                rgba=self.config.letter_rgba,
+                text=self.instructed,
+            )
         plan = self.plan
         if self._between_trials or plan is None or plan.fallback or plan.target_goal not in self._objects:
             return wanted
@@ -150,15 +172,28 @@ class IntentHolograms:
             obj = self._objects[plan.target_goal]
             d = self.config.sphere_scale * math.sqrt(sum(s * s for s in obj.size))
             centre = self._object_poses.get(obj.id, obj.pose)
-            wanted[(GOAL, 0)] = Hologram(ns=GOAL, id=0, kind="sphere", pose=Pose(centre.position), scale=(d, d, d),
-                                         rgba=self.config.sphere_rgba, text=obj.id)
+            wanted[(GOAL, 0)] = Hologram(
+                ns=GOAL,
+                id=0,
+                kind="sphere",
+                pose=Pose(centre.position),
+                scale=(d, d, d),
+                rgba=self.config.sphere_rgba,
+                text=obj.id,
+            )
         if self.condition == "goal+trajectory" and plan.remaining_keypoints:
             grasp = self._grasps.get(plan.most_likely_grasp or "")
             total = len(grasp.keypoints) if grasp else len(plan.remaining_keypoints)
             first = max(0, total - len(plan.remaining_keypoints))
             for i, pose in enumerate(plan.remaining_keypoints):
-                wanted[(GHOSTS, first + i)] = Hologram(ns=GHOSTS, id=first + i, kind="gripper", pose=pose,
-                                                       scale=(1.0, 1.0, 1.0), rgba=self.config.ghost_rgba)
+                wanted[(GHOSTS, first + i)] = Hologram(
+                    ns=GHOSTS,
+                    id=first + i,
+                    kind="gripper",
+                    pose=pose,
+                    scale=(1.0, 1.0, 1.0),
+                    rgba=self.config.ghost_rgba,
+                )
         return wanted
 
     def _update(self) -> list[Hologram]:

@@ -83,10 +83,18 @@ class VizNode:
     """Wires an IntentHolograms core to ``node`` and to ``viewers``. ``run(stop)`` publishes
     keyframes and watches the plan's age until ``stop`` is set."""
 
-    def __init__(self, node: Node, core: IntentHolograms, viewers: list[Viewer] | None = None,
-                 anchor_file: Path | None = None, viewer_state_hz: float = 30.0,
-                 survey: SurveyDesk | None = None, lockstep: bool = False,
-                 session: session_feed.SessionFeed | None = None, console: console_desk.Console | None = None) -> None:
+    def __init__(
+        self,
+        node: Node,
+        core: IntentHolograms,
+        viewers: list[Viewer] | None = None,
+        anchor_file: Path | None = None,
+        viewer_state_hz: float = 30.0,
+        survey: SurveyDesk | None = None,
+        lockstep: bool = False,
+        session: session_feed.SessionFeed | None = None,
+        console: console_desk.Console | None = None,
+    ) -> None:
         self.node, self.core = node, core
         self.lockstep = lockstep
         self.viewers: list[Viewer] = list(viewers or [])
@@ -97,7 +105,7 @@ class VizNode:
         self._last_state_out = 0.0
         self._last_plan = 0.0  # time.monotonic() of the newest plan
         self._last_status_out = 0.0
-        self.published = 0     # HologramScenes of changes published
+        self.published = 0  # HologramScenes of changes published
         self.keyframes = 0
         self.check = SceneCheck(core.scene)
         self._reject_warn = Throttle()

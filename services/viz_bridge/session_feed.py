@@ -30,8 +30,12 @@ def public_view(status: SessionStatus | None, age_s: float | None) -> dict:
     (not who the participant is, nor the round's alpha)."""
     if status is None:
         return {"phase": "", "pad": "", "practice_left_s": 0.0, "age_s": None}
-    return {"phase": status.phase, "pad": status.pad, "practice_left_s": status.practice_left_s,
-            "age_s": None if age_s is None else round(age_s, 1)}
+    return {
+        "phase": status.phase,
+        "pad": status.pad,
+        "practice_left_s": status.practice_left_s,
+        "age_s": None if age_s is None else round(age_s, 1),
+    }
 
 
 class SessionFeed:

@@ -49,8 +49,16 @@ from common.keys import Topic
 from common.messages import SurveyAnswers, SurveyRequest
 from common.service import Node
 
-__all__ = ["SurveyDesk", "Refused", "parse_submission", "check_answers", "wire", "add_routes", "STALE_S",
-           "ANSWERED_KEPT"]
+__all__ = [
+    "SurveyDesk",
+    "Refused",
+    "parse_submission",
+    "check_answers",
+    "wire",
+    "add_routes",
+    "STALE_S",
+    "ANSWERED_KEPT",
+]
 
 log = logging.getLogger("sc.viz_bridge.survey")
 
@@ -125,9 +133,15 @@ def check_answers(request: SurveyRequest, pairs: list[tuple[str, Any]]) -> dict[
 
 
 def _request_view(req: SurveyRequest) -> dict:
-    return {"request_id": req.request_id, "participant": req.participant, "condition": req.condition,
-            "alpha": req.alpha, "round": req.round, "items": [{"id": i.id, "text": i.text} for i in req.items],
-            "scale": list(req.scale)}
+    return {
+        "request_id": req.request_id,
+        "participant": req.participant,
+        "condition": req.condition,
+        "alpha": req.alpha,
+        "round": req.round,
+        "items": [{"id": i.id, "text": i.text} for i in req.items],
+        "scale": list(req.scale),
+    }
 
 
 class SurveyDesk:
@@ -139,12 +153,12 @@ class SurveyDesk:
         self.stale_s = stale_s
         self.clock = clock
         self.publish: Callable[[SurveyAnswers], Any] | None = None
-        self.requests = 0    # request announcements received, repeats included
-        self.accepted = 0    # submissions that became answers
+        self.requests = 0  # request announcements received, repeats included
+        self.accepted = 0  # submissions that became answers
         self.refused = 0
         self._lock = threading.Lock()
         self._current: SurveyRequest | None = None
-        self._seen = 0.0     # clock() of the current request's newest repeat
+        self._seen = 0.0  # clock() of the current request's newest repeat
         self._answered: OrderedDict[str, SurveyAnswers] = OrderedDict()
 
     # --- from the study runner (zenoh threads) ---
@@ -160,12 +174,22 @@ class SurveyDesk:
                 log.warning("survey request %s lists an item twice (%s): ignored", req.request_id, ids)
                 return None
             cur = self._current
-            if (cur is not None and req.request_id != cur.request_id and req.stamp_ns < cur.stamp_ns
-                    and self.clock() - self._seen <= self.stale_s):
+            if (
+                cur is not None
+                and req.request_id != cur.request_id
+                and req.stamp_ns < cur.stamp_ns
+                and self.clock() - self._seen <= self.stale_s
+            ):
                 return None  # an older request than the one still being asked (a stale one gives way)
             if cur is None or req.request_id != cur.request_id:
-                log.info("survey asked: %s round %d (alpha %g), %d items (request %s)", req.participant, req.round,
-                         req.alpha, len(req.items), req.request_id)
+                log.info(
+                    "survey asked: %s round %d (alpha %g), %d items (request %s)",
+                    req.participant,
+                    req.round,
+                    req.alpha,
+                    len(req.items),
+                    req.request_id,
+                )
             self._current, self._seen = req, self.clock()
             return None
 
@@ -195,12 +219,16 @@ class SurveyDesk:
                     raise Refused(400, f"request_id: {request_id} is not the survey being asked ({cur.request_id})")
                 quiet = self.clock() - self._seen
                 if quiet > self.stale_s:
-                    raise Refused(409, f"request {request_id}: the study runner has not asked for it for {quiet:.0f} s "
-                                       "(stopped?), so the answers would not be recorded; leave the page open: "
-                                       "the survey comes back when the runner asks again")
+                    raise Refused(
+                        409,
+                        f"request {request_id}: the study runner has not asked for it for {quiet:.0f} s "
+                        "(stopped?), so the answers would not be recorded; leave the page open: "
+                        "the survey comes back when the runner asks again",
+                    )
                 answers = check_answers(cur, pairs)
-                msg = SurveyAnswers(request_id=cur.request_id, participant=cur.participant, round=cur.round,
-                                    answers=answers)
+                msg = SurveyAnswers(
+                    request_id=cur.request_id, participant=cur.participant, round=cur.round, answers=answers
+                )
                 self._keep(msg)
                 self.accepted += 1
                 return msg
@@ -225,8 +253,12 @@ class SurveyDesk:
                 return out
             quiet = self.clock() - self._seen
             answered = cur.request_id in self._answered
-            out.update(state="answered" if answered else "pending", request=_request_view(cur),
-                       asked_s_ago=round(quiet, 1), stale=not answered and quiet > self.stale_s)
+            out.update(
+                state="answered" if answered else "pending",
+                request=_request_view(cur),
+                asked_s_ago=round(quiet, 1),
+                stale=not answered and quiet > self.stale_s,
+            )
             return out
 
     def _keep(self, answers: SurveyAnswers) -> None:
@@ -255,8 +287,9 @@ def add_routes(app: web.Application, desk: SurveyDesk) -> None:
     headers = {"Cache-Control": "no-store", "X-Content-Type-Options": "nosniff"}
 
     async def page(request: web.Request) -> web.StreamResponse:
-        return web.FileResponse(WEB_DIR / "survey.html",
-                                headers={"Content-Type": "text/html; charset=utf-8", **headers})
+        return web.FileResponse(
+            WEB_DIR / "survey.html", headers={"Content-Type": "text/html; charset=utf-8", **headers}
+        )
 
     async def current(request: web.Request) -> web.StreamResponse:
         return web.json_response(desk.view(), headers=headers)
@@ -265,26 +298,34 @@ def add_routes(app: web.Application, desk: SurveyDesk) -> None:
         origin = request.headers.get("Origin")
         if origin is not None and origin != f"https://{request.host}":
             log.warning("refused survey answers from origin %s (served on %s)", origin, request.host)
-            return web.json_response({"ok": False, "error": "answers from another site's page", "items": []},
-                                     status=403, headers=headers)
+            return web.json_response(
+                {"ok": False, "error": "answers from another site's page", "items": []}, status=403, headers=headers
+            )
         publish = desk.publish
         if publish is None:
-            return web.json_response({"ok": False, "error": "this bridge is on no rig: the answers would go nowhere",
-                                      "items": []}, status=503, headers=headers)
+            return web.json_response(
+                {"ok": False, "error": "this bridge is on no rig: the answers would go nowhere", "items": []},
+                status=503,
+                headers=headers,
+            )
         try:
             msg = desk.take(await request.read())
         except Refused as exc:
             log.info("survey submission refused (%d): %s", exc.status, exc.message)
-            return web.json_response({"ok": False, "error": exc.message, "items": list(exc.items)},
-                                     status=exc.status, headers=headers)
+            return web.json_response(
+                {"ok": False, "error": exc.message, "items": list(exc.items)}, status=exc.status, headers=headers
+            )
         try:
             # a blocking put (study topics wait on congestion): off the event loop
             await asyncio.get_running_loop().run_in_executor(None, publish, msg)
         except Exception as exc:  # noqa: BLE001 - the session closed under us: the request stays open
             desk.undo(msg)
             log.error("survey answers %s could not be published (%s)", msg.request_id, exc)
-            return web.json_response({"ok": False, "error": f"the answers could not be sent to the rig ({exc}); "
-                                      "submit again", "items": []}, status=503, headers=headers)
+            return web.json_response(
+                {"ok": False, "error": f"the answers could not be sent to the rig ({exc}); submit again", "items": []},
+                status=503,
+                headers=headers,
+            )
         log.info("survey %s answered: %s", msg.request_id, msg.answers)
         return web.json_response({"ok": True, "request_id": msg.request_id}, headers=headers)
 

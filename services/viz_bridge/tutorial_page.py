@@ -30,16 +30,16 @@ _HEADERS = {"Cache-Control": "no-store", "X-Content-Type-Options": "nosniff"}
 
 
 def _json(obj: object, status: int = 200) -> web.Response:
-    return web.Response(body=msgspec.json.encode(obj), status=status, content_type="application/json",
-                        headers=_HEADERS)
+    return web.Response(body=msgspec.json.encode(obj), status=status, content_type="application/json", headers=_HEADERS)
 
 
 def add_routes(app: web.Application, feed: SessionFeed) -> None:
     """The tutorial's and the session's routes on ``app`` (before any catch-all route)."""
 
     async def page(request: web.Request) -> web.StreamResponse:
-        return web.FileResponse(WEB_DIR / "tutorial.html", headers={"Content-Type": "text/html; charset=utf-8",
-                                                                    **_HEADERS})
+        return web.FileResponse(
+            WEB_DIR / "tutorial.html", headers={"Content-Type": "text/html; charset=utf-8", **_HEADERS}
+        )
 
     async def pad_layout(request: web.Request) -> web.StreamResponse:
         pad = request.query.get("pad", "")

@@ -51,7 +51,7 @@ def _resolve(spec: str, importer: str | None, mapping: dict[str, str]) -> str | 
     if not prefixes:
         raise ValueError(f"{spec!r} (imported by {importer or 'the client'}) is not in web/index.html's import map")
     longest = max(prefixes, key=len)
-    return mapping[longest] + spec[len(longest):]
+    return mapping[longest] + spec[len(longest) :]
 
 
 def needed_files(node_modules: Path, web_dir: Path) -> list[str]:

@@ -80,9 +80,16 @@ MAX_CLIENTS = 32
 #: centred on base_link's origin on the floor, +x forward.
 BASE_OUTLINE = {"radius": 0.28, "height": 0.37}
 
-_TYPES = {".html": "text/html; charset=utf-8", ".js": "text/javascript; charset=utf-8",
-          ".css": "text/css; charset=utf-8", ".json": "application/json", ".png": "image/png",
-          ".svg": "image/svg+xml", ".map": "application/json", ".md": "text/plain; charset=utf-8"}
+_TYPES = {
+    ".html": "text/html; charset=utf-8",
+    ".js": "text/javascript; charset=utf-8",
+    ".css": "text/css; charset=utf-8",
+    ".json": "application/json",
+    ".png": "image/png",
+    ".svg": "image/svg+xml",
+    ".map": "application/json",
+    ".md": "text/plain; charset=utf-8",
+}
 
 Key = tuple[str, int]
 
@@ -111,7 +118,7 @@ class _Client:
     def __init__(self, ws: web.WebSocketResponse) -> None:
         self.ws = ws
         self.pending: deque[str] = deque()  # hologram messages, in order
-        self.state: str | None = None       # the newest robot state only
+        self.state: str | None = None  # the newest robot state only
         self.status: str | None = None
         self.anchor: str | None = None
         self.session: str | None = None
@@ -151,10 +158,20 @@ class WebView:
     thread, never the event loop) with each registration a client confirms. ``survey``: the
     survey page's desk (default a new one; ``survey_page.wire`` connects it to the rig)."""
 
-    def __init__(self, host: str, port: int, state_dir: Path, on_anchor: Callable[[Pose], None],
-                 cert: Path | None = None, key: Path | None = None, node_modules: Path = NODE_MODULES,
-                 survey: SurveyDesk | None = None, on_pad: Callable[[PadState], object] | None = None,
-                 session: SessionFeed | None = None, console: Console | None = None) -> None:
+    def __init__(
+        self,
+        host: str,
+        port: int,
+        state_dir: Path,
+        on_anchor: Callable[[Pose], None],
+        cert: Path | None = None,
+        key: Path | None = None,
+        node_modules: Path = NODE_MODULES,
+        survey: SurveyDesk | None = None,
+        on_pad: Callable[[PadState], object] | None = None,
+        session: SessionFeed | None = None,
+        console: Console | None = None,
+    ) -> None:
         self.host = host
         self.survey = survey if survey is not None else SurveyDesk()
         # The study's session status (wired to the rig by the node) and the console it feeds.
@@ -211,9 +228,18 @@ class WebView:
 
     # --- Viewer (any thread: hand over and return) ---
     def on_scene(self, scene: Scene) -> None:
-        msg = _encode({"type": "scene", "scene": scene, "base": BASE_OUTLINE, "gripper": {
-            "boxes": [{"name": b.name, "center": b.center, "size": b.size} for b in GRIPPER_SHAPE],
-            "finger_thickness": FINGER_THICKNESS, "open_aperture": GRIPPER_OPEN_APERTURE}})
+        msg = _encode(
+            {
+                "type": "scene",
+                "scene": scene,
+                "base": BASE_OUTLINE,
+                "gripper": {
+                    "boxes": [{"name": b.name, "center": b.center, "size": b.size} for b in GRIPPER_SHAPE],
+                    "finger_thickness": FINGER_THICKNESS,
+                    "open_aperture": GRIPPER_OPEN_APERTURE,
+                },
+            }
+        )
         self._call(self._set_scene, msg)
 
     def on_holograms(self, msg: HologramScene, keyframe: bool) -> None:
@@ -287,8 +313,9 @@ class WebView:
 
     def _keyframe_msg(self) -> str:
         clear = [Hologram(ns=ns, id=0, action="deleteall") for ns in sorted(self._namespaces)]
-        scene = HologramScene(condition=self._condition, trial_id=self._trial_id,
-                              items=clear + list(self._items.values()))
+        scene = HologramScene(
+            condition=self._condition, trial_id=self._trial_id, items=clear + list(self._items.values())
+        )
         return _encode({"type": "holograms", "keyframe": True, "scene": scene})
 
     def _holograms(self, scene: HologramScene, keyframe: bool, msg: str) -> None:
@@ -357,8 +384,14 @@ class WebView:
     # --- HTTP ---
     @staticmethod
     def _file(path: Path, cache: str = "no-cache") -> web.StreamResponse:
-        return web.FileResponse(path, headers={"Content-Type": _TYPES.get(path.suffix, "application/octet-stream"),
-                                               "Cache-Control": cache, "X-Content-Type-Options": "nosniff"})
+        return web.FileResponse(
+            path,
+            headers={
+                "Content-Type": _TYPES.get(path.suffix, "application/octet-stream"),
+                "Cache-Control": cache,
+                "X-Content-Type-Options": "nosniff",
+            },
+        )
 
     async def _index(self, request: web.Request) -> web.StreamResponse:
         return self._file(WEB_DIR / "index.html")
@@ -376,11 +409,16 @@ class WebView:
             raise web.HTTPNotFound(text=f"{package} is not served here")
         root = self.node_modules / package
         if not (root / "package.json").is_file():
-            return web.Response(status=503, content_type="text/html", text=(
-                f"<!doctype html><title>viz client: {package} missing</title><h1>{package} is not installed</h1>"
-                f"<p>The viz client loads <code>{package}</code> from <code>{root}</code>, which is missing. "
-                "Run the project's set-up from the repository root (<code>make venv</code>, which runs "
-                "<code>npm ci</code>), then reload this page.</p>"))
+            return web.Response(
+                status=503,
+                content_type="text/html",
+                text=(
+                    f"<!doctype html><title>viz client: {package} missing</title><h1>{package} is not installed</h1>"
+                    f"<p>The viz client loads <code>{package}</code> from <code>{root}</code>, which is missing. "
+                    "Run the project's set-up from the repository root (<code>make venv</code>, which runs "
+                    "<code>npm ci</code>), then reload this page.</p>"
+                ),
+            )
         base = root.resolve()
         path = (root / rel).resolve()
         if not path.is_relative_to(base) or not path.is_file():
@@ -390,8 +428,11 @@ class WebView:
     async def _ca(self, request: web.Request) -> web.StreamResponse:
         if self.creds.ca is None:
             raise web.HTTPNotFound(text="this bridge runs on a certificate given with --cert/--key: no local CA")
-        return web.Response(body=self.creds.ca.read_bytes(), content_type="application/x-x509-ca-cert",
-                            headers={"Content-Disposition": 'attachment; filename="viz-bridge-ca.crt"'})
+        return web.Response(
+            body=self.creds.ca.read_bytes(),
+            content_type="application/x-x509-ca-cert",
+            headers={"Content-Disposition": 'attachment; filename="viz-bridge-ca.crt"'},
+        )
 
     # --- WebSocket ---
     async def _ws(self, request: web.Request) -> web.StreamResponse:
@@ -446,7 +487,9 @@ class WebView:
         except (msgspec.DecodeError, msgspec.ValidationError) as exc:
             self.rejected_messages += 1
             if self._warn.ready():
-                log.warning("viz client sent an unusable message (%s): dropped (%d so far)", exc, self.rejected_messages)
+                log.warning(
+                    "viz client sent an unusable message (%s): dropped (%d so far)", exc, self.rejected_messages
+                )
             return
         if isinstance(got, _PadIn):
             self.received_pads += 1
