@@ -73,7 +73,7 @@ EVAL_OPERATOR_SEEDS, CAL_OPERATOR_SEED0 = 10, 1000
 EVAL_STRAIGHT_SEEDS, CAL_STRAIGHT_SEED0 = 4, 100
 LOG_FLOOR = 1e-12
 #: A candidate default, not yet the study's: the evidence ramp (InferenceConfig.evidence_ramp_s)
-#: with the beta that goes with it on the calibration approaches (README, "Inference quality").
+#: with the beta that goes with it on the calibration approaches (docs/performance.md, "Inference quality").
 RAMPED = InferenceConfig(evidence_ramp_s=0.1, beta=5.0)
 RAMPED_NAME = "HMM, new defaults + evidence ramp 0.1 s, beta 5 (candidate)"
 ORACLE = "reference: the generator's own model (exact posterior; not an estimator the rig can run)"

@@ -27,7 +27,7 @@ from rig.inprocess_study import run_inprocess_study  # noqa: E402
 from rig.study import StudyRun, StudySettings, run_study  # noqa: E402
 
 FULL_STUDY_TRIALS = 27 * 4 * 4  # participants x rounds x objects
-#: The full study's simulated time (s) on the default scene, as measured (README, Measured: the
+#: The full study's simulated time (s) on the default scene, as measured (docs/performance.md, Measured: the
 #: rig's count, attempts' spans included), and the wall time it should take (s): 27 participants
 #: in 15 minutes on this machine.
 FULL_STUDY_SIM_S, FULL_STUDY_WALL_S = 4236.0, 900.0

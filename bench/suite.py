@@ -1,4 +1,4 @@
-"""The benchmark suite: every bench/ figure the README's Performance section shows, in one table.
+"""The benchmark suite: every bench/ figure docs/performance.md shows, in one table.
 
     .venv/bin/python -m bench            # about 4 minutes on a quiet 2-core machine
     .venv/bin/python -m bench --quick    # fewer samples, 1-2 rigs (CI: it runs, the numbers are not figures)

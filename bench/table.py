@@ -1,4 +1,4 @@
-"""The one table `python -m bench` prints: a Row per figure, in Markdown, so the README's
+"""The one table `python -m bench` prints: a Row per figure, in Markdown, so the manual's
 Performance section can show it as printed.
 
 Every part of the suite (bench/<part>.py) exposes ``run(quick: bool) -> list[Row]``; a part

@@ -6,10 +6,11 @@ included, stepped as the lockstep rig steps them, each attempt's operator from i
 same survey model (``round_answers``), the same participant-relative trial ids, the same tables
 (``trials.csv``, ``surveys.csv``, ``faults.csv``: written by the recorder's table writers) and the
 same analysis; but no zenoh, no processes per service and no recordings. With determinism as the
-rig's contract (README, "Determinism"), its tables equal the multi-process study's for the same
-study seed, which makes it the reference that study is checked against, and the fast way to run
-many studies. Trials are independent (each a function of its settings alone), so they run in
-``workers`` processes side by side (default: one per core), and are put back in protocol order.
+rig's contract (docs/simulated-studies.md, "Determinism, the contract"), its tables equal the
+multi-process study's for the same study seed, which makes it the reference that study is checked
+against, and the fast way to run many studies. Trials are independent (each a function of its
+settings alone), so they run in ``workers`` processes side by side (default: one per core), and
+are put back in protocol order.
 """
 
 from __future__ import annotations

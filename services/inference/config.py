@@ -57,7 +57,7 @@ OBSERVATIONS = ("grasp", "keypoint", "mixture", "either")
 #: goal above 0.5 under 5 % of the operator's time, and no calibrated estimator can: the exact
 #: posterior (the operator's own decision model, bench/operator_oracle.py) has 7.9 %, because
 #: the operator's first moves toward B's left approach (+y) are what A's grasps would do too,
-#: and its first moves toward D (-y) fit C's one grasp as well as D's three (README,
+#: and its first moves toward D (-y) fit C's one grasp as well as D's three (docs/performance.md,
 #: "Inference quality").
 DEFAULT_BETA = 3.0
 
@@ -125,7 +125,7 @@ class InferenceConfig:
     #: hold_weight (observation.evidence_weight). A one-tick slip then weighs dt / ramp of a
     #: choice held that long, and a choice weighs the same at every command rate. 0: a new
     #: action's first command alone carries the full weight (what the study used). Measured,
-    #: not yet the default (README, "Inference quality").
+    #: not yet the default (docs/performance.md, "Inference quality").
     evidence_ramp_s: float = 0.0
     #: Divide each state's rewards by its best action's reward before the Boltzmann
     #: (RewardModel.relative_likelihood): a person picks the direction that makes the most

@@ -3,7 +3,7 @@
 WebXR needs a secure context off localhost, and an HTTPS page may only open ``wss://``, so the
 bridge serves over HTTPS. A headset cannot be given a self-signed server certificate for each
 start, so the bridge keeps its own small certificate authority: install its certificate once
-on the headset (README, "Headset and browser client"), and every server certificate the bridge
+on the headset (docs/system.md, "The intent holograms and their viewers"), and every server certificate the bridge
 makes later is trusted.
 
 Layout of ``<state_dir>/tls/``: ``ca.crt`` and ``ca.key`` (the authority, RSA 2048, 10 years),
@@ -202,7 +202,7 @@ def _make_ca(tls: Path) -> tuple[x509.Certificate, rsa.RSAPrivateKey]:
     )
     _write(tls / "ca.key", _key_pem(key), secret=True)
     _write(tls / "ca.crt", cert.public_bytes(serialization.Encoding.PEM))
-    log.warning("made a new local certificate authority %s: install it on the headset (README)", tls / "ca.crt")
+    log.warning("made a new local certificate authority %s: install it on the headset (docs/system.md)", tls / "ca.crt")
     return cert, key
 
 
