@@ -111,12 +111,15 @@ def test_a_silent_arbiter_clears_the_intent_but_not_the_instruction(bridge, make
     events, plans = study.publisher(Topic.TRIAL_EVENT), arbiter.publisher(Topic.ASSIST_PLAN)
     assert events.wait_matched() and plans.wait_matched()
     events.put(TrialEvent(kind="trial_start", trial_id=1, object="B", condition="goal"))
+    # The bridge's timeout runs from the plan's arrival, which comes after this put: so the
+    # clear, seen after it happened, comes at least plan_timeout_s (0.3 s) after the put. (Timed
+    # from the sphere's first sighting instead, a slow delivery of that sighting ate into it.)
+    put_at = time.monotonic()
     plans.put(_plan())
     assert wait_for(lambda: GOAL in {k[0] for k in headset.held})
     assert GHOSTS not in {k[0] for k in headset.held}  # condition goal: no ghosts
-    t0 = time.monotonic()
     assert wait_for(lambda: GOAL not in {k[0] for k in headset.held}, timeout=3.0)
-    assert time.monotonic() - t0 >= 0.2  # after plan_timeout_s (0.3 s), not before
+    assert time.monotonic() - put_at >= 0.3  # after plan_timeout_s, not before
     assert INSTRUCTION in {k[0] for k in headset.held}
 
 
