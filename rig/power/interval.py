@@ -73,7 +73,9 @@ def power_interval(hits: list[bool], members: list[list[PoolKey]], per_condition
     n_per_condition = len(members[0]) // 3 if members else 0
     pool_var = 0.0
     for condition in sorted({k.condition for k in by_member}):
-        groups = [idx for k, idx in by_member.items() if k.condition == condition]
+        # In key order: a set's order follows str hashing, which differs between processes, and
+        # the sums below must not (the same seed gives the same figures to the last digit).
+        groups = [by_member[k] for k in sorted(by_member) if k.condition == condition]
         shares = np.array([x[idx].mean() for idx in groups])
         noise = float(np.mean([p * (1 - p) / len(idx) for idx in groups]))
         # Members never drawn carry no information; K counts the whole pool all the same.
