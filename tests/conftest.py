@@ -129,3 +129,17 @@ def stand_in_rig(make_node) -> Iterator[dict]:
     finally:
         stop.set()
         ticker.join(2.0)
+
+
+@pytest.fixture(autouse=True)
+def _zenoh_runtime_unchanged() -> Iterator[None]:
+    """A test that runs a rig command in this process (``rig.__main__.main``) sets ZENOH_RUNTIME
+    here (``common.runtime.one_zenoh_thread``), and every process a later test starts would
+    inherit it: the router, which keeps zenoh's own threads, then ran on one and noticed a cut
+    link's lease expiry too late (test_multihost failed after test_fit_recovery). Put it back."""
+    before = os.environ.get("ZENOH_RUNTIME")
+    yield
+    if before is None:
+        os.environ.pop("ZENOH_RUNTIME", None)
+    else:
+        os.environ["ZENOH_RUNTIME"] = before
