@@ -16,20 +16,21 @@ are close to normal, the simulated power must agree within its Monte-Carlo error
 from __future__ import annotations
 
 import math
+from typing import TYPE_CHECKING
 
 import numpy as np
 
-from rig.power.pool import PoolEntry
+if TYPE_CHECKING:
+    from analysis.tables import StudyData
+
 
 __all__ = ["participant_means", "cohens_f", "analytic_power"]
 
 
-def participant_means(pool: list[PoolEntry], measure: str) -> dict[str, np.ndarray]:
-    """condition -> the pool participants' means of ``measure`` over its levels (participants
-    lacking a level left out, as the analysis leaves them out)."""
-    from rig.power.outcome import study_data
-
-    data = study_data(pool)
+def participant_means(data: StudyData, measure: str) -> dict[str, np.ndarray]:
+    """condition -> the participants' means of ``measure`` over its levels in ``data`` (the whole
+    pool as one study: ``rig.power.outcome.study_data``; participants lacking a level left out,
+    as the analysis leaves them out)."""
     values = data.values[measure]
     wide = values.pivot(index="participant", columns="alpha", values="value").dropna()
     condition = data.participants

@@ -76,7 +76,7 @@ def run_simulations(
     from distributed import as_completed
 
     tag = _tag(settings)
-    pool = {PoolEntry.from_json(d).key: PoolEntry.from_json(d) for d in cache.read("pool.jsonl")}
+    pool = {e.key: e for e in map(PoolEntry.from_json, cache.read("pool.jsonl"))}
     keys = [k for k in pool_keys(settings.pool) if k not in pool]
     tick = progress("pool", settings.pool * 3, settings.pool * 3 - len(keys)) if progress else (lambda: None)
     futures = [

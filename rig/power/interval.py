@@ -50,13 +50,14 @@ class PowerEstimate:
         }
 
 
-def wilson(hits: int, n: int, z: float = Z95) -> tuple[float, float]:
+def wilson(hits: int, n: int) -> tuple[float, float]:
+    """The 95 % Wilson score interval of ``hits`` in ``n`` (statsmodels' ``proportion_confint``)."""
+    from statsmodels.stats.proportion import proportion_confint
+
     if n == 0:
         return 0.0, 1.0
-    p = hits / n
-    centre = (p + z * z / (2 * n)) / (1 + z * z / n)
-    half = z * math.sqrt(p * (1 - p) / n + z * z / (4 * n * n)) / (1 + z * z / n)
-    return max(0.0, centre - half), min(1.0, centre + half)
+    lo, hi = proportion_confint(hits, n, alpha=0.05, method="wilson")
+    return max(0.0, float(lo)), min(1.0, float(hi))
 
 
 def power_interval(hits: list[bool], members: list[list[PoolKey]], per_condition: int) -> PowerEstimate:

@@ -13,7 +13,7 @@ from rig.power.analytic import analytic_power, cohens_f, participant_means
 from rig.power.draws import study_members
 from rig.power.engine import Simulations
 from rig.power.interval import power_interval
-from rig.power.outcome import PAPER_TESTS, significant
+from rig.power.outcome import PAPER_TESTS, significant, study_data
 from rig.power.settings import PowerSettings
 
 __all__ = ["summarize", "write_report", "table_text"]
@@ -67,9 +67,10 @@ def summarize(settings: PowerSettings, sims: Simulations) -> dict:
             }
         )
     entries = list(pool.values())
+    whole_pool = study_data(entries)  # the analysis' tables of every pool participant, read once
     analytic = {}
     for measure, name in BETWEEN.items():
-        groups = participant_means(entries, measure)
+        groups = participant_means(whole_pool, measure)
         f = cohens_f(groups)
         sim = next(t for t in tests if t["name"] == name)["by_n"]
         analytic[measure] = {
