@@ -52,27 +52,7 @@ class RealGripper(Gripper):
         self.pending = None
         self.closed = True
         target, p, a = self.nearest(gripper)
-        if stalled:
-            self.held = target.object_id
-            self._in_gripper = gripper.actInv(self.objects[target.object_id])
-            return GraspEvent(
-                outcome="success",
-                object=target.object_id,
-                grasp=target.grasp_id,
-                position_error=p,
-                angle_error=a,
-                stamp_ns=stamp_ns,
-                trial_id=trial_id,
-            )
-        return GraspEvent(
-            outcome="failure",
-            object=target.object_id,
-            grasp=None,
-            position_error=p,
-            angle_error=a,
-            stamp_ns=stamp_ns,
-            trial_id=trial_id,
-        )
+        return self._outcome(stalled, target, p, a, gripper, stamp_ns, trial_id)
 
     def opened_result(self, stamp_ns: int, trial_id: int) -> list[GraspEvent]:
         """The open goal ended: a held object is released where it is."""

@@ -127,22 +127,20 @@ class Gripper:
         scored = self._scored(gripper)
         within = [s for s in scored if s[1] <= self.position_tol and s[2] <= self.angle_tol]
         target, p, a = self._closest(within or scored)
-        if within:
+        return self._outcome(bool(within), target, p, a, gripper, stamp_ns, trial_id)
+
+    def _outcome(
+        self, holds: bool, target: GraspTarget, p: float, a: float, gripper: pin.SE3, stamp_ns: int, trial_id: int
+    ) -> GraspEvent:
+        """The grasp event of a close against ``target`` (errors ``p``, ``a``); the object is held
+        from here on when ``holds`` (robot_sim: within tolerance; robot_ros: the fingers stalled)."""
+        if holds:
             self.held = target.object_id
             self._in_gripper = gripper.actInv(self.objects[target.object_id])
-            return GraspEvent(
-                outcome="success",
-                object=target.object_id,
-                grasp=target.grasp_id,
-                position_error=p,
-                angle_error=a,
-                stamp_ns=stamp_ns,
-                trial_id=trial_id,
-            )
         return GraspEvent(
-            outcome="failure",
+            outcome="success" if holds else "failure",
             object=target.object_id,
-            grasp=None,
+            grasp=target.grasp_id if holds else None,
             position_error=p,
             angle_error=a,
             stamp_ns=stamp_ns,
